@@ -1,0 +1,36 @@
+"""Simulation time as an integer count of nanoseconds.
+
+Every communication point is ``start + k * step`` computed in integers, never accumulated in floating
+point, so recorded samples are exactly evenly spaced and a multi-rate plant that steps every N base
+steps meets the others exactly. FMUs receive ``t_ns / 1e9`` (the correctly rounded double).
+"""
+
+from __future__ import annotations
+
+import math
+from decimal import Decimal, InvalidOperation
+
+from .errors import ScenarioError
+
+NS_PER_S = 1_000_000_000
+
+
+def to_ns(seconds: float | int, what: str) -> int:
+    """Seconds (as written by a user: ``0.001`` means exactly one million ns) to integer nanoseconds.
+
+    The decimal value of the float's shortest representation is used, so ``0.1`` is exactly
+    100_000_000 ns. Values finer than 1 ns are rounded to the nearest nanosecond.
+    """
+    if isinstance(seconds, bool) or not isinstance(seconds, (int, float)):
+        raise ScenarioError(f"{what}: expected a number of seconds, got {seconds!r}")
+    if not math.isfinite(seconds):
+        raise ScenarioError(f"{what}: must be finite, got {seconds!r}")
+    try:
+        return int((Decimal(repr(seconds)) * NS_PER_S).to_integral_value())
+    except InvalidOperation:
+        raise ScenarioError(f"{what}: not a time: {seconds!r}") from None
+
+
+def to_s(t_ns: int) -> float:
+    """Integer nanoseconds to seconds (correctly rounded)."""
+    return t_ns / NS_PER_S

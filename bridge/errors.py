@@ -1,0 +1,44 @@
+"""The one error hierarchy of fmulink.
+
+Every error a user can cause (a bad file, a malformed scenario, a model that fails while it runs)
+is a :class:`FmulinkError`; the CLI prints its message as one line and exits with status 2.
+Anything else escaping is a bug in fmulink and keeps its traceback.
+
+Messages name what failed and where: the file, the key or variable, the simulation time.
+"""
+
+from __future__ import annotations
+
+
+class FmulinkError(Exception):
+    """Base class: a failure the user can act on, with a one-line message."""
+
+    kind = "error"
+
+
+class BuildError(FmulinkError):
+    """A plant FMU could not be built from its C sources (no compiler, compile failure)."""
+
+    kind = "build"
+
+
+class FmuError(FmulinkError):
+    """An FMU file is unusable: missing, not a zip, no modelDescription.xml, no binary, wrong interface."""
+
+    kind = "fmu"
+
+
+class ScenarioError(FmulinkError):
+    """A scenario (or a command-line override) is malformed or does not fit the FMUs it names."""
+
+    kind = "scenario"
+
+
+class SimulationError(FmulinkError):
+    """A model failed while running (an FMI call returned Error/Discard/Fatal, a non-finite value)."""
+
+    kind = "simulation"
+
+    def __init__(self, message: str, time_s: float | None = None):
+        super().__init__(message)
+        self.time_s = time_s

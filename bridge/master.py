@@ -1,0 +1,256 @@
+"""The co-simulation master: steps plants on an integer-nanosecond clock and tells observers.
+
+Time: communication point k is ``start + k * step`` nanoseconds, computed in integers. A plant with
+``every = N`` steps from the points where ``k % N == 0`` with a step of ``N * step``; between its
+points its outputs hold their last value (zero-order hold), so every plant is sampled at every base
+point.
+
+One base step from t_k to t_k+1 (Jacobi scheme, all plants stepped on the same data):
+  1. connections copy each source output at t_k into its destination input;
+  2. events due at t_k (``time <= t_k``, in time order, then in declaration order) are applied;
+  3. every plant due at t_k steps from t_k, inputs held over its step;
+  4. outputs at t_k+1 are read and the observers sample them.
+So a connection carries a value with one communication step of delay: an input over [t_k, t_k+1]
+is its source's output at t_k, never the output at t_k+1 (there is no algebraic-loop iteration).
+A chain A -> B -> C therefore adds one step of delay per link. At the start time, connections copy
+the sources' initial outputs (after every plant has initialised) before the first step.
+
+Events at or before the start time are start values (applied during initialisation); later ones
+change an input or a tunable parameter at the first communication point at or after their time.
+
+Observers (the :class:`Observer` protocol) receive ``start(columns)``, then ``sample(t_ns, values)``
+at the start time and after every base step, then ``finish(complete)``; ``complete`` is False when
+the run stopped early on an error, after which the error is raised to the caller. ``values`` is
+only valid during the call: copy what you keep.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass, field
+from typing import Mapping, Protocol, Sequence
+
+import numpy as np
+
+from .clock import to_s
+from .errors import FmulinkError, ScenarioError
+from .plant import Plant
+
+
+@dataclass(frozen=True)
+class Connection:
+    """Output ``src.src_var`` drives input ``dst.dst_var`` (one step of delay, see module doc)."""
+
+    src: str
+    src_var: str
+    dst: str
+    dst_var: str
+
+
+@dataclass(frozen=True)
+class Event:
+    """At ``time_ns``, set ``plant.variable`` to ``value``."""
+
+    time_ns: int
+    plant: str
+    variable: str
+    value: float | int | bool
+
+
+class Observer(Protocol):
+    """Told about every recorded sample of a run."""
+
+    def start(self, columns: Sequence[str]) -> None: ...
+
+    def sample(self, time_ns: int, values: np.ndarray) -> None: ...
+
+    def finish(self, complete: bool) -> None: ...
+
+
+@dataclass
+class RunResult:
+    steps: int  # base steps completed
+    end_ns: int  # simulation time reached
+    complete: bool
+    wall_s: float
+    error: FmulinkError | None = None
+
+
+@dataclass
+class Master:
+    """Steps ``plants`` from ``start_ns`` to ``stop_ns`` in base steps of ``step_ns``."""
+
+    plants: Mapping[str, Plant]
+    start_ns: int
+    stop_ns: int
+    step_ns: int
+    every: Mapping[str, int] = field(default_factory=dict)
+    start_values: Mapping[str, Mapping[str, float | int | bool]] = field(default_factory=dict)
+    connections: Sequence[Connection] = ()
+    events: Sequence[Event] = ()
+    record: Sequence[tuple[str, str]] | None = None  # (plant, variable); default: every output
+
+    def __post_init__(self):
+        if self.step_ns <= 0:
+            raise ScenarioError(f"step must be positive, got {to_s(self.step_ns)} s")
+        if self.stop_ns < self.start_ns:
+            raise ScenarioError(f"stop time {to_s(self.stop_ns)} s is before start time {to_s(self.start_ns)} s")
+        span = self.stop_ns - self.start_ns
+        if span % self.step_ns:
+            raise ScenarioError(f"stop - start = {to_s(span)} s is not a whole number of steps of {to_s(self.step_ns)} s")
+        self.n_steps = span // self.step_ns
+        for name, n in self.every.items():
+            if name not in self.plants:
+                raise ScenarioError(f"every: no plant {name!r}")
+            if not isinstance(n, int) or n < 1:
+                raise ScenarioError(f"plant {name!r}: every must be a positive integer, got {n!r}")
+            if self.n_steps % n:
+                raise ScenarioError(f"plant {name!r}: {self.n_steps} steps are not a whole number of its "
+                                    f"steps of every = {n}")
+        if self.record is None:
+            self.record = [(p, v) for p, plant in self.plants.items() for v in plant.names("output")]
+        problems = []
+        driven = {}
+        for c in self.connections:
+            for plant, var, role in ((c.src, c.src_var, "output"), (c.dst, c.dst_var, "input")):
+                if plant not in self.plants:
+                    problems.append(f"connection {c.src}.{c.src_var} -> {c.dst}.{c.dst_var}: no plant {plant!r}")
+                elif p := self.plants[plant].problem(var, role):
+                    problems.append(f"connection {c.src}.{c.src_var} -> {c.dst}.{c.dst_var}: {plant}: {p}")
+            if (c.dst, c.dst_var) in driven:
+                problems.append(f"input {c.dst}.{c.dst_var} is driven by two connections")
+            driven[(c.dst, c.dst_var)] = c
+        for e in self.events:
+            if e.plant not in self.plants:
+                problems.append(f"event at {to_s(e.time_ns)} s: no plant {e.plant!r}")
+                continue
+            role = "start" if e.time_ns <= self.start_ns else "event"
+            if p := self.plants[e.plant].problem(e.variable, role):
+                problems.append(f"event at {to_s(e.time_ns)} s: {e.plant}: {p}")
+            elif (e.plant, e.variable) in driven:
+                problems.append(f"event at {to_s(e.time_ns)} s sets {e.plant}.{e.variable}, which a connection drives")
+        for plant, var in self.record:
+            if plant not in self.plants:
+                problems.append(f"record {plant}.{var}: no plant {plant!r}")
+            elif p := self.plants[plant].problem(var, "output"):
+                problems.append(f"record {plant}.{var}: {p}")
+        for plant, values in self.start_values.items():
+            for var in values:
+                if p := self.plants[plant].problem(var, "start"):
+                    problems.append(f"start value {plant}.{var}: {p}")
+        if problems:
+            raise ScenarioError("; ".join(problems))
+
+    @property
+    def columns(self) -> list[str]:
+        single = len(self.plants) == 1
+        return [v if single else f"{p}.{v}" for p, v in self.record]
+
+    def run(self, observers: Sequence[Observer] = ()) -> RunResult:
+        """Initialise every plant, step to the stop time, tell the observers. Raises on failure
+        (after the observers were told ``finish(False)``)."""
+        wall0 = _time.perf_counter()
+        names = list(self.plants)
+        ins: dict[str, list[str]] = {n: [] for n in names}
+        outs: dict[str, list[str]] = {n: [] for n in names}
+        for c in self.connections:
+            ins[c.dst].append(c.dst_var)
+            if c.src_var not in outs[c.src]:
+                outs[c.src].append(c.src_var)
+        for p, v in self.record:
+            if v not in outs[p]:
+                outs[p].append(v)
+        for n in names:
+            self.plants[n].bind(ins[n], outs[n])
+
+        # connections grouped by (source, destination) pair as index arrays
+        links = []
+        pairs: dict[tuple[str, str], list[Connection]] = {}
+        for c in self.connections:
+            pairs.setdefault((c.src, c.dst), []).append(c)
+        for (s, d), cs in pairs.items():
+            src, dst = self.plants[s], self.plants[d]
+            links.append((dst.u, np.array([dst.inputs.index(c.dst_var) for c in cs]), src.y,
+                          np.array([src.outputs.index(c.src_var) for c in cs])))
+
+        # the recorded vector: a view of one plant's y when possible, else gathered per step
+        gathers = []
+        rec_plants = {p for p, _ in self.record}
+        if len(rec_plants) == 1:
+            (p,) = rec_plants
+            idx = [self.plants[p].outputs.index(v) for _, v in self.record]
+            direct = idx == list(range(len(self.plants[p].outputs)))
+        else:
+            direct = False
+        if direct:
+            rec = self.plants[p].y
+        else:
+            rec = np.zeros(len(self.record))
+            for n in names:
+                idx = [self.plants[n].outputs.index(v) for pn, v in self.record if pn == n]
+                cols = [i for i, (pn, _) in enumerate(self.record) if pn == n]
+                if idx:
+                    gathers.append((rec, np.array(cols), self.plants[n].y, np.array(idx)))
+
+        events = sorted(self.events, key=lambda e: e.time_ns)  # stable: declaration order within a time
+        initial = [e for e in events if e.time_ns <= self.start_ns]
+        later = [e for e in events if e.time_ns > self.start_ns]
+
+        start_s, stop_s = to_s(self.start_ns), to_s(self.stop_ns)
+        steps_done = 0
+        t_ns = self.start_ns
+        started = []
+        try:
+            for n in names:
+                sv = dict(self.start_values.get(n, {}))
+                sv.update({e.variable: e.value for e in initial if e.plant == n})
+                self.plants[n].reset(start_s, sv, stop_s)
+            for o in observers:
+                o.start(self.columns)
+                started.append(o)
+            for u, ui, y, yi in links:
+                u[ui] = y[yi]
+            for r, ri, y, yi in gathers:
+                r[ri] = y[yi]
+            for o in observers:
+                o.sample(t_ns, rec)
+
+            schedule = [(self.plants[n], self.every.get(n, 1)) for n in names]
+            single = len(schedule) == 1 and schedule[0][1] == 1
+            plant0 = schedule[0][0]
+            h_ns = self.step_ns
+            ev_i, n_ev = 0, len(later)
+            k0 = self.start_ns
+            for k in range(self.n_steps):
+                t_ns = k0 + k * h_ns
+                for u, ui, y, yi in links:
+                    u[ui] = y[yi]
+                while ev_i < n_ev and later[ev_i].time_ns <= t_ns:
+                    e = later[ev_i]
+                    self.plants[e.plant].set(e.variable, e.value, t_ns / 1e9)
+                    ev_i += 1
+                if single:
+                    plant0.step(t_ns / 1e9, h_ns / 1e9)
+                else:
+                    for plant, every in schedule:
+                        if every == 1:
+                            plant.step(t_ns / 1e9, h_ns / 1e9)
+                        else:
+                            if k % every == 0:
+                                plant.advance(t_ns / 1e9, every * h_ns / 1e9)
+                            if (k + 1) % every == 0:  # outputs become visible at the plant's own point
+                                plant.read((t_ns + h_ns) / 1e9)
+                steps_done = k + 1
+                t_ns = k0 + steps_done * h_ns
+                for r, ri, y, yi in gathers:
+                    r[ri] = y[yi]
+                for o in observers:
+                    o.sample(t_ns, rec)
+        except FmulinkError as e:
+            for o in started:
+                o.finish(False)
+            e.result = RunResult(steps_done, t_ns, False, _time.perf_counter() - wall0, e)
+            raise
+        for o in started:
+            o.finish(True)
+        return RunResult(steps_done, t_ns, True, _time.perf_counter() - wall0)

@@ -1,0 +1,170 @@
+"""Run a scenario: open its FMUs, check it against them, step it, write the run folder.
+
+A run folder holds ``results.csv`` (every recorded column, readable by ``fmpy.util.read_csv``),
+``plot.png``, ``scenario.toml`` (the scenario as run, overrides applied, paths resolved) and
+``summary.json``. A run that fails part-way keeps what it recorded: the CSV holds every sample up to
+the failure, the plot is drawn, and the summary says ``"status": "incomplete"`` with the error.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from .clock import to_s
+from .errors import FmuError, FmulinkError, ScenarioError
+from .master import Connection, Event, Master, RunResult
+from .observers import CsvRecorder, PlotObserver
+from .plant import Plant
+from .scenario import Scenario
+
+
+def resolve_fmu(fmu: str, base_dir: Path) -> Path:
+    """A built-in plant name (built on first use) or a path relative to ``base_dir``."""
+    import fmus
+
+    if fmu in fmus.PLANTS:
+        return fmus.path(fmu)
+    return (base_dir / fmu).resolve() if not Path(fmu).is_absolute() else Path(fmu)
+
+
+def open_plants(scenario: Scenario) -> dict[str, Plant]:
+    """Open every plant's FMU; errors name the scenario key."""
+    plants: dict[str, Plant] = {}
+    try:
+        for spec in scenario.plants:
+            path = resolve_fmu(spec.fmu, spec.base_dir)
+            try:
+                plants[spec.name] = Plant(path, name=spec.name, interface=spec.interface, solver=spec.solver,
+                                          substeps=spec.substeps)
+            except FmuError as e:
+                raise FmuError(f"{scenario.source}: plants.{spec.name}.fmu: {e}") from None
+    except BaseException:
+        for p in plants.values():
+            p.close()
+        raise
+    return plants
+
+
+def check(scenario: Scenario, plants: dict[str, Plant]) -> None:
+    """Every variable the scenario names must exist in its FMU with the right causality and type.
+
+    All problems are gathered into one error, grouped by plant, so a swapped plant shows at once
+    everything it lacks.
+    """
+    problems: dict[str, list[str]] = {}
+
+    def need(plant: str, var: str, role: str, key: str) -> None:
+        p = plants[plant].problem(var, role)
+        if p:
+            problems.setdefault(plant, []).append(f"{key}: {p}")
+
+    for i, c in enumerate(scenario.connections):
+        need(c.src, c.src_var, "output", f"connections[{i}].from")
+        need(c.dst, c.dst_var, "input", f"connections[{i}].to")
+    for i, e in enumerate(scenario.events):
+        need(e.plant, e.variable, "start" if e.time_ns <= scenario.simulation.start_ns else "event",
+             f"events[{i}].set")
+    for spec in scenario.plants:
+        for var in spec.start_values:
+            need(spec.name, var, "start", f"plants.{spec.name}.start_values.{var}")
+    for i, (p, v) in enumerate(scenario.record or ()):
+        need(p, v, "output", f"output.record[{i}]")
+    if problems:
+        parts = []
+        for plant, ps in problems.items():
+            parts.append(f"plant {plant!r} ({plants[plant].path.name}) does not fit: " + "; ".join(ps))
+        raise ScenarioError(f"{scenario.source}: " + " | ".join(parts))
+
+
+def build_master(scenario: Scenario, plants: dict[str, Plant]) -> Master:
+    sim = scenario.simulation
+    start_values = {}
+    for i, spec in enumerate(scenario.plants):
+        sv = dict(spec.start_values)
+        seed_var = plants[spec.name].variables.get("seed")
+        if (sim.seed is not None and "seed" not in sv and seed_var is not None
+                and seed_var.causality == "parameter" and seed_var.type == "Integer"):
+            sv["seed"] = sim.seed + i
+        start_values[spec.name] = sv
+    try:
+        return Master(
+            plants=plants, start_ns=sim.start_ns, stop_ns=sim.stop_ns, step_ns=sim.step_ns,
+            every={p.name: p.every for p in scenario.plants}, start_values=start_values,
+            connections=[Connection(c.src, c.src_var, c.dst, c.dst_var) for c in scenario.connections],
+            events=[Event(e.time_ns, e.plant, e.variable, e.value) for e in scenario.events],
+            record=list(scenario.record) if scenario.record is not None else None)
+    except ScenarioError as e:
+        raise ScenarioError(f"{scenario.source}: {e}") from None
+
+
+@dataclass
+class RunOutcome:
+    summary: dict
+    result: RunResult | None
+    folder: Path
+
+
+def default_out_dir(scenario: Scenario) -> Path:
+    return Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def execute(scenario: Scenario, out_dir: Path | None = None) -> RunOutcome:
+    """Run ``scenario`` into ``out_dir``; on failure write the incomplete run and re-raise the error
+    (with ``.outcome`` attached)."""
+    import tomli_w
+
+    wall0 = time.perf_counter()
+    folder = Path(out_dir) if out_dir is not None else default_out_dir(scenario)
+    summary = {"status": "error", "complete": False, "scenario": scenario.name, "scenario_file": scenario.source,
+               "plant": None, "steps": 0, "sim_time_s": 0.0, "wall_s": 0.0, "results": None, "plot": None,
+               "folder": str(folder), "error": None}
+    plants: dict[str, Plant] = {}
+    result = None
+    started = False
+    try:
+        plants = open_plants(scenario)
+        summary["plant"] = str(plants[scenario.main_plant.name].path)
+        check(scenario, plants)
+        master = build_master(scenario, plants)
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "scenario.toml").write_text(tomli_w.dumps(_toml_clean(scenario.to_toml_dict())))
+        csv = folder / "results.csv"
+        png = folder / "plot.png"
+        plot = PlotObserver(png, list(scenario.plot) if scenario.plot is not None else None,
+                            title=f"{scenario.name}: {Path(summary['plant']).name}")
+        started = True
+        summary.update(results=str(csv), plot=str(png))
+        result = master.run([CsvRecorder(csv), plot])
+        summary.update(status="ok", complete=True)
+    except FmulinkError as e:
+        result = getattr(e, "result", None)
+        summary["error"] = str(e)
+        if started:
+            summary["status"] = "incomplete"
+        raise_it = e
+    else:
+        raise_it = None
+    finally:
+        for p in plants.values():
+            p.close()
+        if result is not None:
+            summary.update(steps=result.steps, sim_time_s=to_s(result.end_ns - scenario.simulation.start_ns))
+        summary["wall_s"] = round(time.perf_counter() - wall0, 6)
+        if started:
+            (folder / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    outcome = RunOutcome(summary, result, folder)
+    if raise_it is not None:
+        raise_it.outcome = outcome
+        raise raise_it
+    return outcome
+
+
+def _toml_clean(d):
+    if isinstance(d, dict):
+        return {k: _toml_clean(v) for k, v in d.items() if v is not None}
+    if isinstance(d, list):
+        return [_toml_clean(v) for v in d]
+    return d

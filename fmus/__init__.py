@@ -1,0 +1,22 @@
+"""The plant FMUs that ship with fmulink, built from C sources on first use.
+
+``fmus.path("uav")`` returns the path of a built, cached ``uav.fmu`` (compiling it if needed);
+``fmus.PLANTS`` names the plants: ``stochastic`` (paper A eq. 1-2), ``uav`` (paper A eq. 29) and
+``two_link`` (paper B eq. 26-33). How the sources become an FMU is described in ``fmus.build``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .build import build, plant_names
+
+PLANTS: tuple[str, ...] = plant_names()
+
+
+def path(name: str, interfaces: tuple[str, ...] | None = None) -> Path:
+    """The built .fmu of plant NAME (see :func:`fmus.build.build`)."""
+    return build(name, interfaces)
+
+
+__all__ = ["PLANTS", "path", "build"]

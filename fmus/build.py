@@ -1,0 +1,381 @@
+"""Build the plant FMUs from their C sources, into a cache, with the machine's C compiler.
+
+A plant is two files in ``fmus/plants/``: ``NAME.toml`` declares its interface (variables with
+causality, variability, type, start value, unit, description; continuous states; the default
+experiment) and ``NAME.c`` holds its equations against the contract in ``fmus/glue/model.h``.
+From the TOML this module generates ``NAME_vars.h`` (value references, start values, type and
+causality tables) and ``modelDescription.xml``; it compiles one translation unit (the generated
+header, the equations and the shared FMI 2.0 glue) into ``binaries/<platform>/NAME.so`` and zips
+everything, sources included, into ``NAME.fmu``.
+
+Built FMUs are cached under ``$FMULINK_CACHE`` (default ``~/.cache/fmulink``) in a folder named by
+a hash of every input to the build (sources, this file, compiler identity, platform), so a change
+to any of them rebuilds and a stale binary is never used. The .fmu is written to a temporary file
+and renamed into place, so concurrent builds (test workers, campaign workers) are safe.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import tomllib
+import uuid
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+from bridge.errors import BuildError
+
+HERE = Path(__file__).resolve().parent
+PLANTS_DIR = HERE / "plants"
+GLUE_DIR = HERE / "glue"
+GLUE_FILES = ("model.h", "fmi2_glue.c")
+
+INTERFACES = ("cs", "me")
+CAUSALITIES = ("parameter", "input", "output", "local")
+TYPES = ("Real", "Integer", "Boolean")
+
+# SI base-unit exponents of every unit a plant may declare (FMI 2.0 section 2.2.2).
+UNITS: dict[str, dict[str, int]] = {
+    "1": {},
+    "s": {"s": 1},
+    "m": {"m": 1},
+    "m/s": {"m": 1, "s": -1},
+    "m/s2": {"m": 1, "s": -2},
+    "rad": {"rad": 1},
+    "rad2": {"rad": 2},
+    "rad/s": {"rad": 1, "s": -1},
+    "kg": {"kg": 1},
+    "kg.m2": {"kg": 1, "m": 2},
+    "N.m": {"kg": 1, "m": 2, "s": -2},
+}
+
+_VARIABLE_KEYS = {"name", "causality", "variability", "type", "start", "unit", "description"}
+_TOP_KEYS = {"description", "interfaces", "states", "experiment", "variables"}
+
+
+@dataclass(frozen=True)
+class Variable:
+    name: str
+    causality: str  # parameter | input | output | local (plus generated derivatives: local)
+    variability: str
+    type: str
+    start: float | int | bool | None
+    unit: str | None
+    description: str
+    derivative_of: int | None = None  # 1-based index of the state, for der(x) variables
+
+
+@dataclass(frozen=True)
+class PlantInterface:
+    name: str
+    description: str
+    interfaces: tuple[str, ...]
+    states: tuple[str, ...]
+    experiment: tuple[float, float, float]  # start, stop, step
+    variables: tuple[Variable, ...]
+
+
+def plant_names() -> tuple[str, ...]:
+    """The plants whose sources ship with fmulink."""
+    return tuple(sorted(p.stem for p in PLANTS_DIR.glob("*.toml")))
+
+
+def load_interface(name: str) -> PlantInterface:
+    """Read and check ``fmus/plants/NAME.toml``."""
+    path = PLANTS_DIR / f"{name}.toml"
+    if not path.is_file():
+        raise BuildError(f"unknown plant {name!r}: no {path} (plants: {', '.join(plant_names())})")
+    with path.open("rb") as f:
+        raw = tomllib.load(f)
+
+    def bad(msg: str) -> BuildError:
+        return BuildError(f"{path}: {msg}")
+
+    extra = set(raw) - _TOP_KEYS
+    if extra:
+        raise bad(f"unknown keys {sorted(extra)}")
+    interfaces = tuple(raw.get("interfaces", ["cs"]))
+    if not interfaces or any(i not in INTERFACES for i in interfaces):
+        raise bad(f"interfaces must be a subset of {INTERFACES}, got {interfaces}")
+    exp = raw.get("experiment", {})
+    experiment = (float(exp.get("start", 0.0)), float(exp["stop"]), float(exp["step"]))
+    variables = []
+    for i, v in enumerate(raw.get("variables", [])):
+        extra = set(v) - _VARIABLE_KEYS
+        if extra:
+            raise bad(f"variables[{i}]: unknown keys {sorted(extra)}")
+        causality = v.get("causality")
+        if causality not in CAUSALITIES:
+            raise bad(f"variables[{i}] ({v.get('name')}): causality must be one of {CAUSALITIES}")
+        typ = v.get("type", "Real")
+        if typ not in TYPES:
+            raise bad(f"variables[{i}] ({v['name']}): type must be one of {TYPES}")
+        default_variability = {"parameter": "tunable", "input": "continuous"}.get(causality, "continuous")
+        if typ != "Real" and causality != "parameter":
+            default_variability = "discrete"
+        unit = v.get("unit")
+        if unit is not None and unit not in UNITS:
+            raise bad(f"variables[{i}] ({v['name']}): unit {unit!r} not in {sorted(UNITS)}")
+        start = v.get("start")
+        if causality in ("parameter", "input") and start is None:
+            raise bad(f"variables[{i}] ({v['name']}): a {causality} needs a start value")
+        variables.append(Variable(v["name"], causality, v.get("variability", default_variability), typ, start, unit,
+                                  v.get("description", "")))
+    names = [v.name for v in variables]
+    dup = {n for n in names if names.count(n) > 1}
+    if dup:
+        raise bad(f"duplicate variable names {sorted(dup)}")
+    states = tuple(raw.get("states", []))
+    for s in states:
+        if s not in names:
+            raise bad(f"state {s!r} is not a declared variable")
+    if "me" in interfaces and not states:
+        raise bad("model exchange needs continuous states")
+    return PlantInterface(name, raw.get("description", ""), interfaces, states, experiment, tuple(variables))
+
+
+def with_derivatives(iface: PlantInterface, interfaces: tuple[str, ...]) -> tuple[Variable, ...]:
+    """The variable list of a build: the declared variables, plus der(x) for model exchange."""
+    variables = list(iface.variables)
+    if "me" in interfaces:
+        index = {v.name: i + 1 for i, v in enumerate(variables)}
+        for s in iface.states:
+            state = variables[index[s] - 1]
+            unit = None
+            if state.unit:
+                unit = {"m": "m/s", "rad": "rad/s", "m/s": "m/s2", "rad/s": None}.get(state.unit)
+            variables.append(Variable(f"der({s})", "local", "continuous", "Real", None, unit,
+                                      f"time derivative of {s}", derivative_of=index[s]))
+    return tuple(variables)
+
+
+def _c_double(x) -> str:
+    return "0.0" if x is None else repr(float(x))
+
+
+_CAUSALITY_CODE = {("parameter", "fixed"): 0, ("parameter", "tunable"): 1, "input": 2, "output": 3, "local": 4}
+
+
+def generate_header(iface: PlantInterface, interfaces: tuple[str, ...], guid: str) -> str:
+    variables = with_derivatives(iface, interfaces)
+    n = len(variables)
+    lines = [
+        f"/* generated by fmus/build.py from plants/{iface.name}.toml: do not edit */",
+        f"#define MODEL_IDENTIFIER {iface.name}",
+        f'#define MODEL_GUID "{guid}"',
+        f"#define MODEL_HAS_CS {int('cs' in interfaces)}",
+        f"#define MODEL_HAS_ME {int('me' in interfaces)}",
+        f"#define N_VARIABLES {n}",
+    ]
+    for vr, v in enumerate(variables):
+        if v.derivative_of is None:
+            lines.append(f"#define VR_{v.name} {vr}")
+    types = ", ".join(str(TYPES.index(v.type)) for v in variables)
+    caus = ", ".join(str(_CAUSALITY_CODE.get((v.causality, v.variability), _CAUSALITY_CODE.get(v.causality)))
+                     for v in variables)
+    starts = ", ".join(_c_double(v.start) for v in variables)
+    names = ", ".join(f'"{v.name}"' for v in variables)
+    lines += [
+        f"static const int VAR_TYPE[N_VARIABLES] = {{{types}}};",
+        f"static const int VAR_CAUSALITY[N_VARIABLES] = {{{caus}}};",
+        f"static const double VAR_START[N_VARIABLES] = {{{starts}}};",
+        f"static const char *const VAR_NAME[N_VARIABLES] = {{{names}}};",
+    ]
+    if "me" in interfaces:
+        index = {v.name: vr for vr, v in enumerate(variables)}
+        lines += [
+            "#define MODEL_HAS_STATES 1",
+            f"#define N_STATES {len(iface.states)}",
+            f"static const int STATE_VR[N_STATES] = {{{', '.join(str(index[s]) for s in iface.states)}}};",
+            "static const int DERIVATIVE_VR[N_STATES] = {"
+            + ", ".join(str(index[f'der({s})']) for s in iface.states) + "};",
+        ]
+    return "\n".join(lines) + "\n"
+
+
+def _initial(v: Variable) -> str | None:
+    if v.causality == "parameter":
+        return "exact"
+    if v.causality == "input":
+        return None
+    return "calculated"
+
+
+def _start_attr(v: Variable) -> str:
+    if v.start is None or _initial(v) == "calculated":
+        return ""
+    if v.type == "Boolean":
+        return f' start="{"true" if v.start else "false"}"'
+    if v.type == "Integer":
+        return f' start="{int(v.start)}"'
+    return f' start="{float(v.start)!r}"'
+
+
+def generate_model_description(iface: PlantInterface, interfaces: tuple[str, ...], guid: str) -> str:
+    variables = with_derivatives(iface, interfaces)
+    start, stop, step = iface.experiment
+    units = sorted({v.unit for v in variables if v.unit})
+    out = [
+        '<?xml version="1.0" encoding="UTF-8"?>',
+        f'<fmiModelDescription fmiVersion="2.0" modelName={quoteattr(iface.name)} guid="{guid}"'
+        f" description={quoteattr(iface.description)} generationTool=\"fmulink\""
+        ' variableNamingConvention="structured" numberOfEventIndicators="0">',
+    ]
+    caps = ('canGetAndSetFMUstate="true" canSerializeFMUstate="true" canNotUseMemoryManagementFunctions="true"'
+            ' providesDirectionalDerivative="false"')
+    sources = f"<SourceFiles><File name=\"{iface.name}_fmu.c\"/></SourceFiles>"
+    if "me" in interfaces:
+        out.append(f'  <ModelExchange modelIdentifier="{iface.name}" completedIntegratorStepNotNeeded="true" {caps}>'
+                   f"{sources}</ModelExchange>")
+    if "cs" in interfaces:
+        out.append(f'  <CoSimulation modelIdentifier="{iface.name}" canHandleVariableCommunicationStepSize="true"'
+                   f' canInterpolateInputs="false" maxOutputDerivativeOrder="0" {caps}>{sources}</CoSimulation>')
+    if units:
+        out.append("  <UnitDefinitions>")
+        for u in units:
+            exps = " ".join(f'{k}="{e}"' for k, e in UNITS[u].items())
+            out.append(f'    <Unit name="{u}"><BaseUnit {exps}/></Unit>' if exps else f'    <Unit name="{u}"/>')
+        out.append("  </UnitDefinitions>")
+    out.append('  <LogCategories><Category name="logStatusError"/><Category name="logAll"/></LogCategories>')
+    out.append(f'  <DefaultExperiment startTime="{start!r}" stopTime="{stop!r}" stepSize="{step!r}"/>')
+    out.append("  <ModelVariables>")
+    for vr, v in enumerate(variables):
+        initial = _initial(v)
+        attrs = (f'name={quoteattr(v.name)} valueReference="{vr}" description={quoteattr(v.description)}'
+                 f' causality="{v.causality}" variability="{v.variability}"')
+        if initial and not (v.causality == "parameter"):
+            attrs += f' initial="{initial}"'
+        elem = f"<{v.type}"
+        if v.unit and v.type == "Real":
+            elem += f' unit="{v.unit}"'
+        if v.derivative_of is not None:
+            elem += f' derivative="{v.derivative_of}"'
+        elem += _start_attr(v) + "/>"
+        out.append(f"    <ScalarVariable {attrs}>{elem}</ScalarVariable>")
+    out.append("  </ModelVariables>")
+    out.append("  <ModelStructure>")
+    outputs = [i + 1 for i, v in enumerate(variables) if v.causality == "output"]
+    out.append("    <Outputs>" + "".join(f'<Unknown index="{i}"/>' for i in outputs) + "</Outputs>")
+    derivatives = [i + 1 for i, v in enumerate(variables) if v.derivative_of is not None]
+    if derivatives:
+        out.append("    <Derivatives>" + "".join(f'<Unknown index="{i}"/>' for i in derivatives) + "</Derivatives>")
+    initial_unknowns = sorted(set(outputs) | set(derivatives))
+    out.append("    <InitialUnknowns>" + "".join(f'<Unknown index="{i}"/>' for i in initial_unknowns)
+               + "</InitialUnknowns>")
+    out.append("  </ModelStructure>")
+    out.append("</fmiModelDescription>")
+    return "\n".join(out) + "\n"
+
+
+def _fmi_headers_dir() -> Path:
+    import fmpy
+
+    d = Path(fmpy.__file__).parent / "c-code"
+    if not (d / "fmi2Functions.h").is_file():
+        raise BuildError(f"the FMI 2.0 headers are missing from FMPy's installation ({d})")
+    return d
+
+
+def compiler() -> list[str]:
+    """The C compiler command: $CC, else cc, else gcc."""
+    cc = os.environ.get("CC")
+    if cc:
+        return cc.split()
+    for name in ("cc", "gcc", "clang"):
+        found = shutil.which(name)
+        if found:
+            return [found]
+    raise BuildError("no C compiler found: install gcc (apt-get install gcc) or set CC")
+
+
+def _compiler_identity(cc: list[str]) -> str:
+    try:
+        return subprocess.run(cc + ["--version"], capture_output=True, text=True, timeout=60).stdout
+    except (OSError, subprocess.SubprocessError) as e:
+        raise BuildError(f"C compiler {' '.join(cc)!r} does not run: {e}") from None
+
+
+def cache_dir() -> Path:
+    root = os.environ.get("FMULINK_CACHE")
+    if root:
+        return Path(root)
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    return (Path(xdg) if xdg else Path.home() / ".cache") / "fmulink"
+
+
+def _sources(name: str) -> dict[str, bytes]:
+    files = {f"{name}.toml": (PLANTS_DIR / f"{name}.toml").read_bytes(),
+             f"{name}.c": (PLANTS_DIR / f"{name}.c").read_bytes()}
+    for g in GLUE_FILES:
+        files[g] = (GLUE_DIR / g).read_bytes()
+    return files
+
+
+def build(name: str, interfaces: tuple[str, ...] | None = None) -> Path:
+    """Return the path of plant NAME's .fmu, building it first if the cache has no current one.
+
+    ``interfaces`` selects the FMI interfaces of the build (default: those the plant declares);
+    ``("me",)`` builds a model-exchange-only FMU, ``("cs",)`` a co-simulation-only one.
+    """
+    import fmpy
+
+    iface = load_interface(name)
+    interfaces = tuple(i for i in INTERFACES if i in (interfaces or iface.interfaces))
+    unsupported = set(interfaces) - set(iface.interfaces)
+    if unsupported or not interfaces:
+        raise BuildError(f"plant {name!r} supports interfaces {iface.interfaces}, not {tuple(sorted(unsupported))}")
+    cc = compiler()
+    headers = _fmi_headers_dir()
+    sources = _sources(name)
+    h = hashlib.sha256()
+    for k in sorted(sources):
+        h.update(k.encode() + b"\0" + sources[k] + b"\0")
+    h.update(Path(__file__).read_bytes())
+    h.update((headers / "fmi2Functions.h").read_bytes())
+    h.update(_compiler_identity(cc).encode())
+    h.update(f"{interfaces}{fmpy.platform}".encode())
+    key = h.hexdigest()
+    suffix = "" if interfaces == iface.interfaces else "_" + "_".join(interfaces)
+    out_dir = cache_dir() / "fmus" / f"{name}{suffix}-{key[:16]}"
+    fmu_path = out_dir / f"{name}{suffix}.fmu"
+    if fmu_path.is_file():
+        return fmu_path
+
+    guid = "{" + str(uuid.UUID(key[:32])) + "}"
+    header = generate_header(iface, interfaces, guid)
+    md = generate_model_description(iface, interfaces, guid)
+    unit = (f'/* generated by fmus/build.py: the {name} FMU as one translation unit */\n'
+            f'#include "{name}_vars.h"\n#include "model.h"\n#include "{name}.c"\n#include "fmi2_glue.c"\n')
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=out_dir) as tmp:
+        src = Path(tmp) / "sources"
+        src.mkdir()
+        for k, data in sources.items():
+            (src / k).write_bytes(data)
+        (src / f"{name}_vars.h").write_text(header)
+        (src / f"{name}_fmu.c").write_text(unit)
+        binary = Path(tmp) / "binaries" / fmpy.platform / f"{name}{fmpy.sharedLibraryExtension}"
+        binary.parent.mkdir(parents=True)
+        cmd = cc + ["-shared", "-fPIC", "-O2", "-std=c99", "-Wall", "-Wno-unused-function",
+                    "-fvisibility=hidden", f"-I{src}", f"-I{headers}", "-o", str(binary),
+                    str(src / f"{name}_fmu.c"), "-lm"]
+        try:
+            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+        except (OSError, subprocess.SubprocessError) as e:
+            raise BuildError(f"building the {name} FMU: compiler failed to run: {e}") from None
+        if proc.returncode != 0:
+            first = (proc.stderr.strip().splitlines() or ["(no output)"])[0]
+            raise BuildError(f"building the {name} FMU failed: {first}")
+        tmp_fmu = Path(tmp) / "out.fmu"
+        with zipfile.ZipFile(tmp_fmu, "w", zipfile.ZIP_DEFLATED) as z:
+            z.writestr("modelDescription.xml", md)
+            z.write(binary, f"binaries/{fmpy.platform}/{binary.name}")
+            for f in sorted(src.iterdir()):
+                z.write(f, f"sources/{f.name}")
+        os.replace(tmp_fmu, fmu_path)
+    return fmu_path
