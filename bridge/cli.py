@@ -113,7 +113,8 @@ def _cmd_fmus(args) -> int:
             "interfaces": [k for k, v in (("cs", md.coSimulation), ("me", md.modelExchange)) if v is not None],
             "description": md.description,
             "inputs": by("input"), "outputs": by("output"),
-            "parameters": {v.name: v.start for v in md.modelVariables if v.causality == "parameter"},
+            "parameters": {v.name: _typed(v) for v in md.modelVariables if v.causality == "parameter"},
+            "units": {v.name: v.unit for v in md.modelVariables if v.unit},
         })
     if args.json:
         print(json.dumps({"fmus": rows}))
@@ -124,6 +125,19 @@ def _cmd_fmus(args) -> int:
             print(f"  outputs:    {', '.join(r['outputs'])}")
             print(f"  parameters: {', '.join(f'{k}={v}' for k, v in r['parameters'].items())}")
     return 0
+
+
+def _typed(v):
+    """A variable's start value as the JSON type of its FMI type (FMPy keeps the XML literal)."""
+    if v.start is None:
+        return None
+    if v.type == "Boolean":
+        return str(v.start).lower() in ("true", "1")
+    if v.type in ("Integer", "Enumeration"):
+        return int(v.start)
+    if v.type in ("Real", "Float64", "Float32"):
+        return float(v.start)
+    return v.start
 
 
 def main(argv: list[str] | None = None) -> int:

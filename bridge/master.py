@@ -112,7 +112,7 @@ class Master:
         problems = []
         driven = {}
         for c in self.connections:
-            for plant, var, role in ((c.src, c.src_var, "output"), (c.dst, c.dst_var, "input")):
+            for plant, var, role in ((c.src, c.src_var, "source"), (c.dst, c.dst_var, "input")):
                 if plant not in self.plants:
                     problems.append(f"connection {c.src}.{c.src_var} -> {c.dst}.{c.dst_var}: no plant {plant!r}")
                 elif p := self.plants[plant].problem(var, role):

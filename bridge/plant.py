@@ -20,6 +20,7 @@ the simulation time and the FMU's last log message. After that the instance is u
 from __future__ import annotations
 
 import math
+import os
 import shutil
 import zipfile
 from collections import deque
@@ -143,7 +144,8 @@ class Plant:
         """Why ``var`` cannot play ``role`` here (None if it can).
 
         Roles: ``input`` (a Real input, written every step), ``output`` (a Real/Integer/Boolean
-        variable read every step), ``start`` (a parameter or input given a start value),
+        variable read every step: an output, or for recording also an input, local or parameter),
+        ``source`` (a Real output that drives a connection), ``start`` (a parameter or input given a start value),
         ``event`` (an input or tunable parameter changed during the run).
         """
         v = self.variables.get(var)
@@ -151,7 +153,7 @@ class Plant:
             if role in ("input", "event"):
                 pool = self.names("input")
                 kind = "inputs"
-            elif role == "output":
+            elif role in ("output", "source"):
                 pool = self.names("output")
                 kind = "outputs"
             else:
@@ -164,10 +166,15 @@ class Plant:
             if v.type not in ("Real", "Float64"):
                 return f"{var!r} is of type {v.type}, expected Real"
         elif role == "output":
-            if v.causality not in ("output", "local", "parameter", "calculatedParameter", "independent"):
+            if v.causality not in ("output", "local", "input", "parameter", "calculatedParameter"):
                 return f"{var!r} is a {v.causality}, expected an output"
             if v.type not in ("Real", "Float64", "Integer", "Enumeration", "Boolean"):
                 return f"{var!r} is of type {v.type}, expected Real, Integer or Boolean"
+        elif role == "source":
+            if v.causality != "output":
+                return f"{var!r} is a {v.causality}, expected an output"
+            if v.type not in ("Real", "Float64"):
+                return f"{var!r} is of type {v.type}, expected Real"
         elif role == "start":
             if v.causality not in _SETTABLE_START:
                 return f"{var!r} is a {v.causality}; only parameters and inputs take start values"
@@ -223,11 +230,15 @@ class Plant:
 
         self._unzipdir = fmpy.extract(str(self.path))
         cls = FMU2Slave if self.interface == "cs" else FMU2Model
+        cwd = os.getcwd()
         try:
             self._fmu = cls(guid=self.md.guid, unzipDirectory=self._unzipdir, modelIdentifier=self.model_identifier,
                             instanceName=self.name)
-        except OSError as e:
-            raise FmuError(f"{self.path}: cannot load its binary: {e}") from None
+        except Exception as e:  # FMPy raises a bare Exception when the shared library does not load
+            reason = str(e).rsplit(": ", 1)[-1] if ": " in str(e) else str(e)
+            raise FmuError(f"{self.path}: cannot load its binary {self.model_identifier}: {reason}") from None
+        finally:
+            os.chdir(cwd)  # FMPy chdirs into binaries/ to load and does not come back when loading fails
         cb = fmi2CallbackFunctions()
         cb.logger = fmi2CallbackLoggerTYPE(self._logger)
         cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)

@@ -51,18 +51,18 @@ def open_plants(scenario: Scenario) -> dict[str, Plant]:
 def check(scenario: Scenario, plants: dict[str, Plant]) -> None:
     """Every variable the scenario names must exist in its FMU with the right causality and type.
 
-    All problems are gathered into one error, grouped by plant, so a swapped plant shows at once
-    everything it lacks.
+    All problems are gathered into one error, grouped by plant and variable (with every scenario key
+    that names it), so a swapped plant shows at once everything it lacks.
     """
-    problems: dict[str, list[str]] = {}
+    problems: dict[str, dict[str, tuple[str, list[str]]]] = {}
 
     def need(plant: str, var: str, role: str, key: str) -> None:
         p = plants[plant].problem(var, role)
         if p:
-            problems.setdefault(plant, []).append(f"{key}: {p}")
+            problems.setdefault(plant, {}).setdefault(var, (p, []))[1].append(key)
 
     for i, c in enumerate(scenario.connections):
-        need(c.src, c.src_var, "output", f"connections[{i}].from")
+        need(c.src, c.src_var, "source", f"connections[{i}].from")
         need(c.dst, c.dst_var, "input", f"connections[{i}].to")
     for i, e in enumerate(scenario.events):
         need(e.plant, e.variable, "start" if e.time_ns <= scenario.simulation.start_ns else "event",
@@ -72,10 +72,19 @@ def check(scenario: Scenario, plants: dict[str, Plant]) -> None:
             need(spec.name, var, "start", f"plants.{spec.name}.start_values.{var}")
     for i, (p, v) in enumerate(scenario.record or ()):
         need(p, v, "output", f"output.record[{i}]")
+    single = len(scenario.plants) == 1
+    for i, col in enumerate(scenario.plot or ()):
+        plant, dot, var = col.partition(".")
+        if single and (not dot or plant not in plants):
+            plant, var = scenario.plants[0].name, col
+        if plant not in plants:
+            raise ScenarioError(f"{scenario.source}: output.plot[{i}]: no plant {plant!r} in {col!r}")
+        need(plant, var, "output", f"output.plot[{i}]")
     if problems:
         parts = []
-        for plant, ps in problems.items():
-            parts.append(f"plant {plant!r} ({plants[plant].path.name}) does not fit: " + "; ".join(ps))
+        for plant, by_var in problems.items():
+            items = [f"{var} [{', '.join(keys)}]: {p}" for var, (p, keys) in by_var.items()]
+            parts.append(f"plant {plant!r} ({plants[plant].path.name}) does not fit: " + "; ".join(items))
         raise ScenarioError(f"{scenario.source}: " + " | ".join(parts))
 
 
@@ -117,7 +126,7 @@ def execute(scenario: Scenario, out_dir: Path | None = None) -> RunOutcome:
     import tomli_w
 
     wall0 = time.perf_counter()
-    folder = Path(out_dir) if out_dir is not None else default_out_dir(scenario)
+    folder = (Path(out_dir) if out_dir is not None else default_out_dir(scenario)).resolve()
     summary = {"status": "error", "complete": False, "scenario": scenario.name, "scenario_file": scenario.source,
                "plant": None, "steps": 0, "sim_time_s": 0.0, "wall_s": 0.0, "results": None, "plot": None,
                "folder": str(folder), "error": None}

@@ -1,0 +1,72 @@
+"""Shared fixtures: the built plant FMUs, a CLI runner, and makers of broken FMUs."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+import fmus
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="session")
+def fmu():
+    """fmu("uav") -> path of the built plant FMU; fmu("uav", ("me",)) -> a model-exchange-only build."""
+    return lambda name, interfaces=None: fmus.path(name, interfaces)
+
+
+def run_cli(*args: str, cwd: Path | None = None, timeout: float = 120) -> subprocess.CompletedProcess:
+    """Run `fmulink ARGS` as a user would, in a subprocess, on this checkout's code."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
+    return subprocess.run([sys.executable, "-m", "bridge.cli", *args], cwd=cwd or REPO, env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture
+def cli():
+    return run_cli
+
+
+def assert_one_line_error(proc: subprocess.CompletedProcess, *needles: str) -> str:
+    """Exit status 2, exactly one line on stderr starting with `fmulink: error:`, no traceback."""
+    assert proc.returncode == 2, (proc.returncode, proc.stdout, proc.stderr)
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith("fmulink: error: "), lines[0]
+    assert "Traceback" not in proc.stderr and "Traceback" not in proc.stdout
+    for n in needles:
+        assert n in lines[0], (n, lines[0])
+    return lines[0]
+
+
+def rezip(src: Path, dst: Path, drop=lambda name: False, replace: dict[str, bytes] | None = None) -> Path:
+    """Copy FMU `src` to `dst`, leaving out members for which drop(name) is true, replacing others."""
+    replace = replace or {}
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
+        for item in zin.infolist():
+            if drop(item.filename):
+                continue
+            zout.writestr(item, replace.get(item.filename, zin.read(item.filename)))
+    return dst
+
+
+@pytest.fixture
+def write_scenario(tmp_path):
+    def write(text: str, name: str = "s.toml") -> Path:
+        p = tmp_path / name
+        p.write_text(text)
+        return p
+
+    return write
+
+
+def pytest_report_header(config):
+    return f"fmulink FMU cache: {fmus.build.cache_dir()}; C compiler: {shutil.which('cc') or shutil.which('gcc')}"

@@ -1,0 +1,235 @@
+"""`fmulink run` and `fmulink fmus` as a user runs them, and every bad input the foundation issue lists:
+one line naming the file/variable/time, exit status 2, no traceback, recorded data kept."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import zipfile
+
+import numpy as np
+import pytest
+from fmpy.util import read_csv
+
+from tests.conftest import assert_one_line_error, rezip
+
+
+def last_json(stdout: str) -> dict:
+    return json.loads(stdout.strip().splitlines()[-1])
+
+
+# ---- the happy paths -----------------------------------------------------------------------
+
+
+def test_default_run_writes_run_folder(cli, tmp_path):
+    out = tmp_path / "run"
+    proc = cli("run", "--out", str(out), "--json")
+    assert proc.returncode == 0, proc.stderr
+    s = last_json(proc.stdout)
+    assert s["status"] == "ok" and s["scenario"] == "default" and s["plant"].endswith("uav.fmu")
+    assert s["steps"] == 1200 and s["sim_time_s"] == 60.0 and s["wall_s"] > 0
+    for f in ("results.csv", "plot.png", "scenario.toml", "summary.json"):
+        assert (out / f).is_file(), f
+    traj = read_csv(s["results"])
+    assert len(traj) == 1201 and traj["time"][-1] == 60.0
+    assert traj["v"].max() > 0.9  # the command pattern moved the vehicle
+    assert json.loads((out / "summary.json").read_text())["complete"] is True
+    assert (out / "plot.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_resolved_scenario_reruns_identically(cli, tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert cli("run", "stochastic", "--seed", "9", "--stop-time", "100", "--out", str(a)).returncode == 0
+    proc = cli("run", str(a / "scenario.toml"), "--out", str(b), "--json")
+    assert proc.returncode == 0, proc.stderr
+    assert (a / "results.csv").read_text() == (b / "results.csv").read_text()
+    assert last_json(proc.stdout)["steps"] == 100
+
+
+def test_overrides_and_seed(cli, tmp_path):
+    runs = {}
+    for name, seed in (("s1", "1"), ("s1b", "1"), ("s2", "2")):
+        proc = cli("run", "stochastic", "--seed", seed, "--stop-time", "50", "--step", "1", "--out",
+                   str(tmp_path / name), "--json")
+        assert proc.returncode == 0, proc.stderr
+        runs[name] = (tmp_path / name / "results.csv").read_text()
+    assert runs["s1"] == runs["s1b"] and runs["s1"] != runs["s2"]
+    assert len(read_csv(str(tmp_path / "s1" / "results.csv"))) == 51
+
+
+def test_plant_alone_over_its_default_experiment(cli, tmp_path, fmu):
+    proc = cli("run", "--plant", str(fmu("two_link")), "--out", str(tmp_path / "r"), "--json")
+    assert proc.returncode == 0, proc.stderr
+    s = last_json(proc.stdout)
+    traj = read_csv(s["results"])
+    assert s["steps"] == 4000 and traj["time"][-1] == 4.0  # DefaultExperiment: 4 s at 1 ms
+    assert set(traj.dtype.names) == {"time", "q1", "dq1", "q2", "dq2", "q1_meas", "q2_meas", "d1", "d2"}
+
+
+def test_swap_plant_for_model_exchange_uav(cli, tmp_path, fmu):
+    """The default scenario with the plant swapped for another FMU that has the same variables."""
+    proc = cli("run", "default", "--plant", str(fmu("uav", ("me",))), "--out", str(tmp_path / "me"), "--json")
+    assert proc.returncode == 0, proc.stderr
+    me = read_csv(last_json(proc.stdout)["results"])
+    cs = read_csv(last_json(cli("run", "--out", str(tmp_path / "cs"), "--json").stdout)["results"])
+    assert me.dtype.names == cs.dtype.names and len(me) == len(cs)
+    # same commands, same wind (same seed): the true trajectories agree (ME's solver: RK4, 1 substep)
+    assert np.abs(me["px"] - cs["px"]).max() < 0.05 and me["v"].max() > 0.9
+
+
+def test_swap_plant_that_does_not_fit(cli, fmu):
+    proc = cli("run", "default", "--plant", str(fmu("stochastic")))
+    line = assert_one_line_error(proc, "default.toml", "does not fit", "v_cmd", "wz_cmd", "stochastic.fmu")
+    assert "px" in line  # the plot asks for outputs the FMU lacks: listed too
+
+
+def test_fmus_list(cli):
+    proc = cli("fmus", "list", "--json")
+    assert proc.returncode == 0, proc.stderr
+    rows = {r["name"]: r for r in last_json(proc.stdout)["fmus"]}
+    assert set(rows) == {"stochastic", "uav", "two_link"}
+    assert rows["uav"]["fmi_version"] == "2.0" and "v_cmd" in rows["uav"]["inputs"]
+    assert "px" in rows["uav"]["outputs"] and rows["two_link"]["parameters"]["q_w"] == 0.01
+    human = cli("fmus", "list")
+    assert human.returncode == 0 and "two_link" in human.stdout and "tau1" in human.stdout
+
+
+def test_installed_console_script(tmp_path):
+    exe = shutil.which("fmulink")
+    if exe is None:
+        pytest.skip("fmulink is not installed in this environment (pip install .)")
+    import subprocess
+
+    proc = subprocess.run([exe, "run", "--out", str(tmp_path / "r"), "--json"], capture_output=True, text=True,
+                          timeout=120, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert last_json(proc.stdout)["status"] == "ok"
+
+
+# ---- bad input -----------------------------------------------------------------------------
+
+
+def test_nonexistent_fmu(cli, tmp_path):
+    assert_one_line_error(cli("run", "--plant", str(tmp_path / "nope.fmu")), "nope.fmu", "no such file")
+
+
+def test_not_a_zip(cli, tmp_path):
+    bad = tmp_path / "bad.fmu"
+    bad.write_text("this is not an FMU")
+    assert_one_line_error(cli("run", "--plant", str(bad)), "bad.fmu", "not a zip")
+
+
+def test_no_model_description(cli, tmp_path):
+    bad = tmp_path / "empty.fmu"
+    with zipfile.ZipFile(bad, "w") as z:
+        z.writestr("readme.txt", "nothing here")
+    assert_one_line_error(cli("run", "--plant", str(bad)), "empty.fmu", "no modelDescription.xml")
+
+
+def test_malformed_model_description(cli, tmp_path, fmu):
+    bad = rezip(fmu("uav"), tmp_path / "xml.fmu", replace={"modelDescription.xml": b"<fmiModelDescription"})
+    assert_one_line_error(cli("run", "--plant", str(bad)), "xml.fmu", "invalid modelDescription.xml")
+
+
+def test_no_binary_for_this_platform(cli, tmp_path, fmu):
+    bad = rezip(fmu("uav"), tmp_path / "nobin.fmu", drop=lambda n: n.startswith("binaries/"))
+    assert_one_line_error(cli("run", "--plant", str(bad)), "nobin.fmu", "no binary for this platform", "sources")
+
+
+def test_broken_binary(cli, tmp_path, fmu):
+    import fmpy
+
+    member = f"binaries/{fmpy.platform}/uav{fmpy.sharedLibraryExtension}"
+    bad = rezip(fmu("uav"), tmp_path / "broken.fmu", replace={member: b"\x7fELF garbage"})
+    assert_one_line_error(cli("run", "--plant", str(bad)), "broken.fmu", "cannot load its binary")
+
+
+def test_model_exchange_only_where_cosimulation_required(cli, write_scenario, fmu):
+    s = write_scenario(f'[simulation]\nstop_time = 1.0\nstep = 0.1\n[plants.p]\nfmu = "{fmu("uav", ("me",))}"\n'
+                       'interface = "cs"\n')
+    assert_one_line_error(cli("run", str(s)), "s.toml", "plants.p.fmu", "co-simulation is required",
+                          "model exchange-only")
+
+
+def test_cosimulation_only_where_model_exchange_required(cli, write_scenario):
+    s = write_scenario('[simulation]\nstop_time = 1.0\nstep = 1.0\n[plants.p]\nfmu = "stochastic"\n'
+                       'interface = "me"\n')
+    assert_one_line_error(cli("run", str(s)), "s.toml", "model exchange is required", "co-simulation-only")
+
+
+def test_missing_fmu_in_scenario(cli, write_scenario):
+    s = write_scenario('[simulation]\nstop_time = 1.0\nstep = 1.0\n[plants.p]\nfmu = "missing/plant.fmu"\n')
+    assert_one_line_error(cli("run", str(s)), "s.toml", "plants.p.fmu", "plant.fmu", "no such file")
+
+
+def test_missing_variable(cli, write_scenario):
+    s = write_scenario('[simulation]\nstop_time = 10.0\nstep = 1.0\n[plants.p]\nfmu = "stochastic"\n'
+                       '[[events]]\ntime = 2.0\nset = "p.rr"\nvalue = 1.0\n')
+    assert_one_line_error(cli("run", str(s)), "s.toml", "events[0].set", "'rr'", "inputs: r, s")
+
+
+def test_wrong_causality(cli, write_scenario):
+    s = write_scenario('[simulation]\nstop_time = 10.0\nstep = 1.0\n[plants.a]\nfmu = "stochastic"\n'
+                       '[plants.b]\nfmu = "stochastic"\n[simulation.x]\n', name="bad.toml")
+    assert_one_line_error(cli("run", str(s)), "bad.toml", "simulation.x", "unknown key")
+    s = write_scenario('[simulation]\nstop_time = 10.0\nstep = 1.0\nplant = "a"\n[plants.a]\nfmu = "stochastic"\n'
+                       '[plants.b]\nfmu = "stochastic"\n[[connections]]\nfrom = "a.x"\nto = "b.y"\n')
+    assert_one_line_error(cli("run", str(s)), "connections[0].to", "'y' is a output, expected an input")
+
+
+@pytest.mark.parametrize("step, needle", [("nan", "finite"), ("inf", "finite"), ("0", "positive"),
+                                          ("-0.1", "positive")])
+def test_bad_step_on_command_line(cli, step, needle):
+    assert_one_line_error(cli("run", "--step", step), "--step", needle)
+
+
+@pytest.mark.parametrize("line, needle", [("step = nan", "finite"), ("step = -1.0", "positive"),
+                                          ('step = "fast"', "expected a time in seconds, got a string"),
+                                          ("step = 0.0", "positive")])
+def test_bad_step_in_scenario(cli, write_scenario, line, needle):
+    s = write_scenario(f'[simulation]\nstop_time = 1.0\n{line}\n[plants.p]\nfmu = "stochastic"\n')
+    assert_one_line_error(cli("run", str(s)), "s.toml", "simulation.step", needle)
+
+
+def test_stop_before_start(cli, write_scenario):
+    assert_one_line_error(cli("run", "--stop-time", "-1"), "before the start time")
+    s = write_scenario('[simulation]\nstart_time = 5.0\nstop_time = 1.0\nstep = 1.0\n[plants.p]\nfmu = "stochastic"\n')
+    assert_one_line_error(cli("run", str(s)), "s.toml", "simulation.stop_time", "before start_time")
+
+
+def test_malformed_toml_and_types(cli, write_scenario):
+    s = write_scenario("[simulation\nstop_time = 1")
+    assert_one_line_error(cli("run", str(s)), "s.toml", "malformed TOML")
+    s = write_scenario('[simulation]\nstop_time = 1.0\nstep = 1.0\nseed = 1.5\n[plants.p]\nfmu = "stochastic"\n')
+    assert_one_line_error(cli("run", str(s)), "simulation.seed", "expected an integer")
+    s = write_scenario('[simulation]\nstop_time = 1.0\nstep = 1.0\n[plants.p]\nfmu = "stochastic"\nevery = 0\n')
+    assert_one_line_error(cli("run", str(s)), "plants.p.every", "positive integer")
+    assert_one_line_error(cli("run", "no/such/scenario.toml"), "no such scenario file")
+
+
+def _incomplete(cli, scenario, tmp_path, needle):
+    out = tmp_path / "run"
+    proc = cli("run", str(scenario), "--out", str(out), "--json")
+    assert_one_line_error(proc, *needle)
+    s = last_json(proc.stdout)
+    assert s["status"] == "incomplete" and s["complete"] is False and s["error"]
+    on_disk = json.loads((out / "summary.json").read_text())
+    assert on_disk["status"] == "incomplete" and on_disk["steps"] == s["steps"]
+    traj = read_csv(str(out / "results.csv"))
+    assert len(traj) == s["steps"] + 1  # every sample up to the failure is on disk
+    assert (out / "plot.png").is_file()
+    return traj, s
+
+
+def test_fmu_returns_error_in_do_step(cli, write_scenario, tmp_path):
+    s = write_scenario('[simulation]\nstop_time = 100.0\nstep = 1.0\nseed = 1\n[plants.sys]\nfmu = "stochastic"\n'
+                       '[[events]]\ntime = 40.0\nset = "sys.a"\nvalue = 1e200\n')
+    traj, summary = _incomplete(cli, s, tmp_path, ("plant 'sys'", "fmi2DoStep returned fmi2Error", "t = 4", "non-finite"))
+    assert 40 <= summary["steps"] < 100 and np.all(np.isfinite(traj["x"]))
+
+
+def test_fmu_returns_discard_in_do_step(cli, write_scenario, tmp_path):
+    s = write_scenario('[simulation]\nstop_time = 4.0\nstep = 0.001\nseed = 1\n[plants.arm]\nfmu = "two_link"\n'
+                       '[[events]]\ntime = 1.0\nset = "arm.tau1"\nvalue = 1e300\n')
+    traj, summary = _incomplete(cli, s, tmp_path, ("plant 'arm'", "fmi2DoStep returned fmi2Discard", "t = 1.00"))
+    assert 1000 <= summary["steps"] < 1010 and traj["time"][-1] >= 1.0

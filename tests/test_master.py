@@ -1,0 +1,154 @@
+"""The co-simulation master: integer time, connections and their delay, events, multi-rate,
+agreement with fmpy.simulate_fmu, model exchange, recording to CSV."""
+
+from __future__ import annotations
+
+import math
+
+import fmpy
+import numpy as np
+import pytest
+from fmpy.util import read_csv
+
+from bridge.errors import ScenarioError, SimulationError
+from bridge.master import Connection, Event, Master
+from bridge.observers import CsvRecorder, MemoryRecorder
+from bridge.plant import Plant
+
+S = 1_000_000_000
+QUIET_SYS = {"Qw": 0.0, "Rv": 0.0}
+
+
+def run(plants, observers=(), **kw):
+    m = Master(plants=plants, **kw)
+    try:
+        return m, m.run(list(observers))
+    finally:
+        for p in plants.values():
+            p.close()
+
+
+@pytest.mark.parametrize("start_ns, step_ns, n", [(0, 1_000_000, 2000), (300_000_000, 100_000_000, 700),
+                                                  (0, 1_953_125, 512)])
+def test_recorded_times_are_exactly_spaced(fmu, tmp_path, start_ns, step_ns, n):
+    csv = tmp_path / "r.csv"
+    mem = MemoryRecorder()
+    run({"uav": Plant(fmu("uav"), name="uav")}, [CsvRecorder(csv, chunk=97), mem], start_ns=start_ns,
+        stop_ns=start_ns + n * step_ns, step_ns=step_ns)
+    assert mem.times == [start_ns + k * step_ns for k in range(n + 1)]  # integer time, exact
+    traj = read_csv(str(csv))  # FMPy reads the recorder's CSV
+    assert len(traj) == n + 1
+    assert [round(t * S) for t in traj["time"]] == mem.times
+    for i, c in enumerate(mem.columns):
+        assert np.array_equal(traj[c], mem.values[:, i]), c  # values round-trip exactly
+
+
+@pytest.mark.parametrize("name, step, n, sv", [("stochastic", 1.0, 650, {"seed": 11}),
+                                               ("two_link", 2.0**-9, 2048, {"seed": 3, "tau1": 5.0}),
+                                               ("uav", 0.25, 1600, {"seed": 2, "v_cmd": 1.0, "wz_cmd": 0.2})])
+def test_master_equals_fmpy_simulate_fmu(fmu, name, step, n, sv):
+    """Bit-identical to FMPy's own co-simulation loop (steps that are exact binary fractions, where
+    FMPy's float communication points are exact too)."""
+    path = fmu(name)
+    mem = MemoryRecorder()
+    step_ns = round(step * S)
+    run({"p": Plant(path, name="p")}, [mem], start_ns=0, stop_ns=n * step_ns, step_ns=step_ns,
+        start_values={"p": sv})
+    ref = fmpy.simulate_fmu(str(path), stop_time=n * step, output_interval=step, start_values=sv)
+    ours = mem.result()
+    assert ours.dtype.names == ref.dtype.names
+    for c in ref.dtype.names:
+        assert np.array_equal(ours[c], ref[c]), c
+
+
+def test_connection_carries_source_output_at_step_start(fmu):
+    """a.x drives b.s: over [t_k, t_k+1] b sees a.x(t_k). A chain a -> b -> c adds one step per link."""
+    plants = {n: Plant(fmu("stochastic"), name=n) for n in "abc"}
+    mem = MemoryRecorder()
+    run(plants, [mem], start_ns=0, stop_ns=50 * S, step_ns=S,
+        start_values={n: QUIET_SYS for n in "abc"},
+        connections=[Connection("a", "x", "b", "s"), Connection("b", "x", "c", "s")],
+        record=[("a", "x"), ("b", "s"), ("b", "x"), ("c", "s"), ("c", "x")])
+    r = mem.result()
+    # row k+1 shows the input held over step k: the source's output at row k
+    assert np.array_equal(r["b.s"][1:], r["a.x"][:-1])
+    assert np.array_equal(r["c.s"][1:], r["b.x"][:-1])
+    # b's state follows the SPEC equation with s[k] = a.x[k]
+    x = r["b.x"]
+    k = np.arange(50)
+    f = 0.3 * x[:-1] + x[:-1] / (1 + x[:-1] ** 2) + 0.8 * np.cos(1.2 * k) + 2.0 + r["a.x"][:-1]
+    np.testing.assert_allclose(x[1:], f, rtol=1e-13)
+
+
+def test_events_apply_at_first_point_at_or_after_their_time(fmu):
+    mem = MemoryRecorder()
+    run({"sys": Plant(fmu("stochastic"), name="sys")}, [mem], start_ns=0, stop_ns=20 * S, step_ns=S,
+        start_values={"sys": QUIET_SYS},
+        events=[Event(5 * S, "sys", "s", 1.0), Event(int(8.5 * S), "sys", "s", 0.0),
+                Event(0, "sys", "r", 0.0), Event(12 * S, "sys", "b", 0.0)],
+        record=[("sys", "s"), ("sys", "r"), ("sys", "b"), ("sys", "x")])
+    r = mem.result()
+    s = r["sys.s"] if "sys.s" in r.dtype.names else r["s"]
+    # recorded input at row k+1 is what was held over step k
+    held = s[1:]
+    assert list(np.flatnonzero(held)) == [5, 6, 7, 8]  # set at t=5, cleared at t=9 (first point >= 8.5)
+    assert np.all(r["r"] == 0.0)  # an event at the start time is a start value
+    assert np.all(r["b"][:13] == 1.0) and np.all(r["b"][13:] == 0.0)  # tunable parameter changed at t=12
+
+
+def test_multirate_plant_steps_every_n_and_holds(fmu):
+    fast, slow = Plant(fmu("stochastic"), name="fast"), Plant(fmu("stochastic"), name="slow")
+    mem = MemoryRecorder()
+    run({"fast": fast, "slow": slow}, [mem], start_ns=0, stop_ns=60 * S, step_ns=S, every={"slow": 5},
+        start_values={"fast": {**QUIET_SYS}, "slow": {**QUIET_SYS, "Ts": 5.0}},
+        record=[("fast", "k"), ("slow", "k"), ("slow", "x")])
+    r = mem.result()
+    assert np.array_equal(r["fast.k"], np.arange(61))
+    assert np.array_equal(r["slow.k"], np.arange(61) // 5)  # visible only at its own points, held between
+    alone = MemoryRecorder()
+    run({"slow": Plant(fmu("stochastic"), name="slow")}, [alone], start_ns=0, stop_ns=60 * S, step_ns=5 * S,
+        start_values={"slow": {**QUIET_SYS, "Ts": 5.0}}, record=[("slow", "x")])
+    assert np.array_equal(r["slow.x"][::5], alone.result()["x"])
+
+
+def test_model_exchange_through_fixed_step_solver_equals_cs(fmu):
+    sv = {"wind_min": 0.0, "wind_max": 0.0, "v_cmd": 1.2, "wz_cmd": 0.3, "lambda_x": 0.04}
+    me, cs = MemoryRecorder(), MemoryRecorder()
+    kw = dict(start_ns=0, stop_ns=100 * S, step_ns=S // 10, record=[("p", v) for v in ("px", "py", "psi", "v", "wz")])
+    run({"p": Plant(fmu("uav", ("me",)), name="p", solver="rk4", substeps=4)}, [me], start_values={"p": sv}, **kw)
+    run({"p": Plant(fmu("uav"), name="p")}, [cs], start_values={"p": {**sv, "substeps": 4}}, **kw)
+    np.testing.assert_allclose(me.values, cs.values, rtol=1e-12, atol=1e-12)
+    eul = MemoryRecorder()
+    run({"p": Plant(fmu("uav", ("me",)), name="p", solver="euler", substeps=4)}, [eul], start_values={"p": sv}, **kw)
+    err = np.abs(eul.values - cs.values).max()
+    assert 1e-6 < err < 0.5  # Euler is a different (first-order) solver: close, not equal
+
+
+def test_plant_interface_choice(fmu):
+    assert Plant(fmu("uav")).interface == "cs"
+    assert Plant(fmu("uav"), interface="me").interface == "me"
+    assert Plant(fmu("uav", ("me",))).interface == "me"
+
+
+def test_master_rejects_bad_timing(fmu):
+    p = {"p": Plant(fmu("stochastic"), name="p")}
+    with pytest.raises(ScenarioError, match="positive"):
+        Master(plants=p, start_ns=0, stop_ns=S, step_ns=0)
+    with pytest.raises(ScenarioError, match="before start"):
+        Master(plants=p, start_ns=2 * S, stop_ns=S, step_ns=S)
+    with pytest.raises(ScenarioError, match="whole number of steps"):
+        Master(plants=p, start_ns=0, stop_ns=S, step_ns=3 * S // 10)
+    with pytest.raises(ScenarioError, match="driven by two connections"):
+        q = {"a": Plant(fmu("stochastic"), name="a"), "b": Plant(fmu("stochastic"), name="b")}
+        Master(plants=q, start_ns=0, stop_ns=S, step_ns=S,
+               connections=[Connection("a", "x", "b", "s"), Connection("a", "y", "b", "s")])
+
+
+def test_failing_step_raises_with_time_and_keeps_samples(fmu):
+    mem = MemoryRecorder()
+    with pytest.raises(SimulationError, match=r"fmi2DoStep returned fmi2Error at t = 1\d s.*non-finite") as ei:
+        run({"sys": Plant(fmu("stochastic"), name="sys")}, [mem], start_ns=0, stop_ns=100 * S, step_ns=S,
+            events=[Event(10 * S, "sys", "a", 1e200)])
+    assert mem.complete is False
+    assert ei.value.result.steps == len(mem.times) - 1 >= 10
+    assert math.isfinite(mem.values[-1][0])
