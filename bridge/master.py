@@ -15,6 +15,10 @@ is its source's output at t_k, never the output at t_k+1 (there is no algebraic-
 A chain A -> B -> C therefore adds one step of delay per link. At the start time, connections copy
 the sources' initial outputs (after every plant has initialised) before the first step.
 
+``driven`` inputs are bound like connection targets but written by the caller (``plant.u``, by
+position in ``plant.inputs``), e.g. a controller or the MAVLink vehicle endpoint; the value in
+``u`` when a plant steps is held over that step.
+
 Events at or before the start time are start values (applied during initialisation); later ones
 change an input or a tunable parameter at the first communication point at or after their time.
 
@@ -89,6 +93,7 @@ class Master:
     connections: Sequence[Connection] = ()
     events: Sequence[Event] = ()
     record: Sequence[tuple[str, str]] | None = None  # (plant, variable); default: every output
+    driven: Mapping[str, Sequence[str]] = field(default_factory=dict)  # inputs the caller writes in plant.u
 
     def __post_init__(self):
         if self.step_ns <= 0:
@@ -120,6 +125,14 @@ class Master:
             if (c.dst, c.dst_var) in driven:
                 problems.append(f"input {c.dst}.{c.dst_var} is driven by two connections")
             driven[(c.dst, c.dst_var)] = c
+        for plant, vars_ in self.driven.items():
+            for var in vars_:
+                if plant not in self.plants:
+                    problems.append(f"driven input {plant}.{var}: no plant {plant!r}")
+                elif p := self.plants[plant].problem(var, "input"):
+                    problems.append(f"driven input {plant}.{var}: {p}")
+                elif (plant, var) in driven:
+                    problems.append(f"driven input {plant}.{var} is also driven by a connection")
         for e in self.events:
             if e.plant not in self.plants:
                 problems.append(f"event at {to_s(e.time_ns)} s: no plant {e.plant!r}")
@@ -153,6 +166,8 @@ class Master:
         names = list(self.plants)
         ins: dict[str, list[str]] = {n: [] for n in names}
         outs: dict[str, list[str]] = {n: [] for n in names}
+        for n, vars_ in self.driven.items():
+            ins[n].extend(vars_)
         for c in self.connections:
             ins[c.dst].append(c.dst_var)
             if c.src_var not in outs[c.src]:
@@ -221,6 +236,26 @@ class Master:
             h_ns = self.step_ns
             ev_i, n_ev = 0, len(later)
             k0 = self.start_ns
+            if single and not links and not gathers:
+                # one plant, nothing to exchange: the tight loop (same semantics as the general one)
+                step, h_s = plant0.fast_step(), h_ns / 1e9
+                next_ev = later[0].time_ns if later else None
+                for k in range(self.n_steps):
+                    t_ns = k0 + k * h_ns
+                    if next_ev is not None and next_ev <= t_ns:
+                        while ev_i < n_ev and later[ev_i].time_ns <= t_ns:
+                            e = later[ev_i]
+                            plant0.set(e.variable, e.value, t_ns / 1e9)
+                            ev_i += 1
+                        next_ev = later[ev_i].time_ns if ev_i < n_ev else None
+                    step(t_ns / 1e9, h_s)
+                    steps_done = k + 1
+                    for o in observers:
+                        o.sample(t_ns + h_ns, rec)
+                t_ns = k0 + steps_done * h_ns
+                for o in started:
+                    o.finish(True)
+                return RunResult(steps_done, t_ns, True, _time.perf_counter() - wall0)
             for k in range(self.n_steps):
                 t_ns = k0 + k * h_ns
                 for u, ui, y, yi in links:

@@ -328,6 +328,28 @@ class Plant:
         if self._y_other:
             self._pull_outputs_other(t)
 
+    def fast_step(self):
+        """``step`` as a closure with every handle bound, for a master's inner loop.
+
+        Same contract as :meth:`step` (push ``u``, step, read ``y``), minus per-call attribute lookups;
+        valid until the next :meth:`bind`, :meth:`reset` or :meth:`close`.
+        """
+        if self.interface != "cs" or not self._y_all_real:
+            return self.step
+        set_real, do_step, get_real, fail = self._set_real, self._do_step, self._get_real, self._fail
+        c, u_vr, nu, u_ptr = self._c, self._u_vr, len(self.inputs), self._u_ptr
+        y_vr, ny, y_ptr = self._y_vr, self._ny_real, self._y_ptr
+
+        def step(t: float, h: float) -> None:
+            if nu and (st := set_real(c, u_vr, nu, u_ptr)) > 1:
+                raise fail("fmi2SetReal", st, t)
+            if (st := do_step(c, t, h, 0)) > 1:
+                raise fail("fmi2DoStep", st, t)
+            if ny and (st := get_real(c, y_vr, ny, y_ptr)) > 1:
+                raise fail("fmi2GetReal", st, t + h)
+
+        return step
+
     def step(self, t: float, h: float) -> None:
         """Advance from ``t`` to ``t + h`` with the inputs in ``u``; afterwards ``y`` holds the outputs at t + h."""
         c = self._c

@@ -197,11 +197,16 @@ class _Reader:
         return to_ns(v, self.key(k))
 
     def ref(self, k: str, required=True) -> tuple[str, str]:
-        v = self.get(k, (str,), '"plant.variable"', None, required)
-        plant, dot, var = v.partition(".")
-        if not dot or not plant or not var:
-            raise self.error(k, f'expected "plant.variable", got {v!r}')
-        return plant, var
+        return _split_ref(self.get(k, (str,), '"plant.variable"', None, required), self.source, self.key(k))
+
+
+def _split_ref(v, source: str, key: str) -> tuple[str, str]:
+    if not isinstance(v, str):
+        raise ScenarioError(f'{source}: {key}: expected "plant.variable", got {_tname(v)} {v!r}')
+    plant, dot, var = v.partition(".")
+    if not dot or not plant or not var:
+        raise ScenarioError(f'{source}: {key}: expected "plant.variable", got {v!r}')
+    return plant, var
 
 
 def _tname(v) -> str:
@@ -291,8 +296,7 @@ def parse(raw: Mapping[str, Any], source: str, base_dir: Path, name: str) -> Sce
         rec = orr.get("record", (list,), 'an array of "plant.variable"')
         record = []
         for i, r in enumerate(rec):
-            rr = _Reader(source, {"x": r}, f"output.record[{i}]", {"x"})
-            p, v = rr.ref("x")
+            p, v = _split_ref(r, source, f"output.record[{i}]")
             check_plant(f"output.record[{i}]", p)
             record.append((p, v))
         record = tuple(record)

@@ -9,14 +9,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .build import build, plant_names
+from . import build
 
-PLANTS: tuple[str, ...] = plant_names()
+PLANTS: tuple[str, ...] = build.plant_names()
 
 
 def path(name: str, interfaces: tuple[str, ...] | None = None) -> Path:
     """The built .fmu of plant NAME (see :func:`fmus.build.build`)."""
-    return build(name, interfaces)
+    return build.build(name, interfaces)
 
 
 __all__ = ["PLANTS", "path", "build"]

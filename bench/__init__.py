@@ -1,0 +1,8 @@
+"""fmulink benchmarks: `python -m bench NAME [--json]` from the repository root.
+
+Each benchmark measures fmulink and its named anchors side by side in one run (interleaved rounds,
+medians), prints a table, and with --json prints `{"bench": NAME, "ratios": {...}, ...}` last.
+Ratios, not absolute times, are the results: this machine is shared and noisy.
+"""
+
+BENCHMARKS = {"fmu_step": "bench.fmu_step"}

@@ -1,0 +1,29 @@
+"""`python -m bench NAME [--json] [options]`: run one benchmark (see bench/__init__.py)."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import sys
+
+from bench import BENCHMARKS
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m bench", description="fmulink benchmarks")
+    ap.add_argument("name", choices=sorted(BENCHMARKS))
+    ap.add_argument("--json", action="store_true", help="print the result as one JSON line last")
+    ap.add_argument("--rounds", type=int, default=7, help="interleaved rounds (medians are reported)")
+    ap.add_argument("--steps", type=int, default=20000, help="steps per round")
+    args = ap.parse_args(argv)
+    mod = importlib.import_module(BENCHMARKS[args.name])
+    result = mod.run(rounds=args.rounds, steps=args.steps)
+    print(mod.table(result))
+    if args.json:
+        print(json.dumps(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,76 @@
+"""Scenario files: typed, validated, errors that name the file and the key; the resolved form round-trips."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+import pytest
+import tomli_w
+
+from bridge import scenario as sc
+from bridge.errors import ScenarioError
+
+BASE = '[simulation]\nstop_time = 2.0\nstep = 0.5\n[plants.p]\nfmu = "stochastic"\n'
+
+
+def parse(text: str):
+    return sc.parse(tomllib.loads(text), "x.toml", Path("."), "x")
+
+
+def test_minimal_scenario_and_defaults():
+    s = parse(BASE)
+    assert s.name == "x" and s.simulation.start_ns == 0 and s.simulation.stop_ns == 2_000_000_000
+    assert s.simulation.step_ns == 500_000_000 and s.simulation.seed is None
+    p = s.main_plant
+    assert (p.name, p.fmu, p.interface, p.every, p.solver, p.substeps) == ("p", "stochastic", "auto", 1, "rk4", 1)
+
+
+def test_decimal_seconds_are_exact_nanoseconds():
+    s = parse('[simulation]\nstop_time = 0.3\nstep = 0.1\n[plants.p]\nfmu = "uav"\n')
+    assert s.simulation.step_ns == 100_000_000 and s.simulation.stop_ns == 300_000_000
+
+
+@pytest.mark.parametrize("text, needle", [
+    (BASE + "colour = 1\n", "plants.p.colour: unknown key"),
+    (BASE.replace("[simulation]", "[simulation]\nstart = 1.0"), "simulation.start: unknown key"),
+    ("[simulation]\nstep = 1.0\n[plants.p]\nfmu = 'stochastic'\n", "simulation.stop_time: missing"),
+    ("[simulation]\nstop_time = 1.0\nstep = 1.0\n", "plants: missing"),
+    (BASE + "every = 'often'\n", "plants.p.every: expected a positive integer, got a string"),
+    (BASE + "interface = 'fmi'\n", "plants.p.interface: expected one of auto, cs, me"),
+    (BASE + "start_values = { a = 'big' }\n", "plants.p.start_values.a: expected a finite number"),
+    (BASE + "[[events]]\ntime = 1.0\nset = 'p'\nvalue = 1.0\n", 'events[0].set: expected "plant.variable"'),
+    (BASE + "[[events]]\ntime = 1.0\nset = 'q.r'\nvalue = 1.0\n", "events[0].set: no plant 'q'"),
+    (BASE + "[[events]]\ntime = 1.0\nset = 'p.r'\n", "events[0].value: missing"),
+    (BASE + "[[connections]]\nfrom = 'p.x'\n", "connections[0].to: missing"),
+    (BASE + "[output]\nrecord = ['x']\n", 'output.record[0]: expected "plant.variable"'),
+    (BASE + "[plants.q]\nfmu = 'uav'\n", "simulation.plant: required with several plants"),
+    (BASE.replace("[simulation]", "[simulation]\nplant = 'z'"), "simulation.plant: no plant 'z'"),
+    (BASE.replace("step = 0.5", "step = true"), "simulation.step: expected a time in seconds, got a boolean"),
+])
+def test_errors_name_file_and_key(text, needle):
+    with pytest.raises(ScenarioError) as e:
+        parse(text)
+    assert str(e.value).startswith("x.toml: ") and needle in str(e.value), str(e.value)
+
+
+def test_shipped_scenarios_load():
+    for name in ("default", "stochastic", "two_link"):
+        s = sc.load(name)
+        assert s.plants and s.simulation.seed is not None  # shipped runs are seeded: reproducible
+
+
+def test_resolved_scenario_round_trips(tmp_path):
+    s = sc.default().with_simulation(seed=42)
+    text = tomli_w.dumps(s.to_toml_dict())
+    again = sc.parse(tomllib.loads(text), "r.toml", tmp_path, "r")
+    assert again.simulation == s.simulation.__class__(**{**s.simulation.__dict__, "plant": "uav"})
+    assert again.events == s.events and again.plot == s.plot
+    assert [(p.name, p.fmu, p.start_values) for p in again.plants] == [(p.name, p.fmu, p.start_values) for p in s.plants]
+
+
+def test_replace_plant_keeps_everything_else():
+    s = sc.default()
+    swapped = s.replace_plant("other.fmu", Path("/x"))
+    assert swapped.main_plant.fmu == "other.fmu" and swapped.main_plant.base_dir == Path("/x")
+    assert swapped.events == s.events and swapped.simulation == s.simulation
