@@ -6,8 +6,8 @@ instantiates (or ``fmi2Reset``s) the FMU, applies start values and initialises i
 then, per communication step, the caller writes ``plant.u`` in place, calls ``step(t, h)`` and reads
 ``plant.y``; ``close`` frees the instance and its unpacked files.
 
-Interfaces: FMI 2.0 co-simulation (``cs``) steps the FMU's own solver through FMPy's loaded library;
-FMI 2.0 model exchange (``me``) is integrated here with a fixed-step explicit solver (``euler`` or
+Interfaces: FMI 2.0 and FMI 3.0 co-simulation (``cs``) step the FMU's own solver through FMPy's
+loaded library; FMI 2.0 model exchange (``me``) is integrated here with a fixed-step explicit solver (``euler`` or
 ``rk4``, ``substeps`` per communication step, inputs held over the step). For model exchange, time
 and state events are detected at the end of each substep and handled there (no event location):
 fine for FMUs without events, an approximation for FMUs with them.
@@ -35,6 +35,8 @@ from .errors import FmuError, SimulationError
 STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 SOLVERS = ("euler", "rk4")
 _SETTABLE_START = ("parameter", "input", "structuralParameter")
+_NUMERIC = ("Real", "Integer", "Enumeration", "Boolean", "Float64", "Float32", "Int8", "UInt8", "Int16", "UInt16",
+            "Int32", "UInt32", "Int64", "UInt64")
 
 
 def read_description(path: str | Path):
@@ -60,8 +62,8 @@ def read_description(path: str | Path):
     except Exception as e:  # FMPy raises plain Exceptions for malformed XML
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         raise FmuError(f"{path}: invalid modelDescription.xml: {first}") from None
-    if md.fmiVersion not in ("2.0",):
-        raise FmuError(f"{path}: FMI {md.fmiVersion} is not supported (fmulink steps FMI 2.0 FMUs)")
+    if md.fmiVersion != "2.0" and not md.fmiVersion.startswith("3."):
+        raise FmuError(f"{path}: FMI {md.fmiVersion} is not supported (fmulink steps FMI 2.0 and 3.0 FMUs)")
     return md
 
 
@@ -73,10 +75,13 @@ def choose_interface(md, path: Path, requested: str = "auto") -> str:
         if has["cs"]:
             return "cs"
         if has["me"]:
-            return "me"
+            return choose_interface(md, path, "me")
         raise FmuError(f"{path}: declares neither co-simulation nor model exchange")
     if requested not in has:
         raise FmuError(f"{path}: interface must be auto, cs or me, got {requested!r}")
+    if requested == "me" and has["me"] and md.fmiVersion.startswith("3."):
+        raise FmuError(f"{path}: FMI 3.0 model exchange is not supported yet (FMI 2.0 model exchange and FMI 3.0 "
+                       "co-simulation are)")
     if not has[requested]:
         other = "me" if requested == "cs" else "cs"
         only = f"a {label[other]}-only FMU" if has[other] else "an FMU without either interface"
@@ -89,7 +94,8 @@ def _binary_member(md, interface: str) -> tuple[str, str]:
     import fmpy
 
     mid = (md.coSimulation if interface == "cs" else md.modelExchange).modelIdentifier
-    return mid, f"binaries/{fmpy.platform}/{mid}{fmpy.sharedLibraryExtension}"
+    platform = fmpy.platform if md.fmiVersion == "2.0" else fmpy.platform_tuple
+    return mid, f"binaries/{platform}/{mid}{fmpy.sharedLibraryExtension}"
 
 
 class Plant:
@@ -116,6 +122,7 @@ class Plant:
                 hint += " (it ships sources: `fmpy compile` can build one)"
             raise FmuError(f"{self.path}: no binary for this platform ({member}){hint}")
         self.variables = {v.name: v for v in self.md.modelVariables}
+        self.fmi3 = self.md.fmiVersion.startswith("3.")
         self.inputs: tuple[str, ...] = ()
         self.outputs: tuple[str, ...] = ()
         self.u = np.zeros(0)
@@ -168,8 +175,8 @@ class Plant:
         elif role == "output":
             if v.causality not in ("output", "local", "input", "parameter", "calculatedParameter"):
                 return f"{var!r} is a {v.causality}, expected an output"
-            if v.type not in ("Real", "Float64", "Integer", "Enumeration", "Boolean"):
-                return f"{var!r} is of type {v.type}, expected Real, Integer or Boolean"
+            if v.type not in _NUMERIC:
+                return f"{var!r} is of type {v.type}, expected a number or a Boolean"
         elif role == "source":
             if v.causality != "output":
                 return f"{var!r} is a {v.causality}, expected an output"
@@ -209,6 +216,9 @@ class Plant:
         self._y_ptr = self._y_real.ctypes.data_as(POINTER(c_double))
         self._ny_real = len(real)
 
+    def _logger3(self, env, status, category, message):
+        self._logger(env, None, status, category, message)
+
     def _logger(self, env, instance, status, category, message):
         text = message.decode("utf-8", "replace") if message else ""
         self._log.append(f"[{STATUS[status] if 0 <= status < len(STATUS) else status}] {text}")
@@ -217,7 +227,12 @@ class Plant:
         return self._log[-1] if self._log else ""
 
     def _fail(self, call: str, status: int, t: float) -> SimulationError:
-        msg = f"plant {self.name!r} ({self.path.name}): {call} returned fmi2{STATUS[status] if 0 <= status < 6 else status} at t = {t:.9g} s"
+        prefix = "fmi3" if self.fmi3 else "fmi2"
+        if self.fmi3:
+            call = {"fmi2DoStep": "fmi3DoStep", "fmi2SetReal": "fmi3SetFloat64",
+                    "fmi2GetReal": "fmi3GetFloat64"}.get(call, call)
+        msg = (f"plant {self.name!r} ({self.path.name}): {call} returned {prefix}"
+               f"{STATUS[status] if 0 <= status < 6 else status} at t = {t:.9g} s")
         if self._log:
             msg += f": {self._log[-1]}"
         return SimulationError(msg, time_s=t)
@@ -229,7 +244,10 @@ class Plant:
                                fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2StepFinishedTYPE)
 
         self._unzipdir = fmpy.extract(str(self.path))
-        cls = FMU2Slave if self.interface == "cs" else FMU2Model
+        if self.fmi3:
+            from fmpy.fmi3 import FMU3Slave as cls
+        else:
+            cls = FMU2Slave if self.interface == "cs" else FMU2Model
         cwd = os.getcwd()
         try:
             self._fmu = cls(guid=self.md.guid, unzipDirectory=self._unzipdir, modelIdentifier=self.model_identifier,
@@ -239,6 +257,9 @@ class Plant:
             raise FmuError(f"{self.path}: cannot load its binary {self.model_identifier}: {reason}") from None
         finally:
             os.chdir(cwd)  # FMPy chdirs into binaries/ to load and does not come back when loading fails
+        if self.fmi3:
+            self._load_fmi3()
+            return
         cb = fmi2CallbackFunctions()
         cb.logger = fmi2CallbackLoggerTYPE(self._logger)
         cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
@@ -259,6 +280,34 @@ class Plant:
         else:
             self._me_setup()
 
+    def _load_fmi3(self) -> None:
+        from ctypes import c_bool
+
+        try:
+            self._fmu.instantiate(logMessage=self._logger3)
+        except Exception:
+            raise FmuError(f"{self.path}: fmi3InstantiateCoSimulation failed"
+                           + (f": {self._log[-1]}" if self._log else "")) from None
+        dll = self._fmu.dll
+        self._c = self._fmu.component
+        get64, set64, do3 = dll.fmi3GetFloat64, dll.fmi3SetFloat64, dll.fmi3DoStep
+        flags = [c_bool(), c_bool(), c_bool()]
+        last = c_double()
+        refs = [byref(f) for f in flags] + [byref(last)]
+        terminate = flags[1]
+        # the FMI 2.0 call shapes, so step()/read() stay one code path
+        self._set_real = lambda c, vr, n, ptr: set64(c, vr, n, ptr, n)
+        self._get_real = lambda c, vr, n, ptr: get64(c, vr, n, ptr, n)
+
+        def do_step(c, t, h, no_set):
+            st = do3(c, t, h, no_set, *refs)
+            if st <= 1 and terminate.value:
+                raise SimulationError(f"plant {self.name!r} ({self.path.name}) asked to terminate at t = {t:.9g} s",
+                                      time_s=t)
+            return st
+
+        self._do_step = do_step
+
     def reset(self, start_time: float, start_values: Mapping[str, float | int | bool] | None = None,
               stop_time: float | None = None) -> None:
         """(Re)initialise at ``start_time`` with ``start_values`` (parameters and inputs by name)."""
@@ -266,18 +315,24 @@ class Plant:
         problems = [f"{n}: {p}" for n in start_values if (p := self.problem(n, "start"))]
         if problems:
             raise FmuError(f"{self.path}: " + "; ".join(problems))
+        p = "fmi3" if self.fmi3 else "fmi2"
         if self._fmu is None:
             self._load()
         else:
-            self._call(lambda: self._fmu.reset(), "fmi2Reset", start_time)
+            self._call(lambda: self._fmu.reset(), f"{p}Reset", start_time)
         fmu = self._fmu
-        self._call(lambda: fmu.setupExperiment(startTime=start_time, stopTime=stop_time), "fmi2SetupExperiment",
-                   start_time)
+        if not self.fmi3:
+            self._call(lambda: fmu.setupExperiment(startTime=start_time, stopTime=stop_time), "fmi2SetupExperiment",
+                       start_time)
         for n, value in start_values.items():
             self.set(n, value, start_time)
-        self._call(fmu.enterInitializationMode, "fmi2EnterInitializationMode", start_time)
+        if self.fmi3:
+            self._call(lambda: fmu.enterInitializationMode(startTime=start_time, stopTime=stop_time),
+                       "fmi3EnterInitializationMode", start_time)
+        else:
+            self._call(fmu.enterInitializationMode, "fmi2EnterInitializationMode", start_time)
         self._push_inputs(start_time)
-        self._call(fmu.exitInitializationMode, "fmi2ExitInitializationMode", start_time)
+        self._call(fmu.exitInitializationMode, f"{p}ExitInitializationMode", start_time)
         self._time = start_time
         if self.interface == "me":
             self._me_after_init(start_time)
@@ -298,7 +353,16 @@ class Plant:
         v = self.variables[name]
         vr = [v.valueReference]
         t = self._time if t is None else t
-        if v.type in ("Real", "Float64"):
+        if self.fmi3:
+            setter = {"Float64": "setFloat64", "Float32": "setFloat32", "Boolean": "setBoolean",
+                      "String": "setString", "Enumeration": "setInt64"}.get(v.type, f"set{v.type}")
+            if not hasattr(self._fmu, setter):
+                raise FmuError(f"{self.path}: variable {name!r} has unsupported type {v.type}")
+            conv = {"Float64": float, "Float32": float, "Boolean": bool, "String": str}.get(v.type, int)
+            self._call(lambda: getattr(self._fmu, setter)(vr, [conv(value)]), f"fmi3{setter[0].upper()}{setter[1:]}({name})", t)
+            if name in self.inputs:
+                self.u[self.inputs.index(name)] = float(value)
+        elif v.type in ("Real", "Float64"):
             self._call(lambda: self._fmu.setReal(vr, [float(value)]), f"fmi2SetReal({name})", t)
             if name in self.inputs:
                 self.u[self.inputs.index(name)] = float(value)
@@ -390,6 +454,12 @@ class Plant:
         self._pull_outputs(t)
 
     def _pull_outputs_other(self, t: float) -> None:
+        if self.fmi3:
+            for i, v in self._y_other:
+                getter = {"Enumeration": "getInt64"}.get(v.type, f"get{v.type}")
+                vr = [v.valueReference]
+                self.y[i] = float(self._call(lambda: getattr(self._fmu, getter)(vr)[0], f"fmi3{getter[0].upper()}{getter[1:]}", t))
+            return
         for i, v in self._y_other:
             vr = [v.valueReference]
             if v.type == "Boolean":

@@ -14,9 +14,9 @@ from . import build
 PLANTS: tuple[str, ...] = build.plant_names()
 
 
-def path(name: str, interfaces: tuple[str, ...] | None = None) -> Path:
+def path(name: str, interfaces: tuple[str, ...] | None = None, fmi_version: str = "2.0") -> Path:
     """The built .fmu of plant NAME (see :func:`fmus.build.build`)."""
-    return build.build(name, interfaces)
+    return build.build(name, interfaces, fmi_version)
 
 
 __all__ = ["PLANTS", "path", "build"]

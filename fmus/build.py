@@ -5,8 +5,8 @@ causality, variability, type, start value, unit, description; continuous states;
 experiment) and ``NAME.c`` holds its equations against the contract in ``fmus/glue/model.h``.
 From the TOML this module generates ``NAME_vars.h`` (value references, start values, type and
 causality tables) and ``modelDescription.xml``; it compiles one translation unit (the generated
-header, the equations and the shared FMI 2.0 glue) into ``binaries/<platform>/NAME.so`` and zips
-everything, sources included, into ``NAME.fmu``.
+header, the equations and the shared FMI 2.0 glue, or the FMI 3.0 glue for ``fmi_version="3.0"``)
+into ``binaries/<platform>/NAME.so`` and zips everything, sources included, into ``NAME.fmu``.
 
 Built FMUs are cached under ``$FMULINK_CACHE`` (default ``~/.cache/fmulink``) in a folder named by
 a hash of every input to the build (sources, this file, compiler identity, platform), so a change
@@ -33,7 +33,8 @@ from bridge.errors import BuildError
 HERE = Path(__file__).resolve().parent
 PLANTS_DIR = HERE / "plants"
 GLUE_DIR = HERE / "glue"
-GLUE_FILES = ("model.h", "fmi2_glue.c")
+GLUE_FILES = ("model.h", "fmi2_glue.c", "fmi3_glue.c")
+FMI_VERSIONS = ("2.0", "3.0")
 
 INTERFACES = ("cs", "me")
 CAUSALITIES = ("parameter", "input", "output", "local")
@@ -272,6 +273,53 @@ def generate_model_description(iface: PlantInterface, interfaces: tuple[str, ...
     return "\n".join(out) + "\n"
 
 
+_FMI3_TYPE = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
+
+
+def generate_model_description_fmi3(iface: PlantInterface, guid: str) -> str:
+    """FMI 3.0 co-simulation modelDescription.xml (``time`` is the independent variable, VR = N)."""
+    variables = iface.variables
+    start, stop, step = iface.experiment
+    units = sorted({v.unit for v in variables if v.unit})
+    out = [
+        '<?xml version="1.0" encoding="UTF-8"?>',
+        f'<fmiModelDescription fmiVersion="3.0" modelName={quoteattr(iface.name)} instantiationToken="{guid}"'
+        f" description={quoteattr(iface.description)} generationTool=\"fmulink\" variableNamingConvention=\"structured\">",
+        f'  <CoSimulation modelIdentifier="{iface.name}" canHandleVariableCommunicationStepSize="true"'
+        ' canGetAndSetFMUState="true" canSerializeFMUState="true" providesIntermediateUpdate="false"'
+        ' canReturnEarlyAfterIntermediateUpdate="false" hasEventMode="false" providesEvaluateDiscreteStates="false"/>',
+    ]
+    if units:
+        out.append("  <UnitDefinitions>")
+        for u in units:
+            exps = " ".join(f'{k}="{e}"' for k, e in UNITS[u].items())
+            out.append(f'    <Unit name="{u}"><BaseUnit {exps}/></Unit>' if exps else f'    <Unit name="{u}"/>')
+        out.append("  </UnitDefinitions>")
+    out.append('  <LogCategories><Category name="logStatusError"/><Category name="logAll"/></LogCategories>')
+    out.append(f'  <DefaultExperiment startTime="{start!r}" stopTime="{stop!r}" stepSize="{step!r}"/>')
+    out.append("  <ModelVariables>")
+    out.append(f'    <Float64 name="time" valueReference="{len(variables)}" causality="independent"'
+               ' variability="continuous" description="simulation time"/>')
+    for vr, v in enumerate(variables):
+        t = _FMI3_TYPE[v.type]
+        attrs = (f'name={quoteattr(v.name)} valueReference="{vr}" description={quoteattr(v.description)}'
+                 f' causality="{v.causality}" variability="{v.variability}"')
+        initial = _initial(v)
+        if initial and v.causality != "parameter":
+            attrs += f' initial="{initial}"'
+        if v.unit and v.type == "Real":
+            attrs += f' unit="{v.unit}"'
+        out.append(f"    <{t} {attrs}{_start_attr(v)}/>")
+    out.append("  </ModelVariables>")
+    out.append("  <ModelStructure>")
+    outputs = [vr for vr, v in enumerate(variables) if v.causality == "output"]
+    out += [f'    <Output valueReference="{vr}"/>' for vr in outputs]
+    out += [f'    <InitialUnknown valueReference="{vr}"/>' for vr in outputs]
+    out.append("  </ModelStructure>")
+    out.append("</fmiModelDescription>")
+    return "\n".join(out) + "\n"
+
+
 def _fmi_headers_dir() -> Path:
     import fmpy
 
@@ -316,15 +364,22 @@ def _sources(name: str) -> dict[str, bytes]:
     return files
 
 
-def build(name: str, interfaces: tuple[str, ...] | None = None) -> Path:
+def build(name: str, interfaces: tuple[str, ...] | None = None, fmi_version: str = "2.0") -> Path:
     """Return the path of plant NAME's .fmu, building it first if the cache has no current one.
 
     ``interfaces`` selects the FMI interfaces of the build (default: those the plant declares);
     ``("me",)`` builds a model-exchange-only FMU, ``("cs",)`` a co-simulation-only one.
+    ``fmi_version="3.0"`` builds an FMI 3.0 co-simulation FMU from the same sources.
     """
     import fmpy
 
     iface = load_interface(name)
+    if fmi_version not in FMI_VERSIONS:
+        raise BuildError(f"FMI version must be one of {FMI_VERSIONS}, got {fmi_version!r}")
+    if fmi_version == "3.0":
+        interfaces = interfaces or ("cs",)
+        if tuple(interfaces) != ("cs",):
+            raise BuildError("the FMI 3.0 build provides co-simulation only")
     interfaces = tuple(i for i in INTERFACES if i in (interfaces or iface.interfaces))
     unsupported = set(interfaces) - set(iface.interfaces)
     if unsupported or not interfaces:
@@ -336,11 +391,15 @@ def build(name: str, interfaces: tuple[str, ...] | None = None) -> Path:
     for k in sorted(sources):
         h.update(k.encode() + b"\0" + sources[k] + b"\0")
     h.update(Path(__file__).read_bytes())
-    h.update((headers / "fmi2Functions.h").read_bytes())
+    for hdr in ("fmi2Functions.h", "fmi3Functions.h"):
+        h.update((headers / hdr).read_bytes())
     h.update(_compiler_identity(cc).encode())
-    h.update(f"{interfaces}{fmpy.platform}".encode())
+    platform = fmpy.platform if fmi_version == "2.0" else fmpy.platform_tuple
+    h.update(f"{interfaces}{platform}{fmi_version}".encode())
     key = h.hexdigest()
     suffix = "" if interfaces == iface.interfaces else "_" + "_".join(interfaces)
+    if fmi_version == "3.0":
+        suffix = "_fmi3"
     out_dir = cache_dir() / "fmus" / f"{name}{suffix}-{key[:16]}"
     fmu_path = out_dir / f"{name}{suffix}.fmu"
     if fmu_path.is_file():
@@ -348,9 +407,13 @@ def build(name: str, interfaces: tuple[str, ...] | None = None) -> Path:
 
     guid = "{" + str(uuid.UUID(key[:32])) + "}"
     header = generate_header(iface, interfaces, guid)
-    md = generate_model_description(iface, interfaces, guid)
-    unit = (f'/* generated by fmus/build.py: the {name} FMU as one translation unit */\n'
-            f'#include "{name}_vars.h"\n#include "model.h"\n#include "{name}.c"\n#include "fmi2_glue.c"\n')
+    if fmi_version == "2.0":
+        md = generate_model_description(iface, interfaces, guid)
+    else:
+        md = generate_model_description_fmi3(iface, guid)
+    glue = "fmi2_glue.c" if fmi_version == "2.0" else "fmi3_glue.c"
+    unit = (f'/* generated by fmus/build.py: the {name} FMU (FMI {fmi_version}) as one translation unit */\n'
+            f'#include "{name}_vars.h"\n#include "model.h"\n#include "{name}.c"\n#include "{glue}"\n')
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=out_dir) as tmp:
         src = Path(tmp) / "sources"
@@ -359,7 +422,7 @@ def build(name: str, interfaces: tuple[str, ...] | None = None) -> Path:
             (src / k).write_bytes(data)
         (src / f"{name}_vars.h").write_text(header)
         (src / f"{name}_fmu.c").write_text(unit)
-        binary = Path(tmp) / "binaries" / fmpy.platform / f"{name}{fmpy.sharedLibraryExtension}"
+        binary = Path(tmp) / "binaries" / platform / f"{name}{fmpy.sharedLibraryExtension}"
         binary.parent.mkdir(parents=True)
         cmd = cc + ["-shared", "-fPIC", "-O2", "-std=c99", "-Wall", "-Wno-unused-function",
                     "-fvisibility=hidden", f"-I{src}", f"-I{headers}", "-o", str(binary),
@@ -374,7 +437,7 @@ def build(name: str, interfaces: tuple[str, ...] | None = None) -> Path:
         tmp_fmu = Path(tmp) / "out.fmu"
         with zipfile.ZipFile(tmp_fmu, "w", zipfile.ZIP_DEFLATED) as z:
             z.writestr("modelDescription.xml", md)
-            z.write(binary, f"binaries/{fmpy.platform}/{binary.name}")
+            z.write(binary, f"binaries/{platform}/{binary.name}")
             for f in sorted(src.iterdir()):
                 z.write(f, f"sources/{f.name}")
         os.replace(tmp_fmu, fmu_path)

@@ -233,3 +233,12 @@ def test_fmu_returns_discard_in_do_step(cli, write_scenario, tmp_path):
                        '[[events]]\ntime = 1.0\nset = "arm.tau1"\nvalue = 1e300\n')
     traj, summary = _incomplete(cli, s, tmp_path, ("plant 'arm'", "fmi2DoStep returned fmi2Discard", "t = 1.00"))
     assert 1000 <= summary["steps"] < 1010 and traj["time"][-1] >= 1.0
+
+
+def test_run_fmi3_plant_alone(cli, tmp_path):
+    import fmus
+
+    proc = cli("run", "--plant", str(fmus.path("uav", fmi_version="3.0")), "--out", str(tmp_path / "r"), "--json")
+    assert proc.returncode == 0, proc.stderr
+    traj = read_csv(last_json(proc.stdout)["results"])
+    assert traj["time"][-1] == 400.0 and "px_meas" in traj.dtype.names

@@ -152,3 +152,39 @@ def test_failing_step_raises_with_time_and_keeps_samples(fmu):
     assert mem.complete is False
     assert ei.value.result.steps == len(mem.times) - 1 >= 10
     assert math.isfinite(mem.values[-1][0])
+
+
+@pytest.mark.parametrize("name, step, n, sv", [("stochastic", 1.0, 650, {"seed": 4}),
+                                               ("two_link", 2.0**-9, 2048, {"seed": 3, "tau1": 5.0})])
+def test_fmi3_cosimulation_equals_fmi2_and_fmpy(name, step, n, sv):
+    import fmus
+
+    step_ns = round(step * S)
+    runs = {}
+    for version in ("2.0", "3.0"):
+        mem = MemoryRecorder()
+        plant = Plant(fmus.path(name, fmi_version=version), name="p")
+        assert plant.fmi3 == (version == "3.0")
+        run({"p": plant}, [mem], start_ns=0, stop_ns=n * step_ns, step_ns=step_ns, start_values={"p": sv},
+            events=[Event(10 * step_ns, "p", plant.names("input")[0], 0.5)])
+        runs[version] = mem.result()
+    for c in runs["2.0"].dtype.names:
+        assert np.array_equal(runs["2.0"][c], runs["3.0"][c]), c
+    path3 = fmus.path(name, fmi_version="3.0")
+    assert fmpy.read_model_description(str(path3)).fmiVersion == "3.0"
+    from fmpy.validation import validate_fmu
+
+    assert validate_fmu(str(path3)) == []
+    mem = MemoryRecorder()
+    run({"p": Plant(path3, name="p")}, [mem], start_ns=0, stop_ns=n * step_ns, step_ns=step_ns, start_values={"p": sv})
+    ref = fmpy.simulate_fmu(str(path3), stop_time=n * step, output_interval=step, start_values=sv)
+    for c in ref.dtype.names:
+        assert np.array_equal(mem.result()[c], ref[c]), c
+
+
+def test_fmi3_failure_is_reported(fmu):
+    import fmus
+
+    with pytest.raises(SimulationError, match=r"fmi3DoStep returned fmi3Error at t = 1\d s.*non-finite"):
+        run({"sys": Plant(fmus.path("stochastic", fmi_version="3.0"), name="sys")}, [], start_ns=0,
+            stop_ns=100 * S, step_ns=S, events=[Event(10 * S, "sys", "a", 1e200)])
