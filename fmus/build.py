@@ -217,10 +217,24 @@ def _start_attr(v: Variable) -> str:
     return f' start="{float(v.start)!r}"'
 
 
+def _units_logs_experiment(iface: PlantInterface, variables) -> list[str]:
+    """UnitDefinitions, LogCategories and DefaultExperiment: the same in FMI 2.0 and 3.0."""
+    out = []
+    units = sorted({v.unit for v in variables if v.unit})
+    if units:
+        out.append("  <UnitDefinitions>")
+        for u in units:
+            exps = " ".join(f'{k}="{e}"' for k, e in UNITS[u].items())
+            out.append(f'    <Unit name="{u}"><BaseUnit {exps}/></Unit>' if exps else f'    <Unit name="{u}"/>')
+        out.append("  </UnitDefinitions>")
+    out.append('  <LogCategories><Category name="logStatusError"/><Category name="logAll"/></LogCategories>')
+    start, stop, step = iface.experiment
+    out.append(f'  <DefaultExperiment startTime="{start!r}" stopTime="{stop!r}" stepSize="{step!r}"/>')
+    return out
+
+
 def generate_model_description(iface: PlantInterface, interfaces: tuple[str, ...], guid: str) -> str:
     variables = with_derivatives(iface, interfaces)
-    start, stop, step = iface.experiment
-    units = sorted({v.unit for v in variables if v.unit})
     out = [
         '<?xml version="1.0" encoding="UTF-8"?>',
         f'<fmiModelDescription fmiVersion="2.0" modelName={quoteattr(iface.name)} guid="{guid}"'
@@ -236,14 +250,7 @@ def generate_model_description(iface: PlantInterface, interfaces: tuple[str, ...
     if "cs" in interfaces:
         out.append(f'  <CoSimulation modelIdentifier="{iface.name}" canHandleVariableCommunicationStepSize="true"'
                    f' canInterpolateInputs="false" maxOutputDerivativeOrder="0" {caps}>{sources}</CoSimulation>')
-    if units:
-        out.append("  <UnitDefinitions>")
-        for u in units:
-            exps = " ".join(f'{k}="{e}"' for k, e in UNITS[u].items())
-            out.append(f'    <Unit name="{u}"><BaseUnit {exps}/></Unit>' if exps else f'    <Unit name="{u}"/>')
-        out.append("  </UnitDefinitions>")
-    out.append('  <LogCategories><Category name="logStatusError"/><Category name="logAll"/></LogCategories>')
-    out.append(f'  <DefaultExperiment startTime="{start!r}" stopTime="{stop!r}" stepSize="{step!r}"/>')
+    out += _units_logs_experiment(iface, variables)
     out.append("  <ModelVariables>")
     for vr, v in enumerate(variables):
         initial = _initial(v)
@@ -279,8 +286,6 @@ _FMI3_TYPE = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
 def generate_model_description_fmi3(iface: PlantInterface, guid: str) -> str:
     """FMI 3.0 co-simulation modelDescription.xml (``time`` is the independent variable, VR = N)."""
     variables = iface.variables
-    start, stop, step = iface.experiment
-    units = sorted({v.unit for v in variables if v.unit})
     out = [
         '<?xml version="1.0" encoding="UTF-8"?>',
         f'<fmiModelDescription fmiVersion="3.0" modelName={quoteattr(iface.name)} instantiationToken="{guid}"'
@@ -289,14 +294,7 @@ def generate_model_description_fmi3(iface: PlantInterface, guid: str) -> str:
         ' canGetAndSetFMUState="true" canSerializeFMUState="true" providesIntermediateUpdate="false"'
         ' canReturnEarlyAfterIntermediateUpdate="false" hasEventMode="false" providesEvaluateDiscreteStates="false"/>',
     ]
-    if units:
-        out.append("  <UnitDefinitions>")
-        for u in units:
-            exps = " ".join(f'{k}="{e}"' for k, e in UNITS[u].items())
-            out.append(f'    <Unit name="{u}"><BaseUnit {exps}/></Unit>' if exps else f'    <Unit name="{u}"/>')
-        out.append("  </UnitDefinitions>")
-    out.append('  <LogCategories><Category name="logStatusError"/><Category name="logAll"/></LogCategories>')
-    out.append(f'  <DefaultExperiment startTime="{start!r}" stopTime="{stop!r}" stepSize="{step!r}"/>')
+    out += _units_logs_experiment(iface, variables)
     out.append("  <ModelVariables>")
     out.append(f'    <Float64 name="time" valueReference="{len(variables)}" causality="independent"'
                ' variability="continuous" description="simulation time"/>')
