@@ -1,0 +1,348 @@
+"""Links: byte transports addressed by URL, behind one small protocol (send, recv, close).
+
+A link carries bytes and knows nothing of MAVLink (``bridge.mavlink.Channel`` frames and parses).
+URLs, as MAVSDK names them, all binding to 127.0.0.1 unless a host is given:
+
+    loopback://NAME           in-process pair: the first open of NAME is one end, the second the other
+    udpin://HOST:PORT         bind and listen; replies go to the last peer heard from
+    udpout://HOST:PORT        send to HOST:PORT from an ephemeral port, and hear the replies
+    tcpin://HOST:PORT         listen, serve one client at a time
+    tcpout://HOST:PORT        connect (retrying until ``connect_timeout``)
+    serial:///dev/ttyX:BAUD   a serial port (pyserial), 8N1
+
+``recv(timeout)`` returns the bytes available (``b""`` if none arrived within ``timeout`` seconds).
+A TCP or loopback peer that closes raises :class:`LinkClosed`; UDP has no peer state, so a dead UDP
+peer shows up as silence (the vehicle's failsafe handles that). Errors name the URL.
+"""
+
+from __future__ import annotations
+
+import selectors
+import socket
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+from typing import Protocol
+from urllib.parse import urlsplit
+
+from .errors import FmulinkError
+
+DEFAULT_HOST = "127.0.0.1"
+
+
+class LinkError(FmulinkError):
+    """A link could not be opened or failed (bad URL, port in use, peer unreachable)."""
+
+    kind = "link"
+
+
+class LinkClosed(LinkError):
+    """The peer closed the link."""
+
+
+class Link(Protocol):
+    url: str
+
+    def send(self, data: bytes) -> None: ...
+
+    def recv(self, timeout: float | None = 0.0) -> bytes: ...
+
+    def close(self) -> None: ...
+
+
+@dataclass(frozen=True)
+class Address:
+    scheme: str
+    host: str
+    port: int | None
+    path: str  # loopback name or serial device
+    baud: int | None
+
+
+SCHEMES = ("loopback", "udpin", "udpout", "tcpin", "tcpout", "serial")
+
+
+def parse_url(url: str) -> Address:
+    parts = urlsplit(url)
+    scheme = parts.scheme
+    if scheme not in SCHEMES:
+        raise LinkError(f"{url}: unknown link scheme {scheme!r} (expected one of: "
+                        + ", ".join(f"{s}://" for s in SCHEMES) + ")")
+    if scheme == "loopback":
+        name = parts.netloc + parts.path
+        if not name:
+            raise LinkError(f"{url}: a loopback link needs a name, e.g. loopback://sim")
+        return Address(scheme, "", None, name, None)
+    if scheme == "serial":
+        dev, _, baud = (parts.netloc + parts.path).rpartition(":")
+        if not dev or not baud.isdigit():
+            raise LinkError(f"{url}: expected serial:///dev/DEVICE:BAUD, e.g. serial:///dev/ttyUSB0:57600")
+        return Address(scheme, "", None, dev, int(baud))
+    host = parts.hostname or DEFAULT_HOST
+    try:
+        port = parts.port
+    except ValueError:
+        raise LinkError(f"{url}: the port must be a number from 0 to 65535") from None
+    if port is None:
+        raise LinkError(f"{url}: a port is required, e.g. {scheme}://127.0.0.1:14540")
+    return Address(scheme, host, port, "", None)
+
+
+def open_link(url: str, connect_timeout: float = 5.0) -> Link:
+    """Open the link that ``url`` names (see the module docstring)."""
+    a = parse_url(url)
+    if a.scheme == "loopback":
+        return LoopbackLink.open(a.path, url)
+    if a.scheme == "udpin":
+        return UdpLink(url, bind=(a.host, a.port), peer=None)
+    if a.scheme == "udpout":
+        return UdpLink(url, bind=(a.host, 0), peer=(a.host, a.port))
+    if a.scheme == "tcpin":
+        return TcpServerLink(url, (a.host, a.port))
+    if a.scheme == "tcpout":
+        return TcpClientLink(url, (a.host, a.port), connect_timeout)
+    return SerialLink(url, a.path, a.baud)
+
+
+# ---- loopback ----------------------------------------------------------------------------------
+
+
+class _Pipe:
+    def __init__(self):
+        self.chunks: deque[bytes] = deque()
+        self.cond = threading.Condition()
+        self.closed = False
+
+
+class LoopbackLink:
+    """One end of an in-process pair; bytes sent on one end are received, in order, on the other."""
+
+    _pending: dict[str, "LoopbackLink"] = {}
+    _lock = threading.Lock()
+
+    def __init__(self, url: str, rx: _Pipe, tx: _Pipe):
+        self.url, self._rx, self._tx = url, rx, tx
+
+    @classmethod
+    def pair(cls, name: str = "pair") -> tuple["LoopbackLink", "LoopbackLink"]:
+        a, b = _Pipe(), _Pipe()
+        return cls(f"loopback://{name}", a, b), cls(f"loopback://{name}", b, a)
+
+    @classmethod
+    def open(cls, name: str, url: str) -> "LoopbackLink":
+        with cls._lock:
+            first = cls._pending.pop(name, None)
+            if first is not None:
+                return first._peer
+            a, b = cls.pair(name)
+            a._peer = b
+            cls._pending[name] = a
+            return a
+
+    def send(self, data: bytes) -> None:
+        with self._tx.cond:
+            if self._tx.closed:
+                raise LinkClosed(f"{self.url}: the peer closed the link")
+            self._tx.chunks.append(bytes(data))
+            self._tx.cond.notify()
+
+    def recv(self, timeout: float | None = 0.0) -> bytes:
+        with self._rx.cond:
+            if not self._rx.chunks and not self._rx.closed and timeout != 0:
+                self._rx.cond.wait(timeout)
+            if self._rx.chunks:
+                out = b"".join(self._rx.chunks)
+                self._rx.chunks.clear()
+                return out
+            if self._rx.closed:
+                raise LinkClosed(f"{self.url}: the peer closed the link")
+            return b""
+
+    def close(self) -> None:
+        for pipe in (self._rx, self._tx):
+            with pipe.cond:
+                pipe.closed = True
+                pipe.cond.notify_all()
+        with LoopbackLink._lock:
+            for k, v in list(LoopbackLink._pending.items()):
+                if v is self:
+                    del LoopbackLink._pending[k]
+
+
+# ---- UDP ---------------------------------------------------------------------------------------
+
+
+class UdpLink:
+    """UDP: each send is one datagram. ``peer=None`` (udpin) replies to whoever spoke last."""
+
+    def __init__(self, url: str, bind: tuple[str, int], peer: tuple[str, int] | None):
+        self.url = url
+        self.peer = peer
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.bind(bind)
+        except OSError as e:
+            self.sock.close()
+            raise LinkError(f"{url}: cannot bind {bind[0]}:{bind[1]}: {e.strerror}") from None
+        self.local_address = self.sock.getsockname()
+
+    def send(self, data: bytes) -> None:
+        if self.peer is None:
+            return  # udpin before any peer spoke: nobody to send to (as pymavlink and MAVSDK do)
+        try:
+            self.sock.sendto(data, self.peer)
+        except OSError as e:
+            if e.errno in (111, 113):  # ECONNREFUSED / EHOSTUNREACH from an ICMP reply: silence, as UDP is
+                return
+            raise LinkError(f"{self.url}: send failed: {e.strerror}") from None
+
+    def recv(self, timeout: float | None = 0.0) -> bytes:
+        self.sock.settimeout(timeout if timeout is None or timeout > 0 else 0.0)
+        chunks = []
+        try:
+            while True:
+                data, addr = self.sock.recvfrom(65535)
+                chunks.append(data)
+                if self.url.startswith("udpin"):
+                    self.peer = addr
+                self.sock.settimeout(0.0)
+        except (BlockingIOError, socket.timeout):
+            pass
+        except ConnectionRefusedError:
+            pass  # an ICMP port-unreachable for an earlier datagram: the peer is not there yet
+        return b"".join(chunks)
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+# ---- TCP ---------------------------------------------------------------------------------------
+
+
+class _StreamLink:
+    url: str
+    conn: socket.socket | None
+
+    def send(self, data: bytes) -> None:
+        conn = self._connection(0.0)
+        if conn is None:
+            return  # tcpin with no client yet
+        try:
+            conn.sendall(data)
+        except (BrokenPipeError, ConnectionResetError):
+            self._drop()
+            raise LinkClosed(f"{self.url}: the peer closed the connection") from None
+
+    def recv(self, timeout: float | None = 0.0) -> bytes:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        conn = self._connection(timeout)
+        if conn is None:
+            return b""
+        remaining = None if deadline is None else max(0.0, deadline - time.monotonic())
+        conn.settimeout(remaining if remaining is None or remaining > 0 else 0.0)
+        chunks = []
+        try:
+            while True:
+                data = conn.recv(65536)
+                if not data:
+                    self._drop()
+                    if chunks:
+                        break
+                    raise LinkClosed(f"{self.url}: the peer closed the connection")
+                chunks.append(data)
+                conn.settimeout(0.0)
+        except (BlockingIOError, socket.timeout):
+            pass
+        except ConnectionResetError:
+            self._drop()
+            if not chunks:
+                raise LinkClosed(f"{self.url}: the peer reset the connection") from None
+        return b"".join(chunks)
+
+    def _drop(self) -> None:
+        if self.conn is not None:
+            self.conn.close()
+            self.conn = None
+
+
+class TcpServerLink(_StreamLink):
+    def __init__(self, url: str, bind: tuple[str, int]):
+        self.url = url
+        self.conn = None
+        self.server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self.server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            self.server.bind(bind)
+        except OSError as e:
+            self.server.close()
+            raise LinkError(f"{url}: cannot listen on {bind[0]}:{bind[1]}: {e.strerror}") from None
+        self.server.listen(1)
+        self.local_address = self.server.getsockname()
+
+    def _connection(self, timeout: float | None) -> socket.socket | None:
+        if self.conn is None:
+            sel = selectors.DefaultSelector()
+            sel.register(self.server, selectors.EVENT_READ)
+            ready = sel.select(timeout)
+            sel.close()
+            if not ready:
+                return None
+            self.conn, _ = self.server.accept()
+            self.conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        return self.conn
+
+    def close(self) -> None:
+        self._drop()
+        self.server.close()
+
+
+class TcpClientLink(_StreamLink):
+    def __init__(self, url: str, peer: tuple[str, int], connect_timeout: float):
+        self.url = url
+        deadline = time.monotonic() + connect_timeout
+        while True:
+            try:
+                self.conn = socket.create_connection(peer, timeout=max(0.05, deadline - time.monotonic()))
+                break
+            except OSError as e:
+                if time.monotonic() >= deadline:
+                    raise LinkError(f"{url}: cannot connect to {peer[0]}:{peer[1]}: {e.strerror or e}") from None
+                time.sleep(0.05)
+        self.conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+
+    def _connection(self, timeout: float | None) -> socket.socket | None:
+        if self.conn is None:
+            raise LinkClosed(f"{self.url}: the peer closed the connection")
+        return self.conn
+
+    def close(self) -> None:
+        self._drop()
+
+
+# ---- serial ------------------------------------------------------------------------------------
+
+
+class SerialLink:
+    def __init__(self, url: str, device: str, baud: int):
+        import serial
+
+        self.url = url
+        try:
+            self.port = serial.Serial(device, baudrate=baud, timeout=0)
+        except (serial.SerialException, OSError) as e:
+            raise LinkError(f"{url}: cannot open {device}: {e}") from None
+
+    def send(self, data: bytes) -> None:
+        self.port.write(data)
+
+    def recv(self, timeout: float | None = 0.0) -> bytes:
+        self.port.timeout = timeout
+        first = self.port.read(1)
+        if not first:
+            return b""
+        self.port.timeout = 0
+        return first + self.port.read(self.port.in_waiting or 0)
+
+    def close(self) -> None:
+        self.port.close()

@@ -1,0 +1,187 @@
+"""A MAVLink 2 channel over a link: pymavlink's generated codec for every byte sent and received.
+
+``Channel(link, system, component)`` encodes with pymavlink (dialect ``ardupilotmega``, a superset
+of ``common``) and parses what the link delivers with robust parsing: a frame with a bad CRC, an
+unknown message, a truncated or hostile frame is dropped and counted in ``stats`` (never raised),
+so a noisy or malicious peer cannot stop the loop. Messages with an ID the dialect does not know are
+dropped too: their CRC cannot be checked (no CRC_EXTRA), so a corrupted ID would pass as one. With ``signing_key`` (32 bytes; see
+:func:`load_signing_key`) every outgoing frame is signed and incoming frames without a valid
+signature are rejected and counted (``unsigned``, ``bad_signature``), as MAVLink 2 message signing
+specifies. A :class:`Tlog` records both directions in the timestamped .tlog format that
+QGroundControl, MAVProxy and pymavlink's ``mavlogdump.py`` read.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import struct
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from .errors import FmulinkError
+from .links import Link
+
+MAV = mavlink
+SIGNING_EPOCH = 1420070400  # 2015-01-01, MAVLink signing timestamps count 10 us from here
+
+
+@dataclass
+class ChannelStats:
+    sent: int = 0
+    received: int = 0
+    bad_crc: int = 0
+    bad_signature: int = 0
+    unsigned: int = 0
+    malformed: int = 0  # bad prefix, bad length, unknown message, undecodable payload
+    reasons: dict[str, int] = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k != "reasons"} | {"reasons": dict(self.reasons)}
+
+
+class Tlog:
+    """Appends every frame with an 8-byte big-endian microsecond timestamp (the .tlog format)."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._f = self.path.open("wb")
+
+    def write(self, frame: bytes, t_us: int | None = None) -> None:
+        if self._f is None:
+            return
+        t_us = int(time.time() * 1e6) if t_us is None else t_us
+        self._f.write(struct.pack(">Q", t_us) + frame)
+
+    def flush(self) -> None:
+        if self._f is not None:
+            self._f.flush()
+
+    def close(self) -> None:
+        if self._f is not None:
+            self._f.close()
+            self._f = None
+
+
+def load_signing_key(path: str | Path) -> bytes:
+    """A signing key from a file: 64 hex digits are the key itself; anything else is hashed with
+    SHA-256 into one (MAVProxy's ``signing setup PASSPHRASE`` convention)."""
+    p = Path(path)
+    try:
+        text = p.read_bytes().strip()
+    except OSError as e:
+        raise FmulinkError(f"{p}: cannot read the signing key: {e.strerror}") from None
+    if not text:
+        raise FmulinkError(f"{p}: the signing key file is empty")
+    try:
+        if len(text) == 64:
+            return bytes.fromhex(text.decode("ascii"))
+    except (ValueError, UnicodeDecodeError):
+        pass
+    return hashlib.sha256(text).digest()
+
+
+class Channel:
+    """MAVLink 2 framing of one link, as system/component ``system``/``component``."""
+
+    def __init__(self, link: Link, system: int = 1, component: int = 1, *, signing_key: bytes | None = None,
+                 link_id: int = 0, tlog: Tlog | None = None):
+        self.link = link
+        self.mav = mavlink.MAVLink(None, system, component)
+        self.mav.robust_parsing = True
+        self.stats = ChannelStats()
+        self.tlog = tlog
+        if signing_key is not None:
+            if len(signing_key) != 32:
+                raise FmulinkError(f"a MAVLink signing key is 32 bytes, got {len(signing_key)}")
+            s = self.mav.signing
+            s.secret_key = signing_key
+            s.sign_outgoing = True
+            s.link_id = link_id
+            s.timestamp = int((time.time() - SIGNING_EPOCH) * 1e5)
+            s.allow_unsigned_callback = lambda mav, msg_id: False
+
+    @property
+    def signed(self) -> bool:
+        return self.mav.signing.secret_key is not None
+
+    def send(self, msg) -> bytes:
+        """Encode ``msg`` (a pymavlink message object) and send it; returns the frame."""
+        frame = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        self.link.send(frame)
+        self.stats.sent += 1
+        if self.tlog is not None:
+            self.tlog.write(frame)
+        return frame
+
+    def recv(self, timeout: float | None = 0.0) -> list:
+        """Messages decoded from what arrives within ``timeout`` seconds (bad frames dropped, counted)."""
+        data = self.link.recv(timeout)
+        return self.feed(data) if data else []
+
+    def feed(self, data: bytes) -> list:
+        """Decode raw bytes (as received) into messages.
+
+        After a frame fails its CRC or header check, parsing resumes at the byte after that frame's
+        start marker (pymavlink alone would skip the whole claimed length and could lose the next
+        good frame).
+        """
+        mav = self.mav
+        out = []
+        try:
+            m = mav.parse_char(data)
+            while m is not None:
+                if isinstance(m, mavlink.MAVLink_unknown):
+                    # an ID this dialect lacks has no CRC_EXTRA, so its CRC cannot be checked: drop it
+                    self._count("malformed", "unknown message id")
+                elif isinstance(m, mavlink.MAVLink_bad_data):
+                    if self._bad(m):
+                        mav.buf = bytearray(m.data[1:]) + mav.buf[mav.buf_index:]
+                        mav.buf_index = 0
+                        mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+                else:
+                    out.append(m)
+                    self.stats.received += 1
+                    if self.tlog is not None:
+                        self.tlog.write(bytes(m.get_msgbuf()))
+                m = mav.parse_char(b"")
+        except Exception as e:  # pymavlink raises more than MAVError on hostile input: never let it through
+            self._count("malformed", f"{type(e).__name__}: {e}"[:80])
+            mav.buf = bytearray()
+            mav.buf_index = 0
+            mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+        return out
+
+    def _bad(self, m) -> bool:
+        """Count a rejected frame; True if the parser should resynchronise inside it."""
+        reason = m.reason
+        if "CRC" in reason:
+            self._count("bad_crc", "invalid MAVLink CRC")
+            return True
+        if "signature" in reason.lower():
+            signing = self.mav.signing
+            # pymavlink counts a wrong signature in badsig_count; a missing one only as a reject
+            if signing.badsig_count > self.stats.bad_signature:
+                self.stats.bad_signature = signing.badsig_count
+                self.stats.reasons["bad signature"] = signing.badsig_count
+            else:
+                self._count("unsigned", "unsigned")
+            return False
+        if reason == "Bad prefix":
+            self._count("malformed", "bad prefix")
+            return False
+        self._count("malformed", reason.split(":")[0].split(" 0x")[0][:60])
+        return "incompat_flags" in reason or "length" in reason.lower()
+
+    def _count(self, kind: str, reason: str) -> None:
+        setattr(self.stats, kind, getattr(self.stats, kind) + 1)
+        self.stats.reasons[reason] = self.stats.reasons.get(reason, 0) + 1
+
+    def close(self) -> None:
+        self.link.close()
+        if self.tlog is not None:
+            self.tlog.close()
