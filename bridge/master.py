@@ -142,6 +142,8 @@ class Master:
                 problems.append(f"event at {to_s(e.time_ns)} s: {e.plant}: {p}")
             elif (e.plant, e.variable) in driven:
                 problems.append(f"event at {to_s(e.time_ns)} s sets {e.plant}.{e.variable}, which a connection drives")
+            elif e.variable in self.driven.get(e.plant, ()):
+                problems.append(f"event at {to_s(e.time_ns)} s sets {e.plant}.{e.variable}, which the caller drives")
         for plant, var in self.record:
             if plant not in self.plants:
                 problems.append(f"record {plant}.{var}: no plant {plant!r}")
@@ -162,130 +164,163 @@ class Master:
     def run(self, observers: Sequence[Observer] = ()) -> RunResult:
         """Initialise every plant, step to the stop time, tell the observers. Raises on failure
         (after the observers were told ``finish(False)``)."""
-        wall0 = _time.perf_counter()
-        names = list(self.plants)
+        session = self.start(observers)
+        try:
+            if not session.tight_loop():
+                while session.k < self.n_steps:
+                    session.step()
+        except FmulinkError as e:
+            e.result = session.finish(False, e)
+            raise
+        return session.finish(True)
+
+    def start(self, observers: Sequence[Observer] = ()) -> "Session":
+        """Initialise every plant and the observers; the returned session steps one base step at a time."""
+        return Session(self, list(observers))
+
+
+class Session:
+    """One run of a :class:`Master`, stepped by its owner: ``step()`` until ``done``, then ``finish``.
+
+    The MAVLink vehicle endpoint drives a session this way (one step per command in lockstep);
+    :meth:`Master.run` drives it to the end. Raises from ``__init__``/``step`` as ``Master.run`` does,
+    except that the caller must call ``finish(False, error)`` itself.
+    """
+
+    def __init__(self, master: Master, observers: list[Observer]):
+        self.master = m = master
+        self.wall0 = _time.perf_counter()
+        self.observers = observers
+        self.started: list[Observer] = []
+        self.k = 0
+        self.t_ns = m.start_ns
+        names = list(m.plants)
         ins: dict[str, list[str]] = {n: [] for n in names}
         outs: dict[str, list[str]] = {n: [] for n in names}
-        for n, vars_ in self.driven.items():
+        for n, vars_ in m.driven.items():
             ins[n].extend(vars_)
-        for c in self.connections:
+        for c in m.connections:
             ins[c.dst].append(c.dst_var)
             if c.src_var not in outs[c.src]:
                 outs[c.src].append(c.src_var)
-        for p, v in self.record:
+        for p, v in m.record:
             if v not in outs[p]:
                 outs[p].append(v)
         for n in names:
-            self.plants[n].bind(ins[n], outs[n])
+            m.plants[n].bind(ins[n], outs[n])
 
         # connections grouped by (source, destination) pair as index arrays
-        links = []
+        self.links = []
         pairs: dict[tuple[str, str], list[Connection]] = {}
-        for c in self.connections:
+        for c in m.connections:
             pairs.setdefault((c.src, c.dst), []).append(c)
         for (s, d), cs in pairs.items():
-            src, dst = self.plants[s], self.plants[d]
-            links.append((dst.u, np.array([dst.inputs.index(c.dst_var) for c in cs]), src.y,
-                          np.array([src.outputs.index(c.src_var) for c in cs])))
+            src, dst = m.plants[s], m.plants[d]
+            self.links.append((dst.u, np.array([dst.inputs.index(c.dst_var) for c in cs]), src.y,
+                               np.array([src.outputs.index(c.src_var) for c in cs])))
 
         # the recorded vector: a view of one plant's y when possible, else gathered per step
-        gathers = []
-        rec_plants = {p for p, _ in self.record}
+        self.gathers = []
+        rec_plants = {p for p, _ in m.record}
+        direct = False
         if len(rec_plants) == 1:
             (p,) = rec_plants
-            idx = [self.plants[p].outputs.index(v) for _, v in self.record]
-            direct = idx == list(range(len(self.plants[p].outputs)))
-        else:
-            direct = False
+            idx = [m.plants[p].outputs.index(v) for _, v in m.record]
+            direct = idx == list(range(len(m.plants[p].outputs)))
         if direct:
-            rec = self.plants[p].y
+            self.rec = m.plants[p].y
         else:
-            rec = np.zeros(len(self.record))
+            self.rec = np.zeros(len(m.record))
             for n in names:
-                idx = [self.plants[n].outputs.index(v) for pn, v in self.record if pn == n]
-                cols = [i for i, (pn, _) in enumerate(self.record) if pn == n]
+                idx = [m.plants[n].outputs.index(v) for pn, v in m.record if pn == n]
+                cols = [i for i, (pn, _) in enumerate(m.record) if pn == n]
                 if idx:
-                    gathers.append((rec, np.array(cols), self.plants[n].y, np.array(idx)))
+                    self.gathers.append((self.rec, np.array(cols), m.plants[n].y, np.array(idx)))
 
-        events = sorted(self.events, key=lambda e: e.time_ns)  # stable: declaration order within a time
-        initial = [e for e in events if e.time_ns <= self.start_ns]
-        later = [e for e in events if e.time_ns > self.start_ns]
+        events = sorted(m.events, key=lambda e: e.time_ns)  # stable: declaration order within a time
+        initial = [e for e in events if e.time_ns <= m.start_ns]
+        self.later = [e for e in events if e.time_ns > m.start_ns]
+        self.ev_i = 0
+        self.schedule = [(m.plants[n], m.every.get(n, 1)) for n in names]
 
-        start_s, stop_s = to_s(self.start_ns), to_s(self.stop_ns)
-        steps_done = 0
-        t_ns = self.start_ns
-        started = []
-        try:
-            for n in names:
-                sv = dict(self.start_values.get(n, {}))
-                sv.update({e.variable: e.value for e in initial if e.plant == n})
-                self.plants[n].reset(start_s, sv, stop_s)
+        start_s, stop_s = to_s(m.start_ns), to_s(m.stop_ns)
+        for n in names:
+            sv = dict(m.start_values.get(n, {}))
+            sv.update({e.variable: e.value for e in initial if e.plant == n})
+            m.plants[n].reset(start_s, sv, stop_s)
+        for o in observers:
+            o.start(m.columns)
+            self.started.append(o)
+        for u, ui, y, yi in self.links:
+            u[ui] = y[yi]
+        for r, ri, y, yi in self.gathers:
+            r[ri] = y[yi]
+        for o in observers:
+            o.sample(self.t_ns, self.rec)
+
+    @property
+    def done(self) -> bool:
+        return self.k >= self.master.n_steps
+
+    def step(self) -> None:
+        """One base step from t_k to t_k+1 (connections, events, plants, observers; see module doc)."""
+        m, k = self.master, self.k
+        h_ns = m.step_ns
+        t_ns = m.start_ns + k * h_ns
+        for u, ui, y, yi in self.links:
+            u[ui] = y[yi]
+        later = self.later
+        while self.ev_i < len(later) and later[self.ev_i].time_ns <= t_ns:
+            e = later[self.ev_i]
+            m.plants[e.plant].set(e.variable, e.value, t_ns / 1e9)
+            self.ev_i += 1
+        for plant, every in self.schedule:
+            if every == 1:
+                plant.step(t_ns / 1e9, h_ns / 1e9)
+            else:
+                if k % every == 0:
+                    plant.advance(t_ns / 1e9, every * h_ns / 1e9)
+                if (k + 1) % every == 0:  # outputs become visible at the plant's own point
+                    plant.read((t_ns + h_ns) / 1e9)
+        self.k = k + 1
+        self.t_ns = m.start_ns + self.k * h_ns
+        for r, ri, y, yi in self.gathers:
+            r[ri] = y[yi]
+        for o in self.observers:
+            o.sample(self.t_ns, self.rec)
+
+    def tight_loop(self) -> bool:
+        """Run to the end in a loop specialised for one plant with nothing to exchange; False if the
+        session does not qualify (then step() it). Same semantics as step()."""
+        m = self.master
+        if not (len(self.schedule) == 1 and self.schedule[0][1] == 1 and not self.links and not self.gathers):
+            return False
+        plant0 = self.schedule[0][0]
+        step, h_ns = plant0.fast_step(), m.step_ns
+        h_s = h_ns / 1e9
+        later, observers, rec = self.later, self.observers, self.rec
+        n_ev = len(later)
+        next_ev = later[self.ev_i].time_ns if self.ev_i < n_ev else None
+        k0 = m.start_ns
+        for k in range(self.k, m.n_steps):
+            t_ns = k0 + k * h_ns
+            if next_ev is not None and next_ev <= t_ns:
+                while self.ev_i < n_ev and later[self.ev_i].time_ns <= t_ns:
+                    e = later[self.ev_i]
+                    plant0.set(e.variable, e.value, t_ns / 1e9)
+                    self.ev_i += 1
+                next_ev = later[self.ev_i].time_ns if self.ev_i < n_ev else None
+            self.t_ns = t_ns
+            step(t_ns / 1e9, h_s)
+            self.k = k + 1
             for o in observers:
-                o.start(self.columns)
-                started.append(o)
-            for u, ui, y, yi in links:
-                u[ui] = y[yi]
-            for r, ri, y, yi in gathers:
-                r[ri] = y[yi]
-            for o in observers:
-                o.sample(t_ns, rec)
+                o.sample(t_ns + h_ns, rec)
+        self.t_ns = k0 + self.k * h_ns
+        return True
 
-            schedule = [(self.plants[n], self.every.get(n, 1)) for n in names]
-            single = len(schedule) == 1 and schedule[0][1] == 1
-            plant0 = schedule[0][0]
-            h_ns = self.step_ns
-            ev_i, n_ev = 0, len(later)
-            k0 = self.start_ns
-            if single and not links and not gathers:
-                # one plant, nothing to exchange: the tight loop (same semantics as the general one)
-                step, h_s = plant0.fast_step(), h_ns / 1e9
-                next_ev = later[0].time_ns if later else None
-                for k in range(self.n_steps):
-                    t_ns = k0 + k * h_ns
-                    if next_ev is not None and next_ev <= t_ns:
-                        while ev_i < n_ev and later[ev_i].time_ns <= t_ns:
-                            e = later[ev_i]
-                            plant0.set(e.variable, e.value, t_ns / 1e9)
-                            ev_i += 1
-                        next_ev = later[ev_i].time_ns if ev_i < n_ev else None
-                    step(t_ns / 1e9, h_s)
-                    steps_done = k + 1
-                    for o in observers:
-                        o.sample(t_ns + h_ns, rec)
-                t_ns = k0 + steps_done * h_ns
-                for o in started:
-                    o.finish(True)
-                return RunResult(steps_done, t_ns, True, _time.perf_counter() - wall0)
-            for k in range(self.n_steps):
-                t_ns = k0 + k * h_ns
-                for u, ui, y, yi in links:
-                    u[ui] = y[yi]
-                while ev_i < n_ev and later[ev_i].time_ns <= t_ns:
-                    e = later[ev_i]
-                    self.plants[e.plant].set(e.variable, e.value, t_ns / 1e9)
-                    ev_i += 1
-                if single:
-                    plant0.step(t_ns / 1e9, h_ns / 1e9)
-                else:
-                    for plant, every in schedule:
-                        if every == 1:
-                            plant.step(t_ns / 1e9, h_ns / 1e9)
-                        else:
-                            if k % every == 0:
-                                plant.advance(t_ns / 1e9, every * h_ns / 1e9)
-                            if (k + 1) % every == 0:  # outputs become visible at the plant's own point
-                                plant.read((t_ns + h_ns) / 1e9)
-                steps_done = k + 1
-                t_ns = k0 + steps_done * h_ns
-                for r, ri, y, yi in gathers:
-                    r[ri] = y[yi]
-                for o in observers:
-                    o.sample(t_ns, rec)
-        except FmulinkError as e:
-            for o in started:
-                o.finish(False)
-            e.result = RunResult(steps_done, t_ns, False, _time.perf_counter() - wall0, e)
-            raise
-        for o in started:
-            o.finish(True)
-        return RunResult(steps_done, t_ns, True, _time.perf_counter() - wall0)
+    def finish(self, complete: bool, error: FmulinkError | None = None) -> RunResult:
+        """Tell the observers the run ended (``complete`` or not) and return its result."""
+        for o in self.started:
+            o.finish(complete)
+        self.started = []
+        return RunResult(self.k, self.t_ns, complete, _time.perf_counter() - self.wall0, error)

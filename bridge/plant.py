@@ -375,6 +375,22 @@ class Plant:
         else:
             raise FmuError(f"{self.path}: variable {name!r} has unsupported type {v.type}")
 
+    def get(self, name: str) -> float | int | bool:
+        """Read one variable by name, with the FMI getter of its type."""
+        v = self.variables[name]
+        vr = [v.valueReference]
+        fmu = self._fmu
+        if self.fmi3:
+            getter = {"Enumeration": "getInt64"}.get(v.type, f"get{v.type}")
+            return self._call(lambda: getattr(fmu, getter)(vr)[0], f"fmi3{getter[0].upper()}{getter[1:]}", self._time)
+        if v.type == "Real":
+            return self._call(lambda: fmu.getReal(vr)[0], "fmi2GetReal", self._time)
+        if v.type == "Boolean":
+            return self._call(lambda: fmu.getBoolean(vr)[0], "fmi2GetBoolean", self._time)
+        if v.type == "String":
+            return self._call(lambda: fmu.getString(vr)[0], "fmi2GetString", self._time)
+        return self._call(lambda: fmu.getInteger(vr)[0], "fmi2GetInteger", self._time)
+
     def _push_inputs(self, t: float) -> None:
         n = len(self.inputs)
         if n:

@@ -72,6 +72,20 @@ def check(scenario: Scenario, plants: dict[str, Plant]) -> None:
             need(spec.name, var, "start", f"plants.{spec.name}.start_values.{var}")
     for i, (p, v) in enumerate(scenario.record or ()):
         need(p, v, "output", f"output.record[{i}]")
+    v = scenario.vehicle
+    if v is not None:
+        from .vehicle import UAV_VARIABLES, resolve_profile
+
+        vplant = v.plant or scenario.main_plant.name
+        if resolve_profile(v, plants[vplant]) == "uav":
+            for role, var in UAV_VARIABLES.items():
+                need(vplant, v.variables.get(role, var), "input" if role in ("v_cmd", "wz_cmd") else "output",
+                     f"vehicle (uav profile: {role})")
+        else:
+            for var in v.commands or ():
+                need(vplant, var, "input", "vehicle.commands")
+            for var in v.telemetry or ():
+                need(vplant, var, "output", "vehicle.telemetry")
     single = len(scenario.plants) == 1
     for i, col in enumerate(scenario.plot or ()):
         plant, dot, var = col.partition(".")
@@ -88,8 +102,14 @@ def check(scenario: Scenario, plants: dict[str, Plant]) -> None:
         raise ScenarioError(f"{scenario.source}: " + " | ".join(parts))
 
 
-def build_master(scenario: Scenario, plants: dict[str, Plant]) -> Master:
+def build_master(scenario: Scenario, plants: dict[str, Plant], driven: dict[str, list[str]] | None = None) -> Master:
+    """The scenario's master; ``driven`` inputs are written by the caller (the MAVLink vehicle)."""
     sim = scenario.simulation
+    driven = driven or {}
+    record = list(scenario.record) if scenario.record is not None else None
+    if record is None and driven:  # record what the vehicle applied, beside the outputs
+        record = [(p, v) for p, plant in plants.items() for v in plant.names("output")]
+        record += [(p, v) for p, vs in driven.items() for v in vs]
     start_values = {}
     for i, spec in enumerate(scenario.plants):
         sv = dict(spec.start_values)
@@ -104,7 +124,7 @@ def build_master(scenario: Scenario, plants: dict[str, Plant]) -> Master:
             every={p.name: p.every for p in scenario.plants}, start_values=start_values,
             connections=[Connection(c.src, c.src_var, c.dst, c.dst_var) for c in scenario.connections],
             events=[Event(e.time_ns, e.plant, e.variable, e.value) for e in scenario.events],
-            record=list(scenario.record) if scenario.record is not None else None)
+            record=record, driven=driven)
     except ScenarioError as e:
         raise ScenarioError(f"{scenario.source}: {e}") from None
 
@@ -137,7 +157,15 @@ def execute(scenario: Scenario, out_dir: Path | None = None) -> RunOutcome:
         plants = open_plants(scenario)
         summary["plant"] = str(plants[scenario.main_plant.name].path)
         check(scenario, plants)
-        master = build_master(scenario, plants)
+        transport = scenario.simulation.transport
+        summary["transport"] = transport
+        if transport != "direct":
+            from . import sitl
+
+            vehicle_plant, _, inputs = sitl.plan(plants, scenario)
+            master = build_master(scenario, plants, {vehicle_plant: inputs})
+        else:
+            master = build_master(scenario, plants)
         folder.mkdir(parents=True, exist_ok=True)
         (folder / "scenario.toml").write_text(tomli_w.dumps(_toml_clean(scenario.to_toml_dict())))
         csv = folder / "results.csv"
@@ -146,7 +174,15 @@ def execute(scenario: Scenario, out_dir: Path | None = None) -> RunOutcome:
                             title=f"{scenario.name}: {Path(summary['plant']).name}")
         started = True
         summary.update(results=str(csv), plot=str(png))
-        result = master.run([CsvRecorder(csv), plot])
+        if transport == "direct":
+            result = master.run([CsvRecorder(csv), plot])
+        else:
+            tlog = folder / "mavlink.tlog"
+            summary["tlog"] = str(tlog)
+            out = sitl.run(master, vehicle_plant, scenario, transport, [CsvRecorder(csv), plot], tlog)
+            result = out.result
+            summary["mavlink"] = {"vehicle": out.vehicle.stats.__dict__, "vehicle_link": out.vehicle.channel.stats.as_dict(),
+                                  "stack_link": out.stack.channel.stats.as_dict(), "stack_frames": out.stack.frames}
         summary.update(status="ok", complete=True)
     except FmulinkError as e:
         result = getattr(e, "result", None)

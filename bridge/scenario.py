@@ -53,6 +53,7 @@ from .errors import ScenarioError
 
 Value = float | int | bool
 INTERFACES = ("auto", "cs", "me")
+TRANSPORTS = ("direct", "inproc", "loopback", "udp", "tcp")
 SOLVERS = ("euler", "rk4")
 
 
@@ -91,6 +92,7 @@ class Simulation:
     step_ns: int = 10_000_000
     seed: int | None = None  # None: every plant keeps its FMU's default seed
     plant: str | None = None
+    transport: str = "direct"  # direct (no MAVLink) | inproc | loopback | udp | tcp
 
 
 @dataclass(frozen=True)
@@ -104,6 +106,10 @@ class Scenario:
     events: tuple[EventSpec, ...] = ()
     record: tuple[tuple[str, str], ...] | None = None
     plot: tuple[str, ...] | None = None
+    vehicle: Any = None  # bridge.vehicle.VehicleSpec: the plant as a MAVLink vehicle
+    stack: Any = None  # bridge.stack.StackSpec: the controller stack on the other side of MAVLink
+    vehicle_raw: Mapping[str, Any] | None = None
+    stack_raw: Mapping[str, Any] | None = None
 
     @property
     def main_plant(self) -> PlantSpec:
@@ -143,6 +149,12 @@ class Scenario:
         if self.events:
             out["events"] = [{"time": e.time_ns / 1e9, "set": f"{e.plant}.{e.variable}", "value": e.value}
                              for e in self.events]
+        if s.transport != "direct":
+            out["simulation"]["transport"] = s.transport
+        if self.vehicle_raw is not None:
+            out["vehicle"] = dict(self.vehicle_raw)
+        if self.stack_raw is not None:
+            out["stack"] = dict(self.stack_raw)
         output = {}
         if self.record is not None:
             output["record"] = [f"{p}.{v}" for p, v in self.record]
@@ -216,12 +228,13 @@ def _tname(v) -> str:
 
 def parse(raw: Mapping[str, Any], source: str, base_dir: Path, name: str) -> Scenario:
     """Build a :class:`Scenario` from parsed TOML ``raw``; ``source`` names it in errors."""
-    top = _Reader(source, raw, "", {"name", "description", "simulation", "plants", "connections", "events", "output"})
+    top = _Reader(source, raw, "", {"name", "description", "simulation", "plants", "connections", "events", "output",
+                                    "vehicle", "stack"})
     name = top.get("name", (str,), "a string", name)
     description = top.get("description", (str,), "a string", "")
 
     sim_raw = top.get("simulation", (dict,), "a table", {})
-    sr = _Reader(source, sim_raw, "simulation", {"start_time", "stop_time", "step", "seed", "plant"})
+    sr = _Reader(source, sim_raw, "simulation", {"start_time", "stop_time", "step", "seed", "plant", "transport"})
     start = sr.time("start_time", 0)
     stop = sr.time("stop_time", None, required=True)
     step = sr.time("step", None, required=True)
@@ -231,6 +244,9 @@ def parse(raw: Mapping[str, Any], source: str, base_dir: Path, name: str) -> Sce
         raise sr.error("stop_time", f"{sim_raw['stop_time']!r} is before start_time {start / 1e9!r}")
     seed = sr.get("seed", (int,), "an integer", None)
     main = sr.get("plant", (str,), "a plant name", None)
+    transport = sr.get("transport", (str,), "a transport name", "direct")
+    if transport not in TRANSPORTS:
+        raise sr.error("transport", f"expected one of {', '.join(TRANSPORTS)}, got {transport!r}")
 
     plants_raw = top.get("plants", (dict,), "a table of plants", None, required=True)
     if not plants_raw:
@@ -307,8 +323,25 @@ def parse(raw: Mapping[str, Any], source: str, base_dir: Path, name: str) -> Sce
             raise orr.error("plot", "expected an array of strings")
         plot = tuple(pl)
 
-    return Scenario(name, source, description, Simulation(start, stop, step, seed, main), tuple(plants),
-                    tuple(connections), tuple(events), record, plot)
+    vehicle = stack = None
+    vehicle_raw = top.get("vehicle", (dict,), "a table", None)
+    stack_raw = top.get("stack", (dict,), "a table", None)
+    if vehicle_raw is not None:
+        from .vehicle import parse_vehicle
+
+        vehicle = parse_vehicle(vehicle_raw, source)
+        if vehicle.plant is not None and vehicle.plant not in names:
+            raise ScenarioError(f"{source}: vehicle.plant: no plant {vehicle.plant!r} (plants: {', '.join(names)})")
+    if stack_raw is not None:
+        from .stack import parse_stack
+
+        if vehicle is None:
+            raise ScenarioError(f"{source}: stack: a stack needs a [vehicle] to talk to")
+        stack = parse_stack(stack_raw, source)
+    if transport != "direct" and stack is None:
+        raise sr.error("transport", f"{transport!r} needs a [vehicle] and a [stack] table")
+    return Scenario(name, source, description, Simulation(start, stop, step, seed, main, transport), tuple(plants),
+                    tuple(connections), tuple(events), record, plot, vehicle, stack, vehicle_raw, stack_raw)
 
 
 def load(path: str | Path) -> Scenario:

@@ -1,5 +1,7 @@
-"""Controllers (feedback linearization + sliding mode + fuzzy gain, multistep predictive control, UAV guidance).
+"""Controllers: callables of (time, estimate, reference) returning a saturated command, with reset().
 
-Not implemented yet: this package is reserved for the controllers issue (paper B eq. 2-9, paper A
-eq. 24-28). Nothing here is usable today.
+Available now: ``waypoints.WaypointMission`` (sequences position setpoints through waypoints, for a
+vehicle whose own position loop flies them) and ``pd.JointPD`` (a joint-space PD with torque limits).
+Feedback linearization + sliding mode + fuzzy gain, multistep predictive control and the UAV
+guidance law of the papers arrive with the controllers issue.
 """

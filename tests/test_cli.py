@@ -67,14 +67,20 @@ def test_plant_alone_over_its_default_experiment(cli, tmp_path, fmu):
 
 
 def test_swap_plant_for_model_exchange_uav(cli, tmp_path, fmu):
-    """The default scenario with the plant swapped for another FMU that has the same variables."""
-    proc = cli("run", "default", "--plant", str(fmu("uav", ("me",))), "--out", str(tmp_path / "me"), "--json")
+    """A scenario with its plant swapped for another FMU that has the same variables."""
+    proc = cli("run", "uav_open_loop", "--plant", str(fmu("uav", ("me",))), "--out", str(tmp_path / "me"), "--json")
     assert proc.returncode == 0, proc.stderr
     me = read_csv(last_json(proc.stdout)["results"])
-    cs = read_csv(last_json(cli("run", "--out", str(tmp_path / "cs"), "--json").stdout)["results"])
+    cs = read_csv(last_json(cli("run", "uav_open_loop", "--out", str(tmp_path / "cs"), "--json").stdout)["results"])
     assert me.dtype.names == cs.dtype.names and len(me) == len(cs)
     # same commands, same wind (same seed): the true trajectories agree (ME's solver: RK4, 1 substep)
     assert np.abs(me["px"] - cs["px"]).max() < 0.05 and me["v"].max() > 0.9
+    # and the default MAVLink mission flies the swapped plant back home too
+    proc = cli("run", "default", "--plant", str(fmu("uav", ("me",))), "--out", str(tmp_path / "mission"), "--json")
+    assert proc.returncode == 0, proc.stderr
+    traj = read_csv(last_json(proc.stdout)["results"])
+    assert traj["px"].max() > 5.5 and traj["py"].max() > 5.5  # it went round the square
+    assert np.hypot(traj["px"][-1], traj["py"][-1]) < 0.5
 
 
 def test_swap_plant_that_does_not_fit(cli, fmu):

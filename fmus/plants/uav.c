@@ -6,7 +6,8 @@
  *
  * The wind is a constant drawn once per run, magnitude ~ uniform(wind_min, wind_max) and direction
  * ~ uniform(0, 2 pi) (paper: "disturbance magnitude uniform in (0.02, 0.1) m/s"), plus the inputs
- * lambda_x, lambda_y. The heading psi is continuous (not wrapped). Co-simulation integrates with
+ * lambda_x, lambda_y. Frame: local NED, px north, py east, psi the yaw from north toward east (so the
+ * equations read as written), continuous (not wrapped); vx, vy are the ground velocity north/east. Co-simulation integrates with
  * classical RK4 over `substeps` equal substeps per communication step, inputs held; the measured
  * outputs are px, py, psi plus N(0, sigma_pos^2), N(0, sigma_pos^2), N(0, sigma_psi^2) noise at every
  * communication point. Random draws, in order: wind magnitude, wind direction, then three normals
@@ -29,8 +30,14 @@ static void update_wind(Model *m) {
     V(wind_y) = V(wind_mag) * sin(V(wind_dir)) + V(lambda_y);
 }
 
+static void ground_velocity(Model *m) {
+    V(vx) = V(v) * cos(V(psi)) + V(wind_x);
+    V(vy) = V(v) * sin(V(psi)) + V(wind_y);
+}
+
 static void model_outputs(Model *m) {
     update_wind(m);
+    ground_velocity(m);
     V(px_meas) = V(px);
     V(py_meas) = V(py);
     V(psi_meas) = V(psi);
@@ -63,6 +70,7 @@ static int model_initialize(Model *m) {
     V(v) = 0.0;
     V(wz) = 0.0;
     update_wind(m);
+    ground_velocity(m);
     measure(m);
     return MODEL_OK;
 }
@@ -97,6 +105,7 @@ static int model_step(Model *m, double t, double h) {
     V(psi) = x[2];
     V(v) = x[3];
     V(wz) = x[4];
+    ground_velocity(m);
     measure(m);
     return MODEL_OK;
 }

@@ -1,0 +1,252 @@
+"""The controller stack as a MAVLink client: telemetry in, commands out, nothing shared with the vehicle.
+
+The stack knows the vehicle only through MAVLink (and the scenario it was given, for its own
+configuration). Its sequence, the same against fmulink's vehicle, PX4 SITL or ArduPilot SITL:
+
+1. wait for a HEARTBEAT from the vehicle (system ``target_system``, autopilot != INVALID);
+2. uav profile, real time: stream the hold setpoint (SET_POSITION_TARGET_LOCAL_NED, frame
+   LOCAL_NED, position type mask 0x0DF8) for ``prestream`` seconds, as PX4 requires before offboard;
+3. uav profile: COMMAND_LONG ARM_DISARM(1) and DO_SET_MODE (PX4: base 1|128... main 6 = OFFBOARD;
+   ArduPilot: 4 = GUIDED), each until its COMMAND_ACK ACCEPTED (re-sent every ``command_retry`` s);
+4. answer every telemetry frame with a command: the estimate (today the measurement itself; the
+   estimators issue plugs its filters in here) goes to the controller, and its output goes back as
+   SET_POSITION_TARGET_LOCAL_NED (uav) or HIL_ACTUATOR_CONTROLS (generic), stamped with the
+   frame's time. In lockstep a frame seen twice (the vehicle re-requested it) is answered with the
+   same command, so no step is computed twice;
+5. stop when the vehicle's HEARTBEAT says MAV_STATE_POWEROFF (the run ended).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from .errors import FmulinkError, ScenarioError
+from .mavlink import MAV, Channel
+from .vehicle import VehicleSpec, encode_mode
+
+POSITION_MASK = 0x0DF8  # x, y, z used; velocity, acceleration, yaw, yaw rate ignored
+CONTROLLERS = ("waypoints", "pd", "constant")
+
+
+@dataclass(frozen=True)
+class StackSpec:
+    """The ``[stack]`` table of a scenario."""
+
+    controller: str = "waypoints"
+    waypoints: tuple[tuple[float, float], ...] = ((0.0, 0.0),)
+    acceptance_radius: float = 0.3
+    altitude: float = 2.0  # uav: commanded height above home (reported by the planar vehicle)
+    state: tuple[str, ...] = ()  # generic: the telemetry values that form the controller's estimate
+    reference: tuple[float, ...] = ()
+    kp: tuple[float, ...] = ()
+    kd: tuple[float, ...] = ()
+    limit: tuple[float, ...] = ()
+    command: tuple[float, ...] = ()  # constant controller
+    prestream: float = 1.0
+    command_retry: float = 0.5
+
+
+def parse_stack(raw: dict, source: str) -> StackSpec:
+    from .scenario import _Reader
+
+    r = _Reader(source, raw, "stack", set(StackSpec.__dataclass_fields__))
+    kw = {}
+    if "controller" in raw:
+        kw["controller"] = r.get("controller", (str,), "a controller name")
+        if kw["controller"] not in CONTROLLERS:
+            raise r.error("controller", f"expected one of {', '.join(CONTROLLERS)}, got {kw['controller']!r}")
+    for k in ("acceptance_radius", "altitude", "prestream", "command_retry"):
+        if k in raw:
+            kw[k] = float(r.get(k, (int, float), "a number"))
+    if "waypoints" in raw:
+        w = r.get("waypoints", (list,), "an array of [north, east] pairs")
+        if not w or not all(isinstance(p, list) and len(p) == 2 and all(isinstance(c, (int, float)) for c in p)
+                            for p in w):
+            raise r.error("waypoints", f"expected an array of [north, east] pairs, got {w!r}")
+        kw["waypoints"] = tuple((float(a), float(b)) for a, b in w)
+    for k in ("reference", "kp", "kd", "limit", "command"):
+        if k in raw:
+            v = r.get(k, (list,), "an array of numbers")
+            if not all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in v):
+                raise r.error(k, "expected an array of numbers")
+            kw[k] = tuple(float(c) for c in v)
+    if "state" in raw:
+        v = r.get("state", (list,), "an array of telemetry variable names")
+        kw["state"] = tuple(str(c) for c in v)
+    return StackSpec(**kw)
+
+
+def make_controller(spec: StackSpec, n_inputs: int) -> Callable:
+    from controllers.pd import JointPD
+    from controllers.waypoints import WaypointMission
+
+    try:
+        if spec.controller == "waypoints":
+            return WaypointMission(spec.waypoints, spec.acceptance_radius)
+        if spec.controller == "pd":
+            return JointPD(spec.kp, spec.kd, spec.limit or math.inf)
+        command = np.array(spec.command or [0.0] * n_inputs)
+        return lambda t, estimate, reference: command
+    except ValueError as e:
+        raise ScenarioError(f"stack: {e}") from None
+
+
+class Stack:
+    """Estimator + controller behind a MAVLink ``channel`` (see the module docstring)."""
+
+    def __init__(self, channel: Channel, spec: StackSpec, vehicle: VehicleSpec, *, profile: str,
+                 telemetry: list[str] | None = None, n_inputs: int = 0, lockstep: bool = True,
+                 log: Callable[[str], None] | None = None, clock=time.monotonic):
+        self.channel, self.spec, self.vspec, self.profile, self.lockstep = channel, spec, vehicle, profile, lockstep
+        self.target = vehicle.system
+        self.telemetry = telemetry or []
+        self.n_inputs = n_inputs
+        self.log = log or (lambda s: None)
+        self.clock = clock
+        self.controller = make_controller(spec, n_inputs)
+        if profile == "generic" and spec.controller == "pd":
+            missing = [s for s in spec.state if s not in self.telemetry]
+            if missing or not spec.state:
+                raise ScenarioError(f"stack.state: {missing or 'empty'}: the PD estimate needs telemetry variables "
+                                    f"(telemetry: {', '.join(self.telemetry)})")
+        self.phase = "discover"
+        self.done = False
+        self.answered: dict[int, object] = {}
+        self.frames = 0
+        self._pending: dict[int, dict] = {}
+        self._want_ack: tuple[int, list[float]] | None = None
+        self._ack_sent = 0.0
+        self._prestream_until = None
+        self._last_stream = 0.0
+        self.position = (0.0, 0.0, 0.0)
+
+    @property
+    def mav(self):
+        return self.channel.mav
+
+    def poll(self, timeout: float = 0.0) -> bool:
+        """Handle what arrives within ``timeout`` s; False once the vehicle has ended the run."""
+        for m in self.channel.recv(timeout):
+            self.handle(m)
+            if self.done:
+                return False
+        self._tick(self.clock())
+        return not self.done
+
+    def _command(self, cmd: int, params: list[float]) -> None:
+        self._want_ack = (cmd, params)
+        self._ack_sent = self.clock()
+        self.channel.send(self.mav.command_long_encode(self.target, 1, cmd, 0, *params))
+
+    def _tick(self, now: float) -> None:
+        if self._want_ack is not None and now - self._ack_sent > self.spec.command_retry:
+            self._command(*self._want_ack)
+        if self.phase == "prestream":
+            if now - self._last_stream > 0.05:
+                self._last_stream = now
+                self._send_setpoint(0, *self.position[:2])
+            if now >= self._prestream_until:
+                self._begin_arming()
+
+    def _begin_arming(self) -> None:
+        self.phase = "arming"
+        self._command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, [1, 0, 0, 0, 0, 0, 0])
+
+    def handle(self, m) -> None:
+        if m.get_srcSystem() != self.target:
+            return
+        kind = m.get_type()
+        if kind == "HEARTBEAT":
+            if m.system_status == MAV.MAV_STATE_POWEROFF:
+                self.done = True
+                self.log("the vehicle ended the run")
+            elif self.phase == "discover" and m.autopilot != MAV.MAV_AUTOPILOT_INVALID:
+                self.log("vehicle found")
+                if self.profile == "uav":
+                    if self.lockstep:
+                        self._begin_arming()
+                    else:
+                        self.phase = "prestream"
+                        self._prestream_until = self.clock() + self.spec.prestream
+                else:
+                    self.phase = "flying"
+        elif kind == "COMMAND_ACK" and self._want_ack is not None and m.command == self._want_ack[0]:
+            if m.result != MAV.MAV_RESULT_ACCEPTED:
+                raise FmulinkError(f"the vehicle refused command {m.command} (result {m.result})")
+            self._want_ack = None
+            if self.phase == "arming":
+                self.phase = "mode"
+                if self.vspec.flavour == "px4":
+                    params = [MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MAV.MAV_MODE_FLAG_SAFETY_ARMED, 6, 0, 0, 0, 0, 0]
+                else:
+                    params = [MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, encode_mode("ardupilot", "offboard"), 0, 0, 0, 0, 0]
+                self._command(MAV.MAV_CMD_DO_SET_MODE, params)
+            elif self.phase == "mode":
+                self.phase = "flying"
+                self.log("offboard: flying the mission")
+        elif self.profile == "uav" and kind in ("LOCAL_POSITION_NED", "ATTITUDE"):
+            self._collect(m.time_boot_ms, kind, m)
+        elif self.profile == "generic" and kind == "DEBUG_FLOAT_ARRAY" and self.vspec.telemetry_message == "debug_float_array":
+            self._collect(m.time_usec, kind, m)
+        elif self.profile == "generic" and kind == "NAMED_VALUE_FLOAT" and self.vspec.telemetry_message == "named_value_float":
+            self._collect(m.time_boot_ms, m.name, m)
+
+    def _collect(self, stamp: int, key: str, m) -> None:
+        if stamp in self.answered:
+            if self.lockstep:
+                self.channel.send(self.answered[stamp])  # a re-requested frame: same answer
+            return
+        frame = self._pending.setdefault(stamp, {})
+        frame[key] = m
+        if self.profile == "uav":
+            if "LOCAL_POSITION_NED" in frame and "ATTITUDE" in frame:
+                p, a = frame["LOCAL_POSITION_NED"], frame["ATTITUDE"]
+                self.position = (p.x, p.y, a.yaw)
+                self._answer(stamp, np.array([p.x, p.y, a.yaw]))
+        elif self.vspec.telemetry_message == "debug_float_array":
+            values = np.array(m.data[: len(self.telemetry)], dtype=float)
+            self._answer(stamp, values)
+        elif len(frame) == len(self.telemetry):
+            names = [n[:10] for n in self.telemetry]
+            self._answer(stamp, np.array([frame[n].value for n in names]))
+
+    def _answer(self, stamp: int, measured: np.ndarray) -> None:
+        self._pending = {k: v for k, v in self._pending.items() if k > stamp}
+        if self.phase != "flying":
+            return
+        t = stamp / (1e3 if self.profile == "uav" else 1e6)
+        self.frames += 1
+        if self.profile == "uav":
+            x, y = self.controller(t, measured, None)
+            msg = self._setpoint_msg(stamp, x, y)
+        else:
+            if self.spec.controller == "pd":
+                idx = [self.telemetry.index(s) for s in self.spec.state]
+                u = self.controller(t, measured[idx], self.spec.reference)
+            else:
+                u = self.controller(t, measured, None)
+            controls = [float(c) for c in u] + [0.0] * (16 - len(u))
+            if self.vspec.command_message == "hil_actuator_controls":
+                msg = self.mav.hil_actuator_controls_encode(stamp, controls, MAV.MAV_MODE_FLAG_SAFETY_ARMED, 1)
+            else:
+                msg = self.mav.set_actuator_control_target_encode(stamp, 0, self.target, 1, controls[:8])
+        if self.lockstep:
+            self.answered = {stamp: msg}  # only the latest frame can be re-requested
+        else:
+            self.answered[stamp] = msg
+            if len(self.answered) > 64:
+                self.answered.pop(next(iter(self.answered)))
+        self.channel.send(msg)
+
+    def _setpoint_msg(self, stamp: int, x: float, y: float):
+        return self.mav.set_position_target_local_ned_encode(stamp, self.target, 1, MAV.MAV_FRAME_LOCAL_NED,
+                                                              POSITION_MASK, x, y, -self.spec.altitude,
+                                                              0, 0, 0, 0, 0, 0, 0, 0)
+
+    def _send_setpoint(self, stamp: int, x: float, y: float) -> None:
+        self.channel.send(self._setpoint_msg(stamp, x, y))

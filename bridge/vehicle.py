@@ -1,0 +1,830 @@
+"""The vehicle endpoint: any plant FMU as a MAVLink vehicle (SITL), PX4 or ArduPilot flavoured.
+
+The vehicle wraps one plant of a :class:`bridge.master.Master` and steps it through a master
+session, so recording, events and the integer clock are the master's. It speaks what a ground
+station or SDK expects of an autopilot (``../shared/MAVLINK.md``):
+
+- HEARTBEAT at 1 Hz (type, autopilot, base_mode with the armed flag, custom_mode decoded the PX4
+  way, ``(main << 16) | (sub << 24)``, or the ArduCopter way, the mode number), SYS_STATUS with the
+  sensors the plant really has marked present, enabled and healthy, SYSTEM_TIME, EXTENDED_SYS_STATE;
+  AUTOPILOT_VERSION and HOME_POSITION on request.
+- the parameter protocol: every FMU parameter is a MAVLink parameter (list, read by id or index,
+  set; a set changes the FMU at once; a fixed parameter is refused by answering with the unchanged
+  value and a STATUSTEXT, as the protocol prescribes).
+- COMMAND_LONG / COMMAND_INT answered by COMMAND_ACK: ARM_DISARM, DO_SET_MODE (and SET_MODE),
+  NAV_TAKEOFF / NAV_LAND (uav profile), SET_MESSAGE_INTERVAL, REQUEST_MESSAGE,
+  REQUEST_AUTOPILOT_CAPABILITIES; anything else gets MAV_RESULT_UNSUPPORTED, never silence.
+- MAVLink FTP: every request is NAKed (FileNotFound), so ground stations fall back to the parameter
+  protocol at once. PING and TIMESYNC are answered.
+
+Profiles map the plant to messages (one mechanism: swapping the plant is swapping the FMU and its
+mapping, the ``[vehicle]`` table of a scenario):
+
+- ``uav`` (a plant with the ``uav`` FMU's variables, or renamed by ``variables``): ATTITUDE,
+  ATTITUDE_QUATERNION, LOCAL_POSITION_NED, GLOBAL_POSITION_INT (around ``home``), GPS_RAW_INT from the
+  measured outputs; SET_POSITION_TARGET_LOCAL_NED with position, velocity, yaw and yaw-rate type
+  masks (frames LOCAL_NED, LOCAL_OFFSET_NED, BODY_NED, BODY_OFFSET_NED) goes through the vehicle's own
+  position loop (:class:`PlanarAutopilot`) to ``v_cmd``/``wz_cmd``, when armed and in offboard (PX4)
+  or guided (ArduPilot) mode. The planar plant keeps a commanded altitude as a reported value.
+- ``generic`` (any other plant): the chosen outputs go out in DEBUG_FLOAT_ARRAY (``name`` "fmulink")
+  or NAMED_VALUE_FLOAT; HIL_ACTUATOR_CONTROLS (or SET_ACTUATOR_CONTROL_TARGET) ``controls[i]`` sets
+  the i-th mapped input.
+
+Time. Lockstep: the vehicle publishes the telemetry of step k stamped with t_k (``time_boot_ms`` or
+``time_usec``, simulation time since start) and steps the plant exactly once when a command
+stamped t_k arrives; a command with another stamp is a duplicate or stale and is ignored. If no
+command comes within ``resend_timeout`` wall seconds, step k's telemetry is sent again (a lost frame
+is re-requested, never skipped or applied twice); after ``peer_timeout`` seconds of silence the run
+stops with an error. Real time: the plant steps at wall-clock pace with the latest command held;
+with no command for ``failsafe_timeout`` seconds the vehicle holds (zero speed and turn rate, or zero
+inputs), says so in a STATUSTEXT and the log, and resumes when commands return. When the run ends
+the vehicle sends a HEARTBEAT with system_status MAV_STATE_POWEROFF.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+
+from .errors import FmulinkError, ScenarioError
+from .links import LinkError
+from .master import Master, Session
+from .mavlink import MAV, Channel
+
+NAN = float("nan")
+
+# ---- flavours: how modes are encoded ------------------------------------------------------------
+
+PX4_MAIN = {"manual": 1, "altctl": 2, "posctl": 3, "auto": 4, "acro": 5, "offboard": 6, "stabilized": 7}
+PX4_AUTO_SUB = {"ready": 1, "takeoff": 2, "loiter": 3, "mission": 4, "rtl": 5, "land": 6}
+COPTER_MODES = {"stabilize": 0, "alt_hold": 2, "auto": 3, "guided": 4, "loiter": 5, "rtl": 6, "land": 9, "brake": 17}
+
+# fmulink's vehicle modes, and what each flavour calls them
+MODES = ("manual", "offboard", "takeoff", "hold", "land")
+_PX4_CODE = {"manual": (1, 0), "offboard": (6, 0), "takeoff": (4, 2), "hold": (4, 3), "land": (4, 6)}
+_COPTER_CODE = {"manual": 0, "offboard": 4, "takeoff": 4, "hold": 5, "land": 9}
+
+
+def px4_custom_mode(main: int, sub: int = 0) -> int:
+    return (main << 16) | (sub << 24)
+
+
+def decode_mode(flavour: str, custom_mode: int) -> str | None:
+    """fmulink's mode name for an autopilot custom_mode (None if it has none)."""
+    if flavour == "px4":
+        main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+        for name, code in _PX4_CODE.items():
+            if code == (main, sub) or (code[1] == 0 and code[0] == main):
+                return name
+        if main == PX4_MAIN["auto"] and sub == PX4_AUTO_SUB["loiter"]:
+            return "hold"
+        return None
+    return {0: "manual", 4: "offboard", 5: "hold", 17: "hold", 9: "land"}.get(custom_mode)
+
+
+def encode_mode(flavour: str, mode: str) -> int:
+    if flavour == "px4":
+        return px4_custom_mode(*_PX4_CODE[mode])
+    return _COPTER_CODE[mode]
+
+
+# ---- configuration ---------------------------------------------------------------------------
+
+UAV_VARIABLES = {  # role -> the uav FMU's variable (a [vehicle] `variables` table renames them)
+    "x": "px", "y": "py", "psi": "psi", "x_meas": "px_meas", "y_meas": "py_meas", "psi_meas": "psi_meas",
+    "vx": "vx", "vy": "vy", "wz": "wz", "v_cmd": "v_cmd", "wz_cmd": "wz_cmd",
+}
+TELEMETRY_MESSAGES = ("debug_float_array", "named_value_float")
+COMMAND_MESSAGES = ("hil_actuator_controls", "set_actuator_control_target")
+
+
+@dataclass(frozen=True)
+class VehicleSpec:
+    """The ``[vehicle]`` table of a scenario."""
+
+    plant: str | None = None  # default: the scenario's main plant
+    profile: str = "auto"  # auto | uav | generic
+    flavour: str = "px4"  # px4 | ardupilot
+    system: int = 1
+    component: int = 1
+    home: tuple[float, float, float] = (47.397742, 8.545594, 488.0)  # lat, lon deg; alt m (PX4 SITL's)
+    variables: dict[str, str] = field(default_factory=dict)  # uav: role -> variable renames
+    telemetry: tuple[str, ...] | None = None  # generic: outputs sent (default: every Real output)
+    telemetry_message: str = "debug_float_array"
+    commands: tuple[str, ...] | None = None  # generic: inputs set from commands (default: every Real input)
+    command_message: str = "hil_actuator_controls"
+    rate_hz: float = 50.0  # real time: telemetry rate
+    failsafe_timeout: float = 0.5  # real time: s without a command before holding
+    resend_timeout: float = 0.2  # lockstep: s before a step's telemetry is sent again
+    peer_timeout: float = 10.0  # lockstep: s of silence before the run stops with an error
+    takeoff_altitude: float = 2.0
+    kp_pos: float = 0.8  # uav position loop: m/s per m
+    kp_yaw: float = 2.0  # uav heading loop: rad/s per rad
+
+
+def parse_vehicle(raw: dict, source: str) -> VehicleSpec:
+    from .scenario import _Reader
+
+    keys = set(VehicleSpec.__dataclass_fields__)
+    r = _Reader(source, raw, "vehicle", keys)
+    kw = {}
+    for k, types, what in (("plant", (str,), "a plant name"), ("profile", (str,), "auto, uav or generic"),
+                           ("flavour", (str,), "px4 or ardupilot"), ("system", (int,), "an integer 1..255"),
+                           ("component", (int,), "an integer 1..255"),
+                           ("telemetry_message", (str,), "debug_float_array or named_value_float"),
+                           ("command_message", (str,), "hil_actuator_controls or set_actuator_control_target"),
+                           ("rate_hz", (int, float), "a rate in Hz"), ("failsafe_timeout", (int, float), "seconds"),
+                           ("resend_timeout", (int, float), "seconds"), ("peer_timeout", (int, float), "seconds"),
+                           ("takeoff_altitude", (int, float), "metres"), ("kp_pos", (int, float), "a gain"),
+                           ("kp_yaw", (int, float), "a gain")):
+        if k in raw:
+            kw[k] = r.get(k, types, what)
+    for k, allowed in (("profile", ("auto", "uav", "generic")), ("flavour", ("px4", "ardupilot")),
+                       ("telemetry_message", TELEMETRY_MESSAGES), ("command_message", COMMAND_MESSAGES)):
+        if k in kw and kw[k] not in allowed:
+            raise r.error(k, f"expected one of {', '.join(allowed)}, got {kw[k]!r}")
+    for k in ("system", "component"):
+        if k in kw and not 1 <= kw[k] <= 255:
+            raise r.error(k, f"expected 1..255, got {kw[k]}")
+    for k in ("rate_hz", "failsafe_timeout", "resend_timeout", "peer_timeout"):
+        if k in kw and not kw[k] > 0:
+            raise r.error(k, f"must be positive, got {kw[k]}")
+    if "home" in raw:
+        home = r.get("home", (list,), "[lat, lon, alt]")
+        if len(home) != 3 or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in home):
+            raise r.error("home", f"expected [lat_deg, lon_deg, alt_m], got {home!r}")
+        kw["home"] = tuple(float(x) for x in home)
+    if "variables" in raw:
+        v = r.get("variables", (dict,), "a table role = variable")
+        unknown = sorted(set(v) - set(UAV_VARIABLES))
+        if unknown:
+            raise r.error(f"variables.{unknown[0]}", f"unknown role (roles: {', '.join(UAV_VARIABLES)})")
+        kw["variables"] = dict(v)
+    for k in ("telemetry", "commands"):
+        if k in raw:
+            v = r.get(k, (list,), "an array of variable names")
+            if not all(isinstance(x, str) for x in v):
+                raise r.error(k, "expected an array of variable names")
+            kw[k] = tuple(v)
+    if "commands" in kw and len(kw["commands"]) > 16:
+        raise r.error("commands", f"at most 16 inputs fit one command message, got {len(kw['commands'])}")
+    return VehicleSpec(**kw)
+
+
+# ---- the uav's own position loop ----------------------------------------------------------------
+
+POS_IGNORE, VEL_IGNORE, ACC_IGNORE, YAW_IGNORE, YAW_RATE_IGNORE = 0x7, 0x38, 0x1C0, 0x400, 0x800
+FRAMES = {1: "local_ned", 7: "local_offset_ned", 8: "body_ned", 9: "body_offset_ned"}
+
+
+def wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+@dataclass
+class Setpoint:
+    position: tuple[float, float] | None = None
+    velocity: tuple[float, float] | None = None
+    yaw: float | None = None
+    yaw_rate: float | None = None
+    z: float | None = None
+
+
+class PlanarAutopilot:
+    """The vehicle's position loop: a setpoint into (speed, turn-rate) commands within the limits.
+
+    Position target: desired velocity ``kp_pos * (target - position)``, capped at ``v_max``, plus a
+    velocity feed-forward if one is given. The planar vehicle flies along its heading: it turns
+    toward the desired velocity at ``kp_yaw * heading error`` and moves at the desired speed times
+    ``max(0, cos(heading error))`` (it slows while turning, never reverses). With no desired motion
+    a yaw target is held; a yaw-rate field overrides the turn rate.
+    """
+
+    def __init__(self, v_max: float, wz_max: float, kp_pos: float, kp_yaw: float):
+        self.v_max, self.wz_max, self.kp_pos, self.kp_yaw = v_max, wz_max, kp_pos, kp_yaw
+
+    @staticmethod
+    def parse(msg, x: float, y: float, psi: float) -> Setpoint | None:
+        """A Setpoint from a SET_POSITION_TARGET_LOCAL_NED, or None if its frame is not supported."""
+        frame = FRAMES.get(msg.coordinate_frame)
+        if frame is None:
+            return None
+        m = msg.type_mask
+        sp = Setpoint()
+        c, s = math.cos(psi), math.sin(psi)
+        if not m & 0x3:  # x and y used
+            px, py = msg.x, msg.y
+            if frame in ("local_offset_ned", "body_offset_ned"):
+                if frame == "body_offset_ned":
+                    px, py = c * px - s * py, s * px + c * py
+                px, py = x + px, y + py
+            sp.position = (px, py)
+        if not m & 0x4:
+            sp.z = msg.z
+        if not m & 0x18:  # vx and vy used
+            vx, vy = msg.vx, msg.vy
+            if frame.startswith("body"):
+                vx, vy = c * vx - s * vy, s * vx + c * vy
+            sp.velocity = (vx, vy)
+        if not m & YAW_IGNORE:
+            sp.yaw = msg.yaw
+        if not m & YAW_RATE_IGNORE:
+            sp.yaw_rate = msg.yaw_rate
+        return sp
+
+    def command(self, sp: Setpoint | None, x: float, y: float, psi: float) -> tuple[float, float]:
+        if sp is None:
+            return 0.0, 0.0
+        vd = np.zeros(2)
+        if sp.position is not None:
+            e = np.array(sp.position) - (x, y)
+            vd = self.kp_pos * e
+        if sp.velocity is not None:
+            vd = vd + sp.velocity
+        speed = float(np.hypot(*vd))
+        if speed > self.v_max:
+            vd *= self.v_max / speed
+            speed = self.v_max
+        if speed > 1e-3:
+            err = wrap(math.atan2(vd[1], vd[0]) - psi)
+            v, wz = speed * max(0.0, math.cos(err)), self.kp_yaw * err
+        else:
+            v, wz = 0.0, (self.kp_yaw * wrap(sp.yaw - psi) if sp.yaw is not None and math.isfinite(sp.yaw) else 0.0)
+        if sp.yaw_rate is not None and math.isfinite(sp.yaw_rate):
+            wz = sp.yaw_rate
+        return min(max(v, 0.0), self.v_max), min(max(wz, -self.wz_max), self.wz_max)
+
+
+# ---- the vehicle ----------------------------------------------------------------------------------
+
+
+def resolve_profile(spec: VehicleSpec, plant) -> str:
+    if spec.profile != "auto":
+        return spec.profile
+    names = set(plant.variables)
+    needed = {spec.variables.get(r, v) for r, v in UAV_VARIABLES.items()}
+    return "uav" if needed <= names else "generic"
+
+
+def vehicle_inputs(spec: VehicleSpec, plant) -> list[str]:
+    """The plant inputs the vehicle drives (checked against the FMU)."""
+    profile = resolve_profile(spec, plant)
+    if profile == "uav":
+        roles = {r: spec.variables.get(r, v) for r, v in UAV_VARIABLES.items()}
+        problems = [f"{role} -> {var}: {p}" for role, var in roles.items()
+                    if (p := plant.problem(var, "input" if role in ("v_cmd", "wz_cmd") else "output"))]
+        if problems:
+            raise ScenarioError(f"vehicle profile uav does not fit {plant.path.name}: " + "; ".join(problems))
+        return [roles["v_cmd"], roles["wz_cmd"]]
+    inputs = list(spec.commands) if spec.commands is not None else [
+        v.name for v in plant.md.modelVariables if v.causality == "input" and v.type in ("Real", "Float64")][:16]
+    problems = [f"{n}: {p}" for n in inputs if (p := plant.problem(n, "input"))]
+    if problems:
+        raise ScenarioError(f"vehicle commands do not fit {plant.path.name}: " + "; ".join(problems))
+    return inputs
+
+
+def vehicle_telemetry(spec: VehicleSpec, plant) -> list[str]:
+    """The outputs a generic vehicle sends (checked against the FMU)."""
+    names = list(spec.telemetry) if spec.telemetry is not None else [
+        v.name for v in plant.md.modelVariables if v.causality == "output" and v.type in ("Real", "Float64")]
+    problems = [f"{n}: {p}" for n in names if (p := plant.problem(n, "output"))]
+    if problems:
+        raise ScenarioError(f"vehicle telemetry does not fit {plant.path.name}: " + "; ".join(problems))
+    if spec.telemetry_message == "debug_float_array" and len(names) > 58:
+        raise ScenarioError(f"vehicle telemetry: at most 58 values fit DEBUG_FLOAT_ARRAY, got {len(names)}")
+    return names
+
+
+@dataclass
+class VehicleStats:
+    steps: int = 0
+    commands: int = 0
+    stale_commands: int = 0
+    resends: int = 0
+    rejected_setpoints: int = 0
+    failsafe_engaged: int = 0
+    failsafe_steps: int = 0
+    unsupported_commands: int = 0
+
+
+class Vehicle:
+    """One plant of ``master`` behind a MAVLink ``channel`` (see the module docstring)."""
+
+    def __init__(self, master: Master, plant_name: str, channel: Channel, spec: VehicleSpec, *, lockstep: bool = True,
+                 observers: Sequence = (), log: Callable[[str], None] | None = None, clock=time.monotonic):
+        self.master, self.channel, self.spec, self.lockstep = master, channel, spec, lockstep
+        self.plant = master.plants[plant_name]
+        self.plant_name = plant_name
+        self.observers = list(observers)
+        self.log = log or (lambda s: None)
+        self.clock = clock
+        self.flavour = spec.flavour
+        self.profile = resolve_profile(spec, self.plant)
+        self.inputs = vehicle_inputs(spec, self.plant)
+        self.stats = VehicleStats()
+        quantum = 1_000_000 if self.profile == "uav" else 1_000
+        if lockstep and master.step_ns % quantum:
+            unit = "1 ms (time_boot_ms)" if quantum == 1_000_000 else "1 us (time_usec)"
+            raise ScenarioError(f"lockstep stamps steps in {unit}: the step {master.step_ns / 1e9} s is not a multiple")
+        self.armed = self.profile != "uav"  # a generic plant takes commands without arming
+        self.mode = "offboard" if self.profile != "uav" else "manual"
+        self.z = 0.0  # the uav's reported altitude (NED z), a commanded value
+        self.z_target = 0.0
+        self.setpoint: Setpoint | None = None
+        self.command_values = np.zeros(len(self.inputs))
+        self.last_command_wall: float | None = None
+        self.failsafe = False
+        self.session: Session | None = None
+        self.done = False
+        self.intervals: dict[int, int] = {}  # msg id -> interval in us (real time streams)
+        self.last_stream: dict[int, int] = {}
+        self._frame: list = []
+        self._frame_sent_wall = 0.0
+        self._last_rx_wall = 0.0
+        self._next_heartbeat_ns = 0
+        self._boot_wall = clock()
+        self._params = [v for v in self.plant.md.modelVariables if v.causality == "parameter"]
+        self._param_ids = {v.name[:16]: v for v in self._params}
+        if self.profile == "uav":
+            r = {role: spec.variables.get(role, var) for role, var in UAV_VARIABLES.items()}
+            self.roles = r
+            v_max = self._param_float("v_max", 1.5)
+            wz_max = self._param_float("wz_max", 0.5)
+            self.autopilot = PlanarAutopilot(v_max, wz_max, spec.kp_pos, spec.kp_yaw)
+        else:
+            self.telemetry_vars = vehicle_telemetry(spec, self.plant)
+
+    # -- helpers ------------------------------------------------------------------------------
+
+    def _param_float(self, name: str, default: float) -> float:
+        sv = self.master.start_values.get(self.plant_name, {})
+        if name in sv:
+            return float(sv[name])
+        v = self.plant.variables.get(name)
+        return float(v.start) if v is not None and v.start is not None else default
+
+    def _y(self, name: str) -> float:
+        return float(self.plant.y[self.plant.outputs.index(name)])
+
+    @property
+    def mav(self):
+        return self.channel.mav
+
+    def boot_ms(self) -> int:
+        if self.lockstep:
+            return (self.session.t_ns - self.master.start_ns) // 1_000_000 if self.session else 0
+        return int((self.clock() - self._boot_wall) * 1000)
+
+    def boot_us(self) -> int:
+        if self.lockstep:
+            return (self.session.t_ns - self.master.start_ns) // 1_000 if self.session else 0
+        return int((self.clock() - self._boot_wall) * 1e6)
+
+    def send(self, msg) -> None:
+        self.channel.send(msg)
+
+    def status(self, text: str, severity: int = 6) -> None:
+        self.log(text)
+        self.send(self.mav.statustext_encode(severity, text.encode()[:50]))
+
+    # -- lifecycle ----------------------------------------------------------------------------
+
+    def start(self) -> None:
+        """Initialise the plant (a master session) and publish the first frame."""
+        self.session = self.master.start(self.observers)
+        self._last_rx_wall = self.clock()
+        self.heartbeat()
+        self.publish_frame()
+
+    def close(self, complete: bool, error: FmulinkError | None = None):
+        """End the session (observers told ``complete``); say goodbye with a POWEROFF heartbeat."""
+        result = self.session.finish(complete, error) if self.session is not None else None
+        try:
+            self.send(self.mav.heartbeat_encode(*self._heartbeat_fields(MAV.MAV_STATE_POWEROFF)))
+        except (LinkError, OSError):
+            pass
+        self.session = None
+        return result
+
+    def poll(self, timeout: float = 0.0) -> bool:
+        """Handle what arrives within ``timeout`` s and step as the time mode says; False once done."""
+        if self.done:
+            return False
+        msgs = self.channel.recv(timeout)
+        now = self.clock()
+        if msgs:
+            self._last_rx_wall = now
+        for m in msgs:
+            self.handle(m)
+            if self.done:
+                return False
+        if self.lockstep:
+            if now - self._frame_sent_wall > self.spec.resend_timeout:
+                if now - self._last_rx_wall > self.spec.peer_timeout:
+                    raise LinkError(f"{self.channel.link.url}: no command for step {self.session.k} "
+                                    f"(t = {self.session.t_ns / 1e9:g} s) within {self.spec.peer_timeout:g} s: "
+                                    "the stack is gone")
+                self.stats.resends += 1
+                self.resend_frame()
+        else:
+            self._realtime_tick(now)
+        return not self.done
+
+    # -- stepping -----------------------------------------------------------------------------
+
+    def _apply_inputs(self) -> None:
+        u = self.plant.u
+        idx = [self.plant.inputs.index(n) for n in self.inputs]
+        if self.profile == "uav":
+            r = self.roles
+            if self.armed and self.mode == "offboard" and not self.failsafe:
+                v, wz = self.autopilot.command(self.setpoint, self._y(r["x"]), self._y(r["y"]), self._y(r["psi"]))
+            else:
+                v, wz = 0.0, 0.0  # disarmed, taking off, holding, landing: the planar vehicle stands still
+            u[idx[0]], u[idx[1]] = v, wz
+        else:
+            u[idx] = 0.0 if (self.failsafe or not self.armed) else self.command_values
+
+    def step(self) -> None:
+        s = self.session
+        self._apply_inputs()
+        s.step()
+        self.stats.steps += 1
+        if self.failsafe:
+            self.stats.failsafe_steps += 1
+        self._vertical(self.master.step_ns / 1e9)
+        if s.done:
+            self.done = True
+            self.publish_frame()
+            return
+        self.heartbeat()
+        self.publish_frame()
+
+    def _vertical(self, dt: float) -> None:
+        if self.profile != "uav":
+            return
+        dz = self.z_target - self.z
+        self.z += max(-dt, min(dt, dz))  # 1 m/s climb and descent
+        if self.mode == "takeoff" and abs(self.z - self.z_target) < 1e-9:
+            self.mode = "hold"
+        if self.mode == "land" and self.z >= -1e-9:
+            self.z = 0.0
+            self.mode = "hold"
+            self.armed = False  # landed: disarm, as PX4 and ArduPilot do
+
+    def _realtime_tick(self, now: float) -> None:
+        s = self.session
+        due = self._boot_wall + (s.t_ns - self.master.start_ns + self.master.step_ns) / 1e9
+        if now < due:
+            return
+        stale = self.last_command_wall is None or now - self.last_command_wall > self.spec.failsafe_timeout
+        if stale and not self.failsafe and self.last_command_wall is not None:
+            self.failsafe = True
+            self.stats.failsafe_engaged += 1
+            self.status(f"failsafe: no command for {self.spec.failsafe_timeout:g} s, holding")
+        elif not stale and self.failsafe:
+            self.failsafe = False
+            self.status("failsafe cleared: commands resumed")
+        self.step()
+
+    # -- publishing ---------------------------------------------------------------------------
+
+    def _heartbeat_fields(self, state: int | None = None):
+        if state is None:
+            state = MAV.MAV_STATE_ACTIVE if self.armed else MAV.MAV_STATE_STANDBY
+        base = MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (MAV.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
+        if self.mode == "offboard":
+            base |= MAV.MAV_MODE_FLAG_GUIDED_ENABLED
+        mav_type = MAV.MAV_TYPE_QUADROTOR if self.profile == "uav" else MAV.MAV_TYPE_GENERIC
+        autopilot = MAV.MAV_AUTOPILOT_PX4 if self.flavour == "px4" else MAV.MAV_AUTOPILOT_ARDUPILOTMEGA
+        return mav_type, autopilot, base, encode_mode(self.flavour, self.mode), state
+
+    def heartbeat(self) -> None:
+        """HEARTBEAT, SYS_STATUS, SYSTEM_TIME, EXTENDED_SYS_STATE once per second (sim time in lockstep)."""
+        t = self.session.t_ns if self.lockstep else int((self.clock() - self._boot_wall) * 1e9)
+        if t < self._next_heartbeat_ns:
+            return
+        self._next_heartbeat_ns = t + 1_000_000_000
+        mav = self.mav
+        self.send(mav.heartbeat_encode(*self._heartbeat_fields()))
+        self.send(self._sys_status())
+        self.send(mav.system_time_encode(int(time.time() * 1e6), self.boot_ms()))
+        if self.profile == "uav":
+            self.send(self._extended_sys_state())
+
+    def _sys_status(self):
+        sensors = 0
+        if self.profile == "uav":
+            # the plant measures position (GPS-like) and heading (a compass), and integrates rates
+            sensors = (MAV.MAV_SYS_STATUS_SENSOR_GPS | MAV.MAV_SYS_STATUS_SENSOR_3D_MAG
+                       | MAV.MAV_SYS_STATUS_SENSOR_3D_GYRO)
+        return self.mav.sys_status_encode(sensors, sensors, sensors, 0, 0, -1, -1, 0, 0, 0, 0, 0, 0)
+
+    def _extended_sys_state(self):
+        landed = {True: MAV.MAV_LANDED_STATE_IN_AIR, False: MAV.MAV_LANDED_STATE_ON_GROUND}[self.z < -0.05]
+        if self.mode == "takeoff":
+            landed = MAV.MAV_LANDED_STATE_TAKEOFF
+        elif self.mode == "land" and self.z < -0.05:
+            landed = MAV.MAV_LANDED_STATE_LANDING
+        return self.mav.extended_sys_state_encode(MAV.MAV_VTOL_STATE_UNDEFINED, landed)
+
+    def frame(self) -> list:
+        """The telemetry of the current step, stamped with its time."""
+        mav = self.mav
+        ms, us = self.boot_ms(), self.boot_us()
+        if self.profile != "uav":
+            values = [self._y(n) for n in self.telemetry_vars]
+            if self.spec.telemetry_message == "debug_float_array":
+                return [mav.debug_float_array_encode(us, b"fmulink", 0, values + [0.0] * (58 - len(values)))]
+            return [mav.named_value_float_encode(ms, n[:10].encode(), v) for n, v in zip(self.telemetry_vars, values)]
+        r = self.roles
+        x, y, psi = self._y(r["x_meas"]), self._y(r["y_meas"]), self._y(r["psi_meas"])
+        vx, vy, wz = self._y(r["vx"]), self._y(r["vy"]), self._y(r["wz"])
+        yaw = wrap(psi)
+        q = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+        lat0, lon0, alt0 = self.spec.home
+        lat = lat0 + math.degrees(x / 6378137.0)
+        lon = lon0 + math.degrees(y / (6378137.0 * math.cos(math.radians(lat0))))
+        alt = alt0 - self.z
+        hdg = int(round(math.degrees(yaw) % 360 * 100)) % 36000
+        speed = math.hypot(vx, vy)
+        cog = int(round(math.degrees(math.atan2(vy, vx)) % 360 * 100)) % 36000 if speed > 0.05 else 65535
+        return [
+            mav.attitude_encode(ms, 0.0, 0.0, yaw, 0.0, 0.0, wz),
+            mav.attitude_quaternion_encode(ms, *q, 0.0, 0.0, wz),
+            mav.local_position_ned_encode(ms, x, y, self.z, vx, vy, 0.0),
+            mav.global_position_int_encode(ms, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
+                                           int(round(-self.z * 1000)), int(round(vx * 100)), int(round(vy * 100)), 0,
+                                           hdg),
+            mav.gps_raw_int_encode(us, 3, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)), 100,
+                                   100, int(round(speed * 100)), cog, 10),
+        ]
+
+    def publish_frame(self) -> None:
+        now = self.clock()
+        frame = self.frame()
+        if self.lockstep:
+            self._frame = frame
+            for m in frame:
+                self.send(m)
+        else:
+            period_us = int(1e6 / self.spec.rate_hz)
+            t_us = int((now - self._boot_wall) * 1e6)
+            for m in frame:
+                mid = m.get_msgId()
+                interval = self.intervals.get(mid, period_us)
+                if interval < 0:
+                    continue
+                if t_us - self.last_stream.get(mid, -(10**12)) >= interval:
+                    self.last_stream[mid] = t_us
+                    self.send(m)
+        self._frame_sent_wall = now
+
+    def resend_frame(self) -> None:
+        for m in self._frame:
+            self.send(m)
+        self._frame_sent_wall = self.clock()
+
+    # -- receiving ------------------------------------------------------------------------------
+
+    def handle(self, m) -> None:
+        kind = m.get_type()
+        handler = getattr(self, f"_on_{kind.lower()}", None)
+        if handler is not None:
+            handler(m)
+
+    def _for_me(self, m) -> bool:
+        ts = getattr(m, "target_system", 0)
+        tc = getattr(m, "target_component", 0)
+        return ts in (0, self.mav.srcSystem) and tc in (0, self.mav.srcComponent)
+
+    def _accept_command(self, stamp: int) -> bool:
+        """Lockstep: True for the command answering the current step (others are counted, ignored)."""
+        if not self.lockstep:
+            self.last_command_wall = self.clock()
+            return True
+        s = self.session
+        expected = (s.t_ns - self.master.start_ns) // (1_000_000 if self.profile == "uav" else 1_000)
+        if stamp != expected:
+            self.stats.stale_commands += 1
+            return False
+        return True
+
+    def _on_set_position_target_local_ned(self, m) -> None:
+        if self.profile != "uav" or not self._for_me(m):
+            return
+        r = self.roles
+        sp = PlanarAutopilot.parse(m, self._y(r["x"]), self._y(r["y"]), self._y(r["psi"]))
+        if sp is None:
+            self.stats.rejected_setpoints += 1
+            return
+        if not self._accept_command(m.time_boot_ms):
+            return
+        self.stats.commands += 1
+        self.setpoint = sp
+        if sp.z is not None and math.isfinite(sp.z) and self.mode == "offboard" and self.armed:
+            self.z_target = min(0.0, sp.z)
+        if self.lockstep:
+            self.step()
+
+    def _generic_command(self, stamp: int, controls) -> None:
+        if self.profile == "uav":
+            return
+        if not self._accept_command(stamp):
+            return
+        self.stats.commands += 1
+        n = len(self.inputs)
+        self.command_values = np.array([float(c) for c in controls[:n]])
+        if self.lockstep:
+            self.step()
+
+    def _on_hil_actuator_controls(self, m) -> None:
+        if self.spec.command_message == "hil_actuator_controls":
+            self._generic_command(m.time_usec, m.controls)
+
+    def _on_set_actuator_control_target(self, m) -> None:
+        if self.spec.command_message == "set_actuator_control_target" and self._for_me(m):
+            self._generic_command(m.time_usec, m.controls)
+
+    # commands
+    def _on_command_long(self, m) -> None:
+        if self._for_me(m):
+            self._command(m, m.command, [m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7])
+
+    def _on_command_int(self, m) -> None:
+        if self._for_me(m):
+            self._command(m, m.command, [m.param1, m.param2, m.param3, m.param4, m.x / 1e7, m.y / 1e7, m.z])
+
+    def _ack(self, m, command: int, result: int) -> None:
+        self.send(self.mav.command_ack_encode(command, result, 0, 0, m.get_srcSystem(), m.get_srcComponent()))
+
+    def _command(self, m, cmd: int, p: list[float]) -> None:
+        A = MAV
+        result = A.MAV_RESULT_UNSUPPORTED
+        uav = self.profile == "uav"
+        if cmd == A.MAV_CMD_COMPONENT_ARM_DISARM:
+            self.armed = bool(round(p[0]))
+            if not self.armed and uav:
+                self.setpoint = None
+            result = A.MAV_RESULT_ACCEPTED
+            self.log(f"{'armed' if self.armed else 'disarmed'}")
+        elif cmd == A.MAV_CMD_DO_SET_MODE:
+            mode = self._requested_mode(int(p[1]), int(p[2]))
+            result = A.MAV_RESULT_ACCEPTED if mode else A.MAV_RESULT_DENIED
+            if mode:
+                self._set_mode(mode)
+        elif cmd == A.MAV_CMD_NAV_TAKEOFF and uav:
+            if not self.armed:
+                result = A.MAV_RESULT_DENIED
+            else:
+                alt = p[6] if math.isfinite(p[6]) and p[6] > 0 else self.spec.takeoff_altitude
+                self.z_target = -alt
+                self._set_mode("takeoff")
+                result = A.MAV_RESULT_ACCEPTED
+        elif cmd == A.MAV_CMD_NAV_LAND and uav:
+            self.z_target = 0.0
+            self._set_mode("land")
+            result = A.MAV_RESULT_ACCEPTED
+        elif cmd == A.MAV_CMD_SET_MESSAGE_INTERVAL:
+            self.intervals[int(p[0])] = int(p[1]) if int(p[1]) != 0 else int(1e6 / self.spec.rate_hz)
+            result = A.MAV_RESULT_ACCEPTED
+        elif cmd == A.MAV_CMD_REQUEST_MESSAGE:
+            result = A.MAV_RESULT_ACCEPTED if self._send_requested(int(p[0])) else A.MAV_RESULT_UNSUPPORTED
+        elif cmd == A.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self._send_requested(A.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+            result = A.MAV_RESULT_ACCEPTED
+        if result == A.MAV_RESULT_UNSUPPORTED:
+            self.stats.unsupported_commands += 1
+        self._ack(m, cmd, result)
+
+    def _requested_mode(self, custom: int, sub: int) -> str | None:
+        if self.flavour == "px4":
+            return decode_mode("px4", px4_custom_mode(custom, sub))
+        return decode_mode("ardupilot", custom)
+
+    def _set_mode(self, mode: str) -> None:
+        if mode != self.mode:
+            self.log(f"mode {self.mode} -> {mode}")
+        self.mode = mode
+        if mode == "hold":
+            self.setpoint = None
+
+    def _on_set_mode(self, m) -> None:
+        if m.target_system in (0, self.mav.srcSystem):
+            mode = decode_mode(self.flavour, m.custom_mode)
+            if mode:
+                self._set_mode(mode)
+
+    def _send_requested(self, msg_id: int) -> bool:
+        mav = self.mav
+        if msg_id == MAV.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            caps = (MAV.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | MAV.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                    | MAV.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | MAV.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
+            version = (1 << 24) | (16 << 16) if self.flavour == "px4" else (4 << 24) | (6 << 16)
+            self.send(mav.autopilot_version_encode(caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
+                                                   self.mav.srcSystem))
+            return True
+        if msg_id == MAV.MAVLINK_MSG_ID_HOME_POSITION and self.profile == "uav":
+            lat, lon, alt = self.spec.home
+            self.send(mav.home_position_encode(int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
+                                               0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, self.boot_us()))
+            return True
+        if msg_id == MAV.MAVLINK_MSG_ID_SYS_STATUS:
+            self.send(self._sys_status())
+            return True
+        if msg_id == MAV.MAVLINK_MSG_ID_EXTENDED_SYS_STATE and self.profile == "uav":
+            self.send(self._extended_sys_state())
+            return True
+        if msg_id == MAV.MAVLINK_MSG_ID_HEARTBEAT:
+            self.send(mav.heartbeat_encode(*self._heartbeat_fields()))
+            return True
+        for f in self.frame():
+            if f.get_msgId() == msg_id:
+                self.send(f)
+                return True
+        return False
+
+    # parameters
+    def _param_value(self, v, index: int):
+        value = self.plant.get(v.name)
+        if v.type in ("Real", "Float64", "Float32"):
+            ptype, fvalue = MAV.MAV_PARAM_TYPE_REAL32, float(value)
+        else:
+            ptype = MAV.MAV_PARAM_TYPE_INT32
+            ival = int(value)
+            # PX4 puts the integer's bytes in the float field; ArduPilot sends the value as a float
+            fvalue = struct.unpack("<f", struct.pack("<i", ival))[0] if self.flavour == "px4" else float(ival)
+        return self.mav.param_value_encode(v.name[:16].encode(), fvalue, ptype, len(self._params), index)
+
+    def _on_param_request_list(self, m) -> None:
+        if self._for_me(m):
+            for i, v in enumerate(self._params):
+                self.send(self._param_value(v, i))
+
+    def _on_param_request_read(self, m) -> None:
+        if not self._for_me(m):
+            return
+        if m.param_index >= 0:
+            if m.param_index < len(self._params):
+                self.send(self._param_value(self._params[m.param_index], m.param_index))
+            return
+        v = self._param_ids.get(_param_id(m.param_id))
+        if v is not None:
+            self.send(self._param_value(v, self._params.index(v)))
+
+    def _on_param_set(self, m) -> None:
+        if not self._for_me(m):
+            return
+        pid = _param_id(m.param_id)
+        v = self._param_ids.get(pid)
+        if v is None:
+            self.status(f"param {pid}: no such parameter", 4)
+            return
+        if v.variability != "tunable":
+            self.status(f"param {pid} is fixed: not changed", 4)
+        else:
+            value = m.param_value
+            if v.type not in ("Real", "Float64", "Float32"):
+                value = (struct.unpack("<i", struct.pack("<f", value))[0] if self.flavour == "px4"
+                         and m.param_type == MAV.MAV_PARAM_TYPE_INT32 else int(round(value)))
+            try:
+                self.plant.set(v.name, value)
+                self.log(f"param {v.name} = {value}")
+            except FmulinkError as e:
+                self.status(f"param {pid}: {e}"[:50], 4)
+        self.send(self._param_value(v, self._params.index(v)))
+
+    # FTP, ping, timesync
+    def _on_file_transfer_protocol(self, m) -> None:
+        if m.target_system not in (0, self.mav.srcSystem):
+            return
+        p = list(m.payload)
+        seq = p[0] | (p[1] << 8)
+        reply = [0] * 251
+        reply[0], reply[1] = (seq + 1) & 0xFF, ((seq + 1) >> 8) & 0xFF
+        reply[2] = p[2]  # session
+        reply[3] = 129  # NAK
+        reply[4] = 1  # size
+        reply[5] = p[3]  # the request's opcode
+        reply[12] = 10  # MAV_FTP_ERR_FILENOTFOUND
+        self.send(self.mav.file_transfer_protocol_encode(0, m.get_srcSystem(), m.get_srcComponent(), reply))
+
+    def _on_ping(self, m) -> None:
+        if m.target_system == 0:
+            self.send(self.mav.ping_encode(m.time_usec, m.seq, m.get_srcSystem(), m.get_srcComponent()))
+
+    def _on_timesync(self, m) -> None:
+        if m.tc1 == 0:
+            self.send(self.mav.timesync_encode(int(time.monotonic_ns()), m.ts1))
+
+
+def _param_id(raw) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return raw.split("\x00")[0]
