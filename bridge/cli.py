@@ -1,6 +1,9 @@
 """The ``fmulink`` command.
 
     fmulink run [SCENARIO] [--plant FMU] [--stop-time S] [--step S] [--seed N] [--out DIR] [--json]
+                [--transport direct|inproc|loopback|udp|tcp] [--signing-key FILE] [--link-faults SPEC]
+    fmulink vehicle --plant FMU|NAME [--scenario S] --link URL [--lockstep|--realtime] [--flavour px4|ardupilot]
+    fmulink stack --link URL [--scenario S] [--lockstep|--realtime] [--duration S]
     fmulink fmus list [--json]
     fmulink fmus path NAME
 
@@ -31,6 +34,35 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--seed", type=int, metavar="N", help="override the scenario seed")
     run.add_argument("--out", metavar="DIR", help="run folder (default: runs/NAME-TIMESTAMP)")
     run.add_argument("--json", action="store_true", help="print the summary as one JSON line last")
+    run.add_argument("--transport", choices=("direct", "inproc", "loopback", "udp", "tcp"),
+                     help="run the plant as a MAVLink vehicle and the scenario's stack over this transport (lockstep)")
+    _link_args(run)
+
+    veh = sub.add_parser("vehicle", help="serve a plant FMU as a MAVLink vehicle (SITL) on a link")
+    veh.add_argument("--plant", metavar="FMU", help="plant FMU path or built-in plant name (default: the scenario's)")
+    veh.add_argument("--scenario", metavar="S", help="scenario file or shipped name ([vehicle] table, start values)")
+    veh.add_argument("--link", required=True, metavar="URL",
+                     help="udpout://127.0.0.1:14540, udpin://, tcpin://127.0.0.1:5760, tcpout://, serial:///dev/X:BAUD")
+    mode = veh.add_mutually_exclusive_group()
+    mode.add_argument("--lockstep", action="store_true", help="step once per command answering the step's stamp")
+    mode.add_argument("--realtime", action="store_true", help="pace to the wall clock, latest command held (default)")
+    veh.add_argument("--flavour", choices=("px4", "ardupilot"), help="autopilot the vehicle presents itself as")
+    veh.add_argument("--stop-time", type=float, metavar="S", help="simulated seconds to run")
+    veh.add_argument("--step", type=float, metavar="S", help="plant step [s]")
+    veh.add_argument("--seed", type=int, metavar="N", help="plant seed")
+    veh.add_argument("--out", metavar="DIR", help="run folder (default: runs/NAME-TIMESTAMP)")
+    veh.add_argument("--json", action="store_true", help="print the summary as one JSON line last")
+    _link_args(veh)
+
+    st = sub.add_parser("stack", help="run the estimator/controller stack against a MAVLink vehicle")
+    st.add_argument("--link", required=True, metavar="URL", help="udpin://127.0.0.1:14540, tcpout://..., ...")
+    st.add_argument("--scenario", metavar="S", help="scenario with [vehicle] and [stack] tables (default: default)")
+    smode = st.add_mutually_exclusive_group()
+    smode.add_argument("--lockstep", action="store_true", help="the vehicle runs in lockstep (answer every frame)")
+    smode.add_argument("--realtime", action="store_true", help="the vehicle runs in real time (default)")
+    st.add_argument("--duration", type=float, metavar="S", help="stop after S wall seconds")
+    st.add_argument("--json", action="store_true", help="print the summary as one JSON line last")
+    _link_args(st)
 
     fm = sub.add_parser("fmus", help="the plant FMUs that ship with fmulink")
     fsub = fm.add_subparsers(dest="fmus_command", required=True)
@@ -41,48 +73,146 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _cmd_run(args) -> int:
-    from . import scenario as sc
+def _link_args(p) -> None:
+    p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing: 64 hex digits, or a passphrase (SHA-256)")
+    p.add_argument("--link-faults", metavar="SPEC", help="inject faults into what this side sends: "
+                   "loss=0.1,dup=0.05,reorder=0.05,corrupt=0.01,delay_ms=5")
+
+
+def _link_options(args, seed: int | None):
+    from .links import Faults
+    from .mavlink import load_signing_key
+    from .sitl import LinkOptions
+
+    key = load_signing_key(args.signing_key) if args.signing_key else None
+    faults = Faults.parse(args.link_faults) if args.link_faults else None
+    return LinkOptions(signing_key=key, faults=faults, fault_seed=seed or 0)
+
+
+def _overrides(scenario, args):
     from .clock import to_ns
-    from .plant import Plant
-    from .run import execute, resolve_fmu
 
-    if args.scenario is None and args.plant is not None:
-        path = resolve_fmu(args.plant, Path.cwd())
-        probe = Plant(path, name="plant")
-        start, stop, step = probe.default_experiment
-        if step is None:
-            from fmpy.simulation import auto_interval
-
-            step = auto_interval(stop - start)
-        scenario = sc.single_fmu(str(path), Path.cwd(), (start, stop, step), Path(path).stem)
-    else:
-        scenario = sc.load(args.scenario) if args.scenario else sc.default()
-        if args.plant is not None:
-            scenario = scenario.replace_plant(args.plant, Path.cwd())
     changes = {}
-    if args.stop_time is not None:
+    if getattr(args, "stop_time", None) is not None:
         changes["stop_ns"] = to_ns(args.stop_time, "--stop-time")
-    if args.step is not None:
+    if getattr(args, "step", None) is not None:
         changes["step_ns"] = to_ns(args.step, "--step")
         if changes["step_ns"] <= 0:
             raise ScenarioError(f"--step: must be positive, got {args.step!r}")
-    if args.seed is not None:
+    if getattr(args, "seed", None) is not None:
         changes["seed"] = args.seed
+    if getattr(args, "transport", None) is not None:
+        changes["transport"] = args.transport
     if changes:
         scenario = scenario.with_simulation(**changes)
     sim = scenario.simulation
     if sim.stop_ns < sim.start_ns:
         raise ScenarioError(f"stop time {sim.stop_ns / 1e9!r} s is before the start time {sim.start_ns / 1e9!r} s")
-    outcome = execute(scenario, Path(args.out) if args.out else None)
-    s = outcome.summary
+    if sim.transport != "direct" and scenario.stack is None:
+        raise ScenarioError(f"{scenario.source}: --transport {sim.transport} needs a [vehicle] and a [stack] table")
+    return scenario
+
+
+def _print_summary(args, s: dict) -> None:
     if args.json:
         print(json.dumps(_public(s)))
+        return
+    print(f"ran {s['scenario']} ({Path(s['plant']).name}): {s['steps']} steps, {s['sim_time_s']:g} s simulated "
+          f"in {s['wall_s']:.3f} s" + (f" over {s['transport']}" if s.get("transport") not in (None, "direct") else ""))
+    print(f"results: {s['results']}")
+    print(f"plot:    {s['plot']}")
+    if s.get("tlog"):
+        print(f"tlog:    {s['tlog']}")
+
+
+def _cmd_vehicle(args) -> int:
+    from dataclasses import replace
+
+    from . import scenario as sc
+    from .run import Endpoint, execute, resolve_fmu
+    from .vehicle import VehicleSpec
+
+    if args.scenario:
+        scenario = sc.load(args.scenario)
+        if args.plant:
+            scenario = scenario.replace_plant(args.plant, Path.cwd())
+    elif args.plant:
+        scenario = _single(args.plant)
     else:
-        print(f"ran {s['scenario']} ({Path(s['plant']).name}): {s['steps']} steps, {s['sim_time_s']:g} s simulated "
-              f"in {s['wall_s']:.3f} s")
-        print(f"results: {s['results']}")
-        print(f"plot:    {s['plot']}")
+        raise ScenarioError("fmulink vehicle: give --plant FMU|NAME or --scenario S")
+    spec = scenario.vehicle or VehicleSpec()
+    if args.flavour:
+        spec = replace(spec, flavour=args.flavour)
+    scenario = replace(_overrides(scenario, args), vehicle=spec)
+    options = _link_options(args, scenario.simulation.seed)
+    outcome = execute(scenario, Path(args.out) if args.out else None, options,
+                      Endpoint(args.link, realtime=not args.lockstep), log=lambda m: print(f"vehicle: {m}", flush=True))
+    _print_summary(args, outcome.summary)
+    return 0
+
+
+def _single(plant: str):
+    from . import scenario as sc
+    from .plant import Plant
+    from .run import resolve_fmu
+
+    path = resolve_fmu(plant, Path.cwd())
+    probe = Plant(path, name="plant")
+    start, stop, step = probe.default_experiment
+    if step is None:
+        from fmpy.simulation import auto_interval
+
+        step = auto_interval(stop - start)
+    return sc.single_fmu(str(path), Path.cwd(), (start, stop, step), Path(path).stem)
+
+
+def _cmd_stack(args) -> int:
+    from . import scenario as sc
+    from .run import open_plants
+    from .sitl import client
+    from .vehicle import resolve_profile, vehicle_inputs, vehicle_telemetry
+
+    scenario = sc.load(args.scenario) if args.scenario else sc.default()
+    if scenario.vehicle is None or scenario.stack is None:
+        raise ScenarioError(f"{scenario.source}: fmulink stack needs [vehicle] and [stack] tables")
+    vspec = scenario.vehicle
+    # the FMU is read for its variable names only (the mapping's configuration); nothing is stepped here
+    plants = open_plants(scenario)
+    try:
+        plant = plants[vspec.plant or scenario.main_plant.name]
+        profile = resolve_profile(vspec, plant)
+        telemetry = vehicle_telemetry(vspec, plant) if profile == "generic" else None
+        n_inputs = len(vehicle_inputs(vspec, plant))
+    finally:
+        for p in plants.values():
+            p.close()
+    options = _link_options(args, scenario.simulation.seed)
+    stack = client(scenario.stack, vspec, args.link, profile=profile, telemetry=telemetry, n_inputs=n_inputs,
+                   realtime=not args.lockstep, duration=args.duration, options=options,
+                   log=lambda m: print(f"stack: {m}", flush=True))
+    summary = {"status": "ok", "scenario": scenario.name, "frames": stack.frames, "phase": stack.phase,
+               "vehicle_ended": stack.done, "link": stack.channel.stats.as_dict()}
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"stack: answered {stack.frames} frames ({'the vehicle ended the run' if stack.done else stack.phase})")
+    return 0
+
+
+def _cmd_run(args) -> int:
+    from . import scenario as sc
+    from .run import execute
+
+    if args.scenario is None and args.plant is not None:
+        scenario = _single(args.plant)
+    else:
+        scenario = sc.load(args.scenario) if args.scenario else sc.default()
+        if args.plant is not None:
+            scenario = scenario.replace_plant(args.plant, Path.cwd())
+    scenario = _overrides(scenario, args)
+    options = _link_options(args, scenario.simulation.seed)
+    outcome = execute(scenario, Path(args.out) if args.out else None, options)
+    _print_summary(args, outcome.summary)
     return 0
 
 
@@ -140,21 +270,32 @@ def _typed(v):
     return v.start
 
 
+def _sigterm(signum, frame):
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
+    import signal
+
     args = _parser().parse_args(argv)
+    if args.command in ("vehicle", "stack"):
+        try:
+            signal.signal(signal.SIGTERM, _sigterm)  # `kill` stops a served run as Ctrl-C does: data kept
+        except ValueError:
+            pass  # not the main thread (in-process tests)
     try:
-        if args.command == "run":
-            return _cmd_run(args)
-        return _cmd_fmus(args)
+        command = {"run": _cmd_run, "vehicle": _cmd_vehicle, "stack": _cmd_stack, "fmus": _cmd_fmus}[args.command]
+        return command(args)
     except FmulinkError as e:
         msg = " ".join(str(e).split())  # one line, whatever the message held
-        print(f"fmulink: error: {msg}", file=sys.stderr)
+        interrupted = getattr(e, "kind", "") == "interrupted"
+        print(f"fmulink: {'' if interrupted else 'error: '}{msg}", file=sys.stderr)
         if getattr(args, "json", False):
             outcome = getattr(e, "outcome", None)
             summary = dict(outcome.summary) if outcome is not None else {"status": "error", "error": msg}
             summary["error"] = msg
             print(json.dumps(_public(summary)))
-        return 2
+        return 130 if interrupted else 2
     except KeyboardInterrupt:
         print("fmulink: interrupted", file=sys.stderr)
         return 130

@@ -140,9 +140,18 @@ def default_out_dir(scenario: Scenario) -> Path:
     return Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
 
 
-def execute(scenario: Scenario, out_dir: Path | None = None) -> RunOutcome:
+@dataclass(frozen=True)
+class Endpoint:
+    """Run only the vehicle side, on ``url`` (``fmulink vehicle``), for a stack or client elsewhere."""
+
+    url: str
+    realtime: bool = True
+
+
+def execute(scenario: Scenario, out_dir: Path | None = None, options=None, endpoint: Endpoint | None = None,
+            log=None) -> RunOutcome:
     """Run ``scenario`` into ``out_dir``; on failure write the incomplete run and re-raise the error
-    (with ``.outcome`` attached)."""
+    (with ``.outcome`` attached). ``options`` (:class:`bridge.sitl.LinkOptions`) apply to MAVLink runs."""
     import tomli_w
 
     wall0 = time.perf_counter()
@@ -157,11 +166,18 @@ def execute(scenario: Scenario, out_dir: Path | None = None) -> RunOutcome:
         plants = open_plants(scenario)
         summary["plant"] = str(plants[scenario.main_plant.name].path)
         check(scenario, plants)
-        transport = scenario.simulation.transport
-        summary["transport"] = transport
+        transport = scenario.simulation.transport if endpoint is None else "link"
+        summary["transport"] = transport if endpoint is None else endpoint.url
         if transport != "direct":
             from . import sitl
 
+            if scenario.vehicle is None:
+                from dataclasses import replace
+
+                from .vehicle import VehicleSpec
+
+                scenario = replace(scenario, vehicle=VehicleSpec())
+            options = options or sitl.LinkOptions()
             vehicle_plant, _, inputs = sitl.plan(plants, scenario)
             master = build_master(scenario, plants, {vehicle_plant: inputs})
         else:
@@ -174,18 +190,27 @@ def execute(scenario: Scenario, out_dir: Path | None = None) -> RunOutcome:
                             title=f"{scenario.name}: {Path(summary['plant']).name}")
         started = True
         summary.update(results=str(csv), plot=str(png))
+        observers = [CsvRecorder(csv), plot]
         if transport == "direct":
-            result = master.run([CsvRecorder(csv), plot])
+            result = master.run(observers)
         else:
             tlog = folder / "mavlink.tlog"
             summary["tlog"] = str(tlog)
-            out = sitl.run(master, vehicle_plant, scenario, transport, [CsvRecorder(csv), plot], tlog)
-            result = out.result
-            summary["mavlink"] = {"vehicle": out.vehicle.stats.__dict__, "vehicle_link": out.vehicle.channel.stats.as_dict(),
-                                  "stack_link": out.stack.channel.stats.as_dict(), "stack_frames": out.stack.frames}
+            if endpoint is not None:
+                summary["mode"] = "realtime" if endpoint.realtime else "lockstep"
+                vehicle, result = sitl.serve(master, vehicle_plant, scenario.vehicle, endpoint.url,
+                                             realtime=endpoint.realtime, observers=observers, tlog_path=tlog,
+                                             log=log, options=options)
+                summary["mavlink"] = _link_summary(vehicle, None)
+            else:
+                out = sitl.run(master, vehicle_plant, scenario, transport, observers, tlog, log=log, options=options)
+                result = out.result
+                summary["mavlink"] = _link_summary(out.vehicle, out.stack)
         summary.update(status="ok", complete=True)
     except FmulinkError as e:
         result = getattr(e, "result", None)
+        if getattr(e, "vehicle", None) is not None:
+            summary["mavlink"] = _link_summary(e.vehicle, None)
         summary["error"] = str(e)
         if started:
             summary["status"] = "incomplete"
@@ -205,6 +230,19 @@ def execute(scenario: Scenario, out_dir: Path | None = None) -> RunOutcome:
         raise_it.outcome = outcome
         raise raise_it
     return outcome
+
+
+def _link_summary(vehicle, stack) -> dict:
+    out = {"vehicle": dict(vehicle.stats.__dict__), "vehicle_link": vehicle.channel.stats.as_dict()}
+    link = vehicle.channel.link
+    if hasattr(link, "counts"):
+        out["vehicle_faults"] = dict(link.counts)
+    if stack is not None:
+        out["stack_link"] = stack.channel.stats.as_dict()
+        out["stack_frames"] = stack.frames
+        if hasattr(stack.channel.link, "counts"):
+            out["stack_faults"] = dict(stack.channel.link.counts)
+    return out
 
 
 def _toml_clean(d):

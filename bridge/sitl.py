@@ -15,13 +15,35 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .errors import FmulinkError
-from .links import LoopbackLink, open_link
+from .links import Faults, FaultyLink, LoopbackLink, open_link
 from .master import Master
 from .mavlink import Channel, Tlog
 from .stack import Stack
 from .vehicle import Vehicle, VehicleSpec, resolve_profile, vehicle_inputs, vehicle_telemetry
 
 TRANSPORTS = ("inproc", "loopback", "udp", "tcp")
+
+
+class Interrupted(FmulinkError):
+    """The user stopped the run (Ctrl-C / SIGTERM)."""
+
+    kind = "interrupted"
+
+
+@dataclass(frozen=True)
+class LinkOptions:
+    """How the MAVLink side of a run behaves beyond its URL."""
+
+    signing_key: bytes | None = None  # MAVLink 2 signing on every channel
+    faults: Faults | None = None  # injected into what each side sends
+    fault_seed: int = 0
+    resend_timeout: float | None = None  # lockstep re-request delay (default: the [vehicle] table's)
+
+
+def _wrap(link, options: "LinkOptions", salt: int):
+    if options.faults is not None and options.faults.any:
+        return FaultyLink(link, options.faults, seed=options.fault_seed * 2 + salt)
+    return link
 GCS_SYSTEM, GCS_COMPONENT = 255, 190  # the stack's MAVLink identity (a companion / GCS)
 
 
@@ -52,15 +74,23 @@ class SitlResult:
     result: object
 
 
+def _spec(spec: VehicleSpec, options: LinkOptions) -> VehicleSpec:
+    from dataclasses import replace
+
+    return replace(spec, resend_timeout=options.resend_timeout) if options.resend_timeout else spec
+
+
 def run(master: Master, plant_name: str, scenario, transport: str, observers, tlog_path: Path | None = None,
-        log=None) -> SitlResult:
+        log=None, options: LinkOptions = LinkOptions()) -> SitlResult:
     """Run ``master``'s plant ``plant_name`` as a vehicle against the scenario's stack, in lockstep."""
     vlink, slink = link_pair(transport)
+    vlink, slink = _wrap(vlink, options, 0), _wrap(slink, options, 1)
     tlog = Tlog(tlog_path) if tlog_path is not None else None
-    spec = scenario.vehicle
-    vchan = Channel(vlink, spec.system, spec.component, tlog=tlog)
-    schan = Channel(slink, GCS_SYSTEM, GCS_COMPONENT)
-    vehicle = Vehicle(master, plant_name, vchan, spec, lockstep=True, observers=observers, log=log)
+    spec = _spec(scenario.vehicle, options)
+    vchan = Channel(vlink, spec.system, spec.component, tlog=tlog, signing_key=options.signing_key)
+    schan = Channel(slink, GCS_SYSTEM, GCS_COMPONENT, signing_key=options.signing_key, link_id=1)
+    vehicle = Vehicle(master, plant_name, vchan, spec, lockstep=True, observers=observers, log=log,
+                      connect_timeout=10.0)
     plant = master.plants[plant_name]
     profile = resolve_profile(spec, plant)
     telemetry = vehicle_telemetry(spec, plant) if profile == "generic" else None
@@ -103,3 +133,54 @@ def run(master: Master, plant_name: str, scenario, transport: str, observers, tl
     if errors:
         raise errors[0]
     return SitlResult(vehicle, stack, result)
+
+
+def serve(master: Master, plant_name: str, spec: VehicleSpec, url: str, *, realtime: bool, observers,
+          tlog_path: Path | None = None, log=None, options: LinkOptions = LinkOptions()):
+    """``fmulink vehicle``: the plant as a vehicle on ``url`` until the run ends or the user stops it.
+    Returns (vehicle, result); raises like :func:`run`."""
+    link = _wrap(open_link(url), options, 0)
+    tlog = Tlog(tlog_path) if tlog_path is not None else None
+    chan = Channel(link, spec.system, spec.component, tlog=tlog, signing_key=options.signing_key)
+    vehicle = Vehicle(master, plant_name, chan, _spec(spec, options), lockstep=not realtime, observers=observers,
+                      log=log)
+    try:
+        vehicle.start()
+        while vehicle.poll(0.002 if realtime else 0.05):
+            pass
+        return vehicle, vehicle.close(True)
+    except KeyboardInterrupt:
+        e = Interrupted(f"interrupted at t = {vehicle.session.t_ns / 1e9 if vehicle.session else 0:g} s")
+        e.result = vehicle.close(False, e)
+        e.vehicle = vehicle
+        raise e from None
+    except FmulinkError as e:
+        e.result = vehicle.close(False, e)
+        e.vehicle = vehicle
+        raise
+    finally:
+        chan.close()
+
+
+def client(stack_spec, vehicle_spec: VehicleSpec, url: str, *, profile: str, telemetry, n_inputs: int,
+           realtime: bool, duration: float | None = None, log=None, options: LinkOptions = LinkOptions(),
+           tlog_path: Path | None = None) -> Stack:
+    """``fmulink stack``: the controller stack on ``url`` until the vehicle ends the run, ``duration``
+    wall seconds pass, or the user stops it."""
+    import time
+
+    link = _wrap(open_link(url), options, 1)
+    tlog = Tlog(tlog_path) if tlog_path is not None else None
+    chan = Channel(link, GCS_SYSTEM, GCS_COMPONENT, signing_key=options.signing_key, link_id=1, tlog=tlog)
+    stack = Stack(chan, stack_spec, vehicle_spec, profile=profile, telemetry=telemetry, n_inputs=n_inputs,
+                  lockstep=not realtime, log=log)
+    t_end = None if duration is None else time.monotonic() + duration
+    try:
+        while stack.poll(0.02):
+            if t_end is not None and time.monotonic() >= t_end:
+                break
+    except KeyboardInterrupt:
+        raise Interrupted(f"interrupted after {stack.frames} frames") from None
+    finally:
+        chan.close()
+    return stack

@@ -317,13 +317,16 @@ class Vehicle:
     """One plant of ``master`` behind a MAVLink ``channel`` (see the module docstring)."""
 
     def __init__(self, master: Master, plant_name: str, channel: Channel, spec: VehicleSpec, *, lockstep: bool = True,
-                 observers: Sequence = (), log: Callable[[str], None] | None = None, clock=time.monotonic):
+                 observers: Sequence = (), log: Callable[[str], None] | None = None, clock=time.monotonic,
+                 connect_timeout: float | None = None):
         self.master, self.channel, self.spec, self.lockstep = master, channel, spec, lockstep
         self.plant = master.plants[plant_name]
         self.plant_name = plant_name
         self.observers = list(observers)
         self.log = log or (lambda s: None)
         self.clock = clock
+        self.connect_timeout = connect_timeout  # lockstep: s to wait for the first message (None: forever)
+        self._heard = False
         self.flavour = spec.flavour
         self.profile = resolve_profile(spec, self.plant)
         self.inputs = vehicle_inputs(spec, self.plant)
@@ -420,16 +423,20 @@ class Vehicle:
         now = self.clock()
         if msgs:
             self._last_rx_wall = now
+            self._heard = True
         for m in msgs:
             self.handle(m)
             if self.done:
                 return False
         if self.lockstep:
             if now - self._frame_sent_wall > self.spec.resend_timeout:
-                if now - self._last_rx_wall > self.spec.peer_timeout:
+                silent = now - self._last_rx_wall
+                if self._heard and silent > self.spec.peer_timeout:
                     raise LinkError(f"{self.channel.link.url}: no command for step {self.session.k} "
                                     f"(t = {self.session.t_ns / 1e9:g} s) within {self.spec.peer_timeout:g} s: "
                                     "the stack is gone")
+                if not self._heard and self.connect_timeout is not None and silent > self.connect_timeout:
+                    raise LinkError(f"{self.channel.link.url}: no stack answered within {self.connect_timeout:g} s")
                 self.stats.resends += 1
                 self.resend_frame()
         else:
