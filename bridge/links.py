@@ -10,7 +10,8 @@ URLs, as MAVSDK names them, all binding to 127.0.0.1 unless a host is given:
     tcpout://HOST:PORT        connect (retrying until ``connect_timeout``)
     serial:///dev/ttyX:BAUD   a serial port (pyserial), 8N1
 
-``recv(timeout)`` returns the bytes available (``b""`` if none arrived within ``timeout`` seconds).
+``recv(timeout)`` returns the bytes available (``b""`` if none arrived within ``timeout`` seconds); a
+link with ``framed = True`` (UDP) returns one datagram per call.
 A TCP or loopback peer that closes raises :class:`LinkClosed`; UDP has no peer state, so a dead UDP
 peer shows up as silence (the vehicle's failsafe handles that). Errors name the URL.
 """
@@ -175,7 +176,10 @@ class LoopbackLink:
 
 
 class UdpLink:
-    """UDP: each send is one datagram. ``peer=None`` (udpin) replies to whoever spoke last."""
+    """UDP: each send is one datagram, each recv returns one datagram (``framed``: a MAVLink frame never
+    spans two). ``peer=None`` (udpin) replies to whoever spoke last."""
+
+    framed = True
 
     def __init__(self, url: str, bind: tuple[str, int], peer: tuple[str, int] | None):
         self.url = url
@@ -200,19 +204,15 @@ class UdpLink:
 
     def recv(self, timeout: float | None = 0.0) -> bytes:
         self.sock.settimeout(timeout if timeout is None or timeout > 0 else 0.0)
-        chunks = []
         try:
-            while True:
-                data, addr = self.sock.recvfrom(65535)
-                chunks.append(data)
-                if self.url.startswith("udpin"):
-                    self.peer = addr
-                self.sock.settimeout(0.0)
+            data, addr = self.sock.recvfrom(65535)
         except (BlockingIOError, socket.timeout):
-            pass
+            return b""
         except ConnectionRefusedError:
-            pass  # an ICMP port-unreachable for an earlier datagram: the peer is not there yet
-        return b"".join(chunks)
+            return b""  # an ICMP port-unreachable for an earlier datagram: the peer is not there yet
+        if self.url.startswith("udpin"):
+            self.peer = addr
+        return data
 
     def close(self) -> None:
         self.sock.close()
@@ -397,6 +397,7 @@ class FaultyLink:
         import random
 
         self.inner, self.faults, self.url = inner, faults, inner.url
+        self.framed = getattr(inner, "framed", False)
         self.rng = random.Random(seed)
         self.counts = {k: 0 for k in ("sent", "lost", "duplicated", "reordered", "corrupted")}
         self._held: bytes | None = None

@@ -119,9 +119,24 @@ class Channel:
         return frame
 
     def recv(self, timeout: float | None = 0.0) -> list:
-        """Messages decoded from what arrives within ``timeout`` seconds (bad frames dropped, counted)."""
+        """Messages decoded from what arrives within ``timeout`` seconds (bad frames dropped, counted).
+
+        On a framed link (UDP) every datagram is parsed on its own: a truncated frame at its end is
+        dropped at once instead of waiting for bytes that belong to the next datagram.
+        """
         data = self.link.recv(timeout)
-        return self.feed(data) if data else []
+        if not getattr(self.link, "framed", False):
+            return self.feed(data) if data else []
+        out = []
+        while data:
+            out += self.feed(data)
+            if self.mav.buf_len() > 0:
+                self._count("malformed", "truncated frame")
+                self.mav.buf = bytearray()
+                self.mav.buf_index = 0
+                self.mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+            data = self.link.recv(0.0)
+        return out
 
     def feed(self, data: bytes) -> list:
         """Decode raw bytes (as received) into messages.

@@ -701,11 +701,14 @@ class Vehicle:
         elif cmd == A.MAV_CMD_SET_MESSAGE_INTERVAL:
             self.intervals[int(p[0])] = int(p[1]) if int(p[1]) != 0 else int(1e6 / self.spec.rate_hz)
             result = A.MAV_RESULT_ACCEPTED
-        elif cmd == A.MAV_CMD_REQUEST_MESSAGE:
-            result = A.MAV_RESULT_ACCEPTED if self._send_requested(int(p[0])) else A.MAV_RESULT_UNSUPPORTED
-        elif cmd == A.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            self._send_requested(A.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
-            result = A.MAV_RESULT_ACCEPTED
+        elif cmd in (A.MAV_CMD_REQUEST_MESSAGE, A.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
+            msg_id = int(p[0]) if cmd == A.MAV_CMD_REQUEST_MESSAGE else A.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+            reply = self._requested(msg_id)
+            result = A.MAV_RESULT_ACCEPTED if reply is not None else A.MAV_RESULT_UNSUPPORTED
+            if reply is not None:  # acknowledged first, then sent, as PX4 does
+                self._ack(m, cmd, result)
+                self.send(reply)
+                return
         if result == A.MAV_RESULT_UNSUPPORTED:
             self.stats.unsupported_commands += 1
         self._ack(m, cmd, result)
@@ -728,34 +731,29 @@ class Vehicle:
             if mode:
                 self._set_mode(mode)
 
-    def _send_requested(self, msg_id: int) -> bool:
+    def _requested(self, msg_id: int):
+        """The message REQUEST_MESSAGE asks for, or None if this vehicle has no such message."""
         mav = self.mav
         if msg_id == MAV.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             caps = (MAV.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | MAV.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
                     | MAV.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | MAV.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
             version = (1 << 24) | (16 << 16) if self.flavour == "px4" else (4 << 24) | (6 << 16)
-            self.send(mav.autopilot_version_encode(caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
-                                                   self.mav.srcSystem))
-            return True
+            return mav.autopilot_version_encode(caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
+                                                self.mav.srcSystem)
         if msg_id == MAV.MAVLINK_MSG_ID_HOME_POSITION and self.profile == "uav":
             lat, lon, alt = self.spec.home
-            self.send(mav.home_position_encode(int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
-                                               0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, self.boot_us()))
-            return True
+            return mav.home_position_encode(int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
+                                            0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, self.boot_us())
         if msg_id == MAV.MAVLINK_MSG_ID_SYS_STATUS:
-            self.send(self._sys_status())
-            return True
+            return self._sys_status()
         if msg_id == MAV.MAVLINK_MSG_ID_EXTENDED_SYS_STATE and self.profile == "uav":
-            self.send(self._extended_sys_state())
-            return True
+            return self._extended_sys_state()
         if msg_id == MAV.MAVLINK_MSG_ID_HEARTBEAT:
-            self.send(mav.heartbeat_encode(*self._heartbeat_fields()))
-            return True
+            return mav.heartbeat_encode(*self._heartbeat_fields())
         for f in self.frame():
             if f.get_msgId() == msg_id:
-                self.send(f)
-                return True
-        return False
+                return f
+        return None
 
     # parameters
     def _param_value(self, v, index: int):
@@ -793,8 +791,9 @@ class Vehicle:
         if v is None:
             self.status(f"param {pid}: no such parameter", 4)
             return
+        refusal = None
         if v.variability != "tunable":
-            self.status(f"param {pid} is fixed: not changed", 4)
+            refusal = f"param {pid} is fixed: not changed"
         else:
             value = m.param_value
             if v.type not in ("Real", "Float64", "Float32"):
@@ -804,8 +803,10 @@ class Vehicle:
                 self.plant.set(v.name, value)
                 self.log(f"param {v.name} = {value}")
             except FmulinkError as e:
-                self.status(f"param {pid}: {e}"[:50], 4)
-        self.send(self._param_value(v, self._params.index(v)))
+                refusal = f"param {pid}: {e}"[:50]
+        self.send(self._param_value(v, self._params.index(v)))  # the answer first: the (un)changed value
+        if refusal:
+            self.status(refusal, 4)
 
     # FTP, ping, timesync
     def _on_file_transfer_protocol(self, m) -> None:

@@ -1,0 +1,489 @@
+"""The MAVLink bridge: transports on 127.0.0.1, the codec channel under hostile input, the vehicle's
+protocols against pymavlink's own client (mavutil), signing, failsafe, lockstep under link faults,
+and determinism across transports. Loops are bounded; waits end by themselves."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import random
+import threading
+import time
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+
+from bridge import scenario as sc
+from bridge.links import Faults, FaultyLink, LinkClosed, LinkError, LoopbackLink, open_link, parse_url
+from bridge.mavlink import MAV, Channel, load_signing_key
+from bridge.observers import MemoryRecorder
+from bridge.run import build_master, check, open_plants
+from bridge.sitl import LinkOptions, plan
+from bridge.sitl import run as sitl_run
+from bridge.vehicle import (PlanarAutopilot, Setpoint, Vehicle, VehicleSpec, decode_mode, encode_mode,
+                            px4_custom_mode)
+
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+# ---- links ------------------------------------------------------------------------------------
+
+
+def _roundtrip(a, b, payload=b"\xfd hello"):
+    a.send(payload)
+    got = b""
+    for _ in range(100):
+        got += b.recv(0.05)
+        if len(got) >= len(payload):
+            break
+    assert got == payload
+    b.send(payload[::-1])
+    back = b""
+    for _ in range(100):
+        back += a.recv(0.05)
+        if len(back) >= len(payload):
+            break
+    assert back == payload[::-1]
+
+
+def test_loopback_link_by_name_and_close():
+    a = open_link("loopback://t1")
+    b = open_link("loopback://t1")
+    _roundtrip(a, b)
+    b.close()
+    with pytest.raises(LinkClosed):
+        a.recv(0.01)
+
+
+def test_udp_links():
+    port = free_port()
+    server = open_link(f"udpin://127.0.0.1:{port}")
+    client = open_link(f"udpout://127.0.0.1:{port}")
+    _roundtrip(client, server)  # udpin answers whoever spoke last
+    server.close(), client.close()
+
+
+def test_tcp_links_and_dead_peer():
+    server = open_link("tcpin://127.0.0.1:0")
+    client = open_link(f"tcpout://127.0.0.1:{server.local_address[1]}")
+    _roundtrip(client, server)
+    client.close()
+    with pytest.raises(LinkClosed):
+        for _ in range(50):
+            server.recv(0.02)
+    server.close()
+
+
+def test_serial_link_over_a_pty():
+    pytest.importorskip("serial")
+    master_fd, slave_fd = os.openpty()
+    name = os.ttyname(slave_fd)
+    link = open_link(f"serial://{name}:57600")
+    try:
+        os.write(master_fd, b"\xfd abc")
+        got = b""
+        for _ in range(50):
+            got += link.recv(0.05)
+            if len(got) >= 5:
+                break
+        assert got == b"\xfd abc"
+        link.send(b"xyz")
+        assert os.read(master_fd, 3) == b"xyz"
+    finally:
+        link.close()
+        os.close(master_fd)
+        os.close(slave_fd)
+
+
+@pytest.mark.parametrize("url, needle", [("http://x:1", "unknown link scheme"), ("udpin://127.0.0.1", "a port is required"),
+                                         ("serial:///dev/ttyUSB0", "expected serial:///dev/DEVICE:BAUD"),
+                                         ("loopback://", "needs a name"), ("udpin://127.0.0.1:99999", "port")])
+def test_bad_urls(url, needle):
+    with pytest.raises(LinkError, match=needle):
+        parse_url(url)
+
+
+def test_port_in_use_is_a_clear_error():
+    a = open_link("udpin://127.0.0.1:0")
+    with pytest.raises(LinkError, match="cannot bind"):
+        open_link(f"udpin://127.0.0.1:{a.local_address[1]}")
+    a.close()
+
+
+# ---- the channel ---------------------------------------------------------------------------------
+
+
+def test_channel_drops_and_counts_corrupt_frames_and_resyncs():
+    a, b = LoopbackLink.pair()
+    tx, rx = Channel(a, 1, 1), Channel(b, 255, 190)
+    rng = random.Random(7)
+    good = 0
+    for i in range(2000):
+        frame = bytearray(MAV.MAVLink_attitude_message(i, 0.1, 0.2, 0.3, 0, 0, 0).pack(tx.mav))
+        if rng.random() < 0.3:
+            frame[rng.randrange(len(frame))] ^= 1 << rng.randrange(8)
+        else:
+            good += 1
+        a.send(bytes(frame))
+    msgs = rx.recv(0.1)
+    assert len(msgs) == good and all(m.get_type() == "ATTITUDE" for m in msgs)
+    assert rx.stats.bad_crc > 0 and rx.stats.received == good
+
+
+@pytest.mark.parametrize("kind", ["stream", "datagram"])
+def test_channel_survives_hostile_bytes(kind):
+    if kind == "stream":
+        a, b = LoopbackLink.pair()
+    else:
+        b = open_link("udpin://127.0.0.1:0")
+        a = open_link(f"udpout://127.0.0.1:{b.local_address[1]}")
+    tx, rx = Channel(a, 1, 1), Channel(b, 255, 190)
+    rng = random.Random(3)
+    for _ in range(300):  # random garbage, truncated frames, frames with random payloads
+        garbage = rng.randrange(3)
+        if garbage == 0:
+            a.send(bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300))))
+        elif garbage == 1:
+            f = MAV.MAVLink_heartbeat_message(2, 12, 0, 0, 0, 3).pack(tx.mav)
+            a.send(f[: rng.randrange(1, len(f))])
+        else:
+            a.send(bytes([0xFD, rng.randrange(256), 0, 0, 0, 1, 1]) + bytes(rng.randrange(256) for _ in range(280)))
+        rx.recv(0.0)
+    # a stream parser inside a bogus frame needs its claimed length (at most 280 bytes) to resync;
+    # a datagram parser starts clean with the next datagram
+    n = 20 if kind == "stream" else 2
+    for _ in range(n):
+        tx.send(MAV.MAVLink_heartbeat_message(2, 12, 0, 0, 0, 3))
+    got = []
+    for _ in range(20):
+        got += [m.get_type() for m in rx.recv(0.02)]
+    assert got.count("HEARTBEAT") >= (n - 14 if kind == "stream" else n)  # recovered; nothing raised
+    assert rx.stats.malformed + rx.stats.bad_crc > 0
+    a.close(), b.close()
+
+
+def test_signing_rejects_unsigned_and_wrongly_signed():
+    key = bytes(range(32))
+    a, b = LoopbackLink.pair()
+    signed, plain, wrong = Channel(a, 1, 1, signing_key=key), Channel(a, 1, 1), Channel(a, 1, 1, signing_key=bytes(32))
+    rx = Channel(b, 255, 190, signing_key=key)
+    signed.send(MAV.MAVLink_heartbeat_message(2, 12, 0, 0, 0, 3))
+    plain.send(MAV.MAVLink_heartbeat_message(2, 12, 0, 0, 0, 3))
+    wrong.send(MAV.MAVLink_heartbeat_message(2, 12, 0, 0, 0, 3))
+    assert len(rx.recv(0.05)) == 1
+    assert rx.stats.unsigned == 1 and rx.stats.bad_signature == 1
+
+
+def test_signing_key_file(tmp_path):
+    hexkey = tmp_path / "k.hex"
+    hexkey.write_text("00" * 31 + "ff\n")
+    assert load_signing_key(hexkey) == bytes(31) + b"\xff"
+    phrase = tmp_path / "k.txt"
+    phrase.write_text("correct horse")
+    assert len(load_signing_key(phrase)) == 32
+
+
+# ---- modes and the position loop -----------------------------------------------------------------
+
+
+def test_mode_encodings_round_trip():
+    for mode in ("manual", "offboard", "takeoff", "hold", "land"):
+        assert decode_mode("px4", encode_mode("px4", mode)) == mode
+    assert encode_mode("px4", "offboard") == px4_custom_mode(6) == 6 << 16
+    assert encode_mode("ardupilot", "offboard") == 4  # GUIDED
+    assert decode_mode("ardupilot", 17) == "hold"  # BRAKE, what MAVSDK's offboard.stop() asks for
+
+
+def test_planar_autopilot_within_limits():
+    ap = PlanarAutopilot(v_max=1.5, wz_max=0.5, kp_pos=0.8, kp_yaw=2.0)
+    v, wz = ap.command(Setpoint(position=(10.0, 0.0)), 0.0, 0.0, 0.0)
+    assert v == 1.5 and wz == 0.0  # straight ahead, capped speed
+    v, wz = ap.command(Setpoint(position=(0.0, 10.0)), 0.0, 0.0, 0.0)
+    assert v == pytest.approx(0.0, abs=1e-9) and wz == 0.5  # target abeam: turn first, capped rate
+    v, wz = ap.command(Setpoint(velocity=(0.3, 0.0), yaw_rate=-0.2), 0.0, 0.0, 0.0)
+    assert v == pytest.approx(0.3) and wz == -0.2
+    v, wz = ap.command(Setpoint(position=(0.0, 0.0), yaw=1.0), 0.0, 0.0, 0.0)
+    assert v == 0.0 and wz == 0.5  # at the target: hold the yaw target
+    assert ap.command(None, 0, 0, 0) == (0.0, 0.0)
+
+
+# ---- a served vehicle and a real pymavlink client ------------------------------------------------
+
+
+@contextlib.contextmanager
+def served(scenario, *, realtime=True, signing_key=None, **spec_changes):
+    """The scenario's vehicle in a thread on udpout://127.0.0.1:PORT; yields (vehicle, client, recorder)."""
+    spec = replace(scenario.vehicle or VehicleSpec(), **spec_changes)
+    scenario = replace(scenario, vehicle=spec)
+    plants = open_plants(scenario)
+    check(scenario, plants)
+    name, _, inputs = plan(plants, scenario)
+    master = build_master(scenario, plants, {name: inputs})
+    port = free_port()
+    client = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
+    chan = Channel(open_link(f"udpout://127.0.0.1:{port}"), spec.system, spec.component, signing_key=signing_key)
+    mem = MemoryRecorder()
+    vehicle = Vehicle(master, name, chan, spec, lockstep=not realtime, observers=[mem])
+    stop = threading.Event()
+    errors = []
+
+    def loop():
+        try:
+            vehicle.start()
+            while not stop.is_set() and vehicle.poll(0.002):
+                pass
+            vehicle.close(vehicle.done)
+        except BaseException as e:  # surfaced by the test
+            errors.append(e)
+
+    t = threading.Thread(target=loop, daemon=True)
+    t.start()
+    try:
+        assert client.wait_heartbeat(timeout=10) is not None, "no heartbeat from the vehicle"
+        yield vehicle, client, mem
+    finally:
+        stop.set()
+        t.join(timeout=10)
+        client.close()
+        chan.close()
+        for p in plants.values():
+            p.close()
+    if errors:
+        raise errors[0]
+
+
+def uav_scenario(**sim):
+    s = sc.load("default")
+    return s.with_simulation(stop_ns=600_000_000_000, transport="direct", **sim)
+
+
+def recv(client, kind, timeout=5.0, cond=lambda m: True):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        m = client.recv_match(type=kind, blocking=True, timeout=0.2)
+        if m is not None and cond(m):
+            return m
+    raise AssertionError(f"no {kind} within {timeout} s")
+
+
+def command(client, cmd, *params, timeout=5.0):
+    p = list(params) + [0.0] * (7 - len(params))
+    client.mav.command_long_send(1, 1, cmd, 0, *p)
+    return recv(client, "COMMAND_ACK", timeout, lambda m: m.command == cmd).result
+
+
+def test_heartbeat_sys_status_and_requested_messages():
+    with served(uav_scenario()) as (vehicle, client, _):
+        hb = recv(client, "HEARTBEAT")
+        assert hb.type == MAV.MAV_TYPE_QUADROTOR and hb.autopilot == MAV.MAV_AUTOPILOT_PX4
+        assert not hb.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED
+        st = recv(client, "SYS_STATUS")
+        gps = MAV.MAV_SYS_STATUS_SENSOR_GPS
+        assert st.onboard_control_sensors_present & gps and st.onboard_control_sensors_health & gps
+        assert not st.onboard_control_sensors_present & MAV.MAV_SYS_STATUS_GEOFENCE  # no fence: none claimed
+        assert command(client, MAV.MAV_CMD_REQUEST_MESSAGE, MAV.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == MAV.MAV_RESULT_ACCEPTED
+        assert recv(client, "AUTOPILOT_VERSION").capabilities & MAV.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+        assert command(client, MAV.MAV_CMD_REQUEST_MESSAGE, MAV.MAVLINK_MSG_ID_HOME_POSITION) == MAV.MAV_RESULT_ACCEPTED
+        home = recv(client, "HOME_POSITION")
+        assert home.latitude == round(47.397742 * 1e7)
+        assert command(client, 31000) == MAV.MAV_RESULT_UNSUPPORTED  # never silence
+        assert command(client, MAV.MAV_CMD_REQUEST_MESSAGE, 9999) == MAV.MAV_RESULT_UNSUPPORTED
+        for kind in ("ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "GPS_RAW_INT",
+                     "SYSTEM_TIME", "EXTENDED_SYS_STATE"):
+            recv(client, kind)
+        assert vehicle.stats.unsupported_commands == 2
+
+
+def test_parameter_protocol_changes_the_fmu():
+    with served(uav_scenario()) as (vehicle, client, _):
+        client.mav.param_request_list_send(1, 1)
+        params = {}
+        while True:
+            m = recv(client, "PARAM_VALUE")
+            params[m.param_id] = m
+            if len(params) == m.param_count:
+                break
+        assert {"tau_v", "v_max", "seed", "substeps", "sigma_pos"} <= set(params)
+        assert sorted(p.param_index for p in params.values()) == list(range(len(params)))
+        assert params["tau_v"].param_value == pytest.approx(0.5)
+        client.mav.param_request_read_send(1, 1, b"v_max", -1)
+        assert recv(client, "PARAM_VALUE", cond=lambda m: m.param_id == "v_max").param_value == pytest.approx(1.5)
+        client.mav.param_set_send(1, 1, b"tau_v", 0.25, MAV.MAV_PARAM_TYPE_REAL32)
+        assert recv(client, "PARAM_VALUE", cond=lambda m: m.param_id == "tau_v").param_value == pytest.approx(0.25)
+        assert vehicle.plant.get("tau_v") == pytest.approx(0.25)  # the FMU itself changed
+        client.mav.param_set_send(1, 1, b"substeps", 3.0, MAV.MAV_PARAM_TYPE_INT32)  # fixed: refused
+        echoed = recv(client, "PARAM_VALUE", cond=lambda m: m.param_id == "substeps")
+        assert vehicle.plant.get("substeps") == 10 and echoed.param_type == MAV.MAV_PARAM_TYPE_INT32
+        assert "fixed" in recv(client, "STATUSTEXT").text
+
+
+def test_ftp_is_nacked_so_ground_stations_fall_back():
+    with served(uav_scenario()) as (_, client, _):
+        payload = [7, 0, 0, 4] + [0] * 247  # seq 7, OpenFileRO "@PARAM/param.pck"
+        client.mav.file_transfer_protocol_send(0, 1, 1, payload)
+        m = recv(client, "FILE_TRANSFER_PROTOCOL")
+        assert m.payload[3] == 129 and m.payload[5] == 4 and m.payload[12] == 10  # NAK, FileNotFound
+        assert m.payload[0] == 8
+
+
+@pytest.mark.parametrize("flavour, mode_params, custom", [("px4", (1, 6, 0), 6 << 16), ("ardupilot", (1, 4), 4)])
+def test_arm_offboard_takeoff_and_fly_a_setpoint(flavour, mode_params, custom):
+    with served(uav_scenario(), flavour=flavour) as (vehicle, client, mem):
+        assert command(client, MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1) == MAV.MAV_RESULT_ACCEPTED
+        assert command(client, MAV.MAV_CMD_NAV_TAKEOFF, *([float("nan")] * 6 if flavour == "px4" else [0] * 6), 3.0) \
+            == MAV.MAV_RESULT_ACCEPTED
+        recv(client, "LOCAL_POSITION_NED", 10, lambda m: m.z < -2.9)  # the reported altitude climbs and holds
+        assert command(client, MAV.MAV_CMD_DO_SET_MODE, *mode_params) == MAV.MAV_RESULT_ACCEPTED
+        hb = recv(client, "HEARTBEAT", cond=lambda m: m.custom_mode == custom)
+        assert hb.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED
+        deadline = time.monotonic() + 20
+        target = (3.0, 1.0)
+        while time.monotonic() < deadline:  # stream the setpoint, as offboard requires, until there
+            client.mav.set_position_target_local_ned_send(0, 1, 1, MAV.MAV_FRAME_LOCAL_NED, 0x0DF8, *target, -3.0,
+                                                          0, 0, 0, 0, 0, 0, 0, 0)
+            p = recv(client, "LOCAL_POSITION_NED")
+            if np.hypot(p.x - target[0], p.y - target[1]) < 0.3:
+                break
+        else:
+            raise AssertionError("the vehicle did not reach the setpoint")
+        cols = mem.columns
+        v_cmd = mem.values[:, cols.index("v_cmd")]
+        assert v_cmd.max() <= 1.5 + 1e-12 and np.abs(mem.values[:, cols.index("wz_cmd")]).max() <= 0.5 + 1e-12
+
+
+def test_realtime_failsafe_engages_and_resumes():
+    with served(uav_scenario(), failsafe_timeout=0.3) as (vehicle, client, mem):
+        command(client, MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        command(client, MAV.MAV_CMD_DO_SET_MODE, 1, 6, 0)
+
+        def stream(seconds):
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                client.mav.set_position_target_local_ned_send(0, 1, 1, MAV.MAV_FRAME_BODY_NED, 0x0DC7, 0, 0, 0,
+                                                              1.0, 0, 0, 0, 0, 0, 0, 0)  # 1 m/s ahead
+                time.sleep(0.05)
+
+        stream(1.0)
+        assert not vehicle.failsafe
+        text = recv(client, "STATUSTEXT", 5, lambda m: "failsafe:" in m.text)  # silence: hold
+        assert vehicle.failsafe and vehicle.stats.failsafe_engaged == 1
+        n_hold = len(mem.times)
+        time.sleep(0.3)
+        held = mem.values[n_hold:, mem.columns.index("v_cmd")]
+        assert len(held) and np.all(held == 0.0)  # holding: zero speed command
+        stream(0.5)
+        recv(client, "STATUSTEXT", 5, lambda m: "cleared" in m.text)
+        assert not vehicle.failsafe and "holding" in text.text
+
+
+def test_signed_vehicle_rejects_unsigned_commands():
+    key = bytes(range(1, 33))
+    with served(uav_scenario(), signing_key=key) as (vehicle, client, _):
+        for _ in range(3):
+            client.mav.command_long_send(1, 1, MAV.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        deadline = time.monotonic() + 5
+        while vehicle.channel.stats.unsigned < 3 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert vehicle.channel.stats.unsigned == 3 and not vehicle.armed  # rejected, counted, safe
+        client.setup_signing(key, sign_outgoing=True)
+        assert command(client, MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1) == MAV.MAV_RESULT_ACCEPTED
+        assert vehicle.armed
+
+
+# ---- lockstep runs --------------------------------------------------------------------------------
+
+
+def short(name: str, seconds: float):
+    s = sc.load(name)
+    return s.with_simulation(stop_ns=int(seconds * 1e9))
+
+
+def lockstep(scenario, transport, options=LinkOptions()):
+    plants = open_plants(scenario)
+    try:
+        check(scenario, plants)
+        name, _, inputs = plan(plants, scenario)
+        master = build_master(scenario, plants, {name: inputs})
+        mem = MemoryRecorder()
+        out = sitl_run(master, name, scenario, transport, [mem], options=options)
+        return mem, out
+    finally:
+        for p in plants.values():
+            p.close()
+
+
+@pytest.mark.parametrize("name, seconds", [("default", 20.0), ("two_link_mavlink", 0.5)])
+def test_results_bit_identical_across_transports(name, seconds):
+    runs = {t: lockstep(short(name, seconds), t)[0] for t in ("inproc", "loopback", "udp", "tcp")}
+    ref = runs["inproc"].values
+    assert len(ref) == int(round(seconds / (short(name, seconds).simulation.step_ns / 1e9))) + 1
+    for t, mem in runs.items():
+        assert np.array_equal(mem.values, ref), t
+    assert np.abs(ref).max() > 0.1  # the loop did something
+
+
+def test_inproc_mavlink_equals_the_same_commands_applied_directly():
+    """The MAVLink path changes nothing but float32 rounding: replaying its recorded (float32) commands
+    into the plant without MAVLink gives the same trajectory, bit for bit."""
+    scenario = short("two_link_mavlink", 0.3)
+    mem, _ = lockstep(scenario, "inproc")
+    cols = mem.columns
+    tau = mem.values[1:, [cols.index("tau1"), cols.index("tau2")]]
+    assert np.array_equal(tau, tau.astype(np.float32).astype(np.float64))  # commands are float32 on the wire
+    from bridge.plant import Plant
+
+    import fmus
+
+    p = Plant(fmus.path("two_link"), name="arm")
+    try:
+        p.bind(["tau1", "tau2"], [c for c in cols if c not in ("tau1", "tau2")])
+        p.reset(0.0, {**scenario.plants[0].start_values, "seed": 1})
+        rows = [p.y.copy()]
+        for k, u in enumerate(tau):
+            p.u[:] = u
+            p.step(k * 0.001, 0.001)
+            rows.append(p.y.copy())
+    finally:
+        p.close()
+    direct = np.array(rows)
+    ours = mem.values[:, [cols.index(c) for c in cols if c not in ("tau1", "tau2")]]
+    assert np.array_equal(direct, ours)
+
+
+@pytest.mark.parametrize("transport", ["loopback", "udp"])
+def test_lockstep_recovers_lost_frames(transport):
+    clean, _ = lockstep(short("two_link_mavlink", 0.3), transport)
+    faults = Faults.parse("loss=0.1,dup=0.05,reorder=0.05,corrupt=0.01")
+    faulty, out = lockstep(short("two_link_mavlink", 0.3), transport,
+                           LinkOptions(faults=faults, fault_seed=5, resend_timeout=0.005))
+    assert np.array_equal(clean.values, faulty.values)  # nothing skipped, nothing applied twice
+    counts = out.vehicle.channel.link.counts
+    assert counts["lost"] > 0 and counts["duplicated"] > 0 and counts["reordered"] > 0
+    assert out.vehicle.stats.resends > 0 and out.vehicle.stats.steps == 300
+    assert out.vehicle.stats.stale_commands > 0  # duplicates arrived and were ignored
+
+
+def test_lockstep_with_signing_equals_unsigned():
+    plain, _ = lockstep(short("default", 5.0), "udp")
+    signed, out = lockstep(short("default", 5.0), "udp", LinkOptions(signing_key=bytes(range(32))))
+    assert np.array_equal(plain.values, signed.values)
+    assert out.stack.channel.stats.received > 0 and out.stack.channel.stats.unsigned == 0
+
+
+def test_faulty_link_is_seeded():
+    def pattern(seed):
+        a, b = LoopbackLink.pair()
+        f = FaultyLink(a, Faults(loss=0.3, dup=0.2, reorder=0.2, corrupt=0.1), seed=seed)
+        for i in range(200):
+            f.send(bytes([i % 256]) * 8)
+        return b.recv(0.0), dict(f.counts)
+
+    assert pattern(1) == pattern(1) and pattern(1) != pattern(2)
