@@ -15,10 +15,11 @@ def main(argv=None) -> int:
     ap.add_argument("name", choices=sorted(BENCHMARKS))
     ap.add_argument("--json", action="store_true", help="print the result as one JSON line last")
     ap.add_argument("--rounds", type=int, default=7, help="interleaved rounds (medians are reported)")
-    ap.add_argument("--steps", type=int, default=20000, help="steps per round")
+    ap.add_argument("--steps", type=int, default=None, help="steps per round (default: the benchmark's own)")
     args = ap.parse_args(argv)
     mod = importlib.import_module(BENCHMARKS[args.name])
-    result = mod.run(rounds=args.rounds, steps=args.steps)
+    kwargs = {"rounds": args.rounds} | ({"steps": args.steps} if args.steps else {})
+    result = mod.run(**kwargs)
     print(mod.table(result))
     if args.json:
         print(json.dumps(result))

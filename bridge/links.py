@@ -172,6 +172,31 @@ class LoopbackLink:
                     del LoopbackLink._pending[k]
 
 
+class InprocLink:
+    """One end of a bare in-memory byte pipe for one thread (``inproc``): no locks, no waiting."""
+
+    def __init__(self, url: str, rx: deque, tx: deque):
+        self.url, self._rx, self._tx = url, rx, tx
+
+    @classmethod
+    def pair(cls) -> tuple["InprocLink", "InprocLink"]:
+        a, b = deque(), deque()
+        return cls("inproc://", a, b), cls("inproc://", b, a)
+
+    def send(self, data: bytes) -> None:
+        self._tx.append(data)
+
+    def recv(self, timeout: float | None = 0.0) -> bytes:
+        if not self._rx:
+            return b""
+        out = b"".join(self._rx)
+        self._rx.clear()
+        return out
+
+    def close(self) -> None:
+        pass
+
+
 # ---- UDP ---------------------------------------------------------------------------------------
 
 

@@ -257,6 +257,8 @@ class Session:
             r[ri] = y[yi]
         for o in observers:
             o.sample(self.t_ns, self.rec)
+        simple = len(self.schedule) == 1 and self.schedule[0][1] == 1 and not self.links and not self.gathers
+        self._fast = self.schedule[0][0].fast_step() if simple else None
 
     @property
     def done(self) -> bool:
@@ -267,6 +269,13 @@ class Session:
         m, k = self.master, self.k
         h_ns = m.step_ns
         t_ns = m.start_ns + k * h_ns
+        if self._fast is not None and (self.ev_i >= len(self.later) or self.later[self.ev_i].time_ns > t_ns):
+            self._fast(t_ns / 1e9, h_ns / 1e9)  # one plant, nothing to exchange, no event due
+            self.k = k + 1
+            self.t_ns = t_ns + h_ns
+            for o in self.observers:
+                o.sample(self.t_ns, self.rec)
+            return
         for u, ui, y, yi in self.links:
             u[ui] = y[yi]
         later = self.later

@@ -118,18 +118,26 @@ class Channel:
             self.tlog.write(frame)
         return frame
 
-    def recv(self, timeout: float | None = 0.0) -> list:
+    def recv(self, timeout: float | None = 0.0, spin: float = 0.0) -> list:
         """Messages decoded from what arrives within ``timeout`` seconds (bad frames dropped, counted).
 
+        ``spin`` seconds are spent polling without blocking first: a peer that answers within
+        microseconds (lockstep) is then read without the wake-up latency of a blocking receive.
         On a framed link (UDP) every datagram is parsed on its own: a truncated frame at its end is
         dropped at once instead of waiting for bytes that belong to the next datagram.
         """
-        data = self.link.recv(timeout)
+        data = b""
+        if spin > 0:
+            end = time.monotonic() + spin
+            while not data and time.monotonic() < end:
+                data = self.link.recv(0.0)
+        if not data:
+            data = self.link.recv(timeout)
         if not getattr(self.link, "framed", False):
             return self.feed(data) if data else []
         out = []
         while data:
-            out += self.feed(data)
+            out += self._datagram(data)
             if self.mav.buf_len() > 0:
                 self._count("malformed", "truncated frame")
                 self.mav.buf = bytearray()
@@ -170,6 +178,33 @@ class Channel:
             mav.buf_index = 0
             mav.expected_length = mavlink.HEADER_LEN_V1 + 2
         return out
+
+    def _datagram(self, data: bytes) -> list:
+        """One datagram: if it is exactly one MAVLink 2 frame (the usual case), pymavlink's generated
+        ``decode`` takes it whole (CRC and signature checked as always), skipping the byte-wise
+        buffering of ``parse_char``; anything else goes through :meth:`feed`."""
+        mav = self.mav
+        if len(data) < 12 or data[0] != 0xFD or mav.buf_len():
+            return self.feed(data)
+        if len(data) != data[1] + 12 + (13 if data[2] & 0x01 else 0):
+            return self.feed(data)
+        try:
+            m = mav.decode(bytearray(data))
+        except mavlink.MAVError as e:
+            self._bad(mavlink.MAVLink_bad_data(bytearray(data), e.message))
+            return []
+        except Exception as e:  # hostile input must never escape
+            self._count("malformed", f"{type(e).__name__}: {e}"[:80])
+            return []
+        mav.total_packets_received += 1
+        mav.total_bytes_received += len(data)
+        if isinstance(m, mavlink.MAVLink_unknown):
+            self._count("malformed", "unknown message id")
+            return []
+        self.stats.received += 1
+        if self.tlog is not None:
+            self.tlog.write(data)
+        return [m]
 
     def _bad(self, m) -> bool:
         """Count a rejected frame; True if the parser should resynchronise inside it."""

@@ -1,21 +1,22 @@
 """A co-simulation whose plant and stack talk only MAVLink: the vehicle endpoint on one side of a
 transport, the controller stack on the other (``fmulink run SCENARIO --transport T``).
 
-Transports: ``inproc`` (both sides in this thread, polled in turn, over an in-memory byte pair),
-``loopback`` (the stack in a second thread, over ``loopback://``), ``udp`` and ``tcp`` (the stack in a
-second thread, over sockets on 127.0.0.1 with ephemeral ports). Every transport carries the same
-pymavlink-encoded frames, so in lockstep the plant receives the same float32-rounded commands and
-the recorded results are bit-identical across transports.
+Both sides run in this process and thread, polled in turn (no Python object passes between them,
+only bytes, and no thread hand-off costs a GIL switch per message). Transports: ``inproc`` (a bare
+in-memory byte pipe), ``loopback`` (the thread-safe ``loopback://`` link), ``udp`` and ``tcp``
+(sockets on 127.0.0.1 with ephemeral ports). Every transport carries the same pymavlink-encoded
+frames, so in lockstep the plant receives the same float32-rounded commands and the recorded results
+are bit-identical across transports. For the two sides in two processes, run ``fmulink vehicle`` and
+``fmulink stack`` (:func:`serve`, :func:`client`).
 """
 
 from __future__ import annotations
 
-import threading
 from dataclasses import dataclass
 from pathlib import Path
 
 from .errors import FmulinkError
-from .links import Faults, FaultyLink, LoopbackLink, open_link
+from .links import Faults, FaultyLink, InprocLink, LoopbackLink, open_link
 from .master import Master
 from .mavlink import Channel, Tlog
 from .stack import Stack
@@ -45,12 +46,15 @@ def _wrap(link, options: "LinkOptions", salt: int):
         return FaultyLink(link, options.faults, seed=options.fault_seed * 2 + salt)
     return link
 GCS_SYSTEM, GCS_COMPONENT = 255, 190  # the stack's MAVLink identity (a companion / GCS)
+SPIN = 0.002  # lockstep across processes: poll without blocking this long before sleeping in recv
 
 
 def link_pair(transport: str):
     """(vehicle link, stack link) for ``transport``."""
-    if transport in ("inproc", "loopback"):
-        return LoopbackLink.pair(f"fmulink-{transport}")
+    if transport == "inproc":
+        return InprocLink.pair()
+    if transport == "loopback":
+        return LoopbackLink.pair("fmulink")
     if transport == "udp":  # as PX4 SITL: the vehicle sends to the port the stack listens on
         s = open_link("udpin://127.0.0.1:0")
         return open_link(f"udpout://127.0.0.1:{s.local_address[1]}"), s
@@ -96,42 +100,23 @@ def run(master: Master, plant_name: str, scenario, transport: str, observers, tl
     telemetry = vehicle_telemetry(spec, plant) if profile == "generic" else None
     stack = Stack(schan, scenario.stack, spec, profile=profile, telemetry=telemetry, n_inputs=len(vehicle.inputs),
                   lockstep=True)
-    errors: list[BaseException] = []
-    thread = None
     try:
         vehicle.start()
-        if transport == "inproc":
-            while vehicle.poll(0.0):
-                stack.poll(0.0)
-            stack.poll(0.0)  # the goodbye heartbeat
-        else:
-            def stack_loop():
-                try:
-                    while stack.poll(0.05):
-                        pass
-                except BaseException as e:  # reported by the main thread
-                    errors.append(e)
-
-            thread = threading.Thread(target=stack_loop, name="fmulink-stack", daemon=True)
-            thread.start()
-            while vehicle.poll(0.05):
-                if errors:
-                    raise errors[0]
+        while vehicle.poll(0.0) and stack.poll(0.0):
+            pass
+        for _ in range(100):  # the goodbye heartbeat
+            if not stack.poll(0.001):
+                break
         result = vehicle.close(True)
     except FmulinkError as e:
         e.result = vehicle.close(False, e)
         raise
     finally:
-        stack.done = True
-        if thread is not None:
-            thread.join(timeout=5)
         for ch in (vchan, schan):
             try:
                 ch.close()
             except OSError:
                 pass
-    if errors:
-        raise errors[0]
     return SitlResult(vehicle, stack, result)
 
 
@@ -146,7 +131,7 @@ def serve(master: Master, plant_name: str, spec: VehicleSpec, url: str, *, realt
                       log=log)
     try:
         vehicle.start()
-        while vehicle.poll(0.002 if realtime else 0.05):
+        while vehicle.poll(0.002) if realtime else vehicle.poll(0.05, spin=SPIN):
             pass
         return vehicle, vehicle.close(True)
     except KeyboardInterrupt:
@@ -176,7 +161,7 @@ def client(stack_spec, vehicle_spec: VehicleSpec, url: str, *, profile: str, tel
                   lockstep=not realtime, log=log)
     t_end = None if duration is None else time.monotonic() + duration
     try:
-        while stack.poll(0.02):
+        while stack.poll(0.02, spin=0.0 if realtime else SPIN):
             if t_end is not None and time.monotonic() >= t_end:
                 break
     except KeyboardInterrupt:

@@ -114,6 +114,9 @@ class Stack:
             if missing or not spec.state:
                 raise ScenarioError(f"stack.state: {missing or 'empty'}: the PD estimate needs telemetry variables "
                                     f"(telemetry: {', '.join(self.telemetry)})")
+        self._debug_array = profile == "generic" and vehicle.telemetry_message == "debug_float_array"
+        self._n_telemetry = len(self.telemetry)
+        self._state_idx = [self.telemetry.index(s) for s in spec.state] if profile == "generic" and spec.state else []
         self.phase = "discover"
         self.done = False
         self.answered: dict[int, object] = {}
@@ -129,9 +132,10 @@ class Stack:
     def mav(self):
         return self.channel.mav
 
-    def poll(self, timeout: float = 0.0) -> bool:
-        """Handle what arrives within ``timeout`` s; False once the vehicle has ended the run."""
-        for m in self.channel.recv(timeout):
+    def poll(self, timeout: float = 0.0, spin: float = 0.0) -> bool:
+        """Handle what arrives within ``timeout`` s (polling ``spin`` s first); False once the vehicle
+        has ended the run."""
+        for m in self.channel.recv(timeout, spin):
             self.handle(m)
             if self.done:
                 return False
@@ -201,6 +205,9 @@ class Stack:
             if self.lockstep:
                 self.channel.send(self.answered[stamp])  # a re-requested frame: same answer
             return
+        if self._debug_array:  # one message is the whole frame
+            self._answer(stamp, m.data[: self._n_telemetry])
+            return
         frame = self._pending.setdefault(stamp, {})
         frame[key] = m
         if self.profile == "uav":
@@ -208,15 +215,13 @@ class Stack:
                 p, a = frame["LOCAL_POSITION_NED"], frame["ATTITUDE"]
                 self.position = (p.x, p.y, a.yaw)
                 self._answer(stamp, np.array([p.x, p.y, a.yaw]))
-        elif self.vspec.telemetry_message == "debug_float_array":
-            values = np.array(m.data[: len(self.telemetry)], dtype=float)
-            self._answer(stamp, values)
         elif len(frame) == len(self.telemetry):
             names = [n[:10] for n in self.telemetry]
             self._answer(stamp, np.array([frame[n].value for n in names]))
 
-    def _answer(self, stamp: int, measured: np.ndarray) -> None:
-        self._pending = {k: v for k, v in self._pending.items() if k > stamp}
+    def _answer(self, stamp: int, measured) -> None:
+        if self._pending:
+            self._pending = {k: v for k, v in self._pending.items() if k > stamp}
         if self.phase != "flying":
             return
         t = stamp / (1e3 if self.profile == "uav" else 1e6)
@@ -226,8 +231,7 @@ class Stack:
             msg = self._setpoint_msg(stamp, x, y)
         else:
             if self.spec.controller == "pd":
-                idx = [self.telemetry.index(s) for s in self.spec.state]
-                u = self.controller(t, measured[idx], self.spec.reference)
+                u = self.controller(t, [measured[i] for i in self._state_idx], self.spec.reference)
             else:
                 u = self.controller(t, measured, None)
             controls = [float(c) for c in u] + [0.0] * (16 - len(u))

@@ -26,8 +26,8 @@ mapping, the ``[vehicle]`` table of a scenario):
   masks (frames LOCAL_NED, LOCAL_OFFSET_NED, BODY_NED, BODY_OFFSET_NED) goes through the vehicle's own
   position loop (:class:`PlanarAutopilot`) to ``v_cmd``/``wz_cmd``, when armed and in offboard (PX4)
   or guided (ArduPilot) mode. The planar plant keeps a commanded altitude as a reported value.
-- ``generic`` (any other plant): the chosen outputs go out in DEBUG_FLOAT_ARRAY (``name`` "fmulink")
-  or NAMED_VALUE_FLOAT; HIL_ACTUATOR_CONTROLS (or SET_ACTUATOR_CONTROL_TARGET) ``controls[i]`` sets
+- ``generic`` (any other plant): the chosen outputs go out in DEBUG_FLOAT_ARRAY (``name`` "fmulink",
+  ``data[i]`` the i-th mapped output, the unused slots NaN) or NAMED_VALUE_FLOAT; HIL_ACTUATOR_CONTROLS (or SET_ACTUATOR_CONTROL_TARGET) ``controls[i]`` sets
   the i-th mapped input.
 
 Time. Lockstep: the vehicle publishes the telemetry of step k stamped with t_k (``time_boot_ms`` or
@@ -311,6 +311,7 @@ class VehicleStats:
     failsafe_engaged: int = 0
     failsafe_steps: int = 0
     unsupported_commands: int = 0
+    loop_s: float = 0.0  # wall time from the first frame to the end of the run
 
 
 class Vehicle:
@@ -340,7 +341,7 @@ class Vehicle:
         self.z = 0.0  # the uav's reported altitude (NED z), a commanded value
         self.z_target = 0.0
         self.setpoint: Setpoint | None = None
-        self.command_values = np.zeros(len(self.inputs))
+        self.command_values = [0.0] * len(self.inputs)
         self.last_command_wall: float | None = None
         self.failsafe = False
         self.session: Session | None = None
@@ -352,6 +353,7 @@ class Vehicle:
         self._last_rx_wall = 0.0
         self._next_heartbeat_ns = 0
         self._boot_wall = clock()
+        self._handlers: dict[int, Callable | None] = {}
         self._params = [v for v in self.plant.md.modelVariables if v.causality == "parameter"]
         self._param_ids = {v.name[:16]: v for v in self._params}
         if self.profile == "uav":
@@ -401,7 +403,13 @@ class Vehicle:
     def start(self) -> None:
         """Initialise the plant (a master session) and publish the first frame."""
         self.session = self.master.start(self.observers)
-        self._last_rx_wall = self.clock()
+        self._last_rx_wall = self._loop_start = self.clock()
+        self._input_idx = [self.plant.inputs.index(n) for n in self.inputs]
+        if self.profile != "uav":
+            self._telemetry_idx = [self.plant.outputs.index(n) for n in self.telemetry_vars]
+            # unused slots are NaN ("no value"), not 0.0: pymavlink strips a MAVLink 2 payload's trailing
+            # zero bytes one at a time in Python, which made a 4-value frame cost 24 us to pack against 7 us
+            self._pad = [NAN] * (58 - len(self._telemetry_idx))
         self.heartbeat()
         self.publish_frame()
 
@@ -415,11 +423,12 @@ class Vehicle:
         self.session = None
         return result
 
-    def poll(self, timeout: float = 0.0) -> bool:
-        """Handle what arrives within ``timeout`` s and step as the time mode says; False once done."""
+    def poll(self, timeout: float = 0.0, spin: float = 0.0) -> bool:
+        """Handle what arrives within ``timeout`` s (polling ``spin`` s first, see Channel.recv) and step
+        as the time mode says; False once done."""
         if self.done:
             return False
-        msgs = self.channel.recv(timeout)
+        msgs = self.channel.recv(timeout, spin)
         now = self.clock()
         if msgs:
             self._last_rx_wall = now
@@ -447,7 +456,7 @@ class Vehicle:
 
     def _apply_inputs(self) -> None:
         u = self.plant.u
-        idx = [self.plant.inputs.index(n) for n in self.inputs]
+        idx = self._input_idx
         if self.profile == "uav":
             r = self.roles
             if self.armed and self.mode == "offboard" and not self.failsafe:
@@ -455,8 +464,11 @@ class Vehicle:
             else:
                 v, wz = 0.0, 0.0  # disarmed, taking off, holding, landing: the planar vehicle stands still
             u[idx[0]], u[idx[1]] = v, wz
+        elif self.failsafe or not self.armed:
+            u[idx] = 0.0
         else:
-            u[idx] = 0.0 if (self.failsafe or not self.armed) else self.command_values
+            for i, c in zip(idx, self.command_values):
+                u[i] = c
 
     def step(self) -> None:
         s = self.session
@@ -468,6 +480,7 @@ class Vehicle:
         self._vertical(self.master.step_ns / 1e9)
         if s.done:
             self.done = True
+            self.stats.loop_s = self.clock() - self._loop_start
             self.publish_frame()
             return
         self.heartbeat()
@@ -546,9 +559,10 @@ class Vehicle:
         mav = self.mav
         ms, us = self.boot_ms(), self.boot_us()
         if self.profile != "uav":
-            values = [self._y(n) for n in self.telemetry_vars]
+            y = self.plant.y
+            values = [float(y[i]) for i in self._telemetry_idx]
             if self.spec.telemetry_message == "debug_float_array":
-                return [mav.debug_float_array_encode(us, b"fmulink", 0, values + [0.0] * (58 - len(values)))]
+                return [mav.debug_float_array_encode(us, b"fmulink", 0, values + self._pad)]
             return [mav.named_value_float_encode(ms, n[:10].encode(), v) for n, v in zip(self.telemetry_vars, values)]
         r = self.roles
         x, y, psi = self._y(r["x_meas"]), self._y(r["y_meas"]), self._y(r["psi_meas"])
@@ -594,6 +608,8 @@ class Vehicle:
         self._frame_sent_wall = now
 
     def resend_frame(self) -> None:
+        if not self._heard:  # nobody answered yet: they may have missed the heartbeat too
+            self.send(self.mav.heartbeat_encode(*self._heartbeat_fields()))
         for m in self._frame:
             self.send(m)
         self._frame_sent_wall = self.clock()
@@ -601,8 +617,10 @@ class Vehicle:
     # -- receiving ------------------------------------------------------------------------------
 
     def handle(self, m) -> None:
-        kind = m.get_type()
-        handler = getattr(self, f"_on_{kind.lower()}", None)
+        try:
+            handler = self._handlers[m.get_msgId()]
+        except KeyError:
+            handler = self._handlers[m.get_msgId()] = getattr(self, f"_on_{m.get_type().lower()}", None)
         if handler is not None:
             handler(m)
 
@@ -646,8 +664,7 @@ class Vehicle:
         if not self._accept_command(stamp):
             return
         self.stats.commands += 1
-        n = len(self.inputs)
-        self.command_values = np.array([float(c) for c in controls[:n]])
+        self.command_values = controls[: len(self.inputs)]
         if self.lockstep:
             self.step()
 

@@ -21,13 +21,16 @@ class JointPD:
             raise ValueError("gains must be finite and >= 0")
         if np.any(self.limit <= 0):
             raise ValueError(f"torque limits must be positive, got {self.limit}")
+        self._kp, self._kd, self._limit = self.kp.tolist(), self.kd.tolist(), self.limit.tolist()
 
     def reset(self) -> None:
         pass
 
-    def __call__(self, t: float, estimate: Sequence[float], reference: Sequence[float]) -> np.ndarray:
-        n = len(self.kp)
-        x = np.asarray(estimate, dtype=float)
-        q, dq = x[:n], x[n:2 * n]
-        tau = self.kp * (np.asarray(reference, dtype=float) - q) - self.kd * dq
-        return np.clip(tau, -self.limit, self.limit)
+    def __call__(self, t: float, estimate: Sequence[float], reference: Sequence[float]) -> list[float]:
+        n = len(self._kp)
+        out = []
+        for i in range(n):  # plain floats: a 2-joint law is cheaper without numpy's per-call overhead
+            tau = self._kp[i] * (reference[i] - estimate[i]) - self._kd[i] * estimate[n + i]
+            lim = self._limit[i]
+            out.append(-lim if tau < -lim else (lim if tau > lim else tau))
+        return out
