@@ -248,3 +248,58 @@ def test_run_fmi3_plant_alone(cli, tmp_path):
     assert proc.returncode == 0, proc.stderr
     traj = read_csv(last_json(proc.stdout)["results"])
     assert traj["time"][-1] == 400.0 and "px_meas" in traj.dtype.names
+
+
+def test_mavlink_cli_errors(cli, tmp_path):
+    assert_one_line_error(cli("vehicle", "--plant", "uav", "--link", "http://x:1"), "unknown link scheme")
+    assert_one_line_error(cli("vehicle", "--link", "udpout://127.0.0.1:14999"), "give --plant")
+    assert_one_line_error(cli("run", "stochastic", "--transport", "udp"), "needs a [vehicle] and a [stack]")
+    assert_one_line_error(cli("run", "--link-faults", "loss=2", "--out", str(tmp_path / "x")), "loss must be in")
+    key = tmp_path / "empty.key"
+    key.write_text("")
+    assert_one_line_error(cli("run", "--signing-key", str(key)), "signing key file is empty")
+
+
+def test_run_over_udp_with_signing_equals_unsigned(cli, tmp_path):
+    key = tmp_path / "k"
+    key.write_text("a passphrase")
+    a = cli("run", "--stop-time", "5", "--out", str(tmp_path / "a"), "--json")
+    b = cli("run", "--stop-time", "5", "--signing-key", str(key), "--transport", "tcp", "--out", str(tmp_path / "b"),
+            "--json")
+    assert a.returncode == 0 and b.returncode == 0, b.stderr
+    assert (tmp_path / "a" / "results.csv").read_text() == (tmp_path / "b" / "results.csv").read_text()
+    s = last_json(b.stdout)
+    assert s["transport"] == "tcp" and s["mavlink"]["stack_link"]["unsigned"] == 0
+
+
+@pytest.mark.slow
+def test_dead_stack_leaves_an_incomplete_run(tmp_path):
+    """Two real processes; the stack quits mid-run. The vehicle stops with one line naming the link,
+    exit 2, and everything recorded up to then is on disk, marked incomplete."""
+    import os
+    import subprocess
+    import sys
+
+    from tests.conftest import REPO
+    from tests.test_mavlink import free_port
+
+    text = (REPO / "scenarios" / "two_link_mavlink.toml").read_text()
+    text = text.replace("stop_time = 4.0", "stop_time = 120.0").replace('[vehicle]\n', "[vehicle]\npeer_timeout = 0.5\n")
+    scenario = tmp_path / "long.toml"
+    scenario.write_text(text)
+    port = free_port()
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    cmd = [sys.executable, "-m", "bridge.cli"]
+    stack = subprocess.Popen(cmd + ["stack", "--scenario", str(scenario), "--link", f"udpin://127.0.0.1:{port}",
+                                    "--lockstep", "--duration", "4"], env=env, stdout=subprocess.PIPE, text=True)
+    try:
+        vehicle = subprocess.run(cmd + ["vehicle", "--scenario", str(scenario), "--link", f"udpout://127.0.0.1:{port}",
+                                        "--lockstep", "--out", str(tmp_path / "run"), "--json"], env=env,
+                                 capture_output=True, text=True, timeout=120)
+    finally:
+        stack.wait(timeout=30)
+    line = assert_one_line_error(vehicle, f"udpout://127.0.0.1:{port}", "the stack is gone")
+    summary = last_json(vehicle.stdout)
+    assert summary["status"] == "incomplete" and 0 < summary["steps"] < 120000, line
+    assert len(read_csv(summary["results"])) == summary["steps"] + 1
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["status"] == "incomplete"

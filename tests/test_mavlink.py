@@ -487,3 +487,84 @@ def test_faulty_link_is_seeded():
         return b.recv(0.0), dict(f.counts)
 
     assert pattern(1) == pattern(1) and pattern(1) != pattern(2)
+
+
+@pytest.mark.parametrize("spec", ["loss=0.2", "dup=0.3", "reorder=0.3", "corrupt=0.1", "delay_ms=2"])
+def test_fault_matrix_each_fault_alone(spec):
+    """Every fault kind on its own, both directions: lockstep still gives the fault-free result."""
+    clean, _ = lockstep(short("two_link_mavlink", 0.15), "loopback")
+    faulty, out = lockstep(short("two_link_mavlink", 0.15), "loopback",
+                           LinkOptions(faults=Faults.parse(spec), fault_seed=11, resend_timeout=0.005))
+    assert np.array_equal(clean.values, faulty.values)
+    counts = {k: out.vehicle.channel.link.counts[k] + out.stack.channel.link.counts[k]
+              for k in ("lost", "duplicated", "reordered", "corrupted")}
+    kind = spec.split("=")[0]
+    expected = {"loss": "lost", "dup": "duplicated", "reorder": "reordered", "corrupt": "corrupted"}.get(kind)
+    if expected:
+        assert counts[expected] > 0
+    if kind == "corrupt":
+        assert out.vehicle.channel.stats.bad_crc + out.stack.channel.stats.bad_crc \
+            + out.vehicle.channel.stats.malformed + out.stack.channel.stats.malformed > 0
+
+
+def test_realtime_failsafe_under_link_loss():
+    """A real-time vehicle whose stack's link goes dead: it holds, says so, counts it, and resumes
+    when the link comes back."""
+    from bridge.stack import Stack, StackSpec
+
+    with served(uav_scenario(), failsafe_timeout=0.25) as (vehicle, client, mem):
+        port = client.port.getsockname()[1]
+        client.close()
+        link = FaultyLink(open_link(f"udpin://127.0.0.1:{port}"), Faults(), seed=4)
+        stack = Stack(Channel(link, 255, 190), StackSpec(waypoints=((20.0, 0.0),)), vehicle.spec, profile="uav",
+                      lockstep=False)
+
+        def run_until(cond, seconds):
+            deadline = time.monotonic() + seconds
+            while time.monotonic() < deadline and not cond():
+                stack.poll(0.01)
+            assert cond(), vehicle.stats
+
+        run_until(lambda: stack.phase == "flying" and vehicle.stats.commands > 20, 10)
+        link.faults = Faults(loss=1.0)  # the link dies
+        run_until(lambda: vehicle.failsafe, 5)
+        held = len(mem.times)
+        run_until(lambda: len(mem.times) > held + 5, 5)
+        assert np.all(mem.values[held:, mem.columns.index("v_cmd")] == 0.0)  # holding
+        link.faults = Faults()  # and comes back
+        run_until(lambda: not vehicle.failsafe, 5)
+        link.close()
+        assert vehicle.stats.failsafe_engaged == 1 and vehicle.stats.failsafe_steps > 0 and link.counts["lost"] > 0
+
+
+def test_set_message_interval_changes_streams():
+    with served(uav_scenario()) as (vehicle, client, _):
+        assert command(client, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_GPS_RAW_INT, -1) \
+            == MAV.MAV_RESULT_ACCEPTED
+        assert command(client, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, 500_000) \
+            == MAV.MAV_RESULT_ACCEPTED
+        time.sleep(0.3)  # let frames sent before the change drain
+        while client.recv_match(blocking=False) is not None:
+            pass
+        counts = {"GPS_RAW_INT": 0, "ATTITUDE": 0, "LOCAL_POSITION_NED": 0}
+        end = time.monotonic() + 1.2
+        while time.monotonic() < end:
+            m = client.recv_match(blocking=True, timeout=0.1)
+            if m is not None and m.get_type() in counts:
+                counts[m.get_type()] += 1
+        assert counts["GPS_RAW_INT"] == 0 and 1 <= counts["ATTITUDE"] <= 4
+        assert counts["LOCAL_POSITION_NED"] > counts["ATTITUDE"]  # the others keep their default rate
+
+
+def test_tlog_has_both_directions_and_pymavlink_reads_it(tmp_path):
+    from bridge.run import execute
+
+    s = short("default", 3.0)
+    outcome = execute(s, tmp_path / "run")
+    log = mavutil.mavlink_connection(outcome.summary["tlog"])
+    kinds = {}
+    while (m := log.recv_match()) is not None:
+        kinds[m.get_type()] = kinds.get(m.get_type(), 0) + 1
+    assert kinds["SET_POSITION_TARGET_LOCAL_NED"] == 60  # stack -> vehicle, one per step
+    assert kinds["LOCAL_POSITION_NED"] >= 61 and kinds["COMMAND_ACK"] == 2 and kinds["HEARTBEAT"] >= 3
+    assert outcome.summary["mavlink"]["vehicle"]["steps"] == 60
