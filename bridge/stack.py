@@ -4,15 +4,19 @@ The stack knows the vehicle only through MAVLink (and the scenario it was given,
 configuration). Its sequence, the same against fmulink's vehicle, PX4 SITL or ArduPilot SITL:
 
 1. wait for a HEARTBEAT from the vehicle (system ``target_system``, autopilot != INVALID);
-2. uav profile, real time: stream the hold setpoint (SET_POSITION_TARGET_LOCAL_NED, frame
-   LOCAL_NED, position type mask 0x0DF8) for ``prestream`` seconds, as PX4 requires before offboard;
-3. uav profile: COMMAND_LONG ARM_DISARM(1) and DO_SET_MODE (PX4: base 1|128... main 6 = OFFBOARD;
-   ArduPilot: 4 = GUIDED), each until its COMMAND_ACK ACCEPTED (re-sent every ``command_retry`` s);
+2. uav profile, PX4: in real time stream the hold setpoint (SET_POSITION_TARGET_LOCAL_NED, frame
+   LOCAL_NED = 1, position type mask 0x0DF8) for ``prestream`` seconds, as PX4 requires before
+   offboard; then COMMAND_LONG ARM_DISARM (400, param1 = 1) and DO_SET_MODE (176, param1 = 129,
+   param2 = 6 = OFFBOARD);
+3. uav profile, ArduPilot: DO_SET_MODE (176, param1 = 1, param2 = 4 = GUIDED), ARM_DISARM (400,
+   param1 = 1), NAV_TAKEOFF (22, param7 = altitude); every command is re-sent each
+   ``command_retry`` s until its COMMAND_ACK, and a refusal stops the stack with an error;
 4. answer every telemetry frame with a command: the estimate (today the measurement itself; the
    estimators issue plugs its filters in here) goes to the controller, and its output goes back as
-   SET_POSITION_TARGET_LOCAL_NED (uav) or HIL_ACTUATOR_CONTROLS (generic), stamped with the
-   frame's time. In lockstep a frame seen twice (the vehicle re-requested it) is answered with the
-   same command, so no step is computed twice;
+   SET_POSITION_TARGET_LOCAL_NED (uav, z = -altitude) or HIL_ACTUATOR_CONTROLS (generic), stamped
+   with the frame's time. In lockstep a frame is LOCAL_POSITION_NED + ATTITUDE with one stamp, and a
+   frame seen twice (the vehicle re-requested it) is answered with the same command, so no step is
+   computed twice; in real time every LOCAL_POSITION_NED is answered using the latest ATTITUDE;
 5. stop when the vehicle's HEARTBEAT says MAV_STATE_POWEROFF (the run ended).
 """
 
@@ -117,6 +121,7 @@ class Stack:
         self._debug_array = profile == "generic" and vehicle.telemetry_message == "debug_float_array"
         self._n_telemetry = len(self.telemetry)
         self._state_idx = [self.telemetry.index(s) for s in spec.state] if profile == "generic" and spec.state else []
+        self._latest: dict[str, object] = {}
         self.phase = "discover"
         self.done = False
         self.answered: dict[int, object] = {}
@@ -171,28 +176,34 @@ class Stack:
                 self.log("the vehicle ended the run")
             elif self.phase == "discover" and m.autopilot != MAV.MAV_AUTOPILOT_INVALID:
                 self.log("vehicle found")
-                if self.profile == "uav":
-                    if self.lockstep:
-                        self._begin_arming()
-                    else:
-                        self.phase = "prestream"
-                        self._prestream_until = self.clock() + self.spec.prestream
-                else:
+                if self.profile != "uav":
                     self.phase = "flying"
+                elif self.vspec.flavour == "ardupilot":  # GUIDED first, then arm, take off, fly
+                    self.phase = "mode"
+                    self._command(MAV.MAV_CMD_DO_SET_MODE, [MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                                            encode_mode("ardupilot", "offboard"), 0, 0, 0, 0, 0])
+                elif self.lockstep:
+                    self._begin_arming()
+                else:
+                    self.phase = "prestream"
+                    self._prestream_until = self.clock() + self.spec.prestream
         elif kind == "COMMAND_ACK" and self._want_ack is not None and m.command == self._want_ack[0]:
             if m.result != MAV.MAV_RESULT_ACCEPTED:
                 raise FmulinkError(f"the vehicle refused command {m.command} (result {m.result})")
             self._want_ack = None
-            if self.phase == "arming":
+            ardupilot = self.vspec.flavour == "ardupilot"
+            if self.phase == "arming" and not ardupilot:  # PX4: arm, then OFFBOARD
                 self.phase = "mode"
-                if self.vspec.flavour == "px4":
-                    params = [MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MAV.MAV_MODE_FLAG_SAFETY_ARMED, 6, 0, 0, 0, 0, 0]
-                else:
-                    params = [MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, encode_mode("ardupilot", "offboard"), 0, 0, 0, 0, 0]
-                self._command(MAV.MAV_CMD_DO_SET_MODE, params)
-            elif self.phase == "mode":
+                self._command(MAV.MAV_CMD_DO_SET_MODE,
+                              [MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MAV.MAV_MODE_FLAG_SAFETY_ARMED, 6, 0, 0, 0, 0, 0])
+            elif self.phase == "mode" and ardupilot:  # ArduPilot: GUIDED, then arm, then NAV_TAKEOFF
+                self._begin_arming()
+            elif self.phase == "arming":
+                self.phase = "takeoff"
+                self._command(MAV.MAV_CMD_NAV_TAKEOFF, [0, 0, 0, 0, 0, 0, self.spec.altitude])
+            elif self.phase in ("mode", "takeoff"):
                 self.phase = "flying"
-                self.log("offboard: flying the mission")
+                self.log("offboard: flying the mission" if not ardupilot else "guided: flying the mission")
         elif self.profile == "uav" and kind in ("LOCAL_POSITION_NED", "ATTITUDE"):
             self._collect(m.time_boot_ms, kind, m)
         elif self.profile == "generic" and kind == "DEBUG_FLOAT_ARRAY" and self.vspec.telemetry_message == "debug_float_array":
@@ -211,10 +222,19 @@ class Stack:
         frame = self._pending.setdefault(stamp, {})
         frame[key] = m
         if self.profile == "uav":
-            if "LOCAL_POSITION_NED" in frame and "ATTITUDE" in frame:
+            if not self.lockstep:
+                # a real autopilot stamps each stream on its own: fly on the latest of each, answer
+                # every position update
+                self._latest[key] = m
+                self._pending = {}
+                p, a = self._latest.get("LOCAL_POSITION_NED"), self._latest.get("ATTITUDE")
+                if key == "LOCAL_POSITION_NED" and a is not None:
+                    self.position = (p.x, p.y, a.yaw)
+                    self._answer(stamp, (p.x, p.y, a.yaw))
+            elif "LOCAL_POSITION_NED" in frame and "ATTITUDE" in frame:
                 p, a = frame["LOCAL_POSITION_NED"], frame["ATTITUDE"]
                 self.position = (p.x, p.y, a.yaw)
-                self._answer(stamp, np.array([p.x, p.y, a.yaw]))
+                self._answer(stamp, (p.x, p.y, a.yaw))
         elif len(frame) == len(self.telemetry):
             names = [n[:10] for n in self.telemetry]
             self._answer(stamp, np.array([frame[n].value for n in names]))

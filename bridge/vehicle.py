@@ -709,8 +709,11 @@ class Vehicle:
             else:
                 alt = p[6] if math.isfinite(p[6]) and p[6] > 0 else self.spec.takeoff_altitude
                 self.z_target = -alt
-                self._set_mode("takeoff")
-                result = A.MAV_RESULT_ACCEPTED
+                if self.flavour == "px4":
+                    self._set_mode("takeoff")  # AUTO.TAKEOFF, then AUTO.LOITER at the altitude
+                elif self.mode != "offboard":
+                    result = A.MAV_RESULT_DENIED  # ArduCopter takes off in GUIDED only
+                result = result if result == A.MAV_RESULT_DENIED else A.MAV_RESULT_ACCEPTED
         elif cmd == A.MAV_CMD_NAV_LAND and uav:
             self.z_target = 0.0
             self._set_mode("land")

@@ -28,6 +28,7 @@ class WaypointMission:
 
     def reset(self) -> None:
         self.index = 0
+        self._reached_last = False
 
     @property
     def finished(self) -> bool:

@@ -5,6 +5,7 @@ and determinism across transports. Loops are bounded; waits end by themselves.""
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import random
 import threading
@@ -337,11 +338,18 @@ def test_ftp_is_nacked_so_ground_stations_fall_back():
 @pytest.mark.parametrize("flavour, mode_params, custom", [("px4", (1, 6, 0), 6 << 16), ("ardupilot", (1, 4), 4)])
 def test_arm_offboard_takeoff_and_fly_a_setpoint(flavour, mode_params, custom):
     with served(uav_scenario(), flavour=flavour) as (vehicle, client, mem):
-        assert command(client, MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1) == MAV.MAV_RESULT_ACCEPTED
-        assert command(client, MAV.MAV_CMD_NAV_TAKEOFF, *([float("nan")] * 6 if flavour == "px4" else [0] * 6), 3.0) \
-            == MAV.MAV_RESULT_ACCEPTED
-        recv(client, "LOCAL_POSITION_NED", 10, lambda m: m.z < -2.9)  # the reported altitude climbs and holds
-        assert command(client, MAV.MAV_CMD_DO_SET_MODE, *mode_params) == MAV.MAV_RESULT_ACCEPTED
+        if flavour == "px4":  # arm, AUTO.TAKEOFF (all params NaN but the altitude), then OFFBOARD
+            assert command(client, MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1) == MAV.MAV_RESULT_ACCEPTED
+            assert command(client, MAV.MAV_CMD_NAV_TAKEOFF, *[float("nan")] * 6, 3.0) == MAV.MAV_RESULT_ACCEPTED
+            recv(client, "HEARTBEAT", cond=lambda m: m.custom_mode == px4_custom_mode(4, 2))  # AUTO.TAKEOFF
+            recv(client, "LOCAL_POSITION_NED", 10, lambda m: m.z < -2.9)  # the reported altitude climbs, holds
+            assert command(client, MAV.MAV_CMD_DO_SET_MODE, *mode_params) == MAV.MAV_RESULT_ACCEPTED
+        else:  # ArduCopter: takeoff only in GUIDED; GUIDED, arm, NAV_TAKEOFF(param7 = altitude)
+            assert command(client, MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1) == MAV.MAV_RESULT_ACCEPTED
+            assert command(client, MAV.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 3.0) == MAV.MAV_RESULT_DENIED
+            assert command(client, MAV.MAV_CMD_DO_SET_MODE, *mode_params) == MAV.MAV_RESULT_ACCEPTED
+            assert command(client, MAV.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 3.0) == MAV.MAV_RESULT_ACCEPTED
+            recv(client, "LOCAL_POSITION_NED", 10, lambda m: m.z < -2.9)
         hb = recv(client, "HEARTBEAT", cond=lambda m: m.custom_mode == custom)
         assert hb.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED
         deadline = time.monotonic() + 20
@@ -568,3 +576,32 @@ def test_tlog_has_both_directions_and_pymavlink_reads_it(tmp_path):
     assert kinds["SET_POSITION_TARGET_LOCAL_NED"] == 60  # stack -> vehicle, one per step
     assert kinds["LOCAL_POSITION_NED"] >= 61 and kinds["COMMAND_ACK"] == 2 and kinds["HEARTBEAT"] >= 3
     assert outcome.summary["mavlink"]["vehicle"]["steps"] == 60
+
+
+def test_stack_flies_an_ardupilot_flavoured_vehicle_in_lockstep():
+    s = short("default", 40.0)
+    s = replace(s, vehicle=replace(s.vehicle, flavour="ardupilot"))
+    mem, out = lockstep(s, "udp")
+    cols = mem.columns
+    px, py = mem.values[:, cols.index("px")], mem.values[:, cols.index("py")]
+    assert px.max() > 5.5 and py.max() > 5.5 and math.hypot(px[-1], py[-1]) < 0.6
+    assert out.vehicle.mode == "offboard" and out.vehicle.z == pytest.approx(-2.0)  # GUIDED, at altitude
+
+
+@pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
+def test_stack_in_real_time_as_against_a_real_autopilot(flavour):
+    """The stack's real-time path (prestream for PX4, latest-value telemetry, no lockstep stamps)."""
+    from bridge.stack import Stack, StackSpec
+
+    with served(uav_scenario(), flavour=flavour) as (vehicle, client, mem):
+        port = client.port.getsockname()[1]
+        client.close()
+        stack = Stack(Channel(open_link(f"udpin://127.0.0.1:{port}"), 255, 190),
+                      StackSpec(waypoints=((3.0, 0.0),), prestream=0.3), vehicle.spec, profile="uav", lockstep=False)
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and not stack.controller.finished:
+            stack.poll(0.01)
+        stack.channel.close()
+        assert stack.controller.finished and stack.phase == "flying" and vehicle.armed
+        x = mem.values[-1, mem.columns.index("px")]
+        assert x > 2.5
