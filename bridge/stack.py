@@ -3,7 +3,8 @@
 The stack knows the vehicle only through MAVLink (and the scenario it was given, for its own
 configuration). Its sequence, the same against fmulink's vehicle, PX4 SITL or ArduPilot SITL:
 
-1. wait for a HEARTBEAT from the vehicle (system ``target_system``, autopilot != INVALID);
+1. wait for a HEARTBEAT from the vehicle (system ``target_system``, autopilot != INVALID); in real
+   time ask for LOCAL_POSITION_NED and ATTITUDE at 20 Hz (SET_MESSAGE_INTERVAL, 511);
 2. uav profile, PX4: in real time stream the hold setpoint (SET_POSITION_TARGET_LOCAL_NED, frame
    LOCAL_NED = 1, position type mask 0x0DF8) for ``prestream`` seconds, as PX4 requires before
    offboard; then COMMAND_LONG ARM_DISARM (400, param1 = 1) and DO_SET_MODE (176, param1 = 129,
@@ -53,6 +54,7 @@ class StackSpec:
     command: tuple[float, ...] = ()  # constant controller
     prestream: float = 1.0
     command_retry: float = 0.5
+    stream_interval_us: int = 50_000  # real time: the telemetry rate the stack asks for (20 Hz)
 
 
 def parse_stack(raw: dict, source: str) -> StackSpec:
@@ -176,6 +178,12 @@ class Stack:
                 self.log("the vehicle ended the run")
             elif self.phase == "discover" and m.autopilot != MAV.MAV_AUTOPILOT_INVALID:
                 self.log("vehicle found")
+                if self.profile == "uav" and not self.lockstep:
+                    # ArduPilot streams nothing until asked; PX4 accepts the request too
+                    for msg_id in (MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED, MAV.MAVLINK_MSG_ID_ATTITUDE):
+                        self.channel.send(self.mav.command_long_encode(self.target, 1, MAV.MAV_CMD_SET_MESSAGE_INTERVAL,
+                                                                       0, msg_id, self.spec.stream_interval_us,
+                                                                       0, 0, 0, 0, 0))
                 if self.profile != "uav":
                     self.phase = "flying"
                 elif self.vspec.flavour == "ardupilot":  # GUIDED first, then arm, take off, fly

@@ -544,7 +544,9 @@ class Vehicle:
             # the plant measures position (GPS-like) and heading (a compass), and integrates rates
             sensors = (MAV.MAV_SYS_STATUS_SENSOR_GPS | MAV.MAV_SYS_STATUS_SENSOR_3D_MAG
                        | MAV.MAV_SYS_STATUS_SENSOR_3D_GYRO)
-        return self.mav.sys_status_encode(sensors, sensors, sensors, 0, 0, -1, -1, 0, 0, 0, 0, 0, 0)
+        # health is "no error": what is present works, and there is no fence, so no fence breach
+        health = sensors | MAV.MAV_SYS_STATUS_GEOFENCE
+        return self.mav.sys_status_encode(sensors, sensors, health, 0, 0, -1, -1, 0, 0, 0, 0, 0, 0)
 
     def _extended_sys_state(self):
         landed = {True: MAV.MAV_LANDED_STATE_IN_AIR, False: MAV.MAV_LANDED_STATE_ON_GROUND}[self.z < -0.05]

@@ -289,7 +289,9 @@ def test_heartbeat_sys_status_and_requested_messages():
         st = recv(client, "SYS_STATUS")
         gps = MAV.MAV_SYS_STATUS_SENSOR_GPS
         assert st.onboard_control_sensors_present & gps and st.onboard_control_sensors_health & gps
-        assert not st.onboard_control_sensors_present & MAV.MAV_SYS_STATUS_GEOFENCE  # no fence: none claimed
+        fence = MAV.MAV_SYS_STATUS_GEOFENCE  # no fence: not present, not enabled, and not breached
+        assert not st.onboard_control_sensors_present & fence and not st.onboard_control_sensors_enabled & fence
+        assert st.onboard_control_sensors_health & fence
         assert command(client, MAV.MAV_CMD_REQUEST_MESSAGE, MAV.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == MAV.MAV_RESULT_ACCEPTED
         assert recv(client, "AUTOPILOT_VERSION").capabilities & MAV.MAV_PROTOCOL_CAPABILITY_MAVLINK2
         assert command(client, MAV.MAV_CMD_REQUEST_MESSAGE, MAV.MAVLINK_MSG_ID_HOME_POSITION) == MAV.MAV_RESULT_ACCEPTED
@@ -576,6 +578,12 @@ def test_tlog_has_both_directions_and_pymavlink_reads_it(tmp_path):
     assert kinds["SET_POSITION_TARGET_LOCAL_NED"] == 60  # stack -> vehicle, one per step
     assert kinds["LOCAL_POSITION_NED"] >= 61 and kinds["COMMAND_ACK"] == 2 and kinds["HEARTBEAT"] >= 3
     assert outcome.summary["mavlink"]["vehicle"]["steps"] == 60
+    import subprocess
+    import sys
+
+    dump = subprocess.run([sys.executable, "-m", "pymavlink.tools.mavlogdump", "--types", "COMMAND_ACK",
+                           outcome.summary["tlog"]], capture_output=True, text=True, timeout=60)
+    assert dump.returncode == 0 and dump.stdout.count("COMMAND_ACK {command : ") == 2  # pymavlink's own tool
 
 
 def test_stack_flies_an_ardupilot_flavoured_vehicle_in_lockstep():
@@ -605,3 +613,18 @@ def test_stack_in_real_time_as_against_a_real_autopilot(flavour):
         assert stack.controller.finished and stack.phase == "flying" and vehicle.armed
         x = mem.values[-1, mem.columns.index("px")]
         assert x > 2.5
+
+
+def test_command_int_and_land():
+    with served(uav_scenario()) as (vehicle, client, _):
+        def command_int(cmd, *params):
+            p = list(params) + [0.0] * (7 - len(params))
+            client.mav.command_int_send(1, 1, MAV.MAV_FRAME_GLOBAL, cmd, 0, 0, p[0], p[1], p[2], p[3], 0, 0, p[6])
+            return recv(client, "COMMAND_ACK", 5, lambda m: m.command == cmd).result
+
+        assert command_int(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1) == MAV.MAV_RESULT_ACCEPTED
+        assert command_int(MAV.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 1.0) == MAV.MAV_RESULT_ACCEPTED
+        recv(client, "EXTENDED_SYS_STATE", 10, lambda m: m.landed_state == MAV.MAV_LANDED_STATE_IN_AIR)
+        assert command_int(MAV.MAV_CMD_NAV_LAND) == MAV.MAV_RESULT_ACCEPTED
+        recv(client, "HEARTBEAT", 10, lambda m: not m.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED)  # landed: disarmed
+        assert recv(client, "LOCAL_POSITION_NED").z == 0.0 and not vehicle.armed
