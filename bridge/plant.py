@@ -37,6 +37,14 @@ SOLVERS = ("euler", "rk4")
 _SETTABLE_START = ("parameter", "input", "structuralParameter")
 _NUMERIC = ("Real", "Integer", "Enumeration", "Boolean", "Float64", "Float32", "Int8", "UInt8", "Int16", "UInt16",
             "Int32", "UInt32", "Int64", "UInt64")
+_REAL = ("Real", "Float64")
+# role -> (causalities allowed, what the error expects, types allowed, their name)
+_EXCHANGED = {
+    "input": (("input",), "input", _REAL, "Real"),
+    "source": (("output",), "output", _REAL, "Real"),
+    "output": (("output", "local", "input", "parameter", "calculatedParameter"), "output", _NUMERIC,
+               "a number or a Boolean"),
+}
 
 
 def read_description(path: str | Path):
@@ -167,21 +175,12 @@ class Plant:
                 pool = self.names("parameter") + self.names("input")
                 kind = "parameters and inputs"
             return f"no variable {var!r} ({kind}: {', '.join(pool) or 'none'})"
-        if role == "input":
-            if v.causality != "input":
-                return f"{var!r} is a {v.causality}, expected an input"
-            if v.type not in ("Real", "Float64"):
-                return f"{var!r} is of type {v.type}, expected Real"
-        elif role == "output":
-            if v.causality not in ("output", "local", "input", "parameter", "calculatedParameter"):
-                return f"{var!r} is a {v.causality}, expected an output"
-            if v.type not in _NUMERIC:
-                return f"{var!r} is of type {v.type}, expected a number or a Boolean"
-        elif role == "source":
-            if v.causality != "output":
-                return f"{var!r} is a {v.causality}, expected an output"
-            if v.type not in ("Real", "Float64"):
-                return f"{var!r} is of type {v.type}, expected Real"
+        if role in _EXCHANGED:
+            causalities, expected, types, type_name = _EXCHANGED[role]
+            if v.causality not in causalities:
+                return f"{var!r} is a {v.causality}, expected an {expected}"
+            if v.type not in types:
+                return f"{var!r} is of type {v.type}, expected {type_name}"
         elif role == "start":
             if v.causality not in _SETTABLE_START:
                 return f"{var!r} is a {v.causality}; only parameters and inputs take start values"
