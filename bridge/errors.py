@@ -42,3 +42,10 @@ class SimulationError(FmulinkError):
     def __init__(self, message: str, time_s: float | None = None):
         super().__init__(message)
         self.time_s = time_s
+
+
+class EstimatorError(FmulinkError):
+    """An estimator got unusable input (wrong shapes, a covariance that is not positive definite,
+    a non-finite measurement or model output); the message names the filter and the step."""
+
+    kind = "estimator"

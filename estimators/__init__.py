@@ -1,5 +1,18 @@
-"""Estimators (EKF, UKF, CKF, square-root and adaptive CKF, information fusion, sliding-mode observer).
+"""Estimators: a Gaussian value type, models, and filters behind one predict/update protocol.
 
-Not implemented yet: this package is reserved for the estimators issue (paper A eq. 3-23, paper B
-section 2.3). Nothing here is usable today.
+- ``gaussian``: :class:`Gaussian` (mean, covariance, batched along leading axes), covariance numerics.
+- ``models``: :class:`Model` (fx, hx, Q, R, optional Jacobians), numerical Jacobians, linear models.
+- ``filters``: EKF, UKF, CKF, square-root CKF ("CKF1", paper A eq. 11-15), adaptive CKF ("CKF2",
+  paper A eq. 16-19), all batched; ``FILTERS`` names them.
+- ``a1``: paper A's experiment A1 (the stochastic system of eq. 1-2) for ``fmulink reproduce ckf``.
+
+Still to come with the estimators issue: multi-node information fusion (eq. 20-23), the
+sliding-mode observer (paper B), and the filters benchmark.
 """
+
+from .filters import CKF, EKF, FILTERS, SRCKF, UKF, AdaptiveCKF, Estimator, Innovation
+from .gaussian import Gaussian
+from .models import Model, linear
+
+__all__ = ["CKF", "EKF", "FILTERS", "SRCKF", "UKF", "AdaptiveCKF", "Estimator", "Innovation", "Gaussian", "Model",
+           "linear"]

@@ -1,0 +1,335 @@
+"""Filters behind one protocol: ``predict(state, u) -> Gaussian``, ``update(state, z) -> (Gaussian, Innovation)``.
+
+Filters are stateless components (what they remember lives in the :class:`Gaussian` they return),
+and every one runs a batch: a state with leading axes ``(B, ...)`` is B independent filters, with
+results equal to B separate runs. A non-finite measurement or model output raises
+:class:`EstimatorError` naming the filter and the step; a predicted covariance that is not positive
+definite is repaired by :func:`estimators.gaussian.nearest_pd` before it is factored.
+
+- :class:`EKF`: extended Kalman filter, Joseph-form update (analytic or central-difference Jacobians).
+- :class:`UKF`: unscented Kalman filter, scaled sigma points (Wan & van der Merwe 2000; alpha, beta,
+  kappa), sigma points redrawn from the predicted covariance for the update.
+- :class:`CKF`: cubature Kalman filter (Arasaratnam & Haykin 2009): 2n points x + sqrt(n) S (+-e_i),
+  weights 1/(2n), points redrawn from the predicted covariance (so Q reaches Pxz and Pzz).
+- :class:`SRCKF`: square-root CKF ("CKF1", paper A eq. 11-15): propagates the Cholesky factor;
+  factors of sums come from QR of the stacked weighted deviations and sqrt(Q), sqrt(R).
+- :class:`AdaptiveCKF`: adaptive CKF ("CKF2", paper A eq. 16-19). The paper's formula is damaged;
+  as SPEC.md decides, the fading factor is the standard alpha = max(1, tr(N)/tr(M)) with
+  N = V - R, V the innovation covariance estimated with forgetting factor ``rho``
+  (V_k = (rho V_{k-1} + nu nu^T) / (1 + rho), V_1 = nu nu^T) and M = the state part of the
+  predicted measurement covariance; alpha inflates the predicted covariance (P-, Pxz and the state
+  part of Pzz are scaled by alpha) before the gain is formed. Optional Sage-Husa estimation of Q
+  (and/or R) with forgetting factor ``b`` (d_k = (1 - b) / (1 - b^(k+1))), floored to stay
+  positive definite.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from bridge.errors import EstimatorError
+
+from .gaussian import Gaussian, cholesky, nearest_pd, symmetrize
+from .models import Model
+
+
+@dataclass(frozen=True, eq=False)
+class Innovation:
+    residual: np.ndarray  # z - z_hat, (..., m)
+    cov: np.ndarray  # its predicted covariance S, (..., m, m)
+    nis: np.ndarray  # normalised innovation squared nu^T S^-1 nu, (...)
+
+
+class Estimator(Protocol):
+    name: str
+
+    def predict(self, state: Gaussian, u=None) -> Gaussian: ...
+
+    def update(self, state: Gaussian, z) -> tuple[Gaussian, Innovation]: ...
+
+
+def _finite(a: np.ndarray, name: str, step: int, what: str) -> np.ndarray:
+    if not np.all(np.isfinite(a)):
+        raise EstimatorError(f"{name}: {what} is not finite at step {step}")
+    return a
+
+
+def _measurement(z, state: Gaussian, m: int, name: str) -> np.ndarray:
+    z = np.asarray(z, dtype=float)
+    if z.ndim == 0:
+        z = z[None]
+    if z.shape[-1] != m:
+        raise EstimatorError(f"{name}: a measurement has {m} components, got shape {z.shape} at step {state.step}")
+    return _finite(np.broadcast_to(z, state.batch_shape + (m,)), name, state.step, "the measurement")
+
+
+def _T(a: np.ndarray) -> np.ndarray:
+    return np.swapaxes(a, -1, -2)
+
+
+def _solve_right(A: np.ndarray, S: np.ndarray) -> np.ndarray:
+    """A S^-1 for symmetric positive definite S (batched)."""
+    return _T(np.linalg.solve(S, _T(A)))
+
+
+def _gain_update(x, P, nu, Pxz, Pzz, name, step):
+    K = _solve_right(Pxz, Pzz)
+    x_new = x + (K @ nu[..., None])[..., 0]
+    P_new = symmetrize(P - K @ Pzz @ _T(K))
+    nis = (nu[..., None, :] @ np.linalg.solve(Pzz, nu[..., None]))[..., 0, 0]
+    return _finite(x_new, name, step, "the updated mean"), P_new, K, nis
+
+
+class EKF:
+    """Extended Kalman filter, Joseph-form update."""
+
+    name = "ekf"
+
+    def __init__(self, model: Model):
+        self.model = model
+
+    def predict(self, state: Gaussian, u=None) -> Gaussian:
+        m = self.model
+        F = m.jacobian_f(state.mean, u)
+        x = _finite(np.asarray(m.fx(state.mean, u), dtype=float), self.name, state.step, "the model output")
+        P = F @ state.cov @ _T(F) + m.Q
+        return Gaussian(x, symmetrize(P), step=state.step + 1, memory=state.memory)
+
+    def update(self, state: Gaussian, z) -> tuple[Gaussian, Innovation]:
+        m = self.model
+        z = _measurement(z, state, m.m, self.name)
+        x, P = state.mean, state.cov
+        H = m.jacobian_h(x)
+        z_hat = _finite(np.asarray(m.hx(x), dtype=float), self.name, state.step, "the measurement model output")
+        nu = z - z_hat
+        S = symmetrize(H @ P @ _T(H) + m.R)
+        K = _solve_right(P @ _T(H), S)
+        x_new = _finite(x + (K @ nu[..., None])[..., 0], self.name, state.step, "the updated mean")
+        IKH = np.eye(m.n) - K @ H
+        P_new = symmetrize(IKH @ P @ _T(IKH) + K @ m.R @ _T(K))
+        nis = (nu[..., None, :] @ np.linalg.solve(S, nu[..., None]))[..., 0, 0]
+        return Gaussian(x_new, P_new, step=state.step, memory=state.memory), Innovation(nu, S, nis)
+
+
+class _PointFilter:
+    """A deterministic-sampling filter: points ``mean + U S^T`` with weights (wm, wc)."""
+
+    name = "points"
+
+    def __init__(self, model: Model):
+        self.model = model
+
+    def rule(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        raise NotImplementedError
+
+    def _points(self, mean: np.ndarray, S: np.ndarray) -> np.ndarray:
+        U, _, _ = self.rule(mean.shape[-1])
+        return mean[..., None, :] + U @ _T(S)  # (..., L, n)
+
+    def predict(self, state: Gaussian, u=None) -> Gaussian:
+        m = self.model
+        S = cholesky(state.cov, f"{self.name} at step {state.step}")
+        X = self._points(state.mean, S)
+        uu = None if u is None else np.asarray(u, dtype=float)[..., None, :]
+        Y = _finite(np.asarray(m.fx(X, uu), dtype=float), self.name, state.step, "the model output")
+        _, wm, wc = self.rule(state.n)
+        x = np.einsum("l,...li->...i", wm, Y)
+        dev = Y - x[..., None, :]
+        P = np.einsum("l,...li,...lj->...ij", wc, dev, dev) + m.Q
+        return Gaussian(x, symmetrize(P), step=state.step + 1, memory=state.memory)
+
+    def _cross(self, state: Gaussian):
+        """Predicted measurement moments from points redrawn from the predicted covariance."""
+        m = self.model
+        S = cholesky(state.cov, f"{self.name} at step {state.step}")
+        X = self._points(state.mean, S)
+        Z = _finite(np.asarray(m.hx(X), dtype=float), self.name, state.step, "the measurement model output")
+        _, wm, wc = self.rule(state.n)
+        z_hat = np.einsum("l,...li->...i", wm, Z)
+        dz = Z - z_hat[..., None, :]
+        dx = X - state.mean[..., None, :]
+        Pzz_state = np.einsum("l,...li,...lj->...ij", wc, dz, dz)
+        Pxz = np.einsum("l,...li,...lj->...ij", wc, dx, dz)
+        return z_hat, Pzz_state, Pxz
+
+    def update(self, state: Gaussian, z) -> tuple[Gaussian, Innovation]:
+        m = self.model
+        z = _measurement(z, state, m.m, self.name)
+        z_hat, Pzz_state, Pxz = self._cross(state)
+        Pzz = symmetrize(Pzz_state + m.R)
+        nu = z - z_hat
+        x, P, _, nis = _gain_update(state.mean, state.cov, nu, Pxz, Pzz, self.name, state.step)
+        return Gaussian(x, P, step=state.step, memory=state.memory), Innovation(nu, Pzz, nis)
+
+
+class UKF(_PointFilter):
+    """Unscented Kalman filter with scaled sigma points (alpha, beta, kappa)."""
+
+    name = "ukf"
+
+    def __init__(self, model: Model, alpha: float = 1e-3, beta: float = 2.0, kappa: float = 0.0):
+        super().__init__(model)
+        if not alpha > 0:
+            raise EstimatorError(f"ukf: alpha must be positive, got {alpha}")
+        self.alpha, self.beta, self.kappa = alpha, beta, kappa
+        self._cache: dict[int, tuple] = {}
+
+    def rule(self, n: int):
+        if n not in self._cache:
+            lam = self.alpha**2 * (n + self.kappa) - n
+            c = n + lam
+            if not c > 0:
+                raise EstimatorError(f"ukf: alpha^2 (n + kappa) must be positive, got {c}")
+            U = np.vstack([np.zeros(n), math.sqrt(c) * np.eye(n), -math.sqrt(c) * np.eye(n)])
+            wm = np.full(2 * n + 1, 1.0 / (2 * c))
+            wc = wm.copy()
+            wm[0] = lam / c
+            wc[0] = lam / c + 1 - self.alpha**2 + self.beta
+            self._cache[n] = (U, wm, wc)
+        return self._cache[n]
+
+
+class CKF(_PointFilter):
+    """Cubature Kalman filter: the third-degree spherical-radial rule, 2n equally weighted points."""
+
+    name = "ckf"
+
+    def __init__(self, model: Model):
+        super().__init__(model)
+        self._cache: dict[int, tuple] = {}
+
+    def rule(self, n: int):
+        if n not in self._cache:
+            U = math.sqrt(n) * np.vstack([np.eye(n), -np.eye(n)])
+            w = np.full(2 * n, 1.0 / (2 * n))
+            self._cache[n] = (U, w, w)
+        return self._cache[n]
+
+
+def _tria(A: np.ndarray) -> np.ndarray:
+    """A lower-triangular S with S S^T = A A^T, from the QR factorisation of A^T (batched)."""
+    R = np.linalg.qr(_T(A), mode="r")
+    return _T(R)
+
+
+class SRCKF(CKF):
+    """Square-root cubature Kalman filter (Arasaratnam & Haykin 2009, paper A eq. 11-15)."""
+
+    name = "srckf"
+
+    def __init__(self, model: Model):
+        super().__init__(model)
+        self.SQ = np.linalg.cholesky(model.Q)
+        self.SR = np.linalg.cholesky(model.R)
+
+    def _sqrt(self, state: Gaussian) -> np.ndarray:
+        return state.sqrt if state.sqrt is not None else cholesky(state.cov, f"{self.name} at step {state.step}")
+
+    def predict(self, state: Gaussian, u=None) -> Gaussian:
+        m = self.model
+        n = state.n
+        S = self._sqrt(state)
+        X = self._points(state.mean, S)
+        uu = None if u is None else np.asarray(u, dtype=float)[..., None, :]
+        Y = _finite(np.asarray(m.fx(X, uu), dtype=float), self.name, state.step, "the model output")
+        x = Y.mean(axis=-2)
+        chi = _T(Y - x[..., None, :]) / math.sqrt(2 * n)  # (..., n, 2n)
+        SQ = np.broadcast_to(self.SQ, chi.shape[:-1] + (n,))
+        S_new = _tria(np.concatenate([chi, SQ], axis=-1))
+        return Gaussian(x, S_new @ _T(S_new), sqrt=S_new, step=state.step + 1, memory=state.memory)
+
+    def update(self, state: Gaussian, z) -> tuple[Gaussian, Innovation]:
+        m = self.model
+        n, mm = state.n, m.m
+        z = _measurement(z, state, mm, self.name)
+        S = self._sqrt(state)
+        X = self._points(state.mean, S)
+        Zp = _finite(np.asarray(m.hx(X), dtype=float), self.name, state.step, "the measurement model output")
+        z_hat = Zp.mean(axis=-2)
+        Zc = _T(Zp - z_hat[..., None, :]) / math.sqrt(2 * n)  # (..., m, 2n)
+        chi = _T(X - state.mean[..., None, :]) / math.sqrt(2 * n)  # (..., n, 2n)
+        SR = np.broadcast_to(self.SR, Zc.shape[:-1] + (mm,))
+        Szz = _tria(np.concatenate([Zc, SR], axis=-1))
+        Pxz = chi @ _T(Zc)
+        Pzz = Szz @ _T(Szz)
+        K = _solve_right(Pxz, Pzz)
+        nu = z - z_hat
+        x = _finite(state.mean + (K @ nu[..., None])[..., 0], self.name, state.step, "the updated mean")
+        KSR = K @ np.broadcast_to(self.SR, K.shape[:-2] + (mm, mm))
+        S_new = _tria(np.concatenate([chi - K @ Zc, KSR], axis=-1))
+        nis = (nu[..., None, :] @ np.linalg.solve(Pzz, nu[..., None]))[..., 0, 0]
+        return (Gaussian(x, S_new @ _T(S_new), sqrt=S_new, step=state.step, memory=state.memory),
+                Innovation(nu, Pzz, nis))
+
+
+class AdaptiveCKF(CKF):
+    """Adaptive CKF ("CKF2"): fading-memory factor from the innovations, optional Sage-Husa noise
+    estimation (see the module docstring for the equations)."""
+
+    name = "ackf"
+
+    def __init__(self, model: Model, rho: float = 0.95, fading: bool = True, estimate: tuple[str, ...] = (),
+                 b: float = 0.98):
+        super().__init__(model)
+        if not 0 <= rho < 1 or not 0 < b < 1:
+            raise EstimatorError(f"ackf: need 0 <= rho < 1 and 0 < b < 1, got rho={rho}, b={b}")
+        if set(estimate) - {"Q", "R"}:
+            raise EstimatorError(f"ackf: estimate takes 'Q' and/or 'R', got {estimate}")
+        self.rho, self.fading, self.estimate, self.b = rho, fading, tuple(estimate), b
+
+    def _Q(self, state: Gaussian) -> np.ndarray:
+        return state.memory.get("Q", self.model.Q)
+
+    def _R(self, state: Gaussian) -> np.ndarray:
+        return state.memory.get("R", self.model.R)
+
+    def predict(self, state: Gaussian, u=None) -> Gaussian:
+        m = self.model
+        S = cholesky(state.cov, f"{self.name} at step {state.step}")
+        X = self._points(state.mean, S)
+        uu = None if u is None else np.asarray(u, dtype=float)[..., None, :]
+        Y = _finite(np.asarray(m.fx(X, uu), dtype=float), self.name, state.step, "the model output")
+        _, wm, wc = self.rule(state.n)
+        x = np.einsum("l,...li->...i", wm, Y)
+        dev = Y - x[..., None, :]
+        P_model = symmetrize(np.einsum("l,...li,...lj->...ij", wc, dev, dev))
+        memory = dict(state.memory)
+        memory["P_model"] = P_model  # the prediction without Q, for the Sage-Husa Q estimate
+        return Gaussian(x, symmetrize(P_model + self._Q(state)), step=state.step + 1, memory=memory)
+
+    def update(self, state: Gaussian, z) -> tuple[Gaussian, Innovation]:
+        m = self.model
+        z = _measurement(z, state, m.m, self.name)
+        z_hat, Pzz_state, Pxz = self._cross(state)
+        R = self._R(state)
+        nu = z - z_hat
+        memory = dict(state.memory)
+        outer = nu[..., :, None] * nu[..., None, :]
+        k = memory.get("k", 0)
+        V = outer if k == 0 else (self.rho * memory["V"] + outer) / (1 + self.rho)
+        P = state.cov
+        alpha = np.ones(state.batch_shape)
+        if self.fading:
+            num = np.trace(V - R, axis1=-2, axis2=-1)
+            den = np.trace(Pzz_state, axis1=-2, axis2=-1)
+            alpha = np.maximum(1.0, num / np.maximum(den, 1e-300))
+            a = alpha[..., None, None]
+            P, Pxz, Pzz_state = a * P, a * Pxz, a * Pzz_state
+        Pzz = symmetrize(Pzz_state + R)
+        x, P_new, K, nis = _gain_update(state.mean, P, nu, Pxz, Pzz, self.name, state.step)
+        d = (1 - self.b) / (1 - self.b ** (k + 2))
+        if "Q" in self.estimate and "P_model" in memory:
+            Kn = (K @ nu[..., None])
+            Q_obs = Kn @ _T(Kn) + P_new - memory["P_model"]
+            memory["Q"] = nearest_pd((1 - d) * self._Q(state) + d * Q_obs)
+        if "R" in self.estimate:
+            memory["R"] = nearest_pd((1 - d) * R + d * (outer - Pzz_state))
+        memory.update(V=V, k=k + 1, alpha=alpha)
+        return Gaussian(x, P_new, step=state.step, memory=memory), Innovation(nu, Pzz, nis)
+
+
+FILTERS = {"ekf": EKF, "ukf": UKF, "ckf": CKF, "srckf": SRCKF, "ackf": AdaptiveCKF}

@@ -1,0 +1,87 @@
+"""Models for the filters: transition ``fx(x, u)``, measurement ``hx(x)``, noise Q and R, Jacobians.
+
+``fx`` and ``hx`` act on the last axis and must accept any leading axes (a batch, and the sigma or
+cubature points the filters push through them): ``x`` has shape ``(..., n)``, ``u`` broadcasts
+against it (``(..., p)`` or None). Analytic Jacobians ``F(x, u) -> (..., n, n)`` and
+``H(x) -> (..., m, n)`` are optional; without them the EKF uses central differences.
+Q (n x n) and R (m x m) may also carry the batch axes, e.g. one Q per tuning candidate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from .gaussian import check_pd
+
+Fn = Callable[..., np.ndarray]
+
+
+@dataclass(frozen=True, eq=False)
+class Model:
+    fx: Fn  # fx(x, u) -> x_next, shape (..., n)
+    hx: Fn  # hx(x) -> z, shape (..., m)
+    Q: np.ndarray  # process noise covariance (..., n, n)
+    R: np.ndarray  # measurement noise covariance (..., m, m)
+    F: Fn | None = None  # dfx/dx (x, u) -> (..., n, n)
+    H: Fn | None = None  # dhx/dx (x) -> (..., m, n)
+
+    def __post_init__(self):
+        object.__setattr__(self, "Q", check_pd(self.Q, "model Q"))
+        object.__setattr__(self, "R", check_pd(self.R, "model R"))
+
+    @property
+    def n(self) -> int:
+        return self.Q.shape[-1]
+
+    @property
+    def m(self) -> int:
+        return self.R.shape[-1]
+
+    def jacobian_f(self, x: np.ndarray, u) -> np.ndarray:
+        if self.F is not None:
+            return np.asarray(self.F(x, u), dtype=float)
+        return numerical_jacobian(lambda v: self.fx(v, _expand(u)), x)
+
+    def jacobian_h(self, x: np.ndarray) -> np.ndarray:
+        if self.H is not None:
+            return np.asarray(self.H(x), dtype=float)
+        return numerical_jacobian(self.hx, x)
+
+
+def _expand(u):
+    """u broadcast against the 2n perturbed states of numerical_jacobian (one more axis)."""
+    if u is None:
+        return None
+    u = np.asarray(u, dtype=float)
+    return u[..., None, :] if u.ndim >= 1 else u
+
+
+def numerical_jacobian(f: Fn, x: np.ndarray, rel: float = 1e-6) -> np.ndarray:
+    """Central differences d f / d x at x (..., n) -> (..., m, n), step rel * max(1, |x_i|)."""
+    x = np.asarray(x, dtype=float)
+    n = x.shape[-1]
+    h = rel * np.maximum(1.0, np.abs(x))  # (..., n)
+    eye = np.eye(n)
+    pts = np.concatenate([x[..., None, :] + eye * h[..., None, :], x[..., None, :] - eye * h[..., None, :]], axis=-2)
+    fp = np.asarray(f(pts), dtype=float)  # (..., 2n, m)
+    df = (fp[..., :n, :] - fp[..., n:, :]) / (2.0 * h[..., :, None])  # (..., n, m)
+    return np.swapaxes(df, -1, -2)
+
+
+def linear(A: np.ndarray, C: np.ndarray, Q: np.ndarray, R: np.ndarray, B: np.ndarray | None = None) -> Model:
+    """x' = A x + B u, z = C x: the linear-Gaussian model (analytic Jacobians A and C)."""
+    A, C = np.asarray(A, dtype=float), np.asarray(C, dtype=float)
+    Bm = None if B is None else np.asarray(B, dtype=float)
+
+    def fx(x, u):
+        out = x @ A.T
+        if Bm is not None and u is not None:
+            out = out + np.asarray(u) @ Bm.T
+        return out
+
+    return Model(fx=fx, hx=lambda x: x @ C.T, Q=Q, R=R,
+                 F=lambda x, u: np.broadcast_to(A, x.shape[:-1] + A.shape),
+                 H=lambda x: np.broadcast_to(C, x.shape[:-1] + C.shape))

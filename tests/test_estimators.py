@@ -1,0 +1,153 @@
+"""The filters' contract: on a linear-Gaussian model every filter is the Kalman filter; batch equals
+loop; CKF equals UKF(alpha=1, beta=0, kappa=0); SR-CKF equals CKF; bad input is a clear error."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bridge.errors import EstimatorError
+from estimators import CKF, EKF, SRCKF, UKF, AdaptiveCKF, Gaussian, Model, linear
+from estimators.gaussian import nearest_pd
+from estimators.models import numerical_jacobian
+
+rng = np.random.default_rng(20261214)
+N, M = 3, 2
+A = np.eye(N) + 0.1 * rng.standard_normal((N, N))
+C = rng.standard_normal((M, N))
+L = rng.standard_normal((N, N))
+Q = L @ L.T * 0.01 + 0.01 * np.eye(N)
+R = np.diag([0.05, 0.2])
+LIN = linear(A, C, Q, R)
+
+FILTERS = {
+    "ekf": lambda m: EKF(m),
+    "ukf": lambda m: UKF(m, alpha=0.5, beta=2.0, kappa=1.0),
+    "ckf": lambda m: CKF(m),
+    "srckf": lambda m: SRCKF(m),
+    "ackf_core": lambda m: AdaptiveCKF(m, fading=False),
+}
+
+
+def kalman(x, P, zs):
+    """The closed-form Kalman filter, written out: the reference every filter must equal."""
+    out = []
+    for z in zs:
+        x = A @ x
+        P = A @ P @ A.T + Q
+        S = C @ P @ C.T + R
+        K = P @ C.T @ np.linalg.inv(S)
+        x = x + K @ (z - C @ x)
+        P = (np.eye(N) - K @ C) @ P
+        out.append((x, P))
+    return out
+
+
+def run(f, x0, P0, zs):
+    s = Gaussian(x0, P0)
+    out = []
+    for z in zs:
+        s, _ = f.update(f.predict(s), z)
+        out.append((s.mean, s.cov))
+    return out
+
+
+@pytest.mark.parametrize("name", list(FILTERS))
+def test_every_filter_is_the_kalman_filter_on_a_linear_model(name):
+    x0, P0 = np.array([1.0, -0.5, 0.2]), np.diag([1.0, 0.5, 0.3])
+    zs = rng.standard_normal((60, M))
+    ref = kalman(x0, P0, zs)
+    got = run(FILTERS[name](LIN), x0, P0, zs)
+    for (xr, Pr), (x, P) in zip(ref, got):
+        np.testing.assert_allclose(x, xr, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(P, Pr, rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", list(FILTERS) + ["ackf"])
+def test_batch_equals_loop(name):
+    B = 6
+    x0 = rng.standard_normal((B, N))
+    P0 = np.stack([np.diag(rng.uniform(0.2, 2.0, N)) for _ in range(B)])
+    zs = rng.standard_normal((40, B, M))
+    f = FILTERS[name](LIN) if name != "ackf" else AdaptiveCKF(LIN, estimate=("Q",))
+    batch = run(f, x0, P0, zs)
+    for b in range(B):
+        single = run(f, x0[b], P0[b], zs[:, b])
+        for (xb, Pb), (x, P) in zip(batch, single):
+            np.testing.assert_allclose(xb[b], x, rtol=1e-12, atol=1e-14)
+            np.testing.assert_allclose(Pb[b], P, rtol=1e-12, atol=1e-14)
+
+
+def nonlinear(Qs=0.01, Rs=0.01):
+    """A1's stochastic system as a filter model (u = [r, k])."""
+    def fx(x, u):
+        r, k = u[..., :1], u[..., 1:2]
+        return 0.3 * x + x / (1 + x**2) + 0.8 * np.cos(1.2 * k) + r
+
+    return Model(fx=fx, hx=lambda x: x**2 / 20, Q=np.array([[Qs]]), R=np.array([[Rs]]))
+
+
+def test_ckf_equals_ukf_with_alpha1_beta0_kappa0_and_srckf_equals_ckf():
+    m = nonlinear()
+    f_ckf, f_ukf, f_sr = CKF(m), UKF(m, alpha=1.0, beta=0.0, kappa=0.0), SRCKF(m)
+    s1 = s2 = s3 = Gaussian([1.0], [[1.0]])
+    zs = rng.uniform(0.1, 1.0, 200)
+    for k, z in enumerate(zs):
+        u = np.array([2.0, k])
+        s1, _ = f_ckf.update(f_ckf.predict(s1, u), [z])
+        s2, _ = f_ukf.update(f_ukf.predict(s2, u), [z])
+        s3, _ = f_sr.update(f_sr.predict(s3, u), [z])
+        np.testing.assert_allclose(s2.mean, s1.mean, rtol=1e-12)
+        np.testing.assert_allclose(s2.cov, s1.cov, rtol=1e-12)
+        np.testing.assert_allclose(s3.mean, s1.mean, rtol=1e-9)
+        np.testing.assert_allclose(s3.cov, s1.cov, rtol=1e-9)
+
+
+def test_numerical_jacobian_matches_analytic():
+    x = rng.standard_normal((4, N))
+    J = numerical_jacobian(lambda v: np.sin(v) @ A.T, x)
+    ref = A[None] * np.cos(x)[:, None, :]
+    np.testing.assert_allclose(J, ref, rtol=1e-7, atol=1e-9)
+
+
+def test_fading_factor_inflates_only_on_surprise():
+    m = nonlinear()
+    f = AdaptiveCKF(m)
+    s = f.predict(Gaussian([3.0], [[0.1]]), np.array([2.0, 0.0]))
+    z_hat = float(m.hx(s.mean)[0])
+    calm, _ = f.update(s, [z_hat])  # no surprise: alpha = 1
+    assert calm.memory["alpha"] == 1.0
+    shock, inn = f.update(s, [z_hat + 2.0])  # a big innovation: alpha > 1, a wider posterior
+    plain, plain_inn = CKF(m).update(s, [z_hat + 2.0])
+    assert shock.memory["alpha"] > 1.0 and plain_inn.nis > 10  # the plain CKF is surprised
+    assert inn.cov[0, 0] > plain_inn.cov[0, 0] and shock.cov[0, 0] > plain.cov[0, 0]
+    assert abs(shock.mean[0] - s.mean[0]) > abs(plain.mean[0] - s.mean[0])  # it trusts the data more
+
+
+def test_bad_input_is_a_clear_error():
+    with pytest.raises(EstimatorError, match="covariance of shape"):
+        Gaussian([0.0, 1.0], np.eye(3))
+    with pytest.raises(EstimatorError, match="not positive definite"):
+        Model(fx=lambda x, u: x, hx=lambda x: x, Q=np.array([[1.0, 2.0], [2.0, 1.0]]), R=np.eye(2))
+    with pytest.raises(EstimatorError, match="not symmetric"):
+        Model(fx=lambda x, u: x, hx=lambda x: x, Q=np.array([[1.0, 0.5], [0.0, 1.0]]), R=np.eye(2))
+    f = CKF(LIN)
+    s = f.predict(Gaussian(np.zeros(N), np.eye(N)))
+    with pytest.raises(EstimatorError, match=r"ckf: the measurement is not finite at step 1"):
+        f.update(s, [np.nan, 0.0])
+    with pytest.raises(EstimatorError, match="a measurement has 2 components"):
+        f.update(s, [1.0, 2.0, 3.0])
+    bad = Model(fx=lambda x, u: x / 0.0, hx=lambda x: x[..., :2], Q=np.eye(N), R=np.eye(2))
+    with np.errstate(divide="ignore", invalid="ignore"), pytest.raises(EstimatorError, match="ekf: the model output"):
+        EKF(bad).predict(Gaussian(np.ones(N), np.eye(N)))
+
+
+def test_non_positive_definite_p0_is_regularised():
+    """Paper B's P0 = ones(4, 4) is singular: the filters repair it (nearest SPD) and run."""
+    P0 = np.ones((4, 4))
+    fixed = nearest_pd(P0)
+    assert np.all(np.linalg.eigvalsh(fixed) > 0) and np.abs(fixed - P0).max() < 1e-6
+    m = linear(np.eye(4), np.eye(2, 4), 1e-4 * np.eye(4), 1e-3 * np.eye(2))
+    for f in (CKF(m), SRCKF(m), UKF(m), AdaptiveCKF(m)):
+        s, _ = f.update(f.predict(Gaussian(np.zeros(4), P0)), [0.1, 0.2])
+        assert np.all(np.isfinite(s.cov)) and np.all(np.linalg.eigvalsh(s.cov) > 0)
