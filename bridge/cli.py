@@ -4,6 +4,7 @@
                 [--transport direct|inproc|loopback|udp|tcp] [--signing-key FILE] [--link-faults SPEC]
     fmulink vehicle --plant FMU|NAME [--scenario S] --link URL [--lockstep|--realtime] [--flavour px4|ardupilot]
     fmulink stack --link URL [--scenario S] [--lockstep|--realtime] [--duration S]
+    fmulink reproduce ckf [--runs N] [--matched] [--json]
     fmulink fmus list [--json]
     fmulink fmus path NAME
 
@@ -63,6 +64,13 @@ def _parser() -> argparse.ArgumentParser:
     st.add_argument("--duration", type=float, metavar="S", help="stop after S wall seconds")
     st.add_argument("--json", action="store_true", help="print the summary as one JSON line last")
     _link_args(st)
+
+    rp = sub.add_parser("reproduce", help="reproduce a paper experiment")
+    rsub = rp.add_subparsers(dest="experiment", required=True)
+    ck = rsub.add_parser("ckf", help="paper A, experiment A1: CKF, SR-CKF, adaptive CKF on the stochastic system")
+    ck.add_argument("--runs", type=int, default=100, help="Monte Carlo runs (seeds 1..N)")
+    ck.add_argument("--matched", action="store_true", help="give the filters the true Qw (no mismatch)")
+    ck.add_argument("--json", action="store_true", help="print the result as one JSON line last")
 
     fm = sub.add_parser("fmus", help="the plant FMUs that ship with fmulink")
     fsub = fm.add_subparsers(dest="fmus_command", required=True)
@@ -199,6 +207,18 @@ def _cmd_stack(args) -> int:
     return 0
 
 
+def _cmd_reproduce(args) -> int:
+    if args.runs < 1:
+        raise ScenarioError(f"--runs must be at least 1, got {args.runs}")
+    from estimators import a1
+
+    out = a1.reproduce(args.runs, matched=args.matched)
+    print(a1.table(out))
+    if args.json:
+        print(json.dumps(out))
+    return 0
+
+
 def _cmd_run(args) -> int:
     from . import scenario as sc
     from .run import execute
@@ -284,7 +304,8 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError:
             pass  # not the main thread (in-process tests)
     try:
-        command = {"run": _cmd_run, "vehicle": _cmd_vehicle, "stack": _cmd_stack, "fmus": _cmd_fmus}[args.command]
+        command = {"run": _cmd_run, "vehicle": _cmd_vehicle, "stack": _cmd_stack, "reproduce": _cmd_reproduce,
+                   "fmus": _cmd_fmus}[args.command]
         return command(args)
     except FmulinkError as e:
         msg = " ".join(str(e).split())  # one line, whatever the message held

@@ -15,12 +15,15 @@ definite is repaired by :func:`estimators.gaussian.nearest_pd` before it is fact
   factors of sums come from QR of the stacked weighted deviations and sqrt(Q), sqrt(R).
 - :class:`AdaptiveCKF`: adaptive CKF ("CKF2", paper A eq. 16-19). The paper's formula is damaged;
   as SPEC.md decides, the fading factor is the standard alpha = max(1, tr(N)/tr(M)) with
-  N = V - R, V the innovation covariance estimated with forgetting factor ``rho``
+  N = V - beta R (``soften`` beta >= 1, the strong-tracking softening factor), V the innovation
+  covariance estimated with forgetting factor ``rho``
   (V_k = (rho V_{k-1} + nu nu^T) / (1 + rho), V_1 = nu nu^T) and M = the state part of the
   predicted measurement covariance; alpha inflates the predicted covariance (P-, Pxz and the state
-  part of Pzz are scaled by alpha) before the gain is formed. Optional Sage-Husa estimation of Q
-  (and/or R) with forgetting factor ``b`` (d_k = (1 - b) / (1 - b^(k+1))), floored to stay
-  positive definite.
+  part of Pzz are scaled by alpha) before the gain is formed. The fading is gated: it acts only when
+  the un-inflated innovation fails a chi-square test (NIS above the ``gate`` quantile, 0.99 by
+  default; None fades whenever alpha > 1), so that adaptation does not disturb a filter whose model
+  is right. Optional Sage-Husa estimation of Q (and/or R) with forgetting factor ``b``
+  (d_k = (1 - b) / (1 - b^(k+1))), floored to stay positive definite.
 """
 
 from __future__ import annotations
@@ -273,13 +276,20 @@ class AdaptiveCKF(CKF):
     name = "ackf"
 
     def __init__(self, model: Model, rho: float = 0.95, fading: bool = True, estimate: tuple[str, ...] = (),
-                 b: float = 0.98):
+                 b: float = 0.98, soften: float = 1.0, gate: float | None = 0.99):
         super().__init__(model)
-        if not 0 <= rho < 1 or not 0 < b < 1:
-            raise EstimatorError(f"ackf: need 0 <= rho < 1 and 0 < b < 1, got rho={rho}, b={b}")
+        if not 0 <= rho < 1 or not 0 < b < 1 or not soften >= 1:
+            raise EstimatorError(f"ackf: need 0 <= rho < 1, 0 < b < 1, soften >= 1; got rho={rho}, b={b}, "
+                                 f"soften={soften}")
         if set(estimate) - {"Q", "R"}:
             raise EstimatorError(f"ackf: estimate takes 'Q' and/or 'R', got {estimate}")
-        self.rho, self.fading, self.estimate, self.b = rho, fading, tuple(estimate), b
+        self.rho, self.fading, self.estimate, self.b, self.soften = rho, fading, tuple(estimate), b, soften
+        if gate is not None and not 0 < gate < 1:
+            raise EstimatorError(f"ackf: gate is a probability in (0, 1) or None, got {gate}")
+        from scipy.stats import chi2
+
+        # fade only when the un-inflated innovation fails a chi-square test at probability `gate`
+        self.gate = None if gate is None else float(chi2.ppf(gate, model.m))
 
     def _Q(self, state: Gaussian) -> np.ndarray:
         return state.memory.get("Q", self.model.Q)
@@ -314,9 +324,13 @@ class AdaptiveCKF(CKF):
         P = state.cov
         alpha = np.ones(state.batch_shape)
         if self.fading:
-            num = np.trace(V - R, axis1=-2, axis2=-1)
+            num = np.trace(V - self.soften * R, axis1=-2, axis2=-1)
             den = np.trace(Pzz_state, axis1=-2, axis2=-1)
             alpha = np.maximum(1.0, num / np.maximum(den, 1e-300))
+            if self.gate is not None:
+                S0 = symmetrize(Pzz_state + R)
+                nis0 = (nu[..., None, :] @ np.linalg.solve(S0, nu[..., None]))[..., 0, 0]
+                alpha = np.where(nis0 > self.gate, alpha, 1.0)
             a = alpha[..., None, None]
             P, Pxz, Pzz_state = a * P, a * Pxz, a * Pzz_state
         Pzz = symmetrize(Pzz_state + R)

@@ -151,3 +151,45 @@ def test_non_positive_definite_p0_is_regularised():
     for f in (CKF(m), SRCKF(m), UKF(m), AdaptiveCKF(m)):
         s, _ = f.update(f.predict(Gaussian(np.zeros(4), P0)), [0.1, 0.2])
         assert np.all(np.isfinite(s.cov)) and np.all(np.linalg.eigvalsh(s.cov) > 0)
+
+
+def test_reproduce_ckf_cli(cli):
+    import json
+
+    proc = cli("reproduce", "ckf", "--runs", "12", "--json")
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert out["runs"] == 12 and out["filters"]["ckf3"] is None  # not available yet: never faked
+    for name in ("ckf", "srckf", "ackf"):
+        f = out["filters"][name]
+        assert 0.05 < f["rmse"] < 1.0 and 0.05 < f["est_rmse"] < 1.0
+    assert out["srckf_vs_ckf_max_rel"] <= 1e-9  # the same algorithm, better numerics
+    assert out["filters"]["ackf"]["rmse"] < out["filters"]["ckf"]["rmse"]  # adaptation pays under mismatch
+    assert "paper" in proc.stdout and "not available yet" in proc.stdout
+
+
+def test_a1_consistency_nees_nis_when_matched():
+    """Matched model (true Qw, no burst): over 100 seeded FMU runs the time-averaged NEES and NIS
+    lie in their chi-square 95 % intervals."""
+    from scipy.stats import chi2
+
+    from estimators import a1
+
+    runs = 100
+    x, y, p = a1.simulate(runs, seed0=500, burst=False)
+    m = a1.plant_model(p["Qw"], p["Rv"])
+    f = CKF(m)
+    s = Gaussian(np.full((runs, 1), p["x0"]), np.full((runs, 1, 1), 1.0))
+    nees, nis = [], []
+    for k in range(1, x.shape[1]):
+        s, inn = f.update(f.predict(s, np.broadcast_to([p["r"], k - 1.0], (runs, 2))), y[:, k:k + 1])
+        nees.append(((s.mean[:, 0] - x[:, k]) ** 2 / s.cov[:, 0, 0]).mean())
+        nis.append(inn.nis.mean())
+    for name, series in (("NEES", nees[50:]), ("NIS", nis[50:])):  # past the initial transient
+        series = np.array(series)
+        dof = runs * len(series)  # the average over runs and steps: chi2(dof) / dof if consistent
+        lo, hi = chi2.ppf(0.025, dof) / dof, chi2.ppf(0.975, dof) / dof
+        assert lo <= series.mean() <= hi, (name, series.mean(), (lo, hi))
+        lo1, hi1 = chi2.ppf(0.025, runs) / runs, chi2.ppf(0.975, runs) / runs  # each step's average over runs
+        inside = np.mean((series >= lo1) & (series <= hi1))
+        assert inside >= 0.93, (name, inside)  # about 95 % of the steps
