@@ -80,10 +80,11 @@ def _solve_right(A: np.ndarray, S: np.ndarray) -> np.ndarray:
 
 
 def _gain_update(x, P, nu, Pxz, Pzz, name, step):
-    K = _solve_right(Pxz, Pzz)
+    Si = np.linalg.inv(Pzz)
+    K = Pxz @ Si
     x_new = x + (K @ nu[..., None])[..., 0]
     P_new = symmetrize(P - K @ Pzz @ _T(K))
-    nis = (nu[..., None, :] @ np.linalg.solve(Pzz, nu[..., None]))[..., 0, 0]
+    nis = (nu[..., None, :] @ Si @ nu[..., None])[..., 0, 0]
     return _finite(x_new, name, step, "the updated mean"), P_new, K, nis
 
 
@@ -94,13 +95,14 @@ class EKF:
 
     def __init__(self, model: Model):
         self.model = model
+        self._eye = np.eye(model.n)
 
     def predict(self, state: Gaussian, u=None) -> Gaussian:
         m = self.model
         F = m.jacobian_f(state.mean, u)
         x = _finite(np.asarray(m.fx(state.mean, u), dtype=float), self.name, state.step, "the model output")
         P = F @ state.cov @ _T(F) + m.Q
-        return Gaussian(x, symmetrize(P), step=state.step + 1, memory=state.memory)
+        return Gaussian.trusted(x, symmetrize(P), step=state.step + 1, memory=state.memory)
 
     def update(self, state: Gaussian, z) -> tuple[Gaussian, Innovation]:
         m = self.model
@@ -109,13 +111,15 @@ class EKF:
         H = m.jacobian_h(x)
         z_hat = _finite(np.asarray(m.hx(x), dtype=float), self.name, state.step, "the measurement model output")
         nu = z - z_hat
-        S = symmetrize(H @ P @ _T(H) + m.R)
-        K = _solve_right(P @ _T(H), S)
+        PHt = P @ _T(H)
+        S = symmetrize(H @ PHt + m.R)
+        Si = np.linalg.inv(S)
+        K = PHt @ Si
         x_new = _finite(x + (K @ nu[..., None])[..., 0], self.name, state.step, "the updated mean")
-        IKH = np.eye(m.n) - K @ H
+        IKH = self._eye - K @ H
         P_new = symmetrize(IKH @ P @ _T(IKH) + K @ m.R @ _T(K))
-        nis = (nu[..., None, :] @ np.linalg.solve(S, nu[..., None]))[..., 0, 0]
-        return Gaussian(x_new, P_new, step=state.step, memory=state.memory), Innovation(nu, S, nis)
+        nis = (nu[..., None, :] @ Si @ nu[..., None])[..., 0, 0]
+        return Gaussian.trusted(x_new, P_new, step=state.step, memory=state.memory), Innovation(nu, S, nis)
 
 
 class _PointFilter:
@@ -140,10 +144,10 @@ class _PointFilter:
         uu = None if u is None else np.asarray(u, dtype=float)[..., None, :]
         Y = _finite(np.asarray(m.fx(X, uu), dtype=float), self.name, state.step, "the model output")
         _, wm, wc = self.rule(state.n)
-        x = np.einsum("l,...li->...i", wm, Y)
+        x = wm @ Y
         dev = Y - x[..., None, :]
-        P = np.einsum("l,...li,...lj->...ij", wc, dev, dev) + m.Q
-        return Gaussian(x, symmetrize(P), step=state.step + 1, memory=state.memory)
+        P = _T(dev * wc[:, None]) @ dev + m.Q
+        return Gaussian.trusted(x, symmetrize(P), step=state.step + 1, memory=state.memory)
 
     def _cross(self, state: Gaussian):
         """Predicted measurement moments from points redrawn from the predicted covariance."""
@@ -152,11 +156,11 @@ class _PointFilter:
         X = self._points(state.mean, S)
         Z = _finite(np.asarray(m.hx(X), dtype=float), self.name, state.step, "the measurement model output")
         _, wm, wc = self.rule(state.n)
-        z_hat = np.einsum("l,...li->...i", wm, Z)
+        z_hat = wm @ Z
         dz = Z - z_hat[..., None, :]
-        dx = X - state.mean[..., None, :]
-        Pzz_state = np.einsum("l,...li,...lj->...ij", wc, dz, dz)
-        Pxz = np.einsum("l,...li,...lj->...ij", wc, dx, dz)
+        dzw = dz * wc[:, None]
+        Pzz_state = _T(dzw) @ dz
+        Pxz = _T(X - state.mean[..., None, :]) @ dzw
         return z_hat, Pzz_state, Pxz
 
     def update(self, state: Gaussian, z) -> tuple[Gaussian, Innovation]:
@@ -166,7 +170,7 @@ class _PointFilter:
         Pzz = symmetrize(Pzz_state + m.R)
         nu = z - z_hat
         x, P, _, nis = _gain_update(state.mean, state.cov, nu, Pxz, Pzz, self.name, state.step)
-        return Gaussian(x, P, step=state.step, memory=state.memory), Innovation(nu, Pzz, nis)
+        return Gaussian.trusted(x, P, step=state.step, memory=state.memory), Innovation(nu, Pzz, nis)
 
 
 class UKF(_PointFilter):
@@ -243,7 +247,7 @@ class SRCKF(CKF):
         chi = _T(Y - x[..., None, :]) / math.sqrt(2 * n)  # (..., n, 2n)
         SQ = np.broadcast_to(self.SQ, chi.shape[:-1] + (n,))
         S_new = _tria(np.concatenate([chi, SQ], axis=-1))
-        return Gaussian(x, S_new @ _T(S_new), sqrt=S_new, step=state.step + 1, memory=state.memory)
+        return Gaussian.trusted(x, S_new @ _T(S_new), sqrt=S_new, step=state.step + 1, memory=state.memory)
 
     def update(self, state: Gaussian, z) -> tuple[Gaussian, Innovation]:
         m = self.model
@@ -265,7 +269,7 @@ class SRCKF(CKF):
         KSR = K @ np.broadcast_to(self.SR, K.shape[:-2] + (mm, mm))
         S_new = _tria(np.concatenate([chi - K @ Zc, KSR], axis=-1))
         nis = (nu[..., None, :] @ np.linalg.solve(Pzz, nu[..., None]))[..., 0, 0]
-        return (Gaussian(x, S_new @ _T(S_new), sqrt=S_new, step=state.step, memory=state.memory),
+        return (Gaussian.trusted(x, S_new @ _T(S_new), sqrt=S_new, step=state.step, memory=state.memory),
                 Innovation(nu, Pzz, nis))
 
 
@@ -304,12 +308,12 @@ class AdaptiveCKF(CKF):
         uu = None if u is None else np.asarray(u, dtype=float)[..., None, :]
         Y = _finite(np.asarray(m.fx(X, uu), dtype=float), self.name, state.step, "the model output")
         _, wm, wc = self.rule(state.n)
-        x = np.einsum("l,...li->...i", wm, Y)
+        x = wm @ Y
         dev = Y - x[..., None, :]
-        P_model = symmetrize(np.einsum("l,...li,...lj->...ij", wc, dev, dev))
+        P_model = symmetrize(_T(dev * wc[:, None]) @ dev)
         memory = dict(state.memory)
         memory["P_model"] = P_model  # the prediction without Q, for the Sage-Husa Q estimate
-        return Gaussian(x, symmetrize(P_model + self._Q(state)), step=state.step + 1, memory=memory)
+        return Gaussian.trusted(x, symmetrize(P_model + self._Q(state)), step=state.step + 1, memory=memory)
 
     def update(self, state: Gaussian, z) -> tuple[Gaussian, Innovation]:
         m = self.model
@@ -343,7 +347,7 @@ class AdaptiveCKF(CKF):
         if "R" in self.estimate:
             memory["R"] = nearest_pd((1 - d) * R + d * (outer - Pzz_state))
         memory.update(V=V, k=k + 1, alpha=alpha)
-        return Gaussian(x, P_new, step=state.step, memory=memory), Innovation(nu, Pzz, nis)
+        return Gaussian.trusted(x, P_new, step=state.step, memory=memory), Innovation(nu, Pzz, nis)
 
 
 FILTERS = {"ekf": EKF, "ukf": UKF, "ckf": CKF, "srckf": SRCKF, "ackf": AdaptiveCKF}

@@ -59,13 +59,22 @@ def _expand(u):
     return u[..., None, :] if u.ndim >= 1 else u
 
 
+_EYES: dict[int, np.ndarray] = {}
+
+
+def _signed_eye(n: int) -> np.ndarray:
+    """[I; -I] (2n x n), cached."""
+    if n not in _EYES:
+        _EYES[n] = np.vstack([np.eye(n), -np.eye(n)])
+    return _EYES[n]
+
+
 def numerical_jacobian(f: Fn, x: np.ndarray, rel: float = 1e-6) -> np.ndarray:
     """Central differences d f / d x at x (..., n) -> (..., m, n), step rel * max(1, |x_i|)."""
     x = np.asarray(x, dtype=float)
     n = x.shape[-1]
     h = rel * np.maximum(1.0, np.abs(x))  # (..., n)
-    eye = np.eye(n)
-    pts = np.concatenate([x[..., None, :] + eye * h[..., None, :], x[..., None, :] - eye * h[..., None, :]], axis=-2)
+    pts = x[..., None, :] + _signed_eye(n) * np.concatenate([h, h], axis=-1)[..., :, None]
     fp = np.asarray(f(pts), dtype=float)  # (..., 2n, m)
     df = (fp[..., :n, :] - fp[..., n:, :]) / (2.0 * h[..., :, None])  # (..., n, m)
     return np.swapaxes(df, -1, -2)

@@ -1,0 +1,46 @@
+"""The two-link arm (paper B eq. 26-33) as a filter model: forward-Euler discretisation at ``dt``.
+
+State x = [q1, q1', q2, q2'], input u = [tau1, tau2], measurement z = [q1, q2]. ``fx`` is batched
+over leading axes, like every model; the measurement is linear (analytic H), the transition's
+Jacobian comes from central differences unless ``analytic=True`` (the closed form of the Euler step).
+Parameters default to SPEC's nominal values (the controller and filter use nominal; the plant
+carries the +10 % error).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .models import Model
+
+NOMINAL = dict(m1=1.0, m2=1.0, l1=0.5, lc1=0.25, lc2=0.25, I1=0.1, I2=0.1, g=9.81)
+H_ARM = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+
+
+def accelerations(x: np.ndarray, tau: np.ndarray, p: dict = NOMINAL) -> np.ndarray:
+    """q'' = M(q)^-1 (tau - C(q, q') q' - G(q)), batched; returns (..., 2)."""
+    q1, dq1, q2, dq2 = x[..., 0], x[..., 1], x[..., 2], x[..., 3]
+    m1, m2, l1, lc1, lc2, I1, I2, g = (p[k] for k in ("m1", "m2", "l1", "lc1", "lc2", "I1", "I2", "g"))
+    c2, s2 = np.cos(q2), np.sin(q2)
+    M11 = m1 * lc1**2 + m2 * (l1**2 + lc2**2 + 2 * l1 * lc2 * c2) + I1 + I2
+    M12 = m2 * (lc2**2 + l1 * lc2 * c2) + I2
+    M22 = m2 * lc2**2 + I2
+    h = -m2 * l1 * lc2 * s2
+    G1 = (m1 * lc1 + m2 * l1) * g * np.cos(q1) + m2 * lc2 * g * np.cos(q1 + q2)
+    G2 = m2 * lc2 * g * np.cos(q1 + q2)
+    b1 = tau[..., 0] - (h * dq2 * dq1 + h * (dq1 + dq2) * dq2) - G1
+    b2 = tau[..., 1] - (-h * dq1 * dq1) - G2
+    det = M11 * M22 - M12 * M12
+    return np.stack([(M22 * b1 - M12 * b2) / det, (-M12 * b1 + M11 * b2) / det], axis=-1)
+
+
+def two_link_model(dt: float, Q: np.ndarray, R: np.ndarray, params: dict | None = None) -> Model:
+    p = dict(NOMINAL, **(params or {}))
+
+    def fx(x, u):
+        tau = np.zeros(x.shape[:-1] + (2,)) if u is None else np.broadcast_to(u, x.shape[:-1] + (2,))
+        a = accelerations(x, tau, p)
+        dx = np.stack([x[..., 1], a[..., 0], x[..., 3], a[..., 1]], axis=-1)
+        return x + dt * dx
+
+    return Model(fx=fx, hx=lambda x: x @ H_ARM.T, Q=Q, R=R, H=lambda x: np.broadcast_to(H_ARM, x.shape[:-1] + (2, 4)))
