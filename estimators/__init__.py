@@ -4,11 +4,10 @@
 - ``models``: :class:`Model` (fx, hx, Q, R, optional Jacobians), numerical Jacobians, linear models.
 - ``filters``: EKF, UKF, CKF, square-root CKF ("CKF1", paper A eq. 11-15), adaptive CKF ("CKF2",
   paper A eq. 16-19), all batched; ``FILTERS`` names them.
+- ``fusion``: multi-node information fusion (paper A eq. 20-23), a cubature information filter per node.
+- ``smo``: a sliding-mode observer for the two-link arm (paper B's comparison).
 - ``a1``: paper A's experiment A1 (the stochastic system of eq. 1-2) for ``fmulink reproduce ckf``.
 - ``arm``: the two-link arm (paper B eq. 26-33) as a filter model.
-
-Still to come with the estimators issue: multi-node information fusion (eq. 20-23), the
-sliding-mode observer (paper B), and the filters benchmark.
 """
 
 from .filters import CKF, EKF, FILTERS, SRCKF, UKF, AdaptiveCKF, Estimator, Innovation

@@ -193,3 +193,91 @@ def test_a1_consistency_nees_nis_when_matched():
         lo1, hi1 = chi2.ppf(0.025, runs) / runs, chi2.ppf(0.975, runs) / runs  # each step's average over runs
         inside = np.mean((series >= lo1) & (series <= hi1))
         assert inside >= 0.93, (name, inside)  # about 95 % of the steps
+
+
+def test_information_fusion_fully_connected_equals_the_centralised_filter():
+    from estimators.fusion import FusionNetwork, Sensor
+
+    C1, C2, C3 = rng.standard_normal((1, N)), rng.standard_normal((2, N)), rng.standard_normal((1, N))
+    R1, R2, R3 = np.array([[0.1]]), np.diag([0.2, 0.05]), np.array([[0.3]])
+    sensors = [Sensor(lambda x, C=C: x @ C.T, R) for C, R in ((C1, R1), (C2, R2), (C3, R3))]
+    net = FusionNetwork(lambda x, u: x @ A.T, Q, sensors, neighbours=[(1, 2), (0, 2), (0, 1)])
+    Cs = np.vstack([C1, C2, C3])
+    Rs = np.zeros((4, 4))
+    Rs[:1, :1], Rs[1:3, 1:3], Rs[3:, 3:] = R1, R2, R3
+    x, P = np.array([0.5, 0.0, -0.3]), np.eye(N)
+    states = [Gaussian(x, P) for _ in range(3)]
+    for k in range(40):
+        zs = [rng.standard_normal(1), rng.standard_normal(2), rng.standard_normal(1)]
+        states = net.update(net.predict(states), zs)
+        x, P = A @ x, A @ P @ A.T + Q  # the centralised Kalman filter on the stacked measurements
+        S = Cs @ P @ Cs.T + Rs
+        K = P @ Cs.T @ np.linalg.inv(S)
+        x, P = x + K @ (np.concatenate(zs) - Cs @ x), (np.eye(N) - K @ Cs) @ P
+        for s in states:
+            np.testing.assert_allclose(s.mean, x, rtol=1e-9, atol=1e-11)
+            np.testing.assert_allclose(s.cov, P, rtol=1e-9, atol=1e-11)
+
+
+def test_information_fusion_without_neighbours_is_local_ckf_and_fusion_helps():
+    from estimators.fusion import FusionNetwork, Sensor
+
+    m = nonlinear(Qs=0.1, Rs=0.05)
+    sensors = [Sensor(lambda x: x**2 / 20, np.array([[0.05]])), Sensor(lambda x: x / 2, np.array([[0.05]]))]
+    alone = FusionNetwork(m.fx, m.Q, sensors, neighbours=[(), ()])
+    linked = FusionNetwork(m.fx, m.Q, sensors, neighbours=[(1,), (0,)])
+    ckf = CKF(Model(fx=m.fx, hx=sensors[0].hx, Q=m.Q, R=sensors[0].R))
+    g = np.random.default_rng(5)
+    x = np.full(200, 1.0)  # 200 runs in one batch
+    sa = [Gaussian(np.ones((200, 1)), np.ones((200, 1, 1)))] * 2
+    sl, sc = list(sa), sa[0]
+    err_alone, err_linked = [], []
+    for k in range(100):
+        u = np.broadcast_to([2.0, k], (200, 2))
+        x = (0.3 * x + x / (1 + x**2) + 0.8 * np.cos(1.2 * k) + 2.0 + np.sqrt(0.1) * g.standard_normal(200))
+        zs = [(x**2 / 20 + np.sqrt(0.05) * g.standard_normal(200))[:, None],
+              (x / 2 + np.sqrt(0.05) * g.standard_normal(200))[:, None]]
+        sa = alone.update(alone.predict(sa, u), zs)
+        sl = linked.update(linked.predict(sl, u), zs)
+        sc, _ = ckf.update(ckf.predict(sc, u), zs[0])
+        np.testing.assert_allclose(sa[0].mean, sc.mean, rtol=1e-9)  # node 0 alone is the local CKF
+        err_alone.append(np.mean((sa[0].mean[:, 0] - x) ** 2))
+        err_linked.append(np.mean((sl[0].mean[:, 0] - x) ** 2))
+    assert np.mean(err_linked) < 0.8 * np.mean(err_alone)  # node 0 gains from node 1's sensor
+
+
+def test_sliding_mode_observer_tracks_the_arm_fmu():
+    """The SMO (nominal model) and the EKF on the two_link FMU's noisy measurements (+10 % plant,
+    disturbance after 2 s, PD control from the true state): both track the joints."""
+    import fmus
+    from bridge.plant import Plant
+    from estimators.arm import two_link_model
+    from estimators.smo import SlidingModeObserver
+    from tests.test_plants import pd_torque
+
+    dt, n = 1e-3, 4000
+    plant = Plant(fmus.path("two_link"), name="arm")
+    plant.bind(["tau1", "tau2"], ["q1", "dq1", "q2", "dq2", "q1_meas", "q2_meas"])
+    true = {k: v * 1.1 for k, v in dict(m1=1.0, m2=1.0, l1=0.5, lc1=0.25, lc2=0.25, I1=0.1, I2=0.1).items()}
+    plant.reset(0.0, {"seed": 9, **true})
+    smo = SlidingModeObserver(dt, k1=5.0, k2=75.0, phi=0.02, l1=40.0, l2=400.0)
+    ekf = EKF(two_link_model(dt, Q=np.diag([1e-8, 1e-3, 1e-8, 1e-3]), R=1e-5 * np.eye(2)))
+    s_smo = s_ekf = Gaussian(np.zeros(4), np.eye(4) * 1e-4)
+    errs = {"smo": [], "ekf": []}
+    try:
+        for k in range(n):
+            tau = np.array(pd_torque(*plant.y[:4]))  # torque over [t_k, t_k+1]
+            plant.u[:] = tau
+            plant.step(k * dt, dt)
+            z, truth = plant.y[4:6].copy(), plant.y[:4].copy()  # measured and true at t_k+1
+            s_smo, _ = smo.update(smo.predict(s_smo, tau), z)
+            s_ekf, _ = ekf.update(ekf.predict(s_ekf, tau), z)
+            errs["smo"].append(s_smo.mean - truth)
+            errs["ekf"].append(s_ekf.mean - truth)
+    finally:
+        plant.close()
+    for name, e in errs.items():
+        e = np.array(e)[500:]  # after the transient
+        pos_mse = np.mean(e[:, [0, 2]] ** 2)
+        assert pos_mse < 2e-5, (name, pos_mse)  # the measurement noise alone is 1e-5
+        assert np.sqrt(np.mean(e[:, [1, 3]] ** 2)) < 0.5, name  # velocities too, from angles alone
