@@ -73,11 +73,11 @@ def filterpy_(name: str, z: np.ndarray, u: np.ndarray) -> float:
     Q, R = m.Q, m.R
     H = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]])
     hx = lambda x: H @ x  # noqa: E731
-    fx = lambda x, dt: m.fx(x, u)  # noqa: E731
+    fx = lambda x, dt: m.fx(x, u, dt)  # noqa: E731
     if name == "ekf":
         class EKF(ExtendedKalmanFilter):
             def predict_x(self, uu=0):
-                self.x = m.fx(self.x[:, 0], u)[:, None]
+                self.x = m.fx(self.x[:, 0], u, DT)[:, None]
 
         f = EKF(4, 2)
         f.x, f.P, f.Q, f.R = np.zeros((4, 1)), np.eye(4) * 1e-3, Q, R

@@ -49,11 +49,11 @@ LABELS = {"ckf": "CKF", "srckf": "SR-CKF (CKF1)", "ackf": "adaptive CKF (CKF2)",
 def plant_model(Q: float, R: float, a=0.3, b=1.0, c=0.8, omega=1.2) -> Model:
     """The filter's model of eq. 1-2; u = [r, k] (the known input and the sample index)."""
 
-    def fx(x, u):
+    def fx(x, u, dt):  # one sample per call: dt is not used
         r, k = u[..., :1], u[..., 1:2]
         return a * x + b * x / (1.0 + x * x) + c * np.cos(omega * k) + r
 
-    def F(x, u):
+    def F(x, u, dt):
         return (a + b * (1.0 - x * x) / (1.0 + x * x) ** 2)[..., None]
 
     return Model(fx=fx, hx=lambda x: x * x / 20.0, Q=np.array([[Q]]), R=np.array([[R]]), F=F,

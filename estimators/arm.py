@@ -2,7 +2,7 @@
 
 State x = [q1, q1', q2, q2'], input u = [tau1, tau2], measurement z = [q1, q2]. ``fx`` is batched
 over leading axes, like every model; the measurement is linear (analytic H), the transition's
-Jacobian comes from central differences unless ``analytic=True`` (the closed form of the Euler step).
+Jacobian comes from central differences.
 Parameters default to SPEC's nominal values (the controller and filter use nominal; the plant
 carries the +10 % error).
 """
@@ -37,10 +37,11 @@ def accelerations(x: np.ndarray, tau: np.ndarray, p: dict = NOMINAL) -> np.ndarr
 def two_link_model(dt: float, Q: np.ndarray, R: np.ndarray, params: dict | None = None) -> Model:
     p = dict(NOMINAL, **(params or {}))
 
-    def fx(x, u):
+    def fx(x, u, h):
         tau = np.zeros(x.shape[:-1] + (2,)) if u is None else np.broadcast_to(u, x.shape[:-1] + (2,))
         a = accelerations(x, tau, p)
         dx = np.stack([x[..., 1], a[..., 0], x[..., 3], a[..., 1]], axis=-1)
-        return x + dt * dx
+        return x + h * dx
 
-    return Model(fx=fx, hx=lambda x: x @ H_ARM.T, Q=Q, R=R, H=lambda x: np.broadcast_to(H_ARM, x.shape[:-1] + (2, 4)))
+    return Model(fx=fx, hx=lambda x: x @ H_ARM.T, Q=Q, R=R, H=lambda x: np.broadcast_to(H_ARM, x.shape[:-1] + (2, 4)),
+                 dt=dt)

@@ -1,4 +1,4 @@
-"""Filters behind one protocol: ``predict(state, u) -> Gaussian``, ``update(state, z) -> (Gaussian, Innovation)``.
+"""Filters behind one protocol: ``predict(state, u, dt) -> Gaussian``, ``update(state, z) -> (Gaussian, Innovation)``.
 
 Filters are stateless components (what they remember lives in the :class:`Gaussian` they return),
 and every one runs a batch: a state with leading axes ``(B, ...)`` is B independent filters, with
@@ -50,7 +50,7 @@ class Innovation:
 class Estimator(Protocol):
     name: str
 
-    def predict(self, state: Gaussian, u=None) -> Gaussian: ...
+    def predict(self, state: Gaussian, u=None, dt: float | None = None) -> Gaussian: ...
 
     def update(self, state: Gaussian, z) -> tuple[Gaussian, Innovation]: ...
 
@@ -97,10 +97,11 @@ class EKF:
         self.model = model
         self._eye = np.eye(model.n)
 
-    def predict(self, state: Gaussian, u=None) -> Gaussian:
+    def predict(self, state: Gaussian, u=None, dt: float | None = None) -> Gaussian:
         m = self.model
-        F = m.jacobian_f(state.mean, u)
-        x = _finite(np.asarray(m.fx(state.mean, u), dtype=float), self.name, state.step, "the model output")
+        dt = m.dt if dt is None else dt
+        F = m.jacobian_f(state.mean, u, dt)
+        x = _finite(np.asarray(m.fx(state.mean, u, dt), dtype=float), self.name, state.step, "the model output")
         P = F @ state.cov @ _T(F) + m.Q
         return Gaussian.trusted(x, symmetrize(P), step=state.step + 1, memory=state.memory)
 
@@ -137,12 +138,13 @@ class _PointFilter:
         U, _, _ = self.rule(mean.shape[-1])
         return mean[..., None, :] + U @ _T(S)  # (..., L, n)
 
-    def predict(self, state: Gaussian, u=None) -> Gaussian:
+    def predict(self, state: Gaussian, u=None, dt: float | None = None) -> Gaussian:
         m = self.model
+        dt = m.dt if dt is None else dt
         S = cholesky(state.cov, f"{self.name} at step {state.step}")
         X = self._points(state.mean, S)
         uu = None if u is None else np.asarray(u, dtype=float)[..., None, :]
-        Y = _finite(np.asarray(m.fx(X, uu), dtype=float), self.name, state.step, "the model output")
+        Y = _finite(np.asarray(m.fx(X, uu, dt), dtype=float), self.name, state.step, "the model output")
         _, wm, wc = self.rule(state.n)
         x = wm @ Y
         dev = Y - x[..., None, :]
@@ -236,13 +238,14 @@ class SRCKF(CKF):
     def _sqrt(self, state: Gaussian) -> np.ndarray:
         return state.sqrt if state.sqrt is not None else cholesky(state.cov, f"{self.name} at step {state.step}")
 
-    def predict(self, state: Gaussian, u=None) -> Gaussian:
+    def predict(self, state: Gaussian, u=None, dt: float | None = None) -> Gaussian:
         m = self.model
+        dt = m.dt if dt is None else dt
         n = state.n
         S = self._sqrt(state)
         X = self._points(state.mean, S)
         uu = None if u is None else np.asarray(u, dtype=float)[..., None, :]
-        Y = _finite(np.asarray(m.fx(X, uu), dtype=float), self.name, state.step, "the model output")
+        Y = _finite(np.asarray(m.fx(X, uu, dt), dtype=float), self.name, state.step, "the model output")
         x = Y.mean(axis=-2)
         chi = _T(Y - x[..., None, :]) / math.sqrt(2 * n)  # (..., n, 2n)
         SQ = np.broadcast_to(self.SQ, chi.shape[:-1] + (n,))
@@ -301,12 +304,13 @@ class AdaptiveCKF(CKF):
     def _R(self, state: Gaussian) -> np.ndarray:
         return state.memory.get("R", self.model.R)
 
-    def predict(self, state: Gaussian, u=None) -> Gaussian:
+    def predict(self, state: Gaussian, u=None, dt: float | None = None) -> Gaussian:
         m = self.model
+        dt = m.dt if dt is None else dt
         S = cholesky(state.cov, f"{self.name} at step {state.step}")
         X = self._points(state.mean, S)
         uu = None if u is None else np.asarray(u, dtype=float)[..., None, :]
-        Y = _finite(np.asarray(m.fx(X, uu), dtype=float), self.name, state.step, "the model output")
+        Y = _finite(np.asarray(m.fx(X, uu, dt), dtype=float), self.name, state.step, "the model output")
         _, wm, wc = self.rule(state.n)
         x = wm @ Y
         dev = Y - x[..., None, :]

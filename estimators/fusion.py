@@ -42,18 +42,20 @@ class FusionNetwork:
 
     name = "fusion"
 
-    def __init__(self, fx, Q: np.ndarray, sensors: Sequence[Sensor], neighbours: Sequence[Sequence[int]]):
+    def __init__(self, fx, Q: np.ndarray, sensors: Sequence[Sensor], neighbours: Sequence[Sequence[int]],
+                 dt: float = 1.0):
         if len(neighbours) != len(sensors):
             raise EstimatorError(f"fusion: {len(sensors)} sensors but {len(neighbours)} neighbour lists")
         for i, nb in enumerate(neighbours):
             bad = [j for j in nb if not 0 <= j < len(sensors) or j == i]
             if bad:
                 raise EstimatorError(f"fusion: node {i} has invalid neighbours {bad}")
-        self.nodes = [CKF(Model(fx=fx, hx=s.hx, Q=Q, R=check_pd(s.R, f"sensor {i} R"))) for i, s in enumerate(sensors)]
+        self.nodes = [CKF(Model(fx=fx, hx=s.hx, Q=Q, R=check_pd(s.R, f"sensor {i} R"), dt=dt))
+                      for i, s in enumerate(sensors)]
         self.neighbours = [tuple(nb) for nb in neighbours]
 
-    def predict(self, states: Sequence[Gaussian], u=None) -> list[Gaussian]:
-        return [node.predict(s, u) for node, s in zip(self.nodes, states)]
+    def predict(self, states: Sequence[Gaussian], u=None, dt: float | None = None) -> list[Gaussian]:
+        return [node.predict(s, u, dt) for node, s in zip(self.nodes, states)]
 
     def contribution(self, i: int, state: Gaussian, z) -> tuple[np.ndarray, np.ndarray]:
         """(c_i, C_i) of node i at its prior ``state`` for its measurement ``z``."""

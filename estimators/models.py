@@ -1,8 +1,9 @@
-"""Models for the filters: transition ``fx(x, u)``, measurement ``hx(x)``, noise Q and R, Jacobians.
+"""Models for the filters: transition ``fx(x, u, dt)``, measurement ``hx(x)``, noise Q and R, Jacobians.
 
 ``fx`` and ``hx`` act on the last axis and must accept any leading axes (a batch, and the sigma or
 cubature points the filters push through them): ``x`` has shape ``(..., n)``, ``u`` broadcasts
-against it (``(..., p)`` or None). Analytic Jacobians ``F(x, u) -> (..., n, n)`` and
+against it (``(..., p)`` or None), ``dt`` is the step (the model's ``dt`` unless a filter's
+``predict`` is given another). Analytic Jacobians ``F(x, u, dt) -> (..., n, n)`` and
 ``H(x) -> (..., m, n)`` are optional; without them the EKF uses central differences.
 Q (n x n) and R (m x m) may also carry the batch axes, e.g. one Q per tuning candidate.
 """
@@ -21,12 +22,13 @@ Fn = Callable[..., np.ndarray]
 
 @dataclass(frozen=True, eq=False)
 class Model:
-    fx: Fn  # fx(x, u) -> x_next, shape (..., n)
+    fx: Fn  # fx(x, u, dt) -> x_next, shape (..., n)
     hx: Fn  # hx(x) -> z, shape (..., m)
     Q: np.ndarray  # process noise covariance (..., n, n)
     R: np.ndarray  # measurement noise covariance (..., m, m)
-    F: Fn | None = None  # dfx/dx (x, u) -> (..., n, n)
+    F: Fn | None = None  # dfx/dx (x, u, dt) -> (..., n, n)
     H: Fn | None = None  # dhx/dx (x) -> (..., m, n)
+    dt: float = 1.0  # the step fx takes by default
 
     def __post_init__(self):
         object.__setattr__(self, "Q", check_pd(self.Q, "model Q"))
@@ -40,10 +42,11 @@ class Model:
     def m(self) -> int:
         return self.R.shape[-1]
 
-    def jacobian_f(self, x: np.ndarray, u) -> np.ndarray:
+    def jacobian_f(self, x: np.ndarray, u, dt: float | None = None) -> np.ndarray:
+        dt = self.dt if dt is None else dt
         if self.F is not None:
-            return np.asarray(self.F(x, u), dtype=float)
-        return numerical_jacobian(lambda v: self.fx(v, _expand(u)), x)
+            return np.asarray(self.F(x, u, dt), dtype=float)
+        return numerical_jacobian(lambda v: self.fx(v, _expand(u), dt), x)
 
     def jacobian_h(self, x: np.ndarray) -> np.ndarray:
         if self.H is not None:
@@ -81,16 +84,17 @@ def numerical_jacobian(f: Fn, x: np.ndarray, rel: float = 1e-6) -> np.ndarray:
 
 
 def linear(A: np.ndarray, C: np.ndarray, Q: np.ndarray, R: np.ndarray, B: np.ndarray | None = None) -> Model:
-    """x' = A x + B u, z = C x: the linear-Gaussian model (analytic Jacobians A and C)."""
+    """x' = A x + B u, z = C x: the linear-Gaussian model (analytic Jacobians A and C; A is the
+    transition over one step, whatever dt)."""
     A, C = np.asarray(A, dtype=float), np.asarray(C, dtype=float)
     Bm = None if B is None else np.asarray(B, dtype=float)
 
-    def fx(x, u):
+    def fx(x, u, dt):
         out = x @ A.T
         if Bm is not None and u is not None:
             out = out + np.asarray(u) @ Bm.T
         return out
 
     return Model(fx=fx, hx=lambda x: x @ C.T, Q=Q, R=R,
-                 F=lambda x, u: np.broadcast_to(A, x.shape[:-1] + A.shape),
+                 F=lambda x, u, dt: np.broadcast_to(A, x.shape[:-1] + A.shape),
                  H=lambda x: np.broadcast_to(C, x.shape[:-1] + C.shape))

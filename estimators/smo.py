@@ -43,8 +43,9 @@ class SlidingModeObserver:
     def _switch(self, e: np.ndarray) -> np.ndarray:
         return np.sign(e) if self.phi == 0 else np.clip(e / self.phi, -1.0, 1.0)
 
-    def predict(self, state: Gaussian, u=None) -> Gaussian:
+    def predict(self, state: Gaussian, u=None, dt: float | None = None) -> Gaussian:
         x = state.mean
+        dt = self.dt if dt is None else dt
         tau = np.zeros(x.shape[:-1] + (2,)) if u is None else np.broadcast_to(np.asarray(u, dtype=float),
                                                                                 x.shape[:-1] + (2,))
         e = state.memory.get("e", np.zeros(x.shape[:-1] + (2,)))
@@ -54,7 +55,7 @@ class SlidingModeObserver:
         dq2 = x[..., 3] + self.l1 * e[..., 1] + self.k1 * s[..., 1]
         ddq1 = a[..., 0] + self.l2 * e[..., 0] + self.k2 * s[..., 0]
         ddq2 = a[..., 1] + self.l2 * e[..., 1] + self.k2 * s[..., 1]
-        x_new = x + self.dt * np.stack([dq1, ddq1, dq2, ddq2], axis=-1)
+        x_new = x + dt * np.stack([dq1, ddq1, dq2, ddq2], axis=-1)
         _finite(x_new, self.name, state.step, "the observer state")
         return Gaussian.trusted(x_new, state.cov, step=state.step + 1, memory=state.memory)
 

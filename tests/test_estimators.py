@@ -80,7 +80,7 @@ def test_batch_equals_loop(name):
 
 def nonlinear(Qs=0.01, Rs=0.01):
     """A1's stochastic system as a filter model (u = [r, k])."""
-    def fx(x, u):
+    def fx(x, u, dt):
         r, k = u[..., :1], u[..., 1:2]
         return 0.3 * x + x / (1 + x**2) + 0.8 * np.cos(1.2 * k) + r
 
@@ -128,16 +128,16 @@ def test_bad_input_is_a_clear_error():
     with pytest.raises(EstimatorError, match="covariance of shape"):
         Gaussian([0.0, 1.0], np.eye(3))
     with pytest.raises(EstimatorError, match="not positive definite"):
-        Model(fx=lambda x, u: x, hx=lambda x: x, Q=np.array([[1.0, 2.0], [2.0, 1.0]]), R=np.eye(2))
+        Model(fx=lambda x, u, dt: x, hx=lambda x: x, Q=np.array([[1.0, 2.0], [2.0, 1.0]]), R=np.eye(2))
     with pytest.raises(EstimatorError, match="not symmetric"):
-        Model(fx=lambda x, u: x, hx=lambda x: x, Q=np.array([[1.0, 0.5], [0.0, 1.0]]), R=np.eye(2))
+        Model(fx=lambda x, u, dt: x, hx=lambda x: x, Q=np.array([[1.0, 0.5], [0.0, 1.0]]), R=np.eye(2))
     f = CKF(LIN)
     s = f.predict(Gaussian(np.zeros(N), np.eye(N)))
     with pytest.raises(EstimatorError, match=r"ckf: the measurement is not finite at step 1"):
         f.update(s, [np.nan, 0.0])
     with pytest.raises(EstimatorError, match="a measurement has 2 components"):
         f.update(s, [1.0, 2.0, 3.0])
-    bad = Model(fx=lambda x, u: x / 0.0, hx=lambda x: x[..., :2], Q=np.eye(N), R=np.eye(2))
+    bad = Model(fx=lambda x, u, dt: x / 0.0, hx=lambda x: x[..., :2], Q=np.eye(N), R=np.eye(2))
     with np.errstate(divide="ignore", invalid="ignore"), pytest.raises(EstimatorError, match="ekf: the model output"):
         EKF(bad).predict(Gaussian(np.ones(N), np.eye(N)))
 
@@ -201,7 +201,7 @@ def test_information_fusion_fully_connected_equals_the_centralised_filter():
     C1, C2, C3 = rng.standard_normal((1, N)), rng.standard_normal((2, N)), rng.standard_normal((1, N))
     R1, R2, R3 = np.array([[0.1]]), np.diag([0.2, 0.05]), np.array([[0.3]])
     sensors = [Sensor(lambda x, C=C: x @ C.T, R) for C, R in ((C1, R1), (C2, R2), (C3, R3))]
-    net = FusionNetwork(lambda x, u: x @ A.T, Q, sensors, neighbours=[(1, 2), (0, 2), (0, 1)])
+    net = FusionNetwork(lambda x, u, dt: x @ A.T, Q, sensors, neighbours=[(1, 2), (0, 2), (0, 1)])
     Cs = np.vstack([C1, C2, C3])
     Rs = np.zeros((4, 4))
     Rs[:1, :1], Rs[1:3, 1:3], Rs[3:, 3:] = R1, R2, R3
