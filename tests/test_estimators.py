@@ -281,3 +281,16 @@ def test_sliding_mode_observer_tracks_the_arm_fmu():
         pos_mse = np.mean(e[:, [0, 2]] ** 2)
         assert pos_mse < 2e-5, (name, pos_mse)  # the measurement noise alone is 1e-5
         assert np.sqrt(np.mean(e[:, [1, 3]] ** 2)) < 0.5, name  # velocities too, from angles alone
+
+
+def test_long_run_robustness_machinery():
+    """Every filter on every plant's FMU data keeps an SPD covariance (a short run here; the
+    10^6-step run is `python -m estimators.robustness`)."""
+    from estimators import robustness
+
+    out = robustness.run(2000)
+    for plant, rows in out.items():
+        for name, r in rows.items():
+            assert r["steps"] == 2000 and r["min_eigenvalue"] > 0, (plant, name)
+            limit = {"stochastic": 0.5, "uav": 0.06, "two_link": 0.005}[plant]
+            assert r["position_rmse"] < limit, (plant, name, r)

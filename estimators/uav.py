@@ -1,0 +1,34 @@
+"""The planar UAV (paper A eq. 29) as a filter model: RK4 over ``dt`` with the commands held.
+
+State x = [px, py, psi, v, wz] (local NED: north, east, yaw), input u = [v_cmd, wz_cmd], measurement
+z = [px, py, psi] (the GPS-like position and the heading). The wind is unknown to the filter
+(process noise). Limits and time constants default to the ``uav`` FMU's.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .models import Model
+
+H_UAV = np.array([[1.0, 0, 0, 0, 0], [0, 1.0, 0, 0, 0], [0, 0, 1.0, 0, 0]])
+
+
+def uav_model(dt: float, Q: np.ndarray, R: np.ndarray, tau_v: float = 0.5, tau_w: float = 0.2, v_max: float = 1.5,
+              wz_max: float = 0.5) -> Model:
+    def rhs(x, u):
+        v_cmd = np.clip(u[..., 0], 0.0, v_max)
+        wz_cmd = np.clip(u[..., 1], -wz_max, wz_max)
+        return np.stack([x[..., 3] * np.cos(x[..., 2]), x[..., 3] * np.sin(x[..., 2]), x[..., 4],
+                         (v_cmd - x[..., 3]) / tau_v, (wz_cmd - x[..., 4]) / tau_w], axis=-1)
+
+    def fx(x, u, h):
+        u = np.zeros(x.shape[:-1] + (2,)) if u is None else np.broadcast_to(u, x.shape[:-1] + (2,))
+        k1 = rhs(x, u)
+        k2 = rhs(x + 0.5 * h * k1, u)
+        k3 = rhs(x + 0.5 * h * k2, u)
+        k4 = rhs(x + h * k3, u)
+        return x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+    return Model(fx=fx, hx=lambda x: x @ H_UAV.T, Q=Q, R=R, H=lambda x: np.broadcast_to(H_UAV, x.shape[:-1] + (3, 5)),
+                 dt=dt)
