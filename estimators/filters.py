@@ -56,8 +56,10 @@ class Estimator(Protocol):
 
 
 def _finite(a: np.ndarray, name: str, step: int, what: str) -> np.ndarray:
-    if not np.all(np.isfinite(a)):
-        raise EstimatorError(f"{name}: {what} is not finite at step {step}")
+    # one reduction: a NaN or an infinity anywhere makes the sum non-finite
+    if not math.isfinite(np.add.reduce(a, axis=None)):
+        if not np.all(np.isfinite(a)):
+            raise EstimatorError(f"{name}: {what} is not finite at step {step}")
     return a
 
 
@@ -67,7 +69,10 @@ def _measurement(z, state: Gaussian, m: int, name: str) -> np.ndarray:
         z = z[None]
     if z.shape[-1] != m:
         raise EstimatorError(f"{name}: a measurement has {m} components, got shape {z.shape} at step {state.step}")
-    return _finite(np.broadcast_to(z, state.batch_shape + (m,)), name, state.step, "the measurement")
+    shape = state.mean.shape[:-1] + (m,)
+    if z.shape != shape:
+        z = np.broadcast_to(z, shape)
+    return _finite(z, name, state.step, "the measurement")
 
 
 def _T(a: np.ndarray) -> np.ndarray:
@@ -99,9 +104,8 @@ class EKF:
 
     def predict(self, state: Gaussian, u=None, dt: float | None = None) -> Gaussian:
         m = self.model
-        dt = m.dt if dt is None else dt
-        F = m.jacobian_f(state.mean, u, dt)
-        x = _finite(np.asarray(m.fx(state.mean, u, dt), dtype=float), self.name, state.step, "the model output")
+        x, F = m.value_and_jacobian_f(state.mean, u, dt)
+        _finite(x, self.name, state.step, "the model output")
         P = F @ state.cov @ _T(F) + m.Q
         return Gaussian.trusted(x, symmetrize(P), step=state.step + 1, memory=state.memory)
 

@@ -79,10 +79,10 @@ def nearest_pd(P: np.ndarray, floor: float = 1e-9) -> np.ndarray:
 
 
 def cholesky(P: np.ndarray, what: str) -> np.ndarray:
-    """Lower Cholesky factor; a matrix that is not positive definite (after symmetrizing) falls
-    back to :func:`nearest_pd` first, and only a matrix that still fails raises."""
+    """Lower Cholesky factor; a matrix that is not positive definite falls back to
+    :func:`nearest_pd` first, and only a matrix that still fails raises."""
     try:
-        return np.linalg.cholesky(symmetrize(P))
+        return np.linalg.cholesky(P)  # reads the lower triangle only: P is symmetric by construction
     except np.linalg.LinAlgError:
         pass
     try:

@@ -48,6 +48,21 @@ class Model:
             return np.asarray(self.F(x, u, dt), dtype=float)
         return numerical_jacobian(lambda v: self.fx(v, _expand(u), dt), x)
 
+    def value_and_jacobian_f(self, x: np.ndarray, u, dt: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(fx(x, u, dt), its Jacobian): without an analytic F, one call of fx on x and the 2n
+        central-difference points together."""
+        dt = self.dt if dt is None else dt
+        if self.F is not None:
+            return np.asarray(self.fx(x, u, dt), dtype=float), np.asarray(self.F(x, u, dt), dtype=float)
+        x = np.asarray(x, dtype=float)
+        n = x.shape[-1]
+        h = _RELSTEP * np.maximum(1.0, np.abs(x))
+        pts = x[..., None, :] + _signed_eye(n) * np.concatenate([h, h], axis=-1)[..., :, None]
+        allpts = np.concatenate([x[..., None, :], pts], axis=-2)  # (..., 1 + 2n, n)
+        fp = np.asarray(self.fx(allpts, _expand(u), dt), dtype=float)
+        df = (fp[..., 1:n + 1, :] - fp[..., n + 1:, :]) / (2.0 * h[..., :, None])
+        return fp[..., 0, :], np.swapaxes(df, -1, -2)
+
     def jacobian_h(self, x: np.ndarray) -> np.ndarray:
         if self.H is not None:
             return np.asarray(self.H(x), dtype=float)
@@ -72,7 +87,10 @@ def _signed_eye(n: int) -> np.ndarray:
     return _EYES[n]
 
 
-def numerical_jacobian(f: Fn, x: np.ndarray, rel: float = 1e-6) -> np.ndarray:
+_RELSTEP = 1e-6
+
+
+def numerical_jacobian(f: Fn, x: np.ndarray, rel: float = _RELSTEP) -> np.ndarray:
     """Central differences d f / d x at x (..., n) -> (..., m, n), step rel * max(1, |x_i|)."""
     x = np.asarray(x, dtype=float)
     n = x.shape[-1]

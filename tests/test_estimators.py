@@ -294,3 +294,14 @@ def test_long_run_robustness_machinery():
             assert r["steps"] == 2000 and r["min_eigenvalue"] > 0, (plant, name)
             limit = {"stochastic": 0.5, "uav": 0.06, "two_link": 0.005}[plant]
             assert r["position_rmse"] < limit, (plant, name, r)
+
+
+def test_value_and_jacobian_in_one_call_matches_separate_calls():
+    m = nonlinear()
+    m2 = Model(fx=m.fx, hx=m.hx, Q=m.Q, R=m.R)  # no analytic F: central differences
+    x, u = np.array([[1.3], [2.0], [4.1]]), np.array([[2.0, 3.0]] * 3)
+    v, J = m2.value_and_jacobian_f(x, u)
+    np.testing.assert_array_equal(v, m2.fx(x, u, 1.0))
+    np.testing.assert_allclose(J, m2.jacobian_f(x, u), rtol=1e-12)
+    exact = 0.3 + (1 - x**2) / (1 + x**2) ** 2
+    np.testing.assert_allclose(J[..., 0, 0], exact[..., 0], rtol=1e-7)
