@@ -252,7 +252,8 @@ class Stack:
             self._pending = {k: v for k, v in self._pending.items() if k > stamp}
         if self.phase != "flying":
             return
-        t = stamp / (1e3 if self.profile == "uav" else 1e6)
+        ms_stamped = self.profile == "uav" or not self._debug_array  # time_boot_ms, else time_usec
+        t = stamp / (1e3 if ms_stamped else 1e6)
         self.frames += 1
         if self.profile == "uav":
             x, y = self.controller(t, measured, None)
@@ -263,10 +264,11 @@ class Stack:
             else:
                 u = self.controller(t, measured, None)
             controls = [float(c) for c in u] + [0.0] * (16 - len(u))
+            usec = stamp * 1000 if ms_stamped else stamp  # the command answers in time_usec
             if self.vspec.command_message == "hil_actuator_controls":
-                msg = self.mav.hil_actuator_controls_encode(stamp, controls, MAV.MAV_MODE_FLAG_SAFETY_ARMED, 1)
+                msg = self.mav.hil_actuator_controls_encode(usec, controls, MAV.MAV_MODE_FLAG_SAFETY_ARMED, 1)
             else:
-                msg = self.mav.set_actuator_control_target_encode(stamp, 0, self.target, 1, controls[:8])
+                msg = self.mav.set_actuator_control_target_encode(usec, 0, self.target, 1, controls[:8])
         if self.lockstep:
             self.answered = {stamp: msg}  # only the latest frame can be re-requested
         else:

@@ -328,6 +328,7 @@ class Vehicle:
         self.clock = clock
         self.connect_timeout = connect_timeout  # lockstep: s to wait for the first message (None: forever)
         self._heard = False
+        self._last_stale: int | None = None  # the stamp of the last command that answered no step
         self.flavour = spec.flavour
         self.profile = resolve_profile(spec, self.plant)
         self.inputs = vehicle_inputs(spec, self.plant)
@@ -403,7 +404,7 @@ class Vehicle:
     def start(self) -> None:
         """Initialise the plant (a master session) and publish the first frame."""
         self.session = self.master.start(self.observers)
-        self._last_rx_wall = self._loop_start = self.clock()
+        self._last_rx_wall = self._loop_start = self._last_step_wall = self.clock()
         self._input_idx = [self.plant.inputs.index(n) for n in self.inputs]
         if self.profile != "uav":
             self._telemetry_idx = [self.plant.outputs.index(n) for n in self.telemetry_vars]
@@ -439,6 +440,10 @@ class Vehicle:
                 return False
         if self.lockstep:
             if now - self._frame_sent_wall > self.spec.resend_timeout:
+                if self._heard and now - self._last_step_wall > self.spec.peer_timeout and self._last_stale is not None:
+                    raise LinkError(f"{self.channel.link.url}: no command answers step {self.session.k} "
+                                    f"(expected stamp {self._expected_stamp()}, the stack sends {self._last_stale}) "
+                                    f"within {self.spec.peer_timeout:g} s")
                 silent = now - self._last_rx_wall
                 if self._heard and silent > self.spec.peer_timeout:
                     raise LinkError(f"{self.channel.link.url}: no command for step {self.session.k} "
@@ -472,6 +477,7 @@ class Vehicle:
 
     def step(self) -> None:
         s = self.session
+        self._last_step_wall = self.clock()
         self._apply_inputs()
         s.step()
         self.stats.steps += 1
@@ -631,16 +637,20 @@ class Vehicle:
         tc = getattr(m, "target_component", 0)
         return ts in (0, self.mav.srcSystem) and tc in (0, self.mav.srcComponent)
 
+    def _expected_stamp(self) -> int:
+        s = self.session
+        return (s.t_ns - self.master.start_ns) // (1_000_000 if self.profile == "uav" else 1_000)
+
     def _accept_command(self, stamp: int) -> bool:
         """Lockstep: True for the command answering the current step (others are counted, ignored)."""
         if not self.lockstep:
             self.last_command_wall = self.clock()
             return True
-        s = self.session
-        expected = (s.t_ns - self.master.start_ns) // (1_000_000 if self.profile == "uav" else 1_000)
-        if stamp != expected:
+        if stamp != self._expected_stamp():
             self.stats.stale_commands += 1
+            self._last_stale = stamp
             return False
+        self._last_stale = None
         return True
 
     def _on_set_position_target_local_ned(self, m) -> None:

@@ -628,3 +628,28 @@ def test_command_int_and_land():
         assert command_int(MAV.MAV_CMD_NAV_LAND) == MAV.MAV_RESULT_ACCEPTED
         recv(client, "HEARTBEAT", 10, lambda m: not m.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED)  # landed: disarmed
         assert recv(client, "LOCAL_POSITION_NED").z == 0.0 and not vehicle.armed
+
+
+def test_generic_mapping_variants_give_the_same_run():
+    """NAMED_VALUE_FLOAT + SET_ACTUATOR_CONTROL_TARGET carry the same float32 values as
+    DEBUG_FLOAT_ARRAY + HIL_ACTUATOR_CONTROLS: the same lockstep run, bit for bit."""
+    base = short("two_link_mavlink", 0.2)
+    alt = replace(base, vehicle=replace(base.vehicle, telemetry_message="named_value_float",
+                                        command_message="set_actuator_control_target"))
+    a, _ = lockstep(base, "inproc")
+    b, out = lockstep(alt, "udp")
+    assert np.array_equal(a.values, b.values) and out.vehicle.stats.steps == 200
+
+
+def test_lockstep_commands_with_wrong_stamps_are_an_error_not_a_hang():
+    from bridge.errors import FmulinkError
+
+    s = short("two_link_mavlink", 5.0).with_simulation(transport="direct")
+    with pytest.raises(FmulinkError, match=r"no command answers step 0 \(expected stamp 0, the stack sends 7\)"):
+        with served(s, realtime=False, peer_timeout=0.4, resend_timeout=0.05) as (vehicle, client, _):
+            deadline = time.monotonic() + 2.0  # the vehicle gives up after peer_timeout = 0.4 s
+            while time.monotonic() < deadline:
+                m = client.recv_match(type="DEBUG_FLOAT_ARRAY", blocking=True, timeout=0.1)
+                if m is not None:  # answer, but with a stamp that answers no step
+                    client.mav.hil_actuator_controls_send(m.time_usec + 7, [0.0] * 16, 129, 1)
+            assert vehicle.stats.steps == 0 and vehicle.stats.stale_commands > 0
