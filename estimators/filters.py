@@ -142,7 +142,8 @@ class _PointFilter:
         U, _, _ = self.rule(mean.shape[-1])
         return mean[..., None, :] + U @ _T(S)  # (..., L, n)
 
-    def predict(self, state: Gaussian, u=None, dt: float | None = None) -> Gaussian:
+    def _propagate(self, state: Gaussian, u, dt: float | None) -> tuple[np.ndarray, np.ndarray]:
+        """The points through fx: the predicted mean and covariance before Q is added."""
         m = self.model
         dt = m.dt if dt is None else dt
         S = cholesky(state.cov, f"{self.name} at step {state.step}")
@@ -152,8 +153,11 @@ class _PointFilter:
         _, wm, wc = self.rule(state.n)
         x = wm @ Y
         dev = Y - x[..., None, :]
-        P = _T(dev * wc[:, None]) @ dev + m.Q
-        return Gaussian.trusted(x, symmetrize(P), step=state.step + 1, memory=state.memory)
+        return x, _T(dev * wc[:, None]) @ dev
+
+    def predict(self, state: Gaussian, u=None, dt: float | None = None) -> Gaussian:
+        x, P = self._propagate(state, u, dt)
+        return Gaussian.trusted(x, symmetrize(P + self.model.Q), step=state.step + 1, memory=state.memory)
 
     def _cross(self, state: Gaussian):
         """Predicted measurement moments from points redrawn from the predicted covariance."""
@@ -309,16 +313,8 @@ class AdaptiveCKF(CKF):
         return state.memory.get("R", self.model.R)
 
     def predict(self, state: Gaussian, u=None, dt: float | None = None) -> Gaussian:
-        m = self.model
-        dt = m.dt if dt is None else dt
-        S = cholesky(state.cov, f"{self.name} at step {state.step}")
-        X = self._points(state.mean, S)
-        uu = None if u is None else np.asarray(u, dtype=float)[..., None, :]
-        Y = _finite(np.asarray(m.fx(X, uu, dt), dtype=float), self.name, state.step, "the model output")
-        _, wm, wc = self.rule(state.n)
-        x = wm @ Y
-        dev = Y - x[..., None, :]
-        P_model = symmetrize(_T(dev * wc[:, None]) @ dev)
+        x, P_model = self._propagate(state, u, dt)
+        P_model = symmetrize(P_model)
         memory = dict(state.memory)
         memory["P_model"] = P_model  # the prediction without Q, for the Sage-Husa Q estimate
         return Gaussian.trusted(x, symmetrize(P_model + self._Q(state)), step=state.step + 1, memory=memory)
