@@ -62,6 +62,7 @@ def _parser() -> argparse.ArgumentParser:
     smode.add_argument("--lockstep", action="store_true", help="the vehicle runs in lockstep (answer every frame)")
     smode.add_argument("--realtime", action="store_true", help="the vehicle runs in real time (default)")
     st.add_argument("--duration", type=float, metavar="S", help="stop after S wall seconds")
+    st.add_argument("--tlog", metavar="FILE", help="log both directions of the stack's link (.tlog)")
     st.add_argument("--json", action="store_true", help="print the summary as one JSON line last")
     _link_args(st)
 
@@ -197,7 +198,7 @@ def _cmd_stack(args) -> int:
     options = _link_options(args, scenario.simulation.seed)
     stack = client(scenario.stack, vspec, args.link, profile=profile, telemetry=telemetry, n_inputs=n_inputs,
                    realtime=not args.lockstep, duration=args.duration, options=options,
-                   log=lambda m: print(f"stack: {m}", flush=True))
+                   log=lambda m: print(f"stack: {m}", flush=True), tlog_path=Path(args.tlog) if args.tlog else None)
     summary = {"status": "ok", "scenario": scenario.name, "frames": stack.frames, "phase": stack.phase,
                "vehicle_ended": stack.done, "link": stack.channel.stats.as_dict()}
     if args.json:

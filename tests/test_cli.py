@@ -291,7 +291,8 @@ def test_dead_stack_leaves_an_incomplete_run(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(REPO))
     cmd = [sys.executable, "-m", "bridge.cli"]
     stack = subprocess.Popen(cmd + ["stack", "--scenario", str(scenario), "--link", f"udpin://127.0.0.1:{port}",
-                                    "--lockstep", "--duration", "4"], env=env, stdout=subprocess.PIPE, text=True)
+                                    "--lockstep", "--duration", "4", "--tlog", str(tmp_path / "stack.tlog")],
+                             env=env, stdout=subprocess.PIPE, text=True)
     try:
         vehicle = subprocess.run(cmd + ["vehicle", "--scenario", str(scenario), "--link", f"udpout://127.0.0.1:{port}",
                                         "--lockstep", "--out", str(tmp_path / "run"), "--json"], env=env,
@@ -303,3 +304,10 @@ def test_dead_stack_leaves_an_incomplete_run(tmp_path):
     assert summary["status"] == "incomplete" and 0 < summary["steps"] < 120000, line
     assert len(read_csv(summary["results"])) == summary["steps"] + 1
     assert json.loads((tmp_path / "run" / "summary.json").read_text())["status"] == "incomplete"
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(tmp_path / "stack.tlog"))
+    kinds = set()
+    while (m := log.recv_match()) is not None:
+        kinds.add(m.get_type())
+    assert {"HEARTBEAT", "DEBUG_FLOAT_ARRAY", "HIL_ACTUATOR_CONTROLS"} <= kinds  # both directions
