@@ -5,6 +5,7 @@
     fmulink vehicle --plant FMU|NAME [--scenario S] --link URL [--lockstep|--realtime] [--flavour px4|ardupilot]
     fmulink stack --link URL [--scenario S] [--lockstep|--realtime] [--duration S]
     fmulink reproduce ckf [--runs N] [--matched] [--json]
+    fmulink reproduce robot [--seed N] [--json]
     fmulink fmus list [--json]
     fmulink fmus path NAME
 
@@ -72,6 +73,10 @@ def _parser() -> argparse.ArgumentParser:
     ck.add_argument("--runs", type=int, default=100, help="Monte Carlo runs (seeds 1..N)")
     ck.add_argument("--matched", action="store_true", help="give the filters the true Qw (no mismatch)")
     ck.add_argument("--json", action="store_true", help="print the result as one JSON line last")
+
+    rb = rsub.add_parser("robot", help="paper B, experiment B: FL, FL+SMC, FL+SMC+fuzzy with an EKF on the arm")
+    rb.add_argument("--seed", type=int, default=1, help="the plant's noise seed")
+    rb.add_argument("--json", action="store_true", help="print the result as one JSON line last")
 
     fm = sub.add_parser("fmus", help="the plant FMUs that ship with fmulink")
     fsub = fm.add_subparsers(dest="fmus_command", required=True)
@@ -209,6 +214,14 @@ def _cmd_stack(args) -> int:
 
 
 def _cmd_reproduce(args) -> int:
+    if args.experiment == "robot":
+        from controllers import experiment_b
+
+        out = experiment_b.reproduce(args.seed)
+        print(experiment_b.table(out))
+        if args.json:
+            print(json.dumps(out))
+        return 0
     if args.runs < 1:
         raise ScenarioError(f"--runs must be at least 1, got {args.runs}")
     from estimators import a1

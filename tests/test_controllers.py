@@ -41,3 +41,76 @@ def test_joint_pd_law_and_saturation():
 def test_joint_pd_validation(kw, needle):
     with pytest.raises(ValueError, match=needle):
         JointPD(**kw)
+
+
+# ---- paper B's controllers ---------------------------------------------------------------------
+
+import numpy as np  # noqa: E402
+
+from controllers.robot import FeedbackLinearization, FuzzyGain  # noqa: E402
+from estimators.arm import accelerations  # noqa: E402
+
+
+def test_fuzzy_gain_against_a_hand_computed_table():
+    f = FuzzyGain(small=2.0, big=10.0, centre=1.0, width=0.5)
+    for s in (-2.0, -1.0, -0.3, 0.0, 0.3, 1.0, 2.0):
+        mu = [np.exp(-(((s - c) / 0.5) ** 2)) for c in (-1.0, 0.0, 1.0)]
+        expected = (mu[0] * 10 + mu[1] * 2 + mu[2] * 10) / sum(mu)
+        assert f(s) == pytest.approx(expected, rel=1e-12)
+    assert f(0.0) < 2.5 and f(3.0) == pytest.approx(10.0, rel=1e-6)  # low near the surface, high far from it
+    assert f(0.7) == pytest.approx(f(-0.7))  # symmetric rule base
+
+
+def test_feedback_linearization_cancels_the_nominal_dynamics():
+    """On the nominal model, FL's torque gives exactly the designed acceleration v."""
+    fl = FeedbackLinearization(k0=200, k1=50)
+    x = np.array([0.3, -0.2, 1.1, 0.4])
+    ref = (1.0, 1.5)
+    tau = fl(0.0, x, ref)
+    qdd = accelerations(x, tau)
+    e, de = np.array([x[0] - ref[0], x[2] - ref[1]]), np.array([x[1], x[3]])
+    np.testing.assert_allclose(qdd, -50 * de - 200 * e, rtol=1e-10)
+
+
+def test_sliding_condition_outside_the_boundary_layer():
+    """Lyapunov: with the sign term on the nominal model, s * s' < 0 wherever |s| is away from 0."""
+    fl = FeedbackLinearization(k0=200, k1=50, switching="sign", K=10, lam=5)
+    g = np.random.default_rng(3)
+    ref = (1.2, 1.6)
+    for _ in range(200):
+        x = g.uniform([-1, -3, -1, -3], [2, 3, 2, 3])
+        s = fl.sliding_surface(x, ref)
+        qdd = accelerations(x, fl(0.0, x, ref))
+        e, de = np.array([x[0] - ref[0], x[2] - ref[1]]), np.array([x[1], x[3]])
+        sdot = qdd + 5 * de
+        # s' = -50 e' - 200 e - K sgn(s) + 5 e': the linear part is stable and the switch opposes s
+        for i in range(2):
+            if abs(s[i]) > 1e-6 and abs(-50 * de[i] - 200 * e[i] + 5 * de[i]) < 10:
+                assert s[i] * sdot[i] < 0
+
+
+def test_controller_validation_and_saturation():
+    with pytest.raises(ValueError, match="switching"):
+        FeedbackLinearization(switching="magic")
+    with pytest.raises(ValueError, match="k0"):
+        FeedbackLinearization(k0=-1)
+    with pytest.raises(ValueError, match="torque limits"):
+        FeedbackLinearization(limit=0)
+    with pytest.raises(ValueError, match="rules"):
+        FuzzyGain(rules=(1.0, 2.0))
+    fl = FeedbackLinearization(limit=[5.0, 3.0])
+    assert np.all(np.abs(fl(0.0, np.zeros(4), (3.0, 3.0))) <= [5.0, 3.0])
+
+
+def test_reproduce_robot_cli(cli):
+    import json
+
+    proc = cli("reproduce", "robot", "--json")
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    v = out["variants"]
+    assert set(v) == {"fl", "fl_smc", "fl_smc_fuzzy"}
+    for r in v.values():  # every variant holds the targets within a few degrees after the disturbance
+        assert r["rms_after_2s_deg"] < 3.0 and r["est_mse"] < 1e-5
+    assert v["fl_smc"]["rms_deg"] < v["fl"]["rms_deg"]  # the robust term helps under the model error
+    assert v["fl_smc_fuzzy"]["torque_tv"] < 0.6 * v["fl_smc"]["torque_tv"]  # the fuzzy gain cuts chattering

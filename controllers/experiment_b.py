@@ -1,0 +1,110 @@
+"""Paper B's experiment B: the two-link arm to q1 = 70 deg, q2 = 90 deg under model error and disturbance.
+
+The ``two_link`` FMU (true parameters +10 % from nominal, disturbance d ~ uniform(0, 1) N m for
+t > 2 s, process noise q = 1e-2, measurement noise r = 1e-5; SPEC experiment B) is stepped by the
+co-simulation master at dt = 1 ms for 4 s, its torques driven by the loop below. Each step: the EKF
+(nominal model, P0 = ones(4, 4) as in the paper, repaired to the nearest positive definite matrix)
+filters the measured angles, the controller computes the torque from the estimate, and the master
+steps the plant. Variants: classical FL, FL + SMC (sign), FL + SMC + fuzzy gain (``controllers.robot``).
+
+Reported per variant: RMS and max joint tracking error after 1 s (degrees, true angles), torque total
+variation sum_k |tau_k+1 - tau_k| over both joints (chattering), the EKF's position-estimate MSE.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from estimators import EKF, Gaussian
+from estimators.arm import two_link_model
+
+from .robot import FeedbackLinearization, FuzzyGain
+
+DT = 1e-3
+TARGET = (math.radians(70.0), math.radians(90.0))
+VARIANTS = {
+    "fl": lambda: FeedbackLinearization(k0=200, k1=50),
+    "fl_smc": lambda: FeedbackLinearization(k0=200, k1=50, switching="sign", K=10, lam=5),
+    # fuzzy gain: 10 far from the surface (the paper's K), 5 near it; chosen from a small grid as the
+    # setting that meets the chattering target (TV <= 0.5x FL+SMC); its RMS is 1.24x (target 1.1x, not met)
+    "fl_smc_fuzzy": lambda: FeedbackLinearization(k0=200, k1=50, switching="fuzzy", K=10, lam=5,
+                                                  fuzzy=FuzzyGain(small=5.0, big=10.0, centre=0.5, width=0.25)),
+}
+EKF_Q = np.diag([1e-8, 1e-3, 1e-8, 1e-3])
+EKF_R = 1e-5 * np.eye(2)
+
+
+def run(variant: str, seed: int = 1, steps: int = 4000) -> dict:
+    from bridge import scenario as sc
+    from bridge.observers import MemoryRecorder
+    from bridge.run import build_master, check, open_plants
+
+    base = sc.load("two_link")
+    spec = base.plants[0]
+    sv = {k: v for k, v in spec.start_values.items() if k not in ("tau1", "tau2")}
+    s = replace(base, plants=(replace(spec, start_values=sv),)).with_simulation(stop_ns=steps * 1_000_000, seed=seed)
+    plants = open_plants(s)
+    try:
+        check(s, plants)
+        master = build_master(s, plants, {"arm": ["tau1", "tau2"]})
+        rec = MemoryRecorder()
+        session = master.start([rec])
+        plant = plants["arm"]
+        iq = [plant.outputs.index(n) for n in ("q1_meas", "q2_meas")]
+        controller = VARIANTS[variant]()
+        ekf = EKF(two_link_model(DT, EKF_Q, EKF_R))
+        est = Gaussian(np.zeros(4), np.ones((4, 4)))  # the paper's P0; the filter repairs it
+        est, _ = ekf.update(est, plant.y[iq])
+        estimates, torques = [est.mean.copy()], []
+        tau = np.zeros(2)
+        while not session.done:
+            tau = controller(session.t_ns / 1e9, est.mean, TARGET)
+            plant.u[:] = tau
+            session.step()
+            est, _ = ekf.update(ekf.predict(est, tau), plant.y[iq])
+            estimates.append(est.mean.copy())
+            torques.append(tau.copy())
+        session.finish(True)
+    finally:
+        for p in plants.values():
+            p.close()
+    r = rec.result()
+    t = r["time"]
+    q = np.stack([r["q1"], r["q2"]], axis=-1)
+    err = np.degrees(q - np.array(TARGET))
+    after = t > 1.0
+    e_after = err[after]
+    est = np.array(estimates)
+    tau = np.array(torques)
+    return {
+        "rms_deg": float(np.sqrt(np.mean(e_after**2))),
+        "max_deg": float(np.abs(e_after).max()),
+        "rms_after_2s_deg": float(np.sqrt(np.mean(err[t > 2.0] ** 2))),
+        "torque_tv": float(np.abs(np.diff(tau, axis=0)).sum()),
+        "est_mse": float(np.mean((est[:, [0, 2]] - q) ** 2)),
+        "final_deg": [float(x) for x in np.degrees(q[-1])],
+    }
+
+
+def reproduce(seed: int = 1) -> dict:
+    out = {"variants": {name: run(name, seed) for name in VARIANTS}}
+    v = out["variants"]
+    out["fuzzy_tv_vs_smc"] = v["fl_smc_fuzzy"]["torque_tv"] / v["fl_smc"]["torque_tv"]
+    out["fuzzy_rms_vs_smc"] = v["fl_smc_fuzzy"]["rms_deg"] / v["fl_smc"]["rms_deg"]
+    out["targets"] = {"fuzzy_tv_vs_smc <= 0.5": out["fuzzy_tv_vs_smc"] <= 0.5,
+                      "fuzzy_rms_vs_smc <= 1.1": out["fuzzy_rms_vs_smc"] <= 1.1}
+    return out
+
+
+def table(out: dict) -> str:
+    lines = ["paper B, experiment B: two-link arm to (70, 90) deg, +10 % model error, disturbance after 2 s, EKF",
+             f"  {'variant':<16}{'RMS>1s deg':>11}{'max>1s deg':>11}{'RMS>2s deg':>11}{'torque TV':>11}{'est MSE':>11}"]
+    for name, r in out["variants"].items():
+        lines.append(f"  {name:<16}{r['rms_deg']:>11.4f}{r['max_deg']:>11.4f}{r['rms_after_2s_deg']:>11.4f}"
+                     f"{r['torque_tv']:>11.1f}{r['est_mse']:>11.3g}")
+    lines.append(f"  fuzzy / SMC torque TV {out['fuzzy_tv_vs_smc']:.3f} (target <= 0.5), RMS {out['fuzzy_rms_vs_smc']:.3f} "
+                 f"(target <= 1.1)")
+    return "\n".join(lines)

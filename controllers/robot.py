@@ -1,0 +1,118 @@
+"""Feedback linearization, sliding mode and a fuzzy switching gain for the two-link arm (paper B).
+
+With e = q - q_d, the tracking error, and the nominal model's M, C, G (``estimators.arm``):
+
+- :class:`FeedbackLinearization` (paper B eq. 2-3): tau = M(q) v + C(q, q') q' + G(q) with
+  v = q_d'' - k1 e' - k0 e, so the nominal closed loop is e'' + k1 e' + k0 e = 0 (paper: k0 = 200,
+  k1 = 50).
+- ``switching="sign" | "boundary"`` adds the sliding-mode term (eq. 4-7): s = e' + lambda e and
+  v -= K sgn(s) (``sign``) or K sat(s / phi) (``boundary``, a boundary layer of width phi)
+  (paper: K = 10, lambda = 5).
+- :class:`FuzzyGain` (eq. 8-9) replaces the constant K by K_fuzzy(s): one input s, one output,
+  singleton fuzzifier, product inference, centre-average defuzzifier, three rules
+  "s is N -> K big", "s is Z -> K small", "s is P -> K big" with Gaussian memberships; the gain is
+  high far from the surface and low near it, which cuts chattering.
+
+Every controller is a callable ``(t, estimate, reference) -> tau`` (estimate = [q1, q1', q2, q2'],
+reference = [q1_d, q2_d]) with ``reset()``; gains and limits are validated when it is built, and the
+torque is saturated at ``limit``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+
+from estimators.arm import NOMINAL
+
+SWITCHING = ("none", "sign", "boundary", "fuzzy")
+
+
+def _positive(name: str, value: float, allow_zero: bool = False) -> float:
+    value = float(value)
+    if not math.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
+        raise ValueError(f"{name} must be {'>= 0' if allow_zero else 'positive'} and finite, got {value!r}")
+    return value
+
+
+class FuzzyGain:
+    """K_fuzzy(s) = sum_i mu_i(s) K_i / sum_i mu_i(s): rules N -> big, Z -> small, P -> big.
+
+    Memberships: mu_Z(s) = exp(-(s / width)^2); mu_N, mu_P the same Gaussians centred at -/+ ``centre``
+    (the paper's rule base, symmetric in s, as SPEC describes; ``rules`` may give other consequents).
+    """
+
+    def __init__(self, small: float = 2.0, big: float = 10.0, centre: float = 1.0, width: float = 0.5,
+                 rules: Sequence[float] | None = None):
+        self.small, self.big = _positive("small", small, True), _positive("big", big)
+        self.centre, self.width = _positive("centre", centre), _positive("width", width)
+        self.rules = tuple(rules) if rules is not None else (self.big, self.small, self.big)
+        if len(self.rules) != 3 or min(self.rules) < 0:
+            raise ValueError(f"rules: three non-negative consequents (N, Z, P), got {rules!r}")
+
+    def memberships(self, s: np.ndarray) -> np.ndarray:
+        s = np.asarray(s, dtype=float)[..., None]
+        centres = np.array([-self.centre, 0.0, self.centre])
+        return np.exp(-(((s - centres) / self.width) ** 2))
+
+    def __call__(self, s) -> np.ndarray:
+        mu = self.memberships(s)
+        return (mu @ np.asarray(self.rules)) / np.maximum(mu.sum(axis=-1), 1e-300)
+
+
+class FeedbackLinearization:
+    """Computed torque on the nominal arm, optionally with a sliding-mode term (see module doc)."""
+
+    def __init__(self, k0: float = 200.0, k1: float = 50.0, switching: str = "none", K: float = 10.0,
+                 lam: float = 5.0, phi: float = 0.05, fuzzy: FuzzyGain | None = None,
+                 limit: float | Sequence[float] = math.inf, params: dict | None = None):
+        if switching not in SWITCHING:
+            raise ValueError(f"switching must be one of {SWITCHING}, got {switching!r}")
+        self.k0, self.k1 = _positive("k0", k0), _positive("k1", k1, True)
+        self.K, self.lam, self.phi = _positive("K", K, True), _positive("lambda", lam), _positive("phi", phi)
+        self.switching = switching
+        self.fuzzy = fuzzy if fuzzy is not None else (FuzzyGain(big=K) if switching == "fuzzy" else None)
+        self.limit = np.broadcast_to(np.asarray(limit, dtype=float), (2,)).copy()
+        if np.any(self.limit <= 0):
+            raise ValueError(f"torque limits must be positive, got {self.limit}")
+        self.p = dict(NOMINAL, **(params or {}))
+
+    def reset(self) -> None:
+        pass
+
+    def terms(self, x: np.ndarray):
+        """M, (C q' + G) of the nominal model at x = [q1, q1', q2, q2']."""
+        p = self.p
+        q1, dq1, q2, dq2 = x
+        m1, m2, l1, lc1, lc2, I1, I2, g = (p[k] for k in ("m1", "m2", "l1", "lc1", "lc2", "I1", "I2", "g"))
+        c2, s2 = math.cos(q2), math.sin(q2)
+        M = np.array([[m1 * lc1**2 + m2 * (l1**2 + lc2**2 + 2 * l1 * lc2 * c2) + I1 + I2,
+                       m2 * (lc2**2 + l1 * lc2 * c2) + I2],
+                      [m2 * (lc2**2 + l1 * lc2 * c2) + I2, m2 * lc2**2 + I2]])
+        h = -m2 * l1 * lc2 * s2
+        n = np.array([h * dq2 * dq1 + h * (dq1 + dq2) * dq2 + (m1 * lc1 + m2 * l1) * g * math.cos(q1)
+                      + m2 * lc2 * g * math.cos(q1 + q2),
+                      -h * dq1 * dq1 + m2 * lc2 * g * math.cos(q1 + q2)])
+        return M, n
+
+    def sliding_surface(self, x: np.ndarray, reference: Sequence[float]) -> np.ndarray:
+        e = np.array([x[0] - reference[0], x[2] - reference[1]])
+        return np.array([x[1], x[3]]) + self.lam * e
+
+    def __call__(self, t: float, estimate: Sequence[float], reference: Sequence[float]) -> np.ndarray:
+        x = np.asarray(estimate, dtype=float)
+        e = np.array([x[0] - reference[0], x[2] - reference[1]])
+        de = np.array([x[1], x[3]])
+        v = -self.k1 * de - self.k0 * e  # q_d'' = 0: set-point regulation
+        if self.switching != "none":
+            s = de + self.lam * e
+            if self.switching == "sign":
+                v = v - self.K * np.sign(s)
+            elif self.switching == "boundary":
+                v = v - self.K * np.clip(s / self.phi, -1.0, 1.0)
+            else:
+                v = v - self.fuzzy(s) * np.sign(s)
+        M, n = self.terms(x)
+        return np.clip(M @ v + n, -self.limit, self.limit)
