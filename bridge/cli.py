@@ -6,6 +6,7 @@
     fmulink stack --link URL [--scenario S] [--lockstep|--realtime] [--duration S]
     fmulink reproduce ckf [--runs N] [--matched] [--json]
     fmulink reproduce robot [--seed N] [--json]
+    fmulink reproduce uav [--seed N] [--out DIR] [--json]
     fmulink fmus list [--json]
     fmulink fmus path NAME
 
@@ -77,6 +78,11 @@ def _parser() -> argparse.ArgumentParser:
     rb = rsub.add_parser("robot", help="paper B, experiment B: FL, FL+SMC, FL+SMC+fuzzy with an EKF on the arm")
     rb.add_argument("--seed", type=int, default=1, help="the plant's noise seed")
     rb.add_argument("--json", action="store_true", help="print the result as one JSON line last")
+
+    ru = rsub.add_parser("uav", help="paper A, experiments A2-A4: the UAV on three indoor maps, CKF + guidance")
+    ru.add_argument("--seed", type=int, default=1, help="the plant's noise and wind seed")
+    ru.add_argument("--out", metavar="DIR", help="write a plot per map into DIR")
+    ru.add_argument("--json", action="store_true", help="print the result as one JSON line last")
 
     fm = sub.add_parser("fmus", help="the plant FMUs that ship with fmulink")
     fsub = fm.add_subparsers(dest="fmus_command", required=True)
@@ -214,6 +220,14 @@ def _cmd_stack(args) -> int:
 
 
 def _cmd_reproduce(args) -> int:
+    if args.experiment == "uav":
+        from controllers import experiment_uav
+
+        out = experiment_uav.reproduce(args.seed, plot_dir=Path(args.out) if args.out else None)
+        print(experiment_uav.table(out))
+        if args.json:
+            print(json.dumps(out))
+        return 0
     if args.experiment == "robot":
         from controllers import experiment_b
 

@@ -15,12 +15,19 @@ H_UAV = np.array([[1.0, 0, 0, 0, 0], [0, 1.0, 0, 0, 0], [0, 0, 1.0, 0, 0]])
 
 
 def uav_model(dt: float, Q: np.ndarray, R: np.ndarray, tau_v: float = 0.5, tau_w: float = 0.2, v_max: float = 1.5,
-              wz_max: float = 0.5) -> Model:
+              wz_max: float = 0.5, wind: bool = False) -> Model:
+    """``wind=True`` adds the wind [wx, wy] as two more states (a random walk through Q), which
+    makes the constant wind observable from the position track: x = [px, py, psi, v, wz, wx, wy]."""
+
     def rhs(x, u):
         v_cmd = np.clip(u[..., 0], 0.0, v_max)
         wz_cmd = np.clip(u[..., 1], -wz_max, wz_max)
-        return np.stack([x[..., 3] * np.cos(x[..., 2]), x[..., 3] * np.sin(x[..., 2]), x[..., 4],
-                         (v_cmd - x[..., 3]) / tau_v, (wz_cmd - x[..., 4]) / tau_w], axis=-1)
+        dpx, dpy = x[..., 3] * np.cos(x[..., 2]), x[..., 3] * np.sin(x[..., 2])
+        rows = [dpx, dpy, x[..., 4], (v_cmd - x[..., 3]) / tau_v, (wz_cmd - x[..., 4]) / tau_w]
+        if wind:
+            zero = np.zeros_like(dpx)
+            rows = [dpx + x[..., 5], dpy + x[..., 6]] + rows[2:] + [zero, zero]
+        return np.stack(rows, axis=-1)
 
     def fx(x, u, h):
         u = np.zeros(x.shape[:-1] + (2,)) if u is None else np.broadcast_to(u, x.shape[:-1] + (2,))
@@ -30,5 +37,5 @@ def uav_model(dt: float, Q: np.ndarray, R: np.ndarray, tau_v: float = 0.5, tau_w
         k4 = rhs(x + h * k3, u)
         return x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
 
-    return Model(fx=fx, hx=lambda x: x @ H_UAV.T, Q=Q, R=R, H=lambda x: np.broadcast_to(H_UAV, x.shape[:-1] + (3, 5)),
-                 dt=dt)
+    H = np.hstack([H_UAV, np.zeros((3, 2))]) if wind else H_UAV
+    return Model(fx=fx, hx=lambda x: x @ H.T, Q=Q, R=R, H=lambda x: np.broadcast_to(H, x.shape[:-1] + H.shape), dt=dt)

@@ -114,3 +114,42 @@ def test_reproduce_robot_cli(cli):
         assert r["rms_after_2s_deg"] < 3.0 and r["est_mse"] < 1e-5
     assert v["fl_smc"]["rms_deg"] < v["fl"]["rms_deg"]  # the robust term helps under the model error
     assert v["fl_smc_fuzzy"]["torque_tv"] < 0.6 * v["fl_smc"]["torque_tv"]  # the fuzzy gain cuts chattering
+
+
+# ---- UAV guidance (paper A, A2-A4) ---------------------------------------------------------------
+
+from controllers import experiment_uav  # noqa: E402
+from controllers.guidance import AirVelocityGuidance, TrackingLaw  # noqa: E402
+
+
+def test_maps_and_reference_clear_the_obstacles():
+    for name in experiment_uav.MAPS:
+        m = experiment_uav.load_map(name)
+        assert m.waypoints.shape == (5, 2) and np.all(np.abs(m.waypoints) <= 10)
+        t, x, y, psi, v, w = experiment_uav.reference(m)
+        assert t[-1] == pytest.approx(400.0) and np.hypot(x[0] - m.waypoints[0, 0], y[0] - m.waypoints[0, 1]) < 1e-9
+        assert np.hypot(x[-1] - m.waypoints[-1, 0], y[-1] - m.waypoints[-1, 1]) < 1e-6
+        assert experiment_uav.clearance(m, x, y).min() > 0.5  # the reference clears every obstacle
+        assert v[0] <= 1.5 and np.abs(w).max() <= 0.5  # and is within the vehicle's limits
+
+
+def test_guidance_laws_respect_the_limits():
+    air = AirVelocityGuidance()
+    v, w = air(0.0, (0, 0, 0, 0, 0, 0.0, 0.0), (10.0, 10.0, 0.0, 0.1, 0.0))
+    assert 0 <= v <= 1.5 and abs(w) <= 0.5
+    v, w = air(0.0, (0, 0, 0, 0, 0, 0.1, 0.0), (0.0, 0.0, 0.0, 0.1, 0.0))  # wind = reference: no air speed
+    assert v == 0.0
+    v, w = air(0.0, (0, 0, 0, 0, 0, 0.2, 0.0), (0.0, 0.0, 0.0, 0.1, 0.0))  # faster tailwind: turn round
+    assert v == 0.0 and abs(w) == 0.5
+    k = TrackingLaw()
+    assert k(0.0, (0, 0, 0), (5.0, 0.0, 0.0, 1.0, 0.0))[0] == 1.5
+    with pytest.raises(ValueError, match="kp"):
+        AirVelocityGuidance(kp=0)
+
+
+def test_uav_experiment_short(tmp_path):
+    """60 s of each map through the master: centimetre tracking against the wind, no collision."""
+    out = experiment_uav.reproduce(seed=1, duration=60.0, plot_dir=tmp_path)
+    for e in out["environments"]:
+        assert e["mean_err_m"] < 0.05 and e["collisions"] == 0 and e["std_x_m"] < 0.05, e
+        assert (tmp_path / f"{e['name']}.png").is_file()

@@ -1,0 +1,181 @@
+"""Paper A's experiments A2-A4: the UAV flies a reference trajectory through five waypoints on three
+indoor maps (``scenarios/maps/indoor{1,2,3}.toml``), 400 s each.
+
+The reference is a uniform Catmull-Rom spline through the waypoints (ends extended by reflection),
+flown at the constant speed that covers it in 400 s; its heading and turn rate come from the
+spline's tangent. The ``uav`` FMU (its drawn wind, GPS-like noise) is stepped by the co-simulation
+master at 0.05 s with its commands driven by the loop: a CKF (``estimators.uav``, with the wind as two
+states) filters the noisy position and heading, and the air-velocity guidance
+(``controllers.guidance``) turns the estimate and the reference into speed and turn-rate commands
+within 1.5 m/s and 0.5 rad/s. The reference speed (about 0.1 m/s over 400 s) is no faster than the
+wind (0.02-0.1 m/s), so the vehicle must fly relative to the air: a plain pose-tracking law
+(Kanayama's, also in ``controllers.guidance``) drifts downwind, to a mean error of about 0.37 m.
+
+Reported per map: mean and max position error of the true vehicle against the reference at the
+same time, the filter's x/y standard deviation (mean over the run), the minimum clearance from the
+obstacles' edges (of the vehicle's true position) and the number of steps inside an obstacle.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from estimators import CKF, Gaussian
+from estimators.uav import uav_model
+
+from .guidance import AirVelocityGuidance
+
+DT = 0.05
+DURATION = 400.0
+MAPS = ("indoor1", "indoor2", "indoor3")
+PAPER_MEAN_ERR = {"indoor1": 0.81, "indoor2": 0.32, "indoor3": 0.10}  # paper A, Table 5
+
+
+@dataclass(frozen=True)
+class Map:
+    name: str
+    waypoints: np.ndarray  # (5, 2)
+    obstacles: tuple[tuple[float, float, float], ...]  # (north, east, radius)
+
+
+def load_map(name: str) -> Map:
+    import scenarios
+
+    path = Path(scenarios.__file__).parent / "maps" / f"{name}.toml"
+    raw = tomllib.loads(path.read_text())
+    obs = tuple((float(o["center"][0]), float(o["center"][1]), float(o["radius"])) for o in raw["obstacles"])
+    return Map(raw["name"], np.array(raw["waypoints"], dtype=float), obs)
+
+
+def reference(m: Map, duration: float = DURATION, dt: float = DT, samples_per_segment: int = 400):
+    """(t, x_r, y_r, psi_r, v_r, w_r) arrays on the run's time grid."""
+    P = m.waypoints
+    pts = np.vstack([2 * P[0] - P[1], P, 2 * P[-1] - P[-2]])
+    curve = []
+    for i in range(1, len(pts) - 2):
+        p0, p1, p2, p3 = pts[i - 1], pts[i], pts[i + 1], pts[i + 2]
+        u = np.linspace(0.0, 1.0, samples_per_segment, endpoint=False)[:, None]
+        curve.append(0.5 * ((2 * p1) + (-p0 + p2) * u + (2 * p0 - 5 * p1 + 4 * p2 - p3) * u**2
+                            + (-p0 + 3 * p1 - 3 * p2 + p3) * u**3))
+    curve.append(P[-1][None])
+    c = np.vstack(curve)
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(c, axis=0).T))])
+    t = np.arange(0.0, duration + dt / 2, dt)
+    v_r = s[-1] / duration
+    sr = np.minimum(v_r * t, s[-1])
+    x = np.interp(sr, s, c[:, 0])
+    y = np.interp(sr, s, c[:, 1])
+    dx, dy = np.gradient(x, t), np.gradient(y, t)
+    psi = np.unwrap(np.arctan2(dy, dx))
+    w = np.gradient(psi, t)
+    return t, x, y, psi, np.full_like(t, v_r), w
+
+
+def clearance(m: Map, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Distance from each point to the nearest obstacle's edge (negative inside)."""
+    d = [np.hypot(x - ox, y - oy) - r for ox, oy, r in m.obstacles]
+    return np.min(np.array(d), axis=0)
+
+
+def run(map_name: str, seed: int = 1, duration: float = DURATION, plot_dir: Path | None = None) -> dict:
+    from dataclasses import replace
+
+    from bridge import scenario as sc
+    from bridge.clock import to_ns
+    from bridge.observers import MemoryRecorder
+    from bridge.run import build_master, check, open_plants
+
+    m = load_map(map_name)
+    t, xr, yr, psir, vr, wr = reference(m, duration)
+    base = sc.load("uav_open_loop")
+    spec = replace(base.plants[0], start_values={"px0": float(xr[0]), "py0": float(yr[0]), "psi0": float(psir[0])})
+    s = replace(base, plants=(spec,), events=(), plot=None).with_simulation(
+        stop_ns=to_ns(duration, "duration"), step_ns=to_ns(DT, "step"), seed=seed)
+    plants = open_plants(s)
+    try:
+        check(s, plants)
+        master = build_master(s, plants, {"uav": ["v_cmd", "wz_cmd"]})
+        rec = MemoryRecorder()
+        session = master.start([rec])
+        plant = plants["uav"]
+        iz = [plant.outputs.index(n) for n in ("px_meas", "py_meas", "psi_meas")]
+        # the wind is estimated as two states, a slow random walk
+        Q = np.diag([1e-6, 1e-6, 1e-6, 1e-3, 1e-3, 1e-7, 1e-7])
+        f = CKF(uav_model(DT, Q, np.diag([0.05**2, 0.05**2, 0.01**2]), wind=True))
+        law = AirVelocityGuidance()
+        est = Gaussian(np.array([xr[0], yr[0], psir[0], 0.0, 0.0, 0.0, 0.0]),
+                       np.diag([0.1, 0.1, 0.01, 0.01, 0.01, 0.01, 0.01]))
+        est, _ = f.update(est, plant.y[iz])
+        stds = []
+        k = 0
+        while not session.done:
+            cmd = law(t[k], est.mean, (xr[k], yr[k], psir[k], vr[k], wr[k]))
+            plant.u[:] = cmd
+            session.step()
+            k += 1
+            est, _ = f.update(f.predict(est, np.array(cmd)), plant.y[iz])
+            stds.append((math.sqrt(est.cov[0, 0]), math.sqrt(est.cov[1, 1])))
+        session.finish(True)
+    finally:
+        for p in plants.values():
+            p.close()
+    r = rec.result()
+    px, py = r["px"], r["py"]
+    err = np.hypot(px - xr[: len(px)], py - yr[: len(py)])
+    clear = clearance(m, px, py)
+    stds = np.array(stds)
+    if plot_dir is not None:
+        _plot(Path(plot_dir) / f"{map_name}.png", m, t[: len(px)], xr, yr, px, py, err, stds)
+    return {"name": map_name, "mean_err_m": float(err.mean()), "max_err_m": float(err.max()),
+            "min_clearance_m": float(clear.min()), "collisions": int(np.sum(clear < 0)),
+            "std_x_m": float(stds[:, 0].mean()), "std_y_m": float(stds[:, 1].mean()),
+            "ref_clearance_m": float(clearance(m, xr, yr).min()), "paper_mean_err_m": PAPER_MEAN_ERR[map_name]}
+
+
+def _plot(path: Path, m: Map, t, xr, yr, px, py, err, stds) -> None:
+    """The map (obstacles, waypoints, reference, flown path), the error and the filter's std over time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.8))
+    for ox, oy, r in m.obstacles:  # plotted east (x axis) against north (y axis)
+        a.add_patch(plt.Circle((oy, ox), r, color="0.7"))
+    a.plot(yr, xr, "o", ms=2, color="tab:orange", alpha=0.3, label="reference")
+    a.plot(py, px, color="tab:blue", lw=1.0, label="flown")
+    a.plot(m.waypoints[:, 1], m.waypoints[:, 0], "k+", ms=12, mew=2, label="waypoints")
+    a.set(xlim=(-10, 10), ylim=(-10, 10), aspect="equal", xlabel="east [m]", ylabel="north [m]", title=m.name)
+    a.legend(loc="lower left", fontsize=8)
+    b.plot(t, err, lw=0.8, label="position error [m]")
+    b.plot(t[1:], stds[:, 0], lw=0.8, label="filter std x [m]")
+    b.plot(t[1:], stds[:, 1], lw=0.8, label="filter std y [m]")
+    b.set(xlabel="time [s]", ylim=(0, max(0.15, float(np.percentile(err, 99)) * 1.2)))
+    b.legend(fontsize=8)
+    b.grid(alpha=0.3)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def reproduce(seed: int = 1, duration: float = DURATION, plot_dir: Path | None = None) -> dict:
+    envs = [run(name, seed, duration, plot_dir) for name in MAPS]
+    return {"environments": envs, "target": "mean_err_m <= 0.10 and collisions == 0",
+            "target_met": all(e["mean_err_m"] <= 0.10 and e["collisions"] == 0 for e in envs)}
+
+
+def table(out: dict) -> str:
+    lines = ["paper A, experiments A2-A4: UAV on three indoor maps, CKF + tracking law",
+             f"  {'map':<10}{'mean err m':>11}{'max err m':>11}{'paper mean':>11}{'std x m':>9}{'std y m':>9}"
+             f"{'clearance m':>12}{'collisions':>11}"]
+    for e in out["environments"]:
+        lines.append(f"  {e['name']:<10}{e['mean_err_m']:>11.4f}{e['max_err_m']:>11.4f}{e['paper_mean_err_m']:>11.2f}"
+                     f"{e['std_x_m']:>9.4f}{e['std_y_m']:>9.4f}{e['min_clearance_m']:>12.3f}{e['collisions']:>11}")
+    lines.append(f"  target (mean error <= 0.10 m, zero collisions): {'met' if out['target_met'] else 'NOT met'}")
+    return "\n".join(lines)
