@@ -5,7 +5,7 @@
     fmulink vehicle --plant FMU|NAME [--scenario S] --link URL [--lockstep|--realtime] [--flavour px4|ardupilot]
     fmulink stack --link URL [--scenario S] [--lockstep|--realtime] [--duration S]
     fmulink reproduce ckf [--runs N] [--matched] [--json]
-    fmulink reproduce robot [--seed N] [--json]
+    fmulink reproduce robot [--seed N] [--out DIR] [--json]
     fmulink reproduce uav [--seed N] [--out DIR] [--json]
     fmulink fmus list [--json]
     fmulink fmus path NAME
@@ -77,6 +77,7 @@ def _parser() -> argparse.ArgumentParser:
 
     rb = rsub.add_parser("robot", help="paper B, experiment B: FL, FL+SMC, FL+SMC+fuzzy with an EKF on the arm")
     rb.add_argument("--seed", type=int, default=1, help="the plant's noise seed")
+    rb.add_argument("--out", metavar="DIR", help="write a plot per variant into DIR")
     rb.add_argument("--json", action="store_true", help="print the result as one JSON line last")
 
     ru = rsub.add_parser("uav", help="paper A, experiments A2-A4: the UAV on three indoor maps, CKF + guidance")
@@ -231,7 +232,7 @@ def _cmd_reproduce(args) -> int:
     if args.experiment == "robot":
         from controllers import experiment_b
 
-        out = experiment_b.reproduce(args.seed)
+        out = experiment_b.reproduce(args.seed, plot_dir=Path(args.out) if args.out else None)
         print(experiment_b.table(out))
         if args.json:
             print(json.dumps(out))

@@ -37,7 +37,7 @@ EKF_Q = np.diag([1e-8, 1e-3, 1e-8, 1e-3])
 EKF_R = 1e-5 * np.eye(2)
 
 
-def run(variant: str, seed: int = 1, steps: int = 4000) -> dict:
+def run(variant: str, seed: int = 1, steps: int = 4000, plot_dir=None) -> dict:
     from bridge import scenario as sc
     from bridge.observers import MemoryRecorder
     from bridge.run import build_master, check, open_plants
@@ -79,6 +79,8 @@ def run(variant: str, seed: int = 1, steps: int = 4000) -> dict:
     e_after = err[after]
     est = np.array(estimates)
     tau = np.array(torques)
+    if plot_dir is not None:
+        _plot(plot_dir, variant, t, q, est, tau)
     return {
         "rms_deg": float(np.sqrt(np.mean(e_after**2))),
         "max_deg": float(np.abs(e_after).max()),
@@ -89,8 +91,39 @@ def run(variant: str, seed: int = 1, steps: int = 4000) -> dict:
     }
 
 
-def reproduce(seed: int = 1) -> dict:
-    out = {"variants": {name: run(name, seed) for name in VARIANTS}}
+def _plot(plot_dir, variant: str, t, q, est, tau) -> None:
+    """Joint angles (true, estimated, target), tracking errors and torques, as the paper's Figs. 3, 4, 6."""
+    from pathlib import Path
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(3, 2, figsize=(10, 7.5), sharex=True)
+    for j in range(2):
+        axes[0][j].plot(t, np.degrees(q[:, j]), lw=1.0, label="true")
+        axes[0][j].plot(t, np.degrees(est[:, 2 * j]), lw=0.8, ls="--", label="EKF estimate")
+        axes[0][j].axhline(np.degrees(TARGET[j]), color="k", lw=0.6, label="target")
+        axes[0][j].set_ylabel(f"q{j + 1} [deg]")
+        axes[1][j].plot(t, np.degrees(q[:, j] - TARGET[j]), lw=0.8)
+        axes[1][j].set_ylabel(f"error q{j + 1} [deg]")
+        axes[2][j].plot(t[1:], tau[:, j], lw=0.6)
+        axes[2][j].set_ylabel(f"tau{j + 1} [N m]")
+        axes[2][j].set_xlabel("time [s]")
+        for a in axes[:, j]:
+            a.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=8)
+    fig.suptitle(f"experiment B: {variant}")
+    fig.tight_layout()
+    path = Path(plot_dir) / f"{variant}.png"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def reproduce(seed: int = 1, plot_dir=None) -> dict:
+    out = {"variants": {name: run(name, seed, plot_dir=plot_dir) for name in VARIANTS}}
     v = out["variants"]
     out["fuzzy_tv_vs_smc"] = v["fl_smc_fuzzy"]["torque_tv"] / v["fl_smc"]["torque_tv"]
     out["fuzzy_rms_vs_smc"] = v["fl_smc_fuzzy"]["rms_deg"] / v["fl_smc"]["rms_deg"]

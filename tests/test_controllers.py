@@ -102,10 +102,10 @@ def test_controller_validation_and_saturation():
     assert np.all(np.abs(fl(0.0, np.zeros(4), (3.0, 3.0))) <= [5.0, 3.0])
 
 
-def test_reproduce_robot_cli(cli):
+def test_reproduce_robot_cli(cli, tmp_path):
     import json
 
-    proc = cli("reproduce", "robot", "--json")
+    proc = cli("reproduce", "robot", "--out", str(tmp_path), "--json")
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     v = out["variants"]
@@ -114,6 +114,7 @@ def test_reproduce_robot_cli(cli):
         assert r["rms_after_2s_deg"] < 3.0 and r["est_mse"] < 1e-5
     assert v["fl_smc"]["rms_deg"] < v["fl"]["rms_deg"]  # the robust term helps under the model error
     assert v["fl_smc_fuzzy"]["torque_tv"] < 0.6 * v["fl_smc"]["torque_tv"]  # the fuzzy gain cuts chattering
+    assert all((tmp_path / f"{name}.png").is_file() for name in v)
 
 
 # ---- UAV guidance (paper A, A2-A4) ---------------------------------------------------------------
