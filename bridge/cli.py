@@ -150,7 +150,7 @@ def _cmd_vehicle(args) -> int:
     from dataclasses import replace
 
     from . import scenario as sc
-    from .run import Endpoint, execute, resolve_fmu
+    from .run import Endpoint, execute
     from .vehicle import VehicleSpec
 
     if args.scenario:
