@@ -26,18 +26,13 @@ DT = 1e-3
 def data(steps: int):
     from bridge import scenario as sc
     from bridge.observers import MemoryRecorder
-    from bridge.run import build_master, check, open_plants
+    from bridge.run import build_master, checked_plants
 
     s = sc.load("two_link").with_simulation(stop_ns=steps * 1_000_000)
-    plants = open_plants(s)
-    try:
-        check(s, plants)
+    with checked_plants(s) as plants:
         rec = MemoryRecorder()
         build_master(s, plants).run([rec])
         r = rec.result()
-    finally:
-        for p in plants.values():
-            p.close()
     z = np.stack([r["q1_meas"], r["q2_meas"]], axis=-1)[1:]
     u = np.array([s.plants[0].start_values["tau1"], s.plants[0].start_values["tau2"]])
     return z, u

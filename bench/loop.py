@@ -35,20 +35,15 @@ SCENARIO = REPO / "scenarios" / "two_link_mavlink.toml"
 
 def in_process(transport: str, steps: int) -> float:
     from bridge import scenario as sc
-    from bridge.run import build_master, check, open_plants
+    from bridge.run import build_master, checked_plants
     from bridge.sitl import plan, run
 
     s = sc.load(str(SCENARIO)).with_simulation(stop_ns=steps * 1_000_000)
-    plants = open_plants(s)
-    try:
-        check(s, plants)
+    with checked_plants(s) as plants:
         name, _, inputs = plan(plants, s)
         master = build_master(s, plants, {name: inputs})
         out = run(master, name, s, transport, [])
         return steps / out.vehicle.stats.loop_s
-    finally:
-        for p in plants.values():
-            p.close()
 
 
 def _free_port() -> int:

@@ -221,28 +221,19 @@ def _cmd_stack(args) -> int:
 
 
 def _cmd_reproduce(args) -> int:
-    if args.experiment == "uav":
-        from controllers import experiment_uav
+    """Each experiment module has ``reproduce(...) -> dict`` and ``table(dict) -> str``."""
+    import importlib
 
-        out = experiment_uav.reproduce(args.seed, plot_dir=Path(args.out) if args.out else None)
-        print(experiment_uav.table(out))
-        if args.json:
-            print(json.dumps(out))
-        return 0
-    if args.experiment == "robot":
-        from controllers import experiment_b
-
-        out = experiment_b.reproduce(args.seed, plot_dir=Path(args.out) if args.out else None)
-        print(experiment_b.table(out))
-        if args.json:
-            print(json.dumps(out))
-        return 0
-    if args.runs < 1:
-        raise ScenarioError(f"--runs must be at least 1, got {args.runs}")
-    from estimators import a1
-
-    out = a1.reproduce(args.runs, matched=args.matched)
-    print(a1.table(out))
+    if args.experiment == "ckf":
+        if args.runs < 1:
+            raise ScenarioError(f"--runs must be at least 1, got {args.runs}")
+        kwargs = {"runs": args.runs, "matched": args.matched}
+    else:
+        kwargs = {"seed": args.seed, "plot_dir": Path(args.out) if args.out else None}
+    module = importlib.import_module({"ckf": "estimators.a1", "robot": "controllers.experiment_b",
+                                      "uav": "controllers.experiment_uav"}[args.experiment])
+    out = module.reproduce(**kwargs)
+    print(module.table(out))
     if args.json:
         print(json.dumps(out))
     return 0

@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import json
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Iterator
 
 from .clock import to_s
 from .errors import FmuError, FmulinkError, ScenarioError
@@ -46,6 +48,18 @@ def open_plants(scenario: Scenario) -> dict[str, Plant]:
             p.close()
         raise
     return plants
+
+
+@contextmanager
+def checked_plants(scenario: Scenario) -> Iterator[dict[str, Plant]]:
+    """The scenario's plants, opened and checked against it (:func:`check`), closed on exit."""
+    plants = open_plants(scenario)
+    try:
+        check(scenario, plants)
+        yield plants
+    finally:
+        for p in plants.values():
+            p.close()
 
 
 def check(scenario: Scenario, plants: dict[str, Plant]) -> None:

@@ -40,15 +40,13 @@ EKF_R = 1e-5 * np.eye(2)
 def run(variant: str, seed: int = 1, steps: int = 4000, plot_dir=None) -> dict:
     from bridge import scenario as sc
     from bridge.observers import MemoryRecorder
-    from bridge.run import build_master, check, open_plants
+    from bridge.run import build_master, checked_plants
 
     base = sc.load("two_link")
     spec = base.plants[0]
     sv = {k: v for k, v in spec.start_values.items() if k not in ("tau1", "tau2")}
     s = replace(base, plants=(replace(spec, start_values=sv),)).with_simulation(stop_ns=steps * 1_000_000, seed=seed)
-    plants = open_plants(s)
-    try:
-        check(s, plants)
+    with checked_plants(s) as plants:
         master = build_master(s, plants, {"arm": ["tau1", "tau2"]})
         rec = MemoryRecorder()
         session = master.start([rec])
@@ -68,9 +66,6 @@ def run(variant: str, seed: int = 1, steps: int = 4000, plot_dir=None) -> dict:
             estimates.append(est.mean.copy())
             torques.append(tau.copy())
         session.finish(True)
-    finally:
-        for p in plants.values():
-            p.close()
     r = rec.result()
     t = r["time"]
     q = np.stack([r["q1"], r["q2"]], axis=-1)

@@ -88,7 +88,7 @@ def run(map_name: str, seed: int = 1, duration: float = DURATION, plot_dir: Path
     from bridge import scenario as sc
     from bridge.clock import to_ns
     from bridge.observers import MemoryRecorder
-    from bridge.run import build_master, check, open_plants
+    from bridge.run import build_master, checked_plants
 
     m = load_map(map_name)
     t, xr, yr, psir, vr, wr = reference(m, duration)
@@ -96,9 +96,7 @@ def run(map_name: str, seed: int = 1, duration: float = DURATION, plot_dir: Path
     spec = replace(base.plants[0], start_values={"px0": float(xr[0]), "py0": float(yr[0]), "psi0": float(psir[0])})
     s = replace(base, plants=(spec,), events=(), plot=None).with_simulation(
         stop_ns=to_ns(duration, "duration"), step_ns=to_ns(DT, "step"), seed=seed)
-    plants = open_plants(s)
-    try:
-        check(s, plants)
+    with checked_plants(s) as plants:
         master = build_master(s, plants, {"uav": ["v_cmd", "wz_cmd"]})
         rec = MemoryRecorder()
         session = master.start([rec])
@@ -121,9 +119,6 @@ def run(map_name: str, seed: int = 1, duration: float = DURATION, plot_dir: Path
             est, _ = f.update(f.predict(est, np.array(cmd)), plant.y[iz])
             stds.append((math.sqrt(est.cov[0, 0]), math.sqrt(est.cov[1, 1])))
         session.finish(True)
-    finally:
-        for p in plants.values():
-            p.close()
     r = rec.result()
     px, py = r["px"], r["py"]
     err = np.hypot(px - xr[: len(px)], py - yr[: len(py)])

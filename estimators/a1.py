@@ -67,15 +67,13 @@ def simulate(runs: int, seed0: int = 1, burst: bool = True):
 
     from bridge import scenario as sc
     from bridge.observers import MemoryRecorder
-    from bridge.run import build_master, check, open_plants
+    from bridge.run import build_master, checked_plants
 
     base = sc.load("stochastic")
     if not burst:
         base = replace(base, events=())
     xs, ys = [], []
-    plants = open_plants(base)
-    try:
-        check(base, plants)
+    with checked_plants(base) as plants:
         for i in range(runs):
             s = base.with_simulation(seed=seed0 + i)
             rec = MemoryRecorder()
@@ -83,9 +81,6 @@ def simulate(runs: int, seed0: int = 1, burst: bool = True):
             r = rec.result()
             xs.append(r["x"])
             ys.append(r["y"])
-    finally:
-        for p in plants.values():
-            p.close()
     return np.array(xs), np.array(ys), plants_params(base)
 
 

@@ -20,7 +20,7 @@ from bridge import scenario as sc
 from bridge.links import Faults, FaultyLink, LinkClosed, LinkError, LoopbackLink, open_link, parse_url
 from bridge.mavlink import MAV, Channel, load_signing_key
 from bridge.observers import MemoryRecorder
-from bridge.run import build_master, check, open_plants
+from bridge.run import build_master, checked_plants
 from bridge.sitl import LinkOptions, plan
 from bridge.sitl import run as sitl_run
 from bridge.vehicle import (PlanarAutopilot, Setpoint, Vehicle, VehicleSpec, decode_mode, encode_mode,
@@ -224,41 +224,38 @@ def served(scenario, *, realtime=True, signing_key=None, **spec_changes):
     """The scenario's vehicle in a thread on udpout://127.0.0.1:PORT; yields (vehicle, client, recorder)."""
     spec = replace(scenario.vehicle or VehicleSpec(), **spec_changes)
     scenario = replace(scenario, vehicle=spec)
-    plants = open_plants(scenario)
-    check(scenario, plants)
-    name, _, inputs = plan(plants, scenario)
-    master = build_master(scenario, plants, {name: inputs})
-    port = free_port()
-    client = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
-    chan = Channel(open_link(f"udpout://127.0.0.1:{port}"), spec.system, spec.component, signing_key=signing_key)
-    mem = MemoryRecorder()
-    vehicle = Vehicle(master, name, chan, spec, lockstep=not realtime, observers=[mem])
-    stop = threading.Event()
-    errors = []
+    with checked_plants(scenario) as plants:
+        name, _, inputs = plan(plants, scenario)
+        master = build_master(scenario, plants, {name: inputs})
+        port = free_port()
+        client = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
+        chan = Channel(open_link(f"udpout://127.0.0.1:{port}"), spec.system, spec.component, signing_key=signing_key)
+        mem = MemoryRecorder()
+        vehicle = Vehicle(master, name, chan, spec, lockstep=not realtime, observers=[mem])
+        stop = threading.Event()
+        errors = []
 
-    def loop():
+        def loop():
+            try:
+                vehicle.start()
+                while not stop.is_set() and vehicle.poll(0.002):
+                    pass
+                vehicle.close(vehicle.done)
+            except BaseException as e:  # surfaced by the test
+                errors.append(e)
+
+        t = threading.Thread(target=loop, daemon=True)
+        t.start()
         try:
-            vehicle.start()
-            while not stop.is_set() and vehicle.poll(0.002):
-                pass
-            vehicle.close(vehicle.done)
-        except BaseException as e:  # surfaced by the test
-            errors.append(e)
-
-    t = threading.Thread(target=loop, daemon=True)
-    t.start()
-    try:
-        assert client.wait_heartbeat(timeout=10) is not None, "no heartbeat from the vehicle"
-        yield vehicle, client, mem
-    finally:
-        stop.set()
-        t.join(timeout=10)
-        client.close()
-        chan.close()
-        for p in plants.values():
-            p.close()
-    if errors:
-        raise errors[0]
+            assert client.wait_heartbeat(timeout=10) is not None, "no heartbeat from the vehicle"
+            yield vehicle, client, mem
+        finally:
+            stop.set()
+            t.join(timeout=10)
+            client.close()
+            chan.close()
+        if errors:
+            raise errors[0]
 
 
 def uav_scenario(**sim):
@@ -417,17 +414,12 @@ def short(name: str, seconds: float):
 
 
 def lockstep(scenario, transport, options=LinkOptions()):
-    plants = open_plants(scenario)
-    try:
-        check(scenario, plants)
+    with checked_plants(scenario) as plants:
         name, _, inputs = plan(plants, scenario)
         master = build_master(scenario, plants, {name: inputs})
         mem = MemoryRecorder()
         out = sitl_run(master, name, scenario, transport, [mem], options=options)
         return mem, out
-    finally:
-        for p in plants.values():
-            p.close()
 
 
 @pytest.mark.parametrize("name, seconds", [("default", 20.0), ("two_link_mavlink", 0.5)])
