@@ -70,7 +70,7 @@ def _parser() -> argparse.ArgumentParser:
 
     rp = sub.add_parser("reproduce", help="reproduce a paper experiment")
     rsub = rp.add_subparsers(dest="experiment", required=True)
-    ck = rsub.add_parser("ckf", help="paper A, experiment A1: CKF, SR-CKF, adaptive CKF on the stochastic system")
+    ck = rsub.add_parser("ckf", help="paper A, experiment A1: CKF, SR-CKF, adaptive CKF and CKF3 (+ predictive control)")
     ck.add_argument("--runs", type=int, default=100, help="Monte Carlo runs (seeds 1..N)")
     ck.add_argument("--matched", action="store_true", help="give the filters the true Qw (no mismatch)")
     ck.add_argument("--json", action="store_true", help="print the result as one JSON line last")
@@ -230,7 +230,7 @@ def _cmd_reproduce(args) -> int:
         kwargs = {"runs": args.runs, "matched": args.matched}
     else:
         kwargs = {"seed": args.seed, "plot_dir": Path(args.out) if args.out else None}
-    module = importlib.import_module({"ckf": "estimators.a1", "robot": "controllers.experiment_b",
+    module = importlib.import_module({"ckf": "controllers.experiment_a1", "robot": "controllers.experiment_b",
                                       "uav": "controllers.experiment_uav"}[args.experiment])
     out = module.reproduce(**kwargs)
     print(module.table(out))

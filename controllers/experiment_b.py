@@ -3,9 +3,18 @@
 The ``two_link`` FMU (true parameters +10 % from nominal, disturbance d ~ uniform(0, 1) N m for
 t > 2 s, process noise q = 1e-2, measurement noise r = 1e-5; SPEC experiment B) is stepped by the
 co-simulation master at dt = 1 ms for 4 s, its torques driven by the loop below. Each step: the EKF
-(nominal model, P0 = ones(4, 4) as in the paper, repaired to the nearest positive definite matrix)
 filters the measured angles, the controller computes the torque from the estimate, and the master
 steps the plant. Variants: classical FL, FL + SMC (sign), FL + SMC + fuzzy gain (``controllers.robot``).
+
+The EKF (nominal model) carries two extra states, a lumped joint-torque disturbance d (random walk,
+``estimators.arm.two_link_model(disturbance=True)``), which every variant's torque cancels. This is
+the project's addition to paper B: the paper's plain 4-state EKF is biased by the +10 % model error
+and the unmodelled disturbance, which the switching term must then fight through a noisy velocity
+estimate (measured, seed 1: FL+SMC 1.07 deg RMS with the plain EKF against 0.12 deg with the true
+state). The plain EKF's results are reported beside (``plain_ekf``). P0 = ones(4, 4) on the arm
+states as in the paper (not positive definite: repaired to the nearest positive definite matrix),
+identity on d. Q, R: the arm's diag(1e-8, 1e-4, 1e-8, 1e-4), d's 1e-2 per step, R = 1e-5 (picked
+from five settings on seed 1, checked on seeds 2-5).
 
 Reported per variant: RMS and max joint tracking error after 1 s (degrees, true angles), torque total
 variation sum_k |tau_k+1 - tau_k| over both joints (chattering), the EKF's position-estimate MSE.
@@ -28,16 +37,23 @@ TARGET = (math.radians(70.0), math.radians(90.0))
 VARIANTS = {
     "fl": lambda: FeedbackLinearization(k0=200, k1=50),
     "fl_smc": lambda: FeedbackLinearization(k0=200, k1=50, switching="sign", K=10, lam=5),
-    # fuzzy gain: 10 far from the surface (the paper's K), 5 near it; chosen from a small grid as the
-    # setting that meets the chattering target (TV <= 0.5x FL+SMC); its RMS is 1.24x (target 1.1x, not met)
+    # fuzzy gain: 10 far from the surface (the paper's K), 5 near it, memberships centred at +-0.5 with
+    # width 0.25 (chosen with the plain EKF from a small grid; kept when the disturbance states came)
     "fl_smc_fuzzy": lambda: FeedbackLinearization(k0=200, k1=50, switching="fuzzy", K=10, lam=5,
                                                   fuzzy=FuzzyGain(small=5.0, big=10.0, centre=0.5, width=0.25)),
 }
-EKF_Q = np.diag([1e-8, 1e-3, 1e-8, 1e-3])
+EKF_Q = np.diag([1e-8, 1e-4, 1e-8, 1e-4, 1e-2, 1e-2])  # arm states, then the disturbance d1, d2
+PLAIN_EKF_Q = np.diag([1e-8, 1e-3, 1e-8, 1e-3])  # the 4-state EKF without d (the paper's form)
 EKF_R = 1e-5 * np.eye(2)
 
 
-def run(variant: str, seed: int = 1, steps: int = 4000, plot_dir=None) -> dict:
+def _prior(n: int) -> Gaussian:
+    P0 = np.eye(n)
+    P0[:4, :4] = np.ones((4, 4))  # the paper's P0; the filter repairs it
+    return Gaussian(np.zeros(n), P0)
+
+
+def run(variant: str, seed: int = 1, steps: int = 4000, plot_dir=None, disturbance: bool = True) -> dict:
     from bridge import scenario as sc
     from bridge.observers import MemoryRecorder
     from bridge.run import build_master, checked_plants
@@ -53,9 +69,8 @@ def run(variant: str, seed: int = 1, steps: int = 4000, plot_dir=None) -> dict:
         plant = plants["arm"]
         iq = [plant.outputs.index(n) for n in ("q1_meas", "q2_meas")]
         controller = VARIANTS[variant]()
-        ekf = EKF(two_link_model(DT, EKF_Q, EKF_R))
-        est = Gaussian(np.zeros(4), np.ones((4, 4)))  # the paper's P0; the filter repairs it
-        est, _ = ekf.update(est, plant.y[iq])
+        ekf = EKF(two_link_model(DT, EKF_Q if disturbance else PLAIN_EKF_Q, EKF_R, disturbance=disturbance))
+        est, _ = ekf.update(_prior(6 if disturbance else 4), plant.y[iq])
         estimates, torques = [est.mean.copy()], []
         tau = np.zeros(2)
         while not session.done:
@@ -81,6 +96,7 @@ def run(variant: str, seed: int = 1, steps: int = 4000, plot_dir=None) -> dict:
         "max_deg": float(np.abs(e_after).max()),
         "rms_after_2s_deg": float(np.sqrt(np.mean(err[t > 2.0] ** 2))),
         "torque_tv": float(np.abs(np.diff(tau, axis=0)).sum()),
+        "torque_tv_after_2s": float(np.abs(np.diff(tau[t[1:] > 2.0], axis=0)).sum()),
         "est_mse": float(np.mean((est[:, [0, 2]] - q) ** 2)),
         "final_deg": [float(x) for x in np.degrees(q[-1])],
     }
@@ -118,21 +134,37 @@ def _plot(plot_dir, variant: str, t, q, est, tau) -> None:
 
 
 def reproduce(seed: int = 1, plot_dir=None) -> dict:
-    out = {"variants": {name: run(name, seed, plot_dir=plot_dir) for name in VARIANTS}}
+    out = {"variants": {name: run(name, seed, plot_dir=plot_dir) for name in VARIANTS}, "ekf": "disturbance states",
+           "plain_ekf": {name: run(name, seed, disturbance=False) for name in VARIANTS}}
     v = out["variants"]
     out["fuzzy_tv_vs_smc"] = v["fl_smc_fuzzy"]["torque_tv"] / v["fl_smc"]["torque_tv"]
     out["fuzzy_rms_vs_smc"] = v["fl_smc_fuzzy"]["rms_deg"] / v["fl_smc"]["rms_deg"]
+    out["fuzzy_tv_vs_smc_after_2s"] = v["fl_smc_fuzzy"]["torque_tv_after_2s"] / v["fl_smc"]["torque_tv_after_2s"]
+    out["fuzzy_rms_vs_smc_after_2s"] = v["fl_smc_fuzzy"]["rms_after_2s_deg"] / v["fl_smc"]["rms_after_2s_deg"]
     out["targets"] = {"fuzzy_tv_vs_smc <= 0.5": out["fuzzy_tv_vs_smc"] <= 0.5,
-                      "fuzzy_rms_vs_smc <= 1.1": out["fuzzy_rms_vs_smc"] <= 1.1}
+                      "fuzzy_rms_vs_smc <= 1.1": out["fuzzy_rms_vs_smc"] <= 1.1,
+                      "after 2 s: fuzzy_tv_vs_smc <= 0.5": out["fuzzy_tv_vs_smc_after_2s"] <= 0.5,
+                      "after 2 s: fuzzy_rms_vs_smc <= 1.1": out["fuzzy_rms_vs_smc_after_2s"] <= 1.1}
     return out
 
 
 def table(out: dict) -> str:
-    lines = ["paper B, experiment B: two-link arm to (70, 90) deg, +10 % model error, disturbance after 2 s, EKF",
+    lines = ["paper B, experiment B: two-link arm to (70, 90) deg, +10 % model error, disturbance after 2 s, "
+             "EKF with disturbance states",
              f"  {'variant':<16}{'RMS>1s deg':>11}{'max>1s deg':>11}{'RMS>2s deg':>11}{'torque TV':>11}{'est MSE':>11}"]
     for name, r in out["variants"].items():
         lines.append(f"  {name:<16}{r['rms_deg']:>11.4f}{r['max_deg']:>11.4f}{r['rms_after_2s_deg']:>11.4f}"
                      f"{r['torque_tv']:>11.1f}{r['est_mse']:>11.3g}")
-    lines.append(f"  fuzzy / SMC torque TV {out['fuzzy_tv_vs_smc']:.3f} (target <= 0.5), RMS {out['fuzzy_rms_vs_smc']:.3f} "
-                 f"(target <= 1.1)")
+    lines.append("  the paper's plain 4-state EKF instead (no disturbance states), for comparison:")
+    for name, r in out["plain_ekf"].items():
+        lines.append(f"  {name:<16}{r['rms_deg']:>11.4f}{r['max_deg']:>11.4f}{r['rms_after_2s_deg']:>11.4f}"
+                     f"{r['torque_tv']:>11.1f}{r['est_mse']:>11.3g}")
+    met = lambda ok: "met" if ok else "NOT met"  # noqa: E731
+    t = out["targets"]
+    lines.append(f"  fuzzy / SMC after 1 s: torque TV {out['fuzzy_tv_vs_smc']:.3f} (target <= 0.5, "
+                 f"{met(t['fuzzy_tv_vs_smc <= 0.5'])}), RMS {out['fuzzy_rms_vs_smc']:.3f} (target <= 1.1, "
+                 f"{met(t['fuzzy_rms_vs_smc <= 1.1'])})")
+    lines.append(f"  fuzzy / SMC after 2 s (disturbance on): torque TV {out['fuzzy_tv_vs_smc_after_2s']:.3f} ("
+                 f"{met(t['after 2 s: fuzzy_tv_vs_smc <= 0.5'])}), RMS {out['fuzzy_rms_vs_smc_after_2s']:.3f} ("
+                 f"{met(t['after 2 s: fuzzy_rms_vs_smc <= 1.1'])})")
     return "\n".join(lines)

@@ -14,6 +14,7 @@ With e = q - q_d, the tracking error, and the nominal model's M, C, G (``estimat
   high far from the surface and low near it, which cuts chattering.
 
 Every controller is a callable ``(t, estimate, reference) -> tau`` (estimate = [q1, q1', q2, q2'],
+optionally followed by a lumped torque-disturbance estimate [d1, d2] that the torque cancels,
 reference = [q1_d, q2_d]) with ``reset()``; gains and limits are validated when it is built, and the
 torque is saturated at ``limit``.
 """
@@ -102,7 +103,11 @@ class FeedbackLinearization:
         return np.array([x[1], x[3]]) + self.lam * e
 
     def __call__(self, t: float, estimate: Sequence[float], reference: Sequence[float]) -> np.ndarray:
+        """``estimate`` is [q1, q1', q2, q2'], or with a lumped torque disturbance estimate [.., d1, d2]
+        (``estimators.arm.two_link_model(disturbance=True)``), which the torque then cancels."""
         x = np.asarray(estimate, dtype=float)
+        d = x[4:6] if x.shape[0] == 6 else 0.0
+        x = x[:4]
         e = np.array([x[0] - reference[0], x[2] - reference[1]])
         de = np.array([x[1], x[3]])
         v = -self.k1 * de - self.k0 * e  # q_d'' = 0: set-point regulation
@@ -115,4 +120,4 @@ class FeedbackLinearization:
             else:
                 v = v - self.fuzzy(s) * np.sign(s)
         M, n = self.terms(x)
-        return np.clip(M @ v + n, -self.limit, self.limit)
+        return np.clip(M @ v + n - d, -self.limit, self.limit)

@@ -130,7 +130,7 @@ def reproduce(runs: int = 100, matched: bool = False, seed0: int = 1) -> dict:
         out["filters"][name] = {"rmse": float(rmse[1:].mean()), "est_rmse": float(est[1:].mean()),
                                 "rows": {"k": ROWS, "rmse": [float(rmse[k]) for k in ROWS],
                                          "est_rmse": [float(est[k]) for k in ROWS]}}
-    out["filters"]["ckf3"] = None  # adaptive CKF + multistep predictive control: the controllers issue
+    out["filters"]["ckf3"] = None  # the closed loop: controllers.experiment_a1 adds it
     ck, sr = results["ckf"], results["srckf"]
     rel = np.abs(sr.x_hat - ck.x_hat) / np.maximum(np.abs(ck.x_hat), 1e-300)
     relP = np.abs(sr.P - ck.P) / np.maximum(np.abs(ck.P), 1e-300)
@@ -145,8 +145,8 @@ def reproduce(runs: int = 100, matched: bool = False, seed0: int = 1) -> dict:
 def table(out: dict) -> str:
     lines = [f"paper A, experiment A1: {out['runs']} runs, filters given "
              f"{'the true Qw' if out['matched'] else 'Qw/4 (mismatch)'}; RMSE at k (ours | paper | ours/paper)"]
-    names = [n for n in ("ckf", "srckf", "ackf") if out["filters"].get(n)]
-    head = f"{'k':>5} " + " ".join(f"{LABELS[n]:>30}" for n in names) + f" {'CKF estRMSE ours|paper':>24}"
+    names = [n for n in ("ckf", "srckf", "ackf", "ckf3") if out["filters"].get(n)]
+    head = f"{'k':>5} " + " ".join(f"{LABELS[n][:30]:>30}" for n in names) + f" {'CKF estRMSE ours|paper':>24}"
     lines.append(head)
     for i, k in enumerate(ROWS):
         cells = []
@@ -158,8 +158,9 @@ def table(out: dict) -> str:
     lines.append("mean  " + " ".join(
         f"{out['filters'][n]['rmse']:>9.4f} | {PAPER[n].get('mean', np.mean(PAPER[n]['rmse'])):>6.4f} | "
         f"{out['filters'][n]['rmse'] / PAPER[n].get('mean', np.mean(PAPER[n]['rmse'])):>5.2f}".rjust(30) for n in names))
-    lines.append(f"CKF3 (adaptive CKF + multistep predictive control): not available yet (the controllers issue); "
-                 f"paper {PAPER['ckf3']['mean']}")
+    if not out["filters"].get("ckf3"):
+        lines.append(f"CKF3 (adaptive CKF + multistep predictive control): not run (controllers.experiment_a1 runs it); "
+                     f"paper {PAPER['ckf3']['mean']}")
     t = out["targets"]
     lines.append(f"SR-CKF vs CKF, max relative difference: {out['srckf_vs_ckf_max_rel']:.2e} "
                  f"(target <= 1e-9: {'met' if t['srckf_equals_ckf_1e-9'] else 'NOT met'})")

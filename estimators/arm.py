@@ -5,6 +5,12 @@ over leading axes, like every model; the measurement is linear (analytic H), the
 Jacobian comes from central differences.
 Parameters default to SPEC's nominal values (the controller and filter use nominal; the plant
 carries the +10 % error).
+
+``disturbance=True`` appends two states d = [d1, d2], a lumped joint-torque disturbance (random walk,
+its process noise in Q[4:, 4:]) acting as q'' = M^-1 (tau + d - C q' - G): it absorbs the unknown
+disturbance and the model error, so the filter's velocity estimate is not biased by them and a
+controller can cancel d (``controllers.robot.FeedbackLinearization`` does when the estimate has six
+entries). Measurement z = [q1, q2] in both forms.
 """
 
 from __future__ import annotations
@@ -34,14 +40,24 @@ def accelerations(x: np.ndarray, tau: np.ndarray, p: dict = NOMINAL) -> np.ndarr
     return np.stack([(M22 * b1 - M12 * b2) / det, (-M12 * b1 + M11 * b2) / det], axis=-1)
 
 
-def two_link_model(dt: float, Q: np.ndarray, R: np.ndarray, params: dict | None = None) -> Model:
+def two_link_model(dt: float, Q: np.ndarray, R: np.ndarray, params: dict | None = None,
+                   disturbance: bool = False) -> Model:
     p = dict(NOMINAL, **(params or {}))
+    H = H_ARM if not disturbance else np.hstack([H_ARM, np.zeros((2, 2))])
+    n = H.shape[1]
 
     def fx(x, u, h):
         tau = np.zeros(x.shape[:-1] + (2,)) if u is None else np.broadcast_to(u, x.shape[:-1] + (2,))
+        if disturbance:
+            tau = tau + x[..., 4:6]
         a = accelerations(x, tau, p)
-        dx = np.stack([x[..., 1], a[..., 0], x[..., 3], a[..., 1]], axis=-1)
-        return x + h * dx
+        dx = [x[..., 1], a[..., 0], x[..., 3], a[..., 1]]
+        if disturbance:
+            dx += [np.zeros_like(a[..., 0])] * 2
+        return x + h * np.stack(dx, axis=-1)
 
-    return Model(fx=fx, hx=lambda x: x @ H_ARM.T, Q=Q, R=R, H=lambda x: np.broadcast_to(H_ARM, x.shape[:-1] + (2, 4)),
-                 dt=dt)
+    if np.shape(Q)[-1] != n:
+        from bridge.errors import EstimatorError
+
+        raise EstimatorError(f"two_link_model: Q must be {n} x {n} (disturbance={disturbance}), got {np.shape(Q)}")
+    return Model(fx=fx, hx=lambda x: x @ H.T, Q=Q, R=R, H=lambda x: np.broadcast_to(H, x.shape[:-1] + (2, n)), dt=dt)

@@ -110,10 +110,13 @@ def test_reproduce_robot_cli(cli, tmp_path):
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     v = out["variants"]
     assert set(v) == {"fl", "fl_smc", "fl_smc_fuzzy"}
-    for r in v.values():  # every variant holds the targets within a few degrees after the disturbance
-        assert r["rms_after_2s_deg"] < 3.0 and r["est_mse"] < 1e-5
+    for r in v.values():  # every variant holds the targets to a fraction of a degree after the disturbance
+        assert r["rms_after_2s_deg"] < 0.5 and r["est_mse"] < 1e-5
     assert v["fl_smc"]["rms_deg"] < v["fl"]["rms_deg"]  # the robust term helps under the model error
-    assert v["fl_smc_fuzzy"]["torque_tv"] < 0.6 * v["fl_smc"]["torque_tv"]  # the fuzzy gain cuts chattering
+    # the fuzzy gain halves the chattering at nearly the same tracking error (issue 4's targets)
+    assert out["fuzzy_tv_vs_smc"] <= 0.5 and out["fuzzy_rms_vs_smc"] <= 1.1
+    # the disturbance states are what makes the difference: the plain EKF's loop tracks far worse
+    assert out["plain_ekf"]["fl_smc"]["rms_deg"] > 3 * v["fl_smc"]["rms_deg"]
     assert all((tmp_path / f"{name}.png").is_file() for name in v)
 
 
@@ -154,3 +157,62 @@ def test_uav_experiment_short(tmp_path):
     for e in out["environments"]:
         assert e["mean_err_m"] < 0.05 and e["collisions"] == 0 and e["std_x_m"] < 0.05, e
         assert (tmp_path / f"{e['name']}.png").is_file()
+
+
+# -- multistep predictive control (paper A eq. 24-28) --------------------------------------------
+from controllers.predictive import PredictiveController  # noqa: E402
+from estimators import EKF, Gaussian, linear  # noqa: E402
+
+
+def _scalar_mpc(**kw):
+    """x+ = 0.9 x + u, y = x, Q = 0.01, R = 0.04: linear, so the linearised QP is the exact problem."""
+    model = linear(np.array([[0.9]]), np.array([[1.0]]), np.array([[0.01]]), np.array([[0.04]]), B=np.array([[1.0]]))
+    args = dict(horizon=2, u_min=-1.0, u_max=1.0, y_min=-math.inf, y_max=2.0, p=0.1, C=[[1.0]], w_du=0.5,
+                u_nominal=0.0, inputs=lambda v, t, i: v)
+    args.update(kw)
+    return PredictiveController(EKF(model), **args)
+
+
+def test_predictive_qp_matches_brute_force_on_a_small_case():
+    from scipy.stats import norm
+
+    mpc = _scalar_mpc()
+    est = Gaussian(np.array([1.5]), np.array([[0.05]]))
+    u = mpc(0.0, est, 3.0)
+    # brute force over a fine grid of (v0, v1) on the exact problem
+    z = norm.ppf(1 - 0.1 / 2)
+    g = np.linspace(-1, 1, 801)
+    v0, v1 = np.meshgrid(g, g, indexing="ij")
+    m1 = 0.9 * 1.5 + v0
+    m2 = 0.9 * m1 + v1
+    P1 = 0.81 * 0.05 + 0.01
+    P2 = 0.81 * P1 + 0.01
+    ok = (m1 + z * math.sqrt(P1 + 0.04) <= 2.0 + 1e-9) & (m2 + z * math.sqrt(P2 + 0.04) <= 2.0 + 1e-9)
+    cost = (m1 - 3) ** 2 + (m2 - 3) ** 2 + 0.5 * (v0 ** 2 + (v1 - v0) ** 2)
+    cost = np.where(ok, cost, np.inf)
+    i = np.unravel_index(np.argmin(cost), cost.shape)
+    assert mpc.status.feasible and mpc.status.slack <= 1e-9
+    assert abs(mpc.plan[0, 0] - g[i[0]]) < 5e-3 and abs(mpc.plan[1, 0] - g[i[1]]) < 5e-3
+    best = cost[i]
+    m1, m2 = 0.9 * 1.5 + mpc.plan[0, 0], 0.9 * (0.9 * 1.5 + mpc.plan[0, 0]) + mpc.plan[1, 0]
+    ours = (m1 - 3) ** 2 + (m2 - 3) ** 2 + 0.5 * (mpc.plan[0, 0] ** 2 + (mpc.plan[1, 0] - mpc.plan[0, 0]) ** 2)
+    assert ours <= best + 1e-6  # at least as good as the best grid point
+    assert u[0] == mpc.plan[0, 0] and -1 <= u[0] <= 1
+
+
+def test_predictive_reports_infeasibility_and_applies_the_least_violating_input():
+    mpc = _scalar_mpc(y_max=0.5)
+    est = Gaussian(np.array([3.0]), np.array([[0.05]]))  # 0.9 * 3 - 1 = 1.7 > 0.5 whatever the input
+    u = mpc(0.0, est, 0.0)
+    assert not mpc.status.feasible and mpc.status.slack > 0.5 and mpc.infeasible_steps == 1
+    assert u[0] == pytest.approx(-1.0, abs=1e-6)  # pushes down as hard as the box allows
+    mpc.reset()
+    assert mpc.infeasible_steps == 0 and mpc.status is None
+
+
+@pytest.mark.parametrize("kw, needle", [(dict(horizon=0), "horizon"), (dict(u_min=1.0, u_max=1.0), "u_min < u_max"),
+                                        (dict(y_min=2.0, y_max=1.0), "y_min < y_max"), (dict(p=0.0), "probability"),
+                                        (dict(C=[[1.0, 0.0]]), "columns"), (dict(w_du=-1.0), ">= 0")])
+def test_predictive_validation(kw, needle):
+    with pytest.raises(ValueError, match=needle):
+        _scalar_mpc(**kw)

@@ -156,16 +156,19 @@ def test_non_positive_definite_p0_is_regularised():
 def test_reproduce_ckf_cli(cli):
     import json
 
-    proc = cli("reproduce", "ckf", "--runs", "12", "--json")
+    proc = cli("reproduce", "ckf", "--runs", "8", "--json")
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert out["runs"] == 12 and out["filters"]["ckf3"] is None  # not available yet: never faked
-    for name in ("ckf", "srckf", "ackf"):
+    assert out["runs"] == 8
+    for name in ("ckf", "srckf", "ackf", "ckf3"):
         f = out["filters"][name]
         assert 0.05 < f["rmse"] < 1.0 and 0.05 < f["est_rmse"] < 1.0
     assert out["srckf_vs_ckf_max_rel"] <= 1e-9  # the same algorithm, better numerics
     assert out["filters"]["ackf"]["rmse"] < out["filters"]["ckf"]["rmse"]  # adaptation pays under mismatch
-    assert "paper" in proc.stdout and "not available yet" in proc.stdout
+    c3 = out["filters"]["ckf3"]  # adaptive CKF + predictive control in closed loop through the FMU
+    assert c3["rmse"] < out["filters"]["ackf"]["rmse"] and c3["output_violation_rate"] <= c3["p"]
+    assert c3["plans"] == 8 * 650 and 0 <= c3["infeasible_plans"] < c3["plans"] // 20
+    assert "paper" in proc.stdout and "CKF3 / adaptive CKF" in proc.stdout
 
 
 def test_a1_consistency_nees_nis_when_matched():
