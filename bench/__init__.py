@@ -5,4 +5,5 @@ medians), prints a table, and with --json prints `{"bench": NAME, "ratios": {...
 Ratios, not absolute times, are the results: this machine is shared and noisy.
 """
 
-BENCHMARKS = {"fmu_step": "bench.fmu_step", "loop": "bench.loop", "filters": "bench.filters"}
+BENCHMARKS = {"fmu_step": "bench.fmu_step", "loop": "bench.loop", "filters": "bench.filters",
+              "tune": "bench.tune", "campaign": "bench.campaign"}

@@ -4,9 +4,12 @@
                 [--transport direct|inproc|loopback|udp|tcp] [--signing-key FILE] [--link-faults SPEC]
     fmulink vehicle --plant FMU|NAME [--scenario S] --link URL [--lockstep|--realtime] [--flavour px4|ardupilot]
     fmulink stack --link URL [--scenario S] [--lockstep|--realtime] [--duration S]
-    fmulink reproduce ckf [--runs N] [--matched] [--json]
+    fmulink reproduce ckf [--runs N] [--matched] [--workers N | --scheduler tcp://HOST:PORT] [--json]
     fmulink reproduce robot [--seed N] [--out DIR] [--json]
     fmulink reproduce uav [--seed N] [--out DIR] [--json]
+    fmulink reproduce pso [--seeds K] [--heldout H] [--out DIR] [--workers N | --scheduler URL] [--json]
+    fmulink tune SCENARIO --method pso|ga [--iterations N] [--swarm M] [--seeds K] [--heldout H] [--out DIR]
+                 [--workers N | --scheduler URL] [--json]
     fmulink fmus list [--json]
     fmulink fmus path NAME
 
@@ -74,6 +77,7 @@ def _parser() -> argparse.ArgumentParser:
     ck.add_argument("--runs", type=int, default=100, help="Monte Carlo runs (seeds 1..N)")
     ck.add_argument("--matched", action="store_true", help="give the filters the true Qw (no mismatch)")
     ck.add_argument("--json", action="store_true", help="print the result as one JSON line last")
+    _campaign_args(ck)
 
     rb = rsub.add_parser("robot", help="paper B, experiment B: FL, FL+SMC, FL+SMC+fuzzy with an EKF on the arm")
     rb.add_argument("--seed", type=int, default=1, help="the plant's noise seed")
@@ -85,6 +89,24 @@ def _parser() -> argparse.ArgumentParser:
     ru.add_argument("--out", metavar="DIR", help="write a plot per map into DIR")
     ru.add_argument("--json", action="store_true", help="print the result as one JSON line last")
 
+    rps = rsub.add_parser("pso", help="paper B, Tables 1, 3, 4: hand-picked, PSO- and GA-tuned EKF noise")
+    rps.add_argument("--seeds", type=int, default=3, help="training noise seeds the fitness averages over")
+    rps.add_argument("--heldout", type=int, default=5, help="held-out seeds the results are checked on")
+    rps.add_argument("--out", metavar="DIR", help="write the convergence plot into DIR")
+    rps.add_argument("--json", action="store_true", help="print the result as one JSON line last")
+    _campaign_args(rps)
+
+    tu = sub.add_parser("tune", help="tune the diagonal of the EKF's Q and R by PSO or a GA (paper B)")
+    tu.add_argument("scenario", help="an arm scenario (two_link, or a file with the same variables)")
+    tu.add_argument("--method", choices=("pso", "ga"), default="pso")
+    tu.add_argument("--iterations", type=int, default=100, help="iterations (generations)")
+    tu.add_argument("--swarm", type=int, default=20, help="swarm (population) size")
+    tu.add_argument("--seeds", type=int, default=3, help="training noise seeds the fitness averages over")
+    tu.add_argument("--heldout", type=int, default=5, help="held-out seeds the result is checked on")
+    tu.add_argument("--out", metavar="DIR", help="output folder (default: runs/tune-NAME-METHOD-TIMESTAMP)")
+    tu.add_argument("--json", action="store_true", help="print the result as one JSON line last")
+    _campaign_args(tu)
+
     fm = sub.add_parser("fmus", help="the plant FMUs that ship with fmulink")
     fsub = fm.add_subparsers(dest="fmus_command", required=True)
     ls = fsub.add_parser("list", help="build (if needed) and describe every shipped plant FMU")
@@ -92,6 +114,18 @@ def _parser() -> argparse.ArgumentParser:
     pth = fsub.add_parser("path", help="print the path of a built plant FMU (building it if needed)")
     pth.add_argument("name")
     return ap
+
+
+def _campaign_args(p) -> None:
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=int, metavar="N", help="run the campaign's runs on a local Dask cluster of N workers")
+    g.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run them on an existing Dask cluster")
+
+
+def _check_counts(**counts) -> None:
+    for name, (value, least) in counts.items():
+        if value is not None and value < least:
+            raise ScenarioError(f"--{name} must be at least {least}, got {value}")
 
 
 def _link_args(p) -> None:
@@ -225,18 +259,67 @@ def _cmd_reproduce(args) -> int:
     import importlib
 
     if args.experiment == "ckf":
-        if args.runs < 1:
-            raise ScenarioError(f"--runs must be at least 1, got {args.runs}")
-        kwargs = {"runs": args.runs, "matched": args.matched}
+        _check_counts(runs=(args.runs, 1), workers=(args.workers, 1))
+        kwargs = {"runs": args.runs, "matched": args.matched, "workers": args.workers, "scheduler": args.scheduler}
+    elif args.experiment == "pso":
+        _check_counts(seeds=(args.seeds, 1), heldout=(args.heldout, 1), workers=(args.workers, 1))
+        kwargs = {"seeds": args.seeds, "heldout": args.heldout, "workers": args.workers, "scheduler": args.scheduler,
+                  "plot_dir": Path(args.out) if args.out else None}
     else:
         kwargs = {"seed": args.seed, "plot_dir": Path(args.out) if args.out else None}
     module = importlib.import_module({"ckf": "controllers.experiment_a1", "robot": "controllers.experiment_b",
-                                      "uav": "controllers.experiment_uav"}[args.experiment])
+                                      "uav": "controllers.experiment_uav",
+                                      "pso": "controllers.experiment_pso"}[args.experiment])
     out = module.reproduce(**kwargs)
     print(module.table(out))
     if args.json:
         print(json.dumps(out))
+    failed = out.get("failed") or []
+    if failed:
+        from .errors import SimulationError
+
+        raise SimulationError(f"{len(failed)} run(s) failed (results above cover the others): "
+                              + "; ".join(f"seed {f['seed']}: {f['error']}" for f in failed[:3]))
     return 0
+
+
+def _cmd_tune(args) -> int:
+    import time
+
+    from controllers import experiment_pso as ep
+
+    from . import scenario as sc
+
+    _check_counts(iterations=(args.iterations, 1), swarm=(args.swarm, 2), seeds=(args.seeds, 1),
+                  heldout=(args.heldout, 0), workers=(args.workers, 1))
+    if args.seeds >= 1000:
+        raise ScenarioError(f"--seeds must be below 1000 (held-out seeds start 1000 above), got {args.seeds}")
+    scenario = sc.load(args.scenario)
+    _check_arm(scenario)
+    out = ep.tune(scenario, args.method, args.iterations, args.swarm, args.seeds, args.heldout, args.workers,
+                  args.scheduler)
+    folder = Path(args.out) if args.out else Path("runs") / f"tune-{scenario.name}-{args.method}-{time.strftime('%Y%m%d-%H%M%S')}"
+    command = (f"fmulink tune {args.scenario} --method {args.method} --iterations {args.iterations} "
+               f"--swarm {args.swarm} --seeds {args.seeds} --heldout {args.heldout}")
+    out["folder"] = str(folder)
+    ep.write_outputs(out, folder, command)
+    print(ep.tune_table(out))
+    if args.json:
+        print(json.dumps(out))
+    return 0
+
+
+def _check_arm(scenario) -> None:
+    """tune works on an arm plant: its FMU needs the two_link variables the recording and filter use."""
+    from .run import checked_plants
+
+    with checked_plants(scenario) as plants:
+        plant = plants[scenario.main_plant.name]
+        roles = [("tau1", "input"), ("tau2", "input")] + [(v, "output") for v in ("q1", "q2", "q1_meas", "q2_meas")]
+        problems = [f"{v}: {p}" for v, role in roles if (p := plant.problem(v, role))]
+        if problems:
+            raise ScenarioError(f"{scenario.source}: fmulink tune tunes the arm's EKF (paper B); plant "
+                                f"{scenario.main_plant.name!r}: {'; '.join(problems)}")
 
 
 def _cmd_run(args) -> int:
@@ -325,7 +408,7 @@ def main(argv: list[str] | None = None) -> int:
             pass  # not the main thread (in-process tests)
     try:
         command = {"run": _cmd_run, "vehicle": _cmd_vehicle, "stack": _cmd_stack, "reproduce": _cmd_reproduce,
-                   "fmus": _cmd_fmus}[args.command]
+                   "tune": _cmd_tune, "fmus": _cmd_fmus}[args.command]
         return command(args)
     except FmulinkError as e:
         msg = " ".join(str(e).split())  # one line, whatever the message held

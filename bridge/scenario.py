@@ -38,6 +38,16 @@ Layout (every table but ``[plants.*]`` is optional)::
     [output]
     record = ["uav.px"]               # default: every output of every plant
     plot = ["uav.px"]                 # default: the first 8 recorded columns
+
+    [estimator]                       # the stack's filter (see bridge.stack); `fmulink tune` writes one
+    filter = "ekf"                    # ekf | ukf | ckf | srckf | ackf
+    q = [1e-8, 1e-3, 1e-8, 1e-3]      # diagonal of Q, one entry per filter state
+    r = [1e-5, 1e-5]                  # diagonal of R, one entry per measurement
+
+    include = ["tuned.toml"]          # top-level key: files (relative to this one) whose tables are
+                                      # read first; this file's own tables replace theirs
+
+``[vehicle]`` and ``[stack]`` are described in :mod:`bridge.vehicle` and :mod:`bridge.stack`.
 """
 
 from __future__ import annotations
@@ -95,6 +105,18 @@ class Simulation:
     transport: str = "direct"  # direct (no MAVLink) | inproc | loopback | udp | tcp
 
 
+ESTIMATOR_FILTERS = ("ekf", "ukf", "ckf", "srckf", "ackf")
+
+
+@dataclass(frozen=True)
+class EstimatorSpec:
+    """The ``[estimator]`` table: which filter the stack runs and the diagonals of its Q and R."""
+
+    filter: str = "ekf"
+    q: tuple[float, ...] = ()
+    r: tuple[float, ...] = ()
+
+
 @dataclass(frozen=True)
 class Scenario:
     name: str
@@ -110,6 +132,7 @@ class Scenario:
     stack: Any = None  # bridge.stack.StackSpec: the controller stack on the other side of MAVLink
     vehicle_raw: Mapping[str, Any] | None = None
     stack_raw: Mapping[str, Any] | None = None
+    estimator: EstimatorSpec | None = None
 
     @property
     def main_plant(self) -> PlantSpec:
@@ -155,6 +178,9 @@ class Scenario:
             out["vehicle"] = dict(self.vehicle_raw)
         if self.stack_raw is not None:
             out["stack"] = dict(self.stack_raw)
+        if self.estimator is not None:
+            out["estimator"] = {"filter": self.estimator.filter, "q": list(self.estimator.q),
+                                "r": list(self.estimator.r)}
         output = {}
         if self.record is not None:
             output["record"] = [f"{p}.{v}" for p, v in self.record]
@@ -229,7 +255,7 @@ def _tname(v) -> str:
 def parse(raw: Mapping[str, Any], source: str, base_dir: Path, name: str) -> Scenario:
     """Build a :class:`Scenario` from parsed TOML ``raw``; ``source`` names it in errors."""
     top = _Reader(source, raw, "", {"name", "description", "simulation", "plants", "connections", "events", "output",
-                                    "vehicle", "stack"})
+                                    "vehicle", "stack", "estimator", "include"})
     name = top.get("name", (str,), "a string", name)
     description = top.get("description", (str,), "a string", "")
 
@@ -340,8 +366,53 @@ def parse(raw: Mapping[str, Any], source: str, base_dir: Path, name: str) -> Sce
         stack = parse_stack(stack_raw, source)
     if transport != "direct" and stack is None:
         raise sr.error("transport", f"{transport!r} needs a [vehicle] and a [stack] table")
+    estimator = None
+    est_raw = top.get("estimator", (dict,), "a table", None)
+    if est_raw is not None:
+        er = _Reader(source, est_raw, "estimator", {"filter", "q", "r"})
+        filt = er.get("filter", (str,), "a filter name", "ekf")
+        if filt not in ESTIMATOR_FILTERS:
+            raise er.error("filter", f"expected one of {', '.join(ESTIMATOR_FILTERS)}, got {filt!r}")
+        diag = {}
+        for k in ("q", "r"):
+            v = er.get(k, (list,), "an array of positive numbers", [])
+            if not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and x > 0
+                       for x in v):
+                raise er.error(k, f"expected an array of finite positive numbers, got {v!r}")
+            diag[k] = tuple(float(x) for x in v)
+        estimator = EstimatorSpec(filt, diag["q"], diag["r"])
     return Scenario(name, source, description, Simulation(start, stop, step, seed, main, transport), tuple(plants),
-                    tuple(connections), tuple(events), record, plot, vehicle, stack, vehicle_raw, stack_raw)
+                    tuple(connections), tuple(events), record, plot, vehicle, stack, vehicle_raw, stack_raw, estimator)
+
+
+def _read_toml(p: Path, what: str) -> dict:
+    try:
+        with p.open("rb") as f:
+            return tomllib.load(f)
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"{p}: malformed TOML: {e}") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise ScenarioError(f"{p}: cannot read {what}: {e}") from None
+
+
+def _with_includes(raw: dict, p: Path) -> dict:
+    """``include = [...]``: each file's top-level tables first, then this file's (which win)."""
+    inc = raw.get("include")
+    if inc is None:
+        return raw
+    if not isinstance(inc, list) or not all(isinstance(x, str) for x in inc):
+        raise ScenarioError(f"{p}: include: expected an array of file paths, got {_tname(inc)} {inc!r}")
+    merged: dict = {}
+    for rel in inc:
+        q = (p.resolve().parent / rel)
+        if not q.is_file():
+            raise ScenarioError(f"{p}: include: no such file {rel!r} (looked for {q})")
+        part = _read_toml(q, "the included file")
+        if "include" in part:
+            raise ScenarioError(f"{q}: include: an included file cannot include others")
+        merged.update(part)
+    merged.update({k: v for k, v in raw.items() if k != "include"})
+    return merged
 
 
 def load(path: str | Path) -> Scenario:
@@ -353,13 +424,7 @@ def load(path: str | Path) -> Scenario:
             p = shipped
     if not p.is_file():
         raise ScenarioError(f"{path}: no such scenario file")
-    try:
-        with p.open("rb") as f:
-            raw = tomllib.load(f)
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(f"{p}: malformed TOML: {e}") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise ScenarioError(f"{p}: cannot read: {e}") from None
+    raw = _with_includes(_read_toml(p, "the scenario"), p)
     return parse(raw, str(p), p.resolve().parent, p.stem)
 
 

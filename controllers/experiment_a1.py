@@ -35,7 +35,10 @@ from estimators.filters import AdaptiveCKF
 
 from .predictive import PredictiveController
 
-MPC_A1 = dict(horizon=5, u_min=-2.0, u_max=6.0, y_min=0.2, y_max=1.8, p=0.05)
+# one SQP iteration per sample (the plan re-linearised around the last one each sample): on seeds 1-20
+# two iterations give RMSE 0.20947 against 0.20946 and flag 1 plan infeasible instead of 20 of 13000,
+# at twice the time
+MPC_A1 = dict(horizon=5, u_min=-2.0, u_max=6.0, y_min=0.2, y_max=1.8, p=0.05, iterations=1)
 X_REF = 4.0
 GAMMA = 0.3  # gain of the disturbance estimate
 
@@ -85,9 +88,20 @@ def run(seed: int, matched: bool = False, gamma: float = GAMMA) -> dict:
             "infeasible": mpc.infeasible_steps, "plans": mpc.calls}
 
 
-def closed_loop(runs: int = 100, matched: bool = False, seed0: int = 1) -> dict:
-    """CKF3 over seeds seed0..seed0+runs-1, as the ``ckf3`` entry of ``reproduce ckf``'s JSON."""
-    results = [run(seed0 + i, matched) for i in range(runs)]
+def closed_loop(runs: int = 100, matched: bool = False, seed0: int = 1, workers: int | None = None,
+                scheduler: str | None = None) -> dict:
+    """CKF3 over seeds seed0..seed0+runs-1, as the ``ckf3`` entry of ``reproduce ckf``'s JSON: one
+    closed-loop co-simulation per seed through the campaign runner (in this process, or on Dask with
+    ``workers`` / ``scheduler``). Statistics cover the runs that completed; ``failed`` lists the others."""
+    from functools import partial
+
+    from bridge.campaign import campaign
+
+    outcomes = campaign(partial(run, matched=matched), [seed0 + i for i in range(runs)], workers, scheduler)
+    failed = [{"seed": o.item, "error": o.error} for o in outcomes if not o.ok]
+    results = [o.value for o in outcomes if o.ok]
+    if not results:
+        return {"rmse": None, "est_rmse": None, "failed": failed}
     x = np.array([r["x"] for r in results])
     y = np.array([r["y"] for r in results])
     fr = a1.FilterResult(np.array([r["x_hat"] for r in results]), np.array([r["P"] for r in results]))
@@ -100,13 +114,17 @@ def closed_loop(runs: int = 100, matched: bool = False, seed0: int = 1) -> dict:
             "infeasible_plans": int(sum(r["infeasible"] for r in results)),
             "plans": int(sum(r["plans"] for r in results)),
             "tracking_rms": float(np.sqrt(np.mean((x[:, 1:] - X_REF) ** 2))),
-            "settings": {**MPC_A1, "x_ref": X_REF, "gamma": GAMMA}}
+            "settings": {**MPC_A1, "x_ref": X_REF, "gamma": GAMMA}, "runs": len(results), "failed": failed}
 
 
-def reproduce(runs: int = 100, matched: bool = False, seed0: int = 1) -> dict:
+def reproduce(runs: int = 100, matched: bool = False, seed0: int = 1, workers: int | None = None,
+              scheduler: str | None = None) -> dict:
     """``fmulink reproduce ckf``: the open-loop filters of A1 and CKF3."""
     out = a1.reproduce(runs, matched, seed0)
-    c3 = out["filters"]["ckf3"] = closed_loop(runs, matched, seed0)
+    c3 = out["filters"]["ckf3"] = closed_loop(runs, matched, seed0, workers, scheduler)
+    out["failed"] = c3["failed"]
+    if c3["rmse"] is None:
+        return out
     out["ckf3_vs_ackf"] = c3["rmse"] / out["filters"]["ackf"]["rmse"]
     out["targets"].update({"ckf3_below_ackf": c3["rmse"] < out["filters"]["ackf"]["rmse"],
                            "ckf3_violations_within_p": c3["output_violation_rate"] <= c3["p"]})
@@ -116,6 +134,10 @@ def reproduce(runs: int = 100, matched: bool = False, seed0: int = 1) -> dict:
 def table(out: dict) -> str:
     lines = [a1.table(out)]
     c3 = out["filters"]["ckf3"]
+    for f in out.get("failed", []):
+        lines.append(f"CKF3 run with seed {f['seed']} FAILED: {f['error']}")
+    if c3["rmse"] is None:
+        return "\n".join(lines)
     t = out["targets"]
     lines.append(f"CKF3 / adaptive CKF mean RMSE: {out['ckf3_vs_ackf']:.3f} (target < 1: "
                  f"{'met' if t['ckf3_below_ackf'] else 'NOT met'}); measured y outside "

@@ -53,42 +53,67 @@ def _prior(n: int) -> Gaussian:
     return Gaussian(np.zeros(n), P0)
 
 
-def run(variant: str, seed: int = 1, steps: int = 4000, plot_dir=None, disturbance: bool = True) -> dict:
+def scenario_for(seed: int, steps: int | None = 4000, scenario=None):
+    """The arm scenario (default ``scenarios/two_link.toml``) with its torques left to the loop."""
     from bridge import scenario as sc
+
+    base = scenario if scenario is not None else sc.load("two_link")
+    spec = base.plants[0]
+    sv = {k: v for k, v in spec.start_values.items() if k not in ("tau1", "tau2")}
+    s = replace(base, plants=(replace(spec, start_values=sv),)).with_simulation(seed=seed)
+    if steps is not None:
+        s = s.with_simulation(stop_ns=s.simulation.start_ns + steps * s.simulation.step_ns)
+    return s
+
+
+def closed_loop(variant: str, scenario, disturbance: bool = True):
+    """One closed-loop run: returns time (T+1,), true angles q (T+1, 2), measured angles z (T+1, 2),
+    the EKF's estimates (T+1, n) and the torques (T, 2)."""
     from bridge.observers import MemoryRecorder
     from bridge.run import build_master, checked_plants
 
-    base = sc.load("two_link")
-    spec = base.plants[0]
-    sv = {k: v for k, v in spec.start_values.items() if k not in ("tau1", "tau2")}
-    s = replace(base, plants=(replace(spec, start_values=sv),)).with_simulation(stop_ns=steps * 1_000_000, seed=seed)
-    with checked_plants(s) as plants:
-        master = build_master(s, plants, {"arm": ["tau1", "tau2"]})
+    dt = scenario.simulation.step_ns / 1e9
+    name = scenario.plants[0].name
+    with checked_plants(scenario) as plants:
+        master = build_master(scenario, plants, {name: ["tau1", "tau2"]})
         rec = MemoryRecorder()
         session = master.start([rec])
-        plant = plants["arm"]
+        plant = plants[name]
         iq = [plant.outputs.index(n) for n in ("q1_meas", "q2_meas")]
         controller = VARIANTS[variant]()
-        ekf = EKF(two_link_model(DT, EKF_Q if disturbance else PLAIN_EKF_Q, EKF_R, disturbance=disturbance))
+        ekf = EKF(two_link_model(dt, EKF_Q if disturbance else PLAIN_EKF_Q, EKF_R, disturbance=disturbance))
         est, _ = ekf.update(_prior(6 if disturbance else 4), plant.y[iq])
-        estimates, torques = [est.mean.copy()], []
+        estimates, torques, measured = [est.mean.copy()], [], [plant.y[iq].copy()]
         tau = np.zeros(2)
         while not session.done:
             tau = controller(session.t_ns / 1e9, est.mean, TARGET)
             plant.u[:] = tau
             session.step()
+            measured.append(plant.y[iq].copy())
             est, _ = ekf.update(ekf.predict(est, tau), plant.y[iq])
             estimates.append(est.mean.copy())
             torques.append(tau.copy())
         session.finish(True)
     r = rec.result()
-    t = r["time"]
     q = np.stack([r["q1"], r["q2"]], axis=-1)
+    return r["time"], q, np.array(measured), np.array(estimates), np.array(torques)
+
+
+def record(seed: int, variant: str = "fl_smc_fuzzy", scenario=None, steps: int | None = 4000):
+    """The data noise tuning filters offline (paper B §2.4): one closed-loop run of ``variant`` on the
+    arm scenario with noise seed ``seed``, as an :class:`estimators.compiled.ArmRun`."""
+    from estimators.compiled import ArmRun
+
+    s = scenario_for(seed, steps, scenario)
+    _, q, z, _, tau = closed_loop(variant, s)
+    return ArmRun(tau=tau, z=z, truth=q, dt=s.simulation.step_ns / 1e9)
+
+
+def run(variant: str, seed: int = 1, steps: int = 4000, plot_dir=None, disturbance: bool = True) -> dict:
+    t, q, _, est, tau = closed_loop(variant, scenario_for(seed, steps), disturbance)
     err = np.degrees(q - np.array(TARGET))
     after = t > 1.0
     e_after = err[after]
-    est = np.array(estimates)
-    tau = np.array(torques)
     if plot_dir is not None:
         _plot(plot_dir, variant, t, q, est, tau)
     return {

@@ -23,6 +23,10 @@ on the output constraints with an exact (L1) penalty: when the tightened constra
 met, the controller still returns the input that violates them least, and says so: ``status``
 (``feasible`` False, the slack, the solver message) after every call, and ``infeasible_steps``
 counts them. That is the documented fallback; it never happens silently.
+
+Determinism: scipy's SLSQP result depends, in its last bits, on how many threads its BLAS uses
+(measured with OpenBLAS 0.3.31; and a closed loop amplifies those bits), so every solve runs with
+one BLAS thread (threadpoolctl): the same plans in this process, in a Dask worker or anywhere.
 """
 
 from __future__ import annotations
@@ -38,6 +42,16 @@ from scipy.stats import norm
 from estimators import Gaussian
 
 SLACK_WEIGHT = 1e4  # exact penalty on the constraint slack: far above any tracking cost in use
+_BLAS = None
+
+
+def _one_blas_thread():
+    global _BLAS
+    if _BLAS is None:
+        from threadpoolctl import ThreadpoolController
+
+        _BLAS = ThreadpoolController()
+    return _BLAS.limit(limits=1, user_api="blas")
 
 
 @dataclass(frozen=True)
@@ -208,7 +222,8 @@ class PredictiveController:
         converged, message, slack = True, "", 0.0
         for _ in range(self.iterations):
             qp = self._qp(estimate, t, ref, plan)
-            sol, ok, message = solve_qp(qp, np.append(plan.ravel(), 0.0))
+            with _one_blas_thread():
+                sol, ok, message = solve_qp(qp, np.append(plan.ravel(), 0.0))
             converged &= ok
             plan = sol[:-1].reshape(self.N, self.nv)
             slack = float(sol[-1])

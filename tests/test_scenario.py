@@ -74,3 +74,39 @@ def test_replace_plant_keeps_everything_else():
     swapped = s.replace_plant("other.fmu", Path("/x"))
     assert swapped.main_plant.fmu == "other.fmu" and swapped.main_plant.base_dir == Path("/x")
     assert swapped.events == s.events and swapped.simulation == s.simulation
+
+
+def test_estimator_table_and_includes(tmp_path):
+    (tmp_path / "tuned.toml").write_text('[estimator]\nfilter = "ckf"\nq = [1e-3, 2e-3]\nr = [0.5]\n')
+    (tmp_path / "a.toml").write_text('include = ["tuned.toml"]\n' + BASE)
+    s = sc.load(tmp_path / "a.toml")
+    assert s.estimator == sc.EstimatorSpec("ckf", (1e-3, 2e-3), (0.5,))
+    assert sc.parse(s.to_toml_dict(), "y", tmp_path, "y").estimator == s.estimator  # round-trips
+    # the including file's own tables win over the included ones
+    (tmp_path / "b.toml").write_text('include = ["tuned.toml"]\n' + BASE + '[estimator]\nfilter = "ekf"\n')
+    assert sc.load(tmp_path / "b.toml").estimator == sc.EstimatorSpec("ekf")
+
+
+@pytest.mark.parametrize("text, needle", [
+    ('include = ["nope.toml"]\n', "include: no such file 'nope.toml'"),
+    ('include = "tuned.toml"\n', "include: expected an array of file paths"),
+    ('include = ["bad.toml"]\n', "bad.toml: malformed TOML"),
+    ('include = ["nested.toml"]\n', "an included file cannot include others"),
+])
+def test_include_errors(tmp_path, text, needle):
+    (tmp_path / "bad.toml").write_text("[estimator\n")
+    (tmp_path / "nested.toml").write_text('include = ["bad.toml"]\n')
+    (tmp_path / "a.toml").write_text(text + BASE)
+    with pytest.raises(ScenarioError, match=needle):
+        sc.load(tmp_path / "a.toml")
+
+
+@pytest.mark.parametrize("table, needle", [
+    ('filter = "kalman"', "estimator.filter: expected one of ekf, ukf"),
+    ("q = [1.0, -1.0]", "estimator.q: expected an array of finite positive numbers"),
+    ('r = "big"', "estimator.r: expected an array of positive numbers"),
+    ("p0 = 1", "estimator.p0: unknown key"),
+])
+def test_estimator_table_errors(table, needle):
+    with pytest.raises(ScenarioError, match=needle):
+        parse(BASE + "[estimator]\n" + table + "\n")

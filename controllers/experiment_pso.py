@@ -1,0 +1,237 @@
+"""Paper B's noise tuning (§2.4, §3.2): ``fmulink tune`` and ``fmulink reproduce pso``.
+
+Data: closed-loop runs of experiment B (the arm scenario, FL + SMC + fuzzy with its EKF, see
+:mod:`controllers.experiment_b`), one per noise seed, recorded through the campaign runner (so on
+Dask with ``workers``/``scheduler``). The tuned filter then re-filters those runs offline, as the
+paper does: the paper's plain 4-state EKF on the nominal model, P0 = ones(4, 4), with diagonal
+Q = diag(q1..q4) and R = diag(r1, r2); fitness = its position MSE (eq. 23) averaged over the K
+training seeds (:class:`estimators.tuning.ArmNoise`, compiled and batched). Training seeds are
+seed, seed + 1, ..., held-out seeds seed + 1000, ... (never trained on), seed being the scenario's.
+Search box: log10 of each entry in [-10, 0].
+
+Paper B's Table 1 prints its hand-picked Q and R with damaged exponents; the project reads them as
+case 1: q = (1, 1, 1, 1), r = (1, 1); case 2: q = (0.2, 1e-4, 0.2, 1e-4), r = (1e-4, 1); case 3:
+q = (1e-4, 1e-4, 0.2, 0.2), r = (1, 1e-4); case 4: q = 1e-4 each, r = (1, 1). Beside them the
+project's own hand-tuned setting (experiment B's plain EKF: q = (1e-8, 1e-3, 1e-8, 1e-3), r = 1e-5).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from functools import partial
+from pathlib import Path
+
+import numpy as np
+
+from estimators.tuning import METHODS, ArmNoise
+
+BOUNDS = [(-10.0, 0.0)] * 6
+HAND = {
+    "case1": ([1.0, 1.0, 1.0, 1.0], [1.0, 1.0]),
+    "case2": ([0.2, 1e-4, 0.2, 1e-4], [1e-4, 1.0]),
+    "case3": ([1e-4, 1e-4, 0.2, 0.2], [1.0, 1e-4]),
+    "case4": ([1e-4, 1e-4, 1e-4, 1e-4], [1.0, 1.0]),
+}
+PROJECT_HAND = ([1e-8, 1e-3, 1e-8, 1e-3], [1e-5, 1e-5])
+BUDGETS = (5, 10, 50, 100)
+PAPER = {"hand": {"case1": 1.6131, "case2": 3.3692e-6, "case3": 3.2587e-6, "case4": 3.1821e-6},
+         "pso": {"5": 1.5401e-6, "10": 1.3712e-6, "50": 1.2049e-6, "100": 1.1637e-6},
+         "ga": {"5": 7.4531e-6, "10": 6.2235e-6, "50": 2.7500e-6, "100": 2.4959e-6}}
+METHOD_STREAM = {"pso": 1, "ga": 2}
+
+
+def seeds_for(seed: int, train: int, heldout: int) -> tuple[list[int], list[int]]:
+    if train < 1 or heldout < 0 or train >= 1000:
+        raise ValueError(f"need 1 <= seeds < 1000 and heldout >= 0, got {train} and {heldout}")
+    return [seed + i for i in range(train)], [seed + 1000 + i for i in range(heldout)]
+
+
+def record_runs(scenario, seeds, workers=None, scheduler=None) -> list:
+    """One recorded closed-loop run per seed (the campaign runner; a failed run stops the tuning,
+    naming its seed and error, since the fitness needs all of them)."""
+    from bridge.campaign import campaign, values
+
+    from .experiment_b import record
+
+    return values(campaign(partial(record, scenario=scenario, steps=None), seeds, workers, scheduler), "recording")
+
+
+def _theta(q, r) -> np.ndarray:
+    return np.log10(np.concatenate([q, r]))[None]
+
+
+def optimise(method: str, fitness: ArmNoise, iterations: int, swarm: int, seed: int, bar: bool = False):
+    """One optimiser run with its own stream (seed, method); a progress bar on a terminal."""
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    rng = np.random.default_rng([seed, METHOD_STREAM[method]])
+    progress = None
+    if bar and sys.stderr.isatty():
+        from tqdm import tqdm
+
+        pbar = tqdm(total=iterations, desc=method, unit="it", file=sys.stderr, leave=False)
+
+        def progress(i, best):
+            pbar.update(1)
+            pbar.set_postfix(mse=f"{best:.3g}")
+    size = {"pso": {"swarm": swarm}, "ga": {"population": swarm}}[method]
+    try:
+        return METHODS[method](fitness, BOUNDS, iterations=iterations, rng=rng, progress=progress, **size)
+    finally:
+        if progress is not None:
+            pbar.close()
+
+
+def _qr_dict(theta) -> dict:
+    q, r = ArmNoise.qr(theta)
+    return {"q": [float(v) for v in q[0]], "r": [float(v) for v in r[0]], "log10": [float(v) for v in np.ravel(theta)]}
+
+
+def tune(scenario, method: str = "pso", iterations: int = 100, swarm: int = 20, seeds: int = 3, heldout: int = 5,
+         workers=None, scheduler=None, bar: bool = True) -> dict:
+    """``fmulink tune``: the JSON-ready result (see the module docstring)."""
+    t0 = time.perf_counter()
+    seed = scenario.simulation.seed if scenario.simulation.seed is not None else 1
+    train_seeds, held_seeds = seeds_for(seed, seeds, heldout)
+    runs = record_runs(scenario, train_seeds + held_seeds, workers, scheduler)
+    train, held = ArmNoise(runs[:seeds]), ArmNoise(runs[seeds:]) if heldout else None
+    t1 = time.perf_counter()
+    res = optimise(method, train, iterations, swarm, seed, bar)
+    t2 = time.perf_counter()
+    out = {"scenario": scenario.name, "method": method, "iterations": iterations, "swarm": swarm,
+           "seeds": train_seeds, "heldout_seeds": held_seeds, **_qr_dict(res.x),
+           "train_mse": res.f, "heldout_mse": float(held(res.x[None])[0]) if held else None,
+           "history": res.history, "evaluations": res.evaluations,
+           "record_s": t1 - t0, "optimise_s": t2 - t1, "wall_s": time.perf_counter() - t0}
+    if scenario.estimator is not None and scenario.estimator.q and scenario.estimator.r:
+        th = _theta(scenario.estimator.q, scenario.estimator.r)
+        out["scenario_estimator"] = {"train_mse": float(train(th)[0]),
+                                     "heldout_mse": float(held(th)[0]) if held else None}
+    return out
+
+
+def fragment(out: dict, command: str) -> str:
+    """The tuned Q and R as a TOML fragment (an ``[estimator]`` table) a scenario can include."""
+    lines = [f"# written by: {command}",
+             f"# training MSE {out['train_mse']:.4g} on seeds {out['seeds'][0]}-{out['seeds'][-1]}"
+             + (f"; held-out MSE {out['heldout_mse']:.4g} on seeds {out['heldout_seeds'][0]}-{out['heldout_seeds'][-1]}"
+                if out["heldout_mse"] is not None else ""),
+             "[estimator]", 'filter = "ekf"',
+             "q = [" + ", ".join(repr(v) for v in out["q"]) + "]",
+             "r = [" + ", ".join(repr(v) for v in out["r"]) + "]"]
+    return "\n".join(lines) + "\n"
+
+
+def convergence_plot(path: Path, histories: dict[str, list[float]], title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, h in histories.items():
+        ax.semilogy(np.arange(1, len(h) + 1), h, label=name)
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("best fitness: position MSE [rad^2]")
+    ax.set_title(title)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend()
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def write_outputs(out: dict, folder: Path, command: str) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "tuned.toml").write_text(fragment(out, command))
+    (folder / "result.json").write_text(json.dumps(out, indent=1) + "\n")
+    convergence_plot(folder / "convergence.png", {out["method"]: out["history"]},
+                     f"fmulink tune {out['scenario']}: {out['method']}, swarm {out['swarm']}, {len(out['seeds'])} seeds")
+
+
+def tune_table(out: dict) -> str:
+    lines = [f"tuned {out['scenario']} by {out['method']}: {out['iterations']} iterations x {out['swarm']} candidates "
+             f"x {len(out['seeds'])} seeds ({out['evaluations']} evaluations of {len(out['seeds'])} runs) in "
+             f"{out['optimise_s']:.2f} s (+ {out['record_s']:.2f} s recording)",
+             "  Q diag: " + ", ".join(f"{v:.3g}" for v in out["q"]),
+             "  R diag: " + ", ".join(f"{v:.3g}" for v in out["r"]),
+             f"  position MSE: training {out['train_mse']:.4g}"
+             + (f", held-out {out['heldout_mse']:.4g} (seeds never trained on)" if out["heldout_mse"] is not None else "")]
+    if "scenario_estimator" in out:
+        se = out["scenario_estimator"]
+        lines.append(f"  the scenario's own [estimator] Q, R: training {se['train_mse']:.4g}"
+                     + (f", held-out {se['heldout_mse']:.4g}" if se["heldout_mse"] is not None else ""))
+    if "folder" in out:
+        lines.append(f"  wrote {out['folder']}/tuned.toml, convergence.png, result.json")
+    return "\n".join(lines)
+
+
+def reproduce(seed: int = 1, seeds: int = 3, heldout: int = 5, swarm: int = 20, budgets=BUDGETS, workers=None,
+              scheduler=None, plot_dir=None) -> dict:
+    """``fmulink reproduce pso``: Tables 1, 3 and 4 of paper B, measured, and the held-out check."""
+    from bridge import scenario as sc
+
+    t0 = time.perf_counter()
+    base = sc.load("two_link")
+    train_seeds, held_seeds = seeds_for(seed, seeds, heldout)
+    runs = record_runs(base, train_seeds + held_seeds, workers, scheduler)
+    train, held = ArmNoise(runs[:seeds]), ArmNoise(runs[seeds:])
+    hand = {name: float(train(_theta(q, r))[0]) for name, (q, r) in HAND.items()}
+    best = min(hand, key=hand.get)
+    out: dict = {"hand": hand, "pso": {}, "ga": {}, "settings": {}, "histories": {}}
+    results = {}
+    for method in ("pso", "ga"):
+        for n in budgets:
+            res = optimise(method, train, n, swarm, seed, bar=True)
+            out[method][str(n)] = res.f
+            out["settings"][f"{method}_{n}"] = _qr_dict(res.x)
+            results[(method, n)] = res
+        out["histories"][method] = results[(method, max(budgets))].history
+    top = max(budgets)
+    out["heldout"] = {"hand_best": float(held(_theta(*HAND[best]))[0]), "hand_best_case": best,
+                      "project_hand": float(held(_theta(*PROJECT_HAND))[0]),
+                      "pso": float(held(results[("pso", top)].x[None])[0]),
+                      "ga": float(held(results[("ga", top)].x[None])[0])}
+    out["project_hand"] = float(train(_theta(*PROJECT_HAND))[0])
+    out["seeds"], out["heldout_seeds"], out["swarm"] = train_seeds, held_seeds, swarm
+    h = out["heldout"]
+    out["pso_vs_hand_best_heldout"] = h["pso"] / h["hand_best"]
+    out["pso_vs_project_hand_heldout"] = h["pso"] / h["project_hand"]
+    out["targets"] = {"heldout pso <= 0.5 x best hand case": out["pso_vs_hand_best_heldout"] <= 0.5,
+                      "pso <= ga at every budget": all(out["pso"][str(n)] <= out["ga"][str(n)] for n in budgets)}
+    out["wall_s"] = time.perf_counter() - t0
+    if plot_dir is not None:
+        convergence_plot(Path(plot_dir) / "convergence.png", out["histories"],
+                         f"paper B: PSO and GA, population {swarm}, {seeds} seeds")
+    return out
+
+
+def table(out: dict) -> str:
+    def row(label, ours, paper):
+        ratio = f"{ours / paper:>8.2f}" if paper and math.isfinite(ours) else f"{'':>8}"
+        return f"  {label:<22}{ours:>12.4g}{paper:>12.4g}{ratio}"
+
+    lines = [f"paper B, noise tuning of the arm's EKF: training seeds {out['seeds'][0]}-{out['seeds'][-1]}, "
+             f"held-out seeds {out['heldout_seeds'][0]}-{out['heldout_seeds'][-1]}; position MSE [rad^2]",
+             f"  {'':<22}{'ours':>12}{'paper':>12}{'ratio':>8}", "  Table 1 (hand-picked Q, R):"]
+    for k, v in out["hand"].items():
+        lines.append(row(k, v, PAPER["hand"][k]))
+    lines.append(f"  {'project hand-tuned':<22}{out['project_hand']:>12.4g}")
+    for method, label in (("pso", "Table 3 (PSO)"), ("ga", "Table 4 (GA)")):
+        lines.append(f"  {label}, swarm {out['swarm']}:")
+        for n, v in out[method].items():
+            lines.append(row(f"{n} iterations", v, PAPER[method].get(n, float('nan'))))
+    h = out["heldout"]
+    lines.append(f"  held-out: best hand case ({h['hand_best_case']}) {h['hand_best']:.4g}, project hand-tuned "
+                 f"{h['project_hand']:.4g}, PSO {h['pso']:.4g}, GA {h['ga']:.4g}")
+    t = out["targets"]
+    lines.append(f"  held-out PSO / best hand case: {out['pso_vs_hand_best_heldout']:.3f} (target <= 0.5: "
+                 f"{'met' if t['heldout pso <= 0.5 x best hand case'] else 'NOT met'}); PSO / project hand-tuned "
+                 f"{out['pso_vs_project_hand_heldout']:.3f}")
+    lines.append(f"  PSO <= GA at every budget: {'met' if t['pso <= ga at every budget'] else 'NOT met'}; "
+                 f"wall time {out['wall_s']:.1f} s")
+    return "\n".join(lines)

@@ -1,0 +1,127 @@
+"""Compiled kernels: C sources in ``estimators/kernels/``, built by the machine's C compiler into
+fmulink's cache (as the plant FMUs are, keyed by a hash of source and compiler) and called through
+ctypes. ctypes releases the GIL during a call, so a batch is split over threads, one per core.
+
+:func:`ekf_arm_mse` runs B extended Kalman filters for the two-link arm over one recorded run (the
+same filter as ``estimators.EKF`` on ``estimators.arm.two_link_model``; equal to it to rounding,
+tested) and returns each filter's position MSE: the fitness of noise tuning
+(``estimators.tuning``), where one PSO run evaluates 20 x 100 filters of 4000 steps.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import subprocess
+import tempfile
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from bridge.errors import BuildError, EstimatorError
+
+from .arm import NOMINAL
+
+KERNELS = Path(__file__).parent / "kernels"
+_LIBS: dict[str, ctypes.CDLL] = {}
+_D = ctypes.POINTER(ctypes.c_double)
+_I = ctypes.POINTER(ctypes.c_int)
+
+
+def library(name: str) -> ctypes.CDLL:
+    """The kernel NAME (``kernels/NAME.c``), compiled on first use and cached."""
+    if name in _LIBS:
+        return _LIBS[name]
+    from fmus.build import _compiler_identity, cache_dir, compiler
+
+    src = KERNELS / f"{name}.c"
+    cc = compiler()
+    key = hashlib.sha256(src.read_bytes() + _compiler_identity(cc).encode()).hexdigest()[:16]
+    out = cache_dir() / "kernels" / f"{name}-{key}.so"
+    if not out.is_file():
+        out.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=out.parent) as tmp:
+            tmp_so = Path(tmp) / out.name
+            cmd = cc + ["-O2", "-shared", "-fPIC", "-o", str(tmp_so), str(src), "-lm"]
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            if proc.returncode != 0:
+                raise BuildError(f"compiling kernel {src}: {proc.stderr.strip().splitlines()[-1:]}")
+            os.replace(tmp_so, out)
+    lib = ctypes.CDLL(str(out))
+    _LIBS[name] = lib
+    return lib
+
+
+def _threads() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+@dataclass(frozen=True)
+class ArmRun:
+    """One recorded run of the arm: torques (T, 2) over each step, measured angles (T + 1, 2) and
+    true angles (T + 1, 2) at each sample, the step dt."""
+
+    tau: np.ndarray
+    z: np.ndarray
+    truth: np.ndarray
+    dt: float
+
+    def __post_init__(self):
+        T = self.tau.shape[0]
+        for name, a, rows in (("tau", self.tau, T), ("z", self.z, T + 1), ("truth", self.truth, T + 1)):
+            if a.shape != (rows, 2):
+                raise EstimatorError(f"ArmRun: {name} must have shape ({rows}, 2), got {a.shape}")
+            if not np.all(np.isfinite(a)):
+                raise EstimatorError(f"ArmRun: {name} is not finite")
+
+
+def ekf_arm_mse(run: ArmRun, q_diag: np.ndarray, r_diag: np.ndarray, P0: np.ndarray, x0=None,
+                params: dict | None = None, threads: int | None = None, estimates: bool = False):
+    """Position MSE of B EKFs (diagonal Q ``q_diag`` (B, 4), R ``r_diag`` (B, 2)) over ``run``.
+
+    Returns ``(mse (B,), status (B,))``, status 0 or the failing sample + 1 (mse NaN there), and with
+    ``estimates=True`` also the estimates (B, T + 1, 4).
+    """
+    lib = library("ekf_arm")
+    q = np.ascontiguousarray(np.atleast_2d(q_diag), dtype=float)
+    r = np.ascontiguousarray(np.atleast_2d(r_diag), dtype=float)
+    B = q.shape[0]
+    if q.shape != (B, 4) or r.shape != (B, 2):
+        raise EstimatorError(f"ekf_arm_mse: q_diag must be (B, 4) and r_diag (B, 2), got {q.shape} and {r.shape}")
+    if not (np.all(q > 0) and np.all(r > 0) and np.all(np.isfinite(q)) and np.all(np.isfinite(r))):
+        raise EstimatorError("ekf_arm_mse: noise variances must be finite and > 0")
+    p = dict(NOMINAL, **(params or {}))
+    par = np.array([p[k] for k in ("m1", "m2", "l1", "lc1", "lc2", "I1", "I2", "g")], dtype=float)
+    x0 = np.zeros(4) if x0 is None else np.ascontiguousarray(x0, dtype=float)
+    P0 = np.ascontiguousarray(P0, dtype=float)
+    tau, z, truth = (np.ascontiguousarray(a, dtype=float) for a in (run.tau, run.z, run.truth))
+    T = tau.shape[0]
+    mse = np.empty(B)
+    status = np.zeros(B, dtype=np.intc)
+    xhat = np.empty((B, T + 1, 4)) if estimates else None
+    fn = lib.ekf_arm_mse
+    fn.restype = ctypes.c_int
+    fn.argtypes = [ctypes.c_int, ctypes.c_int, _D, ctypes.c_double, _D, _D, _D, _D, _D, _D, _D, _D, _I, _D]
+
+    def ptr(a, off=0):
+        return ctypes.cast(a.ctypes.data + int(off) * a.itemsize, _D)
+
+    def chunk(lo: int, hi: int) -> None:
+        fn(hi - lo, T, ptr(par), run.dt, ptr(q, 4 * lo), ptr(r, 2 * lo), ptr(x0), ptr(P0), ptr(tau), ptr(z),
+           ptr(truth), ptr(mse, lo), ctypes.cast(status.ctypes.data + lo * status.itemsize, _I),
+           None if xhat is None else ptr(xhat, lo * (T + 1) * 4))
+
+    n = min(threads or _threads(), B)
+    bounds = [int(b) for b in np.linspace(0, B, n + 1)]
+    if n == 1:
+        chunk(0, B)
+    else:
+        with ThreadPoolExecutor(n) as pool:
+            list(pool.map(lambda i: chunk(bounds[i], bounds[i + 1]), range(n)))
+    return (mse, status, xhat) if estimates else (mse, status)
