@@ -62,6 +62,14 @@ def ours(run) -> tuple[float, int, float]:
 
 
 def anchor(run, iterations: int) -> tuple[float, int]:
+    import contextlib
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp, contextlib.chdir(tmp):  # pyswarms writes report.log into the cwd
+        return _anchor(run, iterations)
+
+
+def _anchor(run, iterations: int) -> tuple[float, int]:
     import pyswarms as ps
 
     from controllers.experiment_pso import BOUNDS

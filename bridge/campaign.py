@@ -37,7 +37,7 @@ def _guarded(fn: Callable, item) -> Outcome:
         return Outcome(item, fn(item))
     except FmulinkError as e:
         return Outcome(item, error=str(e))
-    except Exception as e:  # noqa: BLE001: a run's failure is data for the campaign, not a crash
+    except Exception as e:  # noqa: BLE001 (a run's failure is data for the campaign, not a crash)
         return Outcome(item, error=f"{type(e).__name__}: {e}")
 
 
@@ -79,7 +79,7 @@ def campaign(fn: Callable, items: Iterable, workers: int | None = None, schedule
                 i = index[fut.key]
                 try:
                     out[i] = fut.result()
-                except Exception as e:  # noqa: BLE001: a lost worker, an unpicklable result
+                except Exception as e:  # noqa: BLE001 (a lost worker, an unpicklable result)
                     out[i] = Outcome(items[i], error=f"{type(e).__name__}: {e}")
                 if progress is not None:
                     progress(n, len(items))
