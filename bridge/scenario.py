@@ -41,6 +41,7 @@ Layout (every table but ``[plants.*]`` is optional)::
 
     [estimator]                       # the stack's filter (see bridge.stack); `fmulink tune` writes one
     filter = "ekf"                    # ekf | ukf | ckf | srckf | ackf
+    model = "two_link"                # estimators.registry (default: the main plant's built-in name)
     q = [1e-8, 1e-3, 1e-8, 1e-3]      # diagonal of Q, one entry per filter state
     r = [1e-5, 1e-5]                  # diagonal of R, one entry per measurement
 
@@ -115,6 +116,7 @@ class EstimatorSpec:
     filter: str = "ekf"
     q: tuple[float, ...] = ()
     r: tuple[float, ...] = ()
+    model: str = ""  # a model of estimators.registry; default: the main plant's built-in name
 
 
 @dataclass(frozen=True)
@@ -181,6 +183,8 @@ class Scenario:
         if self.estimator is not None:
             out["estimator"] = {"filter": self.estimator.filter, "q": list(self.estimator.q),
                                 "r": list(self.estimator.r)}
+            if self.estimator.model:
+                out["estimator"]["model"] = self.estimator.model
         output = {}
         if self.record is not None:
             output["record"] = [f"{p}.{v}" for p, v in self.record]
@@ -369,7 +373,7 @@ def parse(raw: Mapping[str, Any], source: str, base_dir: Path, name: str) -> Sce
     estimator = None
     est_raw = top.get("estimator", (dict,), "a table", None)
     if est_raw is not None:
-        er = _Reader(source, est_raw, "estimator", {"filter", "q", "r"})
+        er = _Reader(source, est_raw, "estimator", {"filter", "q", "r", "model"})
         filt = er.get("filter", (str,), "a filter name", "ekf")
         if filt not in ESTIMATOR_FILTERS:
             raise er.error("filter", f"expected one of {', '.join(ESTIMATOR_FILTERS)}, got {filt!r}")
@@ -380,7 +384,22 @@ def parse(raw: Mapping[str, Any], source: str, base_dir: Path, name: str) -> Sce
                        for x in v):
                 raise er.error(k, f"expected an array of finite positive numbers, got {v!r}")
             diag[k] = tuple(float(x) for x in v)
-        estimator = EstimatorSpec(filt, diag["q"], diag["r"])
+        model = er.get("model", (str,), "a model name", "")
+        estimator = EstimatorSpec(filt, diag["q"], diag["r"], model)
+        if stack is not None:
+            from estimators.registry import MODELS
+
+            main_fmu = plants[[p.name for p in plants].index(vehicle.plant or (main or plants[0].name))].fmu
+            model = model or (main_fmu if main_fmu in MODELS else "")
+            if model not in MODELS:
+                raise er.error("model", f"the stack's filter needs a model: one of {', '.join(MODELS)}"
+                               + (f", got {model!r}" if model else ""))
+            entry = MODELS[model]
+            if len(estimator.q) != entry.n or len(estimator.r) != len(entry.measured):
+                raise er.error("q", f"model {model!r} needs {entry.n} entries in q and {len(entry.measured)} in r, "
+                                    f"got {len(estimator.q)} and {len(estimator.r)}")
+            estimator = replace(estimator, model=model)
+            stack = replace(stack, estimator=estimator)
     return Scenario(name, source, description, Simulation(start, stop, step, seed, main, transport), tuple(plants),
                     tuple(connections), tuple(events), record, plot, vehicle, stack, vehicle_raw, stack_raw, estimator)
 

@@ -12,8 +12,10 @@ configuration). Its sequence, the same against fmulink's vehicle, PX4 SITL or Ar
 3. uav profile, ArduPilot: DO_SET_MODE (176, param1 = 1, param2 = 4 = GUIDED), ARM_DISARM (400,
    param1 = 1), NAV_TAKEOFF (22, param7 = altitude); every command is re-sent each
    ``command_retry`` s until its COMMAND_ACK, and a refusal stops the stack with an error;
-4. answer every telemetry frame with a command: the estimate (today the measurement itself; the
-   estimators issue plugs its filters in here) goes to the controller, and its output goes back as
+4. answer every telemetry frame with a command: the estimate goes to the controller (with an
+   ``[estimator]`` table, a filter of ``estimators`` on the telemetry, predicting over the frame
+   interval with the command it last sent; without one, the telemetry values in ``state``), and
+   the controller's output goes back as
    SET_POSITION_TARGET_LOCAL_NED (uav, z = -altitude) or HIL_ACTUATOR_CONTROLS (generic), stamped
    with the frame's time. In lockstep a frame is LOCAL_POSITION_NED + ATTITUDE with one stamp, and a
    frame seen twice (the vehicle re-requested it) is answered with the same command, so no step is
@@ -26,7 +28,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -35,7 +37,8 @@ from .mavlink import MAV, Channel
 from .vehicle import VehicleSpec, encode_mode
 
 POSITION_MASK = 0x0DF8  # x, y, z used; velocity, acceleration, yaw, yaw rate ignored
-CONTROLLERS = ("waypoints", "pd", "constant")
+CONTROLLERS = ("waypoints", "pd", "constant", "fl", "fl_smc", "fl_smc_fuzzy")
+ARM_CONTROLLERS = ("fl", "fl_smc", "fl_smc_fuzzy")  # paper B's, controllers.experiment_b.VARIANTS
 
 
 @dataclass(frozen=True)
@@ -55,12 +58,13 @@ class StackSpec:
     prestream: float = 1.0
     command_retry: float = 0.5
     stream_interval_us: int = 50_000  # real time: the telemetry rate the stack asks for (20 Hz)
+    estimator: Any = None  # bridge.scenario.EstimatorSpec: the scenario's [estimator], if any
 
 
 def parse_stack(raw: dict, source: str) -> StackSpec:
     from .scenario import _Reader
 
-    r = _Reader(source, raw, "stack", set(StackSpec.__dataclass_fields__))
+    r = _Reader(source, raw, "stack", set(StackSpec.__dataclass_fields__) - {"estimator"})
     kw = {}
     if "controller" in raw:
         kw["controller"] = r.get("controller", (str,), "a controller name")
@@ -96,6 +100,13 @@ def make_controller(spec: StackSpec, n_inputs: int) -> Callable:
             return WaypointMission(spec.waypoints, spec.acceptance_radius)
         if spec.controller == "pd":
             return JointPD(spec.kp, spec.kd, spec.limit or math.inf)
+        if spec.controller in ARM_CONTROLLERS:
+            from controllers.experiment_b import VARIANTS
+
+            c = VARIANTS[spec.controller]()
+            if spec.limit:
+                c.limit = np.broadcast_to(np.asarray(spec.limit, dtype=float), (2,)).copy()
+            return c
         command = np.array(spec.command or [0.0] * n_inputs)
         return lambda t, estimate, reference: command
     except ValueError as e:
@@ -115,7 +126,13 @@ class Stack:
         self.log = log or (lambda s: None)
         self.clock = clock
         self.controller = make_controller(spec, n_inputs)
-        if profile == "generic" and spec.controller == "pd":
+        self._filter = None
+        if spec.estimator is not None:
+            self._setup_filter(spec)
+        elif spec.controller in ARM_CONTROLLERS:
+            raise ScenarioError(f"stack.controller: {spec.controller!r} runs on a filter's estimate: add an "
+                                f"[estimator] table (model two_link or two_link_disturbance)")
+        if profile == "generic" and spec.controller == "pd" and self._filter is None:
             missing = [s for s in spec.state if s not in self.telemetry]
             if missing or not spec.state:
                 raise ScenarioError(f"stack.state: {missing or 'empty'}: the PD estimate needs telemetry variables "
@@ -134,6 +151,42 @@ class Stack:
         self._prestream_until = None
         self._last_stream = 0.0
         self.position = (0.0, 0.0, 0.0)
+
+    def _setup_filter(self, spec: StackSpec) -> None:
+        """The [estimator]: a filter on the telemetry, predicting with the commands last sent."""
+        from estimators.registry import MODELS, make_filter
+
+        e = spec.estimator
+        if self.profile != "generic":
+            raise ScenarioError("estimator: the stack's filter serves the generic profile (it predicts with the "
+                                "commands it sends); the uav profile sends position setpoints to the vehicle's loop")
+        if spec.controller in ARM_CONTROLLERS and not e.model.startswith("two_link"):
+            raise ScenarioError(f"stack.controller: {spec.controller!r} needs a two_link estimator model, got {e.model!r}")
+        missing = [n for n in MODELS[e.model].measured if n not in self.telemetry]
+        if missing:
+            raise ScenarioError(f"estimator: model {e.model!r} measures {', '.join(missing)}, which the vehicle's "
+                                f"telemetry lacks (telemetry: {', '.join(self.telemetry)})")
+        self._filter, self._entry = make_filter(e.filter, e.model, e.q, e.r, 1.0)
+        self._meas_idx = [self.telemetry.index(n) for n in self._entry.measured]
+        self._pd_idx = list(self._entry.positions) + list(self._entry.velocities)
+        self._est = None
+        self._last_t = 0.0
+        self._last_u = np.zeros(self._entry.inputs)
+        self.estimates = 0
+
+    def _estimate(self, t: float, measured):
+        """Filter one frame: predict over [t_last, t] with the last command, update with the telemetry."""
+        z = np.array([float(measured[i]) for i in self._meas_idx])
+        f = self._filter
+        if self._est is None:
+            state = self._entry.prior()
+        else:
+            state = f.predict(self._est, self._last_u, t - self._last_t)
+        self._est, _ = f.update(state, z)
+        self._last_t = t
+        self.estimates += 1
+        mean = self._est.mean
+        return mean[self._pd_idx] if self.spec.controller == "pd" else mean
 
     @property
     def mav(self):
@@ -259,7 +312,10 @@ class Stack:
             x, y = self.controller(t, measured, None)
             msg = self._setpoint_msg(stamp, x, y)
         else:
-            if self.spec.controller == "pd":
+            if self._filter is not None:
+                u = self.controller(t, self._estimate(t, measured), self.spec.reference or None)
+                self._last_u = np.asarray(u, dtype=float)[: self._entry.inputs]
+            elif self.spec.controller == "pd":
                 u = self.controller(t, [measured[i] for i in self._state_idx], self.spec.reference)
             else:
                 u = self.controller(t, measured, None)

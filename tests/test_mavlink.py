@@ -422,7 +422,7 @@ def lockstep(scenario, transport, options=LinkOptions()):
         return mem, out
 
 
-@pytest.mark.parametrize("name, seconds", [("default", 20.0), ("two_link_mavlink", 0.5)])
+@pytest.mark.parametrize("name, seconds", [("default", 20.0), ("two_link_mavlink", 0.5), ("two_link_robot", 0.5)])
 def test_results_bit_identical_across_transports(name, seconds):
     runs = {t: lockstep(short(name, seconds), t)[0] for t in ("inproc", "loopback", "udp", "tcp")}
     ref = runs["inproc"].values
@@ -645,3 +645,34 @@ def test_lockstep_commands_with_wrong_stamps_are_an_error_not_a_hang():
                 if m is not None:  # answer, but with a stamp that answers no step
                     client.mav.hil_actuator_controls_send(m.time_usec + 7, [0.0] * 16, 129, 1)
             assert vehicle.stats.steps == 0 and vehicle.stats.stale_commands > 0
+
+
+def test_stack_estimator_and_controller_over_mavlink_equal_the_in_process_loop():
+    """Experiment B over MAVLink (two_link_robot: the stack's EKF on the received angles, FL + SMC +
+    fuzzy on its estimate) flies the arm as the in-process loop of `reproduce robot` does: the only
+    difference is the float32 telemetry."""
+    from controllers import experiment_b as eb
+
+    mem, _ = lockstep(sc.load("two_link_robot"), "inproc")
+    r = mem.result()
+    t, q = r["time"], np.stack([r["q1"], r["q2"]], axis=-1)
+    _, q_direct, _, _, _ = eb.closed_loop("fl_smc_fuzzy", eb.scenario_for(1))
+    assert np.abs(q - q_direct).max() < 1e-5  # radians, over 4000 steps
+    err = np.degrees(q[t > 2.0] - np.array(eb.TARGET))
+    assert np.sqrt(np.mean(err ** 2)) < 0.2  # holds 70/90 deg under the model error and the disturbance
+
+
+@pytest.mark.parametrize("stack, estimator, needle", [
+    ('controller = "fl_smc"', "", "runs on a filter's estimate"),
+    ('controller = "fl"', 'filter = "ekf"\nq = [1e-8, 1e-4, 1e-8]\nr = [1e-5, 1e-5]', "needs 4 entries in q"),
+    ('controller = "pd"', 'filter = "ekf"\nmodel = "arm"\nq = [1.0]\nr = [1.0]', "estimator.model"),
+])
+def test_stack_estimator_configuration_errors(tmp_path, cli, stack, estimator, needle):
+    from tests.conftest import assert_one_line_error
+
+    text = sc.builtin_path("two_link_robot").read_text()
+    text = text.replace('controller = "fl_smc_fuzzy"', stack)
+    head, _, _ = text.partition("\n[estimator]\n")
+    text = head + ("[estimator]\n" + estimator + "\n" if estimator else "")
+    (tmp_path / "s.toml").write_text(text)
+    assert_one_line_error(cli("run", str(tmp_path / "s.toml"), "--stop-time", "0.01"), needle)

@@ -1,0 +1,68 @@
+"""Filter models by name, for the MAVLink stack's ``[estimator]`` (see :mod:`bridge.stack`).
+
+An entry says how a plant's telemetry and commands meet a filter model: which telemetry values the
+filter updates with (``measured``), how many command values it predicts with (``inputs``), its
+prior, and where the positions and velocities sit in its state (a joint PD takes
+[positions..., velocities...]). Every filter of ``estimators.FILTERS`` runs on every model.
+
+- ``two_link``: paper B's arm, 4 states [q1, q1', q2, q2'] (:func:`estimators.arm.two_link_model`),
+  measured q1_meas, q2_meas, inputs tau1, tau2; prior x = 0, P0 = ones(4, 4) as in paper B (not
+  positive definite: the first prediction's Q makes it so; the point filters repair it, see
+  ``estimators.gaussian.cholesky``).
+- ``two_link_disturbance``: the same with the lumped torque disturbance [d1, d2] as two more states
+  (6 entries of q), prior variance 1 on d.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from bridge.errors import EstimatorError
+
+from .gaussian import Gaussian
+from .models import Model
+
+
+@dataclass(frozen=True)
+class ModelEntry:
+    build: Callable[[float, np.ndarray, np.ndarray], Model]  # (dt, Q, R) -> Model
+    n: int
+    measured: tuple[str, ...]
+    inputs: int
+    positions: tuple[int, ...]
+    velocities: tuple[int, ...]
+
+    def prior(self) -> Gaussian:
+        P0 = np.eye(self.n)
+        P0[:4, :4] = np.ones((4, 4))
+        return Gaussian(np.zeros(self.n), P0)
+
+
+def _arm(disturbance: bool):
+    def build(dt, Q, R):
+        from .arm import two_link_model
+
+        return two_link_model(dt, Q, R, disturbance=disturbance)
+    return build
+
+
+MODELS = {
+    "two_link": ModelEntry(_arm(False), 4, ("q1_meas", "q2_meas"), 2, (0, 2), (1, 3)),
+    "two_link_disturbance": ModelEntry(_arm(True), 6, ("q1_meas", "q2_meas"), 2, (0, 2), (1, 3)),
+}
+
+
+def make_filter(filter_name: str, model_name: str, q, r, dt: float):
+    """(filter, entry) for ``[estimator]``: diagonal Q and R from ``q`` and ``r``."""
+    from .filters import FILTERS
+
+    if model_name not in MODELS:
+        raise EstimatorError(f"estimator.model: no model {model_name!r} (known: {', '.join(MODELS)})")
+    entry = MODELS[model_name]
+    if len(q) != entry.n or len(r) != len(entry.measured):
+        raise EstimatorError(f"estimator: model {model_name!r} needs {entry.n} entries in q and "
+                             f"{len(entry.measured)} in r, got {len(q)} and {len(r)}")
+    return FILTERS[filter_name](entry.build(dt, np.diag(q), np.diag(r))), entry
