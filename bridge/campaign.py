@@ -1,6 +1,7 @@
 """Campaigns: many independent runs (Monte Carlo seeds, sweeps, tuning data) through one runner.
 
-``campaign(fn, items)`` calls ``fn(item)`` for every item and returns one :class:`Outcome` per item,
+``campaign(fn, items)`` calls ``fn(item)`` for every item and returns one :class:`Outcome` per item
+(:class:`Runner` does the same for several batches on one cluster),
 in order: in this process by default, on a local Dask cluster with ``workers=N`` (N worker processes
 of one thread each, on 127.0.0.1), or on an existing Dask cluster with ``scheduler="tcp://HOST:PORT"``.
 ``fn`` must be picklable (a module-level function, or a ``functools.partial`` of one) and each run
@@ -33,60 +34,94 @@ class Outcome:
 
 def _guarded(fn: Callable, item) -> Outcome:
     """Run one item; any exception becomes the outcome's error (a worker never dies of a bad run)."""
+    import numpy as np
+
     try:
-        return Outcome(item, fn(item))
+        with np.errstate(all="ignore"):  # a diverging run raises its own error; no floating-point warnings
+            return Outcome(item, fn(item))
     except FmulinkError as e:
         return Outcome(item, error=str(e))
     except Exception as e:  # noqa: BLE001 (a run's failure is data for the campaign, not a crash)
         return Outcome(item, error=f"{type(e).__name__}: {e}")
 
 
+class Runner:
+    """Where a campaign's runs execute, kept open across several :meth:`map` calls (an optimiser
+    evaluating one generation after another reuses one cluster): this process (no arguments), a
+    local Dask cluster (``workers=N``) or an existing one (``scheduler="tcp://HOST:PORT"``)."""
+
+    def __init__(self, workers: int | None = None, scheduler: str | None = None):
+        if workers is not None and scheduler is not None:
+            raise SimulationError("campaign: give --workers (a local cluster) or --scheduler (an existing one), "
+                                  "not both")
+        if workers is not None and (int(workers) != workers or workers < 1):
+            raise SimulationError(f"campaign: --workers must be a positive integer, got {workers}")
+        self.workers, self.scheduler = workers, scheduler
+        self._cluster = self._client = None
+
+    @property
+    def local(self) -> bool:
+        return self.workers is None and self.scheduler is None
+
+    def __enter__(self) -> "Runner":
+        if self.local:
+            return self
+        try:
+            from dask.distributed import Client, LocalCluster
+        except ImportError as e:  # pragma: no cover - distributed is a dependency
+            raise SimulationError(f"campaign: Dask is not installed ({e})") from None
+        if self.scheduler is not None:
+            try:
+                self._client = Client(self.scheduler, timeout=CONNECT_TIMEOUT)
+            except (OSError, TimeoutError) as e:
+                raise SimulationError(f"campaign: cannot reach the Dask scheduler at {self.scheduler}: {e}") from None
+        else:
+            self._cluster = LocalCluster(n_workers=int(self.workers), threads_per_worker=1, processes=True,
+                                         host="127.0.0.1", dashboard_address="127.0.0.1:0",  # any free port: no clash
+                                         silence_logs=logging.ERROR)
+            self._client = Client(self._cluster)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._client is not None:
+            self._client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+        self._client = self._cluster = None
+
+    def map(self, fn: Callable, items: Iterable, progress: Callable[[int, int], None] | None = None) -> list[Outcome]:
+        """``fn(item)`` for every item, one :class:`Outcome` each, in order."""
+        items = list(items)
+        if self.local:
+            out = []
+            for i, item in enumerate(items):
+                out.append(_guarded(fn, item))
+                if progress is not None:
+                    progress(i + 1, len(items))
+            return out
+        if self._client is None:
+            raise SimulationError("campaign: a Dask runner is used inside `with Runner(...)`")
+        from dask.distributed import as_completed
+
+        futures = self._client.map(_guarded, [fn] * len(items), items, pure=False)
+        index = {f.key: i for i, f in enumerate(futures)}
+        results: list[Outcome | None] = [None] * len(items)
+        for n, fut in enumerate(as_completed(futures), 1):
+            i = index[fut.key]
+            try:
+                results[i] = fut.result()
+            except Exception as e:  # noqa: BLE001 (a lost worker, an unpicklable result)
+                results[i] = Outcome(items[i], error=f"{type(e).__name__}: {e}")
+            if progress is not None:
+                progress(n, len(items))
+        return results  # type: ignore[return-value]
+
+
 def campaign(fn: Callable, items: Iterable, workers: int | None = None, scheduler: str | None = None,
              progress: Callable[[int, int], None] | None = None) -> list[Outcome]:
-    """Run ``fn`` over ``items`` (see the module docstring); ``progress(done, total)`` after each run."""
-    items = list(items)
-    if workers is not None and scheduler is not None:
-        raise SimulationError("campaign: give --workers (a local cluster) or --scheduler (an existing one), not both")
-    if workers is not None and (int(workers) != workers or workers < 1):
-        raise SimulationError(f"campaign: --workers must be a positive integer, got {workers}")
-    if workers is None and scheduler is None:
-        out = []
-        for i, item in enumerate(items):
-            out.append(_guarded(fn, item))
-            if progress is not None:
-                progress(i + 1, len(items))
-        return out
-    try:
-        from dask.distributed import Client, LocalCluster, as_completed
-    except ImportError as e:  # pragma: no cover - dask is a dependency
-        raise SimulationError(f"campaign: Dask is not installed ({e})") from None
-    cluster = None
-    try:
-        if scheduler is not None:
-            try:
-                client = Client(scheduler, timeout=CONNECT_TIMEOUT)
-            except (OSError, TimeoutError) as e:
-                raise SimulationError(f"campaign: cannot reach the Dask scheduler at {scheduler}: {e}") from None
-        else:
-            cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
-                                   host="127.0.0.1", dashboard_address=None, silence_logs=logging.ERROR)
-            client = Client(cluster)
-        with client:
-            futures = client.map(_guarded, [fn] * len(items), items, pure=False)
-            index = {f.key: i for i, f in enumerate(futures)}
-            out: list[Outcome | None] = [None] * len(items)
-            for n, fut in enumerate(as_completed(futures), 1):
-                i = index[fut.key]
-                try:
-                    out[i] = fut.result()
-                except Exception as e:  # noqa: BLE001 (a lost worker, an unpicklable result)
-                    out[i] = Outcome(items[i], error=f"{type(e).__name__}: {e}")
-                if progress is not None:
-                    progress(n, len(items))
-            return out  # type: ignore[return-value]
-    finally:
-        if cluster is not None:
-            cluster.close()
+    """Run ``fn`` over ``items`` once (see the module docstring); ``progress(done, total)`` after each run."""
+    with Runner(workers, scheduler) as runner:
+        return runner.map(fn, items, progress)
 
 
 def values(outcomes: Sequence[Outcome], what: str = "run") -> list:

@@ -6,10 +6,10 @@
     fmulink stack --link URL [--scenario S] [--lockstep|--realtime] [--duration S]
     fmulink reproduce ckf [--runs N] [--matched] [--workers N | --scheduler tcp://HOST:PORT] [--json]
     fmulink reproduce robot [--seed N] [--out DIR] [--json]
-    fmulink reproduce uav [--seed N] [--out DIR] [--json]
+    fmulink reproduce uav [--seed N] [--seeds K] [--out DIR] [--workers N | --scheduler URL] [--json]
     fmulink reproduce pso [--seeds K] [--heldout H] [--out DIR] [--workers N | --scheduler URL] [--json]
     fmulink tune SCENARIO --method pso|ga [--iterations N] [--swarm M] [--seeds K] [--heldout H] [--out DIR]
-                 [--workers N | --scheduler URL] [--json]
+                 [--fitness offline|closed-loop] [--workers N | --scheduler URL] [--json]
     fmulink fmus list [--json]
     fmulink fmus path NAME
 
@@ -87,7 +87,9 @@ def _parser() -> argparse.ArgumentParser:
     ru = rsub.add_parser("uav", help="paper A, experiments A2-A4: the UAV on three indoor maps, CKF + guidance")
     ru.add_argument("--seed", type=int, default=1, help="the plant's noise and wind seed")
     ru.add_argument("--out", metavar="DIR", help="write a plot per map into DIR")
+    ru.add_argument("--seeds", type=int, default=1, help="fly every map with seeds SEED..SEED+N-1")
     ru.add_argument("--json", action="store_true", help="print the result as one JSON line last")
+    _campaign_args(ru)
 
     rps = rsub.add_parser("pso", help="paper B, Tables 1, 3, 4: hand-picked, PSO- and GA-tuned EKF noise")
     rps.add_argument("--seeds", type=int, default=3, help="training noise seeds the fitness averages over")
@@ -103,6 +105,9 @@ def _parser() -> argparse.ArgumentParser:
     tu.add_argument("--swarm", type=int, default=20, help="swarm (population) size")
     tu.add_argument("--seeds", type=int, default=3, help="training noise seeds the fitness averages over")
     tu.add_argument("--heldout", type=int, default=5, help="held-out seeds the result is checked on")
+    tu.add_argument("--fitness", choices=("offline", "closed-loop"), default="offline",
+                    help="offline: re-filter recorded closed-loop runs (compiled, batched; default); closed-loop: "
+                    "fly experiment B with each candidate's EKF in the loop (a co-simulation per candidate and seed)")
     tu.add_argument("--out", metavar="DIR", help="output folder (default: runs/tune-NAME-METHOD-TIMESTAMP)")
     tu.add_argument("--json", action="store_true", help="print the result as one JSON line last")
     _campaign_args(tu)
@@ -265,6 +270,10 @@ def _cmd_reproduce(args) -> int:
         _check_counts(seeds=(args.seeds, 1), heldout=(args.heldout, 1), workers=(args.workers, 1))
         kwargs = {"seeds": args.seeds, "heldout": args.heldout, "workers": args.workers, "scheduler": args.scheduler,
                   "plot_dir": Path(args.out) if args.out else None}
+    elif args.experiment == "uav":
+        _check_counts(seeds=(args.seeds, 1), workers=(args.workers, 1))
+        kwargs = {"seed": args.seed, "plot_dir": Path(args.out) if args.out else None, "seeds": args.seeds,
+                  "workers": args.workers, "scheduler": args.scheduler}
     else:
         kwargs = {"seed": args.seed, "plot_dir": Path(args.out) if args.out else None}
     module = importlib.import_module({"ckf": "controllers.experiment_a1", "robot": "controllers.experiment_b",
@@ -297,10 +306,10 @@ def _cmd_tune(args) -> int:
     scenario = sc.load(args.scenario)
     _check_arm(scenario)
     out = ep.tune(scenario, args.method, args.iterations, args.swarm, args.seeds, args.heldout, args.workers,
-                  args.scheduler)
+                  args.scheduler, fitness=args.fitness)
     folder = Path(args.out) if args.out else Path("runs") / f"tune-{scenario.name}-{args.method}-{time.strftime('%Y%m%d-%H%M%S')}"
-    command = (f"fmulink tune {args.scenario} --method {args.method} --iterations {args.iterations} "
-               f"--swarm {args.swarm} --seeds {args.seeds} --heldout {args.heldout}")
+    command = (f"fmulink tune {args.scenario} --method {args.method} --fitness {args.fitness} --iterations "
+               f"{args.iterations} --swarm {args.swarm} --seeds {args.seeds} --heldout {args.heldout}")
     out["folder"] = str(folder)
     ep.write_outputs(out, folder, command)
     print(ep.tune_table(out))
@@ -407,9 +416,12 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError:
             pass  # not the main thread (in-process tests)
     try:
+        import numpy as np
+
         command = {"run": _cmd_run, "vehicle": _cmd_vehicle, "stack": _cmd_stack, "reproduce": _cmd_reproduce,
                    "tune": _cmd_tune, "fmus": _cmd_fmus}[args.command]
-        return command(args)
+        with np.errstate(all="ignore"):  # numerical trouble surfaces as the checks' own one-line errors
+            return command(args)
     except FmulinkError as e:
         msg = " ".join(str(e).split())  # one line, whatever the message held
         interrupted = getattr(e, "kind", "") == "interrupted"

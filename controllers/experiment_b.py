@@ -66,9 +66,10 @@ def scenario_for(seed: int, steps: int | None = 4000, scenario=None):
     return s
 
 
-def closed_loop(variant: str, scenario, disturbance: bool = True):
+def closed_loop(variant: str, scenario, disturbance: bool = True, ekf_q=None, ekf_r=None):
     """One closed-loop run: returns time (T+1,), true angles q (T+1, 2), measured angles z (T+1, 2),
-    the EKF's estimates (T+1, n) and the torques (T, 2)."""
+    the EKF's estimates (T+1, n) and the torques (T, 2). ``ekf_q``, ``ekf_r``: the diagonals of the
+    EKF's Q and R instead of the defaults."""
     from bridge.observers import MemoryRecorder
     from bridge.run import build_master, checked_plants
 
@@ -81,7 +82,9 @@ def closed_loop(variant: str, scenario, disturbance: bool = True):
         plant = plants[name]
         iq = [plant.outputs.index(n) for n in ("q1_meas", "q2_meas")]
         controller = VARIANTS[variant]()
-        ekf = EKF(two_link_model(dt, EKF_Q if disturbance else PLAIN_EKF_Q, EKF_R, disturbance=disturbance))
+        Q = np.diag(ekf_q) if ekf_q is not None else (EKF_Q if disturbance else PLAIN_EKF_Q)
+        R = np.diag(ekf_r) if ekf_r is not None else EKF_R
+        ekf = EKF(two_link_model(dt, Q, R, disturbance=disturbance))
         est, _ = ekf.update(_prior(6 if disturbance else 4), plant.y[iq])
         estimates, torques, measured = [est.mean.copy()], [], [plant.y[iq].copy()]
         tau = np.zeros(2)

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bridge.campaign import values
 from estimators.tuning import METHODS, ArmNoise
 
 BOUNDS = [(-10.0, 0.0)] * 6
@@ -49,14 +50,49 @@ def seeds_for(seed: int, train: int, heldout: int) -> tuple[list[int], list[int]
     return [seed + i for i in range(train)], [seed + 1000 + i for i in range(heldout)]
 
 
+def _record(seed: int, scenario=None):
+    from .experiment_b import record
+
+    return record(seed, scenario=scenario, steps=None)
+
+
 def record_runs(scenario, seeds, workers=None, scheduler=None) -> list:
     """One recorded closed-loop run per seed (the campaign runner; a failed run stops the tuning,
     naming its seed and error, since the fitness needs all of them)."""
-    from bridge.campaign import campaign, values
+    from bridge.campaign import campaign
 
-    from .experiment_b import record
+    return values(campaign(partial(_record, scenario=scenario), seeds, workers, scheduler), "recording")
 
-    return values(campaign(partial(record, scenario=scenario, steps=None), seeds, workers, scheduler), "recording")
+
+def closed_loop_mse(item, scenario=None, variant: str = "fl_smc_fuzzy") -> float:
+    """The closed-loop fitness of one candidate on one seed: experiment B's loop with the plain EKF
+    (Q = diag(10^theta[:4]), R = diag(10^theta[4:])) in it, the position-estimate MSE of that run."""
+    from .experiment_b import closed_loop, scenario_for
+
+    theta, seed = item
+    th = np.asarray(theta, dtype=float)
+    _, q, _, est, _ = closed_loop(variant, scenario_for(seed, None, scenario), disturbance=False,
+                                  ekf_q=10.0 ** th[:4], ekf_r=10.0 ** th[4:])
+    return float(np.mean((est[:, [0, 2]] - q) ** 2))
+
+
+class ClosedLoopArmNoise:
+    """Fitness with the filter in the loop: every candidate flies experiment B on each seed (one
+    co-simulation per candidate and seed, through the campaign runner ``runner``); the mean of the
+    runs' position-estimate MSE. A run that fails (the filter diverged, the arm left the model's
+    range) makes its candidate's fitness +inf."""
+
+    def __init__(self, scenario, seeds, runner):
+        self.scenario, self.seeds, self.runner = scenario, list(seeds), runner
+        self.evaluations = 0
+
+    def __call__(self, theta: np.ndarray) -> np.ndarray:
+        theta = np.atleast_2d(theta)
+        items = [(tuple(float(v) for v in th), s) for th in theta for s in self.seeds]
+        outcomes = self.runner.map(partial(closed_loop_mse, scenario=self.scenario), items)
+        f = np.array([o.value if o.ok else np.inf for o in outcomes]).reshape(len(theta), len(self.seeds))
+        self.evaluations += len(theta)
+        return f.mean(axis=1)
 
 
 def _theta(q, r) -> np.ndarray:
@@ -91,25 +127,39 @@ def _qr_dict(theta) -> dict:
 
 
 def tune(scenario, method: str = "pso", iterations: int = 100, swarm: int = 20, seeds: int = 3, heldout: int = 5,
-         workers=None, scheduler=None, bar: bool = True) -> dict:
-    """``fmulink tune``: the JSON-ready result (see the module docstring)."""
+         workers=None, scheduler=None, bar: bool = True, fitness: str = "offline") -> dict:
+    """``fmulink tune``: the JSON-ready result (see the module docstring). ``fitness="closed-loop"``
+    puts each candidate's EKF in experiment B's loop instead of re-filtering recorded runs (one
+    co-simulation per candidate and seed per iteration: use ``workers``/``scheduler``)."""
+    from bridge.campaign import Runner
+
+    if fitness not in ("offline", "closed-loop"):
+        raise ValueError(f"fitness must be offline or closed-loop, got {fitness!r}")
     t0 = time.perf_counter()
     seed = scenario.simulation.seed if scenario.simulation.seed is not None else 1
     train_seeds, held_seeds = seeds_for(seed, seeds, heldout)
-    runs = record_runs(scenario, train_seeds + held_seeds, workers, scheduler)
-    train, held = ArmNoise(runs[:seeds]), ArmNoise(runs[seeds:]) if heldout else None
-    t1 = time.perf_counter()
-    res = optimise(method, train, iterations, swarm, seed, bar)
-    t2 = time.perf_counter()
-    out = {"scenario": scenario.name, "method": method, "iterations": iterations, "swarm": swarm,
+    with Runner(workers, scheduler) as runner:
+        if fitness == "offline":
+            runs = values(runner.map(partial(_record, scenario=scenario), train_seeds + held_seeds), "recording")
+            train, held = ArmNoise(runs[:seeds]), ArmNoise(runs[seeds:]) if heldout else None
+        else:
+            train = ClosedLoopArmNoise(scenario, train_seeds, runner)
+            held = ClosedLoopArmNoise(scenario, held_seeds, runner) if heldout else None
+        t1 = time.perf_counter()
+        res = optimise(method, train, iterations, swarm, seed, bar)
+        t2 = time.perf_counter()
+        held_mse = float(held(res.x[None])[0]) if held else None
+        baseline = None
+        if scenario.estimator is not None and len(scenario.estimator.q) == 4 and len(scenario.estimator.r) == 2:
+            th = _theta(scenario.estimator.q, scenario.estimator.r)
+            baseline = {"train_mse": float(train(th)[0]), "heldout_mse": float(held(th)[0]) if held else None}
+    out = {"scenario": scenario.name, "method": method, "fitness": fitness, "iterations": iterations, "swarm": swarm,
            "seeds": train_seeds, "heldout_seeds": held_seeds, **_qr_dict(res.x),
-           "train_mse": res.f, "heldout_mse": float(held(res.x[None])[0]) if held else None,
+           "train_mse": res.f, "heldout_mse": held_mse,
            "history": res.history, "evaluations": res.evaluations,
            "record_s": t1 - t0, "optimise_s": t2 - t1, "wall_s": time.perf_counter() - t0}
-    if scenario.estimator is not None and scenario.estimator.q and scenario.estimator.r:
-        th = _theta(scenario.estimator.q, scenario.estimator.r)
-        out["scenario_estimator"] = {"train_mse": float(train(th)[0]),
-                                     "heldout_mse": float(held(th)[0]) if held else None}
+    if baseline is not None:
+        out["scenario_estimator"] = baseline
     return out
 
 
@@ -154,9 +204,10 @@ def write_outputs(out: dict, folder: Path, command: str) -> None:
 
 
 def tune_table(out: dict) -> str:
-    lines = [f"tuned {out['scenario']} by {out['method']}: {out['iterations']} iterations x {out['swarm']} candidates "
+    lines = [f"tuned {out['scenario']} by {out['method']} ({out['fitness']} fitness): {out['iterations']} iterations x "
+             f"{out['swarm']} candidates "
              f"x {len(out['seeds'])} seeds ({out['evaluations']} evaluations of {len(out['seeds'])} runs) in "
-             f"{out['optimise_s']:.2f} s (+ {out['record_s']:.2f} s recording)",
+             f"{out['optimise_s']:.2f} s (+ {out['record_s']:.2f} s setting up)",
              "  Q diag: " + ", ".join(f"{v:.3g}" for v in out["q"]),
              "  R diag: " + ", ".join(f"{v:.3g}" for v in out["r"]),
              f"  position MSE: training {out['train_mse']:.4g}"

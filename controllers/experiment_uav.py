@@ -82,7 +82,10 @@ def clearance(m: Map, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return np.min(np.array(d), axis=0)
 
 
-def run(map_name: str, seed: int = 1, duration: float = DURATION, plot_dir: Path | None = None) -> dict:
+def run(map_name: str, seed: int = 1, duration: float = DURATION, plot_dir: Path | None = None,
+        series: bool = False) -> dict:
+    """One 400 s flight on ``map_name`` with noise and wind seed ``seed``; ``series=True`` adds the
+    time series the plot needs (``_series``), ``plot_dir`` writes the plot here."""
     from dataclasses import replace
 
     from bridge import scenario as sc
@@ -126,10 +129,19 @@ def run(map_name: str, seed: int = 1, duration: float = DURATION, plot_dir: Path
     stds = np.array(stds)
     if plot_dir is not None:
         _plot(Path(plot_dir) / f"{map_name}.png", m, t[: len(px)], xr, yr, px, py, err, stds)
-    return {"name": map_name, "mean_err_m": float(err.mean()), "max_err_m": float(err.max()),
-            "min_clearance_m": float(clear.min()), "collisions": int(np.sum(clear < 0)),
-            "std_x_m": float(stds[:, 0].mean()), "std_y_m": float(stds[:, 1].mean()),
-            "ref_clearance_m": float(clearance(m, xr, yr).min()), "paper_mean_err_m": PAPER_MEAN_ERR[map_name]}
+    out = {"name": map_name, "seed": seed, "mean_err_m": float(err.mean()), "max_err_m": float(err.max()),
+           "min_clearance_m": float(clear.min()), "collisions": int(np.sum(clear < 0)),
+           "std_x_m": float(stds[:, 0].mean()), "std_y_m": float(stds[:, 1].mean()),
+           "ref_clearance_m": float(clearance(m, xr, yr).min()), "paper_mean_err_m": PAPER_MEAN_ERR[map_name]}
+    if series:
+        out["_series"] = (t[: len(px)], xr, yr, px, py, err, stds)
+    return out
+
+
+def _flight(item, duration: float = DURATION, plot_seed: int | None = None) -> dict:
+    """One campaign item (map, seed); the plot's series come back for ``plot_seed``."""
+    name, seed = item
+    return run(name, seed, duration, series=seed == plot_seed)
 
 
 def _plot(path: Path, m: Map, t, xr, yr, px, py, err, stds) -> None:
@@ -159,14 +171,51 @@ def _plot(path: Path, m: Map, t, xr, yr, px, py, err, stds) -> None:
     plt.close(fig)
 
 
-def reproduce(seed: int = 1, duration: float = DURATION, plot_dir: Path | None = None) -> dict:
-    envs = [run(name, seed, duration, plot_dir) for name in MAPS]
-    return {"environments": envs, "target": "mean_err_m <= 0.10 and collisions == 0",
-            "target_met": all(e["mean_err_m"] <= 0.10 and e["collisions"] == 0 for e in envs)}
+def reproduce(seed: int = 1, duration: float = DURATION, plot_dir: Path | None = None, seeds: int = 1,
+              workers: int | None = None, scheduler: str | None = None) -> dict:
+    """A2-A4 over seeds seed..seed+seeds-1 (one flight per map and seed, through the campaign runner).
+    With several seeds each map reports the mean over seeds of the mean error, the largest max
+    error, the smallest clearance and the total collisions; ``per_seed`` keeps each flight."""
+    from functools import partial
+
+    from bridge.campaign import campaign
+
+    items = [(name, seed + i) for name in MAPS for i in range(seeds)]
+    plot_seed = seed if plot_dir is not None else None
+    outcomes = campaign(partial(_flight, duration=duration, plot_seed=plot_seed), items, workers, scheduler)
+    failed = [{"seed": o.item[1], "map": o.item[0], "error": o.error} for o in outcomes if not o.ok]
+    envs = []
+    for name in MAPS:
+        runs = [o.value for o in outcomes if o.ok and o.item[0] == name]
+        for r in runs:
+            series = r.pop("_series", None)
+            if series is not None:
+                _plot(Path(plot_dir) / f"{name}.png", load_map(name), *series)
+        if not runs:
+            continue
+        if len(runs) == 1 and seeds == 1:
+            envs.append(runs[0])
+            continue
+        envs.append({"name": name, "seeds": len(runs),
+                     "mean_err_m": float(np.mean([r["mean_err_m"] for r in runs])),
+                     "mean_err_m_worst_seed": max(r["mean_err_m"] for r in runs),
+                     "max_err_m": max(r["max_err_m"] for r in runs),
+                     "min_clearance_m": min(r["min_clearance_m"] for r in runs),
+                     "collisions": sum(r["collisions"] for r in runs),
+                     "std_x_m": float(np.mean([r["std_x_m"] for r in runs])),
+                     "std_y_m": float(np.mean([r["std_y_m"] for r in runs])),
+                     "ref_clearance_m": runs[0]["ref_clearance_m"], "paper_mean_err_m": PAPER_MEAN_ERR[name],
+                     "per_seed": runs})
+    return {"environments": envs, "seeds": list(range(seed, seed + seeds)), "failed": failed,
+            "target": "mean_err_m <= 0.10 and collisions == 0",
+            "target_met": len(envs) == len(MAPS) and all(e["mean_err_m"] <= 0.10 and e["collisions"] == 0
+                                                         for e in envs)}
 
 
 def table(out: dict) -> str:
-    lines = ["paper A, experiments A2-A4: UAV on three indoor maps, CKF + tracking law",
+    n = len(out.get("seeds", [1]))
+    lines = ["paper A, experiments A2-A4: UAV on three indoor maps, CKF + tracking law"
+             + (f"; {n} seeds (mean error: mean over seeds; max, clearance: worst seed)" if n > 1 else ""),
              f"  {'map':<10}{'mean err m':>11}{'max err m':>11}{'paper mean':>11}{'std x m':>9}{'std y m':>9}"
              f"{'clearance m':>12}{'collisions':>11}"]
     for e in out["environments"]:

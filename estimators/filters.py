@@ -107,6 +107,7 @@ class EKF:
         x, F = m.value_and_jacobian_f(state.mean, u, dt)
         _finite(x, self.name, state.step, "the model output")
         P = F @ state.cov @ _T(F) + m.Q
+        _finite(P, self.name, state.step, "the predicted covariance")  # a diverging filter is named here
         return Gaussian.trusted(x, symmetrize(P), step=state.step + 1, memory=state.memory)
 
     def update(self, state: Gaussian, z) -> tuple[Gaussian, Innovation]:

@@ -216,3 +216,17 @@ def test_predictive_reports_infeasibility_and_applies_the_least_violating_input(
 def test_predictive_validation(kw, needle):
     with pytest.raises(ValueError, match=needle):
         _scalar_mpc(**kw)
+
+
+def test_uav_experiment_over_seeds_on_a_local_dask_cluster(tmp_path):
+    """Several seeds per map through the campaign runner on two Dask workers: the aggregate is built
+    from the same flights as in this process (seed 2 alone equals its per-seed entry)."""
+    out = experiment_uav.reproduce(seed=1, duration=60.0, seeds=2, workers=2, plot_dir=tmp_path)
+    assert out["failed"] == [] and out["seeds"] == [1, 2]
+    alone = experiment_uav.reproduce(seed=2, duration=60.0)
+    for e, a in zip(out["environments"], alone["environments"]):
+        assert e["seeds"] == 2 and [r["seed"] for r in e["per_seed"]] == [1, 2]
+        assert e["per_seed"][1] == a  # bit for bit, whichever process flew it
+        assert e["mean_err_m"] == pytest.approx(np.mean([r["mean_err_m"] for r in e["per_seed"]]))
+        assert e["max_err_m"] == max(r["max_err_m"] for r in e["per_seed"]) and e["collisions"] == 0
+        assert (tmp_path / f"{e['name']}.png").is_file()

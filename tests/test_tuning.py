@@ -210,3 +210,17 @@ def test_reproduce_pso_cli(cli):
     # the tuned filter beats the best of the paper's hand-picked cases on seeds it never saw
     assert out["heldout"]["pso"] < out["heldout"]["hand_best"]
     assert "paper" in proc.stdout and "held-out" in proc.stdout
+
+
+def test_tune_with_the_filter_in_the_loop(cli, tmp_path):
+    """--fitness closed-loop: each candidate's EKF flies experiment B (one co-simulation per candidate
+    and seed); its result on a seed equals that co-simulation run on its own."""
+    from controllers.experiment_pso import closed_loop_mse
+
+    proc = cli("tune", "two_link", "--fitness", "closed-loop", "--iterations", "2", "--swarm", "3", "--seeds", "1",
+               "--heldout", "1", "--out", str(tmp_path), "--json", timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert res["fitness"] == "closed-loop" and res["evaluations"] == 3 * 3
+    assert res["heldout_mse"] == closed_loop_mse((tuple(res["log10"]), 1001))
+    assert proc.stderr == ""  # no floating-point warnings from candidates that diverge
