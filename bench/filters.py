@@ -10,7 +10,15 @@ in one state); their time per step per filter is the batch's time / B.
 
 Ratios (time per step per filter, ours / filterpy's): ``ekf_vs_filterpy`` (target <= 0.5),
 ``ukf_vs_filterpy``, ``ckf_vs_filterpy`` (target <= 0.3), ``batch200_vs_filterpy_ekf``
-(our batched EKF at B = 200 against filterpy's EKF, target <= 0.05).
+(our batched EKF at B = 200 against filterpy's EKF, target <= 0.05). Also reported, not a target:
+``compiled_arm_ekf_vs_filterpy``, the same EKF run by the compiled arm kernel of
+``estimators.compiled`` (model and filter in C; the one the tuning uses).
+
+Why ``ekf_vs_filterpy`` stays near 0.9: both sides evaluate the same Python arm model, about 30 us of
+a step (ours once on the 9 stacked central-difference points, filterpy's twice), and numpy's
+per-call cost on 4 x 4 matrices puts either framework's own algebra at 20-50 us; half of filterpy's
+step is below the cost of evaluating the model once. The batched filters and the compiled kernel
+are the fast paths.
 """
 
 from __future__ import annotations
@@ -60,6 +68,20 @@ def ours(name: str, z: np.ndarray, u: np.ndarray, batch: int | None) -> float:
     return (time.perf_counter() - t0) / len(z) / (batch or 1)
 
 
+def compiled_ekf(z: np.ndarray, u: np.ndarray) -> float:
+    """The same EKF as ``ours_ekf`` in the compiled arm kernel (``estimators.compiled``), one filter:
+    the model and the filter in C, for users who need one fast arm filter (not the Python protocol)."""
+    from estimators.compiled import ArmRun, ekf_arm_mse
+
+    m = model()
+    T = len(z) - 1
+    run = ArmRun(tau=np.broadcast_to(u, (T, 2)).copy(), z=z, truth=np.zeros_like(z), dt=DT)
+    q, r = np.diag(m.Q)[None], np.diag(m.R)[None]
+    t0 = time.perf_counter()
+    ekf_arm_mse(run, q, r, np.eye(4) * 1e-3, threads=1)
+    return (time.perf_counter() - t0) / len(z)
+
+
 def filterpy_(name: str, z: np.ndarray, u: np.ndarray) -> float:
     from filterpy.kalman import CubatureKalmanFilter, ExtendedKalmanFilter, MerweScaledSigmaPoints
     from filterpy.kalman import UnscentedKalmanFilter
@@ -104,6 +126,7 @@ def run(rounds: int = 5, steps: int = 1000) -> dict:
     z, u = data(steps)
     cases = [(f"ours_{n}", lambda n=n: ours(n, z, u, None)) for n in ("ekf", "ukf", "ckf", "srckf", "ackf")]
     cases += [(f"ours_{n}_b{b}", lambda n=n, b=b: ours(n, z, u, b)) for n in ("ekf", "ckf") for b in (20, 200)]
+    cases += [("ours_ekf_compiled_arm", lambda: compiled_ekf(z, u))]
     cases += [(f"filterpy_{n}", lambda n=n: filterpy_(n, z, u)) for n in ("ekf", "ukf", "ckf")]
     for _, fn in cases:  # warm up
         fn()
@@ -117,7 +140,8 @@ def run(rounds: int = 5, steps: int = 1000) -> dict:
         "ratios": {"ekf_vs_filterpy": us["ours_ekf"] / us["filterpy_ekf"],
                    "ukf_vs_filterpy": us["ours_ukf"] / us["filterpy_ukf"],
                    "ckf_vs_filterpy": us["ours_ckf"] / us["filterpy_ckf"],
-                   "batch200_vs_filterpy_ekf": us["ours_ekf_b200"] / us["filterpy_ekf"]},
+                   "batch200_vs_filterpy_ekf": us["ours_ekf_b200"] / us["filterpy_ekf"],
+                   "compiled_arm_ekf_vs_filterpy": us["ours_ekf_compiled_arm"] / us["filterpy_ekf"]},
         "targets": {"ekf_vs_filterpy": "<= 0.5", "ckf_vs_filterpy": "<= 0.3", "batch200_vs_filterpy_ekf": "<= 0.05"},
         "us_per_step": us, "rounds": rounds, "steps": steps,
     }

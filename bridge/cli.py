@@ -92,25 +92,17 @@ def _parser() -> argparse.ArgumentParser:
     _campaign_args(ru)
 
     rps = rsub.add_parser("pso", help="paper B, Tables 1, 3, 4: hand-picked, PSO- and GA-tuned EKF noise")
-    rps.add_argument("--seeds", type=int, default=3, help="training noise seeds the fitness averages over")
-    rps.add_argument("--heldout", type=int, default=5, help="held-out seeds the results are checked on")
-    rps.add_argument("--out", metavar="DIR", help="write the convergence plot into DIR")
-    rps.add_argument("--json", action="store_true", help="print the result as one JSON line last")
-    _campaign_args(rps)
+    _tuning_args(rps, "write the convergence plot into DIR")
 
     tu = sub.add_parser("tune", help="tune the diagonal of the EKF's Q and R by PSO or a GA (paper B)")
     tu.add_argument("scenario", help="an arm scenario (two_link, or a file with the same variables)")
     tu.add_argument("--method", choices=("pso", "ga"), default="pso")
     tu.add_argument("--iterations", type=int, default=100, help="iterations (generations)")
     tu.add_argument("--swarm", type=int, default=20, help="swarm (population) size")
-    tu.add_argument("--seeds", type=int, default=3, help="training noise seeds the fitness averages over")
-    tu.add_argument("--heldout", type=int, default=5, help="held-out seeds the result is checked on")
     tu.add_argument("--fitness", choices=("offline", "closed-loop"), default="offline",
                     help="offline: re-filter recorded closed-loop runs (compiled, batched; default); closed-loop: "
                     "fly experiment B with each candidate's EKF in the loop (a co-simulation per candidate and seed)")
-    tu.add_argument("--out", metavar="DIR", help="output folder (default: runs/tune-NAME-METHOD-TIMESTAMP)")
-    tu.add_argument("--json", action="store_true", help="print the result as one JSON line last")
-    _campaign_args(tu)
+    _tuning_args(tu, "output folder (default: runs/tune-NAME-METHOD-TIMESTAMP)")
 
     fm = sub.add_parser("fmus", help="the plant FMUs that ship with fmulink")
     fsub = fm.add_subparsers(dest="fmus_command", required=True)
@@ -119,6 +111,14 @@ def _parser() -> argparse.ArgumentParser:
     pth = fsub.add_parser("path", help="print the path of a built plant FMU (building it if needed)")
     pth.add_argument("name")
     return ap
+
+
+def _tuning_args(p, out_help: str) -> None:
+    p.add_argument("--seeds", type=int, default=3, help="training noise seeds the fitness averages over")
+    p.add_argument("--heldout", type=int, default=5, help="held-out seeds the result is checked on")
+    p.add_argument("--out", metavar="DIR", help=out_help)
+    p.add_argument("--json", action="store_true", help="print the result as one JSON line last")
+    _campaign_args(p)
 
 
 def _campaign_args(p) -> None:

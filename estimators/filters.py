@@ -76,7 +76,7 @@ def _measurement(z, state: Gaussian, m: int, name: str) -> np.ndarray:
 
 
 def _T(a: np.ndarray) -> np.ndarray:
-    return np.swapaxes(a, -1, -2)
+    return a.swapaxes(-1, -2)  # the method: a quarter of np.swapaxes' call overhead on small arrays
 
 
 def _solve_right(A: np.ndarray, S: np.ndarray) -> np.ndarray:
@@ -84,8 +84,30 @@ def _solve_right(A: np.ndarray, S: np.ndarray) -> np.ndarray:
     return _T(np.linalg.solve(S, _T(A)))
 
 
+def _inv(S: np.ndarray) -> np.ndarray:
+    """S^-1 (batched). 1 x 1 and 2 x 2 in closed form, batched or not, with the same arithmetic
+    (a batch equals its separate runs bit for bit); numpy's inv spends ~3 us in its wrapper, a tenth
+    of a small filter's step."""
+    m = S.shape[-1]
+    if m == 1:
+        return 1.0 / S
+    if m == 2:
+        if S.ndim == 2:
+            a, b, c, d = S.ravel().tolist()
+            det = a * d - b * c
+            if det != 0.0 and math.isfinite(det):
+                return np.array([[d / det, -b / det], [-c / det, a / det]])
+            return np.linalg.inv(S)
+        a, b, c, d = S[..., 0, 0], S[..., 0, 1], S[..., 1, 0], S[..., 1, 1]
+        det = a * d - b * c
+        out = np.empty_like(S)
+        out[..., 0, 0], out[..., 0, 1], out[..., 1, 0], out[..., 1, 1] = d / det, -b / det, -c / det, a / det
+        return out
+    return np.linalg.inv(S)
+
+
 def _gain_update(x, P, nu, Pxz, Pzz, name, step):
-    Si = np.linalg.inv(Pzz)
+    Si = _inv(Pzz)
     K = Pxz @ Si
     x_new = x + (K @ nu[..., None])[..., 0]
     P_new = symmetrize(P - K @ Pzz @ _T(K))
@@ -119,7 +141,7 @@ class EKF:
         nu = z - z_hat
         PHt = P @ _T(H)
         S = symmetrize(H @ PHt + m.R)
-        Si = np.linalg.inv(S)
+        Si = _inv(S)
         K = PHt @ Si
         x_new = _finite(x + (K @ nu[..., None])[..., 0], self.name, state.step, "the updated mean")
         IKH = self._eye - K @ H

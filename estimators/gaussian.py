@@ -15,6 +15,8 @@ from typing import Mapping
 
 import numpy as np
 
+from scipy.linalg.lapack import dpotrf as _dpotrf
+
 from bridge.errors import EstimatorError
 
 
@@ -64,7 +66,7 @@ class Gaussian:
 
 
 def symmetrize(P: np.ndarray) -> np.ndarray:
-    return 0.5 * (P + np.swapaxes(P, -1, -2))
+    return 0.5 * (P + P.swapaxes(-1, -2))
 
 
 def nearest_pd(P: np.ndarray, floor: float = 1e-9) -> np.ndarray:
@@ -80,11 +82,18 @@ def nearest_pd(P: np.ndarray, floor: float = 1e-9) -> np.ndarray:
 
 def cholesky(P: np.ndarray, what: str) -> np.ndarray:
     """Lower Cholesky factor; a matrix that is not positive definite falls back to
-    :func:`nearest_pd` first, and only a matrix that still fails raises."""
-    try:
-        return np.linalg.cholesky(P)  # reads the lower triangle only: P is symmetric by construction
-    except np.linalg.LinAlgError:
-        pass
+    :func:`nearest_pd` first, and only a matrix that still fails raises. Both paths read the lower
+    triangle only (P is symmetric by construction); one matrix goes straight to LAPACK's dpotrf,
+    which costs a quarter of numpy's wrapper on the small matrices of a single filter."""
+    if P.ndim == 2:
+        L, info = _dpotrf(P, lower=1, clean=1)
+        if info == 0:
+            return L
+    else:
+        try:
+            return np.linalg.cholesky(P)
+        except np.linalg.LinAlgError:
+            pass
     try:
         return np.linalg.cholesky(nearest_pd(P))
     except np.linalg.LinAlgError:

@@ -230,3 +230,47 @@ def test_uav_experiment_over_seeds_on_a_local_dask_cluster(tmp_path):
         assert e["mean_err_m"] == pytest.approx(np.mean([r["mean_err_m"] for r in e["per_seed"]]))
         assert e["max_err_m"] == max(r["max_err_m"] for r in e["per_seed"]) and e["collisions"] == 0
         assert (tmp_path / f"{e['name']}.png").is_file()
+
+
+def test_predictive_control_flies_the_uav_fmu_to_a_point_beside_a_wall():
+    """The same controller on the uav (two inputs, box limits of the vehicle) with a CKF in the loop,
+    sent to a point behind a wall at east = 2.5 m: it stops at the wall, its measured east position
+    beyond it no more often than p (unconstrained, the same run ends at east 3.0)."""
+    from dataclasses import replace
+
+    from bridge import scenario as sc
+    from bridge.observers import MemoryRecorder
+    from bridge.run import build_master, checked_plants
+    from estimators import CKF
+    from estimators.uav import uav_model
+
+    dt = 0.1
+    base = sc.load("uav_open_loop")
+    s = replace(base, events=(), plot=None).with_simulation(stop_ns=25_000_000_000, step_ns=100_000_000, seed=3)
+    model = uav_model(dt, np.diag([1e-4, 1e-4, 1e-5, 1e-3, 1e-3]), np.diag([0.05**2, 0.05**2, 0.01**2]))
+    ckf = CKF(model)
+    mpc = PredictiveController(ckf, horizon=8, u_min=[0.0, -0.5], u_max=[1.5, 0.5],
+                               y_max=[math.inf, 2.5, math.inf], p=0.05, C=np.eye(2, 5), w_du=0.1,
+                               u_nominal=[0.0, 0.0])
+    with checked_plants(s) as plants:
+        master = build_master(s, plants, {"uav": ["v_cmd", "wz_cmd"]})
+        rec = MemoryRecorder()
+        session = master.start([rec])
+        plant = plants["uav"]
+        iz = [plant.outputs.index(n) for n in ("px_meas", "py_meas", "psi_meas")]
+        est, _ = ckf.update(Gaussian(np.zeros(5), np.diag([0.01, 0.01, 0.01, 0.01, 0.01])), plant.y[iz])
+        cmds, east = [], []
+        while not session.done:
+            u = mpc(session.t_ns / 1e9, est, (3.0, 3.0))
+            plant.u[:] = u
+            session.step()
+            est, _ = ckf.update(ckf.predict(est, u), plant.y[iz])
+            cmds.append(u)
+            east.append(plant.y[iz][1])
+        session.finish(True)
+    r = rec.result()
+    cmds = np.array(cmds)
+    assert np.all(cmds[:, 0] >= -1e-9) and np.all(cmds[:, 0] <= 1.5 + 1e-9) and np.all(np.abs(cmds[:, 1]) <= 0.5 + 1e-9)
+    assert abs(r["px"][-1] - 3.0) < 0.3 and 2.2 < r["py"][-1] < 2.5  # as close as the wall lets it
+    assert np.mean(np.array(east) > 2.5) <= 0.05
+    assert mpc.infeasible_steps < 0.05 * mpc.calls  # the few plans that cannot keep off the wall are counted
