@@ -42,6 +42,10 @@ VARIANTS = {
     "fl_smc_fuzzy": lambda: FeedbackLinearization(k0=200, k1=50, switching="fuzzy", K=10, lam=5,
                                                   fuzzy=FuzzyGain(small=5.0, big=10.0, centre=0.5, width=0.25)),
 }
+# the same with paper B's printed rule base (N -> big, Z -> small, P -> small), reported beside
+EXTRA = {"fl_smc_fuzzy_paper_rules": lambda: FeedbackLinearization(
+    k0=200, k1=50, switching="fuzzy", K=10, lam=5,
+    fuzzy=FuzzyGain(small=5.0, big=10.0, centre=0.5, width=0.25, rule_base="paper"))}
 EKF_Q = np.diag([1e-8, 1e-4, 1e-8, 1e-4, 1e-2, 1e-2])  # arm states, then the disturbance d1, d2
 PLAIN_EKF_Q = np.diag([1e-8, 1e-3, 1e-8, 1e-3])  # the 4-state EKF without d (the paper's form)
 EKF_R = 1e-5 * np.eye(2)
@@ -81,7 +85,7 @@ def closed_loop(variant: str, scenario, disturbance: bool = True, ekf_q=None, ek
         session = master.start([rec])
         plant = plants[name]
         iq = [plant.outputs.index(n) for n in ("q1_meas", "q2_meas")]
-        controller = VARIANTS[variant]()
+        controller = {**VARIANTS, **EXTRA}[variant]()
         Q = np.diag(ekf_q) if ekf_q is not None else (EKF_Q if disturbance else PLAIN_EKF_Q)
         R = np.diag(ekf_r) if ekf_r is not None else EKF_R
         ekf = EKF(two_link_model(dt, Q, R, disturbance=disturbance))
@@ -163,7 +167,8 @@ def _plot(plot_dir, variant: str, t, q, est, tau) -> None:
 
 def reproduce(seed: int = 1, plot_dir=None) -> dict:
     out = {"variants": {name: run(name, seed, plot_dir=plot_dir) for name in VARIANTS}, "ekf": "disturbance states",
-           "plain_ekf": {name: run(name, seed, disturbance=False) for name in VARIANTS}}
+           "plain_ekf": {name: run(name, seed, disturbance=False) for name in VARIANTS},
+           "fuzzy_paper_rules": run("fl_smc_fuzzy_paper_rules", seed)}
     v = out["variants"]
     out["fuzzy_tv_vs_smc"] = v["fl_smc_fuzzy"]["torque_tv"] / v["fl_smc"]["torque_tv"]
     out["fuzzy_rms_vs_smc"] = v["fl_smc_fuzzy"]["rms_deg"] / v["fl_smc"]["rms_deg"]
@@ -183,6 +188,9 @@ def table(out: dict) -> str:
     for name, r in out["variants"].items():
         lines.append(f"  {name:<16}{r['rms_deg']:>11.4f}{r['max_deg']:>11.4f}{r['rms_after_2s_deg']:>11.4f}"
                      f"{r['torque_tv']:>11.1f}{r['est_mse']:>11.3g}")
+    r = out["fuzzy_paper_rules"]
+    lines.append(f"  {'fuzzy (paper)':<16}{r['rms_deg']:>11.4f}{r['max_deg']:>11.4f}{r['rms_after_2s_deg']:>11.4f}"
+                 f"{r['torque_tv']:>11.1f}{r['est_mse']:>11.3g}   (N -> big, Z -> small, P -> small, as printed)")
     lines.append("  the paper's plain 4-state EKF instead (no disturbance states), for comparison:")
     for name, r in out["plain_ekf"].items():
         lines.append(f"  {name:<16}{r['rms_deg']:>11.4f}{r['max_deg']:>11.4f}{r['rms_after_2s_deg']:>11.4f}"

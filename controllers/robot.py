@@ -38,18 +38,32 @@ def _positive(name: str, value: float, allow_zero: bool = False) -> float:
     return value
 
 
-class FuzzyGain:
-    """K_fuzzy(s) = sum_i mu_i(s) K_i / sum_i mu_i(s): rules N -> big, Z -> small, P -> big.
+RULE_BASES = ("symmetric", "paper")
 
-    Memberships: mu_Z(s) = exp(-(s / width)^2); mu_N, mu_P the same Gaussians centred at -/+ ``centre``
-    (the paper's rule base, symmetric in s, as SPEC describes; ``rules`` may give other consequents).
+
+class FuzzyGain:
+    """K_fuzzy(s) = sum_i mu_i(s) K_i / sum_i mu_i(s) over three rules on s (N, Z, P).
+
+    Memberships: mu_Z(s) = exp(-(s / width)^2); mu_N, mu_P the same Gaussians centred at -/+ ``centre``.
+    Rule bases (``rule_base``):
+    - ``"symmetric"`` (the default, SPEC's reading): N -> big, Z -> small, P -> big: the gain is high
+      far from the surface on either side and low near it, which is what paper B's text asks of it;
+    - ``"paper"``: the rules as paper B prints them (section 3, Fig. 5): N -> big, Z -> "Z", P ->
+      small, with "Z" read as small (the output sets are only Small and Big). It gives the small gain
+      for every s > 0, so the surface is approached slowly from that side; it is shipped for
+      comparison (``reproduce robot`` reports it beside) and is not the default for that reason.
+    ``rules`` gives the three consequents (N, Z, P) directly instead.
     """
 
     def __init__(self, small: float = 2.0, big: float = 10.0, centre: float = 1.0, width: float = 0.5,
-                 rules: Sequence[float] | None = None):
+                 rules: Sequence[float] | None = None, rule_base: str = "symmetric"):
         self.small, self.big = _positive("small", small, True), _positive("big", big)
         self.centre, self.width = _positive("centre", centre), _positive("width", width)
-        self.rules = tuple(rules) if rules is not None else (self.big, self.small, self.big)
+        if rule_base not in RULE_BASES:
+            raise ValueError(f"rule_base must be one of {RULE_BASES}, got {rule_base!r}")
+        self.rule_base = rule_base
+        default = (self.big, self.small, self.big) if rule_base == "symmetric" else (self.big, self.small, self.small)
+        self.rules = tuple(rules) if rules is not None else default
         if len(self.rules) != 3 or min(self.rules) < 0:
             raise ValueError(f"rules: three non-negative consequents (N, Z, P), got {rules!r}")
 

@@ -59,6 +59,13 @@ def test_fuzzy_gain_against_a_hand_computed_table():
         assert f(s) == pytest.approx(expected, rel=1e-12)
     assert f(0.0) < 2.5 and f(3.0) == pytest.approx(10.0, rel=1e-6)  # low near the surface, high far from it
     assert f(0.7) == pytest.approx(f(-0.7))  # symmetric rule base
+    paper = FuzzyGain(small=2.0, big=10.0, centre=1.0, width=0.5, rule_base="paper")  # as paper B prints it
+    for s in (-2.0, -0.3, 0.0, 0.3, 2.0):
+        mu = [np.exp(-(((s - c) / 0.5) ** 2)) for c in (-1.0, 0.0, 1.0)]
+        assert paper(s) == pytest.approx((mu[0] * 10 + mu[1] * 2 + mu[2] * 2) / sum(mu), rel=1e-12)
+    assert paper(-3.0) == pytest.approx(10.0, rel=1e-6) and paper(3.0) == pytest.approx(2.0, rel=1e-6)
+    with pytest.raises(ValueError, match="rule_base"):
+        FuzzyGain(rule_base="mamdani")
 
 
 def test_feedback_linearization_cancels_the_nominal_dynamics():
@@ -109,7 +116,7 @@ def test_reproduce_robot_cli(cli, tmp_path):
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     v = out["variants"]
-    assert set(v) == {"fl", "fl_smc", "fl_smc_fuzzy"}
+    assert set(v) == {"fl", "fl_smc", "fl_smc_fuzzy"} and out["fuzzy_paper_rules"]["rms_deg"] < 0.5
     for r in v.values():  # every variant holds the targets to a fraction of a degree after the disturbance
         assert r["rms_after_2s_deg"] < 0.5 and r["est_mse"] < 1e-5
     assert v["fl_smc"]["rms_deg"] < v["fl"]["rms_deg"]  # the robust term helps under the model error
