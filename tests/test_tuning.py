@@ -224,3 +224,15 @@ def test_tune_with_the_filter_in_the_loop(cli, tmp_path):
     assert res["fitness"] == "closed-loop" and res["evaluations"] == 3 * 3
     assert res["heldout_mse"] == closed_loop_mse((tuple(res["log10"]), 1001))
     assert proc.stderr == ""  # no floating-point warnings from candidates that diverge
+
+
+def test_campaign_on_an_existing_dask_cluster_by_its_scheduler_address():
+    """--scheduler tcp://HOST:PORT: a cluster started elsewhere (here: in this process, on loopback)."""
+    import logging
+
+    from dask.distributed import LocalCluster
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR) as cluster:
+        remote = campaign(stochastic_run, [5, 6], scheduler=cluster.scheduler_address)
+    assert [o.value for o in remote] == [stochastic_run(5), stochastic_run(6)]
