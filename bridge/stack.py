@@ -15,9 +15,9 @@ configuration). Its sequence, the same against fmulink's vehicle, PX4 SITL or Ar
 4. answer every telemetry frame with a command: the estimate goes to the controller (with an
    ``[estimator]`` table, a filter of ``estimators`` on the telemetry, predicting over the frame
    interval with the command it last sent; without one, the telemetry values in ``state``), and
-   the controller's output goes back as
-   SET_POSITION_TARGET_LOCAL_NED (uav, z = -altitude) or HIL_ACTUATOR_CONTROLS (generic), stamped
-   with the frame's time. In lockstep a frame is LOCAL_POSITION_NED + ATTITUDE with one stamp, and a
+   the controller's output goes back as SET_POSITION_TARGET_LOCAL_NED (uav, z = -altitude: a
+   position, or with ``guidance`` a BODY_NED speed as vx and the turn rate as yaw_rate) or
+   HIL_ACTUATOR_CONTROLS (generic), stamped with the frame's time. In lockstep a frame is LOCAL_POSITION_NED + ATTITUDE with one stamp, and a
    frame seen twice (the vehicle re-requested it) is answered with the same command, so no step is
    computed twice; in real time every LOCAL_POSITION_NED is answered using the latest ATTITUDE;
 5. stop when the vehicle's HEARTBEAT says MAV_STATE_POWEROFF (the run ended).
@@ -34,10 +34,11 @@ import numpy as np
 
 from .errors import FmulinkError, ScenarioError
 from .mavlink import MAV, Channel
-from .vehicle import VehicleSpec, encode_mode
+from .vehicle import VehicleSpec, encode_mode, wrap
 
 POSITION_MASK = 0x0DF8  # x, y, z used; velocity, acceleration, yaw, yaw rate ignored
-CONTROLLERS = ("waypoints", "pd", "constant", "fl", "fl_smc", "fl_smc_fuzzy")
+VELOCITY_YAW_RATE_MASK = 0x05E3  # z, vx, vy and yaw rate used
+CONTROLLERS = ("waypoints", "pd", "constant", "fl", "fl_smc", "fl_smc_fuzzy", "guidance")
 ARM_CONTROLLERS = ("fl", "fl_smc", "fl_smc_fuzzy")  # paper B's, controllers.experiment_b.VARIANTS
 
 
@@ -58,6 +59,8 @@ class StackSpec:
     prestream: float = 1.0
     command_retry: float = 0.5
     stream_interval_us: int = 50_000  # real time: the telemetry rate the stack asks for (20 Hz)
+    map: str = ""  # guidance: the map (scenarios/maps/NAME.toml) whose reference the uav flies
+    duration: float = 400.0  # guidance: the reference's length, s
     estimator: Any = None  # bridge.scenario.EstimatorSpec: the scenario's [estimator], if any
 
 
@@ -70,7 +73,9 @@ def parse_stack(raw: dict, source: str) -> StackSpec:
         kw["controller"] = r.get("controller", (str,), "a controller name")
         if kw["controller"] not in CONTROLLERS:
             raise r.error("controller", f"expected one of {', '.join(CONTROLLERS)}, got {kw['controller']!r}")
-    for k in ("acceptance_radius", "altitude", "prestream", "command_retry"):
+    if "map" in raw:
+        kw["map"] = r.get("map", (str,), "a map name")
+    for k in ("acceptance_radius", "altitude", "prestream", "command_retry", "duration"):
         if k in raw:
             kw[k] = float(r.get(k, (int, float), "a number"))
     if "waypoints" in raw:
@@ -100,6 +105,10 @@ def make_controller(spec: StackSpec, n_inputs: int) -> Callable:
             return WaypointMission(spec.waypoints, spec.acceptance_radius)
         if spec.controller == "pd":
             return JointPD(spec.kp, spec.kd, spec.limit or math.inf)
+        if spec.controller == "guidance":
+            from controllers.experiment_uav import MapGuidance
+
+            return MapGuidance(spec.map, spec.duration)
         if spec.controller in ARM_CONTROLLERS:
             from controllers.experiment_b import VARIANTS
 
@@ -129,9 +138,9 @@ class Stack:
         self._filter = None
         if spec.estimator is not None:
             self._setup_filter(spec)
-        elif spec.controller in ARM_CONTROLLERS:
+        elif spec.controller in ARM_CONTROLLERS + ("guidance",):
             raise ScenarioError(f"stack.controller: {spec.controller!r} runs on a filter's estimate: add an "
-                                f"[estimator] table (model two_link or two_link_disturbance)")
+                                f"[estimator] table (model {'uav_wind' if spec.controller == 'guidance' else 'two_link or two_link_disturbance'})")
         if profile == "generic" and spec.controller == "pd" and self._filter is None:
             missing = [s for s in spec.state if s not in self.telemetry]
             if missing or not spec.state:
@@ -157,11 +166,16 @@ class Stack:
         from estimators.registry import MODELS, make_filter
 
         e = spec.estimator
-        if self.profile != "generic":
-            raise ScenarioError("estimator: the stack's filter serves the generic profile (it predicts with the "
-                                "commands it sends); the uav profile sends position setpoints to the vehicle's loop")
+        if self.profile == "uav" and spec.controller != "guidance":
+            raise ScenarioError("estimator: on the uav profile the stack's filter serves controller = \"guidance\" "
+                                "(it predicts with the speed and turn-rate setpoints it sends); the other uav "
+                                "controllers send position setpoints to the vehicle's own loop")
         if spec.controller in ARM_CONTROLLERS and not e.model.startswith("two_link"):
             raise ScenarioError(f"stack.controller: {spec.controller!r} needs a two_link estimator model, got {e.model!r}")
+        if spec.controller == "guidance" and e.model != "uav_wind":
+            raise ScenarioError(f"stack.controller: 'guidance' needs the uav_wind estimator model, got {e.model!r}")
+        if self.profile == "uav":
+            self.telemetry = ["x", "y", "psi"]  # LOCAL_POSITION_NED x, y and ATTITUDE yaw
         missing = [n for n in MODELS[e.model].measured if n not in self.telemetry]
         if missing:
             raise ScenarioError(f"estimator: model {e.model!r} measures {', '.join(missing)}, which the vehicle's "
@@ -179,9 +193,12 @@ class Stack:
         z = np.array([float(measured[i]) for i in self._meas_idx])
         f = self._filter
         if self._est is None:
-            state = self._entry.prior()
+            state = self._entry.prior(z)
         else:
             state = f.predict(self._est, self._last_u, t - self._last_t)
+        a = self._entry.angle
+        if a is not None:  # a reported heading is wrapped to (-pi, pi]: unwrap it against the prediction
+            z[a] = state.mean[a] + wrap(z[a] - state.mean[a])
         self._est, _ = f.update(state, z)
         self._last_t = t
         self.estimates += 1
@@ -308,7 +325,11 @@ class Stack:
         ms_stamped = self.profile == "uav" or not self._debug_array  # time_boot_ms, else time_usec
         t = stamp / (1e3 if ms_stamped else 1e6)
         self.frames += 1
-        if self.profile == "uav":
+        if self.profile == "uav" and self._filter is not None:
+            v, wz = self.controller(t, self._estimate(t, measured), None)
+            self._last_u = np.array([v, wz])
+            msg = self._velocity_msg(stamp, v, wz)
+        elif self.profile == "uav":
             x, y = self.controller(t, measured, None)
             msg = self._setpoint_msg(stamp, x, y)
         else:
@@ -337,6 +358,13 @@ class Stack:
         return self.mav.set_position_target_local_ned_encode(stamp, self.target, 1, MAV.MAV_FRAME_LOCAL_NED,
                                                               POSITION_MASK, x, y, -self.spec.altitude,
                                                               0, 0, 0, 0, 0, 0, 0, 0)
+
+    def _velocity_msg(self, stamp: int, v: float, wz: float):
+        """Speed along the heading and a turn rate: a body-frame velocity (v, 0) and a yaw rate, at the
+        altitude (BODY_NED, type mask 0x05E3: x, y, vz, accelerations and yaw ignored)."""
+        return self.mav.set_position_target_local_ned_encode(stamp, self.target, 1, MAV.MAV_FRAME_BODY_NED,
+                                                              VELOCITY_YAW_RATE_MASK, 0, 0, -self.spec.altitude,
+                                                              v, 0, 0, 0, 0, 0, 0, wz)
 
     def _send_setpoint(self, stamp: int, x: float, y: float) -> None:
         self.channel.send(self._setpoint_msg(stamp, x, y))

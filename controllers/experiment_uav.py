@@ -138,6 +138,28 @@ def run(map_name: str, seed: int = 1, duration: float = DURATION, plot_dir: Path
     return out
 
 
+class MapGuidance:
+    """``guidance(t, estimate, reference=None) -> (v_cmd, wz_cmd)``: the air-velocity guidance along a
+    map's reference (the stack's ``controller = "guidance"``); the reference sample is the one at t."""
+
+    def __init__(self, map_name: str, duration: float = DURATION, dt: float = DT):
+        if not map_name:
+            raise ValueError("guidance needs a map (stack.map, e.g. \"indoor1\")")
+        try:
+            self.ref = reference(load_map(map_name), duration, dt)
+        except FileNotFoundError:
+            raise ValueError(f"no map {map_name!r} (maps: {', '.join(MAPS)})") from None
+        self.dt, self.law = dt, AirVelocityGuidance()
+
+    def reset(self) -> None:
+        pass
+
+    def __call__(self, t: float, estimate, reference=None) -> tuple[float, float]:
+        t_, xr, yr, psir, vr, wr = self.ref
+        k = min(max(int(round(t / self.dt)), 0), len(t_) - 1)
+        return self.law(t, estimate, (xr[k], yr[k], psir[k], vr[k], wr[k]))
+
+
 def _flight(item, duration: float = DURATION, plot_seed: int | None = None) -> dict:
     """One campaign item (map, seed); the plot's series come back for ``plot_seed``."""
     name, seed = item

@@ -11,6 +11,10 @@ prior, and where the positions and velocities sit in its state (a joint PD takes
   ``estimators.gaussian.cholesky``).
 - ``two_link_disturbance``: the same with the lumped torque disturbance [d1, d2] as two more states
   (6 entries of q), prior variance 1 on d.
+- ``uav_wind``: paper A's planar UAV with the wind as two states, 7 states [px, py, psi, v, wz, wx,
+  wy] (:func:`estimators.uav.uav_model` with ``wind=True``), measured the position and heading the
+  vehicle reports (x, y, psi), inputs the speed and turn-rate commands; prior at the first
+  measurement, variances 0.1 m^2 on position, 0.01 on the rest (as ``reproduce uav``).
 """
 
 from __future__ import annotations
@@ -34,11 +38,8 @@ class ModelEntry:
     inputs: int
     positions: tuple[int, ...]
     velocities: tuple[int, ...]
-
-    def prior(self) -> Gaussian:
-        P0 = np.eye(self.n)
-        P0[:4, :4] = np.ones((4, 4))
-        return Gaussian(np.zeros(self.n), P0)
+    prior: Callable[[np.ndarray], Gaussian]  # the first measurement -> the prior
+    angle: int | None = None  # the measured heading (unwrapped against the prediction), if any
 
 
 def _arm(disturbance: bool):
@@ -49,9 +50,28 @@ def _arm(disturbance: bool):
     return build
 
 
+def _arm_prior(n: int):
+    def prior(z):
+        P0 = np.eye(n)
+        P0[:4, :4] = np.ones((4, 4))
+        return Gaussian(np.zeros(n), P0)
+    return prior
+
+
+def _uav(dt, Q, R):
+    from .uav import uav_model
+
+    return uav_model(dt, Q, R, wind=True)
+
+
+def _uav_prior(z):
+    return Gaussian(np.array([z[0], z[1], z[2], 0.0, 0.0, 0.0, 0.0]), np.diag([0.1, 0.1] + [0.01] * 5))
+
+
 MODELS = {
-    "two_link": ModelEntry(_arm(False), 4, ("q1_meas", "q2_meas"), 2, (0, 2), (1, 3)),
-    "two_link_disturbance": ModelEntry(_arm(True), 6, ("q1_meas", "q2_meas"), 2, (0, 2), (1, 3)),
+    "two_link": ModelEntry(_arm(False), 4, ("q1_meas", "q2_meas"), 2, (0, 2), (1, 3), _arm_prior(4)),
+    "two_link_disturbance": ModelEntry(_arm(True), 6, ("q1_meas", "q2_meas"), 2, (0, 2), (1, 3), _arm_prior(6)),
+    "uav_wind": ModelEntry(_uav, 7, ("x", "y", "psi"), 2, (0, 1), (), _uav_prior, angle=2),
 }
 
 

@@ -422,7 +422,8 @@ def lockstep(scenario, transport, options=LinkOptions()):
         return mem, out
 
 
-@pytest.mark.parametrize("name, seconds", [("default", 20.0), ("two_link_mavlink", 0.5), ("two_link_robot", 0.5)])
+@pytest.mark.parametrize("name, seconds", [("default", 20.0), ("two_link_mavlink", 0.5), ("two_link_robot", 0.5),
+                                           ("uav_guidance", 5.0)])
 def test_results_bit_identical_across_transports(name, seconds):
     runs = {t: lockstep(short(name, seconds), t)[0] for t in ("inproc", "loopback", "udp", "tcp")}
     ref = runs["inproc"].values
@@ -676,3 +677,32 @@ def test_stack_estimator_configuration_errors(tmp_path, cli, stack, estimator, n
     text = head + ("[estimator]\n" + estimator + "\n" if estimator else "")
     (tmp_path / "s.toml").write_text(text)
     assert_one_line_error(cli("run", str(tmp_path / "s.toml"), "--stop-time", "0.01"), needle)
+
+
+def test_uav_guidance_over_mavlink_flies_as_the_in_process_loop():
+    """A2 over MAVLink (uav_guidance: the stack's CKF on LOCAL_POSITION_NED / ATTITUDE, air-velocity
+    guidance sent as body-frame speed and yaw rate) against the in-process loop of `reproduce uav`:
+    the same flight within a millimetre (float32 telemetry, the few frames of arming)."""
+    from controllers import experiment_uav as eu
+
+    mem, _ = lockstep(short("uav_guidance", 60.0), "inproc")
+    r = mem.result()
+    direct = eu.run("indoor1", series=True)
+    _, xr, yr, px, py, _, _ = direct["_series"]
+    n = len(r["px"])
+    assert np.hypot(r["px"] - px[:n], r["py"] - py[:n]).max() < 1e-3
+    assert np.hypot(r["px"] - xr[:n], r["py"] - yr[:n]).mean() < 0.05
+    assert np.all(r["v_cmd"] <= 1.5 + 1e-6) and np.all(np.abs(r["wz_cmd"]) <= 0.5 + 1e-6)
+
+
+@pytest.mark.parametrize("edit, needle", [
+    (lambda t: t.partition("\n[estimator]\n")[0] + "\n", "runs on a filter's estimate"),
+    (lambda t: t.replace('controller = "guidance"', 'controller = "waypoints"'), "serves controller = \"guidance\""),
+    (lambda t: t.replace('map = "indoor1"', 'map = "outdoor9"'), "no map 'outdoor9'"),
+    (lambda t: t.replace('model = "uav_wind"', 'model = "two_link"'), "needs 4 entries in q"),
+])
+def test_uav_guidance_configuration_errors(tmp_path, cli, edit, needle):
+    from tests.conftest import assert_one_line_error
+
+    (tmp_path / "s.toml").write_text(edit(sc.builtin_path("uav_guidance").read_text()))
+    assert_one_line_error(cli("run", str(tmp_path / "s.toml"), "--stop-time", "0.5"), needle)
