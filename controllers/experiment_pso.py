@@ -7,7 +7,9 @@ paper does: the paper's plain 4-state EKF on the nominal model, P0 = ones(4, 4),
 Q = diag(q1..q4) and R = diag(r1, r2); fitness = its position MSE (eq. 23) averaged over the K
 training seeds (:class:`estimators.tuning.ArmNoise`, compiled and batched). Training seeds are
 seed, seed + 1, ..., held-out seeds seed + 1000, ... (never trained on), seed being the scenario's.
-Search box: log10 of each entry in [-10, 0].
+Search box: log10 of each entry in [-10, 0] (fixed before any run: it holds the paper's Table 3
+values). Scaling Q and R together barely changes the estimates (only P0 breaks the symmetry), so
+the optimum is a ridge that meets the box's faces, and PSO and GA end on the same plateau to 0.1 %.
 
 Paper B's Table 1 prints its hand-picked Q and R with damaged exponents; the project reads them as
 case 1: q = (1, 1, 1, 1), r = (1, 1); case 2: q = (0.2, 1e-4, 0.2, 1e-4), r = (1e-4, 1); case 3:
@@ -253,7 +255,8 @@ def reproduce(seed: int = 1, seeds: int = 3, heldout: int = 5, swarm: int = 20, 
     out["pso_vs_hand_best_heldout"] = h["pso"] / h["hand_best"]
     out["pso_vs_project_hand_heldout"] = h["pso"] / h["project_hand"]
     out["targets"] = {"heldout pso <= 0.5 x best hand case": out["pso_vs_hand_best_heldout"] <= 0.5,
-                      "pso <= ga at every budget": all(out["pso"][str(n)] <= out["ga"][str(n)] for n in budgets)}
+                      "pso <= ga at every budget": all(out["pso"][str(n)] <= out["ga"][str(n)] for n in budgets),
+                      "heldout pso <= ga": h["pso"] <= h["ga"]}
     out["wall_s"] = time.perf_counter() - t0
     if plot_dir is not None:
         convergence_plot(Path(plot_dir) / "convergence.png", out["histories"],
@@ -283,6 +286,9 @@ def table(out: dict) -> str:
     lines.append(f"  held-out PSO / best hand case: {out['pso_vs_hand_best_heldout']:.3f} (target <= 0.5: "
                  f"{'met' if t['heldout pso <= 0.5 x best hand case'] else 'NOT met'}); PSO / project hand-tuned "
                  f"{out['pso_vs_project_hand_heldout']:.3f}")
-    lines.append(f"  PSO <= GA at every budget: {'met' if t['pso <= ga at every budget'] else 'NOT met'}; "
-                 f"wall time {out['wall_s']:.1f} s")
+    lose = [n for n in out["pso"] if out["pso"][n] > out["ga"][n]]
+    lines.append(f"  PSO <= GA at every budget (training): {'met' if t['pso <= ga at every budget'] else 'NOT met'}"
+                 + (f" (GA lower at {', '.join(lose)} iterations by "
+                    + ", ".join(f"{100 * (out['pso'][n] / out['ga'][n] - 1):.2f} %" for n in lose) + ")" if lose else "")
+                 + f"; held-out PSO <= GA: {'met' if t['heldout pso <= ga'] else 'NOT met'}; wall time {out['wall_s']:.1f} s")
     return "\n".join(lines)
