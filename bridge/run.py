@@ -62,6 +62,27 @@ def checked_plants(scenario: Scenario) -> Iterator[dict[str, Plant]]:
             p.close()
 
 
+@contextmanager
+def driven_session(scenario: Scenario, inputs: list[str], plant: str | None = None):
+    """A closed loop run by the caller: the scenario's plant (default the main one) with ``inputs``
+    written by the caller before each ``session.step()``. Yields ``(session, plant, recorder)``, the
+    recorder a :class:`bridge.observers.MemoryRecorder` of every output and driven input; on exit the
+    session is finished (marked incomplete if the loop raised) and the plants are closed."""
+    from .observers import MemoryRecorder
+
+    name = plant or scenario.main_plant.name
+    with checked_plants(scenario) as plants:
+        master = build_master(scenario, plants, {name: list(inputs)})
+        rec = MemoryRecorder()
+        session = master.start([rec])
+        try:
+            yield session, plants[name], rec
+        except BaseException:
+            session.finish(False)
+            raise
+        session.finish(True)
+
+
 def check(scenario: Scenario, plants: dict[str, Plant]) -> None:
     """Every variable the scenario names must exist in its FMU with the right causality and type.
 

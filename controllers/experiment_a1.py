@@ -46,8 +46,7 @@ GAMMA = 0.3  # gain of the disturbance estimate
 def run(seed: int, matched: bool = False, gamma: float = GAMMA) -> dict:
     """One closed-loop run; returns the arrays (k = 0..650) and the controller's counts."""
     from bridge import scenario as sc
-    from bridge.observers import MemoryRecorder
-    from bridge.run import build_master, checked_plants
+    from bridge.run import driven_session
 
     base = sc.load("stochastic")
     spec = base.plants[0]
@@ -62,11 +61,7 @@ def run(seed: int, matched: bool = False, gamma: float = GAMMA) -> dict:
         return np.concatenate([v + d_hat, np.full(v.shape[:-1] + (1,), t + i)], axis=-1)
 
     mpc = PredictiveController(ackf, C=[[1.0]], u_nominal=p["r"], inputs=inputs, **MPC_A1)
-    with checked_plants(s) as plants:
-        master = build_master(s, plants, {"sys": ["r"]})
-        rec = MemoryRecorder()
-        session = master.start([rec])
-        plant = plants["sys"]
+    with driven_session(s, ["r"]) as (session, plant, rec):
         iy = plant.outputs.index("y")
         est = Gaussian(np.array([p["x0"]]), np.array([[1.0]]))
         x_hat, P, r_applied = [est.mean[0]], [est.cov[0, 0]], []
@@ -82,7 +77,6 @@ def run(seed: int, matched: bool = False, gamma: float = GAMMA) -> dict:
             P.append(est.cov[0, 0])
             r_applied.append(r)
             k += 1
-        session.finish(True)
     res = rec.result()
     return {"x": res["x"], "y": res["y"], "x_hat": np.array(x_hat), "P": np.array(P), "r": np.array(r_applied),
             "infeasible": mpc.infeasible_steps, "plans": mpc.calls}

@@ -74,16 +74,10 @@ def closed_loop(variant: str, scenario, disturbance: bool = True, ekf_q=None, ek
     """One closed-loop run: returns time (T+1,), true angles q (T+1, 2), measured angles z (T+1, 2),
     the EKF's estimates (T+1, n) and the torques (T, 2). ``ekf_q``, ``ekf_r``: the diagonals of the
     EKF's Q and R instead of the defaults."""
-    from bridge.observers import MemoryRecorder
-    from bridge.run import build_master, checked_plants
+    from bridge.run import driven_session
 
     dt = scenario.simulation.step_ns / 1e9
-    name = scenario.plants[0].name
-    with checked_plants(scenario) as plants:
-        master = build_master(scenario, plants, {name: ["tau1", "tau2"]})
-        rec = MemoryRecorder()
-        session = master.start([rec])
-        plant = plants[name]
+    with driven_session(scenario, ["tau1", "tau2"]) as (session, plant, rec):
         iq = [plant.outputs.index(n) for n in ("q1_meas", "q2_meas")]
         controller = {**VARIANTS, **EXTRA}[variant]()
         Q = np.diag(ekf_q) if ekf_q is not None else (EKF_Q if disturbance else PLAIN_EKF_Q)
@@ -100,7 +94,6 @@ def closed_loop(variant: str, scenario, disturbance: bool = True, ekf_q=None, ek
             est, _ = ekf.update(ekf.predict(est, tau), plant.y[iq])
             estimates.append(est.mean.copy())
             torques.append(tau.copy())
-        session.finish(True)
     r = rec.result()
     q = np.stack([r["q1"], r["q2"]], axis=-1)
     return r["time"], q, np.array(measured), np.array(estimates), np.array(torques)

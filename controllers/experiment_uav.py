@@ -90,8 +90,7 @@ def run(map_name: str, seed: int = 1, duration: float = DURATION, plot_dir: Path
 
     from bridge import scenario as sc
     from bridge.clock import to_ns
-    from bridge.observers import MemoryRecorder
-    from bridge.run import build_master, checked_plants
+    from bridge.run import driven_session
 
     m = load_map(map_name)
     t, xr, yr, psir, vr, wr = reference(m, duration)
@@ -99,11 +98,7 @@ def run(map_name: str, seed: int = 1, duration: float = DURATION, plot_dir: Path
     spec = replace(base.plants[0], start_values={"px0": float(xr[0]), "py0": float(yr[0]), "psi0": float(psir[0])})
     s = replace(base, plants=(spec,), events=(), plot=None).with_simulation(
         stop_ns=to_ns(duration, "duration"), step_ns=to_ns(DT, "step"), seed=seed)
-    with checked_plants(s) as plants:
-        master = build_master(s, plants, {"uav": ["v_cmd", "wz_cmd"]})
-        rec = MemoryRecorder()
-        session = master.start([rec])
-        plant = plants["uav"]
+    with driven_session(s, ["v_cmd", "wz_cmd"]) as (session, plant, rec):
         iz = [plant.outputs.index(n) for n in ("px_meas", "py_meas", "psi_meas")]
         # the wind is estimated as two states, a slow random walk
         Q = np.diag([1e-6, 1e-6, 1e-6, 1e-3, 1e-3, 1e-7, 1e-7])
@@ -121,7 +116,6 @@ def run(map_name: str, seed: int = 1, duration: float = DURATION, plot_dir: Path
             k += 1
             est, _ = f.update(f.predict(est, np.array(cmd)), plant.y[iz])
             stds.append((math.sqrt(est.cov[0, 0]), math.sqrt(est.cov[1, 1])))
-        session.finish(True)
     r = rec.result()
     px, py = r["px"], r["py"]
     err = np.hypot(px - xr[: len(px)], py - yr[: len(py)])

@@ -246,8 +246,7 @@ def test_predictive_control_flies_the_uav_fmu_to_a_point_beside_a_wall():
     from dataclasses import replace
 
     from bridge import scenario as sc
-    from bridge.observers import MemoryRecorder
-    from bridge.run import build_master, checked_plants
+    from bridge.run import driven_session
     from estimators import CKF
     from estimators.uav import uav_model
 
@@ -259,11 +258,7 @@ def test_predictive_control_flies_the_uav_fmu_to_a_point_beside_a_wall():
     mpc = PredictiveController(ckf, horizon=8, u_min=[0.0, -0.5], u_max=[1.5, 0.5],
                                y_max=[math.inf, 2.5, math.inf], p=0.05, C=np.eye(2, 5), w_du=0.1,
                                u_nominal=[0.0, 0.0])
-    with checked_plants(s) as plants:
-        master = build_master(s, plants, {"uav": ["v_cmd", "wz_cmd"]})
-        rec = MemoryRecorder()
-        session = master.start([rec])
-        plant = plants["uav"]
+    with driven_session(s, ["v_cmd", "wz_cmd"]) as (session, plant, rec):
         iz = [plant.outputs.index(n) for n in ("px_meas", "py_meas", "psi_meas")]
         est, _ = ckf.update(Gaussian(np.zeros(5), np.diag([0.01, 0.01, 0.01, 0.01, 0.01])), plant.y[iz])
         cmds, east = [], []
@@ -274,7 +269,6 @@ def test_predictive_control_flies_the_uav_fmu_to_a_point_beside_a_wall():
             est, _ = ckf.update(ckf.predict(est, u), plant.y[iz])
             cmds.append(u)
             east.append(plant.y[iz][1])
-        session.finish(True)
     r = rec.result()
     cmds = np.array(cmds)
     assert np.all(cmds[:, 0] >= -1e-9) and np.all(cmds[:, 0] <= 1.5 + 1e-9) and np.all(np.abs(cmds[:, 1]) <= 0.5 + 1e-9)
