@@ -31,7 +31,8 @@ import numpy as np
 from bridge.campaign import values
 from estimators.tuning import METHODS, ArmNoise
 
-BOUNDS = [(-10.0, 0.0)] * 6
+BOUNDS = [(-10.0, 0.0)] * 6  # the paper's 6 dimensions; the 6-state filter has 8, in the same range
+MODEL_STATES = {"two_link": 4, "two_link_disturbance": 6}
 HAND = {
     "case1": ([1.0, 1.0, 1.0, 1.0], [1.0, 1.0]),
     "case2": ([0.2, 1e-4, 0.2, 1e-4], [1e-4, 1.0]),
@@ -73,8 +74,9 @@ def closed_loop_mse(item, scenario=None, variant: str = "fl_smc_fuzzy") -> float
 
     theta, seed = item
     th = np.asarray(theta, dtype=float)
-    _, q, _, est, _ = closed_loop(variant, scenario_for(seed, None, scenario), disturbance=False,
-                                  ekf_q=10.0 ** th[:4], ekf_r=10.0 ** th[4:])
+    n = len(th) - 2
+    _, q, _, est, _ = closed_loop(variant, scenario_for(seed, None, scenario), disturbance=n == 6,
+                                  ekf_q=10.0 ** th[:n], ekf_r=10.0 ** th[n:])
     return float(np.mean((est[:, [0, 2]] - q) ** 2))
 
 
@@ -84,8 +86,8 @@ class ClosedLoopArmNoise:
     runs' position-estimate MSE. A run that fails (the filter diverged, the arm left the model's
     range) makes its candidate's fitness +inf."""
 
-    def __init__(self, scenario, seeds, runner):
-        self.scenario, self.seeds, self.runner = scenario, list(seeds), runner
+    def __init__(self, scenario, seeds, runner, n: int = 4):
+        self.scenario, self.seeds, self.runner, self.n = scenario, list(seeds), runner, n
         self.evaluations = 0
 
     def __call__(self, theta: np.ndarray) -> np.ndarray:
@@ -116,16 +118,18 @@ def optimise(method: str, fitness: ArmNoise, iterations: int, swarm: int, seed: 
             pbar.update(1)
             pbar.set_postfix(mse=f"{best:.3g}")
     size = {"pso": {"swarm": swarm}, "ga": {"population": swarm}}[method]
+    bounds = [BOUNDS[0]] * (fitness.n + 2)
     try:
-        return METHODS[method](fitness, BOUNDS, iterations=iterations, rng=rng, progress=progress, **size)
+        return METHODS[method](fitness, bounds, iterations=iterations, rng=rng, progress=progress, **size)
     finally:
         if progress is not None:
             pbar.close()
 
 
 def _qr_dict(theta) -> dict:
-    q, r = ArmNoise.qr(theta)
-    return {"q": [float(v) for v in q[0]], "r": [float(v) for v in r[0]], "log10": [float(v) for v in np.ravel(theta)]}
+    t = np.ravel(theta)
+    q, r = 10.0 ** t[:-2], 10.0 ** t[-2:]
+    return {"q": [float(v) for v in q], "r": [float(v) for v in r], "log10": [float(v) for v in t]}
 
 
 def tune(scenario, method: str = "pso", iterations: int = 100, swarm: int = 20, seeds: int = 3, heldout: int = 5,
@@ -140,22 +144,30 @@ def tune(scenario, method: str = "pso", iterations: int = 100, swarm: int = 20, 
     t0 = time.perf_counter()
     seed = scenario.simulation.seed if scenario.simulation.seed is not None else 1
     train_seeds, held_seeds = seeds_for(seed, seeds, heldout)
+    model = (scenario.estimator.model if scenario.estimator is not None else "") or "two_link"
+    if model not in MODEL_STATES:
+        from bridge.errors import ScenarioError
+
+        raise ScenarioError(f"{scenario.source}: estimator.model: tune tunes the arm's EKF ("
+                            f"{', '.join(MODEL_STATES)}), got {model!r}")
+    n = MODEL_STATES[model]
     with Runner(workers, scheduler) as runner:
         if fitness == "offline":
             runs = values(runner.map(partial(_record, scenario=scenario), train_seeds + held_seeds), "recording")
-            train, held = ArmNoise(runs[:seeds]), ArmNoise(runs[seeds:]) if heldout else None
+            train, held = ArmNoise(runs[:seeds], n=n), ArmNoise(runs[seeds:], n=n) if heldout else None
         else:
-            train = ClosedLoopArmNoise(scenario, train_seeds, runner)
-            held = ClosedLoopArmNoise(scenario, held_seeds, runner) if heldout else None
+            train = ClosedLoopArmNoise(scenario, train_seeds, runner, n)
+            held = ClosedLoopArmNoise(scenario, held_seeds, runner, n) if heldout else None
         t1 = time.perf_counter()
         res = optimise(method, train, iterations, swarm, seed, bar)
         t2 = time.perf_counter()
         held_mse = float(held(res.x[None])[0]) if held else None
         baseline = None
-        if scenario.estimator is not None and len(scenario.estimator.q) == 4 and len(scenario.estimator.r) == 2:
+        if scenario.estimator is not None and len(scenario.estimator.q) == n and len(scenario.estimator.r) == 2:
             th = _theta(scenario.estimator.q, scenario.estimator.r)
             baseline = {"train_mse": float(train(th)[0]), "heldout_mse": float(held(th)[0]) if held else None}
-    out = {"scenario": scenario.name, "method": method, "fitness": fitness, "iterations": iterations, "swarm": swarm,
+    out = {"scenario": scenario.name, "method": method, "fitness": fitness, "model": model, "iterations": iterations,
+           "swarm": swarm,
            "seeds": train_seeds, "heldout_seeds": held_seeds, **_qr_dict(res.x),
            "train_mse": res.f, "heldout_mse": held_mse,
            "history": res.history, "evaluations": res.evaluations,
@@ -171,7 +183,7 @@ def fragment(out: dict, command: str) -> str:
              f"# training MSE {out['train_mse']:.4g} on seeds {out['seeds'][0]}-{out['seeds'][-1]}"
              + (f"; held-out MSE {out['heldout_mse']:.4g} on seeds {out['heldout_seeds'][0]}-{out['heldout_seeds'][-1]}"
                 if out["heldout_mse"] is not None else ""),
-             "[estimator]", 'filter = "ekf"',
+             "[estimator]", 'filter = "ekf"', f'model = "{out.get("model", "two_link")}"',
              "q = [" + ", ".join(repr(v) for v in out["q"]) + "]",
              "r = [" + ", ".join(repr(v) for v in out["r"]) + "]"]
     return "\n".join(lines) + "\n"
@@ -206,7 +218,8 @@ def write_outputs(out: dict, folder: Path, command: str) -> None:
 
 
 def tune_table(out: dict) -> str:
-    lines = [f"tuned {out['scenario']} by {out['method']} ({out['fitness']} fitness): {out['iterations']} iterations x "
+    lines = [f"tuned {out['scenario']}'s {out['model']} EKF by {out['method']} ({out['fitness']} fitness): "
+             f"{out['iterations']} iterations x "
              f"{out['swarm']} candidates "
              f"x {len(out['seeds'])} seeds ({out['evaluations']} evaluations of {len(out['seeds'])} runs) in "
              f"{out['optimise_s']:.2f} s (+ {out['record_s']:.2f} s setting up)",

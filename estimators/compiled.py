@@ -83,45 +83,50 @@ class ArmRun:
 
 def ekf_arm_mse(run: ArmRun, q_diag: np.ndarray, r_diag: np.ndarray, P0: np.ndarray, x0=None,
                 params: dict | None = None, threads: int | None = None, estimates: bool = False):
-    """Position MSE of B EKFs (diagonal Q ``q_diag`` (B, 4), R ``r_diag`` (B, 2)) over ``run``.
+    """Position MSE of B EKFs (diagonal Q ``q_diag`` (B, n), R ``r_diag`` (B, 2)) over ``run``; n = 4
+    is ``two_link_model``, n = 6 the same with ``disturbance=True``.
 
     Returns ``(mse (B,), status (B,))``, status 0 or the failing sample + 1 (mse NaN there), and with
-    ``estimates=True`` also the estimates (B, T + 1, 4).
+    ``estimates=True`` also the estimates (B, T + 1, n).
     """
     lib = library("ekf_arm")
     q = np.ascontiguousarray(np.atleast_2d(q_diag), dtype=float)
     r = np.ascontiguousarray(np.atleast_2d(r_diag), dtype=float)
-    B = q.shape[0]
-    if q.shape != (B, 4) or r.shape != (B, 2):
-        raise EstimatorError(f"ekf_arm_mse: q_diag must be (B, 4) and r_diag (B, 2), got {q.shape} and {r.shape}")
+    B, n = q.shape
+    if n not in (4, 6) or r.shape != (B, 2):
+        raise EstimatorError(f"ekf_arm_mse: q_diag must be (B, 4) or (B, 6) and r_diag (B, 2), got {q.shape} and "
+                             f"{r.shape}")
     if not (np.all(q > 0) and np.all(r > 0) and np.all(np.isfinite(q)) and np.all(np.isfinite(r))):
         raise EstimatorError("ekf_arm_mse: noise variances must be finite and > 0")
     p = dict(NOMINAL, **(params or {}))
     par = np.array([p[k] for k in ("m1", "m2", "l1", "lc1", "lc2", "I1", "I2", "g")], dtype=float)
-    x0 = np.zeros(4) if x0 is None else np.ascontiguousarray(x0, dtype=float)
+    x0 = np.zeros(n) if x0 is None else np.ascontiguousarray(x0, dtype=float)
     P0 = np.ascontiguousarray(P0, dtype=float)
+    if x0.shape != (n,) or P0.shape != (n, n):
+        raise EstimatorError(f"ekf_arm_mse: x0 must be ({n},) and P0 ({n}, {n}), got {x0.shape} and {P0.shape}")
     tau, z, truth = (np.ascontiguousarray(a, dtype=float) for a in (run.tau, run.z, run.truth))
     T = tau.shape[0]
     mse = np.empty(B)
     status = np.zeros(B, dtype=np.intc)
-    xhat = np.empty((B, T + 1, 4)) if estimates else None
+    xhat = np.empty((B, T + 1, n)) if estimates else None
     fn = lib.ekf_arm_mse
     fn.restype = ctypes.c_int
-    fn.argtypes = [ctypes.c_int, ctypes.c_int, _D, ctypes.c_double, _D, _D, _D, _D, _D, _D, _D, _D, _I, _D]
+    fn.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int, _D, ctypes.c_double, _D, _D, _D, _D, _D, _D, _D, _D, _I,
+                   _D]
 
     def ptr(a, off=0):
         return ctypes.cast(a.ctypes.data + int(off) * a.itemsize, _D)
 
     def chunk(lo: int, hi: int) -> None:
-        fn(hi - lo, T, ptr(par), run.dt, ptr(q, 4 * lo), ptr(r, 2 * lo), ptr(x0), ptr(P0), ptr(tau), ptr(z),
+        fn(hi - lo, n, T, ptr(par), run.dt, ptr(q, n * lo), ptr(r, 2 * lo), ptr(x0), ptr(P0), ptr(tau), ptr(z),
            ptr(truth), ptr(mse, lo), ctypes.cast(status.ctypes.data + lo * status.itemsize, _I),
-           None if xhat is None else ptr(xhat, lo * (T + 1) * 4))
+           None if xhat is None else ptr(xhat, lo * (T + 1) * n))
 
-    n = min(threads or _threads(), B)
-    bounds = [int(b) for b in np.linspace(0, B, n + 1)]
-    if n == 1:
+    parts = min(threads or _threads(), B)
+    bounds = [int(b) for b in np.linspace(0, B, parts + 1)]
+    if parts == 1:
         chunk(0, B)
     else:
-        with ThreadPoolExecutor(n) as pool:
-            list(pool.map(lambda i: chunk(bounds[i], bounds[i + 1]), range(n)))
+        with ThreadPoolExecutor(parts) as pool:
+            list(pool.map(lambda i: chunk(bounds[i], bounds[i + 1]), range(parts)))
     return (mse, status, xhat) if estimates else (mse, status)

@@ -139,24 +139,33 @@ METHODS = {"pso": pso, "ga": ga}
 
 
 class ArmNoise:
-    """Fitness of theta = log10 [q1, q2, q3, q4, r1, r2] (the diagonals of Q and R): the position MSE
-    of the two-link arm's EKF over ``runs`` (recorded :class:`estimators.compiled.ArmRun`), averaged
-    over the runs; all candidates of a call are evaluated together by the compiled kernel."""
+    """Fitness of theta = log10 [q1 .. qn, r1, r2] (the diagonals of Q and R): the position MSE of the
+    two-link arm's EKF over ``runs`` (recorded :class:`estimators.compiled.ArmRun`), averaged over the
+    runs; all candidates of a call are evaluated together by the compiled kernel. ``n = 4`` is the
+    paper's EKF (P0 = ones(4, 4)); ``n = 6`` adds the lumped torque disturbance states (P0 = ones(4, 4)
+    on the arm, identity on d), the filter of ``fmulink reproduce robot``."""
 
-    names = ("q1", "q2", "q3", "q4", "r1", "r2")
-
-    def __init__(self, runs, P0=None, x0=None, params: dict | None = None):
+    def __init__(self, runs, P0=None, x0=None, params: dict | None = None, n: int = 4):
         self.runs = list(runs)
         if not self.runs:
             raise EstimatorError("ArmNoise: at least one recorded run is needed")
-        self.P0 = np.ones((4, 4)) if P0 is None else np.asarray(P0, dtype=float)  # paper B's P0
+        if n not in (4, 6):
+            raise EstimatorError(f"ArmNoise: n is 4 or 6 states, got {n}")
+        self.n = n
+        if P0 is None:
+            P0 = np.eye(n)
+            P0[:4, :4] = np.ones((4, 4))  # paper B's P0
+        self.P0 = np.asarray(P0, dtype=float)
         self.x0, self.params = x0, params
         self.evaluations = 0
 
-    @staticmethod
-    def qr(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(f"q{i + 1}" for i in range(self.n)) + ("r1", "r2")
+
+    def qr(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         t = np.atleast_2d(np.asarray(theta, dtype=float))
-        return 10.0 ** t[:, :4], 10.0 ** t[:, 4:6]
+        return 10.0 ** t[:, :self.n], 10.0 ** t[:, self.n:self.n + 2]
 
     def __call__(self, theta: np.ndarray) -> np.ndarray:
         from .compiled import ekf_arm_mse

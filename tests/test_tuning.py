@@ -236,3 +236,34 @@ def test_campaign_on_an_existing_dask_cluster_by_its_scheduler_address():
                       dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR) as cluster:
         remote = campaign(stochastic_run, [5, 6], scheduler=cluster.scheduler_address)
     assert [o.value for o in remote] == [stochastic_run(5), stochastic_run(6)]
+
+
+def test_compiled_ekf_with_the_disturbance_states_equals_the_python_ekf(arm_run):
+    from estimators import EKF, Gaussian
+    from estimators.arm import two_link_model
+    from estimators.compiled import ekf_arm_mse
+
+    q, r = np.array([1e-8, 1e-4, 1e-8, 1e-4, 1e-2, 1e-2]), np.array([1e-5, 1e-5])
+    P0 = np.eye(6)
+    P0[:4, :4] = 1.0
+    mse, status, xhat = ekf_arm_mse(arm_run, q[None], r[None], P0, estimates=True)
+    ekf = EKF(two_link_model(arm_run.dt, np.diag(q), np.diag(r), disturbance=True))
+    s, _ = ekf.update(Gaussian(np.zeros(6), P0), arm_run.z[0])
+    xs = [s.mean]
+    for k in range(arm_run.tau.shape[0]):
+        s, _ = ekf.update(ekf.predict(s, arm_run.tau[k]), arm_run.z[k + 1])
+        xs.append(s.mean)
+    assert status[0] == 0 and np.abs(np.array(xs) - xhat[0]).max() < 1e-7
+
+
+def test_tune_the_disturbance_ekf_of_the_mavlink_robot_scenario(cli, tmp_path):
+    """two_link_robot's [estimator] is the 6-state filter: tune searches its 8 entries and writes them
+    back with the model, and reports the scenario's own Q, R beside."""
+    proc = cli("tune", "two_link_robot", "--iterations", "2", "--swarm", "3", "--seeds", "1", "--heldout", "1",
+               "--out", str(tmp_path), "--json", timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert res["model"] == "two_link_disturbance" and len(res["q"]) == 6 and len(res["log10"]) == 8
+    assert res["scenario_estimator"]["train_mse"] > 0
+    frag = tomllib.loads((tmp_path / "tuned.toml").read_text())["estimator"]
+    assert frag["model"] == "two_link_disturbance" and len(frag["q"]) == 6
