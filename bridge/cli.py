@@ -9,7 +9,8 @@
     fmulink reproduce uav [--seed N] [--seeds K] [--out DIR] [--workers N | --scheduler URL] [--json]
     fmulink reproduce pso [--seeds K] [--heldout H] [--out DIR] [--workers N | --scheduler URL] [--json]
     fmulink tune SCENARIO --method pso|ga [--iterations N] [--swarm M] [--seeds K] [--heldout H] [--out DIR]
-                 [--fitness offline|closed-loop] [--workers N | --scheduler URL] [--json]
+                 [--fitness offline|closed-loop] [--objective estimate|tracking] [--workers N | --scheduler URL]
+                 [--json]
     fmulink fmus list [--json]
     fmulink fmus path NAME
 
@@ -102,6 +103,9 @@ def _parser() -> argparse.ArgumentParser:
     tu.add_argument("--fitness", choices=("offline", "closed-loop"), default="offline",
                     help="offline: re-filter recorded closed-loop runs (compiled, batched; default); closed-loop: "
                     "fly experiment B with each candidate's EKF in the loop (a co-simulation per candidate and seed)")
+    tu.add_argument("--objective", choices=("estimate", "tracking"), default="estimate",
+                    help="what the fitness measures: the position-estimate MSE (paper B, default) or, with "
+                    "--fitness closed-loop, the arm's tracking MSE after 1 s")
     _tuning_args(tu, "output folder (default: runs/tune-NAME-METHOD-TIMESTAMP)")
 
     fm = sub.add_parser("fmus", help="the plant FMUs that ship with fmulink")
@@ -306,9 +310,10 @@ def _cmd_tune(args) -> int:
     scenario = sc.load(args.scenario)
     _check_arm(scenario)
     out = ep.tune(scenario, args.method, args.iterations, args.swarm, args.seeds, args.heldout, args.workers,
-                  args.scheduler, fitness=args.fitness)
+                  args.scheduler, fitness=args.fitness, objective=args.objective)
     folder = Path(args.out) if args.out else Path("runs") / f"tune-{scenario.name}-{args.method}-{time.strftime('%Y%m%d-%H%M%S')}"
-    command = (f"fmulink tune {args.scenario} --method {args.method} --fitness {args.fitness} --iterations "
+    command = (f"fmulink tune {args.scenario} --method {args.method} --fitness {args.fitness} --objective "
+               f"{args.objective} --iterations "
                f"{args.iterations} --swarm {args.swarm} --seeds {args.seeds} --heldout {args.heldout}")
     out["folder"] = str(folder)
     ep.write_outputs(out, folder, command)

@@ -67,16 +67,23 @@ def record_runs(scenario, seeds, workers=None, scheduler=None) -> list:
     return values(campaign(partial(_record, scenario=scenario), seeds, workers, scheduler), "recording")
 
 
-def closed_loop_mse(item, scenario=None, variant: str = "fl_smc_fuzzy") -> float:
-    """The closed-loop fitness of one candidate on one seed: experiment B's loop with the plain EKF
-    (Q = diag(10^theta[:4]), R = diag(10^theta[4:])) in it, the position-estimate MSE of that run."""
-    from .experiment_b import closed_loop, scenario_for
+OBJECTIVES = ("estimate", "tracking")
+
+
+def closed_loop_mse(item, scenario=None, variant: str = "fl_smc_fuzzy", objective: str = "estimate") -> float:
+    """The closed-loop fitness of one candidate on one seed: experiment B's loop with the EKF
+    (Q = diag(10^theta[:n]), R = diag(10^theta[n:])) in it; ``objective="estimate"``: the run's
+    position-estimate MSE (paper B's fitness), ``"tracking"``: the mean squared tracking error of the
+    true joint angles after 1 s (rad^2), what the controller is for."""
+    from .experiment_b import TARGET, closed_loop, scenario_for
 
     theta, seed = item
     th = np.asarray(theta, dtype=float)
     n = len(th) - 2
-    _, q, _, est, _ = closed_loop(variant, scenario_for(seed, None, scenario), disturbance=n == 6,
+    t, q, _, est, _ = closed_loop(variant, scenario_for(seed, None, scenario), disturbance=n == 6,
                                   ekf_q=10.0 ** th[:n], ekf_r=10.0 ** th[n:])
+    if objective == "tracking":
+        return float(np.mean((q[t > 1.0] - np.array(TARGET)) ** 2))
     return float(np.mean((est[:, [0, 2]] - q) ** 2))
 
 
@@ -86,14 +93,14 @@ class ClosedLoopArmNoise:
     runs' position-estimate MSE. A run that fails (the filter diverged, the arm left the model's
     range) makes its candidate's fitness +inf."""
 
-    def __init__(self, scenario, seeds, runner, n: int = 4):
-        self.scenario, self.seeds, self.runner, self.n = scenario, list(seeds), runner, n
+    def __init__(self, scenario, seeds, runner, n: int = 4, objective: str = "estimate"):
+        self.scenario, self.seeds, self.runner, self.n, self.objective = scenario, list(seeds), runner, n, objective
         self.evaluations = 0
 
     def __call__(self, theta: np.ndarray) -> np.ndarray:
         theta = np.atleast_2d(theta)
         items = [(tuple(float(v) for v in th), s) for th in theta for s in self.seeds]
-        outcomes = self.runner.map(partial(closed_loop_mse, scenario=self.scenario), items)
+        outcomes = self.runner.map(partial(closed_loop_mse, scenario=self.scenario, objective=self.objective), items)
         f = np.array([o.value if o.ok else np.inf for o in outcomes]).reshape(len(theta), len(self.seeds))
         self.evaluations += len(theta)
         return f.mean(axis=1)
@@ -133,14 +140,20 @@ def _qr_dict(theta) -> dict:
 
 
 def tune(scenario, method: str = "pso", iterations: int = 100, swarm: int = 20, seeds: int = 3, heldout: int = 5,
-         workers=None, scheduler=None, bar: bool = True, fitness: str = "offline") -> dict:
+         workers=None, scheduler=None, bar: bool = True, fitness: str = "offline", objective: str = "estimate") -> dict:
     """``fmulink tune``: the JSON-ready result (see the module docstring). ``fitness="closed-loop"``
     puts each candidate's EKF in experiment B's loop instead of re-filtering recorded runs (one
     co-simulation per candidate and seed per iteration: use ``workers``/``scheduler``)."""
     from bridge.campaign import Runner
 
-    if fitness not in ("offline", "closed-loop"):
-        raise ValueError(f"fitness must be offline or closed-loop, got {fitness!r}")
+    if fitness not in ("offline", "closed-loop") or objective not in OBJECTIVES:
+        raise ValueError(f"fitness must be offline or closed-loop and objective one of {OBJECTIVES}, got "
+                         f"{fitness!r} and {objective!r}")
+    if objective == "tracking" and fitness != "closed-loop":
+        from bridge.errors import ScenarioError
+
+        raise ScenarioError("tune: --objective tracking needs --fitness closed-loop (the tracking depends on the "
+                            "filter in the loop; recorded runs cannot show it)")
     t0 = time.perf_counter()
     seed = scenario.simulation.seed if scenario.simulation.seed is not None else 1
     train_seeds, held_seeds = seeds_for(seed, seeds, heldout)
@@ -156,8 +169,8 @@ def tune(scenario, method: str = "pso", iterations: int = 100, swarm: int = 20, 
             runs = values(runner.map(partial(_record, scenario=scenario), train_seeds + held_seeds), "recording")
             train, held = ArmNoise(runs[:seeds], n=n), ArmNoise(runs[seeds:], n=n) if heldout else None
         else:
-            train = ClosedLoopArmNoise(scenario, train_seeds, runner, n)
-            held = ClosedLoopArmNoise(scenario, held_seeds, runner, n) if heldout else None
+            train = ClosedLoopArmNoise(scenario, train_seeds, runner, n, objective)
+            held = ClosedLoopArmNoise(scenario, held_seeds, runner, n, objective) if heldout else None
         t1 = time.perf_counter()
         res = optimise(method, train, iterations, swarm, seed, bar)
         t2 = time.perf_counter()
@@ -166,7 +179,8 @@ def tune(scenario, method: str = "pso", iterations: int = 100, swarm: int = 20, 
         if scenario.estimator is not None and len(scenario.estimator.q) == n and len(scenario.estimator.r) == 2:
             th = _theta(scenario.estimator.q, scenario.estimator.r)
             baseline = {"train_mse": float(train(th)[0]), "heldout_mse": float(held(th)[0]) if held else None}
-    out = {"scenario": scenario.name, "method": method, "fitness": fitness, "model": model, "iterations": iterations,
+    out = {"scenario": scenario.name, "method": method, "fitness": fitness, "objective": objective, "model": model,
+           "iterations": iterations,
            "swarm": swarm,
            "seeds": train_seeds, "heldout_seeds": held_seeds, **_qr_dict(res.x),
            "train_mse": res.f, "heldout_mse": held_mse,
@@ -180,7 +194,8 @@ def tune(scenario, method: str = "pso", iterations: int = 100, swarm: int = 20, 
 def fragment(out: dict, command: str) -> str:
     """The tuned Q and R as a TOML fragment (an ``[estimator]`` table) a scenario can include."""
     lines = [f"# written by: {command}",
-             f"# training MSE {out['train_mse']:.4g} on seeds {out['seeds'][0]}-{out['seeds'][-1]}"
+             f"# {out.get('fitness', 'offline')} fitness, objective {out.get('objective', 'estimate')}: "
+             f"training MSE {out['train_mse']:.4g} on seeds {out['seeds'][0]}-{out['seeds'][-1]}"
              + (f"; held-out MSE {out['heldout_mse']:.4g} on seeds {out['heldout_seeds'][0]}-{out['heldout_seeds'][-1]}"
                 if out["heldout_mse"] is not None else ""),
              "[estimator]", 'filter = "ekf"', f'model = "{out.get("model", "two_link")}"',
@@ -218,14 +233,15 @@ def write_outputs(out: dict, folder: Path, command: str) -> None:
 
 
 def tune_table(out: dict) -> str:
-    lines = [f"tuned {out['scenario']}'s {out['model']} EKF by {out['method']} ({out['fitness']} fitness): "
+    what = "tracking MSE [rad^2]" if out["objective"] == "tracking" else "position MSE"
+    lines = [f"tuned {out['scenario']}'s {out['model']} EKF by {out['method']} ({out['fitness']} fitness, {what}): "
              f"{out['iterations']} iterations x "
              f"{out['swarm']} candidates "
              f"x {len(out['seeds'])} seeds ({out['evaluations']} evaluations of {len(out['seeds'])} runs) in "
              f"{out['optimise_s']:.2f} s (+ {out['record_s']:.2f} s setting up)",
              "  Q diag: " + ", ".join(f"{v:.3g}" for v in out["q"]),
              "  R diag: " + ", ".join(f"{v:.3g}" for v in out["r"]),
-             f"  position MSE: training {out['train_mse']:.4g}"
+             f"  {what}: training {out['train_mse']:.4g}"
              + (f", held-out {out['heldout_mse']:.4g} (seeds never trained on)" if out["heldout_mse"] is not None else "")]
     if "scenario_estimator" in out:
         se = out["scenario_estimator"]

@@ -189,6 +189,7 @@ def test_tune_cli_bad_input(cli, tmp_path):
     assert_one_line_error(cli("tune", "stochastic", "--iterations", "2"), "tunes the arm's EKF", "tau1")
     assert_one_line_error(cli("tune", "two_link", "--swarm", "1"), "--swarm must be at least 2")
     assert_one_line_error(cli("tune", "two_link", "--seeds", "1000"), "below 1000")
+    assert_one_line_error(cli("tune", "two_link", "--objective", "tracking"), "needs --fitness closed-loop")
 
 
 def test_reproduce_pso_short():
@@ -212,17 +213,18 @@ def test_reproduce_pso_cli(cli):
     assert "paper" in proc.stdout and "held-out" in proc.stdout
 
 
-def test_tune_with_the_filter_in_the_loop(cli, tmp_path):
+@pytest.mark.parametrize("objective", ["estimate", "tracking"])
+def test_tune_with_the_filter_in_the_loop(cli, tmp_path, objective):
     """--fitness closed-loop: each candidate's EKF flies experiment B (one co-simulation per candidate
     and seed); its result on a seed equals that co-simulation run on its own."""
     from controllers.experiment_pso import closed_loop_mse
 
-    proc = cli("tune", "two_link", "--fitness", "closed-loop", "--iterations", "2", "--swarm", "3", "--seeds", "1",
-               "--heldout", "1", "--out", str(tmp_path), "--json", timeout=300)
+    proc = cli("tune", "two_link", "--fitness", "closed-loop", "--objective", objective, "--iterations", "2",
+               "--swarm", "3", "--seeds", "1", "--heldout", "1", "--out", str(tmp_path), "--json", timeout=300)
     assert proc.returncode == 0, proc.stderr
     res = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert res["fitness"] == "closed-loop" and res["evaluations"] == 3 * 3
-    assert res["heldout_mse"] == closed_loop_mse((tuple(res["log10"]), 1001))
+    assert res["fitness"] == "closed-loop" and res["objective"] == objective and res["evaluations"] == 3 * 3
+    assert res["heldout_mse"] == closed_loop_mse((tuple(res["log10"]), 1001), objective=objective)
     assert proc.stderr == ""  # no floating-point warnings from candidates that diverge
 
 
