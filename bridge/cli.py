@@ -5,7 +5,7 @@
     fmulink vehicle --plant FMU|NAME [--scenario S] --link URL [--lockstep|--realtime] [--flavour px4|ardupilot]
     fmulink stack --link URL [--scenario S] [--lockstep|--realtime] [--duration S]
     fmulink reproduce ckf [--runs N] [--matched] [--workers N | --scheduler tcp://HOST:PORT] [--json]
-    fmulink reproduce robot [--seed N] [--out DIR] [--json]
+    fmulink reproduce robot [--seed N] [--seeds K] [--out DIR] [--workers N | --scheduler URL] [--json]
     fmulink reproduce uav [--seed N] [--seeds K] [--out DIR] [--workers N | --scheduler URL] [--json]
     fmulink reproduce pso [--seeds K] [--heldout H] [--out DIR] [--workers N | --scheduler URL] [--json]
     fmulink tune SCENARIO --method pso|ga [--iterations N] [--swarm M] [--seeds K] [--heldout H] [--out DIR]
@@ -83,7 +83,9 @@ def _parser() -> argparse.ArgumentParser:
     rb = rsub.add_parser("robot", help="paper B, experiment B: FL, FL+SMC, FL+SMC+fuzzy with an EKF on the arm")
     rb.add_argument("--seed", type=int, default=1, help="the plant's noise seed")
     rb.add_argument("--out", metavar="DIR", help="write a plot per variant into DIR")
+    rb.add_argument("--seeds", type=int, default=1, help="also the fuzzy-vs-SMC ratios on seeds SEED..SEED+N-1")
     rb.add_argument("--json", action="store_true", help="print the result as one JSON line last")
+    _campaign_args(rb)
 
     ru = rsub.add_parser("uav", help="paper A, experiments A2-A4: the UAV on three indoor maps, CKF + guidance")
     ru.add_argument("--seed", type=int, default=1, help="the plant's noise and wind seed")
@@ -274,7 +276,7 @@ def _cmd_reproduce(args) -> int:
         _check_counts(seeds=(args.seeds, 1), heldout=(args.heldout, 1), workers=(args.workers, 1))
         kwargs = {"seeds": args.seeds, "heldout": args.heldout, "workers": args.workers, "scheduler": args.scheduler,
                   "plot_dir": Path(args.out) if args.out else None}
-    elif args.experiment == "uav":
+    elif args.experiment in ("uav", "robot"):
         _check_counts(seeds=(args.seeds, 1), workers=(args.workers, 1))
         kwargs = {"seed": args.seed, "plot_dir": Path(args.out) if args.out else None, "seeds": args.seeds,
                   "workers": args.workers, "scheduler": args.scheduler}

@@ -158,7 +158,29 @@ def _plot(plot_dir, variant: str, t, q, est, tau) -> None:
     plt.close(fig)
 
 
-def reproduce(seed: int = 1, plot_dir=None) -> dict:
+def _ratios(item) -> tuple[float, float]:
+    """(fuzzy / SMC torque TV, fuzzy / SMC RMS after 1 s) on one seed: a campaign item."""
+    smc, fuzzy = run("fl_smc", item), run("fl_smc_fuzzy", item)
+    return fuzzy["torque_tv"] / smc["torque_tv"], fuzzy["rms_deg"] / smc["rms_deg"]
+
+
+def over_seeds(seeds, workers=None, scheduler=None) -> dict:
+    """The fuzzy-vs-SMC ratios on each seed (the campaign runner), their mean and worst."""
+    from bridge.campaign import campaign
+
+    outcomes = campaign(_ratios, list(seeds), workers, scheduler)
+    ok = [(o.item, *o.value) for o in outcomes if o.ok]
+    tv, rms = [r[1] for r in ok], [r[2] for r in ok]
+    return {"seeds": [r[0] for r in ok], "fuzzy_tv_vs_smc": tv, "fuzzy_rms_vs_smc": rms,
+            "tv_mean": float(np.mean(tv)) if ok else None, "tv_worst": max(tv) if ok else None,
+            "rms_mean": float(np.mean(rms)) if ok else None, "rms_worst": max(rms) if ok else None,
+            "seeds_meeting_both": sum(1 for a, b in zip(tv, rms) if a <= 0.5 and b <= 1.1),
+            "failed": [{"seed": o.item, "error": o.error} for o in outcomes if not o.ok]}
+
+
+def reproduce(seed: int = 1, plot_dir=None, seeds: int = 1, workers=None, scheduler=None) -> dict:
+    """Experiment B on ``seed`` (the JSON's ``variants``); with ``seeds`` > 1 also the fuzzy-vs-SMC
+    ratios on seeds seed..seed+seeds-1 (``over_seeds``), through the campaign runner."""
     out = {"variants": {name: run(name, seed, plot_dir=plot_dir) for name in VARIANTS}, "ekf": "disturbance states",
            "plain_ekf": {name: run(name, seed, disturbance=False) for name in VARIANTS},
            "fuzzy_paper_rules": run("fl_smc_fuzzy_paper_rules", seed)}
@@ -171,6 +193,9 @@ def reproduce(seed: int = 1, plot_dir=None) -> dict:
                       "fuzzy_rms_vs_smc <= 1.1": out["fuzzy_rms_vs_smc"] <= 1.1,
                       "after 2 s: fuzzy_tv_vs_smc <= 0.5": out["fuzzy_tv_vs_smc_after_2s"] <= 0.5,
                       "after 2 s: fuzzy_rms_vs_smc <= 1.1": out["fuzzy_rms_vs_smc_after_2s"] <= 1.1}
+    if seeds > 1:
+        out["over_seeds"] = over_seeds(range(seed, seed + seeds), workers, scheduler)
+        out["failed"] = out["over_seeds"]["failed"]
     return out
 
 
@@ -196,4 +221,9 @@ def table(out: dict) -> str:
     lines.append(f"  fuzzy / SMC after 2 s (disturbance on): torque TV {out['fuzzy_tv_vs_smc_after_2s']:.3f} ("
                  f"{met(t['after 2 s: fuzzy_tv_vs_smc <= 0.5'])}), RMS {out['fuzzy_rms_vs_smc_after_2s']:.3f} ("
                  f"{met(t['after 2 s: fuzzy_rms_vs_smc <= 1.1'])})")
+    o = out.get("over_seeds")
+    if o and o["seeds"]:
+        lines.append(f"  over seeds {o['seeds'][0]}-{o['seeds'][-1]}: fuzzy / SMC torque TV mean {o['tv_mean']:.3f} "
+                     f"(worst {o['tv_worst']:.3f}), RMS mean {o['rms_mean']:.3f} (worst {o['rms_worst']:.3f}); "
+                     f"{o['seeds_meeting_both']} of {len(o['seeds'])} seeds meet both targets")
     return "\n".join(lines)

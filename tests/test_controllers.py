@@ -275,3 +275,13 @@ def test_predictive_control_flies_the_uav_fmu_to_a_point_beside_a_wall():
     assert abs(r["px"][-1] - 3.0) < 0.3 and 2.2 < r["py"][-1] < 2.5  # as close as the wall lets it
     assert np.mean(np.array(east) > 2.5) <= 0.05
     assert mpc.infeasible_steps < 0.05 * mpc.calls  # the few plans that cannot keep off the wall are counted
+
+
+def test_reproduce_robot_over_seeds_equals_its_single_seed_runs():
+    from controllers import experiment_b as eb
+
+    o = eb.over_seeds([1, 2])
+    assert o["seeds"] == [1, 2] and o["failed"] == []
+    single = eb.reproduce(seed=1)
+    assert o["fuzzy_tv_vs_smc"][0] == single["fuzzy_tv_vs_smc"] and o["fuzzy_rms_vs_smc"][0] == single["fuzzy_rms_vs_smc"]
+    assert o["tv_worst"] == max(o["fuzzy_tv_vs_smc"]) and 0 <= o["seeds_meeting_both"] <= 2
