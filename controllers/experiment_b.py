@@ -27,8 +27,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from estimators import EKF, Gaussian
-from estimators.arm import two_link_model
+from estimators import EKF
+from estimators.arm import paper_prior, two_link_model
 
 from .robot import FeedbackLinearization, FuzzyGain
 
@@ -49,12 +49,6 @@ EXTRA = {"fl_smc_fuzzy_paper_rules": lambda: FeedbackLinearization(
 EKF_Q = np.diag([1e-8, 1e-4, 1e-8, 1e-4, 1e-2, 1e-2])  # arm states, then the disturbance d1, d2
 PLAIN_EKF_Q = np.diag([1e-8, 1e-3, 1e-8, 1e-3])  # the 4-state EKF without d (the paper's form)
 EKF_R = 1e-5 * np.eye(2)
-
-
-def _prior(n: int) -> Gaussian:
-    P0 = np.eye(n)
-    P0[:4, :4] = np.ones((4, 4))  # the paper's P0; the filter repairs it
-    return Gaussian(np.zeros(n), P0)
 
 
 def scenario_for(seed: int, steps: int | None = 4000, scenario=None):
@@ -83,7 +77,7 @@ def closed_loop(variant: str, scenario, disturbance: bool = True, ekf_q=None, ek
         Q = np.diag(ekf_q) if ekf_q is not None else (EKF_Q if disturbance else PLAIN_EKF_Q)
         R = np.diag(ekf_r) if ekf_r is not None else EKF_R
         ekf = EKF(two_link_model(dt, Q, R, disturbance=disturbance))
-        est, _ = ekf.update(_prior(6 if disturbance else 4), plant.y[iq])
+        est, _ = ekf.update(paper_prior(disturbance), plant.y[iq])
         estimates, torques, measured = [est.mean.copy()], [], [plant.y[iq].copy()]
         tau = np.zeros(2)
         while not session.done:

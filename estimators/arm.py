@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .gaussian import Gaussian
 from .models import Model
 
 NOMINAL = dict(m1=1.0, m2=1.0, l1=0.5, lc1=0.25, lc2=0.25, I1=0.1, I2=0.1, g=9.81)
@@ -38,6 +39,16 @@ def accelerations(x: np.ndarray, tau: np.ndarray, p: dict = NOMINAL) -> np.ndarr
     b2 = tau[..., 1] - (-h * dq1 * dq1) - G2
     det = M11 * M22 - M12 * M12
     return np.stack([(M22 * b1 - M12 * b2) / det, (-M12 * b1 + M11 * b2) / det], axis=-1)
+
+
+def paper_prior(disturbance: bool = False) -> Gaussian:
+    """Paper B's prior: x = 0, P0 = ones(4, 4) on the arm states (not positive definite: the first
+    prediction's Q makes it so, and the point filters repair it, ``estimators.gaussian.cholesky``),
+    identity on the disturbance states if any."""
+    n = 6 if disturbance else 4
+    P0 = np.eye(n)
+    P0[:4, :4] = np.ones((4, 4))
+    return Gaussian(np.zeros(n), P0)
 
 
 def two_link_model(dt: float, Q: np.ndarray, R: np.ndarray, params: dict | None = None,

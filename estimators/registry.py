@@ -50,11 +50,11 @@ def _arm(disturbance: bool):
     return build
 
 
-def _arm_prior(n: int):
+def _arm_prior(disturbance: bool):
     def prior(z):
-        P0 = np.eye(n)
-        P0[:4, :4] = np.ones((4, 4))
-        return Gaussian(np.zeros(n), P0)
+        from .arm import paper_prior
+
+        return paper_prior(disturbance)
     return prior
 
 
@@ -69,8 +69,8 @@ def _uav_prior(z):
 
 
 MODELS = {
-    "two_link": ModelEntry(_arm(False), 4, ("q1_meas", "q2_meas"), 2, (0, 2), (1, 3), _arm_prior(4)),
-    "two_link_disturbance": ModelEntry(_arm(True), 6, ("q1_meas", "q2_meas"), 2, (0, 2), (1, 3), _arm_prior(6)),
+    "two_link": ModelEntry(_arm(False), 4, ("q1_meas", "q2_meas"), 2, (0, 2), (1, 3), _arm_prior(False)),
+    "two_link_disturbance": ModelEntry(_arm(True), 6, ("q1_meas", "q2_meas"), 2, (0, 2), (1, 3), _arm_prior(True)),
     "uav_wind": ModelEntry(_uav, 7, ("x", "y", "psi"), 2, (0, 1), (), _uav_prior, angle=2),
 }
 

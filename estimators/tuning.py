@@ -153,8 +153,9 @@ class ArmNoise:
             raise EstimatorError(f"ArmNoise: n is 4 or 6 states, got {n}")
         self.n = n
         if P0 is None:
-            P0 = np.eye(n)
-            P0[:4, :4] = np.ones((4, 4))  # paper B's P0
+            from .arm import paper_prior
+
+            P0 = paper_prior(n == 6).cov
         self.P0 = np.asarray(P0, dtype=float)
         self.x0, self.params = x0, params
         self.evaluations = 0
