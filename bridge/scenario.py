@@ -60,7 +60,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from .clock import to_ns
-from .errors import ScenarioError
+from .errors import EstimatorError, ScenarioError
 
 Value = float | int | bool
 INTERFACES = ("auto", "cs", "me")
@@ -104,9 +104,6 @@ class Simulation:
     seed: int | None = None  # None: every plant keeps its FMU's default seed
     plant: str | None = None
     transport: str = "direct"  # direct (no MAVLink) | inproc | loopback | udp | tcp
-
-
-ESTIMATOR_FILTERS = ("ekf", "ukf", "ckf", "srckf", "ackf")
 
 
 @dataclass(frozen=True)
@@ -373,10 +370,13 @@ def parse(raw: Mapping[str, Any], source: str, base_dir: Path, name: str) -> Sce
     estimator = None
     est_raw = top.get("estimator", (dict,), "a table", None)
     if est_raw is not None:
+        from estimators.filters import FILTERS
+        from estimators.registry import MODELS, entry
+
         er = _Reader(source, est_raw, "estimator", {"filter", "q", "r", "model"})
         filt = er.get("filter", (str,), "a filter name", "ekf")
-        if filt not in ESTIMATOR_FILTERS:
-            raise er.error("filter", f"expected one of {', '.join(ESTIMATOR_FILTERS)}, got {filt!r}")
+        if filt not in FILTERS:
+            raise er.error("filter", f"expected one of {', '.join(FILTERS)}, got {filt!r}")
         diag = {}
         for k in ("q", "r"):
             v = er.get(k, (list,), "an array of positive numbers", [])
@@ -387,17 +387,14 @@ def parse(raw: Mapping[str, Any], source: str, base_dir: Path, name: str) -> Sce
         model = er.get("model", (str,), "a model name", "")
         estimator = EstimatorSpec(filt, diag["q"], diag["r"], model)
         if stack is not None:
-            from estimators.registry import MODELS
-
-            main_fmu = plants[[p.name for p in plants].index(vehicle.plant or (main or plants[0].name))].fmu
+            main_fmu = plants[names.index(vehicle.plant or main or names[0])].fmu
             model = model or (main_fmu if main_fmu in MODELS else "")
-            if model not in MODELS:
-                raise er.error("model", f"the stack's filter needs a model: one of {', '.join(MODELS)}"
-                               + (f", got {model!r}" if model else ""))
-            entry = MODELS[model]
-            if len(estimator.q) != entry.n or len(estimator.r) != len(entry.measured):
-                raise er.error("q", f"model {model!r} needs {entry.n} entries in q and {len(entry.measured)} in r, "
-                                    f"got {len(estimator.q)} and {len(estimator.r)}")
+            if not model:
+                raise er.error("model", f"the stack's filter needs a model: one of {', '.join(MODELS)}")
+            try:
+                entry(model, estimator.q, estimator.r)
+            except EstimatorError as e:
+                raise ScenarioError(f"{source}: {e}") from None
             estimator = replace(estimator, model=model)
             stack = replace(stack, estimator=estimator)
     return Scenario(name, source, description, Simulation(start, stop, step, seed, main, transport), tuple(plants),

@@ -163,7 +163,7 @@ class Stack:
 
     def _setup_filter(self, spec: StackSpec) -> None:
         """The [estimator]: a filter on the telemetry, predicting with the commands last sent."""
-        from estimators.registry import MODELS, make_filter
+        from estimators.registry import make_filter
 
         e = spec.estimator
         if self.profile == "uav" and spec.controller != "guidance":
@@ -176,11 +176,11 @@ class Stack:
             raise ScenarioError(f"stack.controller: 'guidance' needs the uav_wind estimator model, got {e.model!r}")
         if self.profile == "uav":
             self.telemetry = ["x", "y", "psi"]  # LOCAL_POSITION_NED x, y and ATTITUDE yaw
-        missing = [n for n in MODELS[e.model].measured if n not in self.telemetry]
+        self._filter, self._entry = make_filter(e.filter, e.model, e.q, e.r, 1.0)
+        missing = [n for n in self._entry.measured if n not in self.telemetry]
         if missing:
             raise ScenarioError(f"estimator: model {e.model!r} measures {', '.join(missing)}, which the vehicle's "
                                 f"telemetry lacks (telemetry: {', '.join(self.telemetry)})")
-        self._filter, self._entry = make_filter(e.filter, e.model, e.q, e.r, 1.0)
         self._meas_idx = [self.telemetry.index(n) for n in self._entry.measured]
         self._pd_idx = list(self._entry.positions) + list(self._entry.velocities)
         self._est = None

@@ -75,14 +75,20 @@ MODELS = {
 }
 
 
+def entry(model_name: str, q, r) -> ModelEntry:
+    """The model's entry, with the diagonals ``q`` and ``r`` checked against it (an error names the key)."""
+    if model_name not in MODELS:
+        raise EstimatorError(f"estimator.model: no model {model_name!r} (known: {', '.join(MODELS)})")
+    e = MODELS[model_name]
+    if len(q) != e.n or len(r) != len(e.measured):
+        raise EstimatorError(f"estimator.q: model {model_name!r} needs {e.n} entries in q and {len(e.measured)} "
+                             f"in r, got {len(q)} and {len(r)}")
+    return e
+
+
 def make_filter(filter_name: str, model_name: str, q, r, dt: float):
     """(filter, entry) for ``[estimator]``: diagonal Q and R from ``q`` and ``r``."""
     from .filters import FILTERS
 
-    if model_name not in MODELS:
-        raise EstimatorError(f"estimator.model: no model {model_name!r} (known: {', '.join(MODELS)})")
-    entry = MODELS[model_name]
-    if len(q) != entry.n or len(r) != len(entry.measured):
-        raise EstimatorError(f"estimator: model {model_name!r} needs {entry.n} entries in q and "
-                             f"{len(entry.measured)} in r, got {len(q)} and {len(r)}")
-    return FILTERS[filter_name](entry.build(dt, np.diag(q), np.diag(r))), entry
+    e = entry(model_name, q, r)
+    return FILTERS[filter_name](e.build(dt, np.diag(q), np.diag(r))), e
