@@ -52,12 +52,12 @@ def filterpy_mse(run, q, r) -> float:
 
 
 def ours(run) -> tuple[float, int, float]:
-    from controllers.experiment_pso import BOUNDS
+    from controllers.experiment_pso import bounds
     from estimators.tuning import ArmNoise, pso
 
     fit = ArmNoise([run])
     t0 = time.perf_counter()
-    res = pso(fit, BOUNDS, iterations=ITERATIONS, swarm=SWARM, rng=1)
+    res = pso(fit, bounds(), iterations=ITERATIONS, swarm=SWARM, rng=1)
     return time.perf_counter() - t0, fit.evaluations, res.f
 
 
@@ -72,9 +72,9 @@ def anchor(run, iterations: int) -> tuple[float, int]:
 def _anchor(run, iterations: int) -> tuple[float, int]:
     import pyswarms as ps
 
-    from controllers.experiment_pso import BOUNDS
+    from controllers.experiment_pso import bounds
 
-    lo, hi = np.array(BOUNDS).T
+    lo, hi = np.array(bounds()).T
     count = [0]
 
     def cost(X):

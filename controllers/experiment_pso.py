@@ -28,10 +28,15 @@ from pathlib import Path
 
 import numpy as np
 
-from bridge.campaign import values
+from bridge.campaign import Runner, values
 from estimators.tuning import METHODS, ArmNoise
 
-BOUNDS = [(-10.0, 0.0)] * 6  # the paper's 6 dimensions; the 6-state filter has 8, in the same range
+BOX = (-10.0, 0.0)  # log10 range of every entry of the diagonals
+
+
+def bounds(n: int = 4) -> list[tuple[float, float]]:
+    """The search box of an n-state filter: n entries of Q and 2 of R (the paper's 6 for n = 4)."""
+    return [BOX] * (n + 2)
 MODEL_STATES = {"two_link": 4, "two_link_disturbance": 6}
 HAND = {
     "case1": ([1.0, 1.0, 1.0, 1.0], [1.0, 1.0]),
@@ -59,12 +64,10 @@ def _record(seed: int, scenario=None):
     return record(seed, scenario=scenario, steps=None)
 
 
-def record_runs(scenario, seeds, workers=None, scheduler=None) -> list:
-    """One recorded closed-loop run per seed (the campaign runner; a failed run stops the tuning,
-    naming its seed and error, since the fitness needs all of them)."""
-    from bridge.campaign import campaign
-
-    return values(campaign(partial(_record, scenario=scenario), seeds, workers, scheduler), "recording")
+def record_runs(scenario, seeds, runner) -> list:
+    """One recorded closed-loop run per seed on the campaign ``runner``; a failed run stops the tuning,
+    naming its seed and error, since the fitness needs all of them."""
+    return values(runner.map(partial(_record, scenario=scenario), seeds), "recording")
 
 
 OBJECTIVES = ("estimate", "tracking")
@@ -125,9 +128,8 @@ def optimise(method: str, fitness: ArmNoise, iterations: int, swarm: int, seed: 
             pbar.update(1)
             pbar.set_postfix(mse=f"{best:.3g}")
     size = {"pso": {"swarm": swarm}, "ga": {"population": swarm}}[method]
-    bounds = [BOUNDS[0]] * (fitness.n + 2)
     try:
-        return METHODS[method](fitness, bounds, iterations=iterations, rng=rng, progress=progress, **size)
+        return METHODS[method](fitness, bounds(fitness.n), iterations=iterations, rng=rng, progress=progress, **size)
     finally:
         if progress is not None:
             pbar.close()
@@ -144,8 +146,6 @@ def tune(scenario, method: str = "pso", iterations: int = 100, swarm: int = 20, 
     """``fmulink tune``: the JSON-ready result (see the module docstring). ``fitness="closed-loop"``
     puts each candidate's EKF in experiment B's loop instead of re-filtering recorded runs (one
     co-simulation per candidate and seed per iteration: use ``workers``/``scheduler``)."""
-    from bridge.campaign import Runner
-
     if fitness not in ("offline", "closed-loop") or objective not in OBJECTIVES:
         raise ValueError(f"fitness must be offline or closed-loop and objective one of {OBJECTIVES}, got "
                          f"{fitness!r} and {objective!r}")
@@ -166,7 +166,7 @@ def tune(scenario, method: str = "pso", iterations: int = 100, swarm: int = 20, 
     n = MODEL_STATES[model]
     with Runner(workers, scheduler) as runner:
         if fitness == "offline":
-            runs = values(runner.map(partial(_record, scenario=scenario), train_seeds + held_seeds), "recording")
+            runs = record_runs(scenario, train_seeds + held_seeds, runner)
             train, held = ArmNoise(runs[:seeds], n=n), ArmNoise(runs[seeds:], n=n) if heldout else None
         else:
             train = ClosedLoopArmNoise(scenario, train_seeds, runner, n, objective)
@@ -260,7 +260,8 @@ def reproduce(seed: int = 1, seeds: int = 3, heldout: int = 5, swarm: int = 20, 
     t0 = time.perf_counter()
     base = sc.load("two_link")
     train_seeds, held_seeds = seeds_for(seed, seeds, heldout)
-    runs = record_runs(base, train_seeds + held_seeds, workers, scheduler)
+    with Runner(workers, scheduler) as runner:
+        runs = record_runs(base, train_seeds + held_seeds, runner)
     train, held = ArmNoise(runs[:seeds]), ArmNoise(runs[seeds:])
     hand = {name: float(train(_theta(q, r))[0]) for name, (q, r) in HAND.items()}
     best = min(hand, key=hand.get)
