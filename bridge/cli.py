@@ -80,19 +80,12 @@ def _parser() -> argparse.ArgumentParser:
     ck.add_argument("--json", action="store_true", help="print the result as one JSON line last")
     _campaign_args(ck)
 
-    rb = rsub.add_parser("robot", help="paper B, experiment B: FL, FL+SMC, FL+SMC+fuzzy with an EKF on the arm")
-    rb.add_argument("--seed", type=int, default=1, help="the plant's noise seed")
-    rb.add_argument("--out", metavar="DIR", help="write a plot per variant into DIR")
-    rb.add_argument("--seeds", type=int, default=1, help="also the fuzzy-vs-SMC ratios on seeds SEED..SEED+N-1")
-    rb.add_argument("--json", action="store_true", help="print the result as one JSON line last")
-    _campaign_args(rb)
-
-    ru = rsub.add_parser("uav", help="paper A, experiments A2-A4: the UAV on three indoor maps, CKF + guidance")
-    ru.add_argument("--seed", type=int, default=1, help="the plant's noise and wind seed")
-    ru.add_argument("--out", metavar="DIR", help="write a plot per map into DIR")
-    ru.add_argument("--seeds", type=int, default=1, help="fly every map with seeds SEED..SEED+N-1")
-    ru.add_argument("--json", action="store_true", help="print the result as one JSON line last")
-    _campaign_args(ru)
+    _seeded_args(rsub.add_parser("robot", help="paper B, experiment B: FL, FL+SMC, FL+SMC+fuzzy with an EKF on the arm"),
+                 "the plant's noise seed", "write a plot per variant into DIR",
+                 "also the fuzzy-vs-SMC ratios on seeds SEED..SEED+N-1")
+    _seeded_args(rsub.add_parser("uav", help="paper A, experiments A2-A4: the UAV on three indoor maps, CKF + guidance"),
+                 "the plant's noise and wind seed", "write a plot per map into DIR",
+                 "fly every map with seeds SEED..SEED+N-1")
 
     rps = rsub.add_parser("pso", help="paper B, Tables 1, 3, 4: hand-picked, PSO- and GA-tuned EKF noise")
     _tuning_args(rps, "write the convergence plot into DIR")
@@ -117,6 +110,14 @@ def _parser() -> argparse.ArgumentParser:
     pth = fsub.add_parser("path", help="print the path of a built plant FMU (building it if needed)")
     pth.add_argument("name")
     return ap
+
+
+def _seeded_args(p, seed_help: str, out_help: str, seeds_help: str) -> None:
+    p.add_argument("--seed", type=int, default=1, help=seed_help)
+    p.add_argument("--out", metavar="DIR", help=out_help)
+    p.add_argument("--seeds", type=int, default=1, help=seeds_help)
+    p.add_argument("--json", action="store_true", help="print the result as one JSON line last")
+    _campaign_args(p)
 
 
 def _tuning_args(p, out_help: str) -> None:
