@@ -10,15 +10,18 @@ in one state); their time per step per filter is the batch's time / B.
 
 Ratios (time per step per filter, ours / filterpy's): ``ekf_vs_filterpy`` (target <= 0.5),
 ``ukf_vs_filterpy``, ``ckf_vs_filterpy`` (target <= 0.3), ``batch200_vs_filterpy_ekf``
-(our batched EKF at B = 200 against filterpy's EKF, target <= 0.05). Also reported, not a target:
-``compiled_arm_ekf_vs_filterpy``, the same EKF run by the compiled arm kernel of
+(our batched EKF at B = 200 against filterpy's EKF, target <= 0.05). Also reported, not targets:
+``ekf_vs_filterpy_one_model_call`` (below) and ``compiled_arm_ekf_vs_filterpy``, the same EKF run by the compiled arm kernel of
 ``estimators.compiled`` (model and filter in C; the one the tuning uses).
 
-Why ``ekf_vs_filterpy`` stays near 0.9: both sides evaluate the same Python arm model, about 30 us of
-a step (ours once on the 9 stacked central-difference points, filterpy's twice), and numpy's
-per-call cost on 4 x 4 matrices puts either framework's own algebra at 20-50 us; half of filterpy's
-step is below the cost of evaluating the model once. The batched filters and the compiled kernel
-are the fast paths.
+Where the EKF's time goes: both sides evaluate the same Python arm model, about 19 us a call on one
+state and 30 us on nine. Ours calls it once per step (x and its 2n central-difference points stacked,
+``Model.central_points``); filterpy's EKF, as its users drive it, calls it twice (``predict_x``, then
+the Jacobian). Our step's algebra is two compiled calls (``estimators.ekf_algebra``), a few
+microseconds against filterpy's ~21 us of numpy. So the ratio has two sources; the second alone is
+reported (not a target) as ``ekf_vs_filterpy_one_model_call``: filterpy given the same single
+stacked model call (``Model.value_and_jacobian_f``, its value cached for ``predict_x``). The batched
+filters and the compiled kernel are the fast paths.
 """
 
 from __future__ import annotations
@@ -91,16 +94,21 @@ def filterpy_(name: str, z: np.ndarray, u: np.ndarray) -> float:
     H = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]])
     hx = lambda x: H @ x  # noqa: E731
     fx = lambda x, dt: m.fx(x, u, dt)  # noqa: E731
-    if name == "ekf":
+    if name in ("ekf", "ekf_one_model_call"):
+        one_call = name == "ekf_one_model_call"
+
         class EKF(ExtendedKalmanFilter):
             def predict_x(self, uu=0):
-                self.x = m.fx(self.x[:, 0], u, DT)[:, None]
+                self.x = (self.fx_value if one_call else m.fx(self.x[:, 0], u, DT))[:, None]
 
         f = EKF(4, 2)
         f.x, f.P, f.Q, f.R = np.zeros((4, 1)), np.eye(4) * 1e-3, Q, R
         t0 = time.perf_counter()
         for k in range(len(z)):
-            f.F = m.jacobian_f(f.x[:, 0], u)
+            if one_call:  # the model once, on x and the central-difference points stacked, as ours does
+                f.fx_value, f.F = m.value_and_jacobian_f(f.x[:, 0], u)
+            else:
+                f.F = m.jacobian_f(f.x[:, 0], u)
             f.predict()
             f.update(z[k][:, None], lambda x: H, lambda x: H @ x)
         return (time.perf_counter() - t0) / len(z)
@@ -127,7 +135,7 @@ def run(rounds: int = 5, steps: int = 1000) -> dict:
     cases = [(f"ours_{n}", lambda n=n: ours(n, z, u, None)) for n in ("ekf", "ukf", "ckf", "srckf", "ackf")]
     cases += [(f"ours_{n}_b{b}", lambda n=n, b=b: ours(n, z, u, b)) for n in ("ekf", "ckf") for b in (20, 200)]
     cases += [("ours_ekf_compiled_arm", lambda: compiled_ekf(z, u))]
-    cases += [(f"filterpy_{n}", lambda n=n: filterpy_(n, z, u)) for n in ("ekf", "ukf", "ckf")]
+    cases += [(f"filterpy_{n}", lambda n=n: filterpy_(n, z, u)) for n in ("ekf", "ekf_one_model_call", "ukf", "ckf")]
     for _, fn in cases:  # warm up
         fn()
     times: dict[str, list[float]] = {k: [] for k, _ in cases}
@@ -141,6 +149,7 @@ def run(rounds: int = 5, steps: int = 1000) -> dict:
                    "ukf_vs_filterpy": us["ours_ukf"] / us["filterpy_ukf"],
                    "ckf_vs_filterpy": us["ours_ckf"] / us["filterpy_ckf"],
                    "batch200_vs_filterpy_ekf": us["ours_ekf_b200"] / us["filterpy_ekf"],
+                   "ekf_vs_filterpy_one_model_call": us["ours_ekf"] / us["filterpy_ekf_one_model_call"],
                    "compiled_arm_ekf_vs_filterpy": us["ours_ekf_compiled_arm"] / us["filterpy_ekf"]},
         "targets": {"ekf_vs_filterpy": "<= 0.5", "ckf_vs_filterpy": "<= 0.3", "batch200_vs_filterpy_ekf": "<= 0.05"},
         "us_per_step": us, "rounds": rounds, "steps": steps,

@@ -6,7 +6,8 @@ results equal to B separate runs. A non-finite measurement or model output raise
 :class:`EstimatorError` naming the filter and the step; a predicted covariance that is not positive
 definite is repaired by :func:`estimators.gaussian.nearest_pd` before it is factored.
 
-- :class:`EKF`: extended Kalman filter, Joseph-form update (analytic or central-difference Jacobians).
+- :class:`EKF`: extended Kalman filter, Joseph-form update (analytic or central-difference Jacobians); its
+  covariance algebra is compiled (``estimators.ekf_algebra``).
 - :class:`UKF`: unscented Kalman filter, scaled sigma points (Wan & van der Merwe 2000; alpha, beta,
   kappa), sigma points redrawn from the predicted covariance for the update.
 - :class:`CKF`: cubature Kalman filter (Arasaratnam & Haykin 2009): 2n points x + sqrt(n) S (+-e_i),
@@ -36,8 +37,10 @@ import numpy as np
 
 from bridge.errors import EstimatorError
 
+from .ekf_algebra import (NOT_FINITE_COV, NOT_FINITE_MEAN, NOT_FINITE_Z, NOT_FINITE_Z_HAT, S_NOT_PD, first_error,
+                          joseph_update, predict_cov, predict_differences)
 from .gaussian import Gaussian, cholesky, nearest_pd, symmetrize
-from .models import Model
+from .models import Model, _expand
 
 
 @dataclass(frozen=True, eq=False)
@@ -63,7 +66,8 @@ def _finite(a: np.ndarray, name: str, step: int, what: str) -> np.ndarray:
     return a
 
 
-def _measurement(z, state: Gaussian, m: int, name: str) -> np.ndarray:
+def _measurement(z, state: Gaussian, m: int, name: str, checked: bool = True) -> np.ndarray:
+    """z as an array of the state's batch shape + (m,); ``checked``: finite, or an error naming the step."""
     z = np.asarray(z, dtype=float)
     if z.ndim == 0:
         z = z[None]
@@ -72,7 +76,7 @@ def _measurement(z, state: Gaussian, m: int, name: str) -> np.ndarray:
     shape = state.mean.shape[:-1] + (m,)
     if z.shape != shape:
         z = np.broadcast_to(z, shape)
-    return _finite(z, name, state.step, "the measurement")
+    return _finite(z, name, state.step, "the measurement") if checked else z
 
 
 def _T(a: np.ndarray) -> np.ndarray:
@@ -122,32 +126,39 @@ class EKF:
 
     def __init__(self, model: Model):
         self.model = model
-        self._eye = np.eye(model.n)
 
     def predict(self, state: Gaussian, u=None, dt: float | None = None) -> Gaussian:
         m = self.model
-        x, F = m.value_and_jacobian_f(state.mean, u, dt)
-        _finite(x, self.name, state.step, "the model output")
-        P = F @ state.cov @ _T(F) + m.Q
-        _finite(P, self.name, state.step, "the predicted covariance")  # a diverging filter is named here
-        return Gaussian.trusted(x, symmetrize(P), step=state.step + 1, memory=state.memory)
+        dt = m.dt if dt is None else dt
+        if m.F is None:  # the model at x and its central-difference points in one call; F formed compiled
+            pts, h = m.central_points(state.mean)
+            fp = np.asarray(m.fx(pts, _expand(u), dt), dtype=float)
+            x, P, status = predict_differences(fp, h, state.cov, m.Q)
+        else:
+            x = np.asarray(m.fx(state.mean, u, dt), dtype=float)
+            _finite(x, self.name, state.step, "the model output")
+            P, status = predict_cov(np.asarray(m.F(state.mean, u, dt), dtype=float), state.cov, m.Q)
+        self._check(status, state.step, "the model output", "the predicted covariance")
+        return Gaussian.trusted(x, P, step=state.step + 1, memory=state.memory)
 
     def update(self, state: Gaussian, z) -> tuple[Gaussian, Innovation]:
         m = self.model
-        z = _measurement(z, state, m.m, self.name)
+        z = _measurement(z, state, m.m, self.name, checked=False)  # the compiled update checks z and z_hat
         x, P = state.mean, state.cov
-        H = m.jacobian_h(x)
-        z_hat = _finite(np.asarray(m.hx(x), dtype=float), self.name, state.step, "the measurement model output")
-        nu = z - z_hat
-        PHt = P @ _T(H)
-        S = symmetrize(H @ PHt + m.R)
-        Si = _inv(S)
-        K = PHt @ Si
-        x_new = _finite(x + (K @ nu[..., None])[..., 0], self.name, state.step, "the updated mean")
-        IKH = self._eye - K @ H
-        P_new = symmetrize(IKH @ P @ _T(IKH) + K @ m.R @ _T(K))
-        nis = (nu[..., None, :] @ Si @ nu[..., None])[..., 0, 0]
+        x_new, P_new, nu, S, nis, status = joseph_update(x, P, m.jacobian_h(x), m.R, z, np.asarray(m.hx(x), dtype=float))
+        self._check(status, state.step, "the updated mean")
         return Gaussian.trusted(x_new, P_new, step=state.step, memory=state.memory), Innovation(nu, S, nis)
+
+    def _check(self, status, step: int, mean: str, cov: str = "the covariance") -> None:
+        """A compiled step's status as the filter's error (a diverging filter is named here)."""
+        status = first_error(status)
+        if status:
+            raise EstimatorError(f"{self.name}: {_STATUS[status].format(mean=mean, cov=cov)} at step {step}")
+
+
+_STATUS = {NOT_FINITE_MEAN: "{mean} is not finite", NOT_FINITE_COV: "{cov} is not finite",
+           S_NOT_PD: "the innovation covariance is not positive definite", NOT_FINITE_Z: "the measurement is not finite",
+           NOT_FINITE_Z_HAT: "the measurement model output is not finite"}
 
 
 class _PointFilter:

@@ -46,11 +46,7 @@ class Gaussian:
     def trusted(cls, mean: np.ndarray, cov: np.ndarray, sqrt=None, step: int = 0, memory=None) -> "Gaussian":
         """A value a filter built from checked arrays (its mean already checked finite): no re-check."""
         g = object.__new__(cls)
-        object.__setattr__(g, "mean", mean)
-        object.__setattr__(g, "cov", cov)
-        object.__setattr__(g, "sqrt", sqrt)
-        object.__setattr__(g, "step", step)
-        object.__setattr__(g, "memory", memory if memory is not None else {})
+        g.__dict__.update(mean=mean, cov=cov, sqrt=sqrt, step=step, memory=memory if memory is not None else {})
         return g
 
     @property

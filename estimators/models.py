@@ -15,6 +15,7 @@ from typing import Callable
 
 import numpy as np
 
+from .ekf_algebra import central_points
 from .gaussian import check_pd
 
 Fn = Callable[..., np.ndarray]
@@ -48,20 +49,20 @@ class Model:
             return np.asarray(self.F(x, u, dt), dtype=float)
         return numerical_jacobian(lambda v: self.fx(v, _expand(u), dt), x)
 
+    def central_points(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(points, h): x and its 2n central-difference neighbours x + h_j e_j, then x - h_j e_j,
+        stacked (..., 2n + 1, n), with the steps h = 1e-6 max(1, |x|) (..., n)."""
+        return central_points(np.asarray(x), _RELSTEP)
+
     def value_and_jacobian_f(self, x: np.ndarray, u, dt: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(fx(x, u, dt), its Jacobian): without an analytic F, one call of fx on x and the 2n
-        central-difference points together."""
+        central-difference points together (:meth:`central_points`)."""
         dt = self.dt if dt is None else dt
         if self.F is not None:
             return np.asarray(self.fx(x, u, dt), dtype=float), np.asarray(self.F(x, u, dt), dtype=float)
-        x = np.asarray(x, dtype=float)
-        n = x.shape[-1]
-        h = _RELSTEP * np.maximum(1.0, np.abs(x))
-        pts = x[..., None, :] + _signed_eye(n) * np.concatenate([h, h], axis=-1)[..., :, None]
-        allpts = np.concatenate([x[..., None, :], pts], axis=-2)  # (..., 1 + 2n, n)
-        fp = np.asarray(self.fx(allpts, _expand(u), dt), dtype=float)
-        df = (fp[..., 1:n + 1, :] - fp[..., n + 1:, :]) / (2.0 * h[..., :, None])
-        return fp[..., 0, :], np.swapaxes(df, -1, -2)
+        pts, h = self.central_points(x)
+        fp = np.asarray(self.fx(pts, _expand(u), dt), dtype=float)
+        return fp[..., 0, :], _difference(fp[..., 1:, :], h)
 
     def jacobian_h(self, x: np.ndarray) -> np.ndarray:
         if self.H is not None:
@@ -77,14 +78,24 @@ def _expand(u):
     return u[..., None, :] if u.ndim >= 1 else u
 
 
-_EYES: dict[int, np.ndarray] = {}
+_STEPS: dict[int, np.ndarray] = {}
 
 
-def _signed_eye(n: int) -> np.ndarray:
-    """[I; -I] (2n x n), cached."""
-    if n not in _EYES:
-        _EYES[n] = np.vstack([np.eye(n), -np.eye(n)])
-    return _EYES[n]
+def _steps(n: int) -> np.ndarray:
+    """The central-difference directions [I; -I] (2n x n), cached."""
+    if n not in _STEPS:
+        _STEPS[n] = np.vstack([np.eye(n), -np.eye(n)])
+    return _STEPS[n]
+
+
+def _difference(fp: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """The Jacobian (..., m, n) from f at x + h_j e_j then x - h_j e_j (fp, (..., 2n, m))."""
+    n = h.shape[-1]
+    return _T(fp[..., :n, :] - fp[..., n:, :]) / (2.0 * h)[..., None, :]
+
+
+def _T(a: np.ndarray) -> np.ndarray:
+    return a.swapaxes(-1, -2)
 
 
 _RELSTEP = 1e-6
@@ -93,12 +104,8 @@ _RELSTEP = 1e-6
 def numerical_jacobian(f: Fn, x: np.ndarray, rel: float = _RELSTEP) -> np.ndarray:
     """Central differences d f / d x at x (..., n) -> (..., m, n), step rel * max(1, |x_i|)."""
     x = np.asarray(x, dtype=float)
-    n = x.shape[-1]
     h = rel * np.maximum(1.0, np.abs(x))  # (..., n)
-    pts = x[..., None, :] + _signed_eye(n) * np.concatenate([h, h], axis=-1)[..., :, None]
-    fp = np.asarray(f(pts), dtype=float)  # (..., 2n, m)
-    df = (fp[..., :n, :] - fp[..., n:, :]) / (2.0 * h[..., :, None])  # (..., n, m)
-    return np.swapaxes(df, -1, -2)
+    return _difference(np.asarray(f(x[..., None, :] + _steps(x.shape[-1]) * h[..., None, :]), dtype=float), h)
 
 
 def linear(A: np.ndarray, C: np.ndarray, Q: np.ndarray, R: np.ndarray, B: np.ndarray | None = None) -> Model:

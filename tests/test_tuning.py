@@ -255,7 +255,9 @@ def test_compiled_ekf_with_the_disturbance_states_equals_the_python_ekf(arm_run)
     for k in range(arm_run.tau.shape[0]):
         s, _ = ekf.update(ekf.predict(s, arm_run.tau[k]), arm_run.z[k + 1])
         xs.append(s.mean)
-    assert status[0] == 0 and np.abs(np.array(xs) - xhat[0]).max() < 1e-7
+    # equal to rounding, relative to the state's size (the disturbance estimate reaches -8.6 in the transient
+    # from the singular P0, where rounding in the central differences is amplified most)
+    assert status[0] == 0 and (np.abs(np.array(xs) - xhat[0]) / np.maximum(1.0, np.abs(xhat[0]))).max() < 1e-7
 
 
 def test_tune_the_disturbance_ekf_of_the_mavlink_robot_scenario(cli, tmp_path):
