@@ -78,6 +78,15 @@ def _central_points_one(x, rel, pts, h):
 
 
 @_jit
+def _central_points_single(x, rel):
+    n = x.shape[0]
+    pts = np.empty((2 * n + 1, n))
+    h = np.empty_like(x)
+    _central_points_one(x, rel, pts, h)
+    return pts, h
+
+
+@_jit
 def _central_points(x, rel):
     n = x.shape[1]
     pts = np.empty((x.shape[0], 2 * n + 1, n))
@@ -303,6 +312,8 @@ def _flat(a: np.ndarray, batch: tuple[int, ...], tail: tuple[int, ...]) -> np.nd
 def central_points(x: np.ndarray, rel: float) -> tuple[np.ndarray, np.ndarray]:
     """(points (..., 2n + 1, n), h (..., n)): x, then x + h_j e_j, then x - h_j e_j, with
     h_j = rel max(1, |x_j|)."""
+    if x.ndim == 1:
+        return _central_points_single(_c(x, dtype=float), rel)
     n = x.shape[-1]
     pts, h = _central_points(_c(x, dtype=float).reshape(-1, n), rel)
     return pts.reshape(x.shape[:-1] + pts.shape[-2:]), h.reshape(x.shape)

@@ -49,6 +49,13 @@ class Innovation:
     cov: np.ndarray  # its predicted covariance S, (..., m, m)
     nis: np.ndarray  # normalised innovation squared nu^T S^-1 nu, (...)
 
+    @classmethod
+    def trusted(cls, residual, cov, nis) -> "Innovation":
+        """One a filter built (no dataclass __init__: a third of its cost on a single filter's step)."""
+        i = object.__new__(cls)
+        i.__dict__.update(residual=residual, cov=cov, nis=nis)
+        return i
+
 
 class Estimator(Protocol):
     name: str
@@ -147,7 +154,7 @@ class EKF:
         x, P = state.mean, state.cov
         x_new, P_new, nu, S, nis, status = joseph_update(x, P, m.jacobian_h(x), m.R, z, np.asarray(m.hx(x), dtype=float))
         self._check(status, state.step, "the updated mean")
-        return Gaussian.trusted(x_new, P_new, step=state.step, memory=state.memory), Innovation(nu, S, nis)
+        return Gaussian.trusted(x_new, P_new, step=state.step, memory=state.memory), Innovation.trusted(nu, S, nis)
 
     def _check(self, status, step: int, mean: str, cov: str = "the covariance") -> None:
         """A compiled step's status as the filter's error (a diverging filter is named here)."""

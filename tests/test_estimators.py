@@ -142,6 +142,27 @@ def test_bad_input_is_a_clear_error():
         EKF(bad).predict(Gaussian(np.ones(N), np.eye(N)))
 
 
+def test_ekf_compiled_step_names_what_went_wrong_and_where():
+    """The EKF's compiled algebra checks inside the kernel; each failure is an error naming the step,
+    for one filter and for one filter of a batch."""
+    f = EKF(LIN)
+    s = f.predict(Gaussian(np.zeros(N), np.eye(N)))
+    with pytest.raises(EstimatorError, match=r"ekf: the measurement is not finite at step 1"):
+        f.update(s, [np.nan, 0.0])
+    batch = f.predict(Gaussian(np.zeros((3, N)), np.broadcast_to(np.eye(N), (3, N, N)).copy()))
+    with pytest.raises(EstimatorError, match=r"ekf: the measurement is not finite at step 1"):
+        f.update(batch, np.array([[0.0, 0.0], [0.0, np.inf], [0.0, 0.0]]))
+    bad_h = Model(fx=LIN.fx, hx=lambda x: np.log(x[..., :2] - 10.0), Q=Q, R=R, F=LIN.F)
+    with np.errstate(invalid="ignore"), pytest.raises(EstimatorError, match="ekf: the measurement model output is not finite at step 1"):
+        EKF(bad_h).update(s, [0.0, 0.0])
+    broken = Gaussian.trusted(np.zeros(N), -np.eye(N), step=4)  # S = -C C^T + R is not positive definite
+    with pytest.raises(EstimatorError, match="ekf: the innovation covariance is not positive definite at step 4"):
+        f.update(broken, [0.0, 0.0])
+    grow = Model(fx=lambda x, u, dt: 1e200 * x, hx=LIN.hx, Q=Q, R=R)  # central differences: F ~ 1e200 I
+    with np.errstate(over="ignore"), pytest.raises(EstimatorError, match="ekf: the predicted covariance is not finite at step 0"):
+        EKF(grow).predict(Gaussian(np.ones(N), np.eye(N)))
+
+
 def test_non_positive_definite_p0_is_regularised():
     """Paper B's P0 = ones(4, 4) is singular: the filters repair it (nearest SPD) and run."""
     P0 = np.ones((4, 4))
