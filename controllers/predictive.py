@@ -39,7 +39,7 @@ import numpy as np
 from scipy.optimize import minimize
 from scipy.stats import norm
 
-from estimators import Gaussian
+from estimators import CKF, Gaussian
 
 SLACK_WEIGHT = 1e4  # exact penalty on the constraint slack: far above any tracking cost in use
 _BLAS = None
@@ -98,6 +98,7 @@ class PredictiveController:
                  p: float = 0.05, C=None, weight=1.0, w_du: float = 0.0, w_u: float = 0.0, u_nominal=None,
                  inputs: Callable | None = None, iterations: int = 2, dt: float | None = None):
         self.estimator, self.model = estimator, estimator.model
+        self._cubature = CKF(self.model)  # the output moments' rule
         if int(horizon) != horizon or horizon < 1:
             raise ValueError(f"horizon must be a positive integer, got {horizon}")
         self.N = int(horizon)
@@ -158,15 +159,10 @@ class PredictiveController:
         return np.stack(tracked, 1), np.stack(ymean, 1), np.stack(ysd, 1)
 
     def _output_moments(self, s: Gaussian):
-        """Mean and variance of each output y = h(x) + v under x ~ N(mean, cov), by the cubature rule."""
-        n = s.n
-        L = np.linalg.cholesky(s.cov + 1e-15 * np.eye(n))
-        U = math.sqrt(n) * np.concatenate([np.eye(n), -np.eye(n)])  # (2n, n)
-        X = s.mean[..., None, :] + U @ np.swapaxes(L, -1, -2)
-        Z = np.asarray(self.model.hx(X), dtype=float)
-        zm = Z.mean(axis=-2)
-        var = ((Z - zm[..., None, :]) ** 2).mean(axis=-2) + np.diagonal(self.model.R)
-        return zm, var
+        """Mean and variance of each output y = h(x) + v under x ~ N(mean, cov), by the cubature rule
+        (the CKF's measurement step, whichever filter plans)."""
+        zm, Pyy = self._cubature.predicted_measurement(s)
+        return zm, np.diagonal(Pyy, axis1=-2, axis2=-1)
 
     # -- the plan ---------------------------------------------------------------------------------
     def _qp(self, estimate: Gaussian, t: float, ref: np.ndarray, v0: np.ndarray, eps: float = 1e-5):

@@ -10,6 +10,7 @@
 - ``arm``: the two-link arm (paper B eq. 26-33) as a filter model (optionally with a lumped torque
   disturbance as two more states); ``uav``: paper A's planar UAV (eq. 29), optionally with the wind.
 - ``registry``: filter models by name for the MAVLink stack's ``[estimator]``.
+- ``ekf_algebra``: the EKF's step algebra compiled by numba (prediction and Joseph-form update, one call each).
 - ``compiled``: C kernels built like the FMUs (a batched EKF for the arm over a recorded run).
 - ``tuning``: PSO and a GA (paper B §2.4, eq. 24-25) and the arm's noise-tuning fitness.
 - ``robustness``: ``python -m estimators.robustness``, 10^6-step covariance checks of every filter.

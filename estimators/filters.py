@@ -214,6 +214,11 @@ class _PointFilter:
         Pxz = _T(X - state.mean[..., None, :]) @ dzw
         return z_hat, Pzz_state, Pxz
 
+    def predicted_measurement(self, state: Gaussian) -> tuple[np.ndarray, np.ndarray]:
+        """E[h(x)] and Cov[h(x)] + R under x ~ state, by this filter's points (drawn from state.cov)."""
+        z_hat, Pzz_state, _ = self._cross(state)
+        return z_hat, symmetrize(Pzz_state + self.model.R)
+
     def update(self, state: Gaussian, z) -> tuple[Gaussian, Innovation]:
         m = self.model
         z = _measurement(z, state, m.m, self.name)
@@ -359,6 +364,11 @@ class AdaptiveCKF(CKF):
         memory = dict(state.memory)
         memory["P_model"] = P_model  # the prediction without Q, for the Sage-Husa Q estimate
         return Gaussian.trusted(x, symmetrize(P_model + self._Q(state)), step=state.step + 1, memory=memory)
+
+    def predicted_measurement(self, state: Gaussian) -> tuple[np.ndarray, np.ndarray]:
+        """E[h(x)] and Cov[h(x)] + R under x ~ state, by this filter's points (drawn from state.cov)."""
+        z_hat, Pzz_state, _ = self._cross(state)
+        return z_hat, symmetrize(Pzz_state + self.model.R)
 
     def update(self, state: Gaussian, z) -> tuple[Gaussian, Innovation]:
         m = self.model
