@@ -38,30 +38,53 @@ NOT_FINITE_MEAN, NOT_FINITE_COV, S_NOT_PD, NOT_FINITE_Z, NOT_FINITE_Z_HAT = 1, 2
 
 
 @_jit
-def _predict_one(F, P, Q, out):
-    n = P.shape[0]
-    FP = np.empty((n, n))
-    for i in range(n):
-        for j in range(n):
+def _mm(A, B):
+    """A B, the sum over k in order."""
+    out = np.empty((A.shape[0], B.shape[1]))
+    for i in range(A.shape[0]):
+        for j in range(B.shape[1]):
             s = 0.0
-            for k in range(n):
-                s += F[i, k] * P[k, j]
-            FP[i, j] = s
-    for i in range(n):
+            for k in range(A.shape[1]):
+                s += A[i, k] * B[k, j]
+            out[i, j] = s
+    return out
+
+
+@_jit
+def _mmt(A, B):
+    """A B^T, the sum over k in order."""
+    out = np.empty((A.shape[0], B.shape[0]))
+    for i in range(A.shape[0]):
+        for j in range(B.shape[0]):
+            s = 0.0
+            for k in range(A.shape[1]):
+                s += A[i, k] * B[j, k]
+            out[i, j] = s
+    return out
+
+
+@_jit
+def _symmetrised(A, out):
+    """out = (A + A^T) / 2."""
+    for i in range(A.shape[0]):
         for j in range(i + 1):
-            a = 0.0
-            b = 0.0
-            for k in range(n):
-                a += FP[i, k] * F[j, k]
-                b += FP[j, k] * F[i, k]
-            v = 0.5 * ((a + Q[i, j]) + (b + Q[j, i]))
+            v = 0.5 * (A[i, j] + A[j, i])
             out[i, j] = v
             out[j, i] = v
-    for i in range(n):
-        for j in range(n):
-            if not math.isfinite(out[i, j]):
-                return NOT_FINITE_COV
-    return 0
+
+
+@_jit
+def _finite(A):
+    for v in A.ravel():
+        if not math.isfinite(v):
+            return False
+    return True
+
+
+@_jit
+def _predict_one(F, P, Q, out):
+    _symmetrised(_mmt(_mm(F, P), F) + Q, out)
+    return 0 if _finite(out) else NOT_FINITE_COV
 
 
 @_jit
@@ -120,25 +143,8 @@ def _update_one(x, P, H, R, z, z_hat, nu, x_out, P_out, S_out, nis_out):
         if not math.isfinite(z_hat[i]):
             return NOT_FINITE_Z_HAT
         nu[i] = z[i] - z_hat[i]
-    PHt = np.empty((n, m))
-    for i in range(n):
-        for j in range(m):
-            s = 0.0
-            for k in range(n):
-                s += P[i, k] * H[j, k]
-            PHt[i, j] = s
-    S = np.empty((m, m))
-    for i in range(m):
-        for j in range(m):
-            s = 0.0
-            for k in range(n):
-                s += H[i, k] * PHt[k, j]
-            S[i, j] = s + R[i, j]
-    for i in range(m):
-        for j in range(i + 1):
-            v = 0.5 * (S[i, j] + S[j, i])
-            S_out[i, j] = v
-            S_out[j, i] = v
+    PHt = _mmt(P, H)
+    _symmetrised(_mm(H, PHt) + R, S_out)
     # S^-1 = L^-T L^-1 from the Cholesky factor L of S
     L = np.zeros((m, m))
     for j in range(m):
@@ -161,61 +167,15 @@ def _update_one(x, P, H, R, z, z_hat, nu, x_out, P_out, S_out, nis_out):
             for k in range(j, i):
                 s -= L[i, k] * Li[k, j]
             Li[i, j] = s / L[i, i]
-    Si = np.empty((m, m))
-    for i in range(m):
-        for j in range(m):
-            s = 0.0
-            for k in range(max(i, j), m):
-                s += Li[k, i] * Li[k, j]
-            Si[i, j] = s
-    K = np.empty((n, m))
-    for i in range(n):
-        for j in range(m):
-            s = 0.0
-            for k in range(m):
-                s += PHt[i, k] * Si[k, j]
-            K[i, j] = s
+    Si = _mm(Li.T, Li)
+    K = _mm(PHt, Si)
     for i in range(n):
         s = 0.0
         for k in range(m):
             s += K[i, k] * nu[k]
         x_out[i] = x[i] + s
-    IKH = np.empty((n, n))
-    for i in range(n):
-        for j in range(n):
-            s = 0.0
-            for k in range(m):
-                s += K[i, k] * H[k, j]
-            IKH[i, j] = (1.0 if i == j else 0.0) - s
-    A = np.empty((n, n))  # (I - K H) P
-    for i in range(n):
-        for j in range(n):
-            s = 0.0
-            for k in range(n):
-                s += IKH[i, k] * P[k, j]
-            A[i, j] = s
-    KR = np.empty((n, m))
-    for i in range(n):
-        for j in range(m):
-            s = 0.0
-            for k in range(m):
-                s += K[i, k] * R[k, j]
-            KR[i, j] = s
-    J = np.empty((n, n))  # the Joseph form before symmetrising
-    for i in range(n):
-        for j in range(n):
-            s = 0.0
-            for k in range(n):
-                s += A[i, k] * IKH[j, k]
-            t = 0.0
-            for k in range(m):
-                t += KR[i, k] * K[j, k]
-            J[i, j] = s + t
-    for i in range(n):
-        for j in range(i + 1):
-            v = 0.5 * (J[i, j] + J[j, i])
-            P_out[i, j] = v
-            P_out[j, i] = v
+    IKH = np.eye(n) - _mm(K, H)
+    _symmetrised(_mmt(_mm(IKH, P), IKH) + _mmt(_mm(K, R), K), P_out)  # the Joseph form
     nis = 0.0
     for i in range(m):
         s = 0.0
@@ -223,10 +183,7 @@ def _update_one(x, P, H, R, z, z_hat, nu, x_out, P_out, S_out, nis_out):
             s += Si[i, k] * nu[k]
         nis += nu[i] * s
     nis_out[0] = nis
-    for i in range(n):
-        if not math.isfinite(x_out[i]):
-            return NOT_FINITE_MEAN
-    return 0
+    return 0 if _finite(x_out) else NOT_FINITE_MEAN
 
 
 @_jit
