@@ -43,6 +43,14 @@ class Result:
     history: list[float] = field(default_factory=list)  # best fitness after each iteration
     evaluations: int = 0
 
+    def iteration(self, it: int, x: np.ndarray, f: float, evaluated: int, progress) -> None:
+        """Record iteration ``it``'s best (x, f) after ``evaluated`` more fitness evaluations."""
+        self.x, self.f = x.copy(), float(f)
+        self.history.append(self.f)
+        self.evaluations += evaluated
+        if progress is not None:
+            progress(it + 1, self.f)
+
 
 def _check(bounds, iterations: int, size: int) -> tuple[np.ndarray, np.ndarray]:
     b = np.asarray(bounds, dtype=float)
@@ -88,11 +96,7 @@ def pso(fitness: Fitness, bounds: Sequence[Sequence[float]], iterations: int = 1
         better = f < fP
         P[better], fP[better] = X[better], f[better]
         g = int(np.argmin(fP))
-        res.x, res.f = P[g].copy(), float(fP[g])
-        res.history.append(res.f)
-        res.evaluations += swarm
-        if progress is not None:
-            progress(it + 1, res.f)
+        res.iteration(it, P[g], fP[g], swarm, progress)
     return res
 
 
@@ -127,11 +131,7 @@ def ga(fitness: Fitness, bounds: Sequence[Sequence[float]], iterations: int = 10
         fc = _evaluate(fitness, children[1:])
         X, f = children, np.concatenate([[f[b]], fc])
         b = int(np.argmin(f))
-        res.x, res.f = X[b].copy(), float(f[b])
-        res.history.append(res.f)
-        res.evaluations += N - 1
-        if progress is not None:
-            progress(it + 1, res.f)
+        res.iteration(it, X[b], f[b], N - 1, progress)
     return res
 
 
