@@ -217,7 +217,11 @@ class _PointFilter:
     def predicted_measurement(self, state: Gaussian) -> tuple[np.ndarray, np.ndarray]:
         """E[h(x)] and Cov[h(x)] + R under x ~ state, by this filter's points (drawn from state.cov)."""
         z_hat, Pzz_state, _ = self._cross(state)
-        return z_hat, symmetrize(Pzz_state + self.model.R)
+        return z_hat, symmetrize(Pzz_state + self._R(state))
+
+    def _R(self, state: Gaussian) -> np.ndarray:
+        """The measurement noise covariance the filter uses at this step (the model's R here)."""
+        return self.model.R
 
     def update(self, state: Gaussian, z) -> tuple[Gaussian, Innovation]:
         m = self.model
@@ -364,11 +368,6 @@ class AdaptiveCKF(CKF):
         memory = dict(state.memory)
         memory["P_model"] = P_model  # the prediction without Q, for the Sage-Husa Q estimate
         return Gaussian.trusted(x, symmetrize(P_model + self._Q(state)), step=state.step + 1, memory=memory)
-
-    def predicted_measurement(self, state: Gaussian) -> tuple[np.ndarray, np.ndarray]:
-        """E[h(x)] and Cov[h(x)] + R under x ~ state, by this filter's points (drawn from state.cov)."""
-        z_hat, Pzz_state, _ = self._cross(state)
-        return z_hat, symmetrize(Pzz_state + self.model.R)
 
     def update(self, state: Gaussian, z) -> tuple[Gaussian, Innovation]:
         m = self.model

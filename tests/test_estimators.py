@@ -142,6 +142,19 @@ def test_bad_input_is_a_clear_error():
         EKF(bad).predict(Gaussian(np.ones(N), np.eye(N)))
 
 
+def test_predicted_measurement_is_the_output_moments():
+    """On a linear output the points give E[z] = C m and Cov[z] = C P C^T + R exactly (the
+    predictive controller's output moments); the adaptive CKF adds its own R estimate."""
+    m0, P0 = np.array([1.0, -0.5, 0.2]), np.diag([1.0, 0.5, 0.3])
+    for f in (CKF(LIN), UKF(LIN, alpha=0.5, beta=2.0, kappa=1.0)):
+        z, S = f.predicted_measurement(Gaussian(m0, P0))
+        np.testing.assert_allclose(z, C @ m0, rtol=1e-12)
+        np.testing.assert_allclose(S, C @ P0 @ C.T + R, rtol=1e-12)
+    R_est = np.diag([0.3, 0.4])
+    _, S = AdaptiveCKF(LIN).predicted_measurement(Gaussian(m0, P0, memory={"R": R_est}))
+    np.testing.assert_allclose(S, C @ P0 @ C.T + R_est, rtol=1e-12)
+
+
 def test_ekf_compiled_step_names_what_went_wrong_and_where():
     """The EKF's compiled algebra checks inside the kernel; each failure is an error naming the step,
     for one filter and for one filter of a batch."""
