@@ -11,6 +11,11 @@ Search box: log10 of each entry in [-10, 0] (fixed before any run: it holds the 
 values). Scaling Q and R together barely changes the estimates (only P0 breaks the symmetry), so
 the optimum is a ridge that meets the box's faces, and PSO and GA end on the same plateau to 0.1 %.
 
+A scenario with its own ``[estimator]`` Q and R for the tuned model (``two_link_robot``) puts that
+setting in the initial swarm (clipped into the box; ``in_box`` says whether it needed clipping), so
+``tune`` never returns worse than it on the training seeds; it is reported beside
+(``scenario_estimator``), on the held-out seeds too, where the tuned one may still lose.
+
 Paper B's Table 1 prints its hand-picked Q and R with damaged exponents; the project reads them as
 case 1: q = (1, 1, 1, 1), r = (1, 1); case 2: q = (0.2, 1e-4, 0.2, 1e-4), r = (1e-4, 1); case 3:
 q = (1e-4, 1e-4, 0.2, 0.2), r = (1, 1e-4); case 4: q = 1e-4 each, r = (1, 1). Beside them the
@@ -113,8 +118,9 @@ def _theta(q, r) -> np.ndarray:
     return np.log10(np.concatenate([q, r]))[None]
 
 
-def optimise(method: str, fitness: ArmNoise, iterations: int, swarm: int, seed: int, bar: bool = False):
-    """One optimiser run with its own stream (seed, method); a progress bar on a terminal."""
+def optimise(method: str, fitness: ArmNoise, iterations: int, swarm: int, seed: int, bar: bool = False, start=None):
+    """One optimiser run with its own stream (seed, method); a progress bar on a terminal; ``start``:
+    known candidates (log10) in the initial swarm."""
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     rng = np.random.default_rng([seed, METHOD_STREAM[method]])
@@ -129,7 +135,8 @@ def optimise(method: str, fitness: ArmNoise, iterations: int, swarm: int, seed: 
             pbar.set_postfix(mse=f"{best:.3g}")
     size = {"pso": {"swarm": swarm}, "ga": {"population": swarm}}[method]
     try:
-        return METHODS[method](fitness, bounds(fitness.n), iterations=iterations, rng=rng, progress=progress, **size)
+        return METHODS[method](fitness, bounds(fitness.n), iterations=iterations, rng=rng, progress=progress,
+                               start=start, **size)
     finally:
         if progress is not None:
             pbar.close()
@@ -172,13 +179,16 @@ def tune(scenario, method: str = "pso", iterations: int = 100, swarm: int = 20, 
             train = ClosedLoopArmNoise(scenario, train_seeds, runner, n, objective)
             held = ClosedLoopArmNoise(scenario, held_seeds, runner, n, objective) if heldout else None
         t1 = time.perf_counter()
-        res = optimise(method, train, iterations, swarm, seed, bar)
+        own = None  # the scenario's own Q, R (log10): one of the initial candidates, and reported beside
+        if scenario.estimator is not None and len(scenario.estimator.q) == n and len(scenario.estimator.r) == 2:
+            own = _theta(scenario.estimator.q, scenario.estimator.r)
+        res = optimise(method, train, iterations, swarm, seed, bar, start=own)
         t2 = time.perf_counter()
         held_mse = float(held(res.x[None])[0]) if held else None
         baseline = None
-        if scenario.estimator is not None and len(scenario.estimator.q) == n and len(scenario.estimator.r) == 2:
-            th = _theta(scenario.estimator.q, scenario.estimator.r)
-            baseline = {"train_mse": float(train(th)[0]), "heldout_mse": float(held(th)[0]) if held else None}
+        if own is not None:
+            baseline = {"train_mse": float(train(own)[0]), "heldout_mse": float(held(own)[0]) if held else None,
+                        "in_box": bool(np.all((own >= BOX[0]) & (own <= BOX[1])))}
     out = {"scenario": scenario.name, "method": method, "fitness": fitness, "objective": objective, "model": model,
            "iterations": iterations,
            "swarm": swarm,
@@ -245,7 +255,7 @@ def tune_table(out: dict) -> str:
              + (f", held-out {out['heldout_mse']:.4g} (seeds never trained on)" if out["heldout_mse"] is not None else "")]
     if "scenario_estimator" in out:
         se = out["scenario_estimator"]
-        lines.append(f"  the scenario's own [estimator] Q, R: training {se['train_mse']:.4g}"
+        lines.append(f"  the scenario's own [estimator] Q, R (an initial candidate): training {se['train_mse']:.4g}"
                      + (f", held-out {se['heldout_mse']:.4g}" if se["heldout_mse"] is not None else ""))
     if "folder" in out:
         lines.append(f"  wrote {out['folder']}/tuned.toml, convergence.png, result.json")

@@ -63,6 +63,19 @@ def _check(bounds, iterations: int, size: int) -> tuple[np.ndarray, np.ndarray]:
     return b[:, 0], b[:, 1]
 
 
+def _seeded(X: np.ndarray, start, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The initial candidates X with their first rows replaced by ``start`` (k x D, clipped to the
+    box); the random draws are the same with or without it."""
+    if start is None:
+        return X
+    S = np.atleast_2d(np.asarray(start, dtype=float))
+    if S.shape[1] != X.shape[1] or S.shape[0] > X.shape[0]:
+        raise EstimatorError(f"start must be at most {X.shape[0]} candidates of {X.shape[1]} entries, got {S.shape}")
+    X = X.copy()
+    X[:S.shape[0]] = np.clip(S, lo, hi)
+    return X
+
+
 def _evaluate(fitness: Fitness, X: np.ndarray) -> np.ndarray:
     f = np.asarray(fitness(X), dtype=float).reshape(-1)
     if f.shape[0] != X.shape[0]:
@@ -72,13 +85,14 @@ def _evaluate(fitness: Fitness, X: np.ndarray) -> np.ndarray:
 
 def pso(fitness: Fitness, bounds: Sequence[Sequence[float]], iterations: int = 100, swarm: int = 20,
         rng: np.random.Generator | int = 0, c1: float = 1.5, c2: float = 2.0, w: tuple[float, float] = (1.0, 0.3),
-        progress: Callable[[int, float], None] | None = None) -> Result:
-    """Minimise ``fitness`` over the box ``bounds`` (D x 2) by PSO (see the module docstring)."""
+        progress: Callable[[int, float], None] | None = None, start=None) -> Result:
+    """Minimise ``fitness`` over the box ``bounds`` (D x 2) by PSO (see the module docstring);
+    ``start`` (k x D) puts k known candidates in the initial swarm."""
     lo, hi = _check(bounds, iterations, swarm)
     rng = np.random.default_rng(rng)
     D = lo.size
     vmax = 0.5 * (hi - lo)
-    X = lo + rng.random((swarm, D)) * (hi - lo)
+    X = _seeded(lo + rng.random((swarm, D)) * (hi - lo), start, lo, hi)
     V = (rng.random((swarm, D)) * 2 - 1) * vmax
     f = _evaluate(fitness, X)
     P, fP = X.copy(), f.copy()
@@ -102,14 +116,15 @@ def pso(fitness: Fitness, bounds: Sequence[Sequence[float]], iterations: int = 1
 
 def ga(fitness: Fitness, bounds: Sequence[Sequence[float]], iterations: int = 100, population: int = 20,
        rng: np.random.Generator | int = 0, crossover: float = 0.8, mutation: float = 0.01,
-       progress: Callable[[int, float], None] | None = None) -> Result:
-    """Minimise ``fitness`` over the box ``bounds`` by the real-coded GA of the module docstring."""
+       progress: Callable[[int, float], None] | None = None, start=None) -> Result:
+    """Minimise ``fitness`` over the box ``bounds`` by the real-coded GA of the module docstring;
+    ``start`` (k x D) puts k known candidates in the initial population."""
     lo, hi = _check(bounds, iterations, population)
     if not (0 <= crossover <= 1 and 0 <= mutation <= 1):
         raise EstimatorError(f"crossover and mutation are probabilities, got {crossover} and {mutation}")
     rng = np.random.default_rng(rng)
     D, N = lo.size, population
-    X = lo + rng.random((N, D)) * (hi - lo)
+    X = _seeded(lo + rng.random((N, D)) * (hi - lo), start, lo, hi)
     f = _evaluate(fitness, X)
     b = int(np.argmin(f))
     res = Result("ga", X[b].copy(), float(f[b]), evaluations=N)

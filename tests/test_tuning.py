@@ -50,6 +50,18 @@ def test_same_seed_same_result_other_seed_other_path(method):
     assert a.history != c.history
 
 
+@pytest.mark.parametrize("method", [pso, ga])
+def test_a_start_candidate_is_in_the_first_swarm_and_clipped_to_the_box(method):
+    calls = []
+    res = method(sphere(calls), BOUNDS, iterations=2, rng=4, start=[OPT, np.full(len(OPT), 9.0)])
+    assert np.array_equal(calls[0][0], OPT) and np.all(calls[0][1] == 5.0)  # the second clipped onto the face
+    assert res.f == 0.0 and np.array_equal(res.x, OPT)
+    plain = method(sphere([]), BOUNDS, iterations=2, rng=4)
+    assert plain.f > 0.0  # from random candidates alone the optimum is not hit
+    with pytest.raises(EstimatorError, match="start must be"):
+        method(sphere([]), BOUNDS, iterations=2, start=np.zeros((1, len(OPT) + 1)))
+
+
 def test_optimiser_input_validation():
     with pytest.raises(EstimatorError, match="bounds"):
         pso(sphere([]), [(1.0, 0.0)], iterations=3)
@@ -268,6 +280,8 @@ def test_tune_the_disturbance_ekf_of_the_mavlink_robot_scenario(cli, tmp_path):
     assert proc.returncode == 0, proc.stderr
     res = json.loads(proc.stdout.strip().splitlines()[-1])
     assert res["model"] == "two_link_disturbance" and len(res["q"]) == 6 and len(res["log10"]) == 8
-    assert res["scenario_estimator"]["train_mse"] > 0
+    own = res["scenario_estimator"]
+    assert own["train_mse"] > 0 and own["in_box"]
+    assert res["train_mse"] <= own["train_mse"]  # the scenario's own setting starts in the swarm
     frag = tomllib.loads((tmp_path / "tuned.toml").read_text())["estimator"]
     assert frag["model"] == "two_link_disturbance" and len(frag["q"]) == 6
