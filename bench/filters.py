@@ -16,7 +16,7 @@ Ratios (time per step per filter, ours / filterpy's): ``ekf_vs_filterpy`` (targe
 
 Where the EKF's time goes: both sides evaluate the same Python arm model, about 19 us a call on one
 state and 30 us on nine. Ours calls it once per step (x and its 2n central-difference points stacked,
-``Model.central_points``); filterpy's EKF, as its users drive it, calls it twice (``predict_x``, then
+``Model.central_values_f``); filterpy's EKF, as its users drive it, calls it twice (``predict_x``, then
 the Jacobian). Our step's algebra is two compiled calls (``estimators.ekf_algebra``), a few
 microseconds against filterpy's ~21 us of numpy. So the ratio has two sources; the second alone is
 reported (not a target) as ``ekf_vs_filterpy_one_model_call``: filterpy given the same single

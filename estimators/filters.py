@@ -40,7 +40,7 @@ from bridge.errors import EstimatorError
 from .ekf_algebra import (NOT_FINITE_COV, NOT_FINITE_MEAN, NOT_FINITE_Z, NOT_FINITE_Z_HAT, S_NOT_PD, first_error,
                           joseph_update, predict_cov, predict_differences)
 from .gaussian import Gaussian, cholesky, nearest_pd, symmetrize
-from .models import Model, _expand
+from .models import Model
 
 
 @dataclass(frozen=True, eq=False)
@@ -136,12 +136,11 @@ class EKF:
 
     def predict(self, state: Gaussian, u=None, dt: float | None = None) -> Gaussian:
         m = self.model
-        dt = m.dt if dt is None else dt
         if m.F is None:  # the model at x and its central-difference points in one call; F formed compiled
-            pts, h = m.central_points(state.mean)
-            fp = np.asarray(m.fx(pts, _expand(u), dt), dtype=float)
+            fp, h = m.central_values_f(state.mean, u, dt)
             x, P, status = predict_differences(fp, h, state.cov, m.Q)
         else:
+            dt = m.dt if dt is None else dt
             x = np.asarray(m.fx(state.mean, u, dt), dtype=float)
             _finite(x, self.name, state.step, "the model output")
             P, status = predict_cov(np.asarray(m.F(state.mean, u, dt), dtype=float), state.cov, m.Q)

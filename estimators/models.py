@@ -49,19 +49,20 @@ class Model:
             return np.asarray(self.F(x, u, dt), dtype=float)
         return numerical_jacobian(lambda v: self.fx(v, _expand(u), dt), x)
 
-    def central_points(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(points, h): x and its 2n central-difference neighbours x + h_j e_j, then x - h_j e_j,
-        stacked (..., 2n + 1, n), with the steps h = 1e-6 max(1, |x|) (..., n)."""
-        return central_points(np.asarray(x), _RELSTEP)
+    def central_values_f(self, x: np.ndarray, u, dt: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(fp, h): fx at x and its 2n central-difference neighbours x + h_j e_j, then x - h_j e_j, in
+        one call (fp (..., 2n + 1, n), fx(x) first), with the steps h = 1e-6 max(1, |x|) (..., n)."""
+        dt = self.dt if dt is None else dt
+        pts, h = central_points(np.asarray(x), _RELSTEP)
+        return np.asarray(self.fx(pts, _expand(u), dt), dtype=float), h
 
     def value_and_jacobian_f(self, x: np.ndarray, u, dt: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(fx(x, u, dt), its Jacobian): without an analytic F, one call of fx on x and the 2n
-        central-difference points together (:meth:`central_points`)."""
-        dt = self.dt if dt is None else dt
+        central-difference points together (:meth:`central_values_f`)."""
         if self.F is not None:
+            dt = self.dt if dt is None else dt
             return np.asarray(self.fx(x, u, dt), dtype=float), np.asarray(self.F(x, u, dt), dtype=float)
-        pts, h = self.central_points(x)
-        fp = np.asarray(self.fx(pts, _expand(u), dt), dtype=float)
+        fp, h = self.central_values_f(x, u, dt)
         return fp[..., 0, :], _difference(fp[..., 1:, :], h)
 
     def jacobian_h(self, x: np.ndarray) -> np.ndarray:
