@@ -11,9 +11,11 @@ equals its separate runs bit for bit; no fast-math, so the arithmetic is IEEE's,
 Why numba rather than a C kernel through ctypes (as ``estimators.compiled`` does for whole runs):
 handing a numpy array to ctypes costs about a microsecond per array, and an update takes eight.
 
-- :func:`central_points`: x and its 2n central-difference neighbours (``Model.central_values_f`` evaluates fx there).
-- :func:`predict_differences`: the model evaluated at those points in, x- = f(x) and P- = F P F^T + Q out, F[i, j] = (f_i(x + h_j e_j) -
-  f_i(x - h_j e_j)) / 2 h_j (paper B eq. 22's EKF prediction with a numerical Jacobian).
+- :func:`central_points`: x and its 2n central-difference neighbours (``Model.central_values_f``
+  evaluates fx there).
+- :func:`predict_differences`: fx at those points in, x- = f(x) and P- = F P F^T + Q out, with
+  F[i, j] = (f_i(x + h_j e_j) - f_i(x - h_j e_j)) / 2 h_j (paper B eq. 22's EKF prediction with a
+  numerical Jacobian).
 - :func:`predict_cov`: P- = F P F^T + Q for an analytic F.
 - :func:`joseph_update`: nu = z - z_hat, S = H P H^T + R, K = P H^T S^-1, x+ = x + K nu,
   P+ = (I - K H) P (I - K H)^T + K R K^T, NIS = nu^T S^-1 nu. S^-1 comes from S's Cholesky factor.

@@ -151,7 +151,8 @@ class EKF:
         m = self.model
         z = _measurement(z, state, m.m, self.name, checked=False)  # the compiled update checks z and z_hat
         x, P = state.mean, state.cov
-        x_new, P_new, nu, S, nis, status = joseph_update(x, P, m.jacobian_h(x), m.R, z, np.asarray(m.hx(x), dtype=float))
+        z_hat = np.asarray(m.hx(x), dtype=float)
+        x_new, P_new, nu, S, nis, status = joseph_update(x, P, m.jacobian_h(x), m.R, z, z_hat)
         self._check(status, state.step, "the updated mean")
         return Gaussian.trusted(x_new, P_new, step=state.step, memory=state.memory), Innovation.trusted(nu, S, nis)
 
@@ -163,7 +164,8 @@ class EKF:
 
 
 _STATUS = {NOT_FINITE_MEAN: "{mean} is not finite", NOT_FINITE_COV: "{cov} is not finite",
-           S_NOT_PD: "the innovation covariance is not positive definite", NOT_FINITE_Z: "the measurement is not finite",
+           S_NOT_PD: "the innovation covariance is not positive definite",
+           NOT_FINITE_Z: "the measurement is not finite",
            NOT_FINITE_Z_HAT: "the measurement model output is not finite"}
 
 
