@@ -40,52 +40,60 @@ NOT_FINITE_MEAN, NOT_FINITE_COV, S_NOT_PD, NOT_FINITE_Z, NOT_FINITE_Z_HAT = 1, 2
 
 
 @_jit
-def _mm(A, B):
-    """A B, the sum over k in order."""
-    out = np.empty((A.shape[0], B.shape[1]))
+def _mm_to(A, B, out):
+    """out = A B, the sum over k in order."""
     for i in range(A.shape[0]):
         for j in range(B.shape[1]):
             s = 0.0
             for k in range(A.shape[1]):
                 s += A[i, k] * B[k, j]
             out[i, j] = s
-    return out
 
 
 @_jit
-def _mmt(A, B):
-    """A B^T, the sum over k in order."""
-    out = np.empty((A.shape[0], B.shape[0]))
+def _mmt_to(A, B, out):
+    """out = A B^T, the sum over k in order."""
     for i in range(A.shape[0]):
         for j in range(B.shape[0]):
             s = 0.0
             for k in range(A.shape[1]):
                 s += A[i, k] * B[j, k]
             out[i, j] = s
-    return out
 
 
 @_jit
-def _symmetrised(A, out):
-    """out = (A + A^T) / 2."""
+def _symmetrised_sum(A, B, out):
+    """out = (M + M^T) / 2 with M = A + B."""
     for i in range(A.shape[0]):
         for j in range(i + 1):
-            v = 0.5 * (A[i, j] + A[j, i])
+            v = 0.5 * ((A[i, j] + B[i, j]) + (A[j, i] + B[j, i]))
             out[i, j] = v
             out[j, i] = v
 
 
 @_jit
 def _finite(A):
-    for v in A.ravel():
-        if not math.isfinite(v):
-            return False
+    for i in range(A.shape[0]):
+        for j in range(A.shape[1]):
+            if not math.isfinite(A[i, j]):
+                return False
     return True
 
 
 @_jit
-def _predict_one(F, P, Q, out):
-    _symmetrised(_mmt(_mm(F, P), F) + Q, out)
+def _workspace(n, m):
+    """Scratch for one filter's step, reused across a batch: 11 square blocks of the larger size."""
+    d = max(n, m)
+    return np.empty((11, d, d))
+
+
+@_jit
+def _predict_one(F, P, Q, out, W):
+    n = P.shape[0]
+    FP, M = W[0, :n, :n], W[1, :n, :n]
+    _mm_to(F, P, FP)
+    _mmt_to(FP, F, M)
+    _symmetrised_sum(M, Q, out)
     return 0 if _finite(out) else NOT_FINITE_COV
 
 
@@ -136,7 +144,7 @@ def _differences(fp, h, x_out, F):
 
 
 @_jit
-def _update_one(x, P, H, R, z, z_hat, nu, x_out, P_out, S_out, nis_out):
+def _update_one(x, P, H, R, z, z_hat, nu, x_out, P_out, S_out, nis_out, W):
     n = x.shape[0]
     m = z.shape[0]
     for i in range(m):
@@ -145,10 +153,13 @@ def _update_one(x, P, H, R, z, z_hat, nu, x_out, P_out, S_out, nis_out):
         if not math.isfinite(z_hat[i]):
             return NOT_FINITE_Z_HAT
         nu[i] = z[i] - z_hat[i]
-    PHt = _mmt(P, H)
-    _symmetrised(_mm(H, PHt) + R, S_out)
+    PHt, HPHt, L, Li, Si, K = W[0, :n, :m], W[1, :m, :m], W[2, :m, :m], W[3, :m, :m], W[4, :m, :m], W[5, :n, :m]
+    IKH, A, M1, KR, M2 = W[6, :n, :n], W[7, :n, :n], W[8, :n, :n], W[9, :n, :m], W[10, :n, :n]
+    _mmt_to(P, H, PHt)
+    _mm_to(H, PHt, HPHt)
+    _symmetrised_sum(HPHt, R, S_out)
     # S^-1 = L^-T L^-1 from the Cholesky factor L of S
-    L = np.zeros((m, m))
+    L[:, :] = 0.0
     for j in range(m):
         d = S_out[j, j]
         for k in range(j):
@@ -161,7 +172,7 @@ def _update_one(x, P, H, R, z, z_hat, nu, x_out, P_out, S_out, nis_out):
             for k in range(j):
                 s -= L[i, k] * L[j, k]
             L[i, j] = s / L[j, j]
-    Li = np.zeros((m, m))
+    Li[:, :] = 0.0
     for j in range(m):
         Li[j, j] = 1.0 / L[j, j]
         for i in range(j + 1, m):
@@ -169,15 +180,22 @@ def _update_one(x, P, H, R, z, z_hat, nu, x_out, P_out, S_out, nis_out):
             for k in range(j, i):
                 s -= L[i, k] * Li[k, j]
             Li[i, j] = s / L[i, i]
-    Si = _mm(Li.T, Li)
-    K = _mm(PHt, Si)
+    _mm_to(Li.T, Li, Si)
+    _mm_to(PHt, Si, K)
     for i in range(n):
         s = 0.0
         for k in range(m):
             s += K[i, k] * nu[k]
         x_out[i] = x[i] + s
-    IKH = np.eye(n) - _mm(K, H)
-    _symmetrised(_mmt(_mm(IKH, P), IKH) + _mmt(_mm(K, R), K), P_out)  # the Joseph form
+    _mm_to(K, H, IKH)
+    for i in range(n):
+        for j in range(n):
+            IKH[i, j] = (1.0 if i == j else 0.0) - IKH[i, j]
+    _mm_to(IKH, P, A)
+    _mmt_to(A, IKH, M1)
+    _mm_to(K, R, KR)
+    _mmt_to(KR, K, M2)
+    _symmetrised_sum(M1, M2, P_out)  # the Joseph form
     nis = 0.0
     for i in range(m):
         s = 0.0
@@ -185,7 +203,10 @@ def _update_one(x, P, H, R, z, z_hat, nu, x_out, P_out, S_out, nis_out):
             s += Si[i, k] * nu[k]
         nis += nu[i] * s
     nis_out[0] = nis
-    return 0 if _finite(x_out) else NOT_FINITE_MEAN
+    for i in range(n):
+        if not math.isfinite(x_out[i]):
+            return NOT_FINITE_MEAN
+    return 0
 
 
 @_jit
@@ -193,8 +214,9 @@ def _predict_batch(F, P, Q):
     out = np.empty_like(P)
     status = np.zeros(P.shape[0], dtype=np.int64)
     shared = Q.shape[0] == 1
+    W = _workspace(P.shape[1], 0)
     for b in range(P.shape[0]):
-        status[b] = _predict_one(F[b], P[b], Q[0] if shared else Q[b], out[b])
+        status[b] = _predict_one(F[b], P[b], Q[0] if shared else Q[b], out[b], W)
     return out, status
 
 
@@ -206,10 +228,11 @@ def _predict_differences_batch(fp, h, P, Q):
     out = np.empty_like(P)
     status = np.zeros(P.shape[0], dtype=np.int64)
     shared = Q.shape[0] == 1
+    W = _workspace(n, 0)
     for b in range(P.shape[0]):
         status[b] = _differences(fp[b], h[b], x[b], F)
         if status[b] == 0:
-            status[b] = _predict_one(F, P[b], Q[0] if shared else Q[b], out[b])
+            status[b] = _predict_one(F, P[b], Q[0] if shared else Q[b], out[b], W)
     return x, out, status
 
 
@@ -223,16 +246,17 @@ def _update_batch(x, P, H, R, z, z_hat):
     status = np.zeros(x.shape[0], dtype=np.int64)
     shared_h = H.shape[0] == 1
     shared_r = R.shape[0] == 1
+    W = _workspace(x.shape[1], z.shape[1])
     for b in range(x.shape[0]):
         status[b] = _update_one(x[b], P[b], H[0] if shared_h else H[b], R[0] if shared_r else R[b], z[b], z_hat[b],
-                                nu[b], x_out[b], P_out[b], S_out[b], nis[b:b + 1])
+                                nu[b], x_out[b], P_out[b], S_out[b], nis[b:b + 1], W)
     return x_out, P_out, nu, S_out, nis, status
 
 
 @_jit
 def _predict_single(F, P, Q):
     out = np.empty_like(P)
-    return out, _predict_one(F, P, Q, out)
+    return out, _predict_one(F, P, Q, out, _workspace(P.shape[0], 0))
 
 
 @_jit
@@ -243,7 +267,7 @@ def _predict_differences_single(fp, h, P, Q):
     out = np.empty_like(P)
     status = _differences(fp, h, x, F)
     if status == 0:
-        status = _predict_one(F, P, Q, out)
+        status = _predict_one(F, P, Q, out, _workspace(n, 0))
     return x, out, status
 
 
@@ -254,7 +278,7 @@ def _update_single(x, P, H, R, z, z_hat):
     nu = np.empty_like(z)
     S_out = np.empty((z.shape[0], z.shape[0]))
     nis = np.empty(1)
-    status = _update_one(x, P, H, R, z, z_hat, nu, x_out, P_out, S_out, nis)
+    status = _update_one(x, P, H, R, z, z_hat, nu, x_out, P_out, S_out, nis, _workspace(x.shape[0], z.shape[0]))
     return x_out, P_out, nu, S_out, nis[0], status
 
 
