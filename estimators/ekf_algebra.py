@@ -7,6 +7,7 @@ overhead per operation, and an EKF step is some twenty operations: the algebra a
 filterpy's whole step minus its model. Here each half of the step is one compiled call (about a
 microsecond). A batch (leading axes) loops over the same compiled per-filter function, so a batch
 equals its separate runs bit for bit; no fast-math, so the arithmetic is IEEE's, in a fixed order.
+The per-filter temporaries live in one scratch workspace per call, reused across the batch.
 
 Why numba rather than a C kernel through ctypes (as ``estimators.compiled`` does for whole runs):
 handing a numpy array to ctypes costs about a microsecond per array, and an update takes eight.
