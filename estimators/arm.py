@@ -71,5 +71,4 @@ def two_link_model(dt: float, Q: np.ndarray, R: np.ndarray, params: dict | None 
         from bridge.errors import EstimatorError
 
         raise EstimatorError(f"two_link_model: Q must be {n} x {n} (disturbance={disturbance}), got {np.shape(Q)}")
-    return Model(fx=fx, hx=lambda x: x @ H.T, Q=Q, R=R,
-                 H=lambda x: H if x.ndim == 1 else np.broadcast_to(H, x.shape[:-1] + (2, n)), dt=dt)
+    return Model(fx=fx, hx=lambda x: x @ H.T, Q=Q, R=R, H=lambda x: H, dt=dt)

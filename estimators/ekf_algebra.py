@@ -309,8 +309,7 @@ def predict_differences(fp: np.ndarray, h: np.ndarray, P: np.ndarray, Q: np.ndar
     if P.ndim == 2 and Q.ndim == 2:
         return _predict_differences_single(_c(fp), _c(h), _c(P), _c(Q))
     n = P.shape[-1]
-    batch = P.shape[:-2]
-    fp = fp if fp.shape[:-2] == batch else np.broadcast_to(fp, batch + fp.shape[-2:])
+    batch = P.shape[:-2]  # fp and h have it too: they come from the state's mean
     x, out, status = _predict_differences_batch(_c(fp).reshape((-1,) + fp.shape[-2:]), _c(h).reshape(-1, n),
                                                 _c(P).reshape(-1, n, n), _flat(Q, batch, (n, n)))
     return x.reshape(batch + (n,)), out.reshape(P.shape), status

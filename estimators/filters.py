@@ -40,6 +40,7 @@ from bridge.errors import EstimatorError
 from .ekf_algebra import (NOT_FINITE_COV, NOT_FINITE_MEAN, NOT_FINITE_Z, NOT_FINITE_Z_HAT, S_NOT_PD, first_error,
                           joseph_update, predict_cov, predict_differences)
 from .gaussian import Gaussian, cholesky, nearest_pd, symmetrize
+from .gaussian import transposed as _T
 from .models import Model
 
 
@@ -84,10 +85,6 @@ def _measurement(z, state: Gaussian, m: int, name: str, checked: bool = True) ->
     if z.shape != shape:
         z = np.broadcast_to(z, shape)
     return _finite(z, name, state.step, "the measurement") if checked else z
-
-
-def _T(a: np.ndarray) -> np.ndarray:
-    return a.swapaxes(-1, -2)  # the method: a quarter of np.swapaxes' call overhead on small arrays
 
 
 def _solve_right(A: np.ndarray, S: np.ndarray) -> np.ndarray:
@@ -140,10 +137,9 @@ class EKF:
             fp, h = m.central_values_f(state.mean, u, dt)
             x, P, status = predict_differences(fp, h, state.cov, m.Q)
         else:
-            dt = m.dt if dt is None else dt
-            x = np.asarray(m.fx(state.mean, u, dt), dtype=float)
+            x, F = m.value_and_jacobian_f(state.mean, u, dt)
             _finite(x, self.name, state.step, "the model output")
-            P, status = predict_cov(np.asarray(m.F(state.mean, u, dt), dtype=float), state.cov, m.Q)
+            P, status = predict_cov(F, state.cov, m.Q)
         self._check(status, state.step, "the model output", "the predicted covariance")
         return Gaussian.trusted(x, P, step=state.step + 1, memory=state.memory)
 

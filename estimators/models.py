@@ -4,7 +4,9 @@
 cubature points the filters push through them): ``x`` has shape ``(..., n)``, ``u`` broadcasts
 against it (``(..., p)`` or None), ``dt`` is the step (the model's ``dt`` unless a filter's
 ``predict`` is given another). Analytic Jacobians ``F(x, u, dt) -> (..., n, n)`` and
-``H(x) -> (..., m, n)`` are optional; without them the EKF uses central differences.
+``H(x) -> (..., m, n)`` are optional (a Jacobian that does not depend on x may be returned as the one
+(n, n) or (m, n) matrix: it broadcasts over the batch); without them the EKF uses central
+differences.
 Q (n x n) and R (m x m) may also carry the batch axes, e.g. one Q per tuning candidate.
 """
 
@@ -17,6 +19,7 @@ import numpy as np
 
 from .ekf_algebra import central_points
 from .gaussian import check_pd
+from .gaussian import transposed as _T
 
 Fn = Callable[..., np.ndarray]
 
@@ -79,24 +82,10 @@ def _expand(u):
     return u[..., None, :] if u.ndim >= 1 else u
 
 
-_STEPS: dict[int, np.ndarray] = {}
-
-
-def _steps(n: int) -> np.ndarray:
-    """The central-difference directions [I; -I] (2n x n), cached."""
-    if n not in _STEPS:
-        _STEPS[n] = np.vstack([np.eye(n), -np.eye(n)])
-    return _STEPS[n]
-
-
 def _difference(fp: np.ndarray, h: np.ndarray) -> np.ndarray:
     """The Jacobian (..., m, n) from f at x + h_j e_j then x - h_j e_j (fp, (..., 2n, m))."""
     n = h.shape[-1]
     return _T(fp[..., :n, :] - fp[..., n:, :]) / (2.0 * h)[..., None, :]
-
-
-def _T(a: np.ndarray) -> np.ndarray:
-    return a.swapaxes(-1, -2)
 
 
 _RELSTEP = 1e-6
@@ -104,9 +93,8 @@ _RELSTEP = 1e-6
 
 def numerical_jacobian(f: Fn, x: np.ndarray, rel: float = _RELSTEP) -> np.ndarray:
     """Central differences d f / d x at x (..., n) -> (..., m, n), step rel * max(1, |x_i|)."""
-    x = np.asarray(x, dtype=float)
-    h = rel * np.maximum(1.0, np.abs(x))  # (..., n)
-    return _difference(np.asarray(f(x[..., None, :] + _steps(x.shape[-1]) * h[..., None, :]), dtype=float), h)
+    pts, h = central_points(np.asarray(x), rel)
+    return _difference(np.asarray(f(pts[..., 1:, :]), dtype=float), h)  # the neighbours, without x itself
 
 
 def linear(A: np.ndarray, C: np.ndarray, Q: np.ndarray, R: np.ndarray, B: np.ndarray | None = None) -> Model:
@@ -121,6 +109,4 @@ def linear(A: np.ndarray, C: np.ndarray, Q: np.ndarray, R: np.ndarray, B: np.nda
             out = out + np.asarray(u) @ Bm.T
         return out
 
-    return Model(fx=fx, hx=lambda x: x @ C.T, Q=Q, R=R,
-                 F=lambda x, u, dt: np.broadcast_to(A, x.shape[:-1] + A.shape),
-                 H=lambda x: np.broadcast_to(C, x.shape[:-1] + C.shape))
+    return Model(fx=fx, hx=lambda x: x @ C.T, Q=Q, R=R, F=lambda x, u, dt: A, H=lambda x: C)

@@ -38,4 +38,4 @@ def uav_model(dt: float, Q: np.ndarray, R: np.ndarray, tau_v: float = 0.5, tau_w
         return x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
 
     H = np.hstack([H_UAV, np.zeros((3, 2))]) if wind else H_UAV
-    return Model(fx=fx, hx=lambda x: x @ H.T, Q=Q, R=R, H=lambda x: np.broadcast_to(H, x.shape[:-1] + H.shape), dt=dt)
+    return Model(fx=fx, hx=lambda x: x @ H.T, Q=Q, R=R, H=lambda x: H, dt=dt)
