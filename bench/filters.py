@@ -89,9 +89,11 @@ def filterpy_(name: str, z: np.ndarray, u: np.ndarray) -> float:
     from filterpy.kalman import CubatureKalmanFilter, ExtendedKalmanFilter, MerweScaledSigmaPoints
     from filterpy.kalman import UnscentedKalmanFilter
 
+    from estimators.arm import H_ARM
+
     m = model()
     Q, R = m.Q, m.R
-    H = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]])
+    H = H_ARM  # z = [q1, q2]
     hx = lambda x: H @ x  # noqa: E731
     fx = lambda x, dt: m.fx(x, u, dt)  # noqa: E731
     if name in ("ekf", "ekf_one_model_call"):

@@ -32,10 +32,10 @@ def data():
 def filterpy_mse(run, q, r) -> float:
     from filterpy.kalman import ExtendedKalmanFilter
 
-    from estimators.arm import two_link_model
+    from estimators.arm import H_ARM, two_link_model
 
     m = two_link_model(run.dt, np.diag(q), np.diag(r))
-    H = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]])
+    H = H_ARM  # z = [q1, q2]
     f = ExtendedKalmanFilter(4, 2)
     f.x, f.P, f.Q, f.R = np.zeros((4, 1)), np.ones((4, 4)), m.Q, m.R
     f.update(run.z[0][:, None], lambda x: H, lambda x: H @ x)
