@@ -16,9 +16,7 @@ from __future__ import annotations
 import math
 from typing import Sequence
 
-
-def wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
+from bridge.vehicle import wrap  # an angle into [-pi, pi)
 
 
 class TrackingLaw:
