@@ -277,12 +277,10 @@ def _cmd_reproduce(args) -> int:
         _check_counts(seeds=(args.seeds, 1), heldout=(args.heldout, 1), workers=(args.workers, 1))
         kwargs = {"seeds": args.seeds, "heldout": args.heldout, "workers": args.workers, "scheduler": args.scheduler,
                   "plot_dir": Path(args.out) if args.out else None}
-    elif args.experiment in ("uav", "robot"):
+    else:  # robot, uav
         _check_counts(seeds=(args.seeds, 1), workers=(args.workers, 1))
         kwargs = {"seed": args.seed, "plot_dir": Path(args.out) if args.out else None, "seeds": args.seeds,
                   "workers": args.workers, "scheduler": args.scheduler}
-    else:
-        kwargs = {"seed": args.seed, "plot_dir": Path(args.out) if args.out else None}
     module = importlib.import_module({"ckf": "controllers.experiment_a1", "robot": "controllers.experiment_b",
                                       "uav": "controllers.experiment_uav",
                                       "pso": "controllers.experiment_pso"}[args.experiment])
