@@ -1,8 +1,8 @@
 """campaign: 64 co-simulation runs, serial in this process against a local Dask cluster of 2 workers.
 
-Each run is one closed-loop co-simulation of paper A's CKF3 (``controllers.experiment_a1.run``: the
+Each run is one closed-loop co-simulation of paper A's CKF3 (``experiments.ckf.run``: the
 ``stochastic`` FMU through the master, adaptive CKF + predictive controller, 650 steps), one seed
-each, through ``bridge.campaign.campaign``. The Dask time includes starting and closing the
+each, through ``cosim.campaign.campaign``. The Dask time includes starting and closing the
 cluster, as a user of ``--workers 2`` waits for it. Both give the same result per seed (checked:
 ``identical``). Ratio ``campaign_speedup_2workers`` = serial time / Dask time (target >= 1.6 on 2
 cores).
@@ -19,14 +19,14 @@ RUNS = 64
 
 
 def rmse(seed: int) -> float:
-    from controllers.experiment_a1 import run
+    from experiments.ckf import run
 
     r = run(seed)
     return float(np.sqrt(np.mean((r["x_hat"] - r["x"]) ** 2)))
 
 
 def run(rounds: int = 1, steps: int = RUNS) -> dict:
-    from bridge.campaign import campaign, values
+    from cosim.campaign import campaign, values
 
     seeds = list(range(1, steps + 1))
     serial, dask = [], []

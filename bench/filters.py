@@ -36,8 +36,8 @@ DT = 1e-3
 
 def data(steps: int):
     from bridge import scenario as sc
-    from bridge.observers import MemoryRecorder
-    from bridge.run import build_master, checked_plants
+    from cosim.observers import MemoryRecorder
+    from cosim.run import build_master, checked_plants
 
     s = sc.load("two_link").with_simulation(stop_ns=steps * 1_000_000)
     with checked_plants(s) as plants:

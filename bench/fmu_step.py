@@ -20,9 +20,9 @@ import numpy as np
 from fmpy.fmi2 import FMU2Slave
 
 import fmus
-from bridge.master import Master
-from bridge.observers import MemoryRecorder
-from bridge.plant import Plant
+from cosim.master import Master
+from cosim.observers import MemoryRecorder
+from cosim.plant import Plant
 
 H = 0.001
 TAU = (1.0, 0.5)

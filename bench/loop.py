@@ -35,7 +35,7 @@ SCENARIO = REPO / "scenarios" / "two_link_mavlink.toml"
 
 def in_process(transport: str, steps: int) -> float:
     from bridge import scenario as sc
-    from bridge.run import build_master, checked_plants
+    from cosim.run import build_master, checked_plants
     from bridge.sitl import plan, run
 
     s = sc.load(str(SCENARIO)).with_simulation(stop_ns=steps * 1_000_000)
@@ -73,7 +73,7 @@ def _env() -> dict:
 
 def two_processes(steps: int) -> float:
     port = _free_port()
-    cli = [sys.executable, "-m", "bridge.cli"]
+    cli = [sys.executable, "-m", "fmulink"]
     stack = subprocess.Popen(cli + ["stack", "--scenario", str(SCENARIO), "--link", f"udpin://127.0.0.1:{port}",
                                     "--lockstep", "--json"], env=_env(), stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)

@@ -24,7 +24,7 @@ ITERATIONS, SWARM = 100, 20
 
 
 def data():
-    from controllers.experiment_b import record
+    from experiments.robot import record
 
     return record(1)
 
@@ -52,7 +52,7 @@ def filterpy_mse(run, q, r) -> float:
 
 
 def ours(run) -> tuple[float, int, float]:
-    from controllers.experiment_pso import bounds
+    from experiments.pso import bounds
     from estimators.tuning import ArmNoise, pso
 
     fit = ArmNoise([run])
@@ -72,7 +72,7 @@ def anchor(run, iterations: int) -> tuple[float, int]:
 def _anchor(run, iterations: int) -> tuple[float, int]:
     import pyswarms as ps
 
-    from controllers.experiment_pso import bounds
+    from experiments.pso import bounds
 
     lo, hi = np.array(bounds()).T
     count = [0]

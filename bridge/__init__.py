@@ -1,11 +1,12 @@
-"""fmulink's bridge: the co-simulation master and its parts.
+"""The MAVLink bridge: a plant as a MAVLink vehicle, the estimator/controller stack as its client.
 
-- ``clock``: integer-nanosecond simulation time.
-- ``plant``: one FMU instance (FMI 2.0 CS through FMPy, or ME through a fixed-step solver).
-- ``master``: steps plants on the integer clock, connections, events, multi-rate; tells observers.
-- ``observers``: CSV recorder (fmpy.util.read_csv format), PNG plot, in-memory recorder.
-- ``scenario``: TOML scenarios into frozen dataclasses.
-- ``run``: a scenario into a run folder (results.csv, plot.png, scenario.toml, summary.json).
-- ``cli``: the ``fmulink`` command.
-- ``errors``: the one error hierarchy.
+- ``links``: byte transports by URL (udpin/udpout/tcpin/tcpout/serial/loopback); ``faults``: seeded
+  fault injection on a link.
+- ``channel``: a MAVLink 2 channel over a link (pymavlink's codec, signing, .tlog recording).
+- ``modes``: PX4 / ArduCopter mode encoding.
+- ``vehicle_spec`` (the ``[vehicle]`` table), ``mapping`` (plant variables <-> MAVLink),
+  ``position_loop`` (the uav's own setpoint loop) and ``vehicle``: the vehicle endpoint.
+- ``stack_spec`` (the ``[stack]`` table) and ``stack``: the controller stack as a MAVLink client.
+- ``sitl``: vehicle and stack joined over a transport, and the drivers ``cosim.run.execute`` runs.
+- ``scenario``: the scenario loader with every section (core, estimator, vehicle, stack).
 """

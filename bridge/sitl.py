@@ -12,23 +12,22 @@ are bit-identical across transports. For the two sides in two processes, run ``f
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, replace
 from pathlib import Path
 
-from .errors import FmulinkError
-from .links import Faults, FaultyLink, InprocLink, LoopbackLink, open_link
-from .master import Master
-from .mavlink import Channel, Tlog
+from base.errors import FmulinkError, Interrupted
+from cosim.master import Master, RunResult
+from cosim.run import execute as execute_run
+from cosim.scenario import LINK_TRANSPORTS
+
+from .channel import Channel, Tlog
+from .faults import Faults, FaultyLink
+from .links import InprocLink, LoopbackLink, open_link
+from .mapping import resolve_profile, vehicle_inputs, vehicle_telemetry
 from .stack import Stack
-from .vehicle import Vehicle, VehicleSpec, resolve_profile, vehicle_inputs, vehicle_telemetry
-
-TRANSPORTS = ("inproc", "loopback", "udp", "tcp")
-
-
-class Interrupted(FmulinkError):
-    """The user stopped the run (Ctrl-C / SIGTERM)."""
-
-    kind = "interrupted"
+from .vehicle import Vehicle
+from .vehicle_spec import VehicleSpec
 
 
 @dataclass(frozen=True)
@@ -45,6 +44,8 @@ def _wrap(link, options: "LinkOptions", salt: int):
     if options.faults is not None and options.faults.any:
         return FaultyLink(link, options.faults, seed=options.fault_seed * 2 + salt)
     return link
+
+
 GCS_SYSTEM, GCS_COMPONENT = 255, 190  # the stack's MAVLink identity (a companion / GCS)
 SPIN = 0.002  # lockstep across processes: poll without blocking this long before sleeping in recv
 
@@ -61,12 +62,13 @@ def link_pair(transport: str):
     if transport == "tcp":
         v = open_link("tcpin://127.0.0.1:0")
         return v, open_link(f"tcpout://127.0.0.1:{v.local_address[1]}")
-    raise FmulinkError(f"unknown transport {transport!r} (transports: {', '.join(TRANSPORTS)})")
+    raise FmulinkError(f"unknown transport {transport!r} (transports: {', '.join(LINK_TRANSPORTS)})")
 
 
 def plan(master_plants, scenario) -> tuple[str, VehicleSpec, list[str]]:
-    """(vehicle plant name, vehicle spec, driven inputs) for a scenario with a [vehicle] table."""
-    spec = scenario.vehicle
+    """(vehicle plant name, vehicle spec, driven inputs) for a scenario (its [vehicle] table, or the
+    defaults)."""
+    spec = scenario.section("vehicle") or VehicleSpec()
     name = spec.plant or scenario.main_plant.name
     return name, spec, vehicle_inputs(spec, master_plants[name])
 
@@ -79,8 +81,6 @@ class SitlResult:
 
 
 def _spec(spec: VehicleSpec, options: LinkOptions) -> VehicleSpec:
-    from dataclasses import replace
-
     return replace(spec, resend_timeout=options.resend_timeout) if options.resend_timeout else spec
 
 
@@ -90,7 +90,7 @@ def run(master: Master, plant_name: str, scenario, transport: str, observers, tl
     vlink, slink = link_pair(transport)
     vlink, slink = _wrap(vlink, options, 0), _wrap(slink, options, 1)
     tlog = Tlog(tlog_path) if tlog_path is not None else None
-    spec = _spec(scenario.vehicle, options)
+    spec = _spec(scenario.section("vehicle") or VehicleSpec(), options)
     vchan = Channel(vlink, spec.system, spec.component, tlog=tlog, signing_key=options.signing_key)
     schan = Channel(slink, GCS_SYSTEM, GCS_COMPONENT, signing_key=options.signing_key, link_id=1)
     vehicle = Vehicle(master, plant_name, vchan, spec, lockstep=True, observers=observers, log=log,
@@ -98,7 +98,7 @@ def run(master: Master, plant_name: str, scenario, transport: str, observers, tl
     plant = master.plants[plant_name]
     profile = resolve_profile(spec, plant)
     telemetry = vehicle_telemetry(spec, plant) if profile == "generic" else None
-    stack = Stack(schan, scenario.stack, spec, profile=profile, telemetry=telemetry, n_inputs=len(vehicle.inputs),
+    stack = Stack(schan, scenario.section("stack"), spec, profile=profile, telemetry=telemetry, n_inputs=len(vehicle.inputs),
                   lockstep=True)
     try:
         vehicle.start()
@@ -152,8 +152,6 @@ def client(stack_spec, vehicle_spec: VehicleSpec, url: str, *, profile: str, tel
            tlog_path: Path | None = None) -> Stack:
     """``fmulink stack``: the controller stack on ``url`` until the vehicle ends the run, ``duration``
     wall seconds pass, or the user stops it."""
-    import time
-
     link = _wrap(open_link(url), options, 1)
     tlog = Tlog(tlog_path) if tlog_path is not None else None
     chan = Channel(link, GCS_SYSTEM, GCS_COMPONENT, signing_key=options.signing_key, link_id=1, tlog=tlog)
@@ -169,3 +167,79 @@ def client(stack_spec, vehicle_spec: VehicleSpec, url: str, *, profile: str, tel
     finally:
         chan.close()
     return stack
+
+
+# ---- drivers of cosim.run.execute: a run folder whose plant is a MAVLink vehicle -------------------
+
+
+def link_summary(vehicle: Vehicle, stack: Stack | None) -> dict:
+    """The MAVLink counters of a run (its summary's ``"mavlink"``)."""
+    out = {"vehicle": dict(vehicle.stats.__dict__), "vehicle_link": vehicle.channel.stats.as_dict()}
+    link = vehicle.channel.link
+    if hasattr(link, "counts"):
+        out["vehicle_faults"] = dict(link.counts)
+    if stack is not None:
+        out["stack_link"] = stack.channel.stats.as_dict()
+        out["stack_frames"] = stack.frames
+        if hasattr(stack.channel.link, "counts"):
+            out["stack_faults"] = dict(stack.channel.link.counts)
+    return out
+
+
+class _VehicleDriver:
+    def __init__(self, options: LinkOptions | None, log):
+        self.options, self.log = options or LinkOptions(), log
+        self.scenario = None
+
+    def driven(self, scenario, plants) -> dict[str, list[str]]:
+        self.scenario = scenario
+        name, _, inputs = plan(plants, scenario)
+        self.plant = name
+        return {name: inputs}
+
+
+class LockstepPair(_VehicleDriver):
+    """The vehicle and the scenario's stack in this process, over ``transport``, in lockstep
+    (``fmulink run --transport T``)."""
+
+    def __init__(self, transport: str, options: LinkOptions | None = None, log=None):
+        super().__init__(options, log)
+        self.transport = transport
+
+    def run(self, master: Master, observers, folder: Path, summary: dict) -> RunResult:
+        tlog = folder / "mavlink.tlog"
+        summary["tlog"] = str(tlog)
+        out = run(master, self.plant, self.scenario, self.transport, observers, tlog, log=self.log,
+                  options=self.options)
+        summary["mavlink"] = link_summary(out.vehicle, out.stack)
+        return out.result
+
+
+class Served(_VehicleDriver):
+    """Only the vehicle, on ``url``, for a stack or client elsewhere (``fmulink vehicle``)."""
+
+    def __init__(self, url: str, realtime: bool = True, options: LinkOptions | None = None, log=None):
+        super().__init__(options, log)
+        self.url, self.realtime, self.transport = url, realtime, url
+
+    def run(self, master: Master, observers, folder: Path, summary: dict) -> RunResult:
+        tlog = folder / "mavlink.tlog"
+        summary["tlog"] = str(tlog)
+        summary["mode"] = "realtime" if self.realtime else "lockstep"
+        spec = self.scenario.section("vehicle") or VehicleSpec()
+        try:
+            vehicle, result = serve(master, self.plant, spec, self.url, realtime=self.realtime,
+                                    observers=observers, tlog_path=tlog, log=self.log, options=self.options)
+        except FmulinkError as e:
+            if getattr(e, "vehicle", None) is not None:
+                summary["mavlink"] = link_summary(e.vehicle, None)
+            raise
+        summary["mavlink"] = link_summary(vehicle, None)
+        return result
+
+
+def execute(scenario, out_dir: Path | None = None, options: LinkOptions | None = None, log=None):
+    """:func:`cosim.run.execute` with the scenario's transport: over MAVLink (the vehicle and the stack
+    in lockstep, :class:`LockstepPair`) unless it is ``direct``."""
+    transport = scenario.simulation.transport
+    return execute_run(scenario, out_dir, LockstepPair(transport, options, log) if transport != "direct" else None)

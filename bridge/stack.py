@@ -12,12 +12,15 @@ configuration). Its sequence, the same against fmulink's vehicle, PX4 SITL or Ar
 3. uav profile, ArduPilot: DO_SET_MODE (176, param1 = 1, param2 = 4 = GUIDED), ARM_DISARM (400,
    param1 = 1), NAV_TAKEOFF (22, param7 = altitude); every command is re-sent each
    ``command_retry`` s until its COMMAND_ACK, and a refusal stops the stack with an error;
-4. answer every telemetry frame with a command: the estimate goes to the controller (with an
-   ``[estimator]`` table, a filter of ``estimators`` on the telemetry, predicting over the frame
-   interval with the command it last sent; without one, the telemetry values in ``state``), and
-   the controller's output goes back as SET_POSITION_TARGET_LOCAL_NED (uav, z = -altitude: a
-   position, or with ``guidance`` a BODY_NED speed as vx and the turn rate as yaw_rate) or
-   HIL_ACTUATOR_CONTROLS (generic), stamped with the frame's time. In lockstep a frame is LOCAL_POSITION_NED + ATTITUDE with one stamp, and a
+4. answer every telemetry frame with a command: the controller (``controllers.registry``, by the
+   ``[stack] controller`` name) gets what its entry declares it needs: the telemetry as received,
+   a state ([positions..., velocities...]), or, with an ``[estimator]`` table, the mean or the
+   whole Gaussian of a filter of ``estimators`` run on the telemetry (predicting over the frame
+   interval with the command it last sent). Its output goes back as declared: a position setpoint
+   (SET_POSITION_TARGET_LOCAL_NED, LOCAL_NED, z = -altitude), a BODY_NED velocity setpoint (speed as
+   vx, the turn rate as yaw_rate) or actuator controls (HIL_ACTUATOR_CONTROLS or
+   SET_ACTUATOR_CONTROL_TARGET), stamped with the frame's time. In lockstep a frame is
+   LOCAL_POSITION_NED + ATTITUDE with one stamp (uav) or one telemetry message (generic), and a
    frame seen twice (the vehicle re-requested it) is answered with the same command, so no step is
    computed twice; in real time every LOCAL_POSITION_NED is answered using the latest ATTITUDE;
 5. stop when the vehicle's HEARTBEAT says MAV_STATE_POWEROFF (the run ended).
@@ -25,101 +28,23 @@ configuration). Its sequence, the same against fmulink's vehicle, PX4 SITL or Ar
 
 from __future__ import annotations
 
-import math
 import time
-from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Callable
 
 import numpy as np
 
-from .errors import FmulinkError, ScenarioError
-from .mavlink import MAV, Channel
-from .vehicle import VehicleSpec, encode_mode, wrap
+from base.angles import wrap
+from base.errors import FmulinkError, ScenarioError
+from controllers import registry as controllers
+from estimators.registry import make_filter
+
+from .channel import MAV, Channel
+from .modes import encode_mode
+from .stack_spec import StackSpec
+from .vehicle_spec import VehicleSpec
 
 POSITION_MASK = 0x0DF8  # x, y, z used; velocity, acceleration, yaw, yaw rate ignored
 VELOCITY_YAW_RATE_MASK = 0x05E3  # z, vx, vy and yaw rate used
-CONTROLLERS = ("waypoints", "pd", "constant", "fl", "fl_smc", "fl_smc_fuzzy", "guidance")
-ARM_CONTROLLERS = ("fl", "fl_smc", "fl_smc_fuzzy")  # paper B's, controllers.experiment_b.VARIANTS
-
-
-@dataclass(frozen=True)
-class StackSpec:
-    """The ``[stack]`` table of a scenario."""
-
-    controller: str = "waypoints"
-    waypoints: tuple[tuple[float, float], ...] = ((0.0, 0.0),)
-    acceptance_radius: float = 0.3
-    altitude: float = 2.0  # uav: commanded height above home (reported by the planar vehicle)
-    state: tuple[str, ...] = ()  # generic: the telemetry values that form the controller's estimate
-    reference: tuple[float, ...] = ()
-    kp: tuple[float, ...] = ()
-    kd: tuple[float, ...] = ()
-    limit: tuple[float, ...] = ()
-    command: tuple[float, ...] = ()  # constant controller
-    prestream: float = 1.0
-    command_retry: float = 0.5
-    stream_interval_us: int = 50_000  # real time: the telemetry rate the stack asks for (20 Hz)
-    map: str = ""  # guidance: the map (scenarios/maps/NAME.toml) whose reference the uav flies
-    duration: float = 400.0  # guidance: the reference's length, s
-    estimator: Any = None  # bridge.scenario.EstimatorSpec: the scenario's [estimator], if any
-
-
-def parse_stack(raw: dict, source: str) -> StackSpec:
-    from .scenario import _Reader
-
-    r = _Reader(source, raw, "stack", set(StackSpec.__dataclass_fields__) - {"estimator"})
-    kw = {}
-    if "controller" in raw:
-        kw["controller"] = r.get("controller", (str,), "a controller name")
-        if kw["controller"] not in CONTROLLERS:
-            raise r.error("controller", f"expected one of {', '.join(CONTROLLERS)}, got {kw['controller']!r}")
-    if "map" in raw:
-        kw["map"] = r.get("map", (str,), "a map name")
-    for k in ("acceptance_radius", "altitude", "prestream", "command_retry", "duration"):
-        if k in raw:
-            kw[k] = float(r.get(k, (int, float), "a number"))
-    if "waypoints" in raw:
-        w = r.get("waypoints", (list,), "an array of [north, east] pairs")
-        if not w or not all(isinstance(p, list) and len(p) == 2 and all(isinstance(c, (int, float)) for c in p)
-                            for p in w):
-            raise r.error("waypoints", f"expected an array of [north, east] pairs, got {w!r}")
-        kw["waypoints"] = tuple((float(a), float(b)) for a, b in w)
-    for k in ("reference", "kp", "kd", "limit", "command"):
-        if k in raw:
-            v = r.get(k, (list,), "an array of numbers")
-            if not all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in v):
-                raise r.error(k, "expected an array of numbers")
-            kw[k] = tuple(float(c) for c in v)
-    if "state" in raw:
-        v = r.get("state", (list,), "an array of telemetry variable names")
-        kw["state"] = tuple(str(c) for c in v)
-    return StackSpec(**kw)
-
-
-def make_controller(spec: StackSpec, n_inputs: int) -> Callable:
-    from controllers.pd import JointPD
-    from controllers.waypoints import WaypointMission
-
-    try:
-        if spec.controller == "waypoints":
-            return WaypointMission(spec.waypoints, spec.acceptance_radius)
-        if spec.controller == "pd":
-            return JointPD(spec.kp, spec.kd, spec.limit or math.inf)
-        if spec.controller == "guidance":
-            from controllers.experiment_uav import MapGuidance
-
-            return MapGuidance(spec.map, spec.duration)
-        if spec.controller in ARM_CONTROLLERS:
-            from controllers.experiment_b import VARIANTS
-
-            c = VARIANTS[spec.controller]()
-            if spec.limit:
-                c.limit = np.broadcast_to(np.asarray(spec.limit, dtype=float), (2,)).copy()
-            return c
-        command = np.array(spec.command or [0.0] * n_inputs)
-        return lambda t, estimate, reference: command
-    except ValueError as e:
-        raise ScenarioError(f"stack: {e}") from None
 
 
 class Stack:
@@ -134,18 +59,30 @@ class Stack:
         self.n_inputs = n_inputs
         self.log = log or (lambda s: None)
         self.clock = clock
-        self.controller = make_controller(spec, n_inputs)
-        self._filter = None
+        self._filter = self._entry = None
+        law = controllers.CONTROLLERS[spec.controller]
+        self._needs, self._output = law.needs, law.output
         if spec.estimator is not None:
-            self._setup_filter(spec)
-        elif spec.controller in ARM_CONTROLLERS + ("guidance",):
+            self._setup_filter(spec, law)
+        elif law.needs in ("mean", "gaussian"):
+            models = " or ".join(law.models) if law.models else "any"
             raise ScenarioError(f"stack.controller: {spec.controller!r} runs on a filter's estimate: add an "
-                                f"[estimator] table (model {'uav_wind' if spec.controller == 'guidance' else 'two_link or two_link_disturbance'})")
-        if profile == "generic" and spec.controller == "pd" and self._filter is None:
+                                f"[estimator] table (model {models})")
+        if (profile == "uav") != (law.output in ("position", "velocity")):
+            raise ScenarioError(f"stack.controller: {spec.controller!r} sends {law.output} commands, which the "
+                                f"{profile} profile does not take")
+        if law.needs == "state" and self._filter is None:
             missing = [s for s in spec.state if s not in self.telemetry]
             if missing or not spec.state:
                 raise ScenarioError(f"stack.state: {missing or 'empty'}: the PD estimate needs telemetry variables "
                                     f"(telemetry: {', '.join(self.telemetry)})")
+        context = controllers.Context(n_inputs, self._filter,
+                                      self._entry.model_input if self._entry is not None else None)
+        try:
+            self.controller = controllers.build(spec.controller, spec.params, context)
+        except ValueError as e:
+            raise ScenarioError(f"stack: {e}") from None
+        self._reference = spec.reference or None
         self._debug_array = profile == "generic" and vehicle.telemetry_message == "debug_float_array"
         self._n_telemetry = len(self.telemetry)
         self._state_idx = [self.telemetry.index(s) for s in spec.state] if profile == "generic" and spec.state else []
@@ -161,19 +98,16 @@ class Stack:
         self._last_stream = 0.0
         self.position = (0.0, 0.0, 0.0)
 
-    def _setup_filter(self, spec: StackSpec) -> None:
+    def _setup_filter(self, spec: StackSpec, law) -> None:
         """The [estimator]: a filter on the telemetry, predicting with the commands last sent."""
-        from estimators.registry import make_filter
-
         e = spec.estimator
-        if self.profile == "uav" and spec.controller != "guidance":
+        if self.profile == "uav" and law.output != "velocity":
             raise ScenarioError("estimator: on the uav profile the stack's filter serves controller = \"guidance\" "
                                 "(it predicts with the speed and turn-rate setpoints it sends); the other uav "
                                 "controllers send position setpoints to the vehicle's own loop")
-        if spec.controller in ARM_CONTROLLERS and not e.model.startswith("two_link"):
-            raise ScenarioError(f"stack.controller: {spec.controller!r} needs a two_link estimator model, got {e.model!r}")
-        if spec.controller == "guidance" and e.model != "uav_wind":
-            raise ScenarioError(f"stack.controller: 'guidance' needs the uav_wind estimator model, got {e.model!r}")
+        if law.models and e.model not in law.models:
+            raise ScenarioError(f"stack.controller: {spec.controller!r} needs the {' or '.join(law.models)} "
+                                f"estimator model, got {e.model!r}")
         if self.profile == "uav":
             self.telemetry = ["x", "y", "psi"]  # LOCAL_POSITION_NED x, y and ATTITUDE yaw
         self._filter, self._entry = make_filter(e.filter, e.model, e.q, e.r, 1.0)
@@ -195,15 +129,16 @@ class Stack:
         if self._est is None:
             state = self._entry.prior(z)
         else:
-            state = f.predict(self._est, self._last_u, t - self._last_t)
+            state = f.predict(self._est, self._entry.model_input(self._last_u, self._last_t, 0), t - self._last_t)
         a = self._entry.angle
         if a is not None:  # a reported heading is wrapped to (-pi, pi]: unwrap it against the prediction
             z[a] = state.mean[a] + wrap(z[a] - state.mean[a])
         self._est, _ = f.update(state, z)
         self._last_t = t
         self.estimates += 1
-        mean = self._est.mean
-        return mean[self._pd_idx] if self.spec.controller == "pd" else mean
+        if self._needs == "gaussian":
+            return self._est
+        return self._est.mean[self._pd_idx] if self._needs == "state" else self._est.mean
 
     @property
     def mav(self):
@@ -325,21 +260,20 @@ class Stack:
         ms_stamped = self.profile == "uav" or not self._debug_array  # time_boot_ms, else time_usec
         t = stamp / (1e3 if ms_stamped else 1e6)
         self.frames += 1
-        if self.profile == "uav" and self._filter is not None:
-            v, wz = self.controller(t, self._estimate(t, measured), None)
-            self._last_u = np.array([v, wz])
-            msg = self._velocity_msg(stamp, v, wz)
-        elif self.profile == "uav":
-            x, y = self.controller(t, measured, None)
-            msg = self._setpoint_msg(stamp, x, y)
+        if self._filter is not None:
+            estimate = self._estimate(t, measured)
+        elif self._needs == "state":
+            estimate = [measured[i] for i in self._state_idx]
         else:
-            if self._filter is not None:
-                u = self.controller(t, self._estimate(t, measured), self.spec.reference or None)
-                self._last_u = np.asarray(u, dtype=float)[: self._entry.inputs]
-            elif self.spec.controller == "pd":
-                u = self.controller(t, [measured[i] for i in self._state_idx], self.spec.reference)
-            else:
-                u = self.controller(t, measured, None)
+            estimate = measured
+        u = self.controller(t, estimate, self._reference)
+        if self._filter is not None:
+            self._last_u = np.asarray(u, dtype=float)[: self._entry.inputs]
+        if self._output == "velocity":
+            msg = self._velocity_msg(stamp, *u)
+        elif self._output == "position":
+            msg = self._setpoint_msg(stamp, *u)
+        else:
             controls = [float(c) for c in u] + [0.0] * (16 - len(u))
             usec = stamp * 1000 if ms_stamped else stamp  # the command answers in time_usec
             if self.vspec.command_message == "hil_actuator_controls":

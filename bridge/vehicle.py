@@ -1,8 +1,8 @@
 """The vehicle endpoint: any plant FMU as a MAVLink vehicle (SITL), PX4 or ArduPilot flavoured.
 
-The vehicle wraps one plant of a :class:`bridge.master.Master` and steps it through a master
+The vehicle wraps one plant of a :class:`cosim.master.Master` and steps it through a master
 session, so recording, events and the integer clock are the master's. It speaks what a ground
-station or SDK expects of an autopilot (``../shared/MAVLINK.md``):
+station or SDK expects of an autopilot (MAVSDK, MAVProxy, QGroundControl):
 
 - HEARTBEAT at 1 Hz (type, autopilot, base_mode with the armed flag, custom_mode decoded the PX4
   way, ``(main << 16) | (sub << 24)``, or the ArduCopter way, the mode number), SYS_STATUS with the
@@ -18,13 +18,13 @@ station or SDK expects of an autopilot (``../shared/MAVLINK.md``):
   protocol at once. PING and TIMESYNC are answered.
 
 Profiles map the plant to messages (one mechanism: swapping the plant is swapping the FMU and its
-mapping, the ``[vehicle]`` table of a scenario):
+mapping, the ``[vehicle]`` table of a scenario, :mod:`bridge.vehicle_spec`, :mod:`bridge.mapping`):
 
 - ``uav`` (a plant with the ``uav`` FMU's variables, or renamed by ``variables``): ATTITUDE,
   ATTITUDE_QUATERNION, LOCAL_POSITION_NED, GLOBAL_POSITION_INT (around ``home``), GPS_RAW_INT from the
   measured outputs; SET_POSITION_TARGET_LOCAL_NED with position, velocity, yaw and yaw-rate type
   masks (frames LOCAL_NED, LOCAL_OFFSET_NED, BODY_NED, BODY_OFFSET_NED) goes through the vehicle's own
-  position loop (:class:`PlanarAutopilot`) to ``v_cmd``/``wz_cmd``, when armed and in offboard (PX4)
+  position loop (:class:`bridge.position_loop.PlanarAutopilot`) to ``v_cmd``/``wz_cmd``, when armed and in offboard (PX4)
   or guided (ArduPilot) mode. The planar plant keeps a commanded altitude as a reported value.
 - ``generic`` (any other plant): the chosen outputs go out in DEBUG_FLOAT_ARRAY (``name`` "fmulink",
   ``data[i]`` the i-th mapped output, the unused slots NaN) or NAMED_VALUE_FLOAT; HIL_ACTUATOR_CONTROLS (or SET_ACTUATOR_CONTROL_TARGET) ``controls[i]`` sets
@@ -46,259 +46,20 @@ from __future__ import annotations
 import math
 import struct
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable, Sequence
 
-import numpy as np
+from base.angles import wrap
+from base.errors import FmulinkError, LinkError, ScenarioError
+from cosim.master import Master, Session
 
-from .errors import FmulinkError, ScenarioError
-from .links import LinkError
-from .master import Master, Session
-from .mavlink import MAV, Channel
+from .channel import MAV, Channel
+from .mapping import UAV_VARIABLES, resolve_profile, vehicle_inputs, vehicle_telemetry
+from .modes import decode_mode, encode_mode, px4_custom_mode
+from .position_loop import PlanarAutopilot, Setpoint
+from .vehicle_spec import VehicleSpec
 
 NAN = float("nan")
-
-# ---- flavours: how modes are encoded ------------------------------------------------------------
-
-PX4_MAIN = {"manual": 1, "altctl": 2, "posctl": 3, "auto": 4, "acro": 5, "offboard": 6, "stabilized": 7}
-PX4_AUTO_SUB = {"ready": 1, "takeoff": 2, "loiter": 3, "mission": 4, "rtl": 5, "land": 6}
-COPTER_MODES = {"stabilize": 0, "alt_hold": 2, "auto": 3, "guided": 4, "loiter": 5, "rtl": 6, "land": 9, "brake": 17}
-
-# fmulink's vehicle modes, and what each flavour calls them
-MODES = ("manual", "offboard", "takeoff", "hold", "land")
-_PX4_CODE = {"manual": (1, 0), "offboard": (6, 0), "takeoff": (4, 2), "hold": (4, 3), "land": (4, 6)}
-_COPTER_CODE = {"manual": 0, "offboard": 4, "takeoff": 4, "hold": 5, "land": 9}
-
-
-def px4_custom_mode(main: int, sub: int = 0) -> int:
-    return (main << 16) | (sub << 24)
-
-
-def decode_mode(flavour: str, custom_mode: int) -> str | None:
-    """fmulink's mode name for an autopilot custom_mode (None if it has none)."""
-    if flavour == "px4":
-        main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
-        for name, code in _PX4_CODE.items():
-            if code == (main, sub) or (code[1] == 0 and code[0] == main):
-                return name
-        if main == PX4_MAIN["auto"] and sub == PX4_AUTO_SUB["loiter"]:
-            return "hold"
-        return None
-    return {0: "manual", 4: "offboard", 5: "hold", 17: "hold", 9: "land"}.get(custom_mode)
-
-
-def encode_mode(flavour: str, mode: str) -> int:
-    if flavour == "px4":
-        return px4_custom_mode(*_PX4_CODE[mode])
-    return _COPTER_CODE[mode]
-
-
-# ---- configuration ---------------------------------------------------------------------------
-
-UAV_VARIABLES = {  # role -> the uav FMU's variable (a [vehicle] `variables` table renames them)
-    "x": "px", "y": "py", "psi": "psi", "x_meas": "px_meas", "y_meas": "py_meas", "psi_meas": "psi_meas",
-    "vx": "vx", "vy": "vy", "wz": "wz", "v_cmd": "v_cmd", "wz_cmd": "wz_cmd",
-}
-TELEMETRY_MESSAGES = ("debug_float_array", "named_value_float")
-COMMAND_MESSAGES = ("hil_actuator_controls", "set_actuator_control_target")
-
-
-@dataclass(frozen=True)
-class VehicleSpec:
-    """The ``[vehicle]`` table of a scenario."""
-
-    plant: str | None = None  # default: the scenario's main plant
-    profile: str = "auto"  # auto | uav | generic
-    flavour: str = "px4"  # px4 | ardupilot
-    system: int = 1
-    component: int = 1
-    home: tuple[float, float, float] = (47.397742, 8.545594, 488.0)  # lat, lon deg; alt m (PX4 SITL's)
-    variables: dict[str, str] = field(default_factory=dict)  # uav: role -> variable renames
-    telemetry: tuple[str, ...] | None = None  # generic: outputs sent (default: every Real output)
-    telemetry_message: str = "debug_float_array"
-    commands: tuple[str, ...] | None = None  # generic: inputs set from commands (default: every Real input)
-    command_message: str = "hil_actuator_controls"
-    rate_hz: float = 50.0  # real time: telemetry rate
-    failsafe_timeout: float = 0.5  # real time: s without a command before holding
-    resend_timeout: float = 0.2  # lockstep: s before a step's telemetry is sent again
-    peer_timeout: float = 10.0  # lockstep: s of silence before the run stops with an error
-    takeoff_altitude: float = 2.0
-    kp_pos: float = 0.8  # uav position loop: m/s per m
-    kp_yaw: float = 2.0  # uav heading loop: rad/s per rad
-
-
-def parse_vehicle(raw: dict, source: str) -> VehicleSpec:
-    from .scenario import _Reader
-
-    keys = set(VehicleSpec.__dataclass_fields__)
-    r = _Reader(source, raw, "vehicle", keys)
-    kw = {}
-    for k, types, what in (("plant", (str,), "a plant name"), ("profile", (str,), "auto, uav or generic"),
-                           ("flavour", (str,), "px4 or ardupilot"), ("system", (int,), "an integer 1..255"),
-                           ("component", (int,), "an integer 1..255"),
-                           ("telemetry_message", (str,), "debug_float_array or named_value_float"),
-                           ("command_message", (str,), "hil_actuator_controls or set_actuator_control_target"),
-                           ("rate_hz", (int, float), "a rate in Hz"), ("failsafe_timeout", (int, float), "seconds"),
-                           ("resend_timeout", (int, float), "seconds"), ("peer_timeout", (int, float), "seconds"),
-                           ("takeoff_altitude", (int, float), "metres"), ("kp_pos", (int, float), "a gain"),
-                           ("kp_yaw", (int, float), "a gain")):
-        if k in raw:
-            kw[k] = r.get(k, types, what)
-    for k, allowed in (("profile", ("auto", "uav", "generic")), ("flavour", ("px4", "ardupilot")),
-                       ("telemetry_message", TELEMETRY_MESSAGES), ("command_message", COMMAND_MESSAGES)):
-        if k in kw and kw[k] not in allowed:
-            raise r.error(k, f"expected one of {', '.join(allowed)}, got {kw[k]!r}")
-    for k in ("system", "component"):
-        if k in kw and not 1 <= kw[k] <= 255:
-            raise r.error(k, f"expected 1..255, got {kw[k]}")
-    for k in ("rate_hz", "failsafe_timeout", "resend_timeout", "peer_timeout"):
-        if k in kw and not kw[k] > 0:
-            raise r.error(k, f"must be positive, got {kw[k]}")
-    if "home" in raw:
-        home = r.get("home", (list,), "[lat, lon, alt]")
-        if len(home) != 3 or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in home):
-            raise r.error("home", f"expected [lat_deg, lon_deg, alt_m], got {home!r}")
-        kw["home"] = tuple(float(x) for x in home)
-    if "variables" in raw:
-        v = r.get("variables", (dict,), "a table role = variable")
-        unknown = sorted(set(v) - set(UAV_VARIABLES))
-        if unknown:
-            raise r.error(f"variables.{unknown[0]}", f"unknown role (roles: {', '.join(UAV_VARIABLES)})")
-        kw["variables"] = dict(v)
-    for k in ("telemetry", "commands"):
-        if k in raw:
-            v = r.get(k, (list,), "an array of variable names")
-            if not all(isinstance(x, str) for x in v):
-                raise r.error(k, "expected an array of variable names")
-            kw[k] = tuple(v)
-    if "commands" in kw and len(kw["commands"]) > 16:
-        raise r.error("commands", f"at most 16 inputs fit one command message, got {len(kw['commands'])}")
-    return VehicleSpec(**kw)
-
-
-# ---- the uav's own position loop ----------------------------------------------------------------
-
-POS_IGNORE, VEL_IGNORE, ACC_IGNORE, YAW_IGNORE, YAW_RATE_IGNORE = 0x7, 0x38, 0x1C0, 0x400, 0x800
-FRAMES = {1: "local_ned", 7: "local_offset_ned", 8: "body_ned", 9: "body_offset_ned"}
-
-
-def wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
-
-
-@dataclass
-class Setpoint:
-    position: tuple[float, float] | None = None
-    velocity: tuple[float, float] | None = None
-    yaw: float | None = None
-    yaw_rate: float | None = None
-    z: float | None = None
-
-
-class PlanarAutopilot:
-    """The vehicle's position loop: a setpoint into (speed, turn-rate) commands within the limits.
-
-    Position target: desired velocity ``kp_pos * (target - position)``, capped at ``v_max``, plus a
-    velocity feed-forward if one is given. The planar vehicle flies along its heading: it turns
-    toward the desired velocity at ``kp_yaw * heading error`` and moves at the desired speed times
-    ``max(0, cos(heading error))`` (it slows while turning, never reverses). With no desired motion
-    a yaw target is held; a yaw-rate field overrides the turn rate.
-    """
-
-    def __init__(self, v_max: float, wz_max: float, kp_pos: float, kp_yaw: float):
-        self.v_max, self.wz_max, self.kp_pos, self.kp_yaw = v_max, wz_max, kp_pos, kp_yaw
-
-    @staticmethod
-    def parse(msg, x: float, y: float, psi: float) -> Setpoint | None:
-        """A Setpoint from a SET_POSITION_TARGET_LOCAL_NED, or None if its frame is not supported."""
-        frame = FRAMES.get(msg.coordinate_frame)
-        if frame is None:
-            return None
-        m = msg.type_mask
-        sp = Setpoint()
-        c, s = math.cos(psi), math.sin(psi)
-        if not m & 0x3:  # x and y used
-            px, py = msg.x, msg.y
-            if frame in ("local_offset_ned", "body_offset_ned"):
-                if frame == "body_offset_ned":
-                    px, py = c * px - s * py, s * px + c * py
-                px, py = x + px, y + py
-            sp.position = (px, py)
-        if not m & 0x4:
-            sp.z = msg.z
-        if not m & 0x18:  # vx and vy used
-            vx, vy = msg.vx, msg.vy
-            if frame.startswith("body"):
-                vx, vy = c * vx - s * vy, s * vx + c * vy
-            sp.velocity = (vx, vy)
-        if not m & YAW_IGNORE:
-            sp.yaw = msg.yaw
-        if not m & YAW_RATE_IGNORE:
-            sp.yaw_rate = msg.yaw_rate
-        return sp
-
-    def command(self, sp: Setpoint | None, x: float, y: float, psi: float) -> tuple[float, float]:
-        if sp is None:
-            return 0.0, 0.0
-        vd = np.zeros(2)
-        if sp.position is not None:
-            e = np.array(sp.position) - (x, y)
-            vd = self.kp_pos * e
-        if sp.velocity is not None:
-            vd = vd + sp.velocity
-        speed = float(np.hypot(*vd))
-        if speed > self.v_max:
-            vd *= self.v_max / speed
-            speed = self.v_max
-        if speed > 1e-3:
-            err = wrap(math.atan2(vd[1], vd[0]) - psi)
-            v, wz = speed * max(0.0, math.cos(err)), self.kp_yaw * err
-        else:
-            v, wz = 0.0, (self.kp_yaw * wrap(sp.yaw - psi) if sp.yaw is not None and math.isfinite(sp.yaw) else 0.0)
-        if sp.yaw_rate is not None and math.isfinite(sp.yaw_rate):
-            wz = sp.yaw_rate
-        return min(max(v, 0.0), self.v_max), min(max(wz, -self.wz_max), self.wz_max)
-
-
-# ---- the vehicle ----------------------------------------------------------------------------------
-
-
-def resolve_profile(spec: VehicleSpec, plant) -> str:
-    if spec.profile != "auto":
-        return spec.profile
-    names = set(plant.variables)
-    needed = {spec.variables.get(r, v) for r, v in UAV_VARIABLES.items()}
-    return "uav" if needed <= names else "generic"
-
-
-def vehicle_inputs(spec: VehicleSpec, plant) -> list[str]:
-    """The plant inputs the vehicle drives (checked against the FMU)."""
-    profile = resolve_profile(spec, plant)
-    if profile == "uav":
-        roles = {r: spec.variables.get(r, v) for r, v in UAV_VARIABLES.items()}
-        problems = [f"{role} -> {var}: {p}" for role, var in roles.items()
-                    if (p := plant.problem(var, "input" if role in ("v_cmd", "wz_cmd") else "output"))]
-        if problems:
-            raise ScenarioError(f"vehicle profile uav does not fit {plant.path.name}: " + "; ".join(problems))
-        return [roles["v_cmd"], roles["wz_cmd"]]
-    inputs = list(spec.commands) if spec.commands is not None else [
-        v.name for v in plant.md.modelVariables if v.causality == "input" and v.type in ("Real", "Float64")][:16]
-    problems = [f"{n}: {p}" for n in inputs if (p := plant.problem(n, "input"))]
-    if problems:
-        raise ScenarioError(f"vehicle commands do not fit {plant.path.name}: " + "; ".join(problems))
-    return inputs
-
-
-def vehicle_telemetry(spec: VehicleSpec, plant) -> list[str]:
-    """The outputs a generic vehicle sends (checked against the FMU)."""
-    names = list(spec.telemetry) if spec.telemetry is not None else [
-        v.name for v in plant.md.modelVariables if v.causality == "output" and v.type in ("Real", "Float64")]
-    problems = [f"{n}: {p}" for n in names if (p := plant.problem(n, "output"))]
-    if problems:
-        raise ScenarioError(f"vehicle telemetry does not fit {plant.path.name}: " + "; ".join(problems))
-    if spec.telemetry_message == "debug_float_array" and len(names) > 58:
-        raise ScenarioError(f"vehicle telemetry: at most 58 values fit DEBUG_FLOAT_ARRAY, got {len(names)}")
-    return names
 
 
 @dataclass

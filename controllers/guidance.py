@@ -16,7 +16,9 @@ from __future__ import annotations
 import math
 from typing import Sequence
 
-from bridge.vehicle import wrap  # an angle into [-pi, pi)
+from base.angles import wrap
+
+from .maps import DT, DURATION, MAPS, load_map, reference
 
 
 class TrackingLaw:
@@ -73,3 +75,25 @@ class AirVelocityGuidance:
         v = speed * max(0.0, math.cos(err))
         w = wr + self.kpsi * err
         return min(max(v, 0.0), self.v_max), min(max(w, -self.w_max), self.w_max)
+
+
+class MapGuidance:
+    """``guidance(t, estimate, reference=None) -> (v_cmd, wz_cmd)``: the air-velocity guidance along a
+    map's reference (the stack's ``controller = "guidance"``); the reference sample is the one at t."""
+
+    def __init__(self, map_name: str, duration: float = DURATION, dt: float = DT):
+        if not map_name:
+            raise ValueError("guidance needs a map (stack.map, e.g. \"indoor1\")")
+        try:
+            self.ref = reference(load_map(map_name), duration, dt)
+        except FileNotFoundError:
+            raise ValueError(f"no map {map_name!r} (maps: {', '.join(MAPS)})") from None
+        self.dt, self.law = dt, AirVelocityGuidance()
+
+    def reset(self) -> None:
+        pass
+
+    def __call__(self, t: float, estimate, reference=None) -> tuple[float, float]:
+        t_, xr, yr, psir, vr, wr = self.ref
+        k = min(max(int(round(t / self.dt)), 0), len(t_) - 1)
+        return self.law(t, estimate, (xr[k], yr[k], psir[k], vr[k], wr[k]))

@@ -26,7 +26,7 @@ from typing import Sequence
 
 import numpy as np
 
-from estimators.arm import NOMINAL
+from estimators.arm import NOMINAL, dynamics_terms
 
 SWITCHING = ("none", "sign", "boundary", "fuzzy")
 
@@ -99,18 +99,8 @@ class FeedbackLinearization:
 
     def terms(self, x: np.ndarray):
         """M, (C q' + G) of the nominal model at x = [q1, q1', q2, q2']."""
-        p = self.p
-        q1, dq1, q2, dq2 = x
-        m1, m2, l1, lc1, lc2, I1, I2, g = (p[k] for k in ("m1", "m2", "l1", "lc1", "lc2", "I1", "I2", "g"))
-        c2, s2 = math.cos(q2), math.sin(q2)
-        M = np.array([[m1 * lc1**2 + m2 * (l1**2 + lc2**2 + 2 * l1 * lc2 * c2) + I1 + I2,
-                       m2 * (lc2**2 + l1 * lc2 * c2) + I2],
-                      [m2 * (lc2**2 + l1 * lc2 * c2) + I2, m2 * lc2**2 + I2]])
-        h = -m2 * l1 * lc2 * s2
-        n = np.array([h * dq2 * dq1 + h * (dq1 + dq2) * dq2 + (m1 * lc1 + m2 * l1) * g * math.cos(q1)
-                      + m2 * lc2 * g * math.cos(q1 + q2),
-                      -h * dq1 * dq1 + m2 * lc2 * g * math.cos(q1 + q2)])
-        return M, n
+        M11, M12, M22, Cq1, Cq2, G1a, G1b = dynamics_terms(*x, self.p, math.cos, math.sin)
+        return np.array([[M11, M12], [M12, M22]]), np.array([Cq1 + G1a + G1b, Cq2 + G1b])
 
     def sliding_surface(self, x: np.ndarray, reference: Sequence[float]) -> np.ndarray:
         e = np.array([x[0] - reference[0], x[2] - reference[1]])
@@ -135,3 +125,18 @@ class FeedbackLinearization:
                 v = v - self.fuzzy(s) * np.sign(s)
         M, n = self.terms(x)
         return np.clip(M @ v + n - d, -self.limit, self.limit)
+
+
+# paper B's three controllers (experiment B and the stack's fl, fl_smc, fl_smc_fuzzy)
+VARIANTS = {
+    "fl": lambda: FeedbackLinearization(k0=200, k1=50),
+    "fl_smc": lambda: FeedbackLinearization(k0=200, k1=50, switching="sign", K=10, lam=5),
+    # fuzzy gain: 10 far from the surface (the paper's K), 5 near it, memberships centred at +-0.5 with
+    # width 0.25 (chosen with the plain EKF from a small grid; kept when the disturbance states came)
+    "fl_smc_fuzzy": lambda: FeedbackLinearization(k0=200, k1=50, switching="fuzzy", K=10, lam=5,
+                                                  fuzzy=FuzzyGain(small=5.0, big=10.0, centre=0.5, width=0.25)),
+}
+# the same with paper B's printed rule base (N -> big, Z -> small, P -> small), reported beside
+EXTRA = {"fl_smc_fuzzy_paper_rules": lambda: FeedbackLinearization(
+    k0=200, k1=50, switching="fuzzy", K=10, lam=5,
+    fuzzy=FuzzyGain(small=5.0, big=10.0, centre=0.5, width=0.25, rule_base="paper"))}

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bridge.errors import BuildError, EstimatorError
+from base.errors import BuildError, EstimatorError
 
 from .arm import NOMINAL
 

@@ -35,7 +35,7 @@ from typing import Protocol
 
 import numpy as np
 
-from bridge.errors import EstimatorError
+from base.errors import EstimatorError
 
 from .ekf_algebra import (NOT_FINITE_COV, NOT_FINITE_MEAN, NOT_FINITE_Z, NOT_FINITE_Z_HAT, S_NOT_PD, first_error,
                           joseph_update, predict_cov, predict_differences)

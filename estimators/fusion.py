@@ -24,7 +24,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from bridge.errors import EstimatorError
+from base.errors import EstimatorError
 
 from .filters import CKF, _finite, _measurement, _T
 from .gaussian import Gaussian, check_pd, symmetrize

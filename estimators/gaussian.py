@@ -10,14 +10,14 @@ remembers between steps (its innovation covariance estimate, its noise estimates
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Mapping
 
 import numpy as np
 
 from scipy.linalg.lapack import dpotrf as _dpotrf
 
-from bridge.errors import EstimatorError
+from base.errors import EstimatorError
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,9 +56,6 @@ class Gaussian:
     @property
     def batch_shape(self) -> tuple[int, ...]:
         return self.mean.shape[:-1]
-
-    def with_(self, **changes) -> "Gaussian":
-        return replace(self, **changes)
 
 
 def transposed(a: np.ndarray) -> np.ndarray:

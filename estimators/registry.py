@@ -1,9 +1,10 @@
-"""Filter models by name, for the MAVLink stack's ``[estimator]`` (see :mod:`bridge.stack`).
+"""Filter models by name, and the ``[estimator]`` table that picks one for the MAVLink stack.
 
 An entry says how a plant's telemetry and commands meet a filter model: which telemetry values the
-filter updates with (``measured``), how many command values it predicts with (``inputs``), its
-prior, and where the positions and velocities sit in its state (a joint PD takes
-[positions..., velocities...]). Every filter of ``estimators.FILTERS`` runs on every model.
+filter updates with (``measured``), how many command values it predicts with (``inputs``) and how
+they become the model's input (``model_input``), its prior, and where the positions and velocities
+sit in its state (a joint PD takes [positions..., velocities...]). Every filter of
+``estimators.FILTERS`` runs on every model.
 
 - ``two_link``: paper B's arm, 4 states [q1, q1', q2, q2'] (:func:`estimators.arm.two_link_model`),
   measured q1_meas, q2_meas, inputs tau1, tau2; prior x = 0, P0 = ones(4, 4) as in paper B (not
@@ -14,20 +15,44 @@ prior, and where the positions and velocities sit in its state (a joint PD takes
 - ``uav_wind``: paper A's planar UAV with the wind as two states, 7 states [px, py, psi, v, wz, wx,
   wy] (:func:`estimators.uav.uav_model` with ``wind=True``), measured the position and heading the
   vehicle reports (x, y, psi), inputs the speed and turn-rate commands; prior at the first
-  measurement, variances 0.1 m^2 on position, 0.01 on the rest (as ``reproduce uav``).
+  measurement (:func:`estimators.uav.wind_prior`, as ``reproduce uav``).
+- ``stochastic``: paper A's scalar system of eq. 1-2 (:func:`estimators.stochastic.stochastic_model`,
+  SPEC's a, b, c, omega), measured y, input r; the model's input is [r, k] with the sample index
+  k = t / 1 s (the FMU's default sample time Ts = 1 s); prior x = 1, P = 1 (as experiment A1).
+
+The ``[estimator]`` table (:data:`SECTION`)::
+
+    [estimator]
+    filter = "ekf"                    # ekf | ukf | ckf | srckf | ackf
+    model = "two_link"                # a model above (default: the vehicle plant's built-in name)
+    q = [1e-8, 1e-3, 1e-8, 1e-3]      # diagonal of Q, one entry per filter state
+    r = [1e-5, 1e-5]                  # diagonal of R, one entry per measurement
+
+``fmulink tune`` writes one. The stack checks it against the model it names when it takes it
+(:mod:`bridge.stack_spec`).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-from typing import Callable
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from bridge.errors import EstimatorError
+from base.errors import EstimatorError
+from base.tables import TableReader
 
+from .arm import paper_prior, two_link_model
+from .filters import FILTERS
 from .gaussian import Gaussian
 from .models import Model
+from .stochastic import stochastic_model
+from .uav import uav_model, wind_prior
+
+
+def _same_input(u: np.ndarray, t: float, i: int = 0) -> np.ndarray:
+    return u
 
 
 @dataclass(frozen=True)
@@ -40,38 +65,29 @@ class ModelEntry:
     velocities: tuple[int, ...]
     prior: Callable[[np.ndarray], Gaussian]  # the first measurement -> the prior
     angle: int | None = None  # the measured heading (unwrapped against the prediction), if any
+    # the model's input for commands u (shape (..., inputs)) applied from time t, i steps later
+    model_input: Callable[[np.ndarray, float, int], np.ndarray] = _same_input
 
 
 def _arm(disturbance: bool):
-    def build(dt, Q, R):
-        from .arm import two_link_model
-
-        return two_link_model(dt, Q, R, disturbance=disturbance)
-    return build
+    return lambda dt, Q, R: two_link_model(dt, Q, R, disturbance=disturbance)
 
 
-def _arm_prior(disturbance: bool):
-    def prior(z):
-        from .arm import paper_prior
-
-        return paper_prior(disturbance)
-    return prior
-
-
-def _uav(dt, Q, R):
-    from .uav import uav_model
-
-    return uav_model(dt, Q, R, wind=True)
-
-
-def _uav_prior(z):
-    return Gaussian(np.array([z[0], z[1], z[2], 0.0, 0.0, 0.0, 0.0]), np.diag([0.1, 0.1] + [0.01] * 5))
+def _stochastic_input(u: np.ndarray, t: float, i: int = 0) -> np.ndarray:
+    """[r, k]: the command and the sample index of the step it applies to (Ts = 1 s)."""
+    u = np.asarray(u, dtype=float)
+    return np.concatenate([u, np.full(u.shape[:-1] + (1,), t + i)], axis=-1)
 
 
 MODELS = {
-    "two_link": ModelEntry(_arm(False), 4, ("q1_meas", "q2_meas"), 2, (0, 2), (1, 3), _arm_prior(False)),
-    "two_link_disturbance": ModelEntry(_arm(True), 6, ("q1_meas", "q2_meas"), 2, (0, 2), (1, 3), _arm_prior(True)),
-    "uav_wind": ModelEntry(_uav, 7, ("x", "y", "psi"), 2, (0, 1), (), _uav_prior, angle=2),
+    "two_link": ModelEntry(_arm(False), 4, ("q1_meas", "q2_meas"), 2, (0, 2), (1, 3), lambda z: paper_prior(False)),
+    "two_link_disturbance": ModelEntry(_arm(True), 6, ("q1_meas", "q2_meas"), 2, (0, 2), (1, 3),
+                                       lambda z: paper_prior(True)),
+    "uav_wind": ModelEntry(lambda dt, Q, R: uav_model(dt, Q, R, wind=True), 7, ("x", "y", "psi"), 2, (0, 1), (),
+                           lambda z: wind_prior(z[0], z[1], z[2]), angle=2),
+    "stochastic": ModelEntry(lambda dt, Q, R: stochastic_model(float(Q[0, 0]), float(R[0, 0])), 1, ("y",), 1,
+                             (0,), (), lambda z: Gaussian(np.array([1.0]), np.array([[1.0]])),
+                             model_input=_stochastic_input),
 }
 
 
@@ -88,7 +104,38 @@ def entry(model_name: str, q, r) -> ModelEntry:
 
 def make_filter(filter_name: str, model_name: str, q, r, dt: float):
     """(filter, entry) for ``[estimator]``: diagonal Q and R from ``q`` and ``r``."""
-    from .filters import FILTERS
-
     e = entry(model_name, q, r)
     return FILTERS[filter_name](e.build(dt, np.diag(q), np.diag(r))), e
+
+
+@dataclass(frozen=True)
+class EstimatorSpec:
+    """The ``[estimator]`` table: which filter the stack runs and the diagonals of its Q and R."""
+
+    filter: str = "ekf"
+    q: tuple[float, ...] = ()
+    r: tuple[float, ...] = ()
+    model: str = ""  # a model of MODELS; default: the vehicle plant's built-in name
+
+
+class EstimatorSection:
+    """The ``[estimator]`` table as a scenario section (:class:`cosim.scenario.Section`)."""
+
+    name = "estimator"
+
+    def parse(self, table: Mapping[str, Any], source: str, core, parsed) -> EstimatorSpec:
+        er = TableReader(source, table, "estimator", {"filter", "q", "r", "model"})
+        filt = er.get("filter", (str,), "a filter name", "ekf")
+        if filt not in FILTERS:
+            raise er.error("filter", f"expected one of {', '.join(FILTERS)}, got {filt!r}")
+        diag = {}
+        for k in ("q", "r"):
+            v = er.get(k, (list,), "an array of positive numbers", [])
+            if not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and x > 0
+                       for x in v):
+                raise er.error(k, f"expected an array of finite positive numbers, got {v!r}")
+            diag[k] = tuple(float(x) for x in v)
+        return EstimatorSpec(filt, diag["q"], diag["r"], er.get("model", (str,), "a model name", ""))
+
+
+SECTION = EstimatorSection()

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from bridge.errors import EstimatorError
+from base.errors import EstimatorError
 
 from .arm import NOMINAL, accelerations
 from .filters import Innovation, _finite, _measurement

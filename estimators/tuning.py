@@ -30,7 +30,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from bridge.errors import EstimatorError
+from base.errors import EstimatorError
 
 Fitness = Callable[[np.ndarray], np.ndarray]  # (P, D) -> (P,)
 

@@ -9,9 +9,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from .gaussian import Gaussian
 from .models import Model
 
 H_UAV = np.array([[1.0, 0, 0, 0, 0], [0, 1.0, 0, 0, 0], [0, 0, 1.0, 0, 0]])
+# The wind model's noise in ``reproduce uav``: the wind a slow random walk; the measurement noise the
+# FMU's (0.05 m on position, 0.01 rad on heading). The ``uav_guidance`` scenario's [estimator] writes
+# the same Q, and R as the decimal literals 0.0025 and 1e-4 (0.05**2 differs from 0.0025 in the last bit).
+WIND_Q = (1e-6, 1e-6, 1e-6, 1e-3, 1e-3, 1e-7, 1e-7)
+WIND_R = (0.05**2, 0.05**2, 0.01**2)
 
 
 def uav_model(dt: float, Q: np.ndarray, R: np.ndarray, tau_v: float = 0.5, tau_w: float = 0.2, v_max: float = 1.5,
@@ -39,3 +45,9 @@ def uav_model(dt: float, Q: np.ndarray, R: np.ndarray, tau_v: float = 0.5, tau_w
 
     H = np.hstack([H_UAV, np.zeros((3, 2))]) if wind else H_UAV
     return Model(fx=fx, hx=lambda x: x @ H.T, Q=Q, R=R, H=lambda x: H, dt=dt)
+
+
+def wind_prior(x: float, y: float, psi: float) -> Gaussian:
+    """The wind model's prior at pose (x, y, psi), at rest in still air: variances 0.1 m^2 on the
+    position, 0.01 on the rest."""
+    return Gaussian(np.array([x, y, psi, 0.0, 0.0, 0.0, 0.0]), np.diag([0.1, 0.1, 0.01, 0.01, 0.01, 0.01, 0.01]))

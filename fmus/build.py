@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
-from bridge.errors import BuildError
+from base.errors import BuildError
 
 HERE = Path(__file__).resolve().parent
 PLANTS_DIR = HERE / "plants"

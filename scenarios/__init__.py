@@ -1,1 +1,1 @@
-"""The scenarios that ship with fmulink (TOML files beside this module; see bridge.scenario)."""
+"""The scenarios that ship with fmulink (TOML files beside this module; see cosim.scenario and bridge.scenario)."""

@@ -26,7 +26,7 @@ def run_cli(*args: str, cwd: Path | None = None, timeout: float = 120) -> subpro
     """Run `fmulink ARGS` as a user would, in a subprocess, on this checkout's code."""
     env = dict(os.environ)
     env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    return subprocess.run([sys.executable, "-m", "bridge.cli", *args], cwd=cwd or REPO, env=env,
+    return subprocess.run([sys.executable, "-m", "fmulink", *args], cwd=cwd or REPO, env=env,
                           capture_output=True, text=True, timeout=timeout)
 
 

@@ -9,7 +9,7 @@ import pytest
 
 import fmus
 from fmus import build as fb
-from bridge.errors import BuildError
+from base.errors import BuildError
 
 
 def test_build_is_cached_and_keyed(tmp_path, monkeypatch):

@@ -289,7 +289,7 @@ def test_dead_stack_leaves_an_incomplete_run(tmp_path):
     scenario.write_text(text)
     port = free_port()
     env = dict(os.environ, PYTHONPATH=str(REPO))
-    cmd = [sys.executable, "-m", "bridge.cli"]
+    cmd = [sys.executable, "-m", "fmulink"]
     stack = subprocess.Popen(cmd + ["stack", "--scenario", str(scenario), "--link", f"udpin://127.0.0.1:{port}",
                                     "--lockstep", "--duration", "4", "--tlog", str(tmp_path / "stack.tlog")],
                              env=env, stdout=subprocess.PIPE, text=True)

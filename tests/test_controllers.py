@@ -129,18 +129,19 @@ def test_reproduce_robot_cli(cli, tmp_path):
 
 # ---- UAV guidance (paper A, A2-A4) ---------------------------------------------------------------
 
-from controllers import experiment_uav  # noqa: E402
+from controllers import maps  # noqa: E402
+from experiments import uav as experiment_uav  # noqa: E402
 from controllers.guidance import AirVelocityGuidance, TrackingLaw  # noqa: E402
 
 
 def test_maps_and_reference_clear_the_obstacles():
-    for name in experiment_uav.MAPS:
-        m = experiment_uav.load_map(name)
+    for name in maps.MAPS:
+        m = maps.load_map(name)
         assert m.waypoints.shape == (5, 2) and np.all(np.abs(m.waypoints) <= 10)
-        t, x, y, psi, v, w = experiment_uav.reference(m)
+        t, x, y, psi, v, w = maps.reference(m)
         assert t[-1] == pytest.approx(400.0) and np.hypot(x[0] - m.waypoints[0, 0], y[0] - m.waypoints[0, 1]) < 1e-9
         assert np.hypot(x[-1] - m.waypoints[-1, 0], y[-1] - m.waypoints[-1, 1]) < 1e-6
-        assert experiment_uav.clearance(m, x, y).min() > 0.5  # the reference clears every obstacle
+        assert maps.clearance(m, x, y).min() > 0.5  # the reference clears every obstacle
         assert v[0] <= 1.5 and np.abs(w).max() <= 0.5  # and is within the vehicle's limits
 
 
@@ -249,7 +250,7 @@ def test_predictive_control_flies_the_uav_fmu_to_a_point_beside_a_wall():
     from dataclasses import replace
 
     from bridge import scenario as sc
-    from bridge.run import driven_session
+    from cosim.run import driven_session
     from estimators import CKF
     from estimators.uav import uav_model
 
@@ -283,7 +284,7 @@ def test_predictive_control_flies_the_uav_fmu_to_a_point_beside_a_wall():
 
 
 def test_reproduce_robot_over_seeds_equals_its_single_seed_runs():
-    from controllers import experiment_b as eb
+    from experiments import robot as eb
 
     o = eb.over_seeds([1, 2])
     assert o["seeds"] == [1, 2] and o["failed"] == []

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bridge.errors import EstimatorError
+from base.errors import EstimatorError
 from estimators import CKF, EKF, SRCKF, UKF, AdaptiveCKF, Gaussian, Model, linear
 from estimators.gaussian import nearest_pd
 from estimators.models import numerical_jacobian
@@ -63,13 +63,17 @@ def test_every_filter_is_the_kalman_filter_on_a_linear_model(name):
         np.testing.assert_allclose(P, Pr, rtol=1e-10, atol=1e-12)
 
 
-@pytest.mark.parametrize("name", list(FILTERS) + ["ackf"])
+# the adaptive CKF as it runs (fading on), and with Sage-Husa Q estimation, beside the linear-exact ones
+BATCHED = {**FILTERS, "ackf": lambda m: AdaptiveCKF(m), "ackf_sage_husa": lambda m: AdaptiveCKF(m, estimate=("Q",))}
+
+
+@pytest.mark.parametrize("name", list(BATCHED))
 def test_batch_equals_loop(name):
     B = 6
     x0 = rng.standard_normal((B, N))
     P0 = np.stack([np.diag(rng.uniform(0.2, 2.0, N)) for _ in range(B)])
     zs = rng.standard_normal((40, B, M))
-    f = FILTERS[name](LIN) if name != "ackf" else AdaptiveCKF(LIN, estimate=("Q",))
+    f = BATCHED[name](LIN)
     batch = run(f, x0, P0, zs)
     for b in range(B):
         single = run(f, x0[b], P0[b], zs[:, b])
@@ -210,11 +214,12 @@ def test_a1_consistency_nees_nis_when_matched():
     lie in their chi-square 95 % intervals."""
     from scipy.stats import chi2
 
-    from estimators import a1
+    from estimators.stochastic import stochastic_model
+    from experiments import ckf
 
     runs = 100
-    x, y, p = a1.simulate(runs, seed0=500, burst=False)
-    m = a1.plant_model(p["Qw"], p["Rv"])
+    x, y, p = ckf.simulate(runs, seed0=500, burst=False)
+    m = stochastic_model(p["Qw"], p["Rv"])
     f = CKF(m)
     s = Gaussian(np.full((runs, 1), p["x0"]), np.full((runs, 1, 1), 1.0))
     nees, nis = [], []
@@ -287,7 +292,7 @@ def test_sliding_mode_observer_tracks_the_arm_fmu():
     """The SMO (nominal model) and the EKF on the two_link FMU's noisy measurements (+10 % plant,
     disturbance after 2 s, PD control from the true state): both track the joints."""
     import fmus
-    from bridge.plant import Plant
+    from cosim.plant import Plant
     from estimators.arm import two_link_model
     from estimators.smo import SlidingModeObserver
     from tests.test_plants import pd_torque
@@ -322,8 +327,8 @@ def test_sliding_mode_observer_tracks_the_arm_fmu():
 
 def test_long_run_robustness_machinery():
     """Every filter on every plant's FMU data keeps an SPD covariance (a short run here; the
-    10^6-step run is `python -m estimators.robustness`)."""
-    from estimators import robustness
+    10^6-step run is `python -m experiments.robustness`)."""
+    from experiments import robustness
 
     out = robustness.run(2000)
     for plant, rows in out.items():

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from fmpy.util import read_csv
 
-from bridge.errors import ScenarioError, SimulationError
-from bridge.master import Connection, Event, Master
-from bridge.observers import CsvRecorder, MemoryRecorder
-from bridge.plant import Plant
+from base.errors import ScenarioError, SimulationError
+from cosim.master import Connection, Event, Master
+from cosim.observers import CsvRecorder, MemoryRecorder
+from cosim.plant import Plant
 
 S = 1_000_000_000
 QUIET_SYS = {"Qw": 0.0, "Rv": 0.0}

@@ -16,15 +16,19 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
+from base.errors import LinkClosed, LinkError
 from bridge import scenario as sc
-from bridge.links import Faults, FaultyLink, LinkClosed, LinkError, LoopbackLink, open_link, parse_url
-from bridge.mavlink import MAV, Channel, load_signing_key
-from bridge.observers import MemoryRecorder
-from bridge.run import build_master, checked_plants
+from bridge.channel import MAV, Channel, load_signing_key
+from bridge.faults import Faults, FaultyLink
+from bridge.links import LoopbackLink, open_link, parse_url
+from bridge.modes import decode_mode, encode_mode, px4_custom_mode
+from bridge.position_loop import PlanarAutopilot, Setpoint
 from bridge.sitl import LinkOptions, plan
 from bridge.sitl import run as sitl_run
-from bridge.vehicle import (PlanarAutopilot, Setpoint, Vehicle, VehicleSpec, decode_mode, encode_mode,
-                            px4_custom_mode)
+from bridge.vehicle import Vehicle
+from bridge.vehicle_spec import VehicleSpec
+from cosim.observers import MemoryRecorder
+from cosim.run import build_master, checked_plants
 
 
 def free_port() -> int:
@@ -222,8 +226,8 @@ def test_planar_autopilot_within_limits():
 @contextlib.contextmanager
 def served(scenario, *, realtime=True, signing_key=None, **spec_changes):
     """The scenario's vehicle in a thread on udpout://127.0.0.1:PORT; yields (vehicle, client, recorder)."""
-    spec = replace(scenario.vehicle or VehicleSpec(), **spec_changes)
-    scenario = replace(scenario, vehicle=spec)
+    spec = replace(scenario.section("vehicle") or VehicleSpec(), **spec_changes)
+    scenario = scenario.with_section("vehicle", spec)
     with checked_plants(scenario) as plants:
         name, _, inputs = plan(plants, scenario)
         master = build_master(scenario, plants, {name: inputs})
@@ -441,7 +445,7 @@ def test_inproc_mavlink_equals_the_same_commands_applied_directly():
     cols = mem.columns
     tau = mem.values[1:, [cols.index("tau1"), cols.index("tau2")]]
     assert np.array_equal(tau, tau.astype(np.float32).astype(np.float64))  # commands are float32 on the wire
-    from bridge.plant import Plant
+    from cosim.plant import Plant
 
     import fmus
 
@@ -513,13 +517,14 @@ def test_fault_matrix_each_fault_alone(spec):
 def test_realtime_failsafe_under_link_loss():
     """A real-time vehicle whose stack's link goes dead: it holds, says so, counts it, and resumes
     when the link comes back."""
-    from bridge.stack import Stack, StackSpec
+    from bridge.stack import Stack
+    from bridge.stack_spec import StackSpec
 
     with served(uav_scenario(), failsafe_timeout=0.25) as (vehicle, client, mem):
         port = client.port.getsockname()[1]
         client.close()
         link = FaultyLink(open_link(f"udpin://127.0.0.1:{port}"), Faults(), seed=4)
-        stack = Stack(Channel(link, 255, 190), StackSpec(waypoints=((20.0, 0.0),)), vehicle.spec, profile="uav",
+        stack = Stack(Channel(link, 255, 190), StackSpec(params={"waypoints": ((20.0, 0.0),)}), vehicle.spec, profile="uav",
                       lockstep=False)
 
         def run_until(cond, seconds):
@@ -560,7 +565,7 @@ def test_set_message_interval_changes_streams():
 
 
 def test_tlog_has_both_directions_and_pymavlink_reads_it(tmp_path):
-    from bridge.run import execute
+    from bridge.sitl import execute
 
     s = short("default", 3.0)
     outcome = execute(s, tmp_path / "run")
@@ -581,7 +586,7 @@ def test_tlog_has_both_directions_and_pymavlink_reads_it(tmp_path):
 
 def test_stack_flies_an_ardupilot_flavoured_vehicle_in_lockstep():
     s = short("default", 40.0)
-    s = replace(s, vehicle=replace(s.vehicle, flavour="ardupilot"))
+    s = s.with_section("vehicle", replace(s.section("vehicle"), flavour="ardupilot"))
     mem, out = lockstep(s, "udp")
     cols = mem.columns
     px, py = mem.values[:, cols.index("px")], mem.values[:, cols.index("py")]
@@ -592,13 +597,14 @@ def test_stack_flies_an_ardupilot_flavoured_vehicle_in_lockstep():
 @pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
 def test_stack_in_real_time_as_against_a_real_autopilot(flavour):
     """The stack's real-time path (prestream for PX4, latest-value telemetry, no lockstep stamps)."""
-    from bridge.stack import Stack, StackSpec
+    from bridge.stack import Stack
+    from bridge.stack_spec import StackSpec
 
     with served(uav_scenario(), flavour=flavour) as (vehicle, client, mem):
         port = client.port.getsockname()[1]
         client.close()
         stack = Stack(Channel(open_link(f"udpin://127.0.0.1:{port}"), 255, 190),
-                      StackSpec(waypoints=((3.0, 0.0),), prestream=0.3), vehicle.spec, profile="uav", lockstep=False)
+                      StackSpec(params={"waypoints": ((3.0, 0.0),)}, prestream=0.3), vehicle.spec, profile="uav", lockstep=False)
         deadline = time.monotonic() + 20
         while time.monotonic() < deadline and not stack.controller.finished:
             stack.poll(0.01)
@@ -627,7 +633,7 @@ def test_generic_mapping_variants_give_the_same_run():
     """NAMED_VALUE_FLOAT + SET_ACTUATOR_CONTROL_TARGET carry the same float32 values as
     DEBUG_FLOAT_ARRAY + HIL_ACTUATOR_CONTROLS: the same lockstep run, bit for bit."""
     base = short("two_link_mavlink", 0.2)
-    alt = replace(base, vehicle=replace(base.vehicle, telemetry_message="named_value_float",
+    alt = base.with_section("vehicle", replace(base.section("vehicle"), telemetry_message="named_value_float",
                                         command_message="set_actuator_control_target"))
     a, _ = lockstep(base, "inproc")
     b, out = lockstep(alt, "udp")
@@ -635,7 +641,7 @@ def test_generic_mapping_variants_give_the_same_run():
 
 
 def test_lockstep_commands_with_wrong_stamps_are_an_error_not_a_hang():
-    from bridge.errors import FmulinkError
+    from base.errors import FmulinkError
 
     s = short("two_link_mavlink", 5.0).with_simulation(transport="direct")
     with pytest.raises(FmulinkError, match=r"no command answers step 0 \(expected stamp 0, the stack sends 7\)"):
@@ -652,7 +658,7 @@ def test_stack_estimator_and_controller_over_mavlink_equal_the_in_process_loop()
     """Experiment B over MAVLink (two_link_robot: the stack's EKF on the received angles, FL + SMC +
     fuzzy on its estimate) flies the arm as the in-process loop of `reproduce robot` does: the only
     difference is the float32 telemetry."""
-    from controllers import experiment_b as eb
+    from experiments import robot as eb
 
     mem, _ = lockstep(sc.load("two_link_robot"), "inproc")
     r = mem.result()
@@ -683,7 +689,7 @@ def test_uav_guidance_over_mavlink_flies_as_the_in_process_loop():
     """A2 over MAVLink (uav_guidance: the stack's CKF on LOCAL_POSITION_NED / ATTITUDE, air-velocity
     guidance sent as body-frame speed and yaw rate) against the in-process loop of `reproduce uav`:
     the same flight within a millimetre (float32 telemetry, the few frames of arming)."""
-    from controllers import experiment_uav as eu
+    from experiments import uav as eu
 
     mem, _ = lockstep(short("uav_guidance", 60.0), "inproc")
     r = mem.result()
@@ -706,3 +712,39 @@ def test_uav_guidance_configuration_errors(tmp_path, cli, edit, needle):
 
     (tmp_path / "s.toml").write_text(edit(sc.builtin_path("uav_guidance").read_text()))
     assert_one_line_error(cli("run", str(tmp_path / "s.toml"), "--stop-time", "0.5"), needle)
+
+
+def test_predictive_controller_in_the_stack_flies_as_the_in_process_loop():
+    """`controller = "predictive"` (stochastic_predictive: the stack's adaptive CKF hands its Gaussian
+    to paper A's predictive controller) over MAVLink against the same filter and controller stepping
+    the FMU in process: the same run up to the float32 telemetry and commands, holding x near 4
+    through the disturbance burst with the output inside its chance-constrained band."""
+    from controllers.predictive import PredictiveController
+    from cosim.run import driven_session
+    from estimators.registry import make_filter
+
+    s = short("stochastic_predictive", 400.0)
+    mem, out = lockstep(s, "inproc")
+    r = mem.result()
+    # one plan per frame: 400 steps, and the frame after the last (answered, not applied)
+    assert isinstance(out.stack.controller, PredictiveController) and out.stack.controller.calls == 401
+
+    est = s.section("estimator")
+    f, entry = make_filter(est.filter, est.model, est.q, est.r, 1.0)
+    mpc = PredictiveController(f, horizon=5, u_min=[-2.0], u_max=[6.0], y_min=[0.2], y_max=[1.8], p=0.05,
+                               iterations=1, u_nominal=[2.0], inputs=entry.model_input)
+    x_direct = []
+    with driven_session(s, ["r"]) as (session, plant, _):
+        iy = plant.outputs.index("y")
+        g, _ = f.update(entry.prior(None), plant.y[iy:iy + 1])
+        while not session.done:
+            t = session.t_ns / 1e9
+            u = mpc(t, g, [4.0])
+            plant.u[:] = u
+            session.step()
+            g, _ = f.update(f.predict(g, entry.model_input(u, t, 0), 1.0), plant.y[iy:iy + 1])
+            x_direct.append(plant.y[plant.outputs.index("x")])
+    x = r["x"][1:]
+    assert np.abs(x - np.array(x_direct)).max() < 1e-3
+    assert np.sqrt(np.mean((x[50:] - 4.0) ** 2)) < 0.6  # held at 4, the burst (300-350 s) included
+    assert np.mean((r["y"][1:] < 0.2) | (r["y"][1:] > 1.8)) <= 0.05

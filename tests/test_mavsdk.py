@@ -43,7 +43,7 @@ def test_mavsdk_arms_takes_off_and_flies_offboard(tmp_path):
     port = free_port()
     env = dict(os.environ, PYTHONPATH=str(REPO))
     out = tmp_path / "run"
-    vehicle = subprocess.Popen([sys.executable, "-m", "bridge.cli", "vehicle", "--plant", "uav", "--link",
+    vehicle = subprocess.Popen([sys.executable, "-m", "fmulink", "vehicle", "--plant", "uav", "--link",
                                 f"udpout://127.0.0.1:{port}", "--step", "0.02", "--stop-time", "120", "--out", str(out),
                                 "--json"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:

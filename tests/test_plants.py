@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
 
-from bridge.plant import Plant
+from cosim.plant import Plant
 
 # ---- independent references (SPEC.md) ------------------------------------------------------
 

@@ -9,7 +9,8 @@ import pytest
 import tomli_w
 
 from bridge import scenario as sc
-from bridge.errors import ScenarioError
+from base.errors import ScenarioError
+from estimators.registry import EstimatorSpec
 
 BASE = '[simulation]\nstop_time = 2.0\nstep = 0.5\n[plants.p]\nfmu = "stochastic"\n'
 
@@ -80,11 +81,11 @@ def test_estimator_table_and_includes(tmp_path):
     (tmp_path / "tuned.toml").write_text('[estimator]\nfilter = "ckf"\nq = [1e-3, 2e-3]\nr = [0.5]\n')
     (tmp_path / "a.toml").write_text('include = ["tuned.toml"]\n' + BASE)
     s = sc.load(tmp_path / "a.toml")
-    assert s.estimator == sc.EstimatorSpec("ckf", (1e-3, 2e-3), (0.5,))
-    assert sc.parse(s.to_toml_dict(), "y", tmp_path, "y").estimator == s.estimator  # round-trips
+    assert s.section("estimator") == EstimatorSpec("ckf", (1e-3, 2e-3), (0.5,))
+    assert sc.parse(s.to_toml_dict(), "y", tmp_path, "y").section("estimator") == s.section("estimator")  # round-trips
     # the including file's own tables win over the included ones
     (tmp_path / "b.toml").write_text('include = ["tuned.toml"]\n' + BASE + '[estimator]\nfilter = "ekf"\n')
-    assert sc.load(tmp_path / "b.toml").estimator == sc.EstimatorSpec("ekf")
+    assert sc.load(tmp_path / "b.toml").section("estimator") == EstimatorSpec("ekf")
 
 
 @pytest.mark.parametrize("text, needle", [

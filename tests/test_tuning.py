@@ -8,8 +8,8 @@ import tomllib
 import numpy as np
 import pytest
 
-from bridge.campaign import campaign, values
-from bridge.errors import EstimatorError, SimulationError
+from cosim.campaign import campaign, values
+from base.errors import EstimatorError, SimulationError
 from estimators.tuning import ga, pso
 
 from tests.conftest import assert_one_line_error
@@ -75,7 +75,7 @@ def test_optimiser_input_validation():
 
 @pytest.fixture(scope="module")
 def arm_run():
-    from controllers.experiment_b import record
+    from experiments.robot import record
 
     return record(7, steps=1500)
 
@@ -131,8 +131,8 @@ def test_arm_noise_fitness_averages_over_runs_and_makes_failures_infinite(arm_ru
 def stochastic_run(seed: int) -> list[float]:
     """A cheap co-simulation: the stochastic FMU's open-loop run for one seed."""
     from bridge import scenario as sc
-    from bridge.observers import MemoryRecorder
-    from bridge.run import build_master, checked_plants
+    from cosim.observers import MemoryRecorder
+    from cosim.run import build_master, checked_plants
 
     s = sc.load("stochastic").with_simulation(seed=seed, stop_ns=100 * 1_000_000_000)
     with checked_plants(s) as plants:
@@ -163,9 +163,9 @@ def test_campaign_is_identical_serial_and_on_a_local_dask_cluster_and_reports_fa
 
 
 def test_campaign_rejects_bad_options(monkeypatch):
-    import bridge.campaign
+    import cosim.campaign
 
-    monkeypatch.setattr(bridge.campaign, "CONNECT_TIMEOUT", "1s")
+    monkeypatch.setattr(cosim.campaign, "CONNECT_TIMEOUT", "1s")
     with pytest.raises(SimulationError, match="not both"):
         campaign(stochastic_run, [1], workers=2, scheduler="tcp://127.0.0.1:1")
     with pytest.raises(SimulationError, match="positive integer"):
@@ -194,7 +194,8 @@ def test_tune_cli_writes_a_fragment_a_scenario_includes(cli, tmp_path):
     scen = tmp_path / "arm.toml"
     scen.write_text('include = ["tuned/tuned.toml"]\n' + sc.builtin_path("two_link").read_text())
     loaded = sc.load(scen)
-    assert loaded.estimator.q == tuple(res["q"]) and loaded.estimator.r == tuple(res["r"])
+    est = loaded.section("estimator")
+    assert est.q == tuple(res["q"]) and est.r == tuple(res["r"])
 
 
 def test_tune_cli_bad_input(cli, tmp_path):
@@ -205,7 +206,7 @@ def test_tune_cli_bad_input(cli, tmp_path):
 
 
 def test_reproduce_pso_short():
-    from controllers import experiment_pso as ep
+    from experiments import pso as ep
 
     out = ep.reproduce(seeds=1, heldout=1, budgets=(2, 4))
     assert set(out["hand"]) == {"case1", "case2", "case3", "case4"}
@@ -229,7 +230,7 @@ def test_reproduce_pso_cli(cli):
 def test_tune_with_the_filter_in_the_loop(cli, tmp_path, objective):
     """--fitness closed-loop: each candidate's EKF flies experiment B (one co-simulation per candidate
     and seed); its result on a seed equals that co-simulation run on its own."""
-    from controllers.experiment_pso import closed_loop_mse
+    from experiments.pso import closed_loop_mse
 
     proc = cli("tune", "two_link", "--fitness", "closed-loop", "--objective", objective, "--iterations", "2",
                "--swarm", "3", "--seeds", "1", "--heldout", "1", "--out", str(tmp_path), "--json", timeout=300)

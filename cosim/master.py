@@ -36,8 +36,9 @@ from typing import Mapping, Protocol, Sequence
 
 import numpy as np
 
-from .clock import to_s
-from .errors import FmulinkError, ScenarioError
+from base.clock import to_s
+from base.errors import FmulinkError, ScenarioError
+
 from .plant import Plant
 
 
@@ -257,6 +258,7 @@ class Session:
             r[ri] = y[yi]
         for o in observers:
             o.sample(self.t_ns, self.rec)
+        # the fast path: one plant stepping every base step, nothing to exchange or gather
         simple = len(self.schedule) == 1 and self.schedule[0][1] == 1 and not self.links and not self.gathers
         self._fast = self.schedule[0][0].fast_step() if simple else None
 
@@ -269,8 +271,11 @@ class Session:
         m, k = self.master, self.k
         h_ns = m.step_ns
         t_ns = m.start_ns + k * h_ns
-        if self._fast is not None and (self.ev_i >= len(self.later) or self.later[self.ev_i].time_ns > t_ns):
-            self._fast(t_ns / 1e9, h_ns / 1e9)  # one plant, nothing to exchange, no event due
+        later = self.later
+        if self._fast is not None:  # one plant, nothing to exchange
+            if self.ev_i < len(later) and later[self.ev_i].time_ns <= t_ns:
+                self._apply_events(t_ns)
+            self._fast(t_ns / 1e9, h_ns / 1e9)
             self.k = k + 1
             self.t_ns = t_ns + h_ns
             for o in self.observers:
@@ -278,11 +283,8 @@ class Session:
             return
         for u, ui, y, yi in self.links:
             u[ui] = y[yi]
-        later = self.later
-        while self.ev_i < len(later) and later[self.ev_i].time_ns <= t_ns:
-            e = later[self.ev_i]
-            m.plants[e.plant].set(e.variable, e.value, t_ns / 1e9)
-            self.ev_i += 1
+        if self.ev_i < len(later) and later[self.ev_i].time_ns <= t_ns:
+            self._apply_events(t_ns)
         for plant, every in self.schedule:
             if every == 1:
                 plant.step(t_ns / 1e9, h_ns / 1e9)
@@ -298,14 +300,21 @@ class Session:
         for o in self.observers:
             o.sample(self.t_ns, self.rec)
 
+    def _apply_events(self, t_ns: int) -> None:
+        """Apply the events due at t_k (``time <= t_k``), in time order."""
+        later, plants = self.later, self.master.plants
+        while self.ev_i < len(later) and later[self.ev_i].time_ns <= t_ns:
+            e = later[self.ev_i]
+            plants[e.plant].set(e.variable, e.value, t_ns / 1e9)
+            self.ev_i += 1
+
     def tight_loop(self) -> bool:
-        """Run to the end in a loop specialised for one plant with nothing to exchange; False if the
-        session does not qualify (then step() it). Same semantics as step()."""
-        m = self.master
-        if not (len(self.schedule) == 1 and self.schedule[0][1] == 1 and not self.links and not self.gathers):
+        """Run to the end in a loop specialised for the fast path (one plant with nothing to exchange);
+        False if the session does not qualify (then step() it). Same semantics as step()."""
+        if self._fast is None:
             return False
-        plant0 = self.schedule[0][0]
-        step, h_ns = plant0.fast_step(), m.step_ns
+        m = self.master
+        step, h_ns = self._fast, m.step_ns
         h_s = h_ns / 1e9
         later, observers, rec = self.later, self.observers, self.rec
         n_ev = len(later)
@@ -314,10 +323,7 @@ class Session:
         for k in range(self.k, m.n_steps):
             t_ns = k0 + k * h_ns
             if next_ev is not None and next_ev <= t_ns:
-                while self.ev_i < n_ev and later[self.ev_i].time_ns <= t_ns:
-                    e = later[self.ev_i]
-                    plant0.set(e.variable, e.value, t_ns / 1e9)
-                    self.ev_i += 1
+                self._apply_events(t_ns)
                 next_ev = later[self.ev_i].time_ns if self.ev_i < n_ev else None
             self.t_ns = t_ns
             step(t_ns / 1e9, h_s)

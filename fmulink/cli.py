@@ -23,9 +23,11 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
-from .errors import FmulinkError, ScenarioError
+from base.errors import FmulinkError, ScenarioError
+from cosim.scenario import TRANSPORTS
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -41,7 +43,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--seed", type=int, metavar="N", help="override the scenario seed")
     run.add_argument("--out", metavar="DIR", help="run folder (default: runs/NAME-TIMESTAMP)")
     run.add_argument("--json", action="store_true", help="print the summary as one JSON line last")
-    run.add_argument("--transport", choices=("direct", "inproc", "loopback", "udp", "tcp"),
+    run.add_argument("--transport", choices=TRANSPORTS,
                      help="run the plant as a MAVLink vehicle and the scenario's stack over this transport (lockstep)")
     _link_args(run)
 
@@ -147,9 +149,9 @@ def _link_args(p) -> None:
 
 
 def _link_options(args, seed: int | None):
-    from .links import Faults
-    from .mavlink import load_signing_key
-    from .sitl import LinkOptions
+    from bridge.channel import load_signing_key
+    from bridge.faults import Faults
+    from bridge.sitl import LinkOptions
 
     key = load_signing_key(args.signing_key) if args.signing_key else None
     faults = Faults.parse(args.link_faults) if args.link_faults else None
@@ -157,7 +159,7 @@ def _link_options(args, seed: int | None):
 
 
 def _overrides(scenario, args):
-    from .clock import to_ns
+    from base.clock import to_ns
 
     changes = {}
     if getattr(args, "stop_time", None) is not None:
@@ -175,7 +177,7 @@ def _overrides(scenario, args):
     sim = scenario.simulation
     if sim.stop_ns < sim.start_ns:
         raise ScenarioError(f"stop time {sim.stop_ns / 1e9!r} s is before the start time {sim.start_ns / 1e9!r} s")
-    if sim.transport != "direct" and scenario.stack is None:
+    if sim.transport != "direct" and scenario.section("stack") is None:
         raise ScenarioError(f"{scenario.source}: --transport {sim.transport} needs a [vehicle] and a [stack] table")
     return scenario
 
@@ -193,11 +195,10 @@ def _print_summary(args, s: dict) -> None:
 
 
 def _cmd_vehicle(args) -> int:
-    from dataclasses import replace
-
-    from . import scenario as sc
-    from .run import Endpoint, execute
-    from .vehicle import VehicleSpec
+    from bridge import scenario as sc
+    from bridge.sitl import Served
+    from bridge.vehicle_spec import VehicleSpec
+    from cosim.run import execute
 
     if args.scenario:
         scenario = sc.load(args.scenario)
@@ -207,21 +208,22 @@ def _cmd_vehicle(args) -> int:
         scenario = _single(args.plant)
     else:
         raise ScenarioError("fmulink vehicle: give --plant FMU|NAME or --scenario S")
-    spec = scenario.vehicle or VehicleSpec()
+    spec = scenario.section("vehicle") or VehicleSpec()
     if args.flavour:
         spec = replace(spec, flavour=args.flavour)
-    scenario = replace(_overrides(scenario, args), vehicle=spec)
+    scenario = _overrides(scenario, args).with_section("vehicle", spec)
     options = _link_options(args, scenario.simulation.seed)
-    outcome = execute(scenario, Path(args.out) if args.out else None, options,
-                      Endpoint(args.link, realtime=not args.lockstep), log=lambda m: print(f"vehicle: {m}", flush=True))
+    served = Served(args.link, realtime=not args.lockstep, options=options,
+                    log=lambda m: print(f"vehicle: {m}", flush=True))
+    outcome = execute(scenario, Path(args.out) if args.out else None, served)
     _print_summary(args, outcome.summary)
     return 0
 
 
 def _single(plant: str):
-    from . import scenario as sc
-    from .plant import Plant
-    from .run import resolve_fmu
+    from cosim import scenario as sc
+    from cosim.plant import Plant
+    from cosim.run import resolve_fmu
 
     path = resolve_fmu(plant, Path.cwd())
     probe = Plant(path, name="plant")
@@ -234,15 +236,15 @@ def _single(plant: str):
 
 
 def _cmd_stack(args) -> int:
-    from . import scenario as sc
-    from .run import open_plants
-    from .sitl import client
-    from .vehicle import resolve_profile, vehicle_inputs, vehicle_telemetry
+    from bridge import scenario as sc
+    from bridge.mapping import resolve_profile, vehicle_inputs, vehicle_telemetry
+    from bridge.sitl import client
+    from cosim.run import open_plants
 
     scenario = sc.load(args.scenario) if args.scenario else sc.default()
-    if scenario.vehicle is None or scenario.stack is None:
+    vspec, stack_spec = scenario.section("vehicle"), scenario.section("stack")
+    if vspec is None or stack_spec is None:
         raise ScenarioError(f"{scenario.source}: fmulink stack needs [vehicle] and [stack] tables")
-    vspec = scenario.vehicle
     # the FMU is read for its variable names only (the mapping's configuration); nothing is stepped here
     plants = open_plants(scenario)
     try:
@@ -254,7 +256,7 @@ def _cmd_stack(args) -> int:
         for p in plants.values():
             p.close()
     options = _link_options(args, scenario.simulation.seed)
-    stack = client(scenario.stack, vspec, args.link, profile=profile, telemetry=telemetry, n_inputs=n_inputs,
+    stack = client(stack_spec, vspec, args.link, profile=profile, telemetry=telemetry, n_inputs=n_inputs,
                    realtime=not args.lockstep, duration=args.duration, options=options,
                    log=lambda m: print(f"stack: {m}", flush=True), tlog_path=Path(args.tlog) if args.tlog else None)
     summary = {"status": "ok", "scenario": scenario.name, "frames": stack.frames, "phase": stack.phase,
@@ -281,16 +283,14 @@ def _cmd_reproduce(args) -> int:
         _check_counts(seeds=(args.seeds, 1), workers=(args.workers, 1))
         kwargs = {"seed": args.seed, "plot_dir": Path(args.out) if args.out else None, "seeds": args.seeds,
                   "workers": args.workers, "scheduler": args.scheduler}
-    module = importlib.import_module({"ckf": "controllers.experiment_a1", "robot": "controllers.experiment_b",
-                                      "uav": "controllers.experiment_uav",
-                                      "pso": "controllers.experiment_pso"}[args.experiment])
+    module = importlib.import_module(f"experiments.{args.experiment}")
     out = module.reproduce(**kwargs)
     print(module.table(out))
     if args.json:
         print(json.dumps(out))
     failed = out.get("failed") or []
     if failed:
-        from .errors import SimulationError
+        from base.errors import SimulationError
 
         raise SimulationError(f"{len(failed)} run(s) failed (results above cover the others): "
                               + "; ".join(f"seed {f['seed']}: {f['error']}" for f in failed[:3]))
@@ -300,9 +300,8 @@ def _cmd_reproduce(args) -> int:
 def _cmd_tune(args) -> int:
     import time
 
-    from controllers import experiment_pso as ep
-
-    from . import scenario as sc
+    from bridge import scenario as sc
+    from experiments import pso as ep
 
     _check_counts(iterations=(args.iterations, 1), swarm=(args.swarm, 2), seeds=(args.seeds, 1),
                   heldout=(args.heldout, 0), workers=(args.workers, 1))
@@ -326,7 +325,7 @@ def _cmd_tune(args) -> int:
 
 def _check_arm(scenario) -> None:
     """tune works on an arm plant: its FMU needs the two_link variables the recording and filter use."""
-    from .run import checked_plants
+    from cosim.run import checked_plants
 
     with checked_plants(scenario) as plants:
         plant = plants[scenario.main_plant.name]
@@ -338,8 +337,8 @@ def _check_arm(scenario) -> None:
 
 
 def _cmd_run(args) -> int:
-    from . import scenario as sc
-    from .run import execute
+    from bridge import scenario as sc
+    from bridge.sitl import execute
 
     if args.scenario is None and args.plant is not None:
         scenario = _single(args.plant)

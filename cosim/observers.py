@@ -1,4 +1,4 @@
-"""Observers of a run (the :class:`bridge.master.Observer` protocol): CSV recorder, PNG plot, memory.
+"""Observers of a run (the :class:`cosim.master.Observer` protocol): CSV recorder, PNG plot, memory.
 
 ``CsvRecorder`` writes the FMI cross-check CSV layout that ``fmpy.util.read_csv`` reads: a header of
 quoted names starting with ``"time"``, one row per sample, values as shortest round-trip decimals
@@ -13,7 +13,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .clock import NS_PER_S
+from base.clock import NS_PER_S
 
 
 class CsvRecorder:
@@ -106,7 +106,7 @@ class PlotObserver:
         chosen = self.variables if self.variables is not None else list(columns)[: self.max_panels]
         missing = [v for v in chosen if v not in columns]
         if missing:
-            from .errors import ScenarioError
+            from base.errors import ScenarioError
 
             raise ScenarioError(f"plot: not recorded: {', '.join(missing)} (recorded: {', '.join(columns)})")
         self._idx = [list(columns).index(v) for v in chosen]

@@ -19,79 +19,28 @@ obstacles' edges (of the vehicle's true position) and the number of steps inside
 from __future__ import annotations
 
 import math
-import tomllib
-from dataclasses import dataclass
+from dataclasses import replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
-from estimators import CKF, Gaussian
-from estimators.uav import uav_model
+from base.clock import to_ns
+from controllers.guidance import AirVelocityGuidance
+from controllers.maps import DT, DURATION, MAPS, Map, clearance, load_map, reference
+from cosim import scenario as sc
+from cosim.campaign import campaign
+from cosim.run import driven_session
+from estimators import CKF
+from estimators.uav import WIND_Q, WIND_R, uav_model, wind_prior
 
-from .guidance import AirVelocityGuidance
-
-DT = 0.05
-DURATION = 400.0
-MAPS = ("indoor1", "indoor2", "indoor3")
 PAPER_MEAN_ERR = {"indoor1": 0.81, "indoor2": 0.32, "indoor3": 0.10}  # paper A, Table 5
-
-
-@dataclass(frozen=True)
-class Map:
-    name: str
-    waypoints: np.ndarray  # (5, 2)
-    obstacles: tuple[tuple[float, float, float], ...]  # (north, east, radius)
-
-
-def load_map(name: str) -> Map:
-    import scenarios
-
-    path = Path(scenarios.__file__).parent / "maps" / f"{name}.toml"
-    raw = tomllib.loads(path.read_text())
-    obs = tuple((float(o["center"][0]), float(o["center"][1]), float(o["radius"])) for o in raw["obstacles"])
-    return Map(raw["name"], np.array(raw["waypoints"], dtype=float), obs)
-
-
-def reference(m: Map, duration: float = DURATION, dt: float = DT, samples_per_segment: int = 400):
-    """(t, x_r, y_r, psi_r, v_r, w_r) arrays on the run's time grid."""
-    P = m.waypoints
-    pts = np.vstack([2 * P[0] - P[1], P, 2 * P[-1] - P[-2]])
-    curve = []
-    for i in range(1, len(pts) - 2):
-        p0, p1, p2, p3 = pts[i - 1], pts[i], pts[i + 1], pts[i + 2]
-        u = np.linspace(0.0, 1.0, samples_per_segment, endpoint=False)[:, None]
-        curve.append(0.5 * ((2 * p1) + (-p0 + p2) * u + (2 * p0 - 5 * p1 + 4 * p2 - p3) * u**2
-                            + (-p0 + 3 * p1 - 3 * p2 + p3) * u**3))
-    curve.append(P[-1][None])
-    c = np.vstack(curve)
-    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(c, axis=0).T))])
-    t = np.arange(0.0, duration + dt / 2, dt)
-    v_r = s[-1] / duration
-    sr = np.minimum(v_r * t, s[-1])
-    x = np.interp(sr, s, c[:, 0])
-    y = np.interp(sr, s, c[:, 1])
-    dx, dy = np.gradient(x, t), np.gradient(y, t)
-    psi = np.unwrap(np.arctan2(dy, dx))
-    w = np.gradient(psi, t)
-    return t, x, y, psi, np.full_like(t, v_r), w
-
-
-def clearance(m: Map, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Distance from each point to the nearest obstacle's edge (negative inside)."""
-    d = [np.hypot(x - ox, y - oy) - r for ox, oy, r in m.obstacles]
-    return np.min(np.array(d), axis=0)
 
 
 def run(map_name: str, seed: int = 1, duration: float = DURATION, plot_dir: Path | None = None,
         series: bool = False) -> dict:
     """One 400 s flight on ``map_name`` with noise and wind seed ``seed``; ``series=True`` adds the
     time series the plot needs (``_series``), ``plot_dir`` writes the plot here."""
-    from dataclasses import replace
-
-    from bridge import scenario as sc
-    from bridge.clock import to_ns
-    from bridge.run import driven_session
-
     m = load_map(map_name)
     t, xr, yr, psir, vr, wr = reference(m, duration)
     base = sc.load("uav_open_loop")
@@ -101,11 +50,9 @@ def run(map_name: str, seed: int = 1, duration: float = DURATION, plot_dir: Path
     with driven_session(s, ["v_cmd", "wz_cmd"]) as (session, plant, rec):
         iz = [plant.outputs.index(n) for n in ("px_meas", "py_meas", "psi_meas")]
         # the wind is estimated as two states, a slow random walk
-        Q = np.diag([1e-6, 1e-6, 1e-6, 1e-3, 1e-3, 1e-7, 1e-7])
-        f = CKF(uav_model(DT, Q, np.diag([0.05**2, 0.05**2, 0.01**2]), wind=True))
+        f = CKF(uav_model(DT, np.diag(WIND_Q), np.diag(WIND_R), wind=True))
         law = AirVelocityGuidance()
-        est = Gaussian(np.array([xr[0], yr[0], psir[0], 0.0, 0.0, 0.0, 0.0]),
-                       np.diag([0.1, 0.1, 0.01, 0.01, 0.01, 0.01, 0.01]))
+        est = wind_prior(xr[0], yr[0], psir[0])
         est, _ = f.update(est, plant.y[iz])
         stds = []
         k = 0
@@ -130,28 +77,6 @@ def run(map_name: str, seed: int = 1, duration: float = DURATION, plot_dir: Path
     if series:
         out["_series"] = (t[: len(px)], xr, yr, px, py, err, stds)
     return out
-
-
-class MapGuidance:
-    """``guidance(t, estimate, reference=None) -> (v_cmd, wz_cmd)``: the air-velocity guidance along a
-    map's reference (the stack's ``controller = "guidance"``); the reference sample is the one at t."""
-
-    def __init__(self, map_name: str, duration: float = DURATION, dt: float = DT):
-        if not map_name:
-            raise ValueError("guidance needs a map (stack.map, e.g. \"indoor1\")")
-        try:
-            self.ref = reference(load_map(map_name), duration, dt)
-        except FileNotFoundError:
-            raise ValueError(f"no map {map_name!r} (maps: {', '.join(MAPS)})") from None
-        self.dt, self.law = dt, AirVelocityGuidance()
-
-    def reset(self) -> None:
-        pass
-
-    def __call__(self, t: float, estimate, reference=None) -> tuple[float, float]:
-        t_, xr, yr, psir, vr, wr = self.ref
-        k = min(max(int(round(t / self.dt)), 0), len(t_) - 1)
-        return self.law(t, estimate, (xr[k], yr[k], psir[k], vr[k], wr[k]))
 
 
 def _flight(item, duration: float = DURATION, plot_seed: int | None = None) -> dict:
@@ -192,10 +117,6 @@ def reproduce(seed: int = 1, duration: float = DURATION, plot_dir: Path | None =
     """A2-A4 over seeds seed..seed+seeds-1 (one flight per map and seed, through the campaign runner).
     With several seeds each map reports the mean over seeds of the mean error, the largest max
     error, the smallest clearance and the total collisions; ``per_seed`` keeps each flight."""
-    from functools import partial
-
-    from bridge.campaign import campaign
-
     items = [(name, seed + i) for name in MAPS for i in range(seeds)]
     plot_seed = seed if plot_dir is not None else None
     outcomes = campaign(partial(_flight, duration=duration, plot_seed=plot_seed), items, workers, scheduler)

@@ -16,7 +16,7 @@ import logging
 from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Sequence
 
-from .errors import FmulinkError, SimulationError
+from base.errors import FmulinkError, SimulationError
 
 CONNECT_TIMEOUT = "10s"  # how long --scheduler waits for the cluster to answer
 

@@ -5,6 +5,15 @@ is a :class:`FmulinkError`; the CLI prints its message as one line and exits wit
 Anything else escaping is a bug in fmulink and keeps its traceback.
 
 Messages name what failed and where: the file, the key or variable, the simulation time.
+
+    FmulinkError
+    +-- BuildError        a plant FMU or compiled kernel could not be built
+    +-- FmuError          an FMU file is unusable
+    +-- ScenarioError     a scenario or override is malformed or does not fit its FMUs
+    +-- SimulationError   a model failed while running
+    +-- LinkError         a MAVLink link failed (LinkClosed: the peer closed it)
+    +-- Interrupted       the user stopped the run
+    +-- EstimatorError    an estimator got unusable input
 """
 
 from __future__ import annotations
@@ -42,6 +51,22 @@ class SimulationError(FmulinkError):
     def __init__(self, message: str, time_s: float | None = None):
         super().__init__(message)
         self.time_s = time_s
+
+
+class LinkError(FmulinkError):
+    """A link could not be opened or failed (bad URL, port in use, peer unreachable, peer silent)."""
+
+    kind = "link"
+
+
+class LinkClosed(LinkError):
+    """The peer closed the link."""
+
+
+class Interrupted(FmulinkError):
+    """The user stopped the run (Ctrl-C / SIGTERM); the CLI exits with status 130."""
+
+    kind = "interrupted"
 
 
 class EstimatorError(FmulinkError):

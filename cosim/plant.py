@@ -30,10 +30,11 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .errors import FmuError, SimulationError
+from base.errors import FmuError, SimulationError
 
 STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
-SOLVERS = ("euler", "rk4")
+SOLVERS = ("euler", "rk4")  # model exchange: the master's fixed-step integrators
+INTERFACES = ("auto", "cs", "me")
 _SETTABLE_START = ("parameter", "input", "structuralParameter")
 _NUMERIC = ("Real", "Integer", "Enumeration", "Boolean", "Float64", "Float32", "Int8", "UInt8", "Int16", "UInt16",
             "Int32", "UInt32", "Int64", "UInt64")
@@ -221,9 +222,6 @@ class Plant:
     def _logger(self, env, instance, status, category, message):
         text = message.decode("utf-8", "replace") if message else ""
         self._log.append(f"[{STATUS[status] if 0 <= status < len(STATUS) else status}] {text}")
-
-    def last_message(self) -> str:
-        return self._log[-1] if self._log else ""
 
     def _fail(self, call: str, status: int, t: float) -> SimulationError:
         prefix = "fmi3" if self.fmi3 else "fmi2"

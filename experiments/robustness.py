@@ -1,7 +1,7 @@
 """Long-run numerical robustness: every filter on every plant's FMU data keeps a symmetric positive
 definite covariance and a finite estimate.
 
-    python -m estimators.robustness [--steps 1000000] [--json]
+    python -m experiments.robustness [--steps 1000000] [--json]
 
 For each plant (``stochastic``, ``uav``, ``two_link``) the FMU is stepped ``steps`` times (the arm
 under a joint PD on its true state, the UAV on a slowly varying command pattern, the stochastic
@@ -21,8 +21,12 @@ import time
 
 import numpy as np
 
-from .filters import CKF, EKF, SRCKF, UKF, AdaptiveCKF
-from .gaussian import Gaussian
+import fmus
+from cosim.plant import Plant
+from estimators import CKF, EKF, SRCKF, UKF, AdaptiveCKF, Gaussian
+from estimators.arm import two_link_model
+from estimators.stochastic import stochastic_model
+from estimators.uav import uav_model
 
 FILTER_NAMES = ("ekf", "ukf", "ckf", "srckf", "ackf")
 
@@ -34,12 +38,7 @@ def make_filter(name: str, model):
 
 def plant_data(plant: str, steps: int, seed: int = 1):
     """(inputs u (steps, p), measurements z (steps, m), truth x (steps, n), filter model, x0)."""
-    import fmus
-    from bridge.plant import Plant
-
     if plant == "stochastic":
-        from .a1 import plant_model
-
         p = Plant(fmus.path("stochastic"), name="sys")
         p.bind(["r"], ["x", "y", "k"])
         p.reset(0.0, {"seed": seed})
@@ -50,10 +49,8 @@ def plant_data(plant: str, steps: int, seed: int = 1):
             p.step(float(k), 1.0)
             z[k], x[k] = p.y[1], p.y[0]
         p.close()
-        return u, z, x, plant_model(0.1, 0.01), np.array([1.0])
+        return u, z, x, stochastic_model(0.1, 0.01), np.array([1.0])
     if plant == "uav":
-        from .uav import uav_model
-
         dt = 0.05
         p = Plant(fmus.path("uav"), name="uav")
         p.bind(["v_cmd", "wz_cmd"], ["px", "py", "psi", "v", "wz", "px_meas", "py_meas", "psi_meas"])
@@ -69,8 +66,6 @@ def plant_data(plant: str, steps: int, seed: int = 1):
         Q = np.diag([0.1**2 * dt, 0.1**2 * dt, 1e-6, 1e-4, 1e-4])  # the wind, unknown to the filter
         return u, z, x, uav_model(dt, Q, np.diag([0.05**2, 0.05**2, 0.01**2])), np.zeros(5)
     if plant == "two_link":
-        from .arm import two_link_model
-
         dt = 1e-3
         p = Plant(fmus.path("two_link"), name="arm")
         p.bind(["tau1", "tau2"], ["q1", "dq1", "q2", "dq2", "q1_meas", "q2_meas"])
@@ -119,7 +114,7 @@ def run(steps: int, plants=("stochastic", "uav", "two_link"), filters=FILTER_NAM
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m estimators.robustness")
+    ap = argparse.ArgumentParser(prog="python -m experiments.robustness")
     ap.add_argument("--steps", type=int, default=1_000_000)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)

@@ -1,7 +1,7 @@
 """Paper B's noise tuning (§2.4, §3.2): ``fmulink tune`` and ``fmulink reproduce pso``.
 
 Data: closed-loop runs of experiment B (the arm scenario, FL + SMC + fuzzy with its EKF, see
-:mod:`controllers.experiment_b`), one per noise seed, recorded through the campaign runner (so on
+:mod:`experiments.robot`), one per noise seed, recorded through the campaign runner (so on
 Dask with ``workers``/``scheduler``). The tuned filter then re-filters those runs offline, as the
 paper does: the paper's plain 4-state EKF on the nominal model, P0 = ones(4, 4), with diagonal
 Q = diag(q1..q4) and R = diag(r1, r2); fitness = its position MSE (eq. 23) averaged over the K
@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bridge.campaign import Runner, values
+from cosim.campaign import Runner, values
 from estimators.tuning import METHODS, ArmNoise
 
 BOX = (-10.0, 0.0)  # log10 range of every entry of the diagonals
@@ -64,7 +64,7 @@ def seeds_for(seed: int, train: int, heldout: int) -> tuple[list[int], list[int]
 
 
 def _record(seed: int, scenario=None):
-    from .experiment_b import record
+    from .robot import record
 
     return record(seed, scenario=scenario, steps=None)
 
@@ -83,7 +83,7 @@ def closed_loop_mse(item, scenario=None, variant: str = "fl_smc_fuzzy", objectiv
     (Q = diag(10^theta[:n]), R = diag(10^theta[n:])) in it; ``objective="estimate"``: the run's
     position-estimate MSE (paper B's fitness), ``"tracking"``: the mean squared tracking error of the
     true joint angles after 1 s (rad^2), what the controller is for."""
-    from .experiment_b import TARGET, closed_loop, scenario_for
+    from .robot import TARGET, closed_loop, scenario_for
 
     theta, seed = item
     th = np.asarray(theta, dtype=float)
@@ -157,16 +157,17 @@ def tune(scenario, method: str = "pso", iterations: int = 100, swarm: int = 20, 
         raise ValueError(f"fitness must be offline or closed-loop and objective one of {OBJECTIVES}, got "
                          f"{fitness!r} and {objective!r}")
     if objective == "tracking" and fitness != "closed-loop":
-        from bridge.errors import ScenarioError
+        from base.errors import ScenarioError
 
         raise ScenarioError("tune: --objective tracking needs --fitness closed-loop (the tracking depends on the "
                             "filter in the loop; recorded runs cannot show it)")
     t0 = time.perf_counter()
     seed = scenario.simulation.seed if scenario.simulation.seed is not None else 1
     train_seeds, held_seeds = seeds_for(seed, seeds, heldout)
-    model = (scenario.estimator.model if scenario.estimator is not None else "") or "two_link"
+    estimator = scenario.section("estimator")
+    model = (estimator.model if estimator is not None else "") or "two_link"
     if model not in MODEL_STATES:
-        from bridge.errors import ScenarioError
+        from base.errors import ScenarioError
 
         raise ScenarioError(f"{scenario.source}: estimator.model: tune tunes the arm's EKF ("
                             f"{', '.join(MODEL_STATES)}), got {model!r}")
@@ -180,8 +181,8 @@ def tune(scenario, method: str = "pso", iterations: int = 100, swarm: int = 20, 
             held = ClosedLoopArmNoise(scenario, held_seeds, runner, n, objective) if heldout else None
         t1 = time.perf_counter()
         own = None  # the scenario's own Q, R (log10): one of the initial candidates, and reported beside
-        if scenario.estimator is not None and len(scenario.estimator.q) == n and len(scenario.estimator.r) == 2:
-            own = _theta(scenario.estimator.q, scenario.estimator.r)
+        if estimator is not None and len(estimator.q) == n and len(estimator.r) == 2:
+            own = _theta(estimator.q, estimator.r)
         res = optimise(method, train, iterations, swarm, seed, bar, start=own)
         t2 = time.perf_counter()
         held_mse = float(held(res.x[None])[0]) if held else None
@@ -265,7 +266,7 @@ def tune_table(out: dict) -> str:
 def reproduce(seed: int = 1, seeds: int = 3, heldout: int = 5, swarm: int = 20, budgets=BUDGETS, workers=None,
               scheduler=None, plot_dir=None) -> dict:
     """``fmulink reproduce pso``: Tables 1, 3 and 4 of paper B, measured, and the held-out check."""
-    from bridge import scenario as sc
+    from cosim import scenario as sc
 
     t0 = time.perf_counter()
     base = sc.load("two_link")

@@ -13,20 +13,44 @@ import time
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
+from typing import Iterable, Iterator, Protocol, Sequence, runtime_checkable
 
-from .clock import to_s
-from .errors import FmuError, FmulinkError, ScenarioError
-from .master import Connection, Event, Master, RunResult
-from .observers import CsvRecorder, PlotObserver
+import fmus
+from base.clock import to_s
+from base.errors import FmuError, FmulinkError, ScenarioError
+
+from .master import Master, Observer, RunResult
+from .observers import CsvRecorder, MemoryRecorder, PlotObserver
 from .plant import Plant
 from .scenario import Scenario
+
+Requirement = tuple[str, str, str, str]  # (plant, variable, role as in Plant.problem, the scenario key naming it)
+
+
+@runtime_checkable
+class Requires(Protocol):
+    """A section value that names plant variables (the ``[vehicle]`` mapping) lists them for :func:`check`."""
+
+    def requirements(self, scenario: Scenario, plants: dict[str, Plant]) -> Iterable[Requirement]: ...
+
+
+class Driver(Protocol):
+    """Runs a master in place of ``Master.run``, e.g. the plant as a MAVLink vehicle (:mod:`bridge.sitl`).
+
+    ``driven`` names the inputs the driver writes itself (``Master.driven``); ``run`` steps the master
+    to its end with ``observers`` and may add its own entries to ``summary`` (kept on failure too).
+    It raises like ``Master.run``, with the partial result attached to the error as ``.result``.
+    """
+
+    transport: str  # for the summary
+
+    def driven(self, scenario: Scenario, plants: dict[str, Plant]) -> dict[str, list[str]]: ...
+
+    def run(self, master: Master, observers: Sequence[Observer], folder: Path, summary: dict) -> RunResult: ...
 
 
 def resolve_fmu(fmu: str, base_dir: Path) -> Path:
     """A built-in plant name (built on first use) or a path relative to ``base_dir``."""
-    import fmus
-
     if fmu in fmus.PLANTS:
         return fmus.path(fmu)
     return (base_dir / fmu).resolve() if not Path(fmu).is_absolute() else Path(fmu)
@@ -66,10 +90,8 @@ def checked_plants(scenario: Scenario) -> Iterator[dict[str, Plant]]:
 def driven_session(scenario: Scenario, inputs: list[str], plant: str | None = None):
     """A closed loop run by the caller: the scenario's plant (default the main one) with ``inputs``
     written by the caller before each ``session.step()``. Yields ``(session, plant, recorder)``, the
-    recorder a :class:`bridge.observers.MemoryRecorder` of every output and driven input; on exit the
+    recorder a :class:`cosim.observers.MemoryRecorder` of every output and driven input; on exit the
     session is finished (marked incomplete if the loop raised) and the plants are closed."""
-    from .observers import MemoryRecorder
-
     name = plant or scenario.main_plant.name
     with checked_plants(scenario) as plants:
         master = build_master(scenario, plants, {name: list(inputs)})
@@ -107,20 +129,10 @@ def check(scenario: Scenario, plants: dict[str, Plant]) -> None:
             need(spec.name, var, "start", f"plants.{spec.name}.start_values.{var}")
     for i, (p, v) in enumerate(scenario.record or ()):
         need(p, v, "output", f"output.record[{i}]")
-    v = scenario.vehicle
-    if v is not None:
-        from .vehicle import UAV_VARIABLES, resolve_profile
-
-        vplant = v.plant or scenario.main_plant.name
-        if resolve_profile(v, plants[vplant]) == "uav":
-            for role, var in UAV_VARIABLES.items():
-                need(vplant, v.variables.get(role, var), "input" if role in ("v_cmd", "wz_cmd") else "output",
-                     f"vehicle (uav profile: {role})")
-        else:
-            for var in v.commands or ():
-                need(vplant, var, "input", "vehicle.commands")
-            for var in v.telemetry or ():
-                need(vplant, var, "output", "vehicle.telemetry")
+    for value in scenario.sections.values():
+        if isinstance(value, Requires):
+            for req in value.requirements(scenario, plants):
+                need(*req)
     single = len(scenario.plants) == 1
     for i, col in enumerate(scenario.plot or ()):
         plant, dot, var = col.partition(".")
@@ -157,8 +169,7 @@ def build_master(scenario: Scenario, plants: dict[str, Plant], driven: dict[str,
         return Master(
             plants=plants, start_ns=sim.start_ns, stop_ns=sim.stop_ns, step_ns=sim.step_ns,
             every={p.name: p.every for p in scenario.plants}, start_values=start_values,
-            connections=[Connection(c.src, c.src_var, c.dst, c.dst_var) for c in scenario.connections],
-            events=[Event(e.time_ns, e.plant, e.variable, e.value) for e in scenario.events],
+            connections=scenario.connections, events=scenario.events,
             record=record, driven=driven)
     except ScenarioError as e:
         raise ScenarioError(f"{scenario.source}: {e}") from None
@@ -175,20 +186,14 @@ def default_out_dir(scenario: Scenario) -> Path:
     return Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
 
 
-@dataclass(frozen=True)
-class Endpoint:
-    """Run only the vehicle side, on ``url`` (``fmulink vehicle``), for a stack or client elsewhere."""
-
-    url: str
-    realtime: bool = True
-
-
-def execute(scenario: Scenario, out_dir: Path | None = None, options=None, endpoint: Endpoint | None = None,
-            log=None) -> RunOutcome:
-    """Run ``scenario`` into ``out_dir``; on failure write the incomplete run and re-raise the error
-    (with ``.outcome`` attached). ``options`` (:class:`bridge.sitl.LinkOptions`) apply to MAVLink runs."""
+def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | None = None) -> RunOutcome:
+    """Run ``scenario`` into ``out_dir`` (by ``driver``, default ``Master.run``); on failure write the
+    incomplete run and re-raise the error (with ``.outcome`` attached)."""
     import tomli_w
 
+    if driver is None and scenario.simulation.transport != "direct":
+        raise ScenarioError(f"{scenario.source}: simulation.transport: {scenario.simulation.transport!r} runs the "
+                            "plant as a MAVLink vehicle: run it with bridge.sitl.execute")
     wall0 = time.perf_counter()
     folder = (Path(out_dir) if out_dir is not None else default_out_dir(scenario)).resolve()
     summary = {"status": "error", "complete": False, "scenario": scenario.name, "scenario_file": scenario.source,
@@ -201,22 +206,8 @@ def execute(scenario: Scenario, out_dir: Path | None = None, options=None, endpo
         plants = open_plants(scenario)
         summary["plant"] = str(plants[scenario.main_plant.name].path)
         check(scenario, plants)
-        transport = scenario.simulation.transport if endpoint is None else "link"
-        summary["transport"] = transport if endpoint is None else endpoint.url
-        if transport != "direct":
-            from . import sitl
-
-            if scenario.vehicle is None:
-                from dataclasses import replace
-
-                from .vehicle import VehicleSpec
-
-                scenario = replace(scenario, vehicle=VehicleSpec())
-            options = options or sitl.LinkOptions()
-            vehicle_plant, _, inputs = sitl.plan(plants, scenario)
-            master = build_master(scenario, plants, {vehicle_plant: inputs})
-        else:
-            master = build_master(scenario, plants)
+        summary["transport"] = driver.transport if driver is not None else "direct"
+        master = build_master(scenario, plants, driver.driven(scenario, plants) if driver is not None else None)
         folder.mkdir(parents=True, exist_ok=True)
         (folder / "scenario.toml").write_text(tomli_w.dumps(_toml_clean(scenario.to_toml_dict())))
         csv = folder / "results.csv"
@@ -226,26 +217,10 @@ def execute(scenario: Scenario, out_dir: Path | None = None, options=None, endpo
         started = True
         summary.update(results=str(csv), plot=str(png))
         observers = [CsvRecorder(csv), plot]
-        if transport == "direct":
-            result = master.run(observers)
-        else:
-            tlog = folder / "mavlink.tlog"
-            summary["tlog"] = str(tlog)
-            if endpoint is not None:
-                summary["mode"] = "realtime" if endpoint.realtime else "lockstep"
-                vehicle, result = sitl.serve(master, vehicle_plant, scenario.vehicle, endpoint.url,
-                                             realtime=endpoint.realtime, observers=observers, tlog_path=tlog,
-                                             log=log, options=options)
-                summary["mavlink"] = _link_summary(vehicle, None)
-            else:
-                out = sitl.run(master, vehicle_plant, scenario, transport, observers, tlog, log=log, options=options)
-                result = out.result
-                summary["mavlink"] = _link_summary(out.vehicle, out.stack)
+        result = master.run(observers) if driver is None else driver.run(master, observers, folder, summary)
         summary.update(status="ok", complete=True)
     except FmulinkError as e:
         result = getattr(e, "result", None)
-        if getattr(e, "vehicle", None) is not None:
-            summary["mavlink"] = _link_summary(e.vehicle, None)
         summary["error"] = str(e)
         if started:
             summary["status"] = "incomplete"
@@ -265,19 +240,6 @@ def execute(scenario: Scenario, out_dir: Path | None = None, options=None, endpo
         raise_it.outcome = outcome
         raise raise_it
     return outcome
-
-
-def _link_summary(vehicle, stack) -> dict:
-    out = {"vehicle": dict(vehicle.stats.__dict__), "vehicle_link": vehicle.channel.stats.as_dict()}
-    link = vehicle.channel.link
-    if hasattr(link, "counts"):
-        out["vehicle_faults"] = dict(link.counts)
-    if stack is not None:
-        out["stack_link"] = stack.channel.stats.as_dict()
-        out["stack_frames"] = stack.frames
-        if hasattr(stack.channel.link, "counts"):
-            out["stack_faults"] = dict(stack.channel.link.counts)
-    return out
 
 
 def _toml_clean(d):

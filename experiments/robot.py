@@ -30,22 +30,10 @@ import numpy as np
 from estimators import EKF
 from estimators.arm import paper_prior, two_link_model
 
-from .robot import FeedbackLinearization, FuzzyGain
+from controllers.robot import EXTRA, VARIANTS
 
 DT = 1e-3
 TARGET = (math.radians(70.0), math.radians(90.0))
-VARIANTS = {
-    "fl": lambda: FeedbackLinearization(k0=200, k1=50),
-    "fl_smc": lambda: FeedbackLinearization(k0=200, k1=50, switching="sign", K=10, lam=5),
-    # fuzzy gain: 10 far from the surface (the paper's K), 5 near it, memberships centred at +-0.5 with
-    # width 0.25 (chosen with the plain EKF from a small grid; kept when the disturbance states came)
-    "fl_smc_fuzzy": lambda: FeedbackLinearization(k0=200, k1=50, switching="fuzzy", K=10, lam=5,
-                                                  fuzzy=FuzzyGain(small=5.0, big=10.0, centre=0.5, width=0.25)),
-}
-# the same with paper B's printed rule base (N -> big, Z -> small, P -> small), reported beside
-EXTRA = {"fl_smc_fuzzy_paper_rules": lambda: FeedbackLinearization(
-    k0=200, k1=50, switching="fuzzy", K=10, lam=5,
-    fuzzy=FuzzyGain(small=5.0, big=10.0, centre=0.5, width=0.25, rule_base="paper"))}
 EKF_Q = np.diag([1e-8, 1e-4, 1e-8, 1e-4, 1e-2, 1e-2])  # arm states, then the disturbance d1, d2
 PLAIN_EKF_Q = np.diag([1e-8, 1e-3, 1e-8, 1e-3])  # the 4-state EKF without d (the paper's form)
 EKF_R = 1e-5 * np.eye(2)
@@ -53,7 +41,7 @@ EKF_R = 1e-5 * np.eye(2)
 
 def scenario_for(seed: int, steps: int | None = 4000, scenario=None):
     """The arm scenario (default ``scenarios/two_link.toml``) with its torques left to the loop."""
-    from bridge import scenario as sc
+    from cosim import scenario as sc
 
     base = scenario if scenario is not None else sc.load("two_link")
     spec = base.plants[0]
@@ -68,7 +56,7 @@ def closed_loop(variant: str, scenario, disturbance: bool = True, ekf_q=None, ek
     """One closed-loop run: returns time (T+1,), true angles q (T+1, 2), measured angles z (T+1, 2),
     the EKF's estimates (T+1, n) and the torques (T, 2). ``ekf_q``, ``ekf_r``: the diagonals of the
     EKF's Q and R instead of the defaults."""
-    from bridge.run import driven_session
+    from cosim.run import driven_session
 
     dt = scenario.simulation.step_ns / 1e9
     with driven_session(scenario, ["tau1", "tau2"]) as (session, plant, rec):
@@ -160,7 +148,7 @@ def _ratios(item) -> tuple[float, float]:
 
 def over_seeds(seeds, workers=None, scheduler=None) -> dict:
     """The fuzzy-vs-SMC ratios on each seed (the campaign runner), their mean and worst."""
-    from bridge.campaign import campaign
+    from cosim.campaign import campaign
 
     outcomes = campaign(_ratios, list(seeds), workers, scheduler)
     ok = [(o.item, *o.value) for o in outcomes if o.ok]

@@ -21,7 +21,8 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from .errors import FmulinkError
+from base.errors import FmulinkError
+
 from .links import Link
 
 MAV = mavlink

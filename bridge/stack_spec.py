@@ -1,0 +1,98 @@
+"""The ``[stack]`` table: the controller stack's configuration (see :mod:`bridge.stack`).
+
+    [stack]
+    controller = "waypoints"          # a controller of controllers.registry (its own keys below it)
+    altitude = 2.0                    # uav: commanded height above home, m
+    reference = [1.22, 1.57]          # the reference handed to the controller every frame
+    state = ["q1_meas", "dq1"]        # generic, no [estimator]: the telemetry values of a "state" estimate
+    prestream = 1.0                   # real time, PX4: s of setpoint stream before OFFBOARD
+    command_retry = 0.5               # s before an unacknowledged command is sent again
+    stream_interval_us = 50000        # real time: the telemetry interval the stack asks for (20 Hz)
+    waypoints = [[6.0, 0.0], ...]     # the controller's keys: waypoints, acceptance_radius, kp, kd,
+                                      # limit, command, map, duration, horizon, u_min, ... (each
+                                      # controller's entry in controllers.registry lists its own)
+
+With an ``[estimator]`` table the stack runs that filter; this section checks it against its model
+and the controller (the model defaults to the vehicle plant's built-in name).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any, Mapping
+
+from base.errors import EstimatorError, ScenarioError
+from base.tables import TableReader
+from controllers.registry import CONTROLLERS, param_names, parse_params
+from estimators.registry import MODELS, EstimatorSpec, entry
+
+
+@dataclass(frozen=True)
+class StackSpec:
+    """The ``[stack]`` table of a scenario."""
+
+    controller: str = "waypoints"
+    altitude: float = 2.0  # uav: commanded height above home (reported by the planar vehicle)
+    state: tuple[str, ...] = ()  # generic: the telemetry values that form the controller's estimate
+    reference: tuple[float, ...] = ()
+    prestream: float = 1.0
+    command_retry: float = 0.5
+    stream_interval_us: int = 50_000  # real time: the telemetry rate the stack asks for (20 Hz)
+    params: Mapping[str, Any] = field(default_factory=dict)  # the controller's keys as given
+    estimator: EstimatorSpec | None = None  # the scenario's [estimator], its model resolved
+
+
+STACK_KEYS = ("controller", "altitude", "state", "reference", "prestream", "command_retry", "stream_interval_us")
+
+
+def parse_stack(raw: dict, source: str) -> StackSpec:
+    r = TableReader(source, raw, "stack", set(STACK_KEYS) | param_names())
+    kw: dict[str, Any] = {}
+    if "controller" in raw:
+        kw["controller"] = r.get("controller", (str,), "a controller name")
+        if kw["controller"] not in CONTROLLERS:
+            raise r.error("controller", f"expected one of {', '.join(CONTROLLERS)}, got {kw['controller']!r}")
+    for k in ("altitude", "prestream", "command_retry"):
+        if k in raw:
+            kw[k] = float(r.get(k, (int, float), "a number"))
+    if "stream_interval_us" in raw:
+        kw["stream_interval_us"] = r.get("stream_interval_us", (int,), "an integer number of microseconds")
+    if "reference" in raw:
+        kw["reference"] = r.numbers("reference")
+    if "state" in raw:
+        v = r.get("state", (list,), "an array of telemetry variable names")
+        kw["state"] = tuple(str(c) for c in v)
+    kw["params"] = parse_params(r, sorted(param_names()))
+    return StackSpec(**kw)
+
+
+class StackSection:
+    """The ``[stack]`` table as a scenario section (:class:`cosim.scenario.Section`); it needs a
+    ``[vehicle]`` and takes the ``[estimator]``, resolving its model."""
+
+    name = "stack"
+
+    def parse(self, table: Mapping[str, Any], source: str, core, parsed: dict) -> StackSpec:
+        vehicle = parsed.get("vehicle")
+        if vehicle is None:
+            raise ScenarioError(f"{source}: stack: a stack needs a [vehicle] to talk to")
+        stack = parse_stack(table, source)
+        estimator = parsed.get("estimator")
+        if estimator is None:
+            return stack
+        names = [p.name for p in core.plants]
+        main_fmu = core.plants[names.index(vehicle.plant or core.simulation.plant or names[0])].fmu
+        model = estimator.model or (main_fmu if main_fmu in MODELS else "")
+        if not model:
+            raise ScenarioError(f"{source}: estimator.model: the stack's filter needs a model: one of "
+                                f"{', '.join(MODELS)}")
+        try:
+            entry(model, estimator.q, estimator.r)
+        except EstimatorError as e:
+            raise ScenarioError(f"{source}: {e}") from None
+        estimator = replace(estimator, model=model)
+        parsed["estimator"] = estimator  # the scenario's [estimator] carries the model it runs
+        return replace(stack, estimator=estimator)
+
+
+SECTION = StackSection()

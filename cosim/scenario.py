@@ -1,0 +1,381 @@
+"""Scenarios: TOML files read into frozen, validated dataclasses.
+
+A scenario names its plants (a built-in plant name such as ``uav`` or an FMU path, relative to the
+scenario file), their start values, the connections between them, timed events and what to record
+and plot. Every key is checked: an unknown key, a wrong type or a bad value is a
+:class:`ScenarioError` naming the file, the key and what was expected. Whether the variables a
+scenario names exist in its FMUs is checked when the run is set up (:func:`cosim.run.check`).
+
+Layout (every table but ``[plants.*]`` is optional)::
+
+    name = "default"                  # default: the file's stem
+    description = "..."
+
+    [simulation]
+    start_time = 0.0                  # s
+    stop_time = 30.0                  # s
+    step = 0.01                       # base communication step, s (an integer number of ns)
+    seed = 1                          # plant i (in file order) gets seed + i in its `seed` parameter
+    plant = "uav"                     # the plant `--plant FMU` replaces (default: the only plant)
+
+    [plants.uav]
+    fmu = "uav"                       # built-in plant, or path to an .fmu
+    interface = "auto"                # auto | cs | me
+    every = 1                         # steps every N base steps
+    solver = "rk4"                    # model exchange: euler | rk4
+    substeps = 1                      # model exchange: solver steps per communication step
+    start_values = { tau_v = 0.5 }    # parameters and inputs at the start
+
+    [[connections]]
+    from = "a.y"                      # output of plant a
+    to = "b.u"                        # input of plant b (one step of delay, see cosim.master)
+
+    [[events]]
+    time = 5.0
+    set = "uav.v_cmd"
+    value = 1.0
+
+    [output]
+    record = ["uav.px"]               # default: every output of every plant
+    plot = ["uav.px"]                 # default: the first 8 recorded columns
+
+    include = ["tuned.toml"]          # top-level key: files (relative to this one) whose tables are
+                                      # read first; this file's own tables replace theirs
+
+Sections. The tables of the layers above the co-simulation core are parsed by those layers, each
+by a :class:`Section` handed to :func:`load` / :func:`parse`: ``[estimator]``
+(:mod:`estimators.registry`), ``[vehicle]`` and ``[stack]`` (:mod:`bridge.vehicle_spec`,
+:mod:`bridge.stack_spec`); :func:`bridge.scenario.load` reads a file with all of them. A scenario
+keeps each parsed value (``scenario.section("vehicle")``) and the table as written, which
+:meth:`Scenario.to_toml_dict` writes back.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Mapping, Protocol, Sequence
+
+from base.clock import to_ns
+from base.errors import ScenarioError
+from base.tables import TableReader, split_ref, type_name
+
+from .master import Connection, Event
+from .plant import INTERFACES, SOLVERS
+
+Value = float | int | bool
+LINK_TRANSPORTS = ("inproc", "loopback", "udp", "tcp")  # the plant as a MAVLink vehicle (bridge.sitl)
+TRANSPORTS = ("direct",) + LINK_TRANSPORTS  # direct: the master alone, no MAVLink
+
+
+@dataclass(frozen=True)
+class PlantSpec:
+    name: str
+    fmu: str  # as written: a built-in plant name or a path
+    base_dir: Path  # where a relative path is resolved
+    interface: str = "auto"
+    every: int = 1
+    solver: str = "rk4"
+    substeps: int = 1
+    start_values: Mapping[str, Value] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Simulation:
+    start_ns: int = 0
+    stop_ns: int = 1_000_000_000
+    step_ns: int = 10_000_000
+    seed: int | None = None  # None: every plant keeps its FMU's default seed
+    plant: str | None = None
+    transport: str = "direct"  # direct (no MAVLink) | inproc | loopback | udp | tcp
+
+
+class Section(Protocol):
+    """A scenario table owned by a layer above the core: ``name`` is the table's key; ``parse`` turns
+    it into that layer's value, given the scenario's core and the sections parsed before it."""
+
+    name: str
+
+    def parse(self, table: Mapping[str, Any], source: str, core: "Scenario", parsed: Mapping[str, Any]) -> Any: ...
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    source: str  # file path or "<embedded default>"
+    description: str
+    simulation: Simulation
+    plants: tuple[PlantSpec, ...]
+    connections: tuple[Connection, ...] = ()
+    events: tuple[Event, ...] = ()
+    record: tuple[tuple[str, str], ...] | None = None
+    plot: tuple[str, ...] | None = None
+    sections: Mapping[str, Any] = field(default_factory=dict)  # name -> the value its Section parsed
+    tables: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)  # name -> the table as written
+
+    def section(self, name: str) -> Any:
+        """The parsed ``[name]`` table (``vehicle``, ``stack``, ``estimator``), or None if absent."""
+        return self.sections.get(name)
+
+    def with_section(self, name: str, value: Any) -> "Scenario":
+        return replace(self, sections={**self.sections, name: value})
+
+    @property
+    def main_plant(self) -> PlantSpec:
+        name = self.simulation.plant or self.plants[0].name
+        return next(p for p in self.plants if p.name == name)
+
+    def replace_plant(self, fmu: str, base_dir: Path) -> "Scenario":
+        """The same scenario with the main plant's FMU swapped (``--plant``)."""
+        main = self.main_plant
+        plants = tuple(replace(p, fmu=fmu, base_dir=base_dir) if p is main else p for p in self.plants)
+        return replace(self, plants=plants)
+
+    def with_simulation(self, **changes) -> "Scenario":
+        return replace(self, simulation=replace(self.simulation, **changes))
+
+    def to_toml_dict(self) -> dict[str, Any]:
+        """The resolved scenario, as a TOML-writable dict (times in seconds)."""
+        s = self.simulation
+        out: dict[str, Any] = {"name": self.name}
+        if self.description:
+            out["description"] = self.description
+        out["simulation"] = {"start_time": s.start_ns / 1e9, "stop_time": s.stop_ns / 1e9, "step": s.step_ns / 1e9,
+                             "plant": self.main_plant.name}
+        if s.seed is not None:
+            out["simulation"]["seed"] = s.seed
+        out["plants"] = {}
+        for p in self.plants:
+            fmu = p.fmu if _is_builtin(p.fmu) else str((p.base_dir / p.fmu).resolve())
+            d: dict[str, Any] = {"fmu": fmu, "interface": p.interface, "every": p.every, "solver": p.solver,
+                                 "substeps": p.substeps}
+            if p.start_values:
+                d["start_values"] = dict(p.start_values)
+            out["plants"][p.name] = d
+        if self.connections:
+            out["connections"] = [{"from": f"{c.src}.{c.src_var}", "to": f"{c.dst}.{c.dst_var}"}
+                                  for c in self.connections]
+        if self.events:
+            out["events"] = [{"time": e.time_ns / 1e9, "set": f"{e.plant}.{e.variable}", "value": e.value}
+                             for e in self.events]
+        if s.transport != "direct":
+            out["simulation"]["transport"] = s.transport
+        for name, table in self.tables.items():
+            out[name] = dict(table)
+        output = {}
+        if self.record is not None:
+            output["record"] = [f"{p}.{v}" for p, v in self.record]
+        if self.plot is not None:
+            output["plot"] = list(self.plot)
+        if output:
+            out["output"] = output
+        return out
+
+
+def _is_builtin(fmu: str) -> bool:
+    import fmus
+
+    return fmu in fmus.PLANTS
+
+
+CORE_KEYS = {"name", "description", "simulation", "plants", "connections", "events", "output", "include"}
+
+
+def parse(raw: Mapping[str, Any], source: str, base_dir: Path, name: str, sections: Sequence[Section] = ()) -> Scenario:
+    """Build a :class:`Scenario` from parsed TOML ``raw``; ``source`` names it in errors. Tables other
+    than the core's are parsed by ``sections`` (a table no section claims is an unknown key)."""
+    top = TableReader(source, raw, "", CORE_KEYS | {sec.name for sec in sections})
+    name = top.get("name", (str,), "a string", name)
+    description = top.get("description", (str,), "a string", "")
+    sr = TableReader(source, top.get("simulation", (dict,), "a table", {}), "simulation",
+                     {"start_time", "stop_time", "step", "seed", "plant", "transport"})
+    simulation = _simulation(sr)
+    plants = _plants(top, base_dir)
+    names = [p.name for p in plants]
+    main = simulation.plant
+    if main is None and len(plants) > 1:
+        raise sr.error("plant", f"required with several plants: which of {', '.join(names)} does --plant replace?")
+    if main is not None and main not in names:
+        raise sr.error("plant", f"no plant {main!r} (plants: {', '.join(names)})")
+
+    def plant_of(key: str, plant: str) -> str:
+        if plant not in names:
+            raise ScenarioError(f"{source}: {key}: no plant {plant!r} (plants: {', '.join(names)})")
+        return plant
+
+    connections, events = _connections(top, plant_of), _events(top, plant_of)
+    record, plot = _output(top, plant_of)
+    core = Scenario(name, source, description, simulation, plants, connections, events, record, plot)
+    parsed: dict[str, Any] = {}
+    tables = {}
+    for sec in sections:  # in the order given: a section sees those before it (and may refine them)
+        table = top.get(sec.name, (dict,), "a table", None)
+        if table is not None:
+            parsed[sec.name] = sec.parse(table, source, core, parsed)
+            tables[sec.name] = table
+    return replace(core, sections=parsed, tables=tables)
+
+
+def _simulation(sr: TableReader) -> Simulation:
+    """``[simulation]`` (the main plant's name is checked against the plants by the caller)."""
+    start = sr.time("start_time", 0)
+    stop = sr.time("stop_time", None, required=True)
+    step = sr.time("step", None, required=True)
+    if step <= 0:
+        raise sr.error("step", f"must be positive, got {sr.table['step']!r}")
+    if stop < start:
+        raise sr.error("stop_time", f"{sr.table['stop_time']!r} is before start_time {start / 1e9!r}")
+    seed = sr.get("seed", (int,), "an integer", None)
+    main = sr.get("plant", (str,), "a plant name", None)
+    transport = sr.get("transport", (str,), "a transport name", "direct")
+    if transport not in TRANSPORTS:
+        raise sr.error("transport", f"expected one of {', '.join(TRANSPORTS)}, got {transport!r}")
+    return Simulation(start, stop, step, seed, main, transport)
+
+
+def _plants(top: TableReader, base_dir: Path) -> tuple[PlantSpec, ...]:
+    """``[plants.NAME]``, in file order."""
+    plants_raw = top.get("plants", (dict,), "a table of plants", None, required=True)
+    if not plants_raw:
+        raise top.error("plants", "at least one plant is needed")
+    plants = []
+    for pname, praw in plants_raw.items():
+        if not pname.isidentifier():
+            raise top.error(f"plants.{pname}", "a plant name must be an identifier (letters, digits, _)")
+        pr = TableReader(top.source, praw, f"plants.{pname}",
+                         {"fmu", "interface", "every", "solver", "substeps", "start_values"})
+        fmu = pr.get("fmu", (str,), "a built-in plant name or an FMU path", None, required=True)
+        interface = pr.get("interface", (str,), "auto, cs or me", "auto")
+        if interface not in INTERFACES:
+            raise pr.error("interface", f"expected one of {', '.join(INTERFACES)}, got {interface!r}")
+        every = pr.get("every", (int,), "a positive integer", 1)
+        if every < 1:
+            raise pr.error("every", f"expected a positive integer, got {every}")
+        solver = pr.get("solver", (str,), "euler or rk4", "rk4")
+        if solver not in SOLVERS:
+            raise pr.error("solver", f"expected one of {', '.join(SOLVERS)}, got {solver!r}")
+        substeps = pr.get("substeps", (int,), "a positive integer", 1)
+        if substeps < 1:
+            raise pr.error("substeps", f"expected a positive integer, got {substeps}")
+        sv = pr.get("start_values", (dict,), "a table of variable = value", {})
+        for k, v in sv.items():
+            if not isinstance(v, (int, float, bool)) or (isinstance(v, float) and not math.isfinite(v)):
+                raise pr.error(f"start_values.{k}", f"expected a finite number or boolean, got {type_name(v)} {v!r}")
+        plants.append(PlantSpec(pname, fmu, base_dir, interface, every, solver, substeps, dict(sv)))
+    return tuple(plants)
+
+
+def _connections(top: TableReader, plant_of) -> tuple[Connection, ...]:
+    """``[[connections]]``: ``from = "a.y"``, ``to = "b.u"``."""
+    connections = []
+    for i, craw in enumerate(top.get("connections", (list,), "an array of tables", [])):
+        cr = TableReader(top.source, craw, f"connections[{i}]", {"from", "to"})
+        s, sv = cr.ref("from")
+        d, dv = cr.ref("to")
+        connections.append(Connection(plant_of(cr.key("from"), s), sv, plant_of(cr.key("to"), d), dv))
+    return tuple(connections)
+
+
+def _events(top: TableReader, plant_of) -> tuple[Event, ...]:
+    """``[[events]]``: ``time``, ``set = "plant.variable"``, ``value``."""
+    events = []
+    for i, eraw in enumerate(top.get("events", (list,), "an array of tables", [])):
+        er = TableReader(top.source, eraw, f"events[{i}]", {"time", "set", "value"})
+        t = er.time("time", required=True)
+        p, v = er.ref("set")
+        plant_of(er.key("set"), p)
+        value = er.get("value", (int, float, bool), "a number or boolean", None, required=True)
+        if isinstance(value, float) and not math.isfinite(value):
+            raise er.error("value", f"must be finite, got {value!r}")
+        events.append(Event(t, p, v, value))
+    return tuple(events)
+
+
+def _output(top: TableReader, plant_of) -> tuple[tuple[tuple[str, str], ...] | None, tuple[str, ...] | None]:
+    """``[output]``: (record, plot), each None when not given."""
+    out_raw = top.get("output", (dict,), "a table", {})
+    orr = TableReader(top.source, out_raw, "output", {"record", "plot"})
+    record = None
+    if "record" in out_raw:
+        rec = orr.get("record", (list,), 'an array of "plant.variable"')
+        record = []
+        for i, r in enumerate(rec):
+            p, v = split_ref(r, top.source, f"output.record[{i}]")
+            record.append((plant_of(f"output.record[{i}]", p), v))
+        record = tuple(record)
+    plot = None
+    if "plot" in out_raw:
+        pl = orr.get("plot", (list,), "an array of strings")
+        if not all(isinstance(x, str) for x in pl):
+            raise orr.error("plot", "expected an array of strings")
+        plot = tuple(pl)
+    return record, plot
+
+
+def _read_toml(p: Path, what: str) -> dict:
+    try:
+        with p.open("rb") as f:
+            return tomllib.load(f)
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"{p}: malformed TOML: {e}") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise ScenarioError(f"{p}: cannot read {what}: {e}") from None
+
+
+def _with_includes(raw: dict, p: Path) -> dict:
+    """``include = [...]``: each file's top-level tables first, then this file's (which win)."""
+    inc = raw.get("include")
+    if inc is None:
+        return raw
+    if not isinstance(inc, list) or not all(isinstance(x, str) for x in inc):
+        raise ScenarioError(f"{p}: include: expected an array of file paths, got {type_name(inc)} {inc!r}")
+    merged: dict = {}
+    for rel in inc:
+        q = (p.resolve().parent / rel)
+        if not q.is_file():
+            raise ScenarioError(f"{p}: include: no such file {rel!r} (looked for {q})")
+        part = _read_toml(q, "the included file")
+        if "include" in part:
+            raise ScenarioError(f"{q}: include: an included file cannot include others")
+        merged.update(part)
+    merged.update({k: v for k, v in raw.items() if k != "include"})
+    return merged
+
+
+def load(path: str | Path, sections: Sequence[Section] = ()) -> Scenario:
+    """Read a scenario file; a name without a path (``default``) is looked up in the shipped scenarios.
+    ``sections`` parse the tables of the layers above (see the module doc)."""
+    p = Path(path)
+    if not p.exists() and p.suffix == "" and p.parent == Path("."):
+        shipped = builtin_path(str(path))
+        if shipped is not None:
+            p = shipped
+    if not p.is_file():
+        raise ScenarioError(f"{path}: no such scenario file")
+    raw = _with_includes(_read_toml(p, "the scenario"), p)
+    return parse(raw, str(p), p.resolve().parent, p.stem, sections)
+
+
+def builtin_path(name: str) -> Path | None:
+    """The shipped scenario ``name`` (``scenarios/NAME.toml`` in the installed package), if any."""
+    import scenarios
+
+    p = Path(scenarios.__file__).parent / f"{name}.toml"
+    return p if p.is_file() else None
+
+
+def default(sections: Sequence[Section] = ()) -> Scenario:
+    """The embedded default scenario (``scenarios/default.toml``)."""
+    p = builtin_path("default")
+    assert p is not None, "scenarios/default.toml is part of the package"
+    return load(p, sections)
+
+
+def single_fmu(fmu: str, base_dir: Path, experiment: tuple[float, float, float], name: str) -> Scenario:
+    """One FMU alone over its default experiment, every output recorded (``fmulink run --plant X.fmu``)."""
+    start, stop, step = experiment
+    sim = Simulation(to_ns(start, "start_time"), to_ns(stop, "stop_time"), to_ns(step, "step"), None, "plant")
+    return Scenario(name, "<--plant without a scenario>", f"{fmu} over its default experiment", sim,
+                    (PlantSpec("plant", fmu, base_dir),))
