@@ -53,6 +53,18 @@ UNITS: dict[str, dict[str, int]] = {
     "kg": {"kg": 1},
     "kg.m2": {"kg": 1, "m": 2},
     "N.m": {"kg": 1, "m": 2, "s": -2},
+    "N": {"kg": 1, "m": 1, "s": -2},
+    "N.s/m": {"kg": 1, "s": -1},
+    "N.s2/m2": {"kg": 1, "m": -1},
+    "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
+    "N.s2/rad2": {"kg": 1, "m": 1, "rad": -2},
+    "N.m.s2/rad2": {"kg": 1, "m": 2, "rad": -2},
+    "Hz": {"s": -1},
+    # with a factor or offset to the SI base units (FMI BaseUnit attributes)
+    "deg": {"rad": 1, "factor": 0.017453292519943295},
+    "hPa": {"kg": 1, "m": -1, "s": -2, "factor": 100.0},
+    "gauss": {"kg": 1, "s": -2, "A": -1, "factor": 1e-4},
+    "degC": {"K": 1, "offset": 273.15},
 }
 
 _VARIABLE_KEYS = {"name", "causality", "variability", "type", "start", "unit", "description"}
