@@ -1,6 +1,7 @@
 """Scenario files as fmulink runs them: the co-simulation core's tables (:mod:`cosim.scenario`) with
 the sections of the layers above: ``[estimator]`` (:mod:`estimators.registry`), ``[vehicle]``
-(:mod:`bridge.vehicle_spec`) and ``[stack]`` (:mod:`bridge.stack_spec`), parsed in that order.
+(:mod:`bridge.vehicle_spec`), ``[stack]`` (:mod:`bridge.stack_spec`) and ``[physics]``
+(:mod:`bridge.physics.spec`), parsed in that order.
 """
 
 from __future__ import annotations
@@ -13,9 +14,10 @@ from cosim.scenario import Scenario, builtin_path
 from estimators import registry
 
 from . import stack_spec, vehicle_spec
+from .physics import spec as physics_spec
 
 __all__ = ["SECTIONS", "Scenario", "builtin_path", "default", "load", "parse"]
-SECTIONS = (registry.SECTION, vehicle_spec.SECTION, stack_spec.SECTION)
+SECTIONS = (registry.SECTION, vehicle_spec.SECTION, stack_spec.SECTION, physics_spec.SECTION)
 
 
 def _checked(s: Scenario) -> Scenario:

@@ -24,7 +24,7 @@ from cosim.scenario import LINK_TRANSPORTS
 from .channel import Channel, Tlog
 from .faults import Faults, FaultyLink
 from .links import InprocLink, LoopbackLink, open_link
-from .mapping import resolve_profile, vehicle_inputs, vehicle_telemetry
+from .mapping import UAV_VARIABLES, resolve_profile, vehicle_inputs, vehicle_telemetry
 from .stack import Stack
 from .vehicle import Vehicle
 from .vehicle_spec import VehicleSpec
@@ -191,11 +191,22 @@ class _VehicleDriver:
         self.options, self.log = options or LinkOptions(), log
         self.scenario = None
 
+    def prepare(self, scenario):
+        return scenario
+
     def driven(self, scenario, plants) -> dict[str, list[str]]:
         self.scenario = scenario
         name, _, inputs = plan(plants, scenario)
         self.plant = name
         return {name: inputs}
+
+    def reads(self, scenario, plants) -> dict[str, list[str]]:
+        spec = scenario.section("vehicle") or VehicleSpec()
+        plant = plants[self.plant]
+        if resolve_profile(spec, plant) == "uav":
+            roles = [r for r in UAV_VARIABLES if r not in ("v_cmd", "wz_cmd")]
+            return {self.plant: [spec.variables.get(r, UAV_VARIABLES[r]) for r in roles]}
+        return {self.plant: vehicle_telemetry(spec, plant)}
 
 
 class LockstepPair(_VehicleDriver):

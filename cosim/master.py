@@ -17,7 +17,8 @@ the sources' initial outputs (after every plant has initialised) before the firs
 
 ``driven`` inputs are bound like connection targets but written by the caller (``plant.u``, by
 position in ``plant.inputs``), e.g. a controller or the MAVLink vehicle endpoint; the value in
-``u`` when a plant steps is held over that step.
+``u`` when a plant steps is held over that step. ``read`` outputs are bound (in ``plant.y``, by
+position in ``plant.outputs``) for a caller that reads them without recording them.
 
 Events at or before the start time are start values (applied during initialisation); later ones
 change an input or a tunable parameter at the first communication point at or after their time.
@@ -95,6 +96,7 @@ class Master:
     events: Sequence[Event] = ()
     record: Sequence[tuple[str, str]] | None = None  # (plant, variable); default: every output
     driven: Mapping[str, Sequence[str]] = field(default_factory=dict)  # inputs the caller writes in plant.u
+    read: Mapping[str, Sequence[str]] = field(default_factory=dict)  # outputs the caller reads in plant.y
 
     def __post_init__(self):
         if self.step_ns <= 0:
@@ -150,6 +152,12 @@ class Master:
                 problems.append(f"record {plant}.{var}: no plant {plant!r}")
             elif p := self.plants[plant].problem(var, "output"):
                 problems.append(f"record {plant}.{var}: {p}")
+        for plant, vars_ in self.read.items():
+            for var in vars_:
+                if plant not in self.plants:
+                    problems.append(f"read output {plant}.{var}: no plant {plant!r}")
+                elif p := self.plants[plant].problem(var, "output"):
+                    problems.append(f"read output {plant}.{var}: {p}")
         for plant, values in self.start_values.items():
             for var in values:
                 if p := self.plants[plant].problem(var, "start"):
@@ -204,7 +212,7 @@ class Session:
             ins[c.dst].append(c.dst_var)
             if c.src_var not in outs[c.src]:
                 outs[c.src].append(c.src_var)
-        for p, v in m.record:
+        for p, v in [*m.record, *((p, v) for p, vs in m.read.items() for v in vs)]:
             if v not in outs[p]:
                 outs[p].append(v)
         for n in names:

@@ -35,16 +35,23 @@ class Requires(Protocol):
 
 
 class Driver(Protocol):
-    """Runs a master in place of ``Master.run``, e.g. the plant as a MAVLink vehicle (:mod:`bridge.sitl`).
+    """Runs a master in place of ``Master.run``, e.g. the plant as a MAVLink vehicle (:mod:`bridge.sitl`)
+    or as an autopilot's physics (:mod:`bridge.physics`).
 
-    ``driven`` names the inputs the driver writes itself (``Master.driven``); ``run`` steps the master
-    to its end with ``observers`` and may add its own entries to ``summary`` (kept on failure too).
-    It raises like ``Master.run``, with the partial result attached to the error as ``.result``.
+    Call order: ``prepare`` (the scenario as the driver runs it, e.g. with the step its peer asks for),
+    ``driven`` and ``reads`` (the inputs it writes and the outputs it reads itself, ``Master.driven``
+and ``Master.read``), ``run`` (steps the master to
+    its end with ``observers``; it may add its own entries to ``summary``, kept on failure too). It
+    raises like ``Master.run``, with the partial result attached to the error as ``.result``.
     """
 
     transport: str  # for the summary
 
+    def prepare(self, scenario: Scenario) -> Scenario: ...
+
     def driven(self, scenario: Scenario, plants: dict[str, Plant]) -> dict[str, list[str]]: ...
+
+    def reads(self, scenario: Scenario, plants: dict[str, Plant]) -> dict[str, list[str]]: ...
 
     def run(self, master: Master, observers: Sequence[Observer], folder: Path, summary: dict) -> RunResult: ...
 
@@ -149,8 +156,10 @@ def check(scenario: Scenario, plants: dict[str, Plant]) -> None:
         raise ScenarioError(f"{scenario.source}: " + " | ".join(parts))
 
 
-def build_master(scenario: Scenario, plants: dict[str, Plant], driven: dict[str, list[str]] | None = None) -> Master:
-    """The scenario's master; ``driven`` inputs are written by the caller (the MAVLink vehicle)."""
+def build_master(scenario: Scenario, plants: dict[str, Plant], driven: dict[str, list[str]] | None = None,
+                 read: dict[str, list[str]] | None = None) -> Master:
+    """The scenario's master; ``driven`` inputs are written by the caller (the MAVLink vehicle), ``read``
+    outputs read by it."""
     sim = scenario.simulation
     driven = driven or {}
     record = list(scenario.record) if scenario.record is not None else None
@@ -170,7 +179,7 @@ def build_master(scenario: Scenario, plants: dict[str, Plant], driven: dict[str,
             plants=plants, start_ns=sim.start_ns, stop_ns=sim.stop_ns, step_ns=sim.step_ns,
             every={p.name: p.every for p in scenario.plants}, start_values=start_values,
             connections=scenario.connections, events=scenario.events,
-            record=record, driven=driven)
+            record=record, driven=driven, read=read or {})
     except ScenarioError as e:
         raise ScenarioError(f"{scenario.source}: {e}") from None
 
@@ -203,11 +212,16 @@ def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | No
     result = None
     started = False
     try:
+        if driver is not None:
+            scenario = driver.prepare(scenario)
         plants = open_plants(scenario)
         summary["plant"] = str(plants[scenario.main_plant.name].path)
         check(scenario, plants)
         summary["transport"] = driver.transport if driver is not None else "direct"
-        master = build_master(scenario, plants, driver.driven(scenario, plants) if driver is not None else None)
+        if driver is None:
+            master = build_master(scenario, plants)
+        else:
+            master = build_master(scenario, plants, driver.driven(scenario, plants), driver.reads(scenario, plants))
         folder.mkdir(parents=True, exist_ok=True)
         (folder / "scenario.toml").write_text(tomli_w.dumps(_toml_clean(scenario.to_toml_dict())))
         csv = folder / "results.csv"

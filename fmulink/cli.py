@@ -4,6 +4,7 @@
                 [--transport direct|inproc|loopback|udp|tcp] [--signing-key FILE] [--link-faults SPEC]
     fmulink vehicle --plant FMU|NAME [--scenario S] --link URL [--lockstep|--realtime] [--flavour px4|ardupilot]
     fmulink stack --link URL [--scenario S] [--lockstep|--realtime] [--duration S]
+    fmulink physics [--autopilot ardupilot] [--plant FMU] [--scenario S] [--port 9002] [--seed N] [--stop-time S]
     fmulink reproduce ckf [--runs N] [--matched] [--workers N | --scheduler tcp://HOST:PORT] [--json]
     fmulink reproduce robot [--seed N] [--seeds K] [--out DIR] [--workers N | --scheduler URL] [--json]
     fmulink reproduce uav [--seed N] [--seeds K] [--out DIR] [--workers N | --scheduler URL] [--json]
@@ -73,6 +74,17 @@ def _parser() -> argparse.ArgumentParser:
     st.add_argument("--tlog", metavar="FILE", help="log both directions of the stack's link (.tlog)")
     st.add_argument("--json", action="store_true", help="print the summary as one JSON line last")
     _link_args(st)
+
+    ph = sub.add_parser("physics", help="serve a plant FMU as the physics of autopilot SITL firmware")
+    ph.add_argument("--autopilot", choices=("ardupilot",), default="ardupilot",
+                    help="ardupilot: the JSON backend (arducopter --model JSON:127.0.0.1)")
+    ph.add_argument("--plant", metavar="FMU", help="plant FMU path or built-in plant name (default: the scenario's)")
+    ph.add_argument("--scenario", metavar="S", help="scenario with a [physics] table (default: ardupilot_quadrotor)")
+    ph.add_argument("--port", type=int, metavar="N", help="UDP port the physics listens on (default 9002)")
+    ph.add_argument("--stop-time", type=float, metavar="S", help="simulated seconds to run")
+    ph.add_argument("--seed", type=int, metavar="N", help="plant seed")
+    ph.add_argument("--out", metavar="DIR", help="run folder (default: runs/NAME-TIMESTAMP)")
+    ph.add_argument("--json", action="store_true", help="print the summary as one JSON line last")
 
     rp = sub.add_parser("reproduce", help="reproduce a paper experiment")
     rsub = rp.add_subparsers(dest="experiment", required=True)
@@ -216,6 +228,29 @@ def _cmd_vehicle(args) -> int:
     served = Served(args.link, realtime=not args.lockstep, options=options,
                     log=lambda m: print(f"vehicle: {m}", flush=True))
     outcome = execute(scenario, Path(args.out) if args.out else None, served)
+    _print_summary(args, outcome.summary)
+    return 0
+
+
+def _cmd_physics(args) -> int:
+    from bridge import scenario as sc
+    from bridge.physics.ardupilot import ArduPilotDriver
+    from bridge.physics.spec import PhysicsSpec
+    from cosim.run import execute
+
+    scenario = sc.load(args.scenario or "ardupilot_quadrotor")
+    if args.plant:
+        scenario = scenario.replace_plant(args.plant, Path.cwd())
+    spec = scenario.section("physics") or PhysicsSpec()
+    if spec.autopilot != args.autopilot:
+        raise ScenarioError(f"{scenario.source}: physics.autopilot is {spec.autopilot!r}, --autopilot {args.autopilot}")
+    if args.port is not None:
+        if not 0 <= args.port <= 65535:
+            raise ScenarioError(f"--port must be 0..65535, got {args.port}")
+        spec = replace(spec, port=args.port)
+    scenario = _overrides(scenario.with_simulation(transport="direct"), args).with_section("physics", spec)
+    driver = ArduPilotDriver(spec, log=lambda m: print(f"physics: {m}", flush=True))
+    outcome = execute(scenario, Path(args.out) if args.out else None, driver)
     _print_summary(args, outcome.summary)
     return 0
 
@@ -415,7 +450,7 @@ def main(argv: list[str] | None = None) -> int:
     import signal
 
     args = _parser().parse_args(argv)
-    if args.command in ("vehicle", "stack"):
+    if args.command in ("vehicle", "stack", "physics"):
         try:
             signal.signal(signal.SIGTERM, _sigterm)  # `kill` stops a served run as Ctrl-C does: data kept
         except ValueError:
@@ -423,8 +458,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         import numpy as np
 
-        command = {"run": _cmd_run, "vehicle": _cmd_vehicle, "stack": _cmd_stack, "reproduce": _cmd_reproduce,
-                   "tune": _cmd_tune, "fmus": _cmd_fmus}[args.command]
+        command = {"run": _cmd_run, "vehicle": _cmd_vehicle, "stack": _cmd_stack, "physics": _cmd_physics,
+                   "reproduce": _cmd_reproduce, "tune": _cmd_tune, "fmus": _cmd_fmus}[args.command]
         with np.errstate(all="ignore"):  # numerical trouble surfaces as the checks' own one-line errors
             return command(args)
     except FmulinkError as e:

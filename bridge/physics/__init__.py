@@ -1,0 +1,10 @@
+"""Autopilot physics backends: a plant FMU as the simulator behind real autopilot firmware (SITL).
+
+Both autopilots keep the physics outside the firmware behind one narrow interface, and this package
+speaks it, so that any plant FMU with the mapped variables (``[physics]``, :mod:`.spec`) can fly
+ArduPilot or PX4:
+
+- ``ardupilot``: ArduPilot's JSON backend (``arducopter --model JSON:127.0.0.1``): a servo packet
+  in per physics frame over UDP 9002, one JSON state out.
+- ``spec``: the ``[physics]`` table (which autopilot, which plant variables are motors and sensors).
+"""

@@ -1,0 +1,269 @@
+"""ArduPilot's JSON physics backend: a plant FMU as the simulator of ``arducopter --model JSON``.
+
+The protocol (ArduPilot ``libraries/SITL/SIM_JSON.cpp``): the physics listens on UDP (9002) and
+answers the sender. Every physics frame ArduPilot sends one servo packet, little-endian
+``<HHI16H`` (40 bytes: magic 18458, frame_rate in Hz, frame_count, pwm[16]) or ``<HHI32H``
+(72 bytes, magic 29569, with SERVO_32_ENABLE), and waits for exactly one reply:
+``"\\n" + JSON + "\\n"`` with ``timestamp`` (s, absolute physics time), ``imu`` {``gyro`` (rad/s,
+body FRD), ``accel_body`` (m/s^2, specific force)}, ``position`` (m, NED from the origin),
+``velocity`` (m/s, NED) and ``quaternion`` (w, x, y, z, body to NED). Its parser is strict: no space
+after a colon. With no reply for 1 s ArduPilot sends the same frame again; when it restarts, its
+frame_count starts again lower.
+
+What this server does with each packet:
+- a new frame_count (higher than the last): the plant steps once by 1/frame_rate (the run's step is
+  taken from the first packet's frame_rate, rounded to the nanosecond) with the PWM of the mapped
+  channels as motor commands (pwm_min..pwm_max -> 0..1, clamped; a PWM outside it is counted), then
+  the state is sent; a gap in frame_count is counted (``lost``) and still one step;
+- the same frame_count again: the last reply is sent again, the plant is not stepped (``resent``);
+- a lower frame_count: ArduPilot restarted: the plant and the recording start again from the start
+  time (``restarts``);
+- a packet of another size or magic: counted (``bad_size``, ``bad_magic``) and logged, not answered.
+The first packet is answered with the initial state. The run ends at the scenario's stop time, or
+with an error (recording kept) when no packet comes for ``peer_timeout`` s.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import struct
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from base.errors import FmulinkError, Interrupted, LinkError
+from cosim.master import Master, RunResult
+
+from .spec import PhysicsSpec
+
+MAGIC_16, MAGIC_32 = 18458, 29569
+PACKET_16, PACKET_32 = struct.Struct("<HHI16H"), struct.Struct("<HHI32H")
+
+
+@dataclass(frozen=True)
+class ServoPacket:
+    frame_rate: int
+    frame_count: int
+    pwm: tuple[int, ...]
+
+
+def parse_servo_packet(data: bytes) -> ServoPacket | str:
+    """The packet, or the reason it is not one (``bad_size``, ``bad_magic``)."""
+    if len(data) == PACKET_16.size:
+        fields = PACKET_16.unpack(data)
+        magic = MAGIC_16
+    elif len(data) == PACKET_32.size:
+        fields = PACKET_32.unpack(data)
+        magic = MAGIC_32
+    else:
+        return "bad_size"
+    if fields[0] != magic:
+        return "bad_magic"
+    return ServoPacket(fields[1], fields[2], tuple(fields[3:]))
+
+
+def servo_packet(frame_rate: int, frame_count: int, pwm) -> bytes:
+    """A 16-channel servo packet, as ArduPilot sends it."""
+    pwm = list(pwm) + [0] * (16 - len(pwm))
+    return PACKET_16.pack(MAGIC_16, frame_rate, frame_count & 0xFFFFFFFF, *pwm[:16])
+
+
+def state_reply(t: float, gyro, accel, position, velocity, quaternion) -> bytes:
+    """The JSON state ArduPilot's parser takes: compact, one line between newlines."""
+    v = lambda xs: [float(x) for x in xs]  # noqa: E731
+    body = {"timestamp": float(t), "imu": {"gyro": v(gyro), "accel_body": v(accel)}, "position": v(position),
+            "velocity": v(velocity), "quaternion": v(quaternion)}
+    return b"\n" + json.dumps(body, separators=(",", ":"), allow_nan=False).encode() + b"\n"
+
+
+@dataclass
+class PhysicsStats:
+    frames: int = 0  # steps taken
+    replies: int = 0
+    resent: int = 0
+    lost: int = 0  # frame_count gaps
+    restarts: int = 0
+    bad_size: int = 0
+    bad_magic: int = 0
+    pwm_out_of_range: int = 0
+    frame_rate: int = 0
+    loop_s: float = 0.0
+    reasons: dict = field(default_factory=dict)
+
+
+class ArduPilotJson:
+    """The server (see the module docstring); ``spec`` maps the plant, ``log`` gets one line per event."""
+
+    def __init__(self, spec: PhysicsSpec, host: str = "127.0.0.1", log=None, clock=time.monotonic):
+        self.spec, self.log, self.clock = spec, log or (lambda s: None), clock
+        self.stats = PhysicsStats()
+        self.url = f"udpin://{host}:{spec.port}"
+        try:
+            self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self.sock.bind((host, spec.port))
+        except OSError as e:
+            raise LinkError(f"{self.url}: cannot bind: {e.strerror or e}") from None
+        self.port = self.sock.getsockname()[1]
+        self.first: tuple[ServoPacket, tuple] | None = None
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def _recv(self, timeout: float):
+        """(packet, sender) or None when nothing valid came within ``timeout`` s."""
+        self.sock.settimeout(max(timeout, 1e-4))
+        try:
+            data, addr = self.sock.recvfrom(65536)
+        except socket.timeout:
+            return None
+        except OSError as e:
+            raise LinkError(f"{self.url}: receive failed: {e.strerror or e}") from None
+        pkt = parse_servo_packet(data)
+        if isinstance(pkt, str):
+            setattr(self.stats, pkt, getattr(self.stats, pkt) + 1)
+            if getattr(self.stats, pkt) <= 3:
+                self.log(f"ignored a {len(data)}-byte packet from {addr[0]}:{addr[1]} ({pkt.replace('_', ' ')})")
+            return None
+        return pkt, addr
+
+    def wait_first(self) -> ServoPacket:
+        """Block until the autopilot's first servo packet (``spec.wait`` s at most)."""
+        deadline = self.clock() + self.spec.wait
+        self.log(f"waiting for ArduPilot on {self.url} (arducopter --model JSON:127.0.0.1)")
+        try:
+            while self.first is None:
+                left = deadline - self.clock()
+                if left <= 0:
+                    raise LinkError(f"{self.url}: no servo packet from ArduPilot within {self.spec.wait:g} s")
+                got = self._recv(min(left, 0.5))
+                if got is not None:
+                    if got[0].frame_rate <= 0:
+                        self.stats.reasons["bad_rate"] = self.stats.reasons.get("bad_rate", 0) + 1
+                        continue
+                    self.first = got
+        except KeyboardInterrupt:
+            raise Interrupted("interrupted while waiting for ArduPilot") from None
+        self.stats.frame_rate = self.first[0].frame_rate
+        self.log(f"ArduPilot connected from {self.first[1][0]}:{self.first[1][1]} at {self.stats.frame_rate} Hz")
+        return self.first[0]
+
+    # -- serving ------------------------------------------------------------------------------------
+
+    def _bind(self, master: Master, plant_name: str) -> None:
+        plant = master.plants[plant_name]
+        self.plant, self.master = plant, master
+        self._motor_idx = [plant.inputs.index(n) for n in self.spec.motors]
+        idx = {role: plant.outputs.index(self.spec.role(role)) for role in self.spec.roles()}
+        self._gyro = [idx[r] for r in ("gyro_x", "gyro_y", "gyro_z")]
+        self._accel = [idx[r] for r in ("accel_x", "accel_y", "accel_z")]
+        self._pos = [idx[r] for r in ("x", "y", "z")]
+        self._vel = [idx[r] for r in ("vx", "vy", "vz")]
+        self._quat = [idx[r] for r in ("qw", "qx", "qy", "qz")]
+
+    def _reply(self, session) -> bytes:
+        y = self.plant.y
+        return state_reply((session.t_ns - self.master.start_ns) / 1e9, y[self._gyro], y[self._accel], y[self._pos],
+                           y[self._vel], y[self._quat])
+
+    def _apply(self, pwm) -> None:
+        lo, span = self.spec.pwm_min, self.spec.pwm_max - self.spec.pwm_min
+        u = self.plant.u
+        for ch, i in enumerate(self._motor_idx):
+            p = pwm[ch] if ch < len(pwm) else 0
+            if not self.spec.pwm_min <= p <= self.spec.pwm_max:
+                self.stats.pwm_out_of_range += 1
+            u[i] = min(max((p - lo) / span, 0.0), 1.0)
+
+    def serve(self, master: Master, plant_name: str, observers) -> RunResult:
+        """Answer servo packets until the master's stop time; raises (result attached) on a dead peer."""
+        if self.first is None:
+            self.wait_first()
+        session = master.start(observers)  # binds the plant's inputs and outputs
+        self._bind(master, plant_name)
+        (pkt, addr) = self.first
+        last_count = pkt.frame_count
+        reply = self._reply(session)
+        self._send(reply, addr)
+        t0 = last_rx = self.clock()
+        try:
+            while not session.done:
+                got = self._recv(0.2)
+                now = self.clock()
+                if got is None:
+                    if now - last_rx > self.spec.peer_timeout:
+                        raise LinkError(f"{self.url}: no servo packet for {self.spec.peer_timeout:g} s at t = "
+                                        f"{session.t_ns / 1e9:g} s: ArduPilot is gone")
+                    continue
+                last_rx = now
+                pkt, addr = got
+                if pkt.frame_count == last_count:
+                    self.stats.resent += 1
+                    self._send(reply, addr)
+                    continue
+                if pkt.frame_count < last_count:  # ArduPilot restarted: so does the physics
+                    self.stats.restarts += 1
+                    self.log(f"ArduPilot restarted (frame {pkt.frame_count} after {last_count}): plant reset")
+                    session.finish(False)
+                    session = master.start(observers)
+                else:
+                    self.stats.lost += pkt.frame_count - last_count - 1
+                    self._apply(pkt.pwm)
+                    session.step()
+                    self.stats.frames += 1
+                last_count = pkt.frame_count
+                reply = self._reply(session)
+                self._send(reply, addr)
+        except KeyboardInterrupt:
+            e = Interrupted(f"interrupted at t = {session.t_ns / 1e9:g} s")
+            e.result = session.finish(False, e)
+            raise e from None
+        except FmulinkError as e:
+            e.result = session.finish(False, e)
+            raise
+        finally:
+            self.stats.loop_s = self.clock() - t0
+        return session.finish(True)
+
+    def _send(self, data: bytes, addr) -> None:
+        try:
+            self.sock.sendto(data, addr)
+        except OSError as e:
+            raise LinkError(f"{self.url}: send to {addr[0]}:{addr[1]} failed: {e.strerror or e}") from None
+        self.stats.replies += 1
+
+
+class ArduPilotDriver:
+    """``fmulink physics --autopilot ardupilot``: :func:`cosim.run.execute`'s driver (a run folder)."""
+
+    def __init__(self, spec: PhysicsSpec, host: str = "127.0.0.1", log=None):
+        self.spec, self.host, self.log = spec, host, log
+        self.server: ArduPilotJson | None = None
+        self.transport = f"ardupilot-json udpin://{host}:{spec.port}"
+
+    def prepare(self, scenario):
+        """Bind, wait for ArduPilot, and run at its frame rate: the step is 1/frame_rate."""
+        self.server = ArduPilotJson(self.spec, self.host, self.log)
+        try:
+            rate = self.server.wait_first().frame_rate
+        except BaseException:
+            self.server.close()
+            raise
+        sim = scenario.simulation
+        step = round(1e9 / rate)
+        steps = max(1, -(-(sim.stop_ns - sim.start_ns) // step))
+        return scenario.with_simulation(step_ns=step, stop_ns=sim.start_ns + steps * step)
+
+    def driven(self, scenario, plants) -> dict[str, list[str]]:
+        self.plant = self.spec.plant or scenario.main_plant.name
+        return {self.plant: list(self.spec.motors)}
+
+    def reads(self, scenario, plants) -> dict[str, list[str]]:
+        return {self.plant: [self.spec.role(r) for r in self.spec.roles()]}
+
+    def run(self, master: Master, observers, folder: Path, summary: dict) -> RunResult:
+        try:
+            return self.server.serve(master, self.plant, observers)
+        finally:
+            summary["physics"] = {"autopilot": "ardupilot", **self.server.stats.__dict__}
+            self.server.close()
