@@ -39,7 +39,7 @@ from controllers import registry as controllers
 from estimators.registry import make_filter
 
 from .channel import MAV, Channel
-from .modes import encode_mode
+from .modes import decode_mode, encode_mode
 from .stack_spec import StackSpec
 from .vehicle_spec import VehicleSpec
 
@@ -97,6 +97,18 @@ class Stack:
         self._prestream_until = None
         self._last_stream = 0.0
         self.position = (0.0, 0.0, 0.0)
+        self.altitude = 0.0  # -z of the latest LOCAL_POSITION_NED
+        self.status_text = ""  # the vehicle's latest STATUSTEXT
+        self._arm_first: float | None = None
+        self._arm_retry_at: float | None = None
+        self._climb_t0: float | None = None
+        self._offboard_seen = False
+        self._progress: tuple | None = None  # (target, closest distance, vehicle time then)
+        self._next_heartbeat = 0.0
+        self._vehicle_s = 0.0  # the latest frame's time (lockstep: the clock the waits run on)
+        self._gps_fix = 0  # GPS_RAW_INT fix_type
+        self._ekf_flags = 0  # ArduPilot's EKF_STATUS_REPORT flags
+        self._ready_t0: float | None = None
 
     def _setup_filter(self, spec: StackSpec, law) -> None:
         """The [estimator]: a filter on the telemetry, predicting with the commands last sent."""
@@ -160,8 +172,28 @@ class Stack:
         self.channel.send(self.mav.command_long_encode(self.target, 1, cmd, 0, *params))
 
     def _tick(self, now: float) -> None:
+        if not self.lockstep and now >= self._next_heartbeat:  # a ground station says it is there
+            self._next_heartbeat = now + 1.0
+            self.channel.send(self.mav.heartbeat_encode(MAV.MAV_TYPE_GCS, MAV.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                        MAV.MAV_STATE_ACTIVE))
         if self._want_ack is not None and now - self._ack_sent > self.spec.command_retry:
             self._command(*self._want_ack)
+        waits = self._wait_clock()
+        if self.phase == "arming" and self._arm_retry_at is not None and waits >= self._arm_retry_at:
+            self._arm_retry_at = None
+            self._command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, [1, 0, 0, 0, 0, 0, 0])
+        if self.phase == "climbing" and waits - self._climb_t0 > self.spec.takeoff_timeout:
+            raise FmulinkError(f"the vehicle made no progress toward the takeoff altitude: at {self.altitude:.2f} m "
+                               f"of {self.spec.altitude:g} m after {self.spec.takeoff_timeout:g} s"
+                               + (f" (last STATUSTEXT: {self.status_text})" if self.status_text else ""))
+        if self.phase == "ready":
+            if self._reports_ready():
+                self.log("the vehicle reports a GPS fix and a position estimate: arming")
+                self._after_ready()
+            elif now - self._ready_t0 > self.spec.ready_timeout:
+                raise FmulinkError(f"the vehicle reported no position estimate within {self.spec.ready_timeout:g} s "
+                                   f"(GPS fix type {self._gps_fix}, EKF flags {self._ekf_flags:#x})"
+                                   + (f"; last STATUSTEXT: {self.status_text}" if self.status_text else ""))
         if self.phase == "prestream":
             if now - self._last_stream > 0.05:
                 self._last_stream = now
@@ -169,40 +201,134 @@ class Stack:
             if now >= self._prestream_until:
                 self._begin_arming()
 
+    def _reports_ready(self) -> bool:
+        """What MAVSDK and DroneKit wait for before arming: a 3D GPS fix and, from ArduPilot, an EKF that
+        uses it (EKF_STATUS_REPORT with a good absolute horizontal position)."""
+        ekf_ok = self.vspec.flavour != "ardupilot" or self._ekf_flags & MAV.EKF_POS_HORIZ_ABS
+        return self._gps_fix >= 3 and bool(ekf_ok)
+
+    def _await_ready(self) -> None:
+        """Real time: wait for the vehicle to report itself ready (:meth:`_reports_ready`), then arm."""
+        self.phase = "ready"
+        self._ready_t0 = self.clock()
+
+    def _guided(self) -> None:
+        self.phase = "mode"
+        self._command(MAV.MAV_CMD_DO_SET_MODE, [MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                                encode_mode("ardupilot", "offboard"), 0, 0, 0, 0, 0])
+
+    def _after_ready(self) -> None:
+        if self.vspec.flavour == "ardupilot":
+            self._guided()
+        else:
+            self.phase = "prestream"
+            self._prestream_until = self.clock() + self.spec.prestream
+
+    def _wait_clock(self) -> float:
+        """The clock the waits (arming retries, timeouts) run on: the vehicle's time in lockstep (its time
+        only goes on when the stack answers), the wall clock in real time."""
+        return self._vehicle_s if self.lockstep else self.clock()
+
     def _begin_arming(self) -> None:
         self.phase = "arming"
+        self._arm_first = self._wait_clock()
         self._command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, [1, 0, 0, 0, 0, 0, 0])
+
+    def _refused(self, m) -> None:
+        """A command the vehicle did not accept: arming while it is not ready is asked again until
+        ``ready_timeout``; anything else ends the stack with an error."""
+        why = f" ({self.status_text})" if self.status_text else ""
+        retry = (MAV.MAV_RESULT_TEMPORARILY_REJECTED, MAV.MAV_RESULT_DENIED, MAV.MAV_RESULT_FAILED,
+                 MAV.MAV_RESULT_IN_PROGRESS)
+        if m.command == MAV.MAV_CMD_COMPONENT_ARM_DISARM and m.result in retry:
+            waited = self._wait_clock() - self._arm_first
+            if waited > self.spec.ready_timeout:
+                raise FmulinkError(f"the vehicle did not become ready to arm within {self.spec.ready_timeout:g} s: "
+                                   f"COMMAND_ACK result {m.result}{why}")
+            self._want_ack = None
+            self._arm_retry_at = self._wait_clock() + self.spec.arm_retry
+            self.log(f"arming refused (result {m.result}){why}: the vehicle is not ready, asking again in "
+                     f"{self.spec.arm_retry:g} s")
+            return
+        raise FmulinkError(f"the vehicle refused command {m.command} (result {m.result}){why}")
+
+    def _watch(self, m) -> None:
+        """While taking off and flying: an unexpected disarm or a mode change away from offboard
+        (GUIDED) ends the stack with an error."""
+        mode = decode_mode(self.vspec.flavour, m.custom_mode)
+        if mode == "offboard":
+            self._offboard_seen = True
+        if not m.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED:
+            raise FmulinkError(f"the vehicle disarmed while {self.phase}"
+                               + (f" (last STATUSTEXT: {self.status_text})" if self.status_text else ""))
+        if self._offboard_seen and mode != "offboard":
+            name = "GUIDED" if self.vspec.flavour == "ardupilot" else "offboard"
+            raise FmulinkError(f"the vehicle left {name} while {self.phase} (custom_mode {m.custom_mode}: "
+                               f"{mode or 'unknown'})" + (f"; last STATUSTEXT: {self.status_text}" if self.status_text
+                                                          else ""))
+
+    def _land(self) -> None:
+        self.phase = "landing"
+        self.log("mission complete: landing")
+        self._command(MAV.MAV_CMD_NAV_LAND, [0, 0, 0, 0, 0, 0, 0])
 
     def handle(self, m) -> None:
         if m.get_srcSystem() != self.target:
             return
         kind = m.get_type()
-        if kind == "HEARTBEAT":
+        if kind == "GPS_RAW_INT":
+            self._gps_fix = m.fix_type
+        elif kind == "EKF_STATUS_REPORT":
+            self._ekf_flags = m.flags
+        if kind == "STATUSTEXT":
+            self.status_text = m.text
+            self.log(f"vehicle says: {m.text}")
+            if m.severity <= MAV.MAV_SEVERITY_CRITICAL and self.phase in ("climbing", "flying"):
+                raise FmulinkError(f"the vehicle reported a critical condition while {self.phase}: {m.text}")
+        elif kind == "HEARTBEAT":
             if m.system_status == MAV.MAV_STATE_POWEROFF:
                 self.done = True
                 self.log("the vehicle ended the run")
+                if self.spec.land and self.profile == "uav" and self.phase != "landed":
+                    raise FmulinkError(f"the vehicle ended the run before the mission completed (the stack was "
+                                       f"{self.phase})")
+            elif self.profile == "uav" and self.phase in ("climbing", "flying"):
+                self._watch(m)
+            elif self.phase == "mode_confirm":
+                if decode_mode(self.vspec.flavour, m.custom_mode) == "offboard":
+                    self._begin_arming()
+                elif self.clock() - self._mode_asked > self.spec.arm_retry:  # not taken: ask again
+                    self.log(f"the vehicle is still in custom_mode {m.custom_mode}: asking for GUIDED again")
+                    self._guided()
+            elif self.phase == "landing" and not m.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED:
+                self.phase = "landed"
+                self.log("landed and disarmed: mission complete")
+                if not self.lockstep:
+                    self.done = True
             elif self.phase == "discover" and m.autopilot != MAV.MAV_AUTOPILOT_INVALID:
                 self.log("vehicle found")
                 if self.profile == "uav" and not self.lockstep:
                     # ArduPilot streams nothing until asked; PX4 accepts the request too
-                    for msg_id in (MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED, MAV.MAVLINK_MSG_ID_ATTITUDE):
+                    streams = ((MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED, self.spec.stream_interval_us),
+                               (MAV.MAVLINK_MSG_ID_ATTITUDE, self.spec.stream_interval_us),
+                               (MAV.MAVLINK_MSG_ID_GPS_RAW_INT, 500_000), (MAV.MAVLINK_MSG_ID_EKF_STATUS_REPORT, 500_000))
+                    for msg_id, interval in streams:
                         self.channel.send(self.mav.command_long_encode(self.target, 1, MAV.MAV_CMD_SET_MESSAGE_INTERVAL,
-                                                                       0, msg_id, self.spec.stream_interval_us,
-                                                                       0, 0, 0, 0, 0))
+                                                                       0, msg_id, interval, 0, 0, 0, 0, 0))
                 if self.profile != "uav":
                     self.phase = "flying"
+                elif self.vspec.flavour == "ardupilot" and not self.lockstep:  # when ready: GUIDED, arm, ...
+                    self._await_ready()
                 elif self.vspec.flavour == "ardupilot":  # GUIDED first, then arm, take off, fly
-                    self.phase = "mode"
-                    self._command(MAV.MAV_CMD_DO_SET_MODE, [MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                                                            encode_mode("ardupilot", "offboard"), 0, 0, 0, 0, 0])
+                    self._guided()
                 elif self.lockstep:
                     self._begin_arming()
                 else:
-                    self.phase = "prestream"
-                    self._prestream_until = self.clock() + self.spec.prestream
+                    self._await_ready()
         elif kind == "COMMAND_ACK" and self._want_ack is not None and m.command == self._want_ack[0]:
             if m.result != MAV.MAV_RESULT_ACCEPTED:
-                raise FmulinkError(f"the vehicle refused command {m.command} (result {m.result})")
+                self._refused(m)
+                return
             self._want_ack = None
             ardupilot = self.vspec.flavour == "ardupilot"
             if self.phase == "arming" and not ardupilot:  # PX4: arm, then OFFBOARD
@@ -210,13 +336,21 @@ class Stack:
                 self._command(MAV.MAV_CMD_DO_SET_MODE,
                               [MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MAV.MAV_MODE_FLAG_SAFETY_ARMED, 6, 0, 0, 0, 0, 0])
             elif self.phase == "mode" and ardupilot:  # ArduPilot: GUIDED, then arm, then NAV_TAKEOFF
-                self._begin_arming()
+                if self.lockstep:
+                    self._begin_arming()
+                else:  # the mode counts once HEARTBEAT shows it (ArduCopter resets it at the end of its boot)
+                    self.phase = "mode_confirm"
+                    self._mode_asked = self.clock()
             elif self.phase == "arming":
                 self.phase = "takeoff"
                 self._command(MAV.MAV_CMD_NAV_TAKEOFF, [0, 0, 0, 0, 0, 0, self.spec.altitude])
-            elif self.phase in ("mode", "takeoff"):
+            elif self.phase == "takeoff":  # ArduPilot: a setpoint on the ground would cancel the takeoff
+                self.phase = "climbing"
+                self._climb_t0 = self._wait_clock()
+                self.log(f"taking off to {self.spec.altitude:g} m")
+            elif self.phase == "mode":
                 self.phase = "flying"
-                self.log("offboard: flying the mission" if not ardupilot else "guided: flying the mission")
+                self.log("offboard: flying the mission")
         elif self.profile == "uav" and kind in ("LOCAL_POSITION_NED", "ATTITUDE"):
             self._collect(m.time_boot_ms, kind, m)
         elif self.profile == "generic" and kind == "DEBUG_FLOAT_ARRAY" and self.vspec.telemetry_message == "debug_float_array":
@@ -235,6 +369,8 @@ class Stack:
         frame = self._pending.setdefault(stamp, {})
         frame[key] = m
         if self.profile == "uav":
+            if key == "LOCAL_POSITION_NED":
+                self.altitude = -m.z
             if not self.lockstep:
                 # a real autopilot stamps each stream on its own: fly on the latest of each, answer
                 # every position update
@@ -255,10 +391,20 @@ class Stack:
     def _answer(self, stamp: int, measured) -> None:
         if self._pending:
             self._pending = {k: v for k, v in self._pending.items() if k > stamp}
-        if self.phase != "flying":
-            return
+        if self.phase == "climbing" and self.altitude >= 0.95 * self.spec.altitude:
+            self.phase = "flying"
+            self.log("guided: at the takeoff altitude, flying the mission")
         ms_stamped = self.profile == "uav" or not self._debug_array  # time_boot_ms, else time_usec
         t = stamp / (1e3 if ms_stamped else 1e6)
+        self._vehicle_s = t
+        waiting = self.phase in ("climbing", "landing", "landed") or self._arm_retry_at is not None
+        if waiting:  # the vehicle's time must go on (it initialises, climbs, lands) while nothing is commanded
+            if self.lockstep:  # a lockstep frame still needs an answer to step: one that moves nothing
+                self._keepalive(stamp)
+            return
+        if self.phase != "flying":
+            return
+
         self.frames += 1
         if self._filter is not None:
             estimate = self._estimate(t, measured)
@@ -273,6 +419,7 @@ class Stack:
             msg = self._velocity_msg(stamp, *u)
         elif self._output == "position":
             msg = self._setpoint_msg(stamp, *u)
+            self._check_progress(t, u)
         else:
             controls = [float(c) for c in u] + [0.0] * (16 - len(u))
             usec = stamp * 1000 if ms_stamped else stamp  # the command answers in time_usec
@@ -287,6 +434,27 @@ class Stack:
             if len(self.answered) > 64:
                 self.answered.pop(next(iter(self.answered)))
         self.channel.send(msg)
+        if self.spec.land and self.profile == "uav" and getattr(self.controller, "finished", False):
+            self._land()
+
+    def _keepalive(self, stamp: int) -> None:
+        """A SET_POSITION_TARGET_LOCAL_NED with every field ignored: it answers a lockstep frame and
+        moves nothing."""
+        msg = self.mav.set_position_target_local_ned_encode(stamp, self.target, 1, MAV.MAV_FRAME_LOCAL_NED, 0x0FFF,
+                                                             0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+        self.answered = {stamp: msg}
+        self.channel.send(msg)
+
+    def _check_progress(self, t: float, target) -> None:
+        """No 0.5 m of progress toward the same setpoint for ``progress_timeout`` s of vehicle time: an error."""
+        dist = float(np.hypot(target[0] - self.position[0], target[1] - self.position[1]))
+        p = self._progress
+        if p is None or p[0] != tuple(target) or dist < p[1] - 0.5:
+            self._progress = (tuple(target), dist, t)
+        elif t - p[2] > self.spec.progress_timeout and dist > 0.5:
+            raise FmulinkError(f"the vehicle made no progress toward the setpoint ({target[0]:g}, {target[1]:g}) "
+                               f"for {self.spec.progress_timeout:g} s: still {dist:.1f} m away"
+                               + (f" (last STATUSTEXT: {self.status_text})" if self.status_text else ""))
 
     def _setpoint_msg(self, stamp: int, x: float, y: float):
         return self.mav.set_position_target_local_ned_encode(stamp, self.target, 1, MAV.MAV_FRAME_LOCAL_NED,

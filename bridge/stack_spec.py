@@ -8,6 +8,11 @@
     prestream = 1.0                   # real time, PX4: s of setpoint stream before OFFBOARD
     command_retry = 0.5               # s before an unacknowledged command is sent again
     stream_interval_us = 50000        # real time: the telemetry interval the stack asks for (20 Hz)
+    ready_timeout = 120.0             # s to retry arming while the vehicle refuses it (initialising)
+    arm_retry = 2.0                   # s between those attempts
+    takeoff_timeout = 60.0            # ardupilot: s to reach the takeoff altitude before the first setpoint
+    progress_timeout = 60.0           # s (vehicle time) without getting 0.5 m closer to the setpoint: an error
+    land = false                      # uav: land after the last waypoint, end once disarmed
     waypoints = [[6.0, 0.0], ...]     # the controller's keys: waypoints, acceptance_radius, kp, kd,
                                       # limit, command, map, duration, horizon, u_min, ... (each
                                       # controller's entry in controllers.registry lists its own)
@@ -38,11 +43,17 @@ class StackSpec:
     prestream: float = 1.0
     command_retry: float = 0.5
     stream_interval_us: int = 50_000  # real time: the telemetry rate the stack asks for (20 Hz)
+    ready_timeout: float = 120.0  # s to keep asking a vehicle that refuses to arm while it initialises
+    arm_retry: float = 2.0  # s between those arming attempts
+    takeoff_timeout: float = 60.0  # ardupilot: s to reach the takeoff altitude before the mission starts
+    progress_timeout: float = 60.0  # s of vehicle time without getting 0.5 m closer to the setpoint: an error
+    land: bool = False  # uav: land after the last waypoint and end when the vehicle has disarmed
     params: Mapping[str, Any] = field(default_factory=dict)  # the controller's keys as given
     estimator: EstimatorSpec | None = None  # the scenario's [estimator], its model resolved
 
 
-STACK_KEYS = ("controller", "altitude", "state", "reference", "prestream", "command_retry", "stream_interval_us")
+STACK_KEYS = ("controller", "altitude", "state", "reference", "prestream", "command_retry", "stream_interval_us",
+              "ready_timeout", "arm_retry", "takeoff_timeout", "progress_timeout", "land")
 
 
 def parse_stack(raw: dict, source: str) -> StackSpec:
@@ -52,9 +63,15 @@ def parse_stack(raw: dict, source: str) -> StackSpec:
         kw["controller"] = r.get("controller", (str,), "a controller name")
         if kw["controller"] not in CONTROLLERS:
             raise r.error("controller", f"expected one of {', '.join(CONTROLLERS)}, got {kw['controller']!r}")
-    for k in ("altitude", "prestream", "command_retry"):
+    for k in ("altitude", "prestream", "command_retry", "ready_timeout", "arm_retry", "takeoff_timeout",
+              "progress_timeout"):
         if k in raw:
             kw[k] = float(r.get(k, (int, float), "a number"))
+    for k in ("command_retry", "ready_timeout", "arm_retry", "takeoff_timeout", "progress_timeout"):
+        if k in kw and not kw[k] > 0:
+            raise r.error(k, f"must be positive, got {kw[k]}")
+    if "land" in raw:
+        kw["land"] = r.get("land", (bool,), "true or false")
     if "stream_interval_us" in raw:
         kw["stream_interval_us"] = r.get("stream_interval_us", (int,), "an integer number of microseconds")
     if "reference" in raw:

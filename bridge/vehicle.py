@@ -102,6 +102,9 @@ class Vehicle:
         self.mode = "offboard" if self.profile != "uav" else "manual"
         self.z = 0.0  # the uav's reported altitude (NED z), a commanded value
         self.z_target = 0.0
+        self._taking_off = False  # ardupilot: a NAV_TAKEOFF that has not reached its altitude yet
+        self._grounded = False  # a cancelled takeoff: the vehicle stays on the ground
+        self._disarm_at: float | None = None  # s from boot when the idle grounded vehicle disarms
         self.setpoint: Setpoint | None = None
         self.command_values = [0.0] * len(self.inputs)
         self.last_command_wall: float | None = None
@@ -225,7 +228,7 @@ class Vehicle:
         idx = self._input_idx
         if self.profile == "uav":
             r = self.roles
-            if self.armed and self.mode == "offboard" and not self.failsafe:
+            if self.armed and self.mode == "offboard" and not self.failsafe and not self._grounded:
                 v, wz = self.autopilot.command(self.setpoint, self._y(r["x"]), self._y(r["y"]), self._y(r["psi"]))
             else:
                 v, wz = 0.0, 0.0  # disarmed, taking off, holding, landing: the planar vehicle stands still
@@ -258,6 +261,11 @@ class Vehicle:
             return
         dz = self.z_target - self.z
         self.z += max(-dt, min(dt, dz))  # 1 m/s climb and descent
+        if self._taking_off and abs(self.z - self.z_target) < 1e-9:
+            self._taking_off = False
+        if self._disarm_at is not None and self.boot_us() / 1e6 >= self._disarm_at:
+            self._disarm_at, self.armed, self.setpoint, self._grounded = None, False, None, False
+            self.status("Disarming motors", 4)
         if self.mode == "takeoff" and abs(self.z - self.z_target) < 1e-9:
             self.mode = "hold"
         if self.mode == "land" and self.z >= -1e-9:
@@ -354,7 +362,12 @@ class Vehicle:
                                            hdg),
             mav.gps_raw_int_encode(us, 3, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)), 100,
                                    100, int(round(speed * 100)), cog, 10),
-        ]
+        ] + ([self._ekf_status()] if self.flavour == "ardupilot" else [])
+
+    def _ekf_status(self):
+        """ArduPilot's EKF_STATUS_REPORT: every estimate good once the vehicle is ready (``ready_after``)."""
+        flags = 0x3FF if self.boot_us() / 1e6 >= self.spec.ready_after else 0
+        return self.mav.ekf_status_report_encode(flags, 0.01, 0.01, 0.01, 0.01, 0.0)
 
     def publish_frame(self) -> None:
         now = self.clock()
@@ -425,8 +438,17 @@ class Vehicle:
         if not self._accept_command(m.time_boot_ms):
             return
         self.stats.commands += 1
+        moves = sp.position is not None or sp.velocity is not None
+        if self._taking_off and moves and self.z > -0.05 and self.spec.takeoff_cancel:
+            # ArduCopter: a setpoint before the copter left the ground replaces the takeoff; it stays down
+            # and disarms disarm_delay later
+            self._taking_off, self._grounded = False, True
+            self.z_target = 0.0
+            self._disarm_at = self.boot_us() / 1e6 + self.spec.disarm_delay
+            self.log("takeoff cancelled by a setpoint on the ground")
         self.setpoint = sp
-        if sp.z is not None and math.isfinite(sp.z) and self.mode == "offboard" and self.armed:
+        if (sp.z is not None and math.isfinite(sp.z) and self.mode == "offboard" and self.armed
+                and not self._grounded):
             self.z_target = min(0.0, sp.z)
         if self.lockstep:
             self.step()
@@ -466,9 +488,17 @@ class Vehicle:
         result = A.MAV_RESULT_UNSUPPORTED
         uav = self.profile == "uav"
         if cmd == A.MAV_CMD_COMPONENT_ARM_DISARM:
+            refusal = self._not_ready() if round(p[0]) else None
+            if refusal is not None:  # as the firmware answers while it initialises
+                result, text = refusal
+                self._ack(m, cmd, result)
+                self.status(text, 4)
+                return
             self.armed = bool(round(p[0]))
-            if not self.armed and uav:
-                self.setpoint = None
+            if not self.armed:
+                self._grounded, self._disarm_at = False, None
+                if uav:
+                    self.setpoint = None
             result = A.MAV_RESULT_ACCEPTED
             self.log(f"{'armed' if self.armed else 'disarmed'}")
         elif cmd == A.MAV_CMD_DO_SET_MODE:
@@ -486,6 +516,8 @@ class Vehicle:
                     self._set_mode("takeoff")  # AUTO.TAKEOFF, then AUTO.LOITER at the altitude
                 elif self.mode != "offboard":
                     result = A.MAV_RESULT_DENIED  # ArduCopter takes off in GUIDED only
+                else:
+                    self._taking_off = True
                 result = result if result == A.MAV_RESULT_DENIED else A.MAV_RESULT_ACCEPTED
         elif cmd == A.MAV_CMD_NAV_LAND and uav:
             self.z_target = 0.0
@@ -505,6 +537,16 @@ class Vehicle:
         if result == A.MAV_RESULT_UNSUPPORTED:
             self.stats.unsupported_commands += 1
         self._ack(m, cmd, result)
+
+    def _not_ready(self) -> tuple[int, str] | None:
+        """(result, STATUSTEXT) refusing an arm request while the vehicle initialises (``ready_after``)."""
+        t = self.boot_us() / 1e6
+        if t >= self.spec.ready_after:
+            return None
+        if self.flavour == "px4":
+            return MAV.MAV_RESULT_TEMPORARILY_REJECTED, "Arming denied: Resolve system health failures first"
+        text = "Arm: System not initialised" if t < self.spec.ready_after / 2 else "Arm: Need Position Estimate"
+        return MAV.MAV_RESULT_FAILED, text
 
     def _requested_mode(self, custom: int, sub: int) -> str | None:
         if self.flavour == "px4":

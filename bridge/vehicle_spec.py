@@ -19,6 +19,9 @@
     takeoff_altitude = 2.0                 # uav: m, when NAV_TAKEOFF gives none
     kp_pos = 0.8                           # uav position loop: m/s per m
     kp_yaw = 2.0                           # uav heading loop: rad/s per rad
+    ready_after = 0.0                      # s from boot while arming is refused, as firmware does initialising
+    takeoff_cancel = false                 # ardupilot: a setpoint on the ground cancels a NAV_TAKEOFF ...
+    disarm_delay = 10.0                    # ... and the vehicle disarms this long after
 """
 
 from __future__ import annotations
@@ -57,6 +60,10 @@ class VehicleSpec:
     takeoff_altitude: float = 2.0
     kp_pos: float = 0.8  # uav position loop: m/s per m
     kp_yaw: float = 2.0  # uav heading loop: rad/s per rad
+    # what real firmware does, as options (tests of a stack's waits and checks without firmware):
+    ready_after: float = 0.0  # s from boot during which arming is refused (initialising), as the firmware says it
+    takeoff_cancel: bool = False  # ardupilot: a setpoint while still on the ground cancels NAV_TAKEOFF
+    disarm_delay: float = 10.0  # s on the ground, armed and idle after a cancelled takeoff, before auto-disarm
 
     def requirements(self, scenario, plants):
         """The plant variables the mapping names, for :func:`cosim.run.check`."""
@@ -84,7 +91,8 @@ def parse_vehicle(raw: dict, source: str) -> VehicleSpec:
                            ("rate_hz", (int, float), "a rate in Hz"), ("failsafe_timeout", (int, float), "seconds"),
                            ("resend_timeout", (int, float), "seconds"), ("peer_timeout", (int, float), "seconds"),
                            ("takeoff_altitude", (int, float), "metres"), ("kp_pos", (int, float), "a gain"),
-                           ("kp_yaw", (int, float), "a gain")):
+                           ("kp_yaw", (int, float), "a gain"), ("ready_after", (int, float), "seconds"),
+                           ("takeoff_cancel", (bool,), "true or false"), ("disarm_delay", (int, float), "seconds")):
         if k in raw:
             kw[k] = r.get(k, types, what)
     for k, allowed in (("profile", ("auto", "uav", "generic")), ("flavour", ("px4", "ardupilot")),
@@ -94,9 +102,11 @@ def parse_vehicle(raw: dict, source: str) -> VehicleSpec:
     for k in ("system", "component"):
         if k in kw and not 1 <= kw[k] <= 255:
             raise r.error(k, f"expected 1..255, got {kw[k]}")
-    for k in ("rate_hz", "failsafe_timeout", "resend_timeout", "peer_timeout"):
+    for k in ("rate_hz", "failsafe_timeout", "resend_timeout", "peer_timeout", "disarm_delay"):
         if k in kw and not kw[k] > 0:
             raise r.error(k, f"must be positive, got {kw[k]}")
+    if "ready_after" in kw and not kw["ready_after"] >= 0:
+        raise r.error("ready_after", f"must be >= 0, got {kw['ready_after']}")
     if "home" in raw:
         home = r.get("home", (list,), "[lat, lon, alt]")
         if len(home) != 3 or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in home):

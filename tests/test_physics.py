@@ -1,0 +1,133 @@
+"""Autopilot physics backends against clients written from the protocols (no firmware needed)."""
+
+from __future__ import annotations
+
+import json
+import socket
+import struct
+import threading
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from fmpy.util import read_csv
+
+from base.errors import LinkError
+from bridge import scenario as sc
+from bridge.physics.ardupilot import ArduPilotDriver, servo_packet
+from cosim.run import execute
+from tests.test_mavlink import free_port
+
+
+def _served(tmp_path, stop_time: float, **spec_changes):
+    """The ardupilot_quadrotor scenario served in a thread; returns (port, thread, result holder)."""
+    port = free_port()
+    s = sc.load("ardupilot_quadrotor").with_simulation(stop_ns=int(stop_time * 1e9))
+    spec = replace(s.section("physics"), port=port, wait=10.0, **spec_changes)
+    out = {}
+
+    def serve():
+        try:
+            out["outcome"] = execute(s.with_section("physics", spec), tmp_path / "run", ArduPilotDriver(spec))
+        except Exception as e:  # handed to the test thread
+            out["error"] = e
+
+    t = threading.Thread(target=serve, daemon=True)
+    t.start()
+    return port, t, out
+
+
+class Client:
+    """ArduPilot's side of the JSON backend, as SIM_JSON.cpp does it."""
+
+    def __init__(self, port: int):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.settimeout(0.3)
+        self.addr = ("127.0.0.1", port)
+
+    def send(self, data: bytes):
+        self.sock.setblocking(False)
+        try:  # a late reply to a repeated frame is not this frame's
+            while self.sock.recv(65536):
+                pass
+        except BlockingIOError:
+            pass
+        self.sock.settimeout(0.3)
+        self.sock.sendto(data, self.addr)
+        try:
+            return self.sock.recv(65536)
+        except TimeoutError:
+            return None
+
+    def frame(self, count: int, pwm, rate: int = 1000, tries: int = 30) -> bytes:
+        for _ in range(tries):  # the first packets may come before the server listens (ArduPilot resends too)
+            reply = self.send(servo_packet(rate, count, pwm))
+            if reply is not None:
+                return reply
+        raise AssertionError(f"no reply to frame {count}")
+
+
+def state(reply: bytes) -> dict:
+    assert reply.startswith(b"\n") and reply.endswith(b"\n") and reply.count(b"\n") == 2
+    assert b": " not in reply and b", " not in reply  # ArduPilot's parser wants no space after ':'
+    return json.loads(reply)
+
+
+def test_ardupilot_json_protocol(tmp_path):
+    port, thread, out = _served(tmp_path, 2.0)
+    c = Client(port)
+    s0 = state(c.frame(5, [1000] * 4))  # the first packet: the initial state, not a step
+    assert s0["timestamp"] == 0.0 and s0["position"] == [0.0, 0.0, 0.0] and s0["quaternion"] == [1.0, 0.0, 0.0, 0.0]
+    assert set(s0) == {"timestamp", "imu", "position", "velocity", "quaternion"}
+    assert s0["imu"]["accel_body"][2] == pytest.approx(-9.80665, abs=0.3)  # at rest: -g (with noise)
+    r6 = c.frame(6, [1000] * 4)
+    assert state(r6)["timestamp"] == 0.001  # one step of 1/frame_rate
+    assert c.frame(6, [1000] * 4) == r6  # a resent frame: the same reply, no step
+    assert state(c.frame(8, [1000] * 4))["timestamp"] == 0.002  # a gap: counted, still one step
+    for bad in (b"\x1aH" * 5, servo_packet(1000, 9, [1000] * 4) + b"\0" * 60,
+                struct.pack("<HHI16H", 1234, 1000, 9, *[1000] * 16)):
+        assert c.send(bad) is None  # short, oversize, wrong magic: not answered
+    assert state(c.frame(9, [2500, 1000, 1000, 1000]))["timestamp"] == 0.003  # out of range: clamped, counted
+    assert state(c.frame(2, [1000] * 4))["timestamp"] == 0.0  # a lower frame_count: ArduPilot restarted
+    for k in range(3, 2003):  # climb for the rest of the run
+        last = state(c.frame(k, [1700] * 4))
+    thread.join(10)
+    assert "error" not in out, out
+    summary = out["outcome"].summary
+    stats = summary["physics"]
+    assert summary["status"] == "ok" and summary["steps"] == 2000
+    # resent: frame 6 once, and frame 5 as often as this client repeated it while the server opened the FMU
+    assert stats["lost"] == 1 and stats["resent"] >= 1 and stats["restarts"] == 1
+    assert stats["bad_size"] == 2 and stats["bad_magic"] == 1 and stats["pwm_out_of_range"] == 1
+    assert stats["replies"] == 2005 + stats["resent"] and stats["frame_rate"] == 1000
+    assert last["timestamp"] == 2.0 and last["position"][2] < -1.0  # 1700 us lifts it
+    r = read_csv(tmp_path / "run" / "results.csv")
+    assert len(r) == 2001 and np.isclose(r["z"][-1], last["position"][2])  # the recording restarted with the run
+    assert r["m1"][-1] == pytest.approx(0.7)
+
+
+def test_ardupilot_json_dead_peer_ends_the_run_with_its_recording(tmp_path):
+    port, thread, out = _served(tmp_path, 60.0, peer_timeout=0.5)
+    c = Client(port)
+    for k in range(101):
+        c.frame(k, [1000] * 4)
+    thread.join(10)  # the server gives up 0.5 s after the last packet
+    assert isinstance(out.get("error"), LinkError) and "ArduPilot is gone" in str(out["error"])
+    summary = out["error"].outcome.summary
+    assert summary["status"] == "incomplete" and summary["steps"] == 100
+    assert len(read_csv(tmp_path / "run" / "results.csv")) == 101
+
+
+def test_physics_cli_waits_for_the_autopilot_and_says_so(cli, tmp_path):
+    from tests.conftest import assert_one_line_error
+
+    proc = cli("physics", "--port", str(free_port()), "--out", str(tmp_path / "run"), "--scenario",
+               str(_short_wait(tmp_path)))
+    assert_one_line_error(proc, "no servo packet from ArduPilot within 0.5 s")
+
+
+def _short_wait(tmp_path):
+    text = sc.builtin_path("ardupilot_quadrotor").read_text().replace("port = 9002", "port = 9002\nwait = 0.5")
+    p = tmp_path / "s.toml"
+    p.write_text(text)
+    return p
