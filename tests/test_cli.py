@@ -93,7 +93,7 @@ def test_fmus_list(cli):
     proc = cli("fmus", "list", "--json")
     assert proc.returncode == 0, proc.stderr
     rows = {r["name"]: r for r in last_json(proc.stdout)["fmus"]}
-    assert set(rows) == {"stochastic", "uav", "two_link"}
+    assert set(rows) == {"stochastic", "uav", "two_link", "quadrotor"}
     assert rows["uav"]["fmi_version"] == "2.0" and "v_cmd" in rows["uav"]["inputs"]
     assert "px" in rows["uav"]["outputs"] and rows["two_link"]["parameters"]["q_w"] == 0.01
     human = cli("fmus", "list")

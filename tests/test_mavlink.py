@@ -748,3 +748,88 @@ def test_predictive_controller_in_the_stack_flies_as_the_in_process_loop():
     assert np.abs(x - np.array(x_direct)).max() < 1e-3
     assert np.sqrt(np.mean((x[50:] - 4.0) ** 2)) < 0.6  # held at 4, the burst (300-350 s) included
     assert np.mean((r["y"][1:] < 0.2) | (r["y"][1:] > 1.8)) <= 0.05
+
+
+def test_stack_flies_the_ardupilot_sequence_through_the_firmware_behaviours(tmp_path):
+    """ardupilot_square against fmulink's vehicle with ArduCopter's behaviours on (arming refused for
+    the first 5 s, a takeoff that an early setpoint would cancel): the stack retries arming until
+    accepted, waits for the altitude, flies the square, lands and sees the disarm."""
+    from bridge.sitl import execute
+
+    outcome = execute(sc.load("ardupilot_square"), tmp_path / "run")
+    assert outcome.summary["status"] == "ok"
+    log = mavutil.mavlink_connection(outcome.summary["tlog"])
+    acks = []
+    while (m := log.recv_match(type=["COMMAND_ACK", "STATUSTEXT"])) is not None:
+        acks.append((m.command, m.result) if m.get_type() == "COMMAND_ACK" else m.text)
+    arms = [a for a in acks if isinstance(a, tuple) and a[0] == 400]
+    assert arms[0] == (400, MAV.MAV_RESULT_FAILED) and arms[-1] == (400, 0) and len(arms) >= 3
+    assert "Arm: System not initialised" in acks and (22, 0) in acks and (21, 0) in acks  # takeoff, land
+    r = read_csv_run(tmp_path / "run")
+    for cx, cy in ((10, 0), (10, 10), (0, 10)):
+        assert np.min(np.hypot(r["px"] - cx, r["py"] - cy)) < 0.5  # every corner reached
+
+
+def read_csv_run(folder):
+    from fmpy.util import read_csv
+
+    return read_csv(folder / "results.csv")
+
+
+def test_an_early_setpoint_cancels_the_takeoff_and_the_stack_sees_the_disarm(tmp_path):
+    """What the shipped stack did against real ArduCopter: a setpoint right after the NAV_TAKEOFF ACK.
+    fmulink's vehicle (takeoff_cancel) stays on the ground and disarms disarm_delay later; a stack
+    watching the vehicle ends with an error, never ok."""
+    from bridge.stack import Stack
+    from bridge.stack_spec import StackSpec
+
+    s = short("ardupilot_square", 30.0)
+    s = s.with_section("vehicle", replace(s.section("vehicle"), ready_after=0.0, disarm_delay=2.0))
+    stack = {}
+
+    class Hasty(Stack):  # the old sequence: fly as soon as the takeoff is acknowledged
+        def _answer(self, stamp, measured):
+            if self.phase == "climbing":
+                self.phase = "flying"
+            super()._answer(stamp, measured)
+
+    with checked_plants(s) as plants:
+        name, spec, inputs = plan(plants, s)
+        master = build_master(s, plants, {name: inputs})
+        vlink, slink = LoopbackLink.pair("hasty")
+        vehicle = Vehicle(master, name, Channel(vlink, 1, 1), spec, lockstep=True)
+        stack["s"] = Hasty(Channel(slink, 255, 190), s.section("stack"), spec, profile="uav", lockstep=True)
+        vehicle.start()
+        with pytest.raises(Exception, match="the vehicle disarmed while flying"):
+            for _ in range(200_000):
+                if not (vehicle.poll(0.0) and stack["s"].poll(0.0)):
+                    break
+        vehicle.close(False)
+    assert vehicle.z == 0.0 and not vehicle.armed  # it never left the ground
+    assert isinstance(stack["s"].spec, StackSpec)
+
+
+def test_stack_waits_in_real_time_for_the_vehicle_to_report_itself_ready():
+    """Real time, ArduPilot flavour: the stack sends no arm request before the vehicle reports a GPS
+    fix and an EKF position (EKF_STATUS_REPORT), which fmulink's vehicle does after ready_after."""
+    s = short("ardupilot_square", 300.0)
+    s = s.with_section("vehicle", replace(s.section("vehicle"), ready_after=1.5))
+    from bridge.stack import Stack
+
+    with checked_plants(s) as plants:
+        name, spec, inputs = plan(plants, s)
+        master = build_master(s, plants, {name: inputs})
+        vlink, slink = LoopbackLink.pair("ready")
+        vehicle = Vehicle(master, name, Channel(vlink, 1, 1), spec, lockstep=False)
+        stack = Stack(Channel(slink, 255, 190), s.section("stack"), spec, profile="uav", lockstep=False)
+        vehicle.start()
+        t0 = time.monotonic()
+        arm_requested_at = None
+        while time.monotonic() - t0 < 20.0 and stack.phase not in ("climbing", "flying"):
+            vehicle.poll(0.005)
+            stack.poll(0.0)
+            if stack.phase in ("mode", "mode_confirm", "arming") and arm_requested_at is None:
+                arm_requested_at = time.monotonic() - t0
+        vehicle.close(False)
+    assert arm_requested_at is not None and arm_requested_at >= 1.4  # not before the vehicle was ready
+    assert stack.phase in ("climbing", "flying") and vehicle.armed

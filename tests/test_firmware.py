@@ -1,0 +1,95 @@
+"""Real autopilot firmware in the loop (slow; skipped without a build).
+
+``FMULINK_ARDUCOPTER`` names an ArduCopter SITL binary (``build/sitl/bin/arducopter`` of an ArduPilot
+checkout; its stock parameters are read from that checkout's
+``Tools/autotest/default_params/copter.parm``, or from ``FMULINK_ARDUCOPTER_DEFAULTS``). These tests
+bind ArduPilot's default ports on 127.0.0.1 (5760-5763 TCP, 9002 UDP). Each flight is the README's
+sequence: ``fmulink physics`` (or ArduCopter's own ``--model quad``), the firmware, and ``fmulink
+stack --scenario ardupilot_square`` flying a 10 m square at 5 m in GUIDED.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy.util import read_csv
+
+from tests.conftest import REPO
+
+ARDUCOPTER = os.environ.get("FMULINK_ARDUCOPTER")
+pytestmark = [pytest.mark.slow,
+              pytest.mark.skipif(not ARDUCOPTER, reason="FMULINK_ARDUCOPTER (an ArduCopter SITL binary) is not set: "
+                                 "the firmware-in-the-loop flights need an in-session ArduPilot build")]
+
+
+def _defaults() -> Path:
+    p = os.environ.get("FMULINK_ARDUCOPTER_DEFAULTS")
+    if p:
+        return Path(p)
+    p = Path(ARDUCOPTER).resolve().parents[3] / "Tools" / "autotest" / "default_params" / "copter.parm"
+    if not p.is_file():
+        pytest.skip(f"no copter.parm beside {ARDUCOPTER}: set FMULINK_ARDUCOPTER_DEFAULTS")
+    return p
+
+
+def _fmulink(*args, cwd: Path, log: Path):
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.Popen([sys.executable, "-m", "fmulink", *args], cwd=cwd, env=env, stdout=log.open("w"),
+                            stderr=subprocess.STDOUT)
+
+
+def _stop(*procs) -> None:
+    for p in procs:
+        if p.poll() is None:
+            p.terminate()
+    for p in procs:
+        try:
+            p.wait(15)
+        except subprocess.TimeoutExpired:
+            p.kill()
+
+
+def _fly(tmp_path: Path, model: str, speedup: int) -> dict:
+    """ArduCopter (``model``) and the stack's square; returns the stack's summary (physics run in tmp/run)."""
+    procs = []
+    try:
+        if model.startswith("JSON"):
+            procs.append(_fmulink("physics", "--out", str(tmp_path / "run"), "--stop-time", "900", "--json",
+                                  cwd=tmp_path, log=tmp_path / "physics.log"))
+            time.sleep(2.0)
+        procs.append(subprocess.Popen([ARDUCOPTER, "--model", model, "--speedup", str(speedup), "--defaults",
+                                       str(_defaults()), "-I0"], cwd=tmp_path, stdout=(tmp_path / "ap.log").open("w"),
+                                      stderr=subprocess.STDOUT))
+        time.sleep(1.0)
+        stack = _fmulink("stack", "--scenario", "ardupilot_square", "--link", "tcpout://127.0.0.1:5760", "--realtime",
+                         "--tlog", str(tmp_path / "stack.tlog"), "--json", cwd=tmp_path, log=tmp_path / "stack.log")
+        stack.wait(timeout=600)
+        lines = (tmp_path / "stack.log").read_text().splitlines()
+        print("\n".join(lines[-12:]))
+        return json.loads(lines[-1])
+    finally:
+        _stop(*procs)
+
+
+def test_arducopter_flies_the_square_on_fmulink_quadrotor_physics(tmp_path):
+    summary = _fly(tmp_path, "JSON:127.0.0.1", speedup=1)
+    assert summary["status"] == "ok" and summary["phase"] == "landed", summary
+    r = read_csv(tmp_path / "run" / "results.csv")
+    x, y, h = r["x"], r["y"], -r["z"]
+    for cx, cy in ((10, 0), (10, 10), (0, 10)):
+        assert np.min(np.hypot(x - cx, y - cy)) < 1.0  # every corner of the square flown
+    cruise = h > 4.75
+    assert cruise.sum() > 1000 and np.abs(h[cruise] - 5.0).max() < 0.5  # held at 5 m
+    assert h[-1] < 0.05  # landed
+
+
+def test_arducopter_flies_the_square_on_its_own_physics(tmp_path):
+    summary = _fly(tmp_path, "quad", speedup=1)
+    assert summary["status"] == "ok" and summary["phase"] == "landed", summary
