@@ -4,7 +4,7 @@
                 [--transport direct|inproc|loopback|udp|tcp] [--signing-key FILE] [--link-faults SPEC]
     fmulink vehicle --plant FMU|NAME [--scenario S] --link URL [--lockstep|--realtime] [--flavour px4|ardupilot]
     fmulink stack --link URL [--scenario S] [--lockstep|--realtime] [--duration S]
-    fmulink physics [--autopilot ardupilot] [--plant FMU] [--scenario S] [--port 9002] [--seed N] [--stop-time S]
+    fmulink physics [--autopilot ardupilot|px4] [--plant FMU] [--scenario S] [--port 9002] [--seed N] [--stop-time S]
     fmulink reproduce ckf [--runs N] [--matched] [--workers N | --scheduler tcp://HOST:PORT] [--json]
     fmulink reproduce robot [--seed N] [--seeds K] [--out DIR] [--workers N | --scheduler URL] [--json]
     fmulink reproduce uav [--seed N] [--seeds K] [--out DIR] [--workers N | --scheduler URL] [--json]
@@ -76,11 +76,14 @@ def _parser() -> argparse.ArgumentParser:
     _link_args(st)
 
     ph = sub.add_parser("physics", help="serve a plant FMU as the physics of autopilot SITL firmware")
-    ph.add_argument("--autopilot", choices=("ardupilot",), default="ardupilot",
-                    help="ardupilot: the JSON backend (arducopter --model JSON:127.0.0.1)")
+    ph.add_argument("--autopilot", choices=("ardupilot", "px4"), default="ardupilot",
+                    help="ardupilot: the JSON backend (arducopter --model JSON:127.0.0.1); px4: simulator_mavlink "
+                    "(PX4_SIM_MODEL=none_iris px4)")
     ph.add_argument("--plant", metavar="FMU", help="plant FMU path or built-in plant name (default: the scenario's)")
-    ph.add_argument("--scenario", metavar="S", help="scenario with a [physics] table (default: ardupilot_quadrotor)")
-    ph.add_argument("--port", type=int, metavar="N", help="UDP port the physics listens on (default 9002)")
+    ph.add_argument("--scenario", metavar="S", help="scenario with a [physics] table (default: ardupilot_quadrotor "
+                    "or px4_quadrotor)")
+    ph.add_argument("--port", type=int, metavar="N", help="port the physics listens on (default: UDP 9002 for "
+                    "ArduPilot, TCP 4560 for PX4)")
     ph.add_argument("--stop-time", type=float, metavar="S", help="simulated seconds to run")
     ph.add_argument("--seed", type=int, metavar="N", help="plant seed")
     ph.add_argument("--out", metavar="DIR", help="run folder (default: runs/NAME-TIMESTAMP)")
@@ -235,13 +238,14 @@ def _cmd_vehicle(args) -> int:
 def _cmd_physics(args) -> int:
     from bridge import scenario as sc
     from bridge.physics.ardupilot import ArduPilotDriver
-    from bridge.physics.spec import PhysicsSpec
+    from bridge.physics.px4 import Px4Driver
+    from bridge.physics.spec import PX4_PORT, PhysicsSpec
     from cosim.run import execute
 
-    scenario = sc.load(args.scenario or "ardupilot_quadrotor")
+    scenario = sc.load(args.scenario or f"{args.autopilot}_quadrotor")
     if args.plant:
         scenario = scenario.replace_plant(args.plant, Path.cwd())
-    spec = scenario.section("physics") or PhysicsSpec()
+    spec = scenario.section("physics") or PhysicsSpec(args.autopilot, port=PX4_PORT if args.autopilot == "px4" else 9002)
     if spec.autopilot != args.autopilot:
         raise ScenarioError(f"{scenario.source}: physics.autopilot is {spec.autopilot!r}, --autopilot {args.autopilot}")
     if args.port is not None:
@@ -249,7 +253,8 @@ def _cmd_physics(args) -> int:
             raise ScenarioError(f"--port must be 0..65535, got {args.port}")
         spec = replace(spec, port=args.port)
     scenario = _overrides(scenario.with_simulation(transport="direct"), args).with_section("physics", spec)
-    driver = ArduPilotDriver(spec, log=lambda m: print(f"physics: {m}", flush=True))
+    driver = {"ardupilot": ArduPilotDriver, "px4": Px4Driver}[spec.autopilot](
+        spec, log=lambda m: print(f"physics: {m}", flush=True))
     outcome = execute(scenario, Path(args.out) if args.out else None, driver)
     _print_summary(args, outcome.summary)
     return 0

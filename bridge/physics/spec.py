@@ -6,7 +6,8 @@
     motors = ["m1", "m2", "m3", "m4"]  # inputs set from PWM channels 1..N (ArduPilot), controls 0..N-1 (PX4)
     pwm_min = 1000                     # ArduPilot: PWM of command 0 ...
     pwm_max = 2000                     # ... and of command 1
-    port = 9002                        # ArduPilot: the UDP port the physics listens on (replies go to the sender)
+    port = 9002                        # the port the physics listens on: ArduPilot UDP 9002 (replies go to the
+                                       # sender), PX4 TCP 4560 + instance (the default follows the autopilot)
     wait = 120.0                       # s to wait for the autopilot's first packet
     peer_timeout = 5.0                 # s without a packet, once flying, before the run ends with an error
     variables = { x = "pos_n" }        # role -> plant variable renames (roles: OUTPUT_ROLES)
@@ -24,6 +25,7 @@ from base.errors import ScenarioError
 from base.tables import TableReader
 
 AUTOPILOTS = ("ardupilot", "px4")
+ARDUPILOT_PORT, PX4_PORT = 9002, 4560  # their SITL's defaults (instance 0)
 # role -> the quadrotor FMU's output; what each autopilot reads
 OUTPUT_ROLES = {r: r for r in (
     "x", "y", "z", "vx", "vy", "vz", "qw", "qx", "qy", "qz", "p", "q", "r", "ax", "ay", "az",
@@ -81,6 +83,8 @@ def parse_physics(raw: Mapping[str, Any], source: str) -> PhysicsSpec:
     for k in ("pwm_min", "pwm_max", "port"):
         if k in raw:
             kw[k] = r.get(k, (int,), "an integer")
+    if "port" not in kw and kw.get("autopilot") == "px4":
+        kw["port"] = PX4_PORT
     if not 0 <= kw.get("port", 9002) <= 65535:
         raise r.error("port", f"expected 0..65535, got {kw['port']}")
     if not kw.get("pwm_min", 1000) < kw.get("pwm_max", 2000):

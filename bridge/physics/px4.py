@@ -1,0 +1,211 @@
+"""PX4's simulator interface: a plant FMU as the physics of PX4 SITL's ``simulator_mavlink`` module.
+
+PX4 (``PX4_SIM_MODEL=none_iris``, any airframe that runs ``simulator_mavlink``) connects as a TCP
+client to the simulator on 127.0.0.1:4560 + instance and exchanges MAVLink (PX4
+``src/modules/simulation/simulator_mavlink``):
+
+- to PX4, every step: HIL_SENSOR (id 0; body FRD accelerometer m/s^2, gyroscope rad/s, magnetometer
+  gauss, absolute pressure hPa, pressure altitude m, temperature degC), whose ``fields_updated`` bits
+  say which sensors have a new sample this step (accel 0x7, gyro 0x38, mag 0x1C0, baro 0x1A00);
+  its ``time_usec`` is the time PX4 runs on (lockstep: PX4's clock is set from it). HIL_GPS (fix 3,
+  lat/lon 1e7 deg, alt mm, velocities cm/s) at the plant's GPS rate, and HIL_STATE_QUATERNION (the
+  ground truth) at the interval PX4 asks for (COMMAND_LONG 511, else every step);
+- from PX4: HIL_ACTUATOR_CONTROLS (controls[i] in [0, 1] for motor i + 1; zero while disarmed),
+  sent once PX4's mixer has run on the sensors.
+Lockstep: once the first HIL_ACTUATOR_CONTROLS has come, each step waits for the controls answering
+the previous HIL_SENSOR, then applies them and steps the plant by the scenario's step (4 ms: PX4's
+IMU_INTEG_RATE 250 Hz); until then (PX4 initialising) the plant steps at wall-clock pace with the
+motors off. The run ends at the scenario's stop time, or with an error (recording kept) when PX4
+sends no controls for ``peer_timeout`` s.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from base.errors import FmulinkError, Interrupted, LinkError
+from cosim.master import Master, RunResult
+
+from ..channel import MAV, Channel
+from ..links import open_link
+from .spec import PhysicsSpec
+
+ACCEL, GYRO, MAG, BARO = 0x7, 0x38, 0x1C0, 0x1A00
+SIM_SYSTEM, SIM_COMPONENT = 1, 51  # the simulator's MAVLink identity (what jMAVSim and Gazebo use)
+
+
+@dataclass
+class HilStats:
+    steps: int = 0
+    hil_sensor: int = 0
+    hil_gps: int = 0
+    hil_state: int = 0
+    controls: int = 0  # HIL_ACTUATOR_CONTROLS received
+    free_steps: int = 0  # steps before PX4's first controls (wall-clock pace)
+    loop_s: float = 0.0
+
+
+class Px4Hil:
+    """The server (see the module docstring); ``spec.port`` is the TCP port PX4 connects to."""
+
+    def __init__(self, spec: PhysicsSpec, host: str = "127.0.0.1", log=None, clock=time.monotonic):
+        self.spec, self.log, self.clock = spec, log or (lambda s: None), clock
+        self.url = f"tcpin://{host}:{spec.port}"
+        self.link = open_link(self.url)
+        self.channel = Channel(self.link, SIM_SYSTEM, SIM_COMPONENT)
+        self.stats = HilStats()
+        self.state_interval_us = 0  # HIL_STATE_QUATERNION: every step until PX4 asks otherwise
+        self._controls = None
+
+    def close(self) -> None:
+        self.channel.close()
+
+    def wait_connected(self) -> None:
+        """Block until PX4 connects and sends its HEARTBEAT (``spec.wait`` s at most)."""
+        self.log(f"waiting for PX4 on {self.url} (PX4_SIM_MODEL=none_iris px4)")
+        deadline = self.clock() + self.spec.wait
+        try:
+            while True:
+                for m in self.channel.recv(0.2):
+                    self._handle(m)
+                    if m.get_type() == "HEARTBEAT":
+                        self.log("PX4 connected")
+                        return
+                if self.clock() > deadline:
+                    raise LinkError(f"{self.url}: PX4 did not connect within {self.spec.wait:g} s")
+        except KeyboardInterrupt:
+            raise Interrupted("interrupted while waiting for PX4") from None
+
+    def _handle(self, m) -> None:
+        kind = m.get_type()
+        if kind == "HIL_ACTUATOR_CONTROLS":
+            self._controls = m
+            self.stats.controls += 1
+        elif kind == "COMMAND_LONG" and m.command == MAV.MAV_CMD_SET_MESSAGE_INTERVAL:
+            if int(m.param1) == MAV.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
+                self.state_interval_us = max(0, int(m.param2))
+            self.channel.send(self.channel.mav.command_ack_encode(m.command, MAV.MAV_RESULT_ACCEPTED, 0, 0,
+                                                                  m.get_srcSystem(), m.get_srcComponent()))
+
+    # -- serving ------------------------------------------------------------------------------------
+
+    def _bind(self, master: Master, plant_name: str) -> None:
+        plant = self.plant = master.plants[plant_name]
+        self.master = master
+        self._motor_idx = [plant.inputs.index(n) for n in self.spec.motors]
+        self._y = {role: plant.outputs.index(self.spec.role(role)) for role in self.spec.roles()}
+        self._counts = {k: -1.0 for k in ("imu_count", "mag_count", "baro_count", "gps_count")}
+        self._last_state_us = None
+
+    def _v(self, role: str) -> float:
+        return float(self.plant.y[self._y[role]])
+
+    def _send_sensors(self, t_us: int) -> None:
+        mav, v = self.channel.mav, self._v
+        fields = 0
+        for count, bits in (("imu_count", ACCEL | GYRO), ("mag_count", MAG), ("baro_count", BARO)):
+            if v(count) != self._counts[count]:
+                self._counts[count] = v(count)
+                fields |= bits
+        pressure = v("baro_pressure")
+        alt = 44330.0 * (1.0 - (pressure / 1013.25) ** 0.190263)  # the pressure altitude of the reading
+        self.channel.send(mav.hil_sensor_encode(t_us, v("accel_x"), v("accel_y"), v("accel_z"), v("gyro_x"),
+                                                v("gyro_y"), v("gyro_z"), v("mag_x"), v("mag_y"), v("mag_z"),
+                                                pressure, 0.0, alt, v("baro_temp"), fields, 0))
+        self.stats.hil_sensor += 1
+        if v("gps_count") != self._counts["gps_count"]:
+            self._counts["gps_count"] = v("gps_count")
+            vn, ve, vd = v("gps_vn"), v("gps_ve"), v("gps_vd")
+            speed = math.hypot(vn, ve)
+            cog = int(round(math.degrees(math.atan2(ve, vn)) % 360 * 100)) % 36000 if speed > 0.1 else 65535
+            self.channel.send(mav.hil_gps_encode(t_us, 3, int(round(v("gps_lat") * 1e7)), int(round(v("gps_lon") * 1e7)),
+                                                 int(round(v("gps_alt") * 1000)), 30, 40, int(round(speed * 100)),
+                                                 int(round(vn * 100)), int(round(ve * 100)), int(round(vd * 100)),
+                                                 cog, 10))
+            self.stats.hil_gps += 1
+        if self._last_state_us is None or t_us - self._last_state_us >= self.state_interval_us:
+            self._last_state_us = t_us
+            q = [v("qw"), v("qx"), v("qy"), v("qz")]
+            self.channel.send(mav.hil_state_quaternion_encode(
+                t_us, q, v("p"), v("q"), v("r"), int(round(v("gps_lat") * 1e7)), int(round(v("gps_lon") * 1e7)),
+                int(round(v("gps_alt") * 1000)), int(round(v("vx") * 100)), int(round(v("vy") * 100)),
+                int(round(v("vz") * 100)), 0, 0, int(round(v("ax") / 9.80665 * 1000)),
+                int(round(v("ay") / 9.80665 * 1000)), int(round(v("az") / 9.80665 * 1000))))
+            self.stats.hil_state += 1
+
+    def serve(self, master: Master, plant_name: str, observers) -> RunResult:
+        """Step in lockstep with PX4 until the master's stop time; raises (result attached) on a dead peer."""
+        session = master.start(observers)
+        self._bind(master, plant_name)
+        step_us = master.step_ns // 1000
+        t0 = self.clock()
+        try:
+            while not session.done:
+                t_us = (session.t_ns - master.start_ns) // 1000 + step_us  # PX4 wants a clock that is > 0
+                answered = self._controls
+                self._send_sensors(t_us)
+                if answered is None:  # PX4 is starting: no controls yet, the plant runs at wall-clock pace
+                    due = t0 + (session.t_ns - master.start_ns) / 1e9
+                    for m in self.channel.recv(max(0.0, due - self.clock())):
+                        self._handle(m)
+                    self.stats.free_steps += 1
+                else:
+                    self._controls = None
+                    deadline = self.clock() + self.spec.peer_timeout
+                    while self._controls is None:  # lockstep: the controls answering this HIL_SENSOR
+                        if self.clock() > deadline:
+                            raise LinkError(f"{self.url}: no HIL_ACTUATOR_CONTROLS for {self.spec.peer_timeout:g} s "
+                                            f"at t = {session.t_ns / 1e9:g} s: PX4 is gone")
+                        for m in self.channel.recv(0.05):
+                            self._handle(m)
+                controls = self._controls.controls if self._controls is not None else ()
+                u = self.plant.u
+                for i, k in enumerate(self._motor_idx):
+                    u[k] = min(max(float(controls[i]), 0.0), 1.0) if i < len(controls) else 0.0
+                session.step()
+                self.stats.steps += 1
+        except KeyboardInterrupt:
+            e = Interrupted(f"interrupted at t = {session.t_ns / 1e9:g} s")
+            e.result = session.finish(False, e)
+            raise e from None
+        except FmulinkError as e:
+            e.result = session.finish(False, e)
+            raise
+        finally:
+            self.stats.loop_s = self.clock() - t0
+        return session.finish(True)
+
+
+class Px4Driver:
+    """``fmulink physics --autopilot px4``: :func:`cosim.run.execute`'s driver (a run folder)."""
+
+    def __init__(self, spec: PhysicsSpec, host: str = "127.0.0.1", log=None):
+        self.spec, self.host, self.log = spec, host, log
+        self.server: Px4Hil | None = None
+        self.transport = f"px4-hil tcpin://{host}:{spec.port}"
+
+    def prepare(self, scenario):
+        self.server = Px4Hil(self.spec, self.host, self.log)
+        try:
+            self.server.wait_connected()
+        except BaseException:
+            self.server.close()
+            raise
+        return scenario
+
+    def driven(self, scenario, plants) -> dict[str, list[str]]:
+        self.plant = self.spec.plant or scenario.main_plant.name
+        return {self.plant: list(self.spec.motors)}
+
+    def reads(self, scenario, plants) -> dict[str, list[str]]:
+        return {self.plant: [self.spec.role(r) for r in self.spec.roles()]}
+
+    def run(self, master: Master, observers, folder: Path, summary: dict) -> RunResult:
+        try:
+            return self.server.serve(master, self.plant, observers)
+        finally:
+            summary["physics"] = {"autopilot": "px4", **self.server.stats.__dict__}
+            self.server.close()
