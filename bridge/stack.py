@@ -194,12 +194,13 @@ class Stack:
                 raise FmulinkError(f"the vehicle reported no position estimate within {self.spec.ready_timeout:g} s "
                                    f"(GPS fix type {self._gps_fix}, EKF flags {self._ekf_flags:#x})"
                                    + (f"; last STATUSTEXT: {self.status_text}" if self.status_text else ""))
-        if self.phase == "prestream":
-            if now - self._last_stream > 0.05:
-                self._last_stream = now
-                self._send_setpoint(0, *self.position[:2])
-            if now >= self._prestream_until:
-                self._begin_arming()
+        px4_streaming = self.vspec.flavour != "ardupilot" and self.profile == "uav" and not self.lockstep
+        if px4_streaming and self.phase in ("prestream", "arming", "mode") and now - self._last_stream > 0.05:
+            # PX4 takes OFFBOARD only while a setpoint stream runs: keep it up until the mission's own
+            self._last_stream = now
+            self._send_setpoint(0, *self.position[:2])
+        if self.phase == "prestream" and now >= self._prestream_until:
+            self._begin_arming()
 
     def _reports_ready(self) -> bool:
         """What MAVSDK and DroneKit wait for before arming: a 3D GPS fix and, from ArduPilot, an EKF that

@@ -2,10 +2,12 @@
 
 ``FMULINK_ARDUCOPTER`` names an ArduCopter SITL binary (``build/sitl/bin/arducopter`` of an ArduPilot
 checkout; its stock parameters are read from that checkout's
-``Tools/autotest/default_params/copter.parm``, or from ``FMULINK_ARDUCOPTER_DEFAULTS``). These tests
-bind ArduPilot's default ports on 127.0.0.1 (5760-5763 TCP, 9002 UDP). Each flight is the README's
-sequence: ``fmulink physics`` (or ArduCopter's own ``--model quad``), the firmware, and ``fmulink
-stack --scenario ardupilot_square`` flying a 10 m square at 5 m in GUIDED.
+``Tools/autotest/default_params/copter.parm``, or from ``FMULINK_ARDUCOPTER_DEFAULTS``);
+``FMULINK_PX4`` names a PX4 SITL build folder (``build/px4_sitl_default``, with ``bin/px4`` and
+``etc``). The tests bind the autopilots' default ports on 127.0.0.1 (ArduPilot 5760-5763 TCP and 9002
+UDP; PX4 4560 TCP, 14540 and 18570 UDP). Each flight is the README's sequence: ``fmulink physics``
+(or the firmware's own physics), the firmware, and ``fmulink stack`` flying a 10 m square at 5 m
+(``ardupilot_square`` in GUIDED, ``px4_square`` in offboard), landing and disarming.
 """
 
 from __future__ import annotations
@@ -24,9 +26,12 @@ from fmpy.util import read_csv
 from tests.conftest import REPO
 
 ARDUCOPTER = os.environ.get("FMULINK_ARDUCOPTER")
-pytestmark = [pytest.mark.slow,
-              pytest.mark.skipif(not ARDUCOPTER, reason="FMULINK_ARDUCOPTER (an ArduCopter SITL binary) is not set: "
-                                 "the firmware-in-the-loop flights need an in-session ArduPilot build")]
+PX4 = os.environ.get("FMULINK_PX4")
+pytestmark = pytest.mark.slow
+needs_arducopter = pytest.mark.skipif(not ARDUCOPTER, reason="FMULINK_ARDUCOPTER (an ArduCopter SITL binary) is not "
+                                      "set: the firmware-in-the-loop flights need an in-session ArduPilot build")
+needs_px4 = pytest.mark.skipif(not PX4, reason="FMULINK_PX4 (a PX4 SITL build folder) is not set: the "
+                               "firmware-in-the-loop flights need an in-session PX4 build")
 
 
 def _defaults() -> Path:
@@ -78,10 +83,8 @@ def _fly(tmp_path: Path, model: str, speedup: int) -> dict:
         _stop(*procs)
 
 
-def test_arducopter_flies_the_square_on_fmulink_quadrotor_physics(tmp_path):
-    summary = _fly(tmp_path, "JSON:127.0.0.1", speedup=1)
-    assert summary["status"] == "ok" and summary["phase"] == "landed", summary
-    r = read_csv(tmp_path / "run" / "results.csv")
+def _check_square(folder: Path) -> None:
+    r = read_csv(folder / "results.csv")
     x, y, h = r["x"], r["y"], -r["z"]
     for cx, cy in ((10, 0), (10, 10), (0, 10)):
         assert np.min(np.hypot(x - cx, y - cy)) < 1.0  # every corner of the square flown
@@ -90,6 +93,48 @@ def test_arducopter_flies_the_square_on_fmulink_quadrotor_physics(tmp_path):
     assert h[-1] < 0.05  # landed
 
 
+@needs_arducopter
+def test_arducopter_flies_the_square_on_fmulink_quadrotor_physics(tmp_path):
+    summary = _fly(tmp_path, "JSON:127.0.0.1", speedup=1)
+    assert summary["status"] == "ok" and summary["phase"] == "landed", summary
+    _check_square(tmp_path / "run")
+
+
+@needs_arducopter
 def test_arducopter_flies_the_square_on_its_own_physics(tmp_path):
     summary = _fly(tmp_path, "quad", speedup=1)
+    assert summary["status"] == "ok" and summary["phase"] == "landed", summary
+
+
+def _fly_px4(tmp_path: Path, model: str) -> dict:
+    procs = []
+    try:
+        if model == "none_iris":
+            procs.append(_fmulink("physics", "--autopilot", "px4", "--out", str(tmp_path / "run"), "--stop-time",
+                                  "3000", "--json", cwd=tmp_path, log=tmp_path / "physics.log"))
+            time.sleep(2.0)
+        build = Path(PX4)
+        procs.append(subprocess.Popen([str(build / "bin" / "px4"), "-d", str(build / "etc")], cwd=tmp_path,
+                                      env=dict(os.environ, PX4_SIM_MODEL=model), stdout=(tmp_path / "px4.log").open("w"),
+                                      stderr=subprocess.STDOUT))
+        stack = _fmulink("stack", "--scenario", "px4_square", "--link", "udpin://127.0.0.1:14540", "--realtime",
+                         "--tlog", str(tmp_path / "stack.tlog"), "--json", cwd=tmp_path, log=tmp_path / "stack.log")
+        stack.wait(timeout=600)
+        lines = (tmp_path / "stack.log").read_text().splitlines()
+        print("\n".join(lines[-12:]))
+        return json.loads(lines[-1])
+    finally:
+        _stop(*procs)
+
+
+@needs_px4
+def test_px4_flies_the_square_on_fmulink_quadrotor_physics(tmp_path):
+    summary = _fly_px4(tmp_path, "none_iris")
+    assert summary["status"] == "ok" and summary["phase"] == "landed", summary
+    _check_square(tmp_path / "run")
+
+
+@needs_px4
+def test_px4_flies_the_square_on_its_own_physics(tmp_path):
+    summary = _fly_px4(tmp_path, "sihsim_quadx")
     assert summary["status"] == "ok" and summary["phase"] == "landed", summary

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from fmpy.util import read_csv
 
-from base.errors import LinkError
+from base.errors import LinkClosed, LinkError
 from bridge import scenario as sc
 from bridge.physics.ardupilot import ArduPilotDriver, servo_packet
 from cosim.run import execute
@@ -131,3 +131,74 @@ def _short_wait(tmp_path):
     p = tmp_path / "s.toml"
     p.write_text(text)
     return p
+
+
+def test_px4_hil_protocol_lockstep(tmp_path):
+    """A client doing what PX4's simulator_mavlink does: connect to TCP 4560, HEARTBEAT, ask for
+    HIL_STATE_QUATERNION every 5 ms, answer each HIL_SENSOR with HIL_ACTUATOR_CONTROLS. The server
+    sends nothing new until the controls answer, steps 4 ms per answer, sets fields_updated from the
+    sensors that sampled, sends HIL_GPS at 10 Hz, and the sensor values are never constant."""
+    from bridge.channel import MAV, Channel
+    from bridge.links import open_link
+    from bridge.physics.px4 import Px4Driver
+
+    port = free_port_tcp()
+    s = sc.load("px4_quadrotor").with_simulation(stop_ns=int(2e9))
+    spec = replace(s.section("physics"), port=port, wait=10.0, peer_timeout=1.0)
+    out = {}
+
+    def serve():
+        try:
+            out["outcome"] = execute(s.with_section("physics", spec), tmp_path / "run", Px4Driver(spec))
+        except Exception as e:
+            out["error"] = e
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    px4 = Channel(open_link(f"tcpout://127.0.0.1:{port}", connect_timeout=10.0), 1, 1)
+    px4.send(px4.mav.heartbeat_encode(MAV.MAV_TYPE_QUADROTOR, MAV.MAV_AUTOPILOT_PX4, 0, 0, 0))
+    px4.send(px4.mav.command_long_encode(1, 51, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                         MAV.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 5000, 0, 0, 0, 0, 0))
+    sensors, gps, states = [], 0, 0
+    answered = 0
+    for _ in range(100_000):
+        try:
+            msgs = px4.recv(0.5)
+        except LinkClosed:  # the run ended: the simulator hung up
+            break
+        for m in msgs:
+            kind = m.get_type()
+            if kind == "HIL_SENSOR":
+                sensors.append((m.time_usec, m.fields_updated, m.zacc, m.abs_pressure))
+                if len(sensors) > 20:  # after PX4's start-up: lockstep, one answer per HIL_SENSOR
+                    assert len(sensors) == answered + 1  # nothing new came before the last answer
+                    controls = [0.6] * 4 + [0.0] * 12
+                    px4.send(px4.mav.hil_actuator_controls_encode(m.time_usec, controls, 129, 1))
+                    answered = len(sensors)
+                else:
+                    answered = len(sensors)
+            elif kind == "HIL_GPS":
+                gps += 1
+                assert m.fix_type == 3
+            elif kind == "HIL_STATE_QUATERNION":
+                states += 1
+    px4.close()
+    thread.join(10)
+    assert "error" not in out, out.get("error")
+    t = np.array([x[0] for x in sensors])
+    assert t[0] == 4000 and np.all(np.diff(t) == 4000) and len(t) == 500  # 2 s of 4 ms steps, PX4's clock
+    fields = np.array([x[1] for x in sensors])
+    assert np.all(fields & 0x3F == 0x3F)  # accel and gyro every step (the IMU samples each step)
+    assert np.sum(fields & 0x1C0 == 0x1C0) == 200 and np.sum(fields & 0x1A00 == 0x1A00) == 100  # 100 Hz, 50 Hz
+    assert gps == 20 and states == len(t) // 2 + (len(t) % 2)  # GPS at 10 Hz; the truth every 5 ms -> 8 ms
+    assert len(set(x[2] for x in sensors)) == len(sensors)  # never constant
+    summary = out["outcome"].summary
+    assert summary["status"] == "ok" and summary["physics"]["controls"] == 480
+    r = read_csv(tmp_path / "run" / "results.csv")
+    assert r["z"][-1] < -0.5  # 0.6 from the 21st step on: it climbed
+
+
+def free_port_tcp() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]

@@ -69,11 +69,12 @@ class Px4Hil:
         deadline = self.clock() + self.spec.wait
         try:
             while True:
-                for m in self.channel.recv(0.2):
+                msgs = self.channel.recv(0.2)
+                for m in msgs:
                     self._handle(m)
-                    if m.get_type() == "HEARTBEAT":
-                        self.log("PX4 connected")
-                        return
+                if any(m.get_type() == "HEARTBEAT" for m in msgs):
+                    self.log("PX4 connected")
+                    return
                 if self.clock() > deadline:
                     raise LinkError(f"{self.url}: PX4 did not connect within {self.spec.wait:g} s")
         except KeyboardInterrupt:
