@@ -6,4 +6,4 @@ Ratios, not absolute times, are the results: this machine is shared and noisy.
 """
 
 BENCHMARKS = {"fmu_step": "bench.fmu_step", "loop": "bench.loop", "filters": "bench.filters",
-              "tune": "bench.tune", "campaign": "bench.campaign"}
+              "tune": "bench.tune", "campaign": "bench.campaign", "physics": "bench.physics"}

@@ -94,22 +94,25 @@ class MemoryRecorder:
 
 
 class PlotObserver:
-    """Writes a PNG with one panel per chosen column at the end of the run (also of a failed run)."""
+    """Writes a PNG at the end of the run (also of a failed run): one panel per chosen column, and with
+    ``path`` = (north, east, down) columns a north-east path and the altitude over time beside them."""
 
-    def __init__(self, path: str | Path, variables: Sequence[str] | None = None, title: str = "", max_panels: int = 8):
+    def __init__(self, path: str | Path, variables: Sequence[str] | None = None, title: str = "", max_panels: int = 8,
+                 track: Sequence[str] | None = None):
         self.path = Path(path)
         self.variables = list(variables) if variables is not None else None
         self.title = title
         self.max_panels = max_panels
+        self.track = list(track) if track is not None else []
 
     def start(self, columns: Sequence[str]) -> None:
         chosen = self.variables if self.variables is not None else list(columns)[: self.max_panels]
-        missing = [v for v in chosen if v not in columns]
+        missing = [v for v in chosen + self.track if v not in columns]
         if missing:
             from base.errors import ScenarioError
 
             raise ScenarioError(f"plot: not recorded: {', '.join(missing)} (recorded: {', '.join(columns)})")
-        self._idx = [list(columns).index(v) for v in chosen]
+        self._idx = [list(columns).index(v) for v in chosen + self.track]
         self._names = chosen
         self._t: list[int] = []
         self._v: list[np.ndarray] = []
@@ -125,9 +128,27 @@ class PlotObserver:
         import matplotlib.pyplot as plt
 
         n = max(1, len(self._names))
-        fig, axes = plt.subplots(n, 1, figsize=(8, 1.6 + 1.4 * n), sharex=True, squeeze=False)
         t = np.array(self._t, dtype=np.int64) / NS_PER_S
-        v = np.array(self._v).reshape(len(self._t), len(self._names))
+        v = np.array(self._v).reshape(len(self._t), len(self._idx))
+        if self.track:
+            fig = plt.figure(figsize=(13, 1.6 + 1.4 * max(n, 4)))
+            grid = fig.add_gridspec(n, 2, width_ratios=(1, 1.4))
+            top = max(1, (2 * n) // 3)
+            north, east, down = v[:, n], v[:, n + 1], v[:, n + 2]
+            path = fig.add_subplot(grid[:top, 0])
+            path.plot(east, north, lw=1.0)
+            path.plot(east[:1], north[:1], "go", ms=5, label="start")
+            path.plot(east[-1:], north[-1:], "rs", ms=5, label="end")
+            path.set(xlabel="east [m]", ylabel="north [m]", aspect="equal", title="path (north-east)")
+            path.grid(True, alpha=0.3)
+            path.legend(fontsize=8)
+            alt = fig.add_subplot(grid[top:, 0])
+            alt.plot(t, -down, lw=1.0)
+            alt.set(xlabel="time [s]", ylabel="altitude [m]")
+            alt.grid(True, alpha=0.3)
+            axes = [[fig.add_subplot(grid[i, 1])] for i in range(n)]
+        else:
+            fig, axes = plt.subplots(n, 1, figsize=(8, 1.6 + 1.4 * n), sharex=True, squeeze=False)
         for i, name in enumerate(self._names):
             ax = axes[i][0]
             ax.plot(t, v[:, i], lw=1.0)

@@ -38,6 +38,7 @@ Layout (every table but ``[plants.*]`` is optional)::
     [output]
     record = ["uav.px"]               # default: every output of every plant
     plot = ["uav.px"]                 # default: the first 8 recorded columns
+    track = ["x", "y", "z"]           # recorded north, east, down: a path and altitude panel beside them
 
     include = ["tuned.toml"]          # top-level key: files (relative to this one) whose tables are
                                       # read first; this file's own tables replace theirs
@@ -112,6 +113,7 @@ class Scenario:
     events: tuple[Event, ...] = ()
     record: tuple[tuple[str, str], ...] | None = None
     plot: tuple[str, ...] | None = None
+    track: tuple[str, str, str] | None = None  # plotted as a north-east path and altitude: (north, east, down)
     sections: Mapping[str, Any] = field(default_factory=dict)  # name -> the value its Section parsed
     tables: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)  # name -> the table as written
 
@@ -169,6 +171,8 @@ class Scenario:
             output["record"] = [f"{p}.{v}" for p, v in self.record]
         if self.plot is not None:
             output["plot"] = list(self.plot)
+        if self.track is not None:
+            output["track"] = list(self.track)
         if output:
             out["output"] = output
         return out
@@ -206,8 +210,8 @@ def parse(raw: Mapping[str, Any], source: str, base_dir: Path, name: str, sectio
         return plant
 
     connections, events = _connections(top, plant_of), _events(top, plant_of)
-    record, plot = _output(top, plant_of)
-    core = Scenario(name, source, description, simulation, plants, connections, events, record, plot)
+    record, plot, track = _output(top, plant_of)
+    core = Scenario(name, source, description, simulation, plants, connections, events, record, plot, track)
     parsed: dict[str, Any] = {}
     tables = {}
     for sec in sections:  # in the order given: a section sees those before it (and may refine them)
@@ -293,10 +297,10 @@ def _events(top: TableReader, plant_of) -> tuple[Event, ...]:
     return tuple(events)
 
 
-def _output(top: TableReader, plant_of) -> tuple[tuple[tuple[str, str], ...] | None, tuple[str, ...] | None]:
-    """``[output]``: (record, plot), each None when not given."""
+def _output(top: TableReader, plant_of):
+    """``[output]``: (record, plot, track), each None when not given."""
     out_raw = top.get("output", (dict,), "a table", {})
-    orr = TableReader(top.source, out_raw, "output", {"record", "plot"})
+    orr = TableReader(top.source, out_raw, "output", {"record", "plot", "track"})
     record = None
     if "record" in out_raw:
         rec = orr.get("record", (list,), 'an array of "plant.variable"')
@@ -311,7 +315,13 @@ def _output(top: TableReader, plant_of) -> tuple[tuple[tuple[str, str], ...] | N
         if not all(isinstance(x, str) for x in pl):
             raise orr.error("plot", "expected an array of strings")
         plot = tuple(pl)
-    return record, plot
+    track = None
+    if "track" in out_raw:
+        tr = orr.get("track", (list,), 'three recorded columns ["north", "east", "down"]')
+        if len(tr) != 3 or not all(isinstance(x, str) for x in tr):
+            raise orr.error("track", f'expected three recorded columns ["north", "east", "down"], got {tr!r}')
+        track = tuple(tr)
+    return record, plot, track
 
 
 def _read_toml(p: Path, what: str) -> dict:

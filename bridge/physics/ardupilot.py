@@ -25,14 +25,14 @@ with an error (recording kept) when no packet comes for ``peer_timeout`` s.
 
 from __future__ import annotations
 
-import json
+import math
 import socket
 import struct
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from base.errors import FmulinkError, Interrupted, LinkError
+from base.errors import FmulinkError, Interrupted, LinkError, SimulationError
 from cosim.master import Master, RunResult
 
 from .spec import PhysicsSpec
@@ -69,12 +69,20 @@ def servo_packet(frame_rate: int, frame_count: int, pwm) -> bytes:
     return PACKET_16.pack(MAGIC_16, frame_rate, frame_count & 0xFFFFFFFF, *pwm[:16])
 
 
+# the JSON state ArduPilot's parser takes: compact (no space after ':'), one line between newlines;
+# %r is a float's shortest round-trip form, which is valid JSON for the finite values a plant outputs
+_REPLY = ('\n{"timestamp":%r,"imu":{"gyro":[%r,%r,%r],"accel_body":[%r,%r,%r]},"position":[%r,%r,%r],'
+          '"velocity":[%r,%r,%r],"quaternion":[%r,%r,%r,%r]}\n')
+
+
 def state_reply(t: float, gyro, accel, position, velocity, quaternion) -> bytes:
-    """The JSON state ArduPilot's parser takes: compact, one line between newlines."""
-    v = lambda xs: [float(x) for x in xs]  # noqa: E731
-    body = {"timestamp": float(t), "imu": {"gyro": v(gyro), "accel_body": v(accel)}, "position": v(position),
-            "velocity": v(velocity), "quaternion": v(quaternion)}
-    return b"\n" + json.dumps(body, separators=(",", ":"), allow_nan=False).encode() + b"\n"
+    """The JSON state for time ``t`` (s) and the body rates, specific force, NED position, velocity and
+    attitude quaternion (w, x, y, z)."""
+    values = [float(t), *map(float, gyro), *map(float, accel), *map(float, position), *map(float, velocity),
+              *map(float, quaternion)]
+    if not all(math.isfinite(v) for v in values):
+        raise SimulationError(f"ardupilot json: a state value is not finite at t = {t:g} s: {values}")
+    return (_REPLY % tuple(values)).encode()
 
 
 @dataclass
@@ -160,11 +168,13 @@ class ArduPilotJson:
         self._pos = [idx[r] for r in ("x", "y", "z")]
         self._vel = [idx[r] for r in ("vx", "vy", "vz")]
         self._quat = [idx[r] for r in ("qw", "qx", "qy", "qz")]
+        self._state = self._gyro + self._accel + self._pos + self._vel + self._quat  # the reply's order
 
     def _reply(self, session) -> bytes:
-        y = self.plant.y
-        return state_reply((session.t_ns - self.master.start_ns) / 1e9, y[self._gyro], y[self._accel], y[self._pos],
-                           y[self._vel], y[self._quat])
+        values = [(session.t_ns - self.master.start_ns) / 1e9, *self.plant.y[self._state].tolist()]
+        if not all(map(math.isfinite, values)):
+            raise SimulationError(f"ardupilot json: the plant's state is not finite at t = {values[0]:g} s")
+        return (_REPLY % tuple(values)).encode()
 
     def _apply(self, pwm) -> None:
         lo, span = self.spec.pwm_min, self.spec.pwm_max - self.spec.pwm_min
