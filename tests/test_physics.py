@@ -202,3 +202,38 @@ def free_port_tcp() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def test_px4_hil_client_that_disconnects_ends_the_run_with_its_recording(tmp_path):
+    from bridge.channel import MAV, Channel
+    from bridge.links import open_link
+    from bridge.physics.px4 import Px4Driver
+
+    port = free_port_tcp()
+    s = sc.load("px4_quadrotor").with_simulation(stop_ns=int(60e9))
+    spec = replace(s.section("physics"), port=port, wait=10.0, peer_timeout=2.0)
+    out = {}
+
+    def serve():
+        try:
+            out["outcome"] = execute(s.with_section("physics", spec), tmp_path / "run", Px4Driver(spec))
+        except Exception as e:
+            out["error"] = e
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    px4 = Channel(open_link(f"tcpout://127.0.0.1:{port}", connect_timeout=10.0), 1, 1)
+    px4.send(px4.mav.heartbeat_encode(MAV.MAV_TYPE_QUADROTOR, MAV.MAV_AUTOPILOT_PX4, 0, 0, 0))
+    answered = 0
+    while answered < 50:
+        for m in px4.recv(0.5):
+            if m.get_type() == "HIL_SENSOR":
+                px4.send(px4.mav.hil_actuator_controls_encode(m.time_usec, [0.0] * 16, 129, 1))
+                answered += 1
+    px4.close()  # PX4 crashed or was stopped mid-run
+    thread.join(10)
+    err = out.get("error")
+    assert isinstance(err, LinkError), out
+    summary = err.outcome.summary
+    assert summary["status"] == "incomplete" and 49 <= summary["steps"] <= 51
+    assert len(read_csv(tmp_path / "run" / "results.csv")) == summary["steps"] + 1

@@ -162,3 +162,24 @@ def test_same_seed_same_run_bit_for_bit(quad):
     c = run(quad({"seed": 8}, outs), [0.55] * 4, 300)
     assert np.array_equal(a, b) and not np.array_equal(a[:, :5], c[:, :5])
     assert np.array_equal(a[:, 5], c[:, 5])  # the noise is in the sensors only
+
+
+def test_fmi3_build_and_fmpy(fmu):
+    """The quadrotor is an ordinary FMU: FMPy validates and simulates it, and its FMI 3.0 build runs
+    the same flight bit for bit."""
+    import fmpy
+    from fmpy.validation import validate_fmu
+
+    import fmus
+
+    assert validate_fmu(str(fmu("quadrotor"))) == []
+    res = fmpy.simulate_fmu(str(fmu("quadrotor")), stop_time=1.0, output=["z", "az"])
+    assert res["z"][-1] == 0.0 and res["az"][-1] == pytest.approx(-G)  # motors off: it rests
+    runs = []
+    for version in ("2.0", "3.0"):
+        p = Plant(fmus.path("quadrotor", fmi_version=version), name="quad")
+        p.bind(["m1", "m2", "m3", "m4"], ["z", "accel_x", "gyro_z", "gps_lat"])
+        p.reset(0.0, {"seed": 5}, 10.0)
+        runs.append(run(p, [0.6, 0.58, 0.6, 0.58], 200))
+        p.close()
+    assert np.array_equal(runs[0], runs[1])
