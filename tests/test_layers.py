@@ -117,3 +117,15 @@ def test_the_check_sees_an_upward_import(tmp_path):
     f.write_text("def f():\n    from bridge.stack import Stack\n    from . import pd\n")
     mods = {"controllers.m": f, "bridge.stack": f, "controllers.pd": f}
     assert _imports("controllers.m", f, mods)[0] == {"bridge.stack", "controllers.pd"}
+
+
+def test_every_package_is_installed():
+    """pyproject's explicit package list names every package of the source tree (subpackages too), so
+    that `pip install .` installs what the code imports."""
+    import tomllib
+
+    from tests.conftest import REPO
+
+    listed = set(tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {".".join(p.parent.relative_to(REPO).parts) for top in LAYER for p in (REPO / top).rglob("__init__.py")}
+    assert found <= listed, f"not installed: {sorted(found - listed)}"
