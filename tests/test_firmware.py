@@ -61,26 +61,35 @@ def _stop(*procs) -> None:
             p.kill()
 
 
-def _fly(tmp_path: Path, model: str, speedup: int) -> dict:
-    """ArduCopter (``model``) and the stack's square; returns the stack's summary (physics run in tmp/run)."""
+def _fly(tmp_path: Path, physics: list[str] | None, firmware: list[str], scenario: str, link: str,
+         env: dict | None = None) -> dict:
+    """``fmulink physics PHYSICS`` (unless None: the firmware's own), the ``firmware`` command and the
+    stack's ``scenario`` on ``link``; returns the stack's summary (the physics run folder is tmp/run)."""
     procs = []
     try:
-        if model.startswith("JSON"):
-            procs.append(_fmulink("physics", "--out", str(tmp_path / "run"), "--stop-time", "900", "--json",
-                                  cwd=tmp_path, log=tmp_path / "physics.log"))
+        if physics is not None:
+            procs.append(_fmulink("physics", *physics, "--out", str(tmp_path / "run"), "--stop-time", "3000",
+                                  "--json", cwd=tmp_path, log=tmp_path / "physics.log"))
             time.sleep(2.0)
-        procs.append(subprocess.Popen([ARDUCOPTER, "--model", model, "--speedup", str(speedup), "--defaults",
-                                       str(_defaults()), "-I0"], cwd=tmp_path, stdout=(tmp_path / "ap.log").open("w"),
-                                      stderr=subprocess.STDOUT))
+        procs.append(subprocess.Popen(firmware, cwd=tmp_path, env=dict(os.environ, **(env or {})),
+                                      stdout=(tmp_path / "firmware.log").open("w"), stderr=subprocess.STDOUT))
         time.sleep(1.0)
-        stack = _fmulink("stack", "--scenario", "ardupilot_square", "--link", "tcpout://127.0.0.1:5760", "--realtime",
-                         "--tlog", str(tmp_path / "stack.tlog"), "--json", cwd=tmp_path, log=tmp_path / "stack.log")
+        stack = _fmulink("stack", "--scenario", scenario, "--link", link, "--realtime", "--tlog",
+                         str(tmp_path / "stack.tlog"), "--json", cwd=tmp_path, log=tmp_path / "stack.log")
         stack.wait(timeout=600)
         lines = (tmp_path / "stack.log").read_text().splitlines()
         print("\n".join(lines[-12:]))
         return json.loads(lines[-1])
     finally:
         _stop(*procs)
+
+
+def _arducopter(model: str) -> list[str]:
+    return [ARDUCOPTER, "--model", model, "--speedup", "1", "--defaults", str(_defaults()), "-I0"]
+
+
+def _px4() -> list[str]:
+    return [str(Path(PX4) / "bin" / "px4"), "-d", str(Path(PX4) / "etc")]
 
 
 def _check_square(folder: Path) -> None:
@@ -95,46 +104,27 @@ def _check_square(folder: Path) -> None:
 
 @needs_arducopter
 def test_arducopter_flies_the_square_on_fmulink_quadrotor_physics(tmp_path):
-    summary = _fly(tmp_path, "JSON:127.0.0.1", speedup=1)
+    summary = _fly(tmp_path, ["--autopilot", "ardupilot"], _arducopter("JSON:127.0.0.1"), "ardupilot_square",
+                   "tcpout://127.0.0.1:5760")
     assert summary["status"] == "ok" and summary["phase"] == "landed", summary
     _check_square(tmp_path / "run")
 
 
 @needs_arducopter
 def test_arducopter_flies_the_square_on_its_own_physics(tmp_path):
-    summary = _fly(tmp_path, "quad", speedup=1)
+    summary = _fly(tmp_path, None, _arducopter("quad"), "ardupilot_square", "tcpout://127.0.0.1:5760")
     assert summary["status"] == "ok" and summary["phase"] == "landed", summary
-
-
-def _fly_px4(tmp_path: Path, model: str) -> dict:
-    procs = []
-    try:
-        if model == "none_iris":
-            procs.append(_fmulink("physics", "--autopilot", "px4", "--out", str(tmp_path / "run"), "--stop-time",
-                                  "3000", "--json", cwd=tmp_path, log=tmp_path / "physics.log"))
-            time.sleep(2.0)
-        build = Path(PX4)
-        procs.append(subprocess.Popen([str(build / "bin" / "px4"), "-d", str(build / "etc")], cwd=tmp_path,
-                                      env=dict(os.environ, PX4_SIM_MODEL=model), stdout=(tmp_path / "px4.log").open("w"),
-                                      stderr=subprocess.STDOUT))
-        stack = _fmulink("stack", "--scenario", "px4_square", "--link", "udpin://127.0.0.1:14540", "--realtime",
-                         "--tlog", str(tmp_path / "stack.tlog"), "--json", cwd=tmp_path, log=tmp_path / "stack.log")
-        stack.wait(timeout=600)
-        lines = (tmp_path / "stack.log").read_text().splitlines()
-        print("\n".join(lines[-12:]))
-        return json.loads(lines[-1])
-    finally:
-        _stop(*procs)
 
 
 @needs_px4
 def test_px4_flies_the_square_on_fmulink_quadrotor_physics(tmp_path):
-    summary = _fly_px4(tmp_path, "none_iris")
+    summary = _fly(tmp_path, ["--autopilot", "px4"], _px4(), "px4_square", "udpin://127.0.0.1:14540",
+                   {"PX4_SIM_MODEL": "none_iris"})
     assert summary["status"] == "ok" and summary["phase"] == "landed", summary
     _check_square(tmp_path / "run")
 
 
 @needs_px4
 def test_px4_flies_the_square_on_its_own_physics(tmp_path):
-    summary = _fly_px4(tmp_path, "sihsim_quadx")
+    summary = _fly(tmp_path, None, _px4(), "px4_square", "udpin://127.0.0.1:14540", {"PX4_SIM_MODEL": "sihsim_quadx"})
     assert summary["status"] == "ok" and summary["phase"] == "landed", summary

@@ -14,27 +14,46 @@ from fmpy.util import read_csv
 
 from base.errors import LinkClosed, LinkError
 from bridge import scenario as sc
+from bridge.channel import MAV, Channel
+from bridge.links import open_link
 from bridge.physics.ardupilot import ArduPilotDriver, servo_packet
 from cosim.run import execute
-from tests.test_mavlink import free_port
 
 
-def _served(tmp_path, stop_time: float, **spec_changes):
-    """The ardupilot_quadrotor scenario served in a thread; returns (port, thread, result holder)."""
-    port = free_port()
-    s = sc.load("ardupilot_quadrotor").with_simulation(stop_ns=int(stop_time * 1e9))
-    spec = replace(s.section("physics"), port=port, wait=10.0, **spec_changes)
+def _serve(tmp_path, scenario, driver_class, **spec_changes):
+    """``scenario`` run by ``driver_class`` in a thread (the [physics] spec changed); returns
+    (port, thread, holder of the outcome or the error)."""
+    kind = socket.SOCK_DGRAM if driver_class is ArduPilotDriver else socket.SOCK_STREAM
+    with socket.socket(socket.AF_INET, kind) as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    spec = replace(scenario.section("physics"), port=port, wait=10.0, **spec_changes)
     out = {}
 
     def serve():
         try:
-            out["outcome"] = execute(s.with_section("physics", spec), tmp_path / "run", ArduPilotDriver(spec))
+            out["outcome"] = execute(scenario.with_section("physics", spec), tmp_path / "run", driver_class(spec))
         except Exception as e:  # handed to the test thread
             out["error"] = e
 
     t = threading.Thread(target=serve, daemon=True)
     t.start()
     return port, t, out
+
+
+def _served(tmp_path, stop_time: float, **spec_changes):
+    s = sc.load("ardupilot_quadrotor").with_simulation(stop_ns=int(stop_time * 1e9))
+    return _serve(tmp_path, s, ArduPilotDriver, **spec_changes)
+
+
+def _served_px4(tmp_path, stop_time: float, **spec_changes):
+    from bridge.physics.px4 import Px4Driver
+
+    s = sc.load("px4_quadrotor").with_simulation(stop_ns=int(stop_time * 1e9))
+    port, thread, out = _serve(tmp_path, s, Px4Driver, **spec_changes)
+    px4 = Channel(open_link(f"tcpout://127.0.0.1:{port}", connect_timeout=10.0), 1, 1)
+    px4.send(px4.mav.heartbeat_encode(MAV.MAV_TYPE_QUADROTOR, MAV.MAV_AUTOPILOT_PX4, 0, 0, 0))
+    return px4, thread, out
 
 
 class Client:
@@ -121,7 +140,7 @@ def test_ardupilot_json_dead_peer_ends_the_run_with_its_recording(tmp_path):
 def test_physics_cli_waits_for_the_autopilot_and_says_so(cli, tmp_path):
     from tests.conftest import assert_one_line_error
 
-    proc = cli("physics", "--port", str(free_port()), "--out", str(tmp_path / "run"), "--scenario",
+    proc = cli("physics", "--port", "0", "--out", str(tmp_path / "run"), "--scenario",
                str(_short_wait(tmp_path)))
     assert_one_line_error(proc, "no servo packet from ArduPilot within 0.5 s")
 
@@ -138,25 +157,7 @@ def test_px4_hil_protocol_lockstep(tmp_path):
     HIL_STATE_QUATERNION every 5 ms, answer each HIL_SENSOR with HIL_ACTUATOR_CONTROLS. The server
     sends nothing new until the controls answer, steps 4 ms per answer, sets fields_updated from the
     sensors that sampled, sends HIL_GPS at 10 Hz, and the sensor values are never constant."""
-    from bridge.channel import MAV, Channel
-    from bridge.links import open_link
-    from bridge.physics.px4 import Px4Driver
-
-    port = free_port_tcp()
-    s = sc.load("px4_quadrotor").with_simulation(stop_ns=int(2e9))
-    spec = replace(s.section("physics"), port=port, wait=10.0, peer_timeout=1.0)
-    out = {}
-
-    def serve():
-        try:
-            out["outcome"] = execute(s.with_section("physics", spec), tmp_path / "run", Px4Driver(spec))
-        except Exception as e:
-            out["error"] = e
-
-    thread = threading.Thread(target=serve, daemon=True)
-    thread.start()
-    px4 = Channel(open_link(f"tcpout://127.0.0.1:{port}", connect_timeout=10.0), 1, 1)
-    px4.send(px4.mav.heartbeat_encode(MAV.MAV_TYPE_QUADROTOR, MAV.MAV_AUTOPILOT_PX4, 0, 0, 0))
+    px4, thread, out = _served_px4(tmp_path, 2.0, peer_timeout=1.0)
     px4.send(px4.mav.command_long_encode(1, 51, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                                          MAV.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 5000, 0, 0, 0, 0, 0))
     sensors, gps, states = [], 0, 0
@@ -198,32 +199,9 @@ def test_px4_hil_protocol_lockstep(tmp_path):
     assert r["z"][-1] < -0.5  # 0.6 from the 21st step on: it climbed
 
 
-def free_port_tcp() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
 
 def test_px4_hil_client_that_disconnects_ends_the_run_with_its_recording(tmp_path):
-    from bridge.channel import MAV, Channel
-    from bridge.links import open_link
-    from bridge.physics.px4 import Px4Driver
-
-    port = free_port_tcp()
-    s = sc.load("px4_quadrotor").with_simulation(stop_ns=int(60e9))
-    spec = replace(s.section("physics"), port=port, wait=10.0, peer_timeout=2.0)
-    out = {}
-
-    def serve():
-        try:
-            out["outcome"] = execute(s.with_section("physics", spec), tmp_path / "run", Px4Driver(spec))
-        except Exception as e:
-            out["error"] = e
-
-    thread = threading.Thread(target=serve, daemon=True)
-    thread.start()
-    px4 = Channel(open_link(f"tcpout://127.0.0.1:{port}", connect_timeout=10.0), 1, 1)
-    px4.send(px4.mav.heartbeat_encode(MAV.MAV_TYPE_QUADROTOR, MAV.MAV_AUTOPILOT_PX4, 0, 0, 0))
+    px4, thread, out = _served_px4(tmp_path, 60.0, peer_timeout=2.0)
     answered = 0
     while answered < 50:
         for m in px4.recv(0.5):

@@ -6,5 +6,8 @@ ArduPilot or PX4:
 
 - ``ardupilot``: ArduPilot's JSON backend (``arducopter --model JSON:127.0.0.1``): a servo packet
   in per physics frame over UDP 9002, one JSON state out.
+- ``px4``: PX4's ``simulator_mavlink`` (HIL_SENSOR / HIL_GPS out, HIL_ACTUATOR_CONTROLS in, lockstep)
+  over TCP 4560.
 - ``spec``: the ``[physics]`` table (which autopilot, which plant variables are motors and sensors).
+- ``driver``: either server as ``cosim.run.execute``'s driver (``fmulink physics``, a run folder).
 """

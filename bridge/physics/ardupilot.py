@@ -30,11 +30,11 @@ import socket
 import struct
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 from base.errors import FmulinkError, Interrupted, LinkError, SimulationError
 from cosim.master import Master, RunResult
 
+from .driver import PhysicsDriver
 from .spec import PhysicsSpec
 
 MAGIC_16, MAGIC_32 = 18458, 29569
@@ -134,6 +134,14 @@ class ArduPilotJson:
                 self.log(f"ignored a {len(data)}-byte packet from {addr[0]}:{addr[1]} ({pkt.replace('_', ' ')})")
             return None
         return pkt, addr
+
+    def wait(self, scenario):
+        """Wait for ArduPilot; the scenario at its frame rate (the step is 1/frame_rate)."""
+        rate = self.wait_first().frame_rate
+        sim = scenario.simulation
+        step = round(1e9 / rate)
+        steps = max(1, -(-(sim.stop_ns - sim.start_ns) // step))
+        return scenario.with_simulation(step_ns=step, stop_ns=sim.start_ns + steps * step)
 
     def wait_first(self) -> ServoPacket:
         """Block until the autopilot's first servo packet (``spec.wait`` s at most)."""
@@ -243,37 +251,8 @@ class ArduPilotJson:
         self.stats.replies += 1
 
 
-class ArduPilotDriver:
-    """``fmulink physics --autopilot ardupilot``: :func:`cosim.run.execute`'s driver (a run folder)."""
+class ArduPilotDriver(PhysicsDriver):
+    """``fmulink physics --autopilot ardupilot``."""
 
-    def __init__(self, spec: PhysicsSpec, host: str = "127.0.0.1", log=None):
-        self.spec, self.host, self.log = spec, host, log
-        self.server: ArduPilotJson | None = None
-        self.transport = f"ardupilot-json udpin://{host}:{spec.port}"
-
-    def prepare(self, scenario):
-        """Bind, wait for ArduPilot, and run at its frame rate: the step is 1/frame_rate."""
-        self.server = ArduPilotJson(self.spec, self.host, self.log)
-        try:
-            rate = self.server.wait_first().frame_rate
-        except BaseException:
-            self.server.close()
-            raise
-        sim = scenario.simulation
-        step = round(1e9 / rate)
-        steps = max(1, -(-(sim.stop_ns - sim.start_ns) // step))
-        return scenario.with_simulation(step_ns=step, stop_ns=sim.start_ns + steps * step)
-
-    def driven(self, scenario, plants) -> dict[str, list[str]]:
-        self.plant = self.spec.plant or scenario.main_plant.name
-        return {self.plant: list(self.spec.motors)}
-
-    def reads(self, scenario, plants) -> dict[str, list[str]]:
-        return {self.plant: [self.spec.role(r) for r in self.spec.roles()]}
-
-    def run(self, master: Master, observers, folder: Path, summary: dict) -> RunResult:
-        try:
-            return self.server.serve(master, self.plant, observers)
-        finally:
-            summary["physics"] = {"autopilot": "ardupilot", **self.server.stats.__dict__}
-            self.server.close()
+    server_class = ArduPilotJson
+    label = "ardupilot-json udpin://{host}:{port}"

@@ -24,13 +24,13 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 from base.errors import FmulinkError, Interrupted, LinkError
 from cosim.master import Master, RunResult
 
 from ..channel import MAV, Channel
 from ..links import open_link
+from .driver import PhysicsDriver
 from .spec import PhysicsSpec
 
 ACCEL, GYRO, MAG, BARO = 0x7, 0x38, 0x1C0, 0x1A00
@@ -62,6 +62,11 @@ class Px4Hil:
 
     def close(self) -> None:
         self.channel.close()
+
+    def wait(self, scenario):
+        """Wait for PX4 to connect; the scenario runs as it is (PX4 takes the simulator's step)."""
+        self.wait_connected()
+        return scenario
 
     def wait_connected(self) -> None:
         """Block until PX4 connects and sends its HEARTBEAT (``spec.wait`` s at most)."""
@@ -180,33 +185,8 @@ class Px4Hil:
         return session.finish(True)
 
 
-class Px4Driver:
-    """``fmulink physics --autopilot px4``: :func:`cosim.run.execute`'s driver (a run folder)."""
+class Px4Driver(PhysicsDriver):
+    """``fmulink physics --autopilot px4``."""
 
-    def __init__(self, spec: PhysicsSpec, host: str = "127.0.0.1", log=None):
-        self.spec, self.host, self.log = spec, host, log
-        self.server: Px4Hil | None = None
-        self.transport = f"px4-hil tcpin://{host}:{spec.port}"
-
-    def prepare(self, scenario):
-        self.server = Px4Hil(self.spec, self.host, self.log)
-        try:
-            self.server.wait_connected()
-        except BaseException:
-            self.server.close()
-            raise
-        return scenario
-
-    def driven(self, scenario, plants) -> dict[str, list[str]]:
-        self.plant = self.spec.plant or scenario.main_plant.name
-        return {self.plant: list(self.spec.motors)}
-
-    def reads(self, scenario, plants) -> dict[str, list[str]]:
-        return {self.plant: [self.spec.role(r) for r in self.spec.roles()]}
-
-    def run(self, master: Master, observers, folder: Path, summary: dict) -> RunResult:
-        try:
-            return self.server.serve(master, self.plant, observers)
-        finally:
-            summary["physics"] = {"autopilot": "px4", **self.server.stats.__dict__}
-            self.server.close()
+    server_class = Px4Hil
+    label = "px4-hil tcpin://{host}:{port}"

@@ -1,0 +1,49 @@
+"""The physics servers as :func:`cosim.run.execute`'s driver: ``fmulink physics`` writes a run folder.
+
+A server (:class:`bridge.physics.ardupilot.ArduPilotJson`, :class:`bridge.physics.px4.Px4Hil`) takes
+``(spec, host, log)``, waits for its autopilot in ``wait(scenario) -> scenario as run``, steps the master
+in ``serve(master, plant, observers)``, counts in ``stats`` and ``close``s.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from cosim.master import Master, RunResult
+
+from .spec import PhysicsSpec
+
+
+class PhysicsDriver:
+    """Runs ``server_class`` for the scenario's plant; the summary gets its counters as ``"physics"``."""
+
+    server_class: type
+    label: str  # how the summary's "transport" names it
+
+    def __init__(self, spec: PhysicsSpec, host: str = "127.0.0.1", log=None):
+        self.spec, self.host, self.log = spec, host, log
+        self.server = None
+        self.transport = self.label.format(host=host, port=spec.port)
+
+    def prepare(self, scenario):
+        """Listen and wait for the autopilot; the scenario as the server runs it."""
+        self.server = self.server_class(self.spec, self.host, self.log)
+        try:
+            return self.server.wait(scenario)
+        except BaseException:
+            self.server.close()
+            raise
+
+    def driven(self, scenario, plants) -> dict[str, list[str]]:
+        self.plant = self.spec.plant or scenario.main_plant.name
+        return {self.plant: list(self.spec.motors)}
+
+    def reads(self, scenario, plants) -> dict[str, list[str]]:
+        return {self.plant: [self.spec.role(r) for r in self.spec.roles()]}
+
+    def run(self, master: Master, observers, folder: Path, summary: dict) -> RunResult:
+        try:
+            return self.server.serve(master, self.plant, observers)
+        finally:
+            summary["physics"] = {"autopilot": self.spec.autopilot, **self.server.stats.__dict__}
+            self.server.close()
