@@ -102,15 +102,19 @@ class Px4Hil:
         plant = self.plant = master.plants[plant_name]
         self.master = master
         self._motor_idx = [plant.inputs.index(n) for n in self.spec.motors]
-        self._y = {role: plant.outputs.index(self.spec.role(role)) for role in self.spec.roles()}
+        roles = self.spec.roles()
+        self._roles = {role: i for i, role in enumerate(roles)}
+        self._y = [plant.outputs.index(self.spec.role(role)) for role in roles]
         self._counts = {k: -1.0 for k in ("imu_count", "mag_count", "baro_count", "gps_count")}
         self._last_state_us = None
 
-    def _v(self, role: str) -> float:
-        return float(self.plant.y[self._y[role]])
-
     def _send_sensors(self, t_us: int) -> None:
-        mav, v = self.channel.mav, self._v
+        mav, index = self.channel.mav, self._roles
+        values = self.plant.y[self._y].tolist()  # one read of every mapped output a step
+
+        def v(role: str) -> float:
+            return values[index[role]]
+
         fields = 0
         for count, bits in (("imu_count", ACCEL | GYRO), ("mag_count", MAG), ("baro_count", BARO)):
             if v(count) != self._counts[count]:
