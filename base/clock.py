@@ -8,6 +8,7 @@ steps meets the others exactly. FMUs receive ``t_ns / 1e9`` (the correctly round
 from __future__ import annotations
 
 import math
+import numbers
 from decimal import Decimal, InvalidOperation
 
 from .errors import ScenarioError
@@ -15,18 +16,19 @@ from .errors import ScenarioError
 NS_PER_S = 1_000_000_000
 
 
-def to_ns(seconds: float | int, what: str) -> int:
+def to_ns(seconds: numbers.Real, what: str) -> int:
     """Seconds (as written by a user: ``0.001`` means exactly one million ns) to integer nanoseconds.
 
     The decimal value of the float's shortest representation is used, so ``0.1`` is exactly
     100_000_000 ns. Values finer than 1 ns are rounded to the nearest nanosecond.
     """
-    if isinstance(seconds, bool) or not isinstance(seconds, (int, float)):
+    if isinstance(seconds, bool) or not isinstance(seconds, numbers.Real):
         raise ScenarioError(f"{what}: expected a number of seconds, got {seconds!r}")
     if not math.isfinite(seconds):
         raise ScenarioError(f"{what}: must be finite, got {seconds!r}")
-    try:
-        return int((Decimal(repr(seconds)) * NS_PER_S).to_integral_value())
+    try:  # any real number (numpy's scalars, as FMPy computes defaults, included) by its float's repr
+        value = int(seconds) if isinstance(seconds, numbers.Integral) else float(seconds)
+        return int((Decimal(repr(value)) * NS_PER_S).to_integral_value())
     except InvalidOperation:
         raise ScenarioError(f"{what}: not a time: {seconds!r}") from None
 

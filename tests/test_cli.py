@@ -66,6 +66,26 @@ def test_plant_alone_over_its_default_experiment(cli, tmp_path, fmu):
     assert set(traj.dtype.names) == {"time", "q1", "dq1", "q2", "dq2", "q1_meas", "q2_meas", "d1", "d2"}
 
 
+def test_plant_whose_default_experiment_has_no_step_size(cli, tmp_path, fmu):
+    """A DefaultExperiment with a stopTime and no stepSize takes FMPy's default step (a numpy float,
+    accepted as a time like any number read from a model description)."""
+    import re
+    import zipfile
+
+    from fmpy.simulation import auto_interval
+
+    src = fmu("two_link")
+    md = zipfile.ZipFile(src).read("modelDescription.xml").decode()
+    md = re.sub(r'\s*stepSize="[^"]*"', "", md)
+    assert "stepSize" not in md
+    plain = rezip(src, tmp_path / "nostep.fmu", replace={"modelDescription.xml": md.encode()})
+    proc = cli("run", "--plant", str(plain), "--out", str(tmp_path / "r"), "--json")
+    assert proc.returncode == 0, proc.stderr
+    s = last_json(proc.stdout)
+    step = float(auto_interval(4.0))
+    assert s["status"] == "ok" and s["steps"] == round(4.0 / step) and s["sim_time_s"] == 4.0
+
+
 def test_swap_plant_for_model_exchange_uav(cli, tmp_path, fmu):
     """A scenario with its plant swapped for another FMU that has the same variables."""
     proc = cli("run", "uav_open_loop", "--plant", str(fmu("uav", ("me",))), "--out", str(tmp_path / "me"), "--json")

@@ -111,3 +111,16 @@ def test_include_errors(tmp_path, text, needle):
 def test_estimator_table_errors(table, needle):
     with pytest.raises(ScenarioError, match=needle):
         parse(BASE + "[estimator]\n" + table + "\n")
+
+
+def test_times_from_any_real_number():
+    """Numbers read from a model description or computed by FMPy are numpy scalars: each is a time."""
+    import numpy as np
+
+    from base.clock import to_ns
+
+    assert to_ns(np.float64(0.004), "step") == 4_000_000 and to_ns(np.float32(0.5), "step") == 500_000_000
+    assert to_ns(np.int64(2), "stop") == 2_000_000_000 and to_ns(0.1, "step") == 100_000_000
+    for bad in (True, "1", np.float64("nan")):
+        with pytest.raises(ScenarioError):
+            to_ns(bad, "step")
