@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 from base.errors import FmulinkError, Interrupted, LinkError, SimulationError
 from cosim.master import Master, RunResult
 
-from .driver import PhysicsDriver
+from .driver import PhysicsDriver, ended
 from .spec import PhysicsSpec
 
 MAGIC_16, MAGIC_32 = 18458, 29569
@@ -232,13 +232,10 @@ class ArduPilotJson:
                 last_count = pkt.frame_count
                 reply = self._reply(session)
                 self._send(reply, addr)
-        except KeyboardInterrupt:
-            e = Interrupted(f"interrupted at t = {session.t_ns / 1e9:g} s")
-            e.result = session.finish(False, e)
-            raise e from None
+        except KeyboardInterrupt as e:
+            raise ended(session, e) from None
         except FmulinkError as e:
-            e.result = session.finish(False, e)
-            raise
+            raise ended(session, e)
         finally:
             self.stats.loop_s = self.clock() - t0
         return session.finish(True)

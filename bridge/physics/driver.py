@@ -9,9 +9,19 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cosim.master import Master, RunResult
+from base.errors import FmulinkError, Interrupted
+from cosim.master import Master, RunResult, Session
 
 from .spec import PhysicsSpec
+
+
+def ended(session: Session, error: BaseException) -> FmulinkError:
+    """The error a serve loop ends with (Ctrl-C becomes :class:`Interrupted`), its session finished as
+    incomplete and the partial result attached as ``.result``: raise what this returns."""
+    if not isinstance(error, FmulinkError):
+        error = Interrupted(f"interrupted at t = {session.t_ns / 1e9:g} s")
+    error.result = session.finish(False, error)
+    return error
 
 
 class PhysicsDriver:

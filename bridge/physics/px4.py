@@ -30,7 +30,7 @@ from cosim.master import Master, RunResult
 
 from ..channel import MAV, Channel
 from ..links import open_link
-from .driver import PhysicsDriver
+from .driver import PhysicsDriver, ended
 from .spec import PhysicsSpec
 
 ACCEL, GYRO, MAG, BARO = 0x7, 0x38, 0x1C0, 0x1A00
@@ -177,13 +177,10 @@ class Px4Hil:
                     u[k] = min(max(float(controls[i]), 0.0), 1.0) if i < len(controls) else 0.0
                 session.step()
                 self.stats.steps += 1
-        except KeyboardInterrupt:
-            e = Interrupted(f"interrupted at t = {session.t_ns / 1e9:g} s")
-            e.result = session.finish(False, e)
-            raise e from None
+        except KeyboardInterrupt as e:
+            raise ended(session, e) from None
         except FmulinkError as e:
-            e.result = session.finish(False, e)
-            raise
+            raise ended(session, e)
         finally:
             self.stats.loop_s = self.clock() - t0
         return session.finish(True)
