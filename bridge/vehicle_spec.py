@@ -29,7 +29,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
-from base.errors import ScenarioError
 from base.tables import TableReader
 
 from .mapping import UAV_VARIABLES, resolve_profile
@@ -136,9 +135,8 @@ class VehicleSection:
 
     def parse(self, table: Mapping[str, Any], source: str, core, parsed) -> VehicleSpec:
         vehicle = parse_vehicle(table, source)
-        names = [p.name for p in core.plants]
-        if vehicle.plant is not None and vehicle.plant not in names:
-            raise ScenarioError(f"{source}: vehicle.plant: no plant {vehicle.plant!r} (plants: {', '.join(names)})")
+        if vehicle.plant is not None:
+            core.plant_named(vehicle.plant, "vehicle.plant")
         return vehicle
 
 

@@ -121,6 +121,13 @@ class Scenario:
         """The parsed ``[name]`` table (``vehicle``, ``stack``, ``estimator``), or None if absent."""
         return self.sections.get(name)
 
+    def plant_named(self, name: str, key: str) -> PlantSpec:
+        """The plant ``name``, which the scenario key ``key`` names (an error naming both if none)."""
+        for p in self.plants:
+            if p.name == name:
+                return p
+        raise ScenarioError(f"{self.source}: {key}: no plant {name!r} (plants: {', '.join(p.name for p in self.plants)})")
+
     def with_section(self, name: str, value: Any) -> "Scenario":
         return replace(self, sections={**self.sections, name: value})
 

@@ -21,7 +21,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
-from base.errors import ScenarioError
 from base.tables import TableReader
 
 AUTOPILOTS = ("ardupilot", "px4")
@@ -112,9 +111,8 @@ class PhysicsSection:
 
     def parse(self, table: Mapping[str, Any], source: str, core, parsed) -> PhysicsSpec:
         spec = parse_physics(table, source)
-        names = [p.name for p in core.plants]
-        if spec.plant is not None and spec.plant not in names:
-            raise ScenarioError(f"{source}: physics.plant: no plant {spec.plant!r} (plants: {', '.join(names)})")
+        if spec.plant is not None:
+            core.plant_named(spec.plant, "physics.plant")
         return spec
 
 
