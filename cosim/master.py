@@ -25,12 +25,18 @@ change an input or a tunable parameter at the first communication point at or af
 
 Observers (the :class:`Observer` protocol) receive ``start(columns)``, then ``sample(t_ns, values)``
 at the start time and after every base step, then ``finish(complete)``; ``complete`` is False when
-the run stopped early on an error, after which the error is raised to the caller. ``values`` is
+the run stopped early on an error, after which the error is raised to the caller.
+
+A plant that asks to end the simulation (:class:`cosim.plant.Terminated`) ends the run normally at
+that step, as FMPy ends it: the other plants due in that step still step, the outputs are sampled at
+the time the terminating plant reached (not for a model-exchange plant, whose asking step FMPy does
+not record), and the result's ``ended_by`` names the plant and the time. ``values`` is
 only valid during the call: copy what you keep.
 """
 
 from __future__ import annotations
 
+import math
 import time as _time
 from dataclasses import dataclass, field
 from typing import Mapping, Protocol, Sequence
@@ -40,7 +46,7 @@ import numpy as np
 from base.clock import to_s
 from base.errors import FmulinkError, ScenarioError
 
-from .plant import Plant
+from .plant import Plant, Terminated
 
 
 @dataclass(frozen=True)
@@ -80,6 +86,7 @@ class RunResult:
     complete: bool
     wall_s: float
     error: FmulinkError | None = None
+    ended_by: dict | None = None  # {"plant", "fmu", "time_s"} when a plant asked to end the run (module doc)
 
 
 @dataclass
@@ -116,7 +123,7 @@ class Master:
                 raise ScenarioError(f"plant {name!r}: {self.n_steps} steps are not a whole number of its "
                                     f"steps of every = {n}")
         if self.record is None:
-            self.record = [(p, v) for p, plant in self.plants.items() for v in plant.names("output")]
+            self.record = [(p, v) for p, plant in self.plants.items() for v in plant.recordable()]
         problems = []
         driven = {}
         for c in self.connections:
@@ -164,11 +171,13 @@ class Master:
                     problems.append(f"start value {plant}.{var}: {p}")
         if problems:
             raise ScenarioError("; ".join(problems))
+        # the recorded slots: an array variable records one column per element (Plant.columns_of)
+        self.record_columns = [(p, c) for p, v in self.record for c in self.plants[p].columns_of(v)]
 
     @property
     def columns(self) -> list[str]:
         single = len(self.plants) == 1
-        return [v if single else f"{p}.{v}" for p, v in self.record]
+        return [v if single else f"{p}.{v}" for p, v in self.record_columns]
 
     def run(self, observers: Sequence[Observer] = ()) -> RunResult:
         """Initialise every plant, step to the stop time, tell the observers. Raises on failure
@@ -176,7 +185,7 @@ class Master:
         session = self.start(observers)
         try:
             if not session.tight_loop():
-                while session.k < self.n_steps:
+                while not session.done:
                     session.step()
         except FmulinkError as e:
             e.result = session.finish(False, e)
@@ -203,6 +212,7 @@ class Session:
         self.started: list[Observer] = []
         self.k = 0
         self.t_ns = m.start_ns
+        self.ended_by: dict | None = None
         names = list(m.plants)
         ins: dict[str, list[str]] = {n: [] for n in names}
         outs: dict[str, list[str]] = {n: [] for n in names}
@@ -230,19 +240,20 @@ class Session:
 
         # the recorded vector: a view of one plant's y when possible, else gathered per step
         self.gathers = []
-        rec_plants = {p for p, _ in m.record}
+        record = m.record_columns
+        rec_plants = {p for p, _ in record}
         direct = False
         if len(rec_plants) == 1:
             (p,) = rec_plants
-            idx = [m.plants[p].outputs.index(v) for _, v in m.record]
+            idx = [m.plants[p].outputs.index(v) for _, v in record]
             direct = idx == list(range(len(m.plants[p].outputs)))
         if direct:
             self.rec = m.plants[p].y
         else:
-            self.rec = np.zeros(len(m.record))
+            self.rec = np.zeros(len(record))
             for n in names:
-                idx = [m.plants[n].outputs.index(v) for pn, v in m.record if pn == n]
-                cols = [i for i, (pn, _) in enumerate(m.record) if pn == n]
+                idx = [m.plants[n].outputs.index(v) for pn, v in record if pn == n]
+                cols = [i for i, (pn, _) in enumerate(record) if pn == n]
                 if idx:
                     self.gathers.append((self.rec, np.array(cols), m.plants[n].y, np.array(idx)))
 
@@ -272,7 +283,13 @@ class Session:
 
     @property
     def done(self) -> bool:
-        return self.k >= self.master.n_steps
+        return self.k >= self.master.n_steps or self.ended_by is not None
+
+    def _terminated(self, e: Terminated, t_ns: int) -> int:
+        """Record the end a plant asked for in the step from ``t_ns``; the time to sample at."""
+        self.ended_by = {"plant": e.plant, "fmu": e.fmu, "time_s": e.time_s}
+        grid = t_ns + self.master.step_ns
+        return grid if math.isclose(e.time_s, grid / 1e9, rel_tol=1e-12, abs_tol=1e-15) else round(e.time_s * 1e9)
 
     def step(self) -> None:
         """One base step from t_k to t_k+1 (connections, events, plants, observers; see module doc)."""
@@ -283,9 +300,15 @@ class Session:
         if self._fast is not None:  # one plant, nothing to exchange
             if self.ev_i < len(later) and later[self.ev_i].time_ns <= t_ns:
                 self._apply_events(t_ns)
-            self._fast(t_ns / 1e9, h_ns / 1e9)
+            try:
+                self._fast(t_ns / 1e9, h_ns / 1e9)
+                self.t_ns = t_ns + h_ns
+            except Terminated as e:
+                self.t_ns = self._terminated(e, t_ns)
+                if not e.recorded:
+                    self.k = k + 1
+                    return
             self.k = k + 1
-            self.t_ns = t_ns + h_ns
             for o in self.observers:
                 o.sample(self.t_ns, self.rec)
             return
@@ -293,16 +316,22 @@ class Session:
             u[ui] = y[yi]
         if self.ev_i < len(later) and later[self.ev_i].time_ns <= t_ns:
             self._apply_events(t_ns)
+        ended = None
         for plant, every in self.schedule:
-            if every == 1:
-                plant.step(t_ns / 1e9, h_ns / 1e9)
-            else:
-                if k % every == 0:
-                    plant.advance(t_ns / 1e9, every * h_ns / 1e9)
-                if (k + 1) % every == 0:  # outputs become visible at the plant's own point
-                    plant.read((t_ns + h_ns) / 1e9)
+            try:
+                if every == 1:
+                    plant.step(t_ns / 1e9, h_ns / 1e9)
+                else:
+                    if k % every == 0:
+                        plant.advance(t_ns / 1e9, every * h_ns / 1e9)
+                    if (k + 1) % every == 0:  # outputs become visible at the plant's own point
+                        plant.read((t_ns + h_ns) / 1e9)
+            except Terminated as e:  # the others still complete this step
+                ended = ended or e
         self.k = k + 1
-        self.t_ns = m.start_ns + self.k * h_ns
+        self.t_ns = m.start_ns + self.k * h_ns if ended is None else self._terminated(ended, t_ns)
+        if ended is not None and not ended.recorded:
+            return
         for r, ri, y, yi in self.gathers:
             r[ri] = y[yi]
         for o in self.observers:
@@ -328,16 +357,24 @@ class Session:
         n_ev = len(later)
         next_ev = later[self.ev_i].time_ns if self.ev_i < n_ev else None
         k0 = m.start_ns
-        for k in range(self.k, m.n_steps):
-            t_ns = k0 + k * h_ns
-            if next_ev is not None and next_ev <= t_ns:
-                self._apply_events(t_ns)
-                next_ev = later[self.ev_i].time_ns if self.ev_i < n_ev else None
-            self.t_ns = t_ns
-            step(t_ns / 1e9, h_s)
+        try:
+            for k in range(self.k, m.n_steps):
+                t_ns = k0 + k * h_ns
+                if next_ev is not None and next_ev <= t_ns:
+                    self._apply_events(t_ns)
+                    next_ev = later[self.ev_i].time_ns if self.ev_i < n_ev else None
+                self.t_ns = t_ns
+                step(t_ns / 1e9, h_s)
+                self.k = k + 1
+                for o in observers:
+                    o.sample(t_ns + h_ns, rec)
+        except Terminated as e:
             self.k = k + 1
-            for o in observers:
-                o.sample(t_ns + h_ns, rec)
+            self.t_ns = self._terminated(e, t_ns)
+            if e.recorded:
+                for o in observers:
+                    o.sample(self.t_ns, rec)
+            return True
         self.t_ns = k0 + self.k * h_ns
         return True
 
@@ -346,4 +383,4 @@ class Session:
         for o in self.started:
             o.finish(complete)
         self.started = []
-        return RunResult(self.k, self.t_ns, complete, _time.perf_counter() - self.wall0, error)
+        return RunResult(self.k, self.t_ns, complete, _time.perf_counter() - self.wall0, error, self.ended_by)

@@ -7,14 +7,24 @@ then, per communication step, the caller writes ``plant.u`` in place, calls ``st
 ``plant.y``; ``close`` frees the instance and its unpacked files.
 
 Interfaces: FMI 2.0 and FMI 3.0 co-simulation (``cs``) step the FMU's own solver through FMPy's
-loaded library; FMI 2.0 model exchange (``me``) is integrated here with a fixed-step explicit solver (``euler`` or
-``rk4``, ``substeps`` per communication step, inputs held over the step). For model exchange, time
-and state events are detected at the end of each substep and handled there (no event location):
-fine for FMUs without events, an approximation for FMUs with them.
+loaded library; FMI 2.0 and 3.0 model exchange (``me``) is integrated here with a fixed-step explicit solver (``euler`` or
+``rk4``, ``substeps`` per communication step, inputs held over the step). For model exchange, state
+events are detected at the end of each substep and handled there (a sign change of an event
+indicator, no event location: FMPy's fixed-step Euler does the same); a time event inside a substep
+splits it, so it is handled at its time, as FMPy steps to it.
 
-Failures: any FMI call returning fmi2Error/fmi2Fatal (or fmi2Discard from doStep, which a
-fixed-step master cannot recover from) raises :class:`SimulationError` naming the plant, the call,
-the simulation time and the FMU's last log message. After that the instance is unusable.
+Ending: an FMU that asks to end the simulation (FMI 2.0: fmi2DoStep returns fmi2Discard and
+fmi2GetBooleanStatus(fmi2Terminated) is true; FMI 3.0: fmi3DoStep sets terminateSimulation; model
+exchange: terminateSimulation from the event update or fmi2CompletedIntegratorStep) ends the run
+normally, as FMPy ends it: :class:`Terminated` is raised with the time the FMU reached (FMI 2.0:
+fmi2LastSuccessfulTime), and in co-simulation ``y`` holds the outputs of the terminating step, which
+is recorded; in model exchange FMPy records no sample for the step that asked, and neither does the
+master. It is not an error.
+
+Failures: any FMI call returning fmi2Error/fmi2Fatal (or fmi2Discard from doStep without a
+termination request, which a fixed-step master cannot recover from) raises :class:`SimulationError`
+naming the plant, the call, the simulation time and the FMU's last log message. After that the
+instance is unusable.
 """
 
 from __future__ import annotations
@@ -46,6 +56,16 @@ _EXCHANGED = {
     "output": (("output", "local", "input", "parameter", "calculatedParameter"), "output", _NUMERIC,
                "a number or a Boolean"),
 }
+
+
+class Terminated(Exception):
+    """The FMU asked to end the simulation at ``time_s`` (a normal end, see the module doc); ``y`` holds
+    the outputs there."""
+
+    def __init__(self, plant: str, fmu: str, time_s: float, recorded: bool = True):
+        super().__init__(f"plant {plant!r} ({fmu}) requested termination at t = {time_s:.9g} s")
+        self.plant, self.fmu, self.time_s = plant, fmu, time_s
+        self.recorded = recorded  # False: the step that asked is not sampled (model exchange, as in FMPy)
 
 
 def read_description(path: str | Path):
@@ -88,9 +108,6 @@ def choose_interface(md, path: Path, requested: str = "auto") -> str:
         raise FmuError(f"{path}: declares neither co-simulation nor model exchange")
     if requested not in has:
         raise FmuError(f"{path}: interface must be auto, cs or me, got {requested!r}")
-    if requested == "me" and has["me"] and md.fmiVersion.startswith("3."):
-        raise FmuError(f"{path}: FMI 3.0 model exchange is not supported yet (FMI 2.0 model exchange and FMI 3.0 "
-                       "co-simulation are)")
     if not has[requested]:
         other = "me" if requested == "cs" else "cs"
         only = f"a {label[other]}-only FMU" if has[other] else "an FMU without either interface"
@@ -141,17 +158,40 @@ class Plant:
         self._log: deque[str] = deque(maxlen=8)
         self._time = 0.0
         self._initialized = False
+        self._fmi3_end: float | None = None
 
     # ---- describing -------------------------------------------------------------------------
 
     @property
-    def default_experiment(self) -> tuple[float, float, float | None]:
-        """(start, stop, step) from the modelDescription's DefaultExperiment, FMPy's defaults otherwise."""
+    def default_experiment(self) -> tuple[float, float, float, int]:
+        """(start, stop, communication step, substeps) as ``fmpy.simulate_fmu`` picks them by default.
+
+        Start and stop from the DefaultExperiment (else 0 and start + 1 s). Co-simulation: the step is
+        fixedInternalStepSize, else the DefaultExperiment's stepSize, doubled while the run has more than
+        1000 steps, else ``fmpy.util.auto_interval``. Model exchange: FMPy's step
+        10^(round(log10(stop - start)) - 3) doubled while the run has more than 1000 steps (FMPy ignores
+        stepSize there, and its fixed-step Euler takes one step per output interval). One substep.
+        """
+        from fmpy.util import auto_interval
+
         de = self.md.defaultExperiment
         start = float(de.startTime) if de is not None and de.startTime is not None else 0.0
         stop = float(de.stopTime) if de is not None and de.stopTime is not None else start + 1.0
-        step = float(de.stepSize) if de is not None and de.stepSize is not None else None
-        return start, stop, step
+        span = stop - start
+        if self.interface == "me":
+            interval = float(10 ** (np.round(np.log10(span)) - 3)) if span > 0 else 1e-3
+            while span / interval > 1000:
+                interval *= 2
+            return start, stop, interval, 1
+        cs = self.md.coSimulation
+        fixed = getattr(cs, "fixedInternalStepSize", None) if cs is not None else None
+        step = fixed if fixed is not None else (de.stepSize if de is not None else None)
+        if step is None:
+            return start, stop, float(auto_interval(span)), 1
+        step = float(step)
+        while span / step > 1000:
+            step *= 2
+        return start, stop, step, 1
 
     def names(self, causality: str) -> list[str]:
         return [v.name for v in self.md.modelVariables if v.causality == causality]
@@ -182,6 +222,8 @@ class Plant:
                 return f"{var!r} is a {v.causality}, expected an {expected}"
             if v.type not in types:
                 return f"{var!r} is of type {v.type}, expected {type_name}"
+            if role != "output" and getattr(v, "shape", None):
+                return f"{var!r} is an array of shape {tuple(v.shape)}; only scalars are exchanged"
         elif role == "start":
             if v.causality not in _SETTABLE_START:
                 return f"{var!r} is a {v.causality}; only parameters and inputs take start values"
@@ -195,24 +237,64 @@ class Plant:
 
     # ---- binding and running ----------------------------------------------------------------
 
+    def columns_of(self, name: str) -> list[str]:
+        """The recorded columns of variable ``name``: itself, or for an FMI 3.0 array one per element in
+        row-major order, ``name[i]`` / ``name[i][j]`` (1-based; not FMI's ``name[i,j]``, whose comma
+        the CSV layout that ``fmpy.util.read_csv`` reads cannot hold)."""
+        shape = getattr(self.variables[name], "shape", None) if name in self.variables else None
+        if not shape:
+            return [name]
+        return [name + "".join(f"[{k + 1}]" for k in idx) for idx in np.ndindex(*shape)]
+
+    def recordable(self) -> list[str]:
+        """The variables ``fmpy.simulate_fmu`` records by default: the outputs (of the types it records,
+        not String, Binary or Clock), else up to five continuous states, else the locals."""
+        def ok(v):
+            return v.type in _NUMERIC
+        outs = [v.name for v in self.md.modelVariables if v.causality == "output" and ok(v)]
+        if outs or any(v.causality == "output" for v in self.md.modelVariables):
+            return outs
+        states = [d.variable.derivative.name for d in (self.md.derivatives or []) if d.variable.derivative is not None]
+        if states:
+            return states[:5]
+        return [v.name for v in self.md.modelVariables if v.variability == "local" and ok(v)]
+
     def bind(self, inputs: Sequence[str], outputs: Sequence[str]) -> None:
-        """Fix the variables exchanged every step: ``u`` holds ``inputs``, ``y`` holds ``outputs``."""
+        """Fix the variables exchanged every step: ``u`` holds ``inputs``, ``y`` holds ``outputs`` (an
+        array output takes one slot per element, named as in :meth:`columns_of`; ``self.outputs`` lists
+        the slots, so ``self.outputs.index(name)`` is a variable's or an element's place in ``y``)."""
         problems = [f"{n}: {p}" for n in inputs if (p := self.problem(n, "input"))]
         problems += [f"{n}: {p}" for n in outputs if (p := self.problem(n, "output"))]
         if problems:
             raise FmuError(f"{self.path}: " + "; ".join(problems))
-        self.inputs, self.outputs = tuple(inputs), tuple(outputs)
+        self.inputs = tuple(inputs)
+        self.outputs = tuple(c for n in outputs for c in self.columns_of(n))
         self.u = np.array([_start_float(self.variables[n]) for n in inputs], dtype=np.float64)
-        self.y = np.zeros(len(outputs), dtype=np.float64)
+        self.y = np.zeros(len(self.outputs), dtype=np.float64)
         self._u_vr = (c_uint * len(inputs))(*[self.variables[n].valueReference for n in inputs])
         self._u_ptr = self.u.ctypes.data_as(POINTER(c_double))
-        real = [i for i, n in enumerate(outputs) if self.variables[n].type in ("Real", "Float64")]
-        other = [i for i, n in enumerate(outputs) if i not in set(real)]
-        self._y_all_real = not other
-        self._y_real_idx = np.array(real, dtype=np.intp)
-        self._y_other = [(i, self.variables[outputs[i]]) for i in other]
-        self._y_real = np.zeros(len(real)) if other else self.y
-        self._y_vr = (c_uint * len(real))(*[self.variables[outputs[i]].valueReference for i in real])
+        # scalar reals in one fmi2GetReal/fmi3GetFloat64 call; every other type (and arrays) per type
+        real, groups, at = [], {}, 0
+        for n in outputs:
+            v, size = self.variables[n], len(self.columns_of(n))
+            if v.type in _REAL and size == 1 and not getattr(v, "shape", None):
+                real.append((at, v.valueReference))
+            else:
+                kind = v.type if self.fmi3 else ("Boolean" if v.type == "Boolean" else
+                                                 "Real" if v.type in _REAL else "Integer")
+                if kind == "Enumeration":
+                    kind = "Int64"
+                g = groups.setdefault(kind, ([], [], 0))
+                g[0].append(v.valueReference)
+                g[1].extend(range(at, at + size))
+                groups[kind] = (g[0], g[1], g[2] + size)
+            at += size
+        self._y_all_real = not groups
+        self._y_real_idx = np.array([i for i, _ in real], dtype=np.intp)
+        self._y_other = [(f"get{kind}", vrs, np.array(idx, dtype=np.intp), n,
+                          f"{'fmi3' if self.fmi3 else 'fmi2'}Get{kind}") for kind, (vrs, idx, n) in groups.items()]
+        self._y_real = np.zeros(len(real)) if groups else self.y
+        self._y_vr = (c_uint * len(real))(*[vr for _, vr in real])
         self._y_ptr = self._y_real.ctypes.data_as(POINTER(c_double))
         self._ny_real = len(real)
 
@@ -226,13 +308,35 @@ class Plant:
     def _fail(self, call: str, status: int, t: float) -> SimulationError:
         prefix = "fmi3" if self.fmi3 else "fmi2"
         if self.fmi3:
-            call = {"fmi2DoStep": "fmi3DoStep", "fmi2SetReal": "fmi3SetFloat64",
-                    "fmi2GetReal": "fmi3GetFloat64"}.get(call, call)
+            call = {"fmi2SetReal": "fmi3SetFloat64", "fmi2GetReal": "fmi3GetFloat64",
+                    "fmi2GetDerivatives": "fmi3GetContinuousStateDerivatives"}.get(call, call.replace("fmi2", "fmi3", 1))
         msg = (f"plant {self.name!r} ({self.path.name}): {call} returned {prefix}"
                f"{STATUS[status] if 0 <= status < 6 else status} at t = {t:.9g} s")
         if self._log:
             msg += f": {self._log[-1]}"
         return SimulationError(msg, time_s=t)
+
+    def _step_failed(self, st: int, t: float, h: float) -> Exception:
+        """What doStep's status ``st`` (worse than Warning) means: :class:`Terminated` (outputs read) when
+        the FMU asked to end the simulation, else the :class:`SimulationError`."""
+        end = self._termination_time(t, h) if st == 2 else None
+        if end is None:
+            return self._fail("fmi2DoStep", st, t)
+        self._time = end
+        self._pull_outputs(end)
+        return Terminated(self.name, self.path.name, end)
+
+    def _termination_time(self, t: float, h: float) -> float | None:
+        """After a discarded step: the time the FMU reached if it asked to terminate, else None."""
+        if self.fmi3:
+            end, self._fmi3_end = self._fmi3_end, None
+            return end
+        dll, flag, last = self._fmu.dll, c_int(), c_double()
+        if dll.fmi2GetBooleanStatus(self._c, 3, byref(flag)) > 1 or not flag.value:  # 3: fmi2Terminated
+            return None
+        if dll.fmi2GetRealStatus(self._c, 2, byref(last)) > 1:  # 2: fmi2LastSuccessfulTime
+            return t + h
+        return last.value
 
     def _load(self) -> None:
         import fmpy
@@ -242,7 +346,9 @@ class Plant:
 
         self._unzipdir = fmpy.extract(str(self.path))
         if self.fmi3:
-            from fmpy.fmi3 import FMU3Slave as cls
+            from fmpy.fmi3 import FMU3Model, FMU3Slave
+
+            cls = FMU3Slave if self.interface == "cs" else FMU3Model
         else:
             cls = FMU2Slave if self.interface == "cs" else FMU2Model
         cwd = os.getcwd()
@@ -280,27 +386,42 @@ class Plant:
     def _load_fmi3(self) -> None:
         from ctypes import c_bool
 
+        kind = "CoSimulation" if self.interface == "cs" else "ModelExchange"
         try:
             self._fmu.instantiate(logMessage=self._logger3)
         except Exception:
-            raise FmuError(f"{self.path}: fmi3InstantiateCoSimulation failed"
+            self._fmu.component = None
+        if not self._fmu.component:
+            raise FmuError(f"{self.path}: fmi3Instantiate{kind} failed"
                            + (f": {self._log[-1]}" if self._log else "")) from None
         dll = self._fmu.dll
         self._c = self._fmu.component
-        get64, set64, do3 = dll.fmi3GetFloat64, dll.fmi3SetFloat64, dll.fmi3DoStep
-        flags = [c_bool(), c_bool(), c_bool()]
-        last = c_double()
-        refs = [byref(f) for f in flags] + [byref(last)]
-        terminate = flags[1]
+        get64, set64 = dll.fmi3GetFloat64, dll.fmi3SetFloat64
         # the FMI 2.0 call shapes, so step()/read() stay one code path
         self._set_real = lambda c, vr, n, ptr: set64(c, vr, n, ptr, n)
         self._get_real = lambda c, vr, n, ptr: get64(c, vr, n, ptr, n)
+        if self.interface == "me":
+            self._me_setup()
+            return
+        do3 = dll.fmi3DoStep
+        flags = [c_bool(), c_bool(), c_bool()]
+        last = c_double()
+        refs = [byref(f) for f in flags] + [byref(last)]
+        terminate, early = flags[1], flags[2]
+        # for fast_step: fmi3DoStep with its out-pointers passed as plain addresses (FMPy's pointer
+        # argtypes cost ~0.7 us per call to check)
+        from ctypes import CFUNCTYPE, addressof, c_void_p, cast
+
+        proto = CFUNCTYPE(c_int, c_void_p, c_double, c_double, c_bool, c_void_p, c_void_p, c_void_p, c_void_p)
+        do3_raw = proto(cast(do3, c_void_p).value)
+        addrs = tuple(addressof(x) for x in (*flags, last))
+        self._fmi3_raw = (set64, do3_raw, get64, addrs, terminate, early, last, (flags, last))
 
         def do_step(c, t, h, no_set):
             st = do3(c, t, h, no_set, *refs)
-            if st <= 1 and terminate.value:
-                raise SimulationError(f"plant {self.name!r} ({self.path.name}) asked to terminate at t = {t:.9g} s",
-                                      time_s=t)
+            if st <= 1 and terminate.value:  # reported as fmi2Discard, then read by _termination_time
+                self._fmi3_end = last.value if early.value else t + h
+                return 2
             return st
 
         self._do_step = do_step
@@ -313,6 +434,7 @@ class Plant:
         if problems:
             raise FmuError(f"{self.path}: " + "; ".join(problems))
         p = "fmi3" if self.fmi3 else "fmi2"
+        self._initialized = False
         if self._fmu is None:
             self._load()
         else:
@@ -414,14 +536,32 @@ class Plant:
         if self.interface != "cs" or not self._y_all_real:
             return self.step
         set_real, do_step, get_real, fail = self._set_real, self._do_step, self._get_real, self._fail
+        step_failed = self._step_failed
         c, u_vr, nu, u_ptr = self._c, self._u_vr, len(self.inputs), self._u_ptr
         y_vr, ny, y_ptr = self._y_vr, self._ny_real, self._y_ptr
+        if self.fmi3:  # the FMI 3.0 calls directly, without the FMI 2.0-shaped wrappers
+            set64, do3, get64, refs, terminate, early, last, _keep = self._fmi3_raw
+            r1, r2, r3, r4 = refs
+
+            def step3(t: float, h: float) -> None:
+                if nu and (st := set64(c, u_vr, nu, u_ptr, nu)) > 1:
+                    raise fail("fmi3SetFloat64", st, t)
+                st = do3(c, t, h, False, r1, r2, r3, r4)
+                if st <= 1 and terminate.value:
+                    self._fmi3_end = last.value if early.value else t + h
+                    st = 2
+                if st > 1:
+                    raise step_failed(st, t, h)
+                if ny and (st := get64(c, y_vr, ny, y_ptr, ny)) > 1:
+                    raise fail("fmi3GetFloat64", st, t + h)
+
+            return step3
 
         def step(t: float, h: float) -> None:
             if nu and (st := set_real(c, u_vr, nu, u_ptr)) > 1:
                 raise fail("fmi2SetReal", st, t)
             if (st := do_step(c, t, h, 0)) > 1:
-                raise fail("fmi2DoStep", st, t)
+                raise step_failed(st, t, h)
             if ny and (st := get_real(c, y_vr, ny, y_ptr)) > 1:
                 raise fail("fmi2GetReal", st, t + h)
 
@@ -438,7 +578,7 @@ class Plant:
         if self.interface == "cs":
             st = self._do_step(c, t, h, 0)
             if st > 1:
-                raise self._fail("fmi2DoStep", st, t)
+                raise self._step_failed(st, t, h)
         else:
             self._me_step(t, h)
         self._time = t + h
@@ -457,7 +597,7 @@ class Plant:
         if self.interface == "cs":
             st = self._do_step(self._c, t, h, 0)
             if st > 1:
-                raise self._fail("fmi2DoStep", st, t)
+                raise self._step_failed(st, t, h)
         else:
             self._me_step(t, h)
         self._time = t + h
@@ -467,18 +607,13 @@ class Plant:
         self._pull_outputs(t)
 
     def _pull_outputs_other(self, t: float) -> None:
-        if self.fmi3:
-            for i, v in self._y_other:
-                getter = {"Enumeration": "getInt64"}.get(v.type, f"get{v.type}")
-                vr = [v.valueReference]
-                self.y[i] = float(self._call(lambda: getattr(self._fmu, getter)(vr)[0], f"fmi3{getter[0].upper()}{getter[1:]}", t))
-            return
-        for i, v in self._y_other:
-            vr = [v.valueReference]
-            if v.type == "Boolean":
-                self.y[i] = float(self._call(lambda: self._fmu.getBoolean(vr)[0], "fmi2GetBoolean", t))
-            else:
-                self.y[i] = float(self._call(lambda: self._fmu.getInteger(vr)[0], "fmi2GetInteger", t))
+        fmu, y = self._fmu, self.y
+        for getter, vrs, idx, n, call in self._y_other:
+            try:
+                values = getattr(fmu, getter)(vrs, n) if self.fmi3 else getattr(fmu, getter)(vrs)
+            except Exception as e:
+                raise self._fail(call, getattr(e, "status", 3), t) from None
+            y[idx] = values
 
     def close(self) -> None:
         """Terminate and free the instance; remove its unpacked files. Safe to call twice."""
@@ -507,6 +642,8 @@ class Plant:
     # ---- model exchange: fixed-step integration ---------------------------------------------
 
     def _me_setup(self) -> None:
+        from ctypes import c_bool
+
         from fmpy.fmi2 import fmi2EventInfo
 
         dll = self._fmu.dll
@@ -521,15 +658,18 @@ class Plant:
         self._xt_ptr = self._xt.ctypes.data_as(POINTER(c_double))
         self._dx_ptr = self._dx.ctypes.data_as(POINTER(c_double))
         self._z_ptr = self._z.ctypes.data_as(POINTER(c_double))
-        self._set_time = dll.fmi2SetTime
-        self._set_states = dll.fmi2SetContinuousStates
-        self._get_states = dll.fmi2GetContinuousStates
-        self._get_der = dll.fmi2GetDerivatives
-        self._get_z = dll.fmi2GetEventIndicators
-        self._completed = dll.fmi2CompletedIntegratorStep
+        self._k = [np.empty(self._nx) for _ in range(4)]
+        p = "fmi3" if self.fmi3 else "fmi2"  # the same call shapes in both versions
+        self._set_time = getattr(dll, f"{p}SetTime")
+        self._set_states = getattr(dll, f"{p}SetContinuousStates")
+        self._get_states = getattr(dll, f"{p}GetContinuousStates")
+        self._get_der = getattr(dll, "fmi3GetContinuousStateDerivatives" if self.fmi3 else "fmi2GetDerivatives")
+        self._get_z = getattr(dll, f"{p}GetEventIndicators")
+        self._completed = getattr(dll, f"{p}CompletedIntegratorStep")
         self._event_info = fmi2EventInfo()
-        self._enter_event = c_int()
-        self._terminate = c_int()
+        flag = c_bool if self.fmi3 else c_int
+        self._enter_event = flag()
+        self._terminate = flag()
         self._next_event: float | None = None
 
     def _me_event_iteration(self, t: float) -> None:
@@ -537,15 +677,27 @@ class Plant:
         info = self._event_info
         info.newDiscreteStatesNeeded = 1
         while info.newDiscreteStatesNeeded:
-            st = fmu.dll.fmi2NewDiscreteStates(self._c, byref(info))
-            if st > 1:
+            if self.fmi3:
+                try:
+                    (info.newDiscreteStatesNeeded, info.terminateSimulation, _, _, info.nextEventTimeDefined,
+                     info.nextEventTime) = fmu.updateDiscreteStates()
+                except Exception as e:
+                    raise self._fail("fmi3UpdateDiscreteStates", getattr(e, "status", 3), t) from None
+            elif (st := fmu.dll.fmi2NewDiscreteStates(self._c, byref(info))) > 1:
                 raise self._fail("fmi2NewDiscreteStates", st, t)
             if info.terminateSimulation:
-                raise SimulationError(f"plant {self.name!r} ({self.path.name}) asked to terminate at t = {t:.9g} s",
-                                      time_s=t)
+                if not self._initialized:  # as FMPy: an error during the initial event update
+                    raise SimulationError(f"plant {self.name!r} ({self.path.name}) requested termination during its "
+                                          f"initial event update at t = {t:.9g} s", time_s=t)
+                self._me_terminated(t)
         self._next_event = info.nextEventTime if info.nextEventTimeDefined else None
-        self._call(fmu.enterContinuousTimeMode, "fmi2EnterContinuousTimeMode", t)
+        self._call(fmu.enterContinuousTimeMode, "fmi3EnterContinuousTimeMode" if self.fmi3 else
+                   "fmi2EnterContinuousTimeMode", t)
         self._me_read_states(t)
+
+    def _me_terminated(self, t: float):
+        self._time = t
+        raise Terminated(self.name, self.path.name, t, recorded=False)
 
     def _me_read_states(self, t: float) -> None:
         if self._nx:
@@ -572,51 +724,65 @@ class Plant:
         out[:] = self._dx
 
     def _me_step(self, t: float, h: float) -> None:
+        """``substeps`` solver steps over [t, t + h]; a substep that a time event falls inside is split there
+        (as FMPy's fixed-step loop steps to the event), so the event is handled at its time."""
         n = self.substeps
         dt = h / n
-        x, xt = self._x, self._xt
-        k1, k2, k3, k4 = (np.empty(self._nx) for _ in range(4))
         for i in range(n):
-            ti = t + i * dt
-            if self.solver == "euler":
-                self._me_derivatives(ti, self._x_ptr, k1)
-                x += dt * k1
+            ti, t_end = t + i * dt, t + (i + 1) * dt
+            te = self._next_event
+            if te is not None and ti < te < t_end and not math.isclose(te, t_end):
+                self._me_integrate(ti, te, te - ti)
+                self._me_integrate(te, t_end, t_end - te)
             else:
-                self._me_derivatives(ti, self._x_ptr, k1)
-                np.add(x, 0.5 * dt * k1, out=xt)
-                self._me_derivatives(ti + 0.5 * dt, self._xt_ptr, k2)
-                np.add(x, 0.5 * dt * k2, out=xt)
-                self._me_derivatives(ti + 0.5 * dt, self._xt_ptr, k3)
-                np.add(x, dt * k3, out=xt)
-                self._me_derivatives(ti + dt, self._xt_ptr, k4)
-                x += dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-            t_end = t + (i + 1) * dt
-            if not np.all(np.isfinite(x)):
-                raise SimulationError(f"plant {self.name!r} ({self.path.name}): the state became non-finite in the "
-                                      f"step from t = {ti:.9g} s", time_s=ti)
-            c = self._c
-            st = self._set_time(c, t_end)
-            if st <= 1 and self._nx:
-                st = self._set_states(c, self._x_ptr, self._nx)
+                self._me_integrate(ti, t_end, dt)
+
+    def _me_integrate(self, t0: float, t1: float, dt: float) -> None:
+        """One solver step from t0 to t1, then the end-of-step checks: completed integrator step
+        (termination, step event), state events (a sign change of an event indicator, FMPy's rule) and
+        time events (due at or within rounding of t1)."""
+        x, xt = self._x, self._xt
+        k1 = self._k[0]
+        if self.solver == "euler":
+            self._me_derivatives(t0, self._x_ptr, k1)
+            x += dt * k1
+        else:
+            k2, k3, k4 = self._k[1:]
+            self._me_derivatives(t0, self._x_ptr, k1)
+            np.add(x, 0.5 * dt * k1, out=xt)
+            self._me_derivatives(t0 + 0.5 * dt, self._xt_ptr, k2)
+            np.add(x, 0.5 * dt * k2, out=xt)
+            self._me_derivatives(t0 + 0.5 * dt, self._xt_ptr, k3)
+            np.add(x, dt * k3, out=xt)
+            self._me_derivatives(t1, self._xt_ptr, k4)
+            x += dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        if not np.all(np.isfinite(x)):
+            raise SimulationError(f"plant {self.name!r} ({self.path.name}): the state became non-finite in the "
+                                  f"step from t = {t0:.9g} s", time_s=t0)
+        c = self._c
+        st = self._set_time(c, t1)
+        if st <= 1 and self._nx:
+            st = self._set_states(c, self._x_ptr, self._nx)
+        if st > 1:
+            raise self._fail("fmi2SetContinuousStates", st, t1)
+        st = self._completed(c, 1, byref(self._enter_event), byref(self._terminate))
+        if st > 1:
+            raise self._fail("fmi2CompletedIntegratorStep", st, t1)
+        if self._terminate.value:
+            self._me_terminated(t1)
+        state_event = False
+        if self._nz:
+            self._z_prev[:] = self._z
+            st = self._get_z(c, self._z_ptr, self._nz)
             if st > 1:
-                raise self._fail("fmi2SetContinuousStates", st, t_end)
-            st = self._completed(c, 1, byref(self._enter_event), byref(self._terminate))
-            if st > 1:
-                raise self._fail("fmi2CompletedIntegratorStep", st, t_end)
-            if self._terminate.value:
-                raise SimulationError(f"plant {self.name!r} ({self.path.name}) asked to terminate at t = {t_end:.9g} s",
-                                      time_s=t_end)
-            state_event = False
-            if self._nz:
-                self._z_prev[:] = self._z
-                st = self._get_z(c, self._z_ptr, self._nz)
-                if st > 1:
-                    raise self._fail("fmi2GetEventIndicators", st, t_end)
-                state_event = bool(np.any(np.signbit(self._z_prev) != np.signbit(self._z)))
-            time_event = self._next_event is not None and t_end >= self._next_event
-            if self._enter_event.value or state_event or time_event:
-                self._call(self._fmu.enterEventMode, "fmi2EnterEventMode", t_end)
-                self._me_event_iteration(t_end)
+                raise self._fail("fmi2GetEventIndicators", st, t1)
+            zp, z = self._z_prev, self._z
+            state_event = bool(np.any(((zp < 0) & (z >= 0)) | ((zp > 0) & (z <= 0))))
+        te = self._next_event
+        time_event = te is not None and (t1 >= te or math.isclose(t1, te))
+        if self._enter_event.value or state_event or time_event:
+            self._call(self._fmu.enterEventMode, "fmi3EnterEventMode" if self.fmi3 else "fmi2EnterEventMode", t1)
+            self._me_event_iteration(t1)
 
 
 def _start_float(v) -> float:

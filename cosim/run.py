@@ -3,7 +3,9 @@
 A run folder holds ``results.csv`` (every recorded column, readable by ``fmpy.util.read_csv``),
 ``plot.png``, ``scenario.toml`` (the scenario as run, overrides applied, paths resolved) and
 ``summary.json``. A run that fails part-way keeps what it recorded: the CSV holds every sample up to
-the failure, the plot is drawn, and the summary says ``"status": "incomplete"`` with the error.
+the failure, the plot is drawn, and the summary says ``"status": "incomplete"`` with the error. ``"ended_by"`` says
+who ended the run and when: the stop time, an error, or a plant FMU that asked to terminate (a normal
+end, status ok, its last step recorded, as in ``fmpy.simulate_fmu``).
 """
 
 from __future__ import annotations
@@ -156,16 +158,10 @@ def check(scenario: Scenario, plants: dict[str, Plant]) -> None:
         raise ScenarioError(f"{scenario.source}: " + " | ".join(parts))
 
 
-def build_master(scenario: Scenario, plants: dict[str, Plant], driven: dict[str, list[str]] | None = None,
-                 read: dict[str, list[str]] | None = None) -> Master:
-    """The scenario's master; ``driven`` inputs are written by the caller (the MAVLink vehicle), ``read``
-    outputs read by it."""
+def seeded_start_values(scenario: Scenario, plants: dict[str, Plant]) -> dict[str, dict]:
+    """Each plant's start values, with ``seed = simulation.seed + i`` for the i-th plant that has an
+    Integer ``seed`` parameter the scenario does not set."""
     sim = scenario.simulation
-    driven = driven or {}
-    record = list(scenario.record) if scenario.record is not None else None
-    if record is None and driven:  # record what the vehicle applied, beside the outputs
-        record = [(p, v) for p, plant in plants.items() for v in plant.names("output")]
-        record += [(p, v) for p, vs in driven.items() for v in vs]
     start_values = {}
     for i, spec in enumerate(scenario.plants):
         sv = dict(spec.start_values)
@@ -174,6 +170,20 @@ def build_master(scenario: Scenario, plants: dict[str, Plant], driven: dict[str,
                 and seed_var.causality == "parameter" and seed_var.type == "Integer"):
             sv["seed"] = sim.seed + i
         start_values[spec.name] = sv
+    return start_values
+
+
+def build_master(scenario: Scenario, plants: dict[str, Plant], driven: dict[str, list[str]] | None = None,
+                 read: dict[str, list[str]] | None = None) -> Master:
+    """The scenario's master; ``driven`` inputs are written by the caller (the MAVLink vehicle), ``read``
+    outputs read by it."""
+    sim = scenario.simulation
+    driven = driven or {}
+    record = list(scenario.record) if scenario.record is not None else None
+    if record is None and driven:  # record what the vehicle applied, beside the outputs
+        record = [(p, v) for p, plant in plants.items() for v in plant.recordable()]
+        record += [(p, v) for p, vs in driven.items() for v in vs]
+    start_values = seeded_start_values(scenario, plants)
     try:
         return Master(
             plants=plants, start_ns=sim.start_ns, stop_ns=sim.stop_ns, step_ns=sim.step_ns,
@@ -245,7 +255,8 @@ def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | No
         for p in plants.values():
             p.close()
         if result is not None:
-            summary.update(steps=result.steps, sim_time_s=to_s(result.end_ns - scenario.simulation.start_ns))
+            summary.update(steps=result.steps, sim_time_s=to_s(result.end_ns - scenario.simulation.start_ns),
+                           ended_by=ended_by(result))
         summary["wall_s"] = round(time.perf_counter() - wall0, 6)
         if started:
             (folder / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
@@ -254,6 +265,14 @@ def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | No
         raise_it.outcome = outcome
         raise raise_it
     return outcome
+
+
+def ended_by(result: RunResult) -> dict:
+    """Who ended the run and when, for the summary: ``{"by": "stop_time" | "plant" | "error", "time_s": ...}``
+    (with ``"plant"`` and ``"fmu"`` when a plant asked to terminate)."""
+    if result.ended_by is not None:
+        return {"by": "plant", **result.ended_by}
+    return {"by": "stop_time" if result.complete else "error", "time_s": to_s(result.end_ns)}
 
 
 def _toml_clean(d):

@@ -390,9 +390,11 @@ def default(sections: Sequence[Section] = ()) -> Scenario:
     return load(p, sections)
 
 
-def single_fmu(fmu: str, base_dir: Path, experiment: tuple[float, float, float], name: str) -> Scenario:
-    """One FMU alone over its default experiment, every output recorded (``fmulink run --plant X.fmu``)."""
-    start, stop, step = experiment
-    sim = Simulation(to_ns(start, "start_time"), to_ns(stop, "stop_time"), to_ns(step, "step"), None, "plant")
-    return Scenario(name, "<--plant without a scenario>", f"{fmu} over its default experiment", sim,
-                    (PlantSpec("plant", fmu, base_dir),))
+def single_fmu(plant: PlantSpec, experiment: tuple[float, float, float], name: str) -> Scenario:
+    """One FMU alone over ``experiment`` (start, stop, step), every output recorded (``fmulink run --plant X.fmu``)."""
+    start_ns, stop_ns, step_ns = to_ns(experiment[0], "start_time"), to_ns(experiment[1], "stop_time"), to_ns(
+        experiment[2], "step")
+    if step_ns > 0 and stop_ns > start_ns:  # as FMPy: no partial last step, the run ends at the last whole one
+        stop_ns = start_ns + (stop_ns - start_ns) // step_ns * step_ns
+    sim = Simulation(start_ns, stop_ns, step_ns, None, "plant")
+    return Scenario(name, "<--plant without a scenario>", f"{plant.fmu} over its default experiment", sim, (plant,))

@@ -1,7 +1,9 @@
 """The ``fmulink`` command.
 
-    fmulink run [SCENARIO] [--plant FMU] [--stop-time S] [--step S] [--seed N] [--out DIR] [--json]
+    fmulink run [SCENARIO | SYSTEM.ssp] [--plant FMU [--interface auto|cs|me] [--solver euler|rk4]]
+                [--stop-time S] [--step S] [--seed N] [--out DIR] [--json]
                 [--transport direct|inproc|loopback|udp|tcp] [--signing-key FILE] [--link-faults SPEC]
+    fmulink export-ssp SCENARIO OUT.ssp
     fmulink vehicle --plant FMU|NAME [--scenario S] --link URL [--lockstep|--realtime] [--flavour px4|ardupilot]
     fmulink stack --link URL [--scenario S] [--lockstep|--realtime] [--duration S]
     fmulink physics [--autopilot ardupilot|px4] [--plant FMU] [--scenario S] [--port 9002] [--seed N] [--stop-time S]
@@ -36,9 +38,14 @@ def _parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
 
     run = sub.add_parser("run", help="run a co-simulation scenario (default: the embedded default scenario)")
-    run.add_argument("scenario", nargs="?", help="scenario TOML file, or the name of a shipped scenario")
+    run.add_argument("scenario", nargs="?", help="scenario TOML file, the name of a shipped scenario, or an SSP "
+                     "system (.ssp)")
     run.add_argument("--plant", metavar="FMU", help="swap the scenario's plant for this FMU (or built-in plant name); "
                      "without a scenario, simulate this FMU alone over its default experiment")
+    run.add_argument("--interface", choices=("auto", "cs", "me"),
+                     help="with --plant alone: the FMU's interface (default auto: co-simulation if it has one)")
+    run.add_argument("--solver", choices=("euler", "rk4"),
+                     help="with --plant alone, model exchange: the fixed-step solver (default euler, as FMPy's)")
     run.add_argument("--stop-time", type=float, metavar="S", help="override the stop time [s]")
     run.add_argument("--step", type=float, metavar="S", help="override the base communication step [s]")
     run.add_argument("--seed", type=int, metavar="N", help="override the scenario seed")
@@ -119,6 +126,10 @@ def _parser() -> argparse.ArgumentParser:
                     help="what the fitness measures: the position-estimate MSE (paper B, default) or, with "
                     "--fitness closed-loop, the arm's tracking MSE after 1 s")
     _tuning_args(tu, "output folder (default: runs/tune-NAME-METHOD-TIMESTAMP)")
+
+    ex = sub.add_parser("export-ssp", help="write a scenario's plants and connections as an SSP system (.ssp)")
+    ex.add_argument("scenario", help="scenario TOML file or the name of a shipped scenario")
+    ex.add_argument("out", metavar="OUT.ssp", help="the .ssp file to write")
 
     fm = sub.add_parser("fmus", help="the plant FMUs that ship with fmulink")
     fsub = fm.add_subparsers(dest="fmus_command", required=True)
@@ -203,6 +214,9 @@ def _print_summary(args, s: dict) -> None:
         return
     print(f"ran {s['scenario']} ({Path(s['plant']).name}): {s['steps']} steps, {s['sim_time_s']:g} s simulated "
           f"in {s['wall_s']:.3f} s" + (f" over {s['transport']}" if s.get("transport") not in (None, "direct") else ""))
+    end = s.get("ended_by") or {}
+    if end.get("by") == "plant":
+        print(f"ended by plant {end['plant']!r} ({end['fmu']}): it requested termination at t = {end['time_s']:g} s")
     print(f"results: {s['results']}")
     print(f"plot:    {s['plot']}")
     if s.get("tlog"):
@@ -260,19 +274,18 @@ def _cmd_physics(args) -> int:
     return 0
 
 
-def _single(plant: str):
+def _single(plant: str, interface: str = "auto", solver: str | None = None):
+    """One FMU on the grid ``fmpy.simulate_fmu`` would pick (model exchange: FMPy's Euler unless --solver)."""
     from cosim import scenario as sc
     from cosim.plant import Plant
     from cosim.run import resolve_fmu
 
     path = resolve_fmu(plant, Path.cwd())
-    probe = Plant(path, name="plant")
-    start, stop, step = probe.default_experiment
-    if step is None:
-        from fmpy.simulation import auto_interval
-
-        step = auto_interval(stop - start)
-    return sc.single_fmu(str(path), Path.cwd(), (start, stop, step), Path(path).stem)
+    probe = Plant(path, name="plant", interface=interface)
+    start, stop, step, _ = probe.default_experiment
+    spec = sc.PlantSpec("plant", str(path), Path.cwd(), interface=probe.interface,
+                        solver=solver or ("euler" if probe.interface == "me" else "rk4"))
+    return sc.single_fmu(spec, (start, stop, step), Path(path).stem)
 
 
 def _cmd_stack(args) -> int:
@@ -379,9 +392,14 @@ def _check_arm(scenario) -> None:
 def _cmd_run(args) -> int:
     from bridge import scenario as sc
     from bridge.sitl import execute
+    from cosim import ssp
 
     if args.scenario is None and args.plant is not None:
-        scenario = _single(args.plant)
+        scenario = _single(args.plant, args.interface or "auto", args.solver)
+    elif args.scenario is not None and ssp.is_ssp(args.scenario):
+        scenario = ssp.load(args.scenario)
+        if args.plant is not None:
+            scenario = scenario.replace_plant(args.plant, Path.cwd())
     else:
         scenario = sc.load(args.scenario) if args.scenario else sc.default()
         if args.plant is not None:
@@ -390,6 +408,18 @@ def _cmd_run(args) -> int:
     options = _link_options(args, scenario.simulation.seed)
     outcome = execute(scenario, Path(args.out) if args.out else None, options)
     _print_summary(args, outcome.summary)
+    return 0
+
+
+def _cmd_export_ssp(args) -> int:
+    from bridge import scenario as sc
+    from cosim import ssp
+
+    if not str(args.out).lower().endswith(".ssp"):
+        raise ScenarioError(f"export-ssp: the output must be a .ssp file, got {args.out!r}")
+    scenario = sc.load(args.scenario)
+    out = ssp.export(scenario, Path(args.out))
+    print(f"wrote {out}: {len(scenario.plants)} components, {len(scenario.connections)} connections")
     return 0
 
 
@@ -464,7 +494,8 @@ def main(argv: list[str] | None = None) -> int:
         import numpy as np
 
         command = {"run": _cmd_run, "vehicle": _cmd_vehicle, "stack": _cmd_stack, "physics": _cmd_physics,
-                   "reproduce": _cmd_reproduce, "tune": _cmd_tune, "fmus": _cmd_fmus}[args.command]
+                   "reproduce": _cmd_reproduce, "tune": _cmd_tune, "fmus": _cmd_fmus,
+                   "export-ssp": _cmd_export_ssp}[args.command]
         with np.errstate(all="ignore"):  # numerical trouble surfaces as the checks' own one-line errors
             return command(args)
     except FmulinkError as e:

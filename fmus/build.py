@@ -295,17 +295,23 @@ def generate_model_description(iface: PlantInterface, interfaces: tuple[str, ...
 _FMI3_TYPE = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
 
 
-def generate_model_description_fmi3(iface: PlantInterface, guid: str) -> str:
-    """FMI 3.0 co-simulation modelDescription.xml (``time`` is the independent variable, VR = N)."""
-    variables = iface.variables
+def generate_model_description_fmi3(iface: PlantInterface, guid: str, interfaces: tuple[str, ...] = ("cs",)) -> str:
+    """FMI 3.0 modelDescription.xml (``time`` is the independent variable, VR = N; model exchange adds
+    der(x) after the declared variables, as in FMI 2.0)."""
+    variables = with_derivatives(iface, interfaces)
     out = [
         '<?xml version="1.0" encoding="UTF-8"?>',
         f'<fmiModelDescription fmiVersion="3.0" modelName={quoteattr(iface.name)} instantiationToken="{guid}"'
         f" description={quoteattr(iface.description)} generationTool=\"fmulink\" variableNamingConvention=\"structured\">",
-        f'  <CoSimulation modelIdentifier="{iface.name}" canHandleVariableCommunicationStepSize="true"'
-        ' canGetAndSetFMUState="true" canSerializeFMUState="true" providesIntermediateUpdate="false"'
-        ' canReturnEarlyAfterIntermediateUpdate="false" hasEventMode="false" providesEvaluateDiscreteStates="false"/>',
     ]
+    if "me" in interfaces:
+        out.append(f'  <ModelExchange modelIdentifier="{iface.name}" needsCompletedIntegratorStep="false"'
+                   ' canGetAndSetFMUState="true" canSerializeFMUState="true"/>')
+    if "cs" in interfaces:
+        out.append(f'  <CoSimulation modelIdentifier="{iface.name}" canHandleVariableCommunicationStepSize="true"'
+                   ' canGetAndSetFMUState="true" canSerializeFMUState="true" providesIntermediateUpdate="false"'
+                   ' canReturnEarlyAfterIntermediateUpdate="false" hasEventMode="false"'
+                   ' providesEvaluateDiscreteStates="false"/>')
     out += _units_logs_experiment(iface, variables)
     out.append("  <ModelVariables>")
     out.append(f'    <Float64 name="time" valueReference="{len(variables)}" causality="independent"'
@@ -319,12 +325,16 @@ def generate_model_description_fmi3(iface: PlantInterface, guid: str) -> str:
             attrs += f' initial="{initial}"'
         if v.unit and v.type == "Real":
             attrs += f' unit="{v.unit}"'
+        if v.derivative_of is not None:  # FMI 3.0 names the state by value reference (index - 1 here)
+            attrs += f' derivative="{v.derivative_of - 1}"'
         out.append(f"    <{t} {attrs}{_start_attr(v)}/>")
     out.append("  </ModelVariables>")
     out.append("  <ModelStructure>")
     outputs = [vr for vr, v in enumerate(variables) if v.causality == "output"]
+    derivatives = [vr for vr, v in enumerate(variables) if v.derivative_of is not None]
     out += [f'    <Output valueReference="{vr}"/>' for vr in outputs]
-    out += [f'    <InitialUnknown valueReference="{vr}"/>' for vr in outputs]
+    out += [f'    <ContinuousStateDerivative valueReference="{vr}"/>' for vr in derivatives]
+    out += [f'    <InitialUnknown valueReference="{vr}"/>' for vr in sorted(set(outputs) | set(derivatives))]
     out.append("  </ModelStructure>")
     out.append("</fmiModelDescription>")
     return "\n".join(out) + "\n"
@@ -379,7 +389,8 @@ def build(name: str, interfaces: tuple[str, ...] | None = None, fmi_version: str
 
     ``interfaces`` selects the FMI interfaces of the build (default: those the plant declares);
     ``("me",)`` builds a model-exchange-only FMU, ``("cs",)`` a co-simulation-only one.
-    ``fmi_version="3.0"`` builds an FMI 3.0 co-simulation FMU from the same sources.
+    ``fmi_version="3.0"`` builds an FMI 3.0 FMU from the same sources (co-simulation unless
+    ``interfaces`` asks for model exchange too or instead).
     """
     import fmpy
 
@@ -388,8 +399,6 @@ def build(name: str, interfaces: tuple[str, ...] | None = None, fmi_version: str
         raise BuildError(f"FMI version must be one of {FMI_VERSIONS}, got {fmi_version!r}")
     if fmi_version == "3.0":
         interfaces = interfaces or ("cs",)
-        if tuple(interfaces) != ("cs",):
-            raise BuildError("the FMI 3.0 build provides co-simulation only")
     interfaces = tuple(i for i in INTERFACES if i in (interfaces or iface.interfaces))
     unsupported = set(interfaces) - set(iface.interfaces)
     if unsupported or not interfaces:
@@ -409,7 +418,7 @@ def build(name: str, interfaces: tuple[str, ...] | None = None, fmi_version: str
     key = h.hexdigest()
     suffix = "" if interfaces == iface.interfaces else "_" + "_".join(interfaces)
     if fmi_version == "3.0":
-        suffix = "_fmi3"
+        suffix = "_fmi3" + ("" if interfaces == ("cs",) else "_" + "_".join(interfaces))
     out_dir = cache_dir() / "fmus" / f"{name}{suffix}-{key[:16]}"
     fmu_path = out_dir / f"{name}{suffix}.fmu"
     if fmu_path.is_file():
@@ -420,7 +429,7 @@ def build(name: str, interfaces: tuple[str, ...] | None = None, fmi_version: str
     if fmi_version == "2.0":
         md = generate_model_description(iface, interfaces, guid)
     else:
-        md = generate_model_description_fmi3(iface, guid)
+        md = generate_model_description_fmi3(iface, guid, interfaces)
     glue = "fmi2_glue.c" if fmi_version == "2.0" else "fmi3_glue.c"
     unit = (f'/* generated by fmus/build.py: the {name} FMU (FMI {fmi_version}) as one translation unit */\n'
             f'#include "{name}_vars.h"\n#include "model.h"\n#include "{name}.c"\n#include "{glue}"\n')

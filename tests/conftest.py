@@ -70,3 +70,40 @@ def write_scenario(tmp_path):
 
 def pytest_report_header(config):
     return f"fmulink FMU cache: {fmus.build.cache_dir()}; C compiler: {shutil.which('cc') or shutil.which('gcc')}"
+
+
+FMU_SOURCES = REPO / "tests" / "fmus"
+
+
+def build_c_fmu(name: str, out_dir: Path, *, edit: dict[str, str] | None = None,
+                resources: dict[str, str] | None = None, fmi3: bool = False) -> Path:
+    """Compile tests/fmus/NAME.c into an FMU with tests/fmus/NAME.xml (each `edit` old -> new applied to
+    the XML) and `resources` (file name -> text) in resources/; returns the .fmu path."""
+    import fmpy
+
+    from fmus import build
+
+    xml = (FMU_SOURCES / f"{name}.xml").read_text()
+    for old, new in (edit or {}).items():
+        assert old in xml, (name, old)
+        xml = xml.replace(old, new)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    platform = fmpy.platform_tuple if fmi3 else fmpy.platform
+    binary = out_dir / f"{name}{fmpy.sharedLibraryExtension}"
+    subprocess.run(build.compiler() + ["-shared", "-fPIC", "-O1", "-std=c99", "-Wall", f"-I{build._fmi_headers_dir()}",
+                                       "-o", str(binary), str(FMU_SOURCES / f"{name}.c"), "-lm"],
+                   check=True, capture_output=True, timeout=120)
+    fmu_path = out_dir / f"{name}.fmu"
+    with zipfile.ZipFile(fmu_path, "w") as z:
+        z.writestr("modelDescription.xml", xml)
+        z.write(binary, f"binaries/{platform}/{binary.name}")
+        for fname, text in (resources or {}).items():
+            z.writestr(f"resources/{fname}", text)
+    return fmu_path
+
+
+@pytest.fixture
+def c_fmu(tmp_path):
+    """c_fmu("probe2", edit={...}, resources={...}) -> a test FMU built from tests/fmus (see build_c_fmu)."""
+    count = iter(range(1000))
+    return lambda name, **kw: build_c_fmu(name, tmp_path / f"{name}-{next(count)}", **kw)

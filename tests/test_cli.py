@@ -7,6 +7,7 @@ import json
 import shutil
 import zipfile
 
+import fmpy
 import numpy as np
 import pytest
 from fmpy.util import read_csv
@@ -62,7 +63,9 @@ def test_plant_alone_over_its_default_experiment(cli, tmp_path, fmu):
     assert proc.returncode == 0, proc.stderr
     s = last_json(proc.stdout)
     traj = read_csv(s["results"])
-    assert s["steps"] == 4000 and traj["time"][-1] == 4.0  # DefaultExperiment: 4 s at 1 ms
+    # DefaultExperiment: 4 s at 1 ms; FMPy's grid (the reference) doubles the step while over 1000 steps
+    assert s["steps"] == 1000 and traj["time"][-1] == 4.0
+    np.testing.assert_allclose(traj["time"], fmpy.simulate_fmu(str(fmu("two_link")))["time"], rtol=0, atol=1e-12)
     assert set(traj.dtype.names) == {"time", "q1", "dq1", "q2", "dq2", "q1_meas", "q2_meas", "d1", "d2"}
 
 

@@ -1,12 +1,17 @@
-/* fmi3_glue.c: the FMI 3.0 co-simulation API over the same plant contract (model.h) as fmi2_glue.c.
+/* fmi3_glue.c: the FMI 3.0 co-simulation and model-exchange API over the same plant contract (model.h)
+ * as fmi2_glue.c.
  *
  * Same single-translation-unit build as FMI 2.0 (NAME_vars.h, model.h, NAME.c, this file). Types:
  * Real -> Float64, Integer -> Int32, Boolean -> Boolean; the independent variable `time` has value
  * reference N_VARIABLES. Call order (FMI 3.0 section 4.2): fmi3InstantiateCoSimulation, set start
  * values, fmi3EnterInitializationMode, fmi3ExitInitializationMode, fmi3DoStep..., fmi3Terminate,
- * fmi3FreeInstance; fmi3Reset returns to the instantiated state. Event mode, clocks, model exchange
- * and scheduled execution are not provided: those functions return fmi3Error and log why (the
- * modelDescription declares only CoSimulation, hasEventMode="false").
+ * fmi3FreeInstance; fmi3Reset returns to the instantiated state. Model exchange (plants with
+ * continuous states, section 3.2): after initialization the instance is in event mode;
+ * fmi3UpdateDiscreteStates reports no discrete change and no time event (the plants have none),
+ * fmi3EnterContinuousTimeMode, then fmi3SetTime / fmi3SetContinuousStates /
+ * fmi3GetContinuousStateDerivatives per solver stage; outputs are computed from the states when read.
+ * Co-simulation event mode, clocks and scheduled execution are not provided: those functions return
+ * fmi3Error and log why (hasEventMode="false").
  */
 #include <stdarg.h>
 #include <stdio.h>
@@ -17,7 +22,11 @@
 
 #define VR_TIME N_VARIABLES
 
-enum { ST_INSTANTIATED, ST_INITIALIZATION, ST_STEP, ST_TERMINATED, ST_ERROR };
+#ifndef MODEL_HAS_STATES
+#define MODEL_HAS_STATES 0
+#endif
+
+enum { ST_INSTANTIATED, ST_INITIALIZATION, ST_STEP, ST_EVENT, ST_CONTINUOUS, ST_TERMINATED, ST_ERROR };
 
 typedef struct Instance {
     Model m;
@@ -26,6 +35,7 @@ typedef struct Instance {
     fmi3LogMessageCallback log;
     int state;
     int logging;
+    int me; /* instantiated for model exchange */
 } Instance;
 
 typedef struct SavedState {
@@ -63,9 +73,26 @@ static fmi3Status fail(Instance *c) {
 
 static fmi3Status unsupported(fmi3Instance instance, const char *fn) {
     Instance *c = (Instance *)instance;
-    if (c) glue_error(c, "%s is not provided by this co-simulation FMU", fn);
+    if (c) glue_error(c, "%s is not provided by this FMU", fn);
     return fmi3Error;
 }
+
+static int in_me(Instance *c, const char *fn, int s1, int s2) {
+    if (c && c->me && (c->state == s1 || c->state == s2)) return 1;
+    if (c) glue_error(c, "%s: not in model exchange's %s", fn, s1 == ST_CONTINUOUS ? "continuous-time mode" : "event mode");
+    return 0;
+}
+
+#if MODEL_HAS_STATES
+static void refresh_continuous(Instance *c) {
+    /* model exchange: outputs and derivatives are functions of the current states and inputs */
+    double x[N_STATES], dx[N_STATES];
+    for (int i = 0; i < N_STATES; i++) x[i] = c->m.v[STATE_VR[i]];
+    model_derivatives(&c->m, x, dx);
+    for (int i = 0; i < N_STATES; i++) c->m.v[DERIVATIVE_VR[i]] = dx[i];
+    model_outputs(&c->m);
+}
+#endif
 
 static void set_start_values(Instance *c) {
     for (int i = 0; i < N_VARIABLES; i++) c->m.v[i] = VAR_START[i];
@@ -83,16 +110,9 @@ fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, siz
     return fmi3OK;
 }
 
-fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
-                                         fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
-                                         fmi3Boolean eventModeUsed, fmi3Boolean earlyReturnAllowed,
-                                         const fmi3ValueReference requiredIntermediateVariables[],
-                                         size_t nRequiredIntermediateVariables,
-                                         fmi3InstanceEnvironment instanceEnvironment,
-                                         fmi3LogMessageCallback logMessage,
-                                         fmi3IntermediateUpdateCallback intermediateUpdate) {
-    (void)resourcePath, (void)visible, (void)earlyReturnAllowed, (void)requiredIntermediateVariables;
-    (void)nRequiredIntermediateVariables, (void)intermediateUpdate;
+static Instance *instantiate(fmi3String instanceName, fmi3String instantiationToken, fmi3Boolean loggingOn,
+                             fmi3InstanceEnvironment instanceEnvironment, fmi3LogMessageCallback logMessage, int me,
+                             fmi3Boolean eventModeUsed) {
     Instance tmp;
     memset(&tmp, 0, sizeof tmp);
     tmp.env = instanceEnvironment;
@@ -104,6 +124,10 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
     }
     if (eventModeUsed) {
         glue_error(&tmp, "event mode is not provided (hasEventMode=false)");
+        return NULL;
+    }
+    if ((me && !MODEL_HAS_ME) || (!me && !MODEL_HAS_CS)) {
+        glue_error(&tmp, me ? "model exchange is not provided by this build" : "co-simulation is not provided by this build");
         return NULL;
     }
     Instance *c = (Instance *)calloc(1, sizeof(Instance));
@@ -118,18 +142,31 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
     c->log = logMessage;
     c->logging = loggingOn ? 1 : 0;
     c->m.glue = c;
+    c->me = me;
     set_start_values(c);
     c->state = ST_INSTANTIATED;
     return c;
+}
+
+fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
+                                         fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
+                                         fmi3Boolean eventModeUsed, fmi3Boolean earlyReturnAllowed,
+                                         const fmi3ValueReference requiredIntermediateVariables[],
+                                         size_t nRequiredIntermediateVariables,
+                                         fmi3InstanceEnvironment instanceEnvironment,
+                                         fmi3LogMessageCallback logMessage,
+                                         fmi3IntermediateUpdateCallback intermediateUpdate) {
+    (void)resourcePath, (void)visible, (void)earlyReturnAllowed, (void)requiredIntermediateVariables;
+    (void)nRequiredIntermediateVariables, (void)intermediateUpdate;
+    return instantiate(instanceName, instantiationToken, loggingOn, instanceEnvironment, logMessage, 0, eventModeUsed);
 }
 
 fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
                                           fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
                                           fmi3InstanceEnvironment instanceEnvironment,
                                           fmi3LogMessageCallback logMessage) {
-    (void)instanceName, (void)instantiationToken, (void)resourcePath, (void)visible, (void)loggingOn;
-    if (logMessage) logMessage(instanceEnvironment, fmi3Error, "logStatusError", "model exchange is not provided");
-    return NULL;
+    (void)resourcePath, (void)visible;
+    return instantiate(instanceName, instantiationToken, loggingOn, instanceEnvironment, logMessage, 1, 0);
 }
 
 fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3String instantiationToken,
@@ -176,16 +213,22 @@ fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
     rng_seed(&c->m, (int64_t)c->m.v[VR_seed]);
 #endif
     if (model_initialize(&c->m) != MODEL_OK) return fail(c);
-    c->state = ST_STEP;
+    c->state = c->me ? ST_EVENT : ST_STEP;
     return fmi3OK;
 }
 
-fmi3Status fmi3EnterEventMode(fmi3Instance instance) { return unsupported(instance, "fmi3EnterEventMode"); }
+fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
+    Instance *c = (Instance *)instance;
+    if (!c || !c->me) return unsupported(instance, "fmi3EnterEventMode (co-simulation has no event mode)");
+    if (!in_me(c, "fmi3EnterEventMode", ST_CONTINUOUS, ST_EVENT)) return fail(c);
+    c->state = ST_EVENT;
+    return fmi3OK;
+}
 
 fmi3Status fmi3Terminate(fmi3Instance instance) {
     Instance *c = (Instance *)instance;
     if (!c) return fmi3Error;
-    if (c->state != ST_STEP) {
+    if (c->state != ST_STEP && c->state != ST_EVENT && c->state != ST_CONTINUOUS) {
         glue_error(c, "fmi3Terminate called in the wrong state");
         return fail(c);
     }
@@ -223,6 +266,9 @@ static fmi3Status get_values(Instance *c, const char *fn, const fmi3ValueReferen
         glue_error(c, "%s: %u values for %u scalar variables", fn, (unsigned)nvalues, (unsigned)nvr);
         return fail(c);
     }
+#if MODEL_HAS_STATES
+    if (c->me && (c->state == ST_EVENT || c->state == ST_CONTINUOUS)) refresh_continuous(c);
+#endif
     for (size_t i = 0; i < nvr; i++) {
         if (!check_vr(c, fn, vr[i], type)) return fail(c);
         double x = vr[i] == VR_TIME ? c->m.time : c->m.v[vr[i]];
@@ -400,7 +446,7 @@ fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte seriali
     return fmi3OK;
 }
 
-/* ---- not provided: derivatives, configuration, clocks, events, model exchange ------------ */
+/* ---- not provided: directional derivatives, configuration, clocks ----------------------- */
 
 fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns,
                                         const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[],
@@ -462,39 +508,88 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discrete
                                     fmi3Boolean *terminateSimulation, fmi3Boolean *nominalsOfContinuousStatesChanged,
                                     fmi3Boolean *valuesOfContinuousStatesChanged, fmi3Boolean *nextEventTimeDefined,
                                     fmi3Float64 *nextEventTime) {
-    (void)discreteStatesNeedUpdate, (void)terminateSimulation, (void)nominalsOfContinuousStatesChanged;
-    (void)valuesOfContinuousStatesChanged, (void)nextEventTimeDefined, (void)nextEventTime;
-    return unsupported(instance, "fmi3UpdateDiscreteStates");
+    Instance *c = (Instance *)instance;
+    if (!in_me(c, "fmi3UpdateDiscreteStates", ST_EVENT, ST_EVENT)) return c ? fail(c) : fmi3Error;
+    *discreteStatesNeedUpdate = fmi3False;
+    *terminateSimulation = fmi3False;
+    *nominalsOfContinuousStatesChanged = fmi3False;
+    *valuesOfContinuousStatesChanged = fmi3False;
+    *nextEventTimeDefined = fmi3False;
+    *nextEventTime = 0.0;
+    return fmi3OK;
 }
-fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) { return unsupported(instance, "fmi3EnterContinuousTimeMode"); }
+fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) {
+    Instance *c = (Instance *)instance;
+    if (!in_me(c, "fmi3EnterContinuousTimeMode", ST_EVENT, ST_EVENT)) return c ? fail(c) : fmi3Error;
+    c->state = ST_CONTINUOUS;
+    return fmi3OK;
+}
 fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
                                        fmi3Boolean *enterEventMode, fmi3Boolean *terminateSimulation) {
-    (void)noSetFMUStatePriorToCurrentPoint, (void)enterEventMode, (void)terminateSimulation;
-    return unsupported(instance, "fmi3CompletedIntegratorStep");
+    Instance *c = (Instance *)instance;
+    (void)noSetFMUStatePriorToCurrentPoint;
+    if (!in_me(c, "fmi3CompletedIntegratorStep", ST_CONTINUOUS, ST_CONTINUOUS)) return c ? fail(c) : fmi3Error;
+    *enterEventMode = fmi3False;
+    *terminateSimulation = fmi3False;
+    return fmi3OK;
 }
 fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
-    (void)time;
-    return unsupported(instance, "fmi3SetTime");
+    Instance *c = (Instance *)instance;
+    if (!in_me(c, "fmi3SetTime", ST_CONTINUOUS, ST_EVENT)) return c ? fail(c) : fmi3Error;
+    c->m.time = time;
+    return fmi3OK;
+}
+static int check_nx(Instance *c, const char *fn, size_t nx) {
+#if MODEL_HAS_STATES
+    if (nx == (size_t)N_STATES) return 1;
+    glue_error(c, "%s: expected %d states, got %u", fn, N_STATES, (unsigned)nx);
+#else
+    if (nx == 0) return 1;
+    glue_error(c, "%s: this FMU has no continuous states, got %u", fn, (unsigned)nx);
+#endif
+    return 0;
 }
 fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 x[], size_t nx) {
-    (void)x, (void)nx;
-    return unsupported(instance, "fmi3SetContinuousStates");
+    Instance *c = (Instance *)instance;
+    if (!in_me(c, "fmi3SetContinuousStates", ST_CONTINUOUS, ST_EVENT) || !check_nx(c, "fmi3SetContinuousStates", nx))
+        return c ? fail(c) : fmi3Error;
+#if MODEL_HAS_STATES
+    for (int i = 0; i < N_STATES; i++) c->m.v[STATE_VR[i]] = x[i];
+#else
+    (void)x;
+#endif
+    return fmi3OK;
 }
 fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 dx[], size_t nx) {
-    (void)dx, (void)nx;
-    return unsupported(instance, "fmi3GetContinuousStateDerivatives");
+    Instance *c = (Instance *)instance;
+    if (!c || !c->me || !check_nx(c, "fmi3GetContinuousStateDerivatives", nx)) return c ? fail(c) : fmi3Error;
+#if MODEL_HAS_STATES
+    double x[N_STATES];
+    for (int i = 0; i < N_STATES; i++) x[i] = c->m.v[STATE_VR[i]];
+    model_derivatives(&c->m, x, dx);
+#else
+    (void)dx;
+#endif
+    return fmi3OK;
 }
 fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 z[], size_t nz) {
-    (void)z, (void)nz;
-    return unsupported(instance, "fmi3GetEventIndicators");
+    (void)z;
+    return nz == 0 ? fmi3OK : unsupported(instance, "fmi3GetEventIndicators (this FMU has none)");
 }
 fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 x[], size_t nx) {
-    (void)x, (void)nx;
-    return unsupported(instance, "fmi3GetContinuousStates");
+    Instance *c = (Instance *)instance;
+    if (!c || !c->me || !check_nx(c, "fmi3GetContinuousStates", nx)) return c ? fail(c) : fmi3Error;
+#if MODEL_HAS_STATES
+    for (int i = 0; i < N_STATES; i++) x[i] = c->m.v[STATE_VR[i]];
+#else
+    (void)x;
+#endif
+    return fmi3OK;
 }
 fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[], size_t nx) {
-    (void)nominals, (void)nx;
-    return unsupported(instance, "fmi3GetNominalsOfContinuousStates");
+    (void)instance;
+    for (size_t i = 0; i < nx; i++) nominals[i] = 1.0;
+    return fmi3OK;
 }
 fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *n) {
     (void)instance;
@@ -503,7 +598,11 @@ fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *n) {
 }
 fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *n) {
     (void)instance;
+#if MODEL_HAS_STATES
+    *n = N_STATES;
+#else
     *n = 0;
+#endif
     return fmi3OK;
 }
 fmi3Status fmi3EnterStepMode(fmi3Instance instance) { return unsupported(instance, "fmi3EnterStepMode (no event mode)"); }

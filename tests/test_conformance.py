@@ -1,0 +1,184 @@
+"""FMI conformance against FMPy: `fmulink run --plant X.fmu` records what `fmpy.simulate_fmu(X)` records.
+
+The FMUs: one exported by another tool in this session (pythonfmu, FMI 2.0 co-simulation), the
+project's own plants in every build (FMI 2.0 and 3.0, co-simulation and model exchange), and the C
+probes in tests/fmus written for what exporters do not exercise (termination requests, every
+variable type, arrays, time and state events, resources, fmi2Error from doStep). Each is run by the
+CLI as a user runs it and by FMPy with its defaults (model exchange: FMPy's fixed-step Euler), and
+the results are compared value by value. The tolerance covers rounding only: FMPy's communication
+points are float sums (start + n * interval, steps as their differences), fmulink's are exact
+integer nanoseconds, so values agree to a few ulps, not bit for bit.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+
+import fmpy
+import numpy as np
+import pytest
+from fmpy.util import read_csv
+
+import fmus
+from tests.conformance import differences
+from tests.conftest import assert_one_line_error
+
+RTOL, ATOL = 1e-9, 1e-12
+
+
+def run_both(cli, tmp_path, fmu, interface="cs", tag="r"):
+    """fmulink's run (summary, results) and FMPy's result for the same FMU with both tools' defaults."""
+    proc = cli("run", "--plant", str(fmu), "--interface", interface, "--out", str(tmp_path / tag), "--json")
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    kw = dict(fmi_type="ModelExchange", solver="Euler", record_events=False) if interface == "me" else {}
+    return summary, read_csv(summary["results"]), fmpy.simulate_fmu(str(fmu), **kw)
+
+
+@pytest.mark.parametrize("interface", ["cs", "me"])
+def test_fmi2_probe_with_events_every_type_and_resources(cli, tmp_path, c_fmu, interface):
+    fmu = c_fmu("probe2", resources={"config.txt": "0.25\n"})
+    summary, ours, ref = run_both(cli, tmp_path, fmu, interface)
+    assert differences(ours, ref, RTOL, ATOL) == []
+    assert summary["ended_by"] == {"by": "stop_time", "time_s": 2.0}
+    assert np.all(ours["offset"] == 0.25)  # read from resources/config.txt
+    assert ours["bounces"][-1] >= 3  # state events handled
+    assert ours["phase"][0] == 1 and ours["phase"][-1] == 2 and ours["late"][-1] == 1  # the time event at 0.5 s
+    assert ours["late"][np.searchsorted(ours["time"], 0.5)] == 1 and ours["late"][np.searchsorted(ours["time"], 0.5) - 1] == 0
+
+
+@pytest.mark.parametrize("interface", ["cs", "me"])
+def test_fmu_requested_termination_is_a_normal_end(cli, tmp_path, c_fmu, interface):
+    """FMI 2.0: doStep returns fmi2Discard with fmi2Terminated; model exchange: terminateSimulation.
+    The run ends ok at that step, recorded as FMPy records it, and the summary says who ended it."""
+    fmu = c_fmu("probe2", resources={"config.txt": "0.25 1.01\n"})
+    summary, ours, ref = run_both(cli, tmp_path, fmu, interface)
+    assert differences(ours, ref, RTOL, ATOL) == []
+    assert summary["status"] == "ok" and summary["complete"] is True
+    assert summary["ended_by"]["by"] == "plant" and summary["ended_by"]["plant"] == "plant"
+    if interface == "cs":  # the terminating step is recorded (at fmi2LastSuccessfulTime)
+        assert summary["ended_by"]["time_s"] == pytest.approx(1.012) and ours["time"][-1] == pytest.approx(1.012)
+    else:  # FMPy does not record the model-exchange step that asked to terminate
+        assert summary["ended_by"]["time_s"] == pytest.approx(1.01) and ours["time"][-1] == pytest.approx(1.008)
+    proc = cli("run", "--plant", str(fmu), "--interface", interface, "--out", str(tmp_path / "text"))
+    assert proc.returncode == 0 and "requested termination" in proc.stdout
+
+
+def test_error_from_do_step_keeps_the_recording(cli, tmp_path, c_fmu):
+    fmu = c_fmu("probe2", resources={"config.txt": "0.25 1e9 1.0\n"})
+    proc = cli("run", "--plant", str(fmu), "--out", str(tmp_path / "r"))
+    assert_one_line_error(proc, "fmi2DoStep returned fmi2Error at t = 1 s", "fail_at reached")
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert summary["status"] == "incomplete" and summary["ended_by"]["by"] == "error"
+    assert read_csv(str(tmp_path / "r" / "results.csv"))["time"][-1] == pytest.approx(1.0)
+
+
+def test_fmu_without_its_resources_fails_to_instantiate_clearly(cli, tmp_path, c_fmu):
+    proc = cli("run", "--plant", str(c_fmu("probe2")), "--out", str(tmp_path / "r"))
+    assert_one_line_error(proc, "fmi2Instantiate failed", "cannot read resources/config.txt")
+
+
+@pytest.mark.parametrize("interface", ["cs", "me"])
+@pytest.mark.parametrize("stop_at", ["1e9", "0.55"])
+def test_fmi3_probe_every_type_arrays_events_termination(cli, tmp_path, c_fmu, interface, stop_at):
+    fmu = c_fmu("probe3", resources={"config.txt": stop_at + "\n"}, fmi3=True)
+    summary, ours, ref = run_both(cli, tmp_path, fmu, interface)
+    assert differences(ours, ref, RTOL, ATOL) == []
+    assert {"f32", "i8", "u8", "i16", "u16", "i32", "u32", "i64", "u64", "flag", "level", "arr[3]",
+            "mat[2][1]"} <= set(ours.dtype.names)
+    assert ours["u64"][-1] == ref["u64"][-1].astype(float) and ours["mat[2][2]"][-1] == ref["mat"][-1][1, 1]
+    assert summary["ended_by"]["by"] == ("stop_time" if stop_at == "1e9" else "plant")
+
+
+def _builds():
+    for name in fmus.PLANTS:
+        declared = fmus.build.load_interface(name).interfaces
+        for version in ("2.0", "3.0"):
+            for interface in declared:
+                yield pytest.param(name, version, interface, id=f"{name}-fmi{version[0]}-{interface}")
+
+
+@pytest.mark.parametrize("name,version,interface", list(_builds()))
+def test_own_plants_in_every_build_agree_with_fmpy(cli, tmp_path, name, version, interface):
+    fmu = fmus.path(name, (interface,), version)
+    summary, ours, ref = run_both(cli, tmp_path, fmu, interface)
+    assert differences(ours, ref, RTOL, ATOL) == []
+    assert summary["status"] == "ok" and len(ours) > 100
+
+
+def test_fmi3_model_exchange_is_the_fmi2_integration_bit_for_bit(cli, tmp_path):
+    runs = {}
+    for version in ("2.0", "3.0"):
+        proc = cli("run", "--plant", str(fmus.path("uav", ("me",), version)), "--interface", "me", "--solver", "rk4",
+                   "--out", str(tmp_path / version), "--json")
+        assert proc.returncode == 0, proc.stderr
+        runs[version] = (tmp_path / version / "results.csv").read_text()
+    assert runs["2.0"] == runs["3.0"]
+
+
+PYTHONFMU_SLAVE = textwrap.dedent('''
+    from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+
+
+    class Ramp(Fmi2Slave):
+        author = "fmulink tests"
+        description = "a ramp with a step counter and a threshold flag"
+
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.slope, self.y, self.count, self.high = 2.0, 0.0, 0, False
+            self.register_variable(Real("slope", causality=Fmi2Causality.parameter,
+                                        variability=Fmi2Variability.tunable))
+            self.register_variable(Real("y", causality=Fmi2Causality.output))
+            self.register_variable(Integer("count", causality=Fmi2Causality.output,
+                                           variability=Fmi2Variability.discrete))
+            self.register_variable(Boolean("high", causality=Fmi2Causality.output,
+                                           variability=Fmi2Variability.discrete))
+
+        def do_step(self, current_time, step_size):
+            self.y += self.slope * step_size
+            self.count += 1
+            self.high = self.y > 1.001  # not at a grid point, where rounding decides
+            return True
+''')
+
+
+@pytest.fixture(scope="module")
+def pythonfmu_ramp(tmp_path_factory):
+    """An FMI 2.0 co-simulation FMU exported in this session by pythonfmu (another exporter, from PyPI)."""
+    pytest.importorskip("pythonfmu", reason="pythonfmu is in the test extra: pip install '.[test]'")
+    d = tmp_path_factory.mktemp("pythonfmu")
+    (d / "Ramp.py").write_text(PYTHONFMU_SLAVE)
+    subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(d / "Ramp.py"), "-d", str(d)], check=True,
+                   capture_output=True, timeout=300)
+    return d / "Ramp.fmu"
+
+
+def test_fmu_exported_by_pythonfmu_agrees_with_fmpy(cli, tmp_path, pythonfmu_ramp):
+    summary, ours, ref = run_both(cli, tmp_path, pythonfmu_ramp)
+    assert differences(ours, ref, RTOL, ATOL) == []
+    assert set(ours.dtype.names) == {"time", "y", "count", "high"}
+    assert ours["count"][-1] == 500 and ours["high"][-1] == 1
+
+
+def test_termination_in_a_system_ends_the_run_after_the_others_step(c_fmu):
+    """Two plants; the one that asks to terminate ends the run for both at that step, recorded, ok."""
+    from cosim.master import Master
+    from cosim.observers import MemoryRecorder
+    from cosim.plant import Plant
+
+    early = Plant(c_fmu("probe2", resources={"config.txt": "0 0.3\n"}), name="early")
+    late = Plant(c_fmu("probe2", resources={"config.txt": "0 5\n"}), name="late")
+    rec = MemoryRecorder()
+    try:
+        result = Master({"early": early, "late": late}, start_ns=0, stop_ns=2_000_000_000, step_ns=100_000_000,
+                        record=[("early", "h"), ("late", "h")]).run([rec])
+    finally:
+        early.close(), late.close()
+    assert result.complete and result.ended_by == {"plant": "early", "fmu": "probe2.fmu", "time_s": pytest.approx(0.3)}
+    r = rec.result()
+    assert r["time"][-1] == pytest.approx(0.3) and len(r) == 4
+    assert r["early.h"][-1] == r["late.h"][-1]  # the same FMU and inputs: both stepped to 0.3 s
