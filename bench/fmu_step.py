@@ -4,7 +4,9 @@ All three do the same FMI work per step: set the two torques (fmi2SetReal), fmi2
 the eight outputs (fmi2GetReal). The master runs without observers (recording is measured
 separately, as information). Rounds are interleaved and the median time per step of each is kept.
 
-Ratios (time per step, ours / theirs): ``master_vs_ctypes`` (target <= 1.2), ``master_vs_fmpy``.
+Ratios (time per step, ours / theirs): ``master_vs_ctypes`` (target <= 1.2), ``master_vs_fmpy``, and
+for the FMI 3.0 co-simulation build of the same plant, the master against FMPy's FMU3Slave loop doing
+the same work (fmi3SetFloat64, fmi3DoStep, fmi3GetFloat64): ``master3_vs_fmpy3`` (target <= 0.5).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from ctypes import POINTER, byref, c_char_p, c_double, c_int, c_size_t, c_uint, 
 import fmpy
 import numpy as np
 from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi3 import FMU3Slave
 
 import fmus
 from cosim.master import Master
@@ -62,6 +65,31 @@ def fmpy_loop(path, md, steps):
             fmu.setReal(u_vr, list(TAU))
             fmu.doStep(currentCommunicationPoint=k * H, communicationStepSize=H)
             fmu.getReal(y_vr)
+        dt = (time.perf_counter() - t0) / steps
+        fmu.terminate()
+        fmu.freeInstance()
+        return dt
+    finally:
+        shutil.rmtree(unzip, ignore_errors=True)
+
+
+def fmpy3_loop(path, md, steps):
+    """The same work through FMPy's FMI 3.0 co-simulation wrapper, as a user of FMPy writes it."""
+    unzip = fmpy.extract(str(path))
+    fmu = FMU3Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
+                    instanceName="arm")
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    u_vr = [vr["tau1"], vr["tau2"]]
+    y_vr = [v.valueReference for v in _outputs(md)]
+    try:
+        t0 = time.perf_counter()
+        fmu.instantiate()
+        fmu.enterInitializationMode(startTime=0.0)
+        fmu.exitInitializationMode()
+        for k in range(steps):
+            fmu.setFloat64(u_vr, list(TAU))
+            fmu.doStep(currentCommunicationPoint=k * H, communicationStepSize=H)
+            fmu.getFloat64(y_vr)
         dt = (time.perf_counter() - t0) / steps
         fmu.terminate()
         fmu.freeInstance()
@@ -137,19 +165,25 @@ def _same_work(path, md) -> bool:
 
 def run(rounds: int = 7, steps: int = 20000) -> dict:
     path = fmus.path("two_link")
+    path3 = fmus.path("two_link", None, "3.0")
     md = fmpy.read_model_description(str(path))
-    times = {"master": [], "master_record": [], "fmpy": [], "ctypes": []}
+    md3 = fmpy.read_model_description(str(path3))
+    times = {"master": [], "master_record": [], "fmpy": [], "ctypes": [], "master3": [], "fmpy3": []}
     master_loop(path, 200), fmpy_loop(path, md, 200), ctypes_loop(path, md, 200)  # warm up
+    master_loop(path3, 200), fmpy3_loop(path3, md3, 200)
     for _ in range(rounds):
         times["ctypes"].append(ctypes_loop(path, md, steps))
         times["master"].append(master_loop(path, steps))
         times["fmpy"].append(fmpy_loop(path, md, steps))
         times["master_record"].append(master_loop(path, steps, record=True))
+        times["master3"].append(master_loop(path3, steps))
+        times["fmpy3"].append(fmpy3_loop(path3, md3, steps))
     med = {k: statistics.median(v) for k, v in times.items()}
     return {
         "bench": "fmu_step",
-        "ratios": {"master_vs_ctypes": med["master"] / med["ctypes"], "master_vs_fmpy": med["master"] / med["fmpy"]},
-        "targets": {"master_vs_ctypes": "<= 1.2"},
+        "ratios": {"master_vs_ctypes": med["master"] / med["ctypes"], "master_vs_fmpy": med["master"] / med["fmpy"],
+                   "master3_vs_fmpy3": med["master3"] / med["fmpy3"]},
+        "targets": {"master_vs_ctypes": "<= 1.2", "master3_vs_fmpy3": "<= 0.5"},
         "us_per_step": {k: v * 1e6 for k, v in med.items()},
         "rounds": rounds, "steps": steps, "fmu": str(path), "same_trajectory": _same_work(path, md),
         "note": "master_record adds an in-memory recorder (information only, no target)",
@@ -161,7 +195,8 @@ def table(r: dict) -> str:
     lines = [f"fmu_step: two_link FMU, {r['steps']} steps x {r['rounds']} interleaved rounds (median)",
              f"  {'loop':<28}{'us/step':>10}"]
     for name, label in (("ctypes", "raw ctypes (anchor)"), ("fmpy", "FMPy FMU2Slave (anchor)"),
-                        ("master", "fmulink master"), ("master_record", "fmulink master + recorder")):
+                        ("master", "fmulink master"), ("master_record", "fmulink master + recorder"),
+                        ("fmpy3", "FMPy FMU3Slave, FMI 3.0 (anchor)"), ("master3", "fmulink master, FMI 3.0")):
         lines.append(f"  {label:<28}{us[name]:>10.2f}")
     for k, v in r["ratios"].items():
         target = r["targets"].get(k, "")
