@@ -7,7 +7,11 @@ so a noisy or malicious peer cannot stop the loop. Messages with an ID the diale
 dropped too: their CRC cannot be checked (no CRC_EXTRA), so a corrupted ID would pass as one. With ``signing_key`` (32 bytes; see
 :func:`load_signing_key`) every outgoing frame is signed and incoming frames without a valid
 signature are rejected and counted (``unsigned``, ``bad_signature``), as MAVLink 2 message signing
-specifies. A :class:`Tlog` records both directions in the timestamped .tlog format that
+specifies, and so are replays (``replayed``): a signed frame whose timestamp is not newer than the
+last one accepted on its stream (link id, system, component), or a new stream more than a minute
+behind this end's clock. The signature is checked before the timestamp is believed (pymavlink's
+own check records the timestamp first, so one forged frame with a future timestamp would lock the
+genuine sender out). A :class:`Tlog` records both directions in the timestamped .tlog format that
 QGroundControl, MAVProxy and pymavlink's ``mavlogdump.py`` read.
 """
 
@@ -36,6 +40,7 @@ class ChannelStats:
     bad_crc: int = 0
     bad_signature: int = 0
     unsigned: int = 0
+    replayed: int = 0  # signed with the right key, but not newer than the stream's last accepted frame
     malformed: int = 0  # bad prefix, bad length, unknown message, undecodable payload
     reasons: dict[str, int] = field(default_factory=dict)
 
@@ -104,6 +109,25 @@ class Channel:
             s.link_id = link_id
             s.timestamp = int((time.time() - SIGNING_EPOCH) * 1e5)
             s.allow_unsigned_callback = lambda mav, msg_id: False
+            self.mav.check_signature = self._check_signature
+        self._sig_reason: str | None = None
+
+    def _check_signature(self, msgbuf: bytearray, system: int, component: int) -> bool:
+        """MAVLink 2 signing: the HMAC first, then the stream's timestamp rule (see the module doc)."""
+        s = self.mav.signing
+        if hashlib.sha256(s.secret_key + bytes(msgbuf[:-6])).digest()[:6] != bytes(msgbuf[-6:]):
+            self._sig_reason = "bad_signature"
+            return False
+        tlow, thigh = struct.unpack("<IH", bytes(msgbuf[-12:-6]))
+        stamp = tlow + (thigh << 32)
+        key = (msgbuf[-13], system, component)
+        last = s.stream_timestamps.get(key)
+        if (last is not None and stamp <= last) or (last is None and stamp + 6_000_000 < s.timestamp):
+            self._sig_reason = "replayed"
+            return False
+        s.stream_timestamps[key] = stamp
+        s.timestamp = max(s.timestamp, stamp)
+        return True
 
     @property
     def signed(self) -> bool:
@@ -214,11 +238,11 @@ class Channel:
             self._count("bad_crc", "invalid MAVLink CRC")
             return True
         if "signature" in reason.lower():
-            signing = self.mav.signing
-            # pymavlink counts a wrong signature in badsig_count; a missing one only as a reject
-            if signing.badsig_count > self.stats.bad_signature:
-                self.stats.bad_signature = signing.badsig_count
-                self.stats.reasons["bad signature"] = signing.badsig_count
+            why, self._sig_reason = self._sig_reason, None  # set by _check_signature; None: no signature
+            if why == "replayed":
+                self._count("replayed", "replayed or old timestamp")
+            elif why == "bad_signature":
+                self._count("bad_signature", "bad signature")
             else:
                 self._count("unsigned", "unsigned")
             return False

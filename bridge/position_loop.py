@@ -15,6 +15,7 @@ from base.angles import wrap
 
 YAW_IGNORE, YAW_RATE_IGNORE = 0x400, 0x800  # SET_POSITION_TARGET_LOCAL_NED type_mask bits (set = ignored)
 FRAMES = {1: "local_ned", 7: "local_offset_ned", 8: "body_ned", 9: "body_offset_ned"}
+LIMIT = 1e7  # m, m/s, rad, rad/s: a setpoint field beyond it is not a place on Earth or a speed a vehicle has
 
 
 @dataclass
@@ -41,11 +42,16 @@ class PlanarAutopilot:
 
     @staticmethod
     def parse(msg, x: float, y: float, psi: float) -> Setpoint | None:
-        """A Setpoint from a SET_POSITION_TARGET_LOCAL_NED, or None if its frame is not supported."""
+        """A Setpoint from a SET_POSITION_TARGET_LOCAL_NED, or None if its frame is not supported or a
+        field it uses is not a finite number within ``LIMIT`` (such a setpoint is refused, never flown)."""
         frame = FRAMES.get(msg.coordinate_frame)
         if frame is None:
             return None
         m = msg.type_mask
+        used = [(0x1, msg.x), (0x2, msg.y), (0x4, msg.z), (0x8, msg.vx), (0x10, msg.vy), (YAW_IGNORE, msg.yaw),
+                (YAW_RATE_IGNORE, msg.yaw_rate)]
+        if any(not m & bit and not (math.isfinite(v) and abs(v) <= LIMIT) for bit, v in used):
+            return None
         sp = Setpoint()
         c, s = math.cos(psi), math.sin(psi)
         if not m & 0x3:  # x and y used

@@ -11,6 +11,11 @@ station or SDK expects of an autopilot (MAVSDK, MAVProxy, QGroundControl):
 - the parameter protocol: every FMU parameter is a MAVLink parameter (list, read by id or index,
   set; a set changes the FMU at once; a fixed parameter is refused by answering with the unchanged
   value and a STATUSTEXT, as the protocol prescribes).
+- Validation: a frame addressed to another system or component is ignored (counted); a setpoint,
+  actuator command or parameter value that is not finite, or outside the plant variable's declared
+  min/max, is refused and never applied (counted; a STATUSTEXT says why, at most once a second; a
+  parameter answers with its unchanged value), and a command whose parameters are not usable
+  numbers is answered MAV_RESULT_DENIED.
 - COMMAND_LONG / COMMAND_INT answered by COMMAND_ACK: ARM_DISARM, DO_SET_MODE (and SET_MODE),
   NAV_TAKEOFF / NAV_LAND (uav profile), SET_MESSAGE_INTERVAL, REQUEST_MESSAGE,
   REQUEST_AUTOPILOT_CAPABILITIES; anything else gets MAV_RESULT_UNSUPPORTED, never silence.
@@ -68,7 +73,10 @@ class VehicleStats:
     commands: int = 0
     stale_commands: int = 0
     resends: int = 0
-    rejected_setpoints: int = 0
+    rejected_setpoints: int = 0  # not finite, out of range or in an unsupported frame: never applied
+    rejected_commands: int = 0  # COMMAND_LONG/INT denied for unusable parameters
+    rejected_params: int = 0  # PARAM_SET refused (fixed, not finite, out of range, unknown)
+    foreign: int = 0  # frames addressed to another system or component, ignored
     failsafe_engaged: int = 0
     failsafe_steps: int = 0
     unsupported_commands: int = 0
@@ -89,6 +97,7 @@ class Vehicle:
         self.clock = clock
         self.connect_timeout = connect_timeout  # lockstep: s to wait for the first message (None: forever)
         self._heard = False
+        self._last_refusal = -1e9  # wall time of the last refusal's STATUSTEXT
         self._last_stale: int | None = None  # the stamp of the last command that answered no step
         self.flavour = spec.flavour
         self.profile = resolve_profile(spec, self.plant)
@@ -409,7 +418,25 @@ class Vehicle:
     def _for_me(self, m) -> bool:
         ts = getattr(m, "target_system", 0)
         tc = getattr(m, "target_component", 0)
-        return ts in (0, self.mav.srcSystem) and tc in (0, self.mav.srcComponent)
+        if ts in (0, self.mav.srcSystem) and tc in (0, self.mav.srcComponent):
+            return True
+        self.stats.foreign += 1
+        return False
+
+    def _refuse(self, counter: str, text: str) -> None:
+        """Count a refused frame; say why in a STATUSTEXT at most once a second (a flood stays a flood)."""
+        setattr(self.stats, counter, getattr(self.stats, counter) + 1)
+        now = self.clock()
+        if now - self._last_refusal >= 1.0:
+            self._last_refusal = now
+            self.status(text[:50], 4)
+
+    def _out_of_range(self, var, value: float) -> bool:
+        """Not finite, or outside the FMU variable's declared min/max."""
+        if not math.isfinite(value):
+            return True
+        lo, hi = _bound(var.min, -math.inf), _bound(var.max, math.inf)
+        return not lo <= value <= hi
 
     def _expected_stamp(self) -> int:
         s = self.session
@@ -433,7 +460,7 @@ class Vehicle:
         r = self.roles
         sp = PlanarAutopilot.parse(m, self._y(r["x"]), self._y(r["y"]), self._y(r["psi"]))
         if sp is None:
-            self.stats.rejected_setpoints += 1
+            self._refuse("rejected_setpoints", "setpoint refused: frame, NaN or out of range")
             return
         if not self._accept_command(m.time_boot_ms):
             return
@@ -456,10 +483,14 @@ class Vehicle:
     def _generic_command(self, stamp: int, controls) -> None:
         if self.profile == "uav":
             return
+        values = controls[: len(self.inputs)]
+        if any(self._out_of_range(self.plant.variables[n], float(c)) for n, c in zip(self.inputs, values)):
+            self._refuse("rejected_setpoints", "command refused: NaN or out of the input's range")
+            return
         if not self._accept_command(stamp):
             return
         self.stats.commands += 1
-        self.command_values = controls[: len(self.inputs)]
+        self.command_values = values
         if self.lockstep:
             self.step()
 
@@ -487,6 +518,11 @@ class Vehicle:
         A = MAV
         result = A.MAV_RESULT_UNSUPPORTED
         uav = self.profile == "uav"
+        needed = _NEEDED_PARAMS.get(cmd, ())
+        if any(not (math.isfinite(p[i]) and abs(p[i]) < 2**31) for i in needed):  # NaN means "unused" elsewhere
+            self.stats.rejected_commands += 1
+            self._ack(m, cmd, A.MAV_RESULT_DENIED)
+            return
         if cmd == A.MAV_CMD_COMPONENT_ARM_DISARM:
             refusal = self._not_ready() if round(p[0]) else None
             if refusal is not None:  # as the firmware answers while it initialises
@@ -502,7 +538,7 @@ class Vehicle:
             result = A.MAV_RESULT_ACCEPTED
             self.log(f"{'armed' if self.armed else 'disarmed'}")
         elif cmd == A.MAV_CMD_DO_SET_MODE:
-            mode = self._requested_mode(int(p[1]), int(p[2]))
+            mode = self._requested_mode(int(p[1]), int(p[2]) if math.isfinite(p[2]) and abs(p[2]) < 2**31 else 0)
             result = A.MAV_RESULT_ACCEPTED if mode else A.MAV_RESULT_DENIED
             if mode:
                 self._set_mode(mode)
@@ -624,16 +660,18 @@ class Vehicle:
         pid = _param_id(m.param_id)
         v = self._param_ids.get(pid)
         if v is None:
-            self.status(f"param {pid}: no such parameter", 4)
+            self._refuse("rejected_params", f"param {pid}: no such parameter")
             return
         refusal = None
+        value = m.param_value
+        if v.type not in ("Real", "Float64", "Float32") and math.isfinite(value):
+            value = (struct.unpack("<i", struct.pack("<f", value))[0] if self.flavour == "px4"
+                     and m.param_type == MAV.MAV_PARAM_TYPE_INT32 else int(round(value)))
         if v.variability != "tunable":
             refusal = f"param {pid} is fixed: not changed"
+        elif self._out_of_range(v, float(value)):
+            refusal = f"param {pid}: {value} is NaN or out of range"
         else:
-            value = m.param_value
-            if v.type not in ("Real", "Float64", "Float32"):
-                value = (struct.unpack("<i", struct.pack("<f", value))[0] if self.flavour == "px4"
-                         and m.param_type == MAV.MAV_PARAM_TYPE_INT32 else int(round(value)))
             try:
                 self.plant.set(v.name, value)
                 self.log(f"param {v.name} = {value}")
@@ -641,11 +679,11 @@ class Vehicle:
                 refusal = f"param {pid}: {e}"[:50]
         self.send(self._param_value(v, self._params.index(v)))  # the answer first: the (un)changed value
         if refusal:
-            self.status(refusal, 4)
+            self._refuse("rejected_params", refusal)
 
     # FTP, ping, timesync
     def _on_file_transfer_protocol(self, m) -> None:
-        if m.target_system not in (0, self.mav.srcSystem):
+        if not self._for_me(m):
             return
         p = list(m.payload)
         seq = p[0] | (p[1] << 8)
@@ -665,6 +703,18 @@ class Vehicle:
     def _on_timesync(self, m) -> None:
         if m.tc1 == 0:
             self.send(self.mav.timesync_encode(int(time.monotonic_ns()), m.ts1))
+
+
+# the COMMAND_LONG parameters (0-based) a command cannot do without: NaN or inf there is refused
+_NEEDED_PARAMS = {MAV.MAV_CMD_COMPONENT_ARM_DISARM: (0,), MAV.MAV_CMD_DO_SET_MODE: (0, 1),
+                  MAV.MAV_CMD_SET_MESSAGE_INTERVAL: (0, 1), MAV.MAV_CMD_REQUEST_MESSAGE: (0,)}
+
+
+def _bound(text, default: float) -> float:
+    try:
+        return float(text) if text is not None else default
+    except (TypeError, ValueError):
+        return default
 
 
 def _param_id(raw) -> str:

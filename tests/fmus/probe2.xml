@@ -19,12 +19,12 @@
     <ScalarVariable name="der(h)" valueReference="2" causality="local" variability="continuous"><Real derivative="1"/></ScalarVariable>
     <ScalarVariable name="der(v)" valueReference="3" causality="local" variability="continuous"><Real derivative="2"/></ScalarVariable>
     <ScalarVariable name="g" valueReference="4" causality="parameter" variability="fixed" initial="exact"><Real start="9.81"/></ScalarVariable>
-    <ScalarVariable name="e" valueReference="5" causality="parameter" variability="tunable" initial="exact"><Real start="0.7"/></ScalarVariable>
+    <ScalarVariable name="e" valueReference="5" causality="parameter" variability="tunable" initial="exact"><Real start="0.7" min="0" max="1"/></ScalarVariable>
     <ScalarVariable name="stop_at" valueReference="6" causality="parameter" variability="fixed" initial="exact"><Real start="1e9"/></ScalarVariable>
     <ScalarVariable name="fail_at" valueReference="7" causality="parameter" variability="fixed" initial="exact"><Real start="1e9"/></ScalarVariable>
     <ScalarVariable name="offset" valueReference="8" causality="output" variability="constant" initial="exact"><Real start="0"/></ScalarVariable>
     <ScalarVariable name="t_event" valueReference="9" causality="parameter" variability="fixed" initial="exact"><Real start="0.5"/></ScalarVariable>
-    <ScalarVariable name="a" valueReference="10" causality="input" variability="continuous"><Real start="0"/></ScalarVariable>
+    <ScalarVariable name="a" valueReference="10" causality="input" variability="continuous"><Real start="0" min="-50" max="50"/></ScalarVariable>
     <ScalarVariable name="bounces" valueReference="0" causality="output" variability="discrete" initial="exact"><Integer start="0"/></ScalarVariable>
     <ScalarVariable name="phase" valueReference="1" causality="output" variability="discrete" initial="exact"><Enumeration declaredType="Phase" start="1"/></ScalarVariable>
     <ScalarVariable name="late" valueReference="0" causality="output" variability="discrete" initial="exact"><Boolean start="false"/></ScalarVariable>

@@ -1,0 +1,171 @@
+"""Hardening: what a hostile or broken peer sends the vehicle is refused and never applied.
+
+Signing that stops replay (MAVLink 2's timestamp rule, the signature checked first), semantic
+validation at the vehicle (non-finite or out-of-range setpoints, commands and parameters; frames
+for another system), each measured against the plant's recorded inputs. The vehicle runs in
+lockstep on a loopback link in this thread, so every frame is handled before the next is sent.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from bridge import scenario as sc
+from bridge.channel import MAV, Channel
+from bridge.links import LoopbackLink
+from bridge.sitl import plan
+from bridge.vehicle import Vehicle
+from bridge.vehicle_spec import VehicleSpec
+from cosim.observers import MemoryRecorder
+from cosim.run import build_master, checked_plants
+from cosim.scenario import PlantSpec, Scenario, Simulation
+
+KEY = bytes(range(1, 33))
+
+
+@contextlib.contextmanager
+def lockstep_vehicle(scenario: Scenario, signing_key: bytes | None = None, **spec_changes):
+    """(vehicle, the peer's end of the link, recorder): the scenario's vehicle on a loopback pair."""
+    spec = replace(scenario.section("vehicle") or VehicleSpec(), **spec_changes)
+    scenario = scenario.with_section("vehicle", spec)
+    with checked_plants(scenario) as plants:
+        name, _, inputs = plan(plants, scenario)
+        master = build_master(scenario, plants, {name: inputs})
+        peer, mine = LoopbackLink.pair()
+        mem = MemoryRecorder()
+        vehicle = Vehicle(master, name, Channel(mine, spec.system, spec.component, signing_key=signing_key), spec,
+                          lockstep=True, observers=[mem])
+        vehicle.start()
+        try:
+            yield vehicle, peer, mem
+        finally:
+            vehicle.close(vehicle.done)
+
+
+def stamp_of(chan: Channel) -> int:
+    """The stamp of the vehicle's latest DEBUG_FLOAT_ARRAY (the step it waits to be answered)."""
+    stamps = [m.time_usec for m in chan.recv(0.0) if m.get_type() == "DEBUG_FLOAT_ARRAY"]
+    assert stamps, "the vehicle published no frame"
+    return stamps[-1]
+
+
+def controls(mav, stamp: int, values) -> object:
+    return mav.hil_actuator_controls_encode(stamp, list(values) + [0.0] * (16 - len(values)), 0, 0)
+
+
+def test_forged_replayed_and_unsigned_commands_are_all_rejected():
+    """10^4 frames signed with another key (its clock far ahead, which with pymavlink's own check would
+    lock the genuine sender out), 10^4 replays of captured signed frames, 10^4 unsigned: all rejected
+    and counted; the plant's inputs are exactly the genuine commands at every step."""
+    n = 10_000
+    scenario = sc.load("two_link_mavlink").with_simulation(stop_ns=(n + 10) * 1_000_000, transport="direct")
+    with lockstep_vehicle(scenario, KEY) as (vehicle, peer, mem):
+        genuine = Channel(peer, 255, 190, signing_key=KEY)
+        forger = Channel(peer, 255, 190, signing_key=bytes(32))
+        forger.mav.signing.timestamp += 10**9  # 10^4 s ahead
+        plain = Channel(peer, 255, 190)
+        previous = None
+        sent = []
+        for k in range(n):
+            stamp = stamp_of(genuine)
+            forger.send(controls(forger.mav, stamp, (40.0, -40.0)))
+            plain.send(controls(plain.mav, stamp, (30.0, -30.0)))
+            if previous is not None:
+                peer.send(previous)  # an older signed frame, captured on the wire
+            tau = (math.sin(k / 50.0), math.cos(k / 70.0))
+            previous = genuine.send(controls(genuine.mav, stamp, tau))
+            sent.append(tau)
+            vehicle.poll(0.0)
+        stats = vehicle.channel.stats
+        assert stats.bad_signature == n and stats.unsigned == n and stats.replayed == n - 1
+        assert vehicle.stats.steps == n and vehicle.stats.commands == n
+        r = mem.result()
+        applied = np.column_stack([r["tau1"][1:n + 1], r["tau2"][1:n + 1]])
+        assert np.array_equal(applied, np.array(sent, dtype=np.float32).astype(np.float64))
+
+
+def test_the_same_signed_frame_twice_is_a_replay():
+    a, b = LoopbackLink.pair()
+    tx, rx = Channel(a, 1, 1, signing_key=KEY), Channel(b, 2, 1, signing_key=KEY)
+    frame = tx.send(MAV.MAVLink_heartbeat_message(2, 12, 0, 0, 0, 3))
+    a.send(frame)
+    assert len(rx.recv(0.0)) == 1 and rx.stats.replayed == 1 and rx.stats.bad_signature == 0
+
+
+def probe_scenario(fmu) -> Scenario:
+    spec = VehicleSpec(profile="generic", telemetry=("h", "v"), commands=("a",))
+    return Scenario("probe", "<test>", "", Simulation(0, 2_000_000_000, 1_000_000, None, "p"),
+                    (PlantSpec("p", str(fmu), fmu.parent),)).with_section("vehicle", spec)
+
+
+def test_non_finite_or_out_of_range_commands_never_reach_the_plant(c_fmu):
+    fmu = c_fmu("probe2", resources={"config.txt": "0\n"})
+    with lockstep_vehicle(probe_scenario(fmu)) as (vehicle, peer, mem):
+        me = Channel(peer, 255, 190)
+        for bad in (math.nan, math.inf, -math.inf, 50.5, -1e9):
+            me.send(controls(me.mav, stamp_of(me) if bad is math.nan else 0, (bad,)))
+            vehicle.poll(0.0)
+        assert vehicle.stats.rejected_setpoints == 5 and vehicle.stats.steps == 0
+        texts = [m.text for m in me.recv(0.0) if m.get_type() == "STATUSTEXT"]
+        assert any("refused" in t for t in texts)
+        me.send(controls(me.mav, 0, (50.0,)))  # the edge of the declared range is in it
+        vehicle.poll(0.0)
+        assert vehicle.stats.steps == 1 and mem.result()["a"][-1] == 50.0
+
+
+def test_bad_parameters_are_refused_and_answered_with_the_unchanged_value(c_fmu):
+    fmu = c_fmu("probe2", resources={"config.txt": "0\n"})
+    with lockstep_vehicle(probe_scenario(fmu)) as (vehicle, peer, _):
+        me = Channel(peer, 255, 190)
+        for value in (math.nan, math.inf, 1.5, -0.1):
+            me.send(me.mav.param_set_encode(1, 1, b"e", value, MAV.MAV_PARAM_TYPE_REAL32))
+            vehicle.poll(0.0)
+        answers = [m for m in me.recv(0.0) if m.get_type() == "PARAM_VALUE"]
+        assert len(answers) == 4 and all(a.param_value == pytest.approx(0.7) for a in answers)
+        assert vehicle.stats.rejected_params == 4 and vehicle.plant.get("e") == pytest.approx(0.7)
+        me.send(me.mav.param_set_encode(2, 1, b"e", 0.2, MAV.MAV_PARAM_TYPE_REAL32))  # another system's
+        me.send(me.mav.param_set_encode(1, 7, b"e", 0.2, MAV.MAV_PARAM_TYPE_REAL32))  # another component's
+        vehicle.poll(0.0)
+        assert vehicle.stats.foreign == 2 and vehicle.plant.get("e") == pytest.approx(0.7)
+        me.send(me.mav.param_set_encode(1, 1, b"e", 0.25, MAV.MAV_PARAM_TYPE_REAL32))
+        vehicle.poll(0.0)
+        assert vehicle.plant.get("e") == pytest.approx(0.25)
+
+
+def test_uav_setpoints_and_commands_with_unusable_numbers(c_fmu):
+    scenario = sc.load("default").with_simulation(stop_ns=60_000_000_000, transport="direct")
+    with lockstep_vehicle(scenario) as (vehicle, peer, mem):
+        me = Channel(peer, 255, 190)
+        mav = me.mav
+
+        def ack(cmd, *p):
+            me.send(mav.command_long_encode(1, 1, cmd, 0, *(list(p) + [0.0] * (7 - len(p)))))
+            vehicle.poll(0.0)
+            acks = [m for m in me.recv(0.0) if m.get_type() == "COMMAND_ACK" and m.command == cmd]
+            return acks[-1].result
+
+        assert ack(MAV.MAV_CMD_COMPONENT_ARM_DISARM, math.nan) == MAV.MAV_RESULT_DENIED and not vehicle.armed
+        assert ack(MAV.MAV_CMD_SET_MESSAGE_INTERVAL, math.inf, 1000) == MAV.MAV_RESULT_DENIED
+        assert ack(MAV.MAV_CMD_DO_SET_MODE, 1, math.nan) == MAV.MAV_RESULT_DENIED
+        assert ack(MAV.MAV_CMD_REQUEST_MESSAGE, -math.inf) == MAV.MAV_RESULT_DENIED
+        assert vehicle.stats.rejected_commands == 4
+        assert ack(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1) == MAV.MAV_RESULT_ACCEPTED
+        assert ack(MAV.MAV_CMD_DO_SET_MODE, 1, 6, 0) == MAV.MAV_RESULT_ACCEPTED  # PX4 offboard
+        frame = MAV.MAV_FRAME_LOCAL_NED
+        for x, vx, target in ((math.nan, 0.0, 1), (1e12, 0.0, 1), (1.0, math.inf, 1)):
+            me.send(mav.set_position_target_local_ned_encode(0, target, 1, frame, 0, x, 0.0, -2.0, vx, 0, 0, 0, 0, 0,
+                                                             0, 0))
+            vehicle.poll(0.0)
+        me.send(mav.set_position_target_local_ned_encode(0, 9, 1, frame, 0, 5.0, 0.0, -2.0, 0, 0, 0, 0, 0, 0, 0, 0))
+        vehicle.poll(0.0)
+        assert vehicle.stats.rejected_setpoints == 3 and vehicle.stats.foreign == 1 and vehicle.stats.steps == 0
+        assert vehicle.setpoint is None
+        me.send(mav.set_position_target_local_ned_encode(0, 1, 1, frame, 0b110111111000, 5.0, 0.0, -2.0, 0, 0, 0, 0, 0,
+                                                         0, 0, 0))
+        vehicle.poll(0.0)
+        assert vehicle.stats.steps == 1 and np.isfinite(mem.values).all()
