@@ -11,6 +11,7 @@ Messages name what failed and where: the file, the key or variable, the simulati
     +-- FmuError          an FMU file is unusable
     +-- ScenarioError     a scenario or override is malformed or does not fit its FMUs
     +-- SimulationError   a model failed while running
+    +-- RecordingError    the run folder cannot be written (not writable, full, in use by another run)
     +-- LinkError         a MAVLink link failed (LinkClosed: the peer closed it)
     +-- Interrupted       the user stopped the run
     +-- EstimatorError    an estimator got unusable input
@@ -51,6 +52,13 @@ class SimulationError(FmulinkError):
     def __init__(self, message: str, time_s: float | None = None):
         super().__init__(message)
         self.time_s = time_s
+
+
+class RecordingError(FmulinkError):
+    """The run folder or a file in it cannot be written: not writable, the disk (or the file size
+    limit) is full, or another run is writing the same folder."""
+
+    kind = "recording"
 
 
 class LinkError(FmulinkError):

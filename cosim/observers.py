@@ -3,17 +3,27 @@
 ``CsvRecorder`` writes the FMI cross-check CSV layout that ``fmpy.util.read_csv`` reads: a header of
 quoted names starting with ``"time"``, one row per sample, values as shortest round-trip decimals
 (``repr``), so reading the file back gives the recorded doubles exactly. Rows are appended to the
-file in chunks while the run goes, so a run that fails keeps everything recorded up to the failure.
+file in chunks while the run goes, so a run that fails keeps everything recorded up to the failure,
+and a run killed outright (SIGKILL, a power-off of the process) loses at most the rows of the chunk
+in hand: a chunk is written when it holds ``chunk`` rows (at most 1000) or spans one second of
+simulated time, whichever comes first, as whole lines in one ``os.write`` so the file always ends
+at the end of a row. A write that fails (a full disk, a file size limit) raises
+:class:`RecordingError` naming the file and the reason.
 """
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
 from base.clock import NS_PER_S
+from base.errors import RecordingError
+
+MAX_LOST_ROWS = 1000  # a kill loses at most this many rows ...
+MAX_LOST_NS = NS_PER_S  # ... or this much simulated time, whichever is less
 
 
 class CsvRecorder:
@@ -21,24 +31,40 @@ class CsvRecorder:
 
     def __init__(self, path: str | Path, chunk: int = 512):
         self.path = Path(path)
-        self.chunk = chunk
-        self._file = None
+        self.chunk = min(chunk, MAX_LOST_ROWS)
+        self._fd: int | None = None
         self.rows = 0
 
     def start(self, columns: Sequence[str]) -> None:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = self.path.open("w", newline="\n")
-        self._file.write(",".join(f'"{c}"' for c in ["time", *columns]) + "\n")
-        self._file.flush()
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        except OSError as e:
+            raise RecordingError(f"{self.path}: cannot write: {e.strerror}") from None
         self._times: list[int] = []
         self._buf = np.empty((self.chunk, len(columns)))
         self._n = 0
+        self._size = 0  # bytes of whole rows on disk
+        self._write(",".join(f'"{c}"' for c in ["time", *columns]) + "\n")
+
+    def _write(self, text: str) -> None:
+        data = whole = text.encode()
+        try:
+            while data:
+                data = data[os.write(self._fd, data):]
+        except OSError as e:  # EFBIG (a file size limit), ENOSPC, EIO: cut back to the last whole row
+            try:
+                os.ftruncate(self._fd, self._size)
+            except OSError:
+                pass
+            raise RecordingError(f"{self.path}: cannot write: {e.strerror} (kept: {self.rows} rows)") from None
+        self._size += len(whole)
 
     def sample(self, time_ns: int, values: np.ndarray) -> None:
         self._buf[self._n] = values
         self._times.append(time_ns)
         self._n += 1
-        if self._n == self.chunk:
+        if self._n == self.chunk or time_ns - self._times[0] >= MAX_LOST_NS:
             self._flush()
 
     def _flush(self) -> None:
@@ -48,18 +74,22 @@ class CsvRecorder:
             repr(t / NS_PER_S) + ("," + ",".join(map(repr, row)) if row else "")
             for t, row in zip(self._times, self._buf[: self._n].tolist())
         ]
-        self._file.write("\n".join(lines) + "\n")
-        self._file.flush()
-        self.rows += self._n
-        self._n = 0
-        self._times = []
+        n, self._n, self._times = self._n, 0, []
+        self._write("\n".join(lines) + "\n")
+        self.rows += n
 
     def finish(self, complete: bool) -> None:
-        if self._file is None:
+        if self._fd is None:
             return
-        self._flush()
-        self._file.close()
-        self._file = None
+        try:
+            self._flush()
+        except RecordingError:
+            if complete:
+                raise
+            # the run already failed (perhaps on this very file): its error is the one reported
+        finally:
+            os.close(self._fd)
+            self._fd = None
 
 
 class MemoryRecorder:
@@ -158,6 +188,11 @@ class PlotObserver:
         title = self.title + ("" if complete else "  (INCOMPLETE: the run stopped early)")
         fig.suptitle(title)
         fig.tight_layout()
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(self.path, dpi=90)
-        plt.close(fig)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            fig.savefig(self.path, dpi=90)
+        except OSError as e:
+            if complete:
+                raise RecordingError(f"{self.path}: cannot write: {e.strerror}") from None
+        finally:
+            plt.close(fig)

@@ -19,7 +19,7 @@ from typing import Iterable, Iterator, Protocol, Sequence, runtime_checkable
 
 import fmus
 from base.clock import to_s
-from base.errors import FmuError, FmulinkError, ScenarioError
+from base.errors import FmuError, FmulinkError, RecordingError, ScenarioError
 
 from .master import Master, Observer, RunResult
 from .observers import CsvRecorder, MemoryRecorder, PlotObserver
@@ -221,6 +221,7 @@ def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | No
     plants: dict[str, Plant] = {}
     result = None
     started = False
+    lock = None
     try:
         if driver is not None:
             scenario = driver.prepare(scenario)
@@ -232,8 +233,10 @@ def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | No
             master = build_master(scenario, plants)
         else:
             master = build_master(scenario, plants, driver.driven(scenario, plants), driver.reads(scenario, plants))
-        folder.mkdir(parents=True, exist_ok=True)
-        (folder / "scenario.toml").write_text(tomli_w.dumps(_toml_clean(scenario.to_toml_dict())))
+        lock = claim_folder(folder)
+        summary["status"] = "running"  # what a run killed outright leaves behind: not complete
+        _write(folder / "summary.json", json.dumps(summary, indent=2) + "\n")
+        _write(folder / "scenario.toml", tomli_w.dumps(_toml_clean(scenario.to_toml_dict())))
         csv = folder / "results.csv"
         png = folder / "plot.png"
         plot = PlotObserver(png, list(scenario.plot) if scenario.plot is not None else None,
@@ -258,13 +261,58 @@ def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | No
             summary.update(steps=result.steps, sim_time_s=to_s(result.end_ns - scenario.simulation.start_ns),
                            ended_by=ended_by(result))
         summary["wall_s"] = round(time.perf_counter() - wall0, 6)
-        if started:
-            (folder / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        if lock is not None:
+            try:
+                _write(folder / "summary.json", json.dumps(summary, indent=2) + "\n")
+            except RecordingError as e:
+                if raise_it is None:
+                    raise_it = e
+            finally:
+                release_folder(folder, lock)
     outcome = RunOutcome(summary, result, folder)
     if raise_it is not None:
         raise_it.outcome = outcome
         raise raise_it
     return outcome
+
+
+def claim_folder(folder: Path) -> int:
+    """Create the run folder and hold its lock (``.lock``, an exclusive flock, released by the kernel
+    if the process dies); a folder another live run holds is a :class:`RecordingError`."""
+    import fcntl
+    import os
+
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd = os.open(folder / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as e:
+        raise RecordingError(f"{folder}: cannot write the run folder: {e.strerror}") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+        os.close(fd)
+        raise RecordingError(f"{folder}: another run (pid {holder}) is writing this folder; choose another --out") from None
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+    return fd
+
+
+def release_folder(folder: Path, fd: int) -> None:
+    import os
+
+    try:
+        os.unlink(folder / ".lock")
+    except OSError:
+        pass
+    os.close(fd)
+
+
+def _write(path: Path, text: str) -> None:
+    try:
+        path.write_text(text)
+    except OSError as e:
+        raise RecordingError(f"{path}: cannot write: {e.strerror}") from None
 
 
 def ended_by(result: RunResult) -> dict:

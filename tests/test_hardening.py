@@ -9,6 +9,8 @@ lockstep on a loopback link in this thread, so every frame is handled before the
 from __future__ import annotations
 
 import contextlib
+import json
+import os
 import math
 from dataclasses import replace
 
@@ -169,3 +171,131 @@ def test_uav_setpoints_and_commands_with_unusable_numbers(c_fmu):
                                                          0, 0, 0))
         vehicle.poll(0.0)
         assert vehicle.stats.steps == 1 and np.isfinite(mem.values).all()
+
+
+# ---- the run folder: kill -9, a full disk, an unwritable or busy folder --------------------------
+
+KILL_SCRIPT = r"""
+import mmap, os, sys
+sys.path.insert(0, sys.argv[3])
+from cosim.master import Master
+from cosim.observers import CsvRecorder
+from cosim.plant import Plant
+
+class Progress:  # the last sampled time, in a shared page the test reads after the kill
+    def __init__(self, path):
+        fd = os.open(path, os.O_RDWR)
+        self.m = mmap.mmap(fd, 8)
+    def start(self, columns): pass
+    def sample(self, t_ns, values): self.m[:8] = t_ns.to_bytes(8, "little")
+    def finish(self, complete): pass
+
+plant = Plant(sys.argv[1], name="arm")
+Master({"arm": plant}, start_ns=0, stop_ns=10**12, step_ns=10**6).run([CsvRecorder(sys.argv[2]), Progress(sys.argv[4])])
+"""
+
+
+@pytest.mark.parametrize("delay", [0.7, 1.3, 2.9])
+def test_sigkill_loses_at_most_one_second_or_1000_steps(tmp_path, delay):
+    import subprocess
+    import sys
+    import time
+
+    from fmpy.util import read_csv
+
+    import fmus
+    from tests.conftest import REPO
+
+    progress = tmp_path / "progress"
+    progress.write_bytes(bytes(8))
+    csv = tmp_path / "results.csv"
+    child = subprocess.Popen([sys.executable, "-c", KILL_SCRIPT, str(fmus.path("two_link")), str(csv), str(REPO),
+                              str(progress)])
+    try:
+        deadline = time.monotonic() + 60
+        while int.from_bytes(progress.read_bytes(), "little") == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)  # started stepping
+        time.sleep(delay)
+    finally:
+        child.kill()
+        child.wait(timeout=30)
+    reached_ns = int.from_bytes(progress.read_bytes(), "little")
+    rows = read_csv(str(csv))  # readable: the file ends at the end of a row
+    assert np.array_equal(np.round(rows["time"] * 1000), np.arange(len(rows)))  # every step, in order
+    lost_ns = reached_ns - round(rows["time"][-1] * 1e9)
+    assert reached_ns > 0 and 0 <= lost_ns <= min(10**9, 1000 * 10**6), (reached_ns, lost_ns)
+
+
+def test_sigkill_of_fmulink_run_leaves_a_readable_run_marked_running(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from fmpy.util import read_csv
+
+    from tests.conftest import REPO
+
+    out = tmp_path / "r"
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    child = subprocess.Popen([sys.executable, "-m", "fmulink", "run", "two_link", "--stop-time", "100000", "--out",
+                              str(out)], env=env, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while not ((out / "results.csv").exists() and (out / "results.csv").stat().st_size > 100_000):
+            assert time.monotonic() < deadline and child.poll() is None
+            time.sleep(0.05)
+    finally:
+        child.send_signal(signal.SIGKILL)
+        child.wait(timeout=30)
+    assert json.loads((out / "summary.json").read_text())["status"] == "running"  # not complete, visibly
+    rows = read_csv(str(out / "results.csv"))
+    assert len(rows) > 100 and np.all(np.diff(rows["time"]) > 0)
+    again = subprocess.run([sys.executable, "-m", "fmulink", "run", "two_link", "--stop-time", "0.1", "--out",
+                            str(out)], env=env, cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert again.returncode == 0, again.stderr  # the dead run's lock went with it
+
+
+def test_a_file_size_limit_is_one_clear_error_and_the_rows_so_far_stay(tmp_path):
+    import os
+    import resource
+    import subprocess
+    import sys
+
+    from fmpy.util import read_csv
+
+    import fmus
+    from tests.conftest import REPO, assert_one_line_error
+
+    fmus.path("two_link")  # built before the limit applies
+    limit = 300_000
+
+    def cap():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    proc = subprocess.run([sys.executable, "-m", "fmulink", "run", "two_link", "--out", str(tmp_path / "r")],
+                          env=dict(os.environ, PYTHONPATH=str(REPO)), cwd=REPO, capture_output=True, text=True,
+                          timeout=120, preexec_fn=cap)
+    assert_one_line_error(proc, "results.csv: cannot write: File too large")
+    rows = read_csv(str(tmp_path / "r" / "results.csv"))
+    assert 100 < len(rows) and (tmp_path / "r" / "results.csv").stat().st_size <= limit
+    s = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert s["status"] == "incomplete" and "File too large" in s["error"]
+
+
+def test_unwritable_or_busy_run_folder_is_one_clear_error(cli, tmp_path):
+    from cosim.run import claim_folder, release_folder
+    from tests.conftest import assert_one_line_error
+
+    (tmp_path / "file").write_text("x")
+    proc = cli("run", "stochastic", "--stop-time", "5", "--out", str(tmp_path / "file" / "run"))
+    assert_one_line_error(proc, "cannot write the run folder", "Not a directory")
+    busy = tmp_path / "busy"
+    fd = claim_folder(busy)
+    try:
+        proc = cli("run", "stochastic", "--stop-time", "5", "--out", str(busy))
+        assert_one_line_error(proc, f"another run (pid {os.getpid()}) is writing this folder")
+        assert not (busy / "results.csv").exists()
+    finally:
+        release_folder(busy, fd)
