@@ -8,6 +8,8 @@ of one thread each, on 127.0.0.1), or on an existing Dask cluster with ``schedul
 must depend on its item alone (its seed), so results are identical wherever they run. A run that
 raises is reported with its item and error while the others complete (``Outcome.error``);
 :func:`values` returns the values or raises one :class:`SimulationError` naming every failed item.
+:func:`run_seed` is the item of ``fmulink campaign``: one scenario run per seed with its FMUs in a
+child process, so an FMU that segfaults, aborts or hangs (``run_timeout``) fails its own run only.
 """
 
 from __future__ import annotations
@@ -122,6 +124,17 @@ def campaign(fn: Callable, items: Iterable, workers: int | None = None, schedule
     """Run ``fn`` over ``items`` once (see the module docstring); ``progress(done, total)`` after each run."""
     with Runner(workers, scheduler) as runner:
         return runner.map(fn, items, progress)
+
+
+def run_seed(scenario, out_root, seed: int) -> dict:
+    """One campaign run of ``scenario`` with ``seed``, its FMUs isolated (:mod:`cosim.isolated`), into
+    ``out_root/seed-N``; the run's summary (a failed run raises, its recording kept)."""
+    from pathlib import Path
+
+    from .run import execute
+
+    sim = scenario.with_simulation(seed=seed, isolate=True)
+    return execute(sim, Path(out_root) / f"seed-{seed}").summary
 
 
 def values(outcomes: Sequence[Outcome], what: str = "run") -> list:

@@ -66,14 +66,22 @@ def resolve_fmu(fmu: str, base_dir: Path) -> Path:
 
 
 def open_plants(scenario: Scenario) -> dict[str, Plant]:
-    """Open every plant's FMU; errors name the scenario key."""
+    """Open every plant's FMU (in a child process each with ``simulation.isolate`` or a run timeout,
+    :mod:`cosim.isolated`); errors name the scenario key."""
     plants: dict[str, Plant] = {}
+    sim = scenario.simulation
+    deadline = time.monotonic() + sim.run_timeout_s if sim.run_timeout_s is not None else None
     try:
         for spec in scenario.plants:
             path = resolve_fmu(spec.fmu, spec.base_dir)
             try:
-                plants[spec.name] = Plant(path, name=spec.name, interface=spec.interface, solver=spec.solver,
-                                          substeps=spec.substeps)
+                kw = dict(name=spec.name, interface=spec.interface, solver=spec.solver, substeps=spec.substeps)
+                if sim.isolate or deadline is not None:
+                    from .isolated import IsolatedPlant
+
+                    plants[spec.name] = IsolatedPlant(path, deadline=deadline, limit_s=sim.run_timeout_s, **kw)
+                else:
+                    plants[spec.name] = Plant(path, **kw)
             except FmuError as e:
                 raise FmuError(f"{scenario.source}: plants.{spec.name}.fmu: {e}") from None
     except BaseException:

@@ -91,6 +91,8 @@ class Simulation:
     seed: int | None = None  # None: every plant keeps its FMU's default seed
     plant: str | None = None
     transport: str = "direct"  # direct (no MAVLink) | inproc | loopback | udp | tcp
+    isolate: bool = False  # each plant's FMU in a child process (cosim.isolated): a crash ends the run cleanly
+    run_timeout_s: float | None = None  # wall seconds before an isolated run is stopped (a hung FMU)
 
 
 class Section(Protocol):
@@ -171,6 +173,10 @@ class Scenario:
                              for e in self.events]
         if s.transport != "direct":
             out["simulation"]["transport"] = s.transport
+        if s.isolate:
+            out["simulation"]["isolate"] = True
+        if s.run_timeout_s is not None:
+            out["simulation"]["run_timeout"] = s.run_timeout_s
         for name, table in self.tables.items():
             out[name] = dict(table)
         output = {}
@@ -201,7 +207,7 @@ def parse(raw: Mapping[str, Any], source: str, base_dir: Path, name: str, sectio
     name = top.get("name", (str,), "a string", name)
     description = top.get("description", (str,), "a string", "")
     sr = TableReader(source, top.get("simulation", (dict,), "a table", {}), "simulation",
-                     {"start_time", "stop_time", "step", "seed", "plant", "transport"})
+                     {"start_time", "stop_time", "step", "seed", "plant", "transport", "isolate", "run_timeout"})
     simulation = _simulation(sr)
     plants = _plants(top, base_dir)
     names = [p.name for p in plants]
@@ -243,7 +249,12 @@ def _simulation(sr: TableReader) -> Simulation:
     transport = sr.get("transport", (str,), "a transport name", "direct")
     if transport not in TRANSPORTS:
         raise sr.error("transport", f"expected one of {', '.join(TRANSPORTS)}, got {transport!r}")
-    return Simulation(start, stop, step, seed, main, transport)
+    isolate = sr.get("isolate", (bool,), "true or false", False)
+    timeout = sr.get("run_timeout", (int, float), "a number of seconds", None)
+    if timeout is not None and not timeout > 0:
+        raise sr.error("run_timeout", f"must be positive, got {timeout!r}")
+    return Simulation(start, stop, step, seed, main, transport, isolate or timeout is not None,
+                      float(timeout) if timeout is not None else None)
 
 
 def _plants(top: TableReader, base_dir: Path) -> tuple[PlantSpec, ...]:

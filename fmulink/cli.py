@@ -4,6 +4,8 @@
                 [--stop-time S] [--step S] [--seed N] [--out DIR] [--json]
                 [--transport direct|inproc|loopback|udp|tcp] [--signing-key FILE] [--link-faults SPEC]
     fmulink export-ssp SCENARIO OUT.ssp
+    fmulink campaign SCENARIO [--seeds N] [--seed S] [--workers N | --scheduler URL] [--run-timeout S] [--out DIR]
+                     [--json]
     fmulink vehicle --plant FMU|NAME [--scenario S] --link URL [--lockstep|--realtime] [--flavour px4|ardupilot]
     fmulink stack --link URL [--scenario S] [--lockstep|--realtime] [--duration S]
     fmulink physics [--autopilot ardupilot|px4] [--plant FMU] [--scenario S] [--port 9002] [--seed N] [--stop-time S]
@@ -46,6 +48,11 @@ def _parser() -> argparse.ArgumentParser:
                      help="with --plant alone: the FMU's interface (default auto: co-simulation if it has one)")
     run.add_argument("--solver", choices=("euler", "rk4"),
                      help="with --plant alone, model exchange: the fixed-step solver (default euler, as FMPy's)")
+    run.add_argument("--isolate", action="store_true",
+                     help="run each plant FMU in a child process: an FMU that crashes ends the run with an error, "
+                     "the recording kept")
+    run.add_argument("--run-timeout", type=float, metavar="S",
+                     help="stop the run after S wall seconds (implies --isolate: a hung FMU is killed)")
     run.add_argument("--stop-time", type=float, metavar="S", help="override the stop time [s]")
     run.add_argument("--step", type=float, metavar="S", help="override the base communication step [s]")
     run.add_argument("--seed", type=int, metavar="N", help="override the scenario seed")
@@ -127,6 +134,16 @@ def _parser() -> argparse.ArgumentParser:
                     "--fitness closed-loop, the arm's tracking MSE after 1 s")
     _tuning_args(tu, "output folder (default: runs/tune-NAME-METHOD-TIMESTAMP)")
 
+    cp = sub.add_parser("campaign", help="run a scenario once per seed, each run's FMUs isolated in a child process")
+    cp.add_argument("scenario", help="scenario TOML file or the name of a shipped scenario (transport direct)")
+    cp.add_argument("--seeds", type=int, default=10, help="runs, seeds SEED..SEED+N-1 (default 10)")
+    cp.add_argument("--seed", type=int, default=1, help="the first seed (default 1)")
+    cp.add_argument("--run-timeout", type=float, metavar="S", help="wall seconds before a run is stopped (a hung FMU)")
+    cp.add_argument("--out", metavar="DIR", help="campaign folder, one run folder per seed (default: runs/NAME-campaign-"
+                    "TIMESTAMP)")
+    cp.add_argument("--json", action="store_true", help="print the result as one JSON line last")
+    _campaign_args(cp)
+
     ex = sub.add_parser("export-ssp", help="write a scenario's plants and connections as an SSP system (.ssp)")
     ex.add_argument("scenario", help="scenario TOML file or the name of a shipped scenario")
     ex.add_argument("out", metavar="OUT.ssp", help="the .ssp file to write")
@@ -198,6 +215,12 @@ def _overrides(scenario, args):
         changes["seed"] = args.seed
     if getattr(args, "transport", None) is not None:
         changes["transport"] = args.transport
+    if getattr(args, "isolate", False):
+        changes["isolate"] = True
+    if getattr(args, "run_timeout", None) is not None:
+        if not args.run_timeout > 0:
+            raise ScenarioError(f"--run-timeout: must be positive, got {args.run_timeout!r}")
+        changes.update(isolate=True, run_timeout_s=float(args.run_timeout))
     if changes:
         scenario = scenario.with_simulation(**changes)
     sim = scenario.simulation
@@ -411,6 +434,44 @@ def _cmd_run(args) -> int:
     return 0
 
 
+def _cmd_campaign(args) -> int:
+    import time
+    from functools import partial
+
+    from bridge import scenario as sc
+    from cosim.campaign import campaign, run_seed
+
+    if args.seeds < 1:
+        raise ScenarioError(f"--seeds must be at least 1, got {args.seeds}")
+    scenario = _overrides(sc.load(args.scenario), args)
+    if scenario.simulation.transport != "direct":
+        raise ScenarioError(f"{scenario.source}: a campaign runs the co-simulation alone (transport direct), not over "
+                            f"{scenario.simulation.transport}")
+    out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-campaign-{time.strftime('%Y%m%d-%H%M%S')}"
+    seeds = [args.seed + i for i in range(args.seeds)]
+    outcomes = campaign(partial(run_seed, scenario, str(out.resolve())), seeds, args.workers, args.scheduler)
+    runs = []
+    for o in outcomes:
+        if o.ok:
+            s = o.value
+            print(f"seed {o.item}: ok, {s['steps']} steps, {s['sim_time_s']:g} s simulated: {s['results']}")
+            runs.append({"seed": o.item, "status": "ok", "folder": s["folder"]})
+        else:
+            print(f"seed {o.item}: FAILED: {o.error}")
+            runs.append({"seed": o.item, "status": "failed", "error": o.error,
+                         "folder": str((out / f"seed-{o.item}").resolve())})
+    failed = [r for r in runs if r["status"] == "failed"]
+    if args.json:
+        print(json.dumps({"status": "incomplete" if failed else "ok", "runs": len(runs), "failed": len(failed),
+                          "folder": str(out.resolve()), "results": runs}))
+    if failed:
+        first = "; ".join(f"seed {r['seed']}: {r['error']}" for r in failed[:3])
+        print(f"fmulink: error: {len(failed)} of {len(runs)} runs failed: " + " ".join(first.split())
+              + (f" (and {len(failed) - 3} more)" if len(failed) > 3 else ""), file=sys.stderr)
+        return 2
+    return 0
+
+
 def _cmd_export_ssp(args) -> int:
     from bridge import scenario as sc
     from cosim import ssp
@@ -495,7 +556,7 @@ def main(argv: list[str] | None = None) -> int:
 
         command = {"run": _cmd_run, "vehicle": _cmd_vehicle, "stack": _cmd_stack, "physics": _cmd_physics,
                    "reproduce": _cmd_reproduce, "tune": _cmd_tune, "fmus": _cmd_fmus,
-                   "export-ssp": _cmd_export_ssp}[args.command]
+                   "export-ssp": _cmd_export_ssp, "campaign": _cmd_campaign}[args.command]
         with np.errstate(all="ignore"):  # numerical trouble surfaces as the checks' own one-line errors
             return command(args)
     except FmulinkError as e:

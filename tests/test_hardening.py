@@ -16,6 +16,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from fmpy.util import read_csv
 
 from bridge import scenario as sc
 from bridge.channel import MAV, Channel
@@ -299,3 +300,46 @@ def test_unwritable_or_busy_run_folder_is_one_clear_error(cli, tmp_path):
         assert not (busy / "results.csv").exists()
     finally:
         release_folder(busy, fd)
+
+
+# ---- FMUs that crash or hang ----------------------------------------------------------------------
+
+
+def crash_scenario(tmp_path, c_fmu):
+    fmu = c_fmu("crasher")
+    path = tmp_path / "crash.toml"
+    path.write_text(f'[simulation]\nstop_time = 1.0\nstep = 0.01\n\n[plants.c]\nfmu = "{fmu}"\n')
+    return path
+
+
+@pytest.mark.parametrize("workers", [None, pytest.param(2, marks=pytest.mark.slow)])
+def test_a_campaign_survives_fmus_that_segfault_abort_and_hang(cli, tmp_path, c_fmu, workers):
+    scenario = crash_scenario(tmp_path, c_fmu)
+    args = ["campaign", str(scenario), "--seeds", "8", "--run-timeout", "5", "--out", str(tmp_path / "c"), "--json"]
+    proc = cli(*args, *(["--workers", str(workers)] if workers else []), timeout=300)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("fmulink: error: 3 of 8 runs failed") and "Traceback" not in proc.stderr
+    result = json.loads(proc.stdout.strip().splitlines()[-1])
+    by_seed = {r["seed"]: r for r in result["results"]}
+    assert [s for s, r in by_seed.items() if r["status"] == "ok"] == [1, 2, 4, 6, 8]  # every other run completed
+    assert "died of SIGSEGV (signal 11) in fmi2DoStep at t = 0.49 s" in by_seed[3]["error"]
+    assert "died of SIGABRT (signal 6) in fmi2DoStep" in by_seed[5]["error"]
+    assert "did not return within the run's time limit of 5 s" in by_seed[7]["error"]
+    for seed in (3, 5, 7):  # each failed run kept its recording up to the last completed step
+        rows = read_csv(str(tmp_path / "c" / f"seed-{seed}" / "results.csv"))
+        assert rows["time"][-1] == pytest.approx(0.49)
+        assert json.loads((tmp_path / "c" / f"seed-{seed}" / "summary.json").read_text())["status"] == "incomplete"
+    assert f"seed 3: FAILED" in proc.stdout and "seed 8: ok" in proc.stdout
+
+
+def test_run_isolate_ends_a_crashing_fmu_with_one_error_and_records_the_same(cli, tmp_path, c_fmu):
+    from tests.conftest import assert_one_line_error
+
+    scenario = crash_scenario(tmp_path, c_fmu)
+    proc = cli("run", str(scenario), "--seed", "3", "--isolate", "--out", str(tmp_path / "r"))
+    assert_one_line_error(proc, "died of SIGSEGV", "t = 0.49 s")
+    assert read_csv(str(tmp_path / "r" / "results.csv"))["time"][-1] == pytest.approx(0.49)
+    for flag, name in (([], "plain"), (["--isolate"], "isolated")):
+        assert cli("run", "two_link", "--stop-time", "1", "--out", str(tmp_path / name), *flag).returncode == 0
+    assert (tmp_path / "plain" / "results.csv").read_bytes() == (tmp_path / "isolated" / "results.csv").read_bytes()
