@@ -2,8 +2,10 @@
 
 Each benchmark measures fmulink and its named anchors side by side in one run (interleaved rounds,
 medians), prints a table, and with --json prints `{"bench": NAME, "ratios": {...}, ...}` last.
-Ratios, not absolute times, are the results: this machine is shared and noisy.
+Ratios, not absolute times, are the results: this machine is shared and noisy. ``fuzz`` (and
+``soak``) measure robustness instead: counts that must be zero, rates and memory, not speed.
 """
 
 BENCHMARKS = {"fmu_step": "bench.fmu_step", "loop": "bench.loop", "filters": "bench.filters",
-              "tune": "bench.tune", "campaign": "bench.campaign", "physics": "bench.physics"}
+              "tune": "bench.tune", "campaign": "bench.campaign", "physics": "bench.physics",
+              "fuzz": "bench.fuzz"}

@@ -17,9 +17,10 @@ def main(argv=None) -> int:
     ap.add_argument("--rounds", type=int, default=None, help="interleaved rounds (medians are reported; "
                     "default: the benchmark's own)")
     ap.add_argument("--steps", type=int, default=None, help="steps per round (default: the benchmark's own)")
+    ap.add_argument("--frames", type=int, default=None, help="fuzz: hostile frames in all (default 10^6)")
     args = ap.parse_args(argv)
     mod = importlib.import_module(BENCHMARKS[args.name])
-    kwargs = ({"rounds": args.rounds} if args.rounds else {}) | ({"steps": args.steps} if args.steps else {})
+    kwargs = {k: v for k, v in (("rounds", args.rounds), ("steps", args.steps), ("frames", args.frames)) if v}
     result = mod.run(**kwargs)
     print(mod.table(result))
     if args.json:

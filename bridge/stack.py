@@ -12,7 +12,8 @@ configuration). Its sequence, the same against fmulink's vehicle, PX4 SITL or Ar
 3. uav profile, ArduPilot: DO_SET_MODE (176, param1 = 1, param2 = 4 = GUIDED), ARM_DISARM (400,
    param1 = 1), NAV_TAKEOFF (22, param7 = altitude); every command is re-sent each
    ``command_retry`` s until its COMMAND_ACK, and a refusal stops the stack with an error;
-4. answer every telemetry frame with a command: the controller (``controllers.registry``, by the
+4. answer every telemetry frame with a command (telemetry from another component than the
+   vehicle's, or with a value that is not finite, is counted in ``rejected`` and ignored): the controller (``controllers.registry``, by the
    ``[stack] controller`` name) gets what its entry declares it needs: the telemetry as received,
    a state ([positions..., velocities...]), or, with an ``[estimator]`` table, the mean or the
    whole Gaussian of a filter of ``estimators`` run on the telemetry (predicting over the frame
@@ -91,6 +92,7 @@ class Stack:
         self.done = False
         self.answered: dict[int, object] = {}
         self.frames = 0
+        self.rejected = 0  # telemetry from another component, or with values that are not finite: ignored
         self._pending: dict[int, dict] = {}
         self._want_ack: tuple[int, list[float]] | None = None
         self._ack_sent = 0.0
@@ -353,11 +355,22 @@ class Stack:
                 self.phase = "flying"
                 self.log("offboard: flying the mission")
         elif self.profile == "uav" and kind in ("LOCAL_POSITION_NED", "ATTITUDE"):
-            self._collect(m.time_boot_ms, kind, m)
+            if self._usable(m, (m.x, m.y, m.z) if kind == "LOCAL_POSITION_NED" else (m.yaw,)):
+                self._collect(m.time_boot_ms, kind, m)
         elif self.profile == "generic" and kind == "DEBUG_FLOAT_ARRAY" and self.vspec.telemetry_message == "debug_float_array":
-            self._collect(m.time_usec, kind, m)
+            if self._usable(m, m.data[: self._n_telemetry]):
+                self._collect(m.time_usec, kind, m)
         elif self.profile == "generic" and kind == "NAMED_VALUE_FLOAT" and self.vspec.telemetry_message == "named_value_float":
-            self._collect(m.time_boot_ms, m.name, m)
+            if self._usable(m, (m.value,)):
+                self._collect(m.time_boot_ms, m.name, m)
+
+    def _usable(self, m, values) -> bool:
+        """Telemetry from the vehicle's own component with finite values; anything else is counted and
+        ignored (a hostile or corrupted frame must not steer the estimator or the controller)."""
+        if m.get_srcComponent() == self.vspec.component and all(np.isfinite(values)):
+            return True
+        self.rejected += 1
+        return False
 
     def _collect(self, stamp: int, key: str, m) -> None:
         if stamp in self.answered:

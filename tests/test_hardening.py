@@ -343,3 +343,25 @@ def test_run_isolate_ends_a_crashing_fmu_with_one_error_and_records_the_same(cli
     for flag, name in (([], "plain"), (["--isolate"], "isolated")):
         assert cli("run", "two_link", "--stop-time", "1", "--out", str(tmp_path / name), *flag).returncode == 0
     assert (tmp_path / "plain" / "results.csv").read_bytes() == (tmp_path / "isolated" / "results.csv").read_bytes()
+
+
+# ---- fuzzing ---------------------------------------------------------------------------------------
+
+
+def test_fuzz_10k_frames_crash_nothing_and_move_nothing():
+    """`python -m bench fuzz` at 10^4 frames: the vehicle (its own process, real time, UDP) and the
+    stack (lockstep over UDP) take random, mutated, truncated, oversize, MAVLink 1 and semantically
+    bad frames; nothing crashes, nothing moves, the heartbeat holds, memory stays."""
+    from bench import fuzz
+
+    r = fuzz.run(frames=10_000, seed=3)
+    v, s = r["vehicle"], r["stack"]
+    assert r["crashes"] == 0, (v["crash_messages"], s["crash_messages"])
+    assert r["bad_state_changes"] == 0, (v["bad_state_detail"], s["bad_state_changes"])
+    assert r["frames"] == 10_000 and set(v["categories"]) == set(s["categories"]) == {
+        "random", "mutated", "truncated", "oversize", "mavlink1", "semantic"}
+    assert v["heartbeats_per_2s"]["windows"] >= 2 and v["heartbeats_per_2s"]["min"] >= 1
+    assert v["vehicle"]["rejected_setpoints"] > 0 and v["vehicle"]["rejected_commands"] > 0
+    assert v["vehicle"]["rejected_params"] > 0 and v["vehicle"]["foreign"] > 0
+    assert v["rss_kb"]["after"] - v["rss_kb"]["before"] < 20_000
+    assert s["completed"] and s["stack_rejected_telemetry"] > 0
