@@ -8,4 +8,4 @@ Ratios, not absolute times, are the results: this machine is shared and noisy. `
 
 BENCHMARKS = {"fmu_step": "bench.fmu_step", "loop": "bench.loop", "filters": "bench.filters",
               "tune": "bench.tune", "campaign": "bench.campaign", "physics": "bench.physics",
-              "fuzz": "bench.fuzz"}
+              "fuzz": "bench.fuzz", "soak": "bench.soak", "flood": "bench.flood"}

@@ -30,6 +30,7 @@ from base.errors import FmulinkError
 from .links import Link
 
 MAV = mavlink
+MAX_DATAGRAMS = 256  # read per Channel.recv call on a datagram link
 SIGNING_EPOCH = 1420070400  # 2015-01-01, MAVLink signing timestamps count 10 us from here
 
 
@@ -149,7 +150,10 @@ class Channel:
         ``spin`` seconds are spent polling without blocking first: a peer that answers within
         microseconds (lockstep) is then read without the wake-up latency of a blocking receive.
         On a framed link (UDP) every datagram is parsed on its own: a truncated frame at its end is
-        dropped at once instead of waiting for bytes that belong to the next datagram.
+        dropped at once instead of waiting for bytes that belong to the next datagram. At most
+        ``MAX_DATAGRAMS`` datagrams are read per call, so a flood cannot keep the caller from its own
+        work (stepping, heartbeats): what it cannot read waits in, and overflows from, the kernel's
+        bounded socket buffer.
         """
         data = b""
         if spin > 0:
@@ -161,6 +165,7 @@ class Channel:
         if not getattr(self.link, "framed", False):
             return self.feed(data) if data else []
         out = []
+        budget = MAX_DATAGRAMS
         while data:
             out += self._datagram(data)
             if self.mav.buf_len() > 0:
@@ -168,7 +173,8 @@ class Channel:
                 self.mav.buf = bytearray()
                 self.mav.buf_index = 0
                 self.mav.expected_length = mavlink.HEADER_LEN_V1 + 2
-            data = self.link.recv(0.0)
+            budget -= 1
+            data = self.link.recv(0.0) if budget > 0 else b""
         return out
 
     def feed(self, data: bytes) -> list:
@@ -254,7 +260,10 @@ class Channel:
 
     def _count(self, kind: str, reason: str) -> None:
         setattr(self.stats, kind, getattr(self.stats, kind) + 1)
-        self.stats.reasons[reason] = self.stats.reasons.get(reason, 0) + 1
+        reasons = self.stats.reasons
+        if reason not in reasons and len(reasons) >= 32:  # hostile input must not grow memory without bound
+            reason = "other"
+        reasons[reason] = reasons.get(reason, 0) + 1
 
     def close(self) -> None:
         self.link.close()

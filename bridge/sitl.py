@@ -131,7 +131,8 @@ def serve(master: Master, plant_name: str, spec: VehicleSpec, url: str, *, realt
                       log=log)
     try:
         vehicle.start()
-        while vehicle.poll(0.002) if realtime else vehicle.poll(0.05, spin=SPIN):
+        wait = min(0.05, vehicle.spec.resend_timeout)  # the re-request check runs when a wait ends
+        while vehicle.poll(0.002) if realtime else vehicle.poll(wait, spin=SPIN):
             pass
         return vehicle, vehicle.close(True)
     except KeyboardInterrupt:

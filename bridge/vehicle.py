@@ -54,6 +54,8 @@ import time
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
+import numpy as np
+
 from base.angles import wrap
 from base.errors import FmulinkError, LinkError, ScenarioError
 from cosim.master import Master, Session
@@ -81,6 +83,7 @@ class VehicleStats:
     failsafe_steps: int = 0
     unsupported_commands: int = 0
     loop_s: float = 0.0  # wall time from the first frame to the end of the run
+    pacing_ms: dict | None = None  # real time: step lateness and period jitter (p50, p99, max), ms
 
 
 class Vehicle:
@@ -98,6 +101,9 @@ class Vehicle:
         self.connect_timeout = connect_timeout  # lockstep: s to wait for the first message (None: forever)
         self._heard = False
         self._last_refusal = -1e9  # wall time of the last refusal's STATUSTEXT
+        self._step_walls = np.zeros(100_000)  # real time: the wall time of the last steps (a ring) ...
+        self._lateness = np.zeros(100_000)  # ... and how late each was
+        self._n_steps_wall = 0
         self._last_stale: int | None = None  # the stamp of the last command that answered no step
         self.flavour = spec.flavour
         self.profile = resolve_profile(spec, self.plant)
@@ -187,8 +193,22 @@ class Vehicle:
         self.heartbeat()
         self.publish_frame()
 
+    def _pacing(self) -> dict | None:
+        """Real time: how late each step was against its wall-clock due time, and how far each step
+        period strayed from the step (the last ``len(self._step_walls)`` steps), in ms."""
+        n = min(self._n_steps_wall, len(self._step_walls))
+        if not self.lockstep and n > 2:
+            late = np.sort(self._lateness[:n]) * 1e3
+            walls = np.roll(self._step_walls, -(self._n_steps_wall % len(self._step_walls)))[-n:]
+            jitter = np.sort(np.abs(np.diff(walls) - self.master.step_ns / 1e9)) * 1e3
+            q = lambda a, p: round(float(a[min(len(a) - 1, int(p * len(a)))]), 3)  # noqa: E731
+            return {"steps": n, "lateness": {"p50": q(late, 0.5), "p99": q(late, 0.99), "max": round(float(late[-1]), 3)},
+                    "period_jitter": {"p50": q(jitter, 0.5), "p99": q(jitter, 0.99), "max": round(float(jitter[-1]), 3)}}
+        return None
+
     def close(self, complete: bool, error: FmulinkError | None = None):
         """End the session (observers told ``complete``); say goodbye with a POWEROFF heartbeat."""
+        self.stats.pacing_ms = self._pacing()
         result = self.session.finish(complete, error) if self.session is not None else None
         try:
             self.send(self.mav.heartbeat_encode(*self._heartbeat_fields(MAV.MAV_STATE_POWEROFF)))
@@ -287,6 +307,9 @@ class Vehicle:
         due = self._boot_wall + (s.t_ns - self.master.start_ns + self.master.step_ns) / 1e9
         if now < due:
             return
+        i = self._n_steps_wall % len(self._step_walls)
+        self._step_walls[i], self._lateness[i] = now, now - due
+        self._n_steps_wall += 1
         stale = self.last_command_wall is None or now - self.last_command_wall > self.spec.failsafe_timeout
         if stale and not self.failsafe and self.last_command_wall is not None:
             self.failsafe = True
@@ -560,8 +583,11 @@ class Vehicle:
             self._set_mode("land")
             result = A.MAV_RESULT_ACCEPTED
         elif cmd == A.MAV_CMD_SET_MESSAGE_INTERVAL:
-            self.intervals[int(p[0])] = int(p[1]) if int(p[1]) != 0 else int(1e6 / self.spec.rate_hz)
-            result = A.MAV_RESULT_ACCEPTED
+            if int(p[0]) in A.mavlink_map:  # a message this vehicle could send; anything else is refused
+                self.intervals[int(p[0])] = int(p[1]) if int(p[1]) != 0 else int(1e6 / self.spec.rate_hz)
+                result = A.MAV_RESULT_ACCEPTED
+            else:
+                result = A.MAV_RESULT_DENIED
         elif cmd in (A.MAV_CMD_REQUEST_MESSAGE, A.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
             msg_id = int(p[0]) if cmd == A.MAV_CMD_REQUEST_MESSAGE else A.MAVLINK_MSG_ID_AUTOPILOT_VERSION
             reply = self._requested(msg_id)

@@ -125,15 +125,19 @@ class MemoryRecorder:
 
 class PlotObserver:
     """Writes a PNG at the end of the run (also of a failed run): one panel per chosen column, and with
-    ``path`` = (north, east, down) columns a north-east path and the altitude over time beside them."""
+    ``path`` = (north, east, down) columns a north-east path and the altitude over time beside them.
+
+    It keeps at most ``2 * max_points`` samples in memory however long the run: past that it keeps
+    every second one and samples half as often (a plot has far fewer pixels; memory stays flat)."""
 
     def __init__(self, path: str | Path, variables: Sequence[str] | None = None, title: str = "", max_panels: int = 8,
-                 track: Sequence[str] | None = None):
+                 track: Sequence[str] | None = None, max_points: int = 20_000):
         self.path = Path(path)
         self.variables = list(variables) if variables is not None else None
         self.title = title
         self.max_panels = max_panels
         self.track = list(track) if track is not None else []
+        self.max_points = max_points
 
     def start(self, columns: Sequence[str]) -> None:
         chosen = self.variables if self.variables is not None else list(columns)[: self.max_panels]
@@ -144,12 +148,25 @@ class PlotObserver:
             raise ScenarioError(f"plot: not recorded: {', '.join(missing)} (recorded: {', '.join(columns)})")
         self._idx = [list(columns).index(v) for v in chosen + self.track]
         self._names = chosen
-        self._t: list[int] = []
-        self._v: list[np.ndarray] = []
+        self._t = np.empty(2 * self.max_points, dtype=np.int64)  # preallocated: memory stays flat
+        self._v = np.empty((2 * self.max_points, len(self._idx)))
+        self._n = 0
+        self._stride, self._seen = 1, 0
 
     def sample(self, time_ns: int, values: np.ndarray) -> None:
-        self._t.append(time_ns)
-        self._v.append(values[self._idx])
+        self._seen += 1
+        if (self._seen - 1) % self._stride:
+            return
+        n = self._n
+        self._t[n] = time_ns
+        self._v[n] = values[self._idx]
+        self._n = n = n + 1
+        if n == len(self._t):  # keep every second sample, sample half as often from now on
+            half = n // 2
+            self._t[:half] = self._t[:n:2]
+            self._v[:half] = self._v[:n:2]
+            self._n = half
+            self._stride *= 2
 
     def finish(self, complete: bool) -> None:
         import matplotlib
@@ -158,8 +175,8 @@ class PlotObserver:
         import matplotlib.pyplot as plt
 
         n = max(1, len(self._names))
-        t = np.array(self._t, dtype=np.int64) / NS_PER_S
-        v = np.array(self._v).reshape(len(self._t), len(self._idx))
+        t = self._t[: self._n] / NS_PER_S
+        v = self._v[: self._n]
         if self.track:
             fig = plt.figure(figsize=(13, 1.6 + 1.4 * max(n, 4)))
             grid = fig.add_gridspec(n, 2, width_ratios=(1, 1.4))

@@ -76,6 +76,9 @@ def _parser() -> argparse.ArgumentParser:
     veh.add_argument("--seed", type=int, metavar="N", help="plant seed")
     veh.add_argument("--out", metavar="DIR", help="run folder (default: runs/NAME-TIMESTAMP)")
     veh.add_argument("--json", action="store_true", help="print the summary as one JSON line last")
+    veh.add_argument("--resend-timeout", type=float, metavar="S",
+                     help="lockstep: wall seconds before a step's telemetry is sent again (default: the [vehicle] "
+                     "table's, 0.2; a lossy link wants a few ms)")
     _link_args(veh)
 
     st = sub.add_parser("stack", help="run the estimator/controller stack against a MAVLink vehicle")
@@ -198,7 +201,10 @@ def _link_options(args, seed: int | None):
 
     key = load_signing_key(args.signing_key) if args.signing_key else None
     faults = Faults.parse(args.link_faults) if args.link_faults else None
-    return LinkOptions(signing_key=key, faults=faults, fault_seed=seed or 0)
+    resend = getattr(args, "resend_timeout", None)
+    if resend is not None and not resend > 0:
+        raise ScenarioError(f"--resend-timeout: must be positive, got {resend!r}")
+    return LinkOptions(signing_key=key, faults=faults, fault_seed=seed or 0, resend_timeout=resend)
 
 
 def _overrides(scenario, args):
@@ -337,6 +343,8 @@ def _cmd_stack(args) -> int:
                    log=lambda m: print(f"stack: {m}", flush=True), tlog_path=Path(args.tlog) if args.tlog else None)
     summary = {"status": "ok", "scenario": scenario.name, "frames": stack.frames, "phase": stack.phase,
                "vehicle_ended": stack.done, "link": stack.channel.stats.as_dict()}
+    if hasattr(stack.channel.link, "counts"):
+        summary["faults"] = dict(stack.channel.link.counts)
     if args.json:
         print(json.dumps(summary))
     else:

@@ -365,3 +365,35 @@ def test_fuzz_10k_frames_crash_nothing_and_move_nothing():
     assert v["vehicle"]["rejected_params"] > 0 and v["vehicle"]["foreign"] > 0
     assert v["rss_kb"]["after"] - v["rss_kb"]["before"] < 20_000
     assert s["completed"] and s["stack_rejected_telemetry"] > 0
+
+
+# ---- soak ------------------------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_soak_10k_steps_signed_on_a_faulty_link_is_identical_and_flat():
+    """`python -m bench soak` at 10^4 steps: two processes over UDP, signing, 10 % loss, 5 % duplication
+    and reordering, 1 % corruption; the results are the in-process run's, bit for bit, and the
+    processes do not grow (descriptors; memory is measured by the bench, too noisy at this length)."""
+    from bench import soak
+
+    r = soak.run(steps=10_000)
+    assert r["identical"], r
+    assert r["steps"] == 10_000 and r["re_requests"] > 0
+    injected = r["faults_injected"]["vehicle"]
+    assert injected["lost"] > 0 and injected["duplicated"] > 0 and injected["reordered"] > 0 and injected["corrupted"] > 0
+    assert r["fd_growth"] is not None and r["fd_growth"] <= 0
+
+
+@pytest.mark.slow
+def test_a_flood_of_valid_frames_does_not_stop_the_vehicle_stepping_or_answering():
+    """`python -m bench flood`, shortened: the vehicle reads at most a bounded batch per poll, so a flood
+    delays its steps by milliseconds, not forever; it keeps its heartbeat and answers commands."""
+    from bench import flood
+
+    r = flood.run(rate=30_000, seconds=4.0)
+    assert not r["crashed"] and r["parsed"] > 0
+    pacing = r["pacing_ms"]
+    assert pacing["steps"] >= 60 and pacing["lateness"]["max"] < 250  # 50 ms steps, never one skipped for long
+    assert r["heartbeats_per_2s"]["min"] >= 1 and r["commands"]["acknowledged"] > 0
+    assert r["rss_kb"]["after"] - r["rss_kb"]["before"] < 20_000
