@@ -2,8 +2,8 @@
 
 Each benchmark measures fmulink and its named anchors side by side in one run (interleaved rounds,
 medians), prints a table, and with --json prints `{"bench": NAME, "ratios": {...}, ...}` last.
-Ratios, not absolute times, are the results: this machine is shared and noisy. ``fuzz`` (and
-``soak``) measure robustness instead: counts that must be zero, rates and memory, not speed.
+Ratios, not absolute times, are the results: this machine is shared and noisy. ``fuzz``, ``soak``
+and ``flood`` measure robustness instead: counts that must be zero, rates, pacing and memory.
 """
 
 BENCHMARKS = {"fmu_step": "bench.fmu_step", "loop": "bench.loop", "filters": "bench.filters",
