@@ -10,7 +10,7 @@ Figures: steps, faults injected per side, re-requests, ``identical`` (the result
 reference), ``rss_growth_mb`` (both processes, from the sample after the first fifth of the run to
 the last), ``fd_growth`` (open descriptors, same samples), steps per second. Targets: identical,
 RSS growth < 10 MB, no descriptor growth. (Samples are taken once a second; the warm-up sample is
-the first one after a fifth of the results were on disk.)
+the first one after a fifth of the results were on disk, the last one the last before 95 %.)
 """
 
 from __future__ import annotations
@@ -89,7 +89,9 @@ def run(steps: int = 10**6, faults: str = FAULTS) -> dict:
                  and _md5(work / "soak" / "results.csv") == _md5(work / "ref" / "results.csv"))
     final = csv.stat().st_size if csv.exists() else 0  # warm: a fifth of the rows recorded
     warm = next((x for x in samples if x[0] >= final / 5), samples[0] if samples else None)
-    last = samples[-1] if samples else None
+    # the last sample while the run was still going (the very last may catch the vehicle writing its
+    # summary, one transient descriptor)
+    last = next((x for x in reversed(samples) if x[0] <= 0.95 * final), samples[-1] if samples else None)
     if warm and last:
         rss_growth = (last[1][0] + last[2][0] - warm[1][0] - warm[2][0]) / 1024
         fd_growth = last[1][1] + last[2][1] - warm[1][1] - warm[2][1]
