@@ -13,25 +13,15 @@ before and after.
 from __future__ import annotations
 
 import json
-import os
 import signal
-import socket
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mav2
 
-REPO = Path(__file__).resolve().parent.parent
-
-
-def _rss_kb(pid: int) -> int:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1])
-    return 0
+from bench._proc import free_port, rss_kb, served_vehicle
 
 
 def _udp_drops(port: int) -> int | None:
@@ -47,18 +37,10 @@ def _udp_drops(port: int) -> int | None:
 
 
 def run(rate: int = 100_000, seconds: float = 10.0) -> dict:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()
     out = Path(tempfile.mkdtemp(prefix="fmulink-flood-"))
-    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    proc = subprocess.Popen([sys.executable, "-m", "fmulink", "vehicle", "--scenario", "default", "--link",
-                             f"udpin://127.0.0.1:{port}", "--realtime", "--stop-time", "1000000", "--out", str(out)],
-                            env=env, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
-    sock.connect(("127.0.0.1", port))
-    sock.setblocking(False)
+    proc, sock = served_vehicle(["--scenario", "default", "--realtime", "--stop-time", "1000000", "--out", str(out)],
+                                port)
     enc = mav2.MAVLink(None, 255, 190)
     rx = mav2.MAVLink(None, 255, 190)
     rx.robust_parsing = True
@@ -89,7 +71,7 @@ def run(rate: int = 100_000, seconds: float = 10.0) -> dict:
         time.sleep(2.0)  # settled
         drain()
         drops0 = _udp_drops(port) or 0
-        rss0 = _rss_kb(proc.pid)
+        rss0 = rss_kb(proc.pid)
         hb_from = len(heartbeats)
         acks0 = acks
         t0 = time.monotonic()
@@ -121,7 +103,7 @@ def run(rate: int = 100_000, seconds: float = 10.0) -> dict:
         time.sleep(1.0)
         drain()
         drops = (_udp_drops(port) or 0) - drops0
-        rss1 = _rss_kb(proc.pid) if proc.poll() is None else 0
+        rss1 = rss_kb(proc.pid)
         crashed = proc.poll() is not None
     finally:
         if proc.poll() is None:

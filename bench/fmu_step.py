@@ -49,47 +49,29 @@ def master_loop(path, steps, record=False):
 
 
 def fmpy_loop(path, md, steps):
+    """The same work through FMPy's wrapper (FMU2Slave, or FMU3Slave for an FMI 3.0 FMU), as a user of
+    FMPy writes it."""
+    fmi3 = md.fmiVersion.startswith("3.")
     unzip = fmpy.extract(str(path))
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
-                    instanceName="arm")
+    fmu = (FMU3Slave if fmi3 else FMU2Slave)(guid=md.guid, unzipDirectory=unzip,
+                                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName="arm")
     vr = {v.name: v.valueReference for v in md.modelVariables}
     u_vr = [vr["tau1"], vr["tau2"]]
     y_vr = [v.valueReference for v in _outputs(md)]
+    set_real, get_real = (fmu.setFloat64, fmu.getFloat64) if fmi3 else (fmu.setReal, fmu.getReal)
     try:
         t0 = time.perf_counter()
         fmu.instantiate()
-        fmu.setupExperiment(startTime=0.0)
-        fmu.enterInitializationMode()
+        if fmi3:
+            fmu.enterInitializationMode(startTime=0.0)
+        else:
+            fmu.setupExperiment(startTime=0.0)
+            fmu.enterInitializationMode()
         fmu.exitInitializationMode()
         for k in range(steps):
-            fmu.setReal(u_vr, list(TAU))
+            set_real(u_vr, list(TAU))
             fmu.doStep(currentCommunicationPoint=k * H, communicationStepSize=H)
-            fmu.getReal(y_vr)
-        dt = (time.perf_counter() - t0) / steps
-        fmu.terminate()
-        fmu.freeInstance()
-        return dt
-    finally:
-        shutil.rmtree(unzip, ignore_errors=True)
-
-
-def fmpy3_loop(path, md, steps):
-    """The same work through FMPy's FMI 3.0 co-simulation wrapper, as a user of FMPy writes it."""
-    unzip = fmpy.extract(str(path))
-    fmu = FMU3Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
-                    instanceName="arm")
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    u_vr = [vr["tau1"], vr["tau2"]]
-    y_vr = [v.valueReference for v in _outputs(md)]
-    try:
-        t0 = time.perf_counter()
-        fmu.instantiate()
-        fmu.enterInitializationMode(startTime=0.0)
-        fmu.exitInitializationMode()
-        for k in range(steps):
-            fmu.setFloat64(u_vr, list(TAU))
-            fmu.doStep(currentCommunicationPoint=k * H, communicationStepSize=H)
-            fmu.getFloat64(y_vr)
+            get_real(y_vr)
         dt = (time.perf_counter() - t0) / steps
         fmu.terminate()
         fmu.freeInstance()
@@ -170,14 +152,14 @@ def run(rounds: int = 7, steps: int = 20000) -> dict:
     md3 = fmpy.read_model_description(str(path3))
     times = {"master": [], "master_record": [], "fmpy": [], "ctypes": [], "master3": [], "fmpy3": []}
     master_loop(path, 200), fmpy_loop(path, md, 200), ctypes_loop(path, md, 200)  # warm up
-    master_loop(path3, 200), fmpy3_loop(path3, md3, 200)
+    master_loop(path3, 200), fmpy_loop(path3, md3, 200)
     for _ in range(rounds):
         times["ctypes"].append(ctypes_loop(path, md, steps))
         times["master"].append(master_loop(path, steps))
         times["fmpy"].append(fmpy_loop(path, md, steps))
         times["master_record"].append(master_loop(path, steps, record=True))
         times["master3"].append(master_loop(path3, steps))
-        times["fmpy3"].append(fmpy3_loop(path3, md3, steps))
+        times["fmpy3"].append(fmpy_loop(path3, md3, steps))
     med = {k: statistics.median(v) for k, v in times.items()}
     return {
         "bench": "fmu_step",

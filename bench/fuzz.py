@@ -25,12 +25,9 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import random
 import signal
-import socket
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -40,7 +37,7 @@ from pymavlink.dialects.v10 import ardupilotmega as mav1
 from pymavlink.dialects.v20 import ardupilotmega as mav2
 from pymavlink.generator.mavcrc import x25crc
 
-REPO = Path(__file__).resolve().parent.parent
+from bench._proc import free_port, rss_kb, served_vehicle
 CHANGERS = {"COMMAND_LONG", "COMMAND_INT", "SET_MODE", "PARAM_SET", "SET_POSITION_TARGET_LOCAL_NED",
             "SET_POSITION_TARGET_GLOBAL_INT", "HIL_ACTUATOR_CONTROLS", "SET_ACTUATOR_CONTROL_TARGET"}
 STACK_SENSITIVE = {"HEARTBEAT", "COMMAND_ACK", "STATUSTEXT", "LOCAL_POSITION_NED", "ATTITUDE", "DEBUG_FLOAT_ARRAY",
@@ -201,28 +198,11 @@ def _fix_crc(frame: bytearray) -> None:
     if extra is None:
         return
     crc = x25crc(bytes(frame[1:end]))
-    crc.accumulate_str(struct_pack_b(extra.crc_extra))
+    crc.accumulate_str(bytes([extra.crc_extra]))
     frame[end], frame[end + 1] = crc.crc & 0xFF, crc.crc >> 8
 
 
-def struct_pack_b(v: int) -> bytes:
-    return bytes([v & 0xFF])
-
-
 # ---- phase 1: the vehicle ------------------------------------------------------------------------
-
-
-def _rss_kb(pid: int) -> int:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1])
-    return 0
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class _Listener:
@@ -264,16 +244,9 @@ def _read_params(sock, listener, enc) -> dict[str, float]:
 
 
 def vehicle_phase(frames: int, seed: int) -> dict:
-    port = _free_port()
     out = Path(tempfile.mkdtemp(prefix="fmulink-fuzz-"))
-    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    proc = subprocess.Popen([sys.executable, "-m", "fmulink", "vehicle", "--plant", "uav", "--link",
-                             f"udpin://127.0.0.1:{port}", "--realtime", "--stop-time", "1000000", "--out", str(out)],
-                            env=env, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
-    sock.connect(("127.0.0.1", port))
-    sock.setblocking(False)
+    proc, sock = served_vehicle(["--plant", "uav", "--realtime", "--stop-time", "1000000", "--out", str(out)],
+                                free_port())
     listener = _Listener(sock)
     enc = mav2.MAVLink(None, 255, 190)
     gen = Frames(seed, 255, 190, 1)
@@ -292,7 +265,7 @@ def vehicle_phase(frames: int, seed: int) -> dict:
             time.sleep(0.1)
             listener.drain()
         params_before = _read_params(sock, listener, enc)
-        rss_before = _rss_kb(proc.pid)
+        rss_before = rss_kb(proc.pid)
         hb_from = len(listener.heartbeats)
         t0 = time.monotonic()
         sent = 0
@@ -318,7 +291,7 @@ def vehicle_phase(frames: int, seed: int) -> dict:
         fuzz_s = time.monotonic() - t0
         time.sleep(1.5)
         listener.drain()
-        rss_after = _rss_kb(proc.pid) if proc.poll() is None else 0
+        rss_after = rss_kb(proc.pid)
         params_after = _read_params(sock, listener, enc) if proc.poll() is None else {}
     finally:
         if proc.poll() is None:

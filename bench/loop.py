@@ -20,16 +20,16 @@ steps/s over the anchor's round trips/s, target >= 1.5).
 from __future__ import annotations
 
 import json
-import os
 import socket
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
+from bench._proc import REPO, free_port
+from bench._proc import env as child_env
+
 SCENARIO = REPO / "scenarios" / "two_link_mavlink.toml"
 
 
@@ -44,12 +44,6 @@ def in_process(transport: str, steps: int) -> float:
         master = build_master(s, plants, {name: inputs})
         out = run(master, name, s, transport, [])
         return steps / out.vehicle.stats.loop_s
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _wait_bound(port: int, proc: subprocess.Popen, timeout: float = 30.0) -> None:
@@ -67,22 +61,18 @@ def _wait_bound(port: int, proc: subprocess.Popen, timeout: float = 30.0) -> Non
     raise RuntimeError(f"nothing listened on {port} within {timeout} s")
 
 
-def _env() -> dict:
-    return dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-
-
 def two_processes(steps: int) -> float:
-    port = _free_port()
+    port = free_port()
     cli = [sys.executable, "-m", "fmulink"]
     stack = subprocess.Popen(cli + ["stack", "--scenario", str(SCENARIO), "--link", f"udpin://127.0.0.1:{port}",
-                                    "--lockstep", "--json"], env=_env(), stdout=subprocess.PIPE,
+                                    "--lockstep", "--json"], env=child_env(), stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)
     try:
         _wait_bound(port, stack)
         with tempfile.TemporaryDirectory() as out:
             v = subprocess.run(cli + ["vehicle", "--scenario", str(SCENARIO), "--link", f"udpout://127.0.0.1:{port}",
                                       "--lockstep", "--stop-time", str(steps / 1000), "--out", out, "--json"],
-                               env=_env(), capture_output=True, text=True, timeout=300)
+                               env=child_env(), capture_output=True, text=True, timeout=300)
         if v.returncode != 0:
             raise RuntimeError(f"fmulink vehicle failed: {v.stderr.strip()}")
         summary = json.loads(v.stdout.strip().splitlines()[-1])
@@ -92,12 +82,12 @@ def two_processes(steps: int) -> float:
 
 
 def pymavlink_anchor(n: int) -> float:
-    port = _free_port()
+    port = free_port()
     script = str(REPO / "bench" / "_pymavlink_rt.py")
-    server = subprocess.Popen([sys.executable, script, "serve", str(port), str(n + 50)], env=_env())
+    server = subprocess.Popen([sys.executable, script, "serve", str(port), str(n + 50)], env=child_env())
     try:
         _wait_bound(port, server)
-        out = subprocess.run([sys.executable, script, "ask", str(port), str(n)], env=_env(), capture_output=True,
+        out = subprocess.run([sys.executable, script, "ask", str(port), str(n)], env=child_env(), capture_output=True,
                              text=True, timeout=300)
         if out.returncode != 0:
             raise RuntimeError(f"the pymavlink anchor failed: {out.stderr.strip()}")

@@ -13,7 +13,6 @@ responder's, targets >= 0.8 each).
 
 from __future__ import annotations
 
-import os
 import socket
 import statistics
 import subprocess
@@ -22,7 +21,8 @@ import tempfile
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
+from bench._proc import free_port
+from bench._proc import env as child_env
 
 BARE_JSON = r"""
 import socket, sys
@@ -51,19 +51,9 @@ for k in range(int(sys.argv[2])):
 """
 
 
-def _free_port(kind=socket.SOCK_DGRAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _env():
-    return dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-
-
 def _ours(autopilot: str, port: int, seconds: float, out: Path) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "fmulink", "physics", "--autopilot", autopilot, "--port", str(port),
-                             "--stop-time", str(seconds), "--out", str(out), "--json"], env=_env(),
+                             "--stop-time", str(seconds), "--out", str(out), "--json"], env=child_env(),
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
@@ -128,13 +118,13 @@ def hil_client(port: int, frames: int, warmup: int = 200) -> float:
 def one_round(autopilot: str, frames: int, tmp: Path) -> tuple[float, float]:
     kind = socket.SOCK_DGRAM if autopilot == "ardupilot" else socket.SOCK_STREAM
     client = json_client if autopilot == "ardupilot" else hil_client
-    port = _free_port(kind)
+    port = free_port(kind)
     bare = subprocess.Popen([sys.executable, "-c", BARE_JSON if autopilot == "ardupilot" else BARE_HIL, str(port),
-                             str(frames)], env=_env())
+                             str(frames)], env=child_env())
     time.sleep(0.3)
     fps_bare = client(port, frames)
     bare.wait(30)
-    port = _free_port(kind)
+    port = free_port(kind)
     step = 0.001 if autopilot == "ardupilot" else 0.004
     ours = _ours(autopilot, port, frames * step, tmp / f"{autopilot}-run")
     fps_ours = client(port, frames)

@@ -18,40 +18,31 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import socket
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
+from bench._proc import REPO, free_port, open_fds, rss_kb
+from bench._proc import env as child_env
+
 FAULTS = "loss=0.1,dup=0.05,reorder=0.05,corrupt=0.01"
 STEP_S = 0.05  # the default scenario's step
 
 
 def _proc_sample(pid: int) -> tuple[int, int] | None:
-    try:
-        rss = next(int(line.split()[1]) for line in Path(f"/proc/{pid}/status").read_text().splitlines()
-                   if line.startswith("VmRSS:"))
-        return rss, len(os.listdir(f"/proc/{pid}/fd"))
-    except (OSError, StopIteration):
-        return None
+    rss, fds = rss_kb(pid), open_fds(pid)
+    return (rss, fds) if rss and fds is not None else None
 
 
 def _md5(path: Path) -> str:
     return hashlib.md5(path.read_bytes()).hexdigest()
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def run(steps: int = 10**6, faults: str = FAULTS) -> dict:
     work = Path(tempfile.mkdtemp(prefix="fmulink-soak-"))
-    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    env = child_env()
     key = work / "key.hex"
     key.write_text(os.urandom(32).hex() + "\n")
     stop = f"{steps * STEP_S!r}"
@@ -62,7 +53,7 @@ def run(steps: int = 10**6, faults: str = FAULTS) -> dict:
     ref_s = time.monotonic() - t0
     if ref.returncode != 0:
         raise RuntimeError(f"the reference run failed: {ref.stderr.strip()[-300:]}")
-    port = _free_port()
+    port = free_port()
     common = ["--scenario", "default", "--lockstep", "--signing-key", str(key), "--link-faults", faults]
     t0 = time.monotonic()
     stack = subprocess.Popen(fm + ["stack", "--link", f"udpin://127.0.0.1:{port}", *common, "--json"], env=env,

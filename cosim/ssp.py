@@ -280,11 +280,9 @@ def load(path: str | Path) -> Scenario:
 
 # ---- export -----------------------------------------------------------------------------------
 
-_SSV_TYPE = {"Real": "Real", "Float64": "Real", "Float32": "Real", "Boolean": "Boolean", "String": "String",
-             "Enumeration": "Integer"}
-
-
-def _ssc_type(v) -> str:
+def _ssp_type(v) -> str:
+    """The SSP type (a connector's ssc element, a parameter's ssv element) of an FMU variable: the
+    same four names in both; every integer and enumeration type is Integer."""
     return {"Real": "Real", "Float64": "Real", "Float32": "Real", "Boolean": "Boolean", "String": "String"}.get(
         v.type, "Integer")
 
@@ -366,7 +364,7 @@ def _ssd(scenario: Scenario, plants: dict, start_values: dict) -> str:
             for var, kind in used[name].items():
                 v = plant.variables[var]
                 kind = kind if kind in ("input", "output", "parameter", "calculatedParameter") else "parameter"
-                lines.append(f"          <ssd:Connector name={quoteattr(var)} kind=\"{kind}\"><ssc:{_ssc_type(v)}/>"
+                lines.append(f"          <ssd:Connector name={quoteattr(var)} kind=\"{kind}\"><ssc:{_ssp_type(v)}/>"
                              "</ssd:Connector>")
             lines.append("        </ssd:Connectors>")
         if start_values[name]:
@@ -375,7 +373,7 @@ def _ssd(scenario: Scenario, plants: dict, start_values: dict) -> str:
                       f'              <ssv:ParameterSet version="1.0" name={quoteattr(name + " start values")}>',
                       "                <ssv:Parameters>"]
             for var, value in start_values[name].items():
-                kind = _SSV_TYPE.get(plant.variables[var].type, "Integer")
+                kind = _ssp_type(plant.variables[var])
                 lines.append(f"                  <ssv:Parameter name={quoteattr(var)}><ssv:{kind}"
                              f" value={quoteattr(_literal(value, kind))}/></ssv:Parameter>")
             lines += ["                </ssv:Parameters>", "              </ssv:ParameterSet>",
