@@ -167,6 +167,9 @@ class IsolatedPlant(Plant):
         self._call("step", (t, h, self.u.copy()), t)
         self._time = t + h
 
+    def native_refusal(self) -> str | None:
+        return f"plant {self.name!r} runs in a child process (isolated)"
+
     def fast_step(self):
         return self.step
 

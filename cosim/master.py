@@ -46,7 +46,11 @@ import numpy as np
 from base.clock import to_s
 from base.errors import FmulinkError, ScenarioError
 
+from . import stepper
 from .plant import Plant, Terminated
+
+
+STEPPINGS = ("auto", "compiled", "python")
 
 
 @dataclass(frozen=True)
@@ -87,6 +91,8 @@ class RunResult:
     wall_s: float
     error: FmulinkError | None = None
     ended_by: dict | None = None  # {"plant", "fmu", "time_s"} when a plant asked to end the run (module doc)
+    stepping: str = "python"  # the loop that ran: "compiled" (cosim.stepper) or "python"
+    stepping_reason: str | None = None  # why not compiled
 
 
 @dataclass
@@ -104,6 +110,7 @@ class Master:
     record: Sequence[tuple[str, str]] | None = None  # (plant, variable); default: every output
     driven: Mapping[str, Sequence[str]] = field(default_factory=dict)  # inputs the caller writes in plant.u
     read: Mapping[str, Sequence[str]] = field(default_factory=dict)  # outputs the caller reads in plant.y
+    stepping: str = "auto"  # Master.run's loop: "auto" (compiled when it can, cosim.stepper), "compiled", "python"
 
     def __post_init__(self):
         if self.step_ns <= 0:
@@ -114,6 +121,8 @@ class Master:
         if span % self.step_ns:
             raise ScenarioError(f"stop - start = {to_s(span)} s is not a whole number of steps of {to_s(self.step_ns)} s")
         self.n_steps = span // self.step_ns
+        if self.stepping not in STEPPINGS:
+            raise ScenarioError(f"stepping must be one of {', '.join(STEPPINGS)}, got {self.stepping!r}")
         for name, n in self.every.items():
             if name not in self.plants:
                 raise ScenarioError(f"every: no plant {name!r}")
@@ -184,9 +193,7 @@ class Master:
         (after the observers were told ``finish(False)``)."""
         session = self.start(observers)
         try:
-            if not session.tight_loop():
-                while not session.done:
-                    session.step()
+            session.run_to_end()
         except FmulinkError as e:
             e.result = session.finish(False, e)
             raise
@@ -213,6 +220,7 @@ class Session:
         self.k = 0
         self.t_ns = m.start_ns
         self.ended_by: dict | None = None
+        self.stepping, self.stepping_reason = "python", "stepped one step at a time by its driver (the MAVLink vehicle, a controller)"
         names = list(m.plants)
         ins: dict[str, list[str]] = {n: [] for n in names}
         outs: dict[str, list[str]] = {n: [] for n in names}
@@ -316,8 +324,14 @@ class Session:
             u[ui] = y[yi]
         if self.ev_i < len(later) and later[self.ev_i].time_ns <= t_ns:
             self._apply_events(t_ns)
+        self._close_step(k, t_ns, self._step_plants(k, t_ns, self.schedule))
+
+    def _step_plants(self, k: int, t_ns: int, schedule) -> Terminated | None:
+        """Step each (plant, every) of ``schedule`` due in step k; the first termination request, if any
+        (the others still complete the step)."""
+        h_ns = self.master.step_ns
         ended = None
-        for plant, every in self.schedule:
+        for plant, every in schedule:
             try:
                 if every == 1:
                     plant.step(t_ns / 1e9, h_ns / 1e9)
@@ -326,10 +340,15 @@ class Session:
                         plant.advance(t_ns / 1e9, every * h_ns / 1e9)
                     if (k + 1) % every == 0:  # outputs become visible at the plant's own point
                         plant.read((t_ns + h_ns) / 1e9)
-            except Terminated as e:  # the others still complete this step
+            except Terminated as e:
                 ended = ended or e
+        return ended
+
+    def _close_step(self, k: int, t_ns: int, ended: Terminated | None) -> None:
+        """Step k is done (``ended``: a plant asked to end the run in it): advance the clock, sample."""
+        m = self.master
         self.k = k + 1
-        self.t_ns = m.start_ns + self.k * h_ns if ended is None else self._terminated(ended, t_ns)
+        self.t_ns = m.start_ns + self.k * m.step_ns if ended is None else self._terminated(ended, t_ns)
         if ended is not None and not ended.recorded:
             return
         for r, ri, y, yi in self.gathers:
@@ -344,6 +363,20 @@ class Session:
             e = later[self.ev_i]
             plants[e.plant].set(e.variable, e.value, t_ns / 1e9)
             self.ev_i += 1
+
+    def run_to_end(self) -> None:
+        """Step to the end on the compiled path when the run allows it (:mod:`cosim.stepper`), else in
+        Python; ``stepping`` and ``stepping_reason`` say which ran and why."""
+        mode = self.master.stepping
+        why = "stepping = 'python' was asked for" if mode == "python" else stepper.refusal(self)
+        if why is not None and mode == "compiled":
+            raise ScenarioError(f"the compiled stepping path cannot run this: {why}")
+        self.stepping, self.stepping_reason = ("python", why) if why else ("compiled", None)
+        if why is None:
+            stepper.CompiledLoop(self).run()
+        elif not self.tight_loop():
+            while not self.done:
+                self.step()
 
     def tight_loop(self) -> bool:
         """Run to the end in a loop specialised for the fast path (one plant with nothing to exchange);
@@ -383,4 +416,5 @@ class Session:
         for o in self.started:
             o.finish(complete)
         self.started = []
-        return RunResult(self.k, self.t_ns, complete, _time.perf_counter() - self.wall0, error, self.ended_by)
+        return RunResult(self.k, self.t_ns, complete, _time.perf_counter() - self.wall0, error, self.ended_by,
+                         self.stepping, self.stepping_reason)

@@ -13,6 +13,7 @@ at the end of a row. A write that fails (a full disk, a file size limit) raises
 
 from __future__ import annotations
 
+import ctypes
 import os
 from pathlib import Path
 from typing import Sequence
@@ -20,10 +21,57 @@ from typing import Sequence
 import numpy as np
 
 from base.clock import NS_PER_S
-from base.errors import RecordingError
+from base.errors import BuildError, RecordingError
 
 MAX_LOST_ROWS = 1000  # a kill loses at most this many rows ...
 MAX_LOST_NS = NS_PER_S  # ... or this much simulated time, whichever is less
+
+
+class CsvText:
+    """Rows of samples as CSV text, byte for byte ``repr(t / 1e9)`` and ``repr(value)`` joined by commas,
+    formatted in C (``cosim/native/csv_rows.c``, with CPython's own float repr) in one call per block;
+    in Python when that library cannot be built or a time is past 2**53 ns (~104 days)."""
+
+    def __init__(self, rows: int, columns: int):
+        self.cap = rows * (columns + 1) * 26 + 1
+        self._out = ctypes.create_string_buffer(self.cap)
+        self._fn = _csv_rows()
+
+    def rows(self, times_ns: np.ndarray, values: np.ndarray) -> bytes | memoryview:
+        n = len(times_ns)
+        if self._fn is not None and n and abs(int(times_ns[-1])) < 2**53 and abs(int(times_ns[0])) < 2**53:
+            need = n * (values.shape[1] + 1) * 26 + 1
+            if need > self.cap:
+                self.cap, self._out = need, ctypes.create_string_buffer(need)
+            times_ns = np.ascontiguousarray(times_ns, dtype=np.int64)
+            values = np.ascontiguousarray(values, dtype=np.float64)
+            size = self._fn(times_ns.ctypes.data, values.ctypes.data, n, values.shape[1], self._out, self.cap,
+                            *_PY_FLOAT_REPR)
+            if size >= 0:
+                return memoryview(self._out)[:size]
+        return "".join(repr(t / NS_PER_S) + ("," + ",".join(map(repr, row)) if row else "") + "\n"
+                       for t, row in zip(times_ns.tolist(), values.tolist())).encode()
+
+
+_CSV_ROWS: list = []
+_PY_FLOAT_REPR = (ctypes.cast(ctypes.pythonapi.PyOS_double_to_string, ctypes.c_void_p).value,
+                  ctypes.cast(ctypes.pythonapi.PyMem_Free, ctypes.c_void_p).value)
+
+
+def _csv_rows():
+    """csv_rows.c's formatter, built on first use (None when there is no C compiler)."""
+    if not _CSV_ROWS:
+        from fmus.build import shared_library
+
+        try:
+            fn = ctypes.PyDLL(str(shared_library(Path(__file__).parent / "native" / "csv_rows.c"))).fmulink_csv_rows
+            fn.restype = ctypes.c_int64
+            fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64, ctypes.c_void_p,
+                           ctypes.c_int64, ctypes.c_void_p, ctypes.c_void_p]
+        except BuildError:
+            fn = None
+        _CSV_ROWS.append(fn)
+    return _CSV_ROWS[0]
 
 
 class CsvRecorder:
@@ -41,14 +89,15 @@ class CsvRecorder:
             self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         except OSError as e:
             raise RecordingError(f"{self.path}: cannot write: {e.strerror}") from None
-        self._times: list[int] = []
+        self._times = np.empty(self.chunk, dtype=np.int64)
         self._buf = np.empty((self.chunk, len(columns)))
         self._n = 0
         self._size = 0  # bytes of whole rows on disk
-        self._write(",".join(f'"{c}"' for c in ["time", *columns]) + "\n")
+        self._text = CsvText(self.chunk, len(columns))
+        self._write((",".join(f'"{c}"' for c in ["time", *columns]) + "\n").encode())
 
-    def _write(self, text: str) -> None:
-        data = whole = text.encode()
+    def _write(self, data: bytes | memoryview) -> None:
+        whole = len(data)
         try:
             while data:
                 data = data[os.write(self._fd, data):]
@@ -58,24 +107,26 @@ class CsvRecorder:
             except OSError:
                 pass
             raise RecordingError(f"{self.path}: cannot write: {e.strerror} (kept: {self.rows} rows)") from None
-        self._size += len(whole)
+        self._size += whole
 
     def sample(self, time_ns: int, values: np.ndarray) -> None:
         self._buf[self._n] = values
-        self._times.append(time_ns)
+        self._times[self._n] = time_ns
         self._n += 1
         if self._n == self.chunk or time_ns - self._times[0] >= MAX_LOST_NS:
             self._flush()
 
+    def samples(self, times_ns: np.ndarray, values: np.ndarray) -> None:
+        """Many samples at once (the compiled stepping path hands over blocks it cut by the same rule)."""
+        self._flush()
+        self._write(self._text.rows(times_ns, values))
+        self.rows += len(times_ns)
+
     def _flush(self) -> None:
         if not self._n:
             return
-        lines = [
-            repr(t / NS_PER_S) + ("," + ",".join(map(repr, row)) if row else "")
-            for t, row in zip(self._times, self._buf[: self._n].tolist())
-        ]
-        n, self._n, self._times = self._n, 0, []
-        self._write("\n".join(lines) + "\n")
+        n, self._n = self._n, 0
+        self._write(self._text.rows(self._times[:n], self._buf[:n]))
         self.rows += n
 
     def finish(self, complete: bool) -> None:
@@ -105,13 +156,19 @@ class MemoryRecorder:
         self.times.append(time_ns)
         self._rows.append(values.copy())
 
+    def samples(self, times_ns: np.ndarray, values: np.ndarray) -> None:
+        self.times.extend(times_ns.tolist())
+        self._rows.append(values.copy())  # one 2-D block
+
     def finish(self, complete: bool) -> None:
         self.complete = complete
 
     @property
     def values(self) -> np.ndarray:
         """Samples as a 2-D array, one row per sample (without the time)."""
-        return np.array(self._rows).reshape(len(self._rows), len(self.columns))
+        if not self._rows:
+            return np.zeros((0, len(self.columns)))
+        return np.vstack(self._rows).reshape(len(self.times), len(self.columns))
 
     def result(self) -> np.ndarray:
         dtype = np.dtype([("time", np.float64)] + [(c, np.float64) for c in self.columns])
@@ -160,13 +217,35 @@ class PlotObserver:
         n = self._n
         self._t[n] = time_ns
         self._v[n] = values[self._idx]
-        self._n = n = n + 1
-        if n == len(self._t):  # keep every second sample, sample half as often from now on
-            half = n // 2
-            self._t[:half] = self._t[:n:2]
-            self._v[:half] = self._v[:n:2]
-            self._n = half
-            self._stride *= 2
+        self._n = n + 1
+        if self._n == len(self._t):
+            self._halve()
+
+    def samples(self, times_ns: np.ndarray, values: np.ndarray) -> None:
+        """Many samples at once: the same ones kept as by :meth:`sample` one at a time."""
+        i, rows = 0, len(times_ns)
+        while i < rows:
+            keep = np.arange(i + (-self._seen) % self._stride, rows, self._stride)[: len(self._t) - self._n]
+            if not len(keep):
+                self._seen += rows - i
+                return
+            n, k = self._n, len(keep)
+            self._t[n:n + k] = times_ns[keep]
+            self._v[n:n + k] = values[keep][:, self._idx]
+            self._n = n + k
+            self._seen += int(keep[-1]) + 1 - i
+            i = int(keep[-1]) + 1
+            if self._n == len(self._t):
+                self._halve()
+
+    def _halve(self) -> None:
+        """Keep every second sample, sample half as often from now on."""
+        n = self._n
+        half = n // 2
+        self._t[:half] = self._t[:n:2]
+        self._v[:half] = self._v[:n:2]
+        self._n = half
+        self._stride *= 2
 
     def finish(self, complete: bool) -> None:
         import matplotlib

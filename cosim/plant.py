@@ -34,6 +34,7 @@ import os
 import shutil
 import zipfile
 from collections import deque
+from dataclasses import dataclass
 from ctypes import POINTER, byref, c_double, c_int, c_uint
 from pathlib import Path
 from typing import Mapping, Sequence
@@ -567,6 +568,51 @@ class Plant:
 
         return step
 
+    # ---- the compiled stepping path (cosim.stepper) ----------------------------------------
+
+    def native_refusal(self) -> str | None:
+        """Why compiled code cannot step this plant through its C functions (None: it can)."""
+        if self.interface != "cs":
+            return f"plant {self.name!r} is model exchange (integrated in Python)"
+        if self._fmu is None:
+            return f"plant {self.name!r} is not instantiated"
+        return None
+
+    def native(self) -> "NativeCalls":
+        """The instance and the C functions :meth:`step` calls, for compiled code; valid until the next
+        :meth:`bind`, :meth:`reset` or :meth:`close` (see :meth:`native_refusal` first)."""
+        from ctypes import c_void_p, cast
+
+        dll = self._fmu.dll
+        names = ("fmi3SetFloat64", "fmi3DoStep", "fmi3GetFloat64") if self.fmi3 else ("fmi2SetReal", "fmi2DoStep",
+                                                                                      "fmi2GetReal")
+        set_, step, get = (cast(getattr(dll, n), c_void_p).value for n in names)
+        groups = []
+        for _getter, vrs, idx, n, call in self._y_other:  # the outputs Plant.step reads per type
+            kind = call[7:]
+            code = NATIVE_TYPES.index("Int32" if kind in ("Integer", "Boolean") and not self.fmi3 else kind)
+            groups.append(NativeGroup(code, cast(getattr(dll, call), c_void_p).value, (c_uint * len(vrs))(*vrs), n,
+                                      np.ascontiguousarray(idx, dtype=np.int64)))
+        real_idx = None if self._y_all_real else np.ascontiguousarray(self._y_real_idx, dtype=np.int64)
+        return NativeCalls(self.fmi3, self._c, set_, step, get, self._u_vr, self.u, self._y_vr, self._y_real, self.y,
+                           real_idx, tuple(groups))
+
+    def native_failed(self, call: str, status: int, t: float, h: float, terminate_at: float | None = None,
+                      group: int = -1) -> Exception:
+        """The exception :meth:`step` raises when ``call`` ("set", "step" or "get", the latter at t + h;
+        ``group``: which of :meth:`native`'s typed getters, -1 the Reals) returned ``status`` in compiled
+        code; ``terminate_at``: an FMI 3.0 termination request's time."""
+        if call == "set":
+            return self._fail("fmi2SetReal", status, t)
+        if call == "get":
+            return self._fail("fmi2GetReal" if group < 0 else self._y_other[group][4], status, t + h)
+        self._fmi3_end = terminate_at
+        return self._step_failed(status, t, h)
+
+    def stepped_to(self, t: float) -> None:
+        """Compiled code advanced the plant to ``t`` (what :meth:`step` keeps for messages and ``get``)."""
+        self._time = t
+
     def step(self, t: float, h: float) -> None:
         """Advance from ``t`` to ``t + h`` with the inputs in ``u``; afterwards ``y`` holds the outputs at t + h."""
         c = self._c
@@ -783,6 +829,41 @@ class Plant:
         if self._enter_event.value or state_event or time_event:
             self._call(self._fmu.enterEventMode, "fmi3EnterEventMode" if self.fmi3 else "fmi2EnterEventMode", t1)
             self._me_event_iteration(t1)
+
+
+NATIVE_TYPES = ("Float64", "Float32", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64",
+                "Boolean")  # the type codes of cosim/native/stepper.c (FMI 2.0 Integer and fmi2Boolean: Int32)
+
+
+@dataclass(frozen=True)
+class NativeGroup:
+    """Outputs of one type read with their own getter (``n`` values, into ``y[idx]``)."""
+
+    type: int  # index in NATIVE_TYPES
+    get: int
+    vr: object  # ctypes c_uint array
+    n: int
+    idx: np.ndarray
+
+
+@dataclass(frozen=True)
+class NativeCalls:
+    """One co-simulation instance as compiled code calls it (:meth:`Plant.native`): the FMI 2.0 or 3.0
+    ``SetReal``/``SetFloat64``, ``DoStep`` and ``GetReal``/``GetFloat64`` addresses, the value
+    references of ``u`` and of the Real outputs, and the buffers they are read from and written to."""
+
+    fmi3: bool
+    instance: int
+    set: int
+    step: int
+    get: int
+    u_vr: object  # ctypes c_uint array
+    u: np.ndarray
+    y_vr: object  # the scalar Real outputs ...
+    y: np.ndarray  # ... read into this buffer
+    y_all: np.ndarray  # every output slot (Plant.y; ``y`` itself when every output is a scalar Real)
+    real_idx: np.ndarray | None  # where each scalar Real goes in y_all (None: y is y_all)
+    groups: tuple[NativeGroup, ...]  # the other outputs, by type
 
 
 def _start_float(v) -> float:

@@ -197,7 +197,7 @@ def build_master(scenario: Scenario, plants: dict[str, Plant], driven: dict[str,
             plants=plants, start_ns=sim.start_ns, stop_ns=sim.stop_ns, step_ns=sim.step_ns,
             every={p.name: p.every for p in scenario.plants}, start_values=start_values,
             connections=scenario.connections, events=scenario.events,
-            record=record, driven=driven, read=read or {})
+            record=record, driven=driven, read=read or {}, stepping=sim.stepping)
     except ScenarioError as e:
         raise ScenarioError(f"{scenario.source}: {e}") from None
 
@@ -225,7 +225,7 @@ def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | No
     folder = (Path(out_dir) if out_dir is not None else default_out_dir(scenario)).resolve()
     summary = {"status": "error", "complete": False, "scenario": scenario.name, "scenario_file": scenario.source,
                "plant": None, "steps": 0, "sim_time_s": 0.0, "wall_s": 0.0, "results": None, "plot": None,
-               "folder": str(folder), "error": None}
+               "folder": str(folder), "error": None, "stepping": None, "stepping_reason": None}
     plants: dict[str, Plant] = {}
     result = None
     started = False
@@ -267,7 +267,8 @@ def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | No
             p.close()
         if result is not None:
             summary.update(steps=result.steps, sim_time_s=to_s(result.end_ns - scenario.simulation.start_ns),
-                           ended_by=ended_by(result))
+                           ended_by=ended_by(result), stepping=result.stepping,
+                           stepping_reason=result.stepping_reason)
         summary["wall_s"] = round(time.perf_counter() - wall0, 6)
         if lock is not None:
             try:

@@ -63,7 +63,7 @@ from base.clock import to_ns
 from base.errors import ScenarioError
 from base.tables import TableReader, split_ref, type_name
 
-from .master import Connection, Event
+from .master import STEPPINGS, Connection, Event
 from .plant import INTERFACES, SOLVERS
 
 Value = float | int | bool
@@ -93,6 +93,7 @@ class Simulation:
     transport: str = "direct"  # direct (no MAVLink) | inproc | loopback | udp | tcp
     isolate: bool = False  # each plant's FMU in a child process (cosim.isolated): a crash ends the run cleanly
     run_timeout_s: float | None = None  # wall seconds before an isolated run is stopped (a hung FMU)
+    stepping: str = "auto"  # the master's loop: auto (compiled when the run allows it) | compiled | python
 
 
 class Section(Protocol):
@@ -177,6 +178,8 @@ class Scenario:
             out["simulation"]["isolate"] = True
         if s.run_timeout_s is not None:
             out["simulation"]["run_timeout"] = s.run_timeout_s
+        if s.stepping != "auto":
+            out["simulation"]["stepping"] = s.stepping
         for name, table in self.tables.items():
             out[name] = dict(table)
         output = {}
@@ -207,7 +210,8 @@ def parse(raw: Mapping[str, Any], source: str, base_dir: Path, name: str, sectio
     name = top.get("name", (str,), "a string", name)
     description = top.get("description", (str,), "a string", "")
     sr = TableReader(source, top.get("simulation", (dict,), "a table", {}), "simulation",
-                     {"start_time", "stop_time", "step", "seed", "plant", "transport", "isolate", "run_timeout"})
+                     {"start_time", "stop_time", "step", "seed", "plant", "transport", "isolate", "run_timeout",
+                      "stepping"})
     simulation = _simulation(sr)
     plants = _plants(top, base_dir)
     names = [p.name for p in plants]
@@ -253,8 +257,11 @@ def _simulation(sr: TableReader) -> Simulation:
     timeout = sr.get("run_timeout", (int, float), "a number of seconds", None)
     if timeout is not None and not timeout > 0:
         raise sr.error("run_timeout", f"must be positive, got {timeout!r}")
+    stepping = sr.get("stepping", (str,), "a stepping name", "auto")
+    if stepping not in STEPPINGS:
+        raise sr.error("stepping", f"expected one of {', '.join(STEPPINGS)}, got {stepping!r}")
     return Simulation(start, stop, step, seed, main, transport, isolate or timeout is not None,
-                      float(timeout) if timeout is not None else None)
+                      float(timeout) if timeout is not None else None, stepping)
 
 
 def _plants(top: TableReader, base_dir: Path) -> tuple[PlantSpec, ...]:

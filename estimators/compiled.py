@@ -11,17 +11,14 @@ tested) and returns each filter's position MSE: the fitness of noise tuning
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import os
-import subprocess
-import tempfile
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from base.errors import BuildError, EstimatorError
+from base.errors import EstimatorError
 
 from .arm import NOMINAL
 
@@ -33,26 +30,11 @@ _I = ctypes.POINTER(ctypes.c_int)
 
 def library(name: str) -> ctypes.CDLL:
     """The kernel NAME (``kernels/NAME.c``), compiled on first use and cached."""
-    if name in _LIBS:
-        return _LIBS[name]
-    from fmus.build import _compiler_identity, cache_dir, compiler
+    if name not in _LIBS:
+        from fmus.build import shared_library
 
-    src = KERNELS / f"{name}.c"
-    cc = compiler()
-    key = hashlib.sha256(src.read_bytes() + _compiler_identity(cc).encode()).hexdigest()[:16]
-    out = cache_dir() / "kernels" / f"{name}-{key}.so"
-    if not out.is_file():
-        out.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=out.parent) as tmp:
-            tmp_so = Path(tmp) / out.name
-            cmd = cc + ["-O2", "-shared", "-fPIC", "-o", str(tmp_so), str(src), "-lm"]
-            proc = subprocess.run(cmd, capture_output=True, text=True)
-            if proc.returncode != 0:
-                raise BuildError(f"compiling kernel {src}: {proc.stderr.strip().splitlines()[-1:]}")
-            os.replace(tmp_so, out)
-    lib = ctypes.CDLL(str(out))
-    _LIBS[name] = lib
-    return lib
+        _LIBS[name] = ctypes.CDLL(str(shared_library(KERNELS / f"{name}.c")))
+    return _LIBS[name]
 
 
 def _threads() -> int:

@@ -32,6 +32,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from base.errors import FmulinkError, ScenarioError
+from cosim.master import STEPPINGS
 from cosim.scenario import TRANSPORTS
 
 
@@ -53,6 +54,9 @@ def _parser() -> argparse.ArgumentParser:
                      "the recording kept")
     run.add_argument("--run-timeout", type=float, metavar="S",
                      help="stop the run after S wall seconds (implies --isolate: a hung FMU is killed)")
+    run.add_argument("--stepping", choices=STEPPINGS,
+                     help="the master's loop: auto (default: compiled when the run allows it, else Python), compiled "
+                     "(an error if it cannot), python")
     run.add_argument("--stop-time", type=float, metavar="S", help="override the stop time [s]")
     run.add_argument("--step", type=float, metavar="S", help="override the base communication step [s]")
     run.add_argument("--seed", type=int, metavar="N", help="override the scenario seed")
@@ -223,6 +227,8 @@ def _overrides(scenario, args):
         changes["transport"] = args.transport
     if getattr(args, "isolate", False):
         changes["isolate"] = True
+    if getattr(args, "stepping", None) is not None:
+        changes["stepping"] = args.stepping
     if getattr(args, "run_timeout", None) is not None:
         if not args.run_timeout > 0:
             raise ScenarioError(f"--run-timeout: must be positive, got {args.run_timeout!r}")
@@ -242,7 +248,8 @@ def _print_summary(args, s: dict) -> None:
         print(json.dumps(_public(s)))
         return
     print(f"ran {s['scenario']} ({Path(s['plant']).name}): {s['steps']} steps, {s['sim_time_s']:g} s simulated "
-          f"in {s['wall_s']:.3f} s" + (f" over {s['transport']}" if s.get("transport") not in (None, "direct") else ""))
+          f"in {s['wall_s']:.3f} s" + (f" over {s['transport']}" if s.get("transport") not in (None, "direct") else "")
+          + (f", {s['stepping']} stepping" if s.get("stepping") else ""))
     end = s.get("ended_by") or {}
     if end.get("by") == "plant":
         print(f"ended by plant {end['plant']!r} ({end['fmu']}): it requested termination at t = {end['time_s']:g} s")

@@ -98,9 +98,9 @@ def plant_names() -> tuple[str, ...]:
     return tuple(sorted(p.stem for p in PLANTS_DIR.glob("*.toml")))
 
 
-def load_interface(name: str) -> PlantInterface:
-    """Read and check ``fmus/plants/NAME.toml``."""
-    path = PLANTS_DIR / f"{name}.toml"
+def load_interface(name: str, plants_dir: Path = PLANTS_DIR) -> PlantInterface:
+    """Read and check ``fmus/plants/NAME.toml`` (or ``NAME.toml`` in ``plants_dir``)."""
+    path = plants_dir / f"{name}.toml"
     if not path.is_file():
         raise BuildError(f"unknown plant {name!r}: no {path} (plants: {', '.join(plant_names())})")
     with path.open("rb") as f:
@@ -376,16 +376,44 @@ def cache_dir() -> Path:
     return (Path(xdg) if xdg else Path.home() / ".cache") / "fmulink"
 
 
-def _sources(name: str) -> dict[str, bytes]:
-    files = {f"{name}.toml": (PLANTS_DIR / f"{name}.toml").read_bytes(),
-             f"{name}.c": (PLANTS_DIR / f"{name}.c").read_bytes()}
+def shared_library(src: Path, flags: tuple[str, ...] = ("-O2",)) -> Path:
+    """The shared library compiled from the one C file ``src``, cached like the FMUs (keyed by the
+    source, the flags and the compiler) and built on first use; used for fmulink's own compiled code
+    (the master's stepping loop, the estimators' kernels), which is never an FMU."""
+    cc = compiler()
+    key = hashlib.sha256(src.read_bytes() + repr(flags).encode() + _compiler_identity(cc).encode()).hexdigest()[:16]
+    out = cache_dir() / "native" / f"{src.stem}-{key}.so"
+    if out.is_file():
+        return out
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=out.parent) as tmp:
+        tmp_so = Path(tmp) / out.name
+        cmd = cc + [*flags, "-std=c99", "-Wall", "-shared", "-fPIC", "-o", str(tmp_so), str(src), "-lm"]
+        try:
+            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+        except (OSError, subprocess.SubprocessError) as e:
+            raise BuildError(f"compiling {src}: the compiler failed to run: {e}") from None
+        if proc.returncode != 0:
+            first = (proc.stderr.strip().splitlines() or ["(no output)"])[0]
+            raise BuildError(f"compiling {src} failed: {first}")
+        os.replace(tmp_so, out)
+    return out
+
+
+def _sources(name: str, plants_dir: Path = PLANTS_DIR) -> dict[str, bytes]:
+    files = {f"{name}.toml": (plants_dir / f"{name}.toml").read_bytes(),
+             f"{name}.c": (plants_dir / f"{name}.c").read_bytes()}
     for g in GLUE_FILES:
         files[g] = (GLUE_DIR / g).read_bytes()
     return files
 
 
-def build(name: str, interfaces: tuple[str, ...] | None = None, fmi_version: str = "2.0") -> Path:
+def build(name: str, interfaces: tuple[str, ...] | None = None, fmi_version: str = "2.0",
+          plants_dir: Path = PLANTS_DIR) -> Path:
     """Return the path of plant NAME's .fmu, building it first if the cache has no current one.
+
+    ``plants_dir`` holds NAME.toml and NAME.c (default ``fmus/plants``; the benchmarks keep their own
+    small plants in ``bench/fmus``).
 
     ``interfaces`` selects the FMI interfaces of the build (default: those the plant declares);
     ``("me",)`` builds a model-exchange-only FMU, ``("cs",)`` a co-simulation-only one.
@@ -394,7 +422,7 @@ def build(name: str, interfaces: tuple[str, ...] | None = None, fmi_version: str
     """
     import fmpy
 
-    iface = load_interface(name)
+    iface = load_interface(name, plants_dir)
     if fmi_version not in FMI_VERSIONS:
         raise BuildError(f"FMI version must be one of {FMI_VERSIONS}, got {fmi_version!r}")
     if fmi_version == "3.0":
@@ -405,7 +433,7 @@ def build(name: str, interfaces: tuple[str, ...] | None = None, fmi_version: str
         raise BuildError(f"plant {name!r} supports interfaces {iface.interfaces}, not {tuple(sorted(unsupported))}")
     cc = compiler()
     headers = _fmi_headers_dir()
-    sources = _sources(name)
+    sources = _sources(name, plants_dir)
     h = hashlib.sha256()
     for k in sorted(sources):
         h.update(k.encode() + b"\0" + sources[k] + b"\0")

@@ -1,0 +1,185 @@
+"""The master's compiled stepping path: stretches of base steps run in C, bit for bit as the Python loop.
+
+``cosim/native/stepper.c`` (built on first use into fmulink's cache, like the plants) does what
+:meth:`cosim.master.Session.step` does for every step of a stretch: connections as pointer arrays,
+multi-rate decimation, each FMU's ``SetReal``/``DoStep``/``GetReal`` (FMI 2.0) or
+``SetFloat64``/``DoStep``/``GetFloat64`` (FMI 3.0) called through the pointers :meth:`Plant.native`
+resolved once, and the recorded values appended to a preallocated block. Python runs only between
+stretches: it hands each block to the observers' ``samples`` (at most ``chunk`` rows or one second of
+simulated time, the recorder's no-data-loss rule), applies timed events by running that one step
+with :meth:`Session.step`, and turns a failed call into the exception the Python loop raises
+(:meth:`Plant.native_failed`): the same one-line error, or a termination request that ends the run
+normally after the other plants complete the step.
+
+:func:`refusal` says why a session cannot take this path (``None`` if it can): a plant that is model
+exchange, exchanges non-Real outputs or runs isolated; an observer without ``samples`` (a Python
+observer that wants every sample as it happens); no C compiler. :meth:`Master.run` then runs the
+Python loop, and the run's ``stepping`` says which one ran.
+"""
+
+from __future__ import annotations
+
+import ctypes
+from ctypes import POINTER, byref, c_double, c_int64, c_void_p
+from pathlib import Path
+
+import numpy as np
+
+from base.errors import BuildError
+
+from .observers import MAX_LOST_NS, MAX_LOST_ROWS
+from .plant import Terminated
+
+SOURCE = Path(__file__).parent / "native" / "stepper.c"
+_CALLS = ("set", "step", "get")
+_LIB: list = []
+
+
+class _Group(ctypes.Structure):  # stepper.c's Group
+    _fields_ = [("type", c_int64), ("get", c_void_p), ("nvr", c_int64), ("vr", c_void_p), ("n", c_int64),
+                ("idx", c_void_p), ("scratch", c_void_p)]
+
+
+class _Unit(ctypes.Structure):  # stepper.c's Unit
+    _fields_ = [("fmi3", c_int64), ("every", c_int64), ("instance", c_void_p), ("set", c_void_p), ("step", c_void_p),
+                ("get", c_void_p), ("nu", c_int64), ("ny", c_int64), ("u_vr", c_void_p), ("u", c_void_p),
+                ("y_vr", c_void_p), ("y", c_void_p), ("y_all", c_void_p), ("real_idx", c_void_p),
+                ("n_groups", c_int64), ("groups", c_void_p)]
+
+
+class _Failure(ctypes.Structure):  # stepper.c's Failure
+    _fields_ = [("unit", c_int64), ("call", c_int64), ("status", c_int64), ("group", c_int64),
+                ("terminate", c_int64), ("early", c_int64), ("last", c_double)]
+
+
+def library():
+    """stepper.c, compiled on first use; loaded with the GIL kept (FMU log callbacks are Python)."""
+    if not _LIB:
+        from fmus.build import shared_library
+
+        lib = ctypes.PyDLL(str(shared_library(SOURCE, ("-O2",))))
+        f = lib.fmulink_run
+        f.restype = ctypes.c_int
+        f.argtypes = [POINTER(_Unit), c_int64, c_void_p, c_void_p, c_int64, c_void_p, c_int64, c_int64, c_int64,
+                      c_int64, c_int64, c_void_p, c_void_p, c_int64, c_int64, POINTER(c_int64), POINTER(c_int64),
+                      POINTER(_Failure)]
+        _LIB.append(f)
+    return _LIB[0]
+
+
+def refusal(session) -> str | None:
+    """Why ``session`` (a :class:`cosim.master.Session`) cannot run on the compiled path; None if it can."""
+    for name, plant in session.master.plants.items():
+        if why := plant.native_refusal():
+            return why
+    for o in session.observers:
+        if not hasattr(o, "samples"):
+            return f"observer {type(o).__name__} takes samples one at a time (no samples())"
+    try:
+        library()
+    except BuildError as e:
+        return f"the compiled loop could not be built: {e}"
+    return None
+
+
+def _addresses(pairs) -> ctypes.Array:
+    """Element addresses ``array.ctypes.data + 8 * index`` of (float64 array, index) pairs."""
+    return (c_void_p * max(1, len(pairs)))(*[a.ctypes.data + 8 * i for a, i in pairs])
+
+
+class CompiledLoop:
+    """Runs a :class:`cosim.master.Session` to its end on the compiled path (see the module doc)."""
+
+    def __init__(self, session):
+        self.s = s = session
+        m = s.master
+        self.run_c = library()
+        self.plants = [p for p, _ in s.schedule]
+        self.every = [e for _, e in s.schedule]
+        self.calls = [p.native() for p in self.plants]  # keeps the buffers and vr arrays alive
+        self.keep: list = []  # and the typed getters' tables and scratch buffers
+        units = (_Unit * max(1, len(self.calls)))()
+        for u, c, every in zip(units, self.calls, self.every):
+            u.fmi3, u.every, u.instance, u.set, u.step, u.get = int(c.fmi3), every, c.instance, c.set, c.step, c.get
+            u.nu, u.ny = len(c.u), len(c.y)
+            u.u_vr, u.u = ctypes.addressof(c.u_vr), c.u.ctypes.data
+            u.y_vr, u.y, u.y_all = ctypes.addressof(c.y_vr), c.y.ctypes.data, c.y_all.ctypes.data
+            u.real_idx = None if c.real_idx is None else c.real_idx.ctypes.data
+            groups = (_Group * max(1, len(c.groups)))()
+            for g, ng in zip(groups, c.groups):
+                scratch = np.zeros(ng.n, dtype=np.float64)  # 8 bytes a value: room for every type
+                self.keep.append(scratch)
+                g.type, g.get, g.nvr, g.vr, g.n = ng.type, ng.get, len(ng.vr), ctypes.addressof(ng.vr), ng.n
+                g.idx, g.scratch = ng.idx.ctypes.data, scratch.ctypes.data
+            u.n_groups, u.groups = len(c.groups), ctypes.addressof(groups)
+            self.keep.append(groups)
+        self.units = units
+        plants = m.plants
+        links = [((plants[c.dst].u, plants[c.dst].inputs.index(c.dst_var)),
+                  (plants[c.src].y, plants[c.src].outputs.index(c.src_var))) for c in m.connections]
+        self.link_dst = _addresses([d for d, _ in links])
+        self.link_src = _addresses([src for _, src in links])
+        self.n_links = len(links)
+        rec = [(plants[p].y, plants[p].outputs.index(v)) for p, v in m.record_columns]
+        self.rec_src = _addresses(rec)
+        self.n_rec = len(rec)
+        self.rows_max = min([MAX_LOST_ROWS, 512] + [o.chunk for o in s.observers if hasattr(o, "chunk")])
+        self.times = np.zeros(self.rows_max, dtype=np.int64)
+        self.rows = np.zeros((self.rows_max, self.n_rec))
+        self.k_out, self.n_out, self.fail = c_int64(), c_int64(), _Failure()
+
+    def run(self) -> None:
+        """Step to the stop time (or the end a plant asks for); raises as :meth:`Session.step` does."""
+        s, m = self.s, self.s.master
+        while not s.done:
+            k_stop = m.n_steps
+            if s.ev_i < len(s.later):  # the next event's step runs in Python (Session.step applies it)
+                k_stop = min(k_stop, max(s.k, -((m.start_ns - s.later[s.ev_i].time_ns) // m.step_ns)))
+            if s.k < k_stop:
+                self._stretch(k_stop)
+            elif not s.done:
+                s.step()
+
+    def _stretch(self, k_stop: int) -> None:
+        s, m = self.s, self.s.master
+        while s.k < k_stop and s.ended_by is None:
+            k0 = s.k
+            rc = self.run_c(self.units, len(self.plants), self.link_dst, self.link_src, self.n_links, self.rec_src,
+                            self.n_rec, m.start_ns, m.step_ns, k0, k_stop, self.times.ctypes.data,
+                            self.rows.ctypes.data, self.rows_max, MAX_LOST_NS, byref(self.k_out), byref(self.n_out),
+                            byref(self.fail))
+            k, n = self.k_out.value, self.n_out.value
+            if n:
+                times, rows = self.times[:n], self.rows[:n]
+                for o in s.observers:
+                    o.samples(times, rows)
+            s.k, s.t_ns = k, m.start_ns + k * m.step_ns
+            self._stepped_to(k, failed=rc == 2)
+            if rc == 2:
+                self._failed(k)
+
+    def _stepped_to(self, k: int, failed: bool) -> None:
+        """Tell each plant the time it reached (as Plant.step keeps it): through step k - 1, and through
+        step k for the plants before the one that failed in step k."""
+        m, h_ns = self.s.master, self.s.master.step_ns
+        for j, (plant, every) in enumerate(zip(self.plants, self.every)):
+            kc = k if failed and j < self.fail.unit else k - 1
+            if kc >= 0:
+                last = kc - kc % every
+                plant.stepped_to((m.start_ns + last * h_ns) / 1e9 + every * h_ns / 1e9)
+
+    def _failed(self, k: int) -> None:
+        s, m, f = self.s, self.s.master, self.fail
+        j, call = f.unit, _CALLS[f.call]
+        plant, every = self.plants[j], self.every[j]
+        t_ns = m.start_ns + k * m.step_ns
+        t, h = t_ns / 1e9, every * m.step_ns / 1e9
+        if call == "get" and every > 1:  # a multi-rate plant's outputs are read at its own point
+            t, h = (t_ns + m.step_ns) / 1e9, 0.0
+        terminate_at = (f.last if f.early else t + h) if f.terminate else None
+        e = plant.native_failed(call, f.status, t, h, terminate_at, f.group)
+        if not isinstance(e, Terminated):
+            raise e
+        # a termination request: the other plants still complete this step, as in Session.step
+        more = s._step_plants(k, t_ns, s.schedule[j + 1:])
+        s._close_step(k, t_ns, e or more)

@@ -1,0 +1,188 @@
+"""The master's compiled stepping path (cosim.stepper): chosen by itself when a run allows it, bit for
+bit the Python loop's results (values, times, CSV bytes, errors, termination), and the Python loop
+when it does not (with the reason in the summary)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+import fmus
+from base.errors import ScenarioError, SimulationError
+from cosim.master import Connection, Event, Master
+from cosim.observers import CsvText, MemoryRecorder
+from cosim.plant import Plant
+from tests.conftest import assert_one_line_error
+from tests.test_ssp import mixed_scenario, pythonfmu_ramp  # noqa: F401  (fixtures)
+
+S = 1_000_000_000
+
+
+def both(make_plants, **master_kw):
+    """Run the same system on the Python loop and on the compiled path: [(result, recorder, error)]."""
+    out = []
+    for stepping in ("python", "auto"):
+        plants = make_plants()
+        rec = MemoryRecorder()
+        try:
+            result, error = Master(plants=plants, stepping=stepping, **master_kw).run([rec]), None
+        except SimulationError as e:
+            result, error = e.result, str(e)
+        finally:
+            for p in plants.values():
+                p.close()
+        out.append((result, rec, error))
+    return out
+
+
+def assert_same(runs, compiled=True):
+    (rp, mp, ep), (rc, mc, ec) = runs
+    assert rp.stepping == "python" and rc.stepping == ("compiled" if compiled else "python"), rc.stepping_reason
+    assert ep == ec
+    assert (rp.steps, rp.end_ns, rp.complete, rp.ended_by) == (rc.steps, rc.end_ns, rc.complete, rc.ended_by)
+    assert mp.times == mc.times and mp.columns == mc.columns
+    assert mp.values.tobytes() == mc.values.tobytes()  # bit for bit, NaN payloads included
+
+
+@pytest.mark.parametrize("name", ["stochastic", "two_link", "uav_open_loop", "ardupilot_quadrotor"])
+def test_shipped_scenarios_step_compiled_bit_for_bit(cli, tmp_path, name):
+    summaries = {}
+    for stepping in ("python", "auto"):
+        proc = cli("run", name, "--stepping", stepping, "--stop-time", "3", "--out", str(tmp_path / stepping), "--json")
+        assert proc.returncode == 0, proc.stderr
+        summaries[stepping] = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert summaries["python"]["stepping"] == "python"
+    assert summaries["auto"]["stepping"] == "compiled" and summaries["auto"]["stepping_reason"] is None
+    csv = [(tmp_path / s / "results.csv").read_bytes() for s in ("python", "auto")]
+    assert csv[0] == csv[1] and csv[0].count(b"\n") > 3
+
+
+def test_ssp_system_of_other_tools_fmus_steps_compiled_bit_for_bit(cli, tmp_path, mixed_scenario):  # noqa: F811
+    """Four FMUs (pythonfmu's, a C probe with Integer/Enumeration/Boolean outputs, two plants), three
+    connections, run from the exported .ssp on both paths."""
+    assert cli("export-ssp", str(mixed_scenario), str(tmp_path / "m.ssp")).returncode == 0
+    for stepping in ("python", "auto"):
+        proc = cli("run", str(tmp_path / "m.ssp"), "--stepping", stepping, "--out", str(tmp_path / stepping), "--json")
+        assert proc.returncode == 0, proc.stderr
+        assert json.loads(proc.stdout.strip().splitlines()[-1])["stepping"] == ("python" if stepping == "python"
+                                                                               else "compiled")
+    assert (tmp_path / "python" / "results.csv").read_bytes() == (tmp_path / "auto" / "results.csv").read_bytes()
+
+
+def test_multirate_events_fmi2_and_fmi3_in_one_system():
+    def plants():
+        return {"a": Plant(fmus.path("stochastic"), name="a"),
+                "b": Plant(fmus.path("stochastic", fmi_version="3.0"), name="b"),
+                "c": Plant(fmus.path("stochastic"), name="c")}
+
+    runs = both(plants, start_ns=0, stop_ns=2100 * S, step_ns=S, every={"b": 3, "c": 5},
+                connections=[Connection("a", "y", "b", "s"), Connection("b", "x", "c", "r")],
+                events=[Event(25 * S + 1, "a", "r", 0.5), Event(600 * S, "b", "r", -1.0), Event(600 * S, "c", "Qw", 0.2),
+                        Event(1999 * S, "a", "r", 2.0)],
+                start_values={"a": {"seed": 1}, "b": {"seed": 2}, "c": {"seed": 3}})
+    assert_same(runs)
+    assert runs[1][0].complete and len(runs[1][1].times) == 2101
+
+
+def test_every_fmi3_type_and_arrays_beside_a_plant(c_fmu):
+    probe = c_fmu("probe3", resources={"config.txt": "1e9\n"}, fmi3=True)
+    runs = both(lambda: {"p": Plant(probe, name="p"), "s": Plant(fmus.path("stochastic"), name="s")},
+                start_ns=0, stop_ns=2 * S, step_ns=S // 100, connections=[Connection("p", "x", "s", "r")],
+                start_values={"s": {"Ts": 0.01}})
+    assert_same(runs)
+    assert {"p.u64", "p.flag", "p.level", "p.arr[3]", "p.mat[2][1]", "p.f32"} <= set(runs[1][1].columns)
+
+
+def test_an_fmu_error_mid_stretch_is_the_same_error_and_recording():
+    """The second plant's doStep returns fmi2Error (its state overflows) a step after an event: the
+    same message, the same samples kept."""
+    def plants():
+        return {"a": Plant(fmus.path("stochastic"), name="a"), "b": Plant(fmus.path("stochastic"), name="b")}
+
+    runs = both(plants, start_ns=0, stop_ns=100 * S, step_ns=S, connections=[Connection("a", "y", "b", "s")],
+                events=[Event(10 * S, "b", "a", 1e200)])
+    assert_same(runs)
+    (_, _, error), (result, rec, _) = runs
+    assert "plant 'b'" in error and "fmi2DoStep returned fmi2Error at t = " in error and "non-finite" in error
+    assert not result.complete and rec.complete is False and len(rec.times) == result.steps + 1
+
+
+def test_fmi3_error_and_termination_requests(c_fmu):
+    runs = both(lambda: {"s": Plant(fmus.path("stochastic", fmi_version="3.0"), name="s")}, start_ns=0,
+                stop_ns=100 * S, step_ns=S, events=[Event(10 * S, "s", "a", 1e200)])
+    assert_same(runs)
+    assert "fmi3DoStep returned fmi3Error" in runs[1][2]
+    probe = c_fmu("probe3", resources={"config.txt": "0.55\n"}, fmi3=True)
+    runs = both(lambda: {"p": Plant(probe, name="p")}, start_ns=0, stop_ns=2 * S, step_ns=S // 100)
+    assert_same(runs)
+    assert runs[1][0].complete and runs[1][0].ended_by["plant"] == "p"
+
+
+def test_termination_in_a_system_the_others_complete_the_step(c_fmu):
+    early, late = (c_fmu("probe2", resources={"config.txt": cfg}) for cfg in ("0 0.3\n", "0 5\n"))
+    for order in (("early", "late"), ("late", "early")):  # the terminating plant first, then last
+        paths = {"early": early, "late": late}
+        runs = both(lambda: {n: Plant(paths[n], name=n) for n in order}, start_ns=0, stop_ns=2 * S,
+                    step_ns=S // 10, record=[("early", "h"), ("late", "h")])
+        assert_same(runs)
+        result, rec, _ = runs[1]
+        assert result.complete and result.ended_by["plant"] == "early" and math.isclose(rec.times[-1], 0.3 * S)
+        assert rec.values[-1][0] == rec.values[-1][1]
+
+
+def test_runs_it_cannot_take_fall_back_to_python_and_say_why(c_fmu, tmp_path):
+    me = both(lambda: {"p": Plant(fmus.path("uav", ("me",)), name="p")}, start_ns=0, stop_ns=S, step_ns=S // 100)
+    assert_same(me, compiled=False)
+    assert "model exchange" in me[1][0].stepping_reason
+
+    class PerSample:  # a Python observer: wants each sample as it happens
+        def start(self, columns): self.n = 0
+        def sample(self, t, v): self.n += 1
+        def finish(self, complete): pass
+
+    plant = Plant(fmus.path("stochastic"), name="p")
+    try:
+        result = Master(plants={"p": plant}, start_ns=0, stop_ns=10 * S, step_ns=S).run([PerSample()])
+        assert result.stepping == "python" and "PerSample" in result.stepping_reason
+        with pytest.raises(ScenarioError, match="compiled stepping path cannot run this: observer PerSample"):
+            Master(plants={"p": plant}, start_ns=0, stop_ns=10 * S, step_ns=S, stepping="compiled").run([PerSample()])
+    finally:
+        plant.close()
+
+
+def test_isolated_and_driven_runs_say_why_in_the_summary(cli, tmp_path):
+    proc = cli("run", "stochastic", "--isolate", "--stop-time", "5", "--out", str(tmp_path / "iso"), "--json")
+    s = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert s["stepping"] == "python" and "child process" in s["stepping_reason"]
+    proc = cli("run", "stochastic", "--isolate", "--stepping", "compiled", "--out", str(tmp_path / "no"))
+    assert_one_line_error(proc, "compiled stepping path cannot run this", "child process")
+
+
+def test_csv_text_is_python_repr_byte_for_byte():
+    rng = np.random.default_rng(5)
+    values = np.concatenate([rng.normal(size=(60, 3)) * 10.0 ** rng.integers(-320, 300, size=(60, 3)),
+                             [[np.nan, np.inf, -np.inf], [0.0, -0.0, 5e-324], [1e16, 123456789.0, 0.1]]])
+    times = np.cumsum(rng.integers(1, 10**9, size=len(values))).astype(np.int64)
+    text = bytes(CsvText(8, 3).rows(times, values))  # more rows than its buffer was made for: it grows
+    ref = "".join(repr(int(t) / S) + "," + ",".join(map(repr, row)) + "\n"
+                  for t, row in zip(times.tolist(), values.tolist()))
+    assert text == ref.encode()
+    assert bytes(CsvText(4, 0).rows(times[:3], np.zeros((3, 0)))) == "".join(
+        repr(int(t) / S) + "\n" for t in times[:3].tolist()).encode()
+
+
+def test_bench_system_every_host_does_the_same_work():
+    """`python -m bench system` in small: the Python loop, the bare FMPy loop and the plain C host record
+    what the compiled path records, bit for bit (libcosim, when installed, to rounding: its step sizes)."""
+    from bench import system
+
+    r = system.run(rounds=1, steps=300)
+    for host in ("python", "fmpy", "c_host"):
+        assert r["agree_with_compiled"][host]["bit_identical"], (host, r["agree_with_compiled"][host])
+    if "libcosim" in r["agree_with_compiled"]:
+        assert r["agree_with_compiled"]["libcosim"]["max_abs_diff"] < 1e-9
+    assert r["fmus"] == 10 and r["columns"] == 23 and set(r["scaling_us_per_fmu_step"]) == {"1", "10", "100"}
+    assert all(us > 0 for per in r["scaling_us_per_fmu_step"].values() for us in per.values())
