@@ -2,7 +2,8 @@
 
 All three do the same FMI work per step: set the two torques (fmi2SetReal), fmi2DoStep at 1 ms, read
 the eight outputs (fmi2GetReal). The master runs without observers (recording is measured
-separately, as information). Rounds are interleaved and the median time per step of each is kept.
+separately, as information), so it takes its compiled stepping path (cosim.stepper): the figure is
+what ``Master.run`` costs a user, not the Python loop's (``python -m bench system`` compares both). Rounds are interleaved and the median time per step of each is kept.
 
 Ratios (time per step, ours / theirs): ``master_vs_ctypes`` (target <= 1.2), ``master_vs_fmpy``, and
 for the FMI 3.0 co-simulation build of the same plant, the master against FMPy's FMU3Slave loop doing

@@ -23,7 +23,9 @@ checked against the compiled path's, value by value: ``agree`` says who matches 
 Figures: microseconds per FMU step (loop time / (steps x N)). Ratios and targets:
 ``compiled_vs_c_host`` <= 2, ``compiled_vs_libcosim`` <= 0.2, ``compiled_vs_fmpy`` <= 0.1,
 ``compiled_us_per_fmu_step`` <= 0.3. ``compiled_csv_us_per_fmu_step`` (information): the compiled
-path recording to results.csv as ``fmulink run`` does, instead of memory.
+path recording to results.csv as ``fmulink run`` does, instead of memory (its cost is the text:
+CPython's shortest float repr, ~0.5 us a value), and ``libcosim_without_observer_us_per_fmu_step``
+(libcosim's own per-step cost with nothing recorded).
 """
 
 from __future__ import annotations
@@ -173,7 +175,7 @@ class System:
             for u in unzips:
                 shutil.rmtree(u, ignore_errors=True)
 
-    def libcosim(self):
+    def libcosim(self, observe: bool = True):
         from libcosimpy.CosimEnums import CosimVariableType
         from libcosimpy.CosimExecution import CosimExecution
         from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
@@ -185,7 +187,7 @@ class System:
         ex.add_observer(obs)
         index = {info.name.decode(): info.index for info in ex.slave_infos()}
         watched = []
-        for name, _, _, _, outs in self.units:
+        for name, _, _, _, outs in self.units if observe else ():
             for v, kind, vr in outs:
                 vt = CosimVariableType.REAL if kind == "Real" else CosimVariableType.INTEGER
                 obs.start_time_series(index[name], vr, vt)
@@ -197,6 +199,8 @@ class System:
         if not ok:
             raise RuntimeError("libcosim: simulate_until failed")
         dt *= self.steps / (self.steps - 1)  # per step as the others: one step ran untimed
+        if not observe:
+            return dt, None
         # row 0 (the initial values) stays NaN: libcosimpy 0.0.6 drops one sample per step numbered 0 it
         # returns (it trims its arrays by counting zeros), so steps are read from step 1 on
         rows = np.full((self.steps + 1, len(watched)), np.nan)
@@ -301,6 +305,7 @@ def run(rounds: int = 3, steps: int = 100_000) -> dict:
         med, rec = measure(system, hosts, exe, tmp, rounds)
         per = {h: med[h] / (steps * system.n) * 1e6 for h in hosts}
         csv_dt, _ = system.fmulink("compiled", csv=tmp / "results.csv")
+        bare_libcosim = None if missing else system.libcosim(observe=False)[0] / (steps * system.n) * 1e6
         agree = {h: compare(rec["compiled"], rec[h], 1 if h == "libcosim" else 0) for h in hosts if h != "compiled"}
         for a in agree.values():
             if a.get("first_difference"):
@@ -334,6 +339,7 @@ def run(rounds: int = 3, steps: int = 100_000) -> dict:
             result["libcosim_missing"] = missing
         else:
             result["libcosim_note"] = LIBCOSIM_NOTE
+            result["libcosim_without_observer_us_per_fmu_step"] = bare_libcosim
         return result
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -348,6 +354,8 @@ def table(r: dict) -> str:
                                       f"no: {a.get('differing_values')} values, max |diff| {a.get('max_abs_diff'):.3g}")
         lines.append(f"{h:<10} {us:>12.4f}  {note}")
     lines.append(f"compiled, recording results.csv: {r['compiled_csv_us_per_fmu_step']:.4f} us/FMU step")
+    if "libcosim_without_observer_us_per_fmu_step" in r:
+        lines.append(f"libcosim without any observer: {r['libcosim_without_observer_us_per_fmu_step']:.4f} us/FMU step")
     for k, v in r["ratios"].items():
         t = r["targets"].get(k)
         lines.append(f"{k:<28} {v:8.4f}" + (f"  (target <= {t}: {'reached' if v <= t else 'NOT reached'})" if t else ""))
