@@ -25,7 +25,11 @@ change an input or a tunable parameter at the first communication point at or af
 
 Observers (the :class:`Observer` protocol) receive ``start(columns)``, then ``sample(t_ns, values)``
 at the start time and after every base step, then ``finish(complete)``; ``complete`` is False when
-the run stopped early on an error, after which the error is raised to the caller.
+the run stopped early on an error, after which the error is raised to the caller. An observer that
+also has ``samples(times_ns, values)`` (many rows at once: the recorders) lets :meth:`Master.run`
+step on the compiled path (:mod:`cosim.stepper`): the same steps in C, bit for bit, handing the
+observers blocks of samples; ``RunResult.stepping`` says which loop ran (``Master.stepping`` chooses:
+``auto``, ``compiled``, ``python``).
 
 A plant that asks to end the simulation (:class:`cosim.plant.Terminated`) ends the run normally at
 that step, as FMPy ends it: the other plants due in that step still step, the outputs are sampled at

@@ -218,6 +218,9 @@ def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | No
     incomplete run and re-raise the error (with ``.outcome`` attached)."""
     import tomli_w
 
+    if driver is not None and scenario.simulation.stepping == "compiled":
+        raise ScenarioError(f"{scenario.source}: simulation.stepping = 'compiled': this run is stepped one step at a "
+                            f"time by its driver ({type(driver).__name__}), in Python")
     if driver is None and scenario.simulation.transport != "direct":
         raise ScenarioError(f"{scenario.source}: simulation.transport: {scenario.simulation.transport!r} runs the "
                             "plant as a MAVLink vehicle: run it with bridge.sitl.execute")

@@ -154,11 +154,17 @@ def test_runs_it_cannot_take_fall_back_to_python_and_say_why(c_fmu, tmp_path):
 
 
 def test_isolated_and_driven_runs_say_why_in_the_summary(cli, tmp_path):
+    """--isolate and a MAVLink run step in Python: the summary says why; forcing compiled is one error."""
     proc = cli("run", "stochastic", "--isolate", "--stop-time", "5", "--out", str(tmp_path / "iso"), "--json")
     s = json.loads(proc.stdout.strip().splitlines()[-1])
     assert s["stepping"] == "python" and "child process" in s["stepping_reason"]
     proc = cli("run", "stochastic", "--isolate", "--stepping", "compiled", "--out", str(tmp_path / "no"))
     assert_one_line_error(proc, "compiled stepping path cannot run this", "child process")
+    proc = cli("run", "two_link_mavlink", "--stepping", "compiled", "--stop-time", "0.1", "--out", str(tmp_path / "v"))
+    assert_one_line_error(proc, "stepping = 'compiled'", "stepped one step at a time by its driver")
+    proc = cli("run", "two_link_mavlink", "--stop-time", "0.1", "--out", str(tmp_path / "v2"), "--json")
+    s = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert s["stepping"] == "python" and "driver" in s["stepping_reason"]
 
 
 def test_csv_text_is_python_repr_byte_for_byte():
