@@ -36,9 +36,11 @@ def _udp_drops(port: int) -> int | None:
     return None
 
 
-def run(rate: int = 100_000, seconds: float = 10.0) -> dict:
+def run(rate: int = 100_000, seconds: float = 10.0, folder: Path | None = None) -> dict:
+    """The flood; the vehicle's run folder (reported as ``folder``) goes under ``folder`` (default: a new
+    temporary one, kept for inspection)."""
     port = free_port()
-    out = Path(tempfile.mkdtemp(prefix="fmulink-flood-"))
+    out = Path(tempfile.mkdtemp(prefix="fmulink-flood-", dir=folder))
     proc, sock = served_vehicle(["--scenario", "default", "--realtime", "--stop-time", "1000000", "--out", str(out)],
                                 port)
     enc = mav2.MAVLink(None, 255, 190)

@@ -243,8 +243,8 @@ def _read_params(sock, listener, enc) -> dict[str, float]:
     return dict(listener.params)
 
 
-def vehicle_phase(frames: int, seed: int) -> dict:
-    out = Path(tempfile.mkdtemp(prefix="fmulink-fuzz-"))
+def vehicle_phase(frames: int, seed: int, folder: Path | None = None) -> dict:
+    out = Path(tempfile.mkdtemp(prefix="fmulink-fuzz-", dir=folder))
     proc, sock = served_vehicle(["--plant", "uav", "--realtime", "--stop-time", "1000000", "--out", str(out)],
                                 free_port())
     listener = _Listener(sock)
@@ -433,9 +433,9 @@ def stack_phase(frames: int, seed: int) -> dict:
             "crashes": len(crashes), "crash_messages": crashes, "bad_state_changes": differing, **extra}
 
 
-def run(frames: int = 10**6, seed: int = 1) -> dict:
+def run(frames: int = 10**6, seed: int = 1, folder: Path | None = None) -> dict:
     half = frames // 2
-    v = vehicle_phase(half, seed)
+    v = vehicle_phase(half, seed, folder)  # the vehicle's run folder under ``folder`` (default: a temporary one)
     s = stack_phase(frames - half, seed)
     return {"bench": "fuzz", "frames": v["frames"] + s["frames"], "crashes": v["crashes"] + s["crashes"],
             "bad_state_changes": v["bad_state_changes"] + s["bad_state_changes"], "seed": seed,

@@ -40,8 +40,10 @@ def _md5(path: Path) -> str:
     return hashlib.md5(path.read_bytes()).hexdigest()
 
 
-def run(steps: int = 10**6, faults: str = FAULTS) -> dict:
-    work = Path(tempfile.mkdtemp(prefix="fmulink-soak-"))
+def run(steps: int = 10**6, faults: str = FAULTS, folder: Path | None = None) -> dict:
+    """The soak; its run folders (reported as ``folder``) go under ``folder`` (default: a new temporary one,
+    kept for inspection)."""
+    work = Path(tempfile.mkdtemp(prefix="fmulink-soak-", dir=folder))
     env = child_env()
     key = work / "key.hex"
     key.write_text(os.urandom(32).hex() + "\n")

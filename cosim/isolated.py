@@ -22,10 +22,12 @@ from __future__ import annotations
 import os
 import pickle
 import select
+import shutil
 import signal
 import struct
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -86,7 +88,10 @@ class IsolatedPlant(Plant):
         up_r, up_w = os.pipe()  # child -> parent
         down_r, down_w = os.pipe()  # parent -> child
         root = str(Path(__file__).resolve().parent.parent)
-        env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
+        # the child unpacks the FMU under a folder of ours (TMPDIR), removed when the child is reaped: a
+        # child that dies of its FMU cannot clean up after itself
+        self._tmp = tempfile.mkdtemp(prefix="fmulink-isolated-")
+        env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""), TMPDIR=self._tmp)
         self._child = subprocess.Popen([sys.executable, "-m", "cosim.isolated", str(down_r), str(up_w)],
                                        pass_fds=(down_r, up_w), env=env, stdin=subprocess.DEVNULL)
         os.close(down_r), os.close(up_w)
@@ -115,6 +120,9 @@ class IsolatedPlant(Plant):
                     pass
         self._to = self._from = None
         self._child = None
+        if getattr(self, "_tmp", None):
+            shutil.rmtree(self._tmp, ignore_errors=True)
+            self._tmp = None
 
     def _call(self, method: str, args: tuple, t: float):
         if self._child is None:

@@ -348,13 +348,13 @@ def test_run_isolate_ends_a_crashing_fmu_with_one_error_and_records_the_same(cli
 # ---- fuzzing ---------------------------------------------------------------------------------------
 
 
-def test_fuzz_10k_frames_crash_nothing_and_move_nothing():
+def test_fuzz_10k_frames_crash_nothing_and_move_nothing(tmp_path):
     """`python -m bench fuzz` at 10^4 frames: the vehicle (its own process, real time, UDP) and the
     stack (lockstep over UDP) take random, mutated, truncated, oversize, MAVLink 1 and semantically
     bad frames; nothing crashes, nothing moves, the heartbeat holds, memory stays."""
     from bench import fuzz
 
-    r = fuzz.run(frames=10_000, seed=3)
+    r = fuzz.run(frames=10_000, seed=3, folder=tmp_path)
     v, s = r["vehicle"], r["stack"]
     assert r["crashes"] == 0, (v["crash_messages"], s["crash_messages"])
     assert r["bad_state_changes"] == 0, (v["bad_state_detail"], s["bad_state_changes"])
@@ -371,13 +371,13 @@ def test_fuzz_10k_frames_crash_nothing_and_move_nothing():
 
 
 @pytest.mark.slow
-def test_soak_10k_steps_signed_on_a_faulty_link_is_identical_and_flat():
+def test_soak_10k_steps_signed_on_a_faulty_link_is_identical_and_flat(tmp_path):
     """`python -m bench soak` at 10^4 steps: two processes over UDP, signing, 10 % loss, 5 % duplication
     and reordering, 1 % corruption; the results are the in-process run's, bit for bit, and the
     processes do not grow (descriptors; memory is measured by the bench, too noisy at this length)."""
     from bench import soak
 
-    r = soak.run(steps=10_000)
+    r = soak.run(steps=10_000, folder=tmp_path)
     assert r["identical"], r
     assert r["steps"] == 10_000 and r["re_requests"] > 0
     injected = r["faults_injected"]["vehicle"]
@@ -386,12 +386,12 @@ def test_soak_10k_steps_signed_on_a_faulty_link_is_identical_and_flat():
 
 
 @pytest.mark.slow
-def test_a_flood_of_valid_frames_does_not_stop_the_vehicle_stepping_or_answering():
+def test_a_flood_of_valid_frames_does_not_stop_the_vehicle_stepping_or_answering(tmp_path):
     """`python -m bench flood`, shortened: the vehicle reads at most a bounded batch per poll, so a flood
     delays its steps by milliseconds, not forever; it keeps its heartbeat and answers commands."""
     from bench import flood
 
-    r = flood.run(rate=30_000, seconds=4.0)
+    r = flood.run(rate=30_000, seconds=4.0, folder=tmp_path)
     assert not r["crashed"] and r["parsed"] > 0
     pacing = r["pacing_ms"]
     assert pacing["steps"] >= 60 and pacing["lateness"]["max"] < 250  # 50 ms steps, never one skipped for long
