@@ -136,13 +136,32 @@ class Channel:
 
     def send(self, msg) -> bytes:
         """Encode ``msg`` (a pymavlink message object) and send it; returns the frame."""
+        frame = self._frame(msg)
+        self.link.send(frame)
+        self._sent([frame])
+        return frame
+
+    def send_many(self, msgs) -> None:
+        """Encode and send ``msgs`` in order; on a byte-stream link (TCP, serial) in one write, so one
+        step's messages cost one system call."""
+        if getattr(self.link, "framed", False):
+            for m in msgs:
+                self.send(m)
+            return
+        frames = [self._frame(m) for m in msgs]
+        self.link.send(b"".join(frames))
+        self._sent(frames)
+
+    def _frame(self, msg) -> bytes:
         frame = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256
-        self.link.send(frame)
-        self.stats.sent += 1
-        if self.tlog is not None:
-            self.tlog.write(frame)
         return frame
+
+    def _sent(self, frames) -> None:
+        self.stats.sent += len(frames)
+        if self.tlog is not None:
+            for frame in frames:
+                self.tlog.write(frame)
 
     def recv(self, timeout: float | None = 0.0, spin: float = 0.0) -> list:
         """Messages decoded from what arrives within ``timeout`` seconds (bad frames dropped, counted).

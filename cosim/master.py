@@ -224,7 +224,8 @@ class Session:
         self.k = 0
         self.t_ns = m.start_ns
         self.ended_by: dict | None = None
-        self.stepping, self.stepping_reason = "python", "stepped one step at a time by its driver (the MAVLink vehicle, a controller)"
+        self.stepping = "python"
+        self.stepping_reason = "stepped one step at a time by its driver (the MAVLink vehicle, a controller)"
         names = list(m.plants)
         ins: dict[str, list[str]] = {n: [] for n in names}
         outs: dict[str, list[str]] = {n: [] for n in names}

@@ -143,6 +143,30 @@ def test_channel_drops_and_counts_corrupt_frames_and_resyncs():
     assert rx.stats.bad_crc > 0 and rx.stats.received == good
 
 
+def test_send_many_is_one_write_on_a_stream_and_one_datagram_each_on_udp():
+    """A step's messages: one write on a byte stream, in order, every frame counted (and tlogged)."""
+    writes = []
+
+    class Stream:
+        def send(self, data):
+            writes.append(data)
+
+    ch = Channel(Stream(), 1, 1)
+    msgs = [MAV.MAVLink_attitude_message(i, 0.1, 0.2, 0.3, 0, 0, 0) for i in range(3)]
+    ch.send_many(msgs)
+    assert len(writes) == 1 and ch.stats.sent == 3
+    decoded = Channel(Stream(), 255, 190).feed(writes[0])
+    assert [m.time_boot_ms for m in decoded] == [0, 1, 2] and [m.get_seq() for m in decoded] == [0, 1, 2]
+    a = open_link("udpin://127.0.0.1:0")
+    b = open_link(f"udpout://127.0.0.1:{a.local_address[1]}")
+    try:
+        Channel(b, 1, 1).send_many(msgs)
+        got = [a.recv(1.0) for _ in range(3)]
+        assert all(len(d) == len(writes[0]) // 3 for d in got)  # framed: one frame a datagram
+    finally:
+        a.close(), b.close()
+
+
 @pytest.mark.parametrize("kind", ["stream", "datagram"])
 def test_channel_survives_hostile_bytes(kind):
     if kind == "stream":

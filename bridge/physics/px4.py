@@ -122,29 +122,29 @@ class Px4Hil:
                 fields |= bits
         pressure = v("baro_pressure")
         alt = 44330.0 * (1.0 - (pressure / 1013.25) ** 0.190263)  # the pressure altitude of the reading
-        self.channel.send(mav.hil_sensor_encode(t_us, v("accel_x"), v("accel_y"), v("accel_z"), v("gyro_x"),
-                                                v("gyro_y"), v("gyro_z"), v("mag_x"), v("mag_y"), v("mag_z"),
-                                                pressure, 0.0, alt, v("baro_temp"), fields, 0))
+        out = [mav.hil_sensor_encode(t_us, v("accel_x"), v("accel_y"), v("accel_z"), v("gyro_x"), v("gyro_y"),
+                                     v("gyro_z"), v("mag_x"), v("mag_y"), v("mag_z"), pressure, 0.0, alt,
+                                     v("baro_temp"), fields, 0)]
         self.stats.hil_sensor += 1
         if v("gps_count") != self._counts["gps_count"]:
             self._counts["gps_count"] = v("gps_count")
             vn, ve, vd = v("gps_vn"), v("gps_ve"), v("gps_vd")
             speed = math.hypot(vn, ve)
             cog = int(round(math.degrees(math.atan2(ve, vn)) % 360 * 100)) % 36000 if speed > 0.1 else 65535
-            self.channel.send(mav.hil_gps_encode(t_us, 3, int(round(v("gps_lat") * 1e7)), int(round(v("gps_lon") * 1e7)),
-                                                 int(round(v("gps_alt") * 1000)), 30, 40, int(round(speed * 100)),
-                                                 int(round(vn * 100)), int(round(ve * 100)), int(round(vd * 100)),
-                                                 cog, 10))
+            out.append(mav.hil_gps_encode(t_us, 3, int(round(v("gps_lat") * 1e7)), int(round(v("gps_lon") * 1e7)),
+                                          int(round(v("gps_alt") * 1000)), 30, 40, int(round(speed * 100)),
+                                          int(round(vn * 100)), int(round(ve * 100)), int(round(vd * 100)), cog, 10))
             self.stats.hil_gps += 1
         if self._last_state_us is None or t_us - self._last_state_us >= self.state_interval_us:
             self._last_state_us = t_us
             q = [v("qw"), v("qx"), v("qy"), v("qz")]
-            self.channel.send(mav.hil_state_quaternion_encode(
+            out.append(mav.hil_state_quaternion_encode(
                 t_us, q, v("p"), v("q"), v("r"), int(round(v("gps_lat") * 1e7)), int(round(v("gps_lon") * 1e7)),
                 int(round(v("gps_alt") * 1000)), int(round(v("vx") * 100)), int(round(v("vy") * 100)),
                 int(round(v("vz") * 100)), 0, 0, int(round(v("ax") / 9.80665 * 1000)),
                 int(round(v("ay") / 9.80665 * 1000)), int(round(v("az") / 9.80665 * 1000))))
             self.stats.hil_state += 1
+        self.channel.send_many(out)  # the step's messages in one write
 
     def serve(self, master: Master, plant_name: str, observers) -> RunResult:
         """Step in lockstep with PX4 until the master's stop time; raises (result attached) on a dead peer."""
