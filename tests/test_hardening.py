@@ -211,7 +211,8 @@ def test_sigkill_loses_at_most_one_second_or_1000_steps(tmp_path, delay):
     progress.write_bytes(bytes(8))
     csv = tmp_path / "results.csv"
     child = subprocess.Popen([sys.executable, "-c", KILL_SCRIPT, str(fmus.path("two_link")), str(csv), str(REPO),
-                              str(progress)])
+                              str(progress)], env=dict(os.environ, TMPDIR=str(tmp_path)))  # where a killed run
+    # leaves its unpacked FMU
     try:
         deadline = time.monotonic() + 60
         while int.from_bytes(progress.read_bytes(), "little") == 0 and time.monotonic() < deadline:
@@ -239,7 +240,7 @@ def test_sigkill_of_fmulink_run_leaves_a_readable_run_marked_running(tmp_path):
     from tests.conftest import REPO
 
     out = tmp_path / "r"
-    env = dict(os.environ, PYTHONPATH=str(REPO))
+    env = dict(os.environ, PYTHONPATH=str(REPO), TMPDIR=str(tmp_path))  # a killed run leaves its unpacked FMU there
     child = subprocess.Popen([sys.executable, "-m", "fmulink", "run", "two_link", "--stop-time", "100000", "--out",
                               str(out)], env=env, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
