@@ -9,7 +9,8 @@ must depend on its item alone (its seed), so results are identical wherever they
 raises is reported with its item and error while the others complete (``Outcome.error``);
 :func:`values` returns the values or raises one :class:`SimulationError` naming every failed item.
 :func:`run_seed` is the item of ``fmulink campaign``: one scenario run per seed with its FMUs in a
-child process, so an FMU that segfaults, aborts or hangs (``run_timeout``) fails its own run only.
+child process, so an FMU that segfaults, aborts or hangs (``run_timeout``) fails its own run only
+(``--no-isolate``: in the worker's own process, at native speed, for FMUs one trusts).
 """
 
 from __future__ import annotations
@@ -126,14 +127,15 @@ def campaign(fn: Callable, items: Iterable, workers: int | None = None, schedule
         return runner.map(fn, items, progress)
 
 
-def run_seed(scenario, out_root, seed: int) -> dict:
-    """One campaign run of ``scenario`` with ``seed``, its FMUs isolated (:mod:`cosim.isolated`), into
-    ``out_root/seed-N``; the run's summary (a failed run raises, its recording kept)."""
+def run_seed(scenario, out_root, seed: int, isolate: bool = True) -> dict:
+    """One campaign run of ``scenario`` with ``seed``, its FMUs isolated (:mod:`cosim.isolated`) unless
+    ``isolate`` is False (then in this process, on the compiled stepping path when the run allows it),
+    into ``out_root/seed-N``; the run's summary (a failed run raises, its recording kept)."""
     from pathlib import Path
 
     from .run import execute
 
-    sim = scenario.with_simulation(seed=seed, isolate=True)
+    sim = scenario.with_simulation(seed=seed, isolate=isolate or scenario.simulation.isolate)
     return execute(sim, Path(out_root) / f"seed-{seed}").summary
 
 

@@ -141,11 +141,15 @@ def _parser() -> argparse.ArgumentParser:
                     "--fitness closed-loop, the arm's tracking MSE after 1 s")
     _tuning_args(tu, "output folder (default: runs/tune-NAME-METHOD-TIMESTAMP)")
 
-    cp = sub.add_parser("campaign", help="run a scenario once per seed, each run's FMUs isolated in a child process")
+    cp = sub.add_parser("campaign", help="run a scenario once per seed, each run's FMUs isolated in a child process "
+                        "(unless --no-isolate)")
     cp.add_argument("scenario", help="scenario TOML file or the name of a shipped scenario (transport direct)")
     cp.add_argument("--seeds", type=int, default=10, help="runs, seeds SEED..SEED+N-1 (default 10)")
     cp.add_argument("--seed", type=int, default=1, help="the first seed (default 1)")
     cp.add_argument("--run-timeout", type=float, metavar="S", help="wall seconds before a run is stopped (a hung FMU)")
+    cp.add_argument("--no-isolate", action="store_true",
+                    help="run each seed's FMUs in the campaign's own processes, not in a child process each: native "
+                    "speed (the compiled stepping path), but an FMU that crashes takes its process down")
     cp.add_argument("--out", metavar="DIR", help="campaign folder, one run folder per seed (default: runs/NAME-campaign-"
                     "TIMESTAMP)")
     cp.add_argument("--json", action="store_true", help="print the result as one JSON line last")
@@ -462,15 +466,19 @@ def _cmd_campaign(args) -> int:
     if scenario.simulation.transport != "direct":
         raise ScenarioError(f"{scenario.source}: a campaign runs the co-simulation alone (transport direct), not over "
                             f"{scenario.simulation.transport}")
+    if args.no_isolate and args.run_timeout is not None:
+        raise ScenarioError("campaign: --run-timeout stops a hung FMU in its child process; it needs isolation, "
+                            "not --no-isolate")
     out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-campaign-{time.strftime('%Y%m%d-%H%M%S')}"
     seeds = [args.seed + i for i in range(args.seeds)]
-    outcomes = campaign(partial(run_seed, scenario, str(out.resolve())), seeds, args.workers, args.scheduler)
+    outcomes = campaign(partial(run_seed, scenario, str(out.resolve()), isolate=not args.no_isolate), seeds,
+                        args.workers, args.scheduler)
     runs = []
     for o in outcomes:
         if o.ok:
             s = o.value
             print(f"seed {o.item}: ok, {s['steps']} steps, {s['sim_time_s']:g} s simulated: {s['results']}")
-            runs.append({"seed": o.item, "status": "ok", "folder": s["folder"]})
+            runs.append({"seed": o.item, "status": "ok", "folder": s["folder"], "stepping": s.get("stepping")})
         else:
             print(f"seed {o.item}: FAILED: {o.error}")
             runs.append({"seed": o.item, "status": "failed", "error": o.error,

@@ -192,3 +192,19 @@ def test_bench_system_every_host_does_the_same_work():
         assert r["agree_with_compiled"]["libcosim"]["max_abs_diff"] < 1e-9
     assert r["fmus"] == 10 and r["columns"] == 23 and set(r["scaling_us_per_fmu_step"]) == {"1", "10", "100"}
     assert all(us > 0 for per in r["scaling_us_per_fmu_step"].values() for us in per.values())
+
+
+def test_campaign_without_isolation_steps_compiled_and_records_the_same(cli, tmp_path):
+    runs = {}
+    for tag, flags in (("iso", []), ("native", ["--no-isolate"])):
+        proc = cli("campaign", "stochastic", "--seeds", "2", "--out", str(tmp_path / tag), "--json",
+                   *flags, timeout=300)
+        assert proc.returncode == 0, proc.stderr
+        runs[tag] = json.loads(proc.stdout.strip().splitlines()[-1])["results"]
+    assert [r["stepping"] for r in runs["iso"]] == ["python"] * 2  # each FMU in a child process
+    assert [r["stepping"] for r in runs["native"]] == ["compiled"] * 2
+    for seed in (1, 2):
+        assert ((tmp_path / "iso" / f"seed-{seed}" / "results.csv").read_bytes()
+                == (tmp_path / "native" / f"seed-{seed}" / "results.csv").read_bytes())
+    proc = cli("campaign", "stochastic", "--no-isolate", "--run-timeout", "5", "--out", str(tmp_path / "no"))
+    assert_one_line_error(proc, "--run-timeout", "needs isolation")
