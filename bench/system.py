@@ -41,7 +41,7 @@ import fmpy
 import numpy as np
 from fmpy.fmi2 import FMU2Slave
 
-from fmus.build import _fmi_headers_dir, build, compiler
+from fmus.build import _fmi_headers_dir, build, compiler, run_compiler
 from cosim import ssp
 from cosim.observers import CsvRecorder, MemoryRecorder
 from cosim.run import build_master, checked_plants
@@ -247,8 +247,8 @@ class System:
 
 def build_host(tmp: Path) -> Path:
     exe = tmp / "system_host"
-    subprocess.run(compiler() + ["-O2", "-std=c99", "-Wall", f"-I{_fmi_headers_dir()}", "-o", str(exe),
-                                 str(HERE / "system_host.c"), "-ldl"], check=True, capture_output=True, timeout=300)
+    run_compiler(compiler() + ["-O2", "-std=c99", "-Wall", f"-I{_fmi_headers_dir()}", "-o", str(exe),
+                               str(HERE / "system_host.c"), "-ldl"], "compiling bench/system_host.c")
     return exe
 
 
@@ -315,25 +315,19 @@ def run(rounds: int = 3, steps: int = 100_000) -> dict:
                   "compiled_vs_python": per["compiled"] / per["python"]}
         if "libcosim" in per:
             ratios["compiled_vs_libcosim"] = per["compiled"] / per["libcosim"]
-        scaling = {}
-        for n in (1, 10, 100):
-            n_steps = steps if n <= 10 else max(1000, steps // 10)
-            sysn = system if n == 10 else System(chain_ssp(n, n_steps, tmp), n_steps)
-            if n == 10:
-                scaling[n] = per
-                continue
-            m, _ = measure(sysn, hosts, exe, tmp, 1)
+        scaling = {10: per}  # the chain measured above; 1 and 100 FMUs once each (100 at a tenth of the steps)
+        for n, n_steps in ((1, steps), (100, max(1000, steps // 10))):
+            m, _ = measure(System(chain_ssp(n, n_steps, tmp), n_steps), hosts, exe, tmp, 1)
             scaling[n] = {h: m[h] / (n_steps * n) * 1e6 for h in hosts}
+        measured = {**ratios, "compiled_us_per_fmu_step": per["compiled"]}
         result = {
             "bench": "system", "fmus": system.n, "steps": steps, "rounds": rounds, "columns": len(system.columns),
             "us_per_fmu_step": per, "compiled_us_per_fmu_step": per["compiled"],
             "compiled_csv_us_per_fmu_step": csv_dt / (steps * system.n) * 1e6,
             "ratios": ratios, "targets": TARGETS,
-            "reached": {k: (per["compiled"] if k == "compiled_us_per_fmu_step" else ratios.get(k)) is not None and
-                        (per["compiled"] if k == "compiled_us_per_fmu_step" else ratios[k]) <= v
-                        for k, v in TARGETS.items() if k == "compiled_us_per_fmu_step" or k in ratios},
+            "reached": {k: measured[k] <= v for k, v in TARGETS.items() if k in measured},
             "agree_with_compiled": agree,
-            "scaling_us_per_fmu_step": {str(n): v for n, v in scaling.items()},
+            "scaling_us_per_fmu_step": {str(n): scaling[n] for n in (1, 10, 100)},
         }
         if missing:
             result["libcosim_missing"] = missing

@@ -376,6 +376,18 @@ def cache_dir() -> Path:
     return (Path(xdg) if xdg else Path.home() / ".cache") / "fmulink"
 
 
+def run_compiler(cmd: list[str], what: str) -> None:
+    """Run one compiler command; a :class:`BuildError` ``"WHAT failed: <its first error line>"`` (or
+    ``"WHAT: the compiler failed to run"``) if it does not succeed."""
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    except (OSError, subprocess.SubprocessError) as e:
+        raise BuildError(f"{what}: the compiler failed to run: {e}") from None
+    if proc.returncode != 0:
+        first = (proc.stderr.strip().splitlines() or ["(no output)"])[0]
+        raise BuildError(f"{what} failed: {first}")
+
+
 def shared_library(src: Path, flags: tuple[str, ...] = ("-O2",)) -> Path:
     """The shared library compiled from the one C file ``src``, cached like the FMUs (keyed by the
     source, the flags and the compiler) and built on first use; used for fmulink's own compiled code
@@ -388,14 +400,8 @@ def shared_library(src: Path, flags: tuple[str, ...] = ("-O2",)) -> Path:
     out.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=out.parent) as tmp:
         tmp_so = Path(tmp) / out.name
-        cmd = cc + [*flags, "-std=c99", "-Wall", "-shared", "-fPIC", "-o", str(tmp_so), str(src), "-lm"]
-        try:
-            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-        except (OSError, subprocess.SubprocessError) as e:
-            raise BuildError(f"compiling {src}: the compiler failed to run: {e}") from None
-        if proc.returncode != 0:
-            first = (proc.stderr.strip().splitlines() or ["(no output)"])[0]
-            raise BuildError(f"compiling {src} failed: {first}")
+        run_compiler(cc + [*flags, "-std=c99", "-Wall", "-shared", "-fPIC", "-o", str(tmp_so), str(src), "-lm"],
+                     f"compiling {src}")
         os.replace(tmp_so, out)
     return out
 
@@ -471,16 +477,9 @@ def build(name: str, interfaces: tuple[str, ...] | None = None, fmi_version: str
         (src / f"{name}_fmu.c").write_text(unit)
         binary = Path(tmp) / "binaries" / platform / f"{name}{fmpy.sharedLibraryExtension}"
         binary.parent.mkdir(parents=True)
-        cmd = cc + ["-shared", "-fPIC", "-O2", "-std=c99", "-Wall", "-Wno-unused-function",
-                    "-fvisibility=hidden", f"-I{src}", f"-I{headers}", "-o", str(binary),
-                    str(src / f"{name}_fmu.c"), "-lm"]
-        try:
-            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-        except (OSError, subprocess.SubprocessError) as e:
-            raise BuildError(f"building the {name} FMU: compiler failed to run: {e}") from None
-        if proc.returncode != 0:
-            first = (proc.stderr.strip().splitlines() or ["(no output)"])[0]
-            raise BuildError(f"building the {name} FMU failed: {first}")
+        run_compiler(cc + ["-shared", "-fPIC", "-O2", "-std=c99", "-Wall", "-Wno-unused-function",
+                           "-fvisibility=hidden", f"-I{src}", f"-I{headers}", "-o", str(binary),
+                           str(src / f"{name}_fmu.c"), "-lm"], f"building the {name} FMU")
         tmp_fmu = Path(tmp) / "out.fmu"
         with zipfile.ZipFile(tmp_fmu, "w", zipfile.ZIP_DEFLATED) as z:
             z.writestr("modelDescription.xml", md)
