@@ -1,9 +1,10 @@
 """What the process-level benchmarks share: this checkout's fmulink in a child process, free ports on
-127.0.0.1, and a child's resident memory and open descriptors from /proc."""
+127.0.0.1, a child's resident memory and open descriptors from /proc, and stopping a child."""
 
 from __future__ import annotations
 
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -51,3 +52,13 @@ def served_vehicle(args: list[str], port: int) -> tuple[subprocess.Popen, socket
     sock.connect(("127.0.0.1", port))
     sock.setblocking(False)
     return proc, sock
+
+
+def stop(proc: subprocess.Popen, timeout: float = 30) -> None:
+    """SIGTERM ``proc`` if it still runs (it writes its run folder and exits), SIGKILL it after ``timeout`` s."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+    try:
+        proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()

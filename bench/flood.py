@@ -13,15 +13,13 @@ before and after.
 from __future__ import annotations
 
 import json
-import signal
-import subprocess
 import tempfile
 import time
 from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mav2
 
-from bench._proc import free_port, rss_kb, served_vehicle
+from bench._proc import free_port, rss_kb, served_vehicle, stop
 
 
 def _udp_drops(port: int) -> int | None:
@@ -108,12 +106,7 @@ def run(rate: int = 100_000, seconds: float = 10.0, folder: Path | None = None) 
         rss1 = rss_kb(proc.pid)
         crashed = proc.poll() is not None
     finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop(proc)
         sock.close()
     summary = json.loads((out / "summary.json").read_text())
     mav = summary.get("mavlink", {})

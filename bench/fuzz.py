@@ -26,8 +26,6 @@ from __future__ import annotations
 import json
 import math
 import random
-import signal
-import subprocess
 import tempfile
 import time
 from pathlib import Path
@@ -37,7 +35,7 @@ from pymavlink.dialects.v10 import ardupilotmega as mav1
 from pymavlink.dialects.v20 import ardupilotmega as mav2
 from pymavlink.generator.mavcrc import x25crc
 
-from bench._proc import free_port, rss_kb, served_vehicle
+from bench._proc import free_port, rss_kb, served_vehicle, stop
 CHANGERS = {"COMMAND_LONG", "COMMAND_INT", "SET_MODE", "PARAM_SET", "SET_POSITION_TARGET_LOCAL_NED",
             "SET_POSITION_TARGET_GLOBAL_INT", "HIL_ACTUATOR_CONTROLS", "SET_ACTUATOR_CONTROL_TARGET"}
 STACK_SENSITIVE = {"HEARTBEAT", "COMMAND_ACK", "STATUSTEXT", "LOCAL_POSITION_NED", "ATTITUDE", "DEBUG_FLOAT_ARRAY",
@@ -294,12 +292,7 @@ def vehicle_phase(frames: int, seed: int, folder: Path | None = None) -> dict:
         rss_after = rss_kb(proc.pid)
         params_after = _read_params(sock, listener, enc) if proc.poll() is None else {}
     finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop(proc)
         sock.close()
     stderr = proc.stderr.read().decode(errors="replace")
     if "Traceback" in stderr:

@@ -69,7 +69,7 @@ def library():
 
 def refusal(session) -> str | None:
     """Why ``session`` (a :class:`cosim.master.Session`) cannot run on the compiled path; None if it can."""
-    for name, plant in session.master.plants.items():
+    for plant in session.master.plants.values():
         if why := plant.native_refusal():
             return why
     for o in session.observers:
