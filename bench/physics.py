@@ -7,12 +7,22 @@ lockstep: ArduPilot's servo packet -> one JSON reply; PX4's HIL_SENSOR (+ HIL_GP
 protocol with a constant state and no model (the protocol's floor: sockets, framing, the codec).
 Rounds interleave backend and anchor; medians are kept.
 
+Placement: a lockstep pair's frame rate is mostly how fast the kernel hands each packet to the other
+process, and on a small shared machine that depends on where the scheduler puts the two processes
+(on this 2-core VM the bare responder's round trip moved between 9 and 120 us from one run to the
+next, while ours, busier, was kept apart from the client). So the client and the responder (bare or
+ours) are pinned to one CPU (``one_cpu``): every frame is then a strict hand-off, and the ratio
+compares what each side costs. ``two_cpus`` pins them to two CPUs (the physics beside the firmware,
+the hand-off a cross-CPU wake-up), reported as information.
+
 Ratios: ``ardupilot_json_vs_bare`` and ``px4_hil_vs_bare`` (frames per second over the bare
-responder's, targets >= 0.8 each).
+responder's, one CPU; targets >= 0.8 each).
 """
 
 from __future__ import annotations
 
+import json
+import os
 import socket
 import statistics
 import subprocess
@@ -51,10 +61,14 @@ for k in range(int(sys.argv[2])):
 """
 
 
-def _ours(autopilot: str, port: int, seconds: float, out: Path) -> subprocess.Popen:
+def _ours(autopilot: str, port: int, seconds: float, out: Path, cpu: int | None) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "fmulink", "physics", "--autopilot", autopilot, "--port", str(port),
-                             "--stop-time", str(seconds), "--out", str(out), "--json"], env=child_env(),
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                             "--stop-time", repr(seconds), "--out", str(out), "--json"], env=child_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, preexec_fn=_pin(cpu))
+
+
+def _pin(cpu: int | None):
+    return None if cpu is None else (lambda: os.sched_setaffinity(0, {cpu}))
 
 
 def json_client(port: int, frames: int, warmup: int = 200) -> float:
@@ -115,43 +129,78 @@ def hil_client(port: int, frames: int, warmup: int = 200) -> float:
     return (k - warmup) / (time.perf_counter() - t0)
 
 
-def one_round(autopilot: str, frames: int, tmp: Path) -> tuple[float, float]:
+def one_round(autopilot: str, frames: int, tmp: Path, cpus: tuple[int, int] | None = None) -> tuple[float, float]:
+    """(ours, bare) frames per second; ``cpus``: (client's CPU, responder's CPU), None: unpinned."""
     kind = socket.SOCK_DGRAM if autopilot == "ardupilot" else socket.SOCK_STREAM
     client = json_client if autopilot == "ardupilot" else hil_client
-    port = free_port(kind)
-    bare = subprocess.Popen([sys.executable, "-c", BARE_JSON if autopilot == "ardupilot" else BARE_HIL, str(port),
-                             str(frames)], env=child_env())
-    time.sleep(0.3)
-    fps_bare = client(port, frames)
-    bare.wait(30)
-    port = free_port(kind)
-    step = 0.001 if autopilot == "ardupilot" else 0.004
-    ours = _ours(autopilot, port, frames * step, tmp / f"{autopilot}-run")
-    fps_ours = client(port, frames)
-    ours.wait(60)
+    mask = os.sched_getaffinity(0) if cpus else None
+    try:
+        if cpus:
+            os.sched_setaffinity(0, {cpus[0]})
+        port = free_port(kind)
+        bare = subprocess.Popen([sys.executable, "-c", BARE_JSON if autopilot == "ardupilot" else BARE_HIL, str(port),
+                                 str(frames)], env=child_env(), preexec_fn=_pin(cpus and cpus[1]))
+        time.sleep(0.3)
+        fps_bare = client(port, frames)
+        bare.wait(30)
+        port = free_port(kind)
+        # ArduPilot: the first packet is answered with the initial state, each later one is a step
+        seconds = (frames - 1) * 0.001 if autopilot == "ardupilot" else frames * 0.004
+        ours = _ours(autopilot, port, seconds, tmp / f"{autopilot}-run", cpus and cpus[1])
+        fps_ours = client(port, frames)
+        out, _ = ours.communicate(timeout=120)
+    finally:
+        if mask:
+            os.sched_setaffinity(0, mask)
+    summary = json.loads(out.strip().splitlines()[-1]) if out.strip() else {}
+    if summary.get("status") != "ok":
+        raise RuntimeError(f"bench physics: the {autopilot} run did not end ok: {summary.get('error', out[-300:])}")
     return fps_ours, fps_bare
 
 
+PLACEMENTS = ("one_cpu", "two_cpus")
+
+
+def placements() -> dict[str, tuple[int, int] | None]:
+    """The CPU pairs this machine offers for each placement (Linux; elsewhere both run unpinned)."""
+    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    if not cpus:
+        return {"unpinned": None}
+    out = {"one_cpu": (cpus[-1], cpus[-1])}
+    if len(cpus) > 1:
+        out["two_cpus"] = (cpus[0], cpus[-1])
+    return out
+
+
 def run(rounds: int = 3, steps: int = 6000) -> dict:
-    """``steps`` frames per round and backend (the first 200 not timed)."""
-    results = {}
+    """``steps`` frames per round, backend and placement (the first 200 not timed)."""
+    where = placements()
+    fps: dict = {p: {} for p in where}
     with tempfile.TemporaryDirectory() as d:
         for autopilot in ("ardupilot", "px4"):
-            rs = []
-            for _ in range(rounds):
-                rs.append(one_round(autopilot, steps, Path(d)))
-            results[autopilot] = (statistics.median(r[0] for r in rs), statistics.median(r[1] for r in rs))
-    ratios = {"ardupilot_json_vs_bare": results["ardupilot"][0] / results["ardupilot"][1],
-              "px4_hil_vs_bare": results["px4"][0] / results["px4"][1]}
-    return {"bench": "physics", "ratios": ratios, "targets": {k: ">= 0.8" for k in ratios},
-            "frames_per_s": {k: v[0] for k, v in results.items()},
-            "bare_frames_per_s": {k: v[1] for k, v in results.items()}, "frames": steps, "rounds": rounds,
-            "note": "lockstep against a synthetic client in this process; ours records its run folder"}
+            for place, cpus in where.items():
+                rs = [one_round(autopilot, steps, Path(d), cpus) for _ in range(rounds)]
+                fps[place][autopilot] = (statistics.median(r[0] for r in rs), statistics.median(r[1] for r in rs))
+    head = next(iter(where))
+    names = {"ardupilot": "ardupilot_json_vs_bare", "px4": "px4_hil_vs_bare"}
+    ratios = {names[a]: v[0] / v[1] for a, v in fps[head].items()}
+    return {"bench": "physics", "ratios": ratios, "targets": {k: ">= 0.8" for k in ratios}, "placement": head,
+            "frames_per_s": {a: v[0] for a, v in fps[head].items()},
+            "bare_frames_per_s": {a: v[1] for a, v in fps[head].items()},
+            "other_placements": {p: {names[a]: {"ratio": v[0] / v[1], "frames_per_s": v[0], "bare_frames_per_s": v[1]}
+                                     for a, v in f.items()} for p, f in fps.items() if p != head},
+            "frames": steps, "rounds": rounds,
+            "note": f"lockstep against a synthetic client in this process, both pinned as {head} "
+                    f"(CPUs {where[head]}); ours records its run folder"}
 
 
 def table(out: dict) -> str:
-    lines = [f"{'backend':<28}{'frames/s':>12}{'bare frames/s':>16}{'ratio':>9}  target"]
+    lines = [f"{'backend (' + out['placement'] + ')':<28}{'frames/s':>12}{'bare frames/s':>16}{'ratio':>9}  target"]
     for (name, ratio), ap_ in zip(out["ratios"].items(), ("ardupilot", "px4")):
         lines.append(f"{name:<28}{out['frames_per_s'][ap_]:>12.0f}{out['bare_frames_per_s'][ap_]:>16.0f}"
                      f"{ratio:>9.3f}  >= 0.8 ({'met' if ratio >= 0.8 else 'NOT met'})")
+    for place, rs in out["other_placements"].items():
+        for name, r in rs.items():
+            lines.append(f"{name + ' (' + place + ')':<28}{r['frames_per_s']:>12.0f}{r['bare_frames_per_s']:>16.0f}"
+                         f"{r['ratio']:>9.3f}  information")
     return "\n".join(lines)

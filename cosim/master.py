@@ -290,6 +290,7 @@ class Session:
             r[ri] = y[yi]
         for o in observers:
             o.sample(self.t_ns, self.rec)
+        self._due = False  # a step advanced but not yet sampled
         # the fast path: one plant stepping every base step, nothing to exchange or gather
         simple = len(self.schedule) == 1 and self.schedule[0][1] == 1 and not self.links and not self.gathers
         self._fast = self.schedule[0][0].fast_step() if simple else None
@@ -306,6 +307,12 @@ class Session:
 
     def step(self) -> None:
         """One base step from t_k to t_k+1 (connections, events, plants, observers; see module doc)."""
+        self.advance()
+        self.sample()
+
+    def advance(self) -> None:
+        """:meth:`step` up to the observers: a driver that answers its peer with the new outputs first
+        then calls :meth:`sample` (the observers get each step once, before the next ``advance``)."""
         m, k = self.master, self.k
         h_ns = m.step_ns
         t_ns = m.start_ns + k * h_ns
@@ -322,8 +329,7 @@ class Session:
                     self.k = k + 1
                     return
             self.k = k + 1
-            for o in self.observers:
-                o.sample(self.t_ns, self.rec)
+            self._due = True
             return
         for u, ui, y, yi in self.links:
             u[ui] = y[yi]
@@ -354,12 +360,16 @@ class Session:
         m = self.master
         self.k = k + 1
         self.t_ns = m.start_ns + self.k * m.step_ns if ended is None else self._terminated(ended, t_ns)
-        if ended is not None and not ended.recorded:
-            return
-        for r, ri, y, yi in self.gathers:
-            r[ri] = y[yi]
-        for o in self.observers:
-            o.sample(self.t_ns, self.rec)
+        self._due = ended is None or ended.recorded
+
+    def sample(self) -> None:
+        """Hand the last step's values to the observers, if it has not been yet (and it is recorded)."""
+        if self._due:
+            self._due = False
+            for r, ri, y, yi in self.gathers:
+                r[ri] = y[yi]
+            for o in self.observers:
+                o.sample(self.t_ns, self.rec)
 
     def _apply_events(self, t_ns: int) -> None:
         """Apply the events due at t_k (``time <= t_k``), in time order."""

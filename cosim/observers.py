@@ -13,7 +13,6 @@ at the end of a row. A write that fails (a full disk, a file size limit) raises
 
 from __future__ import annotations
 
-import ctypes
 import os
 from pathlib import Path
 from typing import Sequence
@@ -21,57 +20,12 @@ from typing import Sequence
 import numpy as np
 
 from base.clock import NS_PER_S
-from base.errors import BuildError, RecordingError
+from base.errors import RecordingError
+
+from .floats import CsvText
 
 MAX_LOST_ROWS = 1000  # a kill loses at most this many rows ...
 MAX_LOST_NS = NS_PER_S  # ... or this much simulated time, whichever is less
-
-
-class CsvText:
-    """Rows of samples as CSV text, byte for byte ``repr(t / 1e9)`` and ``repr(value)`` joined by commas,
-    formatted in C (``cosim/native/csv_rows.c``, with CPython's own float repr) in one call per block;
-    in Python when that library cannot be built or a time is past 2**53 ns (~104 days)."""
-
-    def __init__(self, rows: int, columns: int):
-        self.cap = rows * (columns + 1) * 26 + 1
-        self._out = ctypes.create_string_buffer(self.cap)
-        self._fn = _csv_rows()
-
-    def rows(self, times_ns: np.ndarray, values: np.ndarray) -> bytes | memoryview:
-        n = len(times_ns)
-        if self._fn is not None and n and abs(int(times_ns[-1])) < 2**53 and abs(int(times_ns[0])) < 2**53:
-            need = n * (values.shape[1] + 1) * 26 + 1
-            if need > self.cap:
-                self.cap, self._out = need, ctypes.create_string_buffer(need)
-            times_ns = np.ascontiguousarray(times_ns, dtype=np.int64)
-            values = np.ascontiguousarray(values, dtype=np.float64)
-            size = self._fn(times_ns.ctypes.data, values.ctypes.data, n, values.shape[1], self._out, self.cap,
-                            *_PY_FLOAT_REPR)
-            if size >= 0:
-                return memoryview(self._out)[:size]
-        return "".join(repr(t / NS_PER_S) + ("," + ",".join(map(repr, row)) if row else "") + "\n"
-                       for t, row in zip(times_ns.tolist(), values.tolist())).encode()
-
-
-_CSV_ROWS: list = []
-_PY_FLOAT_REPR = (ctypes.cast(ctypes.pythonapi.PyOS_double_to_string, ctypes.c_void_p).value,
-                  ctypes.cast(ctypes.pythonapi.PyMem_Free, ctypes.c_void_p).value)
-
-
-def _csv_rows():
-    """csv_rows.c's formatter, built on first use (None when there is no C compiler)."""
-    if not _CSV_ROWS:
-        from fmus.build import shared_library
-
-        try:
-            fn = ctypes.PyDLL(str(shared_library(Path(__file__).parent / "native" / "csv_rows.c"))).fmulink_csv_rows
-            fn.restype = ctypes.c_int64
-            fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64, ctypes.c_void_p,
-                           ctypes.c_int64, ctypes.c_void_p, ctypes.c_void_p]
-        except BuildError:
-            fn = None
-        _CSV_ROWS.append(fn)
-    return _CSV_ROWS[0]
 
 
 class CsvRecorder:

@@ -143,20 +143,25 @@ class CompiledLoop:
     def _stretch(self, k_stop: int) -> None:
         s, m = self.s, self.s.master
         while s.k < k_stop and s.ended_by is None:
-            k0 = s.k
             rc = self.run_c(self.units, len(self.plants), self.link_dst, self.link_src, self.n_links, self.rec_src,
-                            self.n_rec, m.start_ns, m.step_ns, k0, k_stop, self.times.ctypes.data,
+                            self.n_rec, m.start_ns, m.step_ns, s.k, k_stop, self.times.ctypes.data,
                             self.rows.ctypes.data, self.rows_max, MAX_LOST_NS, byref(self.k_out), byref(self.n_out),
                             byref(self.fail))
-            k, n = self.k_out.value, self.n_out.value
-            if n:
-                times, rows = self.times[:n], self.rows[:n]
-                for o in s.observers:
-                    o.samples(times, rows)
-            s.k, s.t_ns = k, m.start_ns + k * m.step_ns
-            self._stepped_to(k, failed=rc == 2)
-            if rc == 2:
-                self._failed(k)
+            self.returned(self.k_out.value, self.n_out.value, failed=rc == 2)
+
+    def returned(self, k: int, n: int, failed: bool) -> None:
+        """C code stepped the session to step ``k`` with ``n`` rows in the block (``failed``: a call failed
+        in step k): the observers get the rows, the session and its plants their times, and a failure
+        becomes what the Python loop makes of it (raised, or a termination that ends the run)."""
+        s, m = self.s, self.s.master
+        if n:
+            times, rows = self.times[:n], self.rows[:n]
+            for o in s.observers:
+                o.samples(times, rows)
+        s.k, s.t_ns = k, m.start_ns + k * m.step_ns
+        self._stepped_to(k, failed)
+        if failed:
+            self._failed(k)
 
     def _stepped_to(self, k: int, failed: bool) -> None:
         """Tell each plant the time it reached (as Plant.step keeps it): through step k - 1, and through
@@ -183,3 +188,4 @@ class CompiledLoop:
         # a termination request: the other plants still complete this step, as in Session.step
         more = s._step_plants(k, t_ns, s.schedule[j + 1:])
         s._close_step(k, t_ns, e or more)
+        s.sample()

@@ -16,6 +16,7 @@ from base.errors import LinkClosed, LinkError
 from bridge import scenario as sc
 from bridge.channel import MAV, Channel
 from bridge.links import open_link
+from bridge.physics import json_loop
 from bridge.physics.ardupilot import ArduPilotDriver, servo_packet
 from cosim.run import execute
 
@@ -92,7 +93,15 @@ def state(reply: bytes) -> dict:
     return json.loads(reply)
 
 
-def test_ardupilot_json_protocol(tmp_path):
+@pytest.fixture(params=["compiled", "python"])
+def frames(request, monkeypatch):
+    """Each ArduPilot test on both frame loops: json_loop.c, and the Python loop it falls back to."""
+    if request.param == "python":
+        monkeypatch.setattr(json_loop, "refusal", lambda session: "asked for by the test")
+    return request.param
+
+
+def test_ardupilot_json_protocol(tmp_path, frames):
     port, thread, out = _served(tmp_path, 2.0)
     c = Client(port)
     s0 = state(c.frame(5, [1000] * 4))  # the first packet: the initial state, not a step
@@ -114,7 +123,7 @@ def test_ardupilot_json_protocol(tmp_path):
     assert "error" not in out, out
     summary = out["outcome"].summary
     stats = summary["physics"]
-    assert summary["status"] == "ok" and summary["steps"] == 2000
+    assert summary["status"] == "ok" and summary["steps"] == 2000 and summary["stepping"] == frames
     # resent: frame 6 once, and frame 5 as often as this client repeated it while the server opened the FMU
     assert stats["lost"] == 1 and stats["resent"] >= 1 and stats["restarts"] == 1
     assert stats["bad_size"] == 2 and stats["bad_magic"] == 1 and stats["pwm_out_of_range"] == 1
@@ -125,7 +134,26 @@ def test_ardupilot_json_protocol(tmp_path):
     assert r["m1"][-1] == pytest.approx(0.7)
 
 
-def test_ardupilot_json_dead_peer_ends_the_run_with_its_recording(tmp_path):
+def test_ardupilot_json_frame_loops_agree_bit_for_bit(tmp_path, monkeypatch):
+    """The same packets (gaps, a resend, PWM out of range, a restart) to the C and the Python frame loop:
+    the same replies byte for byte, the same results.csv."""
+    pwm = np.random.default_rng(2).integers(950, 2050, size=(700, 4)).tolist()
+    counts = [*range(0, 300), 299, *range(305, 500), *range(3, 200)]  # a resend, a gap, a restart
+    got = {}
+    for loop in ("compiled", "python"):
+        if loop == "python":
+            monkeypatch.setattr(json_loop, "refusal", lambda session: "asked for by the test")
+        port, thread, out = _served(tmp_path / loop, 10.0, peer_timeout=0.5)
+        c = Client(port)
+        replies = [c.frame(k, pwm[i]) for i, k in enumerate(counts)]
+        thread.join(10)
+        assert out["error"].outcome.summary["stepping"] == loop  # the peer went quiet: the run ends
+        got[loop] = replies, (tmp_path / loop / "run" / "results.csv").read_bytes()
+    assert got["compiled"][0] == got["python"][0]
+    assert got["compiled"][1] == got["python"][1] and got["compiled"][1].count(b"\n") == 198  # header, t = 0, 196 steps
+
+
+def test_ardupilot_json_dead_peer_ends_the_run_with_its_recording(tmp_path, frames):
     port, thread, out = _served(tmp_path, 60.0, peer_timeout=0.5)
     c = Client(port)
     for k in range(101):
@@ -215,3 +243,14 @@ def test_px4_hil_client_that_disconnects_ends_the_run_with_its_recording(tmp_pat
     summary = err.outcome.summary
     assert summary["status"] == "incomplete" and 49 <= summary["steps"] <= 51
     assert len(read_csv(tmp_path / "run" / "results.csv")) == summary["steps"] + 1
+
+
+@pytest.mark.slow
+def test_bench_physics_in_small():
+    """`python -m bench physics` in small: every backend run ends ok (one_round raises otherwise) under each
+    placement, and the ratios are reported."""
+    from bench import physics
+
+    r = physics.run(rounds=1, steps=400)
+    assert set(r["ratios"]) == {"ardupilot_json_vs_bare", "px4_hil_vs_bare"} and all(v > 0 for v in r["ratios"].values())
+    assert r["placement"] in ("one_cpu", "unpinned")

@@ -7,13 +7,12 @@ from __future__ import annotations
 import json
 import math
 
-import numpy as np
 import pytest
 
 import fmus
 from base.errors import ScenarioError, SimulationError
 from cosim.master import Connection, Event, Master
-from cosim.observers import CsvText, MemoryRecorder
+from cosim.observers import MemoryRecorder
 from cosim.plant import Plant
 from tests.conftest import assert_one_line_error
 from tests.test_ssp import mixed_scenario, pythonfmu_ramp  # noqa: F401  (fixtures)
@@ -165,19 +164,6 @@ def test_isolated_and_driven_runs_say_why_in_the_summary(cli, tmp_path):
     proc = cli("run", "two_link_mavlink", "--stop-time", "0.1", "--out", str(tmp_path / "v2"), "--json")
     s = json.loads(proc.stdout.strip().splitlines()[-1])
     assert s["stepping"] == "python" and "driver" in s["stepping_reason"]
-
-
-def test_csv_text_is_python_repr_byte_for_byte():
-    rng = np.random.default_rng(5)
-    values = np.concatenate([rng.normal(size=(60, 3)) * 10.0 ** rng.integers(-320, 300, size=(60, 3)),
-                             [[np.nan, np.inf, -np.inf], [0.0, -0.0, 5e-324], [1e16, 123456789.0, 0.1]]])
-    times = np.cumsum(rng.integers(1, 10**9, size=len(values))).astype(np.int64)
-    text = bytes(CsvText(8, 3).rows(times, values))  # more rows than its buffer was made for: it grows
-    ref = "".join(repr(int(t) / S) + "," + ",".join(map(repr, row)) + "\n"
-                  for t, row in zip(times.tolist(), values.tolist()))
-    assert text == ref.encode()
-    assert bytes(CsvText(4, 0).rows(times[:3], np.zeros((3, 0)))) == "".join(
-        repr(int(t) / S) + "\n" for t in times[:3].tolist()).encode()
 
 
 def test_bench_system_every_host_does_the_same_work():

@@ -30,11 +30,17 @@ import socket
 import struct
 import time
 from dataclasses import dataclass, field
+from functools import partial
+
+import numpy as np
 
 from base.errors import FmulinkError, Interrupted, LinkError, SimulationError
+from cosim.floats import Template
 from cosim.master import Master, RunResult
 
+from . import json_loop
 from .driver import PhysicsDriver, ended
+from .json_loop import JsonLoop
 from .spec import PhysicsSpec
 
 MAGIC_16, MAGIC_32 = 18458, 29569
@@ -48,19 +54,23 @@ class ServoPacket:
     pwm: tuple[int, ...]
 
 
+def servo_fields(data: bytes) -> tuple | str:
+    """(magic, frame_rate, frame_count, *pwm) of a servo packet, or the reason it is not one
+    (``bad_size``, ``bad_magic``)."""
+    n = len(data)
+    if n == 40:  # PACKET_16.size
+        fields = PACKET_16.unpack(data)
+        return fields if fields[0] == MAGIC_16 else "bad_magic"
+    if n == 72:  # PACKET_32.size
+        fields = PACKET_32.unpack(data)
+        return fields if fields[0] == MAGIC_32 else "bad_magic"
+    return "bad_size"
+
+
 def parse_servo_packet(data: bytes) -> ServoPacket | str:
     """The packet, or the reason it is not one (``bad_size``, ``bad_magic``)."""
-    if len(data) == PACKET_16.size:
-        fields = PACKET_16.unpack(data)
-        magic = MAGIC_16
-    elif len(data) == PACKET_32.size:
-        fields = PACKET_32.unpack(data)
-        magic = MAGIC_32
-    else:
-        return "bad_size"
-    if fields[0] != magic:
-        return "bad_magic"
-    return ServoPacket(fields[1], fields[2], tuple(fields[3:]))
+    fields = servo_fields(data)
+    return fields if isinstance(fields, str) else ServoPacket(fields[1], fields[2], tuple(fields[3:]))
 
 
 def servo_packet(frame_rate: int, frame_count: int, pwm) -> bytes:
@@ -73,6 +83,9 @@ def servo_packet(frame_rate: int, frame_count: int, pwm) -> bytes:
 # %r is a float's shortest round-trip form, which is valid JSON for the finite values a plant outputs
 _REPLY = ('\n{"timestamp":%r,"imu":{"gyro":[%r,%r,%r],"accel_body":[%r,%r,%r]},"position":[%r,%r,%r],'
           '"velocity":[%r,%r,%r],"quaternion":[%r,%r,%r,%r]}\n')
+_REPLY_PIECES = _REPLY.split("%r")  # the same text, for cosim.floats.Template
+REPLY_ROLES = ("gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y", "accel_z", "x", "y", "z", "vx", "vy", "vz",
+               "qw", "qx", "qy", "qz")  # the [physics] roles of the reply's values after the timestamp
 
 
 def state_reply(t: float, gyro, accel, position, velocity, quaternion) -> bytes:
@@ -129,11 +142,15 @@ class ArduPilotJson:
             raise LinkError(f"{self.url}: receive failed: {e.strerror or e}") from None
         pkt = parse_servo_packet(data)
         if isinstance(pkt, str):
-            setattr(self.stats, pkt, getattr(self.stats, pkt) + 1)
-            if getattr(self.stats, pkt) <= 3:
-                self.log(f"ignored a {len(data)}-byte packet from {addr[0]}:{addr[1]} ({pkt.replace('_', ' ')})")
+            self._ignored(pkt, len(data), addr)
             return None
         return pkt, addr
+
+    def _ignored(self, reason: str, size: int, addr) -> None:
+        """Count a packet that is not a servo packet (the first three of a kind are logged)."""
+        setattr(self.stats, reason, getattr(self.stats, reason) + 1)
+        if getattr(self.stats, reason) <= 3:
+            self.log(f"ignored a {size}-byte packet from {addr[0]}:{addr[1]} ({reason.replace('_', ' ')})")
 
     def wait(self, scenario):
         """Wait for ArduPilot; the scenario at its frame rate (the step is 1/frame_rate)."""
@@ -170,68 +187,60 @@ class ArduPilotJson:
         plant = master.plants[plant_name]
         self.plant, self.master = plant, master
         self._motor_idx = [plant.inputs.index(n) for n in self.spec.motors]
-        idx = {role: plant.outputs.index(self.spec.role(role)) for role in self.spec.roles()}
-        self._gyro = [idx[r] for r in ("gyro_x", "gyro_y", "gyro_z")]
-        self._accel = [idx[r] for r in ("accel_x", "accel_y", "accel_z")]
-        self._pos = [idx[r] for r in ("x", "y", "z")]
-        self._vel = [idx[r] for r in ("vx", "vy", "vz")]
-        self._quat = [idx[r] for r in ("qw", "qx", "qy", "qz")]
-        self._state = self._gyro + self._accel + self._pos + self._vel + self._quat  # the reply's order
+        self._state = np.array([plant.outputs.index(self.spec.role(r)) for r in REPLY_ROLES])
+        self._text = Template(_REPLY_PIECES)
 
     def _reply(self, session) -> bytes:
-        values = [(session.t_ns - self.master.start_ns) / 1e9, *self.plant.y[self._state].tolist()]
-        if not all(map(math.isfinite, values)):
-            raise SimulationError(f"ardupilot json: the plant's state is not finite at t = {values[0]:g} s")
-        return (_REPLY % tuple(values)).encode()
+        """The JSON state after the last step (time from the run's start)."""
+        x = self._text.values
+        x[0] = (session.t_ns - self.master.start_ns) / 1e9
+        x[1:] = self.plant.y[self._state]
+        reply = self._text.fill()
+        if reply is None:
+            raise SimulationError(f"ardupilot json: the plant's state is not finite at t = {x[0]:g} s: "
+                                  f"{dict(zip(REPLY_ROLES, x[1:].tolist()))}")
+        return reply
 
-    def _apply(self, pwm) -> None:
-        lo, span = self.spec.pwm_min, self.spec.pwm_max - self.spec.pwm_min
-        u = self.plant.u
-        for ch, i in enumerate(self._motor_idx):
-            p = pwm[ch] if ch < len(pwm) else 0
-            if not self.spec.pwm_min <= p <= self.spec.pwm_max:
+    def _apply(self, fields: tuple) -> None:
+        """The packet's PWM (``fields[3:]``, channels 1..) as the motor commands."""
+        spec, u = self.spec, self.plant.u
+        lo, hi, span = spec.pwm_min, spec.pwm_max, spec.pwm_max - spec.pwm_min
+        for ch, i in enumerate(self._motor_idx, start=3):
+            p = fields[ch] if ch < len(fields) else 0
+            if p < lo or p > hi:
                 self.stats.pwm_out_of_range += 1
-            u[i] = min(max((p - lo) / span, 0.0), 1.0)
+                p = lo if p < lo else hi
+            u[i] = (p - lo) / span
 
     def serve(self, master: Master, plant_name: str, observers) -> RunResult:
-        """Answer servo packets until the master's stop time; raises (result attached) on a dead peer."""
+        """Answer servo packets until the master's stop time; raises (result attached) on a dead peer.
+
+        The frames are served in C when the run allows it (:mod:`.json_loop`), else in Python
+        (:meth:`_frames`); the summary's ``stepping`` says which. Either way each frame's reply is sent
+        as soon as the plant has stepped and the step is recorded after it, while ArduPilot works on
+        the reply: recording is off the lockstep's path."""
         if self.first is None:
             self.wait_first()
         session = master.start(observers)  # binds the plant's inputs and outputs
         self._bind(master, plant_name)
-        (pkt, addr) = self.first
-        last_count = pkt.frame_count
-        reply = self._reply(session)
-        self._send(reply, addr)
-        t0 = last_rx = self.clock()
+        pkt, addr = self.first
+        count = pkt.frame_count
+        t0 = self.clock()
         try:
-            while not session.done:
-                got = self._recv(0.2)
-                now = self.clock()
-                if got is None:
-                    if now - last_rx > self.spec.peer_timeout:
-                        raise LinkError(f"{self.url}: no servo packet for {self.spec.peer_timeout:g} s at t = "
-                                        f"{session.t_ns / 1e9:g} s: ArduPilot is gone")
-                    continue
-                last_rx = now
-                pkt, addr = got
-                if pkt.frame_count == last_count:
-                    self.stats.resent += 1
-                    self._send(reply, addr)
-                    continue
-                if pkt.frame_count < last_count:  # ArduPilot restarted: so does the physics
-                    self.stats.restarts += 1
-                    self.log(f"ArduPilot restarted (frame {pkt.frame_count} after {last_count}): plant reset")
-                    session.finish(False)
-                    session = master.start(observers)
+            while True:
+                why = json_loop.refusal(session)
+                if why is None:
+                    frames = JsonLoop(self, session, self.plant, self._motor_idx, self._state, self._text).serve
                 else:
-                    self.stats.lost += pkt.frame_count - last_count - 1
-                    self._apply(pkt.pwm)
-                    session.step()
-                    self.stats.frames += 1
-                last_count = pkt.frame_count
-                reply = self._reply(session)
-                self._send(reply, addr)
+                    session.stepping_reason = f"the frames are served in Python: {why}"
+                    frames = partial(self._frames, session)
+                restart = frames(count, addr)
+                if restart is None:
+                    break
+                self.stats.restarts += 1  # ArduPilot restarted: so does the physics
+                self.log(f"ArduPilot restarted (frame {restart[0]}): plant reset")
+                (count, addr), _ = restart, session.finish(False)
+                session = master.start(observers)
         except KeyboardInterrupt as e:
             raise ended(session, e) from None
         except FmulinkError as e:
@@ -239,6 +248,60 @@ class ArduPilotJson:
         finally:
             self.stats.loop_s = self.clock() - t0
         return session.finish(True)
+
+    def _frames(self, session, last_count: int, addr) -> tuple[int, tuple] | None:
+        """The Python frame loop, as :meth:`JsonLoop.serve`: from frame ``last_count`` (just taken from
+        ``addr``: its reply goes first) to the stop time; (count, sender) of a restart's first packet,
+        or None when the session is done."""
+        reply = self._reply(session)
+        self._send(reply, addr)
+        stats = self.stats
+        last_rx = self.clock()
+        self.sock.settimeout(0.2)
+        recv = self.sock.recvfrom
+        while not session.done:
+            try:
+                data, addr = recv(65536)
+            except socket.timeout:
+                if self.clock() - last_rx > self.spec.peer_timeout:
+                    self.no_packet(session)
+                continue
+            except OSError as e:
+                raise LinkError(f"{self.url}: receive failed: {e.strerror or e}") from None
+            fields = self.take(data, len(data), addr)
+            if fields is None:
+                continue
+            last_rx = self.clock()
+            count = fields[2]
+            if count == last_count:
+                stats.resent += 1
+                self._send(reply, addr)
+                continue
+            if count < last_count:
+                return count, addr
+            stats.lost += count - last_count - 1
+            last_count = count
+            self._apply(fields)
+            session.advance()
+            stats.frames += 1
+            reply = self._reply(session)
+            self._send(reply, addr)
+            session.sample()
+        return None
+
+    def take(self, data: bytes, size: int, addr) -> tuple | None:
+        """The fields of a servo packet (``size``: the datagram's length, ``data`` its start), or None for
+        anything else (counted, and the first three of a kind logged)."""
+        fields = servo_fields(data) if size == len(data) else "bad_size"
+        if isinstance(fields, str):
+            self._ignored(fields, size, addr)
+            return None
+        return fields
+
+    def no_packet(self, session) -> None:
+        """Raise: no servo packet for the peer timeout."""
+        raise LinkError(f"{self.url}: no servo packet for {self.spec.peer_timeout:g} s at t = "
+                        f"{session.t_ns / 1e9:g} s: ArduPilot is gone")
 
     def _send(self, data: bytes, addr) -> None:
         try:

@@ -20,6 +20,10 @@ def ended(session: Session, error: BaseException) -> FmulinkError:
     incomplete and the partial result attached as ``.result``: raise what this returns."""
     if not isinstance(error, FmulinkError):
         error = Interrupted(f"interrupted at t = {session.t_ns / 1e9:g} s")
+    try:
+        session.sample()  # a step the peer was answered for and not yet recorded
+    except FmulinkError:
+        pass  # the recorder failing too: the run's own error is the one reported
     error.result = session.finish(False, error)
     return error
 

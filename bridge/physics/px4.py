@@ -157,6 +157,7 @@ class Px4Hil:
                 t_us = (session.t_ns - master.start_ns) // 1000 + step_us  # PX4 wants a clock that is > 0
                 answered = self._controls
                 self._send_sensors(t_us)
+                session.sample()  # the last step recorded while PX4 runs on its sensors: off the lockstep's path
                 if answered is None:  # PX4 is starting: no controls yet, the plant runs at wall-clock pace
                     due = t0 + (session.t_ns - master.start_ns) / 1e9
                     for m in self.channel.recv(max(0.0, due - self.clock())):
@@ -175,7 +176,7 @@ class Px4Hil:
                 u = self.plant.u
                 for i, k in enumerate(self._motor_idx):
                     u[k] = min(max(float(controls[i]), 0.0), 1.0) if i < len(controls) else 0.0
-                session.step()
+                session.advance()
                 self.stats.steps += 1
         except KeyboardInterrupt as e:
             raise ended(session, e) from None
@@ -183,6 +184,7 @@ class Px4Hil:
             raise ended(session, e)
         finally:
             self.stats.loop_s = self.clock() - t0
+        session.sample()
         return session.finish(True)
 
 

@@ -1,0 +1,96 @@
+"""cosim.floats: doubles as text in C (Grisu3, CPython's formatter where it gives up), byte for byte
+Python's repr: the rows of results.csv and ArduPilot's JSON state."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+
+from cosim import floats
+from cosim.floats import CsvText, Template
+
+S = 1_000_000_000
+
+
+def test_csv_text_is_python_repr_byte_for_byte():
+    rng = np.random.default_rng(5)
+    values = np.concatenate([rng.normal(size=(60, 3)) * 10.0 ** rng.integers(-320, 300, size=(60, 3)),
+                             [[np.nan, np.inf, -np.inf], [0.0, -0.0, 5e-324], [1e16, 123456789.0, 0.1]]])
+    times = np.cumsum(rng.integers(1, 10**9, size=len(values))).astype(np.int64)
+    text = bytes(CsvText(8, 3).rows(times, values))  # more rows than its buffer was made for: it grows
+    ref = "".join(repr(int(t) / S) + "," + ",".join(map(repr, row)) + "\n"
+                  for t, row in zip(times.tolist(), values.tolist()))
+    assert text == ref.encode()
+    assert bytes(CsvText(4, 0).rows(times[:3], np.zeros((3, 0)))) == "".join(
+        repr(int(t) / S) + "\n" for t in times[:3].tolist()).encode()
+
+
+def hard_doubles(rng) -> np.ndarray:
+    """Doubles where a shortest-digits formatter goes wrong if it can: every bit pattern at random,
+    powers of 2 and of 10 and their neighbours (the asymmetric rounding intervals), subnormals, large
+    integers, short decimals."""
+    p2 = np.ldexp(1.0, np.arange(-1074, 1024))
+    p10 = np.array([float(f"1e{k}") for k in range(-323, 309)])
+    around = [x for p in (p2, p10) for x in (p, np.nextafter(p, np.inf), np.nextafter(p, 0))]
+    return np.concatenate([rng.integers(0, 2**64, size=300_000, dtype=np.uint64).view(np.float64), *around,
+                           rng.integers(1, 2**52, size=20_000, dtype=np.uint64).view(np.float64),
+                           rng.integers(-10**17, 10**17, size=50_000).astype(np.float64),
+                           np.round(rng.uniform(-1e3, 1e3, 50_000), 3), rng.normal(size=50_000)])
+
+
+def test_csv_text_shortest_digits_on_hard_doubles():
+    """floats.c's own shortest-digits path (Grisu3, CPython's formatter where it gives up) against repr."""
+    x = hard_doubles(np.random.default_rng(11))
+    x = x[:len(x) // 4 * 4].reshape(-1, 4)
+    times = np.arange(len(x), dtype=np.int64) * 1_000_003
+    text = bytes(CsvText(len(x), 4).rows(times, x)).decode().splitlines()
+    want = [repr(int(t) / S) + "," + ",".join(map(repr, row)) for t, row in zip(times.tolist(), x.tolist())]
+    bad = [(w, g) for w, g in zip(want, text) if w != g]
+    assert len(text) == len(want) and not bad, bad[:5]
+
+
+def test_cached_powers_of_ten():
+    """floats.c's table of 10^k (k = -348, -340, ..., 340), regenerated from exact integers."""
+    src = floats.SOURCE.read_text()
+    table = [(int(f, 16), int(e), int(k)) for f, e, k in re.findall(r"\{0x([0-9a-f]{16})u, (-?\d+), (-?\d+)\}", src)]
+    want = []
+    for k in range(-348, 341, 8):
+        if k >= 0:
+            sh = max(0, (10**k).bit_length() - 64)
+            f, e = ((10**k + (1 << sh >> 1)) >> sh, sh) if sh else (10**k << (64 - (10**k).bit_length()),
+                                                                     (10**k).bit_length() - 64)
+        else:
+            d = 10**-k
+            s = d.bit_length() + 63
+            f, e = ((1 << s) + d // 2) // d, -s
+        f, e = (f >> 1, e + 1) if f >= 1 << 64 else (f, e)
+        want.append((f, e, k))
+    assert table == want
+
+
+def test_template_fills_doubles_between_its_pieces():
+    t = Template(['{"t":', ',"v":[', ',', ']}'])
+    rng = np.random.default_rng(3)
+    for x in hard_doubles(rng)[::997].reshape(-1, 3)[:2000]:
+        t.values[:] = x
+        if np.isfinite(x).all():
+            assert t.fill() == ('{"t":%r,"v":[%r,%r]}' % tuple(x.tolist())).encode()
+        else:
+            assert t.fill() is None  # not JSON: the caller says which value
+    t.values[:] = [1.0, -0.0, 1e-300]
+    assert t.fill() == b'{"t":1.0,"v":[-0.0,1e-300]}'
+
+
+def test_python_fallback_writes_the_same_text(monkeypatch):
+    """Without the C library (no compiler) both classes format in Python, the same bytes."""
+    x = hard_doubles(np.random.default_rng(4))[::50][:3000].reshape(-1, 3)
+    times = np.arange(len(x), dtype=np.int64) * 7_000_001
+    t = Template(["a", "b", "c", "d"])
+    t.values[:] = [0.1, 2.5e-7, 3e20]
+    compiled = bytes(CsvText(len(x), 3).rows(times, x)), t.fill()
+    monkeypatch.setattr(floats, "_LIB", [None])
+    t = Template(["a", "b", "c", "d"])
+    t.values[:] = [0.1, 2.5e-7, 3e20]
+    assert (bytes(CsvText(len(x), 3).rows(times, x)), t.fill()) == compiled
+    assert compiled[1] == b"a0.1b2.5e-07c3e+20d"
