@@ -6,6 +6,7 @@ import json
 import socket
 import struct
 import threading
+import time
 from dataclasses import replace
 
 import numpy as np
@@ -16,7 +17,7 @@ from base.errors import LinkClosed, LinkError
 from bridge import scenario as sc
 from bridge.channel import MAV, Channel
 from bridge.links import open_link
-from bridge.physics import json_loop
+from bridge.physics import hil_loop, json_loop
 from bridge.physics.ardupilot import ArduPilotDriver, servo_packet
 from cosim.run import execute
 
@@ -226,6 +227,56 @@ def test_px4_hil_protocol_lockstep(tmp_path):
     r = read_csv(tmp_path / "run" / "results.csv")
     assert r["z"][-1] < -0.5  # 0.6 from the 21st step on: it climbed
 
+
+def test_px4_hil_lockstep_loops_agree_bit_for_bit(tmp_path, monkeypatch):
+    """The same PX4 conversation (start-up without controls, the state interval asked for, controls that
+    vary every step, HEARTBEATs, frames split across writes mid-lockstep) with the C and the Python
+    lockstep loop: the same frames byte for byte (sequence numbers included), the same results.csv."""
+    got = {}
+    for loop in ("compiled", "python"):
+        if loop == "python":
+            monkeypatch.setattr(hil_loop, "refusal", lambda session, server: "asked for by the test")
+        px4, thread, out = _served_px4(tmp_path / loop, 1.2, peer_timeout=2.0)
+        px4.send(px4.mav.command_long_encode(1, 51, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                             MAV.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 12000, 0, 0, 0, 0, 0))
+        rng = np.random.default_rng(7)
+        frames, n = [], 0
+        while True:
+            try:
+                msgs = px4.recv(0.5)
+            except LinkClosed:
+                break
+            for m in msgs:
+                if m.get_type() in ("COMMAND_ACK", "HIL_SENSOR", "HIL_GPS", "HIL_STATE_QUATERNION"):
+                    frames.append(bytes(m.get_msgbuf()))
+                if m.get_type() != "HIL_SENSOR":
+                    continue
+                n += 1
+                if n <= 10:  # PX4 starting: no controls yet
+                    continue
+                controls = px4.mav.hil_actuator_controls_encode(m.time_usec, [*rng.uniform(0.3, 0.8, 4)] + [0.0] * 12,
+                                                                129, 1).pack(px4.mav)
+                px4.mav.seq = (px4.mav.seq + 1) % 256
+                beat = px4.mav.heartbeat_encode(MAV.MAV_TYPE_QUADROTOR, MAV.MAV_AUTOPILOT_PX4, 0, 0, 0).pack(px4.mav)
+                if n % 97 == 0:  # a HEARTBEAT in the same write as the controls
+                    px4.link.send(beat + controls)
+                elif n % 89 == 0:  # the controls in two writes
+                    px4.link.send(controls[:20])
+                    time.sleep(0.01)
+                    px4.link.send(controls[20:])
+                elif n % 83 == 0:  # the controls and the start of a HEARTBEAT whose rest comes later
+                    px4.link.send(controls + beat[:5])
+                    time.sleep(0.01)
+                    px4.link.send(beat[5:])
+                else:
+                    px4.link.send(controls)
+        px4.close()
+        thread.join(10)
+        assert "error" not in out, out.get("error")
+        assert out["outcome"].summary["stepping"] == loop
+        got[loop] = frames, (tmp_path / loop / "run" / "results.csv").read_bytes()
+    assert len(got["compiled"][0]) > 300 and got["compiled"][0] == got["python"][0]
+    assert got["compiled"][1] == got["python"][1]
 
 
 def test_px4_hil_client_that_disconnects_ends_the_run_with_its_recording(tmp_path):

@@ -8,6 +8,9 @@ ArduPilot or PX4:
   in per physics frame over UDP 9002, one JSON state out.
 - ``px4``: PX4's ``simulator_mavlink`` (HIL_SENSOR / HIL_GPS out, HIL_ACTUATOR_CONTROLS in, lockstep)
   over TCP 4560.
+- ``json_loop``, ``hil_loop``: the same frames and lockstep steps served in C (``native/``), with no
+  Python call per frame, whenever the run allows it; the Python loops above stay the reference and
+  the fallback, and both give the same bytes on the wire and in results.csv.
 - ``spec``: the ``[physics]`` table (which autopilot, which plant variables are motors and sensors).
 - ``driver``: either server as ``cosim.run.execute``'s driver (``fmulink physics``, a run folder).
 """

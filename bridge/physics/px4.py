@@ -30,7 +30,9 @@ from cosim.master import Master, RunResult
 
 from ..channel import MAV, Channel
 from ..links import open_link
+from . import hil_loop
 from .driver import PhysicsDriver, ended
+from .hil_loop import HilLoop
 from .spec import PhysicsSpec
 
 ACCEL, GYRO, MAG, BARO = 0x7, 0x38, 0x1C0, 0x1A00
@@ -147,13 +149,28 @@ class Px4Hil:
         self.channel.send_many(out)  # the step's messages in one write
 
     def serve(self, master: Master, plant_name: str, observers) -> RunResult:
-        """Step in lockstep with PX4 until the master's stop time; raises (result attached) on a dead peer."""
+        """Step in lockstep with PX4 until the master's stop time; raises (result attached) on a dead peer.
+
+        Once PX4's controls flow, the steps run in C when the run allows it (:mod:`.hil_loop`), else
+        here; the summary's ``stepping`` says which. Each step's sensors go out before the last step
+        is recorded: recording is off the lockstep's path."""
         session = master.start(observers)
         self._bind(master, plant_name)
         step_us = master.step_ns // 1000
         t0 = self.clock()
+        compiled, why = None, None
         try:
             while not session.done:
+                if self._controls is not None and self.channel.mav.buf_len() == 0:
+                    if compiled is None and why is None:
+                        why = hil_loop.refusal(session, self)
+                        compiled = HilLoop(self, session) if why is None else None
+                        session.stepping_reason = None if why is None else f"the steps run in Python: {why}"
+                    if compiled is not None:
+                        if compiled.run():
+                            break  # the session ended in C
+                        self._step(session)  # handed back with this step's controls in hand
+                        continue
                 t_us = (session.t_ns - master.start_ns) // 1000 + step_us  # PX4 wants a clock that is > 0
                 answered = self._controls
                 self._send_sensors(t_us)
@@ -165,19 +182,8 @@ class Px4Hil:
                     self.stats.free_steps += 1
                 else:
                     self._controls = None
-                    deadline = self.clock() + self.spec.peer_timeout
-                    while self._controls is None:  # lockstep: the controls answering this HIL_SENSOR
-                        if self.clock() > deadline:
-                            raise LinkError(f"{self.url}: no HIL_ACTUATOR_CONTROLS for {self.spec.peer_timeout:g} s "
-                                            f"at t = {session.t_ns / 1e9:g} s: PX4 is gone")
-                        for m in self.channel.recv(0.05):
-                            self._handle(m)
-                controls = self._controls.controls if self._controls is not None else ()
-                u = self.plant.u
-                for i, k in enumerate(self._motor_idx):
-                    u[k] = min(max(float(controls[i]), 0.0), 1.0) if i < len(controls) else 0.0
-                session.advance()
-                self.stats.steps += 1
+                    self.await_controls(session)
+                self._step(session)
         except KeyboardInterrupt as e:
             raise ended(session, e) from None
         except FmulinkError as e:
@@ -186,6 +192,30 @@ class Px4Hil:
             self.stats.loop_s = self.clock() - t0
         session.sample()
         return session.finish(True)
+
+    def await_controls(self, session, waited: float = 0.0) -> None:
+        """Read until HIL_ACTUATOR_CONTROLS come (lockstep), at most the peer timeout (``waited`` s of it
+        already gone)."""
+        deadline = self.clock() + self.spec.peer_timeout - waited
+        while self._controls is None:  # lockstep: the controls answering this HIL_SENSOR
+            if self.clock() > deadline:
+                self.gone(session)
+            for m in self.channel.recv(0.05):
+                self._handle(m)
+
+    def gone(self, session) -> None:
+        """Raise: no controls for the peer timeout."""
+        raise LinkError(f"{self.url}: no HIL_ACTUATOR_CONTROLS for {self.spec.peer_timeout:g} s "
+                        f"at t = {session.t_ns / 1e9:g} s: PX4 is gone")
+
+    def _step(self, session) -> None:
+        """The controls in hand (none yet: motors off) as the motor inputs, then one step."""
+        controls = self._controls.controls if self._controls is not None else ()
+        u = self.plant.u
+        for i, k in enumerate(self._motor_idx):
+            u[k] = min(max(float(controls[i]), 0.0), 1.0) if i < len(controls) else 0.0
+        session.advance()
+        self.stats.steps += 1
 
 
 class Px4Driver(PhysicsDriver):
