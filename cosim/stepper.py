@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from base.errors import BuildError
+from base.errors import BuildError, FmulinkError
 
 from .observers import MAX_LOST_NS, MAX_LOST_ROWS
 from .plant import Terminated
@@ -82,9 +82,14 @@ def refusal(session) -> str | None:
     return None
 
 
-def _addresses(pairs) -> ctypes.Array:
+def addresses(pairs) -> ctypes.Array:
     """Element addresses ``array.ctypes.data + 8 * index`` of (float64 array, index) pairs."""
-    return (c_void_p * max(1, len(pairs)))(*[a.ctypes.data + 8 * i for a, i in pairs])
+    return (c_void_p * max(1, len(pairs)))(*[a.ctypes.data + 8 * int(i) for a, i in pairs])
+
+
+# PyEval_SaveThread, PyEval_RestoreThread: for compiled loops that let the GIL go while they wait
+GIL_RELEASE = tuple(ctypes.cast(getattr(ctypes.pythonapi, f), c_void_p).value for f in ("PyEval_SaveThread",
+                                                                                         "PyEval_RestoreThread"))
 
 
 class CompiledLoop:
@@ -117,16 +122,31 @@ class CompiledLoop:
         plants = m.plants
         links = [((plants[c.dst].u, plants[c.dst].inputs.index(c.dst_var)),
                   (plants[c.src].y, plants[c.src].outputs.index(c.src_var))) for c in m.connections]
-        self.link_dst = _addresses([d for d, _ in links])
-        self.link_src = _addresses([src for _, src in links])
+        self.link_dst = addresses([d for d, _ in links])
+        self.link_src = addresses([src for _, src in links])
         self.n_links = len(links)
         rec = [(plants[p].y, plants[p].outputs.index(v)) for p, v in m.record_columns]
-        self.rec_src = _addresses(rec)
+        self.rec_src = addresses(rec)
         self.n_rec = len(rec)
         self.rows_max = min([MAX_LOST_ROWS, 512] + [o.chunk for o in s.observers if hasattr(o, "chunk")])
         self.times = np.zeros(self.rows_max, dtype=np.int64)
         self.rows = np.zeros((self.rows_max, self.n_rec))
         self.k_out, self.n_out, self.fail = c_int64(), c_int64(), _Failure()
+
+    def one_step(self, loop: ctypes.Structure) -> None:
+        """Fill the fields of ``loop`` (a compiled loop's struct that calls ``fmulink_run`` one base step at a
+        time: run, units, n_units, link_dst, link_src, n_links, rec_src, n_rec, start_ns, step_ns, k,
+        k_end, fail, times, rows, max_rows, max_span_ns, n_rows) from this loop; valid while it lives."""
+        m = self.s.master
+        loop.run = ctypes.cast(self.run_c, c_void_p).value
+        loop.units, loop.n_units = ctypes.addressof(self.units), len(self.plants)
+        loop.link_dst, loop.link_src, loop.n_links = (ctypes.addressof(self.link_dst), ctypes.addressof(self.link_src),
+                                                      self.n_links)
+        loop.rec_src, loop.n_rec = ctypes.addressof(self.rec_src), self.n_rec
+        loop.start_ns, loop.step_ns, loop.k, loop.k_end = m.start_ns, m.step_ns, self.s.k, m.n_steps
+        loop.fail = ctypes.addressof(self.fail)
+        loop.times, loop.rows, loop.max_rows = self.times.ctypes.data, self.rows.ctypes.data, self.rows_max
+        loop.max_span_ns, loop.n_rows = MAX_LOST_NS, 0
 
     def run(self) -> None:
         """Step to the stop time (or the end a plant asks for); raises as :meth:`Session.step` does."""
@@ -162,6 +182,18 @@ class CompiledLoop:
         self._stepped_to(k, failed)
         if failed:
             self._failed(k)
+
+    def returned_from(self, loop: ctypes.Structure, failed: bool, quiet: bool = False) -> None:
+        """:meth:`returned` for a loop struct filled by :meth:`one_step` (its ``k`` and ``n_rows``, which
+        it empties); ``quiet``: while another error ends the run, a recorder's own failure is not raised
+        over it."""
+        try:
+            self.returned(loop.k, loop.n_rows, failed)
+        except FmulinkError:
+            if not quiet:
+                raise
+        finally:
+            loop.n_rows = 0
 
     def _stepped_to(self, k: int, failed: bool) -> None:
         """Tell each plant the time it reached (as Plant.step keeps it): through step k - 1, and through

@@ -154,6 +154,34 @@ def test_ardupilot_json_frame_loops_agree_bit_for_bit(tmp_path, monkeypatch):
     assert got["compiled"][1] == got["python"][1] and got["compiled"][1].count(b"\n") == 198  # header, t = 0, 196 steps
 
 
+def test_ardupilot_json_sigterm_keeps_every_frame_served(tmp_path):
+    """`kill` of a served physics run (the frames in C): every step taken is in results.csv and the summary."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    from tests.conftest import REPO
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.Popen([sys.executable, "-m", "fmulink", "physics", "--port", str(port), "--stop-time", "100",
+                             "--out", str(tmp_path / "run"), "--json"], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    c = Client(port)
+    for k in range(1234):  # fewer than a recorder block (512 rows) past the last full one
+        c.frame(k, [1400] * 4, tries=200)
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=30)
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert proc.returncode != 0 and "Traceback" not in err
+    assert summary["status"] == "incomplete" and summary["stepping"] == "compiled"
+    assert summary["steps"] == summary["physics"]["frames"] == 1233
+    assert len(read_csv(tmp_path / "run" / "results.csv")) == 1234
+
+
 def test_ardupilot_json_dead_peer_ends_the_run_with_its_recording(tmp_path, frames):
     port, thread, out = _served(tmp_path, 60.0, peer_timeout=0.5)
     c = Client(port)

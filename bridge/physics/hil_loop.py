@@ -33,8 +33,6 @@ ROLES = ("accel_x", "accel_y", "accel_z", "gyro_x", "gyro_y", "gyro_z", "mag_x",
 COUNTS = ("imu_count", "mag_count", "baro_count", "gps_count")
 _LIB: list = []
 _p = c_void_p
-_GIL = tuple(ctypes.cast(getattr(ctypes.pythonapi, f), c_void_p).value for f in ("PyEval_SaveThread",
-                                                                                  "PyEval_RestoreThread"))
 
 
 class _Loop(ctypes.Structure):  # hil_loop.c's Loop
@@ -80,9 +78,6 @@ def refusal(session, server) -> str | None:
     return None
 
 
-def _addresses(pairs) -> ctypes.Array:
-    return (c_void_p * max(1, len(pairs)))(*[a.ctypes.data + 8 * int(i) for a, i in pairs])
-
 
 class HilLoop:
     """The lockstep of one session in C; ``server`` is the :class:`Px4Hil` (channel, spec, stats, state)."""
@@ -90,21 +85,14 @@ class HilLoop:
     def __init__(self, server, session):
         self.server, self.s = server, session
         self.c = c = stepper.CompiledLoop(session)
-        m, plant, spec = session.master, server.plant, server.spec
+        plant, spec = server.plant, server.spec
         self.serve_c = library().fmulink_hil_serve
-        self.keep = [_addresses([(plant.u, plant.inputs.index(n)) for n in spec.motors]),
-                     _addresses([(plant.y, plant.outputs.index(spec.role(r))) for r in ROLES])]
+        self.keep = [stepper.addresses([(plant.u, plant.inputs.index(n)) for n in spec.motors]),
+                     stepper.addresses([(plant.y, plant.outputs.index(spec.role(r))) for r in ROLES])]
         lp = self.lp = _Loop()
         lp.timeout_ms = 200
-        lp.save_thread, lp.restore_thread = _GIL
-        lp.run = ctypes.cast(stepper.library(), c_void_p).value
-        lp.units, lp.n_units = ctypes.addressof(c.units), len(c.plants)
-        lp.link_dst, lp.link_src, lp.n_links = ctypes.addressof(c.link_dst), ctypes.addressof(c.link_src), c.n_links
-        lp.rec_src, lp.n_rec = ctypes.addressof(c.rec_src), c.n_rec
-        lp.start_ns, lp.step_ns, lp.k_end = m.start_ns, m.step_ns, m.n_steps
-        lp.fail = ctypes.addressof(c.fail)
-        lp.times, lp.rows, lp.max_rows = c.times.ctypes.data, c.rows.ctypes.data, c.rows_max
-        lp.max_span_ns = stepper.MAX_LOST_NS
+        lp.save_thread, lp.restore_thread = stepper.GIL_RELEASE
+        c.one_step(lp)
         lp.motors, lp.n_motors = ctypes.addressof(self.keep[0]), len(spec.motors)
         lp.y = ctypes.addressof(self.keep[1])
         lp.system, lp.component = server.channel.mav.srcSystem, server.channel.mav.srcComponent
@@ -126,8 +114,7 @@ class HilLoop:
                 self._to_c()
                 rc = self.serve_c(lp, at)
                 self._from_c()
-                n, lp.n_rows = lp.n_rows, 0
-                self.c.returned(lp.k, n, failed=rc == FAILED)
+                self.c.returned_from(lp, failed=rc == FAILED)
                 if rc in (DONE, FAILED):  # FAILED and not raised: a termination request ended the run
                     return True
                 if rc != TIMEOUT:
@@ -163,6 +150,9 @@ class HilLoop:
                 else:
                     raise LinkError(f"{server.url}: send or receive failed: {os.strerror(lp.err)}")
         finally:
+            if lp.n_rows:  # interrupted (Ctrl-C, SIGTERM) on the way out of the C loop: its rows are kept
+                self._from_c()
+                self.c.returned_from(lp, failed=False, quiet=True)
             if server.channel.link.conn is not None:
                 conn.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, struct.pack("ll", 0, 0))
 

@@ -30,8 +30,6 @@ SOURCE = Path(__file__).parent / "native" / "json_loop.c"
 DONE, BLOCK, FAILED, PACKET, TIMEOUT, NOT_FINITE, IO_ERROR = range(7)
 _LIB: list = []
 _p = c_void_p
-_GIL = tuple(ctypes.cast(getattr(ctypes.pythonapi, f), c_void_p).value for f in ("PyEval_SaveThread",
-                                                                                  "PyEval_RestoreThread"))
 
 
 class _Loop(ctypes.Structure):  # json_loop.c's Loop
@@ -75,34 +73,23 @@ def refusal(session) -> str | None:
     return None
 
 
-def _addresses(pairs) -> ctypes.Array:
-    return (c_void_p * max(1, len(pairs)))(*[a.ctypes.data + 8 * int(i) for a, i in pairs])
-
 
 class JsonLoop:
     """One session's frames in C: ``server`` is the :class:`ArduPilotJson` (socket, spec, stats, log)."""
 
     def __init__(self, server, session, plant, motor_idx, state_idx, reply: floats.Template):
-
         self.server, self.s = server, session
         self.c = c = stepper.CompiledLoop(session)
-        m = session.master
         lib, fl = library(), floats.library()
         self.serve_c, self.reply_c, self.send_c = lib.fmulink_json_serve, lib.fmulink_json_reply, lib.fmulink_json_send
         spec = server.spec
-        self.keep = [_addresses([(plant.u, i) for i in motor_idx]), _addresses([(plant.y, i) for i in state_idx]),
+        self.keep = [stepper.addresses([(plant.u, i) for i in motor_idx]),
+                     stepper.addresses([(plant.y, i) for i in state_idx]),
                      np.zeros(1 + len(state_idx)), ctypes.create_string_buffer(reply.cap)]
         lp = self.lp = _Loop()
         lp.fd, lp.timeout_ms = server.sock.fileno(), 200
-        lp.save_thread, lp.restore_thread = _GIL
-        lp.run = ctypes.cast(stepper.library(), c_void_p).value
-        lp.units, lp.n_units = ctypes.addressof(c.units), len(c.plants)
-        lp.link_dst, lp.link_src, lp.n_links = ctypes.addressof(c.link_dst), ctypes.addressof(c.link_src), c.n_links
-        lp.rec_src, lp.n_rec = ctypes.addressof(c.rec_src), c.n_rec
-        lp.start_ns, lp.step_ns, lp.k, lp.k_end = m.start_ns, m.step_ns, session.k, m.n_steps
-        lp.fail = ctypes.addressof(c.fail)
-        lp.times, lp.rows, lp.max_rows, lp.max_span_ns = c.times.ctypes.data, c.rows.ctypes.data, c.rows_max, \
-            stepper.MAX_LOST_NS
+        lp.save_thread, lp.restore_thread = stepper.GIL_RELEASE
+        c.one_step(lp)
         lp.motors, lp.n_motors = ctypes.addressof(self.keep[0]), len(motor_idx)
         lp.pwm_min, lp.pwm_max = spec.pwm_min, spec.pwm_max
         lp.fill = ctypes.cast(fl.fmulink_fill, c_void_p).value
@@ -132,8 +119,7 @@ class JsonLoop:
         try:
             while True:
                 rc = self.serve_c(lp)
-                n, lp.n_rows = lp.n_rows, 0
-                self.c.returned(lp.k, n, failed=rc == FAILED)
+                self.c.returned_from(lp, failed=rc == FAILED)
                 if rc in (DONE, FAILED):  # FAILED and not raised: a termination request ended the run
                     if rc == FAILED:
                         server._send(server._reply(self.s), self._sender())
@@ -153,6 +139,8 @@ class JsonLoop:
                     continue
                 self._check(rc)
         finally:
+            if lp.n_rows:  # interrupted (Ctrl-C, SIGTERM) on the way out of the C loop: its rows are kept
+                self.c.returned_from(lp, failed=False, quiet=True)
             st = server.stats
             st.frames += lp.frames
             st.replies += lp.replies
