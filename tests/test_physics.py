@@ -48,13 +48,15 @@ def _served(tmp_path, stop_time: float, **spec_changes):
     return _serve(tmp_path, s, ArduPilotDriver, **spec_changes)
 
 
-def _served_px4(tmp_path, stop_time: float, **spec_changes):
+def _served_px4(tmp_path, stop_time: float, hello=(), step_ms: int = 4, **spec_changes):
+    """The PX4 server in a thread and a client connected to it that sent its HEARTBEAT (and the messages
+    ``hello`` in the same write: the server takes them before its first step)."""
     from bridge.physics.px4 import Px4Driver
 
-    s = sc.load("px4_quadrotor").with_simulation(stop_ns=int(stop_time * 1e9))
+    s = sc.load("px4_quadrotor").with_simulation(stop_ns=int(stop_time * 1e9), step_ns=step_ms * 1_000_000)
     port, thread, out = _serve(tmp_path, s, Px4Driver, **spec_changes)
     px4 = Channel(open_link(f"tcpout://127.0.0.1:{port}", connect_timeout=10.0), 1, 1)
-    px4.send(px4.mav.heartbeat_encode(MAV.MAV_TYPE_QUADROTOR, MAV.MAV_AUTOPILOT_PX4, 0, 0, 0))
+    px4.send_many([px4.mav.heartbeat_encode(MAV.MAV_TYPE_QUADROTOR, MAV.MAV_AUTOPILOT_PX4, 0, 0, 0), *hello])
     return px4, thread, out
 
 
@@ -264,9 +266,11 @@ def test_px4_hil_lockstep_loops_agree_bit_for_bit(tmp_path, monkeypatch):
     for loop in ("compiled", "python"):
         if loop == "python":
             monkeypatch.setattr(hil_loop, "refusal", lambda session, server: "asked for by the test")
-        px4, thread, out = _served_px4(tmp_path / loop, 1.2, peer_timeout=2.0)
-        px4.send(px4.mav.command_long_encode(1, 51, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                                             MAV.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 12000, 0, 0, 0, 0, 0))
+        interval = MAV.MAVLink_command_long_message(1, 51, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                                    MAV.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 60000, 0, 0, 0, 0, 0)
+        # 20 ms steps: PX4's first controls come well within the step they answer (start-up runs at
+        # wall-clock pace, so a late answer would move the step lockstep starts at)
+        px4, thread, out = _served_px4(tmp_path / loop, 8.0, hello=[interval], step_ms=20, peer_timeout=2.0)
         rng = np.random.default_rng(7)
         frames, n = [], 0
         while True:
