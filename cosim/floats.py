@@ -2,9 +2,9 @@
 
 ``repr`` of a float is the shortest decimal that reads back as the same double, so a file of such
 text reads back exactly (results.csv; ArduPilot's JSON state). The C formatter finds those digits
-with Grisu3 and hands the few doubles it cannot prove (and zero, infinities, NaN) to CPython's own
-``PyOS_double_to_string``: ~0.06 us a value instead of ~0.5 us for ``repr`` in Python. Without a C
-compiler both classes format in Python, with the same text.
+with Ryu and hands only infinities and NaN to CPython's own ``PyOS_double_to_string``: ~0.05 us a
+value instead of ~0.5 us for ``repr`` in Python. Without a C compiler both classes format in
+Python, with the same text.
 
 - :class:`CsvText`: rows of samples as the CSV lines :class:`cosim.observers.CsvRecorder` writes.
 - :class:`Template`: fixed text with doubles between its pieces (a JSON message).

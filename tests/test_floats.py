@@ -1,4 +1,4 @@
-"""cosim.floats: doubles as text in C (Grisu3, CPython's formatter where it gives up), byte for byte
+"""cosim.floats: doubles as text in C (Ryu's shortest digits), byte for byte
 Python's repr: the rows of results.csv and ArduPilot's JSON state."""
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ def hard_doubles(rng) -> np.ndarray:
 
 
 def test_csv_text_shortest_digits_on_hard_doubles():
-    """floats.c's own shortest-digits path (Grisu3, CPython's formatter where it gives up) against repr."""
+    """floats.c's own shortest digits (Ryu) against repr."""
     x = hard_doubles(np.random.default_rng(11))
     x = x[:len(x) // 4 * 4].reshape(-1, 4)
     times = np.arange(len(x), dtype=np.int64) * 1_000_003
@@ -50,23 +50,18 @@ def test_csv_text_shortest_digits_on_hard_doubles():
     assert len(text) == len(want) and not bad, bad[:5]
 
 
-def test_cached_powers_of_ten():
-    """floats.c's table of 10^k (k = -348, -340, ..., 340), regenerated from exact integers."""
+def test_ryu_tables():
+    """floats.c's tables of 5^-i and 5^i (125 bits), regenerated from exact integers."""
     src = floats.SOURCE.read_text()
-    table = [(int(f, 16), int(e), int(k)) for f, e, k in re.findall(r"\{0x([0-9a-f]{16})u, (-?\d+), (-?\d+)\}", src)]
-    want = []
-    for k in range(-348, 341, 8):
-        if k >= 0:
-            sh = max(0, (10**k).bit_length() - 64)
-            f, e = ((10**k + (1 << sh >> 1)) >> sh, sh) if sh else (10**k << (64 - (10**k).bit_length()),
-                                                                     (10**k).bit_length() - 64)
-        else:
-            d = 10**-k
-            s = d.bit_length() + 63
-            f, e = ((1 << s) + d // 2) // d, -s
-        f, e = (f >> 1, e + 1) if f >= 1 << 64 else (f, e)
-        want.append((f, e, k))
-    assert table == want
+
+    def table(name):
+        body = src[src.index(f"{name}["):].split("};")[0]
+        return [lo + (hi << 64) for lo, hi in ((int(a, 16), int(b, 16)) for a, b in
+                                                re.findall(r"\{0x([0-9a-f]{16})u, 0x([0-9a-f]{16})u\}", body))]
+
+    assert table("POW5_INV_SPLIT") == [(1 << (5**i).bit_length() - 1 + 125) // 5**i + 1 for i in range(342)]
+    assert table("POW5_SPLIT") == [5**i >> (5**i).bit_length() - 125 if (5**i).bit_length() >= 125
+                                   else 5**i << 125 - (5**i).bit_length() for i in range(326)]
 
 
 def test_template_fills_doubles_between_its_pieces():
