@@ -25,7 +25,6 @@ with an error (recording kept) when no packet comes for ``peer_timeout`` s.
 
 from __future__ import annotations
 
-import math
 import socket
 import struct
 import time
@@ -86,16 +85,6 @@ _REPLY = ('\n{"timestamp":%r,"imu":{"gyro":[%r,%r,%r],"accel_body":[%r,%r,%r]},"
 _REPLY_PIECES = _REPLY.split("%r")  # the same text, for cosim.floats.Template
 REPLY_ROLES = ("gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y", "accel_z", "x", "y", "z", "vx", "vy", "vz",
                "qw", "qx", "qy", "qz")  # the [physics] roles of the reply's values after the timestamp
-
-
-def state_reply(t: float, gyro, accel, position, velocity, quaternion) -> bytes:
-    """The JSON state for time ``t`` (s) and the body rates, specific force, NED position, velocity and
-    attitude quaternion (w, x, y, z)."""
-    values = [float(t), *map(float, gyro), *map(float, accel), *map(float, position), *map(float, velocity),
-              *map(float, quaternion)]
-    if not all(math.isfinite(v) for v in values):
-        raise SimulationError(f"ardupilot json: a state value is not finite at t = {t:g} s: {values}")
-    return (_REPLY % tuple(values)).encode()
 
 
 @dataclass
