@@ -65,17 +65,17 @@ class Client:
 
     def __init__(self, port: int):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.settimeout(0.3)
         self.addr = ("127.0.0.1", port)
+        self.answered = False  # once the server has answered, a frame waits for its reply (no resends)
 
-    def send(self, data: bytes):
+    def send(self, data: bytes, timeout: float = 0.3):
         self.sock.setblocking(False)
         try:  # a late reply to a repeated frame is not this frame's
             while self.sock.recv(65536):
                 pass
         except BlockingIOError:
             pass
-        self.sock.settimeout(0.3)
+        self.sock.settimeout(timeout)
         self.sock.sendto(data, self.addr)
         try:
             return self.sock.recv(65536)
@@ -84,8 +84,9 @@ class Client:
 
     def frame(self, count: int, pwm, rate: int = 1000, tries: int = 30) -> bytes:
         for _ in range(tries):  # the first packets may come before the server listens (ArduPilot resends too)
-            reply = self.send(servo_packet(rate, count, pwm))
+            reply = self.send(servo_packet(rate, count, pwm), 10.0 if self.answered else 0.3)
             if reply is not None:
+                self.answered = True
                 return reply
         raise AssertionError(f"no reply to frame {count}")
 
