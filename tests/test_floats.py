@@ -50,6 +50,20 @@ def test_csv_text_shortest_digits_on_hard_doubles():
     assert len(text) == len(want) and not bad, bad[:5]
 
 
+def test_csv_text_repeats_the_text_of_a_value_held_from_the_row_above():
+    """A column holding its value (a sensor between samples) is copied from the row above: still repr, also
+    for NaN, infinities, and 0.0 against -0.0 (equal, not the same bits)."""
+    rng = np.random.default_rng(9)
+    held = np.repeat(rng.normal(size=(40, 1)), 5, axis=0)[:, 0]
+    cols = [held, np.full(200, np.nan), np.tile([0.0, -0.0], 100), np.full(200, -np.inf), rng.normal(size=200),
+            np.repeat(hard_doubles(rng)[:50], 4), np.full(200, 1e-300)]
+    x = np.stack(cols, axis=1)
+    times = np.arange(len(x), dtype=np.int64) * 4_000_000
+    text = bytes(CsvText(64, x.shape[1]).rows(times, x))
+    assert text == "".join(repr(int(t) / S) + "," + ",".join(map(repr, row)) + "\n"
+                           for t, row in zip(times.tolist(), x.tolist())).encode()
+
+
 def test_ryu_tables():
     """floats.c's tables of 5^-i and 5^i (125 bits), regenerated from exact integers."""
     src = floats.SOURCE.read_text()

@@ -15,6 +15,7 @@
  * powers of 2 and 10 and their neighbours, subnormals, integers, short decimals).
  */
 #include <stdint.h>
+#include <stdlib.h>
 #include <string.h>
 
 typedef char *(*double_to_string_f)(double, char, int, int, int *);
@@ -618,20 +619,38 @@ int64_t fmulink_fill(const double *x, int64_t n, const char *const *pieces, cons
     return at;
 }
 
-/* the rows' text in out (at most cap bytes): its length, or -1 when it does not fit or formatting failed */
+/* the rows' text in out (at most cap bytes): its length, or -1 when it does not fit or formatting failed.
+ * A value with the same bits as the one above it (a sensor between its samples, a held input) copies
+ * that one's text instead of formatting it again. */
 int64_t fmulink_csv_rows(const int64_t *times, const double *rows, int64_t n, int64_t ncol, char *out, int64_t cap,
                          double_to_string_f d2s, mem_free_f pfree) {
     int64_t at = 0;
+    int64_t *above = ncol ? malloc(2 * (size_t)ncol * sizeof(int64_t)) : NULL; /* (start, length) per column */
+    if (ncol && !above) return -1;
     for (int64_t i = 0; i < n; i++) {
-        if ((at = put(out, at, cap, (double)times[i] / 1e9, d2s, pfree)) < 0) return -1;
+        if ((at = put(out, at, cap, (double)times[i] / 1e9, d2s, pfree)) < 0) goto failed;
         const double *row = rows + i * ncol;
         for (int64_t c = 0; c < ncol; c++) {
-            if (at + 1 > cap) return -1;
+            if (at + 1 > cap) goto failed;
             out[at++] = ',';
-            if ((at = put(out, at, cap, row[c], d2s, pfree)) < 0) return -1;
+            const int64_t start = at;
+            if (i && memcmp(&row[c], &row[c - ncol], sizeof(double)) == 0) {
+                const int64_t len = above[2 * c + 1];
+                if (at + len > cap) goto failed;
+                memcpy(out + at, out + above[2 * c], (size_t)len);
+                at += len;
+            } else if ((at = put(out, at, cap, row[c], d2s, pfree)) < 0) {
+                goto failed;
+            }
+            above[2 * c] = start;
+            above[2 * c + 1] = at - start;
         }
-        if (at + 1 > cap) return -1;
+        if (at + 1 > cap) goto failed;
         out[at++] = '\n';
     }
+    free(above);
     return at;
+failed:
+    free(above);
+    return -1;
 }
