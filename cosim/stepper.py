@@ -47,6 +47,17 @@ class _Unit(ctypes.Structure):  # stepper.c's Unit
                 ("n_groups", c_int64), ("groups", c_void_p)]
 
 
+class OneStep(ctypes.Structure):  # native/one_step.h's Stepping: fmulink_run's arguments for one base step
+    _fields_ = [("run", c_void_p), ("units", c_void_p), ("n_units", c_int64), ("link_dst", c_void_p),
+                ("link_src", c_void_p), ("n_links", c_int64), ("rec_src", c_void_p), ("n_rec", c_int64),
+                ("start_ns", c_int64), ("step_ns", c_int64), ("k", c_int64), ("k_end", c_int64), ("fail", c_void_p),
+                ("times", c_void_p), ("rows", c_void_p), ("max_rows", c_int64), ("max_span_ns", c_int64),
+                ("n_rows", c_int64)]
+
+
+ONE_STEP_H = Path(__file__).parent / "native" / "one_step.h"  # for compiled loops that include it
+
+
 class _Failure(ctypes.Structure):  # stepper.c's Failure
     _fields_ = [("unit", c_int64), ("call", c_int64), ("status", c_int64), ("group", c_int64),
                 ("terminate", c_int64), ("early", c_int64), ("last", c_double)]
@@ -133,20 +144,19 @@ class CompiledLoop:
         self.rows = np.zeros((self.rows_max, self.n_rec))
         self.k_out, self.n_out, self.fail = c_int64(), c_int64(), _Failure()
 
-    def one_step(self, loop: ctypes.Structure) -> None:
-        """Fill the fields of ``loop`` (a compiled loop's struct that calls ``fmulink_run`` one base step at a
-        time: run, units, n_units, link_dst, link_src, n_links, rec_src, n_rec, start_ns, step_ns, k,
-        k_end, fail, times, rows, max_rows, max_span_ns, n_rows) from this loop; valid while it lives."""
+    def one_step(self, st: OneStep) -> None:
+        """Fill ``st`` (the Stepping of a compiled loop that includes native/one_step.h) from this loop,
+        from the session's current step; valid while this loop lives."""
         m = self.s.master
-        loop.run = ctypes.cast(self.run_c, c_void_p).value
-        loop.units, loop.n_units = ctypes.addressof(self.units), len(self.plants)
-        loop.link_dst, loop.link_src, loop.n_links = (ctypes.addressof(self.link_dst), ctypes.addressof(self.link_src),
-                                                      self.n_links)
-        loop.rec_src, loop.n_rec = ctypes.addressof(self.rec_src), self.n_rec
-        loop.start_ns, loop.step_ns, loop.k, loop.k_end = m.start_ns, m.step_ns, self.s.k, m.n_steps
-        loop.fail = ctypes.addressof(self.fail)
-        loop.times, loop.rows, loop.max_rows = self.times.ctypes.data, self.rows.ctypes.data, self.rows_max
-        loop.max_span_ns, loop.n_rows = MAX_LOST_NS, 0
+        st.run = ctypes.cast(self.run_c, c_void_p).value
+        st.units, st.n_units = ctypes.addressof(self.units), len(self.plants)
+        st.link_dst, st.link_src, st.n_links = ctypes.addressof(self.link_dst), ctypes.addressof(self.link_src), \
+            self.n_links
+        st.rec_src, st.n_rec = ctypes.addressof(self.rec_src), self.n_rec
+        st.start_ns, st.step_ns, st.k, st.k_end = m.start_ns, m.step_ns, self.s.k, m.n_steps
+        st.fail = ctypes.addressof(self.fail)
+        st.times, st.rows, st.max_rows = self.times.ctypes.data, self.rows.ctypes.data, self.rows_max
+        st.max_span_ns, st.n_rows = MAX_LOST_NS, 0
 
     def run(self) -> None:
         """Step to the stop time (or the end a plant asks for); raises as :meth:`Session.step` does."""
@@ -183,17 +193,16 @@ class CompiledLoop:
         if failed:
             self._failed(k)
 
-    def returned_from(self, loop: ctypes.Structure, failed: bool, quiet: bool = False) -> None:
-        """:meth:`returned` for a loop struct filled by :meth:`one_step` (its ``k`` and ``n_rows``, which
-        it empties); ``quiet``: while another error ends the run, a recorder's own failure is not raised
-        over it."""
+    def returned_from(self, st: OneStep, failed: bool, quiet: bool = False) -> None:
+        """:meth:`returned` for a Stepping filled by :meth:`one_step` (its ``k`` and ``n_rows``, which it
+        empties); ``quiet``: while another error ends the run, a recorder's own failure is not raised over it."""
         try:
-            self.returned(loop.k, loop.n_rows, failed)
+            self.returned(st.k, st.n_rows, failed)
         except FmulinkError:
             if not quiet:
                 raise
         finally:
-            loop.n_rows = 0
+            st.n_rows = 0
 
     def _stepped_to(self, k: int, failed: bool) -> None:
         """Tell each plant the time it reached (as Plant.step keeps it): through step k - 1, and through

@@ -388,12 +388,15 @@ def run_compiler(cmd: list[str], what: str) -> None:
         raise BuildError(f"{what} failed: {first}")
 
 
-def shared_library(src: Path, flags: tuple[str, ...] = ("-O2",)) -> Path:
-    """The shared library compiled from the one C file ``src``, cached like the FMUs (keyed by the
-    source, the flags and the compiler) and built on first use; used for fmulink's own compiled code
-    (the master's stepping loop, the estimators' kernels), which is never an FMU."""
+def shared_library(src: Path, flags: tuple[str, ...] = ("-O2",), headers: tuple[Path, ...] = ()) -> Path:
+    """The shared library compiled from the one C file ``src`` (``headers``: the headers it includes by
+    name, their folders on the include path), cached like the FMUs (keyed by the source, the headers,
+    the flags and the compiler) and built on first use; used for fmulink's own compiled code (the
+    master's stepping loop, the estimators' kernels), which is never an FMU."""
     cc = compiler()
-    key = hashlib.sha256(src.read_bytes() + repr(flags).encode() + _compiler_identity(cc).encode()).hexdigest()[:16]
+    text = src.read_bytes() + b"".join(h.read_bytes() for h in headers)
+    key = hashlib.sha256(text + repr(flags).encode() + _compiler_identity(cc).encode()).hexdigest()[:16]
+    flags = (*flags, *dict.fromkeys(f"-I{h.parent}" for h in headers))
     out = cache_dir() / "native" / f"{src.stem}-{key}.so"
     if out.is_file():
         return out

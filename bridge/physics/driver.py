@@ -28,6 +28,21 @@ def ended(session: Session, error: BaseException) -> FmulinkError:
     return error
 
 
+class Quiet:
+    """How long the peer of a compiled frame loop has been silent, from a count of what it sent (frames,
+    controls) read at each return of the loop that found nothing for ``wait`` s."""
+
+    def __init__(self, clock, wait: float):
+        self.clock, self.wait = clock, wait
+        self.seen = self.since = None
+
+    def seconds(self, heard: int) -> float:
+        now = self.clock()
+        if heard != self.seen:  # the peer was heard since the last look: silent for the loop's wait
+            self.seen, self.since = heard, now - self.wait
+        return now - self.since
+
+
 class PhysicsDriver:
     """Runs ``server_class`` for the scenario's plant; the summary gets its counters as ``"physics"``."""
 

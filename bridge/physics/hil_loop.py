@@ -23,6 +23,8 @@ from pathlib import Path
 from base.errors import BuildError, LinkClosed, LinkError
 from cosim import stepper
 
+from .driver import Quiet
+
 SOURCE = Path(__file__).parent / "native" / "hil_loop.c"
 DONE, BLOCK, FAILED, GPS, BYTES, TIMEOUT, CLOSED, IO_ERROR = range(8)
 AT_SENSORS, AT_WAIT, AT_STEP = range(3)
@@ -37,15 +39,12 @@ _p = c_void_p
 
 class _Loop(ctypes.Structure):  # hil_loop.c's Loop
     _fields_ = [
-        ("fd", c_int64), ("timeout_ms", c_int64), ("save_thread", _p), ("restore_thread", _p), ("run", _p),
-        ("units", _p), ("n_units", c_int64), ("link_dst", _p), ("link_src", _p), ("n_links", c_int64),
-        ("rec_src", _p), ("n_rec", c_int64), ("start_ns", c_int64), ("step_ns", c_int64), ("k", c_int64),
-        ("k_end", c_int64), ("fail", _p), ("times", _p), ("rows", _p), ("max_rows", c_int64),
-        ("max_span_ns", c_int64), ("n_rows", c_int64), ("motors", _p), ("n_motors", c_int64), ("y", _p),
-        ("system", c_int64), ("component", c_int64), ("seq", c_int64), ("counts", c_double * 4),
-        ("last_state_us", c_int64), ("state_interval_us", c_int64), ("controls", c_double * 16),
-        ("steps", c_int64), ("hil_sensor", c_int64), ("hil_state", c_int64), ("n_controls", c_int64),
-        ("frames_sent", c_int64), ("buf", c_uint8 * 4096), ("buf_len", c_int64), ("err", c_int64)]
+        ("st", stepper.OneStep), ("fd", c_int64), ("timeout_ms", c_int64), ("save_thread", _p),
+        ("restore_thread", _p), ("motors", _p), ("n_motors", c_int64), ("y", _p), ("system", c_int64),
+        ("component", c_int64), ("seq", c_int64), ("counts", c_double * 4), ("last_state_us", c_int64),
+        ("state_interval_us", c_int64), ("controls", c_double * 16), ("steps", c_int64), ("hil_sensor", c_int64),
+        ("hil_state", c_int64), ("n_controls", c_int64), ("frames_sent", c_int64), ("buf", c_uint8 * 4096),
+        ("buf_len", c_int64), ("err", c_int64)]
 
 
 def library():
@@ -53,7 +52,7 @@ def library():
     if not _LIB:
         from fmus.build import shared_library
 
-        lib = ctypes.PyDLL(str(shared_library(SOURCE)))
+        lib = ctypes.PyDLL(str(shared_library(SOURCE, headers=(stepper.ONE_STEP_H,))))
         lib.fmulink_hil_serve.restype = ctypes.c_int
         lib.fmulink_hil_serve.argtypes = [POINTER(_Loop), ctypes.c_int]
         _LIB.append(lib)
@@ -92,7 +91,7 @@ class HilLoop:
         lp = self.lp = _Loop()
         lp.timeout_ms = 200
         lp.save_thread, lp.restore_thread = stepper.GIL_RELEASE
-        c.one_step(lp)
+        c.one_step(lp.st)
         lp.motors, lp.n_motors = ctypes.addressof(self.keep[0]), len(spec.motors)
         lp.y = ctypes.addressof(self.keep[1])
         lp.system, lp.component = server.channel.mav.srcSystem, server.channel.mav.srcComponent
@@ -106,7 +105,7 @@ class HilLoop:
         conn = server.channel.link.conn
         lp.fd = conn.fileno()
         conn.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, struct.pack("ll", 0, lp.timeout_ms * 1000))
-        at, quiet_since = AT_SENSORS, None
+        at, quiet = AT_SENSORS, Quiet(server.clock, lp.timeout_ms / 1000)
         self.s.sample()  # the last step Python took, before the rows of the C loop
         try:
             while True:
@@ -114,15 +113,13 @@ class HilLoop:
                 self._to_c()
                 rc = self.serve_c(lp, at)
                 self._from_c()
-                self.c.returned_from(lp, failed=rc == FAILED)
+                self.c.returned_from(lp.st, failed=rc == FAILED)
                 if rc in (DONE, FAILED):  # FAILED and not raised: a termination request ended the run
                     return True
-                if rc != TIMEOUT:
-                    quiet_since = None
                 if rc == BLOCK:
                     at = AT_WAIT
                 elif rc == GPS:  # this step's messages as the Python loop sends them, HIL_GPS among them
-                    t_us = (self.s.t_ns - self.s.master.start_ns) // 1000 + lp.step_ns // 1000
+                    t_us = (self.s.t_ns - self.s.master.start_ns) // 1000 + lp.st.step_ns // 1000
                     server._send_sensors(t_us)
                     at = AT_WAIT
                 elif rc == BYTES:
@@ -138,10 +135,8 @@ class HilLoop:
                             server._controls = _Controls(list(lp.controls))
                         return False
                     at = AT_STEP
-                elif rc == TIMEOUT:
-                    now = server.clock()
-                    quiet_since = quiet_since or now - lp.timeout_ms / 1000
-                    if now - quiet_since > server.spec.peer_timeout:
+                elif rc == TIMEOUT:  # no controls for the peer timeout: PX4 is gone, as in the Python loop
+                    if quiet.seconds(server.stats.controls) > server.spec.peer_timeout:
                         server.gone(self.s)
                     at = AT_WAIT
                 elif rc == CLOSED:
@@ -150,16 +145,16 @@ class HilLoop:
                 else:
                     raise LinkError(f"{server.url}: send or receive failed: {os.strerror(lp.err)}")
         finally:
-            if lp.n_rows:  # interrupted (Ctrl-C, SIGTERM) on the way out of the C loop: its rows are kept
+            if lp.st.n_rows:  # interrupted (Ctrl-C, SIGTERM) on the way out of the C loop: its rows are kept
                 self._from_c()
-                self.c.returned_from(lp, failed=False, quiet=True)
+                self.c.returned_from(lp.st, failed=False, quiet=True)
             if server.channel.link.conn is not None:
                 conn.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, struct.pack("ll", 0, 0))
 
     def _to_c(self) -> None:
         """The MAVLink state Python may have moved (its own steps, acknowledgements) into the loop."""
         lp, server = self.lp, self.server
-        lp.k = self.s.k
+        lp.st.k = self.s.k
         lp.seq = server.channel.mav.seq
         lp.counts[:] = [server._counts[k] for k in COUNTS]
         lp.last_state_us = -1 if server._last_state_us is None else server._last_state_us

@@ -26,6 +26,8 @@ import numpy as np
 from base.errors import BuildError, LinkError
 from cosim import floats, stepper
 
+from .driver import Quiet
+
 SOURCE = Path(__file__).parent / "native" / "json_loop.c"
 DONE, BLOCK, FAILED, PACKET, TIMEOUT, NOT_FINITE, IO_ERROR = range(7)
 _LIB: list = []
@@ -33,16 +35,14 @@ _p = c_void_p
 
 
 class _Loop(ctypes.Structure):  # json_loop.c's Loop
-    _fields_ = [(n, t) for n, t in [
-        ("fd", c_int64), ("timeout_ms", c_int64), ("save_thread", _p), ("restore_thread", _p), ("run", _p), ("units", _p), ("n_units", c_int64), ("link_dst", _p),
-        ("link_src", _p), ("n_links", c_int64), ("rec_src", _p), ("n_rec", c_int64), ("start_ns", c_int64),
-        ("step_ns", c_int64), ("k", c_int64), ("k_end", c_int64), ("fail", _p), ("times", _p), ("rows", _p),
-        ("max_rows", c_int64), ("max_span_ns", c_int64), ("n_rows", c_int64), ("motors", _p), ("n_motors", c_int64),
-        ("pwm_min", c_int64), ("pwm_max", c_int64), ("fill", _p), ("pieces", _p), ("lens", _p), ("d2s", _p),
-        ("pfree", _p), ("state", _p), ("n_state", c_int64), ("values", _p), ("reply", _p), ("reply_cap", c_int64),
-        ("reply_len", c_int64), ("last_count", c_int64), ("frames", c_int64), ("replies", c_int64),
-        ("resent", c_int64), ("lost", c_int64), ("pwm_out_of_range", c_int64), ("packet", c_uint8 * 80),
-        ("packet_len", c_int64), ("addr", c_uint8 * 128), ("addr_len", c_int64), ("err", c_int64)]]
+    _fields_ = [
+        ("st", stepper.OneStep), ("fd", c_int64), ("timeout_ms", c_int64), ("save_thread", _p),
+        ("restore_thread", _p), ("motors", _p), ("n_motors", c_int64), ("pwm_min", c_int64), ("pwm_max", c_int64),
+        ("fill", _p), ("pieces", _p), ("lens", _p), ("d2s", _p), ("pfree", _p), ("state", _p), ("n_state", c_int64),
+        ("values", _p), ("reply", _p), ("reply_cap", c_int64), ("reply_len", c_int64), ("last_count", c_int64),
+        ("frames", c_int64), ("replies", c_int64), ("resent", c_int64), ("lost", c_int64),
+        ("pwm_out_of_range", c_int64), ("packet", c_uint8 * 80), ("packet_len", c_int64), ("addr", c_uint8 * 128),
+        ("addr_len", c_int64), ("err", c_int64)]
 
 
 def library():
@@ -50,7 +50,7 @@ def library():
     if not _LIB:
         from fmus.build import shared_library
 
-        lib = ctypes.PyDLL(str(shared_library(SOURCE)))
+        lib = ctypes.PyDLL(str(shared_library(SOURCE, headers=(stepper.ONE_STEP_H,))))
         for name in ("fmulink_json_serve", "fmulink_json_reply", "fmulink_json_send"):
             getattr(lib, name).restype = ctypes.c_int
             getattr(lib, name).argtypes = [POINTER(_Loop)]
@@ -89,7 +89,7 @@ class JsonLoop:
         lp = self.lp = _Loop()
         lp.fd, lp.timeout_ms = server.sock.fileno(), 200
         lp.save_thread, lp.restore_thread = stepper.GIL_RELEASE
-        c.one_step(lp)
+        c.one_step(lp.st)
         lp.motors, lp.n_motors = ctypes.addressof(self.keep[0]), len(motor_idx)
         lp.pwm_min, lp.pwm_max = spec.pwm_min, spec.pwm_max
         lp.fill = ctypes.cast(fl.fmulink_fill, c_void_p).value
@@ -115,11 +115,11 @@ class JsonLoop:
         lp.addr_len = len(sockaddr_in)
         self._check(self.reply_c(lp))
         self._check(self.send_c(lp))
-        last_rx, seen = server.clock(), -1
+        quiet = Quiet(server.clock, lp.timeout_ms / 1000)
         try:
             while True:
                 rc = self.serve_c(lp)
-                self.c.returned_from(lp, failed=rc == FAILED)
+                self.c.returned_from(lp.st, failed=rc == FAILED)
                 if rc in (DONE, FAILED):  # FAILED and not raised: a termination request ended the run
                     if rc == FAILED:
                         server._send(server._reply(self.s), self._sender())
@@ -129,18 +129,14 @@ class JsonLoop:
                     if fields is not None:
                         return fields[2], self._sender()
                     continue
-                packets = lp.frames + lp.resent
                 if rc == TIMEOUT:
-                    now = server.clock()
-                    if packets != seen:
-                        seen, last_rx = packets, now
-                    elif now - last_rx > server.spec.peer_timeout:
+                    if quiet.seconds(lp.frames + lp.resent) > server.spec.peer_timeout:
                         server.no_packet(self.s)
                     continue
                 self._check(rc)
         finally:
-            if lp.n_rows:  # interrupted (Ctrl-C, SIGTERM) on the way out of the C loop: its rows are kept
-                self.c.returned_from(lp, failed=False, quiet=True)
+            if lp.st.n_rows:  # interrupted (Ctrl-C, SIGTERM) on the way out of the C loop: its rows are kept
+                self.c.returned_from(lp.st, failed=False, quiet=True)
             st = server.stats
             st.frames += lp.frames
             st.replies += lp.replies

@@ -8,7 +8,7 @@
  *            CRC-16/MCRF4XX with the message's CRC_EXTRA), sent in one write;
  *   WAIT     the TCP stream read until it holds HIL_ACTUATOR_CONTROLS frames (CRC checked);
  *   STEP     controls[i] clamped to [0, 1] into the plant input of motor i, one base step of the
- *            master through cosim/native/stepper.c's fmulink_run, the recorded row kept in the block.
+ *            master through cosim/native/stepper.c's fmulink_run (one_step.h), the recorded row kept.
  * It returns to Python (HIL_* below): at the stop step; with a full block once the sensors are sent
  * (the observers run while PX4 works on them); when a GPS sample is due (Python encodes that step's
  * messages, HIL_GPS among them, as the Python loop does); with bytes that are not only controls
@@ -25,6 +25,8 @@
 #include <sys/socket.h>
 #include <sys/types.h>
 
+#include "one_step.h"
+
 enum { HIL_DONE, HIL_BLOCK, HIL_FAILED, HIL_GPS, HIL_BYTES, HIL_TIMEOUT, HIL_CLOSED, HIL_IO_ERROR };
 enum { AT_SENSORS, AT_WAIT, AT_STEP }; /* where fmulink_hil_serve starts */
 
@@ -37,30 +39,11 @@ enum { ACC_X, ACC_Y, ACC_Z, GYRO_X, GYRO_Y, GYRO_Z, MAG_X, MAG_Y, MAG_Z, BARO_P,
 #define MAG 0x1C0
 #define BARO 0x1A00
 
-typedef int (*run_f)(const void *units, int64_t n_units, double *const *link_dst, const double *const *link_src,
-                     int64_t n_links, const double *const *rec_src, int64_t n_rec, int64_t start_ns, int64_t step_ns,
-                     int64_t k0, int64_t k_end, int64_t *times, double *rows, int64_t max_rows, int64_t max_span_ns,
-                     int64_t *k_out, int64_t *rows_out, void *fail);
-typedef void *(*save_thread_f)(void);
-typedef void (*restore_thread_f)(void *);
-
 typedef struct { /* bridge.physics.hil_loop._Loop mirrors this layout */
+    Stepping st; /* the master's base step (one_step.h) */
     int64_t fd, timeout_ms;
     save_thread_f save_thread;
     restore_thread_f restore_thread;
-    /* the master's base step: cosim.stepper's units and fmulink_run */
-    run_f run;
-    const void *units;
-    int64_t n_units;
-    double *const *link_dst;
-    const double *const *link_src;
-    int64_t n_links;
-    const double *const *rec_src;
-    int64_t n_rec, start_ns, step_ns, k, k_end;
-    void *fail;
-    int64_t *times;
-    double *rows;
-    int64_t max_rows, max_span_ns, n_rows;
     /* the plant */
     double *const *motors;
     int64_t n_motors;
@@ -156,7 +139,7 @@ static int sensors(Loop *lp) {
     double v[N_ROLES];
     for (int i = 0; i < N_ROLES; i++) v[i] = *lp->y[i];
     if (v[GPS_N] != lp->counts[3]) return HIL_GPS;
-    const int64_t t_us = (lp->k * lp->step_ns) / 1000 + lp->step_ns / 1000;
+    const int64_t t_us = (lp->st.k * lp->st.step_ns) / 1000 + lp->st.step_ns / 1000;
     uint32_t fields = 0;
     const int count_role[3] = {IMU_N, MAG_N, BARO_N};
     const uint32_t bits[3] = {ACCEL | GYRO, MAG, BARO};
@@ -253,8 +236,7 @@ int fmulink_hil_serve(Loop *lp, int at) {
         if (at == AT_SENSORS) {
             if ((rc = sensors(lp))) return rc;
             at = AT_WAIT;
-            if (lp->n_rows && (lp->n_rows == lp->max_rows || lp->times[lp->n_rows - 1] - lp->times[0] >= lp->max_span_ns))
-                return HIL_BLOCK;
+            if (block_full(&lp->st)) return HIL_BLOCK;
         }
         if (at == AT_WAIT) {
             if ((rc = wait_controls(lp))) return rc;
@@ -266,15 +248,9 @@ int fmulink_hil_serve(Loop *lp, int at) {
             if (1.0 < c) c = 1.0;
             *lp->motors[i] = c;
         }
-        int64_t k_out = lp->k, n = 0, row = lp->n_rows;
-        rc = lp->run(lp->units, lp->n_units, lp->link_dst, lp->link_src, lp->n_links, lp->rec_src, lp->n_rec,
-                     lp->start_ns, lp->step_ns, lp->k, lp->k + 1, lp->times + row, lp->rows + row * lp->n_rec, 1,
-                     lp->max_span_ns, &k_out, &n, lp->fail);
-        lp->n_rows += n;
-        lp->k = k_out;
-        if (rc == 2) return HIL_FAILED; /* stepper.c's FMULINK_FAILED */
+        if (one_step(&lp->st)) return HIL_FAILED;
         lp->steps++;
-        if (lp->k >= lp->k_end) return HIL_DONE;
+        if (lp->st.k >= lp->st.k_end) return HIL_DONE;
         at = AT_SENSORS;
     }
 }

@@ -5,7 +5,7 @@
  * layout (<HHI16H, 40 bytes, magic 18458, or <HHI32H, 72 bytes, magic 29569), then
  *   - a new frame_count: PWM pwm_min..pwm_max of channel i -> (pwm - pwm_min) / span into the plant
  *     input motor_idx[i] (clamped; a PWM outside counted), one base step of the master through
- *     cosim/native/stepper.c's fmulink_run (so every FMU sees what the Python loop gives it), the
+ *     cosim/native/stepper.c's fmulink_run (one_step.h: every FMU sees what the Python loop gives it), the
  *     reply [t, *state] as JSON through cosim/native/floats.c's fmulink_fill (Python's repr of each
  *     double), sent to the packet's sender, and the recorded row kept in the block;
  *   - the same frame_count again: the last reply sent again, no step (resent).
@@ -26,6 +26,8 @@
 #include <sys/socket.h>
 #include <sys/types.h>
 
+#include "one_step.h"
+
 #define JSON_DONE 0
 #define JSON_BLOCK 1
 #define JSON_FAILED 2
@@ -37,34 +39,14 @@
 #define MAGIC_16 18458
 #define MAGIC_32 29569
 
-typedef int (*run_f)(const void *units, int64_t n_units, double *const *link_dst, const double *const *link_src,
-                     int64_t n_links, const double *const *rec_src, int64_t n_rec, int64_t start_ns, int64_t step_ns,
-                     int64_t k0, int64_t k_end, int64_t *times, double *rows, int64_t max_rows, int64_t max_span_ns,
-                     int64_t *k_out, int64_t *rows_out, void *fail);
 typedef int64_t (*fill_f)(const double *x, int64_t n, const char *const *pieces, const int64_t *lens, char *out,
                           int64_t cap, void *d2s, void *pfree);
 
-typedef void *(*save_thread_f)(void);
-typedef void (*restore_thread_f)(void *);
-
 typedef struct { /* bridge.physics.json_loop._Loop mirrors this layout */
+    Stepping st; /* the master's base step (one_step.h) */
     int64_t fd, timeout_ms;
-    save_thread_f save_thread; /* PyEval_SaveThread, PyEval_RestoreThread */
+    save_thread_f save_thread;
     restore_thread_f restore_thread;
-    /* the master's base step: cosim.stepper's units and fmulink_run */
-    run_f run;
-    const void *units;
-    int64_t n_units;
-    double *const *link_dst;
-    const double *const *link_src;
-    int64_t n_links;
-    const double *const *rec_src;
-    int64_t n_rec, start_ns, step_ns, k, k_end;
-    void *fail;
-    /* the block of recorded rows */
-    int64_t *times;
-    double *rows;
-    int64_t max_rows, max_span_ns, n_rows;
     /* the motors */
     double *const *motors; /* the plant inputs set from PWM channels 1.. */
     int64_t n_motors, pwm_min, pwm_max;
@@ -95,7 +77,7 @@ static uint32_t rd32(const uint8_t *p) {
 
 /* the reply of the current state into lp->reply: 0, or JSON_NOT_FINITE */
 int fmulink_json_reply(Loop *lp) {
-    lp->values[0] = (double)(lp->k * lp->step_ns) / 1e9; /* time since the start, as the Python loop has it */
+    lp->values[0] = (double)(lp->st.k * lp->st.step_ns) / 1e9; /* time since the start, as the Python loop has it */
     for (int64_t i = 0; i < lp->n_state; i++) lp->values[i + 1] = *lp->state[i];
     int64_t n = lp->fill(lp->values, lp->n_state + 1, lp->pieces, lp->lens, lp->reply, lp->reply_cap, lp->d2s, lp->pfree);
     if (n < 0) return JSON_NOT_FINITE;
@@ -116,7 +98,7 @@ int fmulink_json_send(Loop *lp) {
 
 int fmulink_json_serve(Loop *lp) {
     for (;;) {
-        if (lp->k >= lp->k_end) return JSON_DONE;
+        if (lp->st.k >= lp->st.k_end) return JSON_DONE;
         socklen_t alen = sizeof lp->addr;
         /* a blocking receive (the socket's SO_RCVTIMEO is timeout_ms), without the GIL */
         void *ts = lp->save_thread();
@@ -151,17 +133,10 @@ int fmulink_json_serve(Loop *lp) {
             }
             *lp->motors[i] = (double)(pwm - lp->pwm_min) / (double)(lp->pwm_max - lp->pwm_min);
         }
-        int64_t k_out = lp->k, n = 0, at = lp->n_rows;
-        int rc = lp->run(lp->units, lp->n_units, lp->link_dst, lp->link_src, lp->n_links, lp->rec_src, lp->n_rec,
-                         lp->start_ns, lp->step_ns, lp->k, lp->k + 1, lp->times + at, lp->rows + at * lp->n_rec, 1,
-                         lp->max_span_ns, &k_out, &n, lp->fail);
-        lp->n_rows += n;
-        lp->k = k_out;
-        if (rc == 2) return JSON_FAILED; /* stepper.c's FMULINK_FAILED */
+        if (one_step(&lp->st)) return JSON_FAILED;
         lp->frames++;
         if (fmulink_json_reply(lp)) return JSON_NOT_FINITE;
         if (fmulink_json_send(lp)) return JSON_IO_ERROR;
-        if (lp->n_rows == lp->max_rows || lp->times[lp->n_rows - 1] - lp->times[0] >= lp->max_span_ns)
-            return JSON_BLOCK;
+        if (block_full(&lp->st)) return JSON_BLOCK;
     }
 }
