@@ -183,9 +183,6 @@ def paired(autopilot: str, bursts: int, frames: int, tmp: Path, cpus: tuple[int,
     return pairs
 
 
-PLACEMENTS = ("one_cpu", "two_cpus")
-
-
 def placements() -> dict[str, tuple[int, int] | None]:
     """The CPU pairs this machine offers for each placement (Linux; elsewhere both run unpinned)."""
     cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []

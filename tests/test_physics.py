@@ -331,7 +331,7 @@ def test_px4_hil_client_that_disconnects_ends_the_run_with_its_recording(tmp_pat
 
 @pytest.mark.slow
 def test_bench_physics_in_small():
-    """`python -m bench physics` in small: every backend run ends ok (one_round raises otherwise) under each
+    """`python -m bench physics` in small: every backend run ends ok (paired raises otherwise) under each
     placement, and the ratios are reported."""
     from bench import physics
 

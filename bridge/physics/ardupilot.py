@@ -66,12 +66,6 @@ def servo_fields(data: bytes) -> tuple | str:
     return "bad_size"
 
 
-def parse_servo_packet(data: bytes) -> ServoPacket | str:
-    """The packet, or the reason it is not one (``bad_size``, ``bad_magic``)."""
-    fields = servo_fields(data)
-    return fields if isinstance(fields, str) else ServoPacket(fields[1], fields[2], tuple(fields[3:]))
-
-
 def servo_packet(frame_rate: int, frame_count: int, pwm) -> bytes:
     """A 16-channel servo packet, as ArduPilot sends it."""
     pwm = list(pwm) + [0] * (16 - len(pwm))
@@ -129,11 +123,8 @@ class ArduPilotJson:
             return None
         except OSError as e:
             raise LinkError(f"{self.url}: receive failed: {e.strerror or e}") from None
-        pkt = parse_servo_packet(data)
-        if isinstance(pkt, str):
-            self._ignored(pkt, len(data), addr)
-            return None
-        return pkt, addr
+        fields = self.take(data, len(data), addr)
+        return None if fields is None else (ServoPacket(fields[1], fields[2], tuple(fields[3:])), addr)
 
     def _ignored(self, reason: str, size: int, addr) -> None:
         """Count a packet that is not a servo packet (the first three of a kind are logged)."""
