@@ -64,7 +64,7 @@ for k in range(int(sys.argv[2])):
 
 def _ours(autopilot: str, port: int, seconds: float, out: Path, cpu: int | None) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "fmulink", "physics", "--autopilot", autopilot, "--port", str(port),
-                             "--stop-time", repr(seconds), "--out", str(out), "--json"], env=child_env(),
+                             "--stop-time", repr(seconds), "--speed", "0", "--out", str(out), "--json"], env=child_env(),
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, preexec_fn=_pin(cpu))
 
 

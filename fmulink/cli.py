@@ -9,6 +9,7 @@
     fmulink vehicle --plant FMU|NAME [--scenario S] --link URL [--lockstep|--realtime] [--flavour px4|ardupilot]
     fmulink stack --link URL [--scenario S] [--lockstep|--realtime] [--duration S]
     fmulink physics [--autopilot ardupilot|px4] [--plant FMU] [--scenario S] [--port 9002] [--seed N] [--stop-time S]
+                    [--speed X]
     fmulink reproduce ckf [--runs N] [--matched] [--workers N | --scheduler tcp://HOST:PORT] [--json]
     fmulink reproduce robot [--seed N] [--seeds K] [--out DIR] [--workers N | --scheduler URL] [--json]
     fmulink reproduce uav [--seed N] [--seeds K] [--out DIR] [--workers N | --scheduler URL] [--json]
@@ -26,6 +27,7 @@ Errors a user can cause print one line, ``fmulink: error: ...``, on stderr and e
 from __future__ import annotations
 
 import argparse
+import math
 import json
 import sys
 from dataclasses import replace
@@ -106,6 +108,8 @@ def _parser() -> argparse.ArgumentParser:
     ph.add_argument("--port", type=int, metavar="N", help="port the physics listens on (default: UDP 9002 for "
                     "ArduPilot, TCP 4560 for PX4)")
     ph.add_argument("--stop-time", type=float, metavar="S", help="simulated seconds to run")
+    ph.add_argument("--speed", type=float, metavar="X", help="PX4: simulated seconds per wall-clock second in "
+                    "lockstep (default 1, PX4_SIM_SPEED_FACTOR; 0: as fast as PX4 answers)")
     ph.add_argument("--seed", type=int, metavar="N", help="plant seed")
     ph.add_argument("--out", metavar="DIR", help="run folder (default: runs/NAME-TIMESTAMP)")
     ph.add_argument("--json", action="store_true", help="print the summary as one JSON line last")
@@ -306,6 +310,10 @@ def _cmd_physics(args) -> int:
         if not 0 <= args.port <= 65535:
             raise ScenarioError(f"--port must be 0..65535, got {args.port}")
         spec = replace(spec, port=args.port)
+    if args.speed is not None:
+        if not (args.speed >= 0 and math.isfinite(args.speed)):
+            raise ScenarioError(f"--speed must be a factor >= 0 (0: as fast as PX4 answers), got {args.speed}")
+        spec = replace(spec, speed=args.speed)
     scenario = _overrides(scenario.with_simulation(transport="direct"), args).with_section("physics", spec)
     driver = {"ardupilot": ArduPilotDriver, "px4": Px4Driver}[spec.autopilot](
         spec, log=lambda m: print(f"physics: {m}", flush=True))

@@ -205,6 +205,17 @@ def test_physics_cli_waits_for_the_autopilot_and_says_so(cli, tmp_path):
     assert_one_line_error(proc, "no servo packet from ArduPilot within 0.5 s")
 
 
+def test_physics_cli_refuses_a_bad_speed(cli, tmp_path):
+    from tests.conftest import assert_one_line_error
+
+    proc = cli("physics", "--autopilot", "px4", "--speed", "-1", "--out", str(tmp_path / "run"))
+    assert_one_line_error(proc, "--speed must be a factor >= 0")
+    bad = tmp_path / "s.toml"
+    bad.write_text(sc.builtin_path("px4_quadrotor").read_text().replace("[physics]", "[physics]\nspeed = -2"))
+    proc = cli("physics", "--autopilot", "px4", "--scenario", str(bad), "--out", str(tmp_path / "run2"))
+    assert_one_line_error(proc, "physics.speed", "expected a factor >= 0")
+
+
 def _short_wait(tmp_path):
     text = sc.builtin_path("ardupilot_quadrotor").read_text().replace("port = 9002", "port = 9002\nwait = 0.5")
     p = tmp_path / "s.toml"
@@ -255,6 +266,7 @@ def test_px4_hil_protocol_lockstep(tmp_path):
     assert len(set(x[2] for x in sensors)) == len(sensors)  # never constant
     summary = out["outcome"].summary
     assert summary["status"] == "ok" and summary["physics"]["controls"] == 480
+    assert summary["physics"]["loop_s"] >= 480 * 0.004  # the lockstep held to wall-clock time ([physics] speed 1)
     r = read_csv(tmp_path / "run" / "results.csv")
     assert r["z"][-1] < -0.5  # 0.6 from the 21st step on: it climbed
 
@@ -271,7 +283,7 @@ def test_px4_hil_lockstep_loops_agree_bit_for_bit(tmp_path, monkeypatch):
                                                     MAV.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 60000, 0, 0, 0, 0, 0)
         # 20 ms steps: PX4's first controls come well within the step they answer (start-up runs at
         # wall-clock pace, so a late answer would move the step lockstep starts at)
-        px4, thread, out = _served_px4(tmp_path / loop, 8.0, hello=[interval], step_ms=20, peer_timeout=2.0)
+        px4, thread, out = _served_px4(tmp_path / loop, 8.0, hello=[interval], step_ms=20, peer_timeout=2.0, speed=0.0)
         rng = np.random.default_rng(7)
         frames, n = [], 0
         while True:

@@ -42,7 +42,8 @@ class _Loop(ctypes.Structure):  # hil_loop.c's Loop
         ("st", stepper.OneStep), ("fd", c_int64), ("timeout_ms", c_int64), ("save_thread", _p),
         ("restore_thread", _p), ("motors", _p), ("n_motors", c_int64), ("y", _p), ("system", c_int64),
         ("component", c_int64), ("seq", c_int64), ("counts", c_double * 4), ("last_state_us", c_int64),
-        ("state_interval_us", c_int64), ("controls", c_double * 16), ("steps", c_int64), ("hil_sensor", c_int64),
+        ("state_interval_us", c_int64), ("controls", c_double * 16), ("pace_k0", c_int64), ("pace_t0_ns", c_int64),
+        ("pace_ns", c_double), ("steps", c_int64), ("hil_sensor", c_int64),
         ("hil_state", c_int64), ("n_controls", c_int64), ("frames_sent", c_int64), ("buf", c_uint8 * 4096),
         ("buf_len", c_int64), ("err", c_int64)]
 
@@ -159,6 +160,7 @@ class HilLoop:
         lp.counts[:] = [server._counts[k] for k in COUNTS]
         lp.last_state_us = -1 if server._last_state_us is None else server._last_state_us
         lp.state_interval_us = server.state_interval_us
+        (lp.pace_k0, lp.pace_t0_ns), lp.pace_ns = server.pace, server.pace_ns()
 
     def _from_c(self) -> None:
         lp, server = self.lp, self.server

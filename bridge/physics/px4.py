@@ -14,8 +14,9 @@ client to the simulator on 127.0.0.1:4560 + instance and exchanges MAVLink (PX4
   sent once PX4's mixer has run on the sensors.
 Lockstep: once the first HIL_ACTUATOR_CONTROLS has come, each step waits for the controls answering
 the previous HIL_SENSOR, then applies them and steps the plant by the scenario's step (4 ms: PX4's
-IMU_INTEG_RATE 250 Hz); until then (PX4 initialising) the plant steps at wall-clock pace with the
-motors off. The run ends at the scenario's stop time, or with an error (recording kept) when PX4
+IMU_INTEG_RATE 250 Hz), at ``[physics] speed`` times wall-clock time (1 by default, as PX4's own
+simulators run with PX4_SIM_SPEED_FACTOR unset; 0: as fast as PX4 answers); until then (PX4
+initialising) the plant steps at wall-clock pace with the motors off. The run ends at the scenario's stop time, or with an error (recording kept) when PX4
 sends no controls for ``peer_timeout`` s.
 """
 
@@ -159,8 +160,11 @@ class Px4Hil:
         step_us = master.step_ns // 1000
         t0 = self.clock()
         compiled, why = None, None
+        self.pace = None  # (step, monotonic ns) lockstep started at, for spec.speed
         try:
             while not session.done:
+                if self._controls is not None and self.pace is None:
+                    self.pace = (session.k, time.monotonic_ns())
                 if self._controls is not None and self.channel.mav.buf_len() == 0:
                     if compiled is None and why is None:
                         why = hil_loop.refusal(session, self)
@@ -173,6 +177,8 @@ class Px4Hil:
                         continue
                 t_us = (session.t_ns - master.start_ns) // 1000 + step_us  # PX4 wants a clock that is > 0
                 answered = self._controls
+                if answered is not None:
+                    self.wait_pace(session.k)
                 self._send_sensors(t_us)
                 session.sample()  # the last step recorded while PX4 runs on its sensors: off the lockstep's path
                 if answered is None:  # PX4 is starting: no controls yet, the plant runs at wall-clock pace
@@ -192,6 +198,18 @@ class Px4Hil:
             self.stats.loop_s = self.clock() - t0
         session.sample()
         return session.finish(True)
+
+    def pace_ns(self) -> float:
+        """Wall-clock nanoseconds per lockstep step at ``spec.speed`` (0: not paced)."""
+        return self.master.step_ns / self.spec.speed if self.spec.speed > 0 else 0.0
+
+    def wait_pace(self, k: int) -> None:
+        """Hold step ``k``'s sensors until its wall-clock time at ``spec.speed``."""
+        if self.spec.speed > 0:
+            due = self.pace[1] + (k - self.pace[0]) * self.pace_ns()
+            left = due - time.monotonic_ns()
+            if left > 0:
+                time.sleep(left / 1e9)
 
     def await_controls(self, session, waited: float = 0.0) -> None:
         """Read until HIL_ACTUATOR_CONTROLS come (lockstep), at most the peer timeout (``waited`` s of it

@@ -10,6 +10,9 @@
                                        # sender), PX4 TCP 4560 + instance (the default follows the autopilot)
     wait = 120.0                       # s to wait for the autopilot's first packet
     peer_timeout = 5.0                 # s without a packet, once flying, before the run ends with an error
+    speed = 1.0                        # PX4: the lockstep's pace, simulated over wall-clock time (PX4_SIM_SPEED_FACTOR
+                                       # of PX4's own simulators); 0: as fast as PX4 answers. ArduPilot paces
+                                       # itself (arducopter --speedup)
     variables = { x = "pos_n" }        # role -> plant variable renames (roles: OUTPUT_ROLES)
 
 The default variable names are the ``quadrotor`` FMU's; another airframe FMU fits once it has
@@ -18,6 +21,7 @@ the same roles (renamed here).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
@@ -47,6 +51,7 @@ class PhysicsSpec:
     port: int = 9002
     wait: float = 120.0
     peer_timeout: float = 5.0
+    speed: float = 1.0
     variables: Mapping[str, str] = field(default_factory=dict)
 
     def role(self, name: str) -> str:
@@ -93,6 +98,10 @@ def parse_physics(raw: Mapping[str, Any], source: str) -> PhysicsSpec:
             kw[k] = float(r.get(k, (int, float), "seconds"))
             if not kw[k] > 0:
                 raise r.error(k, f"must be positive, got {kw[k]}")
+    if "speed" in raw:
+        kw["speed"] = float(r.get("speed", (int, float), "a speed factor"))
+        if not (kw["speed"] >= 0 and math.isfinite(kw["speed"])):
+            raise r.error("speed", f"expected a factor >= 0 (0: as fast as the autopilot answers), got {kw['speed']}")
     if "variables" in raw:
         v = r.get("variables", (dict,), "a table role = variable")
         unknown = sorted(set(v) - set(OUTPUT_ROLES))

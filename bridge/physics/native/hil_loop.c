@@ -9,6 +9,7 @@
  *   WAIT     the TCP stream read until it holds HIL_ACTUATOR_CONTROLS frames (CRC checked);
  *   STEP     controls[i] clamped to [0, 1] into the plant input of motor i, one base step of the
  *            master through cosim/native/stepper.c's fmulink_run (one_step.h), the recorded row kept.
+ * Each step's sensors wait for its wall-clock time at the pace Python sets ([physics] speed).
  * It returns to Python (HIL_* below): at the stop step; with a full block once the sensors are sent
  * (the observers run while PX4 works on them); when a GPS sample is due (Python encodes that step's
  * messages, HIL_GPS among them, as the Python loop does); with bytes that are not only controls
@@ -22,6 +23,7 @@
 #include <math.h>
 #include <stdint.h>
 #include <string.h>
+#include <time.h>
 #include <sys/socket.h>
 #include <sys/types.h>
 
@@ -54,6 +56,9 @@ typedef struct { /* bridge.physics.hil_loop._Loop mirrors this layout */
     int64_t last_state_us; /* -1: none sent yet */
     int64_t state_interval_us;
     double controls[16];
+    /* the pace: step k's sensors not before pace_t0_ns + (k - pace_k0) * pace_ns (CLOCK_MONOTONIC; 0: free) */
+    int64_t pace_k0, pace_t0_ns;
+    double pace_ns;
     /* counters */
     int64_t steps, hil_sensor, hil_state, n_controls, frames_sent;
     /* bytes for Python */
@@ -230,10 +235,25 @@ static int wait_controls(Loop *lp) {
     return taken ? 0 : HIL_TIMEOUT;
 }
 
+/* wait, without the GIL, until step k's wall-clock time at the pace */
+static void wait_pace(Loop *lp) {
+    if (lp->pace_ns <= 0) return;
+    const int64_t due = lp->pace_t0_ns + (int64_t)((double)(lp->st.k - lp->pace_k0) * lp->pace_ns);
+    struct timespec now;
+    clock_gettime(CLOCK_MONOTONIC, &now);
+    if ((int64_t)now.tv_sec * 1000000000 + now.tv_nsec >= due) return;
+    struct timespec until = {(time_t)(due / 1000000000), (long)(due % 1000000000)};
+    void *ts = lp->save_thread();
+    while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &until, NULL) == EINTR) {
+    }
+    lp->restore_thread(ts);
+}
+
 int fmulink_hil_serve(Loop *lp, int at) {
     for (;;) {
         int rc;
         if (at == AT_SENSORS) {
+            wait_pace(lp);
             if ((rc = sensors(lp))) return rc;
             at = AT_WAIT;
             if (block_full(&lp->st)) return HIL_BLOCK;
