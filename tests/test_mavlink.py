@@ -741,8 +741,12 @@ def test_uav_guidance_configuration_errors(tmp_path, cli, edit, needle):
 def test_predictive_controller_in_the_stack_flies_as_the_in_process_loop():
     """`controller = "predictive"` (stochastic_predictive: the stack's adaptive CKF hands its Gaussian
     to paper A's predictive controller) over MAVLink against the same filter and controller stepping
-    the FMU in process: the same run up to the float32 telemetry and commands, holding x near 4
-    through the disturbance burst with the output inside its chance-constrained band."""
+    the FMU in process, given what the wire gives the stack: y and the command r rounded to float32
+    (DEBUG_FLOAT_ARRAY, SET_ACTUATOR_CONTROL_TARGET), the filter predicting with the unrounded plan.
+    The MAVLink path adds nothing else, so the two runs are the same bit for bit, on any CPU: both
+    sides run in this process on the same kernels (a closed loop of SLSQP plans amplifies any other
+    difference, such as the float32 rounding itself, into another plan within a few hundred steps).
+    Both hold x near 4 through the disturbance burst with the output inside its chance-constrained band."""
     from controllers.predictive import PredictiveController
     from cosim.run import driven_session
     from estimators.registry import make_filter
@@ -757,19 +761,22 @@ def test_predictive_controller_in_the_stack_flies_as_the_in_process_loop():
     f, entry = make_filter(est.filter, est.model, est.q, est.r, 1.0)
     mpc = PredictiveController(f, horizon=5, u_min=[-2.0], u_max=[6.0], y_min=[0.2], y_max=[1.8], p=0.05,
                                iterations=1, u_nominal=[2.0], inputs=entry.model_input)
-    x_direct = []
+    wire = lambda v: np.asarray(v, dtype=np.float32).astype(float)  # noqa: E731  a float32 field and back
+    x_direct, u_direct = [], []
     with driven_session(s, ["r"]) as (session, plant, _):
         iy = plant.outputs.index("y")
-        g, _ = f.update(entry.prior(None), plant.y[iy:iy + 1])
+        g, _ = f.update(entry.prior(None), wire(plant.y[iy:iy + 1]))
         while not session.done:
             t = session.t_ns / 1e9
             u = mpc(t, g, [4.0])
-            plant.u[:] = u
+            plant.u[:] = wire(u)
+            u_direct.append(plant.u[0])
             session.step()
-            g, _ = f.update(f.predict(g, entry.model_input(u, t, 0), 1.0), plant.y[iy:iy + 1])
+            g, _ = f.update(f.predict(g, entry.model_input(u, t, 0), 1.0), wire(plant.y[iy:iy + 1]))
             x_direct.append(plant.y[plant.outputs.index("x")])
     x = r["x"][1:]
-    assert np.abs(x - np.array(x_direct)).max() < 1e-3
+    assert np.array_equal(x, np.array(x_direct))
+    assert np.array_equal(r["r"][1:], np.array(u_direct))  # the commands applied, step by step
     assert np.sqrt(np.mean((x[50:] - 4.0) ** 2)) < 0.6  # held at 4, the burst (300-350 s) included
     assert np.mean((r["y"][1:] < 0.2) | (r["y"][1:] > 1.8)) <= 0.05
 
