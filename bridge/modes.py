@@ -7,12 +7,20 @@ LOITER 3, LAND 6); ArduCopter sends its mode number (GUIDED 4, LOITER 5, LAND 9,
 
 from __future__ import annotations
 
+from pymavlink import mavutil
+
 PX4_MAIN = {"manual": 1, "altctl": 2, "posctl": 3, "auto": 4, "acro": 5, "offboard": 6, "stabilized": 7}
 PX4_AUTO_SUB = {"ready": 1, "takeoff": 2, "loiter": 3, "mission": 4, "rtl": 5, "land": 6}
 
 # fmulink's vehicle modes (manual, offboard, takeoff, hold, land), and what each flavour calls them
 _PX4_CODE = {"manual": (1, 0), "offboard": (6, 0), "takeoff": (4, 2), "hold": (4, 3), "land": (4, 6)}
 _COPTER_CODE = {"manual": 0, "offboard": 4, "takeoff": 4, "hold": 5, "land": 9}
+
+
+def autopilot_name(heartbeat) -> str:
+    """The mode's name as the autopilot itself calls it (ArduCopter LOITER, PX4 OFFBOARD, ...): pymavlink's
+    reading of HEARTBEAT.custom_mode for the heartbeat's autopilot and vehicle type."""
+    return mavutil.mode_string_v10(heartbeat)
 
 
 def px4_custom_mode(main: int, sub: int = 0) -> int:

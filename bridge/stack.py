@@ -40,7 +40,7 @@ from controllers import registry as controllers
 from estimators.registry import make_filter
 
 from .channel import MAV, Channel
-from .modes import decode_mode, encode_mode
+from .modes import autopilot_name, decode_mode, encode_mode
 from .stack_spec import StackSpec
 from .vehicle_spec import VehicleSpec
 
@@ -267,7 +267,7 @@ class Stack:
         if self._offboard_seen and mode != "offboard":
             name = "GUIDED" if self.vspec.flavour == "ardupilot" else "offboard"
             raise FmulinkError(f"the vehicle left {name} while {self.phase} (custom_mode {m.custom_mode}: "
-                               f"{mode or 'unknown'})" + (f"; last STATUSTEXT: {self.status_text}" if self.status_text
+                               f"{autopilot_name(m)})" + (f"; last STATUSTEXT: {self.status_text}" if self.status_text
                                                           else ""))
 
     def _land(self) -> None:

@@ -51,6 +51,14 @@ class StackSpec:
     params: Mapping[str, Any] = field(default_factory=dict)  # the controller's keys as given
     estimator: EstimatorSpec | None = None  # the scenario's [estimator], its model resolved
 
+    def planned_path(self) -> tuple[tuple[float, float], ...] | None:
+        """The horizontal path a waypoint mission plans (north, east): from home (0, 0) through its
+        waypoints; None for a controller without waypoints."""
+        wps = self.params.get("waypoints")
+        if not wps:
+            return None
+        return ((0.0, 0.0),) + tuple((float(p[0]), float(p[1])) for p in wps)
+
 
 STACK_KEYS = ("controller", "altitude", "state", "reference", "prestream", "command_retry", "stream_interval_us",
               "ready_timeout", "arm_retry", "takeoff_timeout", "progress_timeout", "land")

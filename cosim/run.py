@@ -21,6 +21,7 @@ import fmus
 from base.clock import to_s
 from base.errors import FmuError, FmulinkError, RecordingError, ScenarioError
 
+from . import expect
 from .master import Master, Observer, RunResult
 from .observers import CsvRecorder, MemoryRecorder, PlotObserver
 from .plant import Plant
@@ -56,6 +57,13 @@ and ``Master.read``), ``run`` (steps the master to
     def reads(self, scenario: Scenario, plants: dict[str, Plant]) -> dict[str, list[str]]: ...
 
     def run(self, master: Master, observers: Sequence[Observer], folder: Path, summary: dict) -> RunResult: ...
+
+
+def recorded_sources(driver, scenario: Scenario, folder: Path) -> list:
+    """What a driver records beside results.csv for expectations to read (a MAVLink log), if anything:
+    its optional ``sources(scenario, folder)``."""
+    make = getattr(driver, "sources", None)
+    return list(make(scenario, folder)) if make is not None else []
 
 
 def resolve_fmu(fmu: str, base_dir: Path) -> Path:
@@ -244,6 +252,9 @@ def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | No
             master = build_master(scenario, plants)
         else:
             master = build_master(scenario, plants, driver.driven(scenario, plants), driver.reads(scenario, plants))
+        if scenario.expect:  # before anything flies: every expectation can be evaluated on this run
+            expect.recording(scenario, folder / "results.csv", master.columns,
+                             recorded_sources(driver, scenario, folder)).check(scenario.expect, scenario.source)
         lock = claim_folder(folder)
         summary["status"] = "running"  # what a run killed outright leaves behind: not complete
         _write(folder / "summary.json", json.dumps(summary, indent=2) + "\n")
@@ -273,6 +284,12 @@ def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | No
                            ended_by=ended_by(result), stepping=result.stepping,
                            stepping_reason=result.stepping_reason)
         summary["wall_s"] = round(time.perf_counter() - wall0, 6)
+        if started and scenario.expect:
+            try:
+                judge(scenario, folder, recorded_sources(driver, scenario, folder), summary)
+            except FmulinkError as e:
+                summary["expectations_error"] = str(e)
+                raise_it = raise_it or e
         if lock is not None:
             try:
                 _write(folder / "summary.json", json.dumps(summary, indent=2) + "\n")
@@ -286,6 +303,15 @@ def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | No
         raise_it.outcome = outcome
         raise raise_it
     return outcome
+
+
+def judge(scenario: Scenario, folder: Path, sources: Sequence, summary: dict) -> list[expect.Verdict]:
+    """Evaluate the scenario's expectations on the run in ``folder``; the summary gets ``"expectations"``
+    (one entry each) and ``"expectations_failed"``."""
+    verdicts = expect.evaluate(scenario.expect, expect.recording(scenario, folder / "results.csv", None, sources))
+    summary["expectations"] = [v.as_dict() for v in verdicts]
+    summary["expectations_failed"] = sum(not v.passed for v in verdicts)
+    return verdicts
 
 
 def claim_folder(folder: Path) -> int:

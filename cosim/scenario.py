@@ -35,6 +35,10 @@ Layout (every table but ``[plants.*]`` is optional)::
     set = "uav.v_cmd"
     value = 1.0
 
+    [[expect]]                        # the run's own verdict (cosim.expect)
+    value = "px"
+    max = 10.0
+
     [output]
     record = ["uav.px"]               # default: every output of every plant
     plot = ["uav.px"]                 # default: the first 8 recorded columns
@@ -63,6 +67,7 @@ from base.clock import to_ns
 from base.errors import ScenarioError
 from base.tables import TableReader, split_ref, type_name
 
+from . import expect as expectations
 from .master import STEPPINGS, Connection, Event
 from .plant import INTERFACES, SOLVERS
 
@@ -117,6 +122,8 @@ class Scenario:
     record: tuple[tuple[str, str], ...] | None = None
     plot: tuple[str, ...] | None = None
     track: tuple[str, str, str] | None = None  # plotted as a north-east path and altitude: (north, east, down)
+    expect: tuple[expectations.Expectation, ...] = ()  # [[expect]]: the run's own checks (cosim.expect)
+    expect_tables: tuple[Mapping[str, Any], ...] = ()  # the [[expect]] entries as written
     sections: Mapping[str, Any] = field(default_factory=dict)  # name -> the value its Section parsed
     tables: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)  # name -> the table as written
 
@@ -182,6 +189,8 @@ class Scenario:
             out["simulation"]["stepping"] = s.stepping
         for name, table in self.tables.items():
             out[name] = dict(table)
+        if self.expect_tables:
+            out["expect"] = [dict(t) for t in self.expect_tables]
         output = {}
         if self.record is not None:
             output["record"] = [f"{p}.{v}" for p, v in self.record]
@@ -200,7 +209,7 @@ def _is_builtin(fmu: str) -> bool:
     return fmu in fmus.PLANTS
 
 
-CORE_KEYS = {"name", "description", "simulation", "plants", "connections", "events", "output", "include"}
+CORE_KEYS = {"name", "description", "simulation", "plants", "connections", "events", "output", "include", "expect"}
 
 
 def parse(raw: Mapping[str, Any], source: str, base_dir: Path, name: str, sections: Sequence[Section] = ()) -> Scenario:
@@ -228,7 +237,10 @@ def parse(raw: Mapping[str, Any], source: str, base_dir: Path, name: str, sectio
 
     connections, events = _connections(top, plant_of), _events(top, plant_of)
     record, plot, track = _output(top, plant_of)
-    core = Scenario(name, source, description, simulation, plants, connections, events, record, plot, track)
+    expect_raw = top.get("expect", (list,), "an array of tables ([[expect]])", [])
+    expect = expectations.parse(expect_raw, source)
+    core = Scenario(name, source, description, simulation, plants, connections, events, record, plot, track,
+                    expect, tuple(expect_raw))
     parsed: dict[str, Any] = {}
     tables = {}
     for sec in sections:  # in the order given: a section sees those before it (and may refine them)

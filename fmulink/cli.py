@@ -3,6 +3,8 @@
     fmulink run [SCENARIO | SYSTEM.ssp] [--plant FMU [--interface auto|cs|me] [--solver euler|rk4]]
                 [--stop-time S] [--step S] [--seed N] [--out DIR] [--json]
                 [--transport direct|inproc|loopback|udp|tcp] [--signing-key FILE] [--link-faults SPEC]
+                [--junit FILE]
+    fmulink check RUN_DIR [SCENARIO] [--json] [--junit FILE]
     fmulink export-ssp SCENARIO OUT.ssp
     fmulink campaign SCENARIO [--seeds N] [--seed S] [--workers N | --scheduler URL] [--run-timeout S] [--out DIR]
                      [--json]
@@ -22,6 +24,8 @@
 
 Errors a user can cause print one line, ``fmulink: error: ...``, on stderr and exit with status 2
 (with ``--json`` the last stdout line is still one JSON object, with ``"status"`` and ``"error"``).
+A run whose scenario's expectations (``[[expect]]``, :mod:`cosim.expect`) fail exits with status 1;
+``--junit FILE`` writes them as JUnit XML.
 """
 
 from __future__ import annotations
@@ -66,7 +70,15 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--json", action="store_true", help="print the summary as one JSON line last")
     run.add_argument("--transport", choices=TRANSPORTS,
                      help="run the plant as a MAVLink vehicle and the scenario's stack over this transport (lockstep)")
+    _junit_arg(run)
     _link_args(run)
+
+    chk = sub.add_parser("check", help="evaluate a scenario's expectations ([[expect]]) on a finished run folder")
+    chk.add_argument("run_dir", metavar="RUN_DIR", help="a run folder (results.csv, and mavlink.tlog if it has one)")
+    chk.add_argument("scenario", nargs="?", help="the scenario whose expectations to check (default: the run's own "
+                     "scenario.toml)")
+    chk.add_argument("--json", action="store_true", help="print the result as one JSON line last")
+    _junit_arg(chk)
 
     veh = sub.add_parser("vehicle", help="serve a plant FMU as a MAVLink vehicle (SITL) on a link")
     veh.add_argument("--plant", metavar="FMU", help="plant FMU path or built-in plant name (default: the scenario's)")
@@ -82,6 +94,7 @@ def _parser() -> argparse.ArgumentParser:
     veh.add_argument("--seed", type=int, metavar="N", help="plant seed")
     veh.add_argument("--out", metavar="DIR", help="run folder (default: runs/NAME-TIMESTAMP)")
     veh.add_argument("--json", action="store_true", help="print the summary as one JSON line last")
+    _junit_arg(veh)
     veh.add_argument("--resend-timeout", type=float, metavar="S",
                      help="lockstep: wall seconds before a step's telemetry is sent again (default: the [vehicle] "
                      "table's, 0.2; a lossy link wants a few ms)")
@@ -113,6 +126,7 @@ def _parser() -> argparse.ArgumentParser:
     ph.add_argument("--seed", type=int, metavar="N", help="plant seed")
     ph.add_argument("--out", metavar="DIR", help="run folder (default: runs/NAME-TIMESTAMP)")
     ph.add_argument("--json", action="store_true", help="print the summary as one JSON line last")
+    _junit_arg(ph)
 
     rp = sub.add_parser("reproduce", help="reproduce a paper experiment")
     rsub = rp.add_subparsers(dest="experiment", required=True)
@@ -200,6 +214,10 @@ def _check_counts(**counts) -> None:
             raise ScenarioError(f"--{name} must be at least {least}, got {value}")
 
 
+def _junit_arg(p) -> None:
+    p.add_argument("--junit", metavar="FILE", help="write the expectations' verdicts as JUnit XML (one testcase each)")
+
+
 def _link_args(p) -> None:
     p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing: 64 hex digits, or a passphrase (SHA-256)")
     p.add_argument("--link-faults", metavar="SPEC", help="inject faults into what this side sends: "
@@ -251,6 +269,24 @@ def _overrides(scenario, args):
     return scenario
 
 
+def _verdicts(s: dict):
+    from cosim.expect import Verdict
+
+    return [Verdict(**v) for v in s.get("expectations") or ()]
+
+
+def _finish(args, s: dict) -> int:
+    """Print the summary (and the expectations' table), write --junit; the exit status: 1 if an
+    expectation failed, else 0."""
+    verdicts = _verdicts(s)
+    if getattr(args, "junit", None):
+        from cosim.expect import junit
+
+        junit(verdicts, s.get("scenario") or "run", args.junit, s.get("wall_s") or 0.0, s.get("error"))
+    _print_summary(args, s)
+    return 1 if any(not v.passed for v in verdicts) else 0
+
+
 def _print_summary(args, s: dict) -> None:
     if args.json:
         print(json.dumps(_public(s)))
@@ -265,6 +301,10 @@ def _print_summary(args, s: dict) -> None:
     print(f"plot:    {s['plot']}")
     if s.get("tlog"):
         print(f"tlog:    {s['tlog']}")
+    if s.get("expectations"):
+        from cosim.expect import table
+
+        print(table(_verdicts(s)))
 
 
 def _cmd_vehicle(args) -> int:
@@ -289,8 +329,7 @@ def _cmd_vehicle(args) -> int:
     served = Served(args.link, realtime=not args.lockstep, options=options,
                     log=lambda m: print(f"vehicle: {m}", flush=True))
     outcome = execute(scenario, Path(args.out) if args.out else None, served)
-    _print_summary(args, outcome.summary)
-    return 0
+    return _finish(args, outcome.summary)
 
 
 def _cmd_physics(args) -> int:
@@ -318,8 +357,7 @@ def _cmd_physics(args) -> int:
     driver = {"ardupilot": ArduPilotDriver, "px4": Px4Driver}[spec.autopilot](
         spec, log=lambda m: print(f"physics: {m}", flush=True))
     outcome = execute(scenario, Path(args.out) if args.out else None, driver)
-    _print_summary(args, outcome.summary)
-    return 0
+    return _finish(args, outcome.summary)
 
 
 def _single(plant: str, interface: str = "auto", solver: str | None = None):
@@ -457,8 +495,7 @@ def _cmd_run(args) -> int:
     scenario = _overrides(scenario, args)
     options = _link_options(args, scenario.simulation.seed)
     outcome = execute(scenario, Path(args.out) if args.out else None, options)
-    _print_summary(args, outcome.summary)
-    return 0
+    return _finish(args, outcome.summary)
 
 
 def _cmd_campaign(args) -> int:
@@ -501,6 +538,30 @@ def _cmd_campaign(args) -> int:
               + (f" (and {len(failed) - 3} more)" if len(failed) > 3 else ""), file=sys.stderr)
         return 2
     return 0
+
+
+def _cmd_check(args) -> int:
+    from bridge import scenario as sc
+    from bridge.flight_log import run_sources
+    from cosim import expect
+
+    folder = Path(args.run_dir)
+    if not (folder / "results.csv").is_file():
+        raise ScenarioError(f"{folder}: not a run folder (no results.csv)")
+    scenario = sc.load(args.scenario or folder / "scenario.toml")
+    if not scenario.expect:
+        raise ScenarioError(f"{scenario.source}: expect: the scenario has no [[expect]] entries to check")
+    verdicts = expect.check_folder(scenario, folder, run_sources(scenario, folder))
+    failed = sum(not v.passed for v in verdicts)
+    result = {"status": "ok", "scenario": scenario.name, "folder": str(folder.resolve()),
+              "expectations": [v.as_dict() for v in verdicts], "expectations_failed": failed}
+    if args.junit:
+        expect.junit(verdicts, scenario.name, args.junit)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(expect.table(verdicts))
+    return 1 if failed else 0
 
 
 def _cmd_export_ssp(args) -> int:
@@ -587,17 +648,25 @@ def main(argv: list[str] | None = None) -> int:
 
         command = {"run": _cmd_run, "vehicle": _cmd_vehicle, "stack": _cmd_stack, "physics": _cmd_physics,
                    "reproduce": _cmd_reproduce, "tune": _cmd_tune, "fmus": _cmd_fmus,
-                   "export-ssp": _cmd_export_ssp, "campaign": _cmd_campaign}[args.command]
+                   "export-ssp": _cmd_export_ssp, "campaign": _cmd_campaign, "check": _cmd_check}[args.command]
         with np.errstate(all="ignore"):  # numerical trouble surfaces as the checks' own one-line errors
             return command(args)
     except FmulinkError as e:
         msg = " ".join(str(e).split())  # one line, whatever the message held
         interrupted = getattr(e, "kind", "") == "interrupted"
         print(f"fmulink: {'' if interrupted else 'error: '}{msg}", file=sys.stderr)
+        outcome = getattr(e, "outcome", None)
+        summary = dict(outcome.summary) if outcome is not None else {"status": "error", "error": msg}
+        summary["error"] = msg
+        if getattr(args, "junit", None):
+            from cosim.expect import junit
+
+            try:
+                junit(_verdicts(summary), summary.get("scenario") or args.command, args.junit,
+                      summary.get("wall_s") or 0.0, msg)
+            except FmulinkError as je:
+                print(f"fmulink: error: {je}", file=sys.stderr)
         if getattr(args, "json", False):
-            outcome = getattr(e, "outcome", None)
-            summary = dict(outcome.summary) if outcome is not None else {"status": "error", "error": msg}
-            summary["error"] = msg
             print(json.dumps(_public(summary)))
         return 130 if interrupted else 2
     except KeyboardInterrupt:

@@ -1,0 +1,159 @@
+"""A MAVLink log (``mavlink.tlog``) as the recording that expectations read (:class:`cosim.expect.Source`).
+
+What the vehicle sent, on the vehicle's own clock: a tlog stamps frames with the wall clock, which in
+lockstep or at a speed-up is not the simulation's, so each message is timed by its own
+``time_boot_ms`` / ``time_usec`` field, and a message without one (HEARTBEAT, STATUSTEXT,
+COMMAND_ACK) by the latest such field the vehicle sent before it. Frames of the ground side (the
+stack's system id 255 and any GCS heartbeat) are left out.
+
+Columns are ``MESSAGE.field`` (``LOCAL_POSITION_NED.z``, ``ATTITUDE.roll``), any message and numeric
+field of pymavlink's ``ardupilotmega`` dialect. Events: ``mode`` (the name pymavlink gives the
+HEARTBEAT's custom_mode for that autopilot: GUIDED, LOITER, OFFBOARD, LAND, RTL, ...), ``armed``
+(MAV_MODE_FLAG_SAFETY_ARMED, at each change), ``statustext`` (the text) and ``command_ack``
+((command name, result name, command number), names without their MAV_CMD_ / MAV_RESULT_ prefix).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from base.errors import RecordingError
+
+MAV = mavlink
+BOOT_USEC_BELOW = 10 ** 12  # a time_usec past ~11 days since boot is a UNIX or GPS time, not the vehicle's clock
+GROUND_SYSTEM = 255  # the stack's and ground stations' system id
+_CLASSES = {cls.msgname: cls for cls in mavlink.mavlink_map.values()}
+_NUMERIC = set("fdbBhHiIqQ")
+_COMMANDS = {e.name.removeprefix("MAV_CMD_"): k for k, e in mavlink.enums["MAV_CMD"].items()}
+_RESULTS = {e.name.removeprefix("MAV_RESULT_") for e in mavlink.enums["MAV_RESULT"].values()}
+POSITION = ("LOCAL_POSITION_NED.x", "LOCAL_POSITION_NED.y", "LOCAL_POSITION_NED.z")
+VELOCITY = ("LOCAL_POSITION_NED.vx", "LOCAL_POSITION_NED.vy")
+MODES = sorted({n for m in (mavutil.mode_mapping_acm, mavutil.mode_mapping_apm, mavutil.mode_mapping_rover)
+                for n in m.values()} | {"OFFBOARD", "POSCTL", "ALTCTL", "MANUAL", "STABILIZED", "ACRO", "MISSION",
+                                        "LOITER", "RTL", "LAND", "TAKEOFF", "READY", "HOLD", "RATTITUDE"})
+
+
+def field_problem(name: str) -> str | None:
+    """Why ``MESSAGE.field`` is not a numeric column of the dialect, or None."""
+    msg, dot, fld = name.partition(".")
+    cls = _CLASSES.get(msg)
+    if not dot or cls is None:
+        return None if not dot else f"no MAVLink message {msg!r}"
+    if fld not in cls.fieldnames:
+        return f"{msg} has no field {fld!r} (fields: {', '.join(cls.fieldnames)})"
+    i = cls.fieldnames.index(fld)
+    if cls.fieldtypes[i] == "char":
+        return f"{msg}.{fld} is text, not a number"
+    length = cls.array_lengths[cls.ordered_fieldnames.index(fld)]  # (in wire order)
+    if length:
+        return f"{msg}.{fld} is an array of {length}, not one number"
+    return None
+
+
+class FlightLog:
+    """``path``'s messages (read once, on first need) as columns and events; ``path`` the planned path
+    (north, east points) that ``path_error`` measures against."""
+
+    event_kinds = ("mode", "armed", "statustext", "command_ack")
+    position, velocity = POSITION, VELOCITY
+
+    def __init__(self, path: str | Path, planned=None):
+        self.path_file = Path(path)
+        self.path = planned
+        self._series: dict[str, tuple[list[float], list]] | None = None
+        self._events: dict[str, list[tuple[float, Any]]] | None = None
+
+    # -- cosim.expect.Source ------------------------------------------------------------------------
+    def group(self, name: str) -> str | None:
+        msg, dot, fld = name.partition(".")
+        if not dot or msg not in _CLASSES or field_problem(name):
+            return None
+        return msg
+
+    def missing(self, name: str) -> str | None:
+        """Why ``name`` is no column of this log (a MESSAGE.field the dialect lacks), or None."""
+        return field_problem(name) if "." in name and name.partition(".")[0] in _CLASSES else None
+
+    def read(self, group: str, names: Sequence[str]):
+        self._load()
+        times, msgs = self._series.get(group, ([], []))
+        t = np.asarray(times, dtype=float)
+        return t, {n: np.array([getattr(m, n.partition(".")[2]) for m in msgs], dtype=float).reshape(t.shape)
+                   for n in names}
+
+    def events(self, kind: str):
+        self._load()
+        return self._events.get(kind)
+
+    def problem(self, kind: str, value) -> str | None:
+        if kind == "command_ack":
+            cmd, result = value
+            if isinstance(cmd, str) and cmd not in _COMMANDS:
+                return f"no MAV_CMD {cmd!r}"
+            if result not in _RESULTS:
+                return f"no MAV_RESULT {result!r} (results: {', '.join(sorted(_RESULTS))})"
+        if kind == "mode" and value.upper() not in MODES:
+            return f"{value!r} is no mode name of ArduPilot or PX4 (e.g. {', '.join(MODES[:12])}, ...)"
+        return None
+
+    # -- reading ---------------------------------------------------------------------------------------
+    def _load(self) -> None:
+        if self._series is not None:
+            return
+        series: dict[str, tuple[list[float], list]] = {}
+        events: dict[str, list] = {k: [] for k in self.event_kinds}
+        if not self.path_file.is_file():
+            raise RecordingError(f"{self.path_file}: no MAVLink log to check the expectations on")
+        try:
+            log = mavutil.mavlink_connection(str(self.path_file), dialect="ardupilotmega")
+        except OSError as e:
+            raise RecordingError(f"{self.path_file}: cannot read: {e.strerror}") from None
+        now = 0.0
+        mode = armed = None
+        try:
+            while (m := log.recv_match()) is not None:
+                kind = m.get_type()
+                if kind == "BAD_DATA" or m.get_srcSystem() == GROUND_SYSTEM:
+                    continue
+                if hasattr(m, "time_boot_ms"):
+                    now = m.time_boot_ms / 1e3
+                elif 0 < getattr(m, "time_usec", 0) < BOOT_USEC_BELOW:
+                    now = m.time_usec / 1e6
+                s = series.setdefault(kind, ([], []))
+                s[0].append(now)
+                s[1].append(m)
+                if kind == "HEARTBEAT":
+                    if m.type == MAV.MAV_TYPE_GCS or m.autopilot == MAV.MAV_AUTOPILOT_INVALID:
+                        continue
+                    name = mavutil.mode_string_v10(m)
+                    if name != mode:
+                        events["mode"].append((now, name))
+                        mode = name
+                    a = bool(m.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED)
+                    if a != armed:
+                        events["armed"].append((now, a))
+                        armed = a
+                elif kind == "STATUSTEXT":
+                    events["statustext"].append((now, m.text))
+                elif kind == "COMMAND_ACK":
+                    e = mavlink.enums["MAV_CMD"].get(m.command)
+                    r = mavlink.enums["MAV_RESULT"].get(m.result)
+                    events["command_ack"].append((now, (e.name.removeprefix("MAV_CMD_") if e else str(m.command),
+                                                        r.name.removeprefix("MAV_RESULT_") if r else str(m.result),
+                                                        m.command)))
+        finally:
+            log.close()
+        self._series, self._events = series, events
+
+
+def run_sources(scenario, folder: Path) -> list[FlightLog]:
+    """What a finished run folder recorded beside results.csv for expectations: its MAVLink log, if it
+    has one (with the ``[stack]``'s planned path)."""
+    stack = scenario.section("stack")
+    tlog = Path(folder) / "mavlink.tlog"
+    return [FlightLog(tlog, stack.planned_path() if stack is not None else None)] if tlog.is_file() else []

@@ -1,0 +1,756 @@
+"""Expectations: a run's own verdict, checked on what it recorded (``[[expect]]`` in a scenario).
+
+Each entry is one check with a pass or fail, the measured value, the bound and the time of the worst
+violation. Value checks read columns through the expression language of :mod:`cosim.expr`; event
+checks read the events a MAVLink log holds (mode changes, arming, STATUSTEXT, COMMAND_ACK), which a
+layer above supplies as a :class:`Source` (:mod:`bridge.flight_log`). A scenario file is data, so no
+entry ever executes code.
+
+    [[expect]]                             # a value within bounds over a window
+    value = "altitude"                     # an expression (cosim.expr) over recorded columns
+    min = 4.5                              # at least one of min, max
+    max = 5.5
+    when = "always"                        # always (default) | eventually | at_end
+    during = [10.0, 60.0]                  # s (default: the whole run); by = T is during = [start, T]
+    for = 2.0                              # with eventually: inside the bounds for at least 2 s at a stretch
+    name = "holds 5 m"                     # default: the check written out
+
+    [[expect]]                             # events (a MAVLink run)
+    mode = "LOITER"                        # seen, by the autopilot's own name; never = true: never seen
+    armed = true                           # armed (false: disarmed after arming) within the window
+    statustext = "Failsafe"                # a STATUSTEXT matching this regular expression
+    command_ack = "NAV_TAKEOFF"            # a COMMAND_ACK for this MAV_CMD with result = "ACCEPTED" (default)
+    landed = [0.0, 0.0]                    # on the ground (and disarmed, where the log says) within
+    radius = 1.0                           #   radius m of (north, east) at the end, or by = T
+    crash = "never"                        # never | expected: ground contact faster than speed = 3.0 m/s
+
+Vocabulary (names an expression may use beside the recorded columns and the log's ``MESSAGE.field``):
+``north``, ``east``, ``down`` (the scenario's ``[output] track``, else the vehicle's
+LOCAL_POSITION_NED), ``altitude`` (-down), ``speed`` (horizontal), ``climb`` (-d down/dt) and
+``path_error`` (horizontal distance to the planned path: the entry's ``path = [[n, e], ...]``, else
+the stack's waypoints). All the names of one expression must come from one recording (results.csv,
+or one MAVLink message), which gives the samples their times.
+
+Reading is by columns: only the columns some entry needs are read, once, whatever the number of
+entries, so a check costs about one read of those columns (``python -m bench expect``).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping, Protocol, Sequence
+
+import numpy as np
+
+from base.clock import to_ns
+from base.errors import RecordingError, ScenarioError
+from base.tables import TableReader, type_name
+
+from . import expr as ex
+
+WHEN = ("always", "eventually", "at_end")
+CRASH = ("never", "expected")
+EVENT_KINDS = ("mode", "armed", "statustext", "command_ack")
+KINDS = ("value",) + EVENT_KINDS + ("landed", "crash")
+VOCABULARY = ("north", "east", "down", "altitude", "speed", "climb", "path_error")
+GROUND_M = 0.2  # below this altitude a vehicle is on the ground (landed, crash)
+MAX_ENTRIES = 100_000
+
+
+@dataclass(frozen=True)
+class Expectation:
+    """One ``[[expect]]`` entry as parsed (see the module doc); ``key`` is ``expect[i]``."""
+
+    key: str
+    kind: str
+    name: str
+    expr: ex.Expr | None = None  # value
+    lo: float | None = None
+    hi: float | None = None
+    when: str = "always"
+    window_ns: tuple[int | None, int | None] = (None, None)
+    hold_ns: int = 0  # eventually ... for
+    target: Any = None  # mode name, armed bool, statustext regex, command name, landed point, crash word
+    result: str = "ACCEPTED"  # command_ack
+    never: bool = False
+    radius: float = 1.0  # landed
+    speed: float = 3.0  # crash
+    path: tuple[tuple[float, float], ...] | None = None
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """What one expectation found: ``measured`` against ``bound``, ``time_s`` of the worst sample."""
+
+    key: str
+    name: str
+    kind: str
+    passed: bool
+    measured: float | str | None
+    bound: str
+    time_s: float | None
+    detail: str = ""
+
+    def as_dict(self) -> dict:
+        m = self.measured
+        if isinstance(m, float) and not math.isfinite(m):
+            m = str(m)
+        return {"name": self.name, "key": self.key, "kind": self.kind, "passed": self.passed, "measured": m,
+                "bound": self.bound, "time_s": self.time_s, "detail": self.detail}
+
+
+# -- parsing ---------------------------------------------------------------------------------------------
+_KEYS = {"name", "value", "min", "max", "when", "during", "by", "for", "path", "mode", "armed", "statustext",
+         "command_ack", "result", "never", "landed", "radius", "crash", "speed"}
+
+
+def parse(entries: Any, source: str) -> tuple[Expectation, ...]:
+    """``[[expect]]`` (an array of tables) into expectations; every error names ``expect[i].KEY``."""
+    if not isinstance(entries, list):
+        raise ScenarioError(f"{source}: expect: expected an array of tables ([[expect]]), got {type_name(entries)}")
+    if len(entries) > MAX_ENTRIES:
+        raise ScenarioError(f"{source}: expect: {len(entries)} entries (at most {MAX_ENTRIES})")
+    out, names = [], set()
+    for i, raw in enumerate(entries):
+        e = _entry(TableReader(source, raw, f"expect[{i}]", _KEYS), f"expect[{i}]")
+        if e.name in names:
+            raise ScenarioError(f"{source}: expect[{i}].name: {e.name!r} names another expectation too")
+        names.add(e.name)
+        out.append(e)
+    return tuple(out)
+
+
+def _entry(r: TableReader, key: str) -> Expectation:
+    kinds = [k for k in ("value",) + EVENT_KINDS + ("landed", "crash") if k in r.table]
+    if len(kinds) != 1:
+        raise r.error("", f"expected exactly one of {', '.join(KINDS)} (got {', '.join(kinds) or 'none'})")
+    kind = kinds[0]
+    allowed = {"name", kind, "during", "by"} | {
+        "value": {"min", "max", "when", "for", "path"}, "mode": {"never"}, "armed": set(),
+        "statustext": {"never"}, "command_ack": {"result", "never"}, "landed": {"radius", "path"},
+        "crash": {"speed", "path"}}[kind]
+    extra = sorted(set(r.table) - allowed)
+    if extra:
+        raise r.error(extra[0], f"not a key of a {kind} expectation (its keys: {', '.join(sorted(allowed))})")
+    window = _window(r)
+    kw: dict[str, Any] = {"window_ns": window}
+    number = lambda k, d=None: _number(r, k, d)  # noqa: E731
+    if kind == "value":
+        kw["expr"] = ex.parse(r.get("value", (str,), "an expression over recorded columns"), f"{r.source}: "
+                              f"{r.key('value')}")
+        kw["lo"], kw["hi"] = number("min"), number("max")
+        if kw["lo"] is None and kw["hi"] is None:
+            raise r.error("value", "needs a bound: min, max or both")
+        if kw["lo"] is not None and kw["hi"] is not None and kw["lo"] > kw["hi"]:
+            raise r.error("min", f"{kw['lo']!r} is above max {kw['hi']!r}")
+        when = r.get("when", (str,), "always, eventually or at_end", "always")
+        if when not in WHEN:
+            raise r.error("when", f"expected one of {', '.join(WHEN)}, got {when!r}")
+        kw["when"] = when
+        hold = number("for")
+        if hold is not None:
+            if when != "eventually":
+                raise r.error("for", f"a duration goes with when = \"eventually\" (this one is {when!r})")
+            if hold < 0:
+                raise r.error("for", f"must be >= 0 s, got {hold!r}")
+            kw["hold_ns"] = to_ns(hold, r.key("for"))
+        kw["path"] = _path(r)
+    elif kind == "mode":
+        kw["target"] = r.get("mode", (str,), "a mode name (GUIDED, LOITER, OFFBOARD, LAND, RTL, ...)")
+        if not kw["target"].strip():
+            raise r.error("mode", "expected a mode name, got an empty string")
+        kw["never"] = r.get("never", (bool,), "true or false", False)
+    elif kind == "armed":
+        kw["target"] = r.get("armed", (bool,), "true (armed) or false (disarmed after arming)")
+    elif kind == "statustext":
+        pattern = r.get("statustext", (str,), "a regular expression")
+        try:
+            kw["target"] = re.compile(pattern)
+        except re.error as err:
+            raise r.error("statustext", f"not a regular expression: {err}") from None
+        kw["never"] = r.get("never", (bool,), "true or false", False)
+    elif kind == "command_ack":
+        cmd = r.get("command_ack", (str, int), "a MAV_CMD name (NAV_TAKEOFF) or number")
+        kw["target"] = cmd.upper().removeprefix("MAV_CMD_") if isinstance(cmd, str) else cmd
+        kw["result"] = r.get("result", (str,), "a MAV_RESULT name (ACCEPTED, DENIED, ...)", "ACCEPTED").upper() \
+            .removeprefix("MAV_RESULT_")
+        kw["never"] = r.get("never", (bool,), "true or false", False)
+    elif kind == "landed":
+        point = r.numbers("landed", "a point [north, east] in m")
+        if point is None or len(point) != 2:
+            raise r.error("landed", f"expected a point [north, east] in m, got {r.table['landed']!r}")
+        kw["target"] = point
+        kw["radius"] = number("radius", 1.0)
+        if not kw["radius"] > 0:
+            raise r.error("radius", f"must be > 0 m, got {kw['radius']!r}")
+        if window[0] is not None:
+            raise r.error("during", "a landing is checked at one time: give by = T (default: the end of the run)")
+    else:
+        word = r.get("crash", (str,), "never or expected")
+        if word not in CRASH:
+            raise r.error("crash", f"expected one of {', '.join(CRASH)}, got {word!r}")
+        kw["target"] = word
+        kw["speed"] = number("speed", 3.0)
+        if not kw["speed"] > 0:
+            raise r.error("speed", f"must be > 0 m/s, got {kw['speed']!r}")
+    partial = Expectation(key, kind, "", **kw)
+    name = r.get("name", (str,), "a string", None) or _describe(partial)
+    return Expectation(key, kind, name, **kw)
+
+
+def _number(r: TableReader, k: str, default=None) -> float | None:
+    v = r.get(k, (int, float), "a number", None)
+    if v is None:
+        return default
+    if not math.isfinite(v):
+        raise r.error(k, f"must be finite, got {v!r}")
+    return float(v)
+
+
+def _window(r: TableReader) -> tuple[int | None, int | None]:
+    if "during" in r.table and "by" in r.table:
+        raise r.error("by", "give during = [t0, t1] or by = T, not both")
+    if "by" in r.table:
+        return None, r.time("by")
+    if "during" not in r.table:
+        return None, None
+    w = r.numbers("during", "a window [t0, t1] in s")
+    if w is None or len(w) != 2 or not all(math.isfinite(x) for x in w):
+        raise r.error("during", f"expected a window [t0, t1] in s, got {r.table['during']!r}")
+    if w[0] >= w[1]:
+        raise r.error("during", f"the window [{w[0]:g}, {w[1]:g}] s is empty: t0 must be before t1")
+    return to_ns(w[0], r.key("during")), to_ns(w[1], r.key("during"))
+
+
+def _path(r: TableReader):
+    if "path" not in r.table:
+        return None
+    p = r.get("path", (list,), "an array of points [[north, east], ...]")
+    if len(p) < 1 or not all(isinstance(q, list) and len(q) == 2 and all(
+            isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in q) for q in p):
+        raise r.error("path", f"expected an array of points [[north, east], ...], got {p!r}")
+    return tuple((float(a), float(b)) for a, b in p)
+
+
+def _fmt(v: float) -> str:
+    return f"{v:g}"
+
+
+def _window_text(e: Expectation) -> str:
+    t0, t1 = e.window_ns
+    if t0 is None and t1 is None:
+        return ""
+    if t0 is None:
+        return f" by {_fmt(t1 / 1e9)} s"
+    return f" during [{_fmt(t0 / 1e9)}, {_fmt(t1 / 1e9)}] s"
+
+
+def _bound(e: Expectation) -> str:
+    if e.kind == "value":
+        if e.lo is not None and e.hi is not None:
+            return f"{_fmt(e.lo)} <= {e.expr.text} <= {_fmt(e.hi)}"
+        return f"{e.expr.text} >= {_fmt(e.lo)}" if e.lo is not None else f"{e.expr.text} <= {_fmt(e.hi)}"
+    if e.kind == "mode":
+        return f"mode {e.target} {'never seen' if e.never else 'seen'}"
+    if e.kind == "armed":
+        return "armed" if e.target else "disarmed after arming"
+    if e.kind == "statustext":
+        return f"STATUSTEXT /{e.target.pattern}/ {'never seen' if e.never else 'seen'}"
+    if e.kind == "command_ack":
+        return f"COMMAND_ACK {e.target} {e.result} {'never seen' if e.never else 'seen'}"
+    if e.kind == "landed":
+        return f"landed within {_fmt(e.radius)} m of ({_fmt(e.target[0])}, {_fmt(e.target[1])})"
+    return f"no ground contact above {_fmt(e.speed)} m/s" if e.target == "never" else \
+        f"a ground contact above {_fmt(e.speed)} m/s"
+
+
+def _describe(e: Expectation) -> str:
+    head = {"always": "always ", "eventually": "eventually ", "at_end": "at the end "}[e.when] \
+        if e.kind == "value" else ""
+    hold = f" for {_fmt(e.hold_ns / 1e9)} s" if e.hold_ns else ""
+    return head + _bound(e) + hold + _window_text(e)
+
+
+# -- what a run recorded -----------------------------------------------------------------------------------
+class Source(Protocol):
+    """Recorded signals: columns grouped by the samples that give them their times, and events."""
+
+    def group(self, name: str) -> str | None:
+        """The recording that holds column ``name`` (results.csv, a MAVLink message), or None."""
+
+    def read(self, group: str, names: Sequence[str]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """The times (s) and the columns ``names`` of ``group``."""
+
+    def events(self, kind: str) -> list[tuple[float, Any]] | None:
+        """``kind``'s events as (time s, value) in time order; None if this source records none."""
+
+    def problem(self, kind: str, value: Any) -> str | None:
+        """Why an event expectation's value (a mode name, a MAV_CMD) cannot occur here, or None."""
+
+
+class CsvColumns:
+    """``results.csv`` as a :class:`Source` (group ``results.csv``); columns read once, on first need.
+
+    Before the run (``columns`` given) it only answers which names exist."""
+
+    GROUP = "results.csv"
+
+    def __init__(self, path: str | Path, columns: Sequence[str] | None = None):
+        self.path = Path(path)
+        self._header = list(columns) if columns is not None else None
+        self._cache: dict[str, np.ndarray] = {}
+        self._t: np.ndarray | None = None
+
+    @property
+    def header(self) -> list[str]:
+        if self._header is None:
+            try:
+                with self.path.open() as f:
+                    line = f.readline()
+            except OSError as e:
+                raise RecordingError(f"{self.path}: cannot read: {e.strerror}") from None
+            names = [c.strip().strip('"') for c in line.rstrip("\n").split(",")]
+            if not line or names[0] != "time":
+                raise RecordingError(f"{self.path}: not a results.csv (its first column is not \"time\")")
+            self._header = names[1:]
+        return self._header
+
+    def group(self, name: str) -> str | None:
+        return self.GROUP if name in self.header else None
+
+    def read(self, group: str, names: Sequence[str]):
+        want = [n for n in dict.fromkeys(names) if n not in self._cache]
+        if want or self._t is None:
+            self._load(want)
+        return self._t, {n: self._cache[n] for n in names}
+
+    def _load(self, names: list[str]) -> None:
+        index = {n: i + 1 for i, n in enumerate(self.header)}
+        cols = [0] + [index[n] for n in names]
+        rows = _count_rows(self.path)
+        data = np.empty((len(cols), rows))
+        if rows:
+            chunk = 1 << 13  # rows a block: the parse buffer stays small beside the columns
+            try:
+                with self.path.open() as f:
+                    f.readline()
+                    done = 0
+                    while done < rows:
+                        block = np.loadtxt(f, delimiter=",", usecols=cols, max_rows=min(chunk, rows - done),
+                                           ndmin=2, dtype=float)
+                        if len(block) == 0:
+                            break
+                        data[:, done:done + len(block)] = block.T
+                        done += len(block)
+            except (ValueError, OSError) as e:
+                raise RecordingError(f"{self.path}: cannot read the recorded columns: {e}") from None
+            data = data[:, :done]
+        self._t = data[0]
+        for n, col in zip(names, data[1:]):
+            self._cache[n] = col
+
+    def events(self, kind: str):
+        return None
+
+    def problem(self, kind: str, value: Any) -> str | None:
+        return None
+
+
+def _count_rows(path: Path) -> int:
+    n = 0
+    try:
+        with path.open("rb") as f:
+            while block := f.read(1 << 20):
+                n += block.count(b"\n")
+    except OSError as e:
+        raise RecordingError(f"{path}: cannot read: {e.strerror}") from None
+    return max(n - 1, 0)
+
+
+@dataclass(frozen=True)
+class Vocabulary:
+    """Where the vocabulary's names come from in one run: the position (north, east, down columns), an
+    optional horizontal velocity (north, east) and the planned path (north, east points)."""
+
+    position: tuple[str, str, str] | None = None
+    velocity: tuple[str, str] | None = None
+    path: tuple[tuple[float, float], ...] | None = None
+
+
+def _vocabulary_tree(name: str, voc: Vocabulary, path) -> tuple | None:
+    if voc.position is None:
+        return None
+    n, e, d = (("name", c) for c in voc.position)
+    if name in ("north", "east", "down"):
+        return {"north": n, "east": e, "down": d}[name]
+    if name == "altitude":
+        return ("neg", d)
+    if name == "climb":
+        return ("neg", ("call", "rate", (d,)))
+    if name == "speed":
+        if voc.velocity is not None:
+            return ("call", "hypot", tuple(("name", c) for c in voc.velocity))
+        return ("call", "hypot", (("call", "rate", (n,)), ("call", "rate", (e,))))
+    if name == "path_error" and path:
+        return ("path", path, n, e)
+    return None
+
+
+class Recording:
+    """The sources of one run and its vocabulary: resolves an expression's names to one group."""
+
+    def __init__(self, sources: Sequence[Source], vocabulary: Vocabulary = Vocabulary(), start_ns: int = 0,
+                 stop_ns: int | None = None):
+        self.sources, self.vocabulary = list(sources), vocabulary
+        self.start_ns, self.stop_ns = start_ns, stop_ns
+
+    def resolve(self, e: Expectation) -> tuple[Source, str, tuple, list[str]]:
+        """(source, group, tree with the vocabulary expanded, column names) for a value expectation."""
+        tree = self._expand(e.expr.tree, e)
+        names = sorted(ex.names_of(tree))
+        homes = {}
+        for name in names:
+            for s in self.sources:
+                g = s.group(name)
+                if g is not None:
+                    homes[name] = (s, g)
+                    break
+            else:
+                why = [w for s in self.sources if (w := getattr(s, "missing", lambda n: None)(name))]
+                raise ScenarioError(f"{e.key}.value: {e.expr.text!r}: " + (why[0] if why else
+                                    f"no column {name!r} in this run (" + self._known() + ")"))
+        groups = {(id(s), g) for s, g in homes.values()}
+        if len(groups) > 1:
+            raise ScenarioError(f"{e.key}.value: {e.expr.text!r} mixes recordings sampled at other times ("
+                                + ", ".join(f"{n} from {g}" for n, (_, g) in homes.items())
+                                + "): write one expectation per recording")
+        if not homes:  # a constant
+            s, g = self.sources[0], CsvColumns.GROUP
+            return s, g, tree, []
+        s, g = next(iter(homes.values()))
+        return s, g, tree, names
+
+    def _known(self) -> str:
+        cols = [c for s in self.sources if isinstance(s, CsvColumns) for c in s.header]
+        shown = ", ".join(cols[:12]) + (", ..." if len(cols) > 12 else "")
+        voc = ", ".join(VOCABULARY) if self.vocabulary.position is not None else \
+            "no vocabulary: the run has no [output] track and no MAVLink position"
+        return f"results.csv: {shown or 'none'}; vocabulary: {voc}" + (
+            "; any MESSAGE.field of the MAVLink log" if len(self.sources) > 1 else "")
+
+    def _expand(self, tree: tuple, e: Expectation) -> tuple:
+        if tree[0] == "name":
+            name = tree[1]
+            if name in VOCABULARY and not any(s.group(name) for s in self.sources):
+                v = _vocabulary_tree(name, self.vocabulary, e.path or self.vocabulary.path)
+                if v is None:
+                    why = ("no planned path (give path = [[north, east], ...])" if name == "path_error"
+                           and self.vocabulary.position is not None
+                           else "no position in this run ([output] track, or a MAVLink vehicle's LOCAL_POSITION_NED)")
+                    raise ScenarioError(f"{e.key}.value: {e.expr.text!r}: {name} needs {why}")
+                return v
+            return tree
+        if tree[0] == "num":
+            return tree
+        if tree[0] == "call":
+            return ("call", tree[1], tuple(self._expand(a, e) for a in tree[2]))
+        return (tree[0],) + tuple(self._expand(a, e) for a in tree[1:])
+
+    def events(self, kind: str, key: str) -> list[tuple[float, Any]]:
+        for s in self.sources:
+            ev = s.events(kind)
+            if ev is not None:
+                return ev
+        raise ScenarioError(f"{key}: a {kind} expectation reads the MAVLink log, which this run does not record "
+                            "(run it over MAVLink: a transport other than direct)")
+
+    def check(self, expectations: Sequence[Expectation], source: str) -> None:
+        """Every expectation can be evaluated on this run (before it flies): names, windows, event kinds."""
+        stop = self.stop_ns
+        for e in expectations:
+            try:
+                t0, t1 = e.window_ns
+                for t, which in ((t0, "during" if t1 is not None and e.window_ns[0] is not None else "by"),
+                                 (t1, "during" if t0 is not None else "by")):
+                    if t is not None and (t < self.start_ns or (stop is not None and t > stop)):
+                        raise ScenarioError(f"{e.key}.{which}: {t / 1e9:g} s is outside the run "
+                                            f"[{self.start_ns / 1e9:g}, {(stop or 0) / 1e9:g}] s")
+                if e.kind == "value":
+                    self.resolve(e)
+                elif e.kind in EVENT_KINDS:
+                    self.events_problem(e)
+                else:
+                    self._position(e)
+            except ScenarioError as err:
+                raise ScenarioError(f"{source}: {err}") from None
+
+    def events_problem(self, e: Expectation) -> None:
+        for s in self.sources:
+            if hasattr(s, "event_kinds") and e.kind in s.event_kinds:
+                why = s.problem(e.kind, e.target if e.kind != "command_ack" else (e.target, e.result))
+                if why:
+                    raise ScenarioError(f"{e.key}.{e.kind}: {why}")
+                return
+        raise ScenarioError(f"{e.key}: a {e.kind} expectation reads the MAVLink log, which this run does not "
+                            "record (run it over MAVLink: a transport other than direct)")
+
+    def _position(self, e: Expectation):
+        voc = self.vocabulary
+        if voc.position is None:
+            raise ScenarioError(f"{e.key}.{e.kind}: needs the vehicle's position ([output] track, or a MAVLink "
+                                "vehicle's LOCAL_POSITION_NED)")
+        probe = Expectation(e.key, "value", e.name, ex.parse(" + ".join(voc.position), e.key))
+        return self.resolve(probe)
+
+
+# -- evaluation ----------------------------------------------------------------------------------------
+def evaluate(expectations: Sequence[Expectation], rec: Recording) -> list[Verdict]:
+    """Every expectation's verdict; the columns of each recording are read once for all of them."""
+    plans = {}
+    need: dict[tuple[int, str], tuple[Source, set[str]]] = {}
+    for e in expectations:
+        if e.kind == "value" or e.kind in ("landed", "crash"):
+            probe = e if e.kind == "value" else _position_probe(e, rec)
+            s, g, tree, names = rec.resolve(probe)
+            plans[e.key] = (s, g, tree, names)
+            need.setdefault((id(s), g), (s, set()))[1].update(names)
+    data = {}
+    for (sid, g), (s, names) in need.items():
+        data[(sid, g)] = s.read(g, sorted(names))
+    out = []
+    for e in expectations:
+        if e.kind in EVENT_KINDS:
+            out.append(_event(e, rec.events(e.kind, e.key)))
+            continue
+        s, g, tree, names = plans[e.key]
+        t, cols = data[(id(s), g)]
+        if e.kind == "value":
+            out.append(_value(e, t, ex.Expr(e.expr.text, tree, frozenset(ex.names_of(tree))).evaluate(cols, t)))
+        else:
+            armed = None
+            for src in rec.sources:
+                ev = src.events("armed")
+                if ev is not None:
+                    armed = ev
+                    break
+            out.append(_landed(e, t, cols, rec.vocabulary, armed) if e.kind == "landed"
+                       else _crash(e, t, cols, rec.vocabulary))
+    return out
+
+
+def recording(scenario, csv: str | Path, columns: Sequence[str] | None = None,
+              sources: Sequence[Source] = ()) -> Recording:
+    """The recording of a run of ``scenario``: its results.csv (``columns`` before the run: only names
+    are known then), then ``sources`` (a MAVLink log), with the vocabulary's position from the
+    scenario's ``[output] track``, else from the first source that names one (``position``,
+    ``velocity`` and ``path`` attributes)."""
+    srcs: list[Source] = [CsvColumns(csv, columns), *sources]
+    position = velocity = path = None
+    if scenario.track is not None:
+        position = tuple(scenario.track)
+    for s in sources:
+        if position is None and getattr(s, "position", None):
+            position, velocity = tuple(s.position), getattr(s, "velocity", None)
+        path = path or getattr(s, "path", None)
+    sim = scenario.simulation
+    return Recording(srcs, Vocabulary(position, velocity, path), sim.start_ns, sim.stop_ns)
+
+
+def check_folder(scenario, folder: str | Path, sources: Sequence[Source] = ()) -> list[Verdict]:
+    """The verdicts of ``scenario``'s expectations on the finished run in ``folder`` (its results.csv and
+    ``sources``), each first checked to be one the run can answer."""
+    rec = recording(scenario, Path(folder) / "results.csv", None, sources)
+    rec.check(scenario.expect, scenario.source)
+    return evaluate(scenario.expect, rec)
+
+
+def _position_probe(e: Expectation, rec: Recording) -> Expectation:
+    return Expectation(e.key, "value", e.name, ex.parse(" + ".join(rec.vocabulary.position), e.key))
+
+
+def _window_slice(e: Expectation, t: np.ndarray) -> slice:
+    """The samples inside the expectation's window (``t`` is sorted: a slice, so no copies)."""
+    t0, t1 = e.window_ns
+    a = 0 if t0 is None else int(np.searchsorted(t, t0 / 1e9 - 1e-12, side="left"))
+    b = len(t) if t1 is None else int(np.searchsorted(t, t1 / 1e9 + 1e-12, side="right"))
+    return slice(a, max(a, b))
+
+
+def _value(e: Expectation, t: np.ndarray, v: np.ndarray) -> Verdict:
+    bound = _bound(e)
+    w = _window_slice(e, t)
+    tw, vw = t[w], v[w]
+    if not len(vw):
+        return Verdict(e.key, e.name, e.kind, False, None, bound, None, "no sample in the window")
+    if e.when == "at_end":
+        x = float(vw[-1])
+        return Verdict(e.key, e.name, e.kind, _inside(x, e), x, bound, float(tw[-1]))
+    # excess > 0 outside the bounds (NaN counts as outside: +inf), <= 0 inside; computed in place
+    if e.lo is not None:
+        excess = e.lo - vw
+        if e.hi is not None:
+            np.maximum(excess, vw - e.hi, out=excess)
+    else:
+        excess = vw - e.hi
+    excess[np.isnan(excess)] = np.inf
+    if e.when == "always":
+        i = int(np.argmax(excess))
+        x = float(vw[i])
+        ok = bool(excess[i] <= 0)
+        return Verdict(e.key, e.name, e.kind, ok, x, bound, float(tw[i]),
+                       "" if ok else f"outside from {_fmt(float(tw[np.argmax(excess > 0)]))} s")
+    inside = excess <= 0  # eventually (for hold)
+    if e.hold_ns == 0:
+        if inside.any():
+            i = int(np.argmax(inside))
+            return Verdict(e.key, e.name, e.kind, True, float(vw[i]), bound, float(tw[i]))
+    else:
+        best, best_at = 0.0, None
+        hold = e.hold_ns / 1e9
+        # stretches of consecutive inside samples: [first, last] times
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], inside.view(np.int8), [0]])))
+        for a, b in zip(edges[::2], edges[1::2]):
+            length = float(tw[b - 1] - tw[a])
+            if length >= hold - 1e-9:
+                return Verdict(e.key, e.name, e.kind, True, length, bound, float(tw[a]),
+                               f"inside for {_fmt(length)} s from {_fmt(float(tw[a]))} s")
+            if length >= best:
+                best, best_at = length, float(tw[a])
+        if best_at is not None:
+            return Verdict(e.key, e.name, e.kind, False, best, bound, best_at,
+                           f"inside for {_fmt(best)} s at most (from {_fmt(best_at)} s), {_fmt(hold)} s needed")
+    i = int(np.argmin(excess))
+    return Verdict(e.key, e.name, e.kind, False, float(vw[i]), bound, float(tw[i]), "never inside the bounds "
+                   "(the closest sample given)")
+
+
+def _inside(x: float, e: Expectation) -> bool:
+    return (e.lo is None or x >= e.lo) and (e.hi is None or x <= e.hi) and not math.isnan(x)
+
+
+def _event(e: Expectation, events: list[tuple[float, Any]]) -> Verdict:
+    bound = _bound(e)
+    t0, t1 = e.window_ns
+    lo = -math.inf if t0 is None else t0 / 1e9 - 1e-9
+    hi = math.inf if t1 is None else t1 / 1e9 + 1e-9
+    if e.kind == "armed":
+        arms = [t for t, a in events if a]
+        first_arm = arms[0] if arms else None
+        if e.target:
+            hit = [t for t, a in events if a and lo <= t <= hi]
+            return (Verdict(e.key, e.name, e.kind, True, "armed", bound, hit[0]) if hit else
+                    Verdict(e.key, e.name, e.kind, False, "armed" if first_arm is not None else "never armed", bound,
+                            first_arm, "" if first_arm is None else f"first armed at {_fmt(first_arm)} s"))
+        if first_arm is None:
+            return Verdict(e.key, e.name, e.kind, False, "never armed", bound, None)
+        hit = [t for t, a in events if not a and t > first_arm and lo <= t <= hi]
+        later = [t for t, a in events if not a and t > first_arm]
+        return (Verdict(e.key, e.name, e.kind, True, "disarmed", bound, hit[0]) if hit else
+                Verdict(e.key, e.name, e.kind, False, "disarmed" if later else "still armed", bound,
+                        later[0] if later else None, f"disarmed at {_fmt(later[0])} s" if later else ""))
+    if e.kind == "mode":
+        match = lambda v: v.upper() == e.target.upper()  # noqa: E731
+    elif e.kind == "statustext":
+        match = lambda v: e.target.search(v) is not None  # noqa: E731
+    else:
+        match = lambda v: (v[0] == e.target or (isinstance(e.target, int) and v[2] == e.target)) \
+            and v[1] == e.result  # noqa: E731
+    hits = [(t, v) for t, v in events if lo <= t <= hi and match(v)]
+    shown = lambda v: v if isinstance(v, str) else f"{v[0]} {v[1]}"  # noqa: E731
+    if e.never:
+        if hits:
+            return Verdict(e.key, e.name, e.kind, False, shown(hits[0][1]), bound, hits[0][0])
+        return Verdict(e.key, e.name, e.kind, True, None, bound, None)
+    if hits:
+        return Verdict(e.key, e.name, e.kind, True, shown(hits[0][1]), bound, hits[0][0])
+    seen = [shown(v) for t, v in events if lo <= t <= hi]
+    if e.kind == "mode":
+        seen = list(dict.fromkeys(seen))
+    return Verdict(e.key, e.name, e.kind, False, None, bound, None,
+                   "seen instead: " + ", ".join(seen[:8]) + (" ..." if len(seen) > 8 else "") if seen else
+                   "nothing of the kind in the window")
+
+
+def _landed(e: Expectation, t, cols, voc: Vocabulary, armed) -> Verdict:
+    bound = _bound(e)
+    n, east, d = (cols[c] for c in voc.position)
+    at = t <= e.window_ns[1] / 1e9 + 1e-12 if e.window_ns[1] is not None else np.ones(t.shape, bool)
+    if not at.any():
+        return Verdict(e.key, e.name, e.kind, False, None, bound, None, "no sample by then")
+    i = int(np.flatnonzero(at)[-1])
+    dist = float(math.hypot(n[i] - e.target[0], east[i] - e.target[1]))
+    alt = float(-d[i])
+    problems = []
+    if alt > GROUND_M:
+        problems.append(f"{_fmt(alt)} m up")
+    if armed is not None:
+        state = [a for ta, a in armed if ta <= t[i] + 1e-9]
+        if state and state[-1]:
+            problems.append("still armed")
+    if dist > e.radius:
+        problems.append(f"{_fmt(dist)} m from the point")
+    return Verdict(e.key, e.name, e.kind, not problems, dist, bound, float(t[i]), ", ".join(problems))
+
+
+def _crash(e: Expectation, t, cols, voc: Vocabulary) -> Verdict:
+    bound = _bound(e)
+    d = cols[voc.position[2]]
+    descent = ex.rate_of(d, t)  # down positive
+    ground = -d <= GROUND_M
+    touch = np.flatnonzero(ground[1:] & ~ground[:-1]) + 1
+    worst, worst_t = 0.0, None
+    for i in touch:  # the fastest descent over the 0.1 s before each touchdown
+        j = np.searchsorted(t, t[i] - 0.1)
+        s = float(np.max(descent[j:i + 1]))
+        if s > worst:
+            worst, worst_t = s, float(t[i])
+    crashed = worst > e.speed
+    ok = not crashed if e.target == "never" else crashed
+    return Verdict(e.key, e.name, e.kind, ok, worst, bound, worst_t,
+                   f"{len(touch)} ground contact{'s' if len(touch) != 1 else ''}")
+
+
+# -- reports -----------------------------------------------------------------------------------------------
+def table(verdicts: Sequence[Verdict]) -> str:
+    """The verdicts as a table for a terminal (one line each)."""
+    lines = []
+    for v in verdicts:
+        m = v.measured
+        shown = "-" if m is None else (f"{m:.6g}" if isinstance(m, float) else str(m))
+        at = "" if v.time_s is None else f" at {v.time_s:g} s"
+        lines.append(f"{'PASS' if v.passed else 'FAIL'}  {v.name}: {shown}{at}" + (f" ({v.detail})" if v.detail else ""))
+    failed = sum(not v.passed for v in verdicts)
+    lines.append(f"expectations: {len(verdicts) - failed} passed, {failed} failed")
+    return "\n".join(lines)
+
+
+def junit(verdicts: Sequence[Verdict], scenario: str, path: str | Path, time_s: float = 0.0,
+          error: str | None = None) -> Path:
+    """JUnit XML (one testcase per expectation, classname ``fmulink.SCENARIO``) as pytest and CI servers read
+    it; a run that ended in an error adds a testcase ``run`` with that error."""
+    failures = sum(not v.passed for v in verdicts)
+    suites = ET.Element("testsuites")
+    suite = ET.SubElement(suites, "testsuite", name=f"fmulink.{scenario}", tests=str(len(verdicts) + bool(error)),
+                          failures=str(failures), errors=str(int(bool(error))), skipped="0", time=f"{time_s:.3f}")
+    if error:
+        case = ET.SubElement(suite, "testcase", classname=f"fmulink.{scenario}", name="run", time=f"{time_s:.3f}")
+        ET.SubElement(case, "error", message=error[:2000]).text = error
+    for v in verdicts:
+        case = ET.SubElement(suite, "testcase", classname=f"fmulink.{scenario}", name=v.name, time="0")
+        if not v.passed:
+            m = v.measured
+            shown = "-" if m is None else (f"{m:.6g}" if isinstance(m, float) else str(m))
+            msg = f"{v.bound}: measured {shown}" + ("" if v.time_s is None else f" at {v.time_s:g} s")
+            ET.SubElement(case, "failure", message=msg, type="expectation").text = msg + (
+                f" ({v.detail})" if v.detail else "")
+    p = Path(path)
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        ET.ElementTree(suites).write(p, encoding="utf-8", xml_declaration=True)
+    except OSError as e:
+        raise RecordingError(f"{p}: cannot write the JUnit report: {e.strerror}") from None
+    return p

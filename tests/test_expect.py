@@ -1,0 +1,319 @@
+"""Expectations (``[[expect]]``, cosim.expect): the run's own verdict, on real runs of real FMUs and
+real MAVLink logs; the CLI's exit status, JUnit XML and ``fmulink check``."""
+
+from __future__ import annotations
+
+import json
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from base.errors import ScenarioError
+from bridge import scenario as sc
+from cosim import expect
+from cosim.expr import parse as parse_expr
+from fmulink.cli import main
+
+SHIPPED = Path(sc.builtin_path("default")).parent
+
+
+def write(tmp_path: Path, text: str, name: str = "s.toml") -> Path:
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def test_the_expression_language_computes_on_columns_and_executes_nothing():
+    t = np.arange(5.0)
+    cols = {"px": t, "py": 2 * t, "a": t}
+    assert np.allclose(parse_expr("hypot(px - 1, py)", "k").evaluate(cols, t), np.hypot(t - 1, 2 * t))
+    assert np.array_equal(parse_expr("-px^2", "k").evaluate(cols, t), -(t ** 2))  # power before the sign
+    assert np.array_equal(parse_expr("2 ** 3 ** 2", "k").evaluate(cols, t), np.full(5, 512.0))  # right-assoc.
+    assert np.array_equal(parse_expr("rate(py)", "k").evaluate(cols, t), np.full(5, 2.0))
+    assert np.allclose(parse_expr("deg(wrap(a + 2 * pi))", "k").evaluate(cols, t), np.degrees(np.arctan2(
+        np.sin(t), np.cos(t))))
+    assert parse_expr("max(uav.px, LOCAL_POSITION_NED.z, 3)", "k").names == {"uav.px", "LOCAL_POSITION_NED.z"}
+    for text, says in [("__import__('os').system('true')", "unexpected \"'\""), ("__import__(os)", "no function '__import__'"), ("px[0]", "unexpected '['"),
+                       ("lambda: 1", "unexpected ':'"), ("a..b", "not a column name"),
+                       ("open(px)", "no function 'open'"), ("px +", "ends early"), ("(px", "expected ')'"),
+                       ("hypot(px)", "two or more"), ("px py", "unexpected 'py'"), ("x" * 2000, "at most")]:
+        with pytest.raises(ScenarioError, match="expect\\[0\\].value") as e:
+            parse_expr(text, "expect[0].value")
+        assert says.replace("\\", "") in str(e.value), (text, str(e.value))
+
+
+@pytest.mark.parametrize("entry, says", [
+    ('value = "px"', "expect[0].value: needs a bound"),
+    ('value = "px"\nmax = "high"', "expect[0].max: expected a number, got a string"),
+    ('value = "px"\nmax = 1\nwhen = "sometimes"', "expect[0].when: expected one of always, eventually, at_end"),
+    ('value = "px"\nmax = 1\nduring = [5.0, 2.0]', "expect[0].during: the window [5, 2] s is empty"),
+    ('value = "px"\nmax = 1\nfor = 2.0', "expect[0].for: a duration goes with when = \"eventually\""),
+    ('mode = "LOITER"\nmax = 1', "expect[0].max: not a key of a mode expectation"),
+    ('value = "px"\nmode = "LOITER"', "expect[0]: expected exactly one of"),
+    ('statustext = "(unclosed"', "expect[0].statustext: not a regular expression"),
+    ('landed = [1.0]', "expect[0].landed: expected a point [north, east]"),
+    ('crash = "maybe"', "expect[0].crash: expected one of never, expected"),
+    ('armed = "yes"', "expect[0].armed: expected true (armed) or false"),
+    ('value = "px"\nmax = 1\nrate = 2', "expect[0].rate: unknown key"),
+])
+def test_a_wrong_expectation_is_a_load_time_error_naming_file_and_key(tmp_path, entry, says):
+    p = write(tmp_path, f'include = ["{SHIPPED / "uav_open_loop.toml"}"]\n[[expect]]\n{entry}\n')
+    with pytest.raises(ScenarioError) as e:
+        sc.load(p)
+    assert str(e.value).startswith(str(p)) and says in str(e.value), str(e.value)
+
+
+def test_names_the_run_lacks_are_refused_before_anything_flies(tmp_path):
+    """An unknown column, a vocabulary name without a position, an event on a run with no MAVLink log,
+    a window outside the run, an unknown MAV_CMD: exit 2 with the file and key, and no run folder."""
+    base = f'include = ["{SHIPPED / "default.toml"}"]\n'
+    cases = [('value = "pz"\nmax = 1', "expect[0].value: 'pz': no column 'pz' in this run"),
+             ('value = "LOCAL_POSITION_NED.q"\nmax = 1', "LOCAL_POSITION_NED has no field 'q'"),
+             ('value = "DEBUG_FLOAT_ARRAY.data"\nmax = 1', "is an array of 58"),
+             ('value = "px + ATTITUDE.roll"\nmax = 1', "mixes recordings"),
+             ('value = "px"\nmax = 1\nduring = [10.0, 100.0]', "expect[0].during: 100 s is outside the run [0, 60] s"),
+             ('command_ack = "TAKE_OFF"', "expect[0].command_ack: no MAV_CMD 'TAKE_OFF'"),
+             ('mode = "HOVERING"', "expect[0].mode: 'HOVERING' is no mode name")]
+    for i, (entry, says) in enumerate(cases):
+        p = write(tmp_path, base + f"[[expect]]\n{entry}\n", f"s{i}.toml")
+        out = tmp_path / f"r{i}"
+        assert main(["run", str(p), "--out", str(out)]) == 2
+        assert not (out / "results.csv").exists()
+        with pytest.raises(ScenarioError) as e:
+            from bridge.sitl import execute
+
+            execute(sc.load(p), out)
+        assert says in str(e.value) and str(p) in str(e.value), str(e.value)
+    # a direct run has no MAVLink log: event expectations and the MAVLink position need one
+    p = write(tmp_path, f'include = ["{SHIPPED / "uav_open_loop.toml"}"]\n[[expect]]\narmed = true\n', "d.toml")
+    assert main(["run", str(p), "--out", str(tmp_path / "d")]) == 2
+    p = write(tmp_path, f'include = ["{SHIPPED / "uav_open_loop.toml"}"]\n[[expect]]\nvalue = "altitude"\nmin = 0\n',
+              "d2.toml")
+    with pytest.raises(ScenarioError, match="altitude needs no position in this run"):
+        from cosim.run import execute as run_direct
+
+        run_direct(sc.load(p), tmp_path / "d2")
+
+
+FLIGHT = """
+[[expect]]
+name = "holds the mission altitude"
+value = "altitude"
+min = 1.8
+max = 2.2
+during = [10.0, 30.0]
+
+[[expect]]
+value = "hypot(px - 6, py)"
+max = 0.4
+when = "eventually"
+by = 15.0
+
+[[expect]]
+value = "speed"
+max = 1.6
+
+[[expect]]
+value = "px"
+min = 5.5
+when = "eventually"
+for = 2.0
+
+[[expect]]
+mode = "OFFBOARD"
+by = 5.0
+
+[[expect]]
+armed = true
+by = 5.0
+
+[[expect]]
+command_ack = "COMPONENT_ARM_DISARM"
+
+[[expect]]
+mode = "LAND"
+never = true
+
+[[expect]]
+name = "never farther than 5 m from the square"
+value = "path_error"
+max = 5.0
+
+[[expect]]
+name = "too tight to hold"
+value = "path_error"
+max = 0.05
+"""
+
+
+def test_a_mavlink_flight_carries_its_verdict_exit_1_and_junit(tmp_path):
+    """The default mission over UDP with ten expectations: nine hold, one is written to fail; the
+    summary, the table, the exit status 1 and the JUnit XML say which, with the measured values."""
+    p = write(tmp_path, f'include = ["{SHIPPED / "default.toml"}"]\n[simulation]\nstop_time = 30.0\nstep = 0.05\n'
+              f'seed = 1\ntransport = "udp"\n' + FLIGHT)
+    out, xml = tmp_path / "run", tmp_path / "junit.xml"
+    assert main(["run", str(p), "--out", str(out), "--junit", str(xml)]) == 1
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "ok" and s["expectations_failed"] == 1
+    by = {e["name"]: e for e in s["expectations"]}
+    assert [e["name"] for e in s["expectations"] if not e["passed"]] == ["too tight to hold"]
+    tight = by["too tight to hold"]
+    assert tight["measured"] > 0.05 and 0 < tight["time_s"] <= 30 and tight["bound"] == "path_error <= 0.05"
+    alt = by["holds the mission altitude"]
+    assert 1.8 <= alt["measured"] <= 2.2 and 10 <= alt["time_s"] <= 30
+    assert by["mode OFFBOARD seen by 5 s"]["measured"] == "OFFBOARD"
+    assert by["COMMAND_ACK COMPONENT_ARM_DISARM ACCEPTED seen"]["passed"]
+    # JUnit: one testcase per expectation, the failure's message carries the measured value
+    root = ET.parse(xml).getroot()
+    suite = root.find("testsuite")
+    assert suite.get("name") == "fmulink.default" and suite.get("tests") == "10" and suite.get("failures") == "1"
+    cases = {c.get("name"): c for c in suite.iter("testcase")}
+    assert set(cases) == set(by) and all(c.get("classname") == "fmulink.default" for c in cases.values())
+    failure = cases["too tight to hold"].find("failure")
+    assert failure is not None and f"{tight['measured']:.6g}" in failure.get("message")
+    assert all(cases[n].find("failure") is None for n in by if n != "too tight to hold")
+
+    # fmulink check: the same verdicts from the folder, and other expectations written after the flight
+    assert main(["check", str(out), "--json"]) == 1
+    later = write(tmp_path, f'include = ["{SHIPPED / "default.toml"}"]\n[[expect]]\nvalue = "path_error"\n'
+                  f'max = 5.0\n[[expect]]\nvalue = "LOCAL_POSITION_NED.z"\nmax = -1.5\nwhen = "at_end"\n', "later.toml")
+    assert main(["check", str(out), str(later), "--junit", str(tmp_path / "later.xml")]) == 0
+    assert ET.parse(tmp_path / "later.xml").getroot().find("testsuite").get("failures") == "0"
+
+
+def test_check_on_a_folder_gives_the_same_verdicts_as_the_run(tmp_path, capsys):
+    p = write(tmp_path, f'include = ["{SHIPPED / "default.toml"}"]\n[simulation]\nstop_time = 30.0\nstep = 0.05\n'
+              f'seed = 3\ntransport = "inproc"\n' + FLIGHT)
+    assert main(["run", str(p), "--out", str(tmp_path / "r"), "--json"]) in (0, 1)
+    run = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert main(["check", str(tmp_path / "r"), "--json"]) == (1 if run["expectations_failed"] else 0)
+    checked = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert checked["expectations"] == run["expectations"]
+    # the folder must be a run folder
+    assert main(["check", str(tmp_path)]) == 2
+    assert "not a run folder (no results.csv)" in capsys.readouterr().err
+
+
+def test_ardupilot_sequence_modes_statustext_acks_and_the_landing(tmp_path):
+    """ardupilot_square against fmulink's ArduCopter-flavoured vehicle: GUIDED and LAND by ArduCopter's
+    names, the refused arming's STATUSTEXT and COMMAND_ACK FAILED, the accepted takeoff, disarmed
+    after landing, landed within 1 m of home; and a landing expected elsewhere fails with the distance.
+    (Checked by 50 s: the planar uav plant has no ground, so the wind moves it on after it landed.)"""
+    p = write(tmp_path, f'include = ["{SHIPPED / "ardupilot_square.toml"}"]\n' + """
+[[expect]]
+mode = "GUIDED"
+by = 10.0
+[[expect]]
+mode = "LAND"
+[[expect]]
+mode = "LOITER"
+never = true
+by = 45.0
+[[expect]]
+statustext = "^Arm: System not"
+by = 6.0
+[[expect]]
+command_ack = "COMPONENT_ARM_DISARM"
+result = "FAILED"
+[[expect]]
+command_ack = "NAV_TAKEOFF"
+[[expect]]
+armed = false
+[[expect]]
+landed = [0.0, 0.0]
+radius = 1.0
+by = 50.0
+[[expect]]
+name = "landed at the far corner"
+landed = [10.0, 10.0]
+radius = 1.0
+by = 50.0
+[[expect]]
+crash = "never"
+""")
+    out = tmp_path / "run"
+    assert main(["run", str(p), "--out", str(out)]) == 1
+    s = json.loads((out / "summary.json").read_text())
+    failed = [e for e in s["expectations"] if not e["passed"]]
+    assert [e["name"] for e in failed] == ["landed at the far corner"], failed
+    assert failed[0]["measured"] == pytest.approx(np.hypot(10, 10), abs=1.0)
+    by = {e["key"]: e for e in s["expectations"]}
+    assert by["expect[0]"]["measured"] == "GUIDED" and by["expect[1]"]["measured"] == "LAND"
+    assert by["expect[6]"]["time_s"] > by["expect[1]"]["time_s"]  # disarmed after the landing began
+
+
+def test_a_fall_is_a_crash_and_a_resting_vehicle_is_landed(tmp_path):
+    """The quadrotor FMU dropped from 10 m with its motors off (a direct run, the track columns as the
+    position): the crash is seen at ~14 m/s, at the time it hits; it rests on the ground after."""
+    p = write(tmp_path, """
+[simulation]
+stop_time = 3.0
+step = 0.004
+[plants.quad]
+fmu = "quadrotor"
+start_values = { z0 = -10.0 }
+[output]
+track = ["x", "y", "z"]
+[[expect]]
+crash = "expected"
+speed = 5.0
+[[expect]]
+name = "no crash"
+crash = "never"
+[[expect]]
+landed = [0.0, 0.0]
+radius = 0.5
+[[expect]]
+value = "altitude"
+max = 0.2
+when = "eventually"
+for = 1.0
+""")
+    out = tmp_path / "run"
+    assert main(["run", str(p), "--out", str(out)]) == 1
+    s = json.loads((out / "summary.json").read_text())
+    v = {e["key"]: e for e in s["expectations"]}
+    assert v["expect[0]"]["passed"] and not v["expect[1]"]["passed"]
+    hit = np.sqrt(2 * 9.80665 * 10.0)  # 14 m/s, less the drag
+    assert 0.8 * hit < v["expect[0]"]["measured"] <= hit and 1.3 < v["expect[0]"]["time_s"] < 1.6
+    assert v["expect[2]"]["passed"] and v["expect[3]"]["passed"]
+
+
+def test_a_failed_run_keeps_its_verdicts_and_exits_2(tmp_path):
+    """An expectation on a run that ends in an error is still evaluated on what was recorded; the exit
+    status stays 2 (an error), and the JUnit report holds the error as a testcase of its own."""
+    p = write(tmp_path, f'include = ["{SHIPPED / "uav_open_loop.toml"}"]\n[[expect]]\nvalue = "px"\nmax = 1e9\n')
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "results.csv").mkdir()  # the recorder cannot write its file: the run fails at its start
+    xml = tmp_path / "j.xml"
+    assert main(["run", str(p), "--out", str(out), "--junit", str(xml)]) == 2
+    suite = ET.parse(xml).getroot().find("testsuite")
+    assert suite.get("errors") == "1" and suite.find("testcase/error") is not None
+
+
+def test_thousands_of_expectations_read_each_column_once(tmp_path):
+    """2,000 expectations over three columns of a 20,000-row results.csv: one read of those columns,
+    every verdict right."""
+    from cosim.observers import CsvRecorder
+
+    rows = 20_000
+    t = np.arange(rows) * 0.01
+    rec = CsvRecorder(tmp_path / "results.csv")
+    rec.start(["a", "b", "c", "unused"])
+    for i in range(rows):
+        rec.sample(int(round(t[i] * 1e9)), np.array([np.sin(t[i]), t[i], -t[i], 7.0]))
+    rec.finish(True)
+    entries = "".join(f'[[expect]]\nname = "e{i}"\nvalue = "a + b * {i % 7}"\nmax = {t[-1] * (i % 7) + 1.0}\n'
+                      for i in range(2000))
+    p = write(tmp_path, "[simulation]\nstop_time = 200.0\nstep = 0.01\n[plants.p]\nfmu = \"uav\"\n" + entries)
+    s = sc.load(p)
+    csv = expect.CsvColumns(tmp_path / "results.csv")
+    reads = []
+    original = csv._load
+    csv._load = lambda names: (reads.append(list(names)), original(names))[1]
+    verdicts = expect.evaluate(s.expect, expect.Recording([csv]))
+    assert len(verdicts) == 2000 and all(v.passed for v in verdicts)
+    assert reads == [["a", "b"]]
