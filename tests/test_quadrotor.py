@@ -183,3 +183,107 @@ def test_fmi3_build_and_fmpy(fmu):
         runs.append(run(p, [0.6, 0.58, 0.6, 0.58], 200))
         p.close()
     assert np.array_equal(runs[0], runs[1])
+
+
+# ---- faults: tunable parameters set by scenario events -------------------------------------------------
+HOVER = {"m1": 0.5, "m2": 0.5, "m3": 0.5, "m4": 0.5, "z0": -20.0}
+
+
+def fly(tmp_path, events=(), start=None, stop=4.0, seed=1):
+    """The quadrotor at hover command from 20 m up, with scenario events; every output recorded."""
+    from cosim.observers import MemoryRecorder
+    from cosim.run import build_master, checked_plants
+    from cosim.scenario import parse
+
+    raw = {"simulation": {"stop_time": stop, "step": 0.004, "seed": seed},
+           "plants": {"quad": {"fmu": "quadrotor", "start_values": {**HOVER, **(start or {})}}},
+           "events": [{"time": t, "set": f"quad.{v}", "value": x} for t, v, x in events]}
+    s = parse(raw, "faults.toml", tmp_path, "faults")
+    with checked_plants(s) as plants:
+        rec = MemoryRecorder()
+        build_master(s, plants).run([rec])
+        return rec.result()
+
+
+def test_a_failed_motor_brings_the_vehicle_down_as_a_crash(tmp_path):
+    """motor_eff1 = 0 at 1 s: the thrust is lost on one corner, the vehicle rolls, falls and hits the
+    ground faster than crash_speed: crash latches to 1 at the touchdown, impact_speed says how fast,
+    and the run ends at its stop time."""
+    r = fly(tmp_path, [(1.0, "motor_eff1", 0.0)], stop=6.0)
+    t = r["time"]
+    assert np.all(r["crash"][t < 1.0] == 0) and r["impact_speed"][0] == 0.0
+    touch = np.argmax(r["on_ground"] > 0)
+    assert touch > 0 and r["crash"][-1] == 1.0 and r["impact_speed"][-1] > 3.0
+    assert np.all(r["crash"][:touch] == 0)
+    assert abs(r["roll"][touch - 10]) > 0.3 or abs(r["pitch"][touch - 10]) > 0.3  # it tipped over first
+    # a half-efficient motor is a weaker one: the vehicle still holds together for a while, drifting
+    half = fly(tmp_path, [(1.0, "motor_eff1", 0.5)], stop=2.0)
+    assert np.array_equal(half["x"][half["time"] < 1.0], r["x"][r["time"] < 1.0])
+    assert not np.array_equal(half["roll"], fly(tmp_path, stop=2.0)["roll"])
+
+
+def test_a_soft_landing_is_no_crash(tmp_path):
+    r = fly(tmp_path, start={"z0": -0.5, "m1": 0.45, "m2": 0.45, "m3": 0.45, "m4": 0.45}, stop=4.0)
+    assert r["on_ground"][-1] == 1.0 and 0 < r["impact_speed"][-1] < 3.0 and r["crash"][-1] == 0.0
+
+
+def test_gusts_and_seeded_dryden_turbulence(tmp_path):
+    """A gust is a wind step for as long as it is set; turbulence is a Dryden process of the given
+    intensity, the same for the same seed, drawn from its own stream: the sensors' noise draws keep
+    their sequence (a vehicle resting on the ground reads exactly what it reads without turbulence)."""
+    calm = fly(tmp_path, start={"drag_quad": 0.0}, stop=3.0)
+    gust = fly(tmp_path, [(1.0, "gust_n", 5.0), (2.0, "gust_n", 0.0)], start={"drag_quad": 0.0}, stop=3.0)
+    t = gust["time"]
+    assert np.array_equal(gust["vx"][t <= 1.0], calm["vx"][t <= 1.0])
+    assert gust["vx"][np.searchsorted(t, 2.0)] > 0.2 > 10 * abs(calm["vx"][np.searchsorted(t, 2.0)])
+    turb = {"turbulence": 1.5, "turbulence_length": 2.0}  # at hover (1 m/s floor): a 2 s correlation time
+    a, b = fly(tmp_path, start=turb, stop=60.0), fly(tmp_path, start=turb, stop=60.0)
+    assert np.array_equal(a["turb_n"], b["turb_n"]) and np.array_equal(a["x"], b["x"])
+    other = fly(tmp_path, start=turb, stop=60.0, seed=2)
+    assert not np.array_equal(a["turb_n"], other["turb_n"])
+    for k in ("turb_n", "turb_e", "turb_d"):
+        assert 0.8 < np.std(a[k]) / 1.5 < 1.2  # the intensity (a seeded 60 s sample: ~30 correlation times)
+    assert not np.array_equal(a["x"], fly(tmp_path, stop=60.0)["x"])  # it pushes the vehicle
+    ground = {"z0": 0.0, "m1": 0.0, "m2": 0.0, "m3": 0.0, "m4": 0.0}
+    still, windy = fly(tmp_path, start=ground, stop=2.0), fly(tmp_path, start={**ground, **turb}, stop=2.0)
+    assert np.std(windy["turb_n"]) > 0.1
+    for k in ("accel_x", "gyro_z", "mag_x", "baro_pressure", "gps_lat"):
+        assert np.array_equal(still[k], windy[k]), k
+
+
+def test_gps_loss_and_glitches(tmp_path):
+    """gps_fail stops the GPS samples (gps_count holds, gps_fix 0) until it is cleared; an offset jumps
+    the reported position, a drift ramps it."""
+    r = fly(tmp_path, [(1.0, "gps_fail", 1.0), (2.0, "gps_fail", 0.0)], start=QUIET, stop=3.0)
+    t, count = r["time"], r["gps_count"]
+    lost = (t > 1.001) & (t < 2.001)  # set from the step at 1 s on, cleared from the step at 2 s
+    assert np.all(r["gps_fix"][lost] == 0) and np.all(r["gps_fix"][~lost & (t > 0.1)] == 3)
+    assert count[lost].min() == count[lost].max()  # no samples while lost
+    assert count[-1] > count[lost].max()  # back after
+    g = fly(tmp_path, [(1.0, "gps_offset_n", 10.0), (1.5, "gps_drift_e", 2.0)], start=QUIET, stop=3.0)
+    north = (np.radians(g["gps_lat"] - 47.397742)) * 6378137.0 - g["x"]
+    east = (np.radians(g["gps_lon"] - 8.545594)) * 6378137.0 * math.cos(math.radians(47.397742)) - g["y"]
+    t = g["time"]
+    assert np.allclose(north[t < 0.9], 0, atol=1e-6) and np.allclose(north[t > 1.1], 10.0, atol=1e-6)
+    assert np.allclose(east[t < 1.5], 0, atol=1e-6) and abs(east[-1] - 3.0) < 1e-6  # 2 m/s from 1.5 s to 3 s
+
+
+def test_sensor_drift_interference_and_bias_steps(tmp_path):
+    quiet_rest = {**QUIET, "z0": 0.0, "m1": 0.0, "m2": 0.0, "m3": 0.0, "m4": 0.0}
+    base = fly(tmp_path, start=quiet_rest, stop=2.0)
+    f = fly(tmp_path, [(0.5, "baro_drift", 1.0), (1.0, "mag_offset_x", 0.3), (1.0, "accel_bias_z", 0.5),
+                       (1.0, "gyro_bias_x", 0.02)], start=quiet_rest, stop=2.0)
+    t = f["time"]
+    assert np.array_equal(f["baro_pressure"][t < 0.5], base["baro_pressure"][t < 0.5])
+    assert f["baro_pressure"][-1] < base["baro_pressure"][-1] - 0.1  # ~1.5 m higher than it is: lower pressure
+    late = t > 1.1
+    assert np.allclose(f["mag_x"][late] - base["mag_x"][late], 0.3)
+    assert np.allclose(f["accel_z"][late] - base["accel_z"][late], 0.5)
+    assert np.allclose(f["gyro_x"][late] - base["gyro_x"][late], 0.02)
+
+
+def test_a_fault_out_of_range_ends_the_run_with_the_reason(tmp_path):
+    from base.errors import SimulationError
+
+    with pytest.raises(SimulationError, match="at t = 0.5 s: .*turbulence must be finite and >= 0"):
+        fly(tmp_path, [(0.5, "turbulence", -1.0)], stop=1.0)

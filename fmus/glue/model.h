@@ -22,7 +22,9 @@
  * Random numbers: xoshiro256** (Blackman & Vigna 2018) seeded by splitmix64 from the Integer
  * parameter `seed`; uniform(0,1) = (next >> 11) * 2^-53; a standard normal is one Box-Muller draw
  * from two uniforms, sqrt(-2 ln(1 - u1)) * cos(2 pi u2) (the sine half is discarded, so every
- * normal costs exactly two uniforms and the stream position never depends on parity).
+ * normal costs exactly two uniforms and the stream position never depends on parity). A second
+ * stream (rng2, seeded from seed ^ 0xD1B54A32D192ED03) serves disturbances such as turbulence, so
+ * turning one on leaves the measurement noise's sequence as it was.
  */
 #ifndef FMULINK_MODEL_H
 #define FMULINK_MODEL_H
@@ -50,6 +52,7 @@ typedef struct Model {
     double v[N_VARIABLES];
     double time;
     uint64_t rng[4];
+    uint64_t rng2[4]; /* a second stream, for disturbances (turbulence): drawing there leaves rng's sequence alone */
     void *glue; /* the FMI instance owning this model, for model_log */
 } Model;
 
@@ -69,12 +72,13 @@ static uint64_t rng_splitmix64(uint64_t *s) {
 static void rng_seed(Model *m, int64_t seed) {
     uint64_t s = (uint64_t)seed;
     for (int i = 0; i < 4; i++) m->rng[i] = rng_splitmix64(&s);
+    uint64_t s2 = (uint64_t)seed ^ 0xD1B54A32D192ED03ULL;
+    for (int i = 0; i < 4; i++) m->rng2[i] = rng_splitmix64(&s2);
 }
 
 static inline uint64_t rng_rotl(const uint64_t x, int k) { return (x << k) | (x >> (64 - k)); }
 
-static uint64_t rng_next(Model *m) {
-    uint64_t *s = m->rng;
+static uint64_t rng_next_of(uint64_t *s) {
     const uint64_t result = rng_rotl(s[1] * 5, 7) * 9;
     const uint64_t t = s[1] << 17;
     s[2] ^= s[0];
@@ -86,15 +90,21 @@ static uint64_t rng_next(Model *m) {
     return result;
 }
 
+static uint64_t rng_next(Model *m) { return rng_next_of(m->rng); }
+
 /* uniform on [0, 1) */
-static double rng_uniform(Model *m) { return (double)(rng_next(m) >> 11) * 0x1.0p-53; }
+static double rng_uniform_of(uint64_t *s) { return (double)(rng_next_of(s) >> 11) * 0x1.0p-53; }
+static double rng_uniform(Model *m) { return rng_uniform_of(m->rng); }
 
 /* standard normal, one Box-Muller draw from two uniforms */
-static double rng_normal(Model *m) {
-    double u1 = 1.0 - rng_uniform(m); /* (0, 1] so log is finite */
-    double u2 = rng_uniform(m);
+static double rng_normal_of(uint64_t *s) {
+    double u1 = 1.0 - rng_uniform_of(s); /* (0, 1] so log is finite */
+    double u2 = rng_uniform_of(s);
     return sqrt(-2.0 * log(u1)) * cos(6.283185307179586 * u2);
 }
+static double rng_normal(Model *m) { return rng_normal_of(m->rng); }
+/* a standard normal from the disturbance stream */
+static double rng_normal2(Model *m) { return rng_normal_of(m->rng2); }
 
 static int all_finite(const double *x, int n) {
     for (int i = 0; i < n; i++)

@@ -35,6 +35,22 @@
  * velocity + noise). Random draws, in this order at each communication point (initialisation
  * included) for each sensor due: accelerometer x, y, z and gyroscope x, y, z; magnetometer x, y, z;
  * barometer; GPS north, east, down, then velocity north, east, down.
+ *
+ * Faults (tunable parameters that scenario events set at a time; every default leaves the vehicle as
+ * it is without them, bit for bit):
+ *   motor_eff_i in [0, 1] scales motor i's thrust and drag torque (0: the motor has failed);
+ *   gust_n/e/d (m/s) add to the wind inputs; turbulence sigma (m/s) adds Dryden turbulence: per axis
+ *   the first-order (MIL-F-8785C longitudinal) form, a Gauss-Markov process of variance sigma^2 and
+ *   correlation length turbulence_length L at the airspeed V (at least 1 m/s), updated at each
+ *   communication point, t_k -> t_k+1: x = a x + sigma sqrt(1 - a^2) n, a = exp(-V h / L), its
+ *   normal draws from the disturbance stream (rng2: the sensors' noise keeps its sequence);
+ *   gps_fail = 1: no GPS samples (gps_count stops, values held, gps_fix 0, else 3);
+ *   gps_offset_n/e/d (m) and gps_drift_n/e/d (m/s, integrated from the time it is set) move the GPS
+ *   position (a glitch: a jump or a ramp); baro_drift (m/s) integrates into the barometer's altitude;
+ *   mag_offset_x/y/z (gauss, body) adds to the magnetometer (interference); the accelerometer and
+ *   gyroscope biases step when set.
+ * A free substep that ends below the ground is a touchdown: impact_speed is its descent speed (m/s),
+ * and crash latches to 1 when it exceeds crash_speed.
  */
 
 #define NS 17 /* x y z vx vy vz qw qx qy qz p q r w1 w2 w3 w4 */
@@ -72,17 +88,19 @@ static void derivatives(const Model *m, const double *s, double *ds, double *f_b
     const double *v = s + 3, *q = s + 6, *w = s + 10, *rotor = s + 13;
     double arm = V(arm_length) / sqrt(2.0), thrust = 0.0, tau[3] = {0.0, 0.0, 0.0};
     const double cmd[4] = {V(m1), V(m2), V(m3), V(m4)};
+    const double eff[4] = {V(motor_eff1), V(motor_eff2), V(motor_eff3), V(motor_eff4)};
     for (int i = 0; i < 4; i++) {
-        double f = V(k_f) * rotor[i] * rotor[i];
+        double f = eff[i] * (V(k_f) * rotor[i] * rotor[i]);
         thrust += f;
         tau[0] -= MOTOR_Y[i] * arm * f;
         tau[1] += MOTOR_X[i] * arm * f;
-        tau[2] += MOTOR_YAW[i] * V(k_m) * rotor[i] * rotor[i];
+        tau[2] += MOTOR_YAW[i] * (eff[i] * (V(k_m) * rotor[i] * rotor[i]));
         ds[13 + i] = (clamp01(cmd[i]) * V(w_max) - rotor[i]) / V(tau_motor);
     }
     double fb[3] = {0.0, 0.0, -thrust}, fn[3];
     to_ned(q, fb, fn);
-    double va[3] = {v[0] - V(wind_n), v[1] - V(wind_e), v[2] - V(wind_d)};
+    double va[3] = {v[0] - ((V(wind_n) + V(gust_n)) + V(turb_n)), v[1] - ((V(wind_e) + V(gust_e)) + V(turb_e)),
+                    v[2] - ((V(wind_d) + V(gust_d)) + V(turb_d))};
     double speed = sqrt(va[0] * va[0] + va[1] * va[1] + va[2] * va[2]);
     double c = V(drag_lin) + V(drag_quad) * speed, mass = V(mass);
     double fa[3]; /* aerodynamic + thrust force, NED */
@@ -181,21 +199,22 @@ static void sample(Model *m, double t) {
     if (due(V(mag_rate), t, &nm)) {
         double earth[3] = {V(mag_n), V(mag_e), V(mag_d)}, b[3];
         to_body(q, earth, b);
-        V(mag_x) = b[0] + V(mag_noise) * rng_normal(m);
-        V(mag_y) = b[1] + V(mag_noise) * rng_normal(m);
-        V(mag_z) = b[2] + V(mag_noise) * rng_normal(m);
+        V(mag_x) = (b[0] + V(mag_offset_x)) + V(mag_noise) * rng_normal(m);
+        V(mag_y) = (b[1] + V(mag_offset_y)) + V(mag_noise) * rng_normal(m);
+        V(mag_z) = (b[2] + V(mag_offset_z)) + V(mag_noise) * rng_normal(m);
         V(mag_count) += 1.0;
     }
     if (due(V(baro_rate), t, &nb)) {
-        double h = V(home_alt) - V(z);
+        double h = (V(home_alt) - V(z)) + V(baro_error);
         V(baro_pressure) = 1013.25 * pow(1.0 - 2.25577e-5 * h, 5.25588) + V(baro_noise) * rng_normal(m);
         V(baro_temp) = 15.0 - 0.0065 * h;
         V(baro_count) += 1.0;
     }
-    if (due(V(gps_rate), t, &ng)) {
-        double n = V(x) + V(gps_noise) * rng_normal(m);
-        double e = V(y) + V(gps_noise) * rng_normal(m);
-        double d = V(z) + V(gps_noise) * rng_normal(m);
+    V(gps_fix) = V(gps_fail) != 0.0 ? 0.0 : 3.0;
+    if (due(V(gps_rate), t, &ng) && V(gps_fail) == 0.0) {
+        double n = (V(x) + (V(gps_offset_n) + V(gps_glitch_n))) + V(gps_noise) * rng_normal(m);
+        double e = (V(y) + (V(gps_offset_e) + V(gps_glitch_e))) + V(gps_noise) * rng_normal(m);
+        double d = (V(z) + (V(gps_offset_d) + V(gps_glitch_d))) + V(gps_noise) * rng_normal(m);
         V(gps_lat) = V(home_lat) + n / EARTH_RADIUS * DEG;
         V(gps_lon) = V(home_lon) + e / (EARTH_RADIUS * cos(V(home_lat) / DEG)) * DEG;
         V(gps_alt) = V(home_alt) - d;
@@ -205,6 +224,25 @@ static void sample(Model *m, double t) {
         V(gps_count) += 1.0;
     }
     V(imu_next) = nx; V(mag_next) = nm; V(baro_next) = nb; V(gps_next) = ng;
+}
+
+/* the faults' own state over one step of h: turbulence (Dryden, first order), the GPS glitch ramp, the
+ * barometer drift */
+static void disturb(Model *m, const double *s, double h) {
+    if (V(turbulence) > 0.0) {
+        double wn = V(wind_n) + V(gust_n), we = V(wind_e) + V(gust_e), wd = V(wind_d) + V(gust_d);
+        double va = sqrt((s[3] - wn) * (s[3] - wn) + (s[4] - we) * (s[4] - we) + (s[5] - wd) * (s[5] - wd));
+        double a = exp(-(va > 1.0 ? va : 1.0) * h / V(turbulence_length)), b = V(turbulence) * sqrt(1.0 - a * a);
+        V(turb_n) = a * V(turb_n) + b * rng_normal2(m);
+        V(turb_e) = a * V(turb_e) + b * rng_normal2(m);
+        V(turb_d) = a * V(turb_d) + b * rng_normal2(m);
+    } else {
+        V(turb_n) = V(turb_e) = V(turb_d) = 0.0;
+    }
+    V(gps_glitch_n) += V(gps_drift_n) * h;
+    V(gps_glitch_e) += V(gps_drift_e) * h;
+    V(gps_glitch_d) += V(gps_drift_d) * h;
+    V(baro_error) += V(baro_drift) * h;
 }
 
 static int model_initialize(Model *m) {
@@ -224,6 +262,13 @@ static int model_initialize(Model *m) {
         model_log(m, 1, "noise levels and sensor rates must be >= 0");
         return MODEL_ERROR;
     }
+    if (!(V(turbulence) >= 0.0) || !(V(turbulence_length) > 0.0) || !(V(crash_speed) > 0.0)) {
+        model_log(m, 1, "turbulence must be >= 0, turbulence_length and crash_speed > 0");
+        return MODEL_ERROR;
+    }
+    V(turb_n) = V(turb_e) = V(turb_d) = 0.0;
+    V(gps_glitch_n) = V(gps_glitch_e) = V(gps_glitch_d) = V(baro_error) = 0.0;
+    V(crash) = V(impact_speed) = 0.0;
     double s[NS] = {0};
     s[0] = V(x0);
     s[1] = V(y0);
@@ -245,9 +290,16 @@ static int model_step(Model *m, double t, double h) {
                   inputs[2], inputs[3], inputs[4], inputs[5], inputs[6], t);
         return MODEL_ERROR;
     }
+    const double faults[4] = {V(turbulence), V(turbulence_length), V(motor_eff1) + V(motor_eff2) + V(motor_eff3)
+                              + V(motor_eff4), V(gust_n) + V(gust_e) + V(gust_d)};
+    if (!all_finite(faults, 4) || !(V(turbulence) >= 0.0) || !(V(turbulence_length) > 0.0)) {
+        model_log(m, 1, "turbulence must be finite and >= 0, turbulence_length > 0, motor_eff and gusts finite "
+                  "(at t = %g)", t);
+        return MODEL_ERROR;
+    }
     int n = (int)ceil(h / V(max_substep) - 1e-9);
     if (n < 1) n = 1;
-    double dt = h / n, s[NS], k1[NS], k2[NS], k3[NS], k4[NS], st[NS];
+    double dt = h / n, s[NS], k1[NS], k2[NS], k3[NS], k4[NS], st[NS], impact = -1.0;
     load_state(m, s);
     for (int i = 0; i < n; i++) {
         if (resting(m, s)) { /* only the motors move */
@@ -269,13 +321,21 @@ static int model_step(Model *m, double t, double h) {
         for (int k = 0; k < NS; k++) s[k] += dt / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k]);
         double qn = sqrt(s[6] * s[6] + s[7] * s[7] + s[8] * s[8] + s[9] * s[9]);
         for (int k = 6; k < 10; k++) s[k] /= qn;
-        if (s[2] > 0.0) rest(s); /* touched down */
+        if (s[2] > 0.0) { /* touched down */
+            if (s[5] > impact) impact = s[5];
+            rest(s);
+        }
     }
     if (!all_finite(s, NS)) {
         model_log(m, 1, "state became non-finite in the step from t = %g", t);
         return MODEL_DISCARD;
     }
     store_state(m, s);
+    if (impact >= 0.0) {
+        V(impact_speed) = impact;
+        if (impact > V(crash_speed)) V(crash) = 1.0;
+    }
+    disturb(m, s, h);
     truth(m, s);
     sample(m, t + h);
     return MODEL_OK;
