@@ -1,8 +1,8 @@
 """Flight modes as PX4 and ArduCopter encode them in HEARTBEAT.custom_mode.
 
-fmulink's vehicle has five modes: manual, offboard (PX4 OFFBOARD, ArduCopter GUIDED), takeoff,
-hold and land. PX4 packs ``(main << 16) | (sub << 24)`` (main 4 = AUTO with sub-modes TAKEOFF 2,
-LOITER 3, LAND 6); ArduCopter sends its mode number (GUIDED 4, LOITER 5, LAND 9, BRAKE 17).
+fmulink's vehicle has six modes: manual, offboard (PX4 OFFBOARD, ArduCopter GUIDED), takeoff,
+hold, land and rtl. PX4 packs ``(main << 16) | (sub << 24)`` (main 4 = AUTO with sub-modes TAKEOFF 2,
+LOITER 3, RTL 5, LAND 6); ArduCopter sends its mode number (GUIDED 4, LOITER 5, RTL 6, LAND 9, BRAKE 17).
 """
 
 from __future__ import annotations
@@ -12,9 +12,9 @@ from pymavlink import mavutil
 PX4_MAIN = {"manual": 1, "altctl": 2, "posctl": 3, "auto": 4, "acro": 5, "offboard": 6, "stabilized": 7}
 PX4_AUTO_SUB = {"ready": 1, "takeoff": 2, "loiter": 3, "mission": 4, "rtl": 5, "land": 6}
 
-# fmulink's vehicle modes (manual, offboard, takeoff, hold, land), and what each flavour calls them
-_PX4_CODE = {"manual": (1, 0), "offboard": (6, 0), "takeoff": (4, 2), "hold": (4, 3), "land": (4, 6)}
-_COPTER_CODE = {"manual": 0, "offboard": 4, "takeoff": 4, "hold": 5, "land": 9}
+# fmulink's vehicle modes (manual, offboard, takeoff, hold, land, rtl), and what each flavour calls them
+_PX4_CODE = {"manual": (1, 0), "offboard": (6, 0), "takeoff": (4, 2), "hold": (4, 3), "land": (4, 6), "rtl": (4, 5)}
+_COPTER_CODE = {"manual": 0, "offboard": 4, "takeoff": 4, "hold": 5, "land": 9, "rtl": 6}
 
 
 def autopilot_name(heartbeat) -> str:
@@ -37,7 +37,7 @@ def decode_mode(flavour: str, custom_mode: int) -> str | None:
         if main == PX4_MAIN["auto"] and sub == PX4_AUTO_SUB["loiter"]:
             return "hold"
         return None
-    return {0: "manual", 4: "offboard", 5: "hold", 17: "hold", 9: "land"}.get(custom_mode)
+    return {0: "manual", 4: "offboard", 5: "hold", 17: "hold", 9: "land", 6: "rtl"}.get(custom_mode)
 
 
 def encode_mode(flavour: str, mode: str) -> int:

@@ -183,6 +183,8 @@ def link_summary(vehicle: Vehicle, stack: Stack | None) -> dict:
     if stack is not None:
         out["stack_link"] = stack.channel.stats.as_dict()
         out["stack_frames"] = stack.frames
+        if stack.event_log:
+            out["stack_events"] = stack.event_log
         if hasattr(stack.channel.link, "counts"):
             out["stack_faults"] = dict(stack.channel.link.counts)
     return out

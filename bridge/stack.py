@@ -29,6 +29,7 @@ configuration). Its sequence, the same against fmulink's vehicle, PX4 SITL or Ar
 
 from __future__ import annotations
 
+import struct
 import time
 from typing import Callable
 
@@ -41,8 +42,10 @@ from estimators.registry import make_filter
 
 from .channel import MAV, Channel
 from .modes import autopilot_name, decode_mode, encode_mode
-from .stack_spec import StackSpec
+from .stack_spec import FAILURE_UNITS, StackSpec
 from .vehicle_spec import VehicleSpec
+
+_FRAME_MESSAGES = ("LOCAL_POSITION_NED", "ATTITUDE", "DEBUG_FLOAT_ARRAY", "NAMED_VALUE_FLOAT")  # a lockstep frame
 
 POSITION_MASK = 0x0DF8  # x, y, z used; velocity, acceleration, yaw, yaw rate ignored
 VELOCITY_YAW_RATE_MASK = 0x05E3  # z, vx, vy and yaw rate used
@@ -111,6 +114,11 @@ class Stack:
         self._gps_fix = 0  # GPS_RAW_INT fix_type
         self._ekf_flags = 0  # ArduPilot's EKF_STATUS_REPORT flags
         self._ready_t0: float | None = None
+        self._next_event = 0  # the [stack] events not yet run, from this index
+        self.event_log: list[dict] = []  # each event run: its time, what, and the autopilot's answer
+        self._event_ack: dict[int, dict] = {}  # command -> its event_log entry awaiting a COMMAND_ACK
+        self._event_param: dict[str, dict] = {}  # parameter -> its entry awaiting a PARAM_VALUE
+        self._link_until: float | None = None  # the link to the vehicle is down until this vehicle time
 
     def _setup_filter(self, spec: StackSpec, law) -> None:
         """The [estimator]: a filter on the telemetry, predicting with the commands last sent."""
@@ -174,6 +182,8 @@ class Stack:
         self.channel.send(self.mav.command_long_encode(self.target, 1, cmd, 0, *params))
 
     def _tick(self, now: float) -> None:
+        if self._link_down():
+            return  # nothing goes out while the link is cut
         if not self.lockstep and now >= self._next_heartbeat:  # a ground station says it is there
             self._next_heartbeat = now + 1.0
             self.channel.send(self.mav.heartbeat_encode(MAV.MAV_TYPE_GCS, MAV.MAV_AUTOPILOT_INVALID, 0, 0,
@@ -261,7 +271,13 @@ class Stack:
         mode = decode_mode(self.vspec.flavour, m.custom_mode)
         if mode == "offboard":
             self._offboard_seen = True
-        if not m.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED:
+        armed = bool(m.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED)
+        if self.spec.on_failsafe == "follow" and (not armed or (self._offboard_seen and mode != "offboard")):
+            self.log(f"the vehicle {'disarmed' if not armed else 'left offboard'} by itself ({autopilot_name(m)}"
+                     + (f"; {self.status_text}" if self.status_text else "") + "): following it until it disarms")
+            self.phase, self._want_ack = "landing", None
+            return
+        if not armed:
             raise FmulinkError(f"the vehicle disarmed while {self.phase}"
                                + (f" (last STATUSTEXT: {self.status_text})" if self.status_text else ""))
         if self._offboard_seen and mode != "offboard":
@@ -279,6 +295,17 @@ class Stack:
         if m.get_srcSystem() != self.target:
             return
         kind = m.get_type()
+        if self._link_down() and not (self.lockstep and kind in _FRAME_MESSAGES):
+            return  # the link is cut: heard only what clocks a lockstep step
+        if kind == "COMMAND_ACK" and m.command in self._event_ack:
+            self._event_answer(self._event_ack.pop(m.command), m.result)
+        elif kind == "PARAM_VALUE" and self._event_param:
+            entry = self._event_param.pop(m.param_id.rstrip("\x00"), None)
+            if entry is not None:
+                value = m.param_value
+                if m.param_type == MAV.MAV_PARAM_TYPE_INT32 and self.vspec.flavour == "px4":  # the int's bytes
+                    value = struct.unpack("<i", struct.pack("<f", value))[0]
+                entry["result"] = f"PARAM_VALUE {value:g}"
         if kind == "GPS_RAW_INT":
             self._gps_fix = m.fix_type
         elif kind == "EKF_STATUS_REPORT":
@@ -286,7 +313,8 @@ class Stack:
         if kind == "STATUSTEXT":
             self.status_text = m.text
             self.log(f"vehicle says: {m.text}")
-            if m.severity <= MAV.MAV_SEVERITY_CRITICAL and self.phase in ("climbing", "flying"):
+            if (m.severity <= MAV.MAV_SEVERITY_CRITICAL and self.phase in ("climbing", "flying")
+                    and self.spec.on_failsafe == "error"):
                 raise FmulinkError(f"the vehicle reported a critical condition while {self.phase}: {m.text}")
         elif kind == "HEARTBEAT":
             if m.system_status == MAV.MAV_STATE_POWEROFF:
@@ -411,6 +439,12 @@ class Stack:
         ms_stamped = self.profile == "uav" or not self._debug_array  # time_boot_ms, else time_usec
         t = stamp / (1e3 if ms_stamped else 1e6)
         self._vehicle_s = t
+        if self._next_event < len(self.spec.events):
+            self._run_events(t)
+        if self._link_down():  # lockstep: the frame still needs an answer to step; it carries nothing
+            if self.lockstep:
+                self._keepalive(stamp)
+            return
         waiting = self.phase in ("climbing", "landing", "landed") or self._arm_retry_at is not None
         if waiting:  # the vehicle's time must go on (it initialises, climbs, lands) while nothing is commanded
             if self.lockstep:  # a lockstep frame still needs an answer to step: one that moves nothing
@@ -450,6 +484,43 @@ class Stack:
         self.channel.send(msg)
         if self.spec.land and self.profile == "uav" and getattr(self.controller, "finished", False):
             self._land()
+
+    # -- [stack] events: failures, parameters and link cuts at a vehicle time -----------------------------
+    def _link_down(self) -> bool:
+        return self._link_until is not None and self._vehicle_s < self._link_until
+
+    def _run_events(self, t: float) -> None:
+        events = self.spec.events
+        while self._next_event < len(events) and events[self._next_event].time <= t + 1e-9:
+            ev = events[self._next_event]
+            self._next_event += 1
+            entry = {"time_s": t, "event": ev.describe(), "result": None}
+            self.event_log.append(entry)
+            self.log(f"event at {t:g} s: {ev.describe()}")
+            if ev.kind == "link":
+                self._link_until = ev.until
+                entry["result"] = "cut"
+            elif ev.kind == "inject_failure":
+                self._event_ack[MAV.MAV_CMD_INJECT_FAILURE] = entry
+                self.channel.send(self.mav.command_long_encode(self.target, 1, MAV.MAV_CMD_INJECT_FAILURE, 0,
+                                                               FAILURE_UNITS[ev.name], ev.value, ev.instance, 0, 0, 0, 0))
+            else:
+                self._event_param[ev.name] = entry
+                self.channel.send(self._param_set(ev.name, ev.value))
+
+    def _param_set(self, name: str, value):
+        """PARAM_SET: an integer as INT32 (PX4 reads its bytes from the float field; ArduPilot the value)."""
+        if isinstance(value, int) and not isinstance(value, bool):
+            raw = (struct.unpack("<f", struct.pack("<i", value))[0] if self.vspec.flavour == "px4" else float(value))
+            return self.mav.param_set_encode(self.target, 1, name.encode(), raw, MAV.MAV_PARAM_TYPE_INT32)
+        return self.mav.param_set_encode(self.target, 1, name.encode(), float(value), MAV.MAV_PARAM_TYPE_REAL32)
+
+    def _event_answer(self, entry: dict, result: int) -> None:
+        r = MAV.enums["MAV_RESULT"].get(result)
+        entry["result"] = r.name.removeprefix("MAV_RESULT_") if r is not None else str(result)
+        if result != MAV.MAV_RESULT_ACCEPTED:
+            self.log(f"the vehicle refused {entry['event']}: {entry['result']}"
+                     + (f" ({self.status_text})" if self.status_text else ""))
 
     def _keepalive(self, stamp: int) -> None:
         """A SET_POSITION_TARGET_LOCAL_NED with every field ignored: it answers a lockstep frame and

@@ -13,6 +13,13 @@
     takeoff_timeout = 60.0            # ardupilot: s to reach the takeoff altitude before the first setpoint
     progress_timeout = 60.0           # s (vehicle time) without getting 0.5 m closer to the setpoint: an error
     land = false                      # uav: land after the last waypoint, end once disarmed
+    on_failsafe = "error"             # the vehicle leaves offboard/GUIDED or disarms by itself: an error
+                                      # (default), or "follow": stop commanding, end once it has disarmed
+    events = [                        # acts on the autopilot over MAVLink at a vehicle time (s):
+      { time = 20.0, inject_failure = "gps", failure = "off" },   # MAV_CMD_INJECT_FAILURE (unit, type)
+      { time = 5.0, param = "SIM_GPS_DISABLE", value = 1 },       # PARAM_SET (an integer value: INT32)
+      { time = 30.0, until = 35.0, link = "down" },               # the link to the autopilot is cut
+    ]
     waypoints = [[6.0, 0.0], ...]     # the controller's keys: waypoints, acceptance_radius, kp, kd,
                                       # limit, command, map, duration, horizon, u_min, ... (each
                                       # controller's entry in controllers.registry lists its own)
@@ -23,13 +30,89 @@ and the controller (the model defaults to the vehicle plant's built-in name).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from typing import Any, Mapping
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from base.errors import EstimatorError, ScenarioError
 from base.tables import TableReader
 from controllers.registry import CONTROLLERS, param_names, parse_params
 from estimators.registry import MODELS, EstimatorSpec, entry
+
+
+FAILURE_UNITS = {e.name.removeprefix("FAILURE_UNIT_").removeprefix("SENSOR_").removeprefix("SYSTEM_").lower(): k
+                 for k, e in mavlink.enums["FAILURE_UNIT"].items() if not e.name.endswith("ENUM_END")}
+FAILURE_TYPES = {e.name.removeprefix("FAILURE_TYPE_").lower(): k for k, e in mavlink.enums["FAILURE_TYPE"].items()
+                 if not e.name.endswith("ENUM_END")}
+ON_FAILSAFE = ("error", "follow")
+
+
+@dataclass(frozen=True)
+class StackEvent:
+    """At ``time`` (s, the vehicle's clock): ``kind`` inject_failure (unit, type, instance), param
+    (name, value) or link (down until ``until``)."""
+
+    time: float
+    kind: str
+    name: str = ""  # the failure unit or the parameter
+    value: float | int = 0  # the failure type or the parameter's value
+    instance: int = 0
+    until: float = 0.0
+
+    def describe(self) -> str:
+        if self.kind == "inject_failure":
+            ftype = next(k for k, v in FAILURE_TYPES.items() if v == self.value)
+            return f"inject_failure {self.name} {ftype}" + (f" #{self.instance}" if self.instance else "")
+        if self.kind == "param":
+            return f"param {self.name} = {self.value}"
+        return f"link down until {self.until:g} s"
+
+
+def parse_events(r: TableReader) -> tuple[StackEvent, ...]:
+    raw = r.get("events", (list,), "an array of tables", [])
+    out = []
+    for i, e in enumerate(raw):
+        er = TableReader(r.source, e, f"stack.events[{i}]", {"time", "inject_failure", "failure", "instance",
+                                                             "param", "value", "link", "until"})
+        t = er.get("time", (int, float), "a time in seconds", None, required=True)
+        if not (math.isfinite(t) and t >= 0):
+            raise er.error("time", f"must be a finite time >= 0 s, got {t!r}")
+        kinds = [k for k in ("inject_failure", "param", "link") if k in e]
+        if len(kinds) != 1:
+            raise er.error("", f"expected exactly one of inject_failure, param, link (got {', '.join(kinds) or 'none'})")
+        kind = kinds[0]
+        allowed = {"time", kind} | {"inject_failure": {"failure", "instance"}, "param": {"value"},
+                                    "link": {"until"}}[kind]
+        extra = sorted(set(e) - allowed)
+        if extra:
+            raise er.error(extra[0], f"not a key of a {kind} event (its keys: {', '.join(sorted(allowed))})")
+        if kind == "inject_failure":
+            unit = er.get("inject_failure", (str,), "a failure unit name")
+            if unit not in FAILURE_UNITS:
+                raise er.error("inject_failure", f"expected one of {', '.join(FAILURE_UNITS)}, got {unit!r}")
+            ftype = er.get("failure", (str,), "a failure type name", "off")
+            if ftype not in FAILURE_TYPES:
+                raise er.error("failure", f"expected one of {', '.join(FAILURE_TYPES)}, got {ftype!r}")
+            instance = er.get("instance", (int,), "an instance number (0: all)", 0)
+            out.append(StackEvent(float(t), kind, unit, FAILURE_TYPES[ftype], instance))
+        elif kind == "param":
+            name = er.get("param", (str,), "a parameter name")
+            if not 0 < len(name) <= 16:
+                raise er.error("param", f"a MAVLink parameter name has 1 to 16 characters, got {name!r}")
+            value = er.get("value", (int, float), "a number", None, required=True)
+            if not math.isfinite(value):
+                raise er.error("value", f"must be finite, got {value!r}")
+            out.append(StackEvent(float(t), kind, name, value))
+        else:
+            if er.get("link", (str,), '"down"') != "down":
+                raise er.error("link", f'expected "down", got {e["link"]!r}')
+            until = er.get("until", (int, float), "a time in seconds", None, required=True)
+            if not (math.isfinite(until) and until > t):
+                raise er.error("until", f"must be after time {t:g} s, got {until!r}")
+            out.append(StackEvent(float(t), kind, until=float(until)))
+    return tuple(sorted(out, key=lambda ev: ev.time))
 
 
 @dataclass(frozen=True)
@@ -48,6 +131,8 @@ class StackSpec:
     takeoff_timeout: float = 60.0  # ardupilot: s to reach the takeoff altitude before the mission starts
     progress_timeout: float = 60.0  # s of vehicle time without getting 0.5 m closer to the setpoint: an error
     land: bool = False  # uav: land after the last waypoint and end when the vehicle has disarmed
+    on_failsafe: str = "error"  # the vehicle leaves offboard or disarms by itself: error | follow
+    events: tuple[StackEvent, ...] = ()  # acts on the autopilot at a vehicle time
     params: Mapping[str, Any] = field(default_factory=dict)  # the controller's keys as given
     estimator: EstimatorSpec | None = None  # the scenario's [estimator], its model resolved
 
@@ -61,7 +146,7 @@ class StackSpec:
 
 
 STACK_KEYS = ("controller", "altitude", "state", "reference", "prestream", "command_retry", "stream_interval_us",
-              "ready_timeout", "arm_retry", "takeoff_timeout", "progress_timeout", "land")
+              "ready_timeout", "arm_retry", "takeoff_timeout", "progress_timeout", "land", "on_failsafe", "events")
 
 
 def parse_stack(raw: dict, source: str) -> StackSpec:
@@ -80,6 +165,11 @@ def parse_stack(raw: dict, source: str) -> StackSpec:
             raise r.error(k, f"must be positive, got {kw[k]}")
     if "land" in raw:
         kw["land"] = r.get("land", (bool,), "true or false")
+    if "on_failsafe" in raw:
+        kw["on_failsafe"] = r.get("on_failsafe", (str,), "error or follow")
+        if kw["on_failsafe"] not in ON_FAILSAFE:
+            raise r.error("on_failsafe", f"expected one of {', '.join(ON_FAILSAFE)}, got {kw['on_failsafe']!r}")
+    kw["events"] = parse_events(r)
     if "stream_interval_us" in raw:
         kw["stream_interval_us"] = r.get("stream_interval_us", (int,), "an integer number of microseconds")
     if "reference" in raw:

@@ -17,8 +17,10 @@ station or SDK expects of an autopilot (MAVSDK, MAVProxy, QGroundControl):
   parameter answers with its unchanged value), and a command whose parameters are not usable
   numbers is answered MAV_RESULT_DENIED.
 - COMMAND_LONG / COMMAND_INT answered by COMMAND_ACK: ARM_DISARM, DO_SET_MODE (and SET_MODE),
-  NAV_TAKEOFF / NAV_LAND (uav profile), SET_MESSAGE_INTERVAL, REQUEST_MESSAGE,
-  REQUEST_AUTOPILOT_CAPABILITIES; anything else gets MAV_RESULT_UNSUPPORTED, never silence.
+  NAV_TAKEOFF / NAV_LAND / NAV_RETURN_TO_LAUNCH (uav profile), SET_MESSAGE_INTERVAL, REQUEST_MESSAGE,
+  REQUEST_AUTOPILOT_CAPABILITIES, INJECT_FAILURE (:mod:`bridge.failsafe`: GPS, battery, motor and
+  link failures, and the failsafes they fire; a battery model); anything else gets
+  MAV_RESULT_UNSUPPORTED, never silence.
 - MAVLink FTP: every request is NAKed (FileNotFound), so ground stations fall back to the parameter
   protocol at once. PING and TIMESYNC are answered.
 
@@ -61,12 +63,29 @@ from base.errors import FmulinkError, LinkError, ScenarioError
 from cosim.master import Master, Session
 
 from .channel import MAV, Channel
+from .failsafe import Failsafes
 from .mapping import UAV_VARIABLES, resolve_profile, vehicle_inputs, vehicle_telemetry
 from .modes import decode_mode, encode_mode, px4_custom_mode
 from .position_loop import PlanarAutopilot, Setpoint
 from .vehicle_spec import VehicleSpec
 
 NAN = float("nan")
+FALL_SPEED = 8.0  # m/s: a vehicle whose motor failed comes down this fast
+
+
+@dataclass(frozen=True)
+class _VehicleParameter:
+    """A parameter of the vehicle itself, not of its FMU, served like the FMU's."""
+
+    name: str
+    type: str = "Integer"
+    variability: str = "tunable"
+    causality: str = "parameter"
+    min: str = "0"
+    max: str = "1"
+
+
+_FAILURE_EN = _VehicleParameter("SYS_FAILURE_EN")
 
 
 @dataclass
@@ -134,7 +153,10 @@ class Vehicle:
         self._next_heartbeat_ns = 0
         self._boot_wall = clock()
         self._handlers: dict[int, Callable | None] = {}
+        self.failsafes = Failsafes.of(spec)
+        self._moving = False  # the last setpoint taken moved something (not a lockstep keep-alive)
         self._params = [v for v in self.plant.md.modelVariables if v.causality == "parameter"]
+        self._params.append(_FAILURE_EN)  # the vehicle's own (PX4's name): failure injection allowed
         self._param_ids = {v.name[:16]: v for v in self._params}
         if self.profile == "uav":
             r = {role: spec.variables.get(role, var) for role, var in UAV_VARIABLES.items()}
@@ -257,8 +279,19 @@ class Vehicle:
         idx = self._input_idx
         if self.profile == "uav":
             r = self.roles
-            if self.armed and self.mode == "offboard" and not self.failsafe and not self._grounded:
+            if self.failsafes.motor_failed:
+                v, wz = 0.0, 0.0
+            elif self.armed and self.mode == "offboard" and not self.failsafe and not self._grounded:
                 v, wz = self.autopilot.command(self.setpoint, self._y(r["x"]), self._y(r["y"]), self._y(r["psi"]))
+            elif self.armed and self.mode == "rtl":  # home at the current altitude, then land
+                home = Setpoint(position=(0.0, 0.0))
+                x, y = self._y(r["x"]), self._y(r["y"])
+                if math.hypot(x, y) < 0.5:
+                    self.z_target = 0.0
+                    self._set_mode("land")
+                    v, wz = 0.0, 0.0
+                else:
+                    v, wz = self.autopilot.command(home, x, y, self._y(r["psi"]))
             else:
                 v, wz = 0.0, 0.0  # disarmed, taking off, holding, landing: the planar vehicle stands still
             u[idx[0]], u[idx[1]] = v, wz
@@ -277,6 +310,7 @@ class Vehicle:
         if self.failsafe:
             self.stats.failsafe_steps += 1
         self._vertical(self.master.step_ns / 1e9)
+        self._failsafes(self.master.step_ns / 1e9)
         if s.done:
             self.done = True
             self.stats.loop_s = self.clock() - self._loop_start
@@ -285,8 +319,33 @@ class Vehicle:
         self.heartbeat()
         self.publish_frame()
 
+    def _failsafes(self, dt: float) -> None:
+        """The failsafes that fire after this step (bridge.failsafe), each taken at once."""
+        if self.profile != "uav":
+            return
+        offboard = self.mode == "offboard" and not self._taking_off
+        stale = self.failsafe  # real time: no command for failsafe_timeout s
+        for action, text in self.failsafes.tick(dt, self.armed, offboard, self._moving, self.lockstep, stale):
+            self.status(text, MAV.MAV_SEVERITY_CRITICAL)
+            self.log(text)
+            self.stats.failsafe_engaged += 1
+            if action == "hold":
+                self._set_mode("hold")
+            elif action == "land":
+                self.z_target = 0.0
+                self._set_mode("land")
+            elif action == "rtl":
+                self._set_mode("rtl")
+
     def _vertical(self, dt: float) -> None:
         if self.profile != "uav":
+            return
+        if self.failsafes.motor_failed and self.armed:  # it falls; on the ground, the motors stop
+            self.z_target = 0.0
+            self.z = min(0.0, self.z + FALL_SPEED * dt)
+            if self.z >= 0.0:
+                self.armed, self.setpoint = False, None
+                self.status("Motor failure: crashed, disarmed", MAV.MAV_SEVERITY_CRITICAL)
             return
         dz = self.z_target - self.z
         self.z += max(-dt, min(dt, dz))  # 1 m/s climb and descent
@@ -353,7 +412,13 @@ class Vehicle:
                        | MAV.MAV_SYS_STATUS_SENSOR_3D_GYRO)
         # health is "no error": what is present works, and there is no fence, so no fence breach
         health = sensors | MAV.MAV_SYS_STATUS_GEOFENCE
-        return self.mav.sys_status_encode(sensors, sensors, health, 0, 0, -1, -1, 0, 0, 0, 0, 0, 0)
+        if not self.failsafes.gps_ok:
+            health &= ~MAV.MAV_SYS_STATUS_SENSOR_GPS
+        volts, left = self.failsafes.voltage(), self.failsafes.remaining()
+        if left is None:
+            return self.mav.sys_status_encode(sensors, sensors, health, 0, 0, -1, -1, 0, 0, 0, 0, 0, 0)
+        return self.mav.sys_status_encode(sensors, sensors, health, 0, int(round(volts * 1000)), -1, int(left),
+                                          0, 0, 0, 0, 0, 0)
 
     def _extended_sys_state(self):
         landed = {True: MAV.MAV_LANDED_STATE_IN_AIR, False: MAV.MAV_LANDED_STATE_ON_GROUND}[self.z < -0.05]
@@ -393,7 +458,8 @@ class Vehicle:
                                            int(round(-self.z * 1000)), int(round(vx * 100)), int(round(vy * 100)), 0,
                                            hdg),
             mav.gps_raw_int_encode(us, 3, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)), 100,
-                                   100, int(round(speed * 100)), cog, 10),
+                                   100, int(round(speed * 100)), cog, 10) if self.failsafes.gps_ok else
+            mav.gps_raw_int_encode(us, 0, 0, 0, 0, 65535, 65535, 65535, 65535, 0),
         ] + ([self._ekf_status()] if self.flavour == "ardupilot" else [])
 
     def _ekf_status(self):
@@ -431,6 +497,16 @@ class Vehicle:
     # -- receiving ------------------------------------------------------------------------------
 
     def handle(self, m) -> None:
+        if self.failsafes.deaf and m.get_srcSystem() != self.mav.srcSystem:
+            # the link to the ground is down: nothing it sends is heard; in lockstep its answer still
+            # clocks the step (a simulation artefact, not a message), its content dropped
+            if self.lockstep and m.get_type() in ("SET_POSITION_TARGET_LOCAL_NED", "HIL_ACTUATOR_CONTROLS",
+                                                  "SET_ACTUATOR_CONTROL_TARGET"):
+                stamp = m.time_boot_ms if hasattr(m, "time_boot_ms") else m.time_usec
+                if self._accept_command(stamp):
+                    self._moving = False
+                    self.step()
+            return
         try:
             handler = self._handlers[m.get_msgId()]
         except KeyError:
@@ -489,6 +565,9 @@ class Vehicle:
             return
         self.stats.commands += 1
         moves = sp.position is not None or sp.velocity is not None
+        self._moving = moves or sp.yaw is not None or sp.yaw_rate is not None
+        if self._moving:
+            self.failsafes.link_back()
         if self._taking_off and moves and self.z > -0.05 and self.spec.takeoff_cancel:
             # ArduCopter: a setpoint before the copter left the ground replaces the takeoff; it stays down
             # and disarms disarm_delay later
@@ -582,6 +661,17 @@ class Vehicle:
             self.z_target = 0.0
             self._set_mode("land")
             result = A.MAV_RESULT_ACCEPTED
+        elif cmd == A.MAV_CMD_NAV_RETURN_TO_LAUNCH and uav:
+            result = A.MAV_RESULT_ACCEPTED if self.armed else A.MAV_RESULT_DENIED
+            if self.armed:
+                self._set_mode("rtl")
+        elif cmd == A.MAV_CMD_INJECT_FAILURE:
+            result, text = self.failsafes.inject(int(p[0]), int(p[1]))
+            self._ack(m, cmd, result)
+            if text:
+                self.status(text, 4 if result == A.MAV_RESULT_DENIED else 6)
+                self.log(text)
+            return
         elif cmd == A.MAV_CMD_SET_MESSAGE_INTERVAL:
             if int(p[0]) in A.mavlink_map:  # a message this vehicle could send; anything else is refused
                 self.intervals[int(p[0])] = int(p[1]) if int(p[1]) != 0 else int(1e6 / self.spec.rate_hz)
@@ -654,7 +744,7 @@ class Vehicle:
 
     # parameters
     def _param_value(self, v, index: int):
-        value = self.plant.get(v.name)
+        value = float(self.failsafes.enabled) if v is _FAILURE_EN else self.plant.get(v.name)
         if v.type in ("Real", "Float64", "Float32"):
             ptype, fvalue = MAV.MAV_PARAM_TYPE_REAL32, float(value)
         else:
@@ -699,7 +789,10 @@ class Vehicle:
             refusal = f"param {pid}: {value} is NaN or out of range"
         else:
             try:
-                self.plant.set(v.name, value)
+                if v is _FAILURE_EN:
+                    self.failsafes.enabled = bool(value)
+                else:
+                    self.plant.set(v.name, value)
                 self.log(f"param {v.name} = {value}")
             except FmulinkError as e:
                 refusal = f"param {pid}: {e}"[:50]
@@ -733,6 +826,7 @@ class Vehicle:
 
 # the COMMAND_LONG parameters (0-based) a command cannot do without: NaN or inf there is refused
 _NEEDED_PARAMS = {MAV.MAV_CMD_COMPONENT_ARM_DISARM: (0,), MAV.MAV_CMD_DO_SET_MODE: (0, 1),
+                  MAV.MAV_CMD_INJECT_FAILURE: (0, 1),
                   MAV.MAV_CMD_SET_MESSAGE_INTERVAL: (0, 1), MAV.MAV_CMD_REQUEST_MESSAGE: (0,)}
 
 

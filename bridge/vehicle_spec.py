@@ -22,6 +22,14 @@
     ready_after = 0.0                      # s from boot while arming is refused, as firmware does initialising
     takeoff_cancel = false                 # ardupilot: a setpoint on the ground cancels a NAV_TAKEOFF ...
     disarm_delay = 10.0                    # ... and the vehicle disarms this long after
+    failure_injection = false              # MAV_CMD_INJECT_FAILURE accepted (or PARAM_SET SYS_FAILURE_EN 1)
+    battery_s = 600.0                      # a battery of 600 s of armed flight (default: none modelled)
+    low_battery = 20.0                     # % below which the low-battery failsafe fires ...
+    low_battery_action = "rtl"             # ... none | hold | land | rtl
+    gps_loss_action = "land"               # a GPS failure's failsafe
+    link_loss_action = "land"              # lockstep too: no moving setpoint for failsafe_timeout s (default:
+                                           # real time only, holding until commands return)
+(bridge.failsafe has the failures and the failsafes.)
 """
 
 from __future__ import annotations
@@ -34,6 +42,7 @@ from base.tables import TableReader
 from .mapping import UAV_VARIABLES, resolve_profile
 
 TELEMETRY_MESSAGES = ("debug_float_array", "named_value_float")
+FAILSAFE_ACTIONS = ("none", "hold", "land", "rtl")  # what a failsafe does (bridge.failsafe)
 COMMAND_MESSAGES = ("hil_actuator_controls", "set_actuator_control_target")
 
 
@@ -63,6 +72,13 @@ class VehicleSpec:
     ready_after: float = 0.0  # s from boot during which arming is refused (initialising), as the firmware says it
     takeoff_cancel: bool = False  # ardupilot: a setpoint while still on the ground cancels NAV_TAKEOFF
     disarm_delay: float = 10.0  # s on the ground, armed and idle after a cancelled takeoff, before auto-disarm
+    # failures and failsafes (bridge.failsafe)
+    failure_injection: bool = False  # MAV_CMD_INJECT_FAILURE accepted without PARAM_SET SYS_FAILURE_EN = 1
+    battery_s: float | None = None  # s of armed flight on a full battery (None: no battery model)
+    low_battery: float = 20.0  # %
+    low_battery_action: str = "rtl"
+    gps_loss_action: str = "land"
+    link_loss_action: str | None = None  # None: real time holds while commands are missing (and lockstep has none)
 
     def requirements(self, scenario, plants):
         """The plant variables the mapping names, for :func:`cosim.run.check`."""
@@ -91,17 +107,26 @@ def parse_vehicle(raw: dict, source: str) -> VehicleSpec:
                            ("resend_timeout", (int, float), "seconds"), ("peer_timeout", (int, float), "seconds"),
                            ("takeoff_altitude", (int, float), "metres"), ("kp_pos", (int, float), "a gain"),
                            ("kp_yaw", (int, float), "a gain"), ("ready_after", (int, float), "seconds"),
-                           ("takeoff_cancel", (bool,), "true or false"), ("disarm_delay", (int, float), "seconds")):
+                           ("takeoff_cancel", (bool,), "true or false"), ("disarm_delay", (int, float), "seconds"),
+                           ("failure_injection", (bool,), "true or false"), ("battery_s", (int, float), "seconds"),
+                           ("low_battery", (int, float), "a percentage"),
+                           ("low_battery_action", (str,), "none, hold, land or rtl"),
+                           ("gps_loss_action", (str,), "none, hold, land or rtl"),
+                           ("link_loss_action", (str,), "none, hold, land or rtl")):
         if k in raw:
             kw[k] = r.get(k, types, what)
     for k, allowed in (("profile", ("auto", "uav", "generic")), ("flavour", ("px4", "ardupilot")),
+                       ("low_battery_action", FAILSAFE_ACTIONS), ("gps_loss_action", FAILSAFE_ACTIONS),
+                       ("link_loss_action", FAILSAFE_ACTIONS),
                        ("telemetry_message", TELEMETRY_MESSAGES), ("command_message", COMMAND_MESSAGES)):
         if k in kw and kw[k] not in allowed:
             raise r.error(k, f"expected one of {', '.join(allowed)}, got {kw[k]!r}")
     for k in ("system", "component"):
         if k in kw and not 1 <= kw[k] <= 255:
             raise r.error(k, f"expected 1..255, got {kw[k]}")
-    for k in ("rate_hz", "failsafe_timeout", "resend_timeout", "peer_timeout", "disarm_delay"):
+    if "low_battery" in kw and not 0 <= kw["low_battery"] <= 100:
+        raise r.error("low_battery", f"expected a percentage 0..100, got {kw['low_battery']}")
+    for k in ("rate_hz", "failsafe_timeout", "resend_timeout", "peer_timeout", "disarm_delay", "battery_s"):
         if k in kw and not kw[k] > 0:
             raise r.error(k, f"must be positive, got {kw[k]}")
     if "ready_after" in kw and not kw["ready_after"] >= 0:

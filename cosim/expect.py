@@ -20,8 +20,8 @@ entry ever executes code.
     armed = true                           # armed (false: disarmed after arming) within the window
     statustext = "Failsafe"                # a STATUSTEXT matching this regular expression
     command_ack = "NAV_TAKEOFF"            # a COMMAND_ACK for this MAV_CMD with result = "ACCEPTED" (default)
-    landed = [0.0, 0.0]                    # on the ground (and disarmed, where the log says) within
-    radius = 1.0                           #   radius m of (north, east) at the end, or by = T
+    landed = [0.0, 0.0]                    # on the ground (and disarmed, where the log says) at the end
+    radius = 1.0                           #   or by = T, touched down within radius m of (north, east)
     crash = "never"                        # never | expected: ground contact faster than speed = 3.0 m/s
 
 Vocabulary (names an expression may use beside the recorded columns and the log's ``MESSAGE.field``):
@@ -676,24 +676,29 @@ def _event(e: Expectation, events: list[tuple[float, Any]]) -> Verdict:
 
 
 def _landed(e: Expectation, t, cols, voc: Vocabulary, armed) -> Verdict:
+    """On the ground at the end (or by T), disarmed where the log says, and touched down within the
+    radius: the distance is measured where the final stretch on the ground began (a vehicle model
+    that knows no ground may drift after it)."""
     bound = _bound(e)
     n, east, d = (cols[c] for c in voc.position)
-    at = t <= e.window_ns[1] / 1e9 + 1e-12 if e.window_ns[1] is not None else np.ones(t.shape, bool)
-    if not at.any():
+    end = len(t) if e.window_ns[1] is None else int(np.searchsorted(t, e.window_ns[1] / 1e9 + 1e-12, side="right"))
+    if end == 0:
         return Verdict(e.key, e.name, e.kind, False, None, bound, None, "no sample by then")
-    i = int(np.flatnonzero(at)[-1])
-    dist = float(math.hypot(n[i] - e.target[0], east[i] - e.target[1]))
-    alt = float(-d[i])
+    i = end - 1
+    up = np.flatnonzero(-d[:end] > GROUND_M)
+    touch = int(up[-1]) + 1 if len(up) else 0  # the first sample of the last stretch on the ground
     problems = []
-    if alt > GROUND_M:
-        problems.append(f"{_fmt(alt)} m up")
+    if touch > i:
+        problems.append(f"{_fmt(float(-d[i]))} m up")
+        touch = i
+    dist = float(math.hypot(n[touch] - e.target[0], east[touch] - e.target[1]))
     if armed is not None:
         state = [a for ta, a in armed if ta <= t[i] + 1e-9]
         if state and state[-1]:
             problems.append("still armed")
     if dist > e.radius:
-        problems.append(f"{_fmt(dist)} m from the point")
-    return Verdict(e.key, e.name, e.kind, not problems, dist, bound, float(t[i]), ", ".join(problems))
+        problems.append(f"touched down {_fmt(dist)} m from the point")
+    return Verdict(e.key, e.name, e.kind, not problems, dist, bound, float(t[touch]), ", ".join(problems))
 
 
 def _crash(e: Expectation, t, cols, voc: Vocabulary) -> Verdict:

@@ -395,7 +395,7 @@ def load(path: str | Path, sections: Sequence[Section] = ()) -> Scenario:
     """Read a scenario file; a name without a path (``default``) is looked up in the shipped scenarios.
     ``sections`` parse the tables of the layers above (see the module doc)."""
     p = Path(path)
-    if not p.exists() and p.suffix == "" and p.parent == Path("."):
+    if not p.exists() and p.suffix == "" and not p.is_absolute():  # a shipped name: default, flight_tests/gps_loss
         shipped = builtin_path(str(path))
         if shipped is not None:
             p = shipped
@@ -406,9 +406,12 @@ def load(path: str | Path, sections: Sequence[Section] = ()) -> Scenario:
 
 
 def builtin_path(name: str) -> Path | None:
-    """The shipped scenario ``name`` (``scenarios/NAME.toml`` in the installed package), if any."""
+    """The shipped scenario ``name`` (``scenarios/NAME.toml`` in the installed package, ``NAME`` may name
+    a subfolder: ``flight_tests/gps_loss``), if any."""
     import scenarios
 
+    if ".." in Path(name).parts:
+        return None
     p = Path(scenarios.__file__).parent / f"{name}.toml"
     return p if p.is_file() else None
 

@@ -402,6 +402,8 @@ def _cmd_stack(args) -> int:
                "vehicle_ended": stack.done, "link": stack.channel.stats.as_dict()}
     if hasattr(stack.channel.link, "counts"):
         summary["faults"] = dict(stack.channel.link.counts)
+    if stack.event_log:
+        summary["events"] = stack.event_log
     if args.json:
         print(json.dumps(summary))
     else:

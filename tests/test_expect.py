@@ -199,8 +199,8 @@ def test_check_on_a_folder_gives_the_same_verdicts_as_the_run(tmp_path, capsys):
 def test_ardupilot_sequence_modes_statustext_acks_and_the_landing(tmp_path):
     """ardupilot_square against fmulink's ArduCopter-flavoured vehicle: GUIDED and LAND by ArduCopter's
     names, the refused arming's STATUSTEXT and COMMAND_ACK FAILED, the accepted takeoff, disarmed
-    after landing, landed within 1 m of home; and a landing expected elsewhere fails with the distance.
-    (Checked by 50 s: the planar uav plant has no ground, so the wind moves it on after it landed.)"""
+    after landing, landed within 1 m of home (where it touched down: the planar uav plant knows no
+    ground, so the wind moves it on after); a landing expected elsewhere fails with the distance."""
     p = write(tmp_path, f'include = ["{SHIPPED / "ardupilot_square.toml"}"]\n' + """
 [[expect]]
 mode = "GUIDED"
@@ -224,12 +224,10 @@ armed = false
 [[expect]]
 landed = [0.0, 0.0]
 radius = 1.0
-by = 50.0
 [[expect]]
 name = "landed at the far corner"
 landed = [10.0, 10.0]
 radius = 1.0
-by = 50.0
 [[expect]]
 crash = "never"
 """)
