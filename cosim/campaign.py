@@ -127,16 +127,18 @@ def campaign(fn: Callable, items: Iterable, workers: int | None = None, schedule
         return runner.map(fn, items, progress)
 
 
-def run_seed(scenario, out_root, seed: int, isolate: bool = True) -> dict:
-    """One campaign run of ``scenario`` with ``seed``, its FMUs isolated (:mod:`cosim.isolated`) unless
-    ``isolate`` is False (then in this process, on the compiled stepping path when the run allows it),
-    into ``out_root/seed-N``; the run's summary (a failed run raises, its recording kept)."""
+def run_seed(scenario, out_root, seed: int, isolate: bool = True, execute=None) -> dict:
+    """One campaign run of ``scenario`` with ``seed`` (its seeded variation drawn again for it), its FMUs
+    isolated (:mod:`cosim.isolated`) unless ``isolate`` is False (then in this process, on the compiled
+    stepping path when the run allows it), into ``out_root/seed-N``, by ``execute`` (default
+    :func:`cosim.run.execute`; a MAVLink run: ``bridge.sitl.execute``); the run's summary (a failed run
+    raises, its recording kept)."""
     from pathlib import Path
 
-    from .run import execute
+    from .run import execute as execute_direct
 
     sim = scenario.with_simulation(seed=seed, isolate=isolate or scenario.simulation.isolate)
-    return execute(sim, Path(out_root) / f"seed-{seed}").summary
+    return (execute or execute_direct)(sim, Path(out_root) / f"seed-{seed}").summary
 
 
 def values(outcomes: Sequence[Outcome], what: str = "run") -> list:

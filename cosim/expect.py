@@ -759,3 +759,23 @@ def junit(verdicts: Sequence[Verdict], scenario: str, path: str | Path, time_s: 
     except OSError as e:
         raise RecordingError(f"{p}: cannot write the JUnit report: {e.strerror}") from None
     return p
+
+
+def spread(runs: Sequence[Sequence[Mapping[str, Any]]], seeds: Sequence[int]) -> list[dict]:
+    """Over a campaign's runs (each its ``"expectations"`` list, in the same order, and its seed): per
+    expectation, how many seeds passed, which failed, and the distribution of the measured values
+    (min, median, 95th percentile, max) where they are numbers."""
+    out = []
+    if not runs:
+        return out
+    for i, first in enumerate(runs[0]):
+        rows = [(seed, r[i]) for seed, r in zip(seeds, runs) if i < len(r) and r[i]["name"] == first["name"]]
+        values = np.array([v["measured"] for _, v in rows if isinstance(v["measured"], (int, float))
+                           and not isinstance(v["measured"], bool)], dtype=float)
+        entry = {"name": first["name"], "runs": len(rows), "passed": sum(v["passed"] for _, v in rows),
+                 "failed_seeds": [seed for seed, v in rows if not v["passed"]]}
+        if len(values):
+            entry.update(min=float(values.min()), median=float(np.median(values)),
+                         p95=float(np.percentile(values, 95)), max=float(values.max()))
+        out.append(entry)
+    return out

@@ -237,6 +237,8 @@ def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | No
     summary = {"status": "error", "complete": False, "scenario": scenario.name, "scenario_file": scenario.source,
                "plant": None, "steps": 0, "sim_time_s": 0.0, "wall_s": 0.0, "results": None, "plot": None,
                "folder": str(folder), "error": None, "stepping": None, "stepping_reason": None}
+    if scenario.drawn:  # seeded variation: what this seed drew (cosim.variation)
+        summary["drawn"] = dict(scenario.drawn)
     plants: dict[str, Plant] = {}
     result = None
     started = False

@@ -68,6 +68,7 @@ from base.errors import ScenarioError
 from base.tables import TableReader, split_ref, type_name
 
 from . import expect as expectations
+from . import variation
 from .master import STEPPINGS, Connection, Event
 from .plant import INTERFACES, SOLVERS
 
@@ -126,6 +127,8 @@ class Scenario:
     expect_tables: tuple[Mapping[str, Any], ...] = ()  # the [[expect]] entries as written
     sections: Mapping[str, Any] = field(default_factory=dict)  # name -> the value its Section parsed
     tables: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)  # name -> the table as written
+    drawn: Mapping[str, Any] = field(default_factory=dict)  # key -> the value drawn for this seed (variation)
+    origin: Any = None  # (raw, base_dir, sections, edits): how to draw again for another seed (variation only)
 
     def section(self, name: str) -> Any:
         """The parsed ``[name]`` table (``vehicle``, ``stack``, ``estimator``), or None if absent."""
@@ -139,7 +142,17 @@ class Scenario:
         raise ScenarioError(f"{self.source}: {key}: no plant {name!r} (plants: {', '.join(p.name for p in self.plants)})")
 
     def with_section(self, name: str, value: Any) -> "Scenario":
+        return self._edited("with_section", name, value)._set_section(name, value)
+
+    def _set_section(self, name: str, value: Any) -> "Scenario":
         return replace(self, sections={**self.sections, name: value})
+
+    def _edited(self, method: str, *args, **kwargs) -> "Scenario":
+        """Record an edit, to be replayed when a scenario with variation is drawn for another seed."""
+        if self.origin is None:
+            return self
+        raw, base_dir, sections, edits = self.origin
+        return replace(self, origin=(raw, base_dir, sections, edits + ((method, args, kwargs),)))
 
     @property
     def main_plant(self) -> PlantSpec:
@@ -148,11 +161,25 @@ class Scenario:
 
     def replace_plant(self, fmu: str, base_dir: Path) -> "Scenario":
         """The same scenario with the main plant's FMU swapped (``--plant``)."""
+        return self._edited("replace_plant", fmu, base_dir)._replace_plant(fmu, base_dir)
+
+    def _replace_plant(self, fmu: str, base_dir: Path) -> "Scenario":
         main = self.main_plant
         plants = tuple(replace(p, fmu=fmu, base_dir=base_dir) if p is main else p for p in self.plants)
         return replace(self, plants=plants)
 
     def with_simulation(self, **changes) -> "Scenario":
+        """The scenario with ``[simulation]`` values changed; a new ``seed`` of a scenario with variation
+        draws its values again for that seed (the edits made since it was read replayed)."""
+        if "seed" in changes and self.origin is not None and changes["seed"] != self.simulation.seed:
+            raw, base_dir, sections, edits = self.origin
+            again = parse(raw, self.source, base_dir, self.name, sections, seed=changes["seed"])
+            for method, args, kwargs in edits:
+                again = getattr(again, method)(*args, **kwargs)
+            return again.with_simulation(**{k: v for k, v in changes.items() if k != "seed"})
+        return self._edited("with_simulation", **changes)._with_simulation(**changes)
+
+    def _with_simulation(self, **changes) -> "Scenario":
         return replace(self, simulation=replace(self.simulation, **changes))
 
     def to_toml_dict(self) -> dict[str, Any]:
@@ -212,9 +239,13 @@ def _is_builtin(fmu: str) -> bool:
 CORE_KEYS = {"name", "description", "simulation", "plants", "connections", "events", "output", "include", "expect"}
 
 
-def parse(raw: Mapping[str, Any], source: str, base_dir: Path, name: str, sections: Sequence[Section] = ()) -> Scenario:
+def parse(raw: Mapping[str, Any], source: str, base_dir: Path, name: str, sections: Sequence[Section] = (),
+          seed: int | None = None) -> Scenario:
     """Build a :class:`Scenario` from parsed TOML ``raw``; ``source`` names it in errors. Tables other
-    than the core's are parsed by ``sections`` (a table no section claims is an unknown key)."""
+    than the core's are parsed by ``sections`` (a table no section claims is an unknown key). Values
+    written as distributions are drawn for ``seed`` (default: the file's ``simulation.seed``)."""
+    original = raw
+    raw, drawn = variation.draw(raw, source, seed)
     top = TableReader(source, raw, "", CORE_KEYS | {sec.name for sec in sections})
     name = top.get("name", (str,), "a string", name)
     description = top.get("description", (str,), "a string", "")
@@ -248,7 +279,12 @@ def parse(raw: Mapping[str, Any], source: str, base_dir: Path, name: str, sectio
         if table is not None:
             parsed[sec.name] = sec.parse(table, source, core, parsed)
             tables[sec.name] = table
-    return replace(core, sections=parsed, tables=tables)
+    out = replace(core, sections=parsed, tables=tables, drawn=drawn)
+    if drawn:
+        out = replace(out, origin=(original, base_dir, tuple(sections), ()))
+        if seed is not None:
+            out = replace(out, simulation=replace(out.simulation, seed=seed))
+    return out
 
 
 def _simulation(sr: TableReader) -> Simulation:

@@ -161,7 +161,8 @@ def _parser() -> argparse.ArgumentParser:
 
     cp = sub.add_parser("campaign", help="run a scenario once per seed, each run's FMUs isolated in a child process "
                         "(unless --no-isolate)")
-    cp.add_argument("scenario", help="scenario TOML file or the name of a shipped scenario (transport direct)")
+    cp.add_argument("scenario", help="scenario TOML file or the name of a shipped scenario (any transport: a MAVLink "
+                    "scenario flies its vehicle and stack in lockstep)")
     cp.add_argument("--seeds", type=int, default=10, help="runs, seeds SEED..SEED+N-1 (default 10)")
     cp.add_argument("--seed", type=int, default=1, help="the first seed (default 1)")
     cp.add_argument("--run-timeout", type=float, metavar="S", help="wall seconds before a run is stopped (a hung FMU)")
@@ -505,41 +506,55 @@ def _cmd_campaign(args) -> int:
     from functools import partial
 
     from bridge import scenario as sc
+    from bridge.sitl import execute
     from cosim.campaign import campaign, run_seed
+    from cosim.expect import spread
 
     if args.seeds < 1:
         raise ScenarioError(f"--seeds must be at least 1, got {args.seeds}")
     scenario = _overrides(sc.load(args.scenario), args)
-    if scenario.simulation.transport != "direct":
-        raise ScenarioError(f"{scenario.source}: a campaign runs the co-simulation alone (transport direct), not over "
-                            f"{scenario.simulation.transport}")
     if args.no_isolate and args.run_timeout is not None:
         raise ScenarioError("campaign: --run-timeout stops a hung FMU in its child process; it needs isolation, "
                             "not --no-isolate")
     out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-campaign-{time.strftime('%Y%m%d-%H%M%S')}"
     seeds = [args.seed + i for i in range(args.seeds)]
-    outcomes = campaign(partial(run_seed, scenario, str(out.resolve()), isolate=not args.no_isolate), seeds,
-                        args.workers, args.scheduler)
+    outcomes = campaign(partial(run_seed, scenario, str(out.resolve()), isolate=not args.no_isolate, execute=execute),
+                        seeds, args.workers, args.scheduler)
     runs = []
     for o in outcomes:
         if o.ok:
             s = o.value
-            print(f"seed {o.item}: ok, {s['steps']} steps, {s['sim_time_s']:g} s simulated: {s['results']}")
-            runs.append({"seed": o.item, "status": "ok", "folder": s["folder"], "stepping": s.get("stepping")})
+            verdict = ""
+            if s.get("expectations"):
+                verdict = f", expectations: {s['expectations_failed']} of {len(s['expectations'])} failed"
+            print(f"seed {o.item}: ok, {s['steps']} steps, {s['sim_time_s']:g} s simulated{verdict}: {s['results']}")
+            runs.append({"seed": o.item, "status": "ok", "folder": s["folder"], "stepping": s.get("stepping"),
+                         **({"drawn": s["drawn"]} if s.get("drawn") else {}),
+                         **({"expectations_failed": s["expectations_failed"]} if "expectations_failed" in s else {})})
         else:
             print(f"seed {o.item}: FAILED: {o.error}")
             runs.append({"seed": o.item, "status": "failed", "error": o.error,
                          "folder": str((out / f"seed-{o.item}").resolve())})
     failed = [r for r in runs if r["status"] == "failed"]
+    judged = [(o.item, o.value["expectations"]) for o in outcomes if o.ok and o.value.get("expectations")]
+    verdicts = spread([e for _, e in judged], [seed for seed, _ in judged])
+    for v in verdicts:
+        print(f"{v['name']}: passed on {v['passed']} of {v['runs']} seeds"
+              + (f" (failed: {', '.join(map(str, v['failed_seeds'][:10]))}"
+                 f"{' ...' if len(v['failed_seeds']) > 10 else ''})" if v["failed_seeds"] else "")
+              + (f"; measured min {v['min']:.4g}, median {v['median']:.4g}, p95 {v['p95']:.4g}, max {v['max']:.4g}"
+                 if v.get("median") is not None else ""))
+    unmet = sorted({s for v in verdicts for s in v["failed_seeds"]})
     if args.json:
         print(json.dumps({"status": "incomplete" if failed else "ok", "runs": len(runs), "failed": len(failed),
-                          "folder": str(out.resolve()), "results": runs}))
+                          "folder": str(out.resolve()), "results": runs, "expectations": verdicts,
+                          "seeds_failing_expectations": unmet}))
     if failed:
         first = "; ".join(f"seed {r['seed']}: {r['error']}" for r in failed[:3])
         print(f"fmulink: error: {len(failed)} of {len(runs)} runs failed: " + " ".join(first.split())
               + (f" (and {len(failed) - 3} more)" if len(failed) > 3 else ""), file=sys.stderr)
         return 2
-    return 0
+    return 1 if unmet else 0
 
 
 def _cmd_check(args) -> int:
