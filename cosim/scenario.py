@@ -267,6 +267,10 @@ def parse(raw: Mapping[str, Any], source: str, base_dir: Path, name: str, sectio
         return plant
 
     connections, events = _connections(top, plant_of), _events(top, plant_of)
+    for i, e in enumerate(events):  # an event the run never reaches is a mistake, not a silent no-op
+        if not simulation.start_ns <= e.time_ns <= simulation.stop_ns:
+            raise ScenarioError(f"{source}: events[{i}].time: {e.time_ns / 1e9:g} s is outside the run "
+                                f"[{simulation.start_ns / 1e9:g}, {simulation.stop_ns / 1e9:g}] s")
     record, plot, track = _output(top, plant_of)
     expect_raw = top.get("expect", (list,), "an array of tables ([[expect]])", [])
     expect = expectations.parse(expect_raw, source)

@@ -103,6 +103,7 @@ def test_the_stack_errors_on_a_failsafe_unless_told_to_follow(tmp_path):
     ('events = [{ time = 1.0, param = "X", value = 1, link = "down" }]', "exactly one of inject_failure, param, link"),
     ('events = [{ time = 1.0, param = "X", value = 1, failure = "off" }]', "not a key of a param event"),
     ('on_failsafe = "panic"', "stack.on_failsafe: expected one of error, follow"),
+    ('events = [{ time = 100.0, link = "down", until = 120.0 }]', "stack.events[0].time: 100 s is after the run's end"),
 ])
 def test_bad_stack_events_are_load_time_errors(tmp_path, table, says):
     p = tmp_path / "s.toml"
@@ -111,6 +112,14 @@ def test_bad_stack_events_are_load_time_errors(tmp_path, table, says):
     with pytest.raises(ScenarioError) as e:
         sc.load(p)
     assert str(p) in str(e.value) and says in str(e.value), str(e.value)
+
+
+def test_a_plant_event_outside_the_run_is_a_load_time_error(tmp_path):
+    p = tmp_path / "s.toml"
+    p.write_text(f'include = ["{sc.builtin_path("uav_open_loop")}"]\n[[events]]\ntime = 100.0\nset = "uav.v_cmd"\n'
+                 'value = 1.0\n')
+    with pytest.raises(ScenarioError, match=r"events\[0\]\.time: 100 s is outside the run \[0, 60\] s"):
+        sc.load(p)
 
 
 @pytest.mark.parametrize("table, says", [
