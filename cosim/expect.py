@@ -473,9 +473,8 @@ class Recording:
         stop = self.stop_ns
         for e in expectations:
             try:
-                t0, t1 = e.window_ns
-                for t, which in ((t0, "during" if t1 is not None and e.window_ns[0] is not None else "by"),
-                                 (t1, "during" if t0 is not None else "by")):
+                which = "during" if e.window_ns[0] is not None else "by"
+                for t in e.window_ns:
                     if t is not None and (t < self.start_ns or (stop is not None and t > stop)):
                         raise ScenarioError(f"{e.key}.{which}: {t / 1e9:g} s is outside the run "
                                             f"[{self.start_ns / 1e9:g}, {(stop or 0) / 1e9:g}] s")
@@ -503,8 +502,7 @@ class Recording:
         if voc.position is None:
             raise ScenarioError(f"{e.key}.{e.kind}: needs the vehicle's position ([output] track, or a MAVLink "
                                 "vehicle's LOCAL_POSITION_NED)")
-        probe = Expectation(e.key, "value", e.name, ex.parse(" + ".join(voc.position), e.key))
-        return self.resolve(probe)
+        return self.resolve(_position_probe(e, self))
 
 
 # -- evaluation ----------------------------------------------------------------------------------------

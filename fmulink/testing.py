@@ -26,6 +26,17 @@ the handle has ``url`` (what a pymavlink client opens: ``udpin:127.0.0.1:PORT``)
 ``fmulink-runs`` in the directory pytest runs from), one folder per test: removed when the test
 passed, kept when it failed, and named in the test's report.
 
+``fmulink_firmware(autopilot, scenario=None)`` flies real firmware on fmulink's quadrotor physics:
+``autopilot`` "ardupilot" (the ArduCopter SITL binary ``FMULINK_ARDUCOPTER``, its stock parameters
+from its checkout's copter.parm or ``FMULINK_ARDUCOPTER_DEFAULTS``) or "px4" (the PX4 SITL build
+folder ``FMULINK_PX4``); the test is skipped, saying which variable is missing, without it. It starts
+``fmulink physics`` and the firmware (its own process group, its output in ``firmware.log``, its
+working directory in the run folder), waits until they are in lockstep, and hands the test ``url``
+(pymavlink: ``tcp:127.0.0.1:5760`` or ``udpin:127.0.0.1:14540``), ``stack_url`` (for ``fmulink
+stack --link``), ``folder`` (the physics run folder: a client that writes its tlog to
+``folder / "mavlink.tlog"`` gets its events checked beside the physics' truth). The autopilots'
+default ports are used: one firmware run at a time.
+
 ``fmulink_expect(run, expectations)`` evaluates ``[[expect]]`` entries (TOML text, a scenario file,
 or None for the run's own scenario) on a run folder (a handle or a path) and fails the test, with
 the table, unless all pass; it returns the verdicts.
@@ -175,6 +186,97 @@ def fmulink_vehicle(fmulink_run_dir):
         run.stop()
 
 
+@dataclass
+class FirmwareRun:
+    """Firmware on fmulink's physics: clients open ``url`` (pymavlink) or ``stack_url`` (fmulink stack)."""
+
+    autopilot: str
+    url: str
+    stack_url: str
+    folder: Path
+    physics: subprocess.Popen
+    firmware: subprocess.Popen
+    log: Path
+
+    def stop(self, timeout: float = 10.0) -> dict:
+        """SIGTERM to the firmware's and the physics' process groups (SIGKILL after ``timeout`` s); the
+        physics run's summary."""
+        for p in (self.firmware, self.physics):
+            _stop_group(p, timeout)
+        summary = self.folder / "summary.json"
+        return json.loads(summary.read_text()) if summary.is_file() else {"status": "error"}
+
+
+def _stop_group(p: subprocess.Popen, timeout: float) -> None:
+    if p.poll() is None:
+        try:
+            os.killpg(p.pid, signal.SIGTERM)
+        except ProcessLookupError:
+            return
+        try:
+            p.wait(timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+
+
+def _firmware_command(autopilot: str) -> tuple[list[str], dict]:
+    if autopilot == "ardupilot":
+        binary = os.environ.get("FMULINK_ARDUCOPTER")
+        if not binary:
+            pytest.skip("FMULINK_ARDUCOPTER (an ArduCopter SITL binary) is not set: firmware flights need an "
+                        "ArduPilot SITL build")
+        defaults = os.environ.get("FMULINK_ARDUCOPTER_DEFAULTS") or str(
+            Path(binary).resolve().parents[3] / "Tools" / "autotest" / "default_params" / "copter.parm")
+        if not Path(defaults).is_file():
+            pytest.skip(f"no copter.parm for {binary}: set FMULINK_ARDUCOPTER_DEFAULTS")
+        return [binary, "--model", "JSON:127.0.0.1", "--speedup", "1", "--defaults", defaults, "-I0"], {}
+    build = os.environ.get("FMULINK_PX4")
+    if not build:
+        pytest.skip("FMULINK_PX4 (a PX4 SITL build folder) is not set: firmware flights need a PX4 SITL build")
+    return [str(Path(build) / "bin" / "px4"), "-d", str(Path(build) / "etc")], {"PX4_SIM_MODEL": "none_iris"}
+
+
+@pytest.fixture
+def fmulink_firmware(fmulink_run_dir):
+    """A factory: ``fmulink_firmware(autopilot, scenario=None, ready_timeout=120)``."""
+    started: list[FirmwareRun] = []
+
+    def start(autopilot: str, scenario: str | None = None, ready_timeout: float = 120.0) -> FirmwareRun:
+        if autopilot not in ("ardupilot", "px4"):
+            raise ValueError(f"autopilot is ardupilot or px4, got {autopilot!r}")
+        command, env = _firmware_command(autopilot)
+        folder = fmulink_run_dir / "physics"
+        work = fmulink_run_dir / "firmware"
+        work.mkdir(exist_ok=True)
+        log = fmulink_run_dir / "firmware.log"
+        physics = subprocess.Popen([sys.executable, "-m", "fmulink", "physics", "--autopilot", autopilot, "--out",
+                                    str(folder), "--stop-time", "3000", "--json"]
+                                   + (["--scenario", scenario] if scenario else []),
+                                   stdout=(fmulink_run_dir / "physics.log").open("w"), stderr=subprocess.STDOUT,
+                                   stdin=subprocess.DEVNULL, start_new_session=True)
+        firmware = subprocess.Popen(command, cwd=work, env=dict(os.environ, **env), stdout=log.open("w"),
+                                    stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
+        run = FirmwareRun(autopilot, "tcp:127.0.0.1:5760" if autopilot == "ardupilot" else "udpin:127.0.0.1:14540",
+                          "tcpout://127.0.0.1:5760" if autopilot == "ardupilot" else "udpin://127.0.0.1:14540",
+                          folder, physics, firmware, log)
+        started.append(run)
+        deadline = time.monotonic() + ready_timeout
+        while not (folder / "summary.json").is_file():  # the physics writes it once in lockstep with the firmware
+            for p, what in ((physics, "fmulink physics"), (firmware, autopilot)):
+                if p.poll() is not None:
+                    raise RuntimeError(f"{what} ended (exit {p.returncode}) before the flight: "
+                                       + log.read_text()[-1500:])
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"{autopilot} and fmulink physics were not in lockstep within {ready_timeout:g} s")
+            time.sleep(0.1)
+        return run
+
+    yield start
+    for run in started:
+        run.stop()
+
+
 def check(run, expectations: str | Path | None = None):
     """The verdicts of ``expectations`` (``[[expect]]`` TOML text, a scenario file, or None: the run's own
     scenario) on ``run`` (a :class:`VehicleRun` or a run folder)."""
@@ -182,7 +284,7 @@ def check(run, expectations: str | Path | None = None):
     from bridge.flight_log import run_sources
     from cosim import expect
 
-    folder = Path(run.folder if isinstance(run, VehicleRun) else run)
+    folder = Path(run.folder if isinstance(run, (VehicleRun, FirmwareRun)) else run)
     own = folder / "scenario.toml"
     if expectations is None:
         scenario = sc.load(own)
@@ -204,6 +306,8 @@ def fmulink_expect():
 
     def judge(run, expectations: str | Path | None = None):
         if isinstance(run, VehicleRun) and run.alive():
+            run.stop()
+        elif isinstance(run, FirmwareRun):
             run.stop()
         verdicts = check(run, expectations)
         if not verdicts:

@@ -128,3 +128,53 @@ def test_px4_flies_the_square_on_fmulink_quadrotor_physics(tmp_path):
 def test_px4_flies_the_square_on_its_own_physics(tmp_path):
     summary = _fly(tmp_path, None, _px4(), "px4_square", "udpin://127.0.0.1:14540", {"PX4_SIM_MODEL": "sihsim_quadx"})
     assert summary["status"] == "ok" and summary["phase"] == "landed", summary
+
+
+SQUARE_EXPECT = """
+[[expect]]
+name = "takes off to 5 m and holds it"
+value = "altitude"
+min = 4.5
+max = 5.5
+when = "eventually"
+for = 10.0
+[[expect]]
+name = "flies the square"
+value = "path_error"
+max = 2.0
+path = [[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0], [0.0, 0.0]]
+[[expect]]
+name = "lands at home"
+landed = [0.0, 0.0]
+radius = 1.5
+[[expect]]
+crash = "never"
+[[expect]]
+armed = false
+[[expect]]
+mode = "{land}"
+"""
+
+
+@pytest.mark.parametrize("autopilot, scenario, mode", [("ardupilot", "ardupilot_square", "LAND"),
+                                                       ("px4", "px4_square", "LAND")])
+def test_firmware_flight_judged_by_expectations_through_the_plugin(fmulink_firmware, fmulink_expect, autopilot,
+                                                                    scenario, mode):
+    """The plugin's firmware fixture (physics + firmware started and stopped for the test) and the
+    stack flying the square, its tlog beside the physics' truth: the verdict checks the truth
+    (altitude, path, landing, no crash) and the firmware's own events (disarmed, its LAND mode by
+    the autopilot's name)."""
+    fw = fmulink_firmware(autopilot)
+    log = fw.folder.parent / "stack.log"
+    stack = subprocess.Popen([sys.executable, "-m", "fmulink", "stack", "--scenario", scenario, "--link", fw.stack_url,
+                              "--realtime", "--tlog", str(fw.folder / "mavlink.tlog"), "--json"],
+                             stdout=log.open("w"), stderr=subprocess.STDOUT)
+    try:
+        stack.wait(timeout=600)
+    finally:
+        if stack.poll() is None:
+            stack.kill()
+    summary = json.loads(log.read_text().splitlines()[-1])
+    assert summary["status"] == "ok" and summary["phase"] == "landed", summary
+    verdicts = fmulink_expect(fw, SQUARE_EXPECT.replace("{land}", mode))
+    assert len(verdicts) == 6
