@@ -118,3 +118,15 @@ def test_a_campaign_draws_per_seed_keeps_the_overrides_and_reports_the_distribut
     assert 0 < v["passed"] < 10 and sorted(v["failed_seeds"]) == out["seeds_failing_expectations"]
     assert v["min"] < 0 <= v["max"] and v["min"] <= v["median"] <= v["p95"] <= v["max"]
     assert code == 1
+
+
+def test_a_campaign_of_mavlink_flight_tests_with_isolated_fmus(tmp_path, capsys):
+    """A shipped flight test (vehicle and stack over UDP in lockstep) as a campaign of two seeds, each
+    run's FMU in a child process: both pass their expectations, exit 0."""
+    code = main(["campaign", "flight_tests/gps_loss", "--seeds", "2", "--out", str(tmp_path / "c"), "--json"])
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert code == 0 and out["failed"] == 0 and out["seeds_failing_expectations"] == []
+    assert all(v["passed"] == 2 for v in out["expectations"]) and len(out["expectations"]) == 6
+    for r in out["results"]:
+        s = json.loads((Path(r["folder"]) / "summary.json").read_text())
+        assert s["transport"] == "udp" and Path(s["tlog"]).is_file()
