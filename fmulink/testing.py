@@ -31,7 +31,8 @@ passed, kept when it failed, and named in the test's report.
 from its checkout's copter.parm or ``FMULINK_ARDUCOPTER_DEFAULTS``) or "px4" (the PX4 SITL build
 folder ``FMULINK_PX4``); the test is skipped, saying which variable is missing, without it. It starts
 ``fmulink physics`` and the firmware (its own process group, its output in ``firmware.log``, its
-working directory in the run folder), waits until they are in lockstep, and hands the test ``url``
+working directory in the run folder), waits until the firmware takes clients (ArduCopter listening on
+SERIAL0, which it waits for before it steps) or is in lockstep (PX4), and hands the test ``url``
 (pymavlink: ``tcp:127.0.0.1:5760`` or ``udpin:127.0.0.1:14540``), ``stack_url`` (for ``fmulink
 stack --link``), ``folder`` (the physics run folder: a client that writes its tlog to
 ``folder / "mavlink.tlog"`` gets its events checked beside the physics' truth). The autopilots'
@@ -262,13 +263,20 @@ def fmulink_firmware(fmulink_run_dir):
                           folder, physics, firmware, log)
         started.append(run)
         deadline = time.monotonic() + ready_timeout
-        while not (folder / "summary.json").is_file():  # the physics writes it once in lockstep with the firmware
+
+        def ready() -> bool:
+            if autopilot == "ardupilot":  # ArduCopter SITL waits for a client on SERIAL0 before it steps
+                return "Waiting for connection" in log.read_text(errors="replace")
+            return (folder / "summary.json").is_file()  # the physics writes it once in lockstep with PX4
+
+        while not ready():
             for p, what in ((physics, "fmulink physics"), (firmware, autopilot)):
                 if p.poll() is not None:
                     raise RuntimeError(f"{what} ended (exit {p.returncode}) before the flight: "
                                        + log.read_text()[-1500:])
             if time.monotonic() > deadline:
-                raise TimeoutError(f"{autopilot} and fmulink physics were not in lockstep within {ready_timeout:g} s")
+                raise TimeoutError(f"{autopilot} was not ready for a client within {ready_timeout:g} s: "
+                                   + log.read_text(errors="replace")[-1500:])
             time.sleep(0.1)
         return run
 
