@@ -192,11 +192,6 @@ class StackSection:
         if vehicle is None:
             raise ScenarioError(f"{source}: stack: a stack needs a [vehicle] to talk to")
         stack = parse_stack(table, source)
-        stop = (core.simulation.stop_ns - core.simulation.start_ns) / 1e9  # the vehicle's clock starts at 0
-        for i, ev in enumerate(stack.events):
-            if ev.time > stop:
-                raise ScenarioError(f"{source}: stack.events[{i}].time: {ev.time:g} s is after the run's end "
-                                    f"({stop:g} s of vehicle time)")
         estimator = parsed.get("estimator")
         if estimator is None:
             return stack

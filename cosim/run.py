@@ -239,6 +239,9 @@ def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | No
                "folder": str(folder), "error": None, "stepping": None, "stepping_reason": None}
     if scenario.drawn:  # seeded variation: what this seed drew (cosim.variation)
         summary["drawn"] = dict(scenario.drawn)
+    late = [e for e in scenario.events if e.time_ns > scenario.simulation.stop_ns]
+    if late:  # the file's events a shorter run (--stop-time) never reaches: said, not silent
+        summary["events_not_reached"] = [{"time_s": e.time_ns / 1e9, "set": f"{e.plant}.{e.variable}"} for e in late]
     plants: dict[str, Plant] = {}
     result = None
     started = False

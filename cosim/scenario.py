@@ -203,9 +203,10 @@ class Scenario:
         if self.connections:
             out["connections"] = [{"from": f"{c.src}.{c.src_var}", "to": f"{c.dst}.{c.dst_var}"}
                                   for c in self.connections]
-        if self.events:
+        reached = [e for e in self.events if s.start_ns <= e.time_ns <= s.stop_ns]  # as run (--stop-time)
+        if reached:
             out["events"] = [{"time": e.time_ns / 1e9, "set": f"{e.plant}.{e.variable}", "value": e.value}
-                             for e in self.events]
+                             for e in reached]
         if s.transport != "direct":
             out["simulation"]["transport"] = s.transport
         if s.isolate:

@@ -103,7 +103,6 @@ def test_the_stack_errors_on_a_failsafe_unless_told_to_follow(tmp_path):
     ('events = [{ time = 1.0, param = "X", value = 1, link = "down" }]', "exactly one of inject_failure, param, link"),
     ('events = [{ time = 1.0, param = "X", value = 1, failure = "off" }]', "not a key of a param event"),
     ('on_failsafe = "panic"', "stack.on_failsafe: expected one of error, follow"),
-    ('events = [{ time = 100.0, link = "down", until = 120.0 }]', "stack.events[0].time: 100 s is after the run's end"),
 ])
 def test_bad_stack_events_are_load_time_errors(tmp_path, table, says):
     p = tmp_path / "s.toml"
