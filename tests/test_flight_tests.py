@@ -121,6 +121,14 @@ def test_a_plant_event_outside_the_run_is_a_load_time_error(tmp_path):
         sc.load(p)
 
 
+def test_events_a_shorter_run_never_reaches_are_listed_and_left_out_of_its_scenario_toml(tmp_path):
+    out = tmp_path / "r"
+    assert main(["run", "uav_open_loop", "--stop-time", "15", "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert [e["time_s"] for e in s["events_not_reached"]] == [18.0, 30.0, 38.0, 50.0]
+    assert main(["run", str(out / "scenario.toml"), "--out", str(tmp_path / "again")]) == 0  # reruns as it ran
+
+
 @pytest.mark.parametrize("table, says", [
     ('low_battery_action = "explode"', "vehicle.low_battery_action: expected one of none, hold, land, rtl"),
     ("low_battery = 120", "vehicle.low_battery: expected a percentage"),
