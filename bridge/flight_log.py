@@ -151,9 +151,14 @@ class FlightLog:
         self._series, self._events = series, events
 
 
+def log_of(scenario, folder: Path) -> FlightLog:
+    """The run folder's MAVLink log (``mavlink.tlog``) as a recording, with the ``[stack]``'s planned path."""
+    stack = scenario.section("stack")
+    return FlightLog(Path(folder) / "mavlink.tlog", stack.planned_path() if stack is not None else None)
+
+
 def run_sources(scenario, folder: Path) -> list[FlightLog]:
     """What a finished run folder recorded beside results.csv for expectations: its MAVLink log, if it
-    has one (with the ``[stack]``'s planned path)."""
-    stack = scenario.section("stack")
-    tlog = Path(folder) / "mavlink.tlog"
-    return [FlightLog(tlog, stack.planned_path() if stack is not None else None)] if tlog.is_file() else []
+    has one."""
+    log = log_of(scenario, folder)
+    return [log] if log.path_file.is_file() else []

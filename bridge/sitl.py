@@ -23,7 +23,7 @@ from cosim.scenario import LINK_TRANSPORTS
 
 from .channel import Channel, Tlog
 from .faults import Faults, FaultyLink
-from .flight_log import FlightLog
+from .flight_log import log_of
 from .links import InprocLink, LoopbackLink, open_link
 from .mapping import UAV_VARIABLES, resolve_profile, vehicle_inputs, vehicle_telemetry
 from .stack import Stack
@@ -206,8 +206,7 @@ class _VehicleDriver:
 
     def sources(self, scenario, folder: Path) -> list:
         """The run's MAVLink log, for expectations (events, MESSAGE.field columns, the planned path)."""
-        stack = scenario.section("stack")
-        return [FlightLog(folder / "mavlink.tlog", stack.planned_path() if stack is not None else None)]
+        return [log_of(scenario, folder)]
 
     def reads(self, scenario, plants) -> dict[str, list[str]]:
         spec = scenario.section("vehicle") or VehicleSpec()

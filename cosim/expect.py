@@ -460,11 +460,15 @@ class Recording:
             return ("call", tree[1], tuple(self._expand(a, e) for a in tree[2]))
         return (tree[0],) + tuple(self._expand(a, e) for a in tree[1:])
 
-    def events(self, kind: str, key: str) -> list[tuple[float, Any]]:
+    def events(self, kind: str, key: str | None = None) -> list[tuple[float, Any]] | None:
+        """``kind``'s events from the first source that records them; none: None, or with ``key`` (an
+        expectation that needs them) an error naming it."""
         for s in self.sources:
             ev = s.events(kind)
             if ev is not None:
                 return ev
+        if key is None:
+            return None
         raise ScenarioError(f"{key}: a {kind} expectation reads the MAVLink log, which this run does not record "
                             "(run it over MAVLink: a transport other than direct)")
 
@@ -529,13 +533,7 @@ def evaluate(expectations: Sequence[Expectation], rec: Recording) -> list[Verdic
         if e.kind == "value":
             out.append(_value(e, t, ex.Expr(e.expr.text, tree, frozenset(ex.names_of(tree))).evaluate(cols, t)))
         else:
-            armed = None
-            for src in rec.sources:
-                ev = src.events("armed")
-                if ev is not None:
-                    armed = ev
-                    break
-            out.append(_landed(e, t, cols, rec.vocabulary, armed) if e.kind == "landed"
+            out.append(_landed(e, t, cols, rec.vocabulary, rec.events("armed")) if e.kind == "landed"
                        else _crash(e, t, cols, rec.vocabulary))
     return out
 

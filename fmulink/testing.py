@@ -105,16 +105,7 @@ class VehicleRun:
 
     def stop(self, timeout: float = 10.0) -> dict:
         """SIGTERM (the vehicle writes its run folder, as on Ctrl-C), SIGKILL after ``timeout`` s."""
-        if self.process.poll() is None:
-            try:
-                os.killpg(self.process.pid, signal.SIGTERM)
-            except ProcessLookupError:
-                pass
-            try:
-                self.process.wait(timeout)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.process.pid, signal.SIGKILL)
-                self.process.wait()
+        _stop_group(self.process, timeout)
         summary = self.folder / "summary.json"
         self.summary = json.loads(summary.read_text()) if summary.is_file() else {
             "status": "error", "error": f"the vehicle wrote no summary (exit {self.process.returncode}); its log: "
