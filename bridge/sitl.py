@@ -18,11 +18,12 @@ from pathlib import Path
 
 from base.errors import FmulinkError, Interrupted
 from cosim.master import Master, RunResult
-from cosim.run import execute as execute_run
+from cosim.run import default_out_dir, execute as execute_run
 from cosim.scenario import LINK_TRANSPORTS
 
 from .channel import Channel, Tlog
 from .faults import Faults, FaultyLink
+from .flight import FirmwareFlight, check_flight
 from .flight_log import log_of
 from .links import InprocLink, LoopbackLink, open_link
 from .mapping import UAV_VARIABLES, resolve_profile, vehicle_inputs, vehicle_telemetry
@@ -257,8 +258,14 @@ class Served(_VehicleDriver):
         return result
 
 
-def execute(scenario, out_dir: Path | None = None, options: LinkOptions | None = None, log=None):
+def execute(scenario, out_dir: Path | None = None, options: LinkOptions | None = None, log=None,
+            firmware: str | None = None):
     """:func:`cosim.run.execute` with the scenario's transport: over MAVLink (the vehicle and the stack
-    in lockstep, :class:`LockstepPair`) unless it is ``direct``."""
+    in lockstep, :class:`LockstepPair`) unless it is ``direct``; a scenario with a ``[firmware]`` table
+    flies that firmware (:class:`bridge.flight.FirmwareFlight`; ``firmware``: ``--firmware PATH``)."""
+    if scenario.section("firmware") is not None:
+        check_flight(scenario)
+        folder = Path(out_dir) if out_dir is not None else default_out_dir(scenario)
+        return execute_run(scenario, folder, FirmwareFlight(scenario, folder, firmware, log))
     transport = scenario.simulation.transport
     return execute_run(scenario, out_dir, LockstepPair(transport, options, log) if transport != "direct" else None)

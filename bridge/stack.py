@@ -62,7 +62,12 @@ class Stack:
         self.telemetry = telemetry or []
         self.n_inputs = n_inputs
         self.log = log or (lambda s: None)
-        self.clock = clock
+        self.clock = self._wall = clock
+        self._boot_s: float | None = None  # the autopilot's latest time_boot_ms, s
+        self._track_boot = not lockstep and spec.clock == "autopilot"
+        if self._track_boot:
+            self._wall0 = clock()
+            self.clock = self._autopilot_clock
         self._filter = self._entry = None
         law = controllers.CONTROLLERS[spec.controller]
         self._needs, self._output = law.needs, law.output
@@ -165,6 +170,12 @@ class Stack:
     @property
     def mav(self):
         return self.channel.mav
+
+    def _autopilot_clock(self) -> float:
+        """Real time, ``clock = "autopilot"``: the autopilot's own time (the latest time_boot_ms it sent), so
+        the waits, retries and heartbeats follow its speed-up; the wall clock since the stack started until
+        it has sent one."""
+        return self._boot_s if self._boot_s is not None else self._wall() - self._wall0
 
     def poll(self, timeout: float = 0.0, spin: float = 0.0) -> bool:
         """Handle what arrives within ``timeout`` s (polling ``spin`` s first); False once the vehicle
@@ -295,6 +306,10 @@ class Stack:
         if m.get_srcSystem() != self.target:
             return
         kind = m.get_type()
+        if self._track_boot:
+            boot = getattr(m, "time_boot_ms", None)
+            if boot is not None:
+                self._boot_s = boot / 1000.0
         if self._link_down() and not (self.lockstep and kind in _FRAME_MESSAGES):
             return  # the link is cut: heard only what clocks a lockstep step
         if kind == "COMMAND_ACK" and m.command in self._event_ack:

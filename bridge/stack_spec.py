@@ -13,6 +13,9 @@
     takeoff_timeout = 60.0            # ardupilot: s to reach the takeoff altitude before the first setpoint
     progress_timeout = 60.0           # s (vehicle time) without getting 0.5 m closer to the setpoint: an error
     land = false                      # uav: land after the last waypoint, end once disarmed
+    clock = "autopilot"               # real time: the timeouts, retries and heartbeats run on the autopilot's
+                                      # time (time_boot_ms of what it sends), so a flight at 10x real time
+                                      # decides as at 1x; "wall": on the wall clock
     on_failsafe = "error"             # the vehicle leaves offboard/GUIDED or disarms by itself: an error
                                       # (default), or "follow": stop commanding, end once it has disarmed
     events = [                        # acts on the autopilot over MAVLink at a vehicle time (s):
@@ -40,6 +43,8 @@ from base.errors import EstimatorError, ScenarioError
 from base.tables import TableReader
 from controllers.registry import CONTROLLERS, param_names, parse_params
 from estimators.registry import MODELS, EstimatorSpec, entry
+
+from .vehicle_spec import VehicleSpec
 
 
 FAILURE_UNITS = {e.name.removeprefix("FAILURE_UNIT_").removeprefix("SENSOR_").removeprefix("SYSTEM_").lower(): k
@@ -132,6 +137,7 @@ class StackSpec:
     progress_timeout: float = 60.0  # s of vehicle time without getting 0.5 m closer to the setpoint: an error
     land: bool = False  # uav: land after the last waypoint and end when the vehicle has disarmed
     on_failsafe: str = "error"  # the vehicle leaves offboard or disarms by itself: error | follow
+    clock: str = "autopilot"  # real time: what the waits run on: the autopilot's time_boot_ms | the wall clock
     events: tuple[StackEvent, ...] = ()  # acts on the autopilot at a vehicle time
     params: Mapping[str, Any] = field(default_factory=dict)  # the controller's keys as given
     estimator: EstimatorSpec | None = None  # the scenario's [estimator], its model resolved
@@ -145,8 +151,10 @@ class StackSpec:
         return ((0.0, 0.0),) + tuple((float(p[0]), float(p[1])) for p in wps)
 
 
+CLOCKS = ("autopilot", "wall")
 STACK_KEYS = ("controller", "altitude", "state", "reference", "prestream", "command_retry", "stream_interval_us",
-              "ready_timeout", "arm_retry", "takeoff_timeout", "progress_timeout", "land", "on_failsafe", "events")
+              "ready_timeout", "arm_retry", "takeoff_timeout", "progress_timeout", "land", "on_failsafe", "events",
+              "clock")
 
 
 def parse_stack(raw: dict, source: str) -> StackSpec:
@@ -169,6 +177,10 @@ def parse_stack(raw: dict, source: str) -> StackSpec:
         kw["on_failsafe"] = r.get("on_failsafe", (str,), "error or follow")
         if kw["on_failsafe"] not in ON_FAILSAFE:
             raise r.error("on_failsafe", f"expected one of {', '.join(ON_FAILSAFE)}, got {kw['on_failsafe']!r}")
+    if "clock" in raw:
+        kw["clock"] = r.get("clock", (str,), "autopilot or wall")
+        if kw["clock"] not in CLOCKS:
+            raise r.error("clock", f"expected one of {', '.join(CLOCKS)}, got {kw['clock']!r}")
     kw["events"] = parse_events(r)
     if "stream_interval_us" in raw:
         kw["stream_interval_us"] = r.get("stream_interval_us", (int,), "an integer number of microseconds")
@@ -183,14 +195,16 @@ def parse_stack(raw: dict, source: str) -> StackSpec:
 
 class StackSection:
     """The ``[stack]`` table as a scenario section (:class:`cosim.scenario.Section`); it needs a
-    ``[vehicle]`` and takes the ``[estimator]``, resolving its model."""
+    ``[vehicle]`` (or the ``[firmware]`` it flies) and takes the ``[estimator]``, resolving its model."""
 
     name = "stack"
 
     def parse(self, table: Mapping[str, Any], source: str, core, parsed: dict) -> StackSpec:
         vehicle = parsed.get("vehicle")
+        if vehicle is None and parsed.get("firmware") is not None:
+            vehicle = VehicleSpec(profile="uav", flavour=parsed["firmware"].autopilot)  # the autopilot it flies
         if vehicle is None:
-            raise ScenarioError(f"{source}: stack: a stack needs a [vehicle] to talk to")
+            raise ScenarioError(f"{source}: stack: a stack needs a [vehicle] (or a [firmware]) to talk to")
         stack = parse_stack(table, source)
         estimator = parsed.get("estimator")
         if estimator is None:

@@ -760,7 +760,7 @@ def junit(verdicts: Sequence[Verdict], scenario: str, path: str | Path, time_s: 
 def spread(runs: Sequence[Sequence[Mapping[str, Any]]], seeds: Sequence[int]) -> list[dict]:
     """Over a campaign's runs (each its ``"expectations"`` list, in the same order, and its seed): per
     expectation, how many seeds passed, which failed, and the distribution of the measured values
-    (min, median, 95th percentile, max) where they are numbers."""
+    (min, median = p50, mean, 95th percentile, max) where they are numbers."""
     out = []
     if not runs:
         return out
@@ -771,7 +771,8 @@ def spread(runs: Sequence[Sequence[Mapping[str, Any]]], seeds: Sequence[int]) ->
         entry = {"name": first["name"], "runs": len(rows), "passed": sum(v["passed"] for _, v in rows),
                  "failed_seeds": [seed for seed, v in rows if not v["passed"]]}
         if len(values):
-            entry.update(min=float(values.min()), median=float(np.median(values)),
-                         p95=float(np.percentile(values, 95)), max=float(values.max()))
+            entry.update(min=float(values.min()), median=float(np.median(values)), mean=float(values.mean()),
+                         p50=float(np.percentile(values, 50)), p95=float(np.percentile(values, 95)),
+                         max=float(values.max()))
         out.append(entry)
     return out

@@ -43,9 +43,11 @@ class Driver(Protocol):
 
     Call order: ``prepare`` (the scenario as the driver runs it, e.g. with the step its peer asks for),
     ``driven`` and ``reads`` (the inputs it writes and the outputs it reads itself, ``Master.driven``
-and ``Master.read``), ``run`` (steps the master to
-    its end with ``observers``; it may add its own entries to ``summary``, kept on failure too). It
-    raises like ``Master.run``, with the partial result attached to the error as ``.result``.
+    and ``Master.read``), ``run`` (steps the master to its end with ``observers``; it may add its own
+    entries to ``summary``, kept on failure too). It raises like ``Master.run``, with the partial result
+    attached to the error as ``.result``. A driver that holds processes or sockets from ``prepare`` on
+    may have ``close()``, called once on every exit path after ``run`` (or after the error that came
+    before it).
     """
 
     transport: str  # for the summary
@@ -284,6 +286,8 @@ def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | No
     finally:
         for p in plants.values():
             p.close()
+        if driver is not None and hasattr(driver, "close"):
+            driver.close()
         if result is not None:
             summary.update(steps=result.steps, sim_time_s=to_s(result.end_ns - scenario.simulation.start_ns),
                            ended_by=ended_by(result), stepping=result.stepping,

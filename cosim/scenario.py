@@ -177,7 +177,8 @@ class Scenario:
             for method, args, kwargs in edits:
                 again = getattr(again, method)(*args, **kwargs)
             return again.with_simulation(**{k: v for k, v in changes.items() if k != "seed"})
-        return self._edited("with_simulation", **changes)._with_simulation(**changes)
+        kept = {k: v for k, v in changes.items() if k != "seed"}  # a seed is drawn for, never replayed as an edit
+        return (self._edited("with_simulation", **kept) if kept else self)._with_simulation(**changes)
 
     def _with_simulation(self, **changes) -> "Scenario":
         return replace(self, simulation=replace(self.simulation, **changes))

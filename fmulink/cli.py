@@ -3,13 +3,13 @@
     fmulink run [SCENARIO | SYSTEM.ssp] [--plant FMU [--interface auto|cs|me] [--solver euler|rk4]]
                 [--stop-time S] [--step S] [--seed N] [--out DIR] [--json]
                 [--transport direct|inproc|loopback|udp|tcp] [--signing-key FILE] [--link-faults SPEC]
-                [--junit FILE]
+                [--junit FILE] [--firmware PATH]
     fmulink check RUN_DIR [SCENARIO] [--json] [--junit FILE]
     fmulink export-ssp SCENARIO OUT.ssp
     fmulink campaign SCENARIO [--seeds N] [--seed S] [--workers N | --scheduler URL] [--run-timeout S] [--out DIR]
-                     [--json]
+                     [--json] [--junit FILE] [--firmware PATH]
     fmulink vehicle --plant FMU|NAME [--scenario S] --link URL [--lockstep|--realtime] [--flavour px4|ardupilot]
-    fmulink stack --link URL [--scenario S] [--lockstep|--realtime] [--duration S]
+    fmulink stack [--link URL] [--scenario S] [--lockstep|--realtime] [--duration S]
     fmulink physics [--autopilot ardupilot|px4] [--plant FMU] [--scenario S] [--port 9002] [--seed N] [--stop-time S]
                     [--speed X]
     fmulink reproduce ckf [--runs N] [--matched] [--workers N | --scheduler tcp://HOST:PORT] [--json]
@@ -72,6 +72,7 @@ def _parser() -> argparse.ArgumentParser:
                      help="run the plant as a MAVLink vehicle and the scenario's stack over this transport (lockstep)")
     _junit_arg(run)
     _link_args(run)
+    _firmware_arg(run)
 
     chk = sub.add_parser("check", help="evaluate a scenario's expectations ([[expect]]) on a finished run folder")
     chk.add_argument("run_dir", metavar="RUN_DIR", help="a run folder (results.csv, and mavlink.tlog if it has one)")
@@ -101,7 +102,8 @@ def _parser() -> argparse.ArgumentParser:
     _link_args(veh)
 
     st = sub.add_parser("stack", help="run the estimator/controller stack against a MAVLink vehicle")
-    st.add_argument("--link", required=True, metavar="URL", help="udpin://127.0.0.1:14540, tcpout://..., ...")
+    st.add_argument("--link", metavar="URL", help="udpin://127.0.0.1:14540, tcpout://..., ... (a [firmware] "
+                    "scenario: default its instance's MAVLink port)")
     st.add_argument("--scenario", metavar="S", help="scenario with [vehicle] and [stack] tables (default: default)")
     smode = st.add_mutually_exclusive_group()
     smode.add_argument("--lockstep", action="store_true", help="the vehicle runs in lockstep (answer every frame)")
@@ -160,7 +162,8 @@ def _parser() -> argparse.ArgumentParser:
     _tuning_args(tu, "output folder (default: runs/tune-NAME-METHOD-TIMESTAMP)")
 
     cp = sub.add_parser("campaign", help="run a scenario once per seed, each run's FMUs isolated in a child process "
-                        "(unless --no-isolate)")
+                        "(unless --no-isolate; a [firmware] flight's FMU runs in its physics loop, the firmware in a "
+                        "process of its own)")
     cp.add_argument("scenario", help="scenario TOML file or the name of a shipped scenario (any transport: a MAVLink "
                     "scenario flies its vehicle and stack in lockstep)")
     cp.add_argument("--seeds", type=int, default=10, help="runs, seeds SEED..SEED+N-1 (default 10)")
@@ -172,6 +175,8 @@ def _parser() -> argparse.ArgumentParser:
     cp.add_argument("--out", metavar="DIR", help="campaign folder, one run folder per seed (default: runs/NAME-campaign-"
                     "TIMESTAMP)")
     cp.add_argument("--json", action="store_true", help="print the result as one JSON line last")
+    _junit_arg(cp)
+    _firmware_arg(cp)
     _campaign_args(cp)
 
     ex = sub.add_parser("export-ssp", help="write a scenario's plants and connections as an SSP system (.ssp)")
@@ -217,6 +222,11 @@ def _check_counts(**counts) -> None:
 
 def _junit_arg(p) -> None:
     p.add_argument("--junit", metavar="FILE", help="write the expectations' verdicts as JUnit XML (one testcase each)")
+
+
+def _firmware_arg(p) -> None:
+    p.add_argument("--firmware", metavar="PATH", help="a [firmware] scenario: the ArduCopter SITL binary or PX4 SITL "
+                   "build folder (default: firmware.path, else FMULINK_ARDUCOPTER / FMULINK_PX4)")
 
 
 def _link_args(p) -> None:
@@ -382,19 +392,29 @@ def _cmd_stack(args) -> int:
     from cosim.run import open_plants
 
     scenario = sc.load(args.scenario) if args.scenario else sc.default()
-    vspec, stack_spec = scenario.section("vehicle"), scenario.section("stack")
-    if vspec is None or stack_spec is None:
-        raise ScenarioError(f"{scenario.source}: fmulink stack needs [vehicle] and [stack] tables")
-    # the FMU is read for its variable names only (the mapping's configuration); nothing is stepped here
-    plants = open_plants(scenario)
-    try:
-        plant = plants[vspec.plant or scenario.main_plant.name]
-        profile = resolve_profile(vspec, plant)
-        telemetry = vehicle_telemetry(vspec, plant) if profile == "generic" else None
-        n_inputs = len(vehicle_inputs(vspec, plant))
-    finally:
-        for p in plants.values():
-            p.close()
+    vspec, stack_spec, fw = scenario.section("vehicle"), scenario.section("stack"), scenario.section("firmware")
+    if fw is not None:  # a firmware flight's scenario: the vehicle is the autopilot of [firmware]'s instance
+        from bridge.firmware import ports
+        from bridge.flight import vehicle_of
+
+        instance = fw.instance or 0
+        vspec, profile, telemetry, n_inputs = vehicle_of(fw, instance), "uav", None, 2
+        if args.link is None:
+            args.link = ports(fw.autopilot, instance).stack_url(fw.autopilot)
+    elif vspec is None or stack_spec is None:
+        raise ScenarioError(f"{scenario.source}: fmulink stack needs [vehicle] and [stack] tables (or [firmware])")
+    if fw is None:  # the FMU is read for its variable names only (the mapping's configuration); nothing is stepped
+        plants = open_plants(scenario)
+        try:
+            plant = plants[vspec.plant or scenario.main_plant.name]
+            profile = resolve_profile(vspec, plant)
+            telemetry = vehicle_telemetry(vspec, plant) if profile == "generic" else None
+            n_inputs = len(vehicle_inputs(vspec, plant))
+        finally:
+            for p in plants.values():
+                p.close()
+    if args.link is None:
+        raise ScenarioError("fmulink stack: --link URL is required (udpin://127.0.0.1:14540, tcpout://127.0.0.1:5760)")
     options = _link_options(args, scenario.simulation.seed)
     stack = client(stack_spec, vspec, args.link, profile=profile, telemetry=telemetry, n_inputs=n_inputs,
                    realtime=not args.lockstep, duration=args.duration, options=options,
@@ -497,16 +517,19 @@ def _cmd_run(args) -> int:
             scenario = scenario.replace_plant(args.plant, Path.cwd())
     scenario = _overrides(scenario, args)
     options = _link_options(args, scenario.simulation.seed)
-    outcome = execute(scenario, Path(args.out) if args.out else None, options)
+    log = (lambda m: print(f"flight: {m}", flush=True)) if scenario.section("firmware") and not args.json else None
+    outcome = execute(scenario, Path(args.out) if args.out else None, options, log=log, firmware=args.firmware)
     return _finish(args, outcome.summary)
 
 
 def _cmd_campaign(args) -> int:
+    import shlex
     import time
     from functools import partial
 
     from bridge import scenario as sc
     from bridge.sitl import execute
+    from cosim import report
     from cosim.campaign import campaign, run_seed
     from cosim.expect import spread
 
@@ -518,43 +541,78 @@ def _cmd_campaign(args) -> int:
                             "not --no-isolate")
     out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-campaign-{time.strftime('%Y%m%d-%H%M%S')}"
     seeds = [args.seed + i for i in range(args.seeds)]
-    outcomes = campaign(partial(run_seed, scenario, str(out.resolve()), isolate=not args.no_isolate, execute=execute),
+    fly = partial(execute, firmware=args.firmware)
+    # a firmware flight serves its plant in the compiled physics loop, in the run's own process (the firmware,
+    # the part that may crash, is a process of its own): its FMU is not put in a child process
+    isolate = not args.no_isolate and scenario.section("firmware") is None
+    outcomes = campaign(partial(run_seed, scenario, str(out.resolve()), isolate=isolate, execute=fly),
                         seeds, args.workers, args.scheduler)
+
+    def rerun(seed: int) -> str:
+        extra = [f"--firmware {shlex.quote(args.firmware)}"] if args.firmware else []
+        return " ".join(["fmulink run", shlex.quote(args.scenario), f"--seed {seed}", *extra,
+                         f"--out {shlex.quote(str(out / f'rerun-seed-{seed}'))}"])
+
     runs = []
     for o in outcomes:
+        folder = (out / f"seed-{o.item}").resolve()
         if o.ok:
             s = o.value
             verdict = ""
             if s.get("expectations"):
                 verdict = f", expectations: {s['expectations_failed']} of {len(s['expectations'])} failed"
             print(f"seed {o.item}: ok, {s['steps']} steps, {s['sim_time_s']:g} s simulated{verdict}: {s['results']}")
-            runs.append({"seed": o.item, "status": "ok", "folder": s["folder"], "stepping": s.get("stepping"),
-                         **({"drawn": s["drawn"]} if s.get("drawn") else {}),
-                         **({"expectations_failed": s["expectations_failed"]} if "expectations_failed" in s else {})})
+            runs.append({"seed": o.item, "status": "ok", "folder": s["folder"], "summary": s})
         else:
             print(f"seed {o.item}: FAILED: {o.error}")
-            runs.append({"seed": o.item, "status": "failed", "error": o.error,
-                         "folder": str((out / f"seed-{o.item}").resolve())})
+            on_disk = folder / "summary.json"  # what the failed run recorded (its verdicts too)
+            try:
+                s = json.loads(on_disk.read_text()) if on_disk.is_file() else None
+            except ValueError:
+                s = None
+            runs.append({"seed": o.item, "status": "failed", "error": o.error, "folder": str(folder), "summary": s})
     failed = [r for r in runs if r["status"] == "failed"]
-    judged = [(o.item, o.value["expectations"]) for o in outcomes if o.ok and o.value.get("expectations")]
+    judged = [(r["seed"], r["summary"]["expectations"]) for r in runs
+              if r["status"] == "ok" and r["summary"].get("expectations")]
     verdicts = spread([e for _, e in judged], [seed for seed, _ in judged])
     for v in verdicts:
         print(f"{v['name']}: passed on {v['passed']} of {v['runs']} seeds"
               + (f" (failed: {', '.join(map(str, v['failed_seeds'][:10]))}"
                  f"{' ...' if len(v['failed_seeds']) > 10 else ''})" if v["failed_seeds"] else "")
-              + (f"; measured min {v['min']:.4g}, median {v['median']:.4g}, p95 {v['p95']:.4g}, max {v['max']:.4g}"
-                 if v.get("median") is not None else ""))
+              + (f"; measured min {v['min']:.4g}, mean {v['mean']:.4g}, p50 {v['p50']:.4g}, p95 {v['p95']:.4g}, "
+                 f"max {v['max']:.4g}" if v.get("median") is not None else ""))
     unmet = sorted({s for v in verdicts for s in v["failed_seeds"]})
+    rep = report.build(runs, rerun)
+    files = report.write(rep, out, scenario.name)
+    for w in rep["worst"][:5]:
+        why = w.get("error") or ", ".join(w["expectations_failed"])
+        print(f"worst: seed {w['seed']} ({why}): {w['command']}")
+    print(f"report:  {files['report']}" + (f"\nplot:    {files['plot']}" if "plot" in files else ""))
+    if args.junit:
+        report.junit(runs, scenario.name, args.junit, rerun)
     if args.json:
+        table = [{k: v for k, v in r.items() if k != "summary"} | _run_row(r) for r in runs]
         print(json.dumps({"status": "incomplete" if failed else "ok", "runs": len(runs), "failed": len(failed),
-                          "folder": str(out.resolve()), "results": runs, "expectations": verdicts,
-                          "seeds_failing_expectations": unmet}))
+                          "folder": str(out.resolve()), "results": table, "expectations": verdicts,
+                          "seeds_failing_expectations": unmet, "metrics": rep["metrics"], "worst": rep["worst"],
+                          **files}))
     if failed:
         first = "; ".join(f"seed {r['seed']}: {r['error']}" for r in failed[:3])
         print(f"fmulink: error: {len(failed)} of {len(runs)} runs failed: " + " ".join(first.split())
               + (f" (and {len(failed) - 3} more)" if len(failed) > 3 else ""), file=sys.stderr)
         return 2
     return 1 if unmet else 0
+
+
+def _run_row(r: dict) -> dict:
+    """The JSON of one campaign run beside its seed and status: stepping, drawn values, verdict count."""
+    s = r.get("summary") or {}
+    out = {"stepping": s.get("stepping")} if r["status"] == "ok" else {}
+    if s.get("drawn"):
+        out["drawn"] = s["drawn"]
+    if "expectations_failed" in s:
+        out["expectations_failed"] = s["expectations_failed"]
+    return out
 
 
 def _cmd_check(args) -> int:

@@ -35,8 +35,9 @@ working directory in the run folder), waits until the firmware takes clients (Ar
 SERIAL0, which it waits for before it steps) or is in lockstep (PX4), and hands the test ``url``
 (pymavlink: ``tcp:127.0.0.1:5760`` or ``udpin:127.0.0.1:14540``), ``stack_url`` (for ``fmulink
 stack --link``), ``folder`` (the physics run folder: a client that writes its tlog to
-``folder / "mavlink.tlog"`` gets its events checked beside the physics' truth). The autopilots'
-default ports are used: one firmware run at a time.
+``folder / "mavlink.tlog"`` gets its events checked beside the physics' truth) and ``system`` (the
+autopilot's MAVLink system id). Each firmware run takes a free instance and its ports
+(:mod:`bridge.firmware`), so tests may fly firmware in parallel.
 
 ``fmulink_expect(run, expectations)`` evaluates ``[[expect]]`` entries (TOML text, a scenario file,
 or None for the run's own scenario) on a run folder (a handle or a path) and fails the test, with
@@ -46,9 +47,7 @@ the table, unless all pass; it returns the verdicts.
 from __future__ import annotations
 
 import json
-import os
 import shutil
-import signal
 import socket
 import subprocess
 import sys
@@ -180,94 +179,83 @@ def fmulink_vehicle(fmulink_run_dir):
 
 @dataclass
 class FirmwareRun:
-    """Firmware on fmulink's physics: clients open ``url`` (pymavlink) or ``stack_url`` (fmulink stack)."""
+    """Firmware on fmulink's physics: clients open ``url`` (pymavlink) or ``stack_url`` (fmulink stack) and
+    talk to MAVLink system ``system``."""
 
     autopilot: str
     url: str
     stack_url: str
     folder: Path
     physics: subprocess.Popen
-    firmware: subprocess.Popen
+    firmware: object  # bridge.firmware.Autopilot
     log: Path
+    instance: object  # bridge.firmware.Instance
+    system: int
 
     def stop(self, timeout: float = 10.0) -> dict:
         """SIGTERM to the firmware's and the physics' process groups (SIGKILL after ``timeout`` s); the
         physics run's summary."""
-        for p in (self.firmware, self.physics):
-            _stop_group(p, timeout)
+        self.firmware.stop(timeout)
+        _stop_group(self.physics, timeout)
+        self.instance.release()
         summary = self.folder / "summary.json"
         return json.loads(summary.read_text()) if summary.is_file() else {"status": "error"}
 
 
 def _stop_group(p: subprocess.Popen, timeout: float) -> None:
-    if p.poll() is None:
-        try:
-            os.killpg(p.pid, signal.SIGTERM)
-        except ProcessLookupError:
-            return
-        try:
-            p.wait(timeout)
-        except subprocess.TimeoutExpired:
-            os.killpg(p.pid, signal.SIGKILL)
-            p.wait()
+    from bridge.firmware import stop_group
 
-
-def _firmware_command(autopilot: str) -> tuple[list[str], dict]:
-    if autopilot == "ardupilot":
-        binary = os.environ.get("FMULINK_ARDUCOPTER")
-        if not binary:
-            pytest.skip("FMULINK_ARDUCOPTER (an ArduCopter SITL binary) is not set: firmware flights need an "
-                        "ArduPilot SITL build")
-        defaults = os.environ.get("FMULINK_ARDUCOPTER_DEFAULTS") or str(
-            Path(binary).resolve().parents[3] / "Tools" / "autotest" / "default_params" / "copter.parm")
-        if not Path(defaults).is_file():
-            pytest.skip(f"no copter.parm for {binary}: set FMULINK_ARDUCOPTER_DEFAULTS")
-        return [binary, "--model", "JSON:127.0.0.1", "--speedup", "1", "--defaults", defaults, "-I0"], {}
-    build = os.environ.get("FMULINK_PX4")
-    if not build:
-        pytest.skip("FMULINK_PX4 (a PX4 SITL build folder) is not set: firmware flights need a PX4 SITL build")
-    return [str(Path(build) / "bin" / "px4"), "-d", str(Path(build) / "etc")], {"PX4_SIM_MODEL": "none_iris"}
+    stop_group(p, timeout)
 
 
 @pytest.fixture
 def fmulink_firmware(fmulink_run_dir):
     """A factory: ``fmulink_firmware(autopilot, scenario=None, ready_timeout=120)``."""
+    from base.errors import ScenarioError
+    from bridge.firmware import READY_TEXT, Autopilot, FirmwareSpec, claim_instance, system_id
+
     started: list[FirmwareRun] = []
 
     def start(autopilot: str, scenario: str | None = None, ready_timeout: float = 120.0) -> FirmwareRun:
         if autopilot not in ("ardupilot", "px4"):
             raise ValueError(f"autopilot is ardupilot or px4, got {autopilot!r}")
-        command, env = _firmware_command(autopilot)
+        spec = FirmwareSpec(autopilot=autopilot, ready_timeout=ready_timeout)
+        try:
+            binary = spec.located()
+            if autopilot == "ardupilot":
+                spec.parameter_files(binary)
+        except ScenarioError as e:
+            pytest.skip(f"no {autopilot} firmware for this test: {e}")
+        instance = claim_instance(autopilot)
         folder = fmulink_run_dir / "physics"
-        work = fmulink_run_dir / "firmware"
-        work.mkdir(exist_ok=True)
-        log = fmulink_run_dir / "firmware.log"
         physics = subprocess.Popen([sys.executable, "-m", "fmulink", "physics", "--autopilot", autopilot, "--out",
-                                    str(folder), "--stop-time", "3000", "--json"]
+                                    str(folder), "--stop-time", "3000", "--port", str(instance.ports.physics), "--json"]
                                    + (["--scenario", scenario] if scenario else []),
                                    stdout=(fmulink_run_dir / "physics.log").open("w"), stderr=subprocess.STDOUT,
                                    stdin=subprocess.DEVNULL, start_new_session=True)
-        firmware = subprocess.Popen(command, cwd=work, env=dict(os.environ, **env), stdout=log.open("w"),
-                                    stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
-        run = FirmwareRun(autopilot, "tcp:127.0.0.1:5760" if autopilot == "ardupilot" else "udpin:127.0.0.1:14540",
-                          "tcpout://127.0.0.1:5760" if autopilot == "ardupilot" else "udpin://127.0.0.1:14540",
-                          folder, physics, firmware, log)
+        firmware = Autopilot(spec, binary, instance, fmulink_run_dir)
+        firmware.start()
+        p = instance.ports
+        run = FirmwareRun(autopilot, f"tcp:127.0.0.1:{p.mavlink}" if autopilot == "ardupilot"
+                          else f"udpin:127.0.0.1:{p.mavlink}", p.stack_url(autopilot), folder, physics, firmware,
+                          firmware.log_path, instance, system_id(autopilot, instance.number))
         started.append(run)
         deadline = time.monotonic() + ready_timeout
 
         def ready() -> bool:
             if autopilot == "ardupilot":  # ArduCopter SITL waits for a client on SERIAL0 before it steps
-                return "Waiting for connection" in log.read_text(errors="replace")
+                return firmware.said(READY_TEXT)
             return (folder / "summary.json").is_file()  # the physics writes it once in lockstep with PX4
 
         while not ready():
-            for p, what in ((physics, "fmulink physics"), (firmware, autopilot)):
-                if p.poll() is not None:
-                    raise RuntimeError(f"{what} ended (exit {p.returncode}) before the flight: "
-                                       + log.read_text()[-1500:])
+            if physics.poll() is not None:
+                raise RuntimeError(f"fmulink physics ended (exit {physics.returncode}) before the flight: "
+                                   + (fmulink_run_dir / "physics.log").read_text()[-1500:])
+            if not firmware.alive():
+                raise RuntimeError(str(firmware.died("before the flight")))
             if time.monotonic() > deadline:
                 raise TimeoutError(f"{autopilot} was not ready for a client within {ready_timeout:g} s: "
-                                   + log.read_text(errors="replace")[-1500:])
+                                   + firmware.tail())
             time.sleep(0.1)
         return run
 

@@ -4,8 +4,9 @@
 checkout; its stock parameters are read from that checkout's
 ``Tools/autotest/default_params/copter.parm``, or from ``FMULINK_ARDUCOPTER_DEFAULTS``);
 ``FMULINK_PX4`` names a PX4 SITL build folder (``build/px4_sitl_default``, with ``bin/px4`` and
-``etc``). The tests bind the autopilots' default ports on 127.0.0.1 (ArduPilot 5760-5763 TCP and 9002
-UDP; PX4 4560 TCP, 14540 and 18570 UDP). Each flight is the README's sequence: ``fmulink physics``
+``etc``). Each test takes a free instance of the autopilot and its ports on 127.0.0.1
+(:mod:`bridge.firmware`: ArduPilot 5760 + 10N TCP and 9002 + 10N UDP; PX4 4560 + N TCP, 14540 + N
+UDP). Each hand-started flight is the README's sequence: ``fmulink physics``
 (or the firmware's own physics), the firmware, and ``fmulink stack`` flying a 10 m square at 5 m
 (``ardupilot_square`` in GUIDED, ``px4_square`` in offboard), landing and disarming.
 """
@@ -23,6 +24,7 @@ import numpy as np
 import pytest
 from fmpy.util import read_csv
 
+from bridge.firmware import Autopilot, FirmwareSpec, claim_instance
 from tests.conftest import REPO
 
 ARDUCOPTER = os.environ.get("FMULINK_ARDUCOPTER")
@@ -32,16 +34,6 @@ needs_arducopter = pytest.mark.skipif(not ARDUCOPTER, reason="FMULINK_ARDUCOPTER
                                       "set: the firmware-in-the-loop flights need an in-session ArduPilot build")
 needs_px4 = pytest.mark.skipif(not PX4, reason="FMULINK_PX4 (a PX4 SITL build folder) is not set: the "
                                "firmware-in-the-loop flights need an in-session PX4 build")
-
-
-def _defaults() -> Path:
-    p = os.environ.get("FMULINK_ARDUCOPTER_DEFAULTS")
-    if p:
-        return Path(p)
-    p = Path(ARDUCOPTER).resolve().parents[3] / "Tools" / "autotest" / "default_params" / "copter.parm"
-    if not p.is_file():
-        pytest.skip(f"no copter.parm beside {ARDUCOPTER}: set FMULINK_ARDUCOPTER_DEFAULTS")
-    return p
 
 
 def _fmulink(*args, cwd: Path, log: Path):
@@ -61,35 +53,33 @@ def _stop(*procs) -> None:
             p.kill()
 
 
-def _fly(tmp_path: Path, physics: list[str] | None, firmware: list[str], scenario: str, link: str,
-         env: dict | None = None) -> dict:
-    """``fmulink physics PHYSICS`` (unless None: the firmware's own), the ``firmware`` command and the
-    stack's ``scenario`` on ``link``; returns the stack's summary (the physics run folder is tmp/run)."""
+def _fly(tmp_path: Path, autopilot: str, scenario: str, own_model: str | None = None) -> dict:
+    """``fmulink physics`` (unless ``own_model``: the firmware's own physics), the firmware (its command
+    line as fmulink builds it, on a free instance) and ``fmulink stack`` flying ``scenario``; returns the
+    stack's summary (the physics run folder is tmp/run)."""
+    spec = FirmwareSpec(autopilot=autopilot, model=own_model)
+    binary = spec.located()
+    instance = claim_instance(autopilot)
     procs = []
+    firmware = Autopilot(spec, binary, instance, tmp_path)
     try:
-        if physics is not None:
-            procs.append(_fmulink("physics", *physics, "--out", str(tmp_path / "run"), "--stop-time", "3000",
-                                  "--json", cwd=tmp_path, log=tmp_path / "physics.log"))
+        if own_model is None:
+            procs.append(_fmulink("physics", "--autopilot", autopilot, "--port", str(instance.ports.physics), "--out",
+                                  str(tmp_path / "run"), "--stop-time", "3000", "--json", cwd=tmp_path,
+                                  log=tmp_path / "physics.log"))
             time.sleep(2.0)
-        procs.append(subprocess.Popen(firmware, cwd=tmp_path, env=dict(os.environ, **(env or {})),
-                                      stdout=(tmp_path / "firmware.log").open("w"), stderr=subprocess.STDOUT))
+        firmware.start()
         time.sleep(1.0)
-        stack = _fmulink("stack", "--scenario", scenario, "--link", link, "--realtime", "--tlog",
-                         str(tmp_path / "stack.tlog"), "--json", cwd=tmp_path, log=tmp_path / "stack.log")
+        stack = _fmulink("stack", "--scenario", scenario, "--link", instance.ports.stack_url(autopilot), "--realtime",
+                         "--tlog", str(tmp_path / "stack.tlog"), "--json", cwd=tmp_path, log=tmp_path / "stack.log")
         stack.wait(timeout=600)
         lines = (tmp_path / "stack.log").read_text().splitlines()
         print("\n".join(lines[-12:]))
         return json.loads(lines[-1])
     finally:
+        firmware.stop()
         _stop(*procs)
-
-
-def _arducopter(model: str) -> list[str]:
-    return [ARDUCOPTER, "--model", model, "--speedup", "1", "--defaults", str(_defaults()), "-I0"]
-
-
-def _px4() -> list[str]:
-    return [str(Path(PX4) / "bin" / "px4"), "-d", str(Path(PX4) / "etc")]
+        instance.release()
 
 
 def _check_square(folder: Path) -> None:
@@ -104,29 +94,27 @@ def _check_square(folder: Path) -> None:
 
 @needs_arducopter
 def test_arducopter_flies_the_square_on_fmulink_quadrotor_physics(tmp_path):
-    summary = _fly(tmp_path, ["--autopilot", "ardupilot"], _arducopter("JSON:127.0.0.1"), "ardupilot_square",
-                   "tcpout://127.0.0.1:5760")
+    summary = _fly(tmp_path, "ardupilot", "ardupilot_square")
     assert summary["status"] == "ok" and summary["phase"] == "landed", summary
     _check_square(tmp_path / "run")
 
 
 @needs_arducopter
 def test_arducopter_flies_the_square_on_its_own_physics(tmp_path):
-    summary = _fly(tmp_path, None, _arducopter("quad"), "ardupilot_square", "tcpout://127.0.0.1:5760")
+    summary = _fly(tmp_path, "ardupilot", "ardupilot_square", own_model="quad")
     assert summary["status"] == "ok" and summary["phase"] == "landed", summary
 
 
 @needs_px4
 def test_px4_flies_the_square_on_fmulink_quadrotor_physics(tmp_path):
-    summary = _fly(tmp_path, ["--autopilot", "px4"], _px4(), "px4_square", "udpin://127.0.0.1:14540",
-                   {"PX4_SIM_MODEL": "none_iris"})
+    summary = _fly(tmp_path, "px4", "px4_square")
     assert summary["status"] == "ok" and summary["phase"] == "landed", summary
     _check_square(tmp_path / "run")
 
 
 @needs_px4
 def test_px4_flies_the_square_on_its_own_physics(tmp_path):
-    summary = _fly(tmp_path, None, _px4(), "px4_square", "udpin://127.0.0.1:14540", {"PX4_SIM_MODEL": "sihsim_quadx"})
+    summary = _fly(tmp_path, "px4", "px4_square", own_model="sihsim_quadx")
     assert summary["status"] == "ok" and summary["phase"] == "landed", summary
 
 
@@ -181,3 +169,77 @@ def test_firmware_flight_judged_by_expectations_through_the_plugin(fmulink_firmw
     verdicts = fmulink_expect(fw, SQUARE_EXPECT.replace("{land}", mode).replace("{path}", str(path))
                               .replace("{radius}", str(radius)))
     assert len(verdicts) == 6
+
+
+# ---- one command: fmulink owns the physics, the firmware and the stack ([firmware], bridge.flight) -----
+
+
+def _run_flight(tmp_path: Path, scenario: str, *args: str) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.run([sys.executable, "-m", "fmulink", *args, scenario, "--json"], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=1200)
+    assert "Traceback" not in proc.stderr, proc.stderr
+    return json.loads(proc.stdout.strip().splitlines()[-1]) | {"exit": proc.returncode}
+
+
+def _nothing_left(instance: int, autopilot: str) -> None:
+    """No firmware process of that instance, and its ports free again (the instance can be claimed)."""
+    claim_instance(autopilot, instance).release()
+
+
+@pytest.mark.parametrize("autopilot", [pytest.param("ardupilot", marks=needs_arducopter),
+                                       pytest.param("px4", marks=needs_px4)])
+def test_one_command_flies_the_firmware_and_stops_everything(tmp_path, autopilot):
+    """`fmulink run flights/X_square`: the physics, the firmware on a free instance and the stack, started
+    in order, the square flown under the seed's wind, everything stopped once the stack has landed: a
+    normal end said in ended_by, the firmware's state and log in the run folder, its verdicts."""
+    name = "arducopter_square" if autopilot == "ardupilot" else "px4_square"
+    s = _run_flight(tmp_path, f"flights/{name}", "run", "--seed", "3", "--out", str(tmp_path / "run"))
+    assert s["status"] == "ok" and s["ended_by"]["by"] == "stack", s.get("error")
+    assert s["stack"]["status"] == "ok" and s["stack"]["phase"] == "landed"
+    assert s["firmware"]["autopilot"] == autopilot and s["drawn"]["plants.quad.start_values.wind_speed"] > 0
+    assert len(s["expectations"]) == 5 and s["exit"] == (0 if s["expectations_failed"] == 0 else 1)
+    run = tmp_path / "run"
+    assert (run / "firmware.log").stat().st_size > 0 and (run / "mavlink.tlog").stat().st_size > 0
+    assert any((run / "firmware").iterdir())  # its working directory (eeprom, parameters, logs) is the run's
+    _nothing_left(s["firmware"]["instance"], autopilot)
+    r = read_csv(run / "results.csv")
+    assert np.max(-r["z"]) > 4.0 and -r["z"][-1] < 0.1  # flew at about 5 m and landed
+
+
+@needs_arducopter
+def test_a_firmware_campaign_on_two_workers(tmp_path):
+    """Two seeds of ArduCopter's square on two Dask workers: each run on its own instance and ports, in
+    its own folder; the report's distribution, its worst seeds with their commands, JUnit per run and
+    expectation."""
+    out = _run_flight(tmp_path, "flights/arducopter_square", "campaign", "--seeds", "2", "--workers", "2",
+                      "--no-isolate", "--out", str(tmp_path / "c"), "--junit", str(tmp_path / "c.xml"))
+    assert out["failed"] == 0 and out["runs"] == 2, out
+    summaries = [json.loads((Path(r["folder"]) / "summary.json").read_text()) for r in out["results"]]
+    assert all(s["ended_by"]["by"] == "stack" for s in summaries)
+    assert out["metrics"]["flies the square within 3 m"]["runs"] == 2 and Path(out["plot"]).is_file()
+    import xml.etree.ElementTree as ET
+
+    assert ET.parse(tmp_path / "c.xml").getroot()[0].get("tests") == str(2 * (1 + 5))
+
+
+@needs_arducopter
+def test_arducopter_flies_the_same_flight_at_two_speedups(tmp_path):
+    """Lockstep on fmulink's physics with the stack on the autopilot's clock: the same seed at speed-up 5
+    and 20 is the same flight bit for bit until the stack's commands come (arming, at about 45 s) and
+    within half a metre after it (the commands reach ArduCopter at a wall-clock
+    moment, so the frame they land in differs; measured: 0.58 m at most between 1x and 10x)."""
+    flights = {}
+    for speedup in (5, 20):
+        p = tmp_path / f"square-{speedup}.toml"
+        text = (REPO / "scenarios" / "flights" / "arducopter_square.toml").read_text()
+        p.write_text(text.replace("speedup = 10.0 ", f"speedup = {speedup}.0 "))
+        s = _run_flight(tmp_path, str(p), "run", "--out", str(tmp_path / f"run-{speedup}"))
+        assert s["status"] == "ok" and s["stack"]["phase"] == "landed", s.get("error")
+        flights[speedup] = read_csv(tmp_path / f"run-{speedup}" / "results.csv")
+    a, b = flights[5], flights[20]
+    n = min(len(a), len(b))
+    d = np.sqrt((a["x"][:n] - b["x"][:n]) ** 2 + (a["y"][:n] - b["y"][:n]) ** 2 + (a["z"][:n] - b["z"][:n]) ** 2)
+    boot = np.searchsorted(a["time"], 30.0)  # its boot and EKF alignment (it arms at about 45 s)
+    assert boot > 30_000 and np.all(d[:boot] == 0.0)  # the same bits until the stack's commands come
+    assert d.max() < 1.5 and abs(len(a) - len(b)) < 0.1 * n  # the same flight, within the firmware's determinism

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from fmpy.util import read_csv
 
-from base.errors import LinkClosed, LinkError
+from base.errors import LinkClosed
 from bridge import scenario as sc
 from bridge.channel import MAV, Channel
 from bridge.links import open_link
@@ -151,14 +151,16 @@ def test_ardupilot_json_frame_loops_agree_bit_for_bit(tmp_path, monkeypatch):
         c = Client(port)
         replies = [c.frame(k, pwm[i]) for i, k in enumerate(counts)]
         thread.join(10)
-        assert out["error"].outcome.summary["stepping"] == loop  # the peer went quiet: the run ends
+        summary = out["outcome"].summary  # the peer went quiet: the run ends, normally
+        assert summary["stepping"] == loop and summary["ended_by"]["by"] == "autopilot"
         got[loop] = replies, (tmp_path / loop / "run" / "results.csv").read_bytes()
     assert got["compiled"][0] == got["python"][0]
     assert got["compiled"][1] == got["python"][1] and got["compiled"][1].count(b"\n") == 198  # header, t = 0, 196 steps
 
 
 def test_ardupilot_json_sigterm_keeps_every_frame_served(tmp_path):
-    """`kill` of a served physics run (the frames in C): every step taken is in results.csv and the summary."""
+    """`kill` of a served physics run (the frames in C): a normal end (the run it served is over), every
+    step taken in results.csv and the summary."""
     import os
     import signal
     import subprocess
@@ -179,21 +181,25 @@ def test_ardupilot_json_sigterm_keeps_every_frame_served(tmp_path):
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=30)
     summary = json.loads(out.strip().splitlines()[-1])
-    assert proc.returncode != 0 and "Traceback" not in err
-    assert summary["status"] == "incomplete" and summary["stepping"] == "compiled"
+    assert proc.returncode == 0 and "Traceback" not in err, err
+    assert summary["status"] == "ok" and summary["stepping"] == "compiled"
+    assert summary["ended_by"]["by"] == "signal"
     assert summary["steps"] == summary["physics"]["frames"] == 1233
     assert len(read_csv(tmp_path / "run" / "results.csv")) == 1234
 
 
-def test_ardupilot_json_dead_peer_ends_the_run_with_its_recording(tmp_path, frames):
+def test_ardupilot_json_peer_that_stops_ends_the_run_normally(tmp_path, frames):
+    """ArduPilot stopped (no packet for the peer timeout): a normal end, said in ended_by, every frame kept."""
     port, thread, out = _served(tmp_path, 60.0, peer_timeout=0.5)
     c = Client(port)
     for k in range(101):
         c.frame(k, [1000] * 4)
-    thread.join(10)  # the server gives up 0.5 s after the last packet
-    assert isinstance(out.get("error"), LinkError) and "ArduPilot is gone" in str(out["error"])
-    summary = out["error"].outcome.summary
-    assert summary["status"] == "incomplete" and summary["steps"] == 100
+    thread.join(10)  # the server ends 0.5 s after the last packet
+    assert "error" not in out, out
+    summary = out["outcome"].summary
+    assert summary["status"] == "ok" and summary["steps"] == 100
+    assert summary["ended_by"]["by"] == "autopilot" and "ArduPilot stopped" in summary["ended_by"]["reason"]
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["complete"] is True
     assert len(read_csv(tmp_path / "run" / "results.csv")) == 101
 
 
@@ -324,7 +330,7 @@ def test_px4_hil_lockstep_loops_agree_bit_for_bit(tmp_path, monkeypatch):
     assert got["compiled"][1] == got["python"][1]
 
 
-def test_px4_hil_client_that_disconnects_ends_the_run_with_its_recording(tmp_path):
+def test_px4_hil_client_that_disconnects_ends_the_run_normally(tmp_path):
     px4, thread, out = _served_px4(tmp_path, 60.0, peer_timeout=2.0)
     answered = 0
     while answered < 50:
@@ -332,12 +338,13 @@ def test_px4_hil_client_that_disconnects_ends_the_run_with_its_recording(tmp_pat
             if m.get_type() == "HIL_SENSOR":
                 px4.send(px4.mav.hil_actuator_controls_encode(m.time_usec, [0.0] * 16, 129, 1))
                 answered += 1
-    px4.close()  # PX4 crashed or was stopped mid-run
+    px4.close()  # PX4 was stopped mid-run: it closes the simulator connection
     thread.join(10)
-    err = out.get("error")
-    assert isinstance(err, LinkError), out
-    summary = err.outcome.summary
-    assert summary["status"] == "incomplete" and 49 <= summary["steps"] <= 51
+    assert "error" not in out, out
+    summary = out["outcome"].summary
+    assert summary["status"] == "ok" and 49 <= summary["steps"] <= 51
+    assert summary["ended_by"] == {"by": "autopilot", "reason": "PX4 closed the simulator connection",
+                                   "time_s": summary["sim_time_s"]}
     assert len(read_csv(tmp_path / "run" / "results.csv")) == summary["steps"] + 1
 
 

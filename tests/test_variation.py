@@ -106,7 +106,8 @@ def test_a_campaign_draws_per_seed_keeps_the_overrides_and_reports_the_distribut
     the campaign names the seeds whose expectations failed, gives the measured values' distribution
     and exits 1."""
     p = write(tmp_path, VARIED + '[[expect]]\nname = "ends north of home"\nvalue = "px"\nmin = 0.0\nwhen = "at_end"\n')
-    code = main(["campaign", str(p), "--seeds", "10", "--no-isolate", "--out", str(tmp_path / "c"), "--json"])
+    code = main(["campaign", str(p), "--seeds", "10", "--no-isolate", "--out", str(tmp_path / "c"), "--json",
+                 "--junit", str(tmp_path / "c.xml")])
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     runs = {r["seed"]: r for r in out["results"]}
     assert len(runs) == 10 and len({json.dumps(r["drawn"], sort_keys=True) for r in runs.values()}) == 10
@@ -118,6 +119,26 @@ def test_a_campaign_draws_per_seed_keeps_the_overrides_and_reports_the_distribut
     assert 0 < v["passed"] < 10 and sorted(v["failed_seeds"]) == out["seeds_failing_expectations"]
     assert v["min"] < 0 <= v["max"] and v["min"] <= v["median"] <= v["p95"] <= v["max"]
     assert code == 1
+    # the report: each metric's distribution, the worst seeds with the command that re-flies each, JUnit
+    m = out["metrics"]["ends north of home"]
+    assert (m["runs"], m["min"], m["max"], m["p95"]) == (10, v["min"], v["max"], v["p95"]) and m["min"] <= m["mean"] <= m["max"]
+    assert out["metrics"]["sim_time_s"]["p50"] == 4.0
+    assert [w["seed"] for w in out["worst"]] == out["seeds_failing_expectations"]
+    report = json.loads(Path(out["report"]).read_text())
+    assert Path(out["plot"]).stat().st_size > 1000 and [r["seed"] for r in report["runs"]] == list(range(1, 11))
+    assert all(r["drawn"] == runs[r["seed"]]["drawn"] for r in report["runs"])
+    w = out["worst"][0]
+    assert w["command"] == f"fmulink run {p} --seed {w['seed']} --out {tmp_path / 'c' / ('rerun-seed-' + str(w['seed']))}"
+    assert main(w["command"].split()[1:] + ["--json"]) == 1  # the re-run fails the same expectation, on its own
+    again = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    first = json.loads((Path(runs[w["seed"]]["folder"]) / "summary.json").read_text())
+    assert again["expectations"] == first["expectations"]
+    import xml.etree.ElementTree as ET
+
+    suite = ET.parse(tmp_path / "c.xml").getroot()[0]
+    assert suite.get("tests") == "20" and suite.get("failures") == str(10 - v["passed"]) and suite.get("errors") == "0"
+    names = [c.get("name") for c in suite]
+    assert names[:2] == ["seed 1", "seed 1: ends north of home"]
 
 
 def test_a_campaign_of_mavlink_flight_tests_with_isolated_fmus(tmp_path, capsys):
@@ -130,3 +151,14 @@ def test_a_campaign_of_mavlink_flight_tests_with_isolated_fmus(tmp_path, capsys)
     for r in out["results"]:
         s = json.loads((Path(r["folder"]) / "summary.json").read_text())
         assert s["transport"] == "udp" and Path(s["tlog"]).is_file()
+
+
+def test_setting_the_seed_it_already_has_does_not_pin_later_draws(tmp_path):
+    """`fmulink campaign --seed 1` on a file whose seed is 1: each campaign seed still draws its own values
+    (the seed set first is not replayed as an edit after a later seed's draw)."""
+    p = write(tmp_path, VARIED)
+    s = sc.load(p)
+    same = s.with_simulation(seed=s.simulation.seed)
+    other = same.with_simulation(seed=s.simulation.seed + 1)
+    assert other.simulation.seed == s.simulation.seed + 1 and other.drawn != s.drawn
+    assert other.drawn == sc.load(p).with_simulation(seed=s.simulation.seed + 1).drawn

@@ -20,7 +20,8 @@ What this server does with each packet:
   time (``restarts``);
 - a packet of another size or magic: counted (``bad_size``, ``bad_magic``) and logged, not answered.
 The first packet is answered with the initial state. The run ends at the scenario's stop time, or
-with an error (recording kept) when no packet comes for ``peer_timeout`` s.
+when ArduPilot stops (no packet for ``peer_timeout`` s): a normal end, ``ended_by`` the autopilot
+(:mod:`.driver`).
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ from cosim.floats import Template
 from cosim.master import Master, RunResult
 
 from . import json_loop
-from .driver import PhysicsDriver, ended
+from .driver import AutopilotEnded, PhysicsDriver, serving
 from .json_loop import JsonLoop
 from .spec import PhysicsSpec
 
@@ -110,6 +111,7 @@ class ArduPilotJson:
             raise LinkError(f"{self.url}: cannot bind: {e.strerror or e}") from None
         self.port = self.sock.getsockname()[1]
         self.first: tuple[ServoPacket, tuple] | None = None
+        self.peer_ended = None  # () -> why the autopilot ended, or None: set by the autopilot's owner
 
     def close(self) -> None:
         self.sock.close()
@@ -149,6 +151,9 @@ class ArduPilotJson:
                 left = deadline - self.clock()
                 if left <= 0:
                     raise LinkError(f"{self.url}: no servo packet from ArduPilot within {self.spec.wait:g} s")
+                why = self.peer_ended() if self.peer_ended is not None else None
+                if why is not None:
+                    raise LinkError(f"{self.url}: {why}, before its first servo packet")
                 got = self._recv(min(left, 0.5))
                 if got is not None:
                     if got[0].frame_rate <= 0:
@@ -221,10 +226,8 @@ class ArduPilotJson:
                 self.log(f"ArduPilot restarted (frame {restart[0]}): plant reset")
                 (count, addr), _ = restart, session.finish(False)
                 session = master.start(observers)
-        except KeyboardInterrupt as e:
-            raise ended(session, e) from None
-        except FmulinkError as e:
-            raise ended(session, e)
+        except (KeyboardInterrupt, AutopilotEnded, FmulinkError) as e:
+            return serving(session, e)
         finally:
             self.stats.loop_s = self.clock() - t0
         return session.finish(True)
@@ -243,8 +246,7 @@ class ArduPilotJson:
             try:
                 data, addr = recv(65536)
             except socket.timeout:
-                if self.clock() - last_rx > self.spec.peer_timeout:
-                    self.no_packet(session)
+                self.silent(session, self.clock() - last_rx)
                 continue
             except OSError as e:
                 raise LinkError(f"{self.url}: receive failed: {e.strerror or e}") from None
@@ -278,10 +280,14 @@ class ArduPilotJson:
             return None
         return fields
 
-    def no_packet(self, session) -> None:
-        """Raise: no servo packet for the peer timeout."""
-        raise LinkError(f"{self.url}: no servo packet for {self.spec.peer_timeout:g} s at t = "
-                        f"{session.t_ns / 1e9:g} s: ArduPilot is gone")
+    def silent(self, session, seconds: float) -> None:
+        """ArduPilot has sent nothing for ``seconds``: raise :class:`AutopilotEnded` once its owner says it
+        ended (``peer_ended``) or after the peer timeout."""
+        why = self.peer_ended() if self.peer_ended is not None else None
+        if why is None and seconds > self.spec.peer_timeout:
+            why = f"no servo packet for {self.spec.peer_timeout:g} s: ArduPilot stopped"
+        if why is not None:
+            raise AutopilotEnded(why)
 
     def _send(self, data: bytes, addr) -> None:
         try:

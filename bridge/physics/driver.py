@@ -3,6 +3,13 @@
 A server (:class:`bridge.physics.ardupilot.ArduPilotJson`, :class:`bridge.physics.px4.Px4Hil`) takes
 ``(spec, host, log)``, waits for its autopilot in ``wait(scenario) -> scenario as run``, steps the master
 in ``serve(master, plant, observers)``, counts in ``stats`` and ``close``s.
+
+How a physics run ends (the summary's ``"ended_by"``): at the scenario's stop time; when its autopilot
+ended (PX4 closed the simulator connection, ArduPilot sent nothing for ``peer_timeout`` s, or whoever
+owns the autopilot said it ended: ``server.peer_ended``), ``{"by": "autopilot", "reason"}``; when its
+user stopped it (Ctrl-C, SIGTERM), ``{"by": "signal"}``. All three are normal ends (status ok, every
+step served recorded); an error (a send that fails, a plant that fails, a state that is not finite)
+ends it incomplete.
 """
 
 from __future__ import annotations
@@ -13,6 +20,31 @@ from base.errors import FmulinkError, Interrupted
 from cosim.master import Master, RunResult, Session
 
 from .spec import PhysicsSpec
+
+
+class AutopilotEnded(Exception):
+    """Raised inside a serve loop when its autopilot has ended (a normal end, not a :class:`FmulinkError`)."""
+
+    def __init__(self, reason: str):
+        super().__init__(reason)
+        self.reason = reason
+
+
+def finished(session: Session, by: str, reason: str) -> RunResult:
+    """The result of a serve loop that ended normally before its stop time (``by`` whom and why)."""
+    session.sample()  # a step the peer was answered for and not yet recorded
+    session.ended_by = {"by": by, "reason": reason, "time_s": session.t_ns / 1e9}
+    return session.finish(True)
+
+
+def serving(session: Session, error: BaseException) -> RunResult:
+    """What a serve loop's ``except`` makes of ``error``: the result of a normal end (the autopilot
+    ended, the user stopped the run), or raise the run's error with its partial result."""
+    if isinstance(error, AutopilotEnded):
+        return finished(session, "autopilot", error.reason)
+    if isinstance(error, KeyboardInterrupt):
+        return finished(session, "signal", "stopped by its user (Ctrl-C or SIGTERM)")
+    raise ended(session, error)
 
 
 def ended(session: Session, error: BaseException) -> FmulinkError:
@@ -75,4 +107,8 @@ class PhysicsDriver:
             return self.server.serve(master, self.plant, observers)
         finally:
             summary["physics"] = {"autopilot": self.spec.autopilot, **self.server.stats.__dict__}
+            self.server.close()
+
+    def close(self) -> None:
+        if self.server is not None:
             self.server.close()

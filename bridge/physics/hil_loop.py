@@ -137,8 +137,7 @@ class HilLoop:
                         return False
                     at = AT_STEP
                 elif rc == TIMEOUT:  # no controls for the peer timeout: PX4 is gone, as in the Python loop
-                    if quiet.seconds(server.stats.controls) > server.spec.peer_timeout:
-                        server.gone(self.s)
+                    server.silent(self.s, quiet.seconds(server.stats.controls))
                     at = AT_WAIT
                 elif rc == CLOSED:
                     server.channel.recv(0.0)  # the link sees it closed and says so

@@ -130,8 +130,7 @@ class JsonLoop:
                         return fields[2], self._sender()
                     continue
                 if rc == TIMEOUT:
-                    if quiet.seconds(lp.frames + lp.resent) > server.spec.peer_timeout:
-                        server.no_packet(self.s)
+                    server.silent(self.s, quiet.seconds(lp.frames + lp.resent))
                     continue
                 self._check(rc)
         finally:

@@ -16,8 +16,9 @@ Lockstep: once the first HIL_ACTUATOR_CONTROLS has come, each step waits for the
 the previous HIL_SENSOR, then applies them and steps the plant by the scenario's step (4 ms: PX4's
 IMU_INTEG_RATE 250 Hz), at ``[physics] speed`` times wall-clock time (1 by default, as PX4's own
 simulators run with PX4_SIM_SPEED_FACTOR unset; 0: as fast as PX4 answers); until then (PX4
-initialising) the plant steps at wall-clock pace with the motors off. The run ends at the scenario's stop time, or with an error (recording kept) when PX4
-sends no controls for ``peer_timeout`` s.
+initialising) the plant steps at wall-clock pace with the motors off. The run ends at the scenario's
+stop time, or when PX4 ends (it closes the connection, or sends no controls for ``peer_timeout`` s):
+a normal end, ``ended_by`` the autopilot (:mod:`.driver`).
 """
 
 from __future__ import annotations
@@ -26,13 +27,13 @@ import math
 import time
 from dataclasses import dataclass
 
-from base.errors import FmulinkError, Interrupted, LinkError
+from base.errors import FmulinkError, Interrupted, LinkClosed, LinkError
 from cosim.master import Master, RunResult
 
 from ..channel import MAV, Channel
 from ..links import open_link
 from . import hil_loop
-from .driver import PhysicsDriver, ended
+from .driver import AutopilotEnded, PhysicsDriver, finished, serving
 from .hil_loop import HilLoop
 from .spec import PhysicsSpec
 
@@ -62,6 +63,7 @@ class Px4Hil:
         self.stats = HilStats()
         self.state_interval_us = 0  # HIL_STATE_QUATERNION: every step until PX4 asks otherwise
         self._controls = None
+        self.peer_ended = None  # () -> why the autopilot ended, or None: set by the autopilot's owner
 
     def close(self) -> None:
         self.channel.close()
@@ -83,6 +85,9 @@ class Px4Hil:
                 if any(m.get_type() == "HEARTBEAT" for m in msgs):
                     self.log("PX4 connected")
                     return
+                why = self.peer_ended() if self.peer_ended is not None else None
+                if why is not None:
+                    raise LinkError(f"{self.url}: {why}, before it connected")
                 if self.clock() > deadline:
                     raise LinkError(f"{self.url}: PX4 did not connect within {self.spec.wait:g} s")
         except KeyboardInterrupt:
@@ -190,10 +195,10 @@ class Px4Hil:
                     self._controls = None
                     self.await_controls(session)
                 self._step(session)
-        except KeyboardInterrupt as e:
-            raise ended(session, e) from None
-        except FmulinkError as e:
-            raise ended(session, e)
+        except LinkClosed:
+            return finished(session, "autopilot", "PX4 closed the simulator connection")
+        except (KeyboardInterrupt, AutopilotEnded, FmulinkError) as e:
+            return serving(session, e)
         finally:
             self.stats.loop_s = self.clock() - t0
         session.sample()
@@ -216,15 +221,18 @@ class Px4Hil:
         already gone)."""
         deadline = self.clock() + self.spec.peer_timeout - waited
         while self._controls is None:  # lockstep: the controls answering this HIL_SENSOR
-            if self.clock() > deadline:
-                self.gone(session)
+            self.silent(session, self.clock() - deadline + self.spec.peer_timeout)
             for m in self.channel.recv(0.05):
                 self._handle(m)
 
-    def gone(self, session) -> None:
-        """Raise: no controls for the peer timeout."""
-        raise LinkError(f"{self.url}: no HIL_ACTUATOR_CONTROLS for {self.spec.peer_timeout:g} s "
-                        f"at t = {session.t_ns / 1e9:g} s: PX4 is gone")
+    def silent(self, session, seconds: float) -> None:
+        """PX4 has sent no controls for ``seconds``: raise :class:`AutopilotEnded` once its owner says it
+        ended (``peer_ended``) or after the peer timeout."""
+        why = self.peer_ended() if self.peer_ended is not None else None
+        if why is None and seconds > self.spec.peer_timeout:
+            why = f"no HIL_ACTUATOR_CONTROLS for {self.spec.peer_timeout:g} s: PX4 stopped"
+        if why is not None:
+            raise AutopilotEnded(why)
 
     def _step(self, session) -> None:
         """The controls in hand (none yet: motors off) as the motor inputs, then one step."""

@@ -39,6 +39,8 @@
  * Faults (tunable parameters that scenario events set at a time; every default leaves the vehicle as
  * it is without them, bit for bit):
  *   motor_eff_i in [0, 1] scales motor i's thrust and drag torque (0: the motor has failed);
+ *   wind_speed (m/s) from wind_from (deg clockwise from north, where it blows from) adds a steady wind
+ *   (-cos, -sin) * speed to the wind inputs (exactly the inputs while the speed is 0);
  *   gust_n/e/d (m/s) add to the wind inputs; turbulence sigma (m/s) adds Dryden turbulence: per axis
  *   the first-order (MIL-F-8785C longitudinal) form, a Gauss-Markov process of variance sigma^2 and
  *   correlation length turbulence_length L at the airspeed V (at least 1 m/s), updated at each
@@ -62,6 +64,14 @@ static const double MOTOR_Y[4] = {1.0, -1.0, -1.0, 1.0};
 static const double MOTOR_YAW[4] = {1.0, 1.0, -1.0, -1.0}; /* counter-clockwise rotors yaw the body +z */
 
 static double clamp01(double u) { return u < 0.0 ? 0.0 : (u > 1.0 ? 1.0 : u); }
+
+/* the wind inputs with the steady wind of wind_speed from wind_from (the inputs alone while it is 0) */
+static double wind_north(const Model *m) {
+    return V(wind_speed) != 0.0 ? V(wind_n) - V(wind_speed) * cos(V(wind_from) * 0.017453292519943295) : V(wind_n);
+}
+static double wind_east(const Model *m) {
+    return V(wind_speed) != 0.0 ? V(wind_e) - V(wind_speed) * sin(V(wind_from) * 0.017453292519943295) : V(wind_e);
+}
 
 /* n = R(q) b: a body vector in NED */
 static void to_ned(const double *q, const double *b, double *n) {
@@ -99,7 +109,7 @@ static void derivatives(const Model *m, const double *s, double *ds, double *f_b
     }
     double fb[3] = {0.0, 0.0, -thrust}, fn[3];
     to_ned(q, fb, fn);
-    double va[3] = {v[0] - ((V(wind_n) + V(gust_n)) + V(turb_n)), v[1] - ((V(wind_e) + V(gust_e)) + V(turb_e)),
+    double va[3] = {v[0] - ((wind_north(m) + V(gust_n)) + V(turb_n)), v[1] - ((wind_east(m) + V(gust_e)) + V(turb_e)),
                     v[2] - ((V(wind_d) + V(gust_d)) + V(turb_d))};
     double speed = sqrt(va[0] * va[0] + va[1] * va[1] + va[2] * va[2]);
     double c = V(drag_lin) + V(drag_quad) * speed, mass = V(mass);
@@ -230,7 +240,7 @@ static void sample(Model *m, double t) {
  * barometer drift */
 static void disturb(Model *m, const double *s, double h) {
     if (V(turbulence) > 0.0) {
-        double wn = V(wind_n) + V(gust_n), we = V(wind_e) + V(gust_e), wd = V(wind_d) + V(gust_d);
+        double wn = wind_north(m) + V(gust_n), we = wind_east(m) + V(gust_e), wd = V(wind_d) + V(gust_d);
         double va = sqrt((s[3] - wn) * (s[3] - wn) + (s[4] - we) * (s[4] - we) + (s[5] - wd) * (s[5] - wd));
         double a = exp(-(va > 1.0 ? va : 1.0) * h / V(turbulence_length)), b = V(turbulence) * sqrt(1.0 - a * a);
         V(turb_n) = a * V(turb_n) + b * rng_normal2(m);

@@ -1,0 +1,354 @@
+"""The ``[firmware]`` table and the autopilot process fmulink owns: real ArduCopter or PX4 SITL
+firmware, started, watched and stopped by fmulink (:mod:`bridge.flight` flies it).
+
+    [firmware]
+    autopilot = "ardupilot"             # ardupilot (ArduCopter SITL) | px4 (PX4 SITL)
+    path = "~/ardupilot/build/sitl/bin/arducopter"   # the binary (ArduPilot) or the build folder (PX4,
+                                        # build/px4_sitl_default); default: --firmware PATH, else
+                                        # FMULINK_ARDUCOPTER / FMULINK_PX4
+    defaults = ["copter.parm"]          # ArduPilot: parameter files (default: the checkout's stock
+                                        # Tools/autotest/default_params/copter.parm, or FMULINK_ARDUCOPTER_DEFAULTS)
+    params = { SIM_WIND_SPD = 3.0 }     # parameters set at boot (ArduPilot: one more defaults file;
+                                        # PX4: PX4_PARAM_<NAME>, read by its rcS)
+    speedup = 10.0                      # simulated over wall-clock time: ArduPilot --speedup, PX4's lockstep
+                                        # pace (PX4_SIM_SPEED_FACTOR; 0: as fast as PX4 answers)
+    instance = "auto"                   # the first instance whose ports are free (or a number: -I N / -i N)
+    ready_timeout = 120.0               # wall s for the firmware to take its physics and its stack
+    model = "none_iris"                 # the firmware's physics: fmulink's by default (PX4: PX4_SIM_MODEL none_iris,
+                                        # an airframe that runs simulator_mavlink; ArduPilot: --model JSON);
+                                        # its own (PX4 "sihsim_quadx", ArduPilot "quad") for a comparison
+    args = []                           # more command-line arguments for the firmware
+
+Ports follow each autopilot's own instance rules (:func:`ports`): ArduPilot ``-I N``: MAVLink TCP
+5760 + 10N (SERIAL0, where the stack connects), JSON physics UDP 9002 + 10N; PX4 ``-i N``: simulator
+TCP 4560 + N, offboard MAVLink UDP 14540 + N (MAV_SYS_ID 1 + N). An instance is claimed with a lock
+file (``$TMPDIR/fmulink-instances``, held by an flock the kernel drops if the process dies) and
+only when its ports are free, so runs in parallel on one machine (campaign workers) never meet.
+
+:class:`Autopilot` is the process: its own process group, stdout and stderr in ``firmware.log``,
+its working directory (eeprom, logs, parameters) in the run folder, stopped with SIGTERM and then
+SIGKILL on every exit path.
+"""
+
+from __future__ import annotations
+
+import errno
+import fcntl
+import math
+import os
+import signal
+import socket
+import subprocess
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+from base.errors import FmulinkError, ScenarioError
+from base.tables import TableReader
+
+AUTOPILOTS = ("ardupilot", "px4")
+ENV = {"ardupilot": "FMULINK_ARDUCOPTER", "px4": "FMULINK_PX4"}  # where the firmware is found by default
+DEFAULTS_ENV = "FMULINK_ARDUCOPTER_DEFAULTS"
+MODELS = {"ardupilot": "JSON:127.0.0.1", "px4": "none_iris"}  # each firmware's physics when it is fmulink's
+MAX_INSTANCES = 32
+LOG = "firmware.log"
+READY_TEXT = "Waiting for connection"  # what ArduCopter SITL prints once it listens on SERIAL0 (it steps once a client is there)
+LOG_TAIL = 1500  # characters of firmware.log an error quotes
+
+
+@dataclass(frozen=True)
+class Ports:
+    """One instance's ports on 127.0.0.1."""
+
+    physics: int  # where fmulink's physics listens (ArduPilot UDP, PX4 TCP)
+    mavlink: int  # where the stack talks to the autopilot (ArduPilot TCP SERIAL0, PX4 UDP offboard)
+    bound: tuple[tuple[str, int], ...]  # every (udp|tcp, port) the instance binds, checked free before use
+
+    def stack_url(self, autopilot: str) -> str:
+        """The ``fmulink stack --link`` URL of this instance."""
+        return (f"tcpout://127.0.0.1:{self.mavlink}" if autopilot == "ardupilot"
+                else f"udpin://127.0.0.1:{self.mavlink}")
+
+
+def ports(autopilot: str, instance: int) -> Ports:
+    """The autopilot's own port rules for ``instance`` (ArduPilot SITL ``-I N``, PX4 SITL ``-i N``)."""
+    n = instance
+    if autopilot == "ardupilot":  # SERIAL0..2 on TCP 5760/5762/5763, RC in on UDP 5501, JSON on 9002, IRLock 9005
+        bound = (("tcp", 5760 + 10 * n), ("tcp", 5762 + 10 * n), ("tcp", 5763 + 10 * n), ("udp", 5501 + 10 * n),
+                 ("udp", 9002 + 10 * n), ("udp", 9003 + 10 * n), ("udp", 9005 + 10 * n))
+        return Ports(9002 + 10 * n, 5760 + 10 * n, bound)
+    # simulator TCP 4560, offboard 14540 / onboard 14580 / GCS 18570 (local ports of its MAVLink instances)
+    bound = (("tcp", 4560 + n), ("udp", 14540 + n), ("udp", 14580 + n), ("udp", 18570 + n))
+    return Ports(4560 + n, 14540 + n, bound)
+
+
+def system_id(autopilot: str, instance: int) -> int:
+    """The MAVLink system id the instance runs with (PX4's rcS sets MAV_SYS_ID = 1 + instance;
+    ArduPilot keeps SYSID_THISMAV 1 on every instance)."""
+    return 1 + instance if autopilot == "px4" else 1
+
+
+@dataclass(frozen=True)
+class FirmwareSpec:
+    """The ``[firmware]`` table of a scenario."""
+
+    autopilot: str = "ardupilot"
+    path: str | None = None  # resolved against the scenario's folder; None: the environment variable
+    defaults: tuple[str, ...] = ()
+    params: Mapping[str, float] = field(default_factory=dict)
+    speedup: float = 1.0
+    instance: int | None = None  # None: the first free one
+    ready_timeout: float = 120.0
+    model: str | None = None  # None: fmulink's physics (MODELS)
+    args: tuple[str, ...] = ()
+    base_dir: str = "."
+
+    def located(self, override: str | None = None) -> Path:
+        """The firmware (``override``: ``--firmware PATH``), or a :class:`ScenarioError` saying how to name it."""
+        where = override or self.path or os.environ.get(ENV[self.autopilot])
+        what = "an ArduCopter SITL binary" if self.autopilot == "ardupilot" else "a PX4 SITL build folder"
+        if not where:
+            raise ScenarioError(f"firmware.path: no {self.autopilot} firmware named: set firmware.path, --firmware "
+                                f"PATH or {ENV[self.autopilot]} ({what})")
+        p = Path(os.path.expanduser(where))
+        p = p if p.is_absolute() else (Path(self.base_dir) / p).resolve()
+        exe = p if self.autopilot == "ardupilot" else p / "bin" / "px4"
+        if not exe.is_file() or not os.access(exe, os.X_OK):
+            raise ScenarioError(f"firmware.path: {p} is not {what} (no executable {exe})")
+        return p
+
+    def parameter_files(self, binary: Path) -> list[Path]:
+        """ArduPilot's defaults files: the table's, or the stock copter.parm of the binary's checkout."""
+        if self.defaults:
+            files = [Path(d) if Path(d).is_absolute() else (Path(self.base_dir) / d).resolve() for d in self.defaults]
+        elif os.environ.get(DEFAULTS_ENV):
+            files = [Path(os.environ[DEFAULTS_ENV])]
+        else:
+            files = [binary.resolve().parents[3] / "Tools" / "autotest" / "default_params" / "copter.parm"]
+        for f in files:
+            if not f.is_file():
+                raise ScenarioError(f"firmware.defaults: no parameter file {f} (set firmware.defaults or {DEFAULTS_ENV})")
+        return files
+
+
+def parse_firmware(raw: Mapping[str, Any], source: str, base_dir: Path) -> FirmwareSpec:
+    r = TableReader(source, raw, "firmware", set(FirmwareSpec.__dataclass_fields__) - {"base_dir"})
+    kw: dict[str, Any] = {"base_dir": str(base_dir)}
+    autopilot = r.get("autopilot", (str,), "ardupilot or px4", required=True)
+    if autopilot not in AUTOPILOTS:
+        raise r.error("autopilot", f"expected one of {', '.join(AUTOPILOTS)}, got {autopilot!r}")
+    kw["autopilot"] = autopilot
+    for k in ("path", "model"):
+        if k in raw:
+            kw[k] = r.get(k, (str,), "a string")
+    if "defaults" in raw:
+        d = r.get("defaults", (str, list), "a parameter file or an array of them")
+        d = [d] if isinstance(d, str) else d
+        if not all(isinstance(x, str) for x in d):
+            raise r.error("defaults", f"expected file names, got {d!r}")
+        kw["defaults"] = tuple(d)
+    if "params" in raw:
+        p = r.get("params", (dict,), "a table NAME = number")
+        for name, v in p.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise r.error(f"params.{name}", f"expected a finite number, got {v!r}")
+            if not name.replace("_", "").isalnum() or len(name) > 16:
+                raise r.error(f"params.{name}", "expected a parameter name (letters, digits, _; at most 16)")
+        kw["params"] = dict(p)
+    if "speedup" in raw:
+        kw["speedup"] = float(r.get("speedup", (int, float), "a speed-up factor"))
+        least = 0.0 if autopilot == "px4" else 1.0
+        if not (kw["speedup"] >= least and math.isfinite(kw["speedup"])) or (autopilot == "px4" and 0 < kw["speedup"] < 0.1):
+            raise r.error("speedup", f"expected a factor >= {least:g}"
+                          + (" (0: as fast as PX4 answers)" if autopilot == "px4" else "") + f", got {kw['speedup']}")
+    if "instance" in raw:
+        i = r.get("instance", (int, str), '"auto" or an instance number')
+        if i != "auto" and not (isinstance(i, int) and 0 <= i < MAX_INSTANCES):
+            raise r.error("instance", f'expected "auto" or 0..{MAX_INSTANCES - 1}, got {i!r}')
+        kw["instance"] = None if i == "auto" else i
+    if "ready_timeout" in raw:
+        kw["ready_timeout"] = float(r.get("ready_timeout", (int, float), "seconds"))
+        if not kw["ready_timeout"] > 0:
+            raise r.error("ready_timeout", f"must be positive, got {kw['ready_timeout']}")
+    if "args" in raw:
+        a = r.get("args", (list,), "an array of strings")
+        if not all(isinstance(x, str) for x in a):
+            raise r.error("args", f"expected strings, got {a!r}")
+        kw["args"] = tuple(a)
+    return FirmwareSpec(**kw)
+
+
+class FirmwareSection:
+    """The ``[firmware]`` table as a scenario section (:class:`cosim.scenario.Section`); it needs the
+    ``[physics]`` table of the same autopilot (parsed before it), a ``[stack]`` (its mission; checked
+    by :mod:`bridge.scenario`) and no ``[vehicle]``: the vehicle is the autopilot."""
+
+    name = "firmware"
+
+    def parse(self, table: Mapping[str, Any], source: str, core, parsed) -> FirmwareSpec:
+        spec = parse_firmware(table, source, core.plants[0].base_dir if core.plants else Path.cwd())
+        physics = parsed.get("physics")
+        if physics is None:
+            raise ScenarioError(f"{source}: firmware: a firmware flight needs a [physics] table (autopilot = "
+                                f"{spec.autopilot!r}): the plant FMU the firmware flies on")
+        if physics.autopilot != spec.autopilot:
+            raise ScenarioError(f"{source}: firmware.autopilot: {spec.autopilot!r}, but physics.autopilot is "
+                                f"{physics.autopilot!r}")
+        if parsed.get("vehicle") is not None:
+            raise ScenarioError(f"{source}: vehicle: a firmware flight's vehicle is the autopilot; remove the "
+                                "[vehicle] table (the stack's target follows [firmware])")
+        return spec
+
+
+SECTION = FirmwareSection()
+
+
+# ---- instances -----------------------------------------------------------------------------------
+
+
+def _free(kind: str, port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM if kind == "tcp" else socket.SOCK_DGRAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+@dataclass
+class Instance:
+    """A claimed instance number: its ports are this run's until :meth:`release`."""
+
+    autopilot: str
+    number: int
+    ports: Ports
+    fd: int | None
+
+    def release(self) -> None:
+        if self.fd is not None:
+            os.close(self.fd)  # the flock goes with it
+            self.fd = None
+
+
+def lock_dir() -> Path:
+    d = Path(tempfile.gettempdir()) / "fmulink-instances"
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+def claim_instance(autopilot: str, wanted: int | None = None) -> Instance:
+    """The instance ``wanted``, or the first whose lock is free and whose ports nobody holds."""
+    candidates = [wanted] if wanted is not None else range(MAX_INSTANCES)
+    busy = []
+    for n in candidates:
+        fd = os.open(lock_dir() / f"{autopilot}-{n}.lock", os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as e:
+            os.close(fd)
+            if e.errno not in (errno.EWOULDBLOCK, errno.EAGAIN):
+                raise
+            busy.append(f"{n} (another fmulink run)")
+            continue
+        p = ports(autopilot, n)
+        taken = [f"{k} {port}" for k, port in p.bound if not _free(k, port)]
+        if taken:
+            os.close(fd)
+            busy.append(f"{n} ({', '.join(taken)} in use)")
+            continue
+        return Instance(autopilot, n, p, fd)
+    raise FmulinkError(f"firmware.instance: no free {autopilot} instance: " + "; ".join(busy[:6])
+                       + (f" (and {len(busy) - 6} more)" if len(busy) > 6 else ""))
+
+
+# ---- the process ---------------------------------------------------------------------------------
+
+
+def command(spec: FirmwareSpec, firmware: Path, instance: int, work: Path) -> tuple[list[str], dict[str, str]]:
+    """The firmware's command line and extra environment for ``instance``, its working folder ``work``."""
+    if spec.autopilot == "ardupilot":
+        files = [str(f) for f in spec.parameter_files(firmware)]
+        if spec.params:
+            extra = work / "fmulink.parm"
+            extra.write_text("".join(f"{k} {v!r}\n" for k, v in spec.params.items()))
+            files.append(str(extra))
+        return ([str(firmware), "--model", spec.model or MODELS["ardupilot"], "--speedup", f"{max(spec.speedup, 1.0):g}",
+                 "--defaults", ",".join(files), "-I", str(instance), *spec.args], {})
+    env = {"PX4_SIM_MODEL": spec.model or MODELS["px4"], **{f"PX4_PARAM_{k}": f"{v:g}" for k, v in spec.params.items()}}
+    if spec.speedup > 0:
+        env["PX4_SIM_SPEED_FACTOR"] = f"{spec.speedup:g}"
+    return [str(firmware / "bin" / "px4"), "-i", str(instance), "-d", str(firmware / "etc"), *spec.args], env
+
+
+def stop_group(proc: subprocess.Popen, timeout: float = 10.0) -> None:
+    """SIGTERM to ``proc``'s process group, SIGKILL after ``timeout`` s; reaped either way."""
+    if proc.poll() is None:
+        try:
+            os.killpg(proc.pid, signal.SIGTERM)
+        except ProcessLookupError:
+            pass
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            pass
+    try:  # what the group left behind (a firmware's own children) goes too
+        os.killpg(proc.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
+    proc.wait()
+
+
+class Autopilot:
+    """The firmware process of one run: ``start`` it in ``folder`` (its output in ``firmware.log``, its
+    working directory ``folder/firmware``), ``stop`` it, read its ``tail``."""
+
+    def __init__(self, spec: FirmwareSpec, firmware: Path, instance: Instance, folder: Path):
+        self.spec, self.firmware, self.instance = spec, firmware, instance
+        self.log_path = folder / LOG
+        self.work = folder / "firmware"
+        self.proc: subprocess.Popen | None = None
+        self.stopped_by_us = False
+        self.started_at = 0.0
+
+    def start(self) -> None:
+        self.work.mkdir(parents=True, exist_ok=True)
+        cmd, env = command(self.spec, self.firmware, self.instance.number, self.work)
+        (self.work / "command").write_text(" ".join(cmd) + "\n" + "".join(f"{k}={v}\n" for k, v in env.items()))
+        with self.log_path.open("wb") as log:
+            try:
+                self.proc = subprocess.Popen(cmd, cwd=self.work, env=dict(os.environ, **env), stdout=log,
+                                             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                             start_new_session=True)
+            except OSError as e:
+                raise FmulinkError(f"firmware: cannot start {cmd[0]}: {e.strerror or e}") from None
+        self.started_at = time.monotonic()
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def tail(self) -> str:
+        try:
+            text = self.log_path.read_text(errors="replace")
+        except OSError:
+            return ""
+        return " | ".join(line.strip() for line in text[-LOG_TAIL:].splitlines() if line.strip())
+
+    def said(self, text: str) -> bool:
+        try:
+            return text in self.log_path.read_text(errors="replace")
+        except OSError:
+            return False
+
+    def died(self, when: str) -> FmulinkError:
+        """The error for a firmware that ended by itself ``when`` (with the tail of its log)."""
+        code = self.proc.returncode if self.proc is not None else None
+        how = f"signal {-code}" if code is not None and code < 0 else f"exit {code}"
+        return FmulinkError(f"firmware: {self.spec.autopilot} ended by itself ({how}) {when}; the tail of "
+                            f"{self.log_path}: {self.tail()}")
+
+    def stop(self, timeout: float = 10.0) -> None:
+        if self.proc is not None:
+            self.stopped_by_us = self.stopped_by_us or self.proc.poll() is None
+            stop_group(self.proc, timeout)

@@ -1,0 +1,144 @@
+"""Firmware flights in one command (``[firmware]``, bridge.firmware and bridge.flight), as far as they go
+without a firmware build: the table, the instance and port rules, and an autopilot that dies or never
+becomes ready (a stand-in script as the firmware binary: one clear error with the tail of its log, the
+run folder kept, no process left, the instance free again). Flights of real ArduCopter and PX4 are in
+tests/test_firmware.py."""
+
+from __future__ import annotations
+
+import json
+import os
+import stat
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from base.errors import FmulinkError, ScenarioError
+from bridge import scenario as sc
+from bridge.firmware import claim_instance, command, parse_firmware, ports, system_id
+from tests.conftest import assert_one_line_error
+
+FLIGHT = sc.builtin_path("flights/arducopter_square")
+
+
+def _flight(tmp_path: Path, firmware: str, extra: str = "") -> Path:
+    text = FLIGHT.read_text().replace('autopilot = "ardupilot"   #', f'path = "{firmware}"\n{extra}\nautopilot = "ardupilot"   #')
+    p = tmp_path / "flight.toml"
+    p.write_text(text)
+    return p
+
+
+def _script(tmp_path: Path, body: str) -> Path:
+    p = tmp_path / "fake-arducopter"
+    p.write_text("#!/bin/sh\n" + textwrap.dedent(body))
+    p.chmod(p.stat().st_mode | stat.S_IXUSR)
+    parm = tmp_path / "copter.parm"
+    parm.write_text("FRAME_CLASS 1\n")
+    return p
+
+
+def test_ports_follow_each_autopilots_instance_rules():
+    a, p = ports("ardupilot", 2), ports("px4", 2)
+    assert (a.physics, a.mavlink, a.stack_url("ardupilot")) == (9022, 5780, "tcpout://127.0.0.1:5780")
+    assert (p.physics, p.mavlink, p.stack_url("px4")) == (4562, 14542, "udpin://127.0.0.1:14542")
+    assert system_id("px4", 2) == 3 and system_id("ardupilot", 2) == 1
+
+
+def test_instances_are_claimed_once_and_free_again_on_release():
+    first = claim_instance("ardupilot")
+    second = claim_instance("ardupilot")
+    try:
+        assert first.number != second.number
+        with pytest.raises(FmulinkError, match="no free ardupilot instance"):
+            claim_instance("ardupilot", first.number)
+    finally:
+        first.release()
+        second.release()
+    again = claim_instance("ardupilot", first.number)
+    again.release()
+
+
+def test_firmware_table_errors_name_the_key(tmp_path):
+    for bad, needle in ((dict(autopilot="betaflight"), "firmware.autopilot"), (dict(autopilot="ardupilot", speedup=0.5),
+                        "firmware.speedup"), (dict(autopilot="px4", instance=99), "firmware.instance"),
+                        (dict(autopilot="px4", params={"SYS_X": "a"}), "firmware.params.SYS_X"),
+                        (dict(autopilot="px4", colour=1), "firmware.colour")):
+        with pytest.raises(ScenarioError, match=needle.replace(".", r"\.")):
+            parse_firmware(bad, "f.toml", tmp_path)
+    text = FLIGHT.read_text()
+    for change, needle in ((text.replace('[physics]\nautopilot = "ardupilot"', '[physics]\nautopilot = "px4"'),
+                            "physics.autopilot is 'px4'"),
+                           (text + '\n[vehicle]\nprofile = "uav"\n', "a firmware flight's vehicle is the autopilot")):
+        p = tmp_path / "s.toml"
+        p.write_text(change)
+        with pytest.raises(ScenarioError, match=needle):
+            sc.load(p)
+
+
+def test_the_command_lines_follow_the_table(tmp_path):
+    spec = parse_firmware({"autopilot": "ardupilot", "speedup": 20, "params": {"SIM_RATE_HZ": 400},
+                           "defaults": ["copter.parm"]}, "f.toml", tmp_path)
+    (tmp_path / "copter.parm").write_text("")
+    cmd, env = command(spec, tmp_path / "arducopter", 3, tmp_path)
+    assert cmd[:6] == [str(tmp_path / "arducopter"), "--model", "JSON:127.0.0.1", "--speedup", "20", "--defaults"]
+    assert cmd[6] == f"{tmp_path / 'copter.parm'},{tmp_path / 'fmulink.parm'}" and cmd[7:] == ["-I", "3"] and not env
+    assert (tmp_path / "fmulink.parm").read_text() == "SIM_RATE_HZ 400\n"
+    px4 = parse_firmware({"autopilot": "px4", "speedup": 0, "params": {"COM_RC_IN_MODE": 4}}, "f.toml", tmp_path)
+    cmd, env = command(px4, tmp_path / "build", 1, tmp_path)
+    assert cmd == [str(tmp_path / "build" / "bin" / "px4"), "-i", "1", "-d", str(tmp_path / "build" / "etc")]
+    assert env == {"PX4_SIM_MODEL": "none_iris", "PX4_PARAM_COM_RC_IN_MODE": "4"}  # speed 0: no speed factor
+
+
+def test_a_flight_without_its_firmware_says_how_to_name_it(cli, tmp_path, monkeypatch):
+    env = {k: v for k, v in os.environ.items() if k != "FMULINK_ARDUCOPTER"}
+    import subprocess
+    import sys
+
+    from tests.conftest import REPO
+
+    proc = subprocess.run([sys.executable, "-m", "fmulink", "run", "flights/arducopter_square", "--out",
+                           str(tmp_path / "run")], env=dict(env, PYTHONPATH=str(REPO)), capture_output=True, text=True,
+                          timeout=120)
+    assert_one_line_error(proc, "firmware.path", "FMULINK_ARDUCOPTER", "--firmware PATH")
+
+
+def _no_process_left(folder: Path) -> None:
+    pid = int((folder / "firmware" / "pid").read_text())
+    for _ in range(50):
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"the firmware's process {pid} is still there")
+
+
+def test_a_firmware_that_dies_is_one_error_with_its_log(cli, tmp_path):
+    fake = _script(tmp_path, """\
+        echo $$ > pid
+        echo "SITL: cannot open eeprom.bin"
+        exit 3
+        """)
+    flight = _flight(tmp_path, str(fake), 'defaults = ["copter.parm"]')
+    proc = cli("run", str(flight), "--out", str(tmp_path / "run"), "--json")
+    line = assert_one_line_error(proc, "firmware: ardupilot ended by itself (exit 3) before it was ready",
+                                 "cannot open eeprom.bin")
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert summary["status"] == "error", line
+    assert (tmp_path / "run" / "firmware.log").is_file() and (tmp_path / "run" / "firmware" / "command").is_file()
+    _no_process_left(tmp_path / "run")
+    claim_instance("ardupilot", 0).release()  # the instance it took is free again
+
+
+def test_a_firmware_that_never_becomes_ready_is_stopped(cli, tmp_path):
+    fake = _script(tmp_path, """\
+        echo $$ > pid
+        echo "starting"
+        exec sleep 600
+        """)
+    flight = _flight(tmp_path, str(fake), 'defaults = ["copter.parm"]\nready_timeout = 1.0')
+    proc = cli("run", str(flight), "--out", str(tmp_path / "run"))
+    assert_one_line_error(proc, "firmware: ardupilot was not listening on TCP", "within 1 s", "starting")
+    _no_process_left(tmp_path / "run")
