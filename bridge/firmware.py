@@ -282,6 +282,29 @@ def command(spec: FirmwareSpec, firmware: Path, instance: int, work: Path) -> tu
     return [str(firmware / "bin" / "px4"), "-i", str(instance), "-d", str(firmware / "etc"), *spec.args], env
 
 
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
+    """The child gets SIGTERM when the thread that started it dies (Linux PR_SET_PDEATHSIG): a run killed
+    outright (kill -9) leaves no firmware behind."""
+    import ctypes
+
+    try:
+        ctypes.CDLL(None).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def child_options() -> dict:
+    """``subprocess.Popen`` options of a process fmulink owns: its own process group (stopped as one) and,
+    started from the main thread on Linux, ended with its parent."""
+    import sys
+    import threading
+
+    options: dict[str, Any] = {"start_new_session": True}
+    if sys.platform.startswith("linux") and threading.current_thread() is threading.main_thread():
+        options["preexec_fn"] = _die_with_parent
+    return options
+
+
 def stop_group(proc: subprocess.Popen, timeout: float = 10.0) -> None:
     """SIGTERM to ``proc``'s process group, SIGKILL after ``timeout`` s; reaped either way."""
     if proc.poll() is None:
@@ -319,8 +342,7 @@ class Autopilot:
         with self.log_path.open("wb") as log:
             try:
                 self.proc = subprocess.Popen(cmd, cwd=self.work, env=dict(os.environ, **env), stdout=log,
-                                             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                             start_new_session=True)
+                                             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, **child_options())
             except OSError as e:
                 raise FmulinkError(f"firmware: cannot start {cmd[0]}: {e.strerror or e}") from None
         self.started_at = time.monotonic()

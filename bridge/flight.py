@@ -14,8 +14,9 @@ are started in the order the protocols need and stopped on every exit path:
 The flight ends when the stack's mission has ended (landed and disarmed, or the stack's error): the
 autopilot is stopped and the physics ends with it (``"ended_by": {"by": "stack"}``); or at the stop
 time (the stack and the autopilot stopped then); or with an error (the autopilot ended by itself,
-never became ready, the run's wall-clock limit ``simulation.run_timeout``): the error quotes the tail
-of ``firmware.log`` and the recording is kept. The summary's ``"firmware"`` holds the instance, its
+never became ready, the run's wall-clock limit ``simulation.run_timeout``, the user's Ctrl-C or
+SIGTERM): the error quotes the tail of ``firmware.log`` where it is the firmware's, and the recording
+is kept, marked incomplete. The summary's ``"firmware"`` holds the instance, its
 ports and the command line; ``"stack"`` the stack's own summary.
 """
 
@@ -23,19 +24,21 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import threading
 import time
+from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 
 import tomli_w
 
-from base.errors import FmulinkError, ScenarioError
+from base.errors import FmulinkError, Interrupted, ScenarioError
 from cosim.master import Master, RunResult
 
-from .firmware import READY_TEXT, Autopilot, FirmwareSpec, claim_instance, stop_group, system_id
+from .firmware import READY_TEXT, Autopilot, FirmwareSpec, child_options, claim_instance, stop_group, system_id
 from .flight_log import log_of
 from .physics.ardupilot import ArduPilotDriver
 from .physics.px4 import Px4Driver
@@ -102,7 +105,10 @@ class FirmwareFlight:
             self._start_stack()
         self._watcher = threading.Thread(target=self._watch, name="fmulink-flight-watch", daemon=True)
         self._watcher.start()
-        return scenario.with_section("physics", physics)
+        scenario = scenario.with_section("physics", physics)
+        # the flight's own wall-clock limit (the watcher stops the firmware and the stack); its plant stays in
+        # this process, on the compiled physics loop, not in the child process a run timeout puts a plant in
+        return scenario.with_simulation(run_timeout_s=None) if sim.run_timeout_s is not None else scenario
 
     def driven(self, scenario, plants):
         return self.physics.driven(scenario, plants)
@@ -124,17 +130,24 @@ class FirmwareFlight:
         try:
             result = self.physics.run(master, observers, folder, summary)
         except FmulinkError as e:
-            self._stop_all()
+            with _shielded():
+                self._stop_all()
             summary["stack"] = self._stack_summary()
             raise self.failure or e
-        self._stop_all()
+        with _shielded():  # a second Ctrl-C or SIGTERM does not cut the stopping short
+            self._stop_all()
         summary["stack"] = stack = self._stack_summary()
         if self.failure is not None:
-            self.failure.result = result
+            self.failure.result = replace(result, complete=False, ended_by=None)
             raise self.failure
         by = (result.ended_by or {}).get("by")
+        if by == "signal":  # the user stopped the flight (Ctrl-C, SIGTERM): what was flown is kept, incomplete
+            e = Interrupted(f"interrupted at t = {result.end_ns / 1e9:g} s; {self.spec.autopilot} and the stack stopped")
+            e.result = replace(result, complete=False, ended_by=None)
+            raise e
         if by == "autopilot" and self.ending is None:  # it ended before the mission did
-            e = self.autopilot.died(f"at t = {result.end_ns / 1e9:g} s, the stack {stack.get('phase', '?')}")
+            e = self.autopilot.died(f"at t = {result.end_ns / 1e9:g} s, the stack "
+                                    + (f"{stack['phase']}" if stack.get("phase") else "stopped"))
             e.result = replace(result, complete=False, ended_by=None)
             raise e
         if self.ending is not None:
@@ -147,7 +160,8 @@ class FirmwareFlight:
 
     def close(self) -> None:
         self._watching.set()
-        self._stop_all()
+        with _shielded():
+            self._stop_all()
         if self.server is not None:
             self.server.close()
         if self.instance is not None:
@@ -171,7 +185,7 @@ class FirmwareFlight:
         self.log(f"starting the stack on {url}")
         with (self.folder / STACK_LOG).open("wb") as out:
             self.stack = subprocess.Popen(cmd, cwd=self.folder, env=env, stdout=out, stderr=subprocess.STDOUT,
-                                          stdin=subprocess.DEVNULL, start_new_session=True)
+                                          stdin=subprocess.DEVNULL, **child_options())
 
     def _await(self, ready, what: str) -> None:
         limit = time.monotonic() + self.spec.ready_timeout
@@ -218,6 +232,20 @@ class FirmwareFlight:
             return json.loads(lines[-1]) if lines else {"status": "error", "error": "the stack wrote nothing"}
         except (OSError, ValueError):
             return {"status": "error", "error": f"no summary in {self.folder / STACK_LOG}"}
+
+
+@contextmanager
+def _shielded():
+    """Ctrl-C and SIGTERM held off (in the main thread) while the processes are being stopped."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held = {sig: signal.signal(sig, signal.SIG_IGN) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in held.items():
+            signal.signal(sig, handler)
 
 
 def _clean(d):

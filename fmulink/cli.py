@@ -269,7 +269,9 @@ def _overrides(scenario, args):
     if getattr(args, "run_timeout", None) is not None:
         if not args.run_timeout > 0:
             raise ScenarioError(f"--run-timeout: must be positive, got {args.run_timeout!r}")
-        changes.update(isolate=True, run_timeout_s=float(args.run_timeout))
+        changes["run_timeout_s"] = float(args.run_timeout)
+        if scenario.section("firmware") is None:  # a hung FMU is killed in its child process (a firmware
+            changes["isolate"] = True              # flight's limit stops its firmware and its stack instead)
     if changes:
         scenario = scenario.with_simulation(**changes)
     sim = scenario.simulation
@@ -713,7 +715,7 @@ def main(argv: list[str] | None = None) -> int:
     import signal
 
     args = _parser().parse_args(argv)
-    if args.command in ("vehicle", "stack", "physics"):
+    if args.command in ("vehicle", "stack", "physics", "run"):
         try:
             signal.signal(signal.SIGTERM, _sigterm)  # `kill` stops a served run as Ctrl-C does: data kept
         except ValueError:
