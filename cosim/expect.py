@@ -56,7 +56,7 @@ WHEN = ("always", "eventually", "at_end")
 CRASH = ("never", "expected")
 EVENT_KINDS = ("mode", "armed", "statustext", "command_ack")
 KINDS = ("value",) + EVENT_KINDS + ("landed", "crash")
-VOCABULARY = ("north", "east", "down", "altitude", "speed", "climb", "path_error")
+VOCABULARY = ("north", "east", "down", "altitude", "speed", "climb", "path_error", "min_separation")
 GROUND_M = 0.2  # below this altitude a vehicle is on the ground (landed, crash)
 MAX_ENTRIES = 100_000
 
@@ -379,9 +379,16 @@ class Vocabulary:
     position: tuple[str, str, str] | None = None
     velocity: tuple[str, str] | None = None
     path: tuple[tuple[float, float], ...] | None = None
+    fleet: tuple[tuple[str, str], ...] | None = None  # each vehicle's (north, east) columns: min_separation
 
 
 def _vocabulary_tree(name: str, voc: Vocabulary, path) -> tuple | None:
+    if name == "min_separation":  # the closest two vehicles of a fleet, at each sample
+        if not voc.fleet or len(voc.fleet) < 2:
+            return None
+        gaps = tuple(("call", "hypot", (("-", ("name", a[0]), ("name", b[0])), ("-", ("name", a[1]), ("name", b[1]))))
+                     for i, a in enumerate(voc.fleet) for b in voc.fleet[i + 1:])
+        return gaps[0] if len(gaps) == 1 else ("call", "min", gaps)
     if voc.position is None:
         return None
     n, e, d = (("name", c) for c in voc.position)
@@ -450,6 +457,7 @@ class Recording:
                 if v is None:
                     why = ("no planned path (give path = [[north, east], ...])" if name == "path_error"
                            and self.vocabulary.position is not None
+                           else "a fleet of two vehicles or more ([fleet])" if name == "min_separation"
                            else "no position in this run ([output] track, or a MAVLink vehicle's LOCAL_POSITION_NED)")
                     raise ScenarioError(f"{e.key}.value: {e.expr.text!r}: {name} needs {why}")
                 return v
@@ -546,14 +554,15 @@ def recording(scenario, csv: str | Path, columns: Sequence[str] | None = None,
     ``velocity`` and ``path`` attributes)."""
     srcs: list[Source] = [CsvColumns(csv, columns), *sources]
     position = velocity = path = None
-    if scenario.track is not None:
+    if scenario.track is not None and len(scenario.track) == 3:  # a plane's track has no altitude: the log's has
         position = tuple(scenario.track)
     for s in sources:
         if position is None and getattr(s, "position", None):
             position, velocity = tuple(s.position), getattr(s, "velocity", None)
         path = path or getattr(s, "path", None)
     sim = scenario.simulation
-    return Recording(srcs, Vocabulary(position, velocity, path), sim.start_ns, sim.stop_ns)
+    fleet = tuple(tuple(tr[:2]) for tr in scenario.tracks) if getattr(scenario, "tracks", None) else None
+    return Recording(srcs, Vocabulary(position, velocity, path, fleet), sim.start_ns, sim.stop_ns)
 
 
 def check_folder(scenario, folder: str | Path, sources: Sequence[Source] = ()) -> list[Verdict]:

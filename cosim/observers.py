@@ -142,22 +142,26 @@ class PlotObserver:
     every second one and samples half as often (a plot has far fewer pixels; memory stays flat)."""
 
     def __init__(self, path: str | Path, variables: Sequence[str] | None = None, title: str = "", max_panels: int = 8,
-                 track: Sequence[str] | None = None, max_points: int = 20_000):
+                 track: Sequence[str] | None = None, max_points: int = 20_000,
+                 tracks: Sequence[Sequence[str]] | None = None):
         self.path = Path(path)
         self.variables = list(variables) if variables is not None else None
         self.title = title
         self.max_panels = max_panels
-        self.track = list(track) if track is not None else []
+        # the paths drawn (north, east[, down] each): several for a fleet, with their separation
+        self.tracks = [list(t) for t in tracks] if tracks else ([list(track)] if track else [])
+        self.track = self.tracks[0] if self.tracks else []
         self.max_points = max_points
 
     def start(self, columns: Sequence[str]) -> None:
         chosen = self.variables if self.variables is not None else list(columns)[: self.max_panels]
-        missing = [v for v in chosen + self.track if v not in columns]
+        traced = [c for t in self.tracks for c in t]
+        missing = [v for v in chosen + traced if v not in columns]
         if missing:
             from base.errors import ScenarioError
 
             raise ScenarioError(f"plot: not recorded: {', '.join(missing)} (recorded: {', '.join(columns)})")
-        self._idx = [list(columns).index(v) for v in chosen + self.track]
+        self._idx = [list(columns).index(v) for v in chosen + traced]
         self._names = chosen
         self._t = np.empty(2 * self.max_points, dtype=np.int64)  # preallocated: memory stays flat
         self._v = np.empty((2 * self.max_points, len(self._idx)))
@@ -210,22 +214,44 @@ class PlotObserver:
         n = max(1, len(self._names))
         t = self._t[: self._n] / NS_PER_S
         v = self._v[: self._n]
-        if self.track:
+        if self.tracks:
             fig = plt.figure(figsize=(13, 1.6 + 1.4 * max(n, 4)))
             grid = fig.add_gridspec(n, 2, width_ratios=(1, 1.4))
-            top = max(1, (2 * n) // 3)
-            north, east, down = v[:, n], v[:, n + 1], v[:, n + 2]
+            dims = len(self.track)
+            below = (dims == 3) + (len(self.tracks) > 1)  # altitude, separation panels under the path
+            top = n if not below else max(1, n - max(1, n // 3) * below)
             path = fig.add_subplot(grid[:top, 0])
-            path.plot(east, north, lw=1.0)
-            path.plot(east[:1], north[:1], "go", ms=5, label="start")
-            path.plot(east[-1:], north[-1:], "rs", ms=5, label="end")
-            path.set(xlabel="east [m]", ylabel="north [m]", aspect="equal", title="path (north-east)")
+            paths, col = [], n
+            for k, tr in enumerate(self.tracks):
+                p = v[:, col:col + len(tr)]
+                col += len(tr)
+                paths.append(p)
+                label = tr[0].rpartition(".")[0] or None if len(self.tracks) > 1 else None
+                line, = path.plot(p[:, 1], p[:, 0], lw=1.0, label=label)
+                path.plot(p[:1, 1], p[:1, 0], "o", color=line.get_color(), ms=4)
+                path.plot(p[-1:, 1], p[-1:, 0], "s", color=line.get_color(), ms=4)
+            path.set(xlabel="east [m]", ylabel="north [m]", aspect="equal",
+                     title="path (north-east; o start, s end)")
             path.grid(True, alpha=0.3)
-            path.legend(fontsize=8)
-            alt = fig.add_subplot(grid[top:, 0])
-            alt.plot(t, -down, lw=1.0)
-            alt.set(xlabel="time [s]", ylabel="altitude [m]")
-            alt.grid(True, alpha=0.3)
+            if len(self.tracks) > 1 and len(self.tracks) <= 12:
+                path.legend(fontsize=7)
+            rows = [top + i * ((n - top) // max(below, 1)) for i in range(below)] + [n]
+            panel = 0
+            if dims == 3:
+                alt = fig.add_subplot(grid[rows[panel]:rows[panel + 1], 0])
+                for p in paths:
+                    alt.plot(t, -p[:, 2], lw=1.0)
+                alt.set(xlabel="time [s]", ylabel="altitude [m]")
+                alt.grid(True, alpha=0.3)
+                panel += 1
+            if len(self.tracks) > 1:
+                stacked = np.stack([p[:, :2] for p in paths], axis=1)
+                gaps = [np.hypot(*(stacked[:, i] - stacked[:, j]).T) for i in range(len(paths))
+                        for j in range(i + 1, len(paths))]
+                sep = fig.add_subplot(grid[rows[panel]:rows[panel + 1], 0])
+                sep.plot(t, np.min(gaps, axis=0), lw=1.0, color="tab:red")
+                sep.set(xlabel="time [s]", ylabel="min separation [m]")
+                sep.grid(True, alpha=0.3)
             axes = [[fig.add_subplot(grid[i, 1])] for i in range(n)]
         else:
             fig, axes = plt.subplots(n, 1, figsize=(8, 1.6 + 1.4 * n), sharex=True, squeeze=False)

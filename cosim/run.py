@@ -269,7 +269,8 @@ def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | No
         csv = folder / "results.csv"
         png = folder / "plot.png"
         plot = PlotObserver(png, list(scenario.plot) if scenario.plot is not None else None,
-                            title=f"{scenario.name}: {Path(summary['plant']).name}", track=scenario.track)
+                            title=f"{scenario.name}: {Path(summary['plant']).name}", track=scenario.track,
+                            tracks=scenario.tracks)
         started = True
         summary.update(results=str(csv), plot=str(png))
         observers = [CsvRecorder(csv), plot]

@@ -42,7 +42,7 @@ Layout (every table but ``[plants.*]`` is optional)::
     [output]
     record = ["uav.px"]               # default: every output of every plant
     plot = ["uav.px"]                 # default: the first 8 recorded columns
-    track = ["x", "y", "z"]           # recorded north, east, down: a path and altitude panel beside them
+    track = ["x", "y", "z"]           # recorded north, east[, down]: a path (and altitude) panel beside them
 
     include = ["tuned.toml"]          # top-level key: files (relative to this one) whose tables are
                                       # read first; this file's own tables replace theirs
@@ -122,13 +122,15 @@ class Scenario:
     events: tuple[Event, ...] = ()
     record: tuple[tuple[str, str], ...] | None = None
     plot: tuple[str, ...] | None = None
-    track: tuple[str, str, str] | None = None  # plotted as a north-east path and altitude: (north, east, down)
+    track: tuple[str, ...] | None = None  # plotted as a north-east path (and altitude): (north, east[, down])
     expect: tuple[expectations.Expectation, ...] = ()  # [[expect]]: the run's own checks (cosim.expect)
     expect_tables: tuple[Mapping[str, Any], ...] = ()  # the [[expect]] entries as written
     sections: Mapping[str, Any] = field(default_factory=dict)  # name -> the value its Section parsed
     tables: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)  # name -> the table as written
     drawn: Mapping[str, Any] = field(default_factory=dict)  # key -> the value drawn for this seed (variation)
     origin: Any = None  # (raw, base_dir, sections, edits): how to draw again for another seed (variation only)
+    tracks: tuple[tuple[str, ...], ...] | None = None  # several paths (a fleet's vehicles); None: ``track`` alone
+    written: Any = None  # the scenario a run writes as its scenario.toml, when a driver expanded this one (a fleet)
 
     def section(self, name: str) -> Any:
         """The parsed ``[name]`` table (``vehicle``, ``stack``, ``estimator``), or None if absent."""
@@ -185,6 +187,8 @@ class Scenario:
 
     def to_toml_dict(self) -> dict[str, Any]:
         """The resolved scenario, as a TOML-writable dict (times in seconds)."""
+        if self.written is not None:
+            return self.written.to_toml_dict()
         s = self.simulation
         out: dict[str, Any] = {"name": self.name}
         if self.description:
@@ -396,9 +400,10 @@ def _output(top: TableReader, plant_of):
         plot = tuple(pl)
     track = None
     if "track" in out_raw:
-        tr = orr.get("track", (list,), 'three recorded columns ["north", "east", "down"]')
-        if len(tr) != 3 or not all(isinstance(x, str) for x in tr):
-            raise orr.error("track", f'expected three recorded columns ["north", "east", "down"], got {tr!r}')
+        tr = orr.get("track", (list,), 'recorded columns ["north", "east"] or ["north", "east", "down"]')
+        if len(tr) not in (2, 3) or not all(isinstance(x, str) for x in tr):
+            raise orr.error("track", f'expected recorded columns ["north", "east"] (a plane) or ["north", "east", '
+                            f'"down"], got {tr!r}')
         track = tuple(tr)
     return record, plot, track
 

@@ -48,11 +48,28 @@ def test_decimal_seconds_are_exact_nanoseconds():
     (BASE + "[plants.q]\nfmu = 'uav'\n", "simulation.plant: required with several plants"),
     (BASE.replace("[simulation]", "[simulation]\nplant = 'z'"), "simulation.plant: no plant 'z'"),
     (BASE.replace("step = 0.5", "step = true"), "simulation.step: expected a time in seconds, got a boolean"),
+    (BASE + "[output]\ntrack = ['x']\n", 'output.track: expected recorded columns ["north", "east"] (a plane)'),
 ])
 def test_errors_name_file_and_key(text, needle):
     with pytest.raises(ScenarioError) as e:
         parse(text)
     assert str(e.value).startswith("x.toml: ") and needle in str(e.value), str(e.value)
+
+
+def test_every_shipped_scenario_that_moves_plots_its_path():
+    """A plant that moves in the plane or in space (the uav's px/py, the quadrotor's x/y/z) plots its path:
+    the first picture a new user sees is where the vehicle went."""
+    root = sc.builtin_path("default").parent
+    moving = 0
+    for p in sorted(root.rglob("*.toml")):
+        if p.parent.name == "maps":
+            continue
+        s = sc.load(p)
+        fmus = {plant.fmu for plant in s.plants}
+        if fmus & {"uav", "quadrotor"}:
+            moving += 1
+            assert s.track is not None and len(s.track) == (3 if "quadrotor" in fmus else 2), p
+    assert moving >= 14
 
 
 def test_shipped_scenarios_load():
