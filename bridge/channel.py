@@ -30,6 +30,7 @@ from base.errors import FmulinkError
 from .links import Link
 
 MAV = mavlink
+GCS_SYSTEM, GCS_COMPONENT = 255, 190  # the stack's MAVLink identity (a companion / GCS)
 MAX_DATAGRAMS = 256  # read per Channel.recv call on a datagram link
 SIGNING_EPOCH = 1420070400  # 2015-01-01, MAVLink signing timestamps count 10 us from here
 

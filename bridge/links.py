@@ -361,3 +361,21 @@ class SerialLink:
 
     def close(self) -> None:
         self.port.close()
+
+
+TRANSPORTS = ("inproc", "loopback", "udp", "tcp")  # the MAVLink transports of one process's lockstep pair
+
+
+def link_pair(transport: str):
+    """(vehicle link, stack link) for ``transport``, both in this process."""
+    if transport == "inproc":
+        return InprocLink.pair()
+    if transport == "loopback":
+        return LoopbackLink.pair("fmulink")
+    if transport == "udp":  # as PX4 SITL: the vehicle sends to the port the stack listens on
+        s = open_link("udpin://127.0.0.1:0")
+        return open_link(f"udpout://127.0.0.1:{s.local_address[1]}"), s
+    if transport == "tcp":
+        v = open_link("tcpin://127.0.0.1:0")
+        return v, open_link(f"tcpout://127.0.0.1:{v.local_address[1]}")
+    raise LinkError(f"unknown transport {transport!r} (transports: {', '.join(TRANSPORTS)})")

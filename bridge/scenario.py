@@ -1,7 +1,8 @@
 """Scenario files as fmulink runs them: the co-simulation core's tables (:mod:`cosim.scenario`) with
 the sections of the layers above: ``[estimator]`` (:mod:`estimators.registry`), ``[vehicle]``
 (:mod:`bridge.vehicle_spec`), ``[physics]`` (:mod:`bridge.physics.spec`), ``[firmware]``
-(:mod:`bridge.firmware`) and ``[stack]`` (:mod:`bridge.stack_spec`), parsed in that order.
+(:mod:`bridge.firmware`), ``[stack]`` (:mod:`bridge.stack_spec`) and ``[fleet]`` (:mod:`bridge.fleet_spec`),
+parsed in that order.
 """
 
 from __future__ import annotations
@@ -13,17 +14,21 @@ from cosim import scenario as core
 from cosim.scenario import Scenario, builtin_path
 from estimators import registry
 
-from . import firmware, stack_spec, vehicle_spec
+from . import firmware, fleet_spec, stack_spec, vehicle_spec
 from .physics import spec as physics_spec
 
 __all__ = ["SECTIONS", "Scenario", "builtin_path", "default", "load", "parse"]
-SECTIONS = (registry.SECTION, vehicle_spec.SECTION, physics_spec.SECTION, firmware.SECTION, stack_spec.SECTION)
+SECTIONS = (registry.SECTION, vehicle_spec.SECTION, physics_spec.SECTION, firmware.SECTION, stack_spec.SECTION,
+            fleet_spec.SECTION)
 
 
 def _checked(s: Scenario) -> Scenario:
     transport = s.simulation.transport
     if s.section("firmware") is not None and s.section("stack") is None:
         raise ScenarioError(f"{s.source}: firmware: a firmware flight needs a [stack] table (its mission)")
+    if s.section("fleet") is not None and transport == "direct":
+        raise ScenarioError(f"{s.source}: fleet: a fleet flies over MAVLink: set simulation.transport (udp, tcp, "
+                            "inproc, loopback)")
     if transport != "direct" and s.section("stack") is None:
         raise ScenarioError(f"{s.source}: simulation.transport: {transport!r} needs a [vehicle] and a [stack] table")
     return s

@@ -19,13 +19,13 @@ from pathlib import Path
 from base.errors import FmulinkError, Interrupted
 from cosim.master import Master, RunResult
 from cosim.run import default_out_dir, execute as execute_run
-from cosim.scenario import LINK_TRANSPORTS
 
-from .channel import Channel, Tlog
+from .channel import GCS_COMPONENT, GCS_SYSTEM, Channel, Tlog
 from .faults import Faults, FaultyLink
+from .fleet import LockstepFleet
 from .flight import FirmwareFlight, check_flight
 from .flight_log import log_of
-from .links import InprocLink, LoopbackLink, open_link
+from .links import link_pair, open_link
 from .mapping import UAV_VARIABLES, resolve_profile, vehicle_inputs, vehicle_telemetry
 from .stack import Stack
 from .vehicle import Vehicle
@@ -48,23 +48,7 @@ def _wrap(link, options: "LinkOptions", salt: int):
     return link
 
 
-GCS_SYSTEM, GCS_COMPONENT = 255, 190  # the stack's MAVLink identity (a companion / GCS)
 SPIN = 0.002  # lockstep across processes: poll without blocking this long before sleeping in recv
-
-
-def link_pair(transport: str):
-    """(vehicle link, stack link) for ``transport``."""
-    if transport == "inproc":
-        return InprocLink.pair()
-    if transport == "loopback":
-        return LoopbackLink.pair("fmulink")
-    if transport == "udp":  # as PX4 SITL: the vehicle sends to the port the stack listens on
-        s = open_link("udpin://127.0.0.1:0")
-        return open_link(f"udpout://127.0.0.1:{s.local_address[1]}"), s
-    if transport == "tcp":
-        v = open_link("tcpin://127.0.0.1:0")
-        return v, open_link(f"tcpout://127.0.0.1:{v.local_address[1]}")
-    raise FmulinkError(f"unknown transport {transport!r} (transports: {', '.join(LINK_TRANSPORTS)})")
 
 
 def plan(master_plants, scenario) -> tuple[str, VehicleSpec, list[str]]:
@@ -268,4 +252,6 @@ def execute(scenario, out_dir: Path | None = None, options: LinkOptions | None =
         folder = Path(out_dir) if out_dir is not None else default_out_dir(scenario)
         return execute_run(scenario, folder, FirmwareFlight(scenario, folder, firmware, log))
     transport = scenario.simulation.transport
+    if scenario.section("fleet") is not None:
+        return execute_run(scenario, out_dir, LockstepFleet(transport, log))
     return execute_run(scenario, out_dir, LockstepPair(transport, options, log) if transport != "direct" else None)

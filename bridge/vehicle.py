@@ -110,8 +110,9 @@ class Vehicle:
 
     def __init__(self, master: Master, plant_name: str, channel: Channel, spec: VehicleSpec, *, lockstep: bool = True,
                  observers: Sequence = (), log: Callable[[str], None] | None = None, clock=time.monotonic,
-                 connect_timeout: float | None = None):
+                 connect_timeout: float | None = None, fleet=None):
         self.master, self.channel, self.spec, self.lockstep = master, channel, spec, lockstep
+        self.fleet = fleet  # a bridge.fleet.Fleet steps the shared session once every vehicle has its command
         self.plant = master.plants[plant_name]
         self.plant_name = plant_name
         self.observers = list(observers)
@@ -204,7 +205,11 @@ class Vehicle:
 
     def start(self) -> None:
         """Initialise the plant (a master session) and publish the first frame."""
-        self.session = self.master.start(self.observers)
+        self.attach(self.master.start(self.observers))
+
+    def attach(self, session: Session) -> None:
+        """Serve ``session`` (this vehicle's own, or a fleet's) from its current step: the first frame."""
+        self.session = session
         self._last_rx_wall = self._loop_start = self._last_step_wall = self.clock()
         self._input_idx = [self.plant.inputs.index(n) for n in self.inputs]
         if self.profile != "uav":
@@ -228,10 +233,11 @@ class Vehicle:
                     "period_jitter": {"p50": q(jitter, 0.5), "p99": q(jitter, 0.99), "max": round(float(jitter[-1]), 3)}}
         return None
 
-    def close(self, complete: bool, error: FmulinkError | None = None):
-        """End the session (observers told ``complete``); say goodbye with a POWEROFF heartbeat."""
+    def close(self, complete: bool, error: FmulinkError | None = None, finish: bool = True):
+        """End the session (observers told ``complete``; a fleet's vehicle leaves that to the fleet,
+        ``finish=False``); say goodbye with a POWEROFF heartbeat."""
         self.stats.pacing_ms = self._pacing()
-        result = self.session.finish(complete, error) if self.session is not None else None
+        result = self.session.finish(complete, error) if self.session is not None and finish else None
         try:
             self.send(self.mav.heartbeat_encode(*self._heartbeat_fields(MAV.MAV_STATE_POWEROFF)))
         except (LinkError, OSError):
@@ -302,10 +308,20 @@ class Vehicle:
                 u[i] = c
 
     def step(self) -> None:
-        s = self.session
+        """This step's command is in: step the plant (in a fleet, once every vehicle's is)."""
+        if self.fleet is not None:
+            self.fleet.arrived(self)
+            return
+        self.before_step()
+        self.session.step()
+        self.after_step()
+
+    def before_step(self) -> None:
         self._last_step_wall = self.clock()
         self._apply_inputs()
-        s.step()
+
+    def after_step(self) -> None:
+        s = self.session
         self.stats.steps += 1
         if self.failsafe:
             self.stats.failsafe_steps += 1

@@ -1,0 +1,244 @@
+"""A fleet: many vehicles in one co-simulation, one clock, one master, and one stack flying them all.
+
+The vehicle side (:class:`Fleet`) is N vehicle endpoints (:class:`bridge.vehicle.Vehicle`, each its own
+plant of the master, its own MAVLink system id and link) sharing one master session: in lockstep the
+master steps once every vehicle has the command that answers the step (each vehicle's inputs set from
+its own command), then every vehicle publishes its next frame. The stack side (:class:`FleetStack`) is
+one :class:`bridge.stack.Stack` per vehicle, each flying its vehicle's mission, polled in turn in one
+process. ``fmulink run`` of a scenario with a ``[fleet]`` table (:mod:`bridge.fleet_spec`) runs both in
+this process over the scenario's transport (:class:`LockstepFleet`), one link per vehicle.
+
+The separation of every pair is measured from the recorded paths: the ``min_separation`` of
+expectations (:mod:`cosim.expect`), the plot's separation panel, and the summary's
+``"fleet"``: the minimum over the run, when and between whom, and every encounter closer than
+``separation_radius`` (its start, end and closest distance).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from base.errors import FmulinkError
+from cosim.master import Master, RunResult
+
+from .channel import GCS_COMPONENT, GCS_SYSTEM, Channel, Tlog
+from .fleet_spec import FleetSpec, expand
+from .links import link_pair
+from .mapping import resolve_profile, vehicle_inputs
+from .stack import Stack
+from .stack_spec import StackSpec
+from .vehicle import Vehicle
+from .vehicle_spec import VehicleSpec
+
+
+class Fleet:
+    """The vehicles of one master session (see the module docstring)."""
+
+    def __init__(self, master: Master, vehicles: Sequence[tuple[str, VehicleSpec, Channel]], observers, log=None,
+                 connect_timeout: float | None = 10.0):
+        self.master, self.observers, self.log = master, list(observers), log or (lambda s: None)
+        self.vehicles = [Vehicle(master, name, chan, spec, lockstep=True, log=self._logger(name),
+                                 connect_timeout=connect_timeout, fleet=self)
+                         for name, spec, chan in vehicles]
+        self.session = None
+        self._arrived: set[int] = set()
+        self.done = False
+
+    def _logger(self, name: str):
+        return lambda m: self.log(f"{name}: {m}")
+
+    def start(self) -> None:
+        self.session = self.master.start(self.observers)
+        for v in self.vehicles:
+            v.attach(self.session)
+
+    def arrived(self, vehicle: Vehicle) -> None:
+        """``vehicle`` has the command that answers this step: once every vehicle has, the master steps."""
+        self._arrived.add(id(vehicle))
+        if len(self._arrived) < len(self.vehicles):
+            return
+        self._arrived.clear()
+        for v in self.vehicles:
+            v.before_step()
+        self.session.step()
+        for v in self.vehicles:
+            v.after_step()
+        self.done = self.session.done
+
+    def poll(self, timeout: float = 0.0) -> bool:
+        """Every vehicle's link, once (``timeout`` s on the first); False once the run is over."""
+        for i, v in enumerate(self.vehicles):
+            v.poll(timeout if i == 0 else 0.0)
+            if self.done:
+                return False
+        return not self.done
+
+    def close(self, complete: bool, error: FmulinkError | None = None):
+        result = self.session.finish(complete, error) if self.session is not None else None
+        for v in self.vehicles:
+            v.close(complete, error, finish=False)
+        self.session = None
+        return result
+
+
+class FleetStack:
+    """One stack per vehicle, polled in turn (each on its own channel, flying its own mission)."""
+
+    def __init__(self, stacks: Sequence[Stack]):
+        self.stacks = list(stacks)
+
+    def poll(self, timeout: float = 0.0) -> bool:
+        """False once every vehicle has ended the run."""
+        alive = False
+        for i, s in enumerate(self.stacks):
+            alive = s.poll(timeout if i == 0 else 0.0) or alive
+        return alive
+
+    @property
+    def frames(self) -> int:
+        return sum(s.frames for s in self.stacks)
+
+
+def missions(fleet: FleetSpec, stack: StackSpec) -> list[StackSpec]:
+    """Each vehicle's stack: its own mission, or the [stack]'s waypoints moved by its start."""
+    out = []
+    base = stack.params.get("waypoints")
+    for v in fleet.vehicles:
+        wps = v.mission
+        if wps is None and base:
+            wps = tuple((float(p[0]) + v.start[0], float(p[1]) + v.start[1]) for p in base)
+        out.append(replace(stack, params={**dict(stack.params), "waypoints": [list(p) for p in wps]}) if wps else stack)
+    return out
+
+
+def separation(paths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per sample, the smallest distance between two vehicles and the pair (i, j) at it; ``paths`` is
+    (samples, vehicles, 2 or 3)."""
+    n = paths.shape[1]
+    best = np.full(paths.shape[0], np.inf)
+    pair = np.zeros((paths.shape[0], 2), dtype=int)
+    for i in range(n - 1):
+        d = np.sqrt(np.sum(np.square(paths[:, i + 1:, :] - paths[:, i:i + 1, :]), axis=2))  # (samples, n-i-1)
+        j = np.argmin(d, axis=1)
+        dj = d[np.arange(len(d)), j]
+        closer = dj < best
+        best[closer] = dj[closer]
+        pair[closer] = np.stack([np.full(closer.sum(), i), i + 1 + j[closer]], axis=1)
+    return best, pair
+
+
+def encounters(t: np.ndarray, best: np.ndarray, pair: np.ndarray, names: Sequence[str], radius: float) -> list[dict]:
+    """Every stretch of samples with two vehicles closer than ``radius``: start, end, the closest distance and
+    its pair."""
+    out = []
+    close = best < radius
+    if not close.any():
+        return out
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], close.astype(int), [0]])))
+    for a, b in zip(edges[::2], edges[1::2]):
+        k = a + int(np.argmin(best[a:b]))
+        out.append({"from_s": float(t[a]), "to_s": float(t[b - 1]), "closest": float(best[k]),
+                    "pair": [names[pair[k, 0]], names[pair[k, 1]]], "at_s": float(t[k])})
+    return out
+
+
+def fleet_summary(folder: Path, scenario) -> dict:
+    """The summary's ``"fleet"``: vehicles, the minimum separation (when, whom) and the encounters."""
+    from fmpy.util import read_csv
+
+    fleet: FleetSpec = scenario.section("fleet")
+    r = read_csv(folder / "results.csv")
+    out = {"vehicles": len(fleet.vehicles), "separation_radius": fleet.separation_radius}
+    if len(fleet.vehicles) < 2 or len(r) == 0:
+        return out
+    paths = np.stack([np.stack([r[c] for c in tr[:2]], axis=1) for tr in scenario.tracks], axis=1)
+    best, pair = separation(paths)
+    k = int(np.argmin(best))
+    names = fleet.names
+    out.update(min_separation=float(best[k]), min_separation_at_s=float(r["time"][k]),
+               min_separation_pair=[names[pair[k, 0]], names[pair[k, 1]]],
+               encounters=encounters(r["time"], best, pair, names, fleet.separation_radius))
+    return out
+
+
+# ---- the driver of cosim.run.execute: the fleet and its stacks in this process ---------------------
+
+
+class LockstepFleet:
+    """The fleet's vehicles and their stacks in this process, one link pair per vehicle over ``transport``,
+    in lockstep (``fmulink run`` of a ``[fleet]`` scenario)."""
+
+    def __init__(self, transport: str, log=None):
+        self.transport, self.log = transport, log
+
+    def prepare(self, scenario):
+        self.original = scenario
+        self.scenario = expand(scenario)
+        return self.scenario
+
+    def driven(self, scenario, plants) -> dict[str, list[str]]:
+        spec = scenario.section("vehicle")
+        return {v.name: vehicle_inputs(spec, plants[v.name]) for v in scenario.section("fleet").vehicles}
+
+    def reads(self, scenario, plants) -> dict[str, list[str]]:
+        from .mapping import UAV_VARIABLES
+
+        spec = scenario.section("vehicle")
+        out = {}
+        for v in scenario.section("fleet").vehicles:
+            if resolve_profile(spec, plants[v.name]) == "uav":
+                out[v.name] = [spec.variables.get(r, UAV_VARIABLES[r]) for r in UAV_VARIABLES
+                               if r not in ("v_cmd", "wz_cmd")]
+        return out
+
+    def sources(self, scenario, folder: Path) -> list:
+        """None beside results.csv: the fleet's tlog holds every vehicle's messages, which expectations'
+        events and MESSAGE.field columns (one vehicle's) do not tell apart yet."""
+        return []
+
+    def run(self, master: Master, observers, folder: Path, summary: dict) -> RunResult:
+        scenario = self.scenario
+        fleet: FleetSpec = scenario.section("fleet")
+        vspec: VehicleSpec = scenario.section("vehicle")
+        tlog = Tlog(folder / "mavlink.tlog")  # one tlog, every system id (as a ground station sees a fleet)
+        summary["tlog"] = str(folder / "mavlink.tlog")
+        pairs = [link_pair(self.transport) for _ in fleet.vehicles]
+        vchans = [Channel(vl, v.system, vspec.component, tlog=tlog) for (vl, _), v in zip(pairs, fleet.vehicles)]
+        schans = [Channel(sl, GCS_SYSTEM, GCS_COMPONENT, link_id=1) for _, sl in pairs]
+        specs = [replace(vspec, system=v.system, plant=v.name) for v in fleet.vehicles]
+        vehicles = Fleet(master, [(v.name, s, c) for v, s, c in zip(fleet.vehicles, specs, vchans)], observers,
+                         log=self.log)
+        plant = master.plants[fleet.vehicles[0].name]
+        profile = resolve_profile(vspec, plant)
+        n_inputs = len(vehicles.vehicles[0].inputs)
+        stacks = FleetStack([Stack(ch, st, s, profile=profile, n_inputs=n_inputs, lockstep=True)
+                             for ch, st, s in zip(schans, missions(fleet, scenario.section("stack")), specs)])
+        try:
+            vehicles.start()
+            while vehicles.poll(0.0) and stacks.poll(0.0):
+                pass
+            for _ in range(100):  # the goodbye heartbeats
+                if not stacks.poll(0.001):
+                    break
+            result = vehicles.close(True)
+        except FmulinkError as e:
+            e.result = vehicles.close(False, e)
+            raise
+        finally:
+            for ch in vchans + schans:
+                try:
+                    ch.close()
+                except OSError:
+                    pass
+            tlog.close()
+            summary["mavlink"] = {"vehicles": [dict(v.stats.__dict__) for v in vehicles.vehicles],
+                                  "stack_frames": stacks.frames}
+            try:
+                summary["fleet"] = fleet_summary(folder, scenario)
+            except (OSError, ValueError, KeyError) as e:  # a recording cut short: the run's own error is the one
+                summary["fleet"] = {"vehicles": len(fleet.vehicles), "error": f"no separation measured: {e}"}
+        return result
