@@ -39,11 +39,12 @@ class Fleet:
     """The vehicles of one master session (see the module docstring)."""
 
     def __init__(self, master: Master, vehicles: Sequence[tuple[str, VehicleSpec, Channel]], observers, log=None,
-                 connect_timeout: float | None = 10.0):
+                 connect_timeout: float | None = 10.0, lockstep: bool = True, shared: Channel | None = None):
         self.master, self.observers, self.log = master, list(observers), log or (lambda s: None)
-        self.vehicles = [Vehicle(master, name, chan, spec, lockstep=True, log=self._logger(name),
+        self.vehicles = [Vehicle(master, name, chan, spec, lockstep=lockstep, log=self._logger(name),
                                  connect_timeout=connect_timeout, fleet=self)
                          for name, spec, chan in vehicles]
+        self.shared = shared  # one link for every vehicle (its channel reads it; each vehicle sends as itself)
         self.session = None
         self._arrived: set[int] = set()
         self.done = False
@@ -69,10 +70,18 @@ class Fleet:
             v.after_step()
         self.done = self.session.done
 
-    def poll(self, timeout: float = 0.0) -> bool:
-        """Every vehicle's link, once (``timeout`` s on the first); False once the run is over."""
+    def poll(self, timeout: float = 0.0, spin: float = 0.0) -> bool:
+        """Every vehicle's link, once (``timeout`` s on the first), or the shared link, its messages handed
+        to the vehicle they are for (every vehicle for a broadcast); False once the run is over."""
+        if self.shared is not None:
+            routed = route(self.shared.recv(timeout, spin), [v.spec.system for v in self.vehicles])
+            for v in self.vehicles:
+                v.take(routed[v.spec.system])
+                if self.done:
+                    return False
+            return not self.done
         for i, v in enumerate(self.vehicles):
-            v.poll(timeout if i == 0 else 0.0)
+            v.poll(timeout if i == 0 else 0.0, spin if i == 0 else 0.0)
             if self.done:
                 return False
         return not self.done
@@ -85,15 +94,35 @@ class Fleet:
         return result
 
 
-class FleetStack:
-    """One stack per vehicle, polled in turn (each on its own channel, flying its own mission)."""
+def route(msgs: list, systems: Sequence[int]) -> dict[int, list]:
+    """What a shared link received, per vehicle system id: a message addressed to one system goes to it, a
+    broadcast (target 0, or no target) to every vehicle; messages for no vehicle of the fleet are dropped."""
+    out: dict[int, list] = {s: [] for s in systems}
+    for m in msgs:
+        target = getattr(m, "target_system", 0)
+        if target == 0:
+            for box in out.values():
+                box.append(m)
+        elif target in out:
+            out[target].append(m)
+    return out
 
-    def __init__(self, stacks: Sequence[Stack]):
-        self.stacks = list(stacks)
+
+class FleetStack:
+    """One stack per vehicle, polled in turn: each on its own channel, or all on one ``shared`` channel
+    (each hears its own vehicle only), each flying its own mission."""
+
+    def __init__(self, stacks: Sequence[Stack], shared: Channel | None = None):
+        self.stacks, self.shared = list(stacks), shared
 
     def poll(self, timeout: float = 0.0) -> bool:
         """False once every vehicle has ended the run."""
         alive = False
+        if self.shared is not None:
+            msgs = self.shared.recv(timeout)
+            for s in self.stacks:
+                alive = s.take(msgs) or alive
+            return alive
         for i, s in enumerate(self.stacks):
             alive = s.poll(timeout if i == 0 else 0.0) or alive
         return alive
@@ -105,6 +134,8 @@ class FleetStack:
 
 def missions(fleet: FleetSpec, stack: StackSpec) -> list[StackSpec]:
     """Each vehicle's stack: its own mission, or the [stack]'s waypoints moved by its start."""
+    if stack.controller == "formation":  # one formation flies the [stack] waypoints, every vehicle its slot
+        return [stack] * len(fleet.vehicles)
     out = []
     base = stack.params.get("waypoints")
     for v in fleet.vehicles:
@@ -168,12 +199,12 @@ def fleet_summary(folder: Path, scenario) -> dict:
 # ---- the driver of cosim.run.execute: the fleet and its stacks in this process ---------------------
 
 
-class LockstepFleet:
-    """The fleet's vehicles and their stacks in this process, one link pair per vehicle over ``transport``,
-    in lockstep (``fmulink run`` of a ``[fleet]`` scenario)."""
+class _FleetDriver:
+    """What the fleet's drivers share: the scenario expanded to one plant per vehicle, each vehicle's inputs
+    and outputs, no MAVLink log source (the fleet's tlog holds every vehicle's messages, which
+    expectations' events and MESSAGE.field columns do not tell apart yet)."""
 
-    def __init__(self, transport: str, log=None):
-        self.transport, self.log = transport, log
+    log = None
 
     def prepare(self, scenario):
         self.original = scenario
@@ -196,27 +227,51 @@ class LockstepFleet:
         return out
 
     def sources(self, scenario, folder: Path) -> list:
-        """None beside results.csv: the fleet's tlog holds every vehicle's messages, which expectations'
-        events and MESSAGE.field columns (one vehicle's) do not tell apart yet."""
         return []
 
-    def run(self, master: Master, observers, folder: Path, summary: dict) -> RunResult:
-        scenario = self.scenario
-        fleet: FleetSpec = scenario.section("fleet")
-        vspec: VehicleSpec = scenario.section("vehicle")
-        tlog = Tlog(folder / "mavlink.tlog")  # one tlog, every system id (as a ground station sees a fleet)
-        summary["tlog"] = str(folder / "mavlink.tlog")
-        pairs = [link_pair(self.transport) for _ in fleet.vehicles]
-        vchans = [Channel(vl, v.system, vspec.component, tlog=tlog) for (vl, _), v in zip(pairs, fleet.vehicles)]
-        schans = [Channel(sl, GCS_SYSTEM, GCS_COMPONENT, link_id=1) for _, sl in pairs]
+    def _vehicles(self, master, links: list, lockstep: bool, tlog) -> tuple["Fleet", list[Channel]]:
+        """The fleet's vehicles on ``links`` (one, shared, or one per vehicle)."""
+        fleet: FleetSpec = self.scenario.section("fleet")
+        vspec: VehicleSpec = self.scenario.section("vehicle")
+        shared = len(links) == 1 and len(fleet.vehicles) > 1
+        chans = [Channel(links[0] if shared else links[i], v.system, vspec.component, tlog=tlog)
+                 for i, v in enumerate(fleet.vehicles)]
         specs = [replace(vspec, system=v.system, plant=v.name) for v in fleet.vehicles]
-        vehicles = Fleet(master, [(v.name, s, c) for v, s, c in zip(fleet.vehicles, specs, vchans)], observers,
-                         log=self.log)
-        plant = master.plants[fleet.vehicles[0].name]
-        profile = resolve_profile(vspec, plant)
+        return Fleet(master, [(v.name, sp, c) for v, sp, c in zip(fleet.vehicles, specs, chans)], self.observers,
+                     log=self.log, lockstep=lockstep, shared=chans[0] if shared else None), chans
+
+    def _summary(self, summary: dict, vehicles: "Fleet", folder: Path) -> None:
+        summary["mavlink"] = {"vehicles": [dict(v.stats.__dict__) for v in vehicles.vehicles]}
+        try:
+            summary["fleet"] = fleet_summary(folder, self.scenario)
+        except (OSError, ValueError, KeyError) as e:  # a recording cut short: the run's own error is the one
+            summary["fleet"] = {"vehicles": len(vehicles.vehicles), "error": f"no separation measured: {e}"}
+
+
+class LockstepFleet(_FleetDriver):
+    """The fleet's vehicles and their stacks in this process over ``transport``, one link pair per vehicle or
+    one shared (``[fleet] link``), in lockstep (``fmulink run`` of a ``[fleet]`` scenario)."""
+
+    def __init__(self, transport: str, log=None):
+        self.transport, self.log = transport, log
+
+    def run(self, master: Master, observers, folder: Path, summary: dict) -> RunResult:
+        scenario, self.observers = self.scenario, observers
+        fleet: FleetSpec = scenario.section("fleet")
+        tlog = Tlog(folder / "mavlink.tlog")  # one tlog, every system id (as a ground station sees a fleet)
+        summary.update(tlog=str(folder / "mavlink.tlog"), link=fleet.link)
+        pairs = [link_pair(self.transport) for _ in (fleet.vehicles[:1] if fleet.link == "shared" else fleet.vehicles)]
+        vehicles, vchans = self._vehicles(master, [vl for vl, _ in pairs], True, tlog)
+        schans = [Channel(sl, GCS_SYSTEM, GCS_COMPONENT, link_id=1) for _, sl in pairs]
+        specs = [v.spec for v in vehicles.vehicles]
+        profile = vehicles.vehicles[0].profile
         n_inputs = len(vehicles.vehicles[0].inputs)
-        stacks = FleetStack([Stack(ch, st, s, profile=profile, n_inputs=n_inputs, lockstep=True)
-                             for ch, st, s in zip(schans, missions(fleet, scenario.section("stack")), specs)])
+        ground = schans * len(specs) if len(schans) == 1 else schans  # shared: every stack on one ground channel
+        board: dict = {}  # what the vehicles' laws share (a formation)
+        stacks = FleetStack([Stack(ch, st, sp, profile=profile, n_inputs=n_inputs, lockstep=True, slot=(i, board))
+                             for i, (ch, st, sp) in enumerate(zip(ground, missions(fleet, scenario.section("stack")),
+                                                                 specs))],
+                            shared=schans[0] if len(schans) == 1 and len(specs) > 1 else None)
         try:
             vehicles.start()
             while vehicles.poll(0.0) and stacks.poll(0.0):
@@ -235,10 +290,66 @@ class LockstepFleet:
                 except OSError:
                     pass
             tlog.close()
-            summary["mavlink"] = {"vehicles": [dict(v.stats.__dict__) for v in vehicles.vehicles],
-                                  "stack_frames": stacks.frames}
-            try:
-                summary["fleet"] = fleet_summary(folder, scenario)
-            except (OSError, ValueError, KeyError) as e:  # a recording cut short: the run's own error is the one
-                summary["fleet"] = {"vehicles": len(fleet.vehicles), "error": f"no separation measured: {e}"}
+            self._summary(summary, vehicles, folder)
+            summary["mavlink"]["stack_frames"] = stacks.frames
+        return result
+
+
+def url_for(url: str, i: int) -> str:
+    """Vehicle ``i``'s link of a fleet served one link each: the URL's port + i (PX4's ``-i`` rule)."""
+    head, sep, port = url.rpartition(":")
+    if not sep or not port.isdigit():
+        raise FmulinkError(f"{url}: a fleet served one link per vehicle needs a URL with a port (vehicle i on "
+                           "port + i); or set [fleet] link = \"shared\"")
+    return f"{head}:{int(port) + i}"
+
+
+class ServedFleet(_FleetDriver):
+    """The fleet's vehicles only, for a stack or ground station elsewhere (``fmulink vehicle`` of a
+    ``[fleet]`` scenario): on ``url`` shared by system id, or one link each on the URL's port + i."""
+
+    def __init__(self, url: str, realtime: bool = True, log=None):
+        self.url, self.realtime, self.log, self.transport = url, realtime, log, url
+
+    def run(self, master: Master, observers, folder: Path, summary: dict) -> RunResult:
+        from base.errors import Interrupted
+
+        from .links import open_link
+
+        fleet: FleetSpec = self.scenario.section("fleet")
+        self.observers = observers
+        tlog = Tlog(folder / "mavlink.tlog")
+        summary.update(tlog=str(folder / "mavlink.tlog"), mode="realtime" if self.realtime else "lockstep",
+                       link=fleet.link)
+        urls = [self.url] if fleet.link == "shared" else [url_for(self.url, i) for i in range(len(fleet.vehicles))]
+        links = []
+        try:
+            for u in urls:
+                links.append(open_link(u))
+        except BaseException:
+            for link in links:
+                link.close()
+            raise
+        vehicles, chans = self._vehicles(master, links, not self.realtime, tlog)
+        try:
+            vehicles.start()
+            wait = min(0.05, vehicles.vehicles[0].spec.resend_timeout)
+            while vehicles.poll(0.002) if self.realtime else vehicles.poll(wait, spin=0.002):
+                pass
+            result = vehicles.close(True)
+        except KeyboardInterrupt:
+            e = Interrupted(f"interrupted at t = {vehicles.session.t_ns / 1e9 if vehicles.session else 0:g} s")
+            e.result = vehicles.close(False, e)
+            raise e from None
+        except FmulinkError as e:
+            e.result = vehicles.close(False, e)
+            raise
+        finally:
+            for ch in chans:
+                try:
+                    ch.close()
+                except OSError:
+                    pass
+            tlog.close()
+            self._summary(summary, vehicles, folder)
         return result

@@ -8,6 +8,9 @@
     missions = [[[10.0, 0.0]], [[10.0, 4.0]]]   # per vehicle, its waypoints (default: the [stack]'s, moved
                                         # by the vehicle's start)
     separation_radius = 1.0             # two vehicles closer than this (m, horizontal): a recorded encounter
+    link = "per_vehicle"                # per_vehicle: one link each (served: the URL's port + i, as PX4 -i);
+                                        # shared: one link, the vehicles told apart by system id (as a GCS
+                                        # sees a fleet)
 
 Each vehicle is a plant of its own (named as the vehicle), the main plant's FMU with its start
 position set (``[vehicle]``'s start variables: the uav's ``px0``/``py0``) and its own seed (the run's
@@ -25,6 +28,7 @@ from typing import Any, Mapping
 from base.errors import ScenarioError
 from base.tables import TableReader
 
+LINKS = ("per_vehicle", "shared")
 MAX_VEHICLES = 250  # MAVLink system ids 1..250 (255 is the ground, 251-254 kept free)
 START_VARIABLES = {"uav": ("px0", "py0"), "quadrotor": ("x0", "y0")}  # a built-in plant's start position
 
@@ -43,6 +47,7 @@ class FleetSpec:
 
     vehicles: tuple[FleetVehicle, ...]
     separation_radius: float = 1.0
+    link: str = "per_vehicle"
 
     @property
     def names(self) -> list[str]:
@@ -57,7 +62,7 @@ def _point(r: TableReader, key: str, v) -> tuple[float, float]:
 
 
 def parse_fleet(raw: Mapping[str, Any], source: str) -> FleetSpec:
-    r = TableReader(source, raw, "fleet", {"count", "spacing", "vehicles", "missions", "separation_radius"})
+    r = TableReader(source, raw, "fleet", {"count", "spacing", "vehicles", "missions", "separation_radius", "link"})
     if ("count" in raw) == ("vehicles" in raw):
         raise r.error("count", "give count (with spacing) or vehicles, one of them")
     if "vehicles" in raw:
@@ -98,8 +103,11 @@ def parse_fleet(raw: Mapping[str, Any], source: str) -> FleetSpec:
     radius = float(r.get("separation_radius", (int, float), "metres", 1.0))
     if not (radius > 0 and math.isfinite(radius)):
         raise r.error("separation_radius", f"must be positive, got {radius}")
+    link = r.get("link", (str,), "per_vehicle or shared", "per_vehicle")
+    if link not in LINKS:
+        raise r.error("link", f"expected one of {', '.join(LINKS)}, got {link!r}")
     vehicles = tuple(FleetVehicle(n, s, i + 1, m) for i, (n, s, m) in enumerate(zip(names, starts, missions)))
-    return FleetSpec(vehicles, radius)
+    return FleetSpec(vehicles, radius, link)
 
 
 class FleetSection:
@@ -117,6 +125,17 @@ class FleetSection:
         plant = core.plants[0].name
         if plant in spec.names and len(spec.names) > 1:
             raise ScenarioError(f"{source}: fleet: a vehicle is named as the plant {plant!r}")
+        stack = parsed.get("stack")
+        if stack is not None and stack.controller == "formation":
+            slots = stack.params.get("formation_offsets") or ()
+            if len(slots) != len(spec.vehicles):
+                raise ScenarioError(f"{source}: stack.formation_offsets: the formation has {len(slots)} slots for "
+                                    f"{len(spec.vehicles)} vehicles: one offset [north, east] per vehicle")
+            if any(v.mission is not None for v in spec.vehicles):
+                raise ScenarioError(f"{source}: fleet.missions: a formation flies the [stack] waypoints, every "
+                                    "vehicle its slot")
+        elif stack is not None and "formation_offsets" in stack.params:
+            raise ScenarioError(f"{source}: stack.formation_offsets: for controller = \"formation\"")
         return spec
 
 

@@ -26,6 +26,9 @@ def _checked(s: Scenario) -> Scenario:
     transport = s.simulation.transport
     if s.section("firmware") is not None and s.section("stack") is None:
         raise ScenarioError(f"{s.source}: firmware: a firmware flight needs a [stack] table (its mission)")
+    stack = s.section("stack")
+    if stack is not None and stack.controller == "formation" and s.section("fleet") is None:
+        raise ScenarioError(f"{s.source}: stack.controller: 'formation' flies a fleet: add a [fleet] table")
     if s.section("fleet") is not None and transport == "direct":
         raise ScenarioError(f"{s.source}: fleet: a fleet flies over MAVLink: set simulation.transport (udp, tcp, "
                             "inproc, loopback)")

@@ -56,7 +56,7 @@ class Stack:
 
     def __init__(self, channel: Channel, spec: StackSpec, vehicle: VehicleSpec, *, profile: str,
                  telemetry: list[str] | None = None, n_inputs: int = 0, lockstep: bool = True,
-                 log: Callable[[str], None] | None = None, clock=time.monotonic):
+                 log: Callable[[str], None] | None = None, clock=time.monotonic, slot: tuple[int, dict] | None = None):
         self.channel, self.spec, self.vspec, self.profile, self.lockstep = channel, spec, vehicle, profile, lockstep
         self.target = vehicle.system
         self.telemetry = telemetry or []
@@ -86,7 +86,8 @@ class Stack:
                 raise ScenarioError(f"stack.state: {missing or 'empty'}: the PD estimate needs telemetry variables "
                                     f"(telemetry: {', '.join(self.telemetry)})")
         context = controllers.Context(n_inputs, self._filter,
-                                      self._entry.model_input if self._entry is not None else None)
+                                      self._entry.model_input if self._entry is not None else None,
+                                      *(slot if slot is not None else ()))  # a fleet's: (index, shared dict)
         try:
             self.controller = controllers.build(spec.controller, spec.params, context)
         except ValueError as e:
@@ -180,7 +181,12 @@ class Stack:
     def poll(self, timeout: float = 0.0, spin: float = 0.0) -> bool:
         """Handle what arrives within ``timeout`` s (polling ``spin`` s first); False once the vehicle
         has ended the run."""
-        for m in self.channel.recv(timeout, spin):
+        return self.take(self.channel.recv(timeout, spin))
+
+    def take(self, msgs: list) -> bool:
+        """Handle ``msgs`` (what :meth:`poll` received, or what a shared channel received for every stack on
+        it: each hears its own vehicle only), then the timers; False once the vehicle has ended the run."""
+        for m in msgs:
             self.handle(m)
             if self.done:
                 return False

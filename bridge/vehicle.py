@@ -250,7 +250,13 @@ class Vehicle:
         as the time mode says; False once done."""
         if self.done:
             return False
-        msgs = self.channel.recv(timeout, spin)
+        return self.take(self.channel.recv(timeout, spin))
+
+    def take(self, msgs: list) -> bool:
+        """Handle ``msgs`` (what :meth:`poll` received, or a fleet's share of its shared link's) and step as
+        the time mode says; False once done."""
+        if self.done:
+            return False
         now = self.clock()
         if msgs:
             self._last_rx_wall = now

@@ -26,6 +26,7 @@ import numpy as np
 
 from base.tables import TableReader
 
+from .formation import Formation, FormationSlot
 from .guidance import MapGuidance
 from .pd import JointPD
 from .predictive import PredictiveController
@@ -51,6 +52,8 @@ class Context:
     n_inputs: int  # the command values the vehicle takes
     estimator: Any = None  # the stack's filter (a predictive law plans with it), or None
     model_input: Callable | None = None  # the filter model's input for commands v at time t, i steps on
+    slot: int = 0  # in a fleet: this vehicle's index
+    shared: dict | None = None  # in a fleet: one dict for every vehicle's law (a formation's board); else None
 
 
 @dataclass(frozen=True)
@@ -160,3 +163,20 @@ register("predictive", ControllerEntry(  # paper A eq. 24-28 on the stack's filt
     params={"horizon": Param("integer", 5), "u_min": Param("numbers", None), "u_max": Param("numbers", None),
             "y_min": Param("numbers", None), "y_max": Param("numbers", None), "p": Param("number", 0.05),
             "iterations": Param("integer", 2), "u_nominal": Param("numbers", ())}))
+
+
+def _formation(p, c: Context):
+    if c.shared is None:
+        raise ValueError("controller 'formation' flies a fleet: add a [fleet] table")
+    board = c.shared.get("formation")
+    if board is None:
+        board = c.shared["formation"] = Formation(p["formation"], p["formation_offsets"], p["waypoints"],
+                                                  p["acceptance_radius"], p["formation_speed"], p["avoid_radius"])
+    return FormationSlot(board, c.slot)
+
+
+register("formation", ControllerEntry(  # a fleet: leader-follower or a virtual structure (controllers.formation)
+    _formation, needs="telemetry", output="position",
+    params={"formation": Param("string", "leader_follower"), "formation_offsets": Param("pairs", ()),
+            "formation_speed": Param("number", 1.0), "avoid_radius": Param("number", 0.0),
+            "waypoints": Param("pairs", ((0.0, 0.0),)), "acceptance_radius": Param("number", 0.3)}))

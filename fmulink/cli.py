@@ -339,8 +339,15 @@ def _cmd_vehicle(args) -> int:
         spec = replace(spec, flavour=args.flavour)
     scenario = _overrides(scenario, args).with_section("vehicle", spec)
     options = _link_options(args, scenario.simulation.seed)
-    served = Served(args.link, realtime=not args.lockstep, options=options,
-                    log=lambda m: print(f"vehicle: {m}", flush=True))
+    log = lambda m: print(f"vehicle: {m}", flush=True)  # noqa: E731
+    if scenario.section("fleet") is not None:  # every vehicle of the fleet, on one link or one each
+        from bridge.fleet import ServedFleet
+
+        if options.signing_key is not None or options.faults is not None:
+            raise ScenarioError("fmulink vehicle: a fleet is served without --signing-key and --link-faults (yet)")
+        served = ServedFleet(args.link, realtime=not args.lockstep, log=log)
+    else:
+        served = Served(args.link, realtime=not args.lockstep, options=options, log=log)
     outcome = execute(scenario, Path(args.out) if args.out else None, served)
     return _finish(args, outcome.summary)
 

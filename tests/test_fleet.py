@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import time
 
 import numpy as np
 import pytest
@@ -102,3 +103,126 @@ def test_the_fleet_cli_run_and_its_json(cli, tmp_path):
     s = json.loads(proc.stdout.strip().splitlines()[-1])
     assert proc.returncode == 1 and s["status"] == "ok"  # at 10 s the first vehicle is not back yet: a verdict
     assert s["fleet"]["vehicles"] == 3 and s["steps"] == 200 and (tmp_path / "run" / "plot.png").stat().st_size > 0
+
+
+def test_a_ground_station_on_the_shared_link_sees_the_fleet_and_flies_one_vehicle(fmulink_vehicle, tmp_path):
+    """`fmulink vehicle` serving the fleet on one link (as QGroundControl and MAVProxy see a fleet): a
+    pymavlink ground station hears three systems, arms system 2, puts it in offboard and sends it a
+    setpoint: system 2 flies there, the others stay disarmed where they started."""
+    p = tmp_path / "fleet.toml"
+    p.write_text(FLEET.replace("separation_radius = 1.0", 'separation_radius = 1.0\nlink = "shared"'))
+    vehicle = fmulink_vehicle(p, stop_time=120)
+    gcs = mavutil.mavlink_connection(vehicle.url, source_system=255, source_component=190)
+    beats: dict[int, object] = {}
+    deadline = time.monotonic() + 30
+    while len(beats) < 3 and time.monotonic() < deadline:
+        m = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=1.0)
+        if m is not None:
+            beats[m.get_srcSystem()] = m
+    assert set(beats) == {1, 2, 3}
+
+    def ack(command: int) -> int:
+        for _ in range(50):
+            m = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.5)
+            if m is not None and m.command == command and m.get_srcSystem() == 2:
+                return m.result
+        raise AssertionError(f"no COMMAND_ACK for {command} from system 2")
+
+    def setpoint():
+        gcs.mav.set_position_target_local_ned_send(0, 2, 1, 1, 0x0DF8, 3.0, 4.0, -2.0, 0, 0, 0, 0, 0, 0, 0, 0)
+
+    for _ in range(10):  # a setpoint stream before offboard, as PX4 wants
+        setpoint()
+    gcs.mav.command_long_send(2, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)  # ARM_DISARM system 2
+    assert ack(400) == 0
+    gcs.mav.command_long_send(2, 1, 176, 0, 129, 6, 0, 0, 0, 0, 0)  # DO_SET_MODE offboard
+    assert ack(176) == 0
+    where: dict[int, tuple] = {}
+    armed: dict[int, bool] = {}
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 20:
+        setpoint()
+        m = gcs.recv_match(type=["LOCAL_POSITION_NED", "HEARTBEAT"], blocking=True, timeout=0.1)
+        if m is None:
+            continue
+        if m.get_type() == "HEARTBEAT":
+            armed[m.get_srcSystem()] = bool(m.base_mode & 128)
+        else:
+            where[m.get_srcSystem()] = (m.x, m.y)
+        if 2 in where and np.hypot(where[2][0] - 3.0, where[2][1] - 4.0) < 0.3:
+            break
+    assert np.hypot(where[2][0] - 3.0, where[2][1] - 4.0) < 0.3, where  # system 2 flew to its setpoint
+    assert np.hypot(*where[1]) < 0.3 and np.hypot(where[3][0], where[3][1] - 8.0) < 0.3  # the others did not
+    assert armed.get(2) is True and armed.get(1) is False and armed.get(3) is False
+    summary = vehicle.stop()
+    assert summary["fleet"]["vehicles"] == 3 and summary["link"] == "shared"
+
+
+# ---- formations (controllers/formation.py) --------------------------------------------------------
+
+FORMATION = sc.builtin_path("fleet_formation").read_text()
+
+
+def test_a_v_formation_follows_its_leader_in_its_slots(tmp_path):
+    s = execute(sc.load("fleet_formation"), tmp_path / "run").summary
+    assert s["status"] == "ok" and s["expectations_failed"] == 0, s["expectations"]
+    r = read_csv(tmp_path / "run" / "results.csv")
+    end = r["time"] > 40.0  # the leader has arrived; the followers have taken their slots beside it
+    for name, (dn, de) in (("left", (-2.0, -2.0)), ("right", (-2.0, 2.0))):
+        gap = np.hypot(r[f"{name}.px"] - r["lead.px"] - dn, r[f"{name}.py"] - r["lead.py"] - de)
+        assert gap[end].max() < 0.6, (name, gap[end].max())
+
+
+def test_a_virtual_structure_moves_its_reference_along_the_path(tmp_path):
+    text = FORMATION.replace('formation = "leader_follower"', 'formation = "virtual_structure"\nformation_speed = 0.8')
+    s = execute(_fleet(tmp_path, text), tmp_path / "run").summary
+    assert s["status"] == "ok", s.get("error")
+    r = read_csv(tmp_path / "run" / "results.csv")
+    for name, (dn, de) in (("lead", (0.0, 0.0)), ("left", (-2.0, -2.0)), ("right", (-2.0, 2.0))):
+        assert np.hypot(r[f"{name}.px"][-1] - dn, r[f"{name}.py"][-1] - 10.0 - de) < 0.6  # the path's end + slot
+    mid = np.searchsorted(r["time"], 10.0)  # 8 m along the path at 0.8 m/s: (8, 0) + the slot
+    assert np.hypot(r["lead.px"][mid] - 8.0, r["lead.py"][mid]) < 1.5
+
+
+def test_the_separation_rule_keeps_two_vehicles_apart(tmp_path):
+    """Two slots 0.5 m apart: without the rule the two come within 0.2 m of each other; with avoid_radius 2 m
+    the follower is pushed aside and the closest they come is about 1 m (measured: 0.20 and 0.97 m)."""
+    base = (FORMATION.replace('formation_offsets = [[0.0, 0.0], [-2.0, -2.0], [-2.0, 2.0]]',
+                              'formation_offsets = [[0.0, 0.0], [0.0, 0.5]]')
+            .replace('vehicles = [{ name = "lead", start = [0.0, 0.0] }, { name = "left", start = [-2.0, -2.0] },\n'
+                     '            { name = "right", start = [-2.0, 2.0] }]', 'count = 2\nspacing = [0.0, 3.0]')
+            .replace('value = "hypot(lead.px, lead.py - 10)"', 'value = "hypot(v1.px, v1.py - 10)"'))
+    gaps = {}
+    for radius in (0.0, 2.0):
+        s = execute(_fleet(tmp_path, base.replace("avoid_radius = 1.5", f"avoid_radius = {radius}"), f"f{radius}.toml"),
+                    tmp_path / f"run-{radius}").summary
+        gaps[radius] = s["fleet"]["min_separation"]
+    assert gaps[0.0] < 0.5 and gaps[2.0] > 0.8, gaps
+
+
+def test_formation_reference_and_deflection():
+    from controllers.formation import Formation
+
+    f = Formation("virtual_structure", [(0, 0), (0, 1)], [(4.0, 0.0), (4.0, 3.0)], speed=1.0, avoid_radius=2.0)
+    assert f.reference(10.0) == ((0.0, 0.0), False) and f.reference(15.0) == ((4.0, 1.0), False)
+    assert f.reference(30.0) == ((4.0, 3.0), True)
+    f.positions = {0: (0.0, 0.0), 1: (0.0, 1.5)}
+    assert f.deflected(0, (1.0, 0.0)) == (1.0, -0.5)  # pushed away from slot 1 by 2 - 1.5
+
+
+@pytest.mark.parametrize("change, needle", [
+    (("formation_offsets = [[0.0, 0.0], [-2.0, -2.0], [-2.0, 2.0]]", "formation_offsets = [[0.0, 0.0], [-2.0, -2.0]]"),
+     "stack.formation_offsets: the formation has 2 slots for 3 vehicles"),
+    (('formation = "leader_follower"', 'formation = "swarm"'), "formation must be one of"),
+])
+def test_formation_errors_name_the_key(tmp_path, change, needle):
+    with pytest.raises(Exception) as e:
+        s = _fleet(tmp_path, FORMATION.replace(*change))
+        execute(s, tmp_path / "run")
+    assert needle in str(e.value), str(e.value)
+
+
+def test_a_formation_without_a_fleet_is_refused(tmp_path):
+    text = FORMATION[:FORMATION.index("[fleet]")] + FORMATION[FORMATION.index("[[expect]]"):]
+    with pytest.raises(ScenarioError, match="'formation' flies a fleet"):
+        _fleet(tmp_path, text)
