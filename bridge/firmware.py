@@ -13,6 +13,7 @@ firmware, started, watched and stopped by fmulink (:mod:`bridge.flight` flies it
     speedup = 10.0                      # simulated over wall-clock time: ArduPilot --speedup, PX4's lockstep
                                         # pace (PX4_SIM_SPEED_FACTOR; 0: as fast as PX4 answers)
     instance = "auto"                   # the first instance whose ports are free (or a number: -I N / -i N)
+    instances = [0, 1, 2]               # a [fleet]'s, one per vehicle (default: the first free ones)
     ready_timeout = 120.0               # wall s for the firmware to take its physics and its stack
     model = "none_iris"                 # the firmware's physics: fmulink's by default (PX4: PX4_SIM_MODEL none_iris,
                                         # an airframe that runs simulator_mavlink; ArduPilot: --model JSON);
@@ -47,6 +48,8 @@ from typing import Any, Mapping
 
 from base.errors import FmulinkError, ScenarioError
 from base.tables import TableReader
+
+from .vehicle_spec import VehicleSpec
 
 AUTOPILOTS = ("ardupilot", "px4")
 ENV = {"ardupilot": "FMULINK_ARDUCOPTER", "px4": "FMULINK_PX4"}  # where the firmware is found by default
@@ -84,6 +87,11 @@ def ports(autopilot: str, instance: int) -> Ports:
     return Ports(4560 + n, 14540 + n, bound)
 
 
+def vehicle_of(spec: "FirmwareSpec", instance: int) -> VehicleSpec:
+    """What the stack flies: the autopilot of ``instance`` (the uav profile in its own flavour)."""
+    return VehicleSpec(profile="uav", flavour=spec.autopilot, system=system_id(spec.autopilot, instance))
+
+
 def system_id(autopilot: str, instance: int) -> int:
     """The MAVLink system id the instance runs with (PX4's rcS sets MAV_SYS_ID = 1 + instance;
     ArduPilot keeps SYSID_THISMAV 1 on every instance)."""
@@ -100,6 +108,7 @@ class FirmwareSpec:
     params: Mapping[str, float] = field(default_factory=dict)
     speedup: float = 1.0
     instance: int | None = None  # None: the first free one
+    instances: tuple[int, ...] = ()  # a fleet's, one per vehicle (); (): the first free ones
     ready_timeout: float = 120.0
     model: str | None = None  # None: fmulink's physics (MODELS)
     args: tuple[str, ...] = ()
@@ -168,6 +177,12 @@ def parse_firmware(raw: Mapping[str, Any], source: str, base_dir: Path) -> Firmw
         if i != "auto" and not (isinstance(i, int) and 0 <= i < MAX_INSTANCES):
             raise r.error("instance", f'expected "auto" or 0..{MAX_INSTANCES - 1}, got {i!r}')
         kw["instance"] = None if i == "auto" else i
+    if "instances" in raw:
+        i = r.get("instances", (list,), "an array of instance numbers, one per vehicle of the fleet")
+        if not all(isinstance(n, int) and not isinstance(n, bool) and 0 <= n < MAX_INSTANCES for n in i) or \
+                len(set(i)) != len(i):
+            raise r.error("instances", f"expected distinct instance numbers 0..{MAX_INSTANCES - 1}, got {i!r}")
+        kw["instances"] = tuple(i)
     if "ready_timeout" in raw:
         kw["ready_timeout"] = float(r.get("ready_timeout", (int, float), "seconds"))
         if not kw["ready_timeout"] > 0:
@@ -327,10 +342,10 @@ class Autopilot:
     """The firmware process of one run: ``start`` it in ``folder`` (its output in ``firmware.log``, its
     working directory ``folder/firmware``), ``stop`` it, read its ``tail``."""
 
-    def __init__(self, spec: FirmwareSpec, firmware: Path, instance: Instance, folder: Path):
+    def __init__(self, spec: FirmwareSpec, firmware: Path, instance: Instance, folder: Path, name: str = ""):
         self.spec, self.firmware, self.instance = spec, firmware, instance
-        self.log_path = folder / LOG
-        self.work = folder / "firmware"
+        self.log_path = folder / (f"firmware-{name}.log" if name else LOG)  # a fleet's: one per vehicle
+        self.work = folder / "firmware" / name if name else folder / "firmware"
         self.proc: subprocess.Popen | None = None
         self.stopped_by_us = False
         self.started_at = 0.0

@@ -353,3 +353,58 @@ class ServedFleet(_FleetDriver):
             tlog.close()
             self._summary(summary, vehicles, folder)
         return result
+
+
+def client_fleet(scenario, *, realtime: bool, url: str | None = None, duration: float | None = None, log=None,
+                 tlog_path: Path | None = None) -> FleetStack:
+    """``fmulink stack`` of a ``[fleet]`` scenario: one stack per vehicle in this process, until every vehicle
+    has ended the run (or ``duration`` wall seconds). The links: a firmware fleet's instances' MAVLink ports
+    (``[firmware] instances``), else ``url`` shared by system id or one per vehicle on its port + i."""
+    import time
+
+    from base.errors import Interrupted
+
+    from .firmware import ports, vehicle_of
+    from .links import open_link
+
+    fleet: FleetSpec = scenario.section("fleet")
+    fw = scenario.section("firmware")
+    if fw is not None:
+        numbers = list(fw.instances) or list(range(len(fleet.vehicles)))
+        specs = [vehicle_of(fw, n) for n in numbers]
+        urls = [ports(fw.autopilot, n).stack_url(fw.autopilot) for n in numbers]
+    else:
+        if url is None:
+            raise FmulinkError("fmulink stack: --link URL is required for a fleet of fmulink vehicles")
+        vspec = scenario.section("vehicle")
+        specs = [replace(vspec, system=v.system) for v in fleet.vehicles]
+        urls = [url] if fleet.link == "shared" else [url_for(url, i) for i in range(len(fleet.vehicles))]
+    tlog = Tlog(tlog_path) if tlog_path is not None else None
+    chans = []
+    try:
+        for u in urls:
+            chans.append(Channel(open_link(u), GCS_SYSTEM, GCS_COMPONENT, link_id=1, tlog=tlog))
+    except BaseException:
+        for ch in chans:
+            ch.close()
+        raise
+    ground = chans * len(specs) if len(chans) == 1 else chans
+    board: dict = {}
+    names = [v.name for v in fleet.vehicles]
+    say = log or (lambda m: None)
+    origins = [v.start if fw is not None else (0.0, 0.0) for v in fleet.vehicles]  # an autopilot's frame: its start
+    stacks = FleetStack([Stack(ch, st, sp, profile="uav", n_inputs=2, lockstep=not realtime, slot=(i, board),
+                               log=lambda m, n=names[i]: say(f"{n}: {m}"), origin=origins[i])
+                         for i, (ch, st, sp) in enumerate(zip(ground, missions(fleet, scenario.section("stack")), specs))],
+                        shared=chans[0] if len(chans) == 1 and len(specs) > 1 else None)
+    t_end = None if duration is None else time.monotonic() + duration
+    try:
+        while stacks.poll(0.02):
+            if t_end is not None and time.monotonic() >= t_end:
+                break
+    except KeyboardInterrupt:
+        raise Interrupted(f"interrupted after {stacks.frames} frames") from None
+    finally:
+        for ch in chans:
+            ch.close()
+    return stacks

@@ -111,8 +111,9 @@ def parse_fleet(raw: Mapping[str, Any], source: str) -> FleetSpec:
 
 
 class FleetSection:
-    """The ``[fleet]`` table as a scenario section; it needs a ``[vehicle]`` and a ``[stack]`` (the mission
-    every vehicle flies) and one plant, whose FMU each vehicle gets."""
+    """The ``[fleet]`` table as a scenario section; it needs a ``[vehicle]`` (or a ``[firmware]``: each vehicle
+    an autopilot instance) and a ``[stack]`` (the mission every vehicle flies) and one plant, whose FMU
+    each vehicle gets."""
 
     name = "fleet"
 
@@ -120,8 +121,16 @@ class FleetSection:
         spec = parse_fleet(table, source)
         if len(core.plants) != 1:
             raise ScenarioError(f"{source}: fleet: a fleet is of one plant; the scenario has {len(core.plants)}")
-        if parsed.get("vehicle") is None:
-            raise ScenarioError(f"{source}: fleet: a fleet needs a [vehicle] table (each vehicle's mapping)")
+        if parsed.get("vehicle") is None and parsed.get("firmware") is None:
+            raise ScenarioError(f"{source}: fleet: a fleet needs a [vehicle] table (each vehicle's mapping), or a "
+                                "[firmware] (each vehicle an autopilot instance)")
+        fw = parsed.get("firmware")
+        if fw is not None and fw.autopilot != "ardupilot":
+            raise ScenarioError(f"{source}: fleet: a fleet of {fw.autopilot} instances on fmulink's physics is not "
+                                "there yet (ArduPilot instances are)")
+        if fw is not None and fw.instances and len(fw.instances) != len(spec.vehicles):
+            raise ScenarioError(f"{source}: firmware.instances: {len(fw.instances)} instances for "
+                                f"{len(spec.vehicles)} vehicles")
         plant = core.plants[0].name
         if plant in spec.names and len(spec.names) > 1:
             raise ScenarioError(f"{source}: fleet: a vehicle is named as the plant {plant!r}")
@@ -163,5 +172,7 @@ def expand(scenario):
     track = scenario.track or ("px", "py")
     tracks = tuple(tuple(named(v.name, c) for c in track) for v in fleet.vehicles)
     events = tuple(replace(e, plant=v.name) for e in scenario.events for v in fleet.vehicles)  # every vehicle's
+    record = (tuple((v.name, var) for v in fleet.vehicles for _, var in scenario.record)
+              if scenario.record is not None else None)  # each vehicle's columns, as the plant's were named
     return replace(scenario, plants=plants, simulation=replace(scenario.simulation, plant=first), plot=plot,
-                   track=tracks[0], tracks=tracks, record=None, events=events, written=scenario)
+                   track=tracks[0], tracks=tracks, record=record, events=events, written=scenario)

@@ -38,19 +38,15 @@ import tomli_w
 from base.errors import FmulinkError, Interrupted, ScenarioError
 from cosim.master import Master, RunResult
 
-from .firmware import READY_TEXT, Autopilot, FirmwareSpec, child_options, claim_instance, stop_group, system_id
+from .firmware import READY_TEXT, Autopilot, FirmwareSpec, child_options, claim_instance, stop_group
+from .fleet import fleet_summary
 from .flight_log import log_of
 from .physics.ardupilot import ArduPilotDriver
+from .physics.driver import JsonFleetDriver
 from .physics.px4 import Px4Driver
-from .vehicle_spec import VehicleSpec
 
 STACK_LOG, STACK_SCENARIO = "stack.log", "stack.toml"
 POLL = 0.1  # s between the watcher's looks at the processes
-
-
-def vehicle_of(spec: FirmwareSpec, instance: int) -> VehicleSpec:
-    """What the stack flies: the autopilot of ``instance`` (the uav profile in its own flavour)."""
-    return VehicleSpec(profile="uav", flavour=spec.autopilot, system=system_id(spec.autopilot, instance))
 
 
 def _source_root() -> str:
@@ -58,13 +54,18 @@ def _source_root() -> str:
 
 
 class FirmwareFlight:
-    """:func:`cosim.run.execute`'s driver for a firmware flight into ``folder`` (see the module docstring)."""
+    """:func:`cosim.run.execute`'s driver for a firmware flight into ``folder`` (see the module docstring); with a
+    ``[fleet]``, one autopilot instance per vehicle on one master (ArduPilot), one stack process flying them."""
 
     def __init__(self, scenario, folder: Path, firmware: str | None = None, log=None):
         self.spec: FirmwareSpec = scenario.section("firmware")
+        self.fleet = scenario.section("fleet")
+        self.names = [v.name for v in self.fleet.vehicles] if self.fleet is not None else [""]
         self.folder, self.override = Path(folder).resolve(), firmware
         self.log = log or (lambda s: None)
-        self.instance = self.autopilot = self.stack = self.server = None
+        self.instances: list = []
+        self.autopilots: list[Autopilot] = []
+        self.stack = None
         self.physics = None
         self.ending: str | None = None  # why the watcher ended the flight
         self.failure: FmulinkError | None = None
@@ -72,6 +73,14 @@ class FirmwareFlight:
         self._watcher: threading.Thread | None = None
         self.transport = f"firmware {self.spec.autopilot}"
         self.deadline: float | None = None
+
+    @property
+    def instance(self):
+        return self.instances[0]
+
+    @property
+    def autopilot(self) -> Autopilot:
+        return self.autopilots[0]
 
     # -- the Driver protocol --------------------------------------------------------------------
 
@@ -83,24 +92,36 @@ class FirmwareFlight:
         sim = scenario.simulation
         if sim.run_timeout_s is not None:
             self.deadline = time.monotonic() + sim.run_timeout_s
-        self.instance = claim_instance(spec.autopilot, spec.instance)
-        ports = self.instance.ports
+        wanted = list(spec.instances) or [spec.instance if self.fleet is None else None] * len(self.names)
+        for n in wanted:
+            self.instances.append(claim_instance(spec.autopilot, n))
         physics = scenario.section("physics")
-        physics = replace(physics, port=ports.physics, wait=spec.ready_timeout,
+        physics = replace(physics, port=self.instance.ports.physics, wait=spec.ready_timeout,
                           **({"speed": spec.speedup} if spec.autopilot == "px4" else {}))
-        self.physics = (ArduPilotDriver if spec.autopilot == "ardupilot" else Px4Driver)(physics, log=self.log)
-        self.transport = f"firmware {spec.autopilot} instance {self.instance.number} ({self.physics.transport})"
         self.folder.mkdir(parents=True, exist_ok=True)
-        self.autopilot = Autopilot(spec, binary, self.instance, self.folder)
-        self.server = self.physics.server = self.physics.server_class(physics, self.physics.host, self.log)
-        self.server.peer_ended = self._peer_ended
+        if self.fleet is not None:
+            self.physics = JsonFleetDriver(physics, [i.ports.physics for i in self.instances], log=self.log)
+            self.physics.bind()
+            servers = self.physics.servers
+        else:
+            self.physics = (ArduPilotDriver if spec.autopilot == "ardupilot" else Px4Driver)(physics, log=self.log)
+            self.physics.server = self.physics.server_class(physics, self.physics.host, self.log)
+            servers = [self.physics.server]
+        for server in servers:
+            server.peer_ended = self._peer_ended
+        numbers = ", ".join(str(i.number) for i in self.instances)
+        self.transport = f"firmware {spec.autopilot} instance{'s' if len(self.instances) > 1 else ''} {numbers} " \
+                         f"({self.physics.transport})"
         self._write_stack_scenario(scenario)
-        self.log(f"starting {spec.autopilot} instance {self.instance.number}: {binary}")
-        self.autopilot.start()
-        if spec.autopilot == "ardupilot":  # it steps only once a client is on SERIAL0
-            self._await(lambda: self.autopilot.said(READY_TEXT), f"listening on TCP {ports.mavlink}")
+        for inst, name in zip(self.instances, self.names):
+            self.autopilots.append(Autopilot(spec, binary, inst, self.folder, name))
+            self.log(f"starting {spec.autopilot} instance {inst.number}{' (' + name + ')' if name else ''}: {binary}")
+            self.autopilots[-1].start()
+        if spec.autopilot == "ardupilot":  # each steps only once a client is on its SERIAL0
+            for a in self.autopilots:
+                self._await(a, lambda a=a: a.said(READY_TEXT), f"listening on TCP {a.instance.ports.mavlink}")
             self._start_stack()
-        scenario = self.server.wait(scenario)
+        scenario = self.physics.prepare(scenario) if self.fleet is not None else self.physics.server.wait(scenario)
         if spec.autopilot == "px4":
             self._start_stack()
         self._watcher = threading.Thread(target=self._watch, name="fmulink-flight-watch", daemon=True)
@@ -117,15 +138,16 @@ class FirmwareFlight:
         return self.physics.reads(scenario, plants)
 
     def sources(self, scenario, folder: Path) -> list:
-        """The stack's tlog (the autopilot's messages on its own clock), for expectations."""
-        return [log_of(scenario, folder)]
+        """The stack's tlog (the autopilot's messages on its own clock), for expectations; none for a fleet
+        (its tlog holds every vehicle's messages)."""
+        return [log_of(scenario, folder)] if self.fleet is None else []
 
     def run(self, master: Master, observers, folder: Path, summary: dict) -> RunResult:
-        ports = self.instance.ports
-        summary["firmware"] = {"autopilot": self.spec.autopilot, "instance": self.instance.number,
-                               "physics_port": ports.physics, "mavlink_port": ports.mavlink,
-                               "command": (self.autopilot.work / "command").read_text().splitlines()[0],
-                               "log": str(self.autopilot.log_path), "speedup": self.spec.speedup}
+        each = [{"autopilot": self.spec.autopilot, "instance": i.number, "physics_port": i.ports.physics,
+                 "mavlink_port": i.ports.mavlink, "command": (a.work / "command").read_text().splitlines()[0],
+                 "log": str(a.log_path), "speedup": self.spec.speedup} for i, a in zip(self.instances, self.autopilots)]
+        summary["firmware"] = each[0] if self.fleet is None else {"autopilot": self.spec.autopilot,
+                                                                  "vehicles": dict(zip(self.names, each))}
         summary["tlog"] = str(self.folder / "mavlink.tlog")
         try:
             result = self.physics.run(master, observers, folder, summary)
@@ -137,6 +159,11 @@ class FirmwareFlight:
         with _shielded():  # a second Ctrl-C or SIGTERM does not cut the stopping short
             self._stop_all()
         summary["stack"] = stack = self._stack_summary()
+        if self.fleet is not None:
+            try:
+                summary["fleet"] = fleet_summary(folder, self.physics.expanded)
+            except (OSError, ValueError, KeyError) as e:
+                summary["fleet"] = {"vehicles": len(self.names), "error": f"no separation measured: {e}"}
         if self.failure is not None:
             self.failure.result = replace(result, complete=False, ended_by=None)
             raise self.failure
@@ -146,8 +173,9 @@ class FirmwareFlight:
             e.result = replace(result, complete=False, ended_by=None)
             raise e
         if by == "autopilot" and self.ending is None:  # it ended before the mission did
-            e = self.autopilot.died(f"at t = {result.end_ns / 1e9:g} s, the stack "
-                                    + (f"{stack['phase']}" if stack.get("phase") else "stopped"))
+            dead = next((a for a in self.autopilots if not a.alive()), self.autopilot)
+            e = dead.died(f"at t = {result.end_ns / 1e9:g} s, the stack "
+                          + (f"{stack['phase']}" if stack.get("phase") else "stopped"))
             e.result = replace(result, complete=False, ended_by=None)
             raise e
         if self.ending is not None:
@@ -162,16 +190,18 @@ class FirmwareFlight:
         self._watching.set()
         with _shielded():
             self._stop_all()
-        if self.server is not None:
-            self.server.close()
-        if self.instance is not None:
-            self.instance.release()
+        if self.physics is not None:
+            self.physics.close()
+        for i in self.instances:
+            i.release()
 
     # -- the processes --------------------------------------------------------------------------
 
     def _write_stack_scenario(self, scenario) -> None:
         raw = scenario.to_toml_dict()
-        raw["firmware"] = {**raw.get("firmware", {}), "instance": self.instance.number}
+        numbers = [i.number for i in self.instances]
+        raw["firmware"] = {**raw.get("firmware", {}),
+                           **({"instances": numbers} if self.fleet is not None else {"instance": numbers[0]})}
         raw.pop("expect", None)
         (self.folder / "firmware").mkdir(parents=True, exist_ok=True)
         (self.folder / "firmware" / STACK_SCENARIO).write_text(tomli_w.dumps(_clean(raw)))
@@ -179,52 +209,57 @@ class FirmwareFlight:
     def _start_stack(self) -> None:
         url = self.instance.ports.stack_url(self.spec.autopilot)
         cmd = [sys.executable, "-m", "fmulink", "stack", "--scenario", str(self.folder / "firmware" / STACK_SCENARIO),
-               "--link", url, "--realtime", "--tlog", str(self.folder / "mavlink.tlog"), "--json"]
+               "--realtime", "--tlog", str(self.folder / "mavlink.tlog"), "--json"]
+        if self.fleet is None:
+            cmd[5:5] = ["--link", url]
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (_source_root(), os.environ.get("PYTHONPATH"))
                                                           if p))
-        self.log(f"starting the stack on {url}")
+        self.log(f"starting the stack on {url}" + (f" and {len(self.instances) - 1} more" if self.fleet else ""))
         with (self.folder / STACK_LOG).open("wb") as out:
             self.stack = subprocess.Popen(cmd, cwd=self.folder, env=env, stdout=out, stderr=subprocess.STDOUT,
                                           stdin=subprocess.DEVNULL, **child_options())
 
-    def _await(self, ready, what: str) -> None:
+    def _await(self, autopilot: Autopilot, ready, what: str) -> None:
         limit = time.monotonic() + self.spec.ready_timeout
         while not ready():
-            if not self.autopilot.alive():
-                raise self.autopilot.died("before it was ready")
+            if not autopilot.alive():
+                raise autopilot.died("before it was ready")
             if time.monotonic() > limit:
                 raise FmulinkError(f"firmware: {self.spec.autopilot} was not {what} within "
                                    f"{self.spec.ready_timeout:g} s (firmware.ready_timeout); the tail of "
-                                   f"{self.autopilot.log_path}: {self.autopilot.tail()}")
+                                   f"{autopilot.log_path}: {autopilot.tail()}")
             time.sleep(POLL)
 
     def _watch(self) -> None:
-        """While the physics serves: the stack's end stops the autopilot (the physics ends with it); the
-        run's wall-clock limit stops both."""
+        """While the physics serves: the stack's end stops the autopilots (the physics ends with them); the
+        run's wall-clock limit stops them all."""
         while not self._watching.wait(POLL):
             if (self.stack is not None and self.stack.poll() is not None and self.ending is None
-                    and self.autopilot.alive()):  # (a stack that ended because the autopilot died is not the end)
+                    and all(a.alive() for a in self.autopilots)):  # (not a stack that ended as an autopilot died)
                 self.ending = f"the stack ended (exit {self.stack.returncode}): {self.spec.autopilot} stopped"
-                self.autopilot.stop()
+                for a in self.autopilots:
+                    a.stop()
             if self.deadline is not None and time.monotonic() > self.deadline and self.failure is None:
                 self.failure = FmulinkError(f"firmware flight: the run's wall-clock limit (simulation.run_timeout) "
                                             f"was reached; {self.spec.autopilot} and the stack stopped")
-                self.autopilot.stop()
+                for a in self.autopilots:
+                    a.stop()
 
     def _peer_ended(self) -> str | None:
         """For the physics server: why its autopilot ended, once it has."""
         if self.ending is not None or self.failure is not None:
             return self.ending or str(self.failure)
-        if self.autopilot is not None and self.autopilot.proc is not None and not self.autopilot.alive():
-            return f"{self.spec.autopilot} ended by itself (exit {self.autopilot.proc.returncode})"
+        for a in self.autopilots:
+            if a.proc is not None and not a.alive():
+                return f"{self.spec.autopilot} instance {a.instance.number} ended by itself (exit {a.proc.returncode})"
         return None
 
     def _stop_all(self) -> None:
         self._watching.set()
         if self.stack is not None:
             stop_group(self.stack, 10.0)
-        if self.autopilot is not None:
-            self.autopilot.stop()
+        for a in self.autopilots:
+            a.stop()
 
     def _stack_summary(self) -> dict:
         try:

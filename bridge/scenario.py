@@ -29,7 +29,7 @@ def _checked(s: Scenario) -> Scenario:
     stack = s.section("stack")
     if stack is not None and stack.controller == "formation" and s.section("fleet") is None:
         raise ScenarioError(f"{s.source}: stack.controller: 'formation' flies a fleet: add a [fleet] table")
-    if s.section("fleet") is not None and transport == "direct":
+    if s.section("fleet") is not None and transport == "direct" and s.section("firmware") is None:
         raise ScenarioError(f"{s.source}: fleet: a fleet flies over MAVLink: set simulation.transport (udp, tcp, "
                             "inproc, loopback)")
     if transport != "direct" and s.section("stack") is None:

@@ -56,13 +56,17 @@ class Stack:
 
     def __init__(self, channel: Channel, spec: StackSpec, vehicle: VehicleSpec, *, profile: str,
                  telemetry: list[str] | None = None, n_inputs: int = 0, lockstep: bool = True,
-                 log: Callable[[str], None] | None = None, clock=time.monotonic, slot: tuple[int, dict] | None = None):
+                 log: Callable[[str], None] | None = None, clock=time.monotonic, slot: tuple[int, dict] | None = None,
+                 origin: tuple[float, float] = (0.0, 0.0)):
         self.channel, self.spec, self.vspec, self.profile, self.lockstep = channel, spec, vehicle, profile, lockstep
         self.target = vehicle.system
         self.telemetry = telemetry or []
         self.n_inputs = n_inputs
         self.log = log or (lambda s: None)
         self.clock = self._wall = clock
+        # uav: where the vehicle's local frame starts in the frame its mission is written in (a firmware fleet:
+        # each autopilot's origin is where it started); positions in are moved by it, setpoints out back
+        self.origin = (float(origin[0]), float(origin[1]))
         self._boot_s: float | None = None  # the autopilot's latest time_boot_ms, s
         self._track_boot = not lockstep and spec.clock == "autopilot"
         if self._track_boot:
@@ -481,7 +485,11 @@ class Stack:
             estimate = [measured[i] for i in self._state_idx]
         else:
             estimate = measured
+        if self.origin != (0.0, 0.0):
+            estimate = (estimate[0] + self.origin[0], estimate[1] + self.origin[1], *estimate[2:])
         u = self.controller(t, estimate, self._reference)
+        if self.origin != (0.0, 0.0) and self._output == "position":
+            u = (u[0] - self.origin[0], u[1] - self.origin[1])
         if self._filter is not None:
             self._last_u = np.asarray(u, dtype=float)[: self._entry.inputs]
         if self._output == "velocity":

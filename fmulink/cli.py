@@ -402,9 +402,20 @@ def _cmd_stack(args) -> int:
 
     scenario = sc.load(args.scenario) if args.scenario else sc.default()
     vspec, stack_spec, fw = scenario.section("vehicle"), scenario.section("stack"), scenario.section("firmware")
+    if scenario.section("fleet") is not None:  # one stack per vehicle of the fleet, in this process
+        from bridge.fleet import client_fleet
+
+        fleet = client_fleet(scenario, realtime=not args.lockstep, url=args.link, duration=args.duration,
+                             log=lambda m: print(f"stack: {m}", flush=True),
+                             tlog_path=Path(args.tlog) if args.tlog else None)
+        summary = {"status": "ok", "scenario": scenario.name, "frames": fleet.frames,
+                   "phase": "landed" if all(s.phase == "landed" for s in fleet.stacks) else
+                   ", ".join(sorted({s.phase for s in fleet.stacks})),
+                   "vehicles": [{"system": s.target, "phase": s.phase, "frames": s.frames} for s in fleet.stacks]}
+        print(json.dumps(summary) if args.json else f"stack: answered {fleet.frames} frames ({summary['phase']})")
+        return 0
     if fw is not None:  # a firmware flight's scenario: the vehicle is the autopilot of [firmware]'s instance
-        from bridge.firmware import ports
-        from bridge.flight import vehicle_of
+        from bridge.firmware import ports, vehicle_of
 
         instance = fw.instance or 0
         vspec, profile, telemetry, n_inputs = vehicle_of(fw, instance), "uav", None, 2

@@ -243,3 +243,21 @@ def test_arducopter_flies_the_same_flight_at_two_speedups(tmp_path):
     boot = np.searchsorted(a["time"], 30.0)  # its boot and EKF alignment (it arms at about 45 s)
     assert boot > 30_000 and np.all(d[:boot] == 0.0)  # the same bits until the stack's commands come
     assert d.max() < 1.5 and abs(len(a) - len(b)) < 0.1 * n  # the same flight, within the firmware's determinism
+
+
+@needs_arducopter
+def test_three_arducopter_instances_fly_a_formation_on_one_master(tmp_path):
+    """flights/arducopter_formation: three ArduCopter instances on free instances and their ports, their
+    three quadrotor FMUs on one master (one clock), one stack process flying the V in GUIDED: every
+    vehicle landed, the separation kept, every process stopped."""
+    s = _run_flight(tmp_path, "flights/arducopter_formation", "run", "--out", str(tmp_path / "run"))
+    assert s["status"] == "ok" and s["ended_by"]["by"] == "stack", s.get("error")
+    assert [v["phase"] for v in s["stack"]["vehicles"]] == ["landed"] * 3
+    assert s["expectations_failed"] == 0, s["expectations"]
+    instances = [v["instance"] for v in s["firmware"]["vehicles"].values()]
+    assert len(set(instances)) == 3 and s["fleet"]["min_separation"] > 2.0
+    for n in instances:
+        _nothing_left(n, "ardupilot")
+    r = read_csv(tmp_path / "run" / "results.csv")
+    for name in ("lead", "left", "right"):
+        assert np.max(-r[f"{name}.z"]) > 4.0 and -r[f"{name}.z"][-1] < 0.1  # each flew at about 5 m and landed

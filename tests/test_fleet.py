@@ -226,3 +226,65 @@ def test_a_formation_without_a_fleet_is_refused(tmp_path):
     text = FORMATION[:FORMATION.index("[fleet]")] + FORMATION[FORMATION.index("[[expect]]"):]
     with pytest.raises(ScenarioError, match="'formation' flies a fleet"):
         _fleet(tmp_path, text)
+
+
+# ---- a fleet of ArduPilot instances on one master (bridge.physics.ardupilot.JsonFleet) ----------------
+
+
+def test_a_json_fleet_steps_once_every_instance_has_sent_its_frame(tmp_path):
+    """Two ArduPilot stand-ins (its servo packets, as SIM_JSON.cpp sends them) on one master: no step until
+    both have sent the next frame, each gets its own vehicle's state (its own start), a repeated frame is
+    answered again without a step; when they stop, the run ends normally."""
+    import socket
+    import threading
+    from dataclasses import replace
+
+    from bridge.physics.ardupilot import servo_packet
+    from bridge.physics.driver import JsonFleetDriver
+    from cosim.run import execute as execute_run
+    from tests.test_physics import Client, state
+
+    text = (sc.builtin_path("ardupilot_quadrotor").read_text()
+            + '\n[fleet]\ncount = 2\nspacing = [0.0, 5.0]\n\n[stack]\ncontroller = "waypoints"\n')
+    text = text.replace("[physics]", '[firmware]\nautopilot = "ardupilot"\n\n[physics]')
+    scenario = _fleet(tmp_path, text).with_simulation(stop_ns=int(60e9))
+    ports = []
+    for _ in range(2):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", 0))
+            ports.append(s.getsockname()[1])
+    physics = replace(scenario.section("physics"), peer_timeout=0.5, wait=10.0)
+    driver = JsonFleetDriver(physics, ports)
+    driver.bind()  # listening before the stand-ins send (as the flight binds before it starts the firmware)
+    out = {}
+
+    def serve():
+        try:
+            out["outcome"] = execute_run(scenario, tmp_path / "run", driver)
+        except Exception as e:  # handed to the test thread
+            out["error"] = e
+
+    t = threading.Thread(target=serve, daemon=True)
+    t.start()
+    a, b = Client(ports[0]), Client(ports[1])
+    a.sock.sendto(servo_packet(1000, 0, [1000] * 4), a.addr)  # a's first frame: unanswered until b's comes too
+    first_b = state(b.frame(0, [1000] * 4))
+    a.sock.settimeout(10.0)
+    first_a = state(a.sock.recv(65536))
+    assert first_a["position"][1] == 0.0 and first_b["position"][1] == 5.0  # each its own start
+    a.sock.sendto(servo_packet(1000, 1, [1000] * 4), a.addr)  # a's next frame waits for b's: no step yet
+    a.sock.settimeout(0.3)
+    with pytest.raises(TimeoutError):
+        a.sock.recv(65536)
+    r_b = state(b.frame(1, [1000] * 4))  # b's frame completes the step: both are answered
+    a.sock.settimeout(10.0)
+    r_a = state(a.sock.recv(65536))
+    assert r_a["timestamp"] == r_b["timestamp"] == pytest.approx(0.001)
+    again = state(b.frame(1, [1000] * 4))  # a frame sent again: the same reply, no step
+    assert again == r_b
+    t.join(15)
+    s = out["outcome"].summary
+    assert s["status"] == "ok" and s["steps"] == 1 and s["ended_by"]["by"] == "autopilot"
+    assert s["physics"]["vehicles"]["v2"]["resent"] == 1
+    r = read_csv(tmp_path / "run" / "results.csv")
+    assert list(r["v2.y"]) == [5.0, 5.0]

@@ -302,3 +302,78 @@ class ArduPilotDriver(PhysicsDriver):
 
     server_class = ArduPilotJson
     label = "ardupilot-json udpin://{host}:{port}"
+
+
+class JsonFleet:
+    """Several ArduPilot instances on one master, one clock: each ``servers[i]`` (its own socket, on its own
+    port) serves plant ``plants[i]``; a step is taken once every instance has sent its next servo packet
+    (each waits for its reply, so the instances run in lockstep with one another), then every instance
+    gets its reply. Frames are served in Python (one select over the sockets)."""
+
+    def __init__(self, servers: list, log=None, clock=time.monotonic):
+        self.servers, self.log, self.clock = servers, log or (lambda s: None), clock
+        rates = {s.first[0].frame_rate for s in servers}
+        if len(rates) != 1:
+            raise LinkError(f"the ArduPilot instances run at different frame rates ({sorted(rates)} Hz): a fleet "
+                            "steps them on one clock")
+
+    def serve(self, master: Master, plants: list[str], observers) -> RunResult:
+        import select
+
+        servers = self.servers
+        session = master.start(observers)
+        session.stepping_reason = "the frames of a fleet are served in Python (one select over its instances)"
+        for s, name in zip(servers, plants):
+            s._bind(master, name)
+        last = [s.first[0].frame_count for s in servers]
+        addrs = [s.first[1] for s in servers]
+        replies = [s._reply(session) for s in servers]
+        for s, r, a in zip(servers, replies, addrs):
+            s._send(r, a)
+        socks = {s.sock.fileno(): i for i, s in enumerate(servers)}
+        heard = [self.clock()] * len(servers)
+        t0 = self.clock()
+        try:
+            while not session.done:
+                waiting = set(range(len(servers)))
+                while waiting:
+                    ready, _, _ = select.select([servers[i].sock for i in waiting], [], [], 0.2)
+                    now = self.clock()
+                    if not ready:
+                        i = min(waiting, key=lambda j: heard[j])
+                        servers[i].silent(session, now - heard[i])
+                        continue
+                    for sock in ready:
+                        i = socks[sock.fileno()]
+                        s = servers[i]
+                        data, addr = sock.recvfrom(65536)
+                        fields = s.take(data, len(data), addr)
+                        if fields is None:
+                            continue
+                        heard[i], addrs[i] = now, addr
+                        count = fields[2]
+                        if count == last[i]:
+                            s.stats.resent += 1
+                            s._send(replies[i], addr)
+                            continue
+                        if count < last[i]:
+                            raise LinkError(f"{s.url}: ArduPilot instance {i} restarted (frame {count}): a fleet "
+                                            "does not restart one vehicle")
+                        s.stats.lost += count - last[i] - 1
+                        last[i] = count
+                        s._apply(fields)
+                        waiting.discard(i)
+                session.advance()
+                for i, s in enumerate(servers):
+                    s.stats.frames += 1
+                    replies[i] = s._reply(session)
+                    s._send(replies[i], addrs[i])
+                session.sample()
+        except (KeyboardInterrupt, AutopilotEnded, FmulinkError) as e:
+            return serving(session, e)
+        except OSError as e:
+            return serving(session, LinkError(f"the fleet's physics: receive failed: {e.strerror or e}"))
+        finally:
+            for s in servers:
+                s.stats.loop_s = self.clock() - t0
+        return session.finish(True)
