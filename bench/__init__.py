@@ -9,4 +9,5 @@ and ``flood`` measure robustness instead: counts that must be zero, rates, pacin
 BENCHMARKS = {"fmu_step": "bench.fmu_step", "loop": "bench.loop", "filters": "bench.filters",
               "tune": "bench.tune", "campaign": "bench.campaign", "physics": "bench.physics",
               "fuzz": "bench.fuzz", "soak": "bench.soak", "flood": "bench.flood",
-              "system": "bench.system", "expect": "bench.expect", "flights": "bench.flights"}
+              "system": "bench.system", "expect": "bench.expect", "flights": "bench.flights",
+              "fleet": "bench.fleet"}

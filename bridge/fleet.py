@@ -118,10 +118,12 @@ class FleetStack:
     def poll(self, timeout: float = 0.0) -> bool:
         """False once every vehicle has ended the run."""
         alive = False
-        if self.shared is not None:
-            msgs = self.shared.recv(timeout)
+        if self.shared is not None:  # each stack gets what its vehicle sent (grouped once: not N stacks x N vehicles)
+            heard: dict[int, list] = {}
+            for m in self.shared.recv(timeout):
+                heard.setdefault(m.get_srcSystem(), []).append(m)
             for s in self.stacks:
-                alive = s.take(msgs) or alive
+                alive = s.take(heard.get(s.target, [])) or alive
             return alive
         for i, s in enumerate(self.stacks):
             alive = s.poll(timeout if i == 0 else 0.0) or alive

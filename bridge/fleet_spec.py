@@ -2,6 +2,7 @@
 
     [fleet]
     count = 3                           # vehicles v1..vN, each its own instance of the scenario's plant FMU
+                                        # (at most 250 on a shared link: MAVLink system ids)
     spacing = [0.0, 4.0]                # vehicle i (from 0) starts at i * spacing (north, east), m
     vehicles = [{ name = "lead", start = [0.0, 0.0] }, { name = "wing", start = [0.0, 4.0] }]
                                         # or named vehicles, each with its start (instead of count/spacing)
@@ -29,7 +30,8 @@ from base.errors import ScenarioError
 from base.tables import TableReader
 
 LINKS = ("per_vehicle", "shared")
-MAX_VEHICLES = 250  # MAVLink system ids 1..250 (255 is the ground, 251-254 kept free)
+MAX_VEHICLES = 250  # MAVLink system ids 1..250 on one link (255 is the ground, 251-254 kept free)
+MAX_LINKS = 4000  # vehicles with a link each
 START_VARIABLES = {"uav": ("px0", "py0"), "quadrotor": ("x0", "y0")}  # a built-in plant's start position
 
 
@@ -82,13 +84,15 @@ def parse_fleet(raw: Mapping[str, Any], source: str) -> FleetSpec:
             raise r.error("vehicles", f"two vehicles are named {dup[0]!r}")
     else:
         count = r.get("count", (int,), "a number of vehicles")
-        if not 1 <= count <= MAX_VEHICLES:
-            raise r.error("count", f"expected 1..{MAX_VEHICLES} (MAVLink system ids 1..{MAX_VEHICLES}), got {count}")
+        most = MAX_VEHICLES if raw.get("link") == "shared" else MAX_LINKS
+        if not 1 <= count <= most:
+            why = "MAVLink system ids 1..250 on one link" if most == MAX_VEHICLES else "links"
+            raise r.error("count", f"expected 1..{most} ({why}), got {count}")
         spacing = _point(r, "spacing", r.get("spacing", (list,), "[north, east]", [0.0, 4.0]))
         names = [f"v{i + 1}" for i in range(count)]
         starts = [(i * spacing[0], i * spacing[1]) for i in range(count)]
-    if len(names) > MAX_VEHICLES:
-        raise r.error("vehicles", f"at most {MAX_VEHICLES} vehicles (MAVLink system ids), got {len(names)}")
+    if len(names) > MAX_VEHICLES and raw.get("link") == "shared":
+        raise r.error("vehicles", f"at most {MAX_VEHICLES} vehicles on one link (MAVLink system ids), got {len(names)}")
     if not names:
         raise r.error("vehicles", "a fleet needs a vehicle")
     missions = [None] * len(names)
@@ -106,7 +110,8 @@ def parse_fleet(raw: Mapping[str, Any], source: str) -> FleetSpec:
     link = r.get("link", (str,), "per_vehicle or shared", "per_vehicle")
     if link not in LINKS:
         raise r.error("link", f"expected one of {', '.join(LINKS)}, got {link!r}")
-    vehicles = tuple(FleetVehicle(n, s, i + 1, m) for i, (n, s, m) in enumerate(zip(names, starts, missions)))
+    # system ids 1..N (on links of their own past 250, they start again at 1: each link has one vehicle)
+    vehicles = tuple(FleetVehicle(n, s, 1 + i % MAX_VEHICLES, m) for i, (n, s, m) in enumerate(zip(names, starts, missions)))
     return FleetSpec(vehicles, radius, link)
 
 

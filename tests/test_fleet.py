@@ -83,8 +83,9 @@ def test_encounters_are_stretches_closer_than_the_radius():
 
 
 @pytest.mark.parametrize("change, needle", [
-    (("count = 3", "count = 0"), "fleet.count: expected 1..250"),
-    (("count = 3", "count = 251"), "fleet.count: expected 1..250"),
+    (("count = 3", "count = 0"), "fleet.count: expected 1..4000 (links), got 0"),
+    (("count = 3", "count = 251\nlink = \"shared\""), "fleet.count: expected 1..250 (MAVLink system ids 1..250 on one link)"),
+    (("count = 3", "count = 4001"), "fleet.count: expected 1..4000"),
     (("count = 3\nspacing = [0.0, 4.0]", 'vehicles = [{ name = "a", start = [0, 0] }, { name = "a", start = [0, 4] }]'),
      "fleet.vehicles: two vehicles are named 'a'"),
     (("count = 3", "count = 3\nmissions = [[[1.0, 1.0]]]"), "fleet.missions: expected one waypoint array per vehicle"),
