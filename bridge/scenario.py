@@ -17,7 +17,7 @@ from estimators import registry
 from . import firmware, fleet_spec, stack_spec, vehicle_spec
 from .physics import spec as physics_spec
 
-__all__ = ["SECTIONS", "Scenario", "builtin_path", "default", "load", "parse"]
+__all__ = ["SECTIONS", "Scenario", "as_recorded", "builtin_path", "default", "load", "parse"]
 SECTIONS = (registry.SECTION, vehicle_spec.SECTION, physics_spec.SECTION, firmware.SECTION, stack_spec.SECTION,
             fleet_spec.SECTION)
 
@@ -50,3 +50,9 @@ def load(path: str | Path) -> Scenario:
 def default() -> Scenario:
     """The embedded default scenario (``scenarios/default.toml``)."""
     return _checked(core.default(SECTIONS))
+
+
+def as_recorded(s: Scenario) -> Scenario:
+    """The scenario as its run recorded it, for checking a finished run folder: a fleet's plant once per
+    vehicle (its columns, its tracks); any other scenario as it is."""
+    return fleet_spec.expand(s) if s.section("fleet") is not None else s

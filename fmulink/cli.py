@@ -643,10 +643,11 @@ def _cmd_check(args) -> int:
     folder = Path(args.run_dir)
     if not (folder / "results.csv").is_file():
         raise ScenarioError(f"{folder}: not a run folder (no results.csv)")
-    scenario = sc.load(args.scenario or folder / "scenario.toml")
+    scenario = sc.as_recorded(sc.load(args.scenario or folder / "scenario.toml"))
     if not scenario.expect:
         raise ScenarioError(f"{scenario.source}: expect: the scenario has no [[expect]] entries to check")
-    verdicts = expect.check_folder(scenario, folder, run_sources(scenario, folder))
+    fleet = scenario.section("fleet") is not None  # a fleet's tlog mixes its vehicles: results.csv only
+    verdicts = expect.check_folder(scenario, folder, [] if fleet else run_sources(scenario, folder))
     failed = sum(not v.passed for v in verdicts)
     result = {"status": "ok", "scenario": scenario.name, "folder": str(folder.resolve()),
               "expectations": [v.as_dict() for v in verdicts], "expectations_failed": failed}

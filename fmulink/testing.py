@@ -283,7 +283,9 @@ def check(run, expectations: str | Path | None = None):
         raw = tomllib.loads(own.read_text())
         raw["expect"] = tomllib.loads(textwrap.dedent(expectations)).get("expect", [])
         scenario = sc.parse(raw, f"{own} + the test's [[expect]]", folder, raw.get("name", "run"))
-    return expect.check_folder(scenario, folder, run_sources(scenario, folder))
+    scenario = sc.as_recorded(scenario)
+    return expect.check_folder(scenario, folder, run_sources(scenario, folder) if scenario.section("fleet") is None
+                               else [])
 
 
 @pytest.fixture

@@ -289,3 +289,11 @@ def test_a_json_fleet_steps_once_every_instance_has_sent_its_frame(tmp_path):
     assert s["physics"]["vehicles"]["v2"]["resent"] == 1
     r = read_csv(tmp_path / "run" / "results.csv")
     assert list(r["v2.y"]) == [5.0, 5.0]
+
+
+def test_fmulink_check_judges_a_fleet_run_folder_again(cli, tmp_path):
+    execute(sc.load("fleet_square"), tmp_path / "run")
+    proc = cli("check", str(tmp_path / "run"), "--json")
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    first = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert proc.returncode == 0 and out["expectations"] == first["expectations"]

@@ -142,3 +142,21 @@ def test_a_firmware_that_never_becomes_ready_is_stopped(cli, tmp_path):
     proc = cli("run", str(flight), "--out", str(tmp_path / "run"))
     assert_one_line_error(proc, "firmware: ardupilot was not listening on TCP", "within 1 s", "starting")
     _no_process_left(tmp_path / "run")
+
+
+def test_a_campaign_whose_workers_lack_the_firmware_fails_each_run_clearly(tmp_path):
+    """Two Dask workers without the firmware: every seed fails at once with the error naming the variable
+    (not a hang), the campaign exits 2 and reports each."""
+    import subprocess
+    import sys
+
+    from tests.conftest import REPO
+
+    env = {k: v for k, v in os.environ.items() if k != "FMULINK_ARDUCOPTER"}
+    proc = subprocess.run([sys.executable, "-m", "fmulink", "campaign", "flights/arducopter_square", "--seeds", "2",
+                           "--workers", "2", "--out", str(tmp_path / "c"), "--json"], env=dict(env, PYTHONPATH=str(REPO)),
+                          capture_output=True, text=True, timeout=300)
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert proc.returncode == 2 and out["failed"] == 2 and "Traceback" not in proc.stderr
+    assert all("FMULINK_ARDUCOPTER" in r["error"] for r in out["results"])
+    assert [w["seed"] for w in out["worst"]] == [1, 2] and all("fmulink run" in w["command"] for w in out["worst"])
