@@ -201,12 +201,16 @@ def fleet_summary(folder: Path, scenario) -> dict:
 # ---- the driver of cosim.run.execute: the fleet and its stacks in this process ---------------------
 
 
+PEER_S_PER_VEHICLE = 0.05  # a fleet's peer timeout grows with it: a step answers every vehicle in turn
+
+
 class _FleetDriver:
     """What the fleet's drivers share: the scenario expanded to one plant per vehicle, each vehicle's inputs
     and outputs, no MAVLink log source (the fleet's tlog holds every vehicle's messages, which
     expectations' events and MESSAGE.field columns do not tell apart yet)."""
 
     log = None
+    connect_timeout: float | None = 10.0  # in this process the stack is there at once; served: wait for it
 
     def prepare(self, scenario):
         self.original = scenario
@@ -238,9 +242,12 @@ class _FleetDriver:
         shared = len(links) == 1 and len(fleet.vehicles) > 1
         chans = [Channel(links[0] if shared else links[i], v.system, vspec.component, tlog=tlog)
                  for i, v in enumerate(fleet.vehicles)]
-        specs = [replace(vspec, system=v.system, plant=v.name) for v in fleet.vehicles]
+        # a fleet's step waits for every vehicle's command: a vehicle's silence is judged against a step of N
+        peer = max(vspec.peer_timeout, PEER_S_PER_VEHICLE * len(fleet.vehicles))
+        specs = [replace(vspec, system=v.system, plant=v.name, peer_timeout=peer) for v in fleet.vehicles]
         return Fleet(master, [(v.name, sp, c) for v, sp, c in zip(fleet.vehicles, specs, chans)], self.observers,
-                     log=self.log, lockstep=lockstep, shared=chans[0] if shared else None), chans
+                     log=self.log, lockstep=lockstep, shared=chans[0] if shared else None,
+                     connect_timeout=self.connect_timeout), chans
 
     def _summary(self, summary: dict, vehicles: "Fleet", folder: Path) -> None:
         summary["mavlink"] = {"vehicles": [dict(v.stats.__dict__) for v in vehicles.vehicles]}
@@ -309,6 +316,8 @@ def url_for(url: str, i: int) -> str:
 class ServedFleet(_FleetDriver):
     """The fleet's vehicles only, for a stack or ground station elsewhere (``fmulink vehicle`` of a
     ``[fleet]`` scenario): on ``url`` shared by system id, or one link each on the URL's port + i."""
+
+    connect_timeout = None  # as fmulink vehicle: it waits for its stack or ground station
 
     def __init__(self, url: str, realtime: bool = True, log=None):
         self.url, self.realtime, self.log, self.transport = url, realtime, log, url
