@@ -135,7 +135,9 @@ class FleetStack:
 
 
 def missions(fleet: FleetSpec, stack: StackSpec) -> list[StackSpec]:
-    """Each vehicle's stack: its own mission, or the [stack]'s waypoints moved by its start."""
+    """Each vehicle's stack: its own mission, or the [stack]'s waypoints moved by its start (and a command
+    sent again only once a round over N vehicles has had its time)."""
+    stack = replace(stack, command_retry=max(stack.command_retry, RESEND_S_PER_VEHICLE * len(fleet.vehicles)))
     if stack.controller == "formation":  # one formation flies the [stack] waypoints, every vehicle its slot
         return [stack] * len(fleet.vehicles)
     out = []
@@ -202,6 +204,7 @@ def fleet_summary(folder: Path, scenario) -> dict:
 
 
 PEER_S_PER_VEHICLE = 0.05  # a fleet's peer timeout grows with it: a step answers every vehicle in turn
+RESEND_S_PER_VEHICLE = 0.001  # and its lockstep re-request delay (resends that outpace the answers are a flood)
 
 
 class _FleetDriver:
@@ -243,8 +246,10 @@ class _FleetDriver:
         chans = [Channel(links[0] if shared else links[i], v.system, vspec.component, tlog=tlog)
                  for i, v in enumerate(fleet.vehicles)]
         # a fleet's step waits for every vehicle's command: a vehicle's silence is judged against a step of N
-        peer = max(vspec.peer_timeout, PEER_S_PER_VEHICLE * len(fleet.vehicles))
-        specs = [replace(vspec, system=v.system, plant=v.name, peer_timeout=peer) for v in fleet.vehicles]
+        n = len(fleet.vehicles)  # and a frame is sent again only once a step of N has had its time
+        peer, resend = max(vspec.peer_timeout, PEER_S_PER_VEHICLE * n), max(vspec.resend_timeout, RESEND_S_PER_VEHICLE * n)
+        specs = [replace(vspec, system=v.system, plant=v.name, peer_timeout=peer, resend_timeout=resend)
+                 for v in fleet.vehicles]
         return Fleet(master, [(v.name, sp, c) for v, sp, c in zip(fleet.vehicles, specs, chans)], self.observers,
                      log=self.log, lockstep=lockstep, shared=chans[0] if shared else None,
                      connect_timeout=self.connect_timeout), chans

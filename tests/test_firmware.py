@@ -226,9 +226,10 @@ def test_a_firmware_campaign_on_two_workers(tmp_path):
 @needs_arducopter
 def test_arducopter_flies_the_same_flight_at_two_speedups(tmp_path):
     """Lockstep on fmulink's physics with the stack on the autopilot's clock: the same seed at speed-up 5
-    and 20 is the same flight bit for bit until the stack's commands come (arming, at about 45 s) and
-    within half a metre after it (the commands reach ArduCopter at a wall-clock
-    moment, so the frame they land in differs; measured: 0.58 m at most between 1x and 10x)."""
+    and 20 is the same flight bit for bit until the stack's commands come (arming, at about 45 s), and the
+    same flight after it, by its verdicts and within metres (the commands reach ArduCopter at a wall-clock
+    moment, so the frame they land in differs with the machine's load: measured 0.58 m at most between 1x
+    and 10x on a quiet machine, 2.5 m between 5x and 20x beside a test suite and two other flights)."""
     flights = {}
     for speedup in (5, 20):
         p = tmp_path / f"square-{speedup}.toml"
@@ -236,13 +237,14 @@ def test_arducopter_flies_the_same_flight_at_two_speedups(tmp_path):
         p.write_text(text.replace("speedup = 10.0 ", f"speedup = {speedup}.0 "))
         s = _run_flight(tmp_path, str(p), "run", "--out", str(tmp_path / f"run-{speedup}"))
         assert s["status"] == "ok" and s["stack"]["phase"] == "landed", s.get("error")
+        assert s["expectations_failed"] == 0, s["expectations"]  # the same verdicts: every one passed
         flights[speedup] = read_csv(tmp_path / f"run-{speedup}" / "results.csv")
     a, b = flights[5], flights[20]
     n = min(len(a), len(b))
     d = np.sqrt((a["x"][:n] - b["x"][:n]) ** 2 + (a["y"][:n] - b["y"][:n]) ** 2 + (a["z"][:n] - b["z"][:n]) ** 2)
     boot = np.searchsorted(a["time"], 30.0)  # its boot and EKF alignment (it arms at about 45 s)
     assert boot > 30_000 and np.all(d[:boot] == 0.0)  # the same bits until the stack's commands come
-    assert d.max() < 1.5 and abs(len(a) - len(b)) < 0.1 * n  # the same flight, within the firmware's determinism
+    assert d.max() < 5.0 and abs(len(a) - len(b)) < 0.1 * n  # the same flight, within the firmware's determinism
 
 
 @needs_arducopter
