@@ -57,9 +57,11 @@ def _one(n: int, work: Path) -> dict:
     link = "shared" if n <= 250 else "per_vehicle"  # past 250 system ids, a link each (ports port..port + N - 1)
     scenario.write_text(SCENARIO.format(n=n, stop=stop, link=link))
     port = free_port() if link == "shared" else _free_run(n)
-    stack = subprocess.Popen([sys.executable, "-m", "fmulink", "stack", "--scenario", str(scenario), "--link",
-                              f"udpin://127.0.0.1:{port}", "--lockstep", "--json"], env=child_env(),
-                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    stack_log = work / f"stack-{n}.log"
+    with stack_log.open("w") as out:
+        stack = subprocess.Popen([sys.executable, "-m", "fmulink", "stack", "--scenario", str(scenario), "--link",
+                                  f"udpin://127.0.0.1:{port}", "--lockstep", "--json"], env=child_env(),
+                                 stdout=out, stderr=subprocess.STDOUT, text=True)
     vehicle = subprocess.run([sys.executable, "-m", "fmulink", "vehicle", "--scenario", str(scenario), "--link",
                               f"udpout://127.0.0.1:{port}", "--lockstep", "--out", str(work / f"run-{n}"), "--json"],
                              env=child_env(), capture_output=True, text=True, timeout=7200)
@@ -69,7 +71,8 @@ def _one(n: int, work: Path) -> dict:
         stack.kill()
     s = json.loads(vehicle.stdout.strip().splitlines()[-1])
     if s.get("status") != "ok":
-        raise RuntimeError(f"fleet of {n}: {s.get('error')}")
+        raise RuntimeError(f"fleet of {n}: {s.get('error')}; the stack's log: "
+                           + " | ".join(stack_log.read_text().splitlines()[-5:])[-1500:])
     loop = max(v["loop_s"] for v in s["mavlink"]["vehicles"])
     steps = s["steps"]
     return {"vehicles": n, "link": link, "sim_s": s["sim_time_s"], "stepping_wall_s": round(loop, 3), "run_wall_s": s["wall_s"],
