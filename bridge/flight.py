@@ -210,8 +210,8 @@ class FirmwareFlight:
         url = self.instance.ports.stack_url(self.spec.autopilot)
         cmd = [sys.executable, "-m", "fmulink", "stack", "--scenario", str(self.folder / "firmware" / STACK_SCENARIO),
                "--realtime", "--tlog", str(self.folder / "mavlink.tlog"), "--json"]
-        if self.fleet is None:
-            cmd[5:5] = ["--link", url]
+        if self.fleet is None:  # a fleet's stack takes its instances' ports from its scenario
+            cmd += ["--link", url]
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (_source_root(), os.environ.get("PYTHONPATH"))
                                                           if p))
         self.log(f"starting the stack on {url}" + (f" and {len(self.instances) - 1} more" if self.fleet else ""))
@@ -246,9 +246,13 @@ class FirmwareFlight:
                     a.stop()
 
     def _peer_ended(self) -> str | None:
-        """For the physics server: why its autopilot ended, once it has."""
+        """For the physics server: why its autopilot ended, once it has (or why the flight cannot begin: the
+        stack ended before it did)."""
         if self.ending is not None or self.failure is not None:
             return self.ending or str(self.failure)
+        if self._watcher is None and self.stack is not None and self.stack.poll() is not None:
+            tail = " | ".join(self._stack_log_tail())
+            return f"the stack ended before the flight began (exit {self.stack.returncode}): {tail}"
         for a in self.autopilots:
             if a.proc is not None and not a.alive():
                 return f"{self.spec.autopilot} instance {a.instance.number} ended by itself (exit {a.proc.returncode})"
@@ -260,6 +264,13 @@ class FirmwareFlight:
             stop_group(self.stack, 10.0)
         for a in self.autopilots:
             a.stop()
+
+    def _stack_log_tail(self, lines: int = 3) -> list[str]:
+        try:
+            text = (self.folder / STACK_LOG).read_text(errors="replace")
+        except OSError:
+            return []
+        return [line.strip() for line in text.strip().splitlines()[-lines:] if line.strip() and not line.startswith("{")]
 
     def _stack_summary(self) -> dict:
         try:

@@ -160,3 +160,19 @@ def test_a_campaign_whose_workers_lack_the_firmware_fails_each_run_clearly(tmp_p
     assert proc.returncode == 2 and out["failed"] == 2 and "Traceback" not in proc.stderr
     assert all("FMULINK_ARDUCOPTER" in r["error"] for r in out["results"])
     assert [w["seed"] for w in out["worst"]] == [1, 2] and all("fmulink run" in w["command"] for w in out["worst"])
+
+
+def test_a_stack_that_ends_before_the_flight_ends_it_at_once(cli, tmp_path):
+    """A stand-in firmware that says it listens on SERIAL0 but does not: the stack cannot connect and ends;
+    the flight ends at once with the stack's error (not after the firmware's ready timeout), nothing left."""
+    fake = _script(tmp_path, """\
+        echo $$ > pid
+        echo "Waiting for connection ...."
+        exec sleep 600
+        """)
+    flight = _flight(tmp_path, str(fake), 'defaults = ["copter.parm"]\nready_timeout = 100.0')
+    t0 = time.monotonic()
+    proc = cli("run", str(flight), "--out", str(tmp_path / "run"))
+    assert time.monotonic() - t0 < 60
+    assert_one_line_error(proc, "the stack ended before the flight began (exit 2)", "tcpout://127.0.0.1:")
+    _no_process_left(tmp_path / "run")
