@@ -41,8 +41,7 @@ from cosim.master import Master, RunResult
 from .firmware import READY_TEXT, Autopilot, FirmwareSpec, child_options, claim_instance, stop_group
 from .fleet import fleet_summary
 from .flight_log import log_of
-from .physics.ardupilot import ArduPilotDriver
-from .physics.driver import JsonFleetDriver
+from .physics.ardupilot import ArduPilotDriver, JsonFleetDriver
 from .physics.px4 import Px4Driver
 
 STACK_LOG, STACK_SCENARIO = "stack.log", "stack.toml"

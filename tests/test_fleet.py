@@ -241,7 +241,7 @@ def test_a_json_fleet_steps_once_every_instance_has_sent_its_frame(tmp_path):
     from dataclasses import replace
 
     from bridge.physics.ardupilot import servo_packet
-    from bridge.physics.driver import JsonFleetDriver
+    from bridge.physics.ardupilot import JsonFleetDriver
     from cosim.run import execute as execute_run
     from tests.test_physics import Client, state
 

@@ -29,8 +29,9 @@ from __future__ import annotations
 import socket
 import struct
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import partial
+from pathlib import Path
 
 import numpy as np
 
@@ -38,6 +39,7 @@ from base.errors import FmulinkError, Interrupted, LinkError, SimulationError
 from cosim.floats import Template
 from cosim.master import Master, RunResult
 
+from ..fleet_spec import expand
 from . import json_loop
 from .driver import AutopilotEnded, PhysicsDriver, serving
 from .json_loop import JsonLoop
@@ -377,3 +379,45 @@ class JsonFleet:
             for s in servers:
                 s.stats.loop_s = self.clock() - t0
         return session.finish(True)
+
+
+class JsonFleetDriver:
+    """A ``[fleet]`` of ArduPilot instances on fmulink's physics (:class:`bridge.physics.ardupilot.JsonFleet`):
+    the scenario's plant once per vehicle (:func:`bridge.fleet_spec.expand`), instance i's JSON backend on
+    ``ports[i]``, one master; the summary's ``"physics"`` has each vehicle's counters."""
+
+    def __init__(self, spec: PhysicsSpec, ports: list[int], host: str = "127.0.0.1", log=None):
+        self.spec, self.ports, self.host, self.log = spec, list(ports), host, log
+        self.servers: list = []
+        self.transport = f"ardupilot-json fleet udpin://{host}:{', '.join(map(str, self.ports))}"
+
+    def bind(self) -> None:
+        """Listen on every instance's port (before the instances start)."""
+        for port in self.ports:
+            self.servers.append(ArduPilotJson(replace(self.spec, port=port), self.host, self.log))
+
+    def prepare(self, scenario):
+        if not self.servers:
+            self.bind()
+        scenario = self.expanded = expand(scenario)
+        self.names = [v.name for v in scenario.section("fleet").vehicles]
+        for s in self.servers:
+            s.wait_first()
+        return self.servers[0].wait(scenario)  # the step is 1 / the (common) frame rate
+
+    def driven(self, scenario, plants) -> dict[str, list[str]]:
+        return {n: list(self.spec.motors) for n in self.names}
+
+    def reads(self, scenario, plants) -> dict[str, list[str]]:
+        return {n: [self.spec.role(r) for r in self.spec.roles()] for n in self.names}
+
+    def run(self, master: Master, observers, folder: Path, summary: dict) -> RunResult:
+        try:
+            return JsonFleet(self.servers, self.log).serve(master, self.names, observers)
+        finally:
+            summary["physics"] = {"autopilot": "ardupilot",
+                                  "vehicles": {n: dict(s.stats.__dict__) for n, s in zip(self.names, self.servers)}}
+
+    def close(self) -> None:
+        for s in self.servers:
+            s.close()
