@@ -298,15 +298,19 @@ class LockstepFleet(_FleetDriver):
             e.result = vehicles.close(False, e)
             raise
         finally:
-            for ch in vchans + schans:
-                try:
-                    ch.close()
-                except OSError:
-                    pass
-            tlog.close()
+            _close(vchans + schans, tlog)
             self._summary(summary, vehicles, folder)
             summary["mavlink"]["stack_frames"] = stacks.frames
         return result
+
+
+def _close(chans: list[Channel], tlog: Tlog) -> None:
+    for ch in chans:
+        try:
+            ch.close()
+        except OSError:
+            pass
+    tlog.close()
 
 
 def url_for(url: str, i: int) -> str:
@@ -361,12 +365,7 @@ class ServedFleet(_FleetDriver):
             e.result = vehicles.close(False, e)
             raise
         finally:
-            for ch in chans:
-                try:
-                    ch.close()
-                except OSError:
-                    pass
-            tlog.close()
+            _close(chans, tlog)
             self._summary(summary, vehicles, folder)
         return result
 

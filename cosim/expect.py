@@ -752,11 +752,20 @@ def junit(verdicts: Sequence[Verdict], scenario: str, path: str | Path, time_s: 
     for v in verdicts:
         case = ET.SubElement(suite, "testcase", classname=f"fmulink.{scenario}", name=v.name, time="0")
         if not v.passed:
-            m = v.measured
-            shown = "-" if m is None else (f"{m:.6g}" if isinstance(m, float) else str(m))
-            msg = f"{v.bound}: measured {shown}" + ("" if v.time_s is None else f" at {v.time_s:g} s")
+            msg = failure_message(v.bound, v.measured, v.time_s)
             ET.SubElement(case, "failure", message=msg, type="expectation").text = msg + (
                 f" ({v.detail})" if v.detail else "")
+    return write_junit(suites, path)
+
+
+def failure_message(bound: str, measured, time_s: float | None) -> str:
+    """A failed expectation in one line, as JUnit's failure message."""
+    shown = "-" if measured is None else (f"{measured:.6g}" if isinstance(measured, float) else str(measured))
+    return f"{bound}: measured {shown}" + ("" if time_s is None else f" at {time_s:g} s")
+
+
+def write_junit(suites: ET.Element, path: str | Path) -> Path:
+    """Write a JUnit ``<testsuites>`` tree to ``path`` (a :class:`RecordingError` if it cannot)."""
     p = Path(path)
     try:
         p.parent.mkdir(parents=True, exist_ok=True)

@@ -22,6 +22,8 @@ import numpy as np
 
 from base.errors import RecordingError
 
+from .expect import failure_message, write_junit
+
 TIMES = ("sim_time_s", "wall_s")  # the metrics every run has beside its expectations
 
 
@@ -133,19 +135,11 @@ def junit(runs: Sequence[Mapping], scenario: str, path: str | Path, rerun: Calla
             c = ET.Element("testcase", classname=classname, name=f"seed {r['seed']}: {e['name']}", time="0")
             if not e["passed"]:
                 failures += 1
-                m = e.get("measured")
-                shown = "-" if m is None else (f"{m:.6g}" if isinstance(m, float) else str(m))
-                msg = f"{e['bound']}: measured {shown}" + ("" if e.get("time_s") is None else f" at {e['time_s']:g} s")
+                msg = failure_message(e["bound"], e.get("measured"), e.get("time_s"))
                 ET.SubElement(c, "failure", message=msg, type="expectation").text = f"{msg}\nre-run: {rerun(r['seed'])}"
             cases.append(c)
     suites = ET.Element("testsuites")
     suite = ET.SubElement(suites, "testsuite", name=f"fmulink.{scenario}.campaign", tests=str(len(cases)),
                           failures=str(failures), errors=str(errors), skipped="0")
     suite.extend(cases)
-    p = Path(path)
-    try:
-        p.parent.mkdir(parents=True, exist_ok=True)
-        ET.ElementTree(suites).write(p, encoding="utf-8", xml_declaration=True)
-    except OSError as e:
-        raise RecordingError(f"{p}: cannot write the JUnit report: {e.strerror}") from None
-    return p
+    return write_junit(suites, path)
