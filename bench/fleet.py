@@ -7,18 +7,24 @@ Measured: simulated time over the wall-clock time of the vehicles' stepping (fro
 stop time, the FMUs' loading left out) at the uav's 20 Hz step, and the cost per vehicle-step. Targets
 (issue 24): ``rt_factor_100 >= 5``, ``rt_factor_1000 >= 1``, ``scaling_1000_vs_10 <= 1.25`` (the cost per
 vehicle-step at N = 1000 over N = 10: linear growth, nothing per vehicle that could be batched).
+
+With the firmware variables set, also N firmware instances on fmulink's physics on one master: three
+ArduCopters (``flights/arducopter_formation``, FMULINK_ARDUCOPTER) and two PX4s (``flights/px4_formation``,
+FMULINK_PX4), each flown once: simulated time over the wall-clock time of the physics' stepping (boot
+included, at the scenario's ``[firmware] speedup``), reported beside the targets (there is none for them).
 """
 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
+from bench._proc import REPO, free_port
 from bench._proc import env as child_env
-from bench._proc import free_port
 
 SIZES = (1, 10, 100, 1000)
 SIM_S = {1: 30.0, 10: 20.0, 100: 5.0, 1000: 2.0}  # simulated seconds per size (the large ones are slow)
@@ -99,11 +105,36 @@ def _free_run(n: int) -> int:
     raise RuntimeError(f"no {n} consecutive free UDP ports")
 
 
+FIRMWARE = {"arducopter": ("FMULINK_ARDUCOPTER", "flights/arducopter_formation"),
+            "px4": ("FMULINK_PX4", "flights/px4_formation")}
+
+
+def _firmware_fleet(kind: str, work: Path) -> dict:
+    """One formation flight of firmware instances (the scenario's [firmware] speedup): its stepping rate."""
+    var, scenario = FIRMWARE[kind]
+    out = work / f"firmware-{kind}"
+    proc = subprocess.run([sys.executable, "-m", "fmulink", "run", scenario, "--out", str(out), "--json"], cwd=REPO,
+                          env=child_env(), capture_output=True, text=True, timeout=1800)
+    s = json.loads(proc.stdout.strip().splitlines()[-1])
+    if s.get("status") != "ok":
+        raise RuntimeError(f"{scenario}: {s.get('error')}")
+    vehicles = s["physics"]["vehicles"]
+    loop = max(v["loop_s"] for v in vehicles.values())
+    return {"scenario": scenario, "instances": len(vehicles), "sim_s": s["sim_time_s"], "stepping_wall_s": round(loop, 3),
+            "rt_factor": s["sim_time_s"] / loop, "speedup": s["firmware"]["vehicles"][next(iter(vehicles))]["speedup"],
+            "landed": s["stack"].get("phase") == "landed"}
+
+
 def run(rounds: int = 1, steps: int | None = None) -> dict:
-    result = {"bench": "fleet", "sizes": {}, "ratios": {}, "targets": {}}
+    result = {"bench": "fleet", "sizes": {}, "ratios": {}, "targets": {}, "firmware": {}}
     with tempfile.TemporaryDirectory(prefix="fmulink-bench-fleet-") as d:
         for n in SIZES:
             result["sizes"][str(n)] = _one(n, Path(d))
+        for kind, (var, _) in FIRMWARE.items():
+            if os.environ.get(var):
+                result["firmware"][kind] = _firmware_fleet(kind, Path(d))
+            else:
+                result["firmware"][kind] = {"skipped": f"{var} is not set: this part flies real firmware"}
     sz = result["sizes"]
     result["ratios"] = {"rt_factor_100": sz["100"]["rt_factor"], "rt_factor_1000": sz["1000"]["rt_factor"],
                         "scaling_1000_vs_10": sz["1000"]["us_per_vehicle_step"] / sz["10"]["us_per_vehicle_step"]}
@@ -120,4 +151,11 @@ def table(r: dict) -> str:
                      f"{v['us_per_vehicle_step']:>16.0f}")
     for k, v in r["ratios"].items():
         lines.append(f"  {k:<22}{v:>8.3f}  target {r['targets'][k]}")
+    for kind, v in r.get("firmware", {}).items():
+        if "skipped" in v:
+            lines.append(f"  firmware {kind}: skipped ({v['skipped']})")
+        else:
+            lines.append(f"  firmware {kind}: {v['instances']} instances on one master ({v['scenario']}, speedup "
+                         f"{v['speedup']:g}): {v['sim_s']:g} sim s in {v['stepping_wall_s']:.1f} s, "
+                         f"{v['rt_factor']:.2f}x real time{'' if v['landed'] else ', NOT all landed'}")
     return "\n".join(lines)

@@ -27,11 +27,14 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from base.errors import FmulinkError
 
-from .links import Link
+from . import frames
+from .links import Link, coalesced
 
 MAV = mavlink
 GCS_SYSTEM, GCS_COMPONENT = 255, 190  # the stack's MAVLink identity (a companion / GCS)
 MAX_DATAGRAMS = 256  # read per Channel.recv call on a datagram link
+LOCKSTEP_SPIN = 0.002  # lockstep across processes: poll without blocking this long before sleeping in recv
+# (a peer that answers in microseconds is read at once; a sleeping receiver's wake-up costs ~1 ms on a VM)
 SIGNING_EPOCH = 1420070400  # 2015-01-01, MAVLink signing timestamps count 10 us from here
 
 
@@ -113,6 +116,7 @@ class Channel:
             s.allow_unsigned_callback = lambda mav, msg_id: False
             self.mav.check_signature = self._check_signature
         self._sig_reason: str | None = None
+        self._signing = signing_key is not None  # signed frames: pymavlink's own pack and decode
 
     def _check_signature(self, msgbuf: bytearray, system: int, component: int) -> bool:
         """MAVLink 2 signing: the HMAC first, then the stream's timestamp rule (see the module doc)."""
@@ -143,19 +147,23 @@ class Channel:
         return frame
 
     def send_many(self, msgs) -> None:
-        """Encode and send ``msgs`` in order; on a byte-stream link (TCP, serial) in one write, so one
-        step's messages cost one system call."""
+        """Encode and send ``msgs`` in order, in one write on a byte-stream link (TCP, serial) and in as
+        few datagrams as fit on UDP (``links.coalesced``), so one step's messages cost one system call."""
         if getattr(self.link, "framed", False):
-            for m in msgs:
-                self.send(m)
+            with coalesced([self.link]):
+                for m in msgs:
+                    self.send(m)
             return
         frames = [self._frame(m) for m in msgs]
         self.link.send(b"".join(frames))
         self._sent(frames)
 
     def _frame(self, msg) -> bytes:
-        frame = msg.pack(self.mav)
-        self.mav.seq = (self.mav.seq + 1) % 256
+        mav = self.mav
+        frame = None if self._signing else frames.pack(msg, mav.seq, mav.srcSystem, mav.srcComponent)
+        if frame is None:
+            frame = msg.pack(mav)
+        mav.seq = (mav.seq + 1) % 256
         return frame
 
     def _sent(self, frames) -> None:
@@ -183,11 +191,11 @@ class Channel:
         if not data:
             data = self.link.recv(timeout)
         if not getattr(self.link, "framed", False):
-            return self.feed(data) if data else []
+            return self._parse(data) if data else []
         out = []
         budget = MAX_DATAGRAMS
         while data:
-            out += self._datagram(data)
+            out += self._parse(data)
             if self.mav.buf_len() > 0:
                 self._count("malformed", "truncated frame")
                 self.mav.buf = bytearray()
@@ -230,32 +238,45 @@ class Channel:
             mav.expected_length = mavlink.HEADER_LEN_V1 + 2
         return out
 
-    def _datagram(self, data: bytes) -> list:
-        """One datagram: if it is exactly one MAVLink 2 frame (the usual case), pymavlink's generated
-        ``decode`` takes it whole (CRC and signature checked as always), skipping the byte-wise
-        buffering of ``parse_char``; anything else goes through :meth:`feed`."""
+    def _parse(self, data: bytes) -> list:
+        """What arrived (a datagram, or a stream's bytes): while it is whole MAVLink 2 frames (the usual
+        case: one, or a sender's coalesced burst) each is decoded whole (:func:`bridge.frames.unpack`,
+        else pymavlink's generated ``decode``; CRC and signature checked as always), skipping the
+        byte-wise buffering of ``parse_char``; from the first thing that is not a whole good frame on (a
+        stream's partial frame, a bad one), the rest goes through :meth:`feed` (which buffers, counts and
+        resynchronises)."""
         mav = self.mav
-        if len(data) < 12 or data[0] != 0xFD or mav.buf_len():
+        if mav.buf_len():
             return self.feed(data)
-        if len(data) != data[1] + 12 + (13 if data[2] & 0x01 else 0):
-            return self.feed(data)
-        try:
-            m = mav.decode(bytearray(data))
-        except mavlink.MAVError as e:
-            self._bad(mavlink.MAVLink_bad_data(bytearray(data), e.message))
-            return []
-        except Exception as e:  # hostile input must never escape
-            self._count("malformed", f"{type(e).__name__}: {e}"[:80])
-            return []
-        mav.total_packets_received += 1
-        mav.total_bytes_received += len(data)
-        if isinstance(m, mavlink.MAVLink_unknown):
-            self._count("malformed", "unknown message id")
-            return []
-        self.stats.received += 1
-        if self.tlog is not None:
-            self.tlog.write(data)
-        return [m]
+        out = []
+        i, n = 0, len(data)
+        while i < n:
+            if n - i < 12 or data[i] != 0xFD:
+                return out + self.feed(data[i:] if i else data)
+            end = i + data[i + 1] + 12 + (13 if data[i + 2] & 0x01 else 0)
+            if end > n:
+                return out + self.feed(data[i:] if i else data)
+            frame = data[i:end] if i or end < n else data
+            try:
+                m = None if self._signing else frames.unpack(frame)
+                if m is None:
+                    m = mav.decode(bytearray(frame))
+            except mavlink.MAVError:
+                return out + self.feed(data[i:] if i else data)  # feed counts it, and resynchronises inside it
+            except Exception as e:  # hostile input must never escape
+                self._count("malformed", f"{type(e).__name__}: {e}"[:80])
+                return out
+            mav.total_packets_received += 1
+            mav.total_bytes_received += len(frame)
+            if isinstance(m, mavlink.MAVLink_unknown):
+                self._count("malformed", "unknown message id")
+            else:
+                self.stats.received += 1
+                if self.tlog is not None:
+                    self.tlog.write(frame)
+                out.append(m)
+            i = end
+        return out
 
     def _bad(self, m) -> bool:
         """Count a rejected frame; True if the parser should resynchronise inside it."""

@@ -16,6 +16,7 @@ expectations (:mod:`cosim.expect`), the plot's separation panel, and the summary
 
 from __future__ import annotations
 
+import time
 from dataclasses import replace
 from pathlib import Path
 from typing import Sequence
@@ -24,10 +25,11 @@ import numpy as np
 
 from base.errors import FmulinkError
 from cosim.master import Master, RunResult
+from cosim.observers import separation
 
-from .channel import GCS_COMPONENT, GCS_SYSTEM, Channel, Tlog
+from .channel import GCS_COMPONENT, GCS_SYSTEM, LOCKSTEP_SPIN, Channel, Tlog
 from .fleet_spec import FleetSpec, expand
-from .links import link_pair
+from .links import ReadySet, coalesced, link_pair
 from .mapping import resolve_profile, vehicle_inputs
 from .stack import Stack
 from .stack_spec import StackSpec
@@ -45,6 +47,9 @@ class Fleet:
                                  connect_timeout=connect_timeout, fleet=self)
                          for name, spec, chan in vehicles]
         self.shared = shared  # one link for every vehicle (its channel reads it; each vehicle sends as itself)
+        self.links = [v.channel.link for v in self.vehicles]
+        self._ready = ReadySet.of(self.links) if shared is None and len(self.links) > 1 else None
+        self._ticked, self._tick_s = 0.0, tick_s(len(self.vehicles))
         self.session = None
         self._arrived: set[int] = set()
         self.done = False
@@ -66,8 +71,9 @@ class Fleet:
         for v in self.vehicles:
             v.before_step()
         self.session.step()
-        for v in self.vehicles:
-            v.after_step()
+        with coalesced(self.links):  # the fleet's frames in as few datagrams as fit
+            for v in self.vehicles:
+                v.after_step()
         self.done = self.session.done
 
     def poll(self, timeout: float = 0.0, spin: float = 0.0) -> bool:
@@ -80,6 +86,20 @@ class Fleet:
                 if self.done:
                     return False
             return not self.done
+        if self._ready is not None:  # many links: read the ready ones; everyone's timers every tick
+            ready = self._ready.ready(timeout, spin)
+            for i in ready:
+                self.vehicles[i].poll()
+                if self.done:
+                    return False
+            now = time.monotonic()
+            if now - self._ticked >= self._tick_s:
+                self._ticked = now
+                for v in self.vehicles:
+                    v.take([])
+                    if self.done:
+                        return False
+            return not self.done
         for i, v in enumerate(self.vehicles):
             v.poll(timeout if i == 0 else 0.0, spin if i == 0 else 0.0)
             if self.done:
@@ -87,6 +107,8 @@ class Fleet:
         return not self.done
 
     def close(self, complete: bool, error: FmulinkError | None = None):
+        if self._ready is not None:
+            self._ready.close()
         result = self.session.finish(complete, error) if self.session is not None else None
         for v in self.vehicles:
             v.close(complete, error, finish=False)
@@ -114,19 +136,32 @@ class FleetStack:
 
     def __init__(self, stacks: Sequence[Stack], shared: Channel | None = None):
         self.stacks, self.shared = list(stacks), shared
+        self._ready = ReadySet.of([s.channel.link for s in self.stacks]) if shared is None and len(stacks) > 1 else None
+        self._ticked, self._tick_s = 0.0, tick_s(len(self.stacks))
 
-    def poll(self, timeout: float = 0.0) -> bool:
-        """False once every vehicle has ended the run."""
+    def poll(self, timeout: float = 0.0, spin: float = 0.0) -> bool:
+        """False once every vehicle has ended the run (``timeout`` and ``spin`` as Channel.recv's, on the
+        first link)."""
         alive = False
         if self.shared is not None:  # each stack gets what its vehicle sent (grouped once: not N stacks x N vehicles)
             heard: dict[int, list] = {}
-            for m in self.shared.recv(timeout):
+            for m in self.shared.recv(timeout, spin):
                 heard.setdefault(m.get_srcSystem(), []).append(m)
-            for s in self.stacks:
-                alive = s.take(heard.get(s.target, [])) or alive
+            with coalesced([self.shared.link]):  # the stacks' answers in as few datagrams as fit
+                for s in self.stacks:
+                    alive = s.take(heard.get(s.target, [])) or alive
             return alive
+        if self._ready is not None:  # many links: read the ready ones; everyone's timers every tick
+            for i in self._ready.ready(timeout, spin):
+                self.stacks[i].poll()
+            now = time.monotonic()
+            if now - self._ticked >= self._tick_s:
+                self._ticked = now
+                for s in self.stacks:
+                    s.take([])
+            return any(not s.done for s in self.stacks)
         for i, s in enumerate(self.stacks):
-            alive = s.poll(timeout if i == 0 else 0.0) or alive
+            alive = s.poll(timeout if i == 0 else 0.0, spin if i == 0 else 0.0) or alive
         return alive
 
     @property
@@ -148,22 +183,6 @@ def missions(fleet: FleetSpec, stack: StackSpec) -> list[StackSpec]:
             wps = tuple((float(p[0]) + v.start[0], float(p[1]) + v.start[1]) for p in base)
         out.append(replace(stack, params={**dict(stack.params), "waypoints": [list(p) for p in wps]}) if wps else stack)
     return out
-
-
-def separation(paths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per sample, the smallest distance between two vehicles and the pair (i, j) at it; ``paths`` is
-    (samples, vehicles, 2 or 3)."""
-    n = paths.shape[1]
-    best = np.full(paths.shape[0], np.inf)
-    pair = np.zeros((paths.shape[0], 2), dtype=int)
-    for i in range(n - 1):
-        d = np.sqrt(np.sum(np.square(paths[:, i + 1:, :] - paths[:, i:i + 1, :]), axis=2))  # (samples, n-i-1)
-        j = np.argmin(d, axis=1)
-        dj = d[np.arange(len(d)), j]
-        closer = dj < best
-        best[closer] = dj[closer]
-        pair[closer] = np.stack([np.full(closer.sum(), i), i + 1 + j[closer]], axis=1)
-    return best, pair
 
 
 def encounters(t: np.ndarray, best: np.ndarray, pair: np.ndarray, names: Sequence[str], radius: float) -> list[dict]:
@@ -201,6 +220,12 @@ def fleet_summary(folder: Path, scenario) -> dict:
 
 
 # ---- the driver of cosim.run.execute: the fleet and its stacks in this process ---------------------
+
+
+def tick_s(n: int) -> float:
+    """A fleet on many links reads the ready ones; every vehicle's and stack's timers (resends, retries,
+    heartbeats) run this often: 10 ms, longer past 100 vehicles (their timeouts grow with N too)."""
+    return 0.01 * max(1.0, n / 100)
 
 
 PEER_S_PER_VEHICLE = 0.05  # a fleet's peer timeout grows with it: a step answers every vehicle in turn
@@ -354,7 +379,7 @@ class ServedFleet(_FleetDriver):
         try:
             vehicles.start()
             wait = min(0.05, vehicles.vehicles[0].spec.resend_timeout)
-            while vehicles.poll(0.002) if self.realtime else vehicles.poll(wait, spin=0.002):
+            while vehicles.poll(0.002) if self.realtime else vehicles.poll(wait, spin=LOCKSTEP_SPIN):
                 pass
             result = vehicles.close(True)
         except KeyboardInterrupt:
@@ -375,7 +400,6 @@ def client_fleet(scenario, *, realtime: bool, url: str | None = None, duration: 
     """``fmulink stack`` of a ``[fleet]`` scenario: one stack per vehicle in this process, until every vehicle
     has ended the run (or ``duration`` wall seconds). The links: a firmware fleet's instances' MAVLink ports
     (``[firmware] instances``), else ``url`` shared by system id or one per vehicle on its port + i."""
-    import time
 
     from base.errors import Interrupted
 
@@ -414,7 +438,7 @@ def client_fleet(scenario, *, realtime: bool, url: str | None = None, duration: 
                         shared=chans[0] if len(chans) == 1 and len(specs) > 1 else None)
     t_end = None if duration is None else time.monotonic() + duration
     try:
-        while stacks.poll(0.02):
+        while stacks.poll(0.02, spin=0.0 if realtime else LOCKSTEP_SPIN):
             if t_end is not None and time.monotonic() >= t_end:
                 break
     except KeyboardInterrupt:

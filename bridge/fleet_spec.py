@@ -130,9 +130,6 @@ class FleetSection:
             raise ScenarioError(f"{source}: fleet: a fleet needs a [vehicle] table (each vehicle's mapping), or a "
                                 "[firmware] (each vehicle an autopilot instance)")
         fw = parsed.get("firmware")
-        if fw is not None and fw.autopilot != "ardupilot":
-            raise ScenarioError(f"{source}: fleet: a fleet of {fw.autopilot} instances on fmulink's physics is not "
-                                "there yet (ArduPilot instances are)")
         if fw is not None and fw.instances and len(fw.instances) != len(spec.vehicles):
             raise ScenarioError(f"{source}: firmware.instances: {len(fw.instances)} instances for "
                                 f"{len(spec.vehicles)} vehicles")

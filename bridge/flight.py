@@ -42,7 +42,7 @@ from .firmware import READY_TEXT, Autopilot, FirmwareSpec, child_options, claim_
 from .fleet import fleet_summary
 from .flight_log import log_of
 from .physics.ardupilot import ArduPilotDriver, JsonFleetDriver
-from .physics.px4 import Px4Driver
+from .physics.px4 import Px4Driver, Px4FleetDriver
 
 STACK_LOG, STACK_SCENARIO = "stack.log", "stack.toml"
 POLL = 0.1  # s between the watcher's looks at the processes
@@ -54,7 +54,7 @@ def _source_root() -> str:
 
 class FirmwareFlight:
     """:func:`cosim.run.execute`'s driver for a firmware flight into ``folder`` (see the module docstring); with a
-    ``[fleet]``, one autopilot instance per vehicle on one master (ArduPilot), one stack process flying them."""
+    ``[fleet]``, one autopilot instance per vehicle on one master, one stack process flying them."""
 
     def __init__(self, scenario, folder: Path, firmware: str | None = None, log=None):
         self.spec: FirmwareSpec = scenario.section("firmware")
@@ -99,7 +99,8 @@ class FirmwareFlight:
                           **({"speed": spec.speedup} if spec.autopilot == "px4" else {}))
         self.folder.mkdir(parents=True, exist_ok=True)
         if self.fleet is not None:
-            self.physics = JsonFleetDriver(physics, [i.ports.physics for i in self.instances], log=self.log)
+            fleet_driver = JsonFleetDriver if spec.autopilot == "ardupilot" else Px4FleetDriver
+            self.physics = fleet_driver(physics, [i.ports.physics for i in self.instances], log=self.log)
             self.physics.bind()
             servers = self.physics.servers
         else:

@@ -11,7 +11,10 @@ URLs, as MAVSDK names them, all binding to 127.0.0.1 unless a host is given:
     serial:///dev/ttyX:BAUD   a serial port (pyserial), 8N1
 
 ``recv(timeout)`` returns the bytes available (``b""`` if none arrived within ``timeout`` seconds); a
-link with ``framed = True`` (UDP) returns one datagram per call.
+link with ``framed = True`` (UDP) returns one datagram per call. Inside ``with coalesced(links):`` a UDP
+link gathers what is sent into datagrams of at most ``MAX_DATAGRAM`` bytes (whole sends, never one split
+across two), as MAVLink routers and PX4 pack a burst: a step's frames, or a fleet's, cost a few system
+calls instead of one each.
 A TCP or loopback peer that closes raises :class:`LinkClosed`; UDP has no peer state, so a dead UDP
 peer shows up as silence (the vehicle's failsafe handles that). Errors name the URL.
 """
@@ -23,6 +26,7 @@ import socket
 import threading
 import time
 from collections import deque
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Protocol
 from urllib.parse import urlsplit
@@ -30,6 +34,8 @@ from urllib.parse import urlsplit
 from base.errors import LinkClosed, LinkError
 
 DEFAULT_HOST = "127.0.0.1"
+MAX_DATAGRAM = 1400  # bytes of coalesced frames per UDP datagram: under a 1500-byte Ethernet MTU, and
+# under the receive buffers of PX4 (1600) and MAVSDK / pymavlink (64 KiB)
 
 
 class Link(Protocol):
@@ -198,6 +204,9 @@ class UdpLink:
     def __init__(self, url: str, bind: tuple[str, int], peer: tuple[str, int] | None):
         self.url = url
         self.peer = peer
+        self._held = 0  # coalesced() depth: while > 0, sends gather in _pending
+        self._pending: list[bytes] = []
+        self._pending_len = 0
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind(bind)
@@ -206,7 +215,29 @@ class UdpLink:
             raise LinkError(f"{url}: cannot bind {bind[0]}:{bind[1]}: {e.strerror}") from None
         self.local_address = self.sock.getsockname()
 
+    def hold(self) -> None:
+        self._held += 1
+
+    def release(self) -> None:
+        self._held -= 1
+        if self._held == 0:
+            self._flush()
+
+    def _flush(self) -> None:
+        if self._pending:
+            data, self._pending, self._pending_len = b"".join(self._pending), [], 0
+            self._sendto(data)
+
     def send(self, data: bytes) -> None:
+        if self._held:
+            if self._pending_len and self._pending_len + len(data) > MAX_DATAGRAM:
+                self._flush()
+            self._pending.append(data)
+            self._pending_len += len(data)
+            return
+        self._sendto(data)
+
+    def _sendto(self, data: bytes) -> None:
         if self.peer is None:
             return  # udpin before any peer spoke: nobody to send to (as pymavlink and MAVSDK do)
         try:
@@ -230,6 +261,51 @@ class UdpLink:
 
     def close(self) -> None:
         self.sock.close()
+
+
+@contextmanager
+def coalesced(links):
+    """What is sent on ``links`` inside the block goes out at its end, in datagrams of at most
+    ``MAX_DATAGRAM`` bytes on a UDP link (see the module doc); other links send as they always do."""
+    held = []
+    for link in {id(k): k for k in links}.values():
+        if hasattr(link, "hold"):
+            link.hold()
+            held.append(link)
+    try:
+        yield
+    finally:
+        for link in held:
+            link.release()
+
+
+class ReadySet:
+    """Which of many UDP links have a datagram waiting: one selector (epoll) over their sockets, so a fleet
+    of N links costs a poll of the ready ones, not N receive attempts. ``None`` from :meth:`of` when a link
+    has no socket of its own to watch (in-process pairs, TCP, wrapped links): poll them all then."""
+
+    def __init__(self, links):
+        self._sel = selectors.DefaultSelector()
+        for i, link in enumerate(links):
+            self._sel.register(link.sock, selectors.EVENT_READ, i)
+
+    @classmethod
+    def of(cls, links) -> "ReadySet | None":
+        return cls(links) if links and all(type(k) is UdpLink for k in links) else None
+
+    def ready(self, timeout: float = 0.0, spin: float = 0.0) -> list[int]:
+        """The indices of the links with something to read within ``timeout`` s (polled without sleeping
+        for ``spin`` s first, as Channel.recv does)."""
+        if spin > 0:
+            end = time.monotonic() + spin
+            while time.monotonic() < end:
+                got = self._sel.select(0)
+                if got:
+                    return sorted(key.data for key, _ in got)
+        return sorted(key.data for key, _ in self._sel.select(timeout if timeout and timeout > 0 else 0))
+
+    def close(self) -> None:
+        self._sel.close()
 
 
 # ---- TCP ---------------------------------------------------------------------------------------

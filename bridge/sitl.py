@@ -20,7 +20,7 @@ from base.errors import FmulinkError, Interrupted
 from cosim.master import Master, RunResult
 from cosim.run import default_out_dir, execute as execute_run
 
-from .channel import GCS_COMPONENT, GCS_SYSTEM, Channel, Tlog
+from .channel import GCS_COMPONENT, GCS_SYSTEM, LOCKSTEP_SPIN, Channel, Tlog
 from .faults import Faults, FaultyLink
 from .fleet import LockstepFleet
 from .flight import FirmwareFlight, check_flight
@@ -48,7 +48,6 @@ def _wrap(link, options: "LinkOptions", salt: int):
     return link
 
 
-SPIN = 0.002  # lockstep across processes: poll without blocking this long before sleeping in recv
 
 
 def plan(master_plants, scenario) -> tuple[str, VehicleSpec, list[str]]:
@@ -118,7 +117,7 @@ def serve(master: Master, plant_name: str, spec: VehicleSpec, url: str, *, realt
     try:
         vehicle.start()
         wait = min(0.05, vehicle.spec.resend_timeout)  # the re-request check runs when a wait ends
-        while vehicle.poll(0.002) if realtime else vehicle.poll(wait, spin=SPIN):
+        while vehicle.poll(0.002) if realtime else vehicle.poll(wait, spin=LOCKSTEP_SPIN):
             pass
         return vehicle, vehicle.close(True)
     except KeyboardInterrupt:
@@ -146,7 +145,7 @@ def client(stack_spec, vehicle_spec: VehicleSpec, url: str, *, profile: str, tel
                   lockstep=not realtime, log=log)
     t_end = None if duration is None else time.monotonic() + duration
     try:
-        while stack.poll(0.02, spin=0.0 if realtime else SPIN):
+        while stack.poll(0.02, spin=0.0 if realtime else LOCKSTEP_SPIN):
             if t_end is not None and time.monotonic() >= t_end:
                 break
     except KeyboardInterrupt:

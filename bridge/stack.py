@@ -29,6 +29,7 @@ configuration). Its sequence, the same against fmulink's vehicle, PX4 SITL or Ar
 
 from __future__ import annotations
 
+import math
 import struct
 import time
 from typing import Callable
@@ -420,7 +421,7 @@ class Stack:
     def _usable(self, m, values) -> bool:
         """Telemetry from the vehicle's own component with finite values; anything else is counted and
         ignored (a hostile or corrupted frame must not steer the estimator or the controller)."""
-        if m.get_srcComponent() == self.vspec.component and all(np.isfinite(values)):
+        if m.get_srcComponent() == self.vspec.component and all(map(math.isfinite, values)):
             return True
         self.rejected += 1
         return False
@@ -561,7 +562,7 @@ class Stack:
 
     def _check_progress(self, t: float, target) -> None:
         """No 0.5 m of progress toward the same setpoint for ``progress_timeout`` s of vehicle time: an error."""
-        dist = float(np.hypot(target[0] - self.position[0], target[1] - self.position[1]))
+        dist = math.hypot(target[0] - self.position[0], target[1] - self.position[1])
         p = self._progress
         if p is None or p[0] != tuple(target) or dist < p[1] - 0.5:
             self._progress = (tuple(target), dist, t)

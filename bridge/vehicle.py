@@ -212,6 +212,7 @@ class Vehicle:
         self.session = session
         self._last_rx_wall = self._loop_start = self._last_step_wall = self.clock()
         self._input_idx = [self.plant.inputs.index(n) for n in self.inputs]
+        self._input_bounds = [_range(self.plant.variables[n]) for n in self.inputs]
         if self.profile != "uav":
             self._telemetry_idx = [self.plant.outputs.index(n) for n in self.telemetry_vars]
             # unused slots are NaN ("no value"), not 0.0: pymavlink strips a MAVLink 2 payload's trailing
@@ -494,8 +495,7 @@ class Vehicle:
         frame = self.frame()
         if self.lockstep:
             self._frame = frame
-            for m in frame:
-                self.send(m)
+            self.channel.send_many(frame)
         else:
             period_us = int(1e6 / self.spec.rate_hz)
             t_us = int((now - self._boot_wall) * 1e6)
@@ -512,8 +512,7 @@ class Vehicle:
     def resend_frame(self) -> None:
         if not self._heard:  # nobody answered yet: they may have missed the heartbeat too
             self.send(self.mav.heartbeat_encode(*self._heartbeat_fields()))
-        for m in self._frame:
-            self.send(m)
+        self.channel.send_many(self._frame)
         self._frame_sent_wall = self.clock()
 
     # -- receiving ------------------------------------------------------------------------------
@@ -554,10 +553,8 @@ class Vehicle:
 
     def _out_of_range(self, var, value: float) -> bool:
         """Not finite, or outside the FMU variable's declared min/max."""
-        if not math.isfinite(value):
-            return True
-        lo, hi = _bound(var.min, -math.inf), _bound(var.max, math.inf)
-        return not lo <= value <= hi
+        lo, hi = _range(var)
+        return not (math.isfinite(value) and lo <= value <= hi)
 
     def _expected_stamp(self) -> int:
         s = self.session
@@ -608,7 +605,7 @@ class Vehicle:
         if self.profile == "uav":
             return
         values = controls[: len(self.inputs)]
-        if any(self._out_of_range(self.plant.variables[n], float(c)) for n, c in zip(self.inputs, values)):
+        if not all(math.isfinite(c) and lo <= c <= hi for (lo, hi), c in zip(self._input_bounds, values)):
             self._refuse("rejected_setpoints", "command refused: NaN or out of the input's range")
             return
         if not self._accept_command(stamp):
@@ -850,6 +847,11 @@ class Vehicle:
 _NEEDED_PARAMS = {MAV.MAV_CMD_COMPONENT_ARM_DISARM: (0,), MAV.MAV_CMD_DO_SET_MODE: (0, 1),
                   MAV.MAV_CMD_INJECT_FAILURE: (0, 1),
                   MAV.MAV_CMD_SET_MESSAGE_INTERVAL: (0, 1), MAV.MAV_CMD_REQUEST_MESSAGE: (0,)}
+
+
+def _range(var) -> tuple[float, float]:
+    """An FMU variable's declared [min, max] (unbounded where it declares none)."""
+    return _bound(var.min, -math.inf), _bound(var.max, math.inf)
 
 
 def _bound(text, default: float) -> float:

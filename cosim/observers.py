@@ -245,11 +245,9 @@ class PlotObserver:
                 alt.grid(True, alpha=0.3)
                 panel += 1
             if len(self.tracks) > 1:
-                stacked = np.stack([p[:, :2] for p in paths], axis=1)
-                gaps = [np.hypot(*(stacked[:, i] - stacked[:, j]).T) for i in range(len(paths))
-                        for j in range(i + 1, len(paths))]
+                closest, _ = separation(np.stack([p[:, :2] for p in paths], axis=1))
                 sep = fig.add_subplot(grid[rows[panel]:rows[panel + 1], 0])
-                sep.plot(t, np.min(gaps, axis=0), lw=1.0, color="tab:red")
+                sep.plot(t, closest, lw=1.0, color="tab:red")
                 sep.set(xlabel="time [s]", ylabel="min separation [m]")
                 sep.grid(True, alpha=0.3)
             axes = [[fig.add_subplot(grid[i, 1])] for i in range(n)]
@@ -272,3 +270,19 @@ class PlotObserver:
                 raise RecordingError(f"{self.path}: cannot write: {e.strerror}") from None
         finally:
             plt.close(fig)
+
+
+def separation(paths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per sample, the smallest distance between two vehicles and the pair (i, j) at it; ``paths`` is
+    (samples, vehicles, 2 or 3)."""
+    n = paths.shape[1]
+    best = np.full(paths.shape[0], np.inf)
+    pair = np.zeros((paths.shape[0], 2), dtype=int)
+    for i in range(n - 1):
+        d = np.sqrt(np.sum(np.square(paths[:, i + 1:, :] - paths[:, i:i + 1, :]), axis=2))  # (samples, n-i-1)
+        j = np.argmin(d, axis=1)
+        dj = d[np.arange(len(d)), j]
+        closer = dj < best
+        best[closer] = dj[closer]
+        pair[closer] = np.stack([np.full(closer.sum(), i), i + 1 + j[closer]], axis=1)
+    return best, pair

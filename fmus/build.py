@@ -362,6 +362,17 @@ def compiler() -> list[str]:
 
 
 def _compiler_identity(cc: list[str]) -> str:
+    """The compiler's ``--version`` (part of every build key), asked once per process and compiler."""
+    key = tuple(cc)
+    if key not in _IDENTITIES:
+        _IDENTITIES[key] = _ask_identity(cc)
+    return _IDENTITIES[key]
+
+
+_IDENTITIES: dict[tuple[str, ...], str] = {}
+
+
+def _ask_identity(cc: list[str]) -> str:
     try:
         return subprocess.run(cc + ["--version"], capture_output=True, text=True, timeout=60).stdout
     except (OSError, subprocess.SubprocessError) as e:

@@ -263,3 +263,23 @@ def test_three_arducopter_instances_fly_a_formation_on_one_master(tmp_path):
     r = read_csv(tmp_path / "run" / "results.csv")
     for name in ("lead", "left", "right"):
         assert np.max(-r[f"{name}.z"]) > 4.0 and -r[f"{name}.z"][-1] < 0.1  # each flew at about 5 m and landed
+
+
+@needs_px4
+def test_two_px4_instances_fly_a_formation_on_one_master(tmp_path):
+    """flights/px4_formation: two PX4 instances on free instances and their ports, their quadrotor FMUs on
+    one master (wall-clock pace until both answer, then one lockstep), one stack process flying the pair in
+    offboard: both landed, the separation kept, every process stopped."""
+    s = _run_flight(tmp_path, "flights/px4_formation", "run", "--out", str(tmp_path / "run"))
+    assert s["status"] == "ok" and s["ended_by"]["by"] == "stack", s.get("error")
+    assert [v["phase"] for v in s["stack"]["vehicles"]] == ["landed"] * 2
+    assert s["expectations_failed"] == 0, s["expectations"]
+    instances = [v["instance"] for v in s["firmware"]["vehicles"].values()]
+    assert len(set(instances)) == 2 and s["fleet"]["min_separation"] > 2.0
+    vehicles = s["physics"]["vehicles"]
+    assert all(v["controls"] > 1000 for v in vehicles.values())  # each answered its sensors, step after step
+    for n in instances:
+        _nothing_left(n, "px4")
+    r = read_csv(tmp_path / "run" / "results.csv")
+    for name in ("lead", "wing"):
+        assert np.max(-r[f"{name}.z"]) > 4.0 and -r[f"{name}.z"][-1] < 0.1  # each flew at about 5 m and landed

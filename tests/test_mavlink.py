@@ -20,7 +20,7 @@ from base.errors import LinkClosed, LinkError
 from bridge import scenario as sc
 from bridge.channel import MAV, Channel, load_signing_key
 from bridge.faults import Faults, FaultyLink
-from bridge.links import LoopbackLink, open_link, parse_url
+from bridge.links import MAX_DATAGRAM, LoopbackLink, open_link, parse_url
 from bridge.modes import decode_mode, encode_mode, px4_custom_mode
 from bridge.position_loop import PlanarAutopilot, Setpoint
 from bridge.sitl import LinkOptions, plan
@@ -143,8 +143,9 @@ def test_channel_drops_and_counts_corrupt_frames_and_resyncs():
     assert rx.stats.bad_crc > 0 and rx.stats.received == good
 
 
-def test_send_many_is_one_write_on_a_stream_and_one_datagram_each_on_udp():
-    """A step's messages: one write on a byte stream, in order, every frame counted (and tlogged)."""
+def test_send_many_is_one_write_on_a_stream_and_whole_frames_in_few_datagrams_on_udp():
+    """A step's messages: one write on a byte stream, in order, every frame counted (and tlogged); on UDP
+    as few datagrams as hold them (at most MAX_DATAGRAM bytes each, no frame split), each parsed whole."""
     writes = []
 
     class Stream:
@@ -161,10 +162,34 @@ def test_send_many_is_one_write_on_a_stream_and_one_datagram_each_on_udp():
     b = open_link(f"udpout://127.0.0.1:{a.local_address[1]}")
     try:
         Channel(b, 1, 1).send_many(msgs)
-        got = [a.recv(1.0) for _ in range(3)]
-        assert all(len(d) == len(writes[0]) // 3 for d in got)  # framed: one frame a datagram
+        assert a.recv(1.0) == writes[0]  # the three frames in one datagram
+        many = [MAV.MAVLink_attitude_message(i, 0.1, 0.2, 0.3, 0, 0, 0) for i in range(100)]
+        tx = Channel(b, 1, 1)
+        tx.send_many(many)
+        rx = Channel(a, 255, 190)
+        got = []
+        sizes = []
+        while len(got) < 100:
+            d = a.recv(1.0)
+            assert d, "a datagram went missing on loopback"
+            sizes.append(len(d))
+            got += rx._parse(d)
+        frame = len(writes[0]) // 3
+        assert [m.time_boot_ms for m in got] == list(range(100)) and rx.stats.received == 100
+        assert all(s % frame == 0 and s <= MAX_DATAGRAM for s in sizes) and len(sizes) == -(-100 // (MAX_DATAGRAM // frame))
     finally:
         a.close(), b.close()
+
+
+def test_a_coalesced_datagram_with_a_bad_frame_keeps_the_good_ones_around_it():
+    """A corrupted frame inside a burst is counted; the frames before and after it still arrive."""
+    mav = Channel(None, 1, 1)
+    frames = [mav._frame(MAV.MAVLink_attitude_message(i, 0.1, 0.2, 0.3, 0, 0, 0)) for i in range(5)]
+    bad = bytearray(frames[2])
+    bad[12] ^= 0xFF  # a payload byte: the CRC no longer matches
+    rx = Channel(None, 255, 190)
+    got = rx._parse(b"".join(frames[:2]) + bytes(bad) + b"".join(frames[3:]))
+    assert [m.time_boot_ms for m in got] == [0, 1, 3, 4] and rx.stats.bad_crc == 1
 
 
 @pytest.mark.parametrize("kind", ["stream", "datagram"])

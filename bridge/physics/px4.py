@@ -25,13 +25,15 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from pathlib import Path
 
 from base.errors import FmulinkError, Interrupted, LinkClosed, LinkError
 from cosim.master import Master, RunResult
 
 from ..channel import MAV, Channel
 from ..links import open_link
+from ..fleet_spec import expand
 from . import hil_loop
 from .driver import AutopilotEnded, PhysicsDriver, finished, serving
 from .hil_loop import HilLoop
@@ -236,12 +238,142 @@ class Px4Hil:
 
     def _step(self, session) -> None:
         """The controls in hand (none yet: motors off) as the motor inputs, then one step."""
+        self._apply()
+        session.advance()
+
+    def _apply(self) -> None:
+        """The controls in hand (none yet: motors off) as the motor inputs of the coming step."""
         controls = self._controls.controls if self._controls is not None else ()
         u = self.plant.u
         for i, k in enumerate(self._motor_idx):
             u[k] = min(max(float(controls[i]), 0.0), 1.0) if i < len(controls) else 0.0
-        session.advance()
         self.stats.steps += 1
+
+
+class Px4Fleet:
+    """Several PX4 instances on one master, one clock: ``servers[i]`` (instance i's simulator connection,
+    TCP 4560 + i) serves plant ``plants[i]``. Every step sends each instance its sensors; until every
+    instance has sent its first controls (they boot at their own pace) the plants step at wall-clock pace
+    with the motors of the silent ones off, as one PX4 starts (:class:`Px4Hil`); from then on a step is
+    taken once every instance has answered its sensors (lockstep, paced at ``[physics] speed``). Frames
+    are served in Python (one select over the connections). An instance that closes its connection or
+    falls silent ends the run, naming it (``ended_by`` the autopilot: the flight says whether that was the
+    mission's end)."""
+
+    def __init__(self, servers: list[Px4Hil], names: list[str], log=None, clock=time.monotonic):
+        self.servers, self.names, self.log, self.clock = servers, names, log or (lambda s: None), clock
+
+    def _read(self, waiting: list[int], timeout: float) -> None:
+        """What the connections of ``waiting`` have within ``timeout`` s, handled by their servers."""
+        import select
+
+        conns = {self.servers[i].link.conn: i for i in waiting if self.servers[i].link.conn is not None}
+        ready, _, _ = select.select(list(conns), [], [], max(0.0, timeout))
+        for conn in ready:
+            i = conns[conn]
+            try:
+                for m in self.servers[i].channel.recv(0.0):
+                    self.servers[i]._handle(m)
+            except LinkClosed:
+                raise AutopilotEnded(f"{self.names[i]}: PX4 closed the simulator connection") from None
+
+    def serve(self, master: Master, plants: list[str], observers) -> RunResult:
+        servers = self.servers
+        session = master.start(observers)
+        session.stepping_reason = "the steps of a PX4 fleet run in Python (one select over its instances)"
+        for s, name in zip(servers, plants):
+            s._bind(master, name)
+        everyone = list(range(len(servers)))
+        step_us = master.step_ns // 1000
+        t0 = self.clock()
+        lead = servers[0]  # the lockstep's pace (spec.speed) is the fleet's, kept on the first server
+        lead.pace = None
+        try:
+            while not session.done:
+                lockstep = all(s.stats.controls > 0 for s in servers)
+                if lockstep and lead.pace is None:
+                    lead.pace = (session.k, time.monotonic_ns())
+                    self.log(f"every PX4 instance answers: lockstep from t = {session.t_ns / 1e9:g} s")
+                if lockstep:
+                    lead.wait_pace(session.k)
+                t_us = (session.t_ns - master.start_ns) // 1000 + step_us
+                for s in servers:
+                    if lockstep:
+                        s._controls = None  # the controls answering these sensors are the step's
+                    s._send_sensors(t_us)
+                session.sample()
+                if not lockstep:  # booting: wall-clock pace, whatever comes is handled
+                    due = t0 + (session.t_ns - master.start_ns) / 1e9
+                    self._read(everyone, due - self.clock())
+                    while self.clock() < due:
+                        self._read(everyone, due - self.clock())
+                    for s in servers:
+                        s.stats.free_steps += 1
+                else:
+                    since = self.clock()
+                    waiting = everyone
+                    while waiting:
+                        self._read(waiting, 0.05)
+                        waiting = [i for i in waiting if servers[i]._controls is None]
+                        for i in waiting[:1]:  # the longest silent first: each says why it stopped
+                            try:
+                                servers[i].silent(session, self.clock() - since)
+                            except AutopilotEnded as e:
+                                raise AutopilotEnded(f"{self.names[i]}: {e.reason}") from None
+                for s in servers:
+                    s._apply()
+                session.advance()
+        except (KeyboardInterrupt, AutopilotEnded, FmulinkError) as e:
+            return serving(session, e)
+        except OSError as e:
+            return serving(session, LinkError(f"the fleet's physics: receive failed: {e.strerror or e}"))
+        finally:
+            for s in servers:
+                s.stats.loop_s = self.clock() - t0
+        session.sample()
+        return session.finish(True)
+
+
+class Px4FleetDriver:
+    """A ``[fleet]`` of PX4 instances on fmulink's physics (:class:`Px4Fleet`): the scenario's plant once per
+    vehicle (:func:`bridge.fleet_spec.expand`), instance i's simulator on ``ports[i]``, one master; the
+    summary's ``"physics"`` has each vehicle's counters."""
+
+    def __init__(self, spec: PhysicsSpec, ports: list[int], host: str = "127.0.0.1", log=None):
+        self.spec, self.ports, self.host, self.log = spec, list(ports), host, log
+        self.servers: list[Px4Hil] = []
+        self.transport = f"px4-hil fleet tcpin://{host}:{', '.join(map(str, self.ports))}"
+
+    def bind(self) -> None:
+        """Listen on every instance's port (before the instances start)."""
+        for port in self.ports:
+            self.servers.append(Px4Hil(replace(self.spec, port=port), self.host, self.log))
+
+    def prepare(self, scenario):
+        if not self.servers:
+            self.bind()
+        scenario = self.expanded = expand(scenario)
+        self.names = [v.name for v in scenario.section("fleet").vehicles]
+        for s in self.servers:
+            s.wait_connected()
+        return scenario
+
+    def driven(self, scenario, plants) -> dict[str, list[str]]:
+        return {n: list(self.spec.motors) for n in self.names}
+
+    def reads(self, scenario, plants) -> dict[str, list[str]]:
+        return {n: [self.spec.role(r) for r in self.spec.roles()] for n in self.names}
+
+    def run(self, master: Master, observers, folder: Path, summary: dict) -> RunResult:
+        try:
+            return Px4Fleet(self.servers, self.names, self.log).serve(master, self.names, observers)
+        finally:
+            summary["physics"] = {"autopilot": "px4",
+                                  "vehicles": {n: dict(s.stats.__dict__) for n, s in zip(self.names, self.servers)}}
+
+    def close(self) -> None:
+        for s in self.servers:
+            s.close()
 
 
 class Px4Driver(PhysicsDriver):

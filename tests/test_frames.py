@@ -1,0 +1,92 @@
+"""bridge.frames against pymavlink itself: over every message class of the dialect it packs and
+unpacks, the same bytes and the same message objects as pymavlink's own pack and decode."""
+
+from __future__ import annotations
+
+import random
+import re
+import struct
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from bridge import frames
+from bridge.channel import Channel
+
+_RANGES = {"b": (-128, 127), "B": (0, 255), "h": (-2**15, 2**15 - 1), "H": (0, 2**16 - 1), "i": (-2**31, 2**31 - 1),
+           "I": (0, 2**32 - 1), "q": (-2**63, 2**63 - 1), "Q": (0, 2**64 - 1)}
+
+
+def _value(rng: random.Random, code: str):
+    if code in "fd":
+        v = rng.choice([0.0, -0.0, 1.5, rng.uniform(-1e6, 1e6), float("inf"), float("nan")])
+        return struct.unpack("<f", struct.pack("<f", v))[0] if code == "f" else v
+    lo, hi = _RANGES[code]
+    return rng.choice([0, lo, hi, rng.randint(lo, hi)])  # zeros: the payload's trailing zeros are stripped
+
+
+def _random_message(cls, rng: random.Random):
+    codes = [c for n, c in re.findall(r"(\d*)([a-zA-Z])", cls.unpacker.format) for _ in range(int(n or 1))]
+    types = {name: codes[sum(cls.lengths[:i])] for i, name in enumerate(cls.ordered_fieldnames)}
+    args = []
+    for name in cls.fieldnames:
+        n = cls.array_lengths[cls.ordered_fieldnames.index(name)]
+        args.append([_value(rng, types[name]) for _ in range(n)] if n else _value(rng, types[name]))
+    return cls(*args)
+
+
+def _same(a, b) -> bool:
+    return a == b or (a != a and b != b)  # NaN
+
+
+PLANNED = [c for c in mavlink.mavlink_map.values() if "char" not in c.fieldtypes]
+
+
+def test_most_of_the_dialect_is_planned():
+    assert len(PLANNED) > 0.8 * len(mavlink.mavlink_map)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_pack_and_unpack_are_pymavlinks_byte_for_byte_over_the_dialect(seed):
+    rng = random.Random(seed)
+    mav = mavlink.MAVLink(None, 7, 42)
+    for cls in PLANNED:
+        msg = _random_message(cls, rng)
+        mav.seq = rng.randrange(256)
+        theirs = msg.pack(mav)
+        ours = frames.pack(msg, mav.seq, 7, 42)
+        assert ours == theirs, cls.msgname
+        mine, ref = frames.unpack(ours), mav.decode(bytearray(theirs))
+        assert type(mine) is type(ref), cls.msgname
+        for f in cls.fieldnames:
+            va, vb = getattr(mine, f), getattr(ref, f)
+            if isinstance(vb, list):
+                assert len(va) == len(vb) and all(_same(x, y) for x, y in zip(va, vb)), (cls.msgname, f)
+            else:
+                assert _same(va, vb), (cls.msgname, f)
+        for get in ("get_msgbuf", "get_payload", "get_crc", "get_seq", "get_srcSystem", "get_srcComponent",
+                    "get_msgId", "get_signed", "get_type"):
+            assert getattr(mine, get)() == getattr(ref, get)(), (cls.msgname, get)
+        assert vars(mine.get_header()) == vars(ref.get_header()), cls.msgname
+
+
+def test_what_frames_leaves_to_pymavlink():
+    mav = mavlink.MAVLink(None, 1, 1)
+    text = mav.statustext_encode(6, b"hello")
+    assert frames.pack(text, 0, 1, 1) is None  # text fields: pymavlink's own
+    good = mav.attitude_encode(1, 0.1, 0.2, 0.3, 0, 0, 0).pack(mav)
+    bad = bytearray(good)
+    bad[-1] ^= 1
+    assert frames.unpack(bytes(bad)) is None  # a bad CRC: pymavlink's decode raises it
+    assert frames.unpack(good[:-1]) is None  # a wrong length
+    assert frames.unpack(b"\xfe" + good[1:]) is None  # not MAVLink 2
+
+
+def test_a_channel_decodes_a_burst_with_pymavlink_where_frames_cannot():
+    """A coalesced burst mixing planned frames and text frames arrives whole and in order."""
+    tx, rx = Channel(None, 1, 1), Channel(None, 255, 190)
+    msgs = [tx.mav.attitude_encode(1, 0.1, 0.2, 0.3, 0, 0, 0), tx.mav.statustext_encode(6, b"ready"),
+            tx.mav.hil_actuator_controls_encode(5, [0.5] * 16, 129, 1)]
+    got = rx._parse(b"".join(tx._frame(m) for m in msgs))
+    assert [m.get_type() for m in got] == ["ATTITUDE", "STATUSTEXT", "HIL_ACTUATOR_CONTROLS"]
+    assert got[1].text == "ready" and got[2].controls == [0.5] * 16 and [m.get_seq() for m in got] == [0, 1, 2]
