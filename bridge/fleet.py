@@ -50,6 +50,7 @@ class Fleet:
         self.links = [v.channel.link for v in self.vehicles]
         self._ready = ReadySet.of(self.links) if shared is None and len(self.links) > 1 else None
         self._ticked, self._tick_s = 0.0, tick_s(len(self.vehicles))
+        self._systems = [v.spec.system for v in self.vehicles]
         self.session = None
         self._arrived: set[int] = set()
         self.done = False
@@ -59,6 +60,7 @@ class Fleet:
 
     def start(self) -> None:
         self.session = self.master.start(self.observers)
+        self._step = self.session.stepper()  # every vehicle's plant in one compiled step when the run allows it
         for v in self.vehicles:
             v.attach(self.session)
 
@@ -70,7 +72,7 @@ class Fleet:
         self._arrived.clear()
         for v in self.vehicles:
             v.before_step()
-        self.session.step()
+        self._step()
         with coalesced(self.links):  # the fleet's frames in as few datagrams as fit
             for v in self.vehicles:
                 v.after_step()
@@ -79,12 +81,18 @@ class Fleet:
     def poll(self, timeout: float = 0.0, spin: float = 0.0) -> bool:
         """Every vehicle's link, once (``timeout`` s on the first), or the shared link, its messages handed
         to the vehicle they are for (every vehicle for a broadcast); False once the run is over."""
-        if self.shared is not None:
-            routed = route(self.shared.recv(timeout, spin), [v.spec.system for v in self.vehicles])
+        if self.shared is not None:  # the vehicles that heard something; everyone's timers every tick
+            routed = route(self.shared.recv(timeout, spin), self._systems)
+            now = time.monotonic()
+            tick = now - self._ticked >= self._tick_s
+            if tick:
+                self._ticked = now
             for v in self.vehicles:
-                v.take(routed[v.spec.system])
-                if self.done:
-                    return False
+                msgs = routed[v.spec.system]
+                if msgs or tick:
+                    v.take(msgs)
+                    if self.done:
+                        return False
             return not self.done
         if self._ready is not None:  # many links: read the ready ones; everyone's timers every tick
             ready = self._ready.ready(timeout, spin)
@@ -147,10 +155,16 @@ class FleetStack:
             heard: dict[int, list] = {}
             for m in self.shared.recv(timeout, spin):
                 heard.setdefault(m.get_srcSystem(), []).append(m)
+            now = time.monotonic()
+            tick = now - self._ticked >= self._tick_s  # the stacks that heard something; everyone's timers every tick
+            if tick:
+                self._ticked = now
             with coalesced([self.shared.link]):  # the stacks' answers in as few datagrams as fit
                 for s in self.stacks:
-                    alive = s.take(heard.get(s.target, [])) or alive
-            return alive
+                    msgs = heard.get(s.target)
+                    if msgs or tick:
+                        s.take(msgs or [])
+            return any(not s.done for s in self.stacks)
         if self._ready is not None:  # many links: read the ready ones; everyone's timers every tick
             for i in self._ready.ready(timeout, spin):
                 self.stacks[i].poll()

@@ -8,8 +8,8 @@ made once per message class from the class's own generated tables (``unpacker``,
 CRC-16/MCRF4XX): the bytes written are pymavlink's byte for byte, and what is read is the message
 object pymavlink's ``decode`` returns, attribute for attribute (both checked over every message class
 of the dialect in the tests). Where a plan does not apply they return None and the caller uses
-pymavlink itself: signed frames, MAVLink 1, message classes with text fields, unknown IDs, and every
-frame that is not well formed (bad CRC, wrong length), so pymavlink's own error reaches the count.
+pymavlink itself: signed frames, MAVLink 1, unknown IDs, and every frame that is not well formed (bad
+CRC, wrong length), so pymavlink's own error reaches the count.
 """
 
 from __future__ import annotations
@@ -30,14 +30,17 @@ class _Plan:
     def __init__(self, cls):
         self.cls, self.unpacker, self.size = cls, cls.unpacker, cls.unpacker.size
         self.crc_extra, self.extra, self.msg_id = cls.crc_extra, bytes([cls.crc_extra]), cls.id
-        # wire order: (field name, array length or 0), as the generated pack() lays them out
-        self.wire = [(name, n) for name, n in zip(cls.ordered_fieldnames, cls.array_lengths)]
-        # constructor order (the XML's), each a slice of the unpacked tuple (one value or a list)
+        text = {name for name, kind in zip(cls.fieldnames, cls.fieldtypes) if kind == "char"}
+        # wire order, as the generated pack() lays them out: (attribute, 0: one value, n: n values); a text
+        # field is its raw bytes (the generated class keeps them as _NAME_raw)
+        self.wire = [(f"_{name}_raw", 0) if name in text else (name, n)
+                     for name, n in zip(cls.ordered_fieldnames, cls.array_lengths)]
+        # constructor order (the XML's), each a slice of the unpacked tuple (one value, a list, or text: -1)
         starts, at = [], 0
         for n in cls.lengths:
             starts.append(at)
             at += n
-        self.ctor = [(starts[o], cls.lengths[o]) for o in cls.orders]
+        self.ctor = [(starts[o], -1 if cls.ordered_fieldnames[o] in text else cls.lengths[o]) for o in cls.orders]
 
 
 _PLANS: dict[type, _Plan] = {}
@@ -47,7 +50,7 @@ _BY_ID: dict[int, _Plan | None] = {}
 def _plan_of(cls) -> _Plan | None:
     plan = _PLANS.get(cls)
     if plan is None and cls not in _PLANS:
-        plan = _PLANS[cls] = _Plan(cls) if _crc16 is not None and "char" not in cls.fieldtypes else None
+        plan = _PLANS[cls] = _Plan(cls) if _crc16 is not None else None
     return plan
 
 
@@ -95,7 +98,7 @@ def unpack(frame: bytes):
     elif len(payload) > plan.size:
         payload = payload[:plan.size]
     t = plan.unpacker.unpack(payload)
-    m = plan.cls(*[t[i] if n == 1 else list(t[i:i + n]) for i, n in plan.ctor])
+    m = plan.cls(*[t[i] if n == 1 else t[i].rstrip(b"\0") if n < 0 else list(t[i:i + n]) for i, n in plan.ctor])
     buf = bytearray(frame)
     m._signed, m._msgbuf, m._payload, m._crc = False, buf, buf[6:-2], crc
     m._header = mavlink.MAVLink_header(msg_id, 0, frame[3], frame[1], frame[4], frame[5], frame[6])

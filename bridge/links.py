@@ -204,6 +204,10 @@ class UdpLink:
     def __init__(self, url: str, bind: tuple[str, int], peer: tuple[str, int] | None):
         self.url = url
         self.peer = peer
+        self._timeout: float | None = -1.0  # the socket's, as last set (-1: not yet)
+        self._rx = bytearray(65535)
+        self._view = memoryview(self._rx)
+        self._udpin = url.startswith("udpin")
         self._held = 0  # coalesced() depth: while > 0, sends gather in _pending
         self._pending: list[bytes] = []
         self._pending_len = 0
@@ -248,16 +252,19 @@ class UdpLink:
             raise LinkError(f"{self.url}: send failed: {e.strerror}") from None
 
     def recv(self, timeout: float | None = 0.0) -> bytes:
-        self.sock.settimeout(timeout if timeout is None or timeout > 0 else 0.0)
+        timeout = timeout if timeout is None or timeout > 0 else 0.0
+        if timeout != self._timeout:  # settimeout is a system call of its own: only when it changes
+            self.sock.settimeout(timeout)
+            self._timeout = timeout
         try:
-            data, addr = self.sock.recvfrom(65535)
-        except (BlockingIOError, socket.timeout):
+            n, addr = self.sock.recvfrom_into(self._rx)  # into one buffer: a fresh 64 KiB one per datagram is
+        except (BlockingIOError, socket.timeout):  # an mmap, a page fault and an munmap each
             return b""
         except ConnectionRefusedError:
             return b""  # an ICMP port-unreachable for an earlier datagram: the peer is not there yet
-        if self.url.startswith("udpin"):
+        if self._udpin:
             self.peer = addr
-        return data
+        return bytes(self._view[:n])
 
     def close(self) -> None:
         self.sock.close()

@@ -154,6 +154,7 @@ class Vehicle:
         self._next_heartbeat_ns = 0
         self._boot_wall = clock()
         self._handlers: dict[int, Callable | None] = {}
+        self._out_idx: dict[str, int] = {}  # output name -> index in plant.y
         self.failsafes = Failsafes.of(spec)
         self._moving = False  # the last setpoint taken moved something (not a lockstep keep-alive)
         self._params = [v for v in self.plant.md.modelVariables if v.causality == "parameter"]
@@ -178,7 +179,10 @@ class Vehicle:
         return float(v.start) if v is not None and v.start is not None else default
 
     def _y(self, name: str) -> float:
-        return float(self.plant.y[self.plant.outputs.index(name)])
+        i = self._out_idx.get(name)
+        if i is None:
+            i = self._out_idx[name] = self.plant.outputs.index(name)
+        return float(self.plant.y[i])
 
     @property
     def mav(self):

@@ -393,6 +393,19 @@ class Session:
             while not self.done:
                 self.step()
 
+    def stepper(self):
+        """What a driver calls for each base step (as :meth:`step`): on the compiled path, one C call over
+        every plant, when the run allows it and has more than one plant (one plant: :meth:`step`'s own
+        fast path is as quick); else :meth:`step`. ``stepping`` and ``stepping_reason`` say which."""
+        mode = self.master.stepping
+        why = "stepping = 'python' was asked for" if mode == "python" else stepper.refusal(self)
+        if why is None and len(self.master.plants) < 2 and mode != "compiled":
+            why = "one plant: the Python step's own fast path"
+        if why is not None and mode == "compiled":
+            raise ScenarioError(f"the compiled stepping path cannot run this: {why}")
+        self.stepping, self.stepping_reason = ("python", why) if why else ("compiled", None)
+        return self.step if why else stepper.CompiledLoop(self).step
+
     def tight_loop(self) -> bool:
         """Run to the end in a loop specialised for the fast path (one plant with nothing to exchange);
         False if the session does not qualify (then step() it). Same semantics as step()."""

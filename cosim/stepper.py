@@ -170,6 +170,18 @@ class CompiledLoop:
             elif not s.done:
                 s.step()
 
+    def step(self) -> None:
+        """One base step (:meth:`cosim.master.Session.step`'s contract): in C, or in Python when a timed
+        event falls in it (the session applies it)."""
+        s, m = self.s, self.s.master
+        k_stop = s.k + 1
+        if s.ev_i < len(s.later):
+            k_stop = min(k_stop, max(s.k, -((m.start_ns - s.later[s.ev_i].time_ns) // m.step_ns)))
+        if s.k < k_stop:
+            self._stretch(k_stop)
+        elif not s.done:
+            s.step()
+
     def _stretch(self, k_stop: int) -> None:
         s, m = self.s, self.s.master
         while s.k < k_stop and s.ended_by is None:

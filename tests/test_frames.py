@@ -17,7 +17,9 @@ _RANGES = {"b": (-128, 127), "B": (0, 255), "h": (-2**15, 2**15 - 1), "H": (0, 2
            "I": (0, 2**32 - 1), "q": (-2**63, 2**63 - 1), "Q": (0, 2**64 - 1)}
 
 
-def _value(rng: random.Random, code: str):
+def _value(rng: random.Random, code: str, size: int = 1):
+    if code == "s":  # text: ASCII, shorter than the field or filling it
+        return bytes(rng.choice(b"abcXYZ_ 09") for _ in range(rng.choice([0, 1, size // 2, size])))
     if code in "fd":
         v = rng.choice([0.0, -0.0, 1.5, rng.uniform(-1e6, 1e6), float("inf"), float("nan")])
         return struct.unpack("<f", struct.pack("<f", v))[0] if code == "f" else v
@@ -26,12 +28,15 @@ def _value(rng: random.Random, code: str):
 
 
 def _random_message(cls, rng: random.Random):
-    codes = [c for n, c in re.findall(r"(\d*)([a-zA-Z])", cls.unpacker.format) for _ in range(int(n or 1))]
+    codes = [c for n, c in re.findall(r"(\d*)([a-zA-Z])", cls.unpacker.format) for _ in range(1 if c == "s" else int(n or 1))]
     types = {name: codes[sum(cls.lengths[:i])] for i, name in enumerate(cls.ordered_fieldnames)}
     args = []
     for name in cls.fieldnames:
         n = cls.array_lengths[cls.ordered_fieldnames.index(name)]
-        args.append([_value(rng, types[name]) for _ in range(n)] if n else _value(rng, types[name]))
+        if types[name] == "s":
+            args.append(_value(rng, "s", n))
+        else:
+            args.append([_value(rng, types[name]) for _ in range(n)] if n else _value(rng, types[name]))
     return cls(*args)
 
 
@@ -39,11 +44,7 @@ def _same(a, b) -> bool:
     return a == b or (a != a and b != b)  # NaN
 
 
-PLANNED = [c for c in mavlink.mavlink_map.values() if "char" not in c.fieldtypes]
-
-
-def test_most_of_the_dialect_is_planned():
-    assert len(PLANNED) > 0.8 * len(mavlink.mavlink_map)
+PLANNED = list(mavlink.mavlink_map.values())
 
 
 @pytest.mark.parametrize("seed", range(3))
@@ -72,8 +73,6 @@ def test_pack_and_unpack_are_pymavlinks_byte_for_byte_over_the_dialect(seed):
 
 def test_what_frames_leaves_to_pymavlink():
     mav = mavlink.MAVLink(None, 1, 1)
-    text = mav.statustext_encode(6, b"hello")
-    assert frames.pack(text, 0, 1, 1) is None  # text fields: pymavlink's own
     good = mav.attitude_encode(1, 0.1, 0.2, 0.3, 0, 0, 0).pack(mav)
     bad = bytearray(good)
     bad[-1] ^= 1
@@ -82,8 +81,8 @@ def test_what_frames_leaves_to_pymavlink():
     assert frames.unpack(b"\xfe" + good[1:]) is None  # not MAVLink 2
 
 
-def test_a_channel_decodes_a_burst_with_pymavlink_where_frames_cannot():
-    """A coalesced burst mixing planned frames and text frames arrives whole and in order."""
+def test_a_channel_decodes_a_coalesced_burst_in_order():
+    """A coalesced burst of frames, text among them, arrives whole and in order."""
     tx, rx = Channel(None, 1, 1), Channel(None, 255, 190)
     msgs = [tx.mav.attitude_encode(1, 0.1, 0.2, 0.3, 0, 0, 0), tx.mav.statustext_encode(6, b"ready"),
             tx.mav.hil_actuator_controls_encode(5, [0.5] * 16, 129, 1)]
