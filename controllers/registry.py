@@ -171,7 +171,8 @@ def _formation(p, c: Context):
     board = c.shared.get("formation")
     if board is None:
         board = c.shared["formation"] = Formation(p["formation"], p["formation_offsets"], p["waypoints"],
-                                                  p["acceptance_radius"], p["formation_speed"], p["avoid_radius"])
+                                                  p["acceptance_radius"], p["formation_speed"], p["avoid_radius"],
+                                                  p["formation_frame"])
     return FormationSlot(board, c.slot)
 
 
@@ -179,4 +180,5 @@ register("formation", ControllerEntry(  # a fleet: leader-follower or a virtual 
     _formation, needs="telemetry", output="position",
     params={"formation": Param("string", "leader_follower"), "formation_offsets": Param("pairs", ()),
             "formation_speed": Param("number", 1.0), "avoid_radius": Param("number", 0.0),
+            "formation_frame": Param("string", "north_east"),
             "waypoints": Param("pairs", ((0.0, 0.0),)), "acceptance_radius": Param("number", 0.3)}))

@@ -211,7 +211,37 @@ def test_formation_reference_and_deflection():
     assert f.deflected(0, (1.0, 0.0)) == (1.0, -0.5)  # pushed away from slot 1 by 2 - 1.5
 
 
+def test_path_frame_offsets_turn_with_the_leg():
+    """formation_frame = "path": an offset [ahead, right] of the current leg: 2 m to the right of a leg
+    heading north is 2 m east, of a leg heading east 2 m south; the default keeps north/east."""
+    from controllers.formation import Formation
+
+    f = Formation("virtual_structure", [(0, 0), (0, 2)], [(4.0, 0.0), (4.0, 3.0)], frame="path")
+    f.reference(0.0)
+    assert f.offset(1) == pytest.approx((0.0, 2.0))  # the first leg heads north
+    f.reference(5.0)  # 5 m along: on the second leg, heading east
+    assert f.offset(1) == pytest.approx((-2.0, 0.0))
+    assert Formation("virtual_structure", [(0, 0), (0, 2)], [(4.0, 0.0), (4.0, 3.0)]).offset(1) == (0.0, 2.0)
+
+
+def test_a_v_in_the_path_frame_turns_at_the_corner(tmp_path):
+    """The V behind its leader in the path frame: on the leg east its wings are west of the leader (behind
+    it), where the north/east V would have them south."""
+    text = (FORMATION.replace('formation = "leader_follower"', 'formation = "leader_follower"\nformation_frame = "path"')
+            .replace("waypoints = [[10.0, 0.0], [10.0, 10.0], [0.0, 10.0]]", "waypoints = [[10.0, 0.0], [10.0, 12.0]]")
+            .replace('value = "hypot(lead.px, lead.py - 10)"', 'value = "hypot(lead.px - 10, lead.py - 12)"'))
+    s = execute(_fleet(tmp_path, text), tmp_path / "run").summary
+    assert s["status"] == "ok" and s["expectations_failed"] == 0, s["expectations"]
+    r = read_csv(tmp_path / "run" / "results.csv")
+    end = r["time"] > 50.0  # the leader at its last waypoint, on the leg east: [-2, -2] is behind and left
+    for name, (dn, de) in (("left", (2.0, -2.0)), ("right", (-2.0, -2.0))):  # left: north-west, right: south-west
+        gap = np.hypot(r[f"{name}.px"] - r["lead.px"] - dn, r[f"{name}.py"] - r["lead.py"] - de)
+        assert gap[end].max() < 0.6, (name, gap[end].max())
+
+
 @pytest.mark.parametrize("change, needle", [
+    (('formation = "leader_follower"', 'formation = "leader_follower"\nformation_frame = "body"'),
+     "formation_frame must be one of"),
     (("formation_offsets = [[0.0, 0.0], [-2.0, -2.0], [-2.0, 2.0]]", "formation_offsets = [[0.0, 0.0], [-2.0, -2.0]]"),
      "stack.formation_offsets: the formation has 2 slots for 3 vehicles"),
     (('formation = "leader_follower"', 'formation = "swarm"'), "formation must be one of"),
