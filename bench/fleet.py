@@ -3,8 +3,9 @@ stacks in two processes (``fmulink vehicle`` and ``fmulink stack`` of one ``[fle
 one shared UDP link, the vehicles told apart by system id; past 250 vehicles, the MAVLink system ids, one
 link each), each vehicle flying its square.
 
-Measured: simulated time over the wall-clock time of the vehicles' stepping (from the first frame to the
-stop time, the FMUs' loading left out) at the uav's 20 Hz step, and the cost per vehicle-step. Targets
+Measured: simulated time over the wall-clock time of the vehicles' stepping (from the first step to the
+stop time: the FMUs' loading and the stacks' handshake before it, PX4's offboard pre-stream among them, left
+out) at the uav's 20 Hz step, and the cost per vehicle-step. Targets
 (issue 24): ``rt_factor_100 >= 5``, ``rt_factor_1000 >= 1``, ``scaling_1000_vs_10 <= 1.25`` (the cost per
 vehicle-step at N = 1000 over N = 10: linear growth, nothing per vehicle that could be batched).
 
@@ -79,7 +80,7 @@ def _one(n: int, work: Path) -> dict:
     if s.get("status") != "ok":
         raise RuntimeError(f"fleet of {n}: {s.get('error')}; the stack's log: "
                            + " | ".join(stack_log.read_text().splitlines()[-5:])[-1500:])
-    loop = max(v["loop_s"] for v in s["mavlink"]["vehicles"])
+    loop = max(v["stepping_s"] for v in s["mavlink"]["vehicles"])  # from the first step: not the handshake
     steps = s["steps"]
     return {"vehicles": n, "link": link, "sim_s": s["sim_time_s"], "stepping_wall_s": round(loop, 3), "run_wall_s": s["wall_s"],
             "rt_factor": s["sim_time_s"] / loop, "us_per_vehicle_step": loop / (steps * n) * 1e6}

@@ -67,6 +67,13 @@ class Tlog:
         t_us = int(time.time() * 1e6) if t_us is None else t_us
         self._f.write(struct.pack(">Q", t_us) + frame)
 
+    def write_many(self, frames) -> None:
+        """Frames sent together, under one timestamp, in one write."""
+        if self._f is None:
+            return
+        stamp = struct.pack(">Q", int(time.time() * 1e6))
+        self._f.write(b"".join(stamp + f for f in frames))
+
     def flush(self) -> None:
         if self._f is not None:
             self._f.flush()
@@ -149,13 +156,13 @@ class Channel:
     def send_many(self, msgs) -> None:
         """Encode and send ``msgs`` in order, in one write on a byte-stream link (TCP, serial) and in as
         few datagrams as fit on UDP (``links.coalesced``), so one step's messages cost one system call."""
+        frames = [self._frame(m) for m in msgs]
         if getattr(self.link, "framed", False):
             with coalesced([self.link]):
-                for m in msgs:
-                    self.send(m)
-            return
-        frames = [self._frame(m) for m in msgs]
-        self.link.send(b"".join(frames))
+                for f in frames:
+                    self.link.send(f)
+        else:
+            self.link.send(b"".join(frames))
         self._sent(frames)
 
     def _frame(self, msg) -> bytes:
@@ -169,19 +176,19 @@ class Channel:
     def _sent(self, frames) -> None:
         self.stats.sent += len(frames)
         if self.tlog is not None:
-            for frame in frames:
-                self.tlog.write(frame)
+            self.tlog.write_many(frames)
 
-    def recv(self, timeout: float | None = 0.0, spin: float = 0.0) -> list:
+    def recv(self, timeout: float | None = 0.0, spin: float = 0.0, datagrams: int = MAX_DATAGRAMS) -> list:
         """Messages decoded from what arrives within ``timeout`` seconds (bad frames dropped, counted).
 
         ``spin`` seconds are spent polling without blocking first: a peer that answers within
         microseconds (lockstep) is then read without the wake-up latency of a blocking receive.
         On a framed link (UDP) every datagram is parsed on its own: a truncated frame at its end is
         dropped at once instead of waiting for bytes that belong to the next datagram. At most
-        ``MAX_DATAGRAMS`` datagrams are read per call, so a flood cannot keep the caller from its own
-        work (stepping, heartbeats): what it cannot read waits in, and overflows from, the kernel's
-        bounded socket buffer.
+        ``datagrams`` (``MAX_DATAGRAMS``) datagrams are read per call, so a flood cannot keep the caller
+        from its own work (stepping, heartbeats): what it cannot read waits in, and overflows from, the
+        kernel's bounded socket buffer. A caller that knows the link is readable (a selector said so) reads
+        one (``datagrams=1``): no receive that finds nothing.
         """
         data = b""
         if spin > 0:
@@ -193,7 +200,7 @@ class Channel:
         if not getattr(self.link, "framed", False):
             return self._parse(data) if data else []
         out = []
-        budget = MAX_DATAGRAMS
+        budget = datagrams
         while data:
             out += self._parse(data)
             if self.mav.buf_len() > 0:

@@ -96,8 +96,9 @@ class Fleet:
             return not self.done
         if self._ready is not None:  # many links: read the ready ones; everyone's timers every tick
             ready = self._ready.ready(timeout, spin)
-            for i in ready:
-                self.vehicles[i].poll()
+            for i in ready:  # one datagram each: the selector says it is there (more: ready again next poll)
+                v = self.vehicles[i]
+                v.take(v.channel.recv(0.0, datagrams=1))
                 if self.done:
                     return False
             now = time.monotonic()
@@ -166,8 +167,9 @@ class FleetStack:
                         s.take(msgs or [])
             return any(not s.done for s in self.stacks)
         if self._ready is not None:  # many links: read the ready ones; everyone's timers every tick
-            for i in self._ready.ready(timeout, spin):
-                self.stacks[i].poll()
+            for i in self._ready.ready(timeout, spin):  # one datagram each (see Fleet.poll)
+                s = self.stacks[i]
+                s.take(s.channel.recv(0.0, datagrams=1))
             now = time.monotonic()
             if now - self._ticked >= self._tick_s:
                 self._ticked = now

@@ -14,18 +14,20 @@ CRC, wrong length), so pymavlink's own error reaches the count.
 
 from __future__ import annotations
 
+import operator
 import struct
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 _HEADER = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
 _crc16 = mavlink.mcrf4xx  # fastcrc's CRC-16/MCRF4XX when installed (a dependency), None otherwise
 
 
 class _Plan:
     """How one message class's fields become its payload and back."""
 
-    __slots__ = ("cls", "unpacker", "size", "crc_extra", "extra", "msg_id", "wire", "ctor")
+    __slots__ = ("cls", "unpacker", "size", "crc_extra", "extra", "msg_id", "wire", "ctor", "get", "pick")
 
     def __init__(self, cls):
         self.cls, self.unpacker, self.size = cls, cls.unpacker, cls.unpacker.size
@@ -41,6 +43,11 @@ class _Plan:
             starts.append(at)
             at += n
         self.ctor = [(starts[o], -1 if cls.ordered_fieldnames[o] in text else cls.lengths[o]) for o in cls.orders]
+        # the common case, one value per field: both directions in one C call (a tuple of the fields in wire
+        # order; the unpacked values in constructor order)
+        flat = all(n == 0 for _, n in self.wire) and all(n == 1 for _, n in self.ctor) and len(self.wire) > 1
+        self.get = operator.attrgetter(*(name for name, _ in self.wire)) if flat else None
+        self.pick = operator.itemgetter(*(i for i, _ in self.ctor)) if flat else None
 
 
 _PLANS: dict[type, _Plan] = {}
@@ -60,17 +67,20 @@ def pack(msg, seq: int, system: int, component: int) -> bytes | None:
     plan = _plan_of(type(msg))
     if plan is None:
         return None
-    values = []
-    for name, n in plan.wire:
-        if n:
-            values.extend(getattr(msg, name))
-        else:
-            values.append(getattr(msg, name))
+    if plan.get is not None:
+        values = plan.get(msg)
+    else:
+        values = []
+        for name, n in plan.wire:
+            if n:
+                values.extend(getattr(msg, name))
+            else:
+                values.append(getattr(msg, name))
     payload = plan.unpacker.pack(*values).rstrip(b"\0") or b"\0"  # MAVLink 2 drops trailing zeros, keeps one
     msg_id = plan.msg_id
     body = _HEADER.pack(0xFD, len(payload), 0, 0, seq, system, component, msg_id & 0xFFFF, msg_id >> 16) + payload
     crc = _crc16(plan.extra, _crc16(body[1:], 0xFFFF))
-    frame = body + bytes((crc & 0xFF, crc >> 8))
+    frame = body + _CRC.pack(crc)
     # what pymavlink's _pack leaves on the message object
     msg._payload, msg._crc, msg._msgbuf = payload, crc, bytearray(frame)
     msg._header = mavlink.MAVLink_header(msg_id, 0, 0, len(payload), seq, system, component)
@@ -98,7 +108,10 @@ def unpack(frame: bytes):
     elif len(payload) > plan.size:
         payload = payload[:plan.size]
     t = plan.unpacker.unpack(payload)
-    m = plan.cls(*[t[i] if n == 1 else t[i].rstrip(b"\0") if n < 0 else list(t[i:i + n]) for i, n in plan.ctor])
+    if plan.pick is not None:
+        m = plan.cls(*plan.pick(t))
+    else:
+        m = plan.cls(*[t[i] if n == 1 else t[i].rstrip(b"\0") if n < 0 else list(t[i:i + n]) for i, n in plan.ctor])
     buf = bytearray(frame)
     m._signed, m._msgbuf, m._payload, m._crc = False, buf, buf[6:-2], crc
     m._header = mavlink.MAVLink_header(msg_id, 0, frame[3], frame[1], frame[4], frame[5], frame[6])

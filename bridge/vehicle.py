@@ -102,6 +102,7 @@ class VehicleStats:
     failsafe_steps: int = 0
     unsupported_commands: int = 0
     loop_s: float = 0.0  # wall time from the first frame to the end of the run
+    stepping_s: float = 0.0  # wall time from the first step to the end (the stack's handshake left out)
     pacing_ms: dict | None = None  # real time: step lateness and period jitter (p50, p99, max), ms
 
 
@@ -155,6 +156,7 @@ class Vehicle:
         self._boot_wall = clock()
         self._handlers: dict[int, Callable | None] = {}
         self._out_idx: dict[str, int] = {}  # output name -> index in plant.y
+        self._first_step_wall: float | None = None
         self.failsafes = Failsafes.of(spec)
         self._moving = False  # the last setpoint taken moved something (not a lockstep keep-alive)
         self._params = [v for v in self.plant.md.modelVariables if v.causality == "parameter"]
@@ -329,6 +331,8 @@ class Vehicle:
 
     def before_step(self) -> None:
         self._last_step_wall = self.clock()
+        if self._first_step_wall is None:
+            self._first_step_wall = self._last_step_wall
         self._apply_inputs()
 
     def after_step(self) -> None:
@@ -341,6 +345,7 @@ class Vehicle:
         if s.done:
             self.done = True
             self.stats.loop_s = self.clock() - self._loop_start
+            self.stats.stepping_s = self.clock() - self._first_step_wall
             self.publish_frame()
             return
         self.heartbeat()

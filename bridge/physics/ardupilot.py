@@ -29,9 +29,8 @@ from __future__ import annotations
 import socket
 import struct
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from functools import partial
-from pathlib import Path
 
 import numpy as np
 
@@ -39,9 +38,8 @@ from base.errors import FmulinkError, Interrupted, LinkError, SimulationError
 from cosim.floats import Template
 from cosim.master import Master, RunResult
 
-from ..fleet_spec import expand
 from . import json_loop
-from .driver import AutopilotEnded, PhysicsDriver, serving
+from .driver import AutopilotEnded, FleetDriver, PhysicsDriver, serve_fleet, serving
 from .json_loop import JsonLoop
 from .spec import PhysicsSpec
 
@@ -312,8 +310,9 @@ class JsonFleet:
     (each waits for its reply, so the instances run in lockstep with one another), then every instance
     gets its reply. Frames are served in Python (one select over the sockets)."""
 
-    def __init__(self, servers: list, log=None, clock=time.monotonic):
+    def __init__(self, servers: list, names: list[str] | None = None, log=None, clock=time.monotonic):
         self.servers, self.log, self.clock = servers, log or (lambda s: None), clock
+        self.names = names or [str(i) for i in range(len(servers))]
         rates = {s.first[0].frame_rate for s in servers}
         if len(rates) != 1:
             raise LinkError(f"the ArduPilot instances run at different frame rates ({sorted(rates)} Hz): a fleet "
@@ -334,8 +333,8 @@ class JsonFleet:
             s._send(r, a)
         socks = {s.sock.fileno(): i for i, s in enumerate(servers)}
         heard = [self.clock()] * len(servers)
-        t0 = self.clock()
-        try:
+
+        def steps():
             while not session.done:
                 waiting = set(range(len(servers)))
                 while waiting:
@@ -371,53 +370,18 @@ class JsonFleet:
                     replies[i] = s._reply(session)
                     s._send(replies[i], addrs[i])
                 session.sample()
-        except (KeyboardInterrupt, AutopilotEnded, FmulinkError) as e:
-            return serving(session, e)
-        except OSError as e:
-            return serving(session, LinkError(f"the fleet's physics: receive failed: {e.strerror or e}"))
-        finally:
-            for s in servers:
-                s.stats.loop_s = self.clock() - t0
-        return session.finish(True)
+
+        return serve_fleet(session, servers, self.clock, steps)
 
 
-class JsonFleetDriver:
-    """A ``[fleet]`` of ArduPilot instances on fmulink's physics (:class:`bridge.physics.ardupilot.JsonFleet`):
-    the scenario's plant once per vehicle (:func:`bridge.fleet_spec.expand`), instance i's JSON backend on
-    ``ports[i]``, one master; the summary's ``"physics"`` has each vehicle's counters."""
+class JsonFleetDriver(FleetDriver):
+    """A ``[fleet]`` of ArduPilot instances on fmulink's physics (:class:`JsonFleet`, JSON on ``ports[i]``)."""
 
-    def __init__(self, spec: PhysicsSpec, ports: list[int], host: str = "127.0.0.1", log=None):
-        self.spec, self.ports, self.host, self.log = spec, list(ports), host, log
-        self.servers: list = []
-        self.transport = f"ardupilot-json fleet udpin://{host}:{', '.join(map(str, self.ports))}"
+    server_class = ArduPilotJson
+    fleet_class = JsonFleet
+    label = "ardupilot-json fleet udpin://{host}:{ports}"
 
-    def bind(self) -> None:
-        """Listen on every instance's port (before the instances start)."""
-        for port in self.ports:
-            self.servers.append(ArduPilotJson(replace(self.spec, port=port), self.host, self.log))
-
-    def prepare(self, scenario):
-        if not self.servers:
-            self.bind()
-        scenario = self.expanded = expand(scenario)
-        self.names = [v.name for v in scenario.section("fleet").vehicles]
+    def wait(self, scenario):
         for s in self.servers:
             s.wait_first()
         return self.servers[0].wait(scenario)  # the step is 1 / the (common) frame rate
-
-    def driven(self, scenario, plants) -> dict[str, list[str]]:
-        return {n: list(self.spec.motors) for n in self.names}
-
-    def reads(self, scenario, plants) -> dict[str, list[str]]:
-        return {n: [self.spec.role(r) for r in self.spec.roles()] for n in self.names}
-
-    def run(self, master: Master, observers, folder: Path, summary: dict) -> RunResult:
-        try:
-            return JsonFleet(self.servers, self.log).serve(master, self.names, observers)
-        finally:
-            summary["physics"] = {"autopilot": "ardupilot",
-                                  "vehicles": {n: dict(s.stats.__dict__) for n, s in zip(self.names, self.servers)}}
-
-    def close(self) -> None:
-        for s in self.servers:
-            s.close()

@@ -14,11 +14,13 @@ ends it incomplete.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
-from base.errors import FmulinkError, Interrupted
+from base.errors import FmulinkError, Interrupted, LinkError
 from cosim.master import Master, RunResult, Session
 
+from ..fleet_spec import expand
 from .spec import PhysicsSpec
 
 
@@ -45,6 +47,24 @@ def serving(session: Session, error: BaseException) -> RunResult:
     if isinstance(error, KeyboardInterrupt):
         return finished(session, "signal", "stopped by its user (Ctrl-C or SIGTERM)")
     raise ended(session, error)
+
+
+def serve_fleet(session: Session, servers: list, clock, steps) -> RunResult:
+    """A fleet's serve loop: ``steps()`` steps the session to its end (or raises); the run then ends as one
+    server's does (:func:`serving`: the autopilot's or the user's normal end, an error with its partial
+    result; a failed receive named), every server's ``stats.loop_s`` the loop's wall time."""
+    t0 = clock()
+    try:
+        steps()
+    except (KeyboardInterrupt, AutopilotEnded, FmulinkError) as e:
+        return serving(session, e)
+    except OSError as e:
+        return serving(session, LinkError(f"the fleet's physics: receive failed: {e.strerror or e}"))
+    finally:
+        for s in servers:
+            s.stats.loop_s = clock() - t0
+    session.sample()  # a step served and not yet recorded
+    return session.finish(True)
 
 
 def ended(session: Session, error: BaseException) -> FmulinkError:
@@ -113,3 +133,50 @@ class PhysicsDriver:
         if self.server is not None:
             self.server.close()
 
+
+class FleetDriver:
+    """A ``[fleet]`` of autopilot instances on fmulink's physics: the scenario's plant once per vehicle
+    (:func:`bridge.fleet_spec.expand`), instance i's ``server_class`` on ``ports[i]``, one master, served
+    by ``fleet_class(servers, names, log).serve``; the summary's ``"physics"`` has each vehicle's counters."""
+
+    server_class: type
+    fleet_class: type
+    label: str  # how the summary's "transport" names it, with {host} and {ports}
+
+    def __init__(self, spec: PhysicsSpec, ports: list[int], host: str = "127.0.0.1", log=None):
+        self.spec, self.ports, self.host, self.log = spec, list(ports), host, log
+        self.servers: list = []
+        self.transport = self.label.format(host=host, ports=", ".join(map(str, self.ports)))
+
+    def bind(self) -> None:
+        """Listen on every instance's port (before the instances start)."""
+        for port in self.ports:
+            self.servers.append(self.server_class(replace(self.spec, port=port), self.host, self.log))
+
+    def prepare(self, scenario):
+        if not self.servers:
+            self.bind()
+        scenario = self.expanded = expand(scenario)
+        self.names = [v.name for v in scenario.section("fleet").vehicles]
+        return self.wait(scenario)
+
+    def wait(self, scenario):
+        """Wait for every instance; the scenario as the fleet runs it."""
+        raise NotImplementedError
+
+    def driven(self, scenario, plants) -> dict[str, list[str]]:
+        return {n: list(self.spec.motors) for n in self.names}
+
+    def reads(self, scenario, plants) -> dict[str, list[str]]:
+        return {n: [self.spec.role(r) for r in self.spec.roles()] for n in self.names}
+
+    def run(self, master: Master, observers, folder: Path, summary: dict) -> RunResult:
+        try:
+            return self.fleet_class(self.servers, self.names, self.log).serve(master, self.names, observers)
+        finally:
+            summary["physics"] = {"autopilot": self.spec.autopilot,
+                                  "vehicles": {n: dict(s.stats.__dict__) for n, s in zip(self.names, self.servers)}}
+
+    def close(self) -> None:
+        for s in self.servers:
+            s.close()

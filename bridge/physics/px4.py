@@ -25,17 +25,15 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, replace
-from pathlib import Path
+from dataclasses import dataclass
 
 from base.errors import FmulinkError, Interrupted, LinkClosed, LinkError
 from cosim.master import Master, RunResult
 
 from ..channel import MAV, Channel
 from ..links import open_link
-from ..fleet_spec import expand
 from . import hil_loop
-from .driver import AutopilotEnded, PhysicsDriver, finished, serving
+from .driver import AutopilotEnded, FleetDriver, PhysicsDriver, finished, serve_fleet, serving
 from .hil_loop import HilLoop
 from .spec import PhysicsSpec
 
@@ -288,7 +286,8 @@ class Px4Fleet:
         t0 = self.clock()
         lead = servers[0]  # the lockstep's pace (spec.speed) is the fleet's, kept on the first server
         lead.pace = None
-        try:
+
+        def steps():
             while not session.done:
                 lockstep = all(s.stats.controls > 0 for s in servers)
                 if lockstep and lead.pace is None:
@@ -323,57 +322,21 @@ class Px4Fleet:
                 for s in servers:
                     s._apply()
                 session.advance()
-        except (KeyboardInterrupt, AutopilotEnded, FmulinkError) as e:
-            return serving(session, e)
-        except OSError as e:
-            return serving(session, LinkError(f"the fleet's physics: receive failed: {e.strerror or e}"))
-        finally:
-            for s in servers:
-                s.stats.loop_s = self.clock() - t0
-        session.sample()
-        return session.finish(True)
+
+        return serve_fleet(session, servers, self.clock, steps)
 
 
-class Px4FleetDriver:
-    """A ``[fleet]`` of PX4 instances on fmulink's physics (:class:`Px4Fleet`): the scenario's plant once per
-    vehicle (:func:`bridge.fleet_spec.expand`), instance i's simulator on ``ports[i]``, one master; the
-    summary's ``"physics"`` has each vehicle's counters."""
+class Px4FleetDriver(FleetDriver):
+    """A ``[fleet]`` of PX4 instances on fmulink's physics (:class:`Px4Fleet`, simulator_mavlink on ``ports[i]``)."""
 
-    def __init__(self, spec: PhysicsSpec, ports: list[int], host: str = "127.0.0.1", log=None):
-        self.spec, self.ports, self.host, self.log = spec, list(ports), host, log
-        self.servers: list[Px4Hil] = []
-        self.transport = f"px4-hil fleet tcpin://{host}:{', '.join(map(str, self.ports))}"
+    server_class = Px4Hil
+    fleet_class = Px4Fleet
+    label = "px4-hil fleet tcpin://{host}:{ports}"
 
-    def bind(self) -> None:
-        """Listen on every instance's port (before the instances start)."""
-        for port in self.ports:
-            self.servers.append(Px4Hil(replace(self.spec, port=port), self.host, self.log))
-
-    def prepare(self, scenario):
-        if not self.servers:
-            self.bind()
-        scenario = self.expanded = expand(scenario)
-        self.names = [v.name for v in scenario.section("fleet").vehicles]
+    def wait(self, scenario):
         for s in self.servers:
             s.wait_connected()
-        return scenario
-
-    def driven(self, scenario, plants) -> dict[str, list[str]]:
-        return {n: list(self.spec.motors) for n in self.names}
-
-    def reads(self, scenario, plants) -> dict[str, list[str]]:
-        return {n: [self.spec.role(r) for r in self.spec.roles()] for n in self.names}
-
-    def run(self, master: Master, observers, folder: Path, summary: dict) -> RunResult:
-        try:
-            return Px4Fleet(self.servers, self.names, self.log).serve(master, self.names, observers)
-        finally:
-            summary["physics"] = {"autopilot": "px4",
-                                  "vehicles": {n: dict(s.stats.__dict__) for n, s in zip(self.names, self.servers)}}
-
-    def close(self) -> None:
-        for s in self.servers:
-            s.close()
+        return scenario  # PX4 takes the simulator's step
 
 
 class Px4Driver(PhysicsDriver):
