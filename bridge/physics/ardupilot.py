@@ -39,7 +39,7 @@ from cosim.floats import Template
 from cosim.master import Master, RunResult
 
 from . import json_loop
-from .driver import AutopilotEnded, FleetDriver, PhysicsDriver, serve_fleet, serving
+from .driver import AutopilotEnded, FleetDriver, PhysicsDriver, check_silence, serve_fleet, serving
 from .json_loop import JsonLoop
 from .spec import PhysicsSpec
 
@@ -283,11 +283,7 @@ class ArduPilotJson:
     def silent(self, session, seconds: float) -> None:
         """ArduPilot has sent nothing for ``seconds``: raise :class:`AutopilotEnded` once its owner says it
         ended (``peer_ended``) or after the peer timeout."""
-        why = self.peer_ended() if self.peer_ended is not None else None
-        if why is None and seconds > self.spec.peer_timeout:
-            why = f"no servo packet for {self.spec.peer_timeout:g} s: ArduPilot stopped"
-        if why is not None:
-            raise AutopilotEnded(why)
+        check_silence(self, seconds, "servo packet", "ArduPilot")
 
     def _send(self, data: bytes, addr) -> None:
         try:

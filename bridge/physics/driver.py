@@ -80,6 +80,16 @@ def ended(session: Session, error: BaseException) -> FmulinkError:
     return error
 
 
+def check_silence(server, seconds: float, what: str, autopilot: str) -> None:
+    """``server``'s ``autopilot`` has sent no ``what`` for ``seconds``: raise :class:`AutopilotEnded` once its
+    owner says it ended (``server.peer_ended``) or past ``server.spec.peer_timeout``."""
+    why = server.peer_ended() if server.peer_ended is not None else None
+    if why is None and seconds > server.spec.peer_timeout:
+        why = f"no {what} for {server.spec.peer_timeout:g} s: {autopilot} stopped"
+    if why is not None:
+        raise AutopilotEnded(why)
+
+
 class Quiet:
     """How long the peer of a compiled frame loop has been silent, from a count of what it sent (frames,
     controls) read at each return of the loop that found nothing for ``wait`` s."""

@@ -33,7 +33,7 @@ from cosim.master import Master, RunResult
 from ..channel import MAV, Channel
 from ..links import open_link
 from . import hil_loop
-from .driver import AutopilotEnded, FleetDriver, PhysicsDriver, finished, serve_fleet, serving
+from .driver import AutopilotEnded, FleetDriver, PhysicsDriver, check_silence, finished, serve_fleet, serving
 from .hil_loop import HilLoop
 from .spec import PhysicsSpec
 
@@ -228,11 +228,7 @@ class Px4Hil:
     def silent(self, session, seconds: float) -> None:
         """PX4 has sent no controls for ``seconds``: raise :class:`AutopilotEnded` once its owner says it
         ended (``peer_ended``) or after the peer timeout."""
-        why = self.peer_ended() if self.peer_ended is not None else None
-        if why is None and seconds > self.spec.peer_timeout:
-            why = f"no HIL_ACTUATOR_CONTROLS for {self.spec.peer_timeout:g} s: PX4 stopped"
-        if why is not None:
-            raise AutopilotEnded(why)
+        check_silence(self, seconds, "HIL_ACTUATOR_CONTROLS", "PX4")
 
     def _step(self, session) -> None:
         """The controls in hand (none yet: motors off) as the motor inputs, then one step."""
