@@ -33,6 +33,7 @@ from .links import Link, coalesced
 MAV = mavlink
 GCS_SYSTEM, GCS_COMPONENT = 255, 190  # the stack's MAVLink identity (a companion / GCS)
 MAX_DATAGRAMS = 256  # read per Channel.recv call on a datagram link
+BURST_BYTES = 1000  # a datagram this long may be one of a sender's coalesced burst (links.MAX_DATAGRAM): read on
 LOCKSTEP_SPIN = 0.002  # lockstep across processes: poll without blocking this long before sleeping in recv
 # (a peer that answers in microseconds is read at once; a sleeping receiver's wake-up costs ~1 ms on a VM)
 SIGNING_EPOCH = 1420070400  # 2015-01-01, MAVLink signing timestamps count 10 us from here
@@ -187,8 +188,10 @@ class Channel:
         dropped at once instead of waiting for bytes that belong to the next datagram. At most
         ``datagrams`` (``MAX_DATAGRAMS``) datagrams are read per call, so a flood cannot keep the caller
         from its own work (stepping, heartbeats): what it cannot read waits in, and overflows from, the
-        kernel's bounded socket buffer. A caller that knows the link is readable (a selector said so) reads
-        one (``datagrams=1``): no receive that finds nothing.
+        kernel's bounded socket buffer. After a datagram shorter than ``BURST_BYTES`` (not part of a
+        coalesced burst) the call returns: what came after it is read by the next (a receive that finds
+        nothing costs a system call). A caller that knows the link is readable (a selector said so) reads
+        one (``datagrams=1``).
         """
         data = b""
         if spin > 0:
@@ -208,8 +211,9 @@ class Channel:
                 self.mav.buf = bytearray()
                 self.mav.buf_index = 0
                 self.mav.expected_length = mavlink.HEADER_LEN_V1 + 2
-            budget -= 1
-            data = self.link.recv(0.0) if budget > 0 else b""
+            budget -= 1  # more waiting is likely after a full datagram (a burst), rarely after a short one:
+            more = budget > 0 and len(data) >= BURST_BYTES  # not asking then saves a receive that finds nothing
+            data = self.link.recv(0.0) if more else b""
         return out
 
     def feed(self, data: bytes) -> list:
