@@ -165,7 +165,13 @@ class Plant:
 
     @property
     def default_experiment(self) -> tuple[float, float, float, int]:
-        """(start, stop, communication step, substeps) as ``fmpy.simulate_fmu`` picks them by default.
+        """(start, stop, communication step, substeps) as ``fmpy.simulate_fmu`` picks them by default
+        (:meth:`experiment` with the FMU's own start and stop)."""
+        return self.experiment()
+
+    def experiment(self, start: float | None = None, stop: float | None = None) -> tuple[float, float, float, int]:
+        """(start, stop, communication step, substeps) as ``fmpy.simulate_fmu(start_time=start,
+        stop_time=stop)`` picks them: the grid is derived from the span asked for.
 
         Start and stop from the DefaultExperiment (else 0 and start + 1 s). Co-simulation: the step is
         fixedInternalStepSize, else the DefaultExperiment's stepSize, doubled while the run has more than
@@ -176,8 +182,10 @@ class Plant:
         from fmpy.util import auto_interval
 
         de = self.md.defaultExperiment
-        start = float(de.startTime) if de is not None and de.startTime is not None else 0.0
-        stop = float(de.stopTime) if de is not None and de.stopTime is not None else start + 1.0
+        if start is None:
+            start = float(de.startTime) if de is not None and de.startTime is not None else 0.0
+        if stop is None:
+            stop = float(de.stopTime) if de is not None and de.stopTime is not None else start + 1.0
         span = stop - start
         if self.interface == "me":
             interval = float(10 ** (np.round(np.log10(span)) - 3)) if span > 0 else 1e-3

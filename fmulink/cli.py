@@ -1,7 +1,7 @@
 """The ``fmulink`` command.
 
     fmulink run [SCENARIO | SYSTEM.ssp] [--plant FMU [--interface auto|cs|me] [--solver euler|rk4]]
-                [--stop-time S] [--step S] [--seed N] [--out DIR] [--json]
+                [--start-time S] [--stop-time S] [--step S] [--seed N] [--out DIR] [--json]
                 [--transport direct|inproc|loopback|udp|tcp] [--signing-key FILE] [--link-faults SPEC]
                 [--junit FILE] [--firmware PATH]
     fmulink check RUN_DIR [SCENARIO] [--json] [--junit FILE]
@@ -63,7 +63,9 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--stepping", choices=STEPPINGS,
                      help="the master's loop: auto (default: compiled when the run allows it, else Python), compiled "
                      "(an error if it cannot), python")
-    run.add_argument("--stop-time", type=float, metavar="S", help="override the stop time [s]")
+    run.add_argument("--start-time", type=float, metavar="S", help="override the start time [s]")
+    run.add_argument("--stop-time", type=float, metavar="S", help="override the stop time [s] (an FMU alone: its "
+                     "grid picked for the times asked, as fmpy.simulate_fmu does)")
     run.add_argument("--step", type=float, metavar="S", help="override the base communication step [s]")
     run.add_argument("--seed", type=int, metavar="N", help="override the scenario seed")
     run.add_argument("--out", metavar="DIR", help="run folder (default: runs/NAME-TIMESTAMP)")
@@ -248,11 +250,15 @@ def _link_options(args, seed: int | None):
     return LinkOptions(signing_key=key, faults=faults, fault_seed=seed or 0, resend_timeout=resend)
 
 
-def _overrides(scenario, args):
+def _overrides(scenario, args, times: bool = True):
+    """The command line's changes to ``scenario`` (``times``: --start-time and --stop-time too; an FMU alone
+    took them in its grid already)."""
     from base.clock import to_ns
 
     changes = {}
-    if getattr(args, "stop_time", None) is not None:
+    if times and getattr(args, "start_time", None) is not None:
+        changes["start_ns"] = to_ns(args.start_time, "--start-time")
+    if times and getattr(args, "stop_time", None) is not None:
         changes["stop_ns"] = to_ns(args.stop_time, "--stop-time")
     if getattr(args, "step", None) is not None:
         changes["step_ns"] = to_ns(args.step, "--step")
@@ -380,15 +386,19 @@ def _cmd_physics(args) -> int:
     return _finish(args, outcome.summary)
 
 
-def _single(plant: str, interface: str = "auto", solver: str | None = None):
-    """One FMU on the grid ``fmpy.simulate_fmu`` would pick (model exchange: FMPy's Euler unless --solver)."""
+def _single(plant: str, interface: str = "auto", solver: str | None = None, start: float | None = None,
+            stop: float | None = None):
+    """One FMU on the grid ``fmpy.simulate_fmu`` would pick for ``start`` and ``stop`` (default: the FMU's
+    DefaultExperiment; model exchange: FMPy's Euler unless --solver)."""
     from cosim import scenario as sc
     from cosim.plant import Plant
     from cosim.run import resolve_fmu
 
     path = resolve_fmu(plant, Path.cwd())
     probe = Plant(path, name="plant", interface=interface)
-    start, stop, step, _ = probe.default_experiment
+    start, stop, step, _ = probe.experiment(start, stop)
+    if not stop > start:
+        raise ScenarioError(f"--stop-time {stop:g} s is not after the start time {start:g} s")
     spec = sc.PlantSpec("plant", str(path), Path.cwd(), interface=probe.interface,
                         solver=solver or ("euler" if probe.interface == "me" else "rk4"))
     return sc.single_fmu(spec, (start, stop, step), Path(path).stem)
@@ -525,8 +535,9 @@ def _cmd_run(args) -> int:
     from bridge.sitl import execute
     from cosim import ssp
 
-    if args.scenario is None and args.plant is not None:
-        scenario = _single(args.plant, args.interface or "auto", args.solver)
+    alone = args.scenario is None and args.plant is not None
+    if alone:
+        scenario = _single(args.plant, args.interface or "auto", args.solver, args.start_time, args.stop_time)
     elif args.scenario is not None and ssp.is_ssp(args.scenario):
         scenario = ssp.load(args.scenario)
         if args.plant is not None:
@@ -535,7 +546,7 @@ def _cmd_run(args) -> int:
         scenario = sc.load(args.scenario) if args.scenario else sc.default()
         if args.plant is not None:
             scenario = scenario.replace_plant(args.plant, Path.cwd())
-    scenario = _overrides(scenario, args)
+    scenario = _overrides(scenario, args, times=not alone)
     options = _link_options(args, scenario.simulation.seed)
     log = (lambda m: print(f"flight: {m}", flush=True)) if scenario.section("firmware") and not args.json else None
     outcome = execute(scenario, Path(args.out) if args.out else None, options, log=log, firmware=args.firmware)

@@ -69,6 +69,24 @@ def test_plant_alone_over_its_default_experiment(cli, tmp_path, fmu):
     assert set(traj.dtype.names) == {"time", "q1", "dq1", "q2", "dq2", "q1_meas", "q2_meas", "d1", "d2"}
 
 
+@pytest.mark.parametrize("interface", ["cs", "me"])
+def test_plant_alone_over_other_times_takes_fmpys_grid_for_them(cli, tmp_path, fmu, interface):
+    """--start-time / --stop-time on an FMU alone: the grid is picked again for the times asked, as
+    fmpy.simulate_fmu(start_time=..., stop_time=...) picks it (not the DefaultExperiment's grid cut short:
+    2.7 s is no whole number of its 4 ms steps)."""
+    path = str(fmu("two_link", ("me",) if interface == "me" else None))
+    proc = cli("run", "--plant", path, "--interface", interface, "--start-time", "0.5", "--stop-time", "2.7",
+               "--out", str(tmp_path / "r"), "--json")
+    assert proc.returncode == 0, proc.stderr
+    traj = read_csv(last_json(proc.stdout)["results"])
+    kw = dict(fmi_type="ModelExchange", solver="Euler", record_events=False) if interface == "me" else {}
+    ref = fmpy.simulate_fmu(path, start_time=0.5, stop_time=2.7, **kw)
+    np.testing.assert_allclose(traj["time"], ref["time"], rtol=0, atol=1e-12)
+    assert traj["time"][0] == 0.5 and traj["time"][-1] == pytest.approx(2.7)
+    for name in ("q1", "dq1", "q2", "dq2"):  # and the same trajectory from the same start
+        np.testing.assert_allclose(traj[name], ref[name], rtol=1e-9, atol=1e-12)
+
+
 def test_plant_whose_default_experiment_has_no_step_size(cli, tmp_path, fmu):
     """A DefaultExperiment with a stopTime and no stepSize takes FMPy's default step (a numpy float,
     accepted as a time like any number read from a model description)."""
