@@ -49,7 +49,7 @@ class Fleet:
         self.shared = shared  # one link for every vehicle (its channel reads it; each vehicle sends as itself)
         self.links = [v.channel.link for v in self.vehicles]
         self._ready = ReadySet.of(self.links) if shared is None and len(self.links) > 1 else None
-        self._ticked, self._tick_s = 0.0, tick_s(len(self.vehicles))
+        self._ticks = Ticks(len(self.vehicles))
         self._systems = [v.spec.system for v in self.vehicles]
         self.session = None
         self._arrived: set[int] = set()
@@ -83,10 +83,7 @@ class Fleet:
         to the vehicle they are for (every vehicle for a broadcast); False once the run is over."""
         if self.shared is not None:  # the vehicles that heard something; everyone's timers every tick
             routed = route(self.shared.recv(timeout, spin), self._systems)
-            now = time.monotonic()
-            tick = now - self._ticked >= self._tick_s
-            if tick:
-                self._ticked = now
+            tick = self._ticks.due()
             for v in self.vehicles:
                 msgs = routed[v.spec.system]
                 if msgs or tick:
@@ -101,9 +98,7 @@ class Fleet:
                 v.take(v.channel.recv(0.0, datagrams=1))
                 if self.done:
                     return False
-            now = time.monotonic()
-            if now - self._ticked >= self._tick_s:
-                self._ticked = now
+            if self._ticks.due():
                 for v in self.vehicles:
                     v.take([])
                     if self.done:
@@ -146,7 +141,7 @@ class FleetStack:
     def __init__(self, stacks: Sequence[Stack], shared: Channel | None = None):
         self.stacks, self.shared = list(stacks), shared
         self._ready = ReadySet.of([s.channel.link for s in self.stacks]) if shared is None and len(stacks) > 1 else None
-        self._ticked, self._tick_s = 0.0, tick_s(len(self.stacks))
+        self._ticks = Ticks(len(self.stacks))
 
     def poll(self, timeout: float = 0.0, spin: float = 0.0) -> bool:
         """False once every vehicle has ended the run (``timeout`` and ``spin`` as Channel.recv's, on the
@@ -156,10 +151,7 @@ class FleetStack:
             heard: dict[int, list] = {}
             for m in self.shared.recv(timeout, spin):
                 heard.setdefault(m.get_srcSystem(), []).append(m)
-            now = time.monotonic()
-            tick = now - self._ticked >= self._tick_s  # the stacks that heard something; everyone's timers every tick
-            if tick:
-                self._ticked = now
+            tick = self._ticks.due()  # the stacks that heard something; everyone's timers every tick
             with coalesced([self.shared.link]):  # the stacks' answers in as few datagrams as fit
                 for s in self.stacks:
                     msgs = heard.get(s.target)
@@ -170,9 +162,7 @@ class FleetStack:
             for i in self._ready.ready(timeout, spin):  # one datagram each (see Fleet.poll)
                 s = self.stacks[i]
                 s.take(s.channel.recv(0.0, datagrams=1))
-            now = time.monotonic()
-            if now - self._ticked >= self._tick_s:
-                self._ticked = now
+            if self._ticks.due():
                 for s in self.stacks:
                     s.take([])
             return any(not s.done for s in self.stacks)
@@ -238,10 +228,19 @@ def fleet_summary(folder: Path, scenario) -> dict:
 # ---- the driver of cosim.run.execute: the fleet and its stacks in this process ---------------------
 
 
-def tick_s(n: int) -> float:
-    """A fleet on many links reads the ready ones; every vehicle's and stack's timers (resends, retries,
-    heartbeats) run this often: 10 ms, longer past 100 vehicles (their timeouts grow with N too)."""
-    return 0.01 * max(1.0, n / 100)
+class Ticks:
+    """When every member of a fleet of ``n`` runs its timers (resends, retries, heartbeats) though it heard
+    nothing: :meth:`due` once per 10 ms, longer past 100 members (their timeouts grow with N too)."""
+
+    def __init__(self, n: int):
+        self.every, self.last = 0.01 * max(1.0, n / 100), 0.0
+
+    def due(self) -> bool:
+        now = time.monotonic()
+        if now - self.last < self.every:
+            return False
+        self.last = now
+        return True
 
 
 PEER_S_PER_VEHICLE = 0.05  # a fleet's peer timeout grows with it: a step answers every vehicle in turn
