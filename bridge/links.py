@@ -14,7 +14,8 @@ URLs, as MAVSDK names them, all binding to 127.0.0.1 unless a host is given:
 link with ``framed = True`` (UDP) returns one datagram per call. Inside ``with coalesced(links):`` a UDP
 link gathers what is sent into datagrams of at most ``MAX_DATAGRAM`` bytes (whole sends, never one split
 across two), as MAVLink routers and PX4 pack a burst: a step's frames, or a fleet's, cost a few system
-calls instead of one each.
+calls instead of one each. :class:`ReadySet` tells which of many UDP links have a datagram waiting (one
+selector over their sockets: a fleet's links).
 A TCP or loopback peer that closes raises :class:`LinkClosed`; UDP has no peer state, so a dead UDP
 peer shows up as silence (the vehicle's failsafe handles that). Errors name the URL.
 """
