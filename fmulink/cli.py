@@ -123,7 +123,8 @@ def _parser() -> argparse.ArgumentParser:
     ph.add_argument("--scenario", metavar="S", help="scenario with a [physics] table (default: ardupilot_quadrotor "
                     "or px4_quadrotor)")
     ph.add_argument("--port", type=int, metavar="N", help="port the physics listens on (default: UDP 9002 for "
-                    "ArduPilot, TCP 4560 for PX4)")
+                    "ArduPilot, TCP 4560 for PX4; a [fleet]: instance i's on the autopilot's rule from it, "
+                    "ArduPilot port + 10 i, PX4 port + i)")
     ph.add_argument("--stop-time", type=float, metavar="S", help="simulated seconds to run")
     ph.add_argument("--speed", type=float, metavar="X", help="PX4: simulated seconds per wall-clock second in "
                     "lockstep (default 1, PX4_SIM_SPEED_FACTOR; 0: as fast as PX4 answers)")
@@ -360,8 +361,8 @@ def _cmd_vehicle(args) -> int:
 
 def _cmd_physics(args) -> int:
     from bridge import scenario as sc
-    from bridge.physics.ardupilot import ArduPilotDriver
-    from bridge.physics.px4 import Px4Driver
+    from bridge.physics.ardupilot import ArduPilotDriver, JsonFleetDriver
+    from bridge.physics.px4 import Px4Driver, Px4FleetDriver
     from bridge.physics.spec import PX4_PORT, PhysicsSpec
     from cosim.run import execute
 
@@ -380,9 +381,17 @@ def _cmd_physics(args) -> int:
             raise ScenarioError(f"--speed must be a factor >= 0 (0: as fast as PX4 answers), got {args.speed}")
         spec = replace(spec, speed=args.speed)
     scenario = _overrides(scenario.with_simulation(transport="direct"), args).with_section("physics", spec)
-    driver = {"ardupilot": ArduPilotDriver, "px4": Px4Driver}[spec.autopilot](
-        spec, log=lambda m: print(f"physics: {m}", flush=True))
-    outcome = execute(scenario, Path(args.out) if args.out else None, driver)
+    log = lambda m: print(f"physics: {m}", flush=True)  # noqa: E731
+    fleet = scenario.section("fleet")
+    if fleet is not None:  # every instance of the fleet on one master, each on its instance's port
+        stride = 10 if spec.autopilot == "ardupilot" else 1  # ArduPilot -I N: 9002 + 10 N; PX4 -i N: 4560 + N
+        ports = [spec.port + stride * i for i in range(len(fleet.vehicles))]
+        if ports[-1] > 65535:
+            raise ScenarioError(f"--port {spec.port}: a fleet of {len(ports)} needs ports up to {ports[-1]}")
+        driver = {"ardupilot": JsonFleetDriver, "px4": Px4FleetDriver}[spec.autopilot](spec, ports, log=log)
+    else:
+        driver = {"ardupilot": ArduPilotDriver, "px4": Px4Driver}[spec.autopilot](spec, log=log)
+    outcome = execute(scenario, Path(args.out) if args.out else None, driver)  # it closes the driver
     return _finish(args, outcome.summary)
 
 

@@ -283,3 +283,51 @@ def test_two_px4_instances_fly_a_formation_on_one_master(tmp_path):
     r = read_csv(tmp_path / "run" / "results.csv")
     for name in ("lead", "wing"):
         assert np.max(-r[f"{name}.z"]) > 4.0 and -r[f"{name}.z"][-1] < 0.1  # each flew at about 5 m and landed
+
+
+@needs_px4
+def test_hand_started_px4_fleet_on_one_fmulink_physics(tmp_path):
+    """The three-terminal way, for a fleet: `fmulink physics --scenario flights/px4_formation` serves both
+    instances' simulators (TCP 4560 + N, N + 1) on one master, two PX4s started by hand (-i N, -i N + 1), and
+    `fmulink stack --scenario ...` flies them: both land, the physics ends when they stop."""
+    import tomllib
+
+    import tomli_w
+
+    first = claim_instance("px4")
+    second = claim_instance("px4", first.number + 1)  # the port rule: the fleet's instances are consecutive
+    text = (REPO / "scenarios" / "flights" / "px4_formation.toml").read_text()
+    raw = tomllib.loads(text)
+    raw["firmware"]["instances"] = [first.number, second.number]  # the stack's links: these instances' ports
+    raw.pop("expect")
+    (tmp_path / "fleet.toml").write_text(tomli_w.dumps(raw))
+    spec = FirmwareSpec(autopilot="px4")
+    binary = spec.located()
+    autopilots = [Autopilot(spec, binary, inst, tmp_path, name) for inst, name in ((first, "lead"), (second, "wing"))]
+    physics = _fmulink("physics", "--autopilot", "px4", "--scenario", str(tmp_path / "fleet.toml"), "--port",
+                       str(first.ports.physics), "--out", str(tmp_path / "run"), "--json", cwd=tmp_path,
+                       log=tmp_path / "physics.log")
+    try:
+        time.sleep(2.0)
+        for a in autopilots:
+            a.start()
+        time.sleep(1.0)
+        stack = _fmulink("stack", "--scenario", str(tmp_path / "fleet.toml"), "--realtime", "--json", cwd=tmp_path,
+                         log=tmp_path / "stack.log")
+        stack.wait(timeout=600)
+        summary = json.loads((tmp_path / "stack.log").read_text().splitlines()[-1])
+        assert summary["status"] == "ok" and [v["phase"] for v in summary["vehicles"]] == ["landed"] * 2, summary
+    finally:
+        for a in autopilots:
+            a.stop()
+        try:
+            physics.wait(30)  # it ends by itself once both have closed their connections
+        finally:
+            _stop(physics)
+            first.release(), second.release()
+    s = json.loads((tmp_path / "physics.log").read_text().splitlines()[-1])
+    assert s["status"] == "ok" and s["ended_by"]["by"] == "autopilot", s
+    assert set(s["physics"]["vehicles"]) == {"lead", "wing"}
+    r = read_csv(tmp_path / "run" / "results.csv")
+    for name in ("lead", "wing"):
+        assert np.max(-r[f"{name}.z"]) > 4.0 and -r[f"{name}.z"][-1] < 0.1
