@@ -285,27 +285,31 @@ def test_two_px4_instances_fly_a_formation_on_one_master(tmp_path):
         assert np.max(-r[f"{name}.z"]) > 4.0 and -r[f"{name}.z"][-1] < 0.1  # each flew at about 5 m and landed
 
 
-@needs_px4
-def test_hand_started_px4_fleet_on_one_fmulink_physics(tmp_path):
-    """The three-terminal way, for a fleet: `fmulink physics --scenario flights/px4_formation` serves both
-    instances' simulators (TCP 4560 + N, N + 1) on one master, two PX4s started by hand (-i N, -i N + 1), and
-    `fmulink stack --scenario ...` flies them: both land, the physics ends when they stop."""
+@pytest.mark.parametrize("autopilot", [pytest.param("ardupilot", marks=needs_arducopter),
+                                       pytest.param("px4", marks=needs_px4)])
+def test_hand_started_fleet_on_one_fmulink_physics(tmp_path, autopilot):
+    """The three-terminal way, for a fleet: `fmulink physics --scenario flights/X_formation` serves every
+    instance on one master (ArduPilot JSON on 9002 + 10 N, PX4 on TCP 4560 + N, from --port), the instances
+    started by hand (-I N / -i N, consecutive), and `fmulink stack --scenario ...` flies them: all land, the
+    physics ends when they stop."""
     import tomllib
 
     import tomli_w
 
-    first = claim_instance("px4")
-    second = claim_instance("px4", first.number + 1)  # the port rule: the fleet's instances are consecutive
-    text = (REPO / "scenarios" / "flights" / "px4_formation.toml").read_text()
-    raw = tomllib.loads(text)
-    raw["firmware"]["instances"] = [first.number, second.number]  # the stack's links: these instances' ports
+    name = "arducopter_formation" if autopilot == "ardupilot" else "px4_formation"
+    raw = tomllib.loads((REPO / "scenarios" / "flights" / f"{name}.toml").read_text())
+    names = [v["name"] for v in raw["fleet"]["vehicles"]]
+    claimed = [claim_instance(autopilot)]
+    for _ in names[1:]:  # the port rule: the fleet's instances are consecutive
+        claimed.append(claim_instance(autopilot, claimed[-1].number + 1))
+    raw["firmware"]["instances"] = [i.number for i in claimed]  # the stack's links: these instances' ports
     raw.pop("expect")
     (tmp_path / "fleet.toml").write_text(tomli_w.dumps(raw))
-    spec = FirmwareSpec(autopilot="px4")
+    spec = FirmwareSpec(autopilot=autopilot)
     binary = spec.located()
-    autopilots = [Autopilot(spec, binary, inst, tmp_path, name) for inst, name in ((first, "lead"), (second, "wing"))]
-    physics = _fmulink("physics", "--autopilot", "px4", "--scenario", str(tmp_path / "fleet.toml"), "--port",
-                       str(first.ports.physics), "--out", str(tmp_path / "run"), "--json", cwd=tmp_path,
+    autopilots = [Autopilot(spec, binary, inst, tmp_path, n) for inst, n in zip(claimed, names)]
+    physics = _fmulink("physics", "--autopilot", autopilot, "--scenario", str(tmp_path / "fleet.toml"), "--port",
+                       str(claimed[0].ports.physics), "--out", str(tmp_path / "run"), "--json", cwd=tmp_path,
                        log=tmp_path / "physics.log")
     try:
         time.sleep(2.0)
@@ -316,18 +320,20 @@ def test_hand_started_px4_fleet_on_one_fmulink_physics(tmp_path):
                          log=tmp_path / "stack.log")
         stack.wait(timeout=600)
         summary = json.loads((tmp_path / "stack.log").read_text().splitlines()[-1])
-        assert summary["status"] == "ok" and [v["phase"] for v in summary["vehicles"]] == ["landed"] * 2, summary
+        assert summary["status"] == "ok" and [v["phase"] for v in summary["vehicles"]] == ["landed"] * len(names), \
+            summary
     finally:
         for a in autopilots:
             a.stop()
         try:
-            physics.wait(30)  # it ends by itself once both have closed their connections
+            physics.wait(30)  # it ends by itself once every instance has stopped
         finally:
             _stop(physics)
-            first.release(), second.release()
+            for i in claimed:
+                i.release()
     s = json.loads((tmp_path / "physics.log").read_text().splitlines()[-1])
     assert s["status"] == "ok" and s["ended_by"]["by"] == "autopilot", s
-    assert set(s["physics"]["vehicles"]) == {"lead", "wing"}
+    assert set(s["physics"]["vehicles"]) == set(names)
     r = read_csv(tmp_path / "run" / "results.csv")
-    for name in ("lead", "wing"):
-        assert np.max(-r[f"{name}.z"]) > 4.0 and -r[f"{name}.z"][-1] < 0.1
+    for n in names:
+        assert np.max(-r[f"{n}.z"]) > 4.0 and -r[f"{n}.z"][-1] < 0.1
