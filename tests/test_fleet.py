@@ -284,7 +284,7 @@ def test_a_json_fleet_steps_once_every_instance_has_sent_its_frame(tmp_path):
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.bind(("127.0.0.1", 0))
             ports.append(s.getsockname()[1])
-    physics = replace(scenario.section("physics"), peer_timeout=0.5, wait=10.0)
+    physics = replace(scenario.section("physics"), peer_timeout=2.0, wait=10.0)  # > the 0.3 s "no step" wait, with margin
     driver = JsonFleetDriver(physics, ports)
     driver.bind()  # listening before the stand-ins send (as the flight binds before it starts the firmware)
     out = {}
