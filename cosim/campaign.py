@@ -81,7 +81,9 @@ class Runner:
         else:
             self._cluster = LocalCluster(n_workers=int(self.workers), threads_per_worker=1, processes=True,
                                          host="127.0.0.1", dashboard_address="127.0.0.1:0",  # any free port: no clash
-                                         silence_logs=logging.ERROR)
+                                         silence_logs=logging.CRITICAL)  # its own shutdown races (a worker's
+            # heartbeat to a scheduler already closing) log tracebacks at ERROR; a run's failure is reported
+            # by the campaign itself, with its seed
             self._client = Client(self._cluster)
         return self
 
