@@ -74,11 +74,11 @@ def _recv(fd: int, deadline: float | None = None):
 class IsolatedPlant(Plant):
     """A :class:`Plant` whose FMU lives in a child process (see the module doc)."""
 
-    def __init__(self, path, *, name: str = "plant", interface: str = "auto", solver: str = "rk4", substeps: int = 1,
-                 deadline: float | None = None, limit_s: float | None = None):
-        super().__init__(path, name=name, interface=interface, solver=solver, substeps=substeps)
+    def __init__(self, path, *, name: str = "plant", interface: str = "auto", deadline: float | None = None,
+                 limit_s: float | None = None, **solver):
+        super().__init__(path, name=name, interface=interface, **solver)  # solver: Plant's model-exchange settings
         self.deadline, self.limit_s = deadline, limit_s
-        self._args = (str(self.path), name, interface, solver, substeps)
+        self._args = (str(self.path), name, interface, solver)
         self._child: subprocess.Popen | None = None
         self._bound: tuple | None = None
 
@@ -211,8 +211,8 @@ class IsolatedPlant(Plant):
 
 def serve(down: int, up: int) -> None:
     """The child: one real Plant, driven by the parent's requests until ``close`` or EOF."""
-    path, name, interface, solver, substeps = _recv(down)
-    plant = Plant(path, name=name, interface=interface, solver=solver, substeps=substeps)
+    path, name, interface, solver = _recv(down)
+    plant = Plant(path, name=name, interface=interface, **solver)
     while True:
         request = _recv(down)
         if request is None:

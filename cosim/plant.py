@@ -7,11 +7,9 @@ then, per communication step, the caller writes ``plant.u`` in place, calls ``st
 ``plant.y``; ``close`` frees the instance and its unpacked files.
 
 Interfaces: FMI 2.0 and FMI 3.0 co-simulation (``cs``) step the FMU's own solver through FMPy's
-loaded library; FMI 2.0 and 3.0 model exchange (``me``) is integrated here with a fixed-step explicit solver (``euler`` or
-``rk4``, ``substeps`` per communication step, inputs held over the step). For model exchange, state
-events are detected at the end of each substep and handled there (a sign change of an event
-indicator, no event location: FMPy's fixed-step Euler does the same); a time event inside a substep
-splits it, so it is handled at its time, as FMPy steps to it.
+loaded library; FMI 2.0 and 3.0 model exchange (``me``) is integrated by :mod:`cosim.integrators`
+(fixed-step ``euler`` or ``rk4``, or variable-step ``cvode``, with the FMU's time, state and step
+events), inputs held over each communication step.
 
 Ending: an FMU that asks to end the simulation (FMI 2.0: fmi2DoStep returns fmi2Discard and
 fmi2GetBooleanStatus(fmi2Terminated) is true; FMI 3.0: fmi3DoStep sets terminateSimulation; model
@@ -43,8 +41,10 @@ import numpy as np
 
 from base.errors import FmuError, SimulationError
 
+from . import integrators
+from .integrators import SOLVERS  # noqa: F401  (model exchange's solvers, for the scenario reader)
+
 STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
-SOLVERS = ("euler", "rk4")  # model exchange: the master's fixed-step integrators
 INTERFACES = ("auto", "cs", "me")
 _SETTABLE_START = ("parameter", "input", "structuralParameter")
 _NUMERIC = ("Real", "Integer", "Enumeration", "Boolean", "Float64", "Float32", "Int8", "UInt8", "Int16", "UInt16",
@@ -129,15 +129,15 @@ class Plant:
     """One FMU instance; see the module docstring for the call order."""
 
     def __init__(self, path: str | Path, *, name: str = "plant", interface: str = "auto",
-                 solver: str = "rk4", substeps: int = 1):
+                 solver: str = "rk4", substeps: int = 1, rtol: float | None = None, atol: float | None = None,
+                 max_step: float | None = None):
         self.path = Path(path)
         self.name = name
         self.md = read_description(self.path)
         self.interface = choose_interface(self.md, self.path, interface)
-        if solver not in SOLVERS:
-            raise FmuError(f"{self.path}: solver must be one of {SOLVERS}, got {solver!r}")
-        if not isinstance(substeps, int) or substeps < 1:
-            raise FmuError(f"{self.path}: substeps must be a positive integer, got {substeps!r}")
+        self.settings = integrators.Settings(solver, substeps, rtol, atol, max_step)  # model exchange's
+        if why := self.settings.problem():
+            raise FmuError(f"{self.path}: {why}")
         self.solver, self.substeps = solver, substeps
         self.model_identifier, member = _binary_member(self.md, self.interface)
         with zipfile.ZipFile(self.path) as z:
@@ -160,6 +160,7 @@ class Plant:
         self._time = 0.0
         self._initialized = False
         self._fmi3_end: float | None = None
+        self._me: integrators.Integrator | None = None  # model exchange: the plant's integrator
 
     # ---- describing -------------------------------------------------------------------------
 
@@ -390,7 +391,7 @@ class Plant:
         if self.interface == "cs":
             self._do_step = dll.fmi2DoStep
         else:
-            self._me_setup()
+            self._me = integrators.integrator(integrators.ModelExchangeCalls(self), self.settings)
 
     def _load_fmi3(self) -> None:
         from ctypes import c_bool
@@ -410,7 +411,7 @@ class Plant:
         self._set_real = lambda c, vr, n, ptr: set64(c, vr, n, ptr, n)
         self._get_real = lambda c, vr, n, ptr: get64(c, vr, n, ptr, n)
         if self.interface == "me":
-            self._me_setup()
+            self._me = integrators.integrator(integrators.ModelExchangeCalls(self), self.settings)
             return
         do3 = dll.fmi3DoStep
         flags = [c_bool(), c_bool(), c_bool()]
@@ -463,7 +464,7 @@ class Plant:
         self._call(fmu.exitInitializationMode, f"{p}ExitInitializationMode", start_time)
         self._time = start_time
         if self.interface == "me":
-            self._me_after_init(start_time)
+            self._me.start(start_time, stop_time)
         self._pull_outputs(start_time)
         self._initialized = True
 
@@ -502,6 +503,8 @@ class Plant:
             self._call(lambda: self._fmu.setString(vr, [str(value)]), f"fmi2SetString({name})", t)
         else:
             raise FmuError(f"{self.path}: variable {name!r} has unsupported type {v.type}")
+        if self._me is not None and self._initialized:
+            self._me.changed()  # a variable-step solver restarts from here
 
     def get(self, name: str) -> float | int | bool:
         """Read one variable by name, with the FMI getter of its type."""
@@ -578,6 +581,47 @@ class Plant:
 
     # ---- the compiled stepping path (cosim.stepper) ----------------------------------------
 
+    # ---- rollback (cosim.loops) ----------------------------------------------------------------
+
+    def state_refusal(self) -> str | None:
+        """Why this plant cannot be rolled back (get and set its FMU state); None if it can."""
+        if self.interface != "cs":
+            return f"plant {self.name!r} is model exchange (its integrator is not rolled back)"
+        cs = self.md.coSimulation
+        if not (getattr(cs, "canGetAndSetFMUstate", False) or getattr(cs, "canGetAndSetFMUState", False)):
+            return f"plant {self.name!r} ({self.path.name}) cannot get and set its FMU state (canGetAndSetFMUstate)"
+        return None
+
+    def save_state(self) -> None:
+        """Keep the FMU's state (fmi2GetFMUstate / fmi3GetFMUState, into one state reused) and its time."""
+        from ctypes import c_void_p
+
+        if getattr(self, "_state", None) is None:
+            self._state = c_void_p()
+        dll = self._fmu.dll
+        call = "fmi3GetFMUState" if self.fmi3 else "fmi2GetFMUstate"
+        if (st := getattr(dll, call)(self._c, byref(self._state))) > 1:
+            raise self._fail(call, st, self._time)
+        self._state_time = self._time
+
+    def restore_state(self) -> None:
+        """Back to the state :meth:`save_state` kept (fmi2SetFMUstate / fmi3SetFMUState)."""
+        call = "fmi3SetFMUState" if self.fmi3 else "fmi2SetFMUstate"
+        if (st := getattr(self._fmu.dll, call)(self._c, self._state)) > 1:
+            raise self._fail(call, st, self._time)
+        self._time = self._state_time
+
+    def free_state(self) -> None:
+        state, self._state = getattr(self, "_state", None), None
+        if state is not None and state.value and self._fmu is not None:
+            getattr(self._fmu.dll, "fmi3FreeFMUState" if self.fmi3 else "fmi2FreeFMUstate")(self._c, byref(state))
+
+    def terminated_at(self, t: float):
+        """A model-exchange FMU asked to end the run at t (:mod:`cosim.integrators`): raise :class:`Terminated`,
+        not recorded (FMPy records no sample for the step that asked)."""
+        self._time = t
+        raise Terminated(self.name, self.path.name, t, recorded=False)
+
     def native_refusal(self) -> str | None:
         """Why compiled code cannot step this plant through its C functions (None: it can)."""
         if self.interface != "cs":
@@ -634,7 +678,7 @@ class Plant:
             if st > 1:
                 raise self._step_failed(st, t, h)
         else:
-            self._me_step(t, h)
+            self._me.step(t, h)
         self._time = t + h
         if self._ny_real:
             st = self._get_real(c, self._y_vr, self._ny_real, self._y_ptr)
@@ -653,7 +697,7 @@ class Plant:
             if st > 1:
                 raise self._step_failed(st, t, h)
         else:
-            self._me_step(t, h)
+            self._me.step(t, h)
         self._time = t + h
 
     def read(self, t: float) -> None:
@@ -692,151 +736,6 @@ class Plant:
 
     def __exit__(self, *exc):
         self.close()
-
-    # ---- model exchange: fixed-step integration ---------------------------------------------
-
-    def _me_setup(self) -> None:
-        from ctypes import c_bool
-
-        from fmpy.fmi2 import fmi2EventInfo
-
-        dll = self._fmu.dll
-        self._nx = self.md.numberOfContinuousStates
-        self._nz = self.md.numberOfEventIndicators
-        self._x = np.zeros(self._nx)
-        self._dx = np.zeros(self._nx)
-        self._xt = np.zeros(self._nx)
-        self._z = np.zeros(self._nz)
-        self._z_prev = np.zeros(self._nz)
-        self._x_ptr = self._x.ctypes.data_as(POINTER(c_double))
-        self._xt_ptr = self._xt.ctypes.data_as(POINTER(c_double))
-        self._dx_ptr = self._dx.ctypes.data_as(POINTER(c_double))
-        self._z_ptr = self._z.ctypes.data_as(POINTER(c_double))
-        self._k = [np.empty(self._nx) for _ in range(4)]
-        p = "fmi3" if self.fmi3 else "fmi2"  # the same call shapes in both versions
-        self._set_time = getattr(dll, f"{p}SetTime")
-        self._set_states = getattr(dll, f"{p}SetContinuousStates")
-        self._get_states = getattr(dll, f"{p}GetContinuousStates")
-        self._get_der = getattr(dll, "fmi3GetContinuousStateDerivatives" if self.fmi3 else "fmi2GetDerivatives")
-        self._get_z = getattr(dll, f"{p}GetEventIndicators")
-        self._completed = getattr(dll, f"{p}CompletedIntegratorStep")
-        self._event_info = fmi2EventInfo()
-        flag = c_bool if self.fmi3 else c_int
-        self._enter_event = flag()
-        self._terminate = flag()
-        self._next_event: float | None = None
-
-    def _me_event_iteration(self, t: float) -> None:
-        fmu = self._fmu
-        info = self._event_info
-        info.newDiscreteStatesNeeded = 1
-        while info.newDiscreteStatesNeeded:
-            if self.fmi3:
-                try:
-                    (info.newDiscreteStatesNeeded, info.terminateSimulation, _, _, info.nextEventTimeDefined,
-                     info.nextEventTime) = fmu.updateDiscreteStates()
-                except Exception as e:
-                    raise self._fail("fmi3UpdateDiscreteStates", getattr(e, "status", 3), t) from None
-            elif (st := fmu.dll.fmi2NewDiscreteStates(self._c, byref(info))) > 1:
-                raise self._fail("fmi2NewDiscreteStates", st, t)
-            if info.terminateSimulation:
-                if not self._initialized:  # as FMPy: an error during the initial event update
-                    raise SimulationError(f"plant {self.name!r} ({self.path.name}) requested termination during its "
-                                          f"initial event update at t = {t:.9g} s", time_s=t)
-                self._me_terminated(t)
-        self._next_event = info.nextEventTime if info.nextEventTimeDefined else None
-        self._call(fmu.enterContinuousTimeMode, "fmi3EnterContinuousTimeMode" if self.fmi3 else
-                   "fmi2EnterContinuousTimeMode", t)
-        self._me_read_states(t)
-
-    def _me_terminated(self, t: float):
-        self._time = t
-        raise Terminated(self.name, self.path.name, t, recorded=False)
-
-    def _me_read_states(self, t: float) -> None:
-        if self._nx:
-            st = self._get_states(self._c, self._x_ptr, self._nx)
-            if st > 1:
-                raise self._fail("fmi2GetContinuousStates", st, t)
-        if self._nz:
-            st = self._get_z(self._c, self._z_ptr, self._nz)
-            if st > 1:
-                raise self._fail("fmi2GetEventIndicators", st, t)
-
-    def _me_after_init(self, t: float) -> None:
-        self._me_event_iteration(t)
-
-    def _me_derivatives(self, t: float, x_ptr, out: np.ndarray) -> None:
-        c = self._c
-        st = self._set_time(c, t)
-        if st <= 1 and self._nx:
-            st = self._set_states(c, x_ptr, self._nx)
-        if st <= 1 and self._nx:
-            st = self._get_der(c, self._dx_ptr, self._nx)
-        if st > 1:
-            raise self._fail("fmi2GetDerivatives", st, t)
-        out[:] = self._dx
-
-    def _me_step(self, t: float, h: float) -> None:
-        """``substeps`` solver steps over [t, t + h]; a substep that a time event falls inside is split there
-        (as FMPy's fixed-step loop steps to the event), so the event is handled at its time."""
-        n = self.substeps
-        dt = h / n
-        for i in range(n):
-            ti, t_end = t + i * dt, t + (i + 1) * dt
-            te = self._next_event
-            if te is not None and ti < te < t_end and not math.isclose(te, t_end):
-                self._me_integrate(ti, te, te - ti)
-                self._me_integrate(te, t_end, t_end - te)
-            else:
-                self._me_integrate(ti, t_end, dt)
-
-    def _me_integrate(self, t0: float, t1: float, dt: float) -> None:
-        """One solver step from t0 to t1, then the end-of-step checks: completed integrator step
-        (termination, step event), state events (a sign change of an event indicator, FMPy's rule) and
-        time events (due at or within rounding of t1)."""
-        x, xt = self._x, self._xt
-        k1 = self._k[0]
-        if self.solver == "euler":
-            self._me_derivatives(t0, self._x_ptr, k1)
-            x += dt * k1
-        else:
-            k2, k3, k4 = self._k[1:]
-            self._me_derivatives(t0, self._x_ptr, k1)
-            np.add(x, 0.5 * dt * k1, out=xt)
-            self._me_derivatives(t0 + 0.5 * dt, self._xt_ptr, k2)
-            np.add(x, 0.5 * dt * k2, out=xt)
-            self._me_derivatives(t0 + 0.5 * dt, self._xt_ptr, k3)
-            np.add(x, dt * k3, out=xt)
-            self._me_derivatives(t1, self._xt_ptr, k4)
-            x += dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        if not np.all(np.isfinite(x)):
-            raise SimulationError(f"plant {self.name!r} ({self.path.name}): the state became non-finite in the "
-                                  f"step from t = {t0:.9g} s", time_s=t0)
-        c = self._c
-        st = self._set_time(c, t1)
-        if st <= 1 and self._nx:
-            st = self._set_states(c, self._x_ptr, self._nx)
-        if st > 1:
-            raise self._fail("fmi2SetContinuousStates", st, t1)
-        st = self._completed(c, 1, byref(self._enter_event), byref(self._terminate))
-        if st > 1:
-            raise self._fail("fmi2CompletedIntegratorStep", st, t1)
-        if self._terminate.value:
-            self._me_terminated(t1)
-        state_event = False
-        if self._nz:
-            self._z_prev[:] = self._z
-            st = self._get_z(c, self._z_ptr, self._nz)
-            if st > 1:
-                raise self._fail("fmi2GetEventIndicators", st, t1)
-            zp, z = self._z_prev, self._z
-            state_event = bool(np.any(((zp < 0) & (z >= 0)) | ((zp > 0) & (z <= 0))))
-        te = self._next_event
-        time_event = te is not None and (t1 >= te or math.isclose(t1, te))
-        if self._enter_event.value or state_event or time_event:
-            self._call(self._fmu.enterEventMode, "fmi3EnterEventMode" if self.fmi3 else "fmi2EnterEventMode", t1)
-            self._me_event_iteration(t1)
 
 
 NATIVE_TYPES = ("Float64", "Float32", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64",

@@ -85,7 +85,8 @@ def open_plants(scenario: Scenario) -> dict[str, Plant]:
         for spec in scenario.plants:
             path = resolve_fmu(spec.fmu, spec.base_dir)
             try:
-                kw = dict(name=spec.name, interface=spec.interface, solver=spec.solver, substeps=spec.substeps)
+                kw = dict(name=spec.name, interface=spec.interface, solver=spec.solver, substeps=spec.substeps,
+                          rtol=spec.rtol, atol=spec.atol, max_step=spec.max_step)
                 if sim.isolate or deadline is not None:
                     from .isolated import IsolatedPlant
 

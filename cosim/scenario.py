@@ -22,8 +22,11 @@ Layout (every table but ``[plants.*]`` is optional)::
     fmu = "uav"                       # built-in plant, or path to an .fmu
     interface = "auto"                # auto | cs | me
     every = 1                         # steps every N base steps
-    solver = "rk4"                    # model exchange: euler | rk4
-    substeps = 1                      # model exchange: solver steps per communication step
+    solver = "rk4"                    # model exchange: euler | rk4 | cvode (cosim.integrators)
+    substeps = 1                      # euler, rk4: solver steps per communication step
+    rtol = 1e-5                       # cvode: relative tolerance (default: the FMU's, else 1e-5)
+    atol = 1e-8                       # cvode: absolute tolerance (default: the states' nominals * rtol)
+    max_step = 0.1                    # cvode: largest internal step, s (default: (stop - start) / 50)
     start_values = { tau_v = 0.5 }    # parameters and inputs at the start
 
     [[connections]]
@@ -87,6 +90,9 @@ class PlantSpec:
     solver: str = "rk4"
     substeps: int = 1
     start_values: Mapping[str, Value] = field(default_factory=dict)
+    rtol: float | None = None  # cvode's settings (cosim.integrators.Settings)
+    atol: float | None = None
+    max_step: float | None = None
 
 
 @dataclass(frozen=True)
@@ -202,6 +208,7 @@ class Scenario:
             fmu = p.fmu if _is_builtin(p.fmu) else str((p.base_dir / p.fmu).resolve())
             d: dict[str, Any] = {"fmu": fmu, "interface": p.interface, "every": p.every, "solver": p.solver,
                                  "substeps": p.substeps}
+            d.update({k: getattr(p, k) for k in ("rtol", "atol", "max_step") if getattr(p, k) is not None})
             if p.start_values:
                 d["start_values"] = dict(p.start_values)
             out["plants"][p.name] = d
@@ -332,7 +339,7 @@ def _plants(top: TableReader, base_dir: Path) -> tuple[PlantSpec, ...]:
         if not pname.isidentifier():
             raise top.error(f"plants.{pname}", "a plant name must be an identifier (letters, digits, _)")
         pr = TableReader(top.source, praw, f"plants.{pname}",
-                         {"fmu", "interface", "every", "solver", "substeps", "start_values"})
+                         {"fmu", "interface", "every", "solver", "substeps", "start_values", "rtol", "atol", "max_step"})
         fmu = pr.get("fmu", (str,), "a built-in plant name or an FMU path", None, required=True)
         interface = pr.get("interface", (str,), "auto, cs or me", "auto")
         if interface not in INTERFACES:
@@ -340,17 +347,27 @@ def _plants(top: TableReader, base_dir: Path) -> tuple[PlantSpec, ...]:
         every = pr.get("every", (int,), "a positive integer", 1)
         if every < 1:
             raise pr.error("every", f"expected a positive integer, got {every}")
-        solver = pr.get("solver", (str,), "euler or rk4", "rk4")
+        solver = pr.get("solver", (str,), ", ".join(SOLVERS), "rk4")
         if solver not in SOLVERS:
             raise pr.error("solver", f"expected one of {', '.join(SOLVERS)}, got {solver!r}")
         substeps = pr.get("substeps", (int,), "a positive integer", 1)
         if substeps < 1:
             raise pr.error("substeps", f"expected a positive integer, got {substeps}")
+        tolerances = {}
+        for key in ("rtol", "atol", "max_step"):
+            value = pr.get(key, (int, float), "a positive number", None)
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise pr.error(key, f"expected a positive number, got {value!r}")
+            if value is not None and solver != "cvode":
+                raise pr.error(key, f"a setting of solver = \"cvode\", not of {solver!r}")
+            tolerances[key] = None if value is None else float(value)
+        if solver == "cvode" and "substeps" in praw:
+            raise pr.error("substeps", "a setting of the fixed-step solvers (euler, rk4), not of cvode")
         sv = pr.get("start_values", (dict,), "a table of variable = value", {})
         for k, v in sv.items():
             if not isinstance(v, (int, float, bool)) or (isinstance(v, float) and not math.isfinite(v)):
                 raise pr.error(f"start_values.{k}", f"expected a finite number or boolean, got {type_name(v)} {v!r}")
-        plants.append(PlantSpec(pname, fmu, base_dir, interface, every, solver, substeps, dict(sv)))
+        plants.append(PlantSpec(pname, fmu, base_dir, interface, every, solver, substeps, dict(sv), **tolerances))
     return tuple(plants)
 
 

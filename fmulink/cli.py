@@ -1,6 +1,6 @@
 """The ``fmulink`` command.
 
-    fmulink run [SCENARIO | SYSTEM.ssp] [--plant FMU [--interface auto|cs|me] [--solver euler|rk4]]
+    fmulink run [SCENARIO | SYSTEM.ssp] [--plant FMU [--interface auto|cs|me] [--solver cvode|euler|rk4]]
                 [--start-time S] [--stop-time S] [--step S] [--seed N] [--out DIR] [--json]
                 [--transport direct|inproc|loopback|udp|tcp] [--signing-key FILE] [--link-faults SPEC]
                 [--junit FILE] [--firmware PATH]
@@ -53,8 +53,8 @@ def _parser() -> argparse.ArgumentParser:
                      "without a scenario, simulate this FMU alone over its default experiment")
     run.add_argument("--interface", choices=("auto", "cs", "me"),
                      help="with --plant alone: the FMU's interface (default auto: co-simulation if it has one)")
-    run.add_argument("--solver", choices=("euler", "rk4"),
-                     help="with --plant alone, model exchange: the fixed-step solver (default euler, as FMPy's)")
+    run.add_argument("--solver", choices=("cvode", "euler", "rk4"),
+                     help="with --plant alone, model exchange: the solver (default cvode, as fmpy.simulate_fmu's)")
     run.add_argument("--isolate", action="store_true",
                      help="run each plant FMU in a child process: an FMU that crashes ends the run with an error, "
                      "the recording kept")
@@ -398,7 +398,7 @@ def _cmd_physics(args) -> int:
 def _single(plant: str, interface: str = "auto", solver: str | None = None, start: float | None = None,
             stop: float | None = None):
     """One FMU on the grid ``fmpy.simulate_fmu`` would pick for ``start`` and ``stop`` (default: the FMU's
-    DefaultExperiment; model exchange: FMPy's Euler unless --solver)."""
+    DefaultExperiment; model exchange: CVode, fmpy.simulate_fmu's default, unless --solver)."""
     from cosim import scenario as sc
     from cosim.plant import Plant
     from cosim.run import resolve_fmu
@@ -409,7 +409,7 @@ def _single(plant: str, interface: str = "auto", solver: str | None = None, star
     if not stop > start:
         raise ScenarioError(f"--stop-time {stop:g} s is not after the start time {start:g} s")
     spec = sc.PlantSpec("plant", str(path), Path.cwd(), interface=probe.interface,
-                        solver=solver or ("euler" if probe.interface == "me" else "rk4"))
+                        solver=solver or ("cvode" if probe.interface == "me" else "rk4"))
     return sc.single_fmu(spec, (start, stop, step), Path(path).stem)
 
 

@@ -39,3 +39,19 @@ def differences(ours: np.ndarray, ref: np.ndarray, rtol: float, atol: float) -> 
             problems.append(f"{col}: {int(bad.sum())} values differ, first at t = {ref['time'][i]}: {got[i]!r} "
                             f"against {want[i]!r}")
     return problems
+
+
+def on_grid(ref: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """FMPy's rows at fmulink's output times: FMPy with ``record_events`` (its default) also records
+    each event, before and after it; at an output time that is also an event time, the last row there
+    (after the event) is the one fmulink's grid holds."""
+    at = np.searchsorted(ref["time"], times + 1e-12 * (1 + np.abs(times)), side="right") - 1
+    bad = (at < 0) | ~np.isclose(ref["time"][np.maximum(at, 0)], times, rtol=1e-12, atol=1e-12)
+    assert not bad.any(), f"FMPy has no row at t = {times[np.argmax(bad)]}"
+    # and fmulink has every output time FMPy has up to its last (events aside): the same grid (where a
+    # run ends, FMPy's last row may be the event that asked to terminate, which neither records as a sample)
+    k = (ref["time"] - times[0]) / (times[1] - times[0])
+    on = np.isclose(k, np.round(k), rtol=0, atol=1e-6) & (k < len(times) - 0.5)
+    assert len(np.unique(np.round(k[on]))) == len(times), \
+        f"FMPy has {len(np.unique(np.round(k[on])))} output times, fmulink {len(times)}"
+    return ref[at]

@@ -79,7 +79,7 @@ def test_plant_alone_over_other_times_takes_fmpys_grid_for_them(cli, tmp_path, f
                "--out", str(tmp_path / "r"), "--json")
     assert proc.returncode == 0, proc.stderr
     traj = read_csv(last_json(proc.stdout)["results"])
-    kw = dict(fmi_type="ModelExchange", solver="Euler", record_events=False) if interface == "me" else {}
+    kw = dict(fmi_type="ModelExchange") if interface == "me" else {}  # CVode in both, the default
     ref = fmpy.simulate_fmu(path, start_time=0.5, stop_time=2.7, **kw)
     np.testing.assert_allclose(traj["time"], ref["time"], rtol=0, atol=1e-12)
     assert traj["time"][0] == 0.5 and traj["time"][-1] == pytest.approx(2.7)

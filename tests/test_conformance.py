@@ -3,11 +3,12 @@
 The FMUs: one exported by another tool in this session (pythonfmu, FMI 2.0 co-simulation), the
 project's own plants in every build (FMI 2.0 and 3.0, co-simulation and model exchange), and the C
 probes in tests/fmus written for what exporters do not exercise (termination requests, every
-variable type, arrays, time and state events, resources, fmi2Error from doStep). Each is run by the
-CLI as a user runs it and by FMPy with its defaults (model exchange: FMPy's fixed-step Euler), and
-the results are compared value by value. The tolerance covers rounding only: FMPy's communication
-points are float sums (start + n * interval, steps as their differences), fmulink's are exact
-integer nanoseconds, so values agree to a few ulps, not bit for bit.
+variable type, arrays, time and state events, resources, fmi2Error from doStep), and a stiff one (the
+Robertson problem). Each is run by the CLI as a user runs it and by FMPy with its defaults (model
+exchange: CVode in both; ``me-euler``: fixed-step Euler in both), and the results are compared value
+by value at fmulink's output times. The tolerance covers rounding only: FMPy's communication points
+are float sums (start + n * interval, steps as their differences), fmulink's are exact integer
+nanoseconds, so values agree to a few ulps, not bit for bit.
 """
 
 from __future__ import annotations
@@ -23,22 +24,37 @@ import pytest
 from fmpy.util import read_csv
 
 import fmus
-from tests.conformance import differences
+from tests.conformance import differences, on_grid
 from tests.conftest import assert_one_line_error
 
 RTOL, ATOL = 1e-9, 1e-12
 
 
-def run_both(cli, tmp_path, fmu, interface="cs", tag="r"):
-    """fmulink's run (summary, results) and FMPy's result for the same FMU with both tools' defaults."""
-    proc = cli("run", "--plant", str(fmu), "--interface", interface, "--out", str(tmp_path / tag), "--json")
+MODES = ["cs", "me", "me-euler"]  # co-simulation; model exchange with both tools' default (CVode), with Euler
+
+
+def run_both(cli, tmp_path, fmu, mode="cs", tag="r"):
+    """fmulink's run (summary, results) and FMPy's result for the same FMU with both tools' defaults
+    (``mode`` "me-euler": model exchange with FMPy's fixed-step Euler in both); FMPy's rows at fmulink's
+    output times when FMPy also recorded events."""
+    interface, _, solver = mode.partition("-")
+    args = ["--solver", solver] if solver else []
+    proc = cli("run", "--plant", str(fmu), "--interface", interface, *args, "--out", str(tmp_path / tag), "--json")
     assert proc.returncode == 0, proc.stderr
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
-    kw = dict(fmi_type="ModelExchange", solver="Euler", record_events=False) if interface == "me" else {}
-    return summary, read_csv(summary["results"]), fmpy.simulate_fmu(str(fmu), **kw)
+    ours = read_csv(summary["results"])
+    if interface == "cs":
+        return summary, ours, fmpy.simulate_fmu(str(fmu))
+    if solver == "euler":
+        return summary, ours, fmpy.simulate_fmu(str(fmu), fmi_type="ModelExchange", solver="Euler",
+                                                record_events=False)
+    ref = fmpy.simulate_fmu(str(fmu), fmi_type="ModelExchange")
+    if summary["ended_by"]["by"] == "stop_time":  # both ran to the end
+        assert np.isclose(ours["time"][-1], ref["time"][-1], rtol=1e-12)
+    return summary, ours, on_grid(ref, ours["time"])
 
 
-@pytest.mark.parametrize("interface", ["cs", "me"])
+@pytest.mark.parametrize("interface", MODES)
 def test_fmi2_probe_with_events_every_type_and_resources(cli, tmp_path, c_fmu, interface):
     fmu = c_fmu("probe2", resources={"config.txt": "0.25\n"})
     summary, ours, ref = run_both(cli, tmp_path, fmu, interface)
@@ -50,7 +66,7 @@ def test_fmi2_probe_with_events_every_type_and_resources(cli, tmp_path, c_fmu, i
     assert ours["late"][np.searchsorted(ours["time"], 0.5)] == 1 and ours["late"][np.searchsorted(ours["time"], 0.5) - 1] == 0
 
 
-@pytest.mark.parametrize("interface", ["cs", "me"])
+@pytest.mark.parametrize("interface", MODES)
 def test_fmu_requested_termination_is_a_normal_end(cli, tmp_path, c_fmu, interface):
     """FMI 2.0: doStep returns fmi2Discard with fmi2Terminated; model exchange: terminateSimulation.
     The run ends ok at that step, recorded as FMPy records it, and the summary says who ended it."""
@@ -63,7 +79,7 @@ def test_fmu_requested_termination_is_a_normal_end(cli, tmp_path, c_fmu, interfa
         assert summary["ended_by"]["time_s"] == pytest.approx(1.012) and ours["time"][-1] == pytest.approx(1.012)
     else:  # FMPy does not record the model-exchange step that asked to terminate
         assert summary["ended_by"]["time_s"] == pytest.approx(1.01) and ours["time"][-1] == pytest.approx(1.008)
-    proc = cli("run", "--plant", str(fmu), "--interface", interface, "--out", str(tmp_path / "text"))
+    proc = cli("run", "--plant", str(fmu), "--interface", interface[:2], "--out", str(tmp_path / "text"))
     assert proc.returncode == 0 and "requested termination" in proc.stdout
 
 
@@ -81,7 +97,7 @@ def test_fmu_without_its_resources_fails_to_instantiate_clearly(cli, tmp_path, c
     assert_one_line_error(proc, "fmi2Instantiate failed", "cannot read resources/config.txt")
 
 
-@pytest.mark.parametrize("interface", ["cs", "me"])
+@pytest.mark.parametrize("interface", MODES)
 @pytest.mark.parametrize("stop_at", ["1e9", "0.55"])
 def test_fmi3_probe_every_type_arrays_events_termination(cli, tmp_path, c_fmu, interface, stop_at):
     fmu = c_fmu("probe3", resources={"config.txt": stop_at + "\n"}, fmi3=True)
@@ -97,16 +113,29 @@ def _builds():
     for name in fmus.PLANTS:
         declared = fmus.build.load_interface(name).interfaces
         for version in ("2.0", "3.0"):
-            for interface in declared:
+            for interface in [m for m in MODES if m[:2] in declared]:
                 yield pytest.param(name, version, interface, id=f"{name}-fmi{version[0]}-{interface}")
 
 
 @pytest.mark.parametrize("name,version,interface", list(_builds()))
 def test_own_plants_in_every_build_agree_with_fmpy(cli, tmp_path, name, version, interface):
-    fmu = fmus.path(name, (interface,), version)
+    fmu = fmus.path(name, (interface[:2],), version)
     summary, ours, ref = run_both(cli, tmp_path, fmu, interface)
     assert differences(ours, ref, RTOL, ATOL) == []
     assert summary["status"] == "ok" and len(ours) > 100
+
+
+def test_a_stiff_fmu_is_integrated_as_fmpy_does_by_default(cli, tmp_path, c_fmu):
+    """The Robertson problem (tests/fmus/roberts.c) over FMPy's 1e8 s: CVode by default, as FMPy, to the
+    same values; the fixed-step Euler on that grid diverges, one clear error."""
+    fmu = c_fmu("roberts", fmi3=True)
+    summary, ours, ref = run_both(cli, tmp_path, fmu, "me")
+    assert differences(ours, ref, RTOL, ATOL) == []
+    assert summary["ended_by"] == {"by": "stop_time", "time_s": 1e8} and len(ours) == 1001
+    y = ours[-1]
+    assert y["y1"] + y["y2"] + y["y3"] == pytest.approx(1.0, abs=1e-6) and 0 < y["y1"] < 1e-4  # mass kept, nearly spent
+    proc = cli("run", "--plant", str(fmu), "--interface", "me", "--solver", "euler", "--out", str(tmp_path / "euler"))
+    assert_one_line_error(proc, "roberts.fmu", "the state became non-finite in the step from t = 500000 s")
 
 
 def test_fmi3_model_exchange_is_the_fmi2_integration_bit_for_bit(cli, tmp_path):

@@ -252,7 +252,12 @@ def test_sigkill_of_fmulink_run_leaves_a_readable_run_marked_running(tmp_path):
         child.send_signal(signal.SIGKILL)
         child.wait(timeout=30)
     assert json.loads((out / "summary.json").read_text())["status"] == "running"  # not complete, visibly
-    rows = read_csv(str(out / "results.csv"))
+    text = (out / "results.csv").read_bytes()
+    # a kill during a block's write(2) may cut its last row short (the kernel stops a write at a fatal
+    # signal between pages): every row before it is whole
+    whole = text[: text.rindex(b"\n") + 1]
+    (tmp_path / "whole.csv").write_bytes(whole)
+    rows = read_csv(str(tmp_path / "whole.csv"))
     assert len(rows) > 100 and np.all(np.diff(rows["time"]) > 0)
     again = subprocess.run([sys.executable, "-m", "fmulink", "run", "two_link", "--stop-time", "0.1", "--out",
                             str(out)], env=env, cwd=REPO, capture_output=True, text=True, timeout=120)

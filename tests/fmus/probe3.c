@@ -65,12 +65,6 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String token, fmi3
                                          fmi3LogMessageCallback log, fmi3IntermediateUpdateCallback upd) {
     return make(token, res, env, log, 0);
 }
-fmi3Instance fmi3InstantiateScheduledExecution(fmi3String a, fmi3String b, fmi3String c, fmi3Boolean d, fmi3Boolean e,
-                                               fmi3InstanceEnvironment f, fmi3LogMessageCallback g,
-                                               fmi3ClockUpdateCallback h, fmi3LockPreemptionCallback i,
-                                               fmi3UnlockPreemptionCallback j) { return NULL; }
-const char *fmi3GetVersion(void) { return fmi3Version; }
-fmi3Status fmi3SetDebugLogging(fmi3Instance c, fmi3Boolean on, size_t n, const fmi3String cat[]) { return fmi3OK; }
 void fmi3FreeInstance(fmi3Instance c) { free(c); }
 fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean td, fmi3Float64 tol, fmi3Float64 t0, fmi3Boolean sd,
                                        fmi3Float64 t1) {
@@ -144,64 +138,8 @@ fmi3Status fmi3SetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t 
     return fmi3OK;
 }
 
-#define NO_SET(NAME, T) \
-    fmi3Status NAME(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const T v[], size_t nv) { \
-        return nvr ? fmi3Error : fmi3OK; }
-NO_SET(fmi3SetFloat32, fmi3Float32)
-NO_SET(fmi3SetInt8, fmi3Int8)
-NO_SET(fmi3SetUInt8, fmi3UInt8)
-NO_SET(fmi3SetInt16, fmi3Int16)
-NO_SET(fmi3SetUInt16, fmi3UInt16)
-NO_SET(fmi3SetInt32, fmi3Int32)
-NO_SET(fmi3SetUInt32, fmi3UInt32)
-NO_SET(fmi3SetInt64, fmi3Int64)
-NO_SET(fmi3SetUInt64, fmi3UInt64)
-NO_SET(fmi3SetBoolean, fmi3Boolean)
-NO_SET(fmi3SetString, fmi3String)
-fmi3Status fmi3GetString(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3String v[], size_t nv) {
-    return nvr ? fmi3Error : fmi3OK;
-}
-fmi3Status fmi3GetBinary(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, size_t s[], fmi3Binary v[],
-                         size_t nv) { return nvr ? fmi3Error : fmi3OK; }
-fmi3Status fmi3SetBinary(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const size_t s[],
-                         const fmi3Binary v[], size_t nv) { return nvr ? fmi3Error : fmi3OK; }
-fmi3Status fmi3GetClock(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3Clock v[]) { return fmi3Error; }
-fmi3Status fmi3SetClock(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const fmi3Clock v[]) { return fmi3Error; }
-fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance c, fmi3ValueReference vr, size_t *n) { return fmi3Error; }
-fmi3Status fmi3GetVariableDependencies(fmi3Instance c, fmi3ValueReference d, size_t a[], fmi3ValueReference b[],
-                                       size_t e[], fmi3DependencyKind k[], size_t n) { return fmi3Error; }
-fmi3Status fmi3GetFMUState(fmi3Instance c, fmi3FMUState *s) { return fmi3Error; }
-fmi3Status fmi3SetFMUState(fmi3Instance c, fmi3FMUState s) { return fmi3Error; }
-fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *s) { return fmi3Error; }
-fmi3Status fmi3SerializedFMUStateSize(fmi3Instance c, fmi3FMUState s, size_t *n) { return fmi3Error; }
-fmi3Status fmi3SerializeFMUState(fmi3Instance c, fmi3FMUState s, fmi3Byte b[], size_t n) { return fmi3Error; }
-fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte b[], size_t n, fmi3FMUState *s) { return fmi3Error; }
-fmi3Status fmi3GetDirectionalDerivative(fmi3Instance c, const fmi3ValueReference u[], size_t nu,
-                                        const fmi3ValueReference k[], size_t nk, const fmi3Float64 s[], size_t ns,
-                                        fmi3Float64 o[], size_t no) { return fmi3Error; }
-fmi3Status fmi3GetAdjointDerivative(fmi3Instance c, const fmi3ValueReference u[], size_t nu,
-                                    const fmi3ValueReference k[], size_t nk, const fmi3Float64 s[], size_t ns,
-                                    fmi3Float64 o[], size_t no) { return fmi3Error; }
-fmi3Status fmi3EnterConfigurationMode(fmi3Instance c) { return fmi3Error; }
-fmi3Status fmi3ExitConfigurationMode(fmi3Instance c) { return fmi3Error; }
-fmi3Status fmi3GetIntervalDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t n, fmi3Float64 i[],
-                                  fmi3IntervalQualifier q[]) { return fmi3Error; }
-fmi3Status fmi3GetIntervalFraction(fmi3Instance c, const fmi3ValueReference vr[], size_t n, fmi3UInt64 a[],
-                                   fmi3UInt64 b[], fmi3IntervalQualifier q[]) { return fmi3Error; }
-fmi3Status fmi3GetShiftDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t n, fmi3Float64 s[]) { return fmi3Error; }
-fmi3Status fmi3GetShiftFraction(fmi3Instance c, const fmi3ValueReference vr[], size_t n, fmi3UInt64 a[],
-                                fmi3UInt64 b[]) { return fmi3Error; }
-fmi3Status fmi3SetIntervalDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t n, const fmi3Float64 i[]) {
-    return fmi3Error;
-}
-fmi3Status fmi3SetIntervalFraction(fmi3Instance c, const fmi3ValueReference vr[], size_t n, const fmi3UInt64 a[],
-                                   const fmi3UInt64 b[]) { return fmi3Error; }
-fmi3Status fmi3SetShiftDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t n, const fmi3Float64 s[]) {
-    return fmi3Error;
-}
-fmi3Status fmi3SetShiftFraction(fmi3Instance c, const fmi3ValueReference vr[], size_t n, const fmi3UInt64 a[],
-                                const fmi3UInt64 b[]) { return fmi3Error; }
-fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance c) { return fmi3OK; }
+#include "fmi3_unused.h"
+
 fmi3Status fmi3UpdateDiscreteStates(fmi3Instance c, fmi3Boolean *need, fmi3Boolean *term, fmi3Boolean *nom,
                                     fmi3Boolean *val, fmi3Boolean *defined, fmi3Float64 *next) {
     P *p = c;
@@ -229,9 +167,6 @@ fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance c, fmi3Float64 x[], si
 fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance c, size_t *n) { *n = 0; return fmi3OK; }
 fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance c, size_t *n) { *n = 1; return fmi3OK; }
 fmi3Status fmi3EnterStepMode(fmi3Instance c) { return fmi3OK; }
-fmi3Status fmi3GetOutputDerivatives(fmi3Instance c, const fmi3ValueReference vr[], size_t n, const fmi3Int32 o[],
-                                    fmi3Float64 v[], size_t nv) { return fmi3Error; }
-fmi3Status fmi3ActivateModelPartition(fmi3Instance c, fmi3ValueReference r, fmi3Float64 t) { return fmi3Error; }
 
 fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, fmi3Boolean no, fmi3Boolean *event,
                       fmi3Boolean *term, fmi3Boolean *early, fmi3Float64 *last) {
