@@ -5,15 +5,23 @@ Time: communication point k is ``start + k * step`` nanoseconds, computed in int
 points its outputs hold their last value (zero-order hold), so every plant is sampled at every base
 point.
 
-One base step from t_k to t_k+1 (Jacobi scheme, all plants stepped on the same data):
+One base step from t_k to t_k+1 (``algorithm = "jacobi"``, the default: all plants stepped on the same data):
   1. connections copy each source output at t_k into its destination input;
   2. events due at t_k (``time <= t_k``, in time order, then in declaration order) are applied;
   3. every plant due at t_k steps from t_k, inputs held over its step;
   4. outputs at t_k+1 are read and the observers sample them.
 So a connection carries a value with one communication step of delay: an input over [t_k, t_k+1]
-is its source's output at t_k, never the output at t_k+1 (there is no algebraic-loop iteration).
-A chain A -> B -> C therefore adds one step of delay per link. At the start time, connections copy
-the sources' initial outputs (after every plant has initialised) before the first step.
+is its source's output at t_k, never the output at t_k+1. A chain A -> B -> C therefore adds one
+step of delay per link. At the start time, connections copy the sources' initial outputs (after
+every plant has initialised) before the first step.
+
+``algorithm = "gauss-seidel"``: events first, then the plants step in the order of
+:mod:`cosim.ordering` (from the connection graph and the FMUs' ModelStructure), each plant's
+connections copied just before it steps, so a plant takes its source's output at t_k+1 when the
+source stepped before it; the connections that still carry a delay are the plan's ``delayed``.
+An algebraic loop (a cycle of direct feedthrough) is refused under Gauss-Seidel, or, with ``loops =
+"iterate"`` (under either algorithm), solved at each step by :mod:`cosim.loops` (fixed-point
+iteration, the plants rolled back between tries).
 
 ``driven`` inputs are bound like connection targets but written by the caller (``plant.u``, by
 position in ``plant.inputs``), e.g. a controller or the MAVLink vehicle endpoint; the value in
@@ -50,7 +58,8 @@ import numpy as np
 from base.clock import to_s
 from base.errors import FmulinkError, ScenarioError
 
-from . import stepper
+from . import ordering, stepper
+from .loops import IteratedLoop
 from .plant import Plant, Terminated
 
 
@@ -97,6 +106,7 @@ class RunResult:
     ended_by: dict | None = None  # {"plant", "fmu", "time_s"} when a plant asked to end the run (module doc)
     stepping: str = "python"  # the loop that ran: "compiled" (cosim.stepper) or "python"
     stepping_reason: str | None = None  # why not compiled
+    loops: list | None = None  # the iterated algebraic loops' iteration counts (cosim.loops.IteratedLoop.summary)
 
 
 @dataclass
@@ -115,6 +125,11 @@ class Master:
     driven: Mapping[str, Sequence[str]] = field(default_factory=dict)  # inputs the caller writes in plant.u
     read: Mapping[str, Sequence[str]] = field(default_factory=dict)  # outputs the caller reads in plant.y
     stepping: str = "auto"  # Master.run's loop: "auto" (compiled when it can, cosim.stepper), "compiled", "python"
+    algorithm: str = "jacobi"  # the step order (cosim.ordering): "jacobi" | "gauss-seidel"
+    loops: str | None = None  # algebraic loops: "refuse" | "iterate" (None: refused under gauss-seidel,
+    # delayed under jacobi)
+    loop_tolerance: float = 1e-10  # iterate: the fixed point's residual, relative to 1 + |value|
+    loop_iterations: int = 100  # iterate: tries per step before the run ends with an error
 
     def __post_init__(self):
         if self.step_ns <= 0:
@@ -184,6 +199,27 @@ class Master:
                     problems.append(f"start value {plant}.{var}: {p}")
         if problems:
             raise ScenarioError("; ".join(problems))
+        if self.algorithm not in ordering.ALGORITHMS:
+            raise ScenarioError(f"algorithm must be one of {', '.join(ordering.ALGORITHMS)}, got {self.algorithm!r}")
+        if self.loops is not None and self.loops not in ordering.LOOPS:
+            raise ScenarioError(f"loops must be one of {', '.join(ordering.LOOPS)}, got {self.loops!r}")
+        self.plan = ordering.plan(self.plants, list(self.connections), self.algorithm)
+        policy = self.loops or ("refuse" if self.algorithm == "gauss-seidel" else None)
+        if policy == "refuse" and self.plan.loops:
+            raise ScenarioError("; ".join(f"algebraic loop {loop.name}: a cycle of direct feedthrough (ModelStructure) "
+                                          f"has no delay-free order; set loops = \"iterate\" to solve it at each "
+                                          f"step" for loop in self.plan.loops))
+        self.iterate = policy == "iterate" and bool(self.plan.loops)
+        if self.iterate:
+            why = []
+            for loop in self.plan.loops:
+                for n in loop.plants:
+                    if (reason := self.plants[n].state_refusal()) or (reason := (
+                            f"plant {n!r} steps every {self.every[n]} base steps" if self.every.get(n, 1) != 1
+                            else None)):
+                        why.append(f"algebraic loop {loop.name}: cannot be iterated: {reason}")
+            if why:
+                raise ScenarioError("; ".join(why))
         # the recorded slots: an array variable records one column per element (Plant.columns_of)
         self.record_columns = [(p, c) for p, v in self.record for c in self.plants[p].columns_of(v)]
 
@@ -246,10 +282,12 @@ class Session:
         pairs: dict[tuple[str, str], list[Connection]] = {}
         for c in m.connections:
             pairs.setdefault((c.src, c.dst), []).append(c)
+        link_of = {}
         for (s, d), cs in pairs.items():
             src, dst = m.plants[s], m.plants[d]
-            self.links.append((dst.u, np.array([dst.inputs.index(c.dst_var) for c in cs]), src.y,
-                               np.array([src.outputs.index(c.src_var) for c in cs])))
+            link_of[(s, d)] = (dst.u, np.array([dst.inputs.index(c.dst_var) for c in cs]), src.y,
+                               np.array([src.outputs.index(c.src_var) for c in cs]))
+            self.links.append(link_of[(s, d)])
 
         # the recorded vector: a view of one plant's y when possible, else gathered per step
         self.gathers = []
@@ -274,7 +312,30 @@ class Session:
         initial = [e for e in events if e.time_ns <= m.start_ns]
         self.later = [e for e in events if e.time_ns > m.start_ns]
         self.ev_i = 0
-        self.schedule = [(m.plants[n], m.every.get(n, 1)) for n in names]
+        # the schedule: (plant, every, links copied just before it steps), in the plan's order; Jacobi copies
+        # every link before the first plant, Gauss-Seidel each plant's own; an iterated loop's plants are one entry
+        order, self.loops = m.plan.order, []
+        if m.algorithm == "jacobi":
+            into = {n: self.links if i == 0 else [] for i, n in enumerate(order)}
+        else:
+            into = {n: [link_of[sd] for sd in pairs if sd[1] == n] for n in order}
+        self.schedule = []
+        grouped = {}
+        if m.iterate:
+            for loop in m.plan.loops:
+                group = next(g for g in m.plan.groups if set(loop.plants) <= set(g))
+                for n in group:
+                    grouped[n] = group
+        for n in order:
+            if n not in grouped:
+                self.schedule.append((m.plants[n], m.every.get(n, 1), into[n]))
+            elif n == grouped[n][0]:
+                group = grouped[n]
+                loops = [lp.name for lp in m.plan.loops if set(lp.plants) <= set(group)]
+                it = IteratedLoop("; ".join(loops), [(m.plants[g], [link_of[sd] for sd in pairs if sd[1] == g])
+                                                     for g in group], m.loop_tolerance, m.loop_iterations)
+                self.loops.append(it)
+                self.schedule.append((it, 1, []))  # it copies its plants' links itself, at every try
 
         start_s, stop_s = to_s(m.start_ns), to_s(m.stop_ns)
         for n in names:
@@ -292,7 +353,8 @@ class Session:
             o.sample(self.t_ns, self.rec)
         self._due = False  # a step advanced but not yet sampled
         # the fast path: one plant stepping every base step, nothing to exchange or gather
-        simple = len(self.schedule) == 1 and self.schedule[0][1] == 1 and not self.links and not self.gathers
+        simple = len(self.schedule) == 1 and self.schedule[0][1] == 1 and not self.links and not self.gathers \
+            and not self.loops
         self._fast = self.schedule[0][0].fast_step() if simple else None
 
     @property
@@ -331,18 +393,23 @@ class Session:
             self.k = k + 1
             self._due = True
             return
-        for u, ui, y, yi in self.links:
-            u[ui] = y[yi]
+        if self.master.algorithm == "jacobi":  # every link at t_k, before the events (as it always was)
+            for u, ui, y, yi in self.links:
+                u[ui] = y[yi]
         if self.ev_i < len(later) and later[self.ev_i].time_ns <= t_ns:
             self._apply_events(t_ns)
         self._close_step(k, t_ns, self._step_plants(k, t_ns, self.schedule))
 
     def _step_plants(self, k: int, t_ns: int, schedule) -> Terminated | None:
-        """Step each (plant, every) of ``schedule`` due in step k; the first termination request, if any
-        (the others still complete the step)."""
+        """Step each (plant, every, links) of ``schedule`` due in step k, its links copied first under
+        Gauss-Seidel; the first termination request, if any (the others still complete the step)."""
         h_ns = self.master.step_ns
         ended = None
-        for plant, every in schedule:
+        gs = self.master.algorithm != "jacobi"
+        for plant, every, links in schedule:
+            if gs:
+                for u, ui, y, yi in links:
+                    u[ui] = y[yi]
             try:
                 if every == 1:
                     plant.step(t_ns / 1e9, h_ns / 1e9)
@@ -444,5 +511,7 @@ class Session:
         for o in self.started:
             o.finish(complete)
         self.started = []
+        for loop in self.loops:
+            loop.close()
         return RunResult(self.k, self.t_ns, complete, _time.perf_counter() - self.wall0, error, self.ended_by,
-                         self.stepping, self.stepping_reason)
+                         self.stepping, self.stepping_reason, [loop.summary() for loop in self.loops] or None)

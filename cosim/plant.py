@@ -42,7 +42,6 @@ import numpy as np
 from base.errors import FmuError, SimulationError
 
 from . import integrators
-from .integrators import SOLVERS  # noqa: F401  (model exchange's solvers, for the scenario reader)
 
 STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 INTERFACES = ("auto", "cs", "me")

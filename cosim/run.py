@@ -208,7 +208,8 @@ def build_master(scenario: Scenario, plants: dict[str, Plant], driven: dict[str,
             plants=plants, start_ns=sim.start_ns, stop_ns=sim.stop_ns, step_ns=sim.step_ns,
             every={p.name: p.every for p in scenario.plants}, start_values=start_values,
             connections=scenario.connections, events=scenario.events,
-            record=record, driven=driven, read=read or {}, stepping=sim.stepping)
+            record=record, driven=driven, read=read or {}, stepping=sim.stepping, algorithm=sim.algorithm,
+            loops=sim.loops, loop_tolerance=sim.loop_tolerance, loop_iterations=sim.loop_iterations)
     except ScenarioError as e:
         raise ScenarioError(f"{scenario.source}: {e}") from None
 
@@ -260,6 +261,7 @@ def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | No
             master = build_master(scenario, plants)
         else:
             master = build_master(scenario, plants, driver.driven(scenario, plants), driver.reads(scenario, plants))
+        summary["coupling"] = master.plan.summary()  # the step order and the connections still delayed
         if scenario.expect:  # before anything flies: every expectation can be evaluated on this run
             expect.recording(scenario, folder / "results.csv", master.columns,
                              recorded_sources(driver, scenario, folder)).check(scenario.expect, scenario.source)
@@ -294,6 +296,8 @@ def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | No
             summary.update(steps=result.steps, sim_time_s=to_s(result.end_ns - scenario.simulation.start_ns),
                            ended_by=ended_by(result), stepping=result.stepping,
                            stepping_reason=result.stepping_reason)
+            if result.loops and "coupling" in summary:
+                summary["coupling"]["iterations"] = result.loops
         summary["wall_s"] = round(time.perf_counter() - wall0, 6)
         if started and scenario.expect:
             try:

@@ -17,6 +17,11 @@ Layout (every table but ``[plants.*]`` is optional)::
     step = 0.01                       # base communication step, s (an integer number of ns)
     seed = 1                          # plant i (in file order) gets seed + i in its `seed` parameter
     plant = "uav"                     # the plant `--plant FMU` replaces (default: the only plant)
+    algorithm = "jacobi"              # step order: jacobi | gauss-seidel (cosim.ordering)
+    loops = "iterate"                 # algebraic loops: refuse | iterate (cosim.loops); default: refused
+                                      # under gauss-seidel, delayed under jacobi
+    loop_tolerance = 1e-10            # iterate: the fixed point's relative residual
+    loop_iterations = 100             # iterate: tries per step
 
     [plants.uav]
     fmu = "uav"                       # built-in plant, or path to an .fmu
@@ -73,7 +78,9 @@ from base.tables import TableReader, split_ref, type_name
 from . import expect as expectations
 from . import variation
 from .master import STEPPINGS, Connection, Event
-from .plant import INTERFACES, SOLVERS
+from .ordering import ALGORITHMS, LOOPS
+from .integrators import SOLVERS
+from .plant import INTERFACES
 
 Value = float | int | bool
 LINK_TRANSPORTS = ("inproc", "loopback", "udp", "tcp")  # the plant as a MAVLink vehicle (bridge.sitl)
@@ -106,6 +113,10 @@ class Simulation:
     isolate: bool = False  # each plant's FMU in a child process (cosim.isolated): a crash ends the run cleanly
     run_timeout_s: float | None = None  # wall seconds before an isolated run is stopped (a hung FMU)
     stepping: str = "auto"  # the master's loop: auto (compiled when the run allows it) | compiled | python
+    algorithm: str = "jacobi"  # the step order (cosim.ordering): jacobi | gauss-seidel
+    loops: str | None = None  # algebraic loops: refuse | iterate (None: refused under gauss-seidel, delayed under jacobi)
+    loop_tolerance: float = 1e-10  # iterate: residual of the fixed point, relative to 1 + |value|
+    loop_iterations: int = 100  # iterate: tries per step
 
 
 class Section(Protocol):
@@ -227,6 +238,10 @@ class Scenario:
             out["simulation"]["run_timeout"] = s.run_timeout_s
         if s.stepping != "auto":
             out["simulation"]["stepping"] = s.stepping
+        defaults = Simulation()
+        for key in ("algorithm", "loops", "loop_tolerance", "loop_iterations"):
+            if getattr(s, key) != getattr(defaults, key):
+                out["simulation"][key] = getattr(s, key)
         for name, table in self.tables.items():
             out[name] = dict(table)
         if self.expect_tables:
@@ -264,7 +279,7 @@ def parse(raw: Mapping[str, Any], source: str, base_dir: Path, name: str, sectio
     description = top.get("description", (str,), "a string", "")
     sr = TableReader(source, top.get("simulation", (dict,), "a table", {}), "simulation",
                      {"start_time", "stop_time", "step", "seed", "plant", "transport", "isolate", "run_timeout",
-                      "stepping"})
+                      "stepping", "algorithm", "loops", "loop_tolerance", "loop_iterations"})
     simulation = _simulation(sr)
     plants = _plants(top, base_dir)
     names = [p.name for p in plants]
@@ -325,8 +340,21 @@ def _simulation(sr: TableReader) -> Simulation:
     stepping = sr.get("stepping", (str,), "a stepping name", "auto")
     if stepping not in STEPPINGS:
         raise sr.error("stepping", f"expected one of {', '.join(STEPPINGS)}, got {stepping!r}")
+    algorithm = sr.get("algorithm", (str,), "jacobi or gauss-seidel", "jacobi")
+    if algorithm not in ALGORITHMS:
+        raise sr.error("algorithm", f"expected one of {', '.join(ALGORITHMS)}, got {algorithm!r}")
+    loops = sr.get("loops", (str,), "refuse or iterate", None)
+    if loops is not None and loops not in LOOPS:
+        raise sr.error("loops", f"expected one of {', '.join(LOOPS)}, got {loops!r}")
+    tolerance = sr.get("loop_tolerance", (int, float), "a positive number", 1e-10)
+    if not (math.isfinite(tolerance) and tolerance > 0):
+        raise sr.error("loop_tolerance", f"expected a positive number, got {tolerance!r}")
+    iterations = sr.get("loop_iterations", (int,), "a positive integer", 100)
+    if iterations < 1:
+        raise sr.error("loop_iterations", f"expected a positive integer, got {iterations}")
     return Simulation(start, stop, step, seed, main, transport, isolate or timeout is not None,
-                      float(timeout) if timeout is not None else None, stepping)
+                      float(timeout) if timeout is not None else None, stepping, algorithm, loops, float(tolerance),
+                      iterations)
 
 
 def _plants(top: TableReader, base_dir: Path) -> tuple[PlantSpec, ...]:

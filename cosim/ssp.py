@@ -315,6 +315,9 @@ def export(scenario: Scenario, out: str | Path) -> Path:
         refused.append(f"the [{name}] table")
     if scenario.simulation.transport != "direct":
         refused.append(f"simulation.transport = {scenario.simulation.transport!r}")
+    sim = scenario.simulation
+    if sim.algorithm != "jacobi" or sim.loops is not None:
+        refused.append("simulation.algorithm / loops (the master's step order: an SSP does not hold it)")
     if refused:
         raise ScenarioError(f"{scenario.source}: an SSP holds FMUs, connections and parameters only; cannot export "
                             + "; ".join(refused))

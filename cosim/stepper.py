@@ -44,7 +44,7 @@ class _Unit(ctypes.Structure):  # stepper.c's Unit
     _fields_ = [("fmi3", c_int64), ("every", c_int64), ("instance", c_void_p), ("set", c_void_p), ("step", c_void_p),
                 ("get", c_void_p), ("nu", c_int64), ("ny", c_int64), ("u_vr", c_void_p), ("u", c_void_p),
                 ("y_vr", c_void_p), ("y", c_void_p), ("y_all", c_void_p), ("real_idx", c_void_p),
-                ("n_groups", c_int64), ("groups", c_void_p)]
+                ("n_groups", c_int64), ("groups", c_void_p), ("links_before", c_int64)]
 
 
 class OneStep(ctypes.Structure):  # native/one_step.h's Stepping: fmulink_run's arguments for one base step
@@ -80,6 +80,8 @@ def library():
 
 def refusal(session) -> str | None:
     """Why ``session`` (a :class:`cosim.master.Session`) cannot run on the compiled path; None if it can."""
+    if session.loops:
+        return "an algebraic loop is iterated (cosim.loops), in Python"
     for plant in session.master.plants.values():
         if why := plant.native_refusal():
             return why
@@ -110,8 +112,8 @@ class CompiledLoop:
         self.s = s = session
         m = s.master
         self.run_c = library()
-        self.plants = [p for p, _ in s.schedule]
-        self.every = [e for _, e in s.schedule]
+        self.plants = [p for p, _, _ in s.schedule]
+        self.every = [e for _, e, _ in s.schedule]
         self.calls = [p.native() for p in self.plants]  # keeps the buffers and vr arrays alive
         self.keep: list = []  # and the typed getters' tables and scratch buffers
         units = (_Unit * max(1, len(self.calls)))()
@@ -131,8 +133,18 @@ class CompiledLoop:
             self.keep.append(groups)
         self.units = units
         plants = m.plants
+        # the links, each unit's copied just before it steps (Gauss-Seidel), or all before the first (Jacobi)
+        if m.algorithm == "jacobi":
+            connections = list(m.connections)
+            for u in units[:len(self.plants)]:
+                u.links_before = len(connections)
+        else:
+            connections = []
+            for u, name in zip(units, m.plan.order):
+                connections += [c for c in m.connections if c.dst == name]
+                u.links_before = len(connections)
         links = [((plants[c.dst].u, plants[c.dst].inputs.index(c.dst_var)),
-                  (plants[c.src].y, plants[c.src].outputs.index(c.src_var))) for c in m.connections]
+                  (plants[c.src].y, plants[c.src].outputs.index(c.src_var))) for c in connections]
         self.link_dst = addresses([d for d, _ in links])
         self.link_src = addresses([src for _, src in links])
         self.n_links = len(links)

@@ -2,6 +2,7 @@
 
     fmulink run [SCENARIO | SYSTEM.ssp] [--plant FMU [--interface auto|cs|me] [--solver cvode|euler|rk4]]
                 [--start-time S] [--stop-time S] [--step S] [--seed N] [--out DIR] [--json]
+                [--algorithm jacobi|gauss-seidel] [--loops refuse|iterate]
                 [--transport direct|inproc|loopback|udp|tcp] [--signing-key FILE] [--link-faults SPEC]
                 [--junit FILE] [--firmware PATH]
     fmulink check RUN_DIR [SCENARIO] [--json] [--junit FILE]
@@ -63,6 +64,11 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--stepping", choices=STEPPINGS,
                      help="the master's loop: auto (default: compiled when the run allows it, else Python), compiled "
                      "(an error if it cannot), python")
+    run.add_argument("--algorithm", choices=("jacobi", "gauss-seidel"),
+                     help="the step order (docs/cosimulation.md): jacobi (default: every connection one step late) or "
+                     "gauss-seidel (in the order of the connections)")
+    run.add_argument("--loops", choices=("refuse", "iterate"),
+                     help="algebraic loops: refuse, or iterate at each step with rollback (docs/cosimulation.md)")
     run.add_argument("--start-time", type=float, metavar="S", help="override the start time [s]")
     run.add_argument("--stop-time", type=float, metavar="S", help="override the stop time [s] (an FMU alone: its "
                      "grid picked for the times asked, as fmpy.simulate_fmu does)")
@@ -273,6 +279,9 @@ def _overrides(scenario, args, times: bool = True):
         changes["isolate"] = True
     if getattr(args, "stepping", None) is not None:
         changes["stepping"] = args.stepping
+    for key in ("algorithm", "loops"):
+        if getattr(args, key, None) is not None:
+            changes[key] = getattr(args, key)
     if getattr(args, "run_timeout", None) is not None:
         if not args.run_timeout > 0:
             raise ScenarioError(f"--run-timeout: must be positive, got {args.run_timeout!r}")

@@ -67,7 +67,7 @@ UNITS: dict[str, dict[str, int]] = {
     "degC": {"K": 1, "offset": 273.15},
 }
 
-_VARIABLE_KEYS = {"name", "causality", "variability", "type", "start", "unit", "description"}
+_VARIABLE_KEYS = {"name", "causality", "variability", "type", "start", "unit", "description", "dependencies"}
 _TOP_KEYS = {"description", "interfaces", "states", "experiment", "variables"}
 
 
@@ -81,6 +81,8 @@ class Variable:
     unit: str | None
     description: str
     derivative_of: int | None = None  # 1-based index of the state, for der(x) variables
+    dependencies: tuple[str, ...] | None = None  # an output: the inputs it depends on directly (None: undeclared,
+    # which FMI reads as every input and state; ModelStructure's dependencies attribute)
 
 
 @dataclass(frozen=True)
@@ -137,9 +139,16 @@ def load_interface(name: str, plants_dir: Path = PLANTS_DIR) -> PlantInterface:
         start = v.get("start")
         if causality in ("parameter", "input") and start is None:
             raise bad(f"variables[{i}] ({v['name']}): a {causality} needs a start value")
+        deps = v.get("dependencies")
+        if deps is not None and (causality != "output" or not isinstance(deps, list)):
+            raise bad(f"variables[{i}] ({v['name']}): dependencies is a list of inputs, on an output")
         variables.append(Variable(v["name"], causality, v.get("variability", default_variability), typ, start, unit,
-                                  v.get("description", "")))
+                                  v.get("description", ""), dependencies=None if deps is None else tuple(deps)))
     names = [v.name for v in variables]
+    for v in variables:
+        unknown = [d for d in v.dependencies or () if d not in names or variables[names.index(d)].causality != "input"]
+        if unknown:
+            raise bad(f"variable {v.name!r}: dependencies {unknown} are not inputs")
     dup = {n for n in names if names.count(n) > 1}
     if dup:
         raise bad(f"duplicate variable names {sorted(dup)}")
@@ -280,7 +289,12 @@ def generate_model_description(iface: PlantInterface, interfaces: tuple[str, ...
     out.append("  </ModelVariables>")
     out.append("  <ModelStructure>")
     outputs = [i + 1 for i, v in enumerate(variables) if v.causality == "output"]
-    out.append("    <Outputs>" + "".join(f'<Unknown index="{i}"/>' for i in outputs) + "</Outputs>")
+    index = {v.name: i + 1 for i, v in enumerate(variables)}
+
+    def deps2(i: int) -> str:
+        d = variables[i - 1].dependencies
+        return "" if d is None else f' dependencies="{" ".join(str(index[n]) for n in d)}"'
+    out.append("    <Outputs>" + "".join(f'<Unknown index="{i}"{deps2(i)}/>' for i in outputs) + "</Outputs>")
     derivatives = [i + 1 for i, v in enumerate(variables) if v.derivative_of is not None]
     if derivatives:
         out.append("    <Derivatives>" + "".join(f'<Unknown index="{i}"/>' for i in derivatives) + "</Derivatives>")
@@ -332,7 +346,12 @@ def generate_model_description_fmi3(iface: PlantInterface, guid: str, interfaces
     out.append("  <ModelStructure>")
     outputs = [vr for vr, v in enumerate(variables) if v.causality == "output"]
     derivatives = [vr for vr, v in enumerate(variables) if v.derivative_of is not None]
-    out += [f'    <Output valueReference="{vr}"/>' for vr in outputs]
+    vr_of = {v.name: vr for vr, v in enumerate(variables)}
+
+    def deps3(vr: int) -> str:
+        d = variables[vr].dependencies
+        return "" if d is None else f' dependencies="{" ".join(str(vr_of[n]) for n in d)}"'
+    out += [f'    <Output valueReference="{vr}"{deps3(vr)}/>' for vr in outputs]
     out += [f'    <ContinuousStateDerivative valueReference="{vr}"/>' for vr in derivatives]
     out += [f'    <InitialUnknown valueReference="{vr}"/>' for vr in sorted(set(outputs) | set(derivatives))]
     out.append("  </ModelStructure>")

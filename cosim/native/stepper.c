@@ -2,7 +2,10 @@
  *
  * fmulink_run steps base steps k0 .. k_end-1 exactly as cosim.master.Session.step does, calling each
  * co-simulation FMU's own C functions through their pointers (resolved by cosim.plant.Plant.native):
- *   1. connections: *link_dst[i] = *link_src[i] (each source output at t_k into its destination input);
+ *   1. connections: *link_dst[i] = *link_src[i] (each source output into its destination input), the links
+ *      up to units[j].links_before copied just before unit j steps: under Jacobi every unit's
+ *      links_before is n_links (all at t_k, before the first), under Gauss-Seidel each unit's own come
+ *      just before it (cosim.ordering);
  *   2. every plant due at t_k: set its inputs (fmi2SetReal / fmi3SetFloat64), step it (fmi2DoStep /
  *      fmi3DoStep from t_k over its step, every * h), and at its own communication points read its
  *      outputs (fmi2GetReal / fmi3GetFloat64); a plant with every = 1 does all three each base step;
@@ -63,6 +66,7 @@ typedef struct { /* one plant: cosim.stepper._Unit mirrors this layout */
     const int64_t *real_idx; /* where each scalar Real goes in y_all; NULL when y is y_all */
     int64_t n_groups; /* the other outputs, by type */
     const Group *groups;
+    int64_t links_before; /* the links [0, links_before) are copied before this unit steps (step 1) */
 } Unit;
 
 typedef struct { /* what failed: cosim.stepper._Failure */
@@ -153,10 +157,11 @@ int fmulink_run(const Unit *units, int64_t n_units, double *const *link_dst, con
     for (int64_t k = k0; k < k_end; k++) {
         const int64_t t_ns = start_ns + k * step_ns;
         const double t = (double)t_ns / 1e9;
-        for (int64_t i = 0; i < n_links; i++) *link_dst[i] = *link_src[i];
+        int64_t copied = 0;
         for (int64_t j = 0; j < n_units; j++) {
             const Unit *p = &units[j];
             int st;
+            for (; copied < p->links_before && copied < n_links; copied++) *link_dst[copied] = *link_src[copied];
             if (p->every == 1) {
                 if ((st = set_inputs(p)) > 1) goto set_failed;
                 if (do_step(p, t, h, fail)) goto step_failed;
