@@ -178,6 +178,9 @@ class IsolatedPlant(Plant):
     def native_refusal(self) -> str | None:
         return f"plant {self.name!r} runs in a child process (isolated)"
 
+    def state_refusal(self) -> str | None:
+        return f"plant {self.name!r} runs in a child process (isolated): its FMU state is not rolled back"
+
     def fast_step(self):
         return self.step
 

@@ -223,6 +223,17 @@ class Master:
         # the recorded slots: an array variable records one column per element (Plant.columns_of)
         self.record_columns = [(p, c) for p, v in self.record for c in self.plants[p].columns_of(v)]
 
+    def coupling(self) -> dict:
+        """The step order for summary.json (:meth:`cosim.ordering.Plan.summary`); with iterated loops, the
+        connections inside an iterated group are solved, not delayed, and ``iterated`` names the groups."""
+        out = self.plan.summary()
+        if self.iterate:
+            groups = [set(g) for g in self.plan.groups if any(set(lp.plants) <= set(g) for lp in self.plan.loops)]
+            out["delayed"] = [f"{c.src}.{c.src_var} -> {c.dst}.{c.dst_var}" for c in self.plan.delayed
+                              if not any(c.src in g and c.dst in g for g in groups)]
+            out["iterated"] = [[n for n in self.plan.order if n in g] for g in groups]
+        return out
+
     @property
     def columns(self) -> list[str]:
         single = len(self.plants) == 1

@@ -261,7 +261,7 @@ def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | No
             master = build_master(scenario, plants)
         else:
             master = build_master(scenario, plants, driver.driven(scenario, plants), driver.reads(scenario, plants))
-        summary["coupling"] = master.plan.summary()  # the step order and the connections still delayed
+        summary["coupling"] = master.coupling()  # the step order and the connections still delayed
         if scenario.expect:  # before anything flies: every expectation can be evaluated on this run
             expect.recording(scenario, folder / "results.csv", master.columns,
                              recorded_sources(driver, scenario, folder)).check(scenario.expect, scenario.source)

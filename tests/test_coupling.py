@@ -146,6 +146,10 @@ def test_rollback_leaves_every_plant_where_it_was(gain, lag):
     result, it = run(plants, start_ns=0, stop_ns=S // 2, step_ns=S // 100, connections=conns, start_values=sv,
                      record=inputs + outputs, algorithm="gauss-seidel", loops="iterate")
     assert result.loops[0]["iterations_mean"] > 2  # tries were rejected and rolled back
+    fresh, conns, _ = loop_plants(gain, lag)
+    coupling = Master(plants=fresh, start_ns=0, stop_ns=S, step_ns=S // 100, connections=conns,
+                      algorithm="gauss-seidel", loops="iterate").coupling()  # the summary's: solved, not delayed
+    assert coupling["delayed"] == [] and coupling["iterated"] == [["lag", "a", "b"]]
     plants, _, _ = loop_plants(gain, lag)
     driven = {"a": ["u"], "b": ["u", "w"], "lag": ["u"]}
     m = Master(plants=plants, start_ns=0, stop_ns=S // 2, step_ns=S // 100, start_values=sv, driven=driven,
@@ -219,3 +223,14 @@ def test_an_ssp_system_runs_in_gauss_seidel_order(cli, tmp_path, gain):
     (tmp_path / "gs.toml").write_text(text.replace('plant = "g0"', 'plant = "g0"\nalgorithm = "gauss-seidel"'))
     refused = cli("export-ssp", str(tmp_path / "gs.toml"), str(tmp_path / "gs.ssp"))
     assert refused.returncode != 0 and "simulation.algorithm / loops" in refused.stderr
+
+
+def test_an_isolated_plant_cannot_sit_in_an_iterated_loop(gain):
+    from cosim.isolated import IsolatedPlant
+
+    plants = {"a": Plant(gain, name="a"), "b": IsolatedPlant(gain, name="b")}
+    conns = [Connection("a", "y", "b", "u"), Connection("b", "y", "a", "u")]
+    with pytest.raises(ScenarioError, match=r"cannot be iterated: plant 'b' runs in a child process"):
+        Master(plants=plants, start_ns=0, stop_ns=S, step_ns=S // 10, connections=conns, loops="iterate")
+    for p in plants.values():
+        p.close()
