@@ -29,12 +29,12 @@ class IteratedLoop:
     place of those plants in the master's schedule and steps like one (``step(t, h)``)."""
 
     def __init__(self, name: str, members: list, tolerance: float, max_iterations: int):
-        """``members``: (plant, links) in stepping order, links as the master's (u, ui, y, yi) groups."""
+        """``members``: (plant, links) in stepping order, links as the master's (cosim.master.copy_links)."""
         self.name = name  # the loop, as ordering.Loop.name
         self.members = members
         self.tolerance, self.max_iterations = tolerance, max_iterations
         self.iterations: list[int] = []  # tries per step, for the summary
-        self.used = [[np.zeros(len(ui)) for _u, ui, _y, _yi in links] for _p, links in members]
+        self.used = [[np.zeros(len(link[1])) for link in links] for _p, links in members]
 
     def start(self) -> None:
         for plant, _links in self.members:
@@ -50,14 +50,16 @@ class IteratedLoop:
                 for plant, _links in members:
                     plant.restore_state()
             for (plant, links), used in zip(members, self.used):
-                for (u, ui, y, yi), keep in zip(links, used):
-                    u[ui] = y[yi]
+                for link, keep in zip(links, used):
+                    u, ui, y, yi = link[:4]
+                    u[ui] = y[yi] if len(link) == 4 else y[yi] * link[4] + link[5]
                     keep[:] = u[ui]
                 plant.step(t, h)
             residual = 0.0
             for (_plant, links), used in zip(members, self.used):
-                for (_u, _ui, y, yi), keep in zip(links, used):
-                    now = y[yi]
+                for link, keep in zip(links, used):
+                    y, yi = link[2], link[3]
+                    now = y[yi] if len(link) == 4 else y[yi] * link[4] + link[5]
                     residual = max(residual, float(np.max(np.abs(now - keep) / (1.0 + np.abs(now)))))
             if residual <= self.tolerance:
                 self.iterations.append(attempt)

@@ -68,12 +68,19 @@ STEPPINGS = ("auto", "compiled", "python")
 
 @dataclass(frozen=True)
 class Connection:
-    """Output ``src.src_var`` drives input ``dst.dst_var`` (one step of delay, see module doc)."""
+    """Output ``src.src_var`` drives input ``dst.dst_var`` (one step of delay, see module doc), as
+    ``factor * output + offset`` when those are not 1 and 0 (a unit conversion, SSP's LinearTransformation)."""
 
     src: str
     src_var: str
     dst: str
     dst_var: str
+    factor: float = 1.0
+    offset: float = 0.0
+
+    @property
+    def converts(self) -> bool:
+        return self.factor != 1.0 or self.offset != 0.0
 
 
 @dataclass(frozen=True)
@@ -255,6 +262,18 @@ class Master:
         return Session(self, list(observers))
 
 
+def copy_links(links) -> None:
+    """Each link's source outputs into its destination inputs: (u, ui, y, yi) copies, (u, ui, y, yi, factor,
+    offset) converts (``factor * y + offset``)."""
+    for link in links:
+        if len(link) == 4:
+            u, ui, y, yi = link
+            u[ui] = y[yi]
+        else:
+            u, ui, y, yi, f, o = link
+            u[ui] = y[yi] * f + o
+
+
 class Session:
     """One run of a :class:`Master`, stepped by its owner: ``step()`` until ``done``, then ``finish``.
 
@@ -289,16 +308,20 @@ class Session:
             m.plants[n].bind(ins[n], outs[n])
 
         # connections grouped by (source, destination) pair as index arrays
+        # (a link: (u, ui, y, yi), or with a unit conversion (u, ui, y, yi, factor, offset); see copy_links)
         self.links = []
-        pairs: dict[tuple[str, str], list[Connection]] = {}
+        pairs: dict[tuple[str, str, bool], list[Connection]] = {}
         for c in m.connections:
-            pairs.setdefault((c.src, c.dst), []).append(c)
+            pairs.setdefault((c.src, c.dst, c.converts), []).append(c)
         link_of = {}
-        for (s, d), cs in pairs.items():
+        for (s, d, conv), cs in pairs.items():
             src, dst = m.plants[s], m.plants[d]
-            link_of[(s, d)] = (dst.u, np.array([dst.inputs.index(c.dst_var) for c in cs]), src.y,
-                               np.array([src.outputs.index(c.src_var) for c in cs]))
-            self.links.append(link_of[(s, d)])
+            link = (dst.u, np.array([dst.inputs.index(c.dst_var) for c in cs]), src.y,
+                    np.array([src.outputs.index(c.src_var) for c in cs]))
+            if conv:
+                link += (np.array([c.factor for c in cs]), np.array([c.offset for c in cs]))
+            link_of[(s, d, conv)] = link
+            self.links.append(link)
 
         # the recorded vector: a view of one plant's y when possible, else gathered per step
         self.gathers = []
@@ -330,6 +353,7 @@ class Session:
             into = {n: self.links if i == 0 else [] for i, n in enumerate(order)}
         else:
             into = {n: [link_of[sd] for sd in pairs if sd[1] == n] for n in order}
+        self.converting = any(len(link) > 4 for link in self.links)
         self.schedule = []
         grouped = {}
         if m.iterate:
@@ -356,8 +380,7 @@ class Session:
         for o in observers:
             o.start(m.columns)
             self.started.append(o)
-        for u, ui, y, yi in self.links:
-            u[ui] = y[yi]
+        copy_links(self.links)
         for r, ri, y, yi in self.gathers:
             r[ri] = y[yi]
         for o in observers:
@@ -405,8 +428,7 @@ class Session:
             self._due = True
             return
         if self.master.algorithm == "jacobi":  # every link at t_k, before the events (as it always was)
-            for u, ui, y, yi in self.links:
-                u[ui] = y[yi]
+            copy_links(self.links)
         if self.ev_i < len(later) and later[self.ev_i].time_ns <= t_ns:
             self._apply_events(t_ns)
         self._close_step(k, t_ns, self._step_plants(k, t_ns, self.schedule))
@@ -418,9 +440,8 @@ class Session:
         ended = None
         gs = self.master.algorithm != "jacobi"
         for plant, every, links in schedule:
-            if gs:
-                for u, ui, y, yi in links:
-                    u[ui] = y[yi]
+            if gs and links:
+                copy_links(links)
             try:
                 if every == 1:
                     plant.step(t_ns / 1e9, h_ns / 1e9)

@@ -225,6 +225,7 @@ class Scenario:
             out["plants"][p.name] = d
         if self.connections:
             out["connections"] = [{"from": f"{c.src}.{c.src_var}", "to": f"{c.dst}.{c.dst_var}"}
+                                  | ({"factor": c.factor, "offset": c.offset} if c.converts else {})
                                   for c in self.connections]
         reached = [e for e in self.events if s.start_ns <= e.time_ns <= s.stop_ns]  # as run (--stop-time)
         if reached:
@@ -400,13 +401,20 @@ def _plants(top: TableReader, base_dir: Path) -> tuple[PlantSpec, ...]:
 
 
 def _connections(top: TableReader, plant_of) -> tuple[Connection, ...]:
-    """``[[connections]]``: ``from = "a.y"``, ``to = "b.u"``."""
+    """``[[connections]]``: ``from = "a.y"``, ``to = "b.u"``, optionally ``factor`` and ``offset`` (the input
+    is ``factor * output + offset``: a unit conversion)."""
     connections = []
     for i, craw in enumerate(top.get("connections", (list,), "an array of tables", [])):
-        cr = TableReader(top.source, craw, f"connections[{i}]", {"from", "to"})
+        cr = TableReader(top.source, craw, f"connections[{i}]", {"from", "to", "factor", "offset"})
         s, sv = cr.ref("from")
         d, dv = cr.ref("to")
-        connections.append(Connection(plant_of(cr.key("from"), s), sv, plant_of(cr.key("to"), d), dv))
+        affine = []
+        for key, default in (("factor", 1.0), ("offset", 0.0)):
+            x = cr.get(key, (int, float), "a finite number", default)
+            if not math.isfinite(x):
+                raise cr.error(key, f"expected a finite number, got {x!r}")
+            affine.append(float(x))
+        connections.append(Connection(plant_of(cr.key("from"), s), sv, plant_of(cr.key("to"), d), dv, *affine))
     return tuple(connections)
 
 

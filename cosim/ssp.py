@@ -14,18 +14,31 @@ schema has no SimulationInformation), else the smallest stepSize of the componen
 DefaultExperiments, else ``fmpy.util.auto_interval``. The component FMUs are
 extracted once per archive content into the fmulink cache.
 
-What the master cannot run is refused with one error naming the element: nested systems, signal
-dictionaries and their references, connections to the system's own connectors, unit conversions on
-connections (``LinearTransformation`` and the mapping transformations), parameter mappings
-(``.ssm``), components that are not FMUs, components whose source is missing from the archive or
-points outside it, and connections naming a variable the component's FMU does not have.
+Nested systems are flattened: a component of system ``inner`` becomes the plant ``inner_comp`` (its
+path joined with ``_``; a name taken twice is an error), and connections through the systems' own
+connectors are joined into one connection from a component's output to a component's input (an input
+reached from nothing, a top-level input connector, keeps its start value); parameter bindings of a
+system name ``comp.var`` or ``sub.comp.var``. Each hop of a joined connection applies its
+``ssc:LinearTransformation`` (factor, offset) and then its unit conversion (when both connectors' units
+are known, from ``ssd:Units`` or the FMUs' UnitDefinitions, and differ; not with
+``suppressUnitConversion``): the hops compose into the connection's ``factor`` and ``offset``
+(:class:`cosim.master.Connection`). A ParameterBinding's ``ssd:ParameterMapping`` (inline or a
+referenced ``.ssm``) renames bound parameters (``ssm:MappingEntry`` source -> target, a Real through
+its LinearTransformation); names it does not map pass as they are.
+
+What the master cannot run is refused with one error naming the element: signal dictionaries and
+their references, the mapping transformations (Boolean, Integer, Enumeration), units of different base
+dimensions on one connection, an input driven twice, components that are not FMUs, components whose
+source is missing from the archive or points outside it, and connections naming a variable the
+component's FMU does not have.
 SSP 2.0 files keep the SSP1 namespaces; they are validated against the 1.0 schema FMPy ships, read
 as version 1.0 (an element only 2.0 has fails that validation, with the schema's message).
 
 :func:`export` writes a scenario's plants, connections, start values (and the seeds a run derives,
 so the system reruns bit for bit) and experiment as an ``.ssp`` that FMPy's reader reads back. A
 scenario feature SSP cannot hold (timed events, multi-rate plants, model-exchange solver settings,
-MAVLink sections) is refused by name; what it records and plots is not part of an SSP (the system's
+the step order, MAVLink sections) is refused by name; a connection's factor and offset become its
+``ssc:LinearTransformation``; what it records and plots is not part of an SSP (the system's
 run records every output).
 """
 
@@ -146,17 +159,42 @@ def _value(param, where: str, path: Path):
     raise _bad(path, f"{where}: parameter {param.name!r} of type {t} is not supported")
 
 
-def _bindings(element, where: str, path: Path) -> list[tuple[str, object]]:
-    """(name with the binding's prefix, value) for every parameter bound to ``element``."""
+def _bindings(element, raw, where: str, path: Path, members: set) -> list[tuple[str, object]]:
+    """(name with the binding's prefix, value) for every parameter bound to ``element`` (``raw``: its XML), each
+    renamed (and a Real transformed) by the binding's ParameterMapping, inline or a referenced .ssm."""
+    from lxml import etree
+
     out = []
-    for b in element.parameterBindings:
+    raws = raw.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS) if raw is not None else []
+    for b, b_raw in zip(element.parameterBindings, raws):
         if b.type not in PARAMETER_SET_TYPES:
             raise _bad(path, f"{where}: ParameterBinding of type {b.type!r} is not supported (SSV parameter sets are)")
-        if b.parameterMapping:
-            raise _bad(path, f"{where}: ParameterBinding with a ParameterMapping (.ssm) is not supported")
+        mapping = {}
+        m_raw = b_raw.find("ssd:ParameterMapping", NS)
+        if m_raw is not None:
+            src = m_raw.get("source")
+            if src is not None:
+                if src not in members:
+                    raise _bad(path, f"{where}: its ParameterMapping {src!r} is missing from the archive")
+                with zipfile.ZipFile(path) as z:
+                    try:
+                        m_root = etree.fromstring(z.read(src))
+                    except etree.XMLSyntaxError as e:
+                        raise _bad(path, f"{where}: ParameterMapping {src!r} is not well-formed XML: {e}") from None
+            else:
+                m_root = m_raw.find("ssm:ParameterMapping", NS)
+            for entry in m_root.findall("ssm:MappingEntry", NS) if m_root is not None else ():
+                label = f"{where}: MappingEntry {entry.get('source')!r} -> {entry.get('target')!r}"
+                mapping[entry.get("source")] = (entry.get("target"), _affine(entry, label, path))
         for ps in b.parameterValues:
             for p in ps.parameters:
-                out.append(((b.prefix or "") + p.name, _value(p, where, path)))
+                value = _value(p, where, path)
+                name, (f, o) = mapping.get(p.name, (p.name, (1.0, 0.0)))
+                if (f, o) != (1.0, 0.0):
+                    if not isinstance(value, float):
+                        raise _bad(path, f"{where}: parameter {p.name!r}: a LinearTransformation maps Reals only")
+                    value = f * value + o
+                out.append(((b.prefix or "") + name, value))
     return out
 
 
@@ -187,10 +225,197 @@ def _experiment(root, system_el, path: Path, mds: dict) -> tuple[float, float, f
     return start, stop, step
 
 
+
+def _units(root, mds: dict) -> dict:
+    """Unit name -> (exponents, factor, offset): the SSD's ``ssd:Units``, then each FMU's UnitDefinitions."""
+    dims = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+    out = {}
+    for md in mds.values():
+        for u in md.unitDefinitions or ():
+            b = u.baseUnit
+            if b is not None and u.name not in out:
+                out[u.name] = (tuple(int(getattr(b, d, 0) or 0) for d in dims), float(b.factor), float(b.offset))
+    for u in root.findall("ssd:Units/ssc:Unit", NS):
+        b = u.find("ssc:BaseUnit", NS)
+        if b is not None:
+            out[u.get("name")] = (tuple(int(b.get(d, 0)) for d in dims), float(b.get("factor", 1.0)),
+                                  float(b.get("offset", 0.0)))
+    return out
+
+
+def _affine(raw, label: str, path: Path) -> tuple[float, float]:
+    """A connection's (or a mapping entry's) LinearTransformation as (factor, offset); (1, 0) without one; the
+    mapping transformations refused by name."""
+    for t in _TRANSFORMS[1:]:
+        if raw.find(f"ssc:{t}", NS) is not None or raw.find(f"ssd:{t}", NS) is not None:
+            raise _bad(path, f"{label}: {t} is not supported (LinearTransformation and unit conversions are)")
+    t = raw.find("ssc:LinearTransformation", NS)
+    if t is None:
+        t = raw.find("ssd:LinearTransformation", NS)
+    if t is None:
+        return 1.0, 0.0
+    try:
+        f, o = float(t.get("factor", 1.0)), float(t.get("offset", 0.0))
+    except ValueError:
+        raise _bad(path, f"{label}: LinearTransformation factor/offset are not numbers") from None
+    if not (math.isfinite(f) and math.isfinite(o)):
+        raise _bad(path, f"{label}: LinearTransformation factor {f!r}, offset {o!r} are not finite")
+    return f, o
+
+
+class _Flat:
+    """A system tree flattened: its FMU components (nested ones named by their path, joined with ``_``),
+    its connections joined through the systems' own connectors, its parameter bindings resolved."""
+
+    def __init__(self, path: Path, members: set):
+        self.path, self.members = path, members
+        self.components: list[tuple[str, object]] = []  # (plant name, fmpy Component)
+        self.label: dict[str, str] = {}  # plant name -> its path in the SSD (a.b.comp)
+        self.edges: list[tuple] = []  # (start node, end node, factor, offset, suppress units, label)
+        self.connector_units: dict[tuple, str] = {}  # node -> unit declared on its SSD connector
+        self.bindings: list[tuple[str, str, object]] = []  # (plant, variable, value)
+        self.kinds: dict[tuple, str] = {}  # system path -> "system"; (path, name) -> element kind
+
+    def _plant(self, where: tuple, name: str) -> str:
+        return "_".join((*where, name))
+
+    def system(self, system, raw, where: tuple) -> None:
+        from fmpy.ssp.ssd import Component, System
+
+        label_sys = "System " + repr(".".join(where) if where else system.name)
+        if system.signalDictionaries:
+            raise _bad(self.path, f"{label_sys}: SignalDictionary {system.signalDictionaries[0].name!r} is not "
+                                  "supported")
+        self._connector_units(raw, ("s", where))
+        elements = {}
+        for el in system.elements:
+            if isinstance(el, System):
+                sub = next((e for e in raw.findall("ssd:Elements/ssd:System", NS) if e.get("name") == el.name), None)
+                elements[el.name] = "system"
+                self.system(el, sub, (*where, el.name))
+                continue
+            if not isinstance(el, Component):
+                raise _bad(self.path, f"{label_sys}: {type(el).__name__} {el.name!r} is not supported")
+            where_c = f"Component {'.'.join((*where, el.name))!r}"
+            if el.type not in FMU_TYPES:
+                raise _bad(self.path, f"{where_c}: type {el.type!r} is not an FMU (application/x-fmu-sharedlibrary)")
+            src = el.source or ""
+            norm = PurePosixPath(src)
+            if not src or norm.is_absolute() or ".." in norm.parts or ":" in src:
+                raise _bad(self.path, f"{where_c}: source {src!r} is not a path inside the archive")
+            if src not in self.members:
+                raise _bad(self.path, f"{where_c}: its FMU {src!r} is missing from the archive")
+            name = self._plant(where, el.name)
+            if name in self.label:
+                raise _bad(self.path, f"{where_c}: its flattened name {name!r} is taken by "
+                                      f"{self.label[name]!r}" if where else f"{label_sys}: two components share a name")
+            self.components.append((name, el))
+            self.label[name] = ".".join((*where, el.name))
+            elements[el.name] = "component"
+            c_raw = next((e for e in raw.findall("ssd:Elements/ssd:Component", NS) if e.get("name") == el.name), None)
+            self._connector_units(c_raw, ("c", name))
+            for var, value in _bindings(el, c_raw, where_c, self.path, self.members):
+                self.bindings.append((name, var, value))
+        for name, value in _bindings(system, raw, label_sys, self.path, self.members):
+            self._bind(where, elements, name, value, label_sys)
+        raw_connections = raw.findall("ssd:Connections/ssd:Connection", NS)
+        for c, c_raw in zip(system.connections, raw_connections):
+            label = (f"Connection {'.'.join(where) + ': ' if where else ''}{c.startElement or '(system)'}."
+                     f"{c.startConnector} -> {c.endElement or '(system)'}.{c.endConnector}")
+            ends = []
+            for el, con in ((c.startElement, c.startConnector), (c.endElement, c.endConnector)):
+                if el is None:
+                    ends.append(("s", where, con))
+                elif elements.get(el) == "system":
+                    ends.append(("s", (*where, el), con))
+                elif elements.get(el) == "component":
+                    ends.append(("c", self._plant(where, el), con))
+                else:
+                    raise _bad(self.path, f"{label}: no component {el!r}")
+            f, o = _affine(c_raw, label, self.path)
+            self.edges.append((ends[0], ends[1], f, o, c_raw.get("suppressUnitConversion") == "true", label))
+
+    def _connector_units(self, raw, owner: tuple) -> None:
+        for con in raw.findall("ssd:Connectors/ssd:Connector", NS) if raw is not None else ():
+            real = con.find("ssc:Real", NS)
+            if real is not None and real.get("unit"):
+                self.connector_units[(*owner, con.get("name"))] = real.get("unit")
+
+    def _bind(self, where: tuple, elements: dict, name: str, value, label: str) -> None:
+        """A system's bound parameter ``elem.var`` (or ``sub.elem.var`` into a nested system)."""
+        elem, dot, rest = name.partition(".")
+        if dot and elements.get(elem) == "component":
+            self.bindings.append((self._plant(where, elem), rest, value))
+            return
+        if dot and elements.get(elem) == "system":
+            sub = [e for e in self.components if self.label[e[0]].startswith(".".join((*where, elem)) + ".")]
+            sub_elements = {self.label[n].split(".")[len(where) + 1]: "component" for n, _ in sub
+                            if self.label[n].count(".") == len(where) + 1}
+            sub_elements |= {k[-1]: "system" for k in {tuple(self.label[n].split(".")[:len(where) + 2])
+                                                          for n, _ in sub if self.label[n].count(".") > len(where) + 1}}
+            self._bind((*where, elem), sub_elements, rest, value, label)
+            return
+        raise _bad(self.path, f"{label}: bound parameter {name!r} names no component "
+                              f"({', '.join(sorted(elements)) or 'none'})")
+
+    def connections(self, mds: dict, units: dict) -> tuple[Connection, ...]:
+        """Every component input driven from a component output, through any system connectors between them
+        (each hop's LinearTransformation and unit conversion composed), in the order of the inputs' edges."""
+        into: dict[tuple, tuple] = {}
+        for e in self.edges:
+            if e[1] in into:
+                raise _bad(self.path, f"{e[5]}: {e[1][-1]!r} is already driven by {into[e[1]][5]}")
+            into[e[1]] = e
+        variables = {n: {v.name: v for v in md.modelVariables} for n, md in mds.items()}
+
+        def unit_of(node: tuple) -> str | None:
+            if node in self.connector_units:
+                return self.connector_units[node]
+            if node[0] == "c":
+                v = variables[node[1]].get(node[2])
+                return getattr(v, "unit", None) or getattr(getattr(v, "declaredType", None), "unit", None)
+            return None
+
+        for n, var in ((e[k][1], e[k][2]) for e in self.edges for k in (0, 1) if e[k][0] == "c"):
+            if var not in variables[n]:
+                label = next(e[5] for e in self.edges if ("c", n, var) in (e[0], e[1]))
+                raise _bad(self.path, f"{label}: component {self.label[n]!r} "
+                                      f"({PurePosixPath(dict(self.components)[n].source).name}) has no variable {var!r}")
+        out = []
+        for e in self.edges:
+            if e[1][0] != "c":
+                continue  # an edge into a system connector: followed from the component input it reaches
+            f, o, node, hop, seen = 1.0, 0.0, e[1], e, set()
+            while True:
+                hf, ho = hop[2], hop[3]
+                cu = self._conversion(unit_of(hop[0]), unit_of(hop[1]), units, hop[5]) if not hop[4] else (1.0, 0.0)
+                hf, ho = cu[0] * hf, cu[0] * ho + cu[1]  # the hop: its transformation, then its unit conversion
+                f, o = f * hf, f * ho + o
+                node = hop[0]
+                if node[0] == "c" or node not in into or node in seen:
+                    break
+                seen.add(node)
+                hop = into[node]
+            if node[0] != "c":
+                continue  # driven by nothing (a top-level input connector): the input keeps its start value
+            out.append(Connection(node[1], node[2], e[1][1], e[1][2], f, o))
+        return tuple(out)
+
+    def _conversion(self, a: str | None, b: str | None, units: dict, label: str) -> tuple[float, float]:
+        """(factor, offset) from unit a to unit b; identity when either is unknown or they are the same."""
+        if a is None or b is None or a == b:
+            return 1.0, 0.0
+        if a not in units or b not in units:
+            return 1.0, 0.0  # undefined units: no conversion (SSP: only defined units convert)
+        (ea, fa, oa), (eb, fb, ob) = units[a], units[b]
+        if ea != eb:
+            raise _bad(self.path, f"{label}: cannot convert {a!r} to {b!r} (different base units)")
+        return fa / fb, (oa - ob) / fb
+
 def load(path: str | Path) -> Scenario:
     """The SSP archive at ``path`` as a scenario (see the module doc), or one ScenarioError naming the element."""
     from fmpy import read_model_description
-    from fmpy.ssp.ssd import Component, System, read_ssd
+    from fmpy.ssp.ssd import read_ssd
 
     path = Path(path).resolve() if Path(path).exists() else Path(path)
     root = _root(path)
@@ -202,77 +427,33 @@ def load(path: str | Path) -> Scenario:
         raise _bad(path, f"cannot read SystemStructure.ssd: {str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
     system = ssd.system
     sys_el = root.find("ssd:System", NS)
-    where_sys = f"System {system.name!r}"
-    if system.signalDictionaries:
-        raise _bad(path, f"{where_sys}: SignalDictionary {system.signalDictionaries[0].name!r} is not supported")
     with zipfile.ZipFile(path) as z:
         members = set(z.namelist())
-    components = []
-    for el in system.elements:
-        if isinstance(el, System):
-            raise _bad(path, f"{where_sys}: nested System {el.name!r} is not supported (flat systems of FMUs are)")
-        if not isinstance(el, Component):
-            raise _bad(path, f"{where_sys}: {type(el).__name__} {el.name!r} is not supported")
-        where = f"Component {el.name!r}"
-        if el.type not in FMU_TYPES:
-            raise _bad(path, f"{where}: type {el.type!r} is not an FMU (application/x-fmu-sharedlibrary)")
-        src = el.source or ""
-        norm = PurePosixPath(src)
-        if not src or norm.is_absolute() or ".." in norm.parts or ":" in src:
-            raise _bad(path, f"{where}: source {src!r} is not a path inside the archive")
-        if src not in members:
-            raise _bad(path, f"{where}: its FMU {src!r} is missing from the archive")
-        components.append(el)
+    flat = _Flat(path, members)
+    flat.system(system, sys_el, ())
+    components = flat.components
     if not components:
-        raise _bad(path, f"{where_sys} has no components")
-    names = [c.name for c in components]
-    if len(set(names)) != len(names):
-        raise _bad(path, f"{where_sys}: two components share a name")
-    folder = _extract(path, [c.source for c in components])
+        raise _bad(path, f"System {system.name!r} has no components")
+    names = [n for n, _ in components]
+    folder = _extract(path, sorted({c.source for _, c in components}))
     mds = {}
-    for c in components:
+    for n, c in components:
         try:
-            mds[c.name] = read_model_description(str(folder / c.source), validate=False)
+            mds[n] = read_model_description(str(folder / c.source), validate=False)
         except Exception as e:
-            raise _bad(path, f"Component {c.name!r}: {c.source} is not a readable FMU: "
+            raise _bad(path, f"Component {flat.label[n]!r}: {c.source} is not a readable FMU: "
                              f"{str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
-    variables = {n: {v.name: v for v in md.modelVariables} for n, md in mds.items()}
-    sources = {c.name: c.source for c in components}
-
-    raw_connections = sys_el.findall("ssd:Connections/ssd:Connection", NS)
-    connections = []
-    for i, (c, raw) in enumerate(zip(system.connections, raw_connections)):
-        label = (f"Connection {c.startElement or '(system)'}.{c.startConnector} -> "
-                 f"{c.endElement or '(system)'}.{c.endConnector}")
-        if c.startElement is None or c.endElement is None:
-            raise _bad(path, f"{label}: connections to the system's own connectors are not supported")
-        for t in _TRANSFORMS:
-            if raw.find(f"ssc:{t}", NS) is not None or raw.find(f"ssd:{t}", NS) is not None:
-                raise _bad(path, f"{label}: unit conversion ({t}) is not supported")
-        for comp, var in ((c.startElement, c.startConnector), (c.endElement, c.endConnector)):
-            if comp not in variables:
-                raise _bad(path, f"{label}: no component {comp!r}")
-            if var not in variables[comp]:
-                raise _bad(path, f"{label}: component {comp!r} ({PurePosixPath(sources[comp]).name}) has no variable "
-                                 f"{var!r}")
-        connections.append(Connection(c.startElement, c.startConnector, c.endElement, c.endConnector))
-
+    units = _units(root, mds)
+    connections = flat.connections(mds, units)
     start_values: dict[str, dict] = {n: {} for n in names}
-    for name, value in _bindings(system, where_sys, path):
-        comp, dot, var = name.partition(".")
-        if not dot or comp not in start_values:
-            raise _bad(path, f"{where_sys}: bound parameter {name!r} names no component ({', '.join(names)})")
-        start_values[comp][var] = value
-    for c in components:
-        for name, value in _bindings(c, f"Component {c.name!r}", path):
-            start_values[c.name][name] = value
+    for n, var, value in flat.bindings:
+        start_values[n][var] = value
 
     start, stop, step = _experiment(root, sys_el, path, mds)
     start_ns, stop_ns, step_ns = to_ns(start, "startTime"), to_ns(stop, "stopTime"), to_ns(step, "stepSize")
     if stop_ns > start_ns and step_ns > 0:  # no partial last step, as for a single FMU
         stop_ns = start_ns + (stop_ns - start_ns) // step_ns * step_ns
-    plants = tuple(PlantSpec(c.name, str(folder / c.source), folder, start_values=start_values[c.name])
-                   for c in components)
+    plants = tuple(PlantSpec(n, str(folder / c.source), folder, start_values=start_values[n]) for n, c in components)
     sim = Simulation(start_ns, stop_ns, step_ns, None, names[0])
     return Scenario(ssd.name or path.stem, str(path), system.description or f"SSP system {system.name!r}", sim,
                     plants, tuple(connections))
@@ -387,8 +568,13 @@ def _ssd(scenario: Scenario, plants: dict, start_values: dict) -> str:
     if scenario.connections:
         lines.append("    <ssd:Connections>")
         for c in scenario.connections:
-            lines.append(f"      <ssd:Connection startElement={quoteattr(c.src)} startConnector={quoteattr(c.src_var)}"
-                         f" endElement={quoteattr(c.dst)} endConnector={quoteattr(c.dst_var)}/>")
+            head = (f"      <ssd:Connection startElement={quoteattr(c.src)} startConnector={quoteattr(c.src_var)}"
+                    f" endElement={quoteattr(c.dst)} endConnector={quoteattr(c.dst_var)}")
+            if c.converts:  # the scenario's factor / offset: SSP's LinearTransformation
+                lines.append(f'{head}><ssc:LinearTransformation factor="{c.factor!r}" offset="{c.offset!r}"/>'
+                             "</ssd:Connection>")
+            else:
+                lines.append(head + "/>")
         lines.append("    </ssd:Connections>")
     lines += ["  </ssd:System>",
               f'  <ssd:DefaultExperiment startTime="{to_s(sim.start_ns)!r}" stopTime="{to_s(sim.stop_ns)!r}">',

@@ -82,6 +82,8 @@ def refusal(session) -> str | None:
     """Why ``session`` (a :class:`cosim.master.Session`) cannot run on the compiled path; None if it can."""
     if session.loops:
         return "an algebraic loop is iterated (cosim.loops), in Python"
+    if session.converting:
+        return "a connection converts its value (factor, offset: a unit conversion), in Python"
     for plant in session.master.plants.values():
         if why := plant.native_refusal():
             return why
