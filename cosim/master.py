@@ -56,7 +56,7 @@ from typing import Mapping, Protocol, Sequence
 import numpy as np
 
 from base.clock import to_s
-from base.errors import FmulinkError, ScenarioError
+from base.errors import FmulinkError, ScenarioError, SimulationError
 
 from . import ordering, stepper
 from .loops import IteratedLoop
@@ -161,6 +161,19 @@ class Master:
             self.record = [(p, v) for p, plant in self.plants.items() for v in plant.recordable()]
         problems = []
         driven = {}
+        # a connection between FMI 3.0 clocks (output clock -> input clock): a tick activates its destination
+        self.clock_connections = [c for c in self.connections if _is_clock(self.plants, c.src, c.src_var)
+                                  or _is_clock(self.plants, c.dst, c.dst_var)]
+        for c in self.clock_connections:
+            label = f"connection {c.src}.{c.src_var} -> {c.dst}.{c.dst_var}"
+            for plant, var, causality in ((c.src, c.src_var, "output"), (c.dst, c.dst_var, "input")):
+                v = self.plants[plant].variables.get(var) if plant in self.plants else None
+                if v is None or v.type != "Clock" or v.causality != causality:
+                    problems.append(f"{label}: a clock connection joins an output clock to an input clock; "
+                                    f"{plant}.{var} is not an {causality} clock")
+                elif not self.plants[plant].event_mode:
+                    problems.append(f"{label}: plant {plant!r} has clocks but no event mode (hasEventMode)")
+        self.connections = [c for c in self.connections if c not in self.clock_connections]
         for c in self.connections:
             for plant, var, role in ((c.src, c.src_var, "source"), (c.dst, c.dst_var, "input")):
                 if plant not in self.plants:
@@ -260,6 +273,11 @@ class Master:
     def start(self, observers: Sequence[Observer] = ()) -> "Session":
         """Initialise every plant and the observers; the returned session steps one base step at a time."""
         return Session(self, list(observers))
+
+
+def _is_clock(plants, plant: str, var: str) -> bool:
+    v = plants[plant].variables.get(var) if plant in plants else None
+    return v is not None and v.type == "Clock"
 
 
 def copy_links(links) -> None:
@@ -385,10 +403,14 @@ class Session:
             r[ri] = y[yi]
         for o in observers:
             o.sample(self.t_ns, self.rec)
+        self.clock_into: dict[str, list[tuple[str, str, str]]] = {}  # destination -> (source, its clock, input clock)
+        for c in m.clock_connections:
+            self.clock_into.setdefault(c.dst, []).append((c.src, c.src_var, c.dst_var))
+        self.into = {n: [link_of[sd] for sd in pairs if sd[1] == n] for n in names}  # each plant's links
         self._due = False  # a step advanced but not yet sampled
         # the fast path: one plant stepping every base step, nothing to exchange or gather
         simple = len(self.schedule) == 1 and self.schedule[0][1] == 1 and not self.links and not self.gathers \
-            and not self.loops
+            and not self.loops and not m.clock_connections
         self._fast = self.schedule[0][0].fast_step() if simple else None
 
     @property
@@ -454,9 +476,37 @@ class Session:
                 ended = ended or e
         return ended
 
+    def _propagate_clocks(self, t: float) -> None:
+        """The output clocks that ticked in this step activate the input clocks connected to them, at the
+        step's end t: each destination, in the plan's order, takes its inputs (the clocked ones from its
+        sources' outputs after their events) and handles the event, its own ticks going on down the chain
+        (passes until nothing new ticks; a plant activated twice in one instant is a loop of clocks)."""
+        plants, order = self.master.plants, self.master.plan.order
+        fired: dict[str, set[str]] = {}
+        progress = True
+        while progress:
+            progress = False
+            for n in order:
+                fire = {dst_clock for src, src_clock, dst_clock in self.clock_into.get(n, ())
+                        if src_clock in plants[src].ticked} - fired.get(n, set())
+                if not fire:
+                    continue
+                if n in fired:
+                    raise SimulationError(f"plant {n!r}: its input clocks {sorted(fire)} were activated again at "
+                                          f"t = {t:.9g} s after its event there (a loop of clock connections)",
+                                          time_s=t)
+                copy_links(self.into[n])
+                plants[n].clock_event(t, sorted(fire))
+                fired[n] = fire
+                progress = True
+        for p in plants.values():
+            p.ticked.clear()
+
     def _close_step(self, k: int, t_ns: int, ended: Terminated | None) -> None:
         """Step k is done (``ended``: a plant asked to end the run in it): advance the clock, sample."""
         m = self.master
+        if self.clock_into and ended is None:
+            self._propagate_clocks((t_ns + m.step_ns) / 1e9)
         self.k = k + 1
         self.t_ns = m.start_ns + self.k * m.step_ns if ended is None else self._terminated(ended, t_ns)
         self._due = ended is None or ended.recorded

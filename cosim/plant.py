@@ -160,6 +160,15 @@ class Plant:
         self._initialized = False
         self._fmi3_end: float | None = None
         self._me: integrators.Integrator | None = None  # model exchange: the plant's integrator
+        cs = self.md.coSimulation
+        # FMI 3.0 co-simulation with event mode: the master enters event mode where the FMU asks (see step)
+        self.event_mode = bool(self.fmi3 and self.interface == "cs" and getattr(cs, "hasEventMode", False))
+        self._next_event: float | None = None  # event mode: the FMU's next time event
+        clocks = [v for v in self.md.modelVariables if v.type == "Clock"]
+        self.output_clocks = [v.name for v in clocks if v.causality == "output"]  # FMI 3.0 clocks (event mode)
+        self.input_clocks = [v.name for v in clocks if v.causality == "input"]
+        self.ticks: list[tuple[float, str]] = []  # (time, output clock) of every tick, in order
+        self.ticked: set[str] = set()  # the output clocks that ticked since the master last looked
 
     # ---- describing -------------------------------------------------------------------------
 
@@ -397,7 +406,10 @@ class Plant:
 
         kind = "CoSimulation" if self.interface == "cs" else "ModelExchange"
         try:
-            self._fmu.instantiate(logMessage=self._logger3)
+            if self.interface == "cs":
+                self._fmu.instantiate(logMessage=self._logger3, eventModeUsed=self.event_mode)
+            else:
+                self._fmu.instantiate(logMessage=self._logger3)
         except Exception:
             self._fmu.component = None
         if not self._fmu.component:
@@ -444,6 +456,7 @@ class Plant:
             raise FmuError(f"{self.path}: " + "; ".join(problems))
         p = "fmi3" if self.fmi3 else "fmi2"
         self._initialized = False
+        self.ticks, self.ticked = [], set()
         if self._fmu is None:
             self._load()
         else:
@@ -461,6 +474,9 @@ class Plant:
             self._call(fmu.enterInitializationMode, "fmi2EnterInitializationMode", start_time)
         self._push_inputs(start_time)
         self._call(fmu.exitInitializationMode, f"{p}ExitInitializationMode", start_time)
+        if self.event_mode:  # the initial event update, then step mode
+            self._initialized = True  # (a termination request now is the FMU's own, at the start)
+            self._event_update(start_time)
         self._time = start_time
         if self.interface == "me":
             self._me.start(start_time, stop_time)
@@ -544,7 +560,7 @@ class Plant:
         Same contract as :meth:`step` (push ``u``, step, read ``y``), minus per-call attribute lookups;
         valid until the next :meth:`bind`, :meth:`reset` or :meth:`close`.
         """
-        if self.interface != "cs" or not self._y_all_real:
+        if self.interface != "cs" or not self._y_all_real or self.event_mode:
             return self.step
         set_real, do_step, get_real, fail = self._set_real, self._do_step, self._get_real, self._fail
         step_failed = self._step_failed
@@ -579,6 +595,74 @@ class Plant:
         return step
 
     # ---- the compiled stepping path (cosim.stepper) ----------------------------------------
+
+    # ---- FMI 3.0 co-simulation in event mode ------------------------------------------------------
+
+    def _clocks_ticked(self, t: float) -> set[str]:
+        """The output clocks active now (fmi3GetClock; an FMU reports a tick in the event it happened)."""
+        if not self.output_clocks:
+            return set()
+        vrs = [self.variables[n].valueReference for n in self.output_clocks]
+        active = self._call(lambda: self._fmu.getClock(vrs), "fmi3GetClock", t)
+        return {n for n, a in zip(self.output_clocks, active) if a}
+
+    def clock_event(self, t: float, clocks: Sequence[str]) -> None:
+        """Event mode at communication point t for input clocks the master activates (a connected output
+        clock ticked): the inputs (``u``, the clocked ones included) set, the clocks set, the event update,
+        the outputs read; then step mode again."""
+        self._call(self._fmu.enterEventMode, "fmi3EnterEventMode", t)
+        self._push_inputs(t)
+        vrs = [self.variables[n].valueReference for n in clocks]
+        self._call(lambda: self._fmu.setClock(vrs, [True] * len(vrs)), "fmi3SetClock", t)
+        self._event_update(t)
+        self._pull_outputs(t)
+
+    def _event_update(self, t: float) -> None:
+        """Event mode at t: fmi3UpdateDiscreteStates until no new discrete states are needed (a termination
+        request ends the run there), the output clocks' ticks noted (asked on entering and after the update),
+        the next time event noted, then fmi3EnterStepMode."""
+        fmu = self._fmu
+        ticked = self._clocks_ticked(t)
+        more, self._next_event = True, None
+        while more:
+            try:
+                more, terminate, _, _, defined, next_time = fmu.updateDiscreteStates()
+            except Exception as e:
+                raise self._fail("fmi3UpdateDiscreteStates", getattr(e, "status", 3), t) from None
+            if terminate:
+                self._time = t
+                self._pull_outputs(t)
+                raise Terminated(self.name, self.path.name, t)
+            self._next_event = float(next_time) if defined else None
+        ticked |= self._clocks_ticked(t)
+        self.ticks.extend((t, n) for n in self.output_clocks if n in ticked)
+        self.ticked |= ticked
+        self._call(fmu.enterStepMode, "fmi3EnterStepMode", t)
+
+    def _event_step(self, t: float, h: float) -> None:
+        """One communication step of an event-mode FMU (FMI 3.0 co-simulation): doStep to the step's end, or to
+        the FMU's next time event inside the step when it can take a variable step (FMI 3.0: the importer
+        ends a step at nextEventTime), then event mode wherever doStep reports eventHandlingNeeded or a time
+        event is reached; the step goes on from there to its end."""
+        t_end = t + h
+        variable = bool(getattr(self.md.coSimulation, "canHandleVariableCommunicationStepSize", False))
+        while t < t_end and not math.isclose(t, t_end, rel_tol=1e-12, abs_tol=1e-15):
+            te = self._next_event
+            t_next = t_end
+            if variable and te is not None and t < te < t_end and not math.isclose(te, t_end, rel_tol=1e-12):
+                t_next = te
+            event, terminate, early, last = self._call(
+                lambda: self._fmu.doStep(currentCommunicationPoint=t, communicationStepSize=t_next - t),
+                "fmi3DoStep", t)
+            if terminate:
+                end = last if early else t_next
+                self._time = end
+                self._pull_outputs(end)
+                raise Terminated(self.name, self.path.name, end)
+            t = last if early and last < t_next else t_next
+            if event or (te is not None and (t >= te or math.isclose(t, te, rel_tol=1e-12))):
+                self._call(self._fmu.enterEventMode, "fmi3EnterEventMode", t)
+                self._event_update(t)
 
     # ---- rollback (cosim.loops) ----------------------------------------------------------------
 
@@ -623,6 +707,8 @@ class Plant:
 
     def native_refusal(self) -> str | None:
         """Why compiled code cannot step this plant through its C functions (None: it can)."""
+        if self.event_mode:
+            return f"plant {self.name!r} uses FMI 3.0 event mode (stepped in Python)"
         if self.interface != "cs":
             return f"plant {self.name!r} is model exchange (integrated in Python)"
         if self._fmu is None:
@@ -672,7 +758,9 @@ class Plant:
             st = self._set_real(c, self._u_vr, n, self._u_ptr)
             if st > 1:
                 raise self._fail("fmi2SetReal", st, t)
-        if self.interface == "cs":
+        if self.event_mode:
+            self._event_step(t, h)
+        elif self.interface == "cs":
             st = self._do_step(c, t, h, 0)
             if st > 1:
                 raise self._step_failed(st, t, h)
@@ -691,7 +779,9 @@ class Plant:
     def advance(self, t: float, h: float) -> None:
         """The first half of :meth:`step`: push ``u`` and step, leaving ``y`` unread (multi-rate plants)."""
         self._push_inputs(t)
-        if self.interface == "cs":
+        if self.event_mode:
+            self._event_step(t, h)
+        elif self.interface == "cs":
             st = self._do_step(self._c, t, h, 0)
             if st > 1:
                 raise self._step_failed(st, t, h)

@@ -147,6 +147,10 @@ def check(scenario: Scenario, plants: dict[str, Plant]) -> None:
             problems.setdefault(plant, {}).setdefault(var, (p, []))[1].append(key)
 
     for i, c in enumerate(scenario.connections):
+        clocks = [getattr(plants[p].variables.get(v), "type", None) == "Clock" for p, v in
+                  ((c.src, c.src_var), (c.dst, c.dst_var)) if p in plants]
+        if any(clocks):
+            continue  # a clock connection: the master checks both ends (cosim.master)
         need(c.src, c.src_var, "source", f"connections[{i}].from")
         need(c.dst, c.dst_var, "input", f"connections[{i}].to")
     for i, e in enumerate(scenario.events):
@@ -298,6 +302,10 @@ def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | No
                            stepping_reason=result.stepping_reason)
             if result.loops and "coupling" in summary:
                 summary["coupling"]["iterations"] = result.loops
+        ticks = sorted((round(t * 1e9), f"{n}.{clock}") for n, p in plants.items() for t, clock in getattr(p, "ticks", ()))
+        if started and ticks:  # FMI 3.0 output clocks: every tick, beside the recording
+            _write(folder / "clocks.csv", '"time","clock"\n' + "".join(f"{t / 1e9!r},{c}\n" for t, c in ticks))
+            summary["clocks"] = {c: sum(1 for _, k in ticks if k == c) for c in dict.fromkeys(c for _, c in ticks)}
         summary["wall_s"] = round(time.perf_counter() - wall0, 6)
         if started and scenario.expect:
             try:

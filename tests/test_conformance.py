@@ -211,3 +211,78 @@ def test_termination_in_a_system_ends_the_run_after_the_others_step(c_fmu):
     r = rec.result()
     assert r["time"][-1] == pytest.approx(0.3) and len(r) == 4
     assert r["early.h"][-1] == r["late.h"][-1]  # the same FMU and inputs: both stepped to 0.3 s
+
+
+def test_fmi3_event_mode_is_entered_where_the_fmu_asks(cli, tmp_path, c_fmu):
+    """An FMI 3.0 co-simulation FMU with event mode (tests/fmus/ticker3.c: a time event every 0.1 s on
+    the 0.01 s grid): run as FMPy runs it with use_event_mode=True (FMPy also records a row after each
+    event), the same values at fmulink's output times; the run steps in Python, saying why."""
+    fmu = c_fmu("ticker3", fmi3=True)
+    proc = cli("run", "--plant", str(fmu), "--out", str(tmp_path / "r"), "--json")
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert "event mode" in summary["stepping_reason"]
+    ours = read_csv(summary["results"])
+    ref = on_grid(fmpy.simulate_fmu(str(fmu), use_event_mode=True), ours["time"])
+    assert differences(ours, ref, RTOL, ATOL) == []
+    assert ours["n"][-1] == 10
+
+
+def test_fmi3_event_mode_steps_end_at_the_fmus_time_events(c_fmu):
+    """Ticks off the grid (every 0.125 s on a 0.01 s grid): the master ends a step at the FMU's next time
+    event (FMI 3.0: nextEventTime), so each tick is handled at its own time, as the standard specifies
+    (FMPy handles it at the next grid point), and the grid is recorded as before."""
+    from cosim.master import Master
+    from cosim.observers import MemoryRecorder
+    from cosim.plant import Plant
+
+    plant = Plant(c_fmu("ticker3", fmi3=True), name="t")
+    rec = MemoryRecorder()
+    try:
+        Master(plants={"t": plant}, start_ns=0, stop_ns=10**9, step_ns=10**7, start_values={"t": {"period": 0.125}},
+               record=[("t", "n"), ("t", "t_tick")]).run([rec])
+    finally:
+        plant.close()
+    t = np.array(rec.times) / 1e9
+    n, t_tick = rec.values[:, 0], rec.values[:, 1]
+    assert np.array_equal(n, np.floor(t / 0.125 + 1e-9))  # each tick counted from its own time on
+    ticked = n > 0
+    assert np.allclose(t_tick[ticked], n[ticked] * 0.125, rtol=0, atol=1e-12)  # handled at 0.125, 0.25, ...
+
+
+def test_fmi3_clocks_an_output_clock_activates_a_connected_input_clock(cli, tmp_path, c_fmu):
+    """tests/fmus/clocks3.c twice: a's output clock ticks every 0.1 s (a periodic time event, its
+    clocked `count` incremented in that event); connected to b's triggered input clock, each tick
+    activates b in the same instant, after a's event, so b's clocked `held` samples a's new count
+    (FMI 3.0 co-simulation, clocks in event mode; FMPy does not simulate clocks). The ticks are
+    recorded in clocks.csv and counted in summary.json."""
+    fmu = c_fmu("clocks3", fmi3=True)
+    f = tmp_path / "clocks.toml"
+    f.write_text(f'[simulation]\nstop_time = 1.0\nstep = 0.01\nplant = "a"\n[plants.a]\nfmu = "{fmu}"\n'
+                 f'[plants.b]\nfmu = "{fmu}"\nstart_values = {{ period = 0.37 }}\n'
+                 '[[connections]]\nfrom = "a.out_tick"\nto = "b.in_tick"\n'
+                 '[[connections]]\nfrom = "a.count"\nto = "b.u"\n'
+                 '[output]\nrecord = ["a.count", "b.held", "b.activations"]\n')
+    proc = cli("run", str(f), "--out", str(tmp_path / "r"), "--json")
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    rows = read_csv(summary["results"])
+    assert np.array_equal(rows["b.held"], rows["a.count"])  # sampled at every tick, in the tick's instant
+    assert np.array_equal(rows["b.activations"], rows["a.count"]) and rows["a.count"][-1] == 10
+    assert np.array_equal(rows["a.count"], np.floor(rows["time"] * 10 + 1e-9))
+    assert summary["clocks"] == {"a.out_tick": 10, "b.out_tick": 2}  # b's own clock: 0.37 and 0.74 s
+    ticks = (tmp_path / "r" / "clocks.csv").read_text().splitlines()
+    assert ticks[0] == '"time","clock"' and ticks[1] == "0.1,a.out_tick" and "0.37,b.out_tick" in ticks
+
+
+def test_a_clock_connection_must_join_clocks(tmp_path, c_fmu):
+    from base.errors import ScenarioError
+    from cosim.master import Connection, Master
+    from cosim.plant import Plant
+
+    fmu = c_fmu("clocks3", fmi3=True)
+    plants = {"a": Plant(fmu, name="a"), "b": Plant(fmu, name="b")}
+    with pytest.raises(ScenarioError, match=r"connection a\.out_tick -> b\.u: a clock connection joins an output "
+                                            r"clock to an input clock; b\.u is not an input clock"):
+        Master(plants=plants, start_ns=0, stop_ns=10**9, step_ns=10**7, connections=[Connection("a", "out_tick",
+                                                                                                 "b", "u")])

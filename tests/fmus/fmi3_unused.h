@@ -32,8 +32,10 @@ fmi3Status fmi3GetBinary(fmi3Instance c, const fmi3ValueReference vr[], size_t n
                          size_t nv) { return nvr ? fmi3Error : fmi3OK; }
 fmi3Status fmi3SetBinary(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const size_t s[],
                          const fmi3Binary v[], size_t nv) { return nvr ? fmi3Error : fmi3OK; }
+#ifndef FMI3_TEST_HAS_CLOCKS /* a test FMU with clocks defines these itself */
 fmi3Status fmi3GetClock(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3Clock v[]) { return fmi3Error; }
 fmi3Status fmi3SetClock(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const fmi3Clock v[]) { return fmi3Error; }
+#endif
 fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance c, fmi3ValueReference vr, size_t *n) { return fmi3Error; }
 fmi3Status fmi3GetVariableDependencies(fmi3Instance c, fmi3ValueReference d, size_t a[], fmi3ValueReference b[],
                                        size_t e[], fmi3DependencyKind k[], size_t n) { return fmi3Error; }
