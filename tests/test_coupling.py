@@ -234,3 +234,22 @@ def test_an_isolated_plant_cannot_sit_in_an_iterated_loop(gain):
         Master(plants=plants, start_ns=0, stop_ns=S, step_ns=S // 10, connections=conns, loops="iterate")
     for p in plants.values():
         p.close()
+
+
+def test_gauss_seidel_with_multi_rate_plants_and_events_is_the_same_on_both_paths(gain, lag):
+    """A chain gain -> lag (every 2) -> gain with a timed event: the compiled path steps it bit for bit as the
+    Python loop, under Gauss-Seidel as under Jacobi."""
+    runs = {}
+    for algorithm in ("jacobi", "gauss-seidel"):
+        for stepping in ("python", "compiled"):
+            plants = {"a": Plant(gain, name="a"), "l": Plant(lag, name="l"), "c": Plant(gain, name="c")}
+            result, rec = run(plants, start_ns=0, stop_ns=S // 2, step_ns=S // 100, every={"l": 2},
+                              connections=[Connection("a", "y", "l", "u"), Connection("l", "y", "c", "u")],
+                              start_values={"a": {"k": 2.0}, "c": {"k": -1.0, "b": 0.5}},
+                              events=[Event(S // 10, "a", "u", 1.0), Event(S // 4, "a", "u", -0.5)],
+                              record=[("a", "y"), ("l", "y"), ("c", "y")], algorithm=algorithm, stepping=stepping)
+            assert result.stepping == stepping
+            runs[algorithm, stepping] = rec.values
+    for algorithm in ("jacobi", "gauss-seidel"):
+        assert runs[algorithm, "python"].tobytes() == runs[algorithm, "compiled"].tobytes()
+    assert not np.array_equal(runs["jacobi", "python"], runs["gauss-seidel", "python"])
