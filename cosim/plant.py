@@ -167,6 +167,10 @@ class Plant:
         clocks = [v for v in self.md.modelVariables if v.type == "Clock"]
         self.output_clocks = [v.name for v in clocks if v.causality == "output"]  # FMI 3.0 clocks (event mode)
         self.input_clocks = [v.name for v in clocks if v.causality == "input"]
+        # time-based input clocks the importer schedules: periodic with a constant or fixed interval
+        self.timed_clocks = [v.name for v in clocks if v.causality == "input"
+                             and v.intervalVariability in ("constant", "fixed")]
+        self._clock_next: dict[str, list[float]] = {}  # timed clock -> [interval, next activation]
         self.ticks: list[tuple[float, str]] = []  # (time, output clock) of every tick, in order
         self.ticked: set[str] = set()  # the output clocks that ticked since the master last looked
 
@@ -456,7 +460,7 @@ class Plant:
             raise FmuError(f"{self.path}: " + "; ".join(problems))
         p = "fmi3" if self.fmi3 else "fmi2"
         self._initialized = False
-        self.ticks, self.ticked = [], set()
+        self.ticks, self.ticked, self._clock_next = [], set(), {}
         if self._fmu is None:
             self._load()
         else:
@@ -473,10 +477,12 @@ class Plant:
         else:
             self._call(fmu.enterInitializationMode, "fmi2EnterInitializationMode", start_time)
         self._push_inputs(start_time)
+        if self.event_mode and self.timed_clocks:
+            self._schedule_clocks(start_time)
         self._call(fmu.exitInitializationMode, f"{p}ExitInitializationMode", start_time)
-        if self.event_mode:  # the initial event update, then step mode
+        if self.event_mode:  # the initial event update (with the timed clocks due at the start), then step mode
             self._initialized = True  # (a termination request now is the FMU's own, at the start)
-            self._event_update(start_time)
+            self._event_update(start_time, self._clocks_due(start_time))
         self._time = start_time
         if self.interface == "me":
             self._me.start(start_time, stop_time)
@@ -606,23 +612,51 @@ class Plant:
         active = self._call(lambda: self._fmu.getClock(vrs), "fmi3GetClock", t)
         return {n for n, a in zip(self.output_clocks, active) if a}
 
+    def _schedule_clocks(self, t0: float) -> None:
+        """The timed input clocks' intervals and shifts (fmi3GetIntervalDecimal / fmi3GetShiftDecimal, in
+        initialisation mode): clock k is due at t0 + shift + n * interval."""
+        from ctypes import c_int
+
+        n = len(self.timed_clocks)
+        vrs = (c_uint * n)(*[self.variables[c].valueReference for c in self.timed_clocks])
+        intervals, shifts, qualifiers = (c_double * n)(), (c_double * n)(), (c_int * n)()
+        dll = self._fmu.dll
+        for call, args in (("fmi3GetIntervalDecimal", (intervals, qualifiers)), ("fmi3GetShiftDecimal", (shifts,))):
+            if (st := getattr(dll, call)(self._c, vrs, n, *args)) > 1:
+                raise self._fail(call, st, t0)
+        for c, interval, shift in zip(self.timed_clocks, intervals, shifts):
+            if not (interval > 0 and math.isfinite(interval)):
+                raise self._fail("fmi3GetIntervalDecimal", 3, t0)
+            self._clock_next[c] = [interval, t0 + shift]
+
+    def _clocks_due(self, t: float) -> list[str]:
+        """The timed input clocks due at t (their next activation moved on by their interval)."""
+        due = []
+        for c, plan in self._clock_next.items():
+            if plan[1] <= t or math.isclose(plan[1], t, rel_tol=1e-12, abs_tol=1e-15):
+                due.append(c)
+                plan[1] += plan[0]
+        return due
+
     def clock_event(self, t: float, clocks: Sequence[str]) -> None:
         """Event mode at communication point t for input clocks the master activates (a connected output
         clock ticked): the inputs (``u``, the clocked ones included) set, the clocks set, the event update,
         the outputs read; then step mode again."""
         self._call(self._fmu.enterEventMode, "fmi3EnterEventMode", t)
         self._push_inputs(t)
-        vrs = [self.variables[n].valueReference for n in clocks]
-        self._call(lambda: self._fmu.setClock(vrs, [True] * len(vrs)), "fmi3SetClock", t)
-        self._event_update(t)
+        self._event_update(t, list(clocks) + self._clocks_due(t))
         self._pull_outputs(t)
 
-    def _event_update(self, t: float) -> None:
-        """Event mode at t: fmi3UpdateDiscreteStates until no new discrete states are needed (a termination
-        request ends the run there), the output clocks' ticks noted (asked on entering and after the update),
-        the next time event noted, then fmi3EnterStepMode."""
+    def _event_update(self, t: float, activate: Sequence[str] = ()) -> None:
+        """Event mode at t: the input clocks ``activate`` set (fmi3SetClock), fmi3UpdateDiscreteStates until no
+        new discrete states are needed (a termination request ends the run there), the output clocks' ticks
+        noted (asked on entering and after the update), the next time event noted, then fmi3EnterStepMode."""
         fmu = self._fmu
         ticked = self._clocks_ticked(t)
+        if activate:
+            vrs = [self.variables[n].valueReference for n in activate]
+            self._call(lambda: fmu.setClock(vrs, [True] * len(vrs)), "fmi3SetClock", t)
+            self.ticks.extend((t, n) for n in activate if n in self._clock_next)  # the timed clocks' activations
         more, self._next_event = True, None
         while more:
             try:
@@ -648,6 +682,9 @@ class Plant:
         variable = bool(getattr(self.md.coSimulation, "canHandleVariableCommunicationStepSize", False))
         while t < t_end and not math.isclose(t, t_end, rel_tol=1e-12, abs_tol=1e-15):
             te = self._next_event
+            if self._clock_next:  # a timed input clock's activation is a time event of the importer's
+                tc = min(plan[1] for plan in self._clock_next.values())
+                te = tc if te is None else min(te, tc)
             t_next = t_end
             if variable and te is not None and t < te < t_end and not math.isclose(te, t_end, rel_tol=1e-12):
                 t_next = te
@@ -662,7 +699,7 @@ class Plant:
             t = last if early and last < t_next else t_next
             if event or (te is not None and (t >= te or math.isclose(t, te, rel_tol=1e-12))):
                 self._call(self._fmu.enterEventMode, "fmi3EnterEventMode", t)
-                self._event_update(t)
+                self._event_update(t, self._clocks_due(t))
 
     # ---- rollback (cosim.loops) ----------------------------------------------------------------
 

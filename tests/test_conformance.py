@@ -253,16 +253,17 @@ def test_fmi3_event_mode_steps_end_at_the_fmus_time_events(c_fmu):
 def test_fmi3_clocks_an_output_clock_activates_a_connected_input_clock(cli, tmp_path, c_fmu):
     """tests/fmus/clocks3.c twice: a's output clock ticks every 0.1 s (a periodic time event, its
     clocked `count` incremented in that event); connected to b's triggered input clock, each tick
-    activates b in the same instant, after a's event, so b's clocked `held` samples a's new count
-    (FMI 3.0 co-simulation, clocks in event mode; FMPy does not simulate clocks). The ticks are
-    recorded in clocks.csv and counted in summary.json."""
+    activates b in the same instant, after a's event, so b's clocked `held` samples a's new count;
+    the time-based input clock p_tick (constant interval) is scheduled by the master from the FMU's
+    interval and shift (FMI 3.0 co-simulation, clocks in event mode; FMPy does not simulate clocks).
+    The ticks and activations are recorded in clocks.csv and counted in summary.json."""
     fmu = c_fmu("clocks3", fmi3=True)
     f = tmp_path / "clocks.toml"
     f.write_text(f'[simulation]\nstop_time = 1.0\nstep = 0.01\nplant = "a"\n[plants.a]\nfmu = "{fmu}"\n'
                  f'[plants.b]\nfmu = "{fmu}"\nstart_values = {{ period = 0.37 }}\n'
                  '[[connections]]\nfrom = "a.out_tick"\nto = "b.in_tick"\n'
                  '[[connections]]\nfrom = "a.count"\nto = "b.u"\n'
-                 '[output]\nrecord = ["a.count", "b.held", "b.activations"]\n')
+                 '[output]\nrecord = ["a.count", "b.held", "b.activations", "a.p_count", "a.p_time"]\n')
     proc = cli("run", str(f), "--out", str(tmp_path / "r"), "--json")
     assert proc.returncode == 0, proc.stderr
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())
@@ -270,9 +271,14 @@ def test_fmi3_clocks_an_output_clock_activates_a_connected_input_clock(cli, tmp_
     assert np.array_equal(rows["b.held"], rows["a.count"])  # sampled at every tick, in the tick's instant
     assert np.array_equal(rows["b.activations"], rows["a.count"]) and rows["a.count"][-1] == 10
     assert np.array_equal(rows["a.count"], np.floor(rows["time"] * 10 + 1e-9))
-    assert summary["clocks"] == {"a.out_tick": 10, "b.out_tick": 2}  # b's own clock: 0.37 and 0.74 s
+    assert np.array_equal(rows["a.p_count"], np.floor(rows["time"] * 4 + 1e-9) + 1)  # at 0, 0.25, ... (each its own)
+    assert np.allclose(rows["a.p_time"], (rows["a.p_count"] - 1) * 0.25, rtol=0, atol=1e-12)
+    # b's own output clock: 0.37 and 0.74 s; the periodic input clock p_tick (constant interval 0.25 s, from the
+    # FMU's fmi3GetIntervalDecimal) scheduled by the master in both: 0, 0.25, 0.5, 0.75, 1.0
+    assert summary["clocks"] == {"a.p_tick": 5, "b.p_tick": 5, "a.out_tick": 10, "b.out_tick": 2}
     ticks = (tmp_path / "r" / "clocks.csv").read_text().splitlines()
-    assert ticks[0] == '"time","clock"' and ticks[1] == "0.1,a.out_tick" and "0.37,b.out_tick" in ticks
+    assert ticks[0] == '"time","clock"' and ticks[1] == "0.0,a.p_tick" and "0.1,a.out_tick" in ticks
+    assert "0.37,b.out_tick" in ticks and "0.75,b.p_tick" in ticks
 
 
 def test_a_clock_connection_must_join_clocks(tmp_path, c_fmu):

@@ -8,8 +8,12 @@
  *   in_tick  (input clock, triggered): when the importer activates it (fmi3SetClock in event mode),
  *            fmi3UpdateDiscreteStates samples the input u into `held` (clocked by in_tick) and counts
  *            `activations`.
+ *   p_tick   (input clock, time-based, constant interval 0.25 s from the start): the importer schedules
+ *            it from fmi3GetIntervalDecimal / fmi3GetShiftDecimal; each activation counts `p_count`
+ *            and notes its time in `p_time`.
  *
- * Value references: 0 time, 1 period, 2 out_tick, 3 count, 4 in_tick, 5 u, 6 held, 7 activations.
+ * Value references: 0 time, 1 period, 2 out_tick, 3 count, 4 in_tick, 5 u, 6 held, 7 activations, 8 p_tick,
+ * 9 p_count, 10 p_time.
  */
 #include <stdlib.h>
 
@@ -20,8 +24,8 @@
 #define EPS 1e-12
 
 typedef struct {
-    double time, period, next, count, u, held, activations;
-    int out_active, in_active;
+    double time, period, next, count, u, held, activations, p_count, p_time;
+    int out_active, in_active, p_active;
 } K;
 
 fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String token, fmi3String res, fmi3Boolean vis,
@@ -73,6 +77,9 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance c, fmi3Boolean *need, fmi3Boole
         k->count += 1;
         while (k->next <= k->time + EPS) k->next += k->period;
     }
+    if (k->p_active) { /* the time-based input clock */
+        k->p_count += 1, k->p_time = k->time, k->p_active = 0;
+    }
     if (k->in_active) { /* the input clock, activated by the importer: its partition runs */
         k->held = k->u;
         k->activations += 1;
@@ -93,8 +100,24 @@ fmi3Status fmi3GetClock(fmi3Instance c, const fmi3ValueReference vr[], size_t nv
 fmi3Status fmi3SetClock(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const fmi3Clock v[]) {
     K *k = c;
     for (size_t i = 0; i < nvr; i++) {
-        if (vr[i] != 4) return fmi3Error;
-        if (v[i]) k->in_active = 1;
+        if (vr[i] == 4 && v[i]) k->in_active = 1;
+        else if (vr[i] == 8 && v[i]) k->p_active = 1;
+        else if (vr[i] != 4 && vr[i] != 8) return fmi3Error;
+    }
+    return fmi3OK;
+}
+fmi3Status fmi3GetIntervalDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t n, fmi3Float64 i[],
+                                  fmi3IntervalQualifier q[]) {
+    for (size_t j = 0; j < n; j++) {
+        if (vr[j] != 8) return fmi3Error;
+        i[j] = 0.25, q[j] = fmi3IntervalChanged;
+    }
+    return fmi3OK;
+}
+fmi3Status fmi3GetShiftDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t n, fmi3Float64 s[]) {
+    for (size_t j = 0; j < n; j++) {
+        if (vr[j] != 8) return fmi3Error;
+        s[j] = 0.0;
     }
     return fmi3OK;
 }
@@ -108,6 +131,8 @@ fmi3Status fmi3GetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t 
         case 5: v[i] = k->u; break;
         case 6: v[i] = k->held; break;
         case 7: v[i] = k->activations; break;
+        case 9: v[i] = k->p_count; break;
+        case 10: v[i] = k->p_time; break;
         default: return fmi3Error;
         }
     }

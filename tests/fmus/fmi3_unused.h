@@ -53,11 +53,15 @@ fmi3Status fmi3GetAdjointDerivative(fmi3Instance c, const fmi3ValueReference u[]
                                     fmi3Float64 o[], size_t no) { return fmi3Error; }
 fmi3Status fmi3EnterConfigurationMode(fmi3Instance c) { return fmi3Error; }
 fmi3Status fmi3ExitConfigurationMode(fmi3Instance c) { return fmi3Error; }
+#ifndef FMI3_TEST_HAS_CLOCKS
 fmi3Status fmi3GetIntervalDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t n, fmi3Float64 i[],
                                   fmi3IntervalQualifier q[]) { return fmi3Error; }
+#endif
 fmi3Status fmi3GetIntervalFraction(fmi3Instance c, const fmi3ValueReference vr[], size_t n, fmi3UInt64 a[],
                                    fmi3UInt64 b[], fmi3IntervalQualifier q[]) { return fmi3Error; }
+#ifndef FMI3_TEST_HAS_CLOCKS
 fmi3Status fmi3GetShiftDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t n, fmi3Float64 s[]) { return fmi3Error; }
+#endif
 fmi3Status fmi3GetShiftFraction(fmi3Instance c, const fmi3ValueReference vr[], size_t n, fmi3UInt64 a[],
                                 fmi3UInt64 b[]) { return fmi3Error; }
 fmi3Status fmi3SetIntervalDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t n, const fmi3Float64 i[]) {
