@@ -163,6 +163,7 @@ class Plant:
         cs = self.md.coSimulation
         # FMI 3.0 co-simulation with event mode: the master enters event mode where the FMU asks (see step)
         self.event_mode = bool(self.fmi3 and self.interface == "cs" and getattr(cs, "hasEventMode", False))
+        self.event_mode_refused: str | None = None  # why an FMU that declares event mode was stepped without it
         self._next_event: float | None = None  # event mode: the FMU's next time event
         clocks = [v for v in self.md.modelVariables if v.type == "Clock"]
         self.output_clocks = [v.name for v in clocks if v.causality == "output"]  # FMI 3.0 clocks (event mode)
@@ -416,6 +417,15 @@ class Plant:
                 self._fmu.instantiate(logMessage=self._logger3)
         except Exception:
             self._fmu.component = None
+        if not self._fmu.component and self.event_mode and not (self.output_clocks or self.input_clocks):
+            # it declares hasEventMode but refuses it (the Reference FMUs' Roberts does): stepped without, as
+            # fmpy.simulate_fmu steps every FMU by default; an FMU with clocks needs event mode
+            self.event_mode = False
+            self.event_mode_refused = self._log[-1] if self._log else "fmi3InstantiateCoSimulation failed"
+            try:
+                self._fmu.instantiate(logMessage=self._logger3)
+            except Exception:
+                self._fmu.component = None
         if not self._fmu.component:
             raise FmuError(f"{self.path}: fmi3Instantiate{kind} failed"
                            + (f": {self._log[-1]}" if self._log else "")) from None

@@ -302,6 +302,9 @@ def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | No
                            stepping_reason=result.stepping_reason)
             if result.loops and "coupling" in summary:
                 summary["coupling"]["iterations"] = result.loops
+        refused = {n: p.event_mode_refused for n, p in plants.items() if getattr(p, "event_mode_refused", None)}
+        if refused:  # FMUs that declare event mode and refused it: stepped without, as FMPy steps them
+            summary["event_mode_refused"] = refused
         ticks = sorted((round(t * 1e9), f"{n}.{clock}") for n, p in plants.items() for t, clock in getattr(p, "ticks", ()))
         if started and ticks:  # FMI 3.0 output clocks: every tick, beside the recording
             _write(folder / "clocks.csv", '"time","clock"\n' + "".join(f"{t / 1e9!r},{c}\n" for t, c in ticks))

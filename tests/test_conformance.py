@@ -292,3 +292,17 @@ def test_a_clock_connection_must_join_clocks(tmp_path, c_fmu):
                                             r"clock to an input clock; b\.u is not an input clock"):
         Master(plants=plants, start_ns=0, stop_ns=10**9, step_ns=10**7, connections=[Connection("a", "out_tick",
                                                                                                  "b", "u")])
+
+
+def test_an_fmu_that_declares_event_mode_and_refuses_it_is_stepped_without(cli, tmp_path, c_fmu):
+    """hasEventMode="true" but fmi3InstantiateCoSimulation fails with eventModeUsed (the Reference FMUs'
+    Roberts does this): instantiated again without event mode, as fmpy.simulate_fmu steps it by default, the
+    same values as FMPy's, and the summary says why."""
+    fmu = c_fmu("ticker3", fmi3=True, resources={"refuse_event_mode": ""})
+    proc = cli("run", "--plant", str(fmu), "--out", str(tmp_path / "r"), "--json")
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert summary["event_mode_refused"] == {"plant": "[Error] Event Mode is not supported."}
+    assert summary["stepping"] == "compiled"
+    ours = read_csv(summary["results"])
+    assert differences(ours, fmpy.simulate_fmu(str(fmu)), RTOL, ATOL) == []

@@ -5,9 +5,12 @@
  * tick and the tick is counted in fmi3UpdateDiscreteStates, which announces the next one as
  * nextEventTime: a master that ends its steps at nextEventTime (as FMI 3.0 asks) handles each tick at its
  * own time; one that handles events at its grid sees them at the end of the step that crossed them.
- * Without event mode the FMU counts ticks inside doStep, at their own times.
+ * Without event mode the FMU counts ticks inside doStep, at their own times. With a file
+ * resources/refuse_event_mode it refuses to be instantiated with event mode (as the Reference FMUs'
+ * Roberts does, though it declares hasEventMode).
  * Value references: 0 time, 1 period, 2 n, 3 t_tick.
  */
+#include <stdio.h>
 #include <stdlib.h>
 
 #include "fmi3Functions.h"
@@ -24,6 +27,16 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String token, fmi3
                                          fmi3Boolean logging, fmi3Boolean eventMode, fmi3Boolean early,
                                          const fmi3ValueReference req[], size_t nreq, fmi3InstanceEnvironment env,
                                          fmi3LogMessageCallback log, fmi3IntermediateUpdateCallback upd) {
+    char path[4096];
+    snprintf(path, sizeof path, "%srefuse_event_mode", res ? res : "");
+    FILE *f = fopen(path, "r");
+    if (f) {
+        fclose(f);
+        if (eventMode) {
+            if (log) log(env, fmi3Error, "logStatusError", "Event Mode is not supported.");
+            return NULL;
+        }
+    }
     T *p = calloc(1, sizeof(T));
     if (!p) return NULL;
     p->event_mode = eventMode, p->period = 0.1;
