@@ -147,9 +147,10 @@ def plan(plants: Mapping, connections: Sequence, algorithm: str = "jacobi") -> P
             succ.setdefault(c.src, []).append(c.dst)
     comps = _components(names, succ)[::-1]  # topological order of the condensation...
     comps = _stable(comps, succ, names)  # ...with declaration order between independent components
+    at = {n: i for i, n in enumerate(names)}
     if algorithm == "jacobi":
         return Plan(algorithm, tuple(names), tuple(connections), loops,
-                    tuple(tuple(n for n in names if n in c) for c in comps))
+                    tuple(tuple(sorted(c, key=at.__getitem__)) for c in comps))
     deps = {n: direct_dependencies(p) for n, p in plants.items()}
     connected_out = {(c.src, c.src_var) for c in connections}
 
@@ -158,35 +159,44 @@ def plan(plants: Mapping, connections: Sequence, algorithm: str = "jacobi") -> P
 
     order: list[str] = []
     for comp in comps:
-        left = [n for n in names if n in comp]
+        left = sorted(comp, key=at.__getitem__)
         while left:
             def cost(n: str) -> tuple[int, int, int]:
                 into = [c for c in connections if c.dst == n and c.src in left and c.src != n]
                 hard = sum(feedthrough(n, c.dst_var) for c in into)
-                return hard, len(into) - hard, names.index(n)
+                return hard, len(into) - hard, at[n]
             best = min(left, key=cost)
             order.append(best)
             left.remove(best)
     pos = {n: i for i, n in enumerate(order)}
     delayed = tuple(c for c in connections if pos[c.dst] <= pos[c.src])
-    groups = tuple(tuple(n for n in order if n in c) for c in comps)
+    groups = tuple(tuple(sorted(c, key=pos.__getitem__)) for c in comps)
     return Plan(algorithm, tuple(order), delayed, loops, groups)
 
 
 def _stable(comps: list[list[str]], succ: Mapping, names: list[str]) -> list[list[str]]:
-    """``comps`` in a topological order that takes, at each point, the ready component declared first."""
+    """``comps`` in a topological order that takes, at each point, the ready component declared first
+    (Kahn's algorithm with a heap: a fleet of a thousand unconnected plants orders in linear time)."""
+    import heapq
+
+    at = {n: i for i, n in enumerate(names)}
     of = {n: i for i, comp in enumerate(comps) for n in comp}
-    preds = {i: set() for i in range(len(comps))}
+    waiting = [0] * len(comps)
+    after: list[set[int]] = [set() for _ in comps]
     for a, bs in succ.items():
         for b in bs:
-            if of[a] != of[b]:
-                preds[of[b]].add(of[a])
-    first = {i: min(names.index(n) for n in comp) for i, comp in enumerate(comps)}
-    done: set[int] = set()
+            if of[a] != of[b] and of[b] not in after[of[a]]:
+                after[of[a]].add(of[b])
+                waiting[of[b]] += 1
+    first = [min(at[n] for n in comp) for comp in comps]
+    ready = [(first[i], i) for i in range(len(comps)) if waiting[i] == 0]
+    heapq.heapify(ready)
     out = []
-    while len(out) < len(comps):
-        ready = [i for i in range(len(comps)) if i not in done and preds[i] <= done]
-        i = min(ready, key=first.__getitem__)
-        done.add(i)
+    while ready:
+        _, i = heapq.heappop(ready)
         out.append(comps[i])
+        for j in after[i]:
+            waiting[j] -= 1
+            if waiting[j] == 0:
+                heapq.heappush(ready, (first[j], j))
     return out

@@ -18,6 +18,8 @@
 #include <stdlib.h>
 
 #define FMI3_TEST_HAS_CLOCKS
+#define FMI3_TEST_FLOAT64_ONLY
+#define FMI3_TEST_CO_SIMULATION_ONLY
 #include "fmi3Functions.h"
 #include "fmi3_unused.h"
 
@@ -36,10 +38,6 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String token, fmi3
     K *k = calloc(1, sizeof(K));
     if (k) k->period = 0.1;
     return k;
-}
-fmi3Instance fmi3InstantiateModelExchange(fmi3String name, fmi3String token, fmi3String res, fmi3Boolean vis,
-                                          fmi3Boolean logging, fmi3InstanceEnvironment env, fmi3LogMessageCallback log) {
-    return NULL;
 }
 void fmi3FreeInstance(fmi3Instance c) { free(c); }
 fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean td, fmi3Float64 tol, fmi3Float64 t0, fmi3Boolean sd,
@@ -147,25 +145,3 @@ fmi3Status fmi3SetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t 
     }
     return fmi3OK;
 }
-NO_GET(fmi3GetFloat32, fmi3Float32)
-NO_GET(fmi3GetInt8, fmi3Int8)
-NO_GET(fmi3GetUInt8, fmi3UInt8)
-NO_GET(fmi3GetInt16, fmi3Int16)
-NO_GET(fmi3GetUInt16, fmi3UInt16)
-NO_GET(fmi3GetInt32, fmi3Int32)
-NO_GET(fmi3GetUInt32, fmi3UInt32)
-NO_GET(fmi3GetInt64, fmi3Int64)
-NO_GET(fmi3GetUInt64, fmi3UInt64)
-NO_GET(fmi3GetBoolean, fmi3Boolean)
-fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance c) { return fmi3Error; }
-fmi3Status fmi3CompletedIntegratorStep(fmi3Instance c, fmi3Boolean no, fmi3Boolean *enter, fmi3Boolean *term) {
-    return fmi3Error;
-}
-fmi3Status fmi3SetTime(fmi3Instance c, fmi3Float64 t) { return fmi3Error; }
-fmi3Status fmi3SetContinuousStates(fmi3Instance c, const fmi3Float64 x[], size_t n) { return fmi3Error; }
-fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance c, fmi3Float64 dx[], size_t n) { return fmi3Error; }
-fmi3Status fmi3GetEventIndicators(fmi3Instance c, fmi3Float64 z[], size_t n) { return fmi3Error; }
-fmi3Status fmi3GetContinuousStates(fmi3Instance c, fmi3Float64 x[], size_t n) { return fmi3Error; }
-fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance c, fmi3Float64 x[], size_t n) { return fmi3Error; }
-fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance c, size_t *n) { *n = 0; return fmi3OK; }
-fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance c, size_t *n) { *n = 0; return fmi3OK; }

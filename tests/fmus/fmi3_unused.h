@@ -1,6 +1,8 @@
 /* fmi3_unused.h: the FMI 3.0 functions the test FMUs do not implement (each refuses, or succeeds when
  * there is nothing to do), for a test FMU to include after its own definitions. NO_SET and NO_GET declare a
- * setter or getter of one type that handles no value references. */
+ * setter or getter of one type that handles no value references; a test FMU defines, before including this,
+ * FMI3_TEST_HAS_CLOCKS (it has its own clock functions), FMI3_TEST_FLOAT64_ONLY and FMI3_TEST_CO_SIMULATION_ONLY
+ * (see below). */
 #ifndef FMULINK_TEST_FMI3_UNUSED_H
 #define FMULINK_TEST_FMI3_UNUSED_H
 
@@ -82,5 +84,42 @@ fmi3Status fmi3ActivateModelPartition(fmi3Instance c, fmi3ValueReference r, fmi3
 #define NO_GET(NAME, T) \
     fmi3Status NAME(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, T v[], size_t nv) { \
         return nvr ? fmi3Error : fmi3OK; }
+
+/* FMI3_TEST_FLOAT64_ONLY: an FMU whose values are all Float64 (FMI3_TEST_HAS_INT32: and it reads Int32 itself)
+ * refuses every other getter */
+#ifdef FMI3_TEST_FLOAT64_ONLY
+NO_GET(fmi3GetFloat32, fmi3Float32)
+NO_GET(fmi3GetInt8, fmi3Int8)
+NO_GET(fmi3GetUInt8, fmi3UInt8)
+NO_GET(fmi3GetInt16, fmi3Int16)
+NO_GET(fmi3GetUInt16, fmi3UInt16)
+#ifndef FMI3_TEST_HAS_INT32
+NO_GET(fmi3GetInt32, fmi3Int32)
+#endif
+NO_GET(fmi3GetUInt32, fmi3UInt32)
+NO_GET(fmi3GetInt64, fmi3Int64)
+NO_GET(fmi3GetUInt64, fmi3UInt64)
+NO_GET(fmi3GetBoolean, fmi3Boolean)
+#endif
+
+/* FMI3_TEST_CO_SIMULATION_ONLY: an FMU without model exchange refuses its functions */
+#ifdef FMI3_TEST_CO_SIMULATION_ONLY
+fmi3Instance fmi3InstantiateModelExchange(fmi3String name, fmi3String token, fmi3String res, fmi3Boolean vis,
+                                          fmi3Boolean logging, fmi3InstanceEnvironment env, fmi3LogMessageCallback log) {
+    return NULL;
+}
+fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance c) { return fmi3Error; }
+fmi3Status fmi3CompletedIntegratorStep(fmi3Instance c, fmi3Boolean no, fmi3Boolean *enter, fmi3Boolean *term) {
+    return fmi3Error;
+}
+fmi3Status fmi3SetTime(fmi3Instance c, fmi3Float64 t) { return fmi3Error; }
+fmi3Status fmi3SetContinuousStates(fmi3Instance c, const fmi3Float64 x[], size_t n) { return fmi3Error; }
+fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance c, fmi3Float64 dx[], size_t n) { return fmi3Error; }
+fmi3Status fmi3GetEventIndicators(fmi3Instance c, fmi3Float64 z[], size_t n) { return fmi3Error; }
+fmi3Status fmi3GetContinuousStates(fmi3Instance c, fmi3Float64 x[], size_t n) { return fmi3Error; }
+fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance c, fmi3Float64 x[], size_t n) { return fmi3Error; }
+fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance c, size_t *n) { *n = 0; return fmi3OK; }
+fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance c, size_t *n) { *n = 0; return fmi3OK; }
+#endif
 
 #endif

@@ -10,6 +10,7 @@
  */
 #include <stdlib.h>
 
+#define FMI3_TEST_FLOAT64_ONLY
 #include "fmi3Functions.h"
 #include "fmi3_unused.h"
 
@@ -70,16 +71,6 @@ fmi3Status fmi3SetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t 
     }
     return fmi3OK;
 }
-NO_GET(fmi3GetFloat32, fmi3Float32)
-NO_GET(fmi3GetInt8, fmi3Int8)
-NO_GET(fmi3GetUInt8, fmi3UInt8)
-NO_GET(fmi3GetInt16, fmi3Int16)
-NO_GET(fmi3GetUInt16, fmi3UInt16)
-NO_GET(fmi3GetInt32, fmi3Int32)
-NO_GET(fmi3GetUInt32, fmi3UInt32)
-NO_GET(fmi3GetInt64, fmi3Int64)
-NO_GET(fmi3GetUInt64, fmi3UInt64)
-NO_GET(fmi3GetBoolean, fmi3Boolean)
 
 fmi3Status fmi3UpdateDiscreteStates(fmi3Instance c, fmi3Boolean *need, fmi3Boolean *term, fmi3Boolean *nom,
                                     fmi3Boolean *val, fmi3Boolean *defined, fmi3Float64 *next) {
