@@ -36,10 +36,6 @@ class IteratedLoop:
         self.iterations: list[int] = []  # tries per step, for the summary
         self.used = [[np.zeros(len(link[1])) for link in links] for _p, links in members]
 
-    def start(self) -> None:
-        for plant, _links in self.members:
-            plant.save_state()  # allocates each plant's state once
-
     def step(self, t: float, h: float) -> None:
         members = self.members
         for plant, _links in members:
