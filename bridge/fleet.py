@@ -33,6 +33,7 @@ from cosim.master import Master, RunResult
 from cosim.observers import separation
 
 from .channel import GCS_COMPONENT, GCS_SYSTEM, LOCKSTEP_SPIN, Channel, Tlog
+from .flight_log import log_of
 from .fleet_spec import FleetSpec, expand
 from .links import ReadySet, coalesced, link_pair
 from .mapping import resolve_profile, vehicle_inputs
@@ -254,8 +255,8 @@ RESEND_S_PER_VEHICLE = 0.001  # and its lockstep re-request delay (resends that 
 
 class _FleetDriver:
     """What the fleet's drivers share: the scenario expanded to one plant per vehicle, each vehicle's inputs
-    and outputs, no MAVLink log source (the fleet's tlog holds every vehicle's messages, which
-    expectations' events and MESSAGE.field columns do not tell apart yet)."""
+    and outputs, and the fleet's tlog as a source of events per vehicle (``system = N``; its MESSAGE.field
+    columns mix the vehicles and are not offered: bridge.flight_log)."""
 
     log = None
     connect_timeout: float | None = 10.0  # in this process the stack is there at once; served: wait for it
@@ -281,7 +282,7 @@ class _FleetDriver:
         return out
 
     def sources(self, scenario, folder: Path) -> list:
-        return []
+        return [log_of(scenario, folder)]
 
     def _vehicles(self, master, links: list, lockstep: bool, tlog) -> tuple["Fleet", list[Channel]]:
         """The fleet's vehicles on ``links`` (one, shared, or one per vehicle)."""

@@ -138,9 +138,9 @@ class FirmwareFlight:
         return self.physics.reads(scenario, plants)
 
     def sources(self, scenario, folder: Path) -> list:
-        """The stack's tlog (the autopilot's messages on its own clock), for expectations; none for a fleet
-        (its tlog holds every vehicle's messages)."""
-        return [log_of(scenario, folder)] if self.fleet is None else []
+        """The stack's tlog (the autopilot's messages on its own clock), for expectations (a fleet's: its
+        events per vehicle, bridge.flight_log)."""
+        return [log_of(scenario, folder)]
 
     def run(self, master: Master, observers, folder: Path, summary: dict) -> RunResult:
         each = [{"autopilot": self.spec.autopilot, "instance": i.number, "physics_port": i.ports.physics,

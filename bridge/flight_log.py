@@ -11,6 +11,8 @@ field of pymavlink's ``ardupilotmega`` dialect. Events: ``mode`` (the name pymav
 HEARTBEAT's custom_mode for that autopilot: GUIDED, LOITER, OFFBOARD, LAND, RTL, ...), ``armed``
 (MAV_MODE_FLAG_SAFETY_ARMED, at each change), ``statustext`` (the text) and ``command_ack``
 ((command name, result name, command number), names without their MAV_CMD_ / MAV_RESULT_ prefix).
+A fleet's log holds every vehicle: each system id keeps its own clock, mode and armed state, and
+``events(kind, system)`` gives one vehicle's (``system`` None: every vehicle's, in log order).
 """
 
 from __future__ import annotations
@@ -62,22 +64,30 @@ class FlightLog:
     event_kinds = ("mode", "armed", "statustext", "command_ack")
     position, velocity = POSITION, VELOCITY
 
-    def __init__(self, path: str | Path, planned=None):
+    def __init__(self, path: str | Path, planned=None, fleet: bool = False):
         self.path_file = Path(path)
         self.path = planned
+        self.fleet = fleet  # a fleet's log: events per vehicle (system = N), no MESSAGE.field columns (mixed)
+        if fleet:
+            self.position = self.velocity = None
         self._series: dict[str, tuple[list[float], list]] | None = None
         self._events: dict[str, list[tuple[float, Any]]] | None = None
 
     # -- cosim.expect.Source ------------------------------------------------------------------------
     def group(self, name: str) -> str | None:
         msg, dot, fld = name.partition(".")
-        if not dot or msg not in _CLASSES or field_problem(name):
+        if self.fleet or not dot or msg not in _CLASSES or field_problem(name):
             return None
         return msg
 
     def missing(self, name: str) -> str | None:
         """Why ``name`` is no column of this log (a MESSAGE.field the dialect lacks), or None."""
-        return field_problem(name) if "." in name and name.partition(".")[0] in _CLASSES else None
+        if "." not in name or name.partition(".")[0] not in _CLASSES:
+            return None
+        if self.fleet:
+            return (f"{name}: a fleet's MAVLink log holds every vehicle's messages, so its columns are no one "
+                    "vehicle's; use results.csv's per-vehicle columns (v1.px, ...) or an event with system = N")
+        return field_problem(name)
 
     def read(self, group: str, names: Sequence[str]):
         self._load()
@@ -86,9 +96,17 @@ class FlightLog:
         return t, {n: np.array([getattr(m, n.partition(".")[2]) for m in msgs], dtype=float).reshape(t.shape)
                    for n in names}
 
-    def events(self, kind: str):
+    def events(self, kind: str, system: int | None = None):
         self._load()
-        return self._events.get(kind)
+        ev = self._events.get(kind)
+        if ev is None:
+            return None
+        return [(t, v) for t, v, sysid in ev if system is None or sysid == system]
+
+    def systems(self) -> list[int]:
+        """The vehicles' system ids in the log."""
+        self._load()
+        return sorted(self._systems)
 
     def problem(self, kind: str, value) -> str | None:
         if kind == "command_ack":
@@ -113,46 +131,52 @@ class FlightLog:
             log = mavutil.mavlink_connection(str(self.path_file), dialect="ardupilotmega")
         except OSError as e:
             raise RecordingError(f"{self.path_file}: cannot read: {e.strerror}") from None
-        now = 0.0
-        mode = armed = None
+        now: dict[int, float] = {}  # per system id: its clock, mode, armed state
+        mode: dict[int, str] = {}
+        armed: dict[int, bool] = {}
         try:
             while (m := log.recv_match()) is not None:
                 kind = m.get_type()
-                if kind == "BAD_DATA" or m.get_srcSystem() == GROUND_SYSTEM:
+                sysid = m.get_srcSystem()
+                if kind == "BAD_DATA" or sysid == GROUND_SYSTEM:
                     continue
                 if hasattr(m, "time_boot_ms"):
-                    now = m.time_boot_ms / 1e3
+                    now[sysid] = m.time_boot_ms / 1e3
                 elif 0 < getattr(m, "time_usec", 0) < BOOT_USEC_BELOW:
-                    now = m.time_usec / 1e6
+                    now[sysid] = m.time_usec / 1e6
+                t = now.get(sysid, 0.0)
                 s = series.setdefault(kind, ([], []))
-                s[0].append(now)
+                s[0].append(t)
                 s[1].append(m)
                 if kind == "HEARTBEAT":
                     if m.type == MAV.MAV_TYPE_GCS or m.autopilot == MAV.MAV_AUTOPILOT_INVALID:
                         continue
                     name = mavutil.mode_string_v10(m)
-                    if name != mode:
-                        events["mode"].append((now, name))
-                        mode = name
+                    if name != mode.get(sysid):
+                        events["mode"].append((t, name, sysid))
+                        mode[sysid] = name
                     a = bool(m.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED)
-                    if a != armed:
-                        events["armed"].append((now, a))
-                        armed = a
+                    if a != armed.get(sysid):
+                        events["armed"].append((t, a, sysid))
+                        armed[sysid] = a
                 elif kind == "STATUSTEXT":
-                    events["statustext"].append((now, m.text))
+                    events["statustext"].append((t, m.text, sysid))
                 elif kind == "COMMAND_ACK":
                     e = mavlink.enums["MAV_CMD"].get(m.command)
                     r = mavlink.enums["MAV_RESULT"].get(m.result)
-                    events["command_ack"].append((now, (e.name.removeprefix("MAV_CMD_") if e else str(m.command),
-                                                        r.name.removeprefix("MAV_RESULT_") if r else str(m.result),
-                                                        m.command)))
+                    events["command_ack"].append((t, (e.name.removeprefix("MAV_CMD_") if e else str(m.command),
+                                                      r.name.removeprefix("MAV_RESULT_") if r else str(m.result),
+                                                      m.command), sysid))
         finally:
             log.close()
-        self._series, self._events = series, events
+        self._series, self._events, self._systems = series, events, set(mode) | set(armed) | set(now)
 
 
 def log_of(scenario, folder: Path) -> FlightLog:
-    """The run folder's MAVLink log (``mavlink.tlog``) as a recording, with the ``[stack]``'s planned path."""
+    """The run folder's MAVLink log (``mavlink.tlog``) as a recording, with the ``[stack]``'s planned path; a
+    fleet's log (every vehicle in it) offers events per vehicle and no columns."""
+    if scenario.section("fleet") is not None:
+        return FlightLog(Path(folder) / "mavlink.tlog", None, fleet=True)
     stack = scenario.section("stack")
     return FlightLog(Path(folder) / "mavlink.tlog", stack.planned_path() if stack is not None else None)
 

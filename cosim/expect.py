@@ -80,6 +80,7 @@ class Expectation:
     radius: float = 1.0  # landed
     speed: float = 3.0  # crash
     path: tuple[tuple[float, float], ...] | None = None
+    system: int | None = None  # an event expectation: one vehicle's (its MAVLink system id), else any vehicle's
 
 
 @dataclass(frozen=True)
@@ -104,7 +105,7 @@ class Verdict:
 
 
 # -- parsing ---------------------------------------------------------------------------------------------
-_KEYS = {"name", "value", "min", "max", "when", "during", "by", "for", "path", "mode", "armed", "statustext",
+_KEYS = {"name", "system", "value", "min", "max", "when", "during", "by", "for", "path", "mode", "armed", "statustext",
          "command_ack", "result", "never", "landed", "radius", "crash", "speed"}
 
 
@@ -130,14 +131,19 @@ def _entry(r: TableReader, key: str) -> Expectation:
         raise r.error("", f"expected exactly one of {', '.join(KINDS)} (got {', '.join(kinds) or 'none'})")
     kind = kinds[0]
     allowed = {"name", kind, "during", "by"} | {
-        "value": {"min", "max", "when", "for", "path"}, "mode": {"never"}, "armed": set(),
-        "statustext": {"never"}, "command_ack": {"result", "never"}, "landed": {"radius", "path"},
+        "value": {"min", "max", "when", "for", "path"}, "mode": {"never", "system"}, "armed": {"system"},
+        "statustext": {"never", "system"}, "command_ack": {"result", "never", "system"}, "landed": {"radius", "path"},
         "crash": {"speed", "path"}}[kind]
     extra = sorted(set(r.table) - allowed)
     if extra:
         raise r.error(extra[0], f"not a key of a {kind} expectation (its keys: {', '.join(sorted(allowed))})")
     window = _window(r)
     kw: dict[str, Any] = {"window_ns": window}
+    if "system" in r.table:
+        system = r.get("system", (int,), "a MAVLink system id (1..254)")
+        if not 1 <= system <= 254:
+            raise r.error("system", f"expected a MAVLink system id 1..254, got {system}")
+        kw["system"] = system
     number = lambda k, d=None: _number(r, k, d)  # noqa: E731
     if kind == "value":
         kw["expr"] = ex.parse(r.get("value", (str,), "an expression over recorded columns"), f"{r.source}: "
@@ -272,7 +278,8 @@ def _describe(e: Expectation) -> str:
     head = {"always": "always ", "eventually": "eventually ", "at_end": "at the end "}[e.when] \
         if e.kind == "value" else ""
     hold = f" for {_fmt(e.hold_ns / 1e9)} s" if e.hold_ns else ""
-    return head + _bound(e) + hold + _window_text(e)
+    who = f" (system {e.system})" if e.system is not None else ""
+    return head + _bound(e) + who + hold + _window_text(e)
 
 
 # -- what a run recorded -----------------------------------------------------------------------------------
@@ -285,8 +292,9 @@ class Source(Protocol):
     def read(self, group: str, names: Sequence[str]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """The times (s) and the columns ``names`` of ``group``."""
 
-    def events(self, kind: str) -> list[tuple[float, Any]] | None:
-        """``kind``'s events as (time s, value) in time order; None if this source records none."""
+    def events(self, kind: str, system: int | None = None) -> list[tuple[float, Any]] | None:
+        """``kind``'s events as (time s, value) in time order (``system``: one MAVLink system's); None if this
+        source records none."""
 
     def problem(self, kind: str, value: Any) -> str | None:
         """Why an event expectation's value (a mode name, a MAV_CMD) cannot occur here, or None."""
@@ -353,7 +361,7 @@ class CsvColumns:
         for n, col in zip(names, data[1:]):
             self._cache[n] = col
 
-    def events(self, kind: str):
+    def events(self, kind: str, system: int | None = None):
         return None
 
     def problem(self, kind: str, value: Any) -> str | None:
@@ -468,11 +476,11 @@ class Recording:
             return ("call", tree[1], tuple(self._expand(a, e) for a in tree[2]))
         return (tree[0],) + tuple(self._expand(a, e) for a in tree[1:])
 
-    def events(self, kind: str, key: str | None = None) -> list[tuple[float, Any]] | None:
-        """``kind``'s events from the first source that records them; none: None, or with ``key`` (an
-        expectation that needs them) an error naming it."""
+    def events(self, kind: str, key: str | None = None, system: int | None = None) -> list[tuple[float, Any]] | None:
+        """``kind``'s events (``system``: one vehicle's) from the first source that records them; none: None,
+        or with ``key`` (an expectation that needs them) an error naming it."""
         for s in self.sources:
-            ev = s.events(kind)
+            ev = s.events(kind, system)
             if ev is not None:
                 return ev
         if key is None:
@@ -534,7 +542,7 @@ def evaluate(expectations: Sequence[Expectation], rec: Recording) -> list[Verdic
     out = []
     for e in expectations:
         if e.kind in EVENT_KINDS:
-            out.append(_event(e, rec.events(e.kind, e.key)))
+            out.append(_event(e, rec.events(e.kind, e.key, e.system)))
             continue
         s, g, tree, names = plans[e.key]
         t, cols = data[(id(s), g)]

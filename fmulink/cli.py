@@ -675,8 +675,7 @@ def _cmd_check(args) -> int:
     scenario = sc.as_recorded(sc.load(args.scenario or folder / "scenario.toml"))
     if not scenario.expect:
         raise ScenarioError(f"{scenario.source}: expect: the scenario has no [[expect]] entries to check")
-    fleet = scenario.section("fleet") is not None  # a fleet's tlog mixes its vehicles: results.csv only
-    verdicts = expect.check_folder(scenario, folder, [] if fleet else run_sources(scenario, folder))
+    verdicts = expect.check_folder(scenario, folder, run_sources(scenario, folder))
     failed = sum(not v.passed for v in verdicts)
     result = {"status": "ok", "scenario": scenario.name, "folder": str(folder.resolve()),
               "expectations": [v.as_dict() for v in verdicts], "expectations_failed": failed}

@@ -284,8 +284,7 @@ def check(run, expectations: str | Path | None = None):
         raw["expect"] = tomllib.loads(textwrap.dedent(expectations)).get("expect", [])
         scenario = sc.parse(raw, f"{own} + the test's [[expect]]", folder, raw.get("name", "run"))
     scenario = sc.as_recorded(scenario)
-    return expect.check_folder(scenario, folder, run_sources(scenario, folder) if scenario.section("fleet") is None
-                               else [])
+    return expect.check_folder(scenario, folder, run_sources(scenario, folder))
 
 
 @pytest.fixture

@@ -315,3 +315,50 @@ def test_thousands_of_expectations_read_each_column_once(tmp_path):
     verdicts = expect.evaluate(s.expect, expect.Recording([csv]))
     assert len(verdicts) == 2000 and all(v.passed for v in verdicts)
     assert reads == [["a", "b"]]
+
+
+def _fleet_tlog(path: Path) -> Path:
+    """A fleet's tlog in real MAVLink 2 bytes (pymavlink's codec): vehicle 1 flies GUIDED then LAND and
+    disarms at 8 s; vehicle 2 stays GUIDED and armed; each on its own clock (ATTITUDE.time_boot_ms), the
+    ground station's frames (system 255) among them."""
+    import struct
+
+    from pymavlink.dialects.v20 import ardupilotmega as m
+
+    mavs = {s: m.MAVLink(None, srcSystem=s, srcComponent=1) for s in (1, 2, 255)}
+    armed = m.MAV_MODE_FLAG_SAFETY_ARMED | m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    with path.open("wb") as f:
+        for k in range(20):  # 0.5 s apart
+            t = k * 0.5
+            for s in (1, 2):
+                mode, base = (9, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) if s == 1 and t >= 8 else \
+                    ((9, armed) if s == 1 and t >= 6 else (4, armed))  # 4 GUIDED, 9 LAND (ArduCopter)
+                msgs = [mavs[s].attitude_encode(int(t * 1000) + 100 * s, 0, 0, 0, 0, 0, 0),
+                        mavs[s].heartbeat_encode(m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_ARDUPILOTMEGA, base, mode, 4)]
+                for msg in msgs:
+                    f.write(struct.pack(">Q", int(t * 1e6)) + msg.pack(mavs[s]))
+            gcs = mavs[255].heartbeat_encode(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            f.write(struct.pack(">Q", int(t * 1e6)) + gcs.pack(mavs[255]))
+    return path
+
+
+def test_a_fleets_events_are_per_vehicle(tmp_path):
+    """One tlog with two vehicles: each system keeps its own mode and armed state (a mixed log read as one
+    vehicle would see the mode flip at every heartbeat), and `system = N` judges one vehicle's."""
+    from bridge.flight_log import FlightLog
+
+    log = FlightLog(_fleet_tlog(tmp_path / "mavlink.tlog"))
+    assert log.systems() == [1, 2]
+    assert [v for _, v in log.events("mode", 1)] == ["GUIDED", "LAND"]
+    assert [v for _, v in log.events("mode", 2)] == ["GUIDED"]
+    assert [v for _, v in log.events("armed", 1)] == [True, False] and log.events("armed", 2) == [(0.2, True)]
+    assert log.events("mode", 1)[1][0] == pytest.approx(6.1)  # on vehicle 1's own clock
+    entries = [{"mode": "LAND", "system": 1}, {"mode": "LAND", "system": 2}, {"mode": "LAND"},
+               {"armed": False, "system": 2}, {"mode": "LAND", "never": True, "system": 2}]
+    verdicts = expect.evaluate(expect.parse(entries, "s.toml"), expect.Recording([log]))
+    assert [v.passed for v in verdicts] == [True, False, True, False, True]
+    assert verdicts[0].name == "mode LAND seen (system 1)"
+    with pytest.raises(ScenarioError, match=r"expect\[0\]\.system: expected a MAVLink system id 1\.\.254, got 300"):
+        expect.parse([{"mode": "LAND", "system": 300}], "s.toml")
+    with pytest.raises(ScenarioError, match=r"expect\[0\]\.system: not a key of a value expectation"):
+        expect.parse([{"value": "x", "max": 1.0, "system": 2}], "s.toml")

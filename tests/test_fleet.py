@@ -25,7 +25,7 @@ def _fleet(tmp_path, text: str = FLEET, name: str = "fleet.toml"):
     return sc.load(p)
 
 
-def test_three_vehicles_fly_their_own_squares_on_one_clock(tmp_path):
+def test_three_vehicles_fly_their_own_squares_on_one_clock(tmp_path, capsys):
     """Each vehicle its own uav FMU (its own seed), start, system id and link; each reaches its own
     corners; the separation is measured and judged."""
     out = execute(sc.load("fleet_square"), tmp_path / "run")
@@ -49,6 +49,20 @@ def test_three_vehicles_fly_their_own_squares_on_one_clock(tmp_path):
         systems.add(m.get_srcSystem())
     assert systems == {1, 2, 3}  # each vehicle its own system id (the lockstep stack sends no heartbeat)
     assert (tmp_path / "run" / "scenario.toml").read_text().count("[plants.") == 1  # the fleet as written
+    # events per vehicle from the fleet's one tlog (fmulink check on the folder): each vehicle was armed and in
+    # OFFBOARD; system 4 is no vehicle of this fleet; a MESSAGE.field column mixes the vehicles: refused
+    from fmulink.cli import main
+
+    later = tmp_path / "later.toml"
+    later.write_text(f'include = ["{sc.builtin_path("fleet_square")}"]\n' + "".join(
+        f'[[expect]]\nmode = "OFFBOARD"\nsystem = {n}\n[[expect]]\narmed = true\nsystem = {n}\n' for n in (1, 2, 3, 4)))
+    assert main(["check", str(tmp_path / "run"), str(later), "--json"]) == 1
+    verdicts = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["expectations"]
+    assert [v["passed"] for v in verdicts] == [True] * 6 + [False] * 2
+    later.write_text(f'include = ["{sc.builtin_path("fleet_square")}"]\n[[expect]]\nvalue = "LOCAL_POSITION_NED.z"\n'
+                     'max = 0.0\n')
+    assert main(["check", str(tmp_path / "run"), str(later)]) == 2
+    assert "a fleet's MAVLink log holds every vehicle's messages" in capsys.readouterr().err
 
 
 def test_a_fleet_run_is_the_same_bit_for_bit_again_and_over_any_transport(tmp_path):
