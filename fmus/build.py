@@ -1,8 +1,10 @@
 """Build the plant FMUs from their C sources, into a cache, with the machine's C compiler.
 
 A plant is two files in ``fmus/plants/``: ``NAME.toml`` declares its interface (variables with
-causality, variability, type, start value, unit, description; continuous states; the default
-experiment) and ``NAME.c`` holds its equations against the contract in ``fmus/glue/model.h``.
+causality, variability, type, start value, unit, description, and for an output the inputs it depends
+on in the same instant, ``dependencies``; ``feedthrough = false`` for a plant none of whose outputs
+does unless it says so; continuous states; the default experiment) and ``NAME.c`` holds its equations
+against the contract in ``fmus/glue/model.h``.
 From the TOML this module generates ``NAME_vars.h`` (value references, start values, type and
 causality tables) and ``modelDescription.xml``; it compiles one translation unit (the generated
 header, the equations and the shared FMI 2.0 glue, or the FMI 3.0 glue for ``fmi_version="3.0"``)
@@ -24,7 +26,7 @@ import tempfile
 import tomllib
 import uuid
 import zipfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
@@ -68,7 +70,7 @@ UNITS: dict[str, dict[str, int]] = {
 }
 
 _VARIABLE_KEYS = {"name", "causality", "variability", "type", "start", "unit", "description", "dependencies"}
-_TOP_KEYS = {"description", "interfaces", "states", "experiment", "variables"}
+_TOP_KEYS = {"description", "interfaces", "states", "experiment", "variables", "feedthrough"}
 
 
 @dataclass(frozen=True)
@@ -144,6 +146,12 @@ def load_interface(name: str, plants_dir: Path = PLANTS_DIR) -> PlantInterface:
             raise bad(f"variables[{i}] ({v['name']}): dependencies is a list of inputs, on an output")
         variables.append(Variable(v["name"], causality, v.get("variability", default_variability), typ, start, unit,
                                   v.get("description", ""), dependencies=None if deps is None else tuple(deps)))
+    feedthrough = raw.get("feedthrough", True)
+    if not isinstance(feedthrough, bool):
+        raise bad(f"feedthrough must be true or false, got {feedthrough!r}")
+    if not feedthrough:  # no output depends on an input in the same instant, unless it says so itself
+        variables = [replace(v, dependencies=()) if v.causality == "output" and v.dependencies is None else v
+                     for v in variables]
     names = [v.name for v in variables]
     for v in variables:
         unknown = [d for d in v.dependencies or () if d not in names or variables[names.index(d)].causality != "input"]

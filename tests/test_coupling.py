@@ -253,3 +253,23 @@ def test_gauss_seidel_with_multi_rate_plants_and_events_is_the_same_on_both_path
     for algorithm in ("jacobi", "gauss-seidel"):
         assert runs[algorithm, "python"].tobytes() == runs[algorithm, "compiled"].tobytes()
     assert not np.array_equal(runs["jacobi", "python"], runs["gauss-seidel", "python"])
+
+
+def test_a_shipped_plant_and_a_feedthrough_controller_in_a_loop_step_plant_first(gain):
+    """The uav declares its outputs free of direct feedthrough (wind_x/y excepted: they add lambda_x/y), so
+    a loop uav -> gain -> uav is no algebraic loop: Gauss-Seidel steps the uav first and the gain sees its
+    new output; wind_x -> gain -> lambda_x is one, and is named."""
+    import fmus
+
+    def master(src, dst):
+        plants = {"uav": Plant(fmus.path("uav"), name="uav"), "k": Plant(gain, name="k")}
+        try:
+            return Master(plants=plants, start_ns=0, stop_ns=S, step_ns=S // 10, algorithm="gauss-seidel",
+                          connections=[Connection("uav", src, "k", "u"), Connection("k", "y", "uav", dst)])
+        finally:
+            for p in plants.values():
+                p.close()
+    m = master("px", "v_cmd")
+    assert m.plan.order == ("uav", "k") and [f"{c.src}.{c.src_var}" for c in m.plan.delayed] == ["k.y"]
+    with pytest.raises(ScenarioError, match=r"algebraic loop uav\.wind_x -> k\.u, k\.y -> uav\.lambda_x"):
+        master("wind_x", "lambda_x")
