@@ -137,6 +137,8 @@ class Master:
     # delayed under jacobi)
     loop_tolerance: float = 1e-10  # iterate: the fixed point's residual, relative to 1 + |value|
     loop_iterations: int = 100  # iterate: tries per step before the run ends with an error
+    last_step: bool = False  # stop - start need not be whole steps: the last step is shorter, to the stop time
+    # (as fmpy.simulate_fmu ends a run whose FMU can take a variable step; every plant steps every base step)
 
     def __post_init__(self):
         if self.step_ns <= 0:
@@ -144,9 +146,12 @@ class Master:
         if self.stop_ns < self.start_ns:
             raise ScenarioError(f"stop time {to_s(self.stop_ns)} s is before start time {to_s(self.start_ns)} s")
         span = self.stop_ns - self.start_ns
-        if span % self.step_ns:
+        if span % self.step_ns and not self.last_step:
             raise ScenarioError(f"stop - start = {to_s(span)} s is not a whole number of steps of {to_s(self.step_ns)} s")
-        self.n_steps = span // self.step_ns
+        self.n_steps = -(-span // self.step_ns)
+        self.last_step_ns = span - (self.n_steps - 1) * self.step_ns if self.n_steps else self.step_ns  # the last h
+        if self.last_step_ns != self.step_ns and any(n != 1 for n in self.every.values()):
+            raise ScenarioError("a shorter last step needs every plant to step every base step (every = 1)")
         if self.stepping not in STEPPINGS:
             raise ScenarioError(f"stepping must be one of {', '.join(STEPPINGS)}, got {self.stepping!r}")
         for name, n in self.every.items():
@@ -417,10 +422,16 @@ class Session:
     def done(self) -> bool:
         return self.k >= self.master.n_steps or self.ended_by is not None
 
+    def h_ns(self, k: int) -> int:
+        """The length of base step k: the step, or the shorter last one (Master.last_step)."""
+        m = self.master
+        return m.last_step_ns if k == m.n_steps - 1 else m.step_ns
+
     def _terminated(self, e: Terminated, t_ns: int) -> int:
         """Record the end a plant asked for in the step from ``t_ns``; the time to sample at."""
         self.ended_by = {"plant": e.plant, "fmu": e.fmu, "time_s": e.time_s}
-        grid = t_ns + self.master.step_ns
+        m = self.master
+        grid = t_ns + self.h_ns((t_ns - m.start_ns) // m.step_ns)
         return grid if math.isclose(e.time_s, grid / 1e9, rel_tol=1e-12, abs_tol=1e-15) else round(e.time_s * 1e9)
 
     def step(self) -> None:
@@ -432,8 +443,8 @@ class Session:
         """:meth:`step` up to the observers: a driver that answers its peer with the new outputs first
         then calls :meth:`sample` (the observers get each step once, before the next ``advance``)."""
         m, k = self.master, self.k
-        h_ns = m.step_ns
-        t_ns = m.start_ns + k * h_ns
+        h_ns = self.h_ns(k)
+        t_ns = m.start_ns + k * m.step_ns
         later = self.later
         if self._fast is not None:  # one plant, nothing to exchange
             if self.ev_i < len(later) and later[self.ev_i].time_ns <= t_ns:
@@ -458,7 +469,7 @@ class Session:
     def _step_plants(self, k: int, t_ns: int, schedule) -> Terminated | None:
         """Step each (plant, every, links) of ``schedule`` due in step k, its links copied first under
         Gauss-Seidel; the first termination request, if any (the others still complete the step)."""
-        h_ns = self.master.step_ns
+        h_ns = self.h_ns(k)
         ended = None
         gs = self.master.algorithm != "jacobi"
         for plant, every, links in schedule:
@@ -506,9 +517,10 @@ class Session:
         """Step k is done (``ended``: a plant asked to end the run in it): advance the clock, sample."""
         m = self.master
         if self.clock_into and ended is None:
-            self._propagate_clocks((t_ns + m.step_ns) / 1e9)
+            self._propagate_clocks((t_ns + self.h_ns(k)) / 1e9)
+        t_end = t_ns + self.h_ns(k)
+        self.t_ns = t_end if ended is None else self._terminated(ended, t_ns)
         self.k = k + 1
-        self.t_ns = m.start_ns + self.k * m.step_ns if ended is None else self._terminated(ended, t_ns)
         self._due = ended is None or ended.recorded
 
     def sample(self) -> None:
@@ -567,8 +579,9 @@ class Session:
         n_ev = len(later)
         next_ev = later[self.ev_i].time_ns if self.ev_i < n_ev else None
         k0 = m.start_ns
+        whole = m.n_steps - (m.last_step_ns != m.step_ns)  # a shorter last step goes by step() below
         try:
-            for k in range(self.k, m.n_steps):
+            for k in range(self.k, whole):
                 t_ns = k0 + k * h_ns
                 if next_ev is not None and next_ev <= t_ns:
                     self._apply_events(t_ns)
@@ -586,6 +599,8 @@ class Session:
                     o.sample(self.t_ns, rec)
             return True
         self.t_ns = k0 + self.k * h_ns
+        if not self.done:
+            self.step()
         return True
 
     def finish(self, complete: bool, error: FmulinkError | None = None) -> RunResult:

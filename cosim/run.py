@@ -213,7 +213,8 @@ def build_master(scenario: Scenario, plants: dict[str, Plant], driven: dict[str,
             every={p.name: p.every for p in scenario.plants}, start_values=start_values,
             connections=scenario.connections, events=scenario.events,
             record=record, driven=driven, read=read or {}, stepping=sim.stepping, algorithm=sim.algorithm,
-            loops=sim.loops, loop_tolerance=sim.loop_tolerance, loop_iterations=sim.loop_iterations)
+            loops=sim.loops, loop_tolerance=sim.loop_tolerance, loop_iterations=sim.loop_iterations,
+            last_step=sim.last_step)
     except ScenarioError as e:
         raise ScenarioError(f"{scenario.source}: {e}") from None
 

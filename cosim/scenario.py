@@ -117,6 +117,7 @@ class Simulation:
     loops: str | None = None  # algebraic loops: refuse | iterate (None: refused under gauss-seidel, delayed under jacobi)
     loop_tolerance: float = 1e-10  # iterate: residual of the fixed point, relative to 1 + |value|
     loop_iterations: int = 100  # iterate: tries per step
+    last_step: bool = False  # stop - start need not be whole steps: a shorter last step (cosim.master.Master)
 
 
 class Section(Protocol):
@@ -240,7 +241,7 @@ class Scenario:
         if s.stepping != "auto":
             out["simulation"]["stepping"] = s.stepping
         defaults = Simulation()
-        for key in ("algorithm", "loops", "loop_tolerance", "loop_iterations"):
+        for key in ("algorithm", "loops", "loop_tolerance", "loop_iterations", "last_step"):
             if getattr(s, key) != getattr(defaults, key):
                 out["simulation"][key] = getattr(s, key)
         for name, table in self.tables.items():
@@ -280,7 +281,7 @@ def parse(raw: Mapping[str, Any], source: str, base_dir: Path, name: str, sectio
     description = top.get("description", (str,), "a string", "")
     sr = TableReader(source, top.get("simulation", (dict,), "a table", {}), "simulation",
                      {"start_time", "stop_time", "step", "seed", "plant", "transport", "isolate", "run_timeout",
-                      "stepping", "algorithm", "loops", "loop_tolerance", "loop_iterations"})
+                      "stepping", "algorithm", "loops", "loop_tolerance", "loop_iterations", "last_step"})
     simulation = _simulation(sr)
     plants = _plants(top, base_dir)
     names = [p.name for p in plants]
@@ -353,9 +354,10 @@ def _simulation(sr: TableReader) -> Simulation:
     iterations = sr.get("loop_iterations", (int,), "a positive integer", 100)
     if iterations < 1:
         raise sr.error("loop_iterations", f"expected a positive integer, got {iterations}")
+    last_step = sr.get("last_step", (bool,), "true or false", False)
     return Simulation(start, stop, step, seed, main, transport, isolate or timeout is not None,
                       float(timeout) if timeout is not None else None, stepping, algorithm, loops, float(tolerance),
-                      iterations)
+                      iterations, last_step)
 
 
 def _plants(top: TableReader, base_dir: Path) -> tuple[PlantSpec, ...]:
@@ -523,11 +525,15 @@ def default(sections: Sequence[Section] = ()) -> Scenario:
     return load(p, sections)
 
 
-def single_fmu(plant: PlantSpec, experiment: tuple[float, float, float], name: str) -> Scenario:
-    """One FMU alone over ``experiment`` (start, stop, step), every output recorded (``fmulink run --plant X.fmu``)."""
+def single_fmu(plant: PlantSpec, experiment: tuple[float, float, float], name: str,
+               variable_step: bool = False) -> Scenario:
+    """One FMU alone over ``experiment`` (start, stop, step), every output recorded (``fmulink run --plant X.fmu``).
+    As FMPy ends such a run: with a shorter last step to the stop time when the FMU can take one
+    (``variable_step``: model exchange, or co-simulation with canHandleVariableCommunicationStepSize), else at
+    the last whole step."""
     start_ns, stop_ns, step_ns = to_ns(experiment[0], "start_time"), to_ns(experiment[1], "stop_time"), to_ns(
         experiment[2], "step")
-    if step_ns > 0 and stop_ns > start_ns:  # as FMPy: no partial last step, the run ends at the last whole one
+    if step_ns > 0 and stop_ns > start_ns and not variable_step:
         stop_ns = start_ns + (stop_ns - start_ns) // step_ns * step_ns
-    sim = Simulation(start_ns, stop_ns, step_ns, None, "plant")
+    sim = Simulation(start_ns, stop_ns, step_ns, None, "plant", last_step=variable_step)
     return Scenario(name, "<--plant without a scenario>", f"{plant.fmu} over its default experiment", sim, (plant,))

@@ -306,3 +306,16 @@ def test_an_fmu_that_declares_event_mode_and_refuses_it_is_stepped_without(cli, 
     assert summary["stepping"] == "compiled"
     ours = read_csv(summary["results"])
     assert differences(ours, fmpy.simulate_fmu(str(fmu)), RTOL, ATOL) == []
+
+
+def test_a_run_whose_span_is_no_whole_number_of_intervals_ends_at_its_stop_time_as_fmpy(cli, tmp_path, c_fmu):
+    """The Robertson FMU from 1e-5 s (as the Reference FMUs' Roberts starts): FMPy's grid start + n * 1e5 s
+    with a shorter last step to 1e8 s; fmulink's the same, to the same values."""
+    fmu = c_fmu("roberts", fmi3=True)
+    proc = cli("run", "--plant", str(fmu), "--interface", "me", "--start-time", "1e-5", "--out", str(tmp_path / "r"),
+               "--json")
+    assert proc.returncode == 0, proc.stderr
+    ours = read_csv(json.loads(proc.stdout.strip().splitlines()[-1])["results"])
+    ref = on_grid(fmpy.simulate_fmu(str(fmu), fmi_type="ModelExchange", start_time=1e-5), ours["time"])
+    assert ours["time"][-1] == 1e8 and len(ours) == 1001
+    assert differences(ours, ref, 1e-9, 1e-12) == []

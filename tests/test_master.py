@@ -188,3 +188,23 @@ def test_fmi3_failure_is_reported(fmu):
     with pytest.raises(SimulationError, match=r"fmi3DoStep returned fmi3Error at t = 1\d s.*non-finite"):
         run({"sys": Plant(fmus.path("stochastic", fmi_version="3.0"), name="sys")}, [], start_ns=0,
             stop_ns=100 * S, step_ns=S, events=[Event(10 * S, "sys", "a", 1e200)])
+
+
+@pytest.mark.parametrize("stepping", ["python", "compiled"])
+def test_a_shorter_last_step_ends_the_run_at_its_stop_time(fmu, stepping):
+    """last_step: stop - start = 2.95 s on a 0.1 s grid ends with a 0.05 s step at 2.95 s exactly (as FMPy ends a
+    run of an FMU that can take a variable step), the same on both stepping paths and against FMPy."""
+    path = fmu("uav")
+    sv = {"wind_min": 0.0, "wind_max": 0.0, "v_cmd": 1.0, "wz_cmd": 0.2}
+    mem = MemoryRecorder()
+    m, r = run({"a": Plant(path, name="a"), "b": Plant(path, name="b")}, [mem], start_ns=0, stop_ns=2_950_000_000,
+               step_ns=S // 10, last_step=True, start_values={"a": sv, "b": sv}, stepping=stepping)
+    assert mem.times[-2:] == [2_900_000_000, 2_950_000_000] and len(mem.times) == 31 and r.steps == 30
+    assert r.stepping == stepping
+    ref = fmpy.simulate_fmu(str(path), stop_time=2.95, output_interval=0.1, start_values=sv)
+    np.testing.assert_allclose(mem.result()["a.px"], ref["px"], rtol=1e-12, atol=1e-12)
+    with pytest.raises(ScenarioError, match="a shorter last step needs every plant to step every base step"):
+        Master(plants={"a": Plant(path, name="a")}, start_ns=0, stop_ns=2_950_000_000, step_ns=S // 10,
+               last_step=True, every={"a": 2})
+    with pytest.raises(ScenarioError, match="not a whole number of steps"):
+        Master(plants={"a": Plant(path, name="a")}, start_ns=0, stop_ns=2_950_000_000, step_ns=S // 10)
