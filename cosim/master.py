@@ -515,10 +515,9 @@ class Session:
 
     def _close_step(self, k: int, t_ns: int, ended: Terminated | None) -> None:
         """Step k is done (``ended``: a plant asked to end the run in it): advance the clock, sample."""
-        m = self.master
-        if self.clock_into and ended is None:
-            self._propagate_clocks((t_ns + self.h_ns(k)) / 1e9)
         t_end = t_ns + self.h_ns(k)
+        if self.clock_into and ended is None:
+            self._propagate_clocks(t_end / 1e9)
         self.t_ns = t_end if ended is None else self._terminated(ended, t_ns)
         self.k = k + 1
         self._due = ended is None or ended.recorded
