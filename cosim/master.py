@@ -150,6 +150,7 @@ class Master:
             raise ScenarioError(f"stop - start = {to_s(span)} s is not a whole number of steps of {to_s(self.step_ns)} s")
         self.n_steps = -(-span // self.step_ns)
         self.last_step_ns = span - (self.n_steps - 1) * self.step_ns if self.n_steps else self.step_ns  # the last h
+        self.whole_steps = self.n_steps - (self.last_step_ns != self.step_ns)  # the steps of the full length
         if self.last_step_ns != self.step_ns and any(n != 1 for n in self.every.values()):
             raise ScenarioError("a shorter last step needs every plant to step every base step (every = 1)")
         if self.stepping not in STEPPINGS:
@@ -345,6 +346,7 @@ class Session:
                 link += (np.array([c.factor for c in cs]), np.array([c.offset for c in cs]))
             link_of[(s, d, conv)] = link
             self.links.append(link)
+        self.into = {n: [link_of[sd] for sd in pairs if sd[1] == n] for n in names}  # each plant's links
 
         # the recorded vector: a view of one plant's y when possible, else gathered per step
         self.gathers = []
@@ -375,7 +377,7 @@ class Session:
         if m.algorithm == "jacobi":
             into = {n: self.links if i == 0 else [] for i, n in enumerate(order)}
         else:
-            into = {n: [link_of[sd] for sd in pairs if sd[1] == n] for n in order}
+            into = self.into
         self.converting = any(len(link) > 4 for link in self.links)
         self.schedule = []
         grouped = {}
@@ -390,8 +392,8 @@ class Session:
             elif n == grouped[n][0]:
                 group = grouped[n]
                 loops = [lp.name for lp in m.plan.loops if set(lp.plants) <= set(group)]
-                it = IteratedLoop("; ".join(loops), [(m.plants[g], [link_of[sd] for sd in pairs if sd[1] == g])
-                                                     for g in group], m.loop_tolerance, m.loop_iterations)
+                it = IteratedLoop("; ".join(loops), [(m.plants[g], self.into[g]) for g in group], m.loop_tolerance,
+                                  m.loop_iterations)
                 self.loops.append(it)
                 self.schedule.append((it, 1, []))  # it copies its plants' links itself, at every try
 
@@ -411,7 +413,6 @@ class Session:
         self.clock_into: dict[str, list[tuple[str, str, str]]] = {}  # destination -> (source, its clock, input clock)
         for c in m.clock_connections:
             self.clock_into.setdefault(c.dst, []).append((c.src, c.src_var, c.dst_var))
-        self.into = {n: [link_of[sd] for sd in pairs if sd[1] == n] for n in names}  # each plant's links
         self._due = False  # a step advanced but not yet sampled
         # the fast path: one plant stepping every base step, nothing to exchange or gather
         simple = len(self.schedule) == 1 and self.schedule[0][1] == 1 and not self.links and not self.gathers \
@@ -578,9 +579,8 @@ class Session:
         n_ev = len(later)
         next_ev = later[self.ev_i].time_ns if self.ev_i < n_ev else None
         k0 = m.start_ns
-        whole = m.n_steps - (m.last_step_ns != m.step_ns)  # a shorter last step goes by step() below
         try:
-            for k in range(self.k, whole):
+            for k in range(self.k, m.whole_steps):  # a shorter last step goes by step() below
                 t_ns = k0 + k * h_ns
                 if next_ev is not None and next_ev <= t_ns:
                     self._apply_events(t_ns)

@@ -164,6 +164,11 @@ class Plant:
         # FMI 3.0 co-simulation with event mode: the master enters event mode where the FMU asks (see step)
         self.event_mode = bool(self.fmi3 and self.interface == "cs" and getattr(cs, "hasEventMode", False))
         self.event_mode_refused: str | None = None  # why an FMU that declares event mode was stepped without it
+        # it can end a communication step early (a time event, a shorter last step), as FMPy asks of it
+        self.variable_step = self.interface == "me" or bool(getattr(cs, "canHandleVariableCommunicationStepSize",
+                                                                    False))
+        self._state = None  # rollback (cosim.loops): the FMU state save_state keeps
+        self._state_time = 0.0
         self._next_event: float | None = None  # event mode: the FMU's next time event
         clocks = [v for v in self.md.modelVariables if v.type == "Clock"]
         self.output_clocks = [v.name for v in clocks if v.causality == "output"]  # FMI 3.0 clocks (event mode)
@@ -610,8 +615,6 @@ class Plant:
 
         return step
 
-    # ---- the compiled stepping path (cosim.stepper) ----------------------------------------
-
     # ---- FMI 3.0 co-simulation in event mode ------------------------------------------------------
 
     def _clocks_ticked(self, t: float) -> set[str]:
@@ -689,7 +692,7 @@ class Plant:
         ends a step at nextEventTime), then event mode wherever doStep reports eventHandlingNeeded or a time
         event is reached; the step goes on from there to its end."""
         t_end = t + h
-        variable = bool(getattr(self.md.coSimulation, "canHandleVariableCommunicationStepSize", False))
+        variable = self.variable_step
         while t < t_end and not math.isclose(t, t_end, rel_tol=1e-12, abs_tol=1e-15):
             te = self._next_event
             if self._clock_next:  # a timed input clock's activation is a time event of the importer's
@@ -717,8 +720,7 @@ class Plant:
         """Why this plant cannot be rolled back (get and set its FMU state); None if it can."""
         if self.interface != "cs":
             return f"plant {self.name!r} is model exchange (its integrator is not rolled back)"
-        cs = self.md.coSimulation
-        if not (getattr(cs, "canGetAndSetFMUstate", False) or getattr(cs, "canGetAndSetFMUState", False)):
+        if not self.md.coSimulation.canGetAndSetFMUstate:  # (FMPy's name for FMI 3.0's canGetAndSetFMUState too)
             return f"plant {self.name!r} ({self.path.name}) cannot get and set its FMU state (canGetAndSetFMUstate)"
         return None
 
@@ -726,7 +728,7 @@ class Plant:
         """Keep the FMU's state (fmi2GetFMUstate / fmi3GetFMUState, into one state reused) and its time."""
         from ctypes import c_void_p
 
-        if getattr(self, "_state", None) is None:
+        if self._state is None:
             self._state = c_void_p()
         dll = self._fmu.dll
         call = "fmi3GetFMUState" if self.fmi3 else "fmi2GetFMUstate"
@@ -742,7 +744,7 @@ class Plant:
         self._time = self._state_time
 
     def free_state(self) -> None:
-        state, self._state = getattr(self, "_state", None), None
+        state, self._state = self._state, None
         if state is not None and state.value and self._fmu is not None:
             getattr(self._fmu.dll, "fmi3FreeFMUState" if self.fmi3 else "fmi2FreeFMUstate")(self._c, byref(state))
 
@@ -751,6 +753,8 @@ class Plant:
         not recorded (FMPy records no sample for the step that asked)."""
         self._time = t
         raise Terminated(self.name, self.path.name, t, recorded=False)
+
+    # ---- the compiled stepping path (cosim.stepper) ----------------------------------------
 
     def native_refusal(self) -> str | None:
         """Why compiled code cannot step this plant through its C functions (None: it can)."""

@@ -274,7 +274,7 @@ class _Flat:
         self.edges: list[tuple] = []  # (start node, end node, factor, offset, suppress units, label)
         self.connector_units: dict[tuple, str] = {}  # node -> unit declared on its SSD connector
         self.bindings: list[tuple[str, str, object]] = []  # (plant, variable, value)
-        self.kinds: dict[tuple, str] = {}  # system path -> "system"; (path, name) -> element kind
+        self.elements: dict[tuple, dict[str, str]] = {}  # system path -> its element names -> "component" | "system"
 
     def _plant(self, where: tuple, name: str) -> str:
         return "_".join((*where, name))
@@ -287,7 +287,7 @@ class _Flat:
             raise _bad(self.path, f"{label_sys}: SignalDictionary {system.signalDictionaries[0].name!r} is not "
                                   "supported")
         self._connector_units(raw, ("s", where))
-        elements = {}
+        elements = self.elements[where] = {}
         for el in system.elements:
             if isinstance(el, System):
                 sub = next((e for e in raw.findall("ssd:Elements/ssd:System", NS) if e.get("name") == el.name), None)
@@ -317,7 +317,7 @@ class _Flat:
             for var, value in _bindings(el, c_raw, where_c, self.path, self.members):
                 self.bindings.append((name, var, value))
         for name, value in _bindings(system, raw, label_sys, self.path, self.members):
-            self._bind(where, elements, name, value, label_sys)
+            self._bind(where, name, value, label_sys)
         raw_connections = raw.findall("ssd:Connections/ssd:Connection", NS)
         for c, c_raw in zip(system.connections, raw_connections):
             label = (f"Connection {'.'.join(where) + ': ' if where else ''}{c.startElement or '(system)'}."
@@ -341,19 +341,15 @@ class _Flat:
             if real is not None and real.get("unit"):
                 self.connector_units[(*owner, con.get("name"))] = real.get("unit")
 
-    def _bind(self, where: tuple, elements: dict, name: str, value, label: str) -> None:
+    def _bind(self, where: tuple, name: str, value, label: str) -> None:
         """A system's bound parameter ``elem.var`` (or ``sub.elem.var`` into a nested system)."""
+        elements = self.elements[where]
         elem, dot, rest = name.partition(".")
         if dot and elements.get(elem) == "component":
             self.bindings.append((self._plant(where, elem), rest, value))
             return
         if dot and elements.get(elem) == "system":
-            sub = [e for e in self.components if self.label[e[0]].startswith(".".join((*where, elem)) + ".")]
-            sub_elements = {self.label[n].split(".")[len(where) + 1]: "component" for n, _ in sub
-                            if self.label[n].count(".") == len(where) + 1}
-            sub_elements |= {k[-1]: "system" for k in {tuple(self.label[n].split(".")[:len(where) + 2])
-                                                          for n, _ in sub if self.label[n].count(".") > len(where) + 1}}
-            self._bind((*where, elem), sub_elements, rest, value, label)
+            self._bind((*where, elem), rest, value, label)
             return
         raise _bad(self.path, f"{label}: bound parameter {name!r} names no component "
                               f"({', '.join(sorted(elements)) or 'none'})")

@@ -175,9 +175,8 @@ class CompiledLoop:
     def run(self) -> None:
         """Step to the stop time (or the end a plant asks for); raises as :meth:`Session.step` does."""
         s, m = self.s, self.s.master
-        whole = m.n_steps - (m.last_step_ns != m.step_ns)  # a shorter last step runs in Python (Session.step)
         while not s.done:
-            k_stop = whole
+            k_stop = m.whole_steps  # a shorter last step runs in Python (Session.step)
             if s.ev_i < len(s.later):  # the next event's step runs in Python (Session.step applies it)
                 k_stop = min(k_stop, max(s.k, -((m.start_ns - s.later[s.ev_i].time_ns) // m.step_ns)))
             if s.k < k_stop:
@@ -189,7 +188,7 @@ class CompiledLoop:
         """One base step (:meth:`cosim.master.Session.step`'s contract): in C, or in Python when a timed
         event falls in it (the session applies it)."""
         s, m = self.s, self.s.master
-        k_stop = min(s.k + 1, m.n_steps - (m.last_step_ns != m.step_ns))
+        k_stop = min(s.k + 1, m.whole_steps)
         if s.ev_i < len(s.later):
             k_stop = min(k_stop, max(s.k, -((m.start_ns - s.later[s.ev_i].time_ns) // m.step_ns)))
         if s.k < k_stop:

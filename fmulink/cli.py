@@ -419,9 +419,7 @@ def _single(plant: str, interface: str = "auto", solver: str | None = None, star
         raise ScenarioError(f"--stop-time {stop:g} s is not after the start time {start:g} s")
     spec = sc.PlantSpec("plant", str(path), Path.cwd(), interface=probe.interface,
                         solver=solver or ("cvode" if probe.interface == "me" else "rk4"))
-    variable = probe.interface == "me" or bool(getattr(probe.md.coSimulation, "canHandleVariableCommunicationStepSize",
-                                                       False))
-    return sc.single_fmu(spec, (start, stop, step), Path(path).stem, variable_step=variable)
+    return sc.single_fmu(spec, (start, stop, step), Path(path).stem, variable_step=probe.variable_step)
 
 
 def _cmd_stack(args) -> int:
