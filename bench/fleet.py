@@ -1,7 +1,7 @@
 """fleet: uav fleets of N = 1, 10, 100 and 1000 vehicles over MAVLink in lockstep, the vehicles and their
 stacks in two processes (``fmulink vehicle`` and ``fmulink stack`` of one ``[fleet]`` scenario, on 127.0.0.1:
-one shared UDP link, the vehicles told apart by system id; past 250 vehicles, the MAVLink system ids, one
-link each), each vehicle flying its square.
+shared UDP links, the vehicles told apart by system id: one link to 250 vehicles, the MAVLink system ids), each
+vehicle flying its square.
 
 Measured: simulated time over the wall-clock time of the vehicles' stepping (from the first step to the
 stop time: the FMUs' loading and the stacks' handshake before it, PX4's offboard pre-stream among them, left
@@ -24,7 +24,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from bench._proc import REPO, free_port
+from bench._proc import REPO
 from bench._proc import env as child_env
 
 SIZES = (1, 10, 100, 1000)
@@ -61,9 +61,9 @@ track = ["px", "py"]
 def _one(n: int, work: Path) -> dict:
     stop = SIM_S[n]
     scenario = work / f"fleet-{n}.toml"
-    link = "shared" if n <= 250 else "per_vehicle"  # past 250 system ids, a link each (ports port..port + N - 1)
+    link = "shared"  # past 250 vehicles (system ids), the next link: ports port..port + N // 250
     scenario.write_text(SCENARIO.format(n=n, stop=stop, link=link))
-    port = free_port() if link == "shared" else _free_run(n)
+    port = _free_run(-(-n // 250))
     stack_log = work / f"stack-{n}.log"
     with stack_log.open("w") as out:
         stack = subprocess.Popen([sys.executable, "-m", "fmulink", "stack", "--scenario", str(scenario), "--link",
@@ -144,8 +144,8 @@ def run(rounds: int = 1, steps: int | None = None) -> dict:
 
 
 def table(r: dict) -> str:
-    lines = ["fleet: uav vehicles flying squares in lockstep over UDP, vehicles and stacks in two processes (one shared link; "
-             "past 250 vehicles, a link each)",
+    lines = ["fleet: uav vehicles flying squares in lockstep over UDP, vehicles and stacks in two processes (shared links, "
+             "250 vehicles each)",
              f"  {'N':>5} {'sim s':>7} {'stepping s':>11} {'x real time':>12} {'us/vehicle-step':>16}"]
     for n, v in r["sizes"].items():
         lines.append(f"  {n:>5} {v['sim_s']:>7g} {v['stepping_wall_s']:>11.2f} {v['rt_factor']:>12.2f} "

@@ -28,7 +28,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from base.errors import FmulinkError
 
 from . import frames
-from .links import Link, coalesced
+from .links import MAX_DATAGRAM, Link
 
 MAV = mavlink
 GCS_SYSTEM, GCS_COMPONENT = 255, 190  # the stack's MAVLink identity (a companion / GCS)
@@ -125,6 +125,13 @@ class Channel:
             self.mav.check_signature = self._check_signature
         self._sig_reason: str | None = None
         self._signing = signing_key is not None  # signed frames: pymavlink's own pack and decode
+        self.skipped: frozenset[int] = frozenset()  # message ids checked and counted but not decoded (skip())
+
+    def skip(self, ids) -> None:
+        """Receive the messages with these ids without decoding them: each frame's CRC is checked and it is
+        counted and logged as always, and no message object is made (a reader that has no use for them:
+        a lockstep stack and the telemetry it does not fly on). Signed frames are decoded whatever."""
+        self.skipped = frozenset(ids)
 
     def _check_signature(self, msgbuf: bytearray, system: int, component: int) -> bool:
         """MAVLink 2 signing: the HMAC first, then the stream's timestamp rule (see the module doc)."""
@@ -154,17 +161,57 @@ class Channel:
         self._sent([frame])
         return frame
 
-    def send_many(self, msgs) -> None:
+    def send_args(self, cls, *args):
+        """Encode ``cls(*args)`` (the arguments of its ``*_encode``) and send it, packed without making the
+        message (:func:`bridge.frames.pack_args`) where it can be; returns what :meth:`again` sends again:
+        the frame, or on a signed channel the message."""
+        mav = self.mav
+        frame = None if self._signing else frames.pack_args(cls, args, mav.seq, mav.srcSystem, mav.srcComponent)
+        if frame is None:
+            msg = cls(*args)
+            frame = self.send(msg)
+            return msg if self._signing else frame
+        mav.seq = (mav.seq + 1) % 256
+        self.link.send(frame)
+        self._sent([frame])
+        return frame
+
+    def again(self, sent: list) -> None:
+        """Send again what was sent: frames as they were; messages (what a signed channel keeps, since a
+        signature's timestamp must be newer than the last one its receiver accepted) encoded anew."""
+        self.send_frames([f if isinstance(f, (bytes, bytearray)) else self._frame(f) for f in sent])
+
+    def send_many(self, msgs) -> list[bytes]:
         """Encode and send ``msgs`` in order, in one write on a byte-stream link (TCP, serial) and in as
-        few datagrams as fit on UDP (``links.coalesced``), so one step's messages cost one system call."""
+        few datagrams as fit on UDP (``links.coalesced``), so one step's messages cost one system call;
+        returns the frames."""
         frames = [self._frame(m) for m in msgs]
-        if getattr(self.link, "framed", False):
-            with coalesced([self.link]):
-                for f in frames:
-                    self.link.send(f)
+        self.send_frames(frames)
+        return frames
+
+    def send_frames(self, frames: list[bytes], record: bool = True) -> None:
+        """Send frames already encoded for this channel (:meth:`send_many`'s, or a fleet's batch,
+        ``bridge.fleet_frames``) as :meth:`send_many` sends them: in one write (one datagram when they fit
+        in one, else as few as fit). ``record=False``: counted, and the tlog left to the caller (a fleet
+        writes every vehicle's at once: :meth:`Tlog.write_many`)."""
+        link = self.link
+        if len(frames) == 1:
+            link.send(frames[0])
+        elif not getattr(link, "framed", False) or sum(map(len, frames)) <= MAX_DATAGRAM:
+            link.send(b"".join(frames))
         else:
-            self.link.send(b"".join(frames))
-        self._sent(frames)
+            held = hasattr(link, "hold")
+            if held:  # as coalesced([link])
+                link.hold()
+            try:
+                for f in frames:
+                    link.send(f)
+            finally:
+                if held:
+                    link.release()
+        self.stats.sent += len(frames)
+        if record and self.tlog is not None:
+            self.tlog.write_many(frames)
 
     def _frame(self, msg) -> bytes:
         mav = self.mav
@@ -259,35 +306,53 @@ class Channel:
         mav = self.mav
         if mav.buf_len():
             return self.feed(data)
-        out = []
+        out: list = []
+        logged: list = []  # the good frames, for the tlog (one write)
         i, n = 0, len(data)
-        while i < n:
-            if n - i < 12 or data[i] != 0xFD:
-                return out + self.feed(data[i:] if i else data)
-            end = i + data[i + 1] + 12 + (13 if data[i + 2] & 0x01 else 0)
-            if end > n:
-                return out + self.feed(data[i:] if i else data)
-            frame = data[i:end] if i or end < n else data
-            try:
-                m = None if self._signing else frames.unpack(frame)
-                if m is None:
-                    m = mav.decode(bytearray(frame))
-            except mavlink.MAVError:
-                return out + self.feed(data[i:] if i else data)  # feed counts it, and resynchronises inside it
-            except Exception as e:  # hostile input must never escape
-                self._count("malformed", f"{type(e).__name__}: {e}"[:80])
-                return out
-            mav.total_packets_received += 1
-            mav.total_bytes_received += len(frame)
-            if isinstance(m, mavlink.MAVLink_unknown):
-                self._count("malformed", "unknown message id")
-            else:
-                self.stats.received += 1
-                if self.tlog is not None:
-                    self.tlog.write(frame)
+        skip = self.skipped if not self._signing else ()
+        unpack = None if self._signing else frames.unpack
+        rest: list = []
+        try:
+            while i < n:
+                if n - i < 12 or data[i] != 0xFD:
+                    rest = self.feed(data[i:] if i else data)
+                    break
+                end = i + data[i + 1] + 12 + (13 if data[i + 2] & 0x01 else 0)
+                if end > n:
+                    rest = self.feed(data[i:] if i else data)
+                    break
+                frame = data[i:end] if i or end < n else data
+                if skip and (data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16) in skip and frames.intact(frame):
+                    logged.append(frame)
+                    i = end
+                    continue
+                try:
+                    m = None if unpack is None else unpack(frame)
+                    if m is None:
+                        m = mav.decode(bytearray(frame))
+                        if isinstance(m, mavlink.MAVLink_unknown):
+                            mav.total_packets_received += 1
+                            mav.total_bytes_received += len(frame)
+                            self._count("malformed", "unknown message id")
+                            i = end
+                            continue
+                except mavlink.MAVError:
+                    rest = self.feed(data[i:] if i else data)  # feed counts it, and resynchronises inside it
+                    break
+                except Exception as e:  # hostile input must never escape
+                    self._count("malformed", f"{type(e).__name__}: {e}"[:80])
+                    break
+                logged.append(frame)
                 out.append(m)
-            i = end
-        return out
+                i = end
+        finally:
+            if logged:
+                mav.total_packets_received += len(logged)
+                mav.total_bytes_received += sum(map(len, logged))
+                self.stats.received += len(logged)
+                if self.tlog is not None:
+                    self.tlog.write_many(logged)
+        return out + rest if rest else out
 
     def _bad(self, m) -> bool:
         """Count a rejected frame; True if the parser should resynchronise inside it."""

@@ -8,8 +8,8 @@ one :class:`bridge.stack.Stack` per vehicle, each flying its vehicle's mission, 
 process. ``fmulink run`` of a scenario with a ``[fleet]`` table (:mod:`bridge.fleet_spec`) runs both in
 this process over the scenario's transport (:class:`LockstepFleet`), one link per vehicle.
 
-A step of the fleet is one compiled step over every vehicle's plant (:meth:`cosim.master.Session.stepper`)
-and its frames go out coalesced into datagrams (:func:`bridge.links.coalesced`); a poll reads the shared
+A step of the fleet is one compiled step over every vehicle's plant (:meth:`cosim.master.Session.stepper`),
+its telemetry packed for every vehicle at once (:mod:`bridge.fleet_frames`), and its frames go out coalesced into datagrams (:func:`bridge.links.coalesced`); a poll reads the shared
 link once, or the ready ones of many links (:class:`bridge.links.ReadySet`), and hands each vehicle (each
 stack) what it heard; everyone's timers run once a tick (:class:`Ticks`).
 
@@ -34,6 +34,7 @@ from cosim.observers import separation
 
 from .channel import GCS_COMPONENT, GCS_SYSTEM, LOCKSTEP_SPIN, Channel, Tlog
 from .flight_log import log_of
+from .fleet_frames import FleetFrames, batched
 from .fleet_spec import FleetSpec, expand
 from .links import ReadySet, coalesced, link_pair
 from .mapping import resolve_profile, vehicle_inputs
@@ -47,17 +48,15 @@ class Fleet:
     """The vehicles of one master session (see the module docstring)."""
 
     def __init__(self, master: Master, vehicles: Sequence[tuple[str, VehicleSpec, Channel]], observers, log=None,
-                 connect_timeout: float | None = 10.0, lockstep: bool = True, shared: Channel | None = None):
+                 connect_timeout: float | None = 10.0, lockstep: bool = True):
         self.master, self.observers, self.log = master, list(observers), log or (lambda s: None)
         self.vehicles = [Vehicle(master, name, chan, spec, lockstep=lockstep, log=self._logger(name),
                                  connect_timeout=connect_timeout, fleet=self)
                          for name, spec, chan in vehicles]
-        self.shared = shared  # one link for every vehicle (its channel reads it; each vehicle sends as itself)
         self.links = [v.channel.link for v in self.vehicles]
-        self._ready = ReadySet.of(self.links) if shared is None and len(self.links) > 1 else None
-        self._ticks = Ticks(len(self.vehicles))
-        self._systems = [v.spec.system for v in self.vehicles]
+        self._groups = LinkGroups([v.channel for v in self.vehicles], [v.spec.system for v in self.vehicles])
         self.session = None
+        self._frames: FleetFrames | None = None  # the fleet's telemetry packed at once (bridge.fleet_frames)
         self._arrived: set[int] = set()
         self.done = False
 
@@ -69,56 +68,52 @@ class Fleet:
         self._step = self.session.stepper()  # every vehicle's plant in one compiled step when the run allows it
         for v in self.vehicles:
             v.attach(self.session)
+        self._frames = FleetFrames(self.vehicles) if batched(self.vehicles) else None
 
     def arrived(self, vehicle: Vehicle) -> None:
         """``vehicle`` has the command that answers this step: once every vehicle has, the master steps."""
-        self._arrived.add(id(vehicle))
+        vehicle.apply_inputs()  # now, from the outputs the step starts from (they hold till it): while the
+        self._arrived.add(id(vehicle))  # stacks still answer the others
         if len(self._arrived) < len(self.vehicles):
             return
         self._arrived.clear()
+        now = self.vehicles[0].clock()
         for v in self.vehicles:
-            v.before_step()
+            v.stepping(now)
         self._step()
         with coalesced(self.links):  # the fleet's frames in as few datagrams as fit
-            for v in self.vehicles:
-                v.after_step()
+            if self._frames is None:
+                for v in self.vehicles:
+                    v.after_step()
+            else:  # a block of vehicles at a time (their stacks start on it while the next is made): each
+                logs: dict[int, tuple] = {}  # vehicle's state, its heartbeats, then the block's frames packed at once
+                n = len(self.vehicles)
+                for lo in range(0, n, BLOCK):
+                    for v in self.vehicles[lo:lo + BLOCK]:
+                        v.settle()
+                        if not v.done:
+                            v.heartbeat()
+                    for v, framed in self._frames.frames(lo, min(n, lo + BLOCK)):
+                        v.publish_frame(framed, record=False)
+                        tlog = v.channel.tlog
+                        if tlog is not None:  # the vehicles' tlogs (one, shared, as a rule): one write each
+                            logs.setdefault(id(tlog), (tlog, []))[1].extend(framed)
+                for tlog, framed in logs.values():
+                    tlog.write_many(framed)
         self.done = self.session.done
 
     def poll(self, timeout: float = 0.0, spin: float = 0.0) -> bool:
-        """Every vehicle's link, once (``timeout`` s on the first), or the shared link, its messages handed
-        to the vehicle they are for (every vehicle for a broadcast); False once the run is over."""
-        if self.shared is not None:  # the vehicles that heard something; everyone's timers every tick
-            routed = route(self.shared.recv(timeout, spin), self._systems)
-            tick = self._ticks.due()
-            for v in self.vehicles:
-                msgs = routed[v.spec.system]
-                if msgs or tick:
-                    v.take(msgs)
-                    if self.done:
-                        return False
-            return not self.done
-        if self._ready is not None:  # many links: read the ready ones; everyone's timers every tick
-            ready = self._ready.ready(timeout, spin)
-            for i in ready:  # one datagram each: the selector says it is there (more: ready again next poll)
-                v = self.vehicles[i]
-                v.take(v.channel.recv(0.0, datagrams=1))
-                if self.done:
-                    return False
-            if self._ticks.due():
-                for v in self.vehicles:
-                    v.take([])
-                    if self.done:
-                        return False
-            return not self.done
-        for i, v in enumerate(self.vehicles):
-            v.poll(timeout if i == 0 else 0.0, spin if i == 0 else 0.0)
+        """What arrived on the fleet's links (``timeout`` s on the first), each message handed to the
+        vehicle it is for (every vehicle of its link for a broadcast); False once the run is over."""
+        for i, msgs in self._groups.heard(timeout, spin):
+            v = self.vehicles[i]
+            v.take(msgs)
             if self.done:
                 return False
         return not self.done
 
     def close(self, complete: bool, error: FmulinkError | None = None):
-        if self._ready is not None:
-            self._ready.close()
+        self._groups.close()
         result = self.session.finish(complete, error) if self.session is not None else None
         for v in self.vehicles:
             v.close(complete, error, finish=False)
@@ -126,55 +121,95 @@ class Fleet:
         return result
 
 
-def route(msgs: list, systems: Sequence[int]) -> dict[int, list]:
-    """What a shared link received, per vehicle system id: a message addressed to one system goes to it, a
-    broadcast (target 0, or no target) to every vehicle; messages for no vehicle of the fleet are dropped."""
-    out: dict[int, list] = {s: [] for s in systems}
-    for m in msgs:
-        target = getattr(m, "target_system", 0)
-        if target == 0:
-            for box in out.values():
-                box.append(m)
-        elif target in out:
-            out[target].append(m)
-    return out
+class LinkGroups:
+    """A fleet's members (vehicles, or the stacks flying them) by the link they are on: a link of its own
+    (what it hears is its member's), or one link for up to 250 of them (told apart by system id, as a
+    ground station sees a fleet). :meth:`heard` reads the links once (one selector over many UDP links:
+    only the ready ones) and says, member by member, what it heard; every member also gets its turn
+    (an empty list) once a tick (:class:`Ticks`), for its timers."""
+
+    def __init__(self, channels: Sequence[Channel], systems: Sequence[int], by_source: bool = False):
+        self.by_source = by_source  # route what a shared link heard by its source system (a stack), else by
+        groups: dict[int, tuple[Channel, list[int]]] = {}  # its target system (a vehicle)
+        for i, ch in enumerate(channels):
+            groups.setdefault(id(ch.link), (ch, []))[1].append(i)
+        self.groups = list(groups.values())
+        self.systems = list(systems)
+        self.n = len(channels)
+        links = [ch.link for ch, _ in self.groups]
+        self._ready = ReadySet.of(links) if len(links) > 1 else None
+        self._ticks = Ticks(self.n)
+
+    def heard(self, timeout: float = 0.0, spin: float = 0.0):
+        """(member index, messages) for each member that heard something, then, once a tick, every member."""
+        if self._ready is not None:  # many links: read the ready ones, a datagram each on a link of its own
+            ready = [(self.groups[g], 1 if len(self.groups[g][1]) == 1 else None)
+                     for g in self._ready.ready(timeout, spin)]
+        else:
+            ready = [(g, None) for g in self.groups]
+        served = set()
+        first = True
+        for (ch, members), datagrams in ready:
+            if datagrams is None:
+                msgs = ch.recv(timeout if first else 0.0, spin if first else 0.0)
+            else:
+                msgs = ch.recv(0.0, datagrams=datagrams)
+            first = False
+            if not msgs:
+                continue
+            if len(members) == 1:
+                served.add(members[0])
+                yield members[0], msgs
+                continue
+            for i, box in self._route(msgs, members):
+                served.add(i)
+                yield i, box
+        if self._ticks.due():
+            for i in range(self.n):
+                if i not in served:
+                    yield i, []
+
+    def _route(self, msgs: list, members: list[int]):
+        systems = {self.systems[i]: i for i in members}
+        boxes: dict[int, list] = {}
+        if self.by_source:  # a stack hears its vehicle's messages
+            for m in msgs:
+                i = systems.get(m.get_srcSystem())
+                if i is not None:
+                    boxes.setdefault(i, []).append(m)
+        else:  # a vehicle hears what is addressed to it, and broadcasts
+            for m in msgs:
+                target = getattr(m, "target_system", 0)
+                if target == 0:
+                    for i in members:
+                        boxes.setdefault(i, []).append(m)
+                else:
+                    i = systems.get(target)
+                    if i is not None:
+                        boxes.setdefault(i, []).append(m)
+        return sorted(boxes.items())
+
+    def close(self) -> None:
+        if self._ready is not None:
+            self._ready.close()
 
 
 class FleetStack:
-    """One stack per vehicle, polled in turn: each on its own channel, or all on one ``shared`` channel
-    (each hears its own vehicle only), each flying its own mission."""
+    """One stack per vehicle, polled in turn: each on its own channel, or many on one channel (each hears
+    its own vehicle only), each flying its own mission."""
 
-    def __init__(self, stacks: Sequence[Stack], shared: Channel | None = None):
-        self.stacks, self.shared = list(stacks), shared
-        self._ready = ReadySet.of([s.channel.link for s in self.stacks]) if shared is None and len(stacks) > 1 else None
-        self._ticks = Ticks(len(self.stacks))
+    def __init__(self, stacks: Sequence[Stack]):
+        self.stacks = list(stacks)
+        self._groups = LinkGroups([s.channel for s in self.stacks], [s.target for s in self.stacks], by_source=True)
+        self._links = [ch.link for ch, members in self._groups.groups if len(members) > 1]  # shared links
 
     def poll(self, timeout: float = 0.0, spin: float = 0.0) -> bool:
         """False once every vehicle has ended the run (``timeout`` and ``spin`` as Channel.recv's, on the
         first link)."""
-        alive = False
-        if self.shared is not None:  # each stack gets what its vehicle sent (grouped once: not N stacks x N vehicles)
-            heard: dict[int, list] = {}
-            for m in self.shared.recv(timeout, spin):
-                heard.setdefault(m.get_srcSystem(), []).append(m)
-            tick = self._ticks.due()  # the stacks that heard something; everyone's timers every tick
-            with coalesced([self.shared.link]):  # the stacks' answers in as few datagrams as fit
-                for s in self.stacks:
-                    msgs = heard.get(s.target)
-                    if msgs or tick:
-                        s.take(msgs or [])
-            return any(not s.done for s in self.stacks)
-        if self._ready is not None:  # many links: read the ready ones; everyone's timers every tick
-            for i in self._ready.ready(timeout, spin):  # one datagram each (see Fleet.poll)
-                s = self.stacks[i]
-                s.take(s.channel.recv(0.0, datagrams=1))
-            if self._ticks.due():
-                for s in self.stacks:
-                    s.take([])
-            return any(not s.done for s in self.stacks)
-        for i, s in enumerate(self.stacks):
-            alive = s.poll(timeout if i == 0 else 0.0, spin if i == 0 else 0.0) or alive
-        return alive
+        with coalesced(self._links):  # the stacks' answers in as few datagrams as fit
+            for i, msgs in self._groups.heard(timeout, spin):
+                self.stacks[i].take(msgs)
+        return any(not s.done for s in self.stacks)
 
     @property
     def frames(self) -> int:
@@ -249,6 +284,7 @@ class Ticks:
         return True
 
 
+BLOCK = 250  # vehicles a fleet's step frames at a time (a shared link's worth)
 PEER_S_PER_VEHICLE = 0.05  # a fleet's peer timeout grows with it: a step answers every vehicle in turn
 RESEND_S_PER_VEHICLE = 0.001  # and its lockstep re-request delay (resends that outpace the answers are a flood)
 
@@ -288,8 +324,7 @@ class _FleetDriver:
         """The fleet's vehicles on ``links`` (one, shared, or one per vehicle)."""
         fleet: FleetSpec = self.scenario.section("fleet")
         vspec: VehicleSpec = self.scenario.section("vehicle")
-        shared = len(links) == 1 and len(fleet.vehicles) > 1
-        chans = [Channel(links[0] if shared else links[i], v.system, vspec.component, tlog=tlog)
+        chans = [Channel(links[fleet.link_of(i)], v.system, vspec.component, tlog=tlog)
                  for i, v in enumerate(fleet.vehicles)]
         # a fleet's step waits for every vehicle's command: a vehicle's silence is judged against a step of N
         n = len(fleet.vehicles)  # and a frame is sent again only once a step of N has had its time
@@ -297,7 +332,7 @@ class _FleetDriver:
         specs = [replace(vspec, system=v.system, plant=v.name, peer_timeout=peer, resend_timeout=resend)
                  for v in fleet.vehicles]
         return Fleet(master, [(v.name, sp, c) for v, sp, c in zip(fleet.vehicles, specs, chans)], self.observers,
-                     log=self.log, lockstep=lockstep, shared=chans[0] if shared else None,
+                     log=self.log, lockstep=lockstep,
                      connect_timeout=self.connect_timeout), chans
 
     def _summary(self, summary: dict, vehicles: "Fleet", folder: Path) -> None:
@@ -320,18 +355,17 @@ class LockstepFleet(_FleetDriver):
         fleet: FleetSpec = scenario.section("fleet")
         tlog = Tlog(folder / "mavlink.tlog")  # one tlog, every system id (as a ground station sees a fleet)
         summary.update(tlog=str(folder / "mavlink.tlog"), link=fleet.link)
-        pairs = [link_pair(self.transport) for _ in (fleet.vehicles[:1] if fleet.link == "shared" else fleet.vehicles)]
+        pairs = [link_pair(self.transport) for _ in range(fleet.n_links)]
         vehicles, vchans = self._vehicles(master, [vl for vl, _ in pairs], True, tlog)
         schans = [Channel(sl, GCS_SYSTEM, GCS_COMPONENT, link_id=1) for _, sl in pairs]
         specs = [v.spec for v in vehicles.vehicles]
         profile = vehicles.vehicles[0].profile
         n_inputs = len(vehicles.vehicles[0].inputs)
-        ground = schans * len(specs) if len(schans) == 1 else schans  # shared: every stack on one ground channel
+        ground = [schans[fleet.link_of(i)] for i in range(len(specs))]  # shared: a ground channel for its vehicles
         board: dict = {}  # what the vehicles' laws share (a formation)
         stacks = FleetStack([Stack(ch, st, sp, profile=profile, n_inputs=n_inputs, lockstep=True, slot=(i, board))
                              for i, (ch, st, sp) in enumerate(zip(ground, missions(fleet, scenario.section("stack")),
-                                                                 specs))],
-                            shared=schans[0] if len(schans) == 1 and len(specs) > 1 else None)
+                                                                 specs))])
         try:
             vehicles.start()
             while vehicles.poll(0.0) and stacks.poll(0.0):
@@ -357,6 +391,12 @@ def _close(chans: list[Channel], tlog: Tlog) -> None:
         except OSError:
             pass
     tlog.close()
+
+
+def links_of(fleet: FleetSpec, url: str) -> list[str]:
+    """The URLs of a fleet served on ``url``: one shared link (more past 250 vehicles: link k on the URL's
+    port + k), or one per vehicle on the URL's port + i."""
+    return [url] if fleet.n_links == 1 else [url_for(url, k) for k in range(fleet.n_links)]
 
 
 def url_for(url: str, i: int) -> str:
@@ -387,7 +427,7 @@ class ServedFleet(_FleetDriver):
         tlog = Tlog(folder / "mavlink.tlog")
         summary.update(tlog=str(folder / "mavlink.tlog"), mode="realtime" if self.realtime else "lockstep",
                        link=fleet.link)
-        urls = [self.url] if fleet.link == "shared" else [url_for(self.url, i) for i in range(len(fleet.vehicles))]
+        urls = links_of(fleet, self.url)
         links = []
         try:
             for u in urls:
@@ -438,7 +478,7 @@ def client_fleet(scenario, *, realtime: bool, url: str | None = None, duration: 
             raise FmulinkError("fmulink stack: --link URL is required for a fleet of fmulink vehicles")
         vspec = scenario.section("vehicle")
         specs = [replace(vspec, system=v.system) for v in fleet.vehicles]
-        urls = [url] if fleet.link == "shared" else [url_for(url, i) for i in range(len(fleet.vehicles))]
+        urls = links_of(fleet, url)
     tlog = Tlog(tlog_path) if tlog_path is not None else None
     chans = []
     try:
@@ -448,15 +488,14 @@ def client_fleet(scenario, *, realtime: bool, url: str | None = None, duration: 
         for ch in chans:
             ch.close()
         raise
-    ground = chans * len(specs) if len(chans) == 1 else chans
+    ground = [chans[fleet.link_of(i)] for i in range(len(specs))] if fw is None else chans
     board: dict = {}
     names = [v.name for v in fleet.vehicles]
     say = log or (lambda m: None)
     origins = [v.start if fw is not None else (0.0, 0.0) for v in fleet.vehicles]  # an autopilot's frame: its start
     stacks = FleetStack([Stack(ch, st, sp, profile="uav", n_inputs=2, lockstep=not realtime, slot=(i, board),
                                log=lambda m, n=names[i]: say(f"{n}: {m}"), origin=origins[i])
-                         for i, (ch, st, sp) in enumerate(zip(ground, missions(fleet, scenario.section("stack")), specs))],
-                        shared=chans[0] if len(chans) == 1 and len(specs) > 1 else None)
+                         for i, (ch, st, sp) in enumerate(zip(ground, missions(fleet, scenario.section("stack")), specs))])
     t_end = None if duration is None else time.monotonic() + duration
     try:
         while stacks.poll(0.02, spin=0.0 if realtime else LOCKSTEP_SPIN):

@@ -2,7 +2,7 @@
 
     [fleet]
     count = 3                           # vehicles v1..vN, each its own instance of the scenario's plant FMU
-                                        # (at most 250 on a shared link: MAVLink system ids)
+                                        # (250 to a shared link: MAVLink system ids)
     spacing = [0.0, 4.0]                # vehicle i (from 0) starts at i * spacing (north, east), m
     vehicles = [{ name = "lead", start = [0.0, 0.0] }, { name = "wing", start = [0.0, 4.0] }]
                                         # or named vehicles, each with its start (instead of count/spacing)
@@ -11,7 +11,8 @@
     separation_radius = 1.0             # two vehicles closer than this (m, horizontal): a recorded encounter
     link = "per_vehicle"                # per_vehicle: one link each (served: the URL's port + i, as PX4 -i);
                                         # shared: one link, the vehicles told apart by system id (as a GCS
-                                        # sees a fleet)
+                                        # sees a fleet); past 250 vehicles, link k (the URL's port + k)
+                                        # holds vehicles 250k+1..250k+250, system ids 1..250 on each
 
 Each vehicle is a plant of its own (named as the vehicle), the main plant's FMU with its start
 position set (``[vehicle]``'s start variables: the uav's ``px0``/``py0``) and its own seed (the run's
@@ -55,6 +56,16 @@ class FleetSpec:
     def names(self) -> list[str]:
         return [v.name for v in self.vehicles]
 
+    @property
+    def n_links(self) -> int:
+        """How many links the fleet is on: one per vehicle, or one per 250 shared."""
+        n = len(self.vehicles)
+        return n if self.link == "per_vehicle" else -(-n // MAX_VEHICLES)
+
+    def link_of(self, i: int) -> int:
+        """The link vehicle ``i`` (from 0) is on."""
+        return i if self.link == "per_vehicle" else i // MAX_VEHICLES
+
 
 def _point(r: TableReader, key: str, v) -> tuple[float, float]:
     if (not isinstance(v, list) or len(v) != 2
@@ -84,15 +95,11 @@ def parse_fleet(raw: Mapping[str, Any], source: str) -> FleetSpec:
             raise r.error("vehicles", f"two vehicles are named {dup[0]!r}")
     else:
         count = r.get("count", (int,), "a number of vehicles")
-        most = MAX_VEHICLES if raw.get("link") == "shared" else MAX_LINKS
-        if not 1 <= count <= most:
-            why = "MAVLink system ids 1..250 on one link" if most == MAX_VEHICLES else "links"
-            raise r.error("count", f"expected 1..{most} ({why}), got {count}")
+        if not 1 <= count <= MAX_LINKS:
+            raise r.error("count", f"expected 1..{MAX_LINKS} (links, or shared links of 250), got {count}")
         spacing = _point(r, "spacing", r.get("spacing", (list,), "[north, east]", [0.0, 4.0]))
         names = [f"v{i + 1}" for i in range(count)]
         starts = [(i * spacing[0], i * spacing[1]) for i in range(count)]
-    if len(names) > MAX_VEHICLES and raw.get("link") == "shared":
-        raise r.error("vehicles", f"at most {MAX_VEHICLES} vehicles on one link (MAVLink system ids), got {len(names)}")
     if not names:
         raise r.error("vehicles", "a fleet needs a vehicle")
     missions = [None] * len(names)
@@ -110,7 +117,7 @@ def parse_fleet(raw: Mapping[str, Any], source: str) -> FleetSpec:
     link = r.get("link", (str,), "per_vehicle or shared", "per_vehicle")
     if link not in LINKS:
         raise r.error("link", f"expected one of {', '.join(LINKS)}, got {link!r}")
-    # system ids 1..N (on links of their own past 250, they start again at 1: each link has one vehicle)
+    # system ids 1..N (past 250 they start again at 1: on a link of their own, or the next shared link)
     vehicles = tuple(FleetVehicle(n, s, 1 + i % MAX_VEHICLES, m) for i, (n, s, m) in enumerate(zip(names, starts, missions)))
     return FleetSpec(vehicles, radius, link)
 

@@ -10,16 +10,25 @@ object pymavlink's ``decode`` returns, attribute for attribute (both checked ove
 of the dialect in the tests). Where a plan does not apply they return None and the caller uses
 pymavlink itself: signed frames, MAVLink 1, unknown IDs, and every frame that is not well formed (bad
 CRC, wrong length), so pymavlink's own error reaches the count.
+
+:class:`Packer` packs one message class for many senders at once (a fleet's step): the payloads of every
+row in one numpy pass over a structured array laid out as the class's wire format, the trailing zeros
+and the headers found for all rows together, one CRC call per frame (the CRC runs over each frame's
+own truncated length); its frames are :func:`pack`'s (and so pymavlink's) byte for byte.
 """
 
 from __future__ import annotations
 
 import operator
+import re
 import struct
 
+import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 _HEADER = struct.Struct("<BBBBBBBHB")
+_Header = mavlink.MAVLink_header
+_new = object.__new__
 _CRC = struct.Struct("<H")
 _crc16 = mavlink.mcrf4xx  # fastcrc's CRC-16/MCRF4XX when installed (a dependency), None otherwise
 
@@ -27,7 +36,8 @@ _crc16 = mavlink.mcrf4xx  # fastcrc's CRC-16/MCRF4XX when installed (a dependenc
 class _Plan:
     """How one message class's fields become its payload and back."""
 
-    __slots__ = ("cls", "unpacker", "size", "crc_extra", "extra", "msg_id", "wire", "ctor", "get", "pick")
+    __slots__ = ("cls", "unpacker", "size", "crc_extra", "extra", "msg_id", "wire", "ctor", "get", "pick", "names",
+                 "template", "from_args")
 
     def __init__(self, cls):
         self.cls, self.unpacker, self.size = cls, cls.unpacker, cls.unpacker.size
@@ -48,6 +58,15 @@ class _Plan:
         flat = all(n == 0 for _, n in self.wire) and all(n == 1 for _, n in self.ctor) and len(self.wire) > 1
         self.get = operator.attrgetter(*(name for name, _ in self.wire)) if flat else None
         self.pick = operator.itemgetter(*(i for i, _ in self.ctor)) if flat else None
+        # a flat message made without its generated __init__: the attributes that __init__ leaves (taken from
+        # one it made), then the fields; and the wire order of a constructor-order argument list
+        self.names = tuple(cls.fieldnames)
+        self.template = None
+        self.from_args = None
+        if flat:
+            proto = cls(*([0] * len(cls.fieldnames)))
+            self.template = {k: v for k, v in vars(proto).items() if k not in cls.fieldnames and k != "_header"}
+            self.from_args = operator.itemgetter(*(cls.fieldnames.index(name) for name, _ in self.wire))
 
 
 _PLANS: dict[type, _Plan] = {}
@@ -87,16 +106,30 @@ def pack(msg, seq: int, system: int, component: int) -> bytes | None:
     return frame
 
 
+def _plan_by_id(msg_id: int) -> _Plan | None:
+    plan = _BY_ID.get(msg_id, False)
+    if plan is False:
+        cls = mavlink.mavlink_map.get(msg_id)
+        plan = _BY_ID[msg_id] = _plan_of(cls) if cls is not None else None
+    return plan
+
+
+def intact(frame: bytes) -> bool:
+    """Whether ``frame`` is one whole unsigned MAVLink 2 frame of a known message with the right CRC (what
+    :func:`unpack` checks before it decodes): a frame its reader does not decode is still checked."""
+    if len(frame) < 12 or frame[0] != 0xFD or frame[2] != 0 or len(frame) != frame[1] + 12:
+        return False
+    plan = _plan_by_id(frame[7] | frame[8] << 8 | frame[9] << 16)
+    return plan is not None and _crc16(plan.extra, _crc16(frame[1:-2], 0xFFFF)) == (frame[-2] | frame[-1] << 8)
+
+
 def unpack(frame: bytes):
     """The message pymavlink's ``decode`` makes of one whole unsigned MAVLink 2 ``frame``; None where
     pymavlink must decode it (see the module doc: it also raises the errors)."""
     if len(frame) < 12 or frame[0] != 0xFD or frame[2] != 0 or len(frame) != frame[1] + 12:
         return None
     msg_id = frame[7] | frame[8] << 8 | frame[9] << 16
-    plan = _BY_ID.get(msg_id, False)
-    if plan is False:
-        cls = mavlink.mavlink_map.get(msg_id)
-        plan = _BY_ID[msg_id] = _plan_of(cls) if cls is not None else None
+    plan = _plan_by_id(msg_id)
     if plan is None:
         return None
     crc = frame[-2] | frame[-1] << 8
@@ -108,11 +141,99 @@ def unpack(frame: bytes):
     elif len(payload) > plan.size:
         payload = payload[:plan.size]
     t = plan.unpacker.unpack(payload)
-    if plan.pick is not None:
-        m = plan.cls(*plan.pick(t))
+    if plan.template is not None:  # what cls(*fields) leaves, without the call chain of its __init__
+        m = _new(plan.cls)
+        d = m.__dict__
+        d.update(plan.template)
+        d.update(zip(plan.names, plan.pick(t)))
     else:
         m = plan.cls(*[t[i] if n == 1 else t[i].rstrip(b"\0") if n < 0 else list(t[i:i + n]) for i, n in plan.ctor])
     buf = bytearray(frame)
     m._signed, m._msgbuf, m._payload, m._crc = False, buf, buf[6:-2], crc
-    m._header = mavlink.MAVLink_header(msg_id, 0, frame[3], frame[1], frame[4], frame[5], frame[6])
+    h = _new(_Header)
+    h.__dict__.update(mlen=frame[1], seq=frame[4], srcSystem=frame[5], srcComponent=frame[6], msgId=msg_id,
+                      incompat_flags=0, compat_flags=frame[3])
+    m._header = h
     return m
+
+
+def pack_args(cls, args, seq: int, system: int, component: int) -> bytes | None:
+    """The frame :func:`pack` writes for ``cls(*args)`` (the arguments in the order of the class's
+    ``*_encode``), without making the message; None where :func:`pack` would return None or the class is
+    not flat (one value per field: use ``pack``)."""
+    plan = _plan_of(cls)
+    if plan is None or plan.from_args is None:
+        return None
+    payload = plan.unpacker.pack(*plan.from_args(args)).rstrip(b"\0") or b"\0"
+    msg_id = plan.msg_id
+    body = _HEADER.pack(0xFD, len(payload), 0, 0, seq, system, component, msg_id & 0xFFFF, msg_id >> 16) + payload
+    return body + _CRC.pack(_crc16(plan.extra, _crc16(body[1:], 0xFFFF)))
+
+
+_NUMPY = {"B": "u1", "b": "i1", "H": "<u2", "h": "<i2", "I": "<u4", "i": "<i4", "Q": "<u8", "q": "<i8", "f": "<f4",
+          "d": "<f8", "c": "S1"}
+
+
+def wire_dtype(cls) -> np.dtype:
+    """A numpy structured dtype laid out byte for byte as ``cls``'s payload (its ``unpacker`` format), one
+    field per message field in wire order (arrays as subarrays, text as bytes)."""
+    codes = re.findall(r"(\d*)([a-zA-Z])", cls.unpacker.format)
+    fields = []
+    for name, (count, code) in zip(cls.ordered_fieldnames, codes):
+        n = int(count or 1)
+        if code == "s":
+            fields.append((name, f"S{n}"))
+        else:
+            fields.append((name, _NUMPY[code], (n,)) if n > 1 else (name, _NUMPY[code]))
+    dtype = np.dtype(fields)
+    if dtype.itemsize != cls.unpacker.size:
+        raise ValueError(f"{cls.msgname}: the wire dtype is {dtype.itemsize} bytes, the payload {cls.unpacker.size}")
+    return dtype
+
+
+class Packer:
+    """Unsigned MAVLink 2 frames of message class ``cls`` for many rows at once (see the module doc)."""
+
+    def __init__(self, cls):
+        self.cls, self.dtype = cls, wire_dtype(cls)
+        self.size, self.extra, self.msg_id = cls.unpacker.size, bytes([cls.crc_extra]), cls.id
+
+    def rows(self, n: int) -> np.ndarray:
+        """``n`` zeroed rows to fill, field by field (``rows["x"] = ...``)."""
+        return np.zeros(n, self.dtype)
+
+    def pack(self, rows: np.ndarray, seq, system, component) -> list[bytes]:
+        """Row i as the frame ``pack`` writes for sequence number ``seq[i]``, system ``system[i]`` and
+        component ``component[i]`` (arrays, or one value for every row)."""
+        return self.finish(self.prepare(rows, seq, system, component), 0, len(rows))
+
+    def prepare(self, rows: np.ndarray, seq, system, component) -> tuple[bytes, list[int], int]:
+        """What :meth:`finish` makes frames of, for every row at once: the header and payload of each row in
+        one buffer, its frame's length without the CRC, the row width."""
+        n, size = len(rows), self.size
+        payload = rows.view(np.uint8).reshape(n, size)
+        nonzero = payload != 0
+        length = size - np.argmax(nonzero[:, ::-1], axis=1)  # MAVLink 2 drops trailing zeros, keeps one
+        length[~nonzero.any(axis=1)] = 1
+        out = np.empty((n, 10 + size), np.uint8)
+        out[:, 0] = 0xFD
+        out[:, 1] = length
+        out[:, 2:4] = 0
+        out[:, 4] = seq
+        out[:, 5] = system
+        out[:, 6] = component
+        out[:, 7:10] = (self.msg_id & 0xFF, self.msg_id >> 8 & 0xFF, self.msg_id >> 16)
+        out[:, 10:] = payload
+        return out.tobytes(), (length + 10).tolist(), 10 + size
+
+    def finish(self, prepared: tuple[bytes, list[int], int], lo: int, hi: int) -> list[bytes]:
+        """The frames of rows ``lo`` to ``hi`` (exclusive) of a :meth:`prepare`: each its CRC appended."""
+        blob, ends, width = prepared
+        extra, crc16, crc = self.extra, _crc16, _CRC.pack
+        frames = []
+        at = lo * width
+        for end in ends[lo:hi]:
+            body = blob[at:at + end]
+            frames.append(body + crc(crc16(extra, crc16(body[1:], 0xFFFF))))
+            at += width
+        return frames

@@ -9,8 +9,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
 from base.angles import wrap
 
 YAW_IGNORE, YAW_RATE_IGNORE = 0x400, 0x800  # SET_POSITION_TARGET_LOCAL_NED type_mask bits (set = ignored)
@@ -77,18 +75,18 @@ class PlanarAutopilot:
     def command(self, sp: Setpoint | None, x: float, y: float, psi: float) -> tuple[float, float]:
         if sp is None:
             return 0.0, 0.0
-        vd = np.zeros(2)
+        vx = vy = 0.0  # the desired velocity (plain floats: a 2-vector in numpy costs more than the law)
         if sp.position is not None:
-            e = np.array(sp.position) - (x, y)
-            vd = self.kp_pos * e
+            vx, vy = self.kp_pos * (sp.position[0] - x), self.kp_pos * (sp.position[1] - y)
         if sp.velocity is not None:
-            vd = vd + sp.velocity
-        speed = float(np.hypot(*vd))
+            vx, vy = vx + sp.velocity[0], vy + sp.velocity[1]
+        speed = math.hypot(vx, vy)
         if speed > self.v_max:
-            vd *= self.v_max / speed
+            scale = self.v_max / speed
+            vx, vy = vx * scale, vy * scale
             speed = self.v_max
         if speed > 1e-3:
-            err = wrap(math.atan2(vd[1], vd[0]) - psi)
+            err = wrap(math.atan2(vy, vx) - psi)
             v, wz = speed * max(0.0, math.cos(err)), self.kp_yaw * err
         else:
             v, wz = 0.0, (self.kp_yaw * wrap(sp.yaw - psi) if sp.yaw is not None and math.isfinite(sp.yaw) else 0.0)

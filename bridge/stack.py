@@ -48,6 +48,12 @@ from .vehicle_spec import VehicleSpec
 
 _FRAME_MESSAGES = ("LOCAL_POSITION_NED", "ATTITUDE", "DEBUG_FLOAT_ARRAY", "NAMED_VALUE_FLOAT")  # a lockstep frame
 
+_UNREAD_IN_LOCKSTEP = (MAV.MAVLINK_MSG_ID_SYS_STATUS, MAV.MAVLINK_MSG_ID_SYSTEM_TIME, MAV.MAVLINK_MSG_ID_GPS_RAW_INT,
+                       MAV.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, MAV.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+                       MAV.MAVLINK_MSG_ID_EKF_STATUS_REPORT, MAV.MAVLINK_MSG_ID_EXTENDED_SYS_STATE)
+# (GPS_RAW_INT and EKF_STATUS_REPORT tell a real-time stack the vehicle is ready; a lockstep one arms at once)
+
+_SETPOINT = MAV.MAVLink_set_position_target_local_ned_message
 POSITION_MASK = 0x0DF8  # x, y, z used; velocity, acceleration, yaw, yaw rate ignored
 VELOCITY_YAW_RATE_MASK = 0x05E3  # z, vx, vy and yaw rate used
 
@@ -99,12 +105,14 @@ class Stack:
             raise ScenarioError(f"stack: {e}") from None
         self._reference = spec.reference or None
         self._debug_array = profile == "generic" and vehicle.telemetry_message == "debug_float_array"
+        if lockstep and profile == "uav":  # what a lockstep uav stack never reads: checked and counted, not decoded
+            channel.skip(_UNREAD_IN_LOCKSTEP)
         self._n_telemetry = len(self.telemetry)
         self._state_idx = [self.telemetry.index(s) for s in spec.state] if profile == "generic" and spec.state else []
         self._latest: dict[str, object] = {}
         self.phase = "discover"
         self.done = False
-        self.answered: dict[int, object] = {}
+        self.answered: dict[int, object] = {}  # stamp -> what answered it (Channel.again sends it again)
         self.frames = 0
         self.rejected = 0  # telemetry from another component, or with values that are not finite: ignored
         self._pending: dict[int, dict] = {}
@@ -429,7 +437,7 @@ class Stack:
     def _collect(self, stamp: int, key: str, m) -> None:
         if stamp in self.answered:
             if self.lockstep:
-                self.channel.send(self.answered[stamp])  # a re-requested frame: same answer
+                self.channel.again([self.answered[stamp]])  # a re-requested frame: same answer
             return
         if self._debug_array:  # one message is the whole frame
             self._answer(stamp, m.data[: self._n_telemetry])
@@ -494,9 +502,9 @@ class Stack:
         if self._filter is not None:
             self._last_u = np.asarray(u, dtype=float)[: self._entry.inputs]
         if self._output == "velocity":
-            msg = self._velocity_msg(stamp, *u)
+            frame = self._send_velocity(stamp, *u)
         elif self._output == "position":
-            msg = self._setpoint_msg(stamp, *u)
+            frame = self._send_setpoint(stamp, *u)
             self._check_progress(t, u)
         else:
             controls = [float(c) for c in u] + [0.0] * (16 - len(u))
@@ -505,13 +513,14 @@ class Stack:
                 msg = self.mav.hil_actuator_controls_encode(usec, controls, MAV.MAV_MODE_FLAG_SAFETY_ARMED, 1)
             else:
                 msg = self.mav.set_actuator_control_target_encode(usec, 0, self.target, 1, controls[:8])
+            sent = self.channel.send(msg)
+            frame = msg if self.channel.signed else sent  # what Channel.again sends again
         if self.lockstep:
-            self.answered = {stamp: msg}  # only the latest frame can be re-requested
+            self.answered = {stamp: frame}  # only the latest frame can be re-requested
         else:
-            self.answered[stamp] = msg
+            self.answered[stamp] = frame
             if len(self.answered) > 64:
                 self.answered.pop(next(iter(self.answered)))
-        self.channel.send(msg)
         if self.spec.land and self.profile == "uav" and getattr(self.controller, "finished", False):
             self._land()
 
@@ -555,10 +564,8 @@ class Stack:
     def _keepalive(self, stamp: int) -> None:
         """A SET_POSITION_TARGET_LOCAL_NED with every field ignored: it answers a lockstep frame and
         moves nothing."""
-        msg = self.mav.set_position_target_local_ned_encode(stamp, self.target, 1, MAV.MAV_FRAME_LOCAL_NED, 0x0FFF,
-                                                             0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
-        self.answered = {stamp: msg}
-        self.channel.send(msg)
+        self.answered = {stamp: self.channel.send_args(_SETPOINT, stamp, self.target, 1, MAV.MAV_FRAME_LOCAL_NED,
+                                                       0x0FFF, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)}
 
     def _check_progress(self, t: float, target) -> None:
         """No 0.5 m of progress toward the same setpoint for ``progress_timeout`` s of vehicle time: an error."""
@@ -571,17 +578,13 @@ class Stack:
                                f"for {self.spec.progress_timeout:g} s: still {dist:.1f} m away"
                                + (f" (last STATUSTEXT: {self.status_text})" if self.status_text else ""))
 
-    def _setpoint_msg(self, stamp: int, x: float, y: float):
-        return self.mav.set_position_target_local_ned_encode(stamp, self.target, 1, MAV.MAV_FRAME_LOCAL_NED,
-                                                              POSITION_MASK, x, y, -self.spec.altitude,
-                                                              0, 0, 0, 0, 0, 0, 0, 0)
+    def _send_setpoint(self, stamp: int, x: float, y: float):
+        """A position setpoint at the altitude (LOCAL_NED, POSITION_MASK); returns it (Channel.send_args)."""
+        return self.channel.send_args(_SETPOINT, stamp, self.target, 1, MAV.MAV_FRAME_LOCAL_NED, POSITION_MASK, x, y,
+                                      -self.spec.altitude, 0, 0, 0, 0, 0, 0, 0, 0)
 
-    def _velocity_msg(self, stamp: int, v: float, wz: float):
+    def _send_velocity(self, stamp: int, v: float, wz: float):
         """Speed along the heading and a turn rate: a body-frame velocity (v, 0) and a yaw rate, at the
-        altitude (BODY_NED, type mask 0x05E3: x, y, vz, accelerations and yaw ignored)."""
-        return self.mav.set_position_target_local_ned_encode(stamp, self.target, 1, MAV.MAV_FRAME_BODY_NED,
-                                                              VELOCITY_YAW_RATE_MASK, 0, 0, -self.spec.altitude,
-                                                              v, 0, 0, 0, 0, 0, 0, wz)
-
-    def _send_setpoint(self, stamp: int, x: float, y: float) -> None:
-        self.channel.send(self._setpoint_msg(stamp, x, y))
+        altitude (BODY_NED, type mask 0x05E3: x, y, vz, accelerations and yaw ignored); returns it."""
+        return self.channel.send_args(_SETPOINT, stamp, self.target, 1, MAV.MAV_FRAME_BODY_NED, VELOCITY_YAW_RATE_MASK,
+                                      0, 0, -self.spec.altitude, v, 0, 0, 0, 0, 0, 0, wz)

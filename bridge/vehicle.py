@@ -330,26 +330,37 @@ class Vehicle:
         self.after_step()
 
     def before_step(self) -> None:
-        self._last_step_wall = self.clock()
+        self.stepping(self.clock())
+        self._apply_inputs()
+
+    def stepping(self, now: float) -> None:
+        """The plant steps now (wall clock ``now``): the step's wall times (a fleet's vehicle has set its
+        inputs already, when its command came: ``apply_inputs``)."""
+        self._last_step_wall = now
         if self._first_step_wall is None:
-            self._first_step_wall = self._last_step_wall
+            self._first_step_wall = now
+
+    def apply_inputs(self) -> None:
+        """The plant's inputs for the next step, from the command in and the outputs it steps from."""
         self._apply_inputs()
 
     def after_step(self) -> None:
-        s = self.session
+        self.settle()
+        if not self.done:
+            self.heartbeat()
+        self.publish_frame()
+
+    def settle(self) -> None:
+        """After a step, before its frame: the vehicle's own state (altitude, failsafes, the run's end)."""
         self.stats.steps += 1
         if self.failsafe:
             self.stats.failsafe_steps += 1
         self._vertical(self.master.step_ns / 1e9)
         self._failsafes(self.master.step_ns / 1e9)
-        if s.done:
+        if self.session.done:
             self.done = True
             self.stats.loop_s = self.clock() - self._loop_start
             self.stats.stepping_s = self.clock() - self._first_step_wall
-            self.publish_frame()
-            return
-        self.heartbeat()
-        self.publish_frame()
 
     def _failsafes(self, dt: float) -> None:
         """The failsafes that fire after this step (bridge.failsafe), each taken at once."""
@@ -499,13 +510,21 @@ class Vehicle:
         flags = 0x3FF if self.boot_us() / 1e6 >= self.spec.ready_after else 0
         return self.mav.ekf_status_report_encode(flags, 0.01, 0.01, 0.01, 0.01, 0.0)
 
-    def publish_frame(self) -> None:
+    def publish_frame(self, framed: list[bytes] | None = None, record: bool = True) -> None:
+        """This step's telemetry (:meth:`frame`), or in lockstep its ``framed`` frames (a fleet's batch,
+        whose tlog the fleet writes: ``record=False``)."""
         now = self.clock()
-        frame = self.frame()
         if self.lockstep:
-            self._frame = frame
-            self.channel.send_many(frame)
+            if framed is None:
+                msgs = self.frame()
+                framed = self.channel.send_many(msgs)
+                if self.channel.signed:
+                    framed = msgs  # sent again, they are signed again (bridge.channel.Channel.again)
+            else:
+                self.channel.send_frames(framed, record)
+            self._frame = framed
         else:
+            frame = self.frame()
             period_us = int(1e6 / self.spec.rate_hz)
             t_us = int((now - self._boot_wall) * 1e6)
             for m in frame:
@@ -521,7 +540,7 @@ class Vehicle:
     def resend_frame(self) -> None:
         if not self._heard:  # nobody answered yet: they may have missed the heartbeat too
             self.send(self.mav.heartbeat_encode(*self._heartbeat_fields()))
-        self.channel.send_many(self._frame)
+        self.channel.again(self._frame)  # the same frame again (a lost one is re-requested, never skipped)
         self._frame_sent_wall = self.clock()
 
     # -- receiving ------------------------------------------------------------------------------

@@ -97,8 +97,7 @@ def test_encounters_are_stretches_closer_than_the_radius():
 
 
 @pytest.mark.parametrize("change, needle", [
-    (("count = 3", "count = 0"), "fleet.count: expected 1..4000 (links), got 0"),
-    (("count = 3", "count = 251\nlink = \"shared\""), "fleet.count: expected 1..250 (MAVLink system ids 1..250 on one link)"),
+    (("count = 3", "count = 0"), "fleet.count: expected 1..4000 (links, or shared links of 250), got 0"),
     (("count = 3", "count = 4001"), "fleet.count: expected 1..4000"),
     (("count = 3\nspacing = [0.0, 4.0]", 'vehicles = [{ name = "a", start = [0, 0] }, { name = "a", start = [0, 4] }]'),
      "fleet.vehicles: two vehicles are named 'a'"),
@@ -111,6 +110,19 @@ def test_fleet_table_errors_name_the_key(tmp_path, change, needle):
     with pytest.raises(ScenarioError) as e:
         _fleet(tmp_path, FLEET.replace(*change))
     assert needle in str(e.value), str(e.value)
+
+
+def test_past_250_shared_vehicles_take_the_next_link():
+    """MAVLink system ids are 1..250 to a link: vehicle 251 starts again at 1, on the second shared link."""
+    from bridge.fleet import links_of
+    from bridge.fleet_spec import parse_fleet
+
+    f = parse_fleet({"count": 501, "link": "shared"}, "t.toml")
+    assert f.n_links == 3 and [f.link_of(i) for i in (0, 249, 250, 499, 500)] == [0, 0, 1, 1, 2]
+    assert [v.system for v in f.vehicles[248:252]] == [249, 250, 1, 2]
+    assert links_of(f, "udpin://127.0.0.1:14600") == [f"udpin://127.0.0.1:{14600 + k}" for k in range(3)]
+    one = parse_fleet({"count": 250, "link": "shared"}, "t.toml")
+    assert one.n_links == 1 and links_of(one, "loopback://fleet") == ["loopback://fleet"]
 
 
 def test_the_fleet_cli_run_and_its_json(cli, tmp_path):

@@ -57,6 +57,8 @@ def test_pack_and_unpack_are_pymavlinks_byte_for_byte_over_the_dialect(seed):
         theirs = msg.pack(mav)
         ours = frames.pack(msg, mav.seq, 7, 42)
         assert ours == theirs, cls.msgname
+        direct = frames.pack_args(cls, [getattr(msg, f) for f in cls.fieldnames], mav.seq, 7, 42)
+        assert direct in (None, theirs), cls.msgname  # None: arrays or text, left to pack
         mine, ref = frames.unpack(ours), mav.decode(bytearray(theirs))
         assert type(mine) is type(ref), cls.msgname
         for f in cls.fieldnames:
@@ -69,6 +71,11 @@ def test_pack_and_unpack_are_pymavlinks_byte_for_byte_over_the_dialect(seed):
                     "get_msgId", "get_signed", "get_type"):
             assert getattr(mine, get)() == getattr(ref, get)(), (cls.msgname, get)
         assert vars(mine.get_header()) == vars(ref.get_header()), cls.msgname
+
+
+def test_pack_args_covers_the_flat_messages():
+    flat = [c for c in PLANNED if frames.pack_args(c, [0] * len(c.fieldnames), 0, 1, 1) is not None]
+    assert mavlink.MAVLink_set_position_target_local_ned_message in flat and len(flat) > len(PLANNED) // 2
 
 
 def test_what_frames_leaves_to_pymavlink():

@@ -1,0 +1,132 @@
+"""A lockstep uav fleet's telemetry, every vehicle's frame of a step packed at once.
+
+The batched twin of :meth:`bridge.vehicle.Vehicle.frame` (uav profile, lockstep, unsigned): the same
+messages with the same fields (ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, GLOBAL_POSITION_INT,
+GPS_RAW_INT, and ArduPilot's EKF_STATUS_REPORT), each vehicle's values read from its plant's outputs and
+its own state (altitude, GPS fault, readiness), computed over the fleet as numpy columns and packed by
+:class:`bridge.frames.Packer`, one numpy pass per message class and one CRC call per frame: no message
+object per vehicle. Each vehicle's frames carry its own system id and its channel's next sequence numbers,
+so what goes out is what the vehicle's own channel would have framed (the frames parse with pymavlink into
+the values ``frame`` computes; tests/test_fleet_frames.py). Used by :class:`bridge.fleet.Fleet` when every
+vehicle qualifies (:func:`batched`).
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from .channel import MAV
+from .frames import Packer
+
+EARTH_RADIUS = 6378137.0  # m, WGS-84 equatorial: the flat-earth offset around home of Vehicle.frame
+CHUNK = 32  # vehicles finished at a time
+_ROLES = ("x_meas", "y_meas", "psi_meas", "vx", "vy", "wz")
+_PACKERS: dict[type, Packer] = {}
+
+
+def _packer(cls) -> Packer:
+    p = _PACKERS.get(cls)
+    if p is None:
+        p = _PACKERS[cls] = Packer(cls)
+    return p
+
+
+def batched(vehicles: Sequence) -> bool:
+    """Whether :class:`FleetFrames` frames these vehicles: uav profile, lockstep, unsigned channels, and
+    one plant layout (the same outputs at the same indices)."""
+    if not vehicles:
+        return False
+    first = vehicles[0]
+    if not all(v.profile == "uav" and v.lockstep and not v.channel.signed for v in vehicles):
+        return False
+    return all(v.plant.outputs == first.plant.outputs and v.roles == first.roles for v in vehicles)
+
+
+class FleetFrames:
+    """Every vehicle's telemetry frame of the current step (see the module doc)."""
+
+    def __init__(self, vehicles: Sequence):
+        self.vehicles = list(vehicles)
+        first = self.vehicles[0]
+        self.idx = np.array([first.plant.outputs.index(first.roles[r]) for r in _ROLES])
+        home = np.array([v.spec.home for v in self.vehicles], dtype=float)
+        self.lat0, self.lon0, self.alt0 = home[:, 0], home[:, 1], home[:, 2]
+        self.lon_scale = EARTH_RADIUS * np.cos(np.radians(self.lat0))
+        self.system = np.array([v.mav.srcSystem for v in self.vehicles], dtype=np.uint8)
+        self.component = np.array([v.mav.srcComponent for v in self.vehicles], dtype=np.uint8)
+        self.ardupilot = np.array([v.flavour == "ardupilot" for v in self.vehicles])
+        self.ready_after = np.array([v.spec.ready_after for v in self.vehicles], dtype=float)
+        self.classes = [MAV.MAVLink_attitude_message, MAV.MAVLink_attitude_quaternion_message,
+                        MAV.MAVLink_local_position_ned_message, MAV.MAVLink_global_position_int_message,
+                        MAV.MAVLink_gps_raw_int_message]
+
+    def frames(self, lo: int = 0, hi: int | None = None):
+        """(vehicle, its frames) for each vehicle in turn (of vehicles ``lo`` to ``hi``, exclusive), the frames
+        in the order :meth:`Vehicle.frame` lists them; each vehicle's channel's sequence number moves past
+        its frames as they are handed out (the caller sends them: ``Vehicle.publish_frame(frames)``)."""
+        hi = len(self.vehicles) if hi is None else hi
+        vs = self.vehicles[lo:hi]
+        n = len(vs)
+        lat0, lon0, alt0, lon_scale = self.lat0[lo:hi], self.lon0[lo:hi], self.alt0[lo:hi], self.lon_scale[lo:hi]
+        system, component = self.system[lo:hi], self.component[lo:hi]
+        ardupilot, ready_after = self.ardupilot[lo:hi], self.ready_after[lo:hi]
+        first = vs[0]
+        ms, us = first.boot_ms(), first.boot_us()
+        y = np.stack([v.plant.y for v in vs])[:, self.idx]
+        x, yy, psi, vx, vy, wz = y.T
+        z = np.fromiter((v.z for v in vs), float, n)
+        gps_ok = np.fromiter((v.failsafes.gps_ok for v in vs), bool, n)
+        seq0 = np.fromiter((v.mav.seq for v in vs), np.int64, n)
+
+        yaw = (psi + np.pi) % (2 * np.pi) - np.pi  # base.angles.wrap
+        lat = lat0 + np.degrees(x / EARTH_RADIUS)
+        lon = lon0 + np.degrees(yy / lon_scale)
+        alt = alt0 - z
+        with np.errstate(invalid="ignore"):  # a plant output that is not finite packs as the cast gives it
+            lat7, lon7, alt_mm = np.rint(lat * 1e7), np.rint(lon * 1e7), np.rint(alt * 1000)
+            hdg = np.rint(np.degrees(yaw) % 360 * 100) % 36000
+            speed = np.hypot(vx, vy)
+            cog = np.where(speed > 0.05, np.rint(np.degrees(np.arctan2(vy, vx)) % 360 * 100) % 36000, 65535)
+
+        packers = [_packer(c) for c in self.classes]
+        att, attq, lpn, gpi, gps = (p.rows(n) for p in packers)
+        att["time_boot_ms"], att["yaw"], att["yawspeed"] = ms, yaw, wz
+        attq["time_boot_ms"], attq["q1"], attq["q4"], attq["yawspeed"] = ms, np.cos(yaw / 2), np.sin(yaw / 2), wz
+        lpn["time_boot_ms"], lpn["x"], lpn["y"], lpn["z"], lpn["vx"], lpn["vy"] = ms, x, yy, z, vx, vy
+        with np.errstate(invalid="ignore"):
+            gpi["time_boot_ms"], gpi["lat"], gpi["lon"], gpi["alt"] = ms, lat7, lon7, alt_mm
+            gpi["relative_alt"], gpi["vx"], gpi["vy"], gpi["hdg"] = np.rint(-z * 1000), np.rint(vx * 100), np.rint(vy * 100), hdg
+            ok = gps_ok
+            gps["time_usec"] = us
+            gps["fix_type"] = np.where(ok, 3, 0)
+            gps["lat"], gps["lon"], gps["alt"] = np.where(ok, lat7, 0), np.where(ok, lon7, 0), np.where(ok, alt_mm, 0)
+            gps["eph"], gps["epv"] = np.where(ok, 100, 65535), np.where(ok, 100, 65535)
+            gps["vel"] = np.where(ok, np.rint(speed * 100), 65535)
+            gps["cog"] = np.where(ok, cog, 65535)
+            gps["satellites_visible"] = np.where(ok, 10, 0)
+
+        rows = [att, attq, lpn, gpi, gps]
+        count = len(rows) + ardupilot
+        prepared = [(p, p.prepare(r, (seq0 + j) % 256, system, component))
+                    for j, (p, r) in enumerate(zip(packers, rows))]
+        if ardupilot.any():
+            ekf_p = _packer(MAV.MAVLink_ekf_status_report_message)
+            ekf = ekf_p.rows(n)
+            ekf["flags"] = np.where(us / 1e6 >= ready_after, 0x3FF, 0)
+            for f in ("velocity_variance", "pos_horiz_variance", "pos_vert_variance", "compass_variance"):
+                ekf[f] = 0.01
+            ekf_prepared = ekf_p.prepare(ekf, (seq0 + len(rows)) % 256, system, component)
+        is_ardupilot = ardupilot.tolist()
+        seq_after = ((seq0 + count) % 256).tolist()
+        for a in range(0, n, CHUNK):  # the CRCs a chunk at a time: the first vehicles' frames go out (and their
+            b = min(n, a + CHUNK)  # stacks start on them) while the later ones are finished
+            per_class = [p.finish(prep, a, b) for p, prep in prepared]
+            ekf_frames = ekf_p.finish(ekf_prepared, a, b) if ardupilot.any() else None
+            for k, i in enumerate(range(a, b)):
+                f = [c[k] for c in per_class]
+                if is_ardupilot[i]:
+                    f.append(ekf_frames[k])
+                vs[i].mav.seq = seq_after[i]
+                yield vs[i], f

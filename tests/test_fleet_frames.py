@@ -1,0 +1,108 @@
+"""bridge.fleet_frames: a fleet's telemetry packed at once is what each vehicle's own frame() says, as pymavlink
+reads it (every field, system id, sequence number and CRC), across flavours, altitudes and a GPS fault."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from bridge import frames
+from bridge import scenario as sc
+from bridge.channel import Channel
+from bridge.fleet import Fleet
+from bridge.fleet_frames import FleetFrames, batched
+from bridge.fleet_spec import expand
+from bridge.links import LoopbackLink
+from bridge.mapping import vehicle_inputs
+from cosim.run import build_master, checked_plants
+
+
+def _values(msg) -> dict:
+    return {f: getattr(msg, f) for f in msg.fieldnames}
+
+
+def test_a_fleets_batched_frames_are_each_vehicles_own(tmp_path, monkeypatch):
+    from bridge import fleet_frames
+
+    monkeypatch.setattr(fleet_frames, "CHUNK", 2)  # three vehicles: two chunks
+    s = expand(sc.load("fleet_square"))
+    fleet = s.section("fleet")
+    base = s.section("vehicle")
+    with checked_plants(s) as plants:
+        inputs = {v.name: vehicle_inputs(base, plants[v.name]) for v in fleet.vehicles}
+        master = build_master(s, plants, inputs)
+        specs = [replace(base, system=v.system, plant=v.name, flavour="ardupilot" if i == 1 else "px4",
+                         ready_after=0.0 if i == 1 else base.ready_after) for i, v in enumerate(fleet.vehicles)]
+        links = [LoopbackLink.pair(f"ff{i}")[1] for i in range(len(specs))]
+        chans = [Channel(k, sp.system, sp.component) for k, sp in zip(links, specs)]
+        f = Fleet(master, [(v.name, sp, c) for v, sp, c in zip(fleet.vehicles, specs, chans)], [], lockstep=True)
+        f.start()
+        try:
+            assert batched(f.vehicles) and f._frames is not None
+            for k in range(12):  # move the plants: speed and turn rate commanded, the plants step
+                for v in f.vehicles:
+                    v.plant.u[v._input_idx[0]], v.plant.u[v._input_idx[1]] = 1.0 + 0.3 * k, 0.4
+                f._step()
+            f.vehicles[0].z, f.vehicles[2].z = -2.5, -0.75
+            f.vehicles[2].failsafes.failed["gps"] = mavlink.FAILURE_TYPE_OFF  # as MAV_CMD_INJECT_FAILURE leaves it
+            assert not f.vehicles[2].failsafes.gps_ok and f.vehicles[0].failsafes.gps_ok
+            for v in f.vehicles:
+                v.mav.seq = 250 + v.spec.system  # the sequence numbers wrap inside the frame
+            before = [v.mav.seq for v in f.vehicles]
+            batch = list(FleetFrames(f.vehicles).frames())
+            assert [v for v, _ in batch] == f.vehicles
+            for v, seq0, (_, framed) in zip(f.vehicles, before, batch):
+                ref = mavlink.MAVLink(None, v.spec.system, v.spec.component)
+                ref.seq = seq0
+                theirs = []
+                for m in v.frame():  # as the vehicle's channel frames them (pymavlink's send moves seq on)
+                    theirs.append(m.pack(ref))
+                    ref.seq = (ref.seq + 1) % 256
+                assert v.mav.seq == ref.seq  # the channel moved past the frames
+                assert len(framed) == len(theirs) == (6 if v.flavour == "ardupilot" else 5)
+                reader = mavlink.MAVLink(None, 255, 190)
+                for ours, want in zip(framed, theirs):
+                    a, b = reader.decode(bytearray(ours)), reader.decode(bytearray(want))  # the CRC checked
+                    assert (a.get_type(), a.get_seq(), a.get_srcSystem(), a.get_srcComponent()) == \
+                           (b.get_type(), b.get_seq(), b.get_srcSystem(), b.get_srcComponent())
+                    va, vb = _values(a), _values(b)
+                    for name in va:  # floats: the same float32, or one rounding apart (numpy's cos vs libm's)
+                        x, y = np.asarray(va[name], float), np.asarray(vb[name], float)
+                        assert np.allclose(x, y, rtol=2e-7, atol=0), (a.get_type(), name, va[name], vb[name])
+                    if ours != want:  # bytes differ only where a float32 did
+                        assert a.get_type() in ("ATTITUDE_QUATERNION", "ATTITUDE"), a.get_type()
+        finally:
+            f.close(True)
+
+
+def test_the_packer_is_pymavlinks_byte_for_byte():
+    """Rows of random values of a few classes, zeros among them (the payload's trailing zeros dropped)."""
+    rng = np.random.default_rng(3)
+    for cls in (mavlink.MAVLink_attitude_message, mavlink.MAVLink_gps_raw_int_message,
+                mavlink.MAVLink_set_position_target_local_ned_message, mavlink.MAVLink_heartbeat_message):
+        p = frames.Packer(cls)
+        rows = p.rows(40)
+        for name in rows.dtype.names:
+            kind = rows.dtype[name]
+            if kind.kind == "f":
+                rows[name] = np.where(rng.random(40) < 0.3, 0.0, rng.normal(0, 100, 40))
+            else:
+                info = np.iinfo(kind)
+                rows[name] = np.where(rng.random(40) < 0.3, 0, rng.integers(info.min, info.max, 40, endpoint=True, dtype=kind))
+        rows[-1] = np.zeros(1, rows.dtype)  # an all-zero payload keeps one byte
+        seq, system = rng.integers(0, 256, 40), rng.integers(1, 251, 40)
+        got = p.pack(rows, seq, system, 7)
+        for i in range(40):
+            mav = mavlink.MAVLink(None, int(system[i]), 7)
+            mav.seq = int(seq[i])
+            args = [rows[i][name].item() for name in cls.ordered_fieldnames]
+            msg = cls(*[args[cls.ordered_fieldnames.index(f)] for f in cls.fieldnames])
+            assert got[i] == msg.pack(mav), (cls.msgname, i)
+
+
+@pytest.mark.parametrize("cls", list(mavlink.mavlink_map.values())[:400:7])
+def test_the_wire_dtype_is_the_payload(cls):
+    assert frames.wire_dtype(cls).itemsize == cls.unpacker.size
