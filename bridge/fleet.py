@@ -135,6 +135,7 @@ class LinkGroups:
             groups.setdefault(id(ch.link), (ch, []))[1].append(i)
         self.groups = list(groups.values())
         self.systems = list(systems)
+        self._by_system = [{self.systems[i]: i for i in members} for _, members in self.groups]
         self.n = len(channels)
         links = [ch.link for ch, _ in self.groups]
         self._ready = ReadySet.of(links) if len(links) > 1 else None
@@ -143,13 +144,13 @@ class LinkGroups:
     def heard(self, timeout: float = 0.0, spin: float = 0.0):
         """(member index, messages) for each member that heard something, then, once a tick, every member."""
         if self._ready is not None:  # many links: read the ready ones, a datagram each on a link of its own
-            ready = [(self.groups[g], 1 if len(self.groups[g][1]) == 1 else None)
-                     for g in self._ready.ready(timeout, spin)]
+            ready = [(g, 1 if len(self.groups[g][1]) == 1 else None) for g in self._ready.ready(timeout, spin)]
         else:
-            ready = [(g, None) for g in self.groups]
+            ready = [(g, None) for g in range(len(self.groups))]
         served = set()
         first = True
-        for (ch, members), datagrams in ready:
+        for g, datagrams in ready:
+            ch, members = self.groups[g]
             if datagrams is None:
                 msgs = ch.recv(timeout if first else 0.0, spin if first else 0.0)
             else:
@@ -161,7 +162,7 @@ class LinkGroups:
                 served.add(members[0])
                 yield members[0], msgs
                 continue
-            for i, box in self._route(msgs, members):
+            for i, box in self._route(msgs, members, self._by_system[g]):
                 served.add(i)
                 yield i, box
         if self._ticks.due():
@@ -169,8 +170,7 @@ class LinkGroups:
                 if i not in served:
                     yield i, []
 
-    def _route(self, msgs: list, members: list[int]):
-        systems = {self.systems[i]: i for i in members}
+    def _route(self, msgs: list, members: list[int], systems: dict[int, int]):
         boxes: dict[int, list] = {}
         if self.by_source:  # a stack hears its vehicle's messages
             for m in msgs:

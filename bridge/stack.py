@@ -466,7 +466,10 @@ class Stack:
 
     def _answer(self, stamp: int, measured) -> None:
         if self._pending:
-            self._pending = {k: v for k, v in self._pending.items() if k > stamp}
+            if len(self._pending) == 1 and stamp in self._pending:  # the usual case: this frame only
+                self._pending = {}
+            else:
+                self._pending = {k: v for k, v in self._pending.items() if k > stamp}
         if self.phase == "climbing" and self.altitude >= 0.95 * self.spec.altitude:
             self.phase = "flying"
             self.log("guided: at the takeoff altitude, flying the mission")
@@ -571,8 +574,9 @@ class Stack:
         """No 0.5 m of progress toward the same setpoint for ``progress_timeout`` s of vehicle time: an error."""
         dist = math.hypot(target[0] - self.position[0], target[1] - self.position[1])
         p = self._progress
-        if p is None or p[0] != tuple(target) or dist < p[1] - 0.5:
-            self._progress = (tuple(target), dist, t)
+        target = tuple(target)
+        if p is None or p[0] != target or dist < p[1] - 0.5:
+            self._progress = (target, dist, t)
         elif t - p[2] > self.spec.progress_timeout and dist > 0.5:
             raise FmulinkError(f"the vehicle made no progress toward the setpoint ({target[0]:g}, {target[1]:g}) "
                                f"for {self.spec.progress_timeout:g} s: still {dist:.1f} m away"

@@ -125,6 +125,25 @@ def test_past_250_shared_vehicles_take_the_next_link():
     assert one.n_links == 1 and links_of(one, "loopback://fleet") == ["loopback://fleet"]
 
 
+def test_a_fleet_of_260_on_two_shared_links_flies(tmp_path):
+    """Past 250 vehicles the next shared link: 260 uav vehicles, system ids 1..250 and 1..10 on two links, all
+    stepped on one clock; every vehicle flew its own mission (its square, moved by its start)."""
+    text = (FLEET.split("[[expect]]")[0].replace("count = 3", "count = 260\nlink = \"shared\"")
+            .replace("stop_time = 40.0", "stop_time = 4.0") + '[output]\nrecord = ["uav.px", "uav.py"]\ntrack = ["px", "py"]\n')
+    out = execute(_fleet(tmp_path, text), tmp_path / "run")
+    assert out.summary["status"] == "ok", out.summary.get("error")
+    vehicles = out.summary["mavlink"]["vehicles"]
+    assert len(vehicles) == 260 and all(v["steps"] == out.summary["steps"] == 80 for v in vehicles)
+    assert all(v["commands"] >= 40 for v in vehicles)  # each flew (its setpoints applied), not only kept alive
+    r = read_csv(tmp_path / "run" / "results.csv")
+    assert np.all(np.diff(r["v260.px"]) >= -1e-9) and r["v260.px"][-1] > 0.5 and r["v1.px"][-1] > 0.5
+    systems = set()
+    log = mavutil.mavlink_connection(str(tmp_path / "run" / "mavlink.tlog"))
+    while (m := log.recv_match(type="HEARTBEAT")) is not None:
+        systems.add(m.get_srcSystem())
+    assert systems == set(range(1, 251))  # the second link's ten are 1..10 again
+
+
 def test_the_fleet_cli_run_and_its_json(cli, tmp_path):
     proc = cli("run", "fleet_square", "--stop-time", "10", "--out", str(tmp_path / "run"), "--json")
     s = json.loads(proc.stdout.strip().splitlines()[-1])

@@ -96,3 +96,29 @@ def test_a_channel_decodes_a_coalesced_burst_in_order():
     got = rx._parse(b"".join(tx._frame(m) for m in msgs))
     assert [m.get_type() for m in got] == ["ATTITUDE", "STATUSTEXT", "HIL_ACTUATOR_CONTROLS"]
     assert got[1].text == "ready" and got[2].controls == [0.5] * 16 and [m.get_seq() for m in got] == [0, 1, 2]
+
+
+def test_a_skipped_message_is_checked_counted_and_logged_not_decoded(tmp_path):
+    """Channel.skip: the frame's CRC is checked (a bad one counted as such), a good one counted and logged in
+    the tlog as received, and no message object is handed out; the other messages as always."""
+    from bridge.channel import Tlog
+
+    tx = Channel(None, 1, 1)
+    rx = Channel(None, 255, 190, tlog=Tlog(tmp_path / "rx.tlog"))
+    rx.skip([mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION])
+    att = tx._frame(tx.mav.attitude_encode(1, 0.1, 0.2, 0.3, 0, 0, 0))
+    quat = tx._frame(tx.mav.attitude_quaternion_encode(1, 1.0, 0, 0, 0, 0, 0, 0))
+    bad = bytearray(tx._frame(tx.mav.attitude_quaternion_encode(2, 1.0, 0, 0, 0, 0, 0, 0)))
+    bad[-1] ^= 0x55
+    got = rx._parse(att + quat + att)
+    assert [m.get_type() for m in got] == ["ATTITUDE", "ATTITUDE"] and rx.stats.received == 3
+    got = rx._parse(bytes(bad))
+    assert got == [] and rx.stats.bad_crc == 1 and rx.stats.received == 3
+    rx.tlog.close()
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(tmp_path / "rx.tlog"))
+    kinds = []
+    while (m := log.recv_match()) is not None:
+        kinds.append(m.get_type())
+    assert kinds == ["ATTITUDE", "ATTITUDE_QUATERNION", "ATTITUDE"]  # the skipped one is in the log, in order
