@@ -293,7 +293,8 @@ class Vehicle:
 
     # -- stepping -----------------------------------------------------------------------------
 
-    def _apply_inputs(self) -> None:
+    def apply_inputs(self) -> None:
+        """The plant's inputs for the next step, from the command in and the outputs it steps from."""
         u = self.plant.u
         idx = self._input_idx
         if self.profile == "uav":
@@ -331,7 +332,7 @@ class Vehicle:
 
     def before_step(self) -> None:
         self.stepping(self.clock())
-        self._apply_inputs()
+        self.apply_inputs()
 
     def stepping(self, now: float) -> None:
         """The plant steps now (wall clock ``now``): the step's wall times (a fleet's vehicle has set its
@@ -339,10 +340,6 @@ class Vehicle:
         self._last_step_wall = now
         if self._first_step_wall is None:
             self._first_step_wall = now
-
-    def apply_inputs(self) -> None:
-        """The plant's inputs for the next step, from the command in and the outputs it steps from."""
-        self._apply_inputs()
 
     def after_step(self) -> None:
         self.settle()
