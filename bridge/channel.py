@@ -172,8 +172,7 @@ class Channel:
             frame = self.send(msg)
             return msg if self._signing else frame
         mav.seq = (mav.seq + 1) % 256
-        self.link.send(frame)
-        self._sent([frame])
+        self.send_frames([frame])
         return frame
 
     def again(self, sent: list) -> None:
@@ -209,9 +208,10 @@ class Channel:
             finally:
                 if held:
                     link.release()
-        self.stats.sent += len(frames)
-        if record and self.tlog is not None:
-            self.tlog.write_many(frames)
+        if record:
+            self._sent(frames)
+        else:
+            self.stats.sent += len(frames)
 
     def _frame(self, msg) -> bytes:
         mav = self.mav

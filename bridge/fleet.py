@@ -9,9 +9,10 @@ process. ``fmulink run`` of a scenario with a ``[fleet]`` table (:mod:`bridge.fl
 this process over the scenario's transport (:class:`LockstepFleet`), one link per vehicle.
 
 A step of the fleet is one compiled step over every vehicle's plant (:meth:`cosim.master.Session.stepper`),
-its telemetry packed for every vehicle at once (:mod:`bridge.fleet_frames`), and its frames go out coalesced into datagrams (:func:`bridge.links.coalesced`); a poll reads the shared
-link once, or the ready ones of many links (:class:`bridge.links.ReadySet`), and hands each vehicle (each
-stack) what it heard; everyone's timers run once a tick (:class:`Ticks`).
+its telemetry packed for every vehicle at once (:mod:`bridge.fleet_frames`), and its frames go out
+coalesced into datagrams (:func:`bridge.links.coalesced`); a poll reads the fleet's links (:class:`LinkGroups`:
+the ready ones of many, through :class:`bridge.links.ReadySet`) and hands each vehicle (each stack) what it
+heard; everyone's timers run once a tick (:class:`Ticks`).
 
 The separation of every pair is measured from the recorded paths: the ``min_separation`` of
 expectations (:mod:`cosim.expect`), the plot's separation panel, and the summary's

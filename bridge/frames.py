@@ -95,15 +95,20 @@ def pack(msg, seq: int, system: int, component: int) -> bytes | None:
                 values.extend(getattr(msg, name))
             else:
                 values.append(getattr(msg, name))
+    payload, crc, frame = _framed(plan, values, seq, system, component)
+    # what pymavlink's _pack leaves on the message object
+    msg._payload, msg._crc, msg._msgbuf = payload, crc, bytearray(frame)
+    msg._header = mavlink.MAVLink_header(plan.msg_id, 0, 0, len(payload), seq, system, component)
+    return frame
+
+
+def _framed(plan: _Plan, values, seq: int, system: int, component: int) -> tuple[bytes, int, bytes]:
+    """(payload, CRC, frame) of the wire-order ``values``."""
     payload = plan.unpacker.pack(*values).rstrip(b"\0") or b"\0"  # MAVLink 2 drops trailing zeros, keeps one
     msg_id = plan.msg_id
     body = _HEADER.pack(0xFD, len(payload), 0, 0, seq, system, component, msg_id & 0xFFFF, msg_id >> 16) + payload
     crc = _crc16(plan.extra, _crc16(body[1:], 0xFFFF))
-    frame = body + _CRC.pack(crc)
-    # what pymavlink's _pack leaves on the message object
-    msg._payload, msg._crc, msg._msgbuf = payload, crc, bytearray(frame)
-    msg._header = mavlink.MAVLink_header(msg_id, 0, 0, len(payload), seq, system, component)
-    return frame
+    return payload, crc, body + _CRC.pack(crc)
 
 
 def _plan_by_id(msg_id: int) -> _Plan | None:
@@ -114,27 +119,29 @@ def _plan_by_id(msg_id: int) -> _Plan | None:
     return plan
 
 
+def _checked(frame: bytes) -> _Plan | None:
+    """The plan of ``frame`` if it is one whole unsigned MAVLink 2 frame of a known message with the right CRC."""
+    if len(frame) < 12 or frame[0] != 0xFD or frame[2] != 0 or len(frame) != frame[1] + 12:
+        return None
+    plan = _plan_by_id(frame[7] | frame[8] << 8 | frame[9] << 16)
+    if plan is None or _crc16(plan.extra, _crc16(frame[1:-2], 0xFFFF)) != (frame[-2] | frame[-1] << 8):
+        return None
+    return plan
+
+
 def intact(frame: bytes) -> bool:
     """Whether ``frame`` is one whole unsigned MAVLink 2 frame of a known message with the right CRC (what
     :func:`unpack` checks before it decodes): a frame its reader does not decode is still checked."""
-    if len(frame) < 12 or frame[0] != 0xFD or frame[2] != 0 or len(frame) != frame[1] + 12:
-        return False
-    plan = _plan_by_id(frame[7] | frame[8] << 8 | frame[9] << 16)
-    return plan is not None and _crc16(plan.extra, _crc16(frame[1:-2], 0xFFFF)) == (frame[-2] | frame[-1] << 8)
+    return _checked(frame) is not None
 
 
 def unpack(frame: bytes):
     """The message pymavlink's ``decode`` makes of one whole unsigned MAVLink 2 ``frame``; None where
     pymavlink must decode it (see the module doc: it also raises the errors)."""
-    if len(frame) < 12 or frame[0] != 0xFD or frame[2] != 0 or len(frame) != frame[1] + 12:
-        return None
-    msg_id = frame[7] | frame[8] << 8 | frame[9] << 16
-    plan = _plan_by_id(msg_id)
+    plan = _checked(frame)
     if plan is None:
         return None
-    crc = frame[-2] | frame[-1] << 8
-    if _crc16(plan.extra, _crc16(frame[1:-2], 0xFFFF)) != crc:
-        return None
+    msg_id, crc = plan.msg_id, frame[-2] | frame[-1] << 8
     payload = frame[10:-2]
     if len(payload) < plan.size:
         payload += bytes(plan.size - len(payload))
@@ -164,10 +171,7 @@ def pack_args(cls, args, seq: int, system: int, component: int) -> bytes | None:
     plan = _plan_of(cls)
     if plan is None or plan.from_args is None:
         return None
-    payload = plan.unpacker.pack(*plan.from_args(args)).rstrip(b"\0") or b"\0"
-    msg_id = plan.msg_id
-    body = _HEADER.pack(0xFD, len(payload), 0, 0, seq, system, component, msg_id & 0xFFFF, msg_id >> 16) + payload
-    return body + _CRC.pack(_crc16(plan.extra, _crc16(body[1:], 0xFFFF)))
+    return _framed(plan, plan.from_args(args), seq, system, component)[2]
 
 
 _NUMPY = {"B": "u1", "b": "i1", "H": "<u2", "h": "<i2", "I": "<u4", "i": "<i4", "Q": "<u8", "q": "<i8", "f": "<f4",
