@@ -72,8 +72,9 @@ class Tlog:
         """Frames sent together, under one timestamp, in one write."""
         if self._f is None:
             return
-        stamp = struct.pack(">Q", int(time.time() * 1e6))
-        self._f.write(b"".join(stamp + f for f in frames))
+        if frames:
+            stamp = struct.pack(">Q", int(time.time() * 1e6))
+            self._f.write(stamp + stamp.join(frames))  # each frame after its stamp
 
     def flush(self) -> None:
         if self._f is not None:
@@ -126,12 +127,20 @@ class Channel:
         self._sig_reason: str | None = None
         self._signing = signing_key is not None  # signed frames: pymavlink's own pack and decode
         self.skipped: frozenset[int] = frozenset()  # message ids checked and counted but not decoded (skip())
+        self.leaned: frozenset[int] = frozenset()  # message ids read as frames.Lean views (lean())
 
     def skip(self, ids) -> None:
         """Receive the messages with these ids without decoding them: each frame's CRC is checked and it is
         counted and logged as always, and no message object is made (a reader that has no use for them:
         a lockstep stack and the telemetry it does not fly on). Signed frames are decoded whatever."""
         self.skipped = frozenset(ids)
+
+    def lean(self, ids) -> None:
+        """Receive the flat messages with these ids as :class:`bridge.frames.Lean` views (their values in wire
+        order, fields by name, no message object): checked, counted and logged as always (a reader that
+        takes many of them each step: a fleet's vehicles their setpoints, its stacks their telemetry).
+        Signed frames, and any frame the view does not apply to, are decoded whatever."""
+        self.leaned = frozenset(ids)
 
     def _check_signature(self, msgbuf: bytearray, system: int, component: int) -> bool:
         """MAVLink 2 signing: the HMAC first, then the stream's timestamp rule (see the module doc)."""
@@ -311,6 +320,7 @@ class Channel:
         i, n = 0, len(data)
         skip = self.skipped if not self._signing else ()
         unpack = None if self._signing else frames.unpack
+        leaned, lean = self.leaned, frames.lean_or_unpack
         rest: list = []
         try:
             while i < n:
@@ -322,12 +332,13 @@ class Channel:
                     rest = self.feed(data[i:] if i else data)
                     break
                 frame = data[i:end] if i or end < n else data
-                if skip and (data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16) in skip and frames.intact(frame):
+                msg_id = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
+                if skip and msg_id in skip and frames.intact(frame):
                     logged.append(frame)
                     i = end
                     continue
                 try:
-                    m = None if unpack is None else unpack(frame)
+                    m = None if unpack is None else lean(frame) if msg_id in leaned else unpack(frame)
                     if m is None:
                         m = mav.decode(bytearray(frame))
                         if isinstance(m, mavlink.MAVLink_unknown):

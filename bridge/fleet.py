@@ -22,7 +22,9 @@ expectations (:mod:`cosim.expect`), the plot's separation panel, and the summary
 
 from __future__ import annotations
 
+import gc
 import time
+from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 from typing import Sequence
@@ -126,8 +128,8 @@ class LinkGroups:
     """A fleet's members (vehicles, or the stacks flying them) by the link they are on: a link of its own
     (what it hears is its member's), or one link for up to 250 of them (told apart by system id, as a
     ground station sees a fleet). :meth:`heard` reads the links once (one selector over many UDP links:
-    only the ready ones) and says, member by member, what it heard; every member also gets its turn
-    (an empty list) once a tick (:class:`Ticks`), for its timers."""
+    only the ready ones) and says, member by member, what it heard; every member that heard nothing
+    since the last tick (:class:`Ticks`) also gets its turn (an empty list) then, for its timers."""
 
     def __init__(self, channels: Sequence[Channel], systems: Sequence[int], by_source: bool = False):
         self.by_source = by_source  # route what a shared link heard by its source system (a stack), else by
@@ -141,14 +143,16 @@ class LinkGroups:
         links = [ch.link for ch, _ in self.groups]
         self._ready = ReadySet.of(links) if len(links) > 1 else None
         self._ticks = Ticks(self.n)
+        self._served: set[int] = set()  # members that heard something since the last tick
 
     def heard(self, timeout: float = 0.0, spin: float = 0.0):
-        """(member index, messages) for each member that heard something, then, once a tick, every member."""
+        """(member index, messages) for each member that heard something, then, once a tick, every member that
+        heard nothing since the last."""
         if self._ready is not None:  # many links: read the ready ones, a datagram each on a link of its own
             ready = [(g, 1 if len(self.groups[g][1]) == 1 else None) for g in self._ready.ready(timeout, spin)]
         else:
             ready = [(g, None) for g in range(len(self.groups))]
-        served = set()
+        served = self._served
         first = True
         for g, datagrams in ready:
             ch, members = self.groups[g]
@@ -166,7 +170,8 @@ class LinkGroups:
             for i, box in self._route(msgs, members, self._by_system[g]):
                 served.add(i)
                 yield i, box
-        if self._ticks.due():
+        if self._ticks.due():  # the members that heard nothing since the last tick (the others ran their timers)
+            self._served = set()
             for i in range(self.n):
                 if i not in served:
                     yield i, []
@@ -369,8 +374,9 @@ class LockstepFleet(_FleetDriver):
                                                                  specs))])
         try:
             vehicles.start()
-            while vehicles.poll(0.0) and stacks.poll(0.0):
-                pass
+            with frozen():
+                while vehicles.poll(0.0) and stacks.poll(0.0):
+                    pass
             for _ in range(100):  # the goodbye heartbeats
                 if not stacks.poll(0.001):
                     break
@@ -383,6 +389,19 @@ class LockstepFleet(_FleetDriver):
             self._summary(summary, vehicles, folder)
             summary["mavlink"]["stack_frames"] = stacks.frames
         return result
+
+
+@contextmanager
+def frozen():
+    """While a fleet flies: what exists when it starts (its vehicles, plants, stacks, channels) kept out of the
+    cyclic garbage collector's passes (``gc.freeze``), which otherwise walk all of it again and again (a
+    full pass held a step of 1000 vehicles for 0.4 s); given back to the collector afterwards."""
+    gc.collect()
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
 
 
 def _close(chans: list[Channel], tlog: Tlog) -> None:
@@ -441,8 +460,9 @@ class ServedFleet(_FleetDriver):
         try:
             vehicles.start()
             wait = min(0.05, vehicles.vehicles[0].spec.resend_timeout)
-            while vehicles.poll(0.002) if self.realtime else vehicles.poll(wait, spin=LOCKSTEP_SPIN):
-                pass
+            with frozen():
+                while vehicles.poll(0.002) if self.realtime else vehicles.poll(wait, spin=LOCKSTEP_SPIN):
+                    pass
             result = vehicles.close(True)
         except KeyboardInterrupt:
             e = Interrupted(f"interrupted at t = {vehicles.session.t_ns / 1e9 if vehicles.session else 0:g} s")
@@ -499,9 +519,10 @@ def client_fleet(scenario, *, realtime: bool, url: str | None = None, duration: 
                          for i, (ch, st, sp) in enumerate(zip(ground, missions(fleet, scenario.section("stack")), specs))])
     t_end = None if duration is None else time.monotonic() + duration
     try:
-        while stacks.poll(0.02, spin=0.0 if realtime else LOCKSTEP_SPIN):
-            if t_end is not None and time.monotonic() >= t_end:
-                break
+        with frozen():
+            while stacks.poll(0.02, spin=0.0 if realtime else LOCKSTEP_SPIN):
+                if t_end is not None and time.monotonic() >= t_end:
+                    break
     except KeyboardInterrupt:
         raise Interrupted(f"interrupted after {stacks.frames} frames") from None
     finally:

@@ -54,6 +54,7 @@ class FleetFrames:
         home = np.array([v.spec.home for v in self.vehicles], dtype=float)
         self.lat0, self.lon0, self.alt0 = home[:, 0], home[:, 1], home[:, 2]
         self.lon_scale = EARTH_RADIUS * np.cos(np.radians(self.lat0))
+        self.mavs = [v.channel.mav for v in self.vehicles]  # each vehicle's sequence numbers
         self.system = np.array([v.mav.srcSystem for v in self.vehicles], dtype=np.uint8)
         self.component = np.array([v.mav.srcComponent for v in self.vehicles], dtype=np.uint8)
         self.ardupilot = np.array([v.flavour == "ardupilot" for v in self.vehicles])
@@ -78,7 +79,8 @@ class FleetFrames:
         x, yy, psi, vx, vy, wz = y.T
         z = np.fromiter((v.z for v in vs), float, n)
         gps_ok = np.fromiter((v.failsafes.gps_ok for v in vs), bool, n)
-        seq0 = np.fromiter((v.mav.seq for v in vs), np.int64, n)
+        mavs = self.mavs[lo:hi]
+        seq0 = np.fromiter((m.seq for m in mavs), np.int64, n)
 
         yaw = (psi + np.pi) % (2 * np.pi) - np.pi  # base.angles.wrap
         lat = lat0 + np.degrees(x / EARTH_RADIUS)
@@ -128,5 +130,5 @@ class FleetFrames:
                 f = [c[k] for c in per_class]
                 if is_ardupilot[i]:
                     f.append(ekf_frames[k])
-                vs[i].mav.seq = seq_after[i]
+                mavs[i].seq = seq_after[i]
                 yield vs[i], f

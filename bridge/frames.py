@@ -37,7 +37,7 @@ class _Plan:
     """How one message class's fields become its payload and back."""
 
     __slots__ = ("cls", "unpacker", "size", "crc_extra", "extra", "msg_id", "wire", "ctor", "get", "pick", "names",
-                 "template", "from_args")
+                 "template", "from_args", "index", "target")
 
     def __init__(self, cls):
         self.cls, self.unpacker, self.size = cls, cls.unpacker, cls.unpacker.size
@@ -67,6 +67,11 @@ class _Plan:
             proto = cls(*([0] * len(cls.fieldnames)))
             self.template = {k: v for k, v in vars(proto).items() if k not in cls.fieldnames and k != "_header"}
             self.from_args = operator.itemgetter(*(cls.fieldnames.index(name) for name, _ in self.wire))
+        # a Lean view's fields: each name's place in the wire-order values; where its target system is
+        # a view holds the wire's values: text stays raw there, so not for text
+        lean = not text and all(n == 0 for _, n in self.wire) and all(n == 1 for _, n in self.ctor)
+        self.index = {name: i for i, (name, _) in enumerate(self.wire)} if lean else None
+        self.target = self.index.get("target_system") if lean else None
 
 
 _PLANS: dict[type, _Plan] = {}
@@ -162,6 +167,68 @@ def unpack(frame: bytes):
                       incompat_flags=0, compat_flags=frame[3])
     m._header = h
     return m
+
+
+class Lean:
+    """A flat message read from its frame without making the message object (:func:`lean`): its values in
+    wire order (``values``, the order of the class's ``unpacker``), its source system and component, its
+    target system (0 when it has none), and, for the rarer reader, each field by name and pymavlink's
+    ``get_type``, ``get_msgId``, ``get_srcSystem`` and ``get_srcComponent``. Read-only."""
+
+    __slots__ = ("plan", "values", "src_system", "src_component", "target_system")
+
+    def __getattr__(self, name: str):
+        try:
+            return self.values[self.plan.index[name]]
+        except KeyError:
+            raise AttributeError(f"{self.plan.cls.msgname} has no field {name!r}") from None
+
+    def get_type(self) -> str:
+        return self.plan.cls.msgname
+
+    def get_msgId(self) -> int:
+        return self.plan.msg_id
+
+    def get_srcSystem(self) -> int:
+        return self.src_system
+
+    def get_srcComponent(self) -> int:
+        return self.src_component
+
+    def __repr__(self) -> str:
+        return f"Lean({self.plan.cls.msgname}, {self.values})"
+
+
+def lean(frame: bytes) -> Lean | None:
+    """``frame`` as a :class:`Lean` view if it is a whole unsigned MAVLink 2 frame of a known flat message
+    without text fields, with the right CRC (None otherwise: the caller decodes it as always, and so meets
+    its errors)."""
+    plan = _checked(frame)
+    if plan is None or plan.index is None:
+        return None
+    payload = frame[10:-2]
+    if len(payload) < plan.size:
+        payload += bytes(plan.size - len(payload))
+    elif len(payload) > plan.size:
+        payload = payload[:plan.size]
+    v = _new(Lean)
+    v.plan, v.values, v.src_system, v.src_component = plan, plan.unpacker.unpack(payload), frame[5], frame[6]
+    v.target_system = 0 if plan.target is None else v.values[plan.target]
+    return v
+
+
+def lean_or_unpack(frame: bytes):
+    """:func:`lean`'s view of ``frame``, else :func:`unpack`'s message (None: pymavlink's to decode)."""
+    return lean(frame) or unpack(frame)
+
+
+def fields(msg) -> tuple:
+    """A flat message's values in wire order: a :class:`Lean` view's own, or a message object's read (the
+    one shape a reader of both takes)."""
+    if msg.__class__ is Lean:
+        return msg.values
+    get = _plan_of(type(msg)).get
+    return get(msg) if get is not None else tuple(getattr(msg, name) for name in msg.ordered_fieldnames)
 
 
 def pack_args(cls, args, seq: int, system: int, component: int) -> bytes | None:

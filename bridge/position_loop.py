@@ -39,37 +39,36 @@ class PlanarAutopilot:
         self.v_max, self.wz_max, self.kp_pos, self.kp_yaw = v_max, wz_max, kp_pos, kp_yaw
 
     @staticmethod
-    def parse(msg, x: float, y: float, psi: float) -> Setpoint | None:
-        """A Setpoint from a SET_POSITION_TARGET_LOCAL_NED, or None if its frame is not supported or a
-        field it uses is not a finite number within ``LIMIT`` (such a setpoint is refused, never flown)."""
-        frame = FRAMES.get(msg.coordinate_frame)
+    def parse(values, x: float, y: float, psi: float) -> Setpoint | None:
+        """A Setpoint from a SET_POSITION_TARGET_LOCAL_NED's values in wire order (:func:`bridge.frames.fields`),
+        or None if its frame is not supported or a field it uses is not a finite number within ``LIMIT``
+        (such a setpoint is refused, never flown)."""
+        _, px, py, pz, vx, vy, _, _, _, _, yaw, yaw_rate, m, _, _, frame_id = values
+        frame = FRAMES.get(frame_id)
         if frame is None:
             return None
-        m = msg.type_mask
-        used = [(0x1, msg.x), (0x2, msg.y), (0x4, msg.z), (0x8, msg.vx), (0x10, msg.vy), (YAW_IGNORE, msg.yaw),
-                (YAW_RATE_IGNORE, msg.yaw_rate)]
-        if any(not m & bit and not (math.isfinite(v) and abs(v) <= LIMIT) for bit, v in used):
-            return None
+        for bit, v in ((0x1, px), (0x2, py), (0x4, pz), (0x8, vx), (0x10, vy), (YAW_IGNORE, yaw),
+                       (YAW_RATE_IGNORE, yaw_rate)):
+            if not m & bit and not (math.isfinite(v) and abs(v) <= LIMIT):
+                return None
         sp = Setpoint()
         c, s = math.cos(psi), math.sin(psi)
         if not m & 0x3:  # x and y used
-            px, py = msg.x, msg.y
             if frame in ("local_offset_ned", "body_offset_ned"):
                 if frame == "body_offset_ned":
                     px, py = c * px - s * py, s * px + c * py
                 px, py = x + px, y + py
             sp.position = (px, py)
         if not m & 0x4:
-            sp.z = msg.z
+            sp.z = pz
         if not m & 0x18:  # vx and vy used
-            vx, vy = msg.vx, msg.vy
             if frame.startswith("body"):
                 vx, vy = c * vx - s * vy, s * vx + c * vy
             sp.velocity = (vx, vy)
         if not m & YAW_IGNORE:
-            sp.yaw = msg.yaw
+            sp.yaw = yaw
         if not m & YAW_RATE_IGNORE:
-            sp.yaw_rate = msg.yaw_rate
+            sp.yaw_rate = yaw_rate
         return sp
 
     def command(self, sp: Setpoint | None, x: float, y: float, psi: float) -> tuple[float, float]:

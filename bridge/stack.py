@@ -42,10 +42,12 @@ from controllers import registry as controllers
 from estimators.registry import make_filter
 
 from .channel import MAV, Channel
+from .frames import Lean
 from .modes import autopilot_name, decode_mode, encode_mode
 from .stack_spec import FAILURE_UNITS, StackSpec
 from .vehicle_spec import VehicleSpec
 
+_UAV_TELEMETRY = {MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED: "LOCAL_POSITION_NED", MAV.MAVLINK_MSG_ID_ATTITUDE: "ATTITUDE"}
 _FRAME_MESSAGES = ("LOCAL_POSITION_NED", "ATTITUDE", "DEBUG_FLOAT_ARRAY", "NAMED_VALUE_FLOAT")  # a lockstep frame
 
 _UNREAD_IN_LOCKSTEP = (MAV.MAVLINK_MSG_ID_SYS_STATUS, MAV.MAVLINK_MSG_ID_SYSTEM_TIME, MAV.MAVLINK_MSG_ID_GPS_RAW_INT,
@@ -105,8 +107,9 @@ class Stack:
             raise ScenarioError(f"stack: {e}") from None
         self._reference = spec.reference or None
         self._debug_array = profile == "generic" and vehicle.telemetry_message == "debug_float_array"
-        if lockstep and profile == "uav":  # what a lockstep uav stack never reads: checked and counted, not decoded
-            channel.skip(_UNREAD_IN_LOCKSTEP)
+        if lockstep and profile == "uav":  # what a lockstep uav stack never reads: checked and counted, not decoded;
+            channel.skip(_UNREAD_IN_LOCKSTEP)  # what it flies on: read as values (frames.Lean)
+            channel.lean(_UAV_TELEMETRY)
         self._n_telemetry = len(self.telemetry)
         self._state_idx = [self.telemetry.index(s) for s in spec.state] if profile == "generic" and spec.state else []
         self._latest: dict[str, object] = {}
@@ -322,6 +325,13 @@ class Stack:
         self._command(MAV.MAV_CMD_NAV_LAND, [0, 0, 0, 0, 0, 0, 0])
 
     def handle(self, m) -> None:
+        if m.__class__ is Lean:
+            kind = _UAV_TELEMETRY.get(m.plan.msg_id)
+            if kind is not None and self.profile == "uav":  # a lockstep frame's telemetry, read as values
+                if m.src_system == self.target and (self.lockstep or not self._link_down()):
+                    v = m.values  # wire order: time_boot_ms first; LOCAL_POSITION_NED x, y, z; ATTITUDE yaw at 3
+                    self._uav_telemetry(kind, v[0], m.src_component, v[1:4] if kind == "LOCAL_POSITION_NED" else v[3:4])
+                return
         if m.get_srcSystem() != self.target:
             return
         kind = m.get_type()
@@ -417,52 +427,60 @@ class Stack:
                 self.phase = "flying"
                 self.log("offboard: flying the mission")
         elif self.profile == "uav" and kind in ("LOCAL_POSITION_NED", "ATTITUDE"):
-            if self._usable(m, (m.x, m.y, m.z) if kind == "LOCAL_POSITION_NED" else (m.yaw,)):
-                self._collect(m.time_boot_ms, kind, m)
+            self._uav_telemetry(kind, m.time_boot_ms, m.get_srcComponent(),
+                                (m.x, m.y, m.z) if kind == "LOCAL_POSITION_NED" else (m.yaw,))
         elif self.profile == "generic" and kind == "DEBUG_FLOAT_ARRAY" and self.vspec.telemetry_message == "debug_float_array":
-            if self._usable(m, m.data[: self._n_telemetry]):
-                self._collect(m.time_usec, kind, m)
+            values = m.data[: self._n_telemetry]
+            if self._usable(m.get_srcComponent(), values):
+                self._collect(m.time_usec, kind, values)
         elif self.profile == "generic" and kind == "NAMED_VALUE_FLOAT" and self.vspec.telemetry_message == "named_value_float":
-            if self._usable(m, (m.value,)):
-                self._collect(m.time_boot_ms, m.name, m)
+            if self._usable(m.get_srcComponent(), (m.value,)):
+                self._collect(m.time_boot_ms, m.name, m.value)
 
-    def _usable(self, m, values) -> bool:
+    def _uav_telemetry(self, kind: str, stamp: int, component: int, values: tuple) -> None:
+        """A LOCAL_POSITION_NED's (x, y, z) or an ATTITUDE's (yaw,), stamped ``stamp`` ms, as message or view."""
+        if self._usable(component, values):
+            self._collect(stamp, kind, values)
+
+    def _usable(self, component: int, values) -> bool:
         """Telemetry from the vehicle's own component with finite values; anything else is counted and
         ignored (a hostile or corrupted frame must not steer the estimator or the controller)."""
-        if m.get_srcComponent() == self.vspec.component and all(map(math.isfinite, values)):
+        if component == self.vspec.component and all(map(math.isfinite, values)):
             return True
         self.rejected += 1
         return False
 
-    def _collect(self, stamp: int, key: str, m) -> None:
+    def _collect(self, stamp: int, key: str, values) -> None:
+        """One telemetry message's values (LOCAL_POSITION_NED (x, y, z), ATTITUDE (yaw,), a DEBUG_FLOAT_ARRAY's
+        data, a NAMED_VALUE_FLOAT's value) into the frame of ``stamp``; the frame answered once whole."""
         if stamp in self.answered:
             if self.lockstep:
                 self.channel.again([self.answered[stamp]])  # a re-requested frame: same answer
             return
         if self._debug_array:  # one message is the whole frame
-            self._answer(stamp, m.data[: self._n_telemetry])
+            self._answer(stamp, values)
             return
         frame = self._pending.setdefault(stamp, {})
-        frame[key] = m
+        frame[key] = values
         if self.profile == "uav":
             if key == "LOCAL_POSITION_NED":
-                self.altitude = -m.z
+                self.altitude = -values[2]
             if not self.lockstep:
                 # a real autopilot stamps each stream on its own: fly on the latest of each, answer
                 # every position update
-                self._latest[key] = m
+                self._latest[key] = values
                 self._pending = {}
                 p, a = self._latest.get("LOCAL_POSITION_NED"), self._latest.get("ATTITUDE")
                 if key == "LOCAL_POSITION_NED" and a is not None:
-                    self.position = (p.x, p.y, a.yaw)
-                    self._answer(stamp, (p.x, p.y, a.yaw))
+                    self.position = (p[0], p[1], a[0])
+                    self._answer(stamp, self.position)
             elif "LOCAL_POSITION_NED" in frame and "ATTITUDE" in frame:
                 p, a = frame["LOCAL_POSITION_NED"], frame["ATTITUDE"]
-                self.position = (p.x, p.y, a.yaw)
-                self._answer(stamp, (p.x, p.y, a.yaw))
+                self.position = (p[0], p[1], a[0])
+                self._answer(stamp, self.position)
         elif len(frame) == len(self.telemetry):
             names = [n[:10] for n in self.telemetry]
-            self._answer(stamp, np.array([frame[n].value for n in names]))
+            self._answer(stamp, np.array([frame[n] for n in names]))
 
     def _answer(self, stamp: int, measured) -> None:
         if self._pending:

@@ -63,6 +63,7 @@ from base.errors import FmulinkError, LinkError, ScenarioError
 from cosim.master import Master, Session
 
 from .channel import MAV, Channel
+from .frames import fields
 from .failsafe import Failsafes
 from .mapping import UAV_VARIABLES, resolve_profile, vehicle_inputs, vehicle_telemetry
 from .modes import decode_mode, encode_mode, px4_custom_mode
@@ -114,6 +115,7 @@ class Vehicle:
                  connect_timeout: float | None = None, fleet=None):
         self.master, self.channel, self.spec, self.lockstep = master, channel, spec, lockstep
         self.fleet = fleet  # a bridge.fleet.Fleet steps the shared session once every vehicle has its command
+        self._system, self._component = channel.mav.srcSystem, channel.mav.srcComponent  # whom commands address
         self.plant = master.plants[plant_name]
         self.plant_name = plant_name
         self.observers = list(observers)
@@ -168,6 +170,8 @@ class Vehicle:
             v_max = self._param_float("v_max", 1.5)
             wz_max = self._param_float("wz_max", 0.5)
             self.autopilot = PlanarAutopilot(v_max, wz_max, spec.kp_pos, spec.kp_yaw)
+            if lockstep:  # a setpoint each step: read as values, no message object (frames.Lean)
+                channel.lean([MAV.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED])
         else:
             self.telemetry_vars = vehicle_telemetry(spec, self.plant)
 
@@ -219,6 +223,8 @@ class Vehicle:
         self._last_rx_wall = self._loop_start = self._last_step_wall = self.clock()
         self._input_idx = [self.plant.inputs.index(n) for n in self.inputs]
         self._input_bounds = [_range(self.plant.variables[n]) for n in self.inputs]
+        if self.profile == "uav":
+            self._pose_idx = [self.plant.outputs.index(self.roles[k]) for k in ("x", "y", "psi")]
         if self.profile != "uav":
             self._telemetry_idx = [self.plant.outputs.index(n) for n in self.telemetry_vars]
             # unused slots are NaN ("no value"), not 0.0: pymavlink strips a MAVLink 2 payload's trailing
@@ -302,7 +308,8 @@ class Vehicle:
             if self.failsafes.motor_failed:
                 v, wz = 0.0, 0.0
             elif self.armed and self.mode == "offboard" and not self.failsafe and not self._grounded:
-                v, wz = self.autopilot.command(self.setpoint, self._y(r["x"]), self._y(r["y"]), self._y(r["psi"]))
+                y, (ix, iy, ipsi) = self.plant.y, self._pose_idx
+                v, wz = self.autopilot.command(self.setpoint, float(y[ix]), float(y[iy]), float(y[ipsi]))
             elif self.armed and self.mode == "rtl":  # home at the current altitude, then land
                 home = Setpoint(position=(0.0, 0.0))
                 x, y = self._y(r["x"]), self._y(r["y"])
@@ -561,9 +568,11 @@ class Vehicle:
             handler(m)
 
     def _for_me(self, m) -> bool:
-        ts = getattr(m, "target_system", 0)
-        tc = getattr(m, "target_component", 0)
-        if ts in (0, self.mav.srcSystem) and tc in (0, self.mav.srcComponent):
+        return self._addressed(getattr(m, "target_system", 0), getattr(m, "target_component", 0))
+
+    def _addressed(self, ts: int, tc: int) -> bool:
+        """Target system ``ts`` and component ``tc`` are this vehicle's (0: any); else counted as foreign."""
+        if (ts == 0 or ts == self._system) and (tc == 0 or tc == self._component):
             return True
         self.stats.foreign += 1
         return False
@@ -598,14 +607,15 @@ class Vehicle:
         return True
 
     def _on_set_position_target_local_ned(self, m) -> None:
-        if self.profile != "uav" or not self._for_me(m):
+        values = fields(m)  # wire order (a lockstep vehicle reads its setpoints as frames.Lean views)
+        if self.profile != "uav" or not self._addressed(values[13], values[14]):
             return
-        r = self.roles
-        sp = PlanarAutopilot.parse(m, self._y(r["x"]), self._y(r["y"]), self._y(r["psi"]))
+        y, (ix, iy, ipsi) = self.plant.y, self._pose_idx
+        sp = PlanarAutopilot.parse(values, float(y[ix]), float(y[iy]), float(y[ipsi]))
         if sp is None:
             self._refuse("rejected_setpoints", "setpoint refused: frame, NaN or out of range")
             return
-        if not self._accept_command(m.time_boot_ms):
+        if not self._accept_command(values[0]):
             return
         self.stats.commands += 1
         moves = sp.position is not None or sp.velocity is not None

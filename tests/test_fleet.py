@@ -87,6 +87,23 @@ def test_vehicles_that_cross_are_an_encounter_and_fail_the_separation(tmp_path):
     assert s["expectations_failed"] == 1 and s["expectations"][0]["measured"] == pytest.approx(s["fleet"]["min_separation"])
 
 
+def test_a_flying_fleet_is_kept_out_of_the_collectors_passes_and_given_back():
+    """bridge.fleet.frozen: what exists when the fleet starts is frozen out of the cyclic collector while it
+    flies, and given back after (also when the run ends with an error)."""
+    import gc
+
+    from bridge.fleet import frozen
+
+    assert gc.get_freeze_count() == 0
+    with frozen():
+        assert gc.get_freeze_count() > 0
+    assert gc.get_freeze_count() == 0
+    with pytest.raises(RuntimeError):
+        with frozen():
+            raise RuntimeError("a vehicle failed")
+    assert gc.get_freeze_count() == 0
+
+
 def test_encounters_are_stretches_closer_than_the_radius():
     t = np.arange(6.0)
     best = np.array([3.0, 0.5, 0.4, 2.0, 0.9, 5.0])

@@ -78,6 +78,68 @@ def test_pack_args_covers_the_flat_messages():
     assert mavlink.MAVLink_set_position_target_local_ned_message in flat and len(flat) > len(PLANNED) // 2
 
 
+@pytest.mark.parametrize("seed", range(2))
+def test_a_lean_view_reads_what_pymavlink_decodes_over_the_flat_messages(seed):
+    """frames.lean over every message class: for the flat ones without text, the values in wire order, each
+    field by name, the target system and the source are what pymavlink's decode gives; the others (arrays,
+    text) are left to unpack (None), as are a bad CRC and a short frame."""
+    rng = random.Random(seed)
+    mav = mavlink.MAVLink(None, 7, 42)
+    viewed = 0
+    for cls in PLANNED:
+        msg = _random_message(cls, rng)
+        frame = msg.pack(mav)
+        view, ref = frames.lean(frame), mav.decode(bytearray(frame))
+        flat = all(n == 0 for n in cls.array_lengths) and "char" not in cls.fieldtypes
+        if not flat:
+            assert view is None, cls.msgname
+            continue
+        viewed += 1
+        assert view.get_type() == ref.get_type() and view.get_msgId() == ref.get_msgId(), cls.msgname
+        assert (view.get_srcSystem(), view.get_srcComponent()) == (7, 42)
+        assert all(_same(a, b) for a, b in zip(view.values, frames.fields(ref), strict=True)), cls.msgname
+        for f in cls.fieldnames:
+            assert _same(getattr(view, f), getattr(ref, f)), (cls.msgname, f)
+        assert view.target_system == getattr(ref, "target_system", 0), cls.msgname
+        with pytest.raises(AttributeError):
+            view.no_such_field
+        bad = bytearray(frame)
+        bad[-1] ^= 1
+        assert frames.lean(bytes(bad)) is None and frames.lean(frame[:-1]) is None, cls.msgname
+    assert viewed > len(PLANNED) // 3
+
+
+def test_a_leaned_channel_hands_out_views_checked_counted_and_logged(tmp_path):
+    """Channel.lean: those ids arrive as views (counted, logged in order, a bad CRC counted as such), the other
+    messages as message objects; a signed channel decodes them whatever."""
+    from bridge.channel import Tlog
+
+    tx = Channel(None, 1, 1)
+    rx = Channel(None, 255, 190, tlog=Tlog(tmp_path / "rx.tlog"))
+    rx.lean([mavlink.MAVLINK_MSG_ID_ATTITUDE])
+    att = tx._frame(tx.mav.attitude_encode(1, 0.1, 0.2, 0.3, 0, 0, 0))
+    text = tx._frame(tx.mav.statustext_encode(6, b"ready"))
+    bad = bytearray(tx._frame(tx.mav.attitude_encode(2, 0.1, 0.2, 0.3, 0, 0, 0)))
+    bad[-1] ^= 0x55
+    got = rx._parse(att + text + att)
+    assert [type(m) for m in got] == [frames.Lean, mavlink.MAVLink_statustext_message, frames.Lean]
+    assert got[0].time_boot_ms == 1 and abs(got[0].yaw - 0.3) < 1e-6 and rx.stats.received == 3
+    assert rx._parse(bytes(bad)) == [] and rx.stats.bad_crc == 1
+    rx.tlog.close()
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(tmp_path / "rx.tlog"))
+    kinds = []
+    while (m := log.recv_match()) is not None:
+        kinds.append(m.get_type())
+    assert kinds == ["ATTITUDE", "STATUSTEXT", "ATTITUDE"]
+    key = bytes(range(32))
+    stx, srx = Channel(None, 1, 1, signing_key=key), Channel(None, 255, 190, signing_key=key)
+    srx.lean([mavlink.MAVLINK_MSG_ID_ATTITUDE])
+    got = srx._parse(stx._frame(stx.mav.attitude_encode(3, 0.1, 0.2, 0.3, 0, 0, 0)))
+    assert [type(m) for m in got] == [mavlink.MAVLink_attitude_message]
+
+
 def test_what_frames_leaves_to_pymavlink():
     mav = mavlink.MAVLink(None, 1, 1)
     good = mav.attitude_encode(1, 0.1, 0.2, 0.3, 0, 0, 0).pack(mav)
