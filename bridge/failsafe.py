@@ -109,6 +109,8 @@ class Failsafes:
         real time, no command for failsafe_timeout s."""
         if armed:
             self.used_s += dt
+        if not self.failed and self.battery_s is None and self.actions.get("link") is None:
+            return []  # nothing injected, no battery model, no link failsafe: nothing can fire
         out = []
         if armed and not self.gps_ok and "gps" not in self.fired:
             out.append(self._fire("gps", "Failsafe: GPS lost"))

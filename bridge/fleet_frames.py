@@ -5,7 +5,7 @@ messages with the same fields (ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED
 GPS_RAW_INT, and ArduPilot's EKF_STATUS_REPORT), each vehicle's values read from its plant's outputs and
 its own state (altitude, GPS fault, readiness), computed over the fleet as numpy columns and packed by
 :class:`bridge.frames.Packer`, one numpy pass per message class and one CRC call per frame: no message
-object per vehicle. Each vehicle's frames carry its own system id and its channel's next sequence numbers,
+object per vehicle (the outputs of a block of plants read in one copy). Each vehicle's frames carry its own system id and its channel's next sequence numbers,
 so what goes out is what the vehicle's own channel would have framed (the frames parse with pymavlink into
 the values ``frame`` computes; tests/test_fleet_frames.py). Used by :class:`bridge.fleet.Fleet` when every
 vehicle qualifies (:func:`batched`).
@@ -18,10 +18,9 @@ from typing import Sequence
 import numpy as np
 
 from .channel import MAV
-from .frames import Packer
+from .frames import Packer, wire_dtype
 
 EARTH_RADIUS = 6378137.0  # m, WGS-84 equatorial: the flat-earth offset around home of Vehicle.frame
-CHUNK = 32  # vehicles finished at a time
 _ROLES = ("x_meas", "y_meas", "psi_meas", "vx", "vy", "wz")
 _PACKERS: dict[type, Packer] = {}
 
@@ -55,18 +54,22 @@ class FleetFrames:
         self.lat0, self.lon0, self.alt0 = home[:, 0], home[:, 1], home[:, 2]
         self.lon_scale = EARTH_RADIUS * np.cos(np.radians(self.lat0))
         self.mavs = [v.channel.mav for v in self.vehicles]  # each vehicle's sequence numbers
+        self.ys = [v.plant.y for v in self.vehicles]  # each plant's outputs (bound for the session, updated in place)
+        self.failsafes = [v.failsafes for v in self.vehicles]
         self.system = np.array([v.mav.srcSystem for v in self.vehicles], dtype=np.uint8)
         self.component = np.array([v.mav.srcComponent for v in self.vehicles], dtype=np.uint8)
         self.ardupilot = np.array([v.flavour == "ardupilot" for v in self.vehicles])
         self.ready_after = np.array([v.spec.ready_after for v in self.vehicles], dtype=float)
+        _packer(MAV.MAVLink_heartbeat_message).pack(np.zeros(1, wire_dtype(MAV.MAVLink_heartbeat_message)), 0, 1, 1)
+        # (the CRC loop compiled, or loaded from numba's cache, now: not in the first step)
         self.classes = [MAV.MAVLink_attitude_message, MAV.MAVLink_attitude_quaternion_message,
                         MAV.MAVLink_local_position_ned_message, MAV.MAVLink_global_position_int_message,
                         MAV.MAVLink_gps_raw_int_message]
 
-    def frames(self, lo: int = 0, hi: int | None = None):
-        """(vehicle, its frames) for each vehicle in turn (of vehicles ``lo`` to ``hi``, exclusive), the frames
-        in the order :meth:`Vehicle.frame` lists them; each vehicle's channel's sequence number moves past
-        its frames as they are handed out (the caller sends them: ``Vehicle.publish_frame(frames)``)."""
+    def frames(self, lo: int = 0, hi: int | None = None) -> list[tuple]:
+        """(vehicle, its frames) for each vehicle (of vehicles ``lo`` to ``hi``, exclusive), the frames in the
+        order :meth:`Vehicle.frame` lists them; each vehicle's channel's sequence number is moved past its
+        frames (the caller sends them: ``Vehicle.publish_frame(frames)``)."""
         hi = len(self.vehicles) if hi is None else hi
         vs = self.vehicles[lo:hi]
         n = len(vs)
@@ -75,10 +78,10 @@ class FleetFrames:
         ardupilot, ready_after = self.ardupilot[lo:hi], self.ready_after[lo:hi]
         first = vs[0]
         ms, us = first.boot_ms(), first.boot_us()
-        y = np.stack([v.plant.y for v in vs])[:, self.idx]
+        y = np.concatenate(self.ys[lo:hi]).reshape(n, -1)[:, self.idx]
         x, yy, psi, vx, vy, wz = y.T
         z = np.fromiter((v.z for v in vs), float, n)
-        gps_ok = np.fromiter((v.failsafes.gps_ok for v in vs), bool, n)
+        gps_ok = np.fromiter(("gps" not in f.failed for f in self.failsafes[lo:hi]), bool, n)  # Failsafes.gps_ok
         mavs = self.mavs[lo:hi]
         seq0 = np.fromiter((m.seq for m in mavs), np.int64, n)
 
@@ -111,24 +114,18 @@ class FleetFrames:
 
         rows = [att, attq, lpn, gpi, gps]
         count = len(rows) + ardupilot
-        prepared = [(p, p.prepare(r, (seq0 + j) % 256, system, component))
-                    for j, (p, r) in enumerate(zip(packers, rows))]
+        per_class = [p.pack(r, (seq0 + j) % 256, system, component) for j, (p, r) in enumerate(zip(packers, rows))]
         if ardupilot.any():
             ekf_p = _packer(MAV.MAVLink_ekf_status_report_message)
             ekf = ekf_p.rows(n)
             ekf["flags"] = np.where(us / 1e6 >= ready_after, 0x3FF, 0)
             for f in ("velocity_variance", "pos_horiz_variance", "pos_vert_variance", "compass_variance"):
                 ekf[f] = 0.01
-            ekf_prepared = ekf_p.prepare(ekf, (seq0 + len(rows)) % 256, system, component)
-        is_ardupilot = ardupilot.tolist()
-        seq_after = ((seq0 + count) % 256).tolist()
-        for a in range(0, n, CHUNK):  # the CRCs a chunk at a time: the first vehicles' frames go out (and their
-            b = min(n, a + CHUNK)  # stacks start on them) while the later ones are finished
-            per_class = [p.finish(prep, a, b) for p, prep in prepared]
-            ekf_frames = ekf_p.finish(ekf_prepared, a, b) if ardupilot.any() else None
-            for k, i in enumerate(range(a, b)):
-                f = [c[k] for c in per_class]
-                if is_ardupilot[i]:
-                    f.append(ekf_frames[k])
-                mavs[i].seq = seq_after[i]
-                yield vs[i], f
+            ekf_frames = ekf_p.pack(ekf, (seq0 + len(rows)) % 256, system, component)
+            by_vehicle = [list(f) + [e] if a else list(f)
+                          for f, e, a in zip(zip(*per_class), ekf_frames, ardupilot.tolist())]
+        else:
+            by_vehicle = list(zip(*per_class))
+        for m, seq in zip(mavs, ((seq0 + count) % 256).tolist()):
+            m.seq = seq
+        return list(zip(vs, by_vehicle))

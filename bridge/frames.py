@@ -13,8 +13,8 @@ CRC, wrong length), so pymavlink's own error reaches the count.
 
 :class:`Packer` packs one message class for many senders at once (a fleet's step): the payloads of every
 row in one numpy pass over a structured array laid out as the class's wire format, the trailing zeros
-and the headers found for all rows together, one CRC call per frame (the CRC runs over each frame's
-own truncated length); its frames are :func:`pack`'s (and so pymavlink's) byte for byte.
+and the headers found for all rows together, the CRCs in one compiled loop over them (each over its own
+frame's truncated length); its frames are :func:`pack`'s (and so pymavlink's) byte for byte.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ import operator
 import re
 import struct
 
+import numba
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -275,36 +276,41 @@ class Packer:
 
     def pack(self, rows: np.ndarray, seq, system, component) -> list[bytes]:
         """Row i as the frame ``pack`` writes for sequence number ``seq[i]``, system ``system[i]`` and
-        component ``component[i]`` (arrays, or one value for every row)."""
-        return self.finish(self.prepare(rows, seq, system, component), 0, len(rows))
+        component ``component[i]`` (arrays, or one value for every row).
 
-    def prepare(self, rows: np.ndarray, seq, system, component) -> tuple[bytes, list[int], int]:
-        """What :meth:`finish` makes frames of, for every row at once: the header and payload of each row in
-        one buffer, its frame's length without the CRC, the row width."""
+        Every row is laid out in one matrix, header, payload and room for the CRC; the CRCs of all rows are
+        computed into it by one compiled loop (numba), and each frame is one slice of its bytes."""
         n, size = len(rows), self.size
         payload = rows.view(np.uint8).reshape(n, size)
         nonzero = payload != 0
         length = size - np.argmax(nonzero[:, ::-1], axis=1)  # MAVLink 2 drops trailing zeros, keeps one
         length[~nonzero.any(axis=1)] = 1
-        out = np.empty((n, 10 + size), np.uint8)
+        width = 12 + size  # header, payload, CRC
+        out = np.zeros((n, width), np.uint8)
         out[:, 0] = 0xFD
         out[:, 1] = length
-        out[:, 2:4] = 0
         out[:, 4] = seq
         out[:, 5] = system
         out[:, 6] = component
         out[:, 7:10] = (self.msg_id & 0xFF, self.msg_id >> 8 & 0xFF, self.msg_id >> 16)
-        out[:, 10:] = payload
-        return out.tobytes(), (length + 10).tolist(), 10 + size
+        out[:, 10:10 + size] = payload
+        ends = length + 10  # each frame's length without its CRC; the bytes from there on are zeros
+        _crc_rows(out, ends, self.extra[0])
+        blob = out.tobytes()
+        return [blob[a:b] for a, b in zip(range(0, n * width, width), (ends + 2 + np.arange(n) * width).tolist())]
 
-    def finish(self, prepared: tuple[bytes, list[int], int], lo: int, hi: int) -> list[bytes]:
-        """The frames of rows ``lo`` to ``hi`` (exclusive) of a :meth:`prepare`: each its CRC appended."""
-        blob, ends, width = prepared
-        extra, crc16, crc = self.extra, _crc16, _CRC.pack
-        frames = []
-        at = lo * width
-        for end in ends[lo:hi]:
-            body = blob[at:at + end]
-            frames.append(body + crc(crc16(extra, crc16(body[1:], 0xFFFF))))
-            at += width
-        return frames
+
+@numba.njit(cache=True, nogil=True)
+def _crc_rows(out, ends, extra):  # pragma: no cover - compiled
+    """Each row's MAVLink CRC (CRC-16/MCRF4XX, pymavlink's x25crc: bytes 1 to ends[i] - 1, then the CRC-extra
+    byte) written little-endian at ends[i] and ends[i] + 1."""
+    for i in range(out.shape[0]):
+        e = ends[i]
+        crc = 0xFFFF
+        for j in range(1, e + 1):
+            b = out[i, j] if j < e else extra
+            tmp = (b ^ crc) & 0xFF
+            tmp = (tmp ^ (tmp << 4)) & 0xFF
+            crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+        out[i, e] = crc & 0xFF
+        out[i, e + 1] = crc >> 8

@@ -158,6 +158,7 @@ class Vehicle:
         self._boot_wall = clock()
         self._handlers: dict[int, Callable | None] = {}
         self._out_idx: dict[str, int] = {}  # output name -> index in plant.y
+        self._pose_idx: list[int] | None = None  # where the x, y and psi roles are in plant.y (_pose)
         self._first_step_wall: float | None = None
         self.failsafes = Failsafes.of(spec)
         self._moving = False  # the last setpoint taken moved something (not a lockstep keep-alive)
@@ -189,6 +190,14 @@ class Vehicle:
         if i is None:
             i = self._out_idx[name] = self.plant.outputs.index(name)
         return float(self.plant.y[i])
+
+    def _pose(self) -> tuple[float, float, float]:
+        """The uav's x, y and heading (its ``x``, ``y`` and ``psi`` roles) the step starts from."""
+        idx = self._pose_idx
+        if idx is None:
+            idx = self._pose_idx = [self.plant.outputs.index(self.roles[k]) for k in ("x", "y", "psi")]
+        y = self.plant.y
+        return float(y[idx[0]]), float(y[idx[1]]), float(y[idx[2]])
 
     @property
     def mav(self):
@@ -223,8 +232,6 @@ class Vehicle:
         self._last_rx_wall = self._loop_start = self._last_step_wall = self.clock()
         self._input_idx = [self.plant.inputs.index(n) for n in self.inputs]
         self._input_bounds = [_range(self.plant.variables[n]) for n in self.inputs]
-        if self.profile == "uav":
-            self._pose_idx = [self.plant.outputs.index(self.roles[k]) for k in ("x", "y", "psi")]
         if self.profile != "uav":
             self._telemetry_idx = [self.plant.outputs.index(n) for n in self.telemetry_vars]
             # unused slots are NaN ("no value"), not 0.0: pymavlink strips a MAVLink 2 payload's trailing
@@ -308,8 +315,7 @@ class Vehicle:
             if self.failsafes.motor_failed:
                 v, wz = 0.0, 0.0
             elif self.armed and self.mode == "offboard" and not self.failsafe and not self._grounded:
-                y, (ix, iy, ipsi) = self.plant.y, self._pose_idx
-                v, wz = self.autopilot.command(self.setpoint, float(y[ix]), float(y[iy]), float(y[ipsi]))
+                v, wz = self.autopilot.command(self.setpoint, *self._pose())
             elif self.armed and self.mode == "rtl":  # home at the current altitude, then land
                 home = Setpoint(position=(0.0, 0.0))
                 x, y = self._y(r["x"]), self._y(r["y"])
@@ -359,8 +365,9 @@ class Vehicle:
         self.stats.steps += 1
         if self.failsafe:
             self.stats.failsafe_steps += 1
-        self._vertical(self.master.step_ns / 1e9)
-        self._failsafes(self.master.step_ns / 1e9)
+        dt = self.master.step_ns / 1e9
+        self._vertical(dt)
+        self._failsafes(dt)
         if self.session.done:
             self.done = True
             self.stats.loop_s = self.clock() - self._loop_start
@@ -610,8 +617,7 @@ class Vehicle:
         values = fields(m)  # wire order (a lockstep vehicle reads its setpoints as frames.Lean views)
         if self.profile != "uav" or not self._addressed(values[13], values[14]):
             return
-        y, (ix, iy, ipsi) = self.plant.y, self._pose_idx
-        sp = PlanarAutopilot.parse(values, float(y[ix]), float(y[iy]), float(y[ipsi]))
+        sp = PlanarAutopilot.parse(values, *self._pose())
         if sp is None:
             self._refuse("rejected_setpoints", "setpoint refused: frame, NaN or out of range")
             return

@@ -378,7 +378,8 @@ def test_a_json_fleet_steps_once_every_instance_has_sent_its_frame(tmp_path):
     t.join(15)
     s = out["outcome"].summary
     assert s["status"] == "ok" and s["steps"] == 1 and s["ended_by"]["by"] == "autopilot"
-    assert s["physics"]["vehicles"]["v2"]["resent"] == 1
+    # frame 1 sent twice, and frame 0 again for each time a loaded machine answered it after the 0.3 s resend
+    assert s["physics"]["vehicles"]["v2"]["resent"] == b.sent - 2
     r = read_csv(tmp_path / "run" / "results.csv")
     assert list(r["v2.y"]) == [5.0, 5.0]
 

@@ -24,10 +24,7 @@ def _values(msg) -> dict:
     return {f: getattr(msg, f) for f in msg.fieldnames}
 
 
-def test_a_fleets_batched_frames_are_each_vehicles_own(tmp_path, monkeypatch):
-    from bridge import fleet_frames
-
-    monkeypatch.setattr(fleet_frames, "CHUNK", 2)  # three vehicles: two chunks
+def test_a_fleets_batched_frames_are_each_vehicles_own(tmp_path):
     s = expand(sc.load("fleet_square"))
     fleet = s.section("fleet")
     base = s.section("vehicle")
@@ -52,7 +49,8 @@ def test_a_fleets_batched_frames_are_each_vehicles_own(tmp_path, monkeypatch):
             for v in f.vehicles:
                 v.mav.seq = 250 + v.spec.system  # the sequence numbers wrap inside the frame
             before = [v.mav.seq for v in f.vehicles]
-            batch = list(FleetFrames(f.vehicles).frames())
+            ff = FleetFrames(f.vehicles)
+            batch = ff.frames(0, 2) + ff.frames(2)  # three vehicles in two blocks
             assert [v for v, _ in batch] == f.vehicles
             for v, seq0, (_, framed) in zip(f.vehicles, before, batch):
                 ref = mavlink.MAVLink(None, v.spec.system, v.spec.component)

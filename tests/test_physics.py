@@ -67,6 +67,7 @@ class Client:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.addr = ("127.0.0.1", port)
         self.answered = False  # once the server has answered, a frame waits for its reply (no resends)
+        self.sent = 0  # frames sent, resends included
 
     def send(self, data: bytes, timeout: float = 0.3):
         self.sock.setblocking(False)
@@ -77,6 +78,7 @@ class Client:
             pass
         self.sock.settimeout(timeout)
         self.sock.sendto(data, self.addr)
+        self.sent += 1
         try:
             return self.sock.recv(65536)
         except TimeoutError:
