@@ -1,15 +1,17 @@
 """The uav vehicle's own position loop: a SET_POSITION_TARGET_LOCAL_NED into speed and turn-rate commands.
 
 This is what PX4 offboard and ArduPilot GUIDED do for a setpoint, for fmulink's planar vehicle
-(which flies along its heading, within its speed and turn-rate limits).
+(which flies along its heading, within its speed and turn-rate limits). The law is one compiled function
+(:func:`_law`, numba: a third of the Python one's cost per call, which a fleet pays per vehicle-step).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Callable
 
-from base.angles import wrap
+import numba
 
 YAW_IGNORE, YAW_RATE_IGNORE = 0x400, 0x800  # SET_POSITION_TARGET_LOCAL_NED type_mask bits (set = ignored)
 FRAMES = {1: "local_ned", 7: "local_offset_ned", 8: "body_ned", 9: "body_offset_ned"}
@@ -24,6 +26,14 @@ class Setpoint:
     yaw_rate: float | None = None
     z: float | None = None
 
+    def row(self) -> tuple[float, float, float, float, float, float]:
+        """The fields the law uses (:func:`_law`'s first six arguments): NaN for one not given."""
+        nan = math.nan
+        px, py = self.position if self.position is not None else (nan, nan)
+        vx, vy = self.velocity if self.velocity is not None else (nan, nan)
+        return (px, py, vx, vy, nan if self.yaw is None else self.yaw,
+                nan if self.yaw_rate is None else self.yaw_rate)
+
 
 class PlanarAutopilot:
     """The vehicle's position loop: a setpoint into (speed, turn-rate) commands within the limits.
@@ -37,12 +47,14 @@ class PlanarAutopilot:
 
     def __init__(self, v_max: float, wz_max: float, kp_pos: float, kp_yaw: float):
         self.v_max, self.wz_max, self.kp_pos, self.kp_yaw = v_max, wz_max, kp_pos, kp_yaw
+        self.command(Setpoint(), 0.0, 0.0, 0.0)  # the law compiled (or loaded from numba's cache) now, not mid-run
 
     @staticmethod
-    def parse(values, x: float, y: float, psi: float) -> Setpoint | None:
+    def parse(values, pose: Callable[[], tuple[float, float, float]]) -> Setpoint | None:
         """A Setpoint from a SET_POSITION_TARGET_LOCAL_NED's values in wire order (:func:`bridge.frames.fields`),
         or None if its frame is not supported or a field it uses is not a finite number within ``LIMIT``
-        (such a setpoint is refused, never flown)."""
+        (such a setpoint is refused, never flown). ``pose()``: the vehicle's x, y and heading, asked for
+        only by an offset or body frame."""
         _, px, py, pz, vx, vy, _, _, _, _, yaw, yaw_rate, m, _, _, frame_id = values
         frame = FRAMES.get(frame_id)
         if frame is None:
@@ -52,7 +64,9 @@ class PlanarAutopilot:
             if not m & bit and not (math.isfinite(v) and abs(v) <= LIMIT):
                 return None
         sp = Setpoint()
-        c, s = math.cos(psi), math.sin(psi)
+        if frame_id != 1:  # an offset or body frame: from where the vehicle is, or the way it heads
+            x, y, psi = pose()
+            c, s = math.cos(psi), math.sin(psi)
         if not m & 0x3:  # x and y used
             if frame in ("local_offset_ned", "body_offset_ned"):
                 if frame == "body_offset_ned":
@@ -72,23 +86,36 @@ class PlanarAutopilot:
         return sp
 
     def command(self, sp: Setpoint | None, x: float, y: float, psi: float) -> tuple[float, float]:
+        """(speed, turn rate) for setpoint ``sp`` from pose (``x``, ``y``, ``psi``); none: stand still."""
         if sp is None:
             return 0.0, 0.0
-        vx = vy = 0.0  # the desired velocity (plain floats: a 2-vector in numpy costs more than the law)
-        if sp.position is not None:
-            vx, vy = self.kp_pos * (sp.position[0] - x), self.kp_pos * (sp.position[1] - y)
-        if sp.velocity is not None:
-            vx, vy = vx + sp.velocity[0], vy + sp.velocity[1]
-        speed = math.hypot(vx, vy)
-        if speed > self.v_max:
-            scale = self.v_max / speed
-            vx, vy = vx * scale, vy * scale
-            speed = self.v_max
-        if speed > 1e-3:
-            err = wrap(math.atan2(vy, vx) - psi)
-            v, wz = speed * max(0.0, math.cos(err)), self.kp_yaw * err
-        else:
-            v, wz = 0.0, (self.kp_yaw * wrap(sp.yaw - psi) if sp.yaw is not None and math.isfinite(sp.yaw) else 0.0)
-        if sp.yaw_rate is not None and math.isfinite(sp.yaw_rate):
-            wz = sp.yaw_rate
-        return min(max(v, 0.0), self.v_max), min(max(wz, -self.wz_max), self.wz_max)
+        return _law(*sp.row(), x, y, psi, self.v_max, self.wz_max, self.kp_pos, self.kp_yaw)
+
+
+@numba.njit(cache=True, nogil=True)
+def _wrap(a):
+    """base.angles.wrap: an angle into [-pi, pi)."""
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+@numba.njit(cache=True, nogil=True)
+def _law(px, py, vx_ff, vy_ff, yaw, yaw_rate, x, y, psi, v_max, wz_max, kp_pos, kp_yaw):  # pragma: no cover
+    """The law of :class:`PlanarAutopilot` for one vehicle (a field NaN: not given): (speed, turn rate)."""
+    vx = vy = 0.0  # the desired velocity
+    if not math.isnan(px):
+        vx, vy = kp_pos * (px - x), kp_pos * (py - y)
+    if not math.isnan(vx_ff):
+        vx, vy = vx + vx_ff, vy + vy_ff
+    speed = math.sqrt(vx * vx + vy * vy)
+    if speed > v_max:
+        scale = v_max / speed
+        vx, vy = vx * scale, vy * scale
+        speed = v_max
+    if speed > 1e-3:
+        err = _wrap(math.atan2(vy, vx) - psi)
+        v, wz = speed * max(0.0, math.cos(err)), kp_yaw * err
+    else:
+        v, wz = 0.0, (kp_yaw * _wrap(yaw - psi) if math.isfinite(yaw) else 0.0)
+    if math.isfinite(yaw_rate):
+        wz = yaw_rate
+    return min(max(v, 0.0), v_max), min(max(wz, -wz_max), wz_max)

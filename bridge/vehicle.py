@@ -312,10 +312,10 @@ class Vehicle:
         idx = self._input_idx
         if self.profile == "uav":
             r = self.roles
-            if self.failsafes.motor_failed:
-                v, wz = 0.0, 0.0
-            elif self.armed and self.mode == "offboard" and not self.failsafe and not self._grounded:
+            if self.follows_setpoint():
                 v, wz = self.autopilot.command(self.setpoint, *self._pose())
+            elif self.failsafes.motor_failed:
+                v, wz = 0.0, 0.0
             elif self.armed and self.mode == "rtl":  # home at the current altitude, then land
                 home = Setpoint(position=(0.0, 0.0))
                 x, y = self._y(r["x"]), self._y(r["y"])
@@ -333,6 +333,12 @@ class Vehicle:
         else:
             for i, c in zip(idx, self.command_values):
                 u[i] = c
+
+    def follows_setpoint(self) -> bool:
+        """A uav whose inputs come from its setpoint through its position loop now: armed, in offboard
+        (guided), no failsafe, not grounded, its motors working (a fleet applies these all at once)."""
+        return (self.armed and self.mode == "offboard" and not self.failsafe and not self._grounded
+                and not self.failsafes.motor_failed)
 
     def step(self) -> None:
         """This step's command is in: step the plant (in a fleet, once every vehicle's is)."""
@@ -617,7 +623,7 @@ class Vehicle:
         values = fields(m)  # wire order (a lockstep vehicle reads its setpoints as frames.Lean views)
         if self.profile != "uav" or not self._addressed(values[13], values[14]):
             return
-        sp = PlanarAutopilot.parse(values, *self._pose())
+        sp = PlanarAutopilot.parse(values, self._pose)
         if sp is None:
             self._refuse("rejected_setpoints", "setpoint refused: frame, NaN or out of range")
             return

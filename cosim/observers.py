@@ -13,16 +13,20 @@ at the end of a row. A write that fails (a full disk, a file size limit) raises
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 from typing import Sequence
 
+import numba
 import numpy as np
 
 from base.clock import NS_PER_S
 from base.errors import RecordingError
 
 from .floats import CsvText
+
+MANY_TRACKS = 12  # past this many paths, a plot draws them as collections, with no legend
 
 MAX_LOST_ROWS = 1000  # a kill loses at most this many rows ...
 MAX_LOST_NS = NS_PER_S  # ... or this much simulated time, whichever is less
@@ -222,25 +226,42 @@ class PlotObserver:
             top = n if not below else max(1, n - max(1, n // 3) * below)
             path = fig.add_subplot(grid[:top, 0])
             paths, col = [], n
-            for k, tr in enumerate(self.tracks):
-                p = v[:, col:col + len(tr)]
+            for tr in self.tracks:
+                paths.append(v[:, col:col + len(tr)])
                 col += len(tr)
-                paths.append(p)
-                label = tr[0].rpartition(".")[0] or None if len(self.tracks) > 1 else None
-                line, = path.plot(p[:, 1], p[:, 0], lw=1.0, label=label)
-                path.plot(p[:1, 1], p[:1, 0], "o", color=line.get_color(), ms=4)
-                path.plot(p[-1:, 1], p[-1:, 0], "s", color=line.get_color(), ms=4)
+            if len(paths) <= MANY_TRACKS:
+                for tr, p in zip(self.tracks, paths):
+                    label = tr[0].rpartition(".")[0] or None if len(self.tracks) > 1 else None
+                    line, = path.plot(p[:, 1], p[:, 0], lw=1.0, label=label)
+                    path.plot(p[:1, 1], p[:1, 0], "o", color=line.get_color(), ms=4)
+                    path.plot(p[-1:, 1], p[-1:, 0], "s", color=line.get_color(), ms=4)
+            elif len(t):  # a fleet: one collection of paths, one of starts, one of ends (not 3 artists a vehicle)
+                from matplotlib.collections import LineCollection
+
+                colors = [f"C{k % 10}" for k in range(len(paths))]
+                path.add_collection(LineCollection([np.column_stack([p[:, 1], p[:, 0]]) for p in paths],
+                                                   colors=colors, linewidths=1.0))
+                path.scatter([p[0, 1] for p in paths], [p[0, 0] for p in paths], s=12, c=colors, marker="o")
+                path.scatter([p[-1, 1] for p in paths], [p[-1, 0] for p in paths], s=12, c=colors, marker="s")
+                path.autoscale_view()
             path.set(xlabel="east [m]", ylabel="north [m]", aspect="equal",
                      title="path (north-east; o start, s end)")
             path.grid(True, alpha=0.3)
-            if len(self.tracks) > 1 and len(self.tracks) <= 12:
+            if 1 < len(self.tracks) <= MANY_TRACKS:
                 path.legend(fontsize=7)
             rows = [top + i * ((n - top) // max(below, 1)) for i in range(below)] + [n]
             panel = 0
             if dims == 3:
                 alt = fig.add_subplot(grid[rows[panel]:rows[panel + 1], 0])
-                for p in paths:
-                    alt.plot(t, -p[:, 2], lw=1.0)
+                if len(paths) <= MANY_TRACKS:
+                    for p in paths:
+                        alt.plot(t, -p[:, 2], lw=1.0)
+                else:
+                    from matplotlib.collections import LineCollection
+
+                    alt.add_collection(LineCollection([np.column_stack([t, -p[:, 2]]) for p in paths], linewidths=1.0,
+                                                      colors=[f"C{k % 10}" for k in range(len(paths))]))
+                    alt.autoscale_view()
                 alt.set(xlabel="time [s]", ylabel="altitude [m]")
                 alt.grid(True, alpha=0.3)
                 panel += 1
@@ -273,16 +294,45 @@ class PlotObserver:
 
 
 def separation(paths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per sample, the smallest distance between two vehicles and the pair (i, j) at it; ``paths`` is
-    (samples, vehicles, 2 or 3)."""
-    n = paths.shape[1]
-    best = np.full(paths.shape[0], np.inf)
-    pair = np.zeros((paths.shape[0], 2), dtype=int)
-    for i in range(n - 1):
-        d = np.sqrt(np.sum(np.square(paths[:, i + 1:, :] - paths[:, i:i + 1, :]), axis=2))  # (samples, n-i-1)
-        j = np.argmin(d, axis=1)
-        dj = d[np.arange(len(d)), j]
-        closer = dj < best
-        best[closer] = dj[closer]
-        pair[closer] = np.stack([np.full(closer.sum(), i), i + 1 + j[closer]], axis=1)
+    """Per sample, the smallest distance between two vehicles and the pair (i, j), i < j, at it (of equally
+    close pairs the first in index order); ``paths`` is (samples, vehicles, 2 or 3), a vehicle's NaN
+    samples left out (a sample with no finite pair: inf, pair (0, 0)). Compiled (numba), each sample a sweep
+    along its widest axis: a fleet of 1000 costs a sort and each vehicle's near neighbours, not half a
+    million pairs."""
+    p = np.ascontiguousarray(paths, dtype=np.float64)
+    best = np.full(p.shape[0], np.inf)
+    pair = np.zeros((p.shape[0], 2), dtype=np.int64)
+    _closest_pairs(p, best, pair)
     return best, pair
+
+
+@numba.njit(cache=True, nogil=True)
+def _closest_pairs(p, best, pair):  # pragma: no cover - compiled
+    n, dims = p.shape[1], p.shape[2]
+    for t in range(p.shape[0]):
+        q = p[t]
+        ok = np.array([i for i in range(n) if np.isfinite(q[i]).all()], dtype=np.int64)
+        if len(ok) < 2:
+            continue
+        axis, widest = 0, -1.0
+        for k in range(dims):
+            w = q[ok, k].max() - q[ok, k].min()
+            if w > widest:
+                axis, widest = k, w
+        order = ok[np.argsort(q[ok, axis], kind="mergesort")]
+        b, bi, bj = np.inf, 0, 0  # the least squared distance so far, and its pair
+        for a in range(len(order) - 1):
+            i = order[a]
+            for c in range(a + 1, len(order)):
+                j = order[c]
+                d = q[j, axis] - q[i, axis]
+                if d * d > b:
+                    break  # every later one is farther along the axis alone
+                s = 0.0
+                for k in range(dims):
+                    d = q[max(i, j), k] - q[min(i, j), k]
+                    s += d * d
+                lo, hi = min(i, j), max(i, j)
+                if s < b or (s == b and (lo < bi or (lo == bi and hi < bj))):
+                    b, bi, bj = s, lo, hi
+        best[t], pair[t, 0], pair[t, 1] = math.sqrt(b), bi, bj

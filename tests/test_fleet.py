@@ -390,3 +390,26 @@ def test_fmulink_check_judges_a_fleet_run_folder_again(cli, tmp_path):
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     first = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert proc.returncode == 0 and out["expectations"] == first["expectations"]
+
+
+def test_separation_is_the_closest_pair_of_every_sample():
+    """cosim.observers.separation against every pair's distance taken one by one, in the plane and in space,
+    with a vehicle's missing (NaN) samples left out."""
+    rng = np.random.default_rng(3)
+    for dims in (2, 3):
+        paths = rng.normal(0.0, 10.0, (40, 9, dims))
+        paths[5, 2] = np.nan  # a vehicle with no position in one sample
+        paths[7] = np.nan  # and a sample with none
+        grid = np.stack(np.meshgrid(np.arange(3.0), np.arange(3.0)), axis=-1).reshape(9, 2)
+        paths[9, :, :2] = grid[rng.permutation(9)]  # many pairs equally close: the first in index order
+        paths[9, :, 2:] = 0.0
+        best, pair = separation(paths)
+        for t in range(len(paths)):
+            dist = {(i, j): float(np.sqrt(np.sum((paths[t, j] - paths[t, i]) ** 2)))
+                    for i in range(9) for j in range(i + 1, 9)}
+            finite = {k: d for k, d in dist.items() if np.isfinite(d)}
+            if not finite:
+                assert best[t] == np.inf and tuple(pair[t]) == (0, 0)
+                continue
+            closest = min(finite, key=finite.get)
+            assert best[t] == finite[closest] and tuple(pair[t]) == closest
