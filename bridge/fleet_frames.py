@@ -4,11 +4,11 @@ The batched twin of :meth:`bridge.vehicle.Vehicle.frame` (uav profile, lockstep,
 messages with the same fields (ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, GLOBAL_POSITION_INT,
 GPS_RAW_INT, and ArduPilot's EKF_STATUS_REPORT), each vehicle's values read from its plant's outputs and
 its own state (altitude, GPS fault, readiness), computed over the fleet as numpy columns and packed by
-:class:`bridge.frames.Packer`, one numpy pass per message class and one CRC call per frame: no message
-object per vehicle (the outputs of a block of plants read in one copy). Each vehicle's frames carry its own system id and its channel's next sequence numbers,
-so what goes out is what the vehicle's own channel would have framed (the frames parse with pymavlink into
-the values ``frame`` computes; tests/test_fleet_frames.py). Used by :class:`bridge.fleet.Fleet` when every
-vehicle qualifies (:func:`batched`).
+:class:`bridge.frames.Packer`, one numpy pass and one compiled CRC loop per message class: no message
+object per vehicle (the outputs of a block of plants read in one copy). Each vehicle's frames carry its
+own system id and its channel's next sequence numbers, so what goes out is what the vehicle's own channel
+would have framed (the frames parse with pymavlink into the values ``frame`` computes;
+tests/test_fleet_frames.py). Used by :class:`bridge.fleet.Fleet` when every vehicle qualifies (:func:`batched`).
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from typing import Sequence
 import numpy as np
 
 from .channel import MAV
-from .frames import Packer, wire_dtype
+from .frames import Packer
 
 EARTH_RADIUS = 6378137.0  # m, WGS-84 equatorial: the flat-earth offset around home of Vehicle.frame
 _ROLES = ("x_meas", "y_meas", "psi_meas", "vx", "vy", "wz")
@@ -60,8 +60,8 @@ class FleetFrames:
         self.component = np.array([v.mav.srcComponent for v in self.vehicles], dtype=np.uint8)
         self.ardupilot = np.array([v.flavour == "ardupilot" for v in self.vehicles])
         self.ready_after = np.array([v.spec.ready_after for v in self.vehicles], dtype=float)
-        _packer(MAV.MAVLink_heartbeat_message).pack(np.zeros(1, wire_dtype(MAV.MAVLink_heartbeat_message)), 0, 1, 1)
-        # (the CRC loop compiled, or loaded from numba's cache, now: not in the first step)
+        warm = _packer(MAV.MAVLink_heartbeat_message)
+        warm.pack(warm.rows(1), 0, 1, 1)  # the CRC loop compiled (or loaded from numba's cache) now, not in a step
         self.classes = [MAV.MAVLink_attitude_message, MAV.MAVLink_attitude_quaternion_message,
                         MAV.MAVLink_local_position_ned_message, MAV.MAVLink_global_position_int_message,
                         MAV.MAVLink_gps_raw_int_message]
@@ -81,7 +81,7 @@ class FleetFrames:
         y = np.concatenate(self.ys[lo:hi]).reshape(n, -1)[:, self.idx]
         x, yy, psi, vx, vy, wz = y.T
         z = np.fromiter((v.z for v in vs), float, n)
-        gps_ok = np.fromiter(("gps" not in f.failed for f in self.failsafes[lo:hi]), bool, n)  # Failsafes.gps_ok
+        gps_ok = np.fromiter((f.gps_ok for f in self.failsafes[lo:hi]), bool, n)
         mavs = self.mavs[lo:hi]
         seq0 = np.fromiter((m.seq for m in mavs), np.int64, n)
 

@@ -13,6 +13,8 @@ from typing import Callable
 
 import numba
 
+from base.angles import wrap
+
 YAW_IGNORE, YAW_RATE_IGNORE = 0x400, 0x800  # SET_POSITION_TARGET_LOCAL_NED type_mask bits (set = ignored)
 FRAMES = {1: "local_ned", 7: "local_offset_ned", 8: "body_ned", 9: "body_offset_ned"}
 LIMIT = 1e7  # m, m/s, rad, rad/s: a setpoint field beyond it is not a place on Earth or a speed a vehicle has
@@ -92,10 +94,7 @@ class PlanarAutopilot:
         return _law(*sp.row(), x, y, psi, self.v_max, self.wz_max, self.kp_pos, self.kp_yaw)
 
 
-@numba.njit(cache=True, nogil=True)
-def _wrap(a):
-    """base.angles.wrap: an angle into [-pi, pi)."""
-    return (a + math.pi) % (2 * math.pi) - math.pi
+_wrap = numba.njit(cache=True, nogil=True)(wrap)  # base.angles.wrap, callable from the compiled law
 
 
 @numba.njit(cache=True, nogil=True)

@@ -158,7 +158,6 @@ class Vehicle:
         self._boot_wall = clock()
         self._handlers: dict[int, Callable | None] = {}
         self._out_idx: dict[str, int] = {}  # output name -> index in plant.y
-        self._pose_idx: list[int] | None = None  # where the x, y and psi roles are in plant.y (_pose)
         self._first_step_wall: float | None = None
         self.failsafes = Failsafes.of(spec)
         self._moving = False  # the last setpoint taken moved something (not a lockstep keep-alive)
@@ -193,10 +192,7 @@ class Vehicle:
 
     def _pose(self) -> tuple[float, float, float]:
         """The uav's x, y and heading (its ``x``, ``y`` and ``psi`` roles) the step starts from."""
-        idx = self._pose_idx
-        if idx is None:
-            idx = self._pose_idx = [self.plant.outputs.index(self.roles[k]) for k in ("x", "y", "psi")]
-        y = self.plant.y
+        idx, y = self._pose_idx, self.plant.y
         return float(y[idx[0]]), float(y[idx[1]]), float(y[idx[2]])
 
     @property
@@ -232,6 +228,8 @@ class Vehicle:
         self._last_rx_wall = self._loop_start = self._last_step_wall = self.clock()
         self._input_idx = [self.plant.inputs.index(n) for n in self.inputs]
         self._input_bounds = [_range(self.plant.variables[n]) for n in self.inputs]
+        if self.profile == "uav":
+            self._pose_idx = [self.plant.outputs.index(self.roles[k]) for k in ("x", "y", "psi")]
         if self.profile != "uav":
             self._telemetry_idx = [self.plant.outputs.index(n) for n in self.telemetry_vars]
             # unused slots are NaN ("no value"), not 0.0: pymavlink strips a MAVLink 2 payload's trailing
@@ -312,10 +310,10 @@ class Vehicle:
         idx = self._input_idx
         if self.profile == "uav":
             r = self.roles
-            if self.follows_setpoint():
-                v, wz = self.autopilot.command(self.setpoint, *self._pose())
-            elif self.failsafes.motor_failed:
+            if self.failsafes.motor_failed:
                 v, wz = 0.0, 0.0
+            elif self.armed and self.mode == "offboard" and not self.failsafe and not self._grounded:
+                v, wz = self.autopilot.command(self.setpoint, *self._pose())
             elif self.armed and self.mode == "rtl":  # home at the current altitude, then land
                 home = Setpoint(position=(0.0, 0.0))
                 x, y = self._y(r["x"]), self._y(r["y"])
@@ -333,12 +331,6 @@ class Vehicle:
         else:
             for i, c in zip(idx, self.command_values):
                 u[i] = c
-
-    def follows_setpoint(self) -> bool:
-        """A uav whose inputs come from its setpoint through its position loop now: armed, in offboard
-        (guided), no failsafe, not grounded, its motors working (a fleet applies these all at once)."""
-        return (self.armed and self.mode == "offboard" and not self.failsafe and not self._grounded
-                and not self.failsafes.motor_failed)
 
     def step(self) -> None:
         """This step's command is in: step the plant (in a fleet, once every vehicle's is)."""

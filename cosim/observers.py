@@ -229,21 +229,23 @@ class PlotObserver:
             for tr in self.tracks:
                 paths.append(v[:, col:col + len(tr)])
                 col += len(tr)
-            if len(paths) <= MANY_TRACKS:
+            many = len(paths) > MANY_TRACKS  # a fleet: collections, not three artists a vehicle
+            if not many:
                 for tr, p in zip(self.tracks, paths):
                     label = tr[0].rpartition(".")[0] or None if len(self.tracks) > 1 else None
                     line, = path.plot(p[:, 1], p[:, 0], lw=1.0, label=label)
                     path.plot(p[:1, 1], p[:1, 0], "o", color=line.get_color(), ms=4)
                     path.plot(p[-1:, 1], p[-1:, 0], "s", color=line.get_color(), ms=4)
-            elif len(t):  # a fleet: one collection of paths, one of starts, one of ends (not 3 artists a vehicle)
+            else:  # one collection of paths, one of starts, one of ends
                 from matplotlib.collections import LineCollection
 
                 colors = [f"C{k % 10}" for k in range(len(paths))]
-                path.add_collection(LineCollection([np.column_stack([p[:, 1], p[:, 0]]) for p in paths],
-                                                   colors=colors, linewidths=1.0))
-                path.scatter([p[0, 1] for p in paths], [p[0, 0] for p in paths], s=12, c=colors, marker="o")
-                path.scatter([p[-1, 1] for p in paths], [p[-1, 0] for p in paths], s=12, c=colors, marker="s")
-                path.autoscale_view()
+                if len(t):
+                    path.add_collection(LineCollection([np.column_stack([p[:, 1], p[:, 0]]) for p in paths],
+                                                       colors=colors, linewidths=1.0))
+                    path.scatter([p[0, 1] for p in paths], [p[0, 0] for p in paths], s=12, c=colors, marker="o")
+                    path.scatter([p[-1, 1] for p in paths], [p[-1, 0] for p in paths], s=12, c=colors, marker="s")
+                    path.autoscale_view()
             path.set(xlabel="east [m]", ylabel="north [m]", aspect="equal",
                      title="path (north-east; o start, s end)")
             path.grid(True, alpha=0.3)
@@ -253,14 +255,12 @@ class PlotObserver:
             panel = 0
             if dims == 3:
                 alt = fig.add_subplot(grid[rows[panel]:rows[panel + 1], 0])
-                if len(paths) <= MANY_TRACKS:
+                if not many:
                     for p in paths:
                         alt.plot(t, -p[:, 2], lw=1.0)
                 else:
-                    from matplotlib.collections import LineCollection
-
-                    alt.add_collection(LineCollection([np.column_stack([t, -p[:, 2]]) for p in paths], linewidths=1.0,
-                                                      colors=[f"C{k % 10}" for k in range(len(paths))]))
+                    alt.add_collection(LineCollection([np.column_stack([t, -p[:, 2]]) for p in paths], colors=colors,
+                                                      linewidths=1.0))
                     alt.autoscale_view()
                 alt.set(xlabel="time [s]", ylabel="altitude [m]")
                 alt.grid(True, alpha=0.3)
@@ -328,11 +328,11 @@ def _closest_pairs(p, best, pair):  # pragma: no cover - compiled
                 d = q[j, axis] - q[i, axis]
                 if d * d > b:
                     break  # every later one is farther along the axis alone
+                lo, hi = min(i, j), max(i, j)
                 s = 0.0
                 for k in range(dims):
-                    d = q[max(i, j), k] - q[min(i, j), k]
+                    d = q[hi, k] - q[lo, k]
                     s += d * d
-                lo, hi = min(i, j), max(i, j)
                 if s < b or (s == b and (lo < bi or (lo == bi and hi < bj))):
                     b, bi, bj = s, lo, hi
         best[t], pair[t, 0], pair[t, 1] = math.sqrt(b), bi, bj
