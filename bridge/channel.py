@@ -34,6 +34,7 @@ MAV = mavlink
 GCS_SYSTEM, GCS_COMPONENT = 255, 190  # the stack's MAVLink identity (a companion / GCS)
 MAX_DATAGRAMS = 256  # read per Channel.recv call on a datagram link
 BURST_BYTES = 1000  # a datagram this long may be one of a sender's coalesced burst (links.MAX_DATAGRAM): read on
+SCAN_BYTES = 120  # a datagram this long of more than one frame: checked in one compiled pass (frames.scanned)
 LOCKSTEP_SPIN = 0.002  # lockstep across processes: poll without blocking this long before sleeping in recv
 # (a peer that answers in microseconds is read at once; a sleeping receiver's wake-up costs ~1 ms on a VM)
 SIGNING_EPOCH = 1420070400  # 2015-01-01, MAVLink signing timestamps count 10 us from here
@@ -184,6 +185,28 @@ class Channel:
         self.send_frames([frame])
         return frame
 
+    def send_rows(self, rows) -> list:
+        """Encode and send ``rows``, each (message class, the arguments of its ``*_encode``), in order and in
+        one write as :meth:`send_many` sends messages, each packed without making its message where
+        :func:`bridge.frames.pack_args` can; returns what :meth:`again` sends again: the frames, or on a
+        signed channel the messages."""
+        if self._signing:
+            msgs = [cls(*args) for cls, args in rows]
+            self.send_many(msgs)
+            return msgs
+        mav = self.mav
+        system, component, pack = mav.srcSystem, mav.srcComponent, frames.pack_args
+        out = []
+        for cls, args in rows:
+            frame = pack(cls, args, mav.seq, system, component)
+            if frame is None:
+                frame = self._frame(cls(*args))  # moves seq on itself
+            else:
+                mav.seq = (mav.seq + 1) % 256
+            out.append(frame)
+        self.send_frames(out)
+        return out
+
     def again(self, sent: list) -> None:
         """Send again what was sent: frames as they were; messages (what a signed channel keeps, since a
         signature's timestamp must be newer than the last one its receiver accepted) encoded anew."""
@@ -323,7 +346,19 @@ class Channel:
         leaned, lean = self.leaned, frames.lean_or_unpack
         rest: list = []
         try:
-            while i < n:
+            if unpack is not None and n >= SCAN_BYTES and data[1] + 12 < n and frames.warmed():  # coalesced frames:
+                # found and checked in one compiled pass (one long frame alone is quicker frame by frame)
+                try:
+                    for a, b, msg_id in frames.scanned(data):
+                        frame = data[a:b]
+                        if not (skip and msg_id in skip):
+                            out.append(frames.read(frame, msg_id, msg_id in leaned))
+                        logged.append(frame)
+                        i = b
+                except Exception as e:  # hostile input must never escape
+                    self._count("malformed", f"{type(e).__name__}: {e}"[:80])
+                    return out
+            while i < n:  # the rest (all of it, when not scanned), frame by frame
                 if n - i < 12 or data[i] != 0xFD:
                     rest = self.feed(data[i:] if i else data)
                     break

@@ -11,6 +11,11 @@ of the dialect in the tests). Where a plan does not apply they return None and t
 pymavlink itself: signed frames, MAVLink 1, unknown IDs, and every frame that is not well formed (bad
 CRC, wrong length), so pymavlink's own error reaches the count.
 
+Two lighter forms serve a loop that sends and reads the same few messages every step: :func:`pack_args`
+packs a message from the arguments of its ``*_encode`` without making the message object, and
+:func:`lean` reads a frame as a :class:`Lean` view (its values in wire order, fields by name on demand)
+without making one either; both over every message class, arrays and text included.
+
 :class:`Packer` packs one message class for many senders at once (a fleet's step): the payloads of every
 row in one numpy pass over a structured array laid out as the class's wire format, the trailing zeros
 and the headers found for all rows together, the CRCs in one compiled loop over them (each over its own
@@ -38,7 +43,7 @@ class _Plan:
     """How one message class's fields become its payload and back."""
 
     __slots__ = ("cls", "unpacker", "size", "crc_extra", "extra", "msg_id", "wire", "ctor", "get", "pick", "names",
-                 "template", "from_args", "index", "target")
+                 "template", "from_args", "defaults", "slots", "target")
 
     def __init__(self, cls):
         self.cls, self.unpacker, self.size = cls, cls.unpacker, cls.unpacker.size
@@ -62,17 +67,41 @@ class _Plan:
         # a flat message made without its generated __init__: the attributes that __init__ leaves (taken from
         # one it made), then the fields; and the wire order of a constructor-order argument list
         self.names = tuple(cls.fieldnames)
+        self.defaults = cls.__init__.__defaults__ or ()  # the trailing arguments' (extension fields, arrays)
         self.template = None
-        self.from_args = None
         if flat:
             proto = cls(*([0] * len(cls.fieldnames)))
             self.template = {k: v for k, v in vars(proto).items() if k not in cls.fieldnames and k != "_header"}
             self.from_args = operator.itemgetter(*(cls.fieldnames.index(name) for name, _ in self.wire))
-        # a Lean view's fields: each name's place in the wire-order values; where its target system is
-        # a view holds the wire's values: text stays raw there, so not for text
-        lean = not text and all(n == 0 for _, n in self.wire) and all(n == 1 for _, n in self.ctor)
-        self.index = {name: i for i, (name, _) in enumerate(self.wire)} if lean else None
-        self.target = self.index.get("target_system") if lean else None
+        else:  # arrays or text: the arguments in wire order, each array's values in line (text as given)
+            self.from_args = _Flatten([(cls.fieldnames.index(name), 0 if name in text else n)
+                                       for name, n in zip(cls.ordered_fieldnames, cls.array_lengths)])
+        # a Lean view's fields by name: (place in the wire-order values, what it is there: 1 one value, n an
+        # array of n, -1 text as its raw bytes), as the constructor plan reads them; where its target system is
+        self.slots = dict(zip(cls.fieldnames, self.ctor))
+        target = self.slots.get("target_system")
+        self.target = target[0] if target is not None and target[1] == 1 else None
+
+
+class _Flatten:
+    """The wire-order values of a constructor-order argument list: (argument, 0: one value, n: n values)."""
+
+    __slots__ = ("order",)
+
+    def __init__(self, order: list[tuple[int, int]]):
+        self.order = order
+
+    def __call__(self, args) -> list | None:
+        values: list = []
+        for i, n in self.order:
+            if n:
+                a = args[i]
+                if len(a) < n:
+                    return None  # pymavlink's pack indexes every element: its error, not ours
+                values.extend(a[:n])
+            else:
+                values.append(args[i])
+        return values
 
 
 _PLANS: dict[type, _Plan] = {}
@@ -145,8 +174,11 @@ def unpack(frame: bytes):
     """The message pymavlink's ``decode`` makes of one whole unsigned MAVLink 2 ``frame``; None where
     pymavlink must decode it (see the module doc: it also raises the errors)."""
     plan = _checked(frame)
-    if plan is None:
-        return None
+    return None if plan is None else _unpacked(plan, frame)
+
+
+def _unpacked(plan: _Plan, frame: bytes):
+    """:func:`unpack` of a frame whose CRC is checked (``plan`` its message's)."""
     msg_id, crc = plan.msg_id, frame[-2] | frame[-1] << 8
     payload = frame[10:-2]
     if len(payload) < plan.size:
@@ -171,18 +203,25 @@ def unpack(frame: bytes):
 
 
 class Lean:
-    """A flat message read from its frame without making the message object (:func:`lean`): its values in
-    wire order (``values``, the order of the class's ``unpacker``), its source system and component, its
-    target system (0 when it has none), and, for the rarer reader, each field by name and pymavlink's
+    """A message read from its frame without making the message object (:func:`lean`): its values in wire
+    order (``values``, what the class's ``unpacker`` reads: an array's values in line, text as its raw
+    bytes), its source system and component, its target system (0 when it has none), and, for the rarer
+    reader, each field by name as pymavlink's message has it (an array a list, text a str) and pymavlink's
     ``get_type``, ``get_msgId``, ``get_srcSystem`` and ``get_srcComponent``. Read-only."""
 
     __slots__ = ("plan", "values", "src_system", "src_component", "target_system")
 
     def __getattr__(self, name: str):
         try:
-            return self.values[self.plan.index[name]]
+            at, n = self.plan.slots[name]
         except KeyError:
             raise AttributeError(f"{self.plan.cls.msgname} has no field {name!r}") from None
+        v = self.values
+        if n == 1:
+            return v[at]
+        if n > 0:
+            return list(v[at:at + n])
+        return v[at].split(b"\0", 1)[0].decode("ascii", errors="replace")  # as the generated __init__ does
 
     def get_type(self) -> str:
         return self.plan.cls.msgname
@@ -201,12 +240,14 @@ class Lean:
 
 
 def lean(frame: bytes) -> Lean | None:
-    """``frame`` as a :class:`Lean` view if it is a whole unsigned MAVLink 2 frame of a known flat message
-    without text fields, with the right CRC (None otherwise: the caller decodes it as always, and so meets
-    its errors)."""
+    """``frame`` as a :class:`Lean` view if it is a whole unsigned MAVLink 2 frame of a known message with the
+    right CRC (None otherwise: the caller decodes it as always, and so meets its errors)."""
     plan = _checked(frame)
-    if plan is None or plan.index is None:
-        return None
+    return None if plan is None else _viewed(plan, frame)
+
+
+def _viewed(plan: _Plan, frame: bytes) -> Lean:
+    """:func:`lean` of a frame whose CRC is checked (``plan`` its message's)."""
     payload = frame[10:-2]
     if len(payload) < plan.size:
         payload += bytes(plan.size - len(payload))
@@ -216,6 +257,42 @@ def lean(frame: bytes) -> Lean | None:
     v.plan, v.values, v.src_system, v.src_component = plan, plan.unpacker.unpack(payload), frame[5], frame[6]
     v.target_system = 0 if plan.target is None else v.values[plan.target]
     return v
+
+
+def scanned(data: bytes) -> list:
+    """The whole unsigned MAVLink 2 frames of known messages with the right CRC that ``data`` (a datagram of
+    coalesced frames) starts with, up to the first that is not one: [start, end, message id] each, found
+    and checked by one compiled pass over the bytes (:func:`_scan`); read each with :func:`read`."""
+    bounds = np.empty((len(data) // 12, 3), np.int64)
+    return bounds[:_scan(np.frombuffer(data, np.uint8), _EXTRA, bounds)].tolist()
+
+
+def warm() -> None:
+    """Compile :func:`scanned`'s pass now (or load it from numba's cache: some 0.4 s), once per process. A
+    channel reads long datagrams with it only once it is warm (:func:`warmed`): a lockstep endpoint warms it
+    as it starts, and a real-time one never waits for the compiler in the middle of a run."""
+    global _warm
+    if not _warm:
+        scanned(bytes(12))
+        _warm = True
+
+
+def warmed() -> bool:
+    return _warm
+
+
+_warm = False
+
+
+def read(frame: bytes, msg_id: int, view: bool):
+    """A frame :func:`scanned` found, as :func:`lean`'s view (``view``) or :func:`unpack`'s message."""
+    plan = _plan_by_id(msg_id)
+    return _viewed(plan, frame) if view else _unpacked(plan, frame)
+
+
+def offset(cls, name: str) -> int:
+    """Where field ``name`` of message class ``cls`` starts in a :class:`Lean` view's ``values``."""
+    return _plan_of(cls).slots[name][0]
 
 
 def lean_or_unpack(frame: bytes):
@@ -234,12 +311,18 @@ def fields(msg) -> tuple:
 
 def pack_args(cls, args, seq: int, system: int, component: int) -> bytes | None:
     """The frame :func:`pack` writes for ``cls(*args)`` (the arguments in the order of the class's
-    ``*_encode``), without making the message; None where :func:`pack` would return None or the class is
-    not flat (one value per field: use ``pack``)."""
+    ``*_encode``), without making the message; None where :func:`pack` would return None or an array
+    argument is shorter than its field (pymavlink's error is then for ``pack`` to raise)."""
     plan = _plan_of(cls)
-    if plan is None or plan.from_args is None:
+    if plan is None:
         return None
-    return _framed(plan, plan.from_args(args), seq, system, component)[2]
+    missing = len(plan.names) - len(args)
+    if missing > 0:  # the trailing ones left out: their defaults, as the constructor takes them
+        if missing > len(plan.defaults):
+            return None
+        args = (*args, *plan.defaults[len(plan.defaults) - missing:])
+    values = plan.from_args(args)
+    return None if values is None else _framed(plan, values, seq, system, component)[2]
 
 
 _NUMPY = {"B": "u1", "b": "i1", "H": "<u2", "h": "<i2", "I": "<u4", "i": "<i4", "Q": "<u8", "q": "<i8", "f": "<f4",
@@ -314,3 +397,45 @@ def _crc_rows(out, ends, extra):  # pragma: no cover - compiled
             crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
         out[i, e] = crc & 0xFF
         out[i, e + 1] = crc >> 8
+
+
+def _extra_table() -> np.ndarray:
+    """Each known message id's CRC-extra byte (-1: unknown, or planned by pymavlink alone)."""
+    table = np.full(1 << 16, -1, np.int16)
+    if _crc16 is not None:
+        for msg_id, cls in mavlink.mavlink_map.items():
+            if msg_id < len(table):
+                table[msg_id] = cls.crc_extra
+    return table
+
+
+_EXTRA = _extra_table()
+
+
+@numba.njit(cache=True, nogil=True)
+def _scan(buf, extra, bounds):  # pragma: no cover - compiled
+    """The number of whole unsigned MAVLink 2 frames of known ids with the right CRC (CRC-16/MCRF4XX over bytes
+    1 to the end of the payload, then the id's CRC-extra byte) at the start of ``buf``, each one's (start,
+    end, message id) written into ``bounds``; stops at the first that is not one."""
+    n, i, k = buf.shape[0], 0, 0
+    while i + 12 <= n and k < bounds.shape[0]:
+        if buf[i] != 0xFD or buf[i + 2] != 0:  # not MAVLink 2, or signed: the caller's
+            break
+        end = i + buf[i + 1] + 12
+        if end > n:
+            break
+        msg_id = buf[i + 7] | buf[i + 8] << 8 | buf[i + 9] << 16
+        if msg_id >= extra.shape[0] or extra[msg_id] < 0:
+            break
+        crc = 0xFFFF
+        for j in range(i + 1, end - 1):
+            b = buf[j] if j < end - 2 else extra[msg_id]
+            tmp = (b ^ crc) & 0xFF
+            tmp = (tmp ^ (tmp << 4)) & 0xFF
+            crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+        if crc != (buf[end - 2] | buf[end - 1] << 8):
+            break
+        bounds[k, 0], bounds[k, 1], bounds[k, 2] = i, end, msg_id
+        k += 1
+        i = end
+    return k

@@ -42,12 +42,14 @@ from controllers import registry as controllers
 from estimators.registry import make_filter
 
 from .channel import MAV, Channel
-from .frames import Lean
+from .frames import Lean, offset, warm
 from .modes import autopilot_name, decode_mode, encode_mode
 from .stack_spec import FAILURE_UNITS, StackSpec
 from .vehicle_spec import VehicleSpec
 
 _UAV_TELEMETRY = {MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED: "LOCAL_POSITION_NED", MAV.MAVLINK_MSG_ID_ATTITUDE: "ATTITUDE"}
+_DEBUG_FLOAT_ARRAY = MAV.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY
+_DFA_DATA = offset(MAV.MAVLink_debug_float_array_message, "data")  # in a Lean view's values
 _FRAME_MESSAGES = ("LOCAL_POSITION_NED", "ATTITUDE", "DEBUG_FLOAT_ARRAY", "NAMED_VALUE_FLOAT")  # a lockstep frame
 
 _UNREAD_IN_LOCKSTEP = (MAV.MAVLINK_MSG_ID_SYS_STATUS, MAV.MAVLINK_MSG_ID_SYSTEM_TIME, MAV.MAVLINK_MSG_ID_GPS_RAW_INT,
@@ -110,6 +112,10 @@ class Stack:
         if lockstep and profile == "uav":  # what a lockstep uav stack never reads: checked and counted, not decoded;
             channel.skip(_UNREAD_IN_LOCKSTEP)  # what it flies on: read as values (frames.Lean)
             channel.lean(_UAV_TELEMETRY)
+        elif lockstep:  # the telemetry it answers each step: read as values (frames.Lean)
+            channel.lean([MAV.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY, MAV.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT])
+        if lockstep:
+            warm()  # its frames' datagrams read in one compiled pass (Channel._parse), from the first
         self._n_telemetry = len(self.telemetry)
         self._state_idx = [self.telemetry.index(s) for s in spec.state] if profile == "generic" and spec.state else []
         self._latest: dict[str, object] = {}
@@ -332,6 +338,13 @@ class Stack:
                     v = m.values  # wire order: time_boot_ms first; LOCAL_POSITION_NED x, y, z; ATTITUDE yaw at 3
                     self._uav_telemetry(kind, v[0], m.src_component, v[1:4] if kind == "LOCAL_POSITION_NED" else v[3:4])
                 return
+            if m.plan.msg_id == _DEBUG_FLOAT_ARRAY and self._debug_array:  # a generic lockstep frame, as values
+                if m.src_system == self.target and (self.lockstep or not self._link_down()):
+                    v = m.values  # wire order: time_usec first
+                    values = v[_DFA_DATA:_DFA_DATA + self._n_telemetry]
+                    if self._usable(m.src_component, values):
+                        self._collect(v[0], "DEBUG_FLOAT_ARRAY", values)
+                return
         if m.get_srcSystem() != self.target:
             return
         kind = m.get_type()
@@ -531,11 +544,11 @@ class Stack:
             controls = [float(c) for c in u] + [0.0] * (16 - len(u))
             usec = stamp * 1000 if ms_stamped else stamp  # the command answers in time_usec
             if self.vspec.command_message == "hil_actuator_controls":
-                msg = self.mav.hil_actuator_controls_encode(usec, controls, MAV.MAV_MODE_FLAG_SAFETY_ARMED, 1)
+                frame = self.channel.send_args(MAV.MAVLink_hil_actuator_controls_message, usec, controls,
+                                               MAV.MAV_MODE_FLAG_SAFETY_ARMED, 1)
             else:
-                msg = self.mav.set_actuator_control_target_encode(usec, 0, self.target, 1, controls[:8])
-            sent = self.channel.send(msg)
-            frame = msg if self.channel.signed else sent  # what Channel.again sends again
+                frame = self.channel.send_args(MAV.MAVLink_set_actuator_control_target_message, usec, 0, self.target,
+                                               1, controls[:8])
         if self.lockstep:
             self.answered = {stamp: frame}  # only the latest frame can be re-requested
         else:

@@ -63,7 +63,7 @@ from base.errors import FmulinkError, LinkError, ScenarioError
 from cosim.master import Master, Session
 
 from .channel import MAV, Channel
-from .frames import fields
+from .frames import Lean, fields, offset, warm
 from .failsafe import Failsafes
 from .mapping import UAV_VARIABLES, resolve_profile, vehicle_inputs, vehicle_telemetry
 from .modes import decode_mode, encode_mode, px4_custom_mode
@@ -87,6 +87,7 @@ class _VehicleParameter:
 
 
 _FAILURE_EN = _VehicleParameter("SYS_FAILURE_EN")
+_HAC_CONTROLS = offset(MAV.MAVLink_hil_actuator_controls_message, "controls")  # in a Lean view's values
 
 
 @dataclass
@@ -164,6 +165,8 @@ class Vehicle:
         self._params = [v for v in self.plant.md.modelVariables if v.causality == "parameter"]
         self._params.append(_FAILURE_EN)  # the vehicle's own (PX4's name): failure injection allowed
         self._param_ids = {v.name[:16]: v for v in self._params}
+        if lockstep:
+            warm()  # its commands' datagrams read in one compiled pass (Channel._parse), from the first
         if self.profile == "uav":
             r = {role: spec.variables.get(role, var) for role, var in UAV_VARIABLES.items()}
             self.roles = r
@@ -174,6 +177,8 @@ class Vehicle:
                 channel.lean([MAV.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED])
         else:
             self.telemetry_vars = vehicle_telemetry(spec, self.plant)
+            if lockstep:  # a command each step: read as values, no message object (frames.Lean)
+                channel.lean([MAV.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS, MAV.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET])
 
     # -- helpers ------------------------------------------------------------------------------
 
@@ -338,8 +343,11 @@ class Vehicle:
             self.fleet.arrived(self)
             return
         self.before_step()
-        self.session.step()
-        self.after_step()
+        self.session.advance()
+        try:
+            self.after_step()  # the frame goes out first: the observers record the step while the stack answers
+        finally:
+            self.session.sample()
 
     def before_step(self) -> None:
         self.stepping(self.clock())
@@ -449,14 +457,14 @@ class Vehicle:
         if t < self._next_heartbeat_ns:
             return
         self._next_heartbeat_ns = t + 1_000_000_000
-        mav = self.mav
-        self.send(mav.heartbeat_encode(*self._heartbeat_fields()))
-        self.send(self._sys_status())
-        self.send(mav.system_time_encode(int(time.time() * 1e6), self.boot_ms()))
+        rows = [(MAV.MAVLink_heartbeat_message, (*self._heartbeat_fields(), 3)), self._sys_status(),
+                (MAV.MAVLink_system_time_message, (int(time.time() * 1e6), self.boot_ms()))]
         if self.profile == "uav":
-            self.send(self._extended_sys_state())
+            rows.append(self._extended_sys_state())
+        self.channel.send_rows(rows)  # packed without message objects, in one write
 
-    def _sys_status(self):
+    def _sys_status(self) -> tuple:
+        """SYS_STATUS as a frame row (message class, arguments)."""
         sensors = 0
         if self.profile == "uav":
             # the plant measures position (GPS-like) and heading (a compass), and integrates rates
@@ -468,33 +476,37 @@ class Vehicle:
             health &= ~MAV.MAV_SYS_STATUS_SENSOR_GPS
         volts, left = self.failsafes.voltage(), self.failsafes.remaining()
         if left is None:
-            return self.mav.sys_status_encode(sensors, sensors, health, 0, 0, -1, -1, 0, 0, 0, 0, 0, 0)
-        return self.mav.sys_status_encode(sensors, sensors, health, 0, int(round(volts * 1000)), -1, int(left),
-                                          0, 0, 0, 0, 0, 0)
+            return MAV.MAVLink_sys_status_message, (sensors, sensors, health, 0, 0, -1, -1, 0, 0, 0, 0, 0, 0)
+        return MAV.MAVLink_sys_status_message, (sensors, sensors, health, 0, int(round(volts * 1000)), -1, int(left),
+                                                0, 0, 0, 0, 0, 0)
 
-    def _extended_sys_state(self):
+    def _extended_sys_state(self) -> tuple:
         landed = {True: MAV.MAV_LANDED_STATE_IN_AIR, False: MAV.MAV_LANDED_STATE_ON_GROUND}[self.z < -0.05]
         if self.mode == "takeoff":
             landed = MAV.MAV_LANDED_STATE_TAKEOFF
         elif self.mode == "land" and self.z < -0.05:
             landed = MAV.MAV_LANDED_STATE_LANDING
-        return self.mav.extended_sys_state_encode(MAV.MAV_VTOL_STATE_UNDEFINED, landed)
+        return MAV.MAVLink_extended_sys_state_message, (MAV.MAV_VTOL_STATE_UNDEFINED, landed)
 
     def frame(self) -> list:
-        """The telemetry of the current step, stamped with its time."""
-        mav = self.mav
+        """The telemetry of the current step, stamped with its time, as message objects."""
+        return [cls(*args) for cls, args in self.frame_rows()]
+
+    def frame_rows(self) -> list[tuple]:
+        """:meth:`frame` as (message class, the arguments of its ``*_encode``): what Channel.send_rows packs
+        without making the messages."""
         ms, us = self.boot_ms(), self.boot_us()
         if self.profile != "uav":
             y = self.plant.y
             values = [float(y[i]) for i in self._telemetry_idx]
             if self.spec.telemetry_message == "debug_float_array":
-                return [mav.debug_float_array_encode(us, b"fmulink", 0, values + self._pad)]
-            return [mav.named_value_float_encode(ms, n[:10].encode(), v) for n, v in zip(self.telemetry_vars, values)]
+                return [(MAV.MAVLink_debug_float_array_message, (us, b"fmulink", 0, values + self._pad))]
+            return [(MAV.MAVLink_named_value_float_message, (ms, n[:10].encode(), v))
+                    for n, v in zip(self.telemetry_vars, values)]
         r = self.roles
         x, y, psi = self._y(r["x_meas"]), self._y(r["y_meas"]), self._y(r["psi_meas"])
         vx, vy, wz = self._y(r["vx"]), self._y(r["vy"]), self._y(r["wz"])
         yaw = wrap(psi)
-        q = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
         lat0, lon0, alt0 = self.spec.home
         lat = lat0 + math.degrees(x / 6378137.0)
         lon = lon0 + math.degrees(y / (6378137.0 * math.cos(math.radians(lat0))))
@@ -502,22 +514,24 @@ class Vehicle:
         hdg = int(round(math.degrees(yaw) % 360 * 100)) % 36000
         speed = math.hypot(vx, vy)
         cog = int(round(math.degrees(math.atan2(vy, vx)) % 360 * 100)) % 36000 if speed > 0.05 else 65535
+        ilat, ilon, ialt = int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000))
+        gps = (us, 3, ilat, ilon, ialt, 100, 100, int(round(speed * 100)), cog, 10) if self.failsafes.gps_ok else \
+            (us, 0, 0, 0, 0, 65535, 65535, 65535, 65535, 0)
         return [
-            mav.attitude_encode(ms, 0.0, 0.0, yaw, 0.0, 0.0, wz),
-            mav.attitude_quaternion_encode(ms, *q, 0.0, 0.0, wz),
-            mav.local_position_ned_encode(ms, x, y, self.z, vx, vy, 0.0),
-            mav.global_position_int_encode(ms, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
-                                           int(round(-self.z * 1000)), int(round(vx * 100)), int(round(vy * 100)), 0,
-                                           hdg),
-            mav.gps_raw_int_encode(us, 3, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)), 100,
-                                   100, int(round(speed * 100)), cog, 10) if self.failsafes.gps_ok else
-            mav.gps_raw_int_encode(us, 0, 0, 0, 0, 65535, 65535, 65535, 65535, 0),
+            (MAV.MAVLink_attitude_message, (ms, 0.0, 0.0, yaw, 0.0, 0.0, wz)),
+            (MAV.MAVLink_attitude_quaternion_message, (ms, math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2), 0.0, 0.0,
+                                                        wz)),
+            (MAV.MAVLink_local_position_ned_message, (ms, x, y, self.z, vx, vy, 0.0)),
+            (MAV.MAVLink_global_position_int_message, (ms, ilat, ilon, ialt, int(round(-self.z * 1000)),
+                                                       int(round(vx * 100)), int(round(vy * 100)), 0, hdg)),
+            (MAV.MAVLink_gps_raw_int_message, gps),
         ] + ([self._ekf_status()] if self.flavour == "ardupilot" else [])
 
-    def _ekf_status(self):
-        """ArduPilot's EKF_STATUS_REPORT: every estimate good once the vehicle is ready (``ready_after``)."""
+    def _ekf_status(self) -> tuple:
+        """ArduPilot's EKF_STATUS_REPORT (as a frame row): every estimate good once the vehicle is ready
+        (``ready_after``)."""
         flags = 0x3FF if self.boot_us() / 1e6 >= self.spec.ready_after else 0
-        return self.mav.ekf_status_report_encode(flags, 0.01, 0.01, 0.01, 0.01, 0.0)
+        return MAV.MAVLink_ekf_status_report_message, (flags, 0.01, 0.01, 0.01, 0.01, 0.0)
 
     def publish_frame(self, framed: list[bytes] | None = None, record: bool = True) -> None:
         """This step's telemetry (:meth:`frame`), or in lockstep its ``framed`` frames (a fleet's batch,
@@ -525,10 +539,7 @@ class Vehicle:
         now = self.clock()
         if self.lockstep:
             if framed is None:
-                msgs = self.frame()
-                framed = self.channel.send_many(msgs)
-                if self.channel.signed:
-                    framed = msgs  # sent again, they are signed again (bridge.channel.Channel.again)
+                framed = self.channel.send_rows(self.frame_rows())  # signed: messages, signed again when sent again
             else:
                 self.channel.send_frames(framed, record)
             self._frame = framed
@@ -656,7 +667,11 @@ class Vehicle:
 
     def _on_hil_actuator_controls(self, m) -> None:
         if self.spec.command_message == "hil_actuator_controls":
-            self._generic_command(m.time_usec, m.controls)
+            if m.__class__ is Lean:  # lockstep: read as values (wire order: time_usec first)
+                v = m.values
+                self._generic_command(v[0], v[_HAC_CONTROLS:_HAC_CONTROLS + 16])
+            else:
+                self._generic_command(m.time_usec, m.controls)
 
     def _on_set_actuator_control_target(self, m) -> None:
         if self.spec.command_message == "set_actuator_control_target" and self._for_me(m):
@@ -790,9 +805,11 @@ class Vehicle:
             return mav.home_position_encode(int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
                                             0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, self.boot_us())
         if msg_id == MAV.MAVLINK_MSG_ID_SYS_STATUS:
-            return self._sys_status()
+            cls, args = self._sys_status()
+            return cls(*args)
         if msg_id == MAV.MAVLINK_MSG_ID_EXTENDED_SYS_STATE and self.profile == "uav":
-            return self._extended_sys_state()
+            cls, args = self._extended_sys_state()
+            return cls(*args)
         if msg_id == MAV.MAVLINK_MSG_ID_HEARTBEAT:
             return mav.heartbeat_encode(*self._heartbeat_fields())
         for f in self.frame():

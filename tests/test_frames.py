@@ -57,8 +57,8 @@ def test_pack_and_unpack_are_pymavlinks_byte_for_byte_over_the_dialect(seed):
         theirs = msg.pack(mav)
         ours = frames.pack(msg, mav.seq, 7, 42)
         assert ours == theirs, cls.msgname
-        direct = frames.pack_args(cls, [getattr(msg, f) for f in cls.fieldnames], mav.seq, 7, 42)
-        assert direct in (None, theirs), cls.msgname  # None: arrays or text, left to pack
+        args = [getattr(msg, f"_{f}_raw", getattr(msg, f)) for f in cls.fieldnames]  # text as given, as bytes
+        assert frames.pack_args(cls, args, mav.seq, 7, 42) == theirs, cls.msgname
         mine, ref = frames.unpack(ours), mav.decode(bytearray(theirs))
         assert type(mine) is type(ref), cls.msgname
         for f in cls.fieldnames:
@@ -73,40 +73,59 @@ def test_pack_and_unpack_are_pymavlinks_byte_for_byte_over_the_dialect(seed):
         assert vars(mine.get_header()) == vars(ref.get_header()), cls.msgname
 
 
-def test_pack_args_covers_the_flat_messages():
-    flat = [c for c in PLANNED if frames.pack_args(c, [0] * len(c.fieldnames), 0, 1, 1) is not None]
-    assert mavlink.MAVLink_set_position_target_local_ned_message in flat and len(flat) > len(PLANNED) // 2
+def test_pack_args_leaves_a_short_array_to_pymavlink():
+    """An array argument shorter than its field: None (pymavlink's pack raises on it), as for a short one to pack."""
+    cls = mavlink.MAVLink_hil_actuator_controls_message
+    assert frames.pack_args(cls, [1, [0.5] * 15, 0, 0], 0, 1, 1) is None
+    with pytest.raises(IndexError):
+        cls(1, [0.5] * 15, 0, 0).pack(mavlink.MAVLink(None, 1, 1))
+    assert frames.pack_args(cls, [1, [0.5] * 17, 0, 0], 0, 1, 1) == cls(1, [0.5] * 17, 0, 0).pack(mavlink.MAVLink(None, 1, 1))
+
+
+def test_pack_args_fills_the_left_out_trailing_arguments_with_their_defaults():
+    """Extension fields left out (as ``*_encode`` callers do): their constructor defaults, pymavlink's bytes."""
+    gps = mavlink.MAVLink_gps_raw_int_message
+    args = (7, 3, 515000000, 130000000, 5000, 100, 100, 12, 9000, 10)  # no alt_ellipsoid, h_acc, ... yaw
+    assert len(args) < len(gps.fieldnames)
+    assert frames.pack_args(gps, args, 5, 1, 1) == gps(*args).pack(_seq(5))
+    assert frames.pack_args(gps, args[:2], 5, 1, 1) is None  # a required one left out: pymavlink's TypeError
+
+
+def _seq(n: int):
+    mav = mavlink.MAVLink(None, 1, 1)
+    mav.seq = n
+    return mav
 
 
 @pytest.mark.parametrize("seed", range(2))
-def test_a_lean_view_reads_what_pymavlink_decodes_over_the_flat_messages(seed):
-    """frames.lean over every message class: for the flat ones without text, the values in wire order, each
-    field by name, the target system and the source are what pymavlink's decode gives; the others (arrays,
-    text) are left to unpack (None), as are a bad CRC and a short frame."""
+def test_a_lean_view_reads_what_pymavlink_decodes_over_the_dialect(seed):
+    """frames.lean over every message class: each field by name (arrays as lists, text as str), the target
+    system and the source are what pymavlink's decode gives, and for the flat ones the values in wire order
+    too; a bad CRC and a short frame are left to unpack (None)."""
     rng = random.Random(seed)
     mav = mavlink.MAVLink(None, 7, 42)
-    viewed = 0
     for cls in PLANNED:
         msg = _random_message(cls, rng)
         frame = msg.pack(mav)
         view, ref = frames.lean(frame), mav.decode(bytearray(frame))
-        flat = all(n == 0 for n in cls.array_lengths) and "char" not in cls.fieldtypes
-        if not flat:
-            assert view is None, cls.msgname
-            continue
-        viewed += 1
         assert view.get_type() == ref.get_type() and view.get_msgId() == ref.get_msgId(), cls.msgname
         assert (view.get_srcSystem(), view.get_srcComponent()) == (7, 42)
-        assert all(_same(a, b) for a, b in zip(view.values, frames.fields(ref), strict=True)), cls.msgname
+        if all(n == 0 for n in cls.array_lengths) and "char" not in cls.fieldtypes:
+            assert all(_same(a, b) for a, b in zip(view.values, frames.fields(ref), strict=True)), cls.msgname
+        assert len(view.values) == len(cls.unpacker.unpack(bytes(cls.unpacker.size))), cls.msgname
         for f in cls.fieldnames:
-            assert _same(getattr(view, f), getattr(ref, f)), (cls.msgname, f)
+            va, vb = getattr(view, f), getattr(ref, f)
+            assert type(va) is type(vb), (cls.msgname, f)
+            if isinstance(vb, list):
+                assert len(va) == len(vb) and all(_same(x, y) for x, y in zip(va, vb)), (cls.msgname, f)
+            else:
+                assert _same(va, vb), (cls.msgname, f)
         assert view.target_system == getattr(ref, "target_system", 0), cls.msgname
         with pytest.raises(AttributeError):
             view.no_such_field
         bad = bytearray(frame)
         bad[-1] ^= 1
         assert frames.lean(bytes(bad)) is None and frames.lean(frame[:-1]) is None, cls.msgname
-    assert viewed > len(PLANNED) // 3
 
 
 def test_a_leaned_channel_hands_out_views_checked_counted_and_logged(tmp_path):
@@ -184,3 +203,56 @@ def test_a_skipped_message_is_checked_counted_and_logged_not_decoded(tmp_path):
     while (m := log.recv_match()) is not None:
         kinds.append(m.get_type())
     assert kinds == ["ATTITUDE", "ATTITUDE_QUATERNION", "ATTITUDE"]  # the skipped one is in the log, in order
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_scanned_finds_and_checks_the_frames_a_datagram_starts_with(seed):
+    """frames.scanned over datagrams of every message class: each frame's bounds and id, read as lean and
+    unpack read it; it stops at a bad CRC, a signed frame, an unknown id and a truncated end."""
+    rng = random.Random(seed)
+    mav = mavlink.MAVLink(None, 7, 42)
+    for i in range(0, len(PLANNED), 8):
+        packed = [_random_message(cls, rng).pack(mav) for cls in PLANNED[i:i + 8]]
+        data = b"".join(packed)
+        rows = frames.scanned(data)
+        ends = [sum(map(len, packed[:j + 1])) for j in range(len(packed))]
+        assert [b for _, b, _ in rows] == ends and [a for a, _, _ in rows] == [0] + ends[:-1]
+        for (a, b, msg_id), cls in zip(rows, PLANNED[i:i + 8]):
+            assert msg_id == cls.id
+            frame = data[a:b]
+            view, msg = frames.read(frame, msg_id, True), frames.read(frame, msg_id, False)
+            assert all(_same(x, y) for x, y in zip(view.values, frames.lean(frame).values, strict=True))
+            assert msg.get_msgbuf() == frames.unpack(frame).get_msgbuf() and type(msg) is cls
+        k = rng.randrange(len(packed))
+        bad = bytearray(data)
+        bad[ends[k] - 1] ^= 0x40  # frame k's CRC
+        assert len(frames.scanned(bytes(bad))) == k
+        assert len(frames.scanned(data[:-1])) == len(packed) - 1
+    signed = bytearray(packed[0])
+    signed[2] = 1
+    assert frames.scanned(bytes(signed) + packed[1]) == []
+    unknown = bytearray(packed[0])
+    unknown[7:10] = (0xFF, 0xFF, 0x00)  # id 65535: not in the dialect
+    assert frames.scanned(packed[1] + bytes(unknown)) == frames.scanned(packed[1])
+
+
+def test_a_long_datagram_with_a_bad_frame_in_it_delivers_the_others():
+    """A datagram long enough for the compiled pass (channel.SCAN_BYTES, once warm): the frames before a bad one and,
+    resynchronised, the ones after it arrive in order; the bad CRC is counted; skipped and leaned ids as always."""
+    from bridge.channel import SCAN_BYTES
+
+    frames.warm()  # as a lockstep endpoint does
+    assert frames.warmed()
+    tx, rx = Channel(None, 1, 1), Channel(None, 255, 190)
+    rx.skip([mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION])
+    rx.lean([mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED])
+    good = [tx._frame(tx.mav.local_position_ned_encode(i, i, 0, 0, 0, 0, 0)) for i in range(8)]
+    quat = tx._frame(tx.mav.attitude_quaternion_encode(1, 1.0, 0, 0, 0, 0, 0, 0))
+    bad = bytearray(tx._frame(tx.mav.local_position_ned_encode(99, 0, 0, 0, 0, 0, 0)))
+    bad[-2] ^= 0x11
+    data = b"".join(good[:4]) + quat + bytes(bad) + b"".join(good[4:])
+    assert len(data) >= SCAN_BYTES
+    got = rx._parse(data)
+    assert [m.get_type() for m in got] == ["LOCAL_POSITION_NED"] * 8 and [m.time_boot_ms for m in got] == list(range(8))
+    assert [type(m) for m in got[:4]] == [frames.Lean] * 4  # after the bad one, pymavlink's parser (Channel.feed)
+    assert rx.stats.bad_crc == 1 and rx.stats.received == 9
