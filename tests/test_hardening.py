@@ -400,6 +400,9 @@ def test_a_flood_of_valid_frames_does_not_stop_the_vehicle_stepping_or_answering
     r = flood.run(rate=30_000, seconds=4.0, folder=tmp_path)
     assert not r["crashed"] and r["parsed"] > 0
     pacing = r["pacing_ms"]
-    assert pacing["steps"] >= 60 and pacing["lateness"]["max"] < 250  # 50 ms steps, never one skipped for long
+    # 50 ms steps over a 4 s flood: they go on (>= 60 of 80), and none waits for the flood to end (a vehicle
+    # starved by it would be seconds late); the bound is loose, as a shared machine delays a step by 0.2-0.6 s
+    # now and then, flood or not (measured on the code before and after the compiled datagram pass alike)
+    assert pacing["steps"] >= 60 and pacing["lateness"]["max"] < 1500
     assert r["heartbeats_per_2s"]["min"] >= 1 and r["commands"]["acknowledged"] > 0
     assert r["rss_kb"]["after"] - r["rss_kb"]["before"] < 20_000
