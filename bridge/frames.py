@@ -383,6 +383,14 @@ class Packer:
         return [blob[a:b] for a, b in zip(range(0, n * width, width), (ends + 2 + np.arange(n) * width).tolist())]
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _crc_step(crc, b):  # pragma: no cover - compiled
+    """CRC-16/MCRF4XX (pymavlink's x25crc) after one more byte ``b``."""
+    tmp = (b ^ crc) & 0xFF
+    tmp = (tmp ^ (tmp << 4)) & 0xFF
+    return ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+
+
 @numba.njit(cache=True, nogil=True)
 def _crc_rows(out, ends, extra):  # pragma: no cover - compiled
     """Each row's MAVLink CRC (CRC-16/MCRF4XX, pymavlink's x25crc: bytes 1 to ends[i] - 1, then the CRC-extra
@@ -391,10 +399,7 @@ def _crc_rows(out, ends, extra):  # pragma: no cover - compiled
         e = ends[i]
         crc = 0xFFFF
         for j in range(1, e + 1):
-            b = out[i, j] if j < e else extra
-            tmp = (b ^ crc) & 0xFF
-            tmp = (tmp ^ (tmp << 4)) & 0xFF
-            crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+            crc = _crc_step(crc, out[i, j] if j < e else extra)
         out[i, e] = crc & 0xFF
         out[i, e + 1] = crc >> 8
 
@@ -429,10 +434,7 @@ def _scan(buf, extra, bounds):  # pragma: no cover - compiled
             break
         crc = 0xFFFF
         for j in range(i + 1, end - 1):
-            b = buf[j] if j < end - 2 else extra[msg_id]
-            tmp = (b ^ crc) & 0xFF
-            tmp = (tmp ^ (tmp << 4)) & 0xFF
-            crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+            crc = _crc_step(crc, buf[j] if j < end - 2 else extra[msg_id])
         if crc != (buf[end - 2] | buf[end - 1] << 8):
             break
         bounds[k, 0], bounds[k, 1], bounds[k, 2] = i, end, msg_id
