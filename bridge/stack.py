@@ -47,9 +47,14 @@ from .modes import autopilot_name, decode_mode, encode_mode
 from .stack_spec import FAILURE_UNITS, StackSpec
 from .vehicle_spec import VehicleSpec
 
-_UAV_TELEMETRY = {MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED: "LOCAL_POSITION_NED", MAV.MAVLINK_MSG_ID_ATTITUDE: "ATTITUDE"}
 _DEBUG_FLOAT_ARRAY = MAV.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY
-_DFA_DATA = offset(MAV.MAVLink_debug_float_array_message, "data")  # in a Lean view's values
+# where a Lean view's values hold each telemetry message's stamp and values
+_DFA_STAMP = offset(MAV.MAVLink_debug_float_array_message, "time_usec")
+_DFA_DATA = offset(MAV.MAVLink_debug_float_array_message, "data")
+_LPN_STAMP = offset(MAV.MAVLink_local_position_ned_message, "time_boot_ms")
+_LPN_X = offset(MAV.MAVLink_local_position_ned_message, "x")  # then y, z
+_ATT_STAMP = offset(MAV.MAVLink_attitude_message, "time_boot_ms")
+_ATT_YAW = offset(MAV.MAVLink_attitude_message, "yaw")
 _FRAME_MESSAGES = ("LOCAL_POSITION_NED", "ATTITUDE", "DEBUG_FLOAT_ARRAY", "NAMED_VALUE_FLOAT")  # a lockstep frame
 
 _UNREAD_IN_LOCKSTEP = (MAV.MAVLINK_MSG_ID_SYS_STATUS, MAV.MAVLINK_MSG_ID_SYSTEM_TIME, MAV.MAVLINK_MSG_ID_GPS_RAW_INT,
@@ -109,14 +114,23 @@ class Stack:
             raise ScenarioError(f"stack: {e}") from None
         self._reference = spec.reference or None
         self._debug_array = profile == "generic" and vehicle.telemetry_message == "debug_float_array"
-        if lockstep and profile == "uav":  # what a lockstep uav stack never reads: checked and counted, not decoded;
-            channel.skip(_UNREAD_IN_LOCKSTEP)  # what it flies on: read as values (frames.Lean)
-            channel.lean(_UAV_TELEMETRY)
-        elif lockstep:  # the telemetry it answers each step: read as values (frames.Lean)
-            channel.lean([MAV.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY, MAV.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT])
+        self._n_telemetry = len(self.telemetry)
+        # the telemetry a lockstep stack reads as values (frames.Lean): message id -> (its key in a frame, where
+        # in the view's values its stamp is, where its values are); NAMED_VALUE_FLOAT's read by field name
+        self._lean_telemetry = {}
+        if lockstep and profile == "uav":
+            self._lean_telemetry = {
+                MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED: ("LOCAL_POSITION_NED", _LPN_STAMP, slice(_LPN_X, _LPN_X + 3)),
+                MAV.MAVLINK_MSG_ID_ATTITUDE: ("ATTITUDE", _ATT_STAMP, slice(_ATT_YAW, _ATT_YAW + 1))}
+            channel.skip(_UNREAD_IN_LOCKSTEP)  # what it never reads: checked and counted, not decoded
+            channel.lean(self._lean_telemetry)
+        elif lockstep:
+            if self._debug_array:
+                self._lean_telemetry = {_DEBUG_FLOAT_ARRAY: ("DEBUG_FLOAT_ARRAY", _DFA_STAMP,
+                                                             slice(_DFA_DATA, _DFA_DATA + self._n_telemetry))}
+            channel.lean([_DEBUG_FLOAT_ARRAY, MAV.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT])
         if lockstep:
             warm()  # its frames' datagrams read in one compiled pass (Channel._parse), from the first
-        self._n_telemetry = len(self.telemetry)
         self._state_idx = [self.telemetry.index(s) for s in spec.state] if profile == "generic" and spec.state else []
         self._latest: dict[str, object] = {}
         self.phase = "discover"
@@ -331,19 +345,15 @@ class Stack:
         self._command(MAV.MAV_CMD_NAV_LAND, [0, 0, 0, 0, 0, 0, 0])
 
     def handle(self, m) -> None:
-        if m.__class__ is Lean:
-            kind = _UAV_TELEMETRY.get(m.plan.msg_id)
-            if kind is not None and self.profile == "uav":  # a lockstep frame's telemetry, read as values
-                if m.src_system == self.target and (self.lockstep or not self._link_down()):
-                    v = m.values  # wire order: time_boot_ms first; LOCAL_POSITION_NED x, y, z; ATTITUDE yaw at 3
-                    self._uav_telemetry(kind, v[0], m.src_component, v[1:4] if kind == "LOCAL_POSITION_NED" else v[3:4])
-                return
-            if m.plan.msg_id == _DEBUG_FLOAT_ARRAY and self._debug_array:  # a generic lockstep frame, as values
-                if m.src_system == self.target and (self.lockstep or not self._link_down()):
-                    v = m.values  # wire order: time_usec first
-                    values = v[_DFA_DATA:_DFA_DATA + self._n_telemetry]
+        if m.__class__ is Lean:  # a lockstep frame's telemetry, read as values (a frame's messages heard even
+            read = self._lean_telemetry.get(m.plan.msg_id)  # while the link is cut: they clock the step)
+            if read is not None:
+                if m.src_system == self.target:
+                    key, stamp_at, at = read
+                    v = m.values
+                    values = v[at]
                     if self._usable(m.src_component, values):
-                        self._collect(v[0], "DEBUG_FLOAT_ARRAY", values)
+                        self._collect(v[stamp_at], key, values)
                 return
         if m.get_srcSystem() != self.target:
             return
@@ -440,8 +450,9 @@ class Stack:
                 self.phase = "flying"
                 self.log("offboard: flying the mission")
         elif self.profile == "uav" and kind in ("LOCAL_POSITION_NED", "ATTITUDE"):
-            self._uav_telemetry(kind, m.time_boot_ms, m.get_srcComponent(),
-                                (m.x, m.y, m.z) if kind == "LOCAL_POSITION_NED" else (m.yaw,))
+            values = (m.x, m.y, m.z) if kind == "LOCAL_POSITION_NED" else (m.yaw,)
+            if self._usable(m.get_srcComponent(), values):
+                self._collect(m.time_boot_ms, kind, values)
         elif self.profile == "generic" and kind == "DEBUG_FLOAT_ARRAY" and self.vspec.telemetry_message == "debug_float_array":
             values = m.data[: self._n_telemetry]
             if self._usable(m.get_srcComponent(), values):
@@ -449,11 +460,6 @@ class Stack:
         elif self.profile == "generic" and kind == "NAMED_VALUE_FLOAT" and self.vspec.telemetry_message == "named_value_float":
             if self._usable(m.get_srcComponent(), (m.value,)):
                 self._collect(m.time_boot_ms, m.name, m.value)
-
-    def _uav_telemetry(self, kind: str, stamp: int, component: int, values: tuple) -> None:
-        """A LOCAL_POSITION_NED's (x, y, z) or an ATTITUDE's (yaw,), stamped ``stamp`` ms, as message or view."""
-        if self._usable(component, values):
-            self._collect(stamp, kind, values)
 
     def _usable(self, component: int, values) -> bool:
         """Telemetry from the vehicle's own component with finite values; anything else is counted and
