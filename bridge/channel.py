@@ -338,9 +338,14 @@ class Channel:
         mav = self.mav
         if mav.buf_len():
             return self.feed(data)
+        n = len(data)
+        if n >= 12 and data[0] == 0xFD and data[2] == 0 and data[1] + 12 == n and not self._signing:
+            one = self._one(data)  # one whole unsigned frame: a lockstep step's datagram, as a rule
+            if one is not None:
+                return one
         out: list = []
         logged: list = []  # the good frames, for the tlog (one write)
-        i, n = 0, len(data)
+        i = 0
         skip = self.skipped if not self._signing else ()
         unpack = None if self._signing else frames.unpack
         leaned, lean = self.leaned, frames.lean_or_unpack
@@ -399,6 +404,31 @@ class Channel:
                 if self.tlog is not None:
                     self.tlog.write_many(logged)
         return out + rest if rest else out
+
+    def _one(self, frame: bytes) -> list | None:
+        """:meth:`_parse` of a datagram that is one whole unsigned MAVLink 2 frame: skipped (``skip``), read as
+        a view (``lean``) or decoded, checked, counted and logged; None if it is not a good frame of a known
+        message (then the frame-by-frame path meets it and counts why)."""
+        msg_id = frame[7] | frame[8] << 8 | frame[9] << 16
+        try:
+            if msg_id in self.skipped:
+                if not frames.intact(frame):
+                    return None
+                out = []
+            else:
+                m = frames.lean(frame) if msg_id in self.leaned else frames.unpack(frame)
+                if m is None:
+                    return None
+                out = [m]
+        except Exception:  # hostile input: the frame-by-frame path counts it
+            return None
+        mav = self.mav
+        mav.total_packets_received += 1
+        mav.total_bytes_received += len(frame)
+        self.stats.received += 1
+        if self.tlog is not None:
+            self.tlog.write_many((frame,))
+        return out
 
     def _bad(self, m) -> bool:
         """Count a rejected frame; True if the parser should resynchronise inside it."""

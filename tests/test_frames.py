@@ -205,6 +205,48 @@ def test_a_skipped_message_is_checked_counted_and_logged_not_decoded(tmp_path):
     assert kinds == ["ATTITUDE", "ATTITUDE_QUATERNION", "ATTITUDE"]  # the skipped one is in the log, in order
 
 
+def test_a_datagram_of_one_frame_is_read_as_the_frame_by_frame_path_reads_it(tmp_path):
+    """Channel._parse's one-frame path (a lockstep step's datagram) against its frame-by-frame path (the same
+    frame followed by a STATUSTEXT): the same views, messages and counts, the same tlog; a skipped frame
+    counted and logged, a bad CRC, a signed or a truncated frame met by the frame-by-frame path as before."""
+    from bridge.channel import Tlog
+
+    tx = Channel(None, 1, 1)
+    hac = tx._frame(tx.mav.hil_actuator_controls_encode(7, [0.25] * 16, 129, 1))
+    att = tx._frame(tx.mav.attitude_encode(1, 0.1, 0.2, 0.3, 0, 0, 0))
+    quat = tx._frame(tx.mav.attitude_quaternion_encode(1, 1.0, 0, 0, 0, 0, 0, 0))
+    text = tx._frame(tx.mav.statustext_encode(6, b"ready"))
+    chans = []
+    for name in ("one", "many"):
+        rx = Channel(None, 255, 190, tlog=Tlog(tmp_path / f"{name}.tlog"))
+        rx.lean([mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS])
+        rx.skip([mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION])
+        chans.append(rx)
+    one, many = chans
+    got = [m for f in (hac, att, quat) for m in one._parse(f)]
+    ref = [m for f in (hac, att, quat) for m in many._parse(f + text)[:-1]]
+    assert [type(m) for m in got] == [type(m) for m in ref] == [frames.Lean, mavlink.MAVLink_attitude_message]
+    assert got[0].values == ref[0].values and got[0].controls == [0.25] * 16 and got[1].yaw == ref[1].yaw
+    assert one.stats.received == 3 and many.stats.received == 6
+    assert one.mav.total_packets_received == 3 and one.mav.total_bytes_received == len(hac + att + quat)
+    bad = bytearray(hac)
+    bad[-1] ^= 0x55
+    assert one._parse(bytes(bad)) == [] and one.stats.bad_crc == 1 and one.stats.received == 3
+    assert one._parse(hac[:-1]) == [] and one.stats.received == 3  # not whole: buffered as a stream's would be
+    for rx in chans:
+        rx.tlog.close()
+    from pymavlink import mavutil
+
+    kinds = {}
+    for name in ("one", "many"):
+        log = mavutil.mavlink_connection(str(tmp_path / f"{name}.tlog"))
+        kinds[name] = []
+        while (m := log.recv_match()) is not None:
+            kinds[name].append(m.get_type())
+    assert kinds["one"] == ["HIL_ACTUATOR_CONTROLS", "ATTITUDE", "ATTITUDE_QUATERNION"]
+    assert kinds["many"] == [k for k in kinds["one"] for k in (k, "STATUSTEXT")]
+
+
 @pytest.mark.parametrize("seed", range(2))
 def test_scanned_finds_and_checks_the_frames_a_datagram_starts_with(seed):
     """frames.scanned over datagrams of every message class: each frame's bounds and id, read as lean and
