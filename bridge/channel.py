@@ -398,11 +398,7 @@ class Channel:
                 i = end
         finally:
             if logged:
-                mav.total_packets_received += len(logged)
-                mav.total_bytes_received += sum(map(len, logged))
-                self.stats.received += len(logged)
-                if self.tlog is not None:
-                    self.tlog.write_many(logged)
+                self._received(logged, sum(map(len, logged)))
         return out + rest if rest else out
 
     def _one(self, frame: bytes) -> list | None:
@@ -415,20 +411,24 @@ class Channel:
                 if not frames.intact(frame):
                     return None
                 out = []
-            else:
+            else:  # each checks the frame once, as it reads it
                 m = frames.lean(frame) if msg_id in self.leaned else frames.unpack(frame)
                 if m is None:
                     return None
                 out = [m]
         except Exception:  # hostile input: the frame-by-frame path counts it
             return None
-        mav = self.mav
-        mav.total_packets_received += 1
-        mav.total_bytes_received += len(frame)
-        self.stats.received += 1
-        if self.tlog is not None:
-            self.tlog.write_many((frame,))
+        self._received((frame,), len(frame))
         return out
+
+    def _received(self, logged, nbytes: int) -> None:
+        """Count the good frames ``logged`` (received, in order; ``nbytes`` in all) and write them to the tlog."""
+        mav, n = self.mav, len(logged)
+        mav.total_packets_received += n
+        mav.total_bytes_received += nbytes
+        self.stats.received += n
+        if self.tlog is not None:
+            self.tlog.write_many(logged)
 
     def _bad(self, m) -> bool:
         """Count a rejected frame; True if the parser should resynchronise inside it."""
