@@ -274,9 +274,13 @@ class Channel:
         """
         data = b""
         if spin > 0:
-            end = time.monotonic() + spin
-            while not data and time.monotonic() < end:
-                data = self.link.recv(0.0)
+            spinning = getattr(self.link, "spin", None)
+            if spinning is not None:
+                data = spinning(spin)
+            else:
+                end = time.monotonic() + spin
+                while not data and time.monotonic() < end:
+                    data = self.link.recv(0.0)
         if not data:
             data = self.link.recv(timeout)
         if not getattr(self.link, "framed", False):

@@ -5,7 +5,7 @@ URLs, as MAVSDK names them, all binding to 127.0.0.1 unless a host is given:
 
     loopback://NAME           in-process pair: the first open of NAME is one end, the second the other
     udpin://HOST:PORT         bind and listen; replies go to the last peer heard from
-    udpout://HOST:PORT        send to HOST:PORT from an ephemeral port, and hear the replies
+    udpout://HOST:PORT        send to HOST:PORT from an ephemeral port, and hear its replies (connected)
     tcpin://HOST:PORT         listen, serve one client at a time
     tcpout://HOST:PORT        connect (retrying until ``connect_timeout``)
     serial:///dev/ttyX:BAUD   a serial port (pyserial), 8N1
@@ -22,6 +22,7 @@ peer shows up as silence (the vehicle's failsafe handles that). Errors name the 
 
 from __future__ import annotations
 
+import select
 import selectors
 import socket
 import threading
@@ -218,7 +219,18 @@ class UdpLink:
         except OSError as e:
             self.sock.close()
             raise LinkError(f"{url}: cannot bind {bind[0]}:{bind[1]}: {e.strerror}") from None
+        # udpout: the socket connected to its one peer, so a send skips the address and route lookups of an
+        # unconnected one (a quarter of its cost on loopback) and only that peer is heard
+        self._connected = peer is not None
+        if self._connected:
+            try:
+                self.sock.connect(peer)
+            except OSError as e:
+                self.sock.close()
+                raise LinkError(f"{url}: cannot send to {peer[0]}:{peer[1]}: {e.strerror}") from None
         self.local_address = self.sock.getsockname()
+        self._poll = select.poll()
+        self._poll.register(self.sock, select.POLLIN)
 
     def hold(self) -> None:
         self._held += 1
@@ -246,7 +258,10 @@ class UdpLink:
         if self.peer is None:
             return  # udpin before any peer spoke: nobody to send to (as pymavlink and MAVSDK do)
         try:
-            self.sock.sendto(data, self.peer)
+            if self._connected:
+                self.sock.send(data)
+            else:
+                self.sock.sendto(data, self.peer)
         except OSError as e:
             if e.errno in (111, 113):  # ECONNREFUSED / EHOSTUNREACH from an ICMP reply: silence, as UDP is
                 return
@@ -266,6 +281,16 @@ class UdpLink:
         if self._udpin:
             self.peer = addr
         return bytes(self._view[:n])
+
+    def spin(self, seconds: float) -> bytes:
+        """A datagram arriving within ``seconds``, polled for without sleeping (b"" if none came): a
+        lockstep peer's answer, read without a blocking receive's wake-up latency. The socket is asked
+        with poll(2), which costs a quarter of a receive that finds nothing (no exception raised)."""
+        poll, end = self._poll.poll, time.monotonic() + seconds
+        while not poll(0):
+            if time.monotonic() >= end:
+                return b""
+        return self.recv(0.0)
 
     def close(self) -> None:
         self.sock.close()
