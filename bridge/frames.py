@@ -32,7 +32,7 @@ import numba
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-_HEADER = struct.Struct("<BBBBBBBHB")
+_AFTER_MAGIC = struct.Struct("<BBBBBBHB")  # a MAVLink 2 header after its magic byte (what the CRC covers)
 _Header = mavlink.MAVLink_header
 _new = object.__new__
 _CRC = struct.Struct("<H")
@@ -43,7 +43,7 @@ class _Plan:
     """How one message class's fields become its payload and back."""
 
     __slots__ = ("cls", "unpacker", "size", "crc_extra", "extra", "msg_id", "wire", "ctor", "get", "pick", "names",
-                 "template", "from_args", "defaults", "slots", "target")
+                 "template", "from_args", "flatten", "defaults", "slots", "target", "truncated")
 
     def __init__(self, cls):
         self.cls, self.unpacker, self.size = cls, cls.unpacker, cls.unpacker.size
@@ -73,14 +73,20 @@ class _Plan:
             proto = cls(*([0] * len(cls.fieldnames)))
             self.template = {k: v for k, v in vars(proto).items() if k not in cls.fieldnames and k != "_header"}
             self.from_args = operator.itemgetter(*(cls.fieldnames.index(name) for name, _ in self.wire))
+            self.flatten = None
         else:  # arrays or text: the arguments in wire order, each array's values in line (text as given)
-            self.from_args = _Flatten([(cls.fieldnames.index(name), 0 if name in text else n)
-                                       for name, n in zip(cls.ordered_fieldnames, cls.array_lengths)])
+            order = [(cls.fieldnames.index(name), 0 if name in text else n)
+                     for name, n in zip(cls.ordered_fieldnames, cls.array_lengths)]
+            self.flatten = _Flatten(order)
+            # one array: a count of values struct accepts can only be the array's own; with two, a short one
+            # and a long one could add up to it, so they go through the checks of _Flatten
+            self.from_args = _flattening(order) if sum(1 for _, n in order if n) == 1 else self.flatten
         # a Lean view's fields by name: (place in the wire-order values, what it is there: 1 one value, n an
         # array of n, -1 text as its raw bytes), as the constructor plan reads them; where its target system is
         self.slots = dict(zip(cls.fieldnames, self.ctor))
         target = self.slots.get("target_system")
         self.target = target[0] if target is not None and target[1] == 1 else None
+        self.truncated: dict[int, tuple] = {}  # a truncated payload's length: how it reads (_truncated)
 
 
 class _Flatten:
@@ -102,6 +108,14 @@ class _Flatten:
             else:
                 values.append(args[i])
         return values
+
+
+def _flattening(order: list[tuple[int, int]]):
+    """:class:`_Flatten` for arguments whose arrays are as long as their fields, as one generated expression
+    (twice as fast as its loop): an array of another length gives a count of values that ``struct`` refuses,
+    and :func:`pack_args` then asks :class:`_Flatten`."""
+    parts = [f"*a[{i}]" if n else f"a[{i}]" for i, n in order]
+    return eval(f"lambda a: ({', '.join(parts)},)")  # its text is made above, of indices only
 
 
 _PLANS: dict[type, _Plan] = {}
@@ -141,9 +155,9 @@ def _framed(plan: _Plan, values, seq: int, system: int, component: int) -> tuple
     """(payload, CRC, frame) of the wire-order ``values``."""
     payload = plan.unpacker.pack(*values).rstrip(b"\0") or b"\0"  # MAVLink 2 drops trailing zeros, keeps one
     msg_id = plan.msg_id
-    body = _HEADER.pack(0xFD, len(payload), 0, 0, seq, system, component, msg_id & 0xFFFF, msg_id >> 16) + payload
-    crc = _crc16(plan.extra, _crc16(body[1:], 0xFFFF))
-    return payload, crc, body + _CRC.pack(crc)
+    body = _AFTER_MAGIC.pack(len(payload), 0, 0, seq, system, component, msg_id & 0xFFFF, msg_id >> 16) + payload
+    crc = _crc16(plan.extra, _crc16(body, 0xFFFF))
+    return payload, crc, b"\xfd" + body + _CRC.pack(crc)
 
 
 def _plan_by_id(msg_id: int) -> _Plan | None:
@@ -249,14 +263,32 @@ def lean(frame: bytes) -> Lean | None:
 def _viewed(plan: _Plan, frame: bytes) -> Lean:
     """:func:`lean` of a frame whose CRC is checked (``plan`` its message's)."""
     payload = frame[10:-2]
-    if len(payload) < plan.size:
-        payload += bytes(plan.size - len(payload))
-    elif len(payload) > plan.size:
-        payload = payload[:plan.size]
+    n = len(payload)
+    if n < plan.size:  # truncated (MAVLink 2 drops trailing zeros): the bytes there read, the rest zeros
+        try:
+            read, zeros = plan.truncated[n]
+        except KeyError:
+            read, zeros = plan.truncated[n] = _truncated(plan, n)
+        values = read(payload) + zeros if read is not None else plan.unpacker.unpack(payload + bytes(plan.size - n))
+    else:
+        values = plan.unpacker.unpack(payload[:plan.size] if n > plan.size else payload)
     v = _new(Lean)
-    v.plan, v.values, v.src_system, v.src_component = plan, plan.unpacker.unpack(payload), frame[5], frame[6]
+    v.plan, v.values, v.src_system, v.src_component = plan, values, frame[5], frame[6]
     v.target_system = 0 if plan.target is None else v.values[plan.target]
     return v
+
+
+def _truncated(plan: _Plan, n: int) -> tuple:
+    """How a payload truncated to ``n`` bytes reads: (the unpack of the values it holds, the values of the zero
+    bytes after them), when ``n`` ends a value; (None, None) when it ends inside one (padded then)."""
+    codes = [(int(c or 1), k) for c, k in re.findall(r"(\d*)([a-zA-Z])", plan.unpacker.format)]
+    formats = [f"{c}s" if k == "s" else k for c, k in codes for _ in range(1 if k == "s" else c)]
+    at = 0
+    for i, f in enumerate(formats):
+        if at == n:
+            return struct.Struct("<" + "".join(formats[:i])).unpack, plan.unpacker.unpack(bytes(plan.size))[i:]
+        at += struct.calcsize("<" + f)
+    return None, None
 
 
 def scanned(data: bytes) -> list:
@@ -321,8 +353,15 @@ def pack_args(cls, args, seq: int, system: int, component: int) -> bytes | None:
         if missing > len(plan.defaults):
             return None
         args = (*args, *plan.defaults[len(plan.defaults) - missing:])
-    values = plan.from_args(args)
-    return None if values is None else _framed(plan, values, seq, system, component)[2]
+    try:
+        values = plan.from_args(args)
+        if values is not None:
+            return _framed(plan, values, seq, system, component)[2]
+    except struct.error:  # the array not as long as its field (or a value its field cannot hold)
+        values = plan.flatten(args) if plan.flatten is not None else None
+        if values is not None:
+            return _framed(plan, values, seq, system, component)[2]
+    return None
 
 
 _NUMPY = {"B": "u1", "b": "i1", "H": "<u2", "h": "<i2", "I": "<u4", "i": "<i4", "Q": "<u8", "q": "<i8", "f": "<f4",

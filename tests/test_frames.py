@@ -128,6 +128,24 @@ def test_a_lean_view_reads_what_pymavlink_decodes_over_the_dialect(seed):
         assert frames.lean(bytes(bad)) is None and frames.lean(frame[:-1]) is None, cls.msgname
 
 
+def test_a_lean_view_of_a_truncated_payload_reads_it_as_padded_with_zeros():
+    """MAVLink 2 drops a payload's trailing zeros: a view of every truncated length of every message class,
+    whether the cut ends a value (read short, zeros after) or falls inside one, holds the values of the payload
+    padded back to its size."""
+    rng = random.Random(5)
+    for cls in PLANNED:
+        size = cls.unpacker.size
+        for n in range(1, size):
+            payload = bytes(rng.randrange(256) for _ in range(n - 1)) + bytes([rng.randrange(1, 256)])
+            body = struct.pack("<BBBBBBHB", n, 0, 0, 3, 7, 42, cls.id & 0xFFFF, cls.id >> 16) + payload
+            crc = mavlink.x25crc(body)
+            crc.accumulate(bytes([cls.crc_extra]))
+            view = frames.lean(b"\xfd" + body + struct.pack("<H", crc.crc))
+            full = cls.unpacker.unpack(payload + bytes(size - n))
+            assert all(_same(a, b) for a, b in zip(view.values, full, strict=True)), (cls.msgname, n)
+            assert [type(a) for a in view.values] == [type(b) for b in full], (cls.msgname, n)
+
+
 def test_a_leaned_channel_hands_out_views_checked_counted_and_logged(tmp_path):
     """Channel.lean: those ids arrive as views (counted, logged in order, a bad CRC counted as such), the other
     messages as message objects; a signed channel decodes them whatever."""
