@@ -8,11 +8,13 @@ import contextlib
 import math
 import os
 import random
+import socket
 import threading
 import time
 from dataclasses import replace
 
 import numpy as np
+
 import pytest
 from pymavlink import mavutil
 
@@ -74,6 +76,26 @@ def test_udp_links():
     client = open_link(f"udpout://127.0.0.1:{port}")
     _roundtrip(client, server)  # udpin answers whoever spoke last
     server.close(), client.close()
+
+
+def test_a_udpout_link_hears_its_peer_only_and_a_spin_returns_what_arrives():
+    """udpout is connected to its peer: its replies arrive, a stranger's datagram does not; an unanswered
+    send is silence. UdpLink.spin returns a datagram that arrives while it polls, b"" when none came."""
+    server = open_link("udpin://127.0.0.1:0")
+    client = open_link(f"udpout://127.0.0.1:{server.local_address[1]}")
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        assert client.spin(0.01) == b""
+        client.send(b"ping")
+        assert server.spin(2.0) == b"ping"
+        stranger.sendto(b"not from the peer", client.local_address)
+        server.send(b"pong")
+        assert client.spin(2.0) == b"pong" and client.recv(0.2) == b""
+        server.close()
+        client.send(b"nobody there")  # the ICMP reply that comes back is read as silence
+        assert client.spin(0.05) == b"" and client.recv(0.05) == b""
+    finally:
+        stranger.close(), client.close(), server.close()
 
 
 def test_tcp_links_and_dead_peer():
