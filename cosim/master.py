@@ -417,7 +417,15 @@ class Session:
         # the fast path: one plant stepping every base step, nothing to exchange or gather
         simple = len(self.schedule) == 1 and self.schedule[0][1] == 1 and not self.links and not self.gathers \
             and not self.loops and not m.clock_connections
-        self._fast = self.schedule[0][0].fast_step() if simple else None
+        self._fast = self._fast_step(self.schedule[0][0]) if simple else None
+
+    def _fast_step(self, plant):
+        """The fast path's step of its one plant: one C call (:func:`cosim.stepper.unit_step`) when compiled
+        code can step it and ``stepping = "python"`` was not asked for, else :meth:`Plant.fast_step`'s."""
+        fast = plant.fast_step()
+        if fast == plant.step or self.master.stepping == "python":
+            return fast
+        return stepper.unit_step(plant) or fast
 
     @property
     def done(self) -> bool:
@@ -557,7 +565,7 @@ class Session:
     def stepper(self):
         """What a driver calls for each base step (as :meth:`step`): on the compiled path, one C call over
         every plant, when the run allows it and has more than one plant (one plant: :meth:`step`'s own
-        fast path is as quick); else :meth:`step`. ``stepping`` and ``stepping_reason`` say which."""
+        fast path is one C call too, :func:`cosim.stepper.unit_step`); else :meth:`step`. ``stepping`` and ``stepping_reason`` say which."""
         mode = self.master.stepping
         why = "stepping = 'python' was asked for" if mode == "python" else stepper.refusal(self)
         if why is None and len(self.master.plants) < 2 and mode != "compiled":

@@ -15,6 +15,10 @@ normally after the other plants complete the step.
 exchange, exchanges non-Real outputs or runs isolated; an observer without ``samples`` (a Python
 observer that wants every sample as it happens); no C compiler. :meth:`Master.run` then runs the
 Python loop, and the run's ``stepping`` says which one ran.
+
+:func:`unit_step` serves the Python loop's own fast path (one plant, nothing exchanged: a lockstep
+vehicle's session, stepped one base step at a time by its driver): the plant's set, step and get in one
+call into ``fmulink_unit_step``, where three calls through ctypes cost three times as much.
 """
 
 from __future__ import annotations
@@ -64,7 +68,13 @@ class _Failure(ctypes.Structure):  # stepper.c's Failure
 
 
 def library():
-    """stepper.c, compiled on first use; loaded with the GIL kept (FMU log callbacks are Python)."""
+    """stepper.c's ``fmulink_run``, compiled on first use; loaded with the GIL kept (FMU log callbacks are
+    Python)."""
+    return _functions()[0]
+
+
+def _functions() -> list:
+    """stepper.c's ``fmulink_run`` and ``fmulink_unit_step`` (see :func:`library`)."""
     if not _LIB:
         from fmus.build import shared_library
 
@@ -74,8 +84,63 @@ def library():
         f.argtypes = [POINTER(_Unit), c_int64, c_void_p, c_void_p, c_int64, c_void_p, c_int64, c_int64, c_int64,
                       c_int64, c_int64, c_void_p, c_void_p, c_int64, c_int64, POINTER(c_int64), POINTER(c_int64),
                       POINTER(_Failure)]
-        _LIB.append(f)
-    return _LIB[0]
+        one = lib.fmulink_unit_step
+        one.restype = ctypes.c_int
+        one.argtypes = [c_void_p, c_double, c_double, c_void_p]
+        _LIB.extend((f, one))
+    return _LIB
+
+
+def unit_step(plant):
+    """``plant.fast_step()``'s step (push ``u``, step, read ``y``; the same errors and terminations) as one
+    call into stepper.c (``fmulink_unit_step``) where three through ctypes cost three times as much: the
+    fast path of a session of one plant with nothing to exchange. None when compiled code cannot step the
+    plant (:meth:`Plant.native_refusal`) or cannot be built. Valid as long as ``plant.fast_step()``'s."""
+    if plant.native_refusal() is not None:
+        return None
+    try:
+        one = _functions()[1]
+    except BuildError:
+        return None
+    calls = plant.native()
+    unit, keep = _unit(calls, 1)
+    fail = _Failure()
+    at, fail_at = ctypes.addressof(unit), ctypes.addressof(fail)
+
+    def step(t: float, h: float) -> None:
+        if one(at, t, h, fail_at):
+            raise _unit_failure(plant, fail, t, h)
+
+    step.keep = (calls, unit, keep, fail)  # what the C side reads, alive as long as the step
+    return step
+
+
+def _unit_failure(plant, f: _Failure, t: float, h: float) -> Exception:
+    """The exception :func:`unit_step`'s failed call ``f`` makes (as :meth:`CompiledLoop._failed` does)."""
+    terminate_at = (f.last if f.early else t + h) if f.terminate else None
+    e = plant.native_failed(_CALLS[f.call], f.status, t, h, terminate_at, f.group)
+    f.call = f.status = f.terminate = f.early = 0
+    f.group = -1
+    return e
+
+
+def _unit(c, every: int) -> tuple[_Unit, list]:
+    """stepper.c's Unit of one plant's :meth:`Plant.native` calls, and what it points into (to keep alive)."""
+    u, keep = _Unit(), []
+    u.fmi3, u.every, u.instance, u.set, u.step, u.get = int(c.fmi3), every, c.instance, c.set, c.step, c.get
+    u.nu, u.ny = len(c.u), len(c.y)
+    u.u_vr, u.u = ctypes.addressof(c.u_vr), c.u.ctypes.data
+    u.y_vr, u.y, u.y_all = ctypes.addressof(c.y_vr), c.y.ctypes.data, c.y_all.ctypes.data
+    u.real_idx = None if c.real_idx is None else c.real_idx.ctypes.data
+    groups = (_Group * max(1, len(c.groups)))()
+    for g, ng in zip(groups, c.groups):
+        scratch = np.zeros(ng.n, dtype=np.float64)  # 8 bytes a value: room for every type
+        keep.append(scratch)
+        g.type, g.get, g.nvr, g.vr, g.n = ng.type, ng.get, len(ng.vr), ctypes.addressof(ng.vr), ng.n
+        g.idx, g.scratch = ng.idx.ctypes.data, scratch.ctypes.data
+    u.n_groups, u.groups = len(c.groups), ctypes.addressof(groups)
+    keep.append(groups)
+    return u, keep
 
 
 def refusal(session) -> str | None:
@@ -119,20 +184,9 @@ class CompiledLoop:
         self.calls = [p.native() for p in self.plants]  # keeps the buffers and vr arrays alive
         self.keep: list = []  # and the typed getters' tables and scratch buffers
         units = (_Unit * max(1, len(self.calls)))()
-        for u, c, every in zip(units, self.calls, self.every):
-            u.fmi3, u.every, u.instance, u.set, u.step, u.get = int(c.fmi3), every, c.instance, c.set, c.step, c.get
-            u.nu, u.ny = len(c.u), len(c.y)
-            u.u_vr, u.u = ctypes.addressof(c.u_vr), c.u.ctypes.data
-            u.y_vr, u.y, u.y_all = ctypes.addressof(c.y_vr), c.y.ctypes.data, c.y_all.ctypes.data
-            u.real_idx = None if c.real_idx is None else c.real_idx.ctypes.data
-            groups = (_Group * max(1, len(c.groups)))()
-            for g, ng in zip(groups, c.groups):
-                scratch = np.zeros(ng.n, dtype=np.float64)  # 8 bytes a value: room for every type
-                self.keep.append(scratch)
-                g.type, g.get, g.nvr, g.vr, g.n = ng.type, ng.get, len(ng.vr), ctypes.addressof(ng.vr), ng.n
-                g.idx, g.scratch = ng.idx.ctypes.data, scratch.ctypes.data
-            u.n_groups, u.groups = len(c.groups), ctypes.addressof(groups)
-            self.keep.append(groups)
+        for i, (c, every) in enumerate(zip(self.calls, self.every)):
+            units[i], keep = _unit(c, every)
+            self.keep += keep
         self.units = units
         plants = m.plants
         # the links, each unit's copied just before it steps (Gauss-Seidel), or all before the first (Jacobi)

@@ -132,6 +132,55 @@ def test_termination_in_a_system_the_others_complete_the_step(c_fmu):
         assert rec.values[-1][0] == rec.values[-1][1]
 
 
+def driven(make_plants, kick_at=None, **master_kw):
+    """Step a one-plant system one base step at a time as a lockstep vehicle does (its inputs written in
+    ``plant.u``, Session.step), with stepping "python" and "auto"; at step ``kick_at`` every input is set to
+    1e300 (the state overflows). [(recorder, error, whether each step was one C call)]."""
+    out = []
+    for stepping in ("python", "auto"):
+        plants = make_plants()
+        plant = next(iter(plants.values()))
+        rec, error = MemoryRecorder(), None
+        inputs = [v.name for v in plant.md.modelVariables if v.causality == "input"]
+        try:
+            session = Master(plants=plants, stepping=stepping, driven={plant.name: inputs}, **master_kw).start([rec])
+            compiled = hasattr(session._fast, "keep")  # cosim.stepper.unit_step's step
+            try:
+                while not session.done:
+                    if session.k == kick_at:
+                        plant.u[:] = 1e300
+                    session.step()
+                session.finish(True)
+            except SimulationError as e:
+                session.finish(False, e)
+                error = str(e)
+        finally:
+            for p in plants.values():
+                p.close()
+        out.append((rec, error, compiled))
+    return out
+
+
+def test_a_driven_one_plant_session_steps_in_one_c_call_bit_for_bit(c_fmu):
+    """A session of one plant stepped a base step at a time (a lockstep vehicle's) takes each step in one
+    call into stepper.c (cosim.stepper.unit_step), unless stepping = "python": the same values and the same
+    error mid-run (FMI 2.0 and 3.0, the FMU's own log line in it) as Plant.fast_step's three calls. A plant
+    with outputs of other types steps through Plant.step, as before (here one that asks to terminate)."""
+    probe = c_fmu("probe3", resources={"config.txt": "0.55\n"}, fmi3=True)
+    cases = [(fmus.path("two_link"), None, None, True),
+             (fmus.path("two_link"), 500, "fmi2DoStep returned fmi2Discard at t = 0.501 s: [Error] state became", True),
+             (fmus.path("two_link", fmi_version="3.0"), 500, "fmi3DoStep returned fmi3Discard at t = 0.501 s", True),
+             (probe, None, None, False)]
+    for path, kick_at, error, one_call in cases:
+        (rp, ep, cp), (ra, ea, ca) = driven(lambda: {"p": Plant(path, name="p")}, kick_at, start_ns=0,
+                                            stop_ns=S, step_ns=S // 1000)
+        assert not cp and ca == one_call, path
+        assert ep == ea and (error is None) == (ea is None) and (error is None or error in ea), (path, ea)
+        assert rp.times == ra.times and rp.values.tobytes() == ra.values.tobytes() and len(ra.times) > 2
+        assert rp.complete == ra.complete == (error is None)
+    assert ra.times[-1] == 0.55 * S  # the probe asked to end at 0.55 s
+
+
 def test_runs_it_cannot_take_fall_back_to_python_and_say_why(c_fmu, tmp_path):
     me = both(lambda: {"p": Plant(fmus.path("uav", ("me",)), name="p")}, start_ns=0, stop_ns=S, step_ns=S // 100)
     assert_same(me, compiled=False)

@@ -13,6 +13,9 @@
  * Times are computed as the Python loop computes them (t = (double)t_ns / 1e9, integer nanoseconds),
  * so every FMU sees the same arguments and the results are bit for bit the same.
  *
+ * fmulink_unit_step is step 2 alone for one unit: a one-plant session's whole base step in one call from
+ * Python (cosim.stepper.unit_step), where three calls through ctypes cost three times as much.
+ *
  * It returns to Python (which applies events, feeds the observers, builds the error) when:
  *   FMULINK_DONE   k_end is reached;
  *   FMULINK_BLOCK  the block holds max_rows samples or spans max_span_ns of simulated time (the
@@ -143,6 +146,25 @@ static int do_step(const Unit *p, double t, double h, Failure *fail) {
         fail->terminate = st <= 1 && terminate;
         fail->early = early;
         fail->last = last;
+        return 1;
+    }
+    return 0;
+}
+
+/* one unit's whole base step, as Plant.fast_step makes it (set, step, get): 0, or 1 with *fail filled in
+ * (its call, status and typed getter; its unit 0) */
+int fmulink_unit_step(const Unit *p, double t, double h, Failure *fail) {
+    int st;
+    if ((st = set_inputs(p)) > 1) {
+        fail->call = CALL_SET, fail->status = st;
+        return 1;
+    }
+    if (do_step(p, t, h, fail)) {
+        fail->call = CALL_STEP;
+        return 1;
+    }
+    if ((st = get_outputs(p, &fail->group)) > 1) {
+        fail->call = CALL_GET, fail->status = st;
         return 1;
     }
     return 0;
