@@ -181,6 +181,7 @@ class CompiledLoop:
         self.run_c = library()
         self.plants = [p for p, _, _ in s.schedule]
         self.every = [e for _, e, _ in s.schedule]
+        self._every_one = all(e == 1 for e in self.every)
         self.calls = [p.native() for p in self.plants]  # keeps the buffers and vr arrays alive
         self.keep: list = []  # and the typed getters' tables and scratch buffers
         units = (_Unit * max(1, len(self.calls)))()
@@ -288,6 +289,11 @@ class CompiledLoop:
         """Tell each plant the time it reached (as Plant.step keeps it): through step k - 1, and through
         step k for the plants before the one that failed in step k."""
         m, h_ns = self.s.master, self.s.master.step_ns
+        if not failed and k > 0 and self._every_one:  # the usual case (a fleet's step): one time for all
+            t = (m.start_ns + (k - 1) * h_ns) / 1e9 + h_ns / 1e9
+            for plant in self.plants:
+                plant.stepped_to(t)
+            return
         for j, (plant, every) in enumerate(zip(self.plants, self.every)):
             kc = k if failed and j < self.fail.unit else k - 1
             if kc >= 0:
