@@ -565,7 +565,8 @@ class Session:
     def stepper(self):
         """What a driver calls for each base step (as :meth:`step`): on the compiled path, one C call over
         every plant, when the run allows it and has more than one plant (one plant: :meth:`step`'s own
-        fast path is one C call too, :func:`cosim.stepper.unit_step`); else :meth:`step`. ``stepping`` and ``stepping_reason`` say which."""
+        fast path is one C call too, :func:`cosim.stepper.unit_step`); else :meth:`step`. ``stepping`` and
+        ``stepping_reason`` say which."""
         mode = self.master.stepping
         why = "stepping = 'python' was asked for" if mode == "python" else stepper.refusal(self)
         if why is None and len(self.master.plants) < 2 and mode != "compiled":

@@ -118,10 +118,7 @@ def unit_step(plant):
 def _unit_failure(plant, f: _Failure, t: float, h: float) -> Exception:
     """The exception :func:`unit_step`'s failed call ``f`` makes (as :meth:`CompiledLoop._failed` does)."""
     terminate_at = (f.last if f.early else t + h) if f.terminate else None
-    e = plant.native_failed(_CALLS[f.call], f.status, t, h, terminate_at, f.group)
-    f.call = f.status = f.terminate = f.early = 0
-    f.group = -1
-    return e
+    return plant.native_failed(_CALLS[f.call], f.status, t, h, terminate_at, f.group)
 
 
 def _unit(c, every: int) -> tuple[_Unit, list]:
