@@ -423,7 +423,7 @@ class Session:
         """The fast path's step of its one plant: one C call (:func:`cosim.stepper.unit_step`) when compiled
         code can step it and ``stepping = "python"`` was not asked for, else :meth:`Plant.fast_step`'s."""
         fast = plant.fast_step()
-        if fast == plant.step or self.master.stepping == "python":
+        if self.master.stepping == "python":
             return fast
         return stepper.unit_step(plant) or fast
 

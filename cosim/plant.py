@@ -600,6 +600,7 @@ class Plant:
                     st = 2
                 if st > 1:
                     raise step_failed(st, t, h)
+                self._time = t + h
                 if ny and (st := get64(c, y_vr, ny, y_ptr, ny)) > 1:
                     raise fail("fmi3GetFloat64", st, t + h)
 
@@ -610,6 +611,7 @@ class Plant:
                 raise fail("fmi2SetReal", st, t)
             if (st := do_step(c, t, h, 0)) > 1:
                 raise step_failed(st, t, h)
+            self._time = t + h
             if ny and (st := get_real(c, y_vr, ny, y_ptr)) > 1:
                 raise fail("fmi2GetReal", st, t + h)
 

@@ -92,10 +92,11 @@ def _functions() -> list:
 
 
 def unit_step(plant):
-    """``plant.fast_step()``'s step (push ``u``, step, read ``y``; the same errors and terminations) as one
-    call into stepper.c (``fmulink_unit_step``) where three through ctypes cost three times as much: the
-    fast path of a session of one plant with nothing to exchange. None when compiled code cannot step the
-    plant (:meth:`Plant.native_refusal`) or cannot be built. Valid as long as ``plant.fast_step()``'s."""
+    """:meth:`Plant.step` (push ``u``, step, read ``y``, outputs of every type; the same errors and
+    terminations; the plant's time kept) as one call into stepper.c (``fmulink_unit_step``), where three
+    through ctypes cost three times as much: the fast path of a session of one plant with nothing to
+    exchange. None when compiled code cannot step the plant (:meth:`Plant.native_refusal`) or cannot be
+    built. Valid as long as ``plant.fast_step()``'s."""
     if plant.native_refusal() is not None:
         return None
     try:
@@ -106,10 +107,12 @@ def unit_step(plant):
     unit, keep = _unit(calls, 1)
     fail = _Failure()
     at, fail_at = ctypes.addressof(unit), ctypes.addressof(fail)
+    stepped_to = plant.stepped_to
 
     def step(t: float, h: float) -> None:
         if one(at, t, h, fail_at):
             raise _unit_failure(plant, fail, t, h)
+        stepped_to(t + h)
 
     step.keep = (calls, unit, keep, fail)  # what the C side reads, alive as long as the step
     return step

@@ -163,22 +163,31 @@ def driven(make_plants, kick_at=None, **master_kw):
 
 def test_a_driven_one_plant_session_steps_in_one_c_call_bit_for_bit(c_fmu):
     """A session of one plant stepped a base step at a time (a lockstep vehicle's) takes each step in one
-    call into stepper.c (cosim.stepper.unit_step), unless stepping = "python": the same values and the same
-    error mid-run (FMI 2.0 and 3.0, the FMU's own log line in it) as Plant.fast_step's three calls. A plant
-    with outputs of other types steps through Plant.step, as before (here one that asks to terminate)."""
-    probe = c_fmu("probe3", resources={"config.txt": "0.55\n"}, fmi3=True)
-    cases = [(fmus.path("two_link"), None, None, True),
-             (fmus.path("two_link"), 500, "fmi2DoStep returned fmi2Discard at t = 0.501 s: [Error] state became", True),
-             (fmus.path("two_link", fmi_version="3.0"), 500, "fmi3DoStep returned fmi3Discard at t = 0.501 s", True),
-             (probe, None, None, False)]
-    for path, kick_at, error, one_call in cases:
-        (rp, ep, cp), (ra, ea, ca) = driven(lambda: {"p": Plant(path, name="p")}, kick_at, start_ns=0,
-                                            stop_ns=S, step_ns=S // 1000)
-        assert not cp and ca == one_call, path
+    call into stepper.c (cosim.stepper.unit_step), unless stepping = "python": the same values (outputs of
+    every FMI 2.0 and 3.0 type), the same error mid-run (the FMU's own log line in it), the same termination
+    request, the plant's time kept, as Plant.fast_step's three calls or Plant.step."""
+    probes = {v: c_fmu(f"probe{v}", resources={"config.txt": cfg}, fmi3=v == 3) for v, cfg in ((2, "0 0.37\n"),
+                                                                                               (3, "0.55\n"))}
+    cases = [(fmus.path("two_link"), None, None, None),
+             (fmus.path("two_link"), 500, "fmi2DoStep returned fmi2Discard at t = 0.501 s: [Error] state became", None),
+             (fmus.path("two_link", fmi_version="3.0"), 500, "fmi3DoStep returned fmi3Discard at t = 0.501 s", None),
+             (probes[2], None, None, 0.37), (probes[3], None, None, 0.55)]
+    for path, kick_at, error, ends_at in cases:
+        plants = []
+
+        def make():
+            plants.append(Plant(path, name="p"))
+            return {"p": plants[-1]}
+
+        (rp, ep, cp), (ra, ea, ca) = driven(make, kick_at, start_ns=0, stop_ns=S, step_ns=S // 1000)
+        assert not cp and ca, path
         assert ep == ea and (error is None) == (ea is None) and (error is None or error in ea), (path, ea)
         assert rp.times == ra.times and rp.values.tobytes() == ra.values.tobytes() and len(ra.times) > 2
         assert rp.complete == ra.complete == (error is None)
-    assert ra.times[-1] == 0.55 * S  # the probe asked to end at 0.55 s
+        if ends_at is not None:  # the probe asked to end there, recorded as the Python step does
+            assert ra.times[-1] == round(ends_at * S) and ra.times[-1] < S, (path, ra.times[-1])
+        if error is None:  # the plant's time, as Plant.step keeps it (a parameter set's error names it)
+            assert plants[0]._time == plants[1]._time == ra.times[-1] / S, path
 
 
 def test_runs_it_cannot_take_fall_back_to_python_and_say_why(c_fmu, tmp_path):
