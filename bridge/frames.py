@@ -281,8 +281,7 @@ def _viewed(plan: _Plan, frame: bytes) -> Lean:
 def _truncated(plan: _Plan, n: int) -> tuple:
     """How a payload truncated to ``n`` bytes reads: (the unpack of the values it holds, the values of the zero
     bytes after them), when ``n`` ends a value; (None, None) when it ends inside one (padded then)."""
-    codes = [(int(c or 1), k) for c, k in re.findall(r"(\d*)([a-zA-Z])", plan.unpacker.format)]
-    formats = [f"{c}s" if k == "s" else k for c, k in codes for _ in range(1 if k == "s" else c)]
+    formats = [f"{n}s" if k == "s" else k for n, k in _items(plan.cls) for _ in range(1 if k == "s" else n)]
     at = 0
     for i, f in enumerate(formats):
         if at == n:
@@ -368,13 +367,17 @@ _NUMPY = {"B": "u1", "b": "i1", "H": "<u2", "h": "<i2", "I": "<u4", "i": "<i4", 
           "d": "<f8", "c": "S1"}
 
 
+def _items(cls) -> list[tuple[int, str]]:
+    """Each field of ``cls``'s payload in wire order as its ``unpacker`` format has it: (count, struct code),
+    an array n values of its code, text (``s``) n bytes."""
+    return [(int(count or 1), code) for count, code in re.findall(r"(\d*)([a-zA-Z])", cls.unpacker.format)]
+
+
 def wire_dtype(cls) -> np.dtype:
     """A numpy structured dtype laid out byte for byte as ``cls``'s payload (its ``unpacker`` format), one
     field per message field in wire order (arrays as subarrays, text as bytes)."""
-    codes = re.findall(r"(\d*)([a-zA-Z])", cls.unpacker.format)
     fields = []
-    for name, (count, code) in zip(cls.ordered_fieldnames, codes):
-        n = int(count or 1)
+    for name, (n, code) in zip(cls.ordered_fieldnames, _items(cls)):
         if code == "s":
             fields.append((name, f"S{n}"))
         else:

@@ -422,10 +422,8 @@ class Session:
     def _fast_step(self, plant):
         """The fast path's step of its one plant: one C call (:func:`cosim.stepper.unit_step`) when compiled
         code can step it and ``stepping = "python"`` was not asked for, else :meth:`Plant.fast_step`'s."""
-        fast = plant.fast_step()
-        if self.master.stepping == "python":
-            return fast
-        return stepper.unit_step(plant) or fast
+        one_call = stepper.unit_step(plant) if self.master.stepping != "python" else None
+        return one_call or plant.fast_step()
 
     @property
     def done(self) -> bool:

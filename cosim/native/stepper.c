@@ -151,7 +151,7 @@ static int do_step(const Unit *p, double t, double h, Failure *fail) {
     return 0;
 }
 
-/* one unit's whole base step, as Plant.fast_step makes it (set, step, get): 0, or 1 with *fail filled in
+/* one unit's whole base step, as Plant.step takes it (set, step, get): 0, or 1 with *fail filled in
  * (its call, status and typed getter; its unit 0) */
 int fmulink_unit_step(const Unit *p, double t, double h, Failure *fail) {
     int st;
