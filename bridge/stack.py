@@ -54,6 +54,7 @@ _DFA_DATA = offset(MAV.MAVLink_debug_float_array_message, "data")
 _LPN_STAMP = offset(MAV.MAVLink_local_position_ned_message, "time_boot_ms")
 _LPN_X = offset(MAV.MAVLink_local_position_ned_message, "x")  # then y, z
 _ATT_STAMP = offset(MAV.MAVLink_attitude_message, "time_boot_ms")
+_ATTITUDE_ID, _LPN_ID = MAV.MAVLINK_MSG_ID_ATTITUDE, MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED
 _ATT_YAW = offset(MAV.MAVLink_attitude_message, "yaw")
 _FRAME_MESSAGES = ("LOCAL_POSITION_NED", "ATTITUDE", "DEBUG_FLOAT_ARRAY", "NAMED_VALUE_FLOAT")  # a lockstep frame
 
@@ -118,6 +119,7 @@ class Stack:
         # the telemetry a lockstep stack reads as values (frames.Lean): message id -> (its key in a frame, where
         # in the view's values its stamp is, where its values are); NAMED_VALUE_FLOAT's read by field name
         self._lean_telemetry = {}
+        self._lockstep_uav = lockstep and profile == "uav"  # its frames: _frame_read first
         if lockstep and profile == "uav":
             self._lean_telemetry = {
                 MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED: ("LOCAL_POSITION_NED", _LPN_STAMP, slice(_LPN_X, _LPN_X + 3)),
@@ -222,6 +224,8 @@ class Stack:
     def take(self, msgs: list) -> bool:
         """Handle ``msgs`` (what :meth:`poll` received, or what a shared channel received for every stack on
         it: each hears its own vehicle only), then the timers; False once the vehicle has ended the run."""
+        if len(msgs) == 2 and self._lockstep_uav and self._frame_read(*msgs):  # a lockstep step's two, taken
+            msgs = ()
         for m in msgs:
             self.handle(m)
             if self.done:
@@ -460,6 +464,27 @@ class Stack:
         elif self.profile == "generic" and kind == "NAMED_VALUE_FLOAT" and self.vspec.telemetry_message == "named_value_float":
             if self._usable(m.get_srcComponent(), (m.value,)):
                 self._collect(m.time_boot_ms, m.name, m.value)
+
+    def _frame_read(self, att, lpn) -> bool:
+        """:meth:`handle` of the two messages of a uav's lockstep frame a stack reads (ATTITUDE, then
+        LOCAL_POSITION_NED, as the vehicle sends them), when they are its vehicle's, of one step not answered
+        yet with nothing else pending, and usable: the frame answered as :meth:`_collect` answers it once
+        whole. True; anything else is left to :meth:`handle`: False."""
+        if att.__class__ is not Lean or lpn.__class__ is not Lean or att.plan.msg_id != _ATTITUDE_ID \
+                or lpn.plan.msg_id != _LPN_ID or self._pending:
+            return False
+        a, p = att.values, lpn.values
+        stamp, yaw, x, y, z = a[_ATT_STAMP], a[_ATT_YAW], p[_LPN_X], p[_LPN_X + 1], p[_LPN_X + 2]
+        target, component = self.target, self.vspec.component
+        if (p[_LPN_STAMP] != stamp or att.src_system != target or lpn.src_system != target
+                or att.src_component != component or lpn.src_component != component or stamp in self.answered):
+            return False
+        if not (math.isfinite(yaw) and math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            return False
+        self.altitude = -z
+        self.position = (x, y, yaw)
+        self._answer(stamp, self.position)
+        return True
 
     def _usable(self, component: int, values) -> bool:
         """Telemetry from the vehicle's own component with finite values; anything else is counted and

@@ -67,7 +67,7 @@ from .frames import Lean, fields, offset, warm
 from .failsafe import Failsafes
 from .mapping import UAV_VARIABLES, resolve_profile, vehicle_inputs, vehicle_telemetry
 from .modes import decode_mode, encode_mode, px4_custom_mode
-from .position_loop import PlanarAutopilot, Setpoint
+from .position_loop import LIMIT, PlanarAutopilot, Setpoint
 from .vehicle_spec import VehicleSpec
 
 NAN = float("nan")
@@ -88,6 +88,8 @@ class _VehicleParameter:
 
 _FAILURE_EN = _VehicleParameter("SYS_FAILURE_EN")
 _HAC_CONTROLS = offset(MAV.MAVLink_hil_actuator_controls_message, "controls")  # in a Lean view's values
+_SETPOINT_ID = MAV.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED
+_POSITION_ONLY = 0x0DF8  # type_mask: x, y, z used; velocity, acceleration, yaw and yaw rate ignored
 
 
 @dataclass
@@ -167,6 +169,7 @@ class Vehicle:
         self._param_ids = {v.name[:16]: v for v in self._params}
         if lockstep:
             warm()  # its commands' datagrams read in one compiled pass (Channel._parse), from the first
+        self._lockstep_uav = lockstep and self.profile == "uav"  # its setpoints: _position_setpoint first
         if self.profile == "uav":
             r = {role: spec.variables.get(role, var) for role, var in UAV_VARIABLES.items()}
             self.roles = r
@@ -284,6 +287,8 @@ class Vehicle:
         if msgs:
             self._last_rx_wall = now
             self._heard = True
+            if len(msgs) == 1 and self._position_setpoint(msgs[0]):  # a lockstep step's one setpoint, taken
+                msgs = ()
         for m in msgs:
             self.handle(m)
             if self.done:
@@ -620,6 +625,29 @@ class Vehicle:
             self._last_stale = stamp
             return False
         self._last_stale = None
+        return True
+
+    def _position_setpoint(self, m) -> bool:
+        """:meth:`handle` of the setpoint a flying uav gets each lockstep step: a LOCAL_NED position target
+        addressed to it, answering the current step, while nothing else is going on (no takeoff, no lost
+        link). Taken as :meth:`_on_set_position_target_local_ned` takes it (``PlanarAutopilot.parse``'s
+        branch for it, inline): True; anything else is left to :meth:`handle`: False."""
+        if m.__class__ is not Lean or m.plan.msg_id != _SETPOINT_ID or not self._lockstep_uav:
+            return False
+        stamp, px, py, pz, _, _, _, _, _, _, _, _, mask, ts, tc, frame = m.values
+        if (mask != _POSITION_ONLY or frame != 1 or ts != self._system or (tc != self._component and tc != 0)
+                or self._taking_off or self.failsafes.deaf or stamp != self._expected_stamp()):
+            return False
+        if not (abs(px) <= LIMIT and abs(py) <= LIMIT and abs(pz) <= LIMIT):  # NaN and inf too: refused there
+            return False
+        self._last_stale = None
+        self.stats.commands += 1
+        self._moving = True
+        self.failsafes.link_back()
+        self.setpoint = Setpoint(position=(px, py), z=pz)
+        if self.mode == "offboard" and self.armed and not self._grounded:
+            self.z_target = min(0.0, pz)
+        self.step()
         return True
 
     def _on_set_position_target_local_ned(self, m) -> None:

@@ -74,6 +74,50 @@ def test_a_fleet_run_is_the_same_bit_for_bit_again_and_over_any_transport(tmp_pa
     assert data[0] == data[1] == data[2]
 
 
+@pytest.mark.parametrize("flavour, link", [("px4", "shared"), ("ardupilot", "per_vehicle")])
+def test_the_steady_steps_fast_lanes_fly_the_run_the_general_handling_flies(tmp_path, monkeypatch, flavour, link):
+    """A flying vehicle's one setpoint a step (Vehicle._position_setpoint) and its stack's two telemetry
+    messages (Stack._frame_read) are taken by lanes of their own: with both lanes closed (everything through
+    ``handle``) the run is the same, bit for bit, and the same commands were counted; the lanes took most
+    steps (ArduCopter's takeoff and climb, and the frames a heartbeat joined, went the general way)."""
+    from bridge.stack import Stack
+    from bridge.vehicle import Vehicle
+
+    text = FLEET.replace('flavour = "px4"', f'flavour = "{flavour}"').replace("separation_radius = ", f'link = "{link}"\nseparation_radius = ')
+    taken = {"setpoint": 0, "frame": 0}
+    lanes = Vehicle._position_setpoint, Stack._frame_read
+
+    def counted(lane, key):
+        def wrapped(*a):
+            ok = lane(*a)
+            taken[key] += ok
+            return ok
+        return wrapped
+
+    monkeypatch.setattr(Vehicle, "_position_setpoint", counted(lanes[0], "setpoint"))
+    monkeypatch.setattr(Stack, "_frame_read", counted(lanes[1], "frame"))
+    fast = execute(_fleet(tmp_path, text), tmp_path / "fast").summary
+    monkeypatch.setattr(Vehicle, "_position_setpoint", lambda self, m: False)
+    monkeypatch.setattr(Stack, "_frame_read", lambda self, a, b: False)
+    general = execute(_fleet(tmp_path, text), tmp_path / "general").summary
+    assert fast["status"] == general["status"] == "ok", (fast.get("error"), general.get("error"))
+    assert (tmp_path / "fast" / "results.csv").read_bytes() == (tmp_path / "general" / "results.csv").read_bytes()
+    counts = lambda s: [(v["steps"], v["commands"], v["stale_commands"], v["rejected_setpoints"], v["foreign"])  # noqa: E731
+                        for v in s["mavlink"]["vehicles"]]
+    assert counts(fast) == counts(general)
+    assert fast["mavlink"]["stack_frames"] == general["mavlink"]["stack_frames"]
+
+    def positions(run):  # what each vehicle reported, altitude included (sent again when re-requested: once)
+        log, out = mavutil.mavlink_connection(str(tmp_path / run / "mavlink.tlog")), set()
+        while (m := log.recv_match(type="LOCAL_POSITION_NED")) is not None:
+            out.add((m.get_srcSystem(), m.time_boot_ms, m.x, m.y, m.z))
+        return sorted(out)
+
+    assert positions("fast") == positions("general")
+    steps = 3 * fast["mavlink"]["vehicles"][0]["steps"]
+    assert steps * 0.6 < taken["setpoint"] <= steps and steps * 0.6 < taken["frame"] <= steps, (taken, steps)
+
+
 def test_vehicles_that_cross_are_an_encounter_and_fail_the_separation(tmp_path):
     """Two vehicles sent through each other's start: the encounter is recorded with its pair, and the
     separation expectation fails with the closest distance."""
