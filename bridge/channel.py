@@ -128,6 +128,7 @@ class Channel:
         self._sig_reason: str | None = None
         self._signing = signing_key is not None  # signed frames: pymavlink's own pack and decode
         self.skipped: frozenset[int] = frozenset()  # message ids checked and counted but not decoded (skip())
+        self._skip_table = None  # the same, as frames.scanned_kept takes it
         self.leaned: frozenset[int] = frozenset()  # message ids read as frames.Lean views (lean())
 
     def skip(self, ids) -> None:
@@ -135,6 +136,7 @@ class Channel:
         counted and logged as always, and no message object is made (a reader that has no use for them:
         a lockstep stack and the telemetry it does not fly on). Signed frames are decoded whatever."""
         self.skipped = frozenset(ids)
+        self._skip_table = frames.skip_table(self.skipped)
 
     def lean(self, ids) -> None:
         """Receive the flat messages with these ids as :class:`bridge.frames.Lean` views (their values in wire
@@ -357,16 +359,21 @@ class Channel:
         try:
             if unpack is not None and n >= SCAN_BYTES and data[1] + 12 < n and frames.warmed():  # coalesced frames:
                 # found and checked in one compiled pass (one long frame alone is quicker frame by frame)
-                try:
-                    for a, b, msg_id in frames.scanned(data):
-                        frame = data[a:b]
-                        if not (skip and msg_id in skip):
-                            out.append(frames.read(frame, msg_id, msg_id in leaned))
-                        logged.append(frame)
-                        i = b
-                except Exception as e:  # hostile input must never escape
-                    self._count("malformed", f"{type(e).__name__}: {e}"[:80])
-                    return out
+                if skip and self.tlog is None:  # nothing to log: the frames skipped never leave the compiled pass
+                    i = self._kept(data, out)
+                    if i < 0:
+                        return out
+                else:
+                    try:
+                        for a, b, msg_id in frames.scanned(data):
+                            frame = data[a:b]
+                            if not (skip and msg_id in skip):
+                                out.append(frames.read(frame, msg_id, msg_id in leaned))
+                            logged.append(frame)
+                            i = b
+                    except Exception as e:  # hostile input must never escape
+                        self._count("malformed", f"{type(e).__name__}: {e}"[:80])
+                        return out
             while i < n:  # the rest (all of it, when not scanned), frame by frame
                 if n - i < 12 or data[i] != 0xFD:
                     rest = self.feed(data[i:] if i else data)
@@ -405,6 +412,25 @@ class Channel:
                 self._received(logged, sum(map(len, logged)))
         return out + rest if rest else out
 
+    def _kept(self, data: bytes, out: list) -> int:
+        """:meth:`_parse`'s compiled pass for a channel that skips some messages and logs nothing: the frames
+        not skipped read in place into ``out`` (:func:`bridge.frames.scanned_kept`, :func:`bridge.frames.read_at`),
+        every good frame counted; where the whole good frames end (the frame-by-frame path goes on from
+        there), or -1 after a frame that could not be read (counted as malformed, the rest dropped)."""
+        leaned = self.leaned
+        kept, count, end = frames.scanned_kept(data, self._skip_table)
+        read = 0, 0  # the frames and bytes before the one being read
+        try:
+            for a, b, msg_id, k in kept:
+                read = k, a
+                out.append(frames.read_at(data, a, b, msg_id, msg_id in leaned))
+        except Exception as e:  # hostile input must never escape: counted up to the frame it met
+            self._counted(*read)
+            self._count("malformed", f"{type(e).__name__}: {e}"[:80])
+            return -1
+        self._counted(count, end)
+        return end
+
     def _one(self, frame: bytes) -> list | None:
         """:meth:`_parse` of a datagram that is one whole unsigned MAVLink 2 frame: skipped (``skip``), read as
         a view (``lean``) or decoded, checked, counted and logged; None if it is not a good frame of a known
@@ -427,12 +453,16 @@ class Channel:
 
     def _received(self, logged, nbytes: int) -> None:
         """Count the good frames ``logged`` (received, in order; ``nbytes`` in all) and write them to the tlog."""
-        mav, n = self.mav, len(logged)
+        self._counted(len(logged), nbytes)
+        if self.tlog is not None:
+            self.tlog.write_many(logged)
+
+    def _counted(self, n: int, nbytes: int) -> None:
+        """Count ``n`` good frames received, ``nbytes`` in all."""
+        mav = self.mav
         mav.total_packets_received += n
         mav.total_bytes_received += nbytes
         self.stats.received += n
-        if self.tlog is not None:
-            self.tlog.write_many(logged)
 
     def _bad(self, m) -> bool:
         """Count a rejected frame; True if the parser should resynchronise inside it."""

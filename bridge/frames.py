@@ -269,7 +269,7 @@ def _viewed(plan: _Plan, frame: bytes) -> Lean:
             read, zeros = plan.truncated[n]
         except KeyError:
             read, zeros = plan.truncated[n] = _truncated(plan, n)
-        values = read(payload) + zeros if read is not None else plan.unpacker.unpack(payload + bytes(plan.size - n))
+        values = read.unpack(payload) + zeros if read is not None else plan.unpacker.unpack(payload + bytes(plan.size - n))
     else:
         values = plan.unpacker.unpack(payload[:plan.size] if n > plan.size else payload)
     v = _new(Lean)
@@ -279,13 +279,13 @@ def _viewed(plan: _Plan, frame: bytes) -> Lean:
 
 
 def _truncated(plan: _Plan, n: int) -> tuple:
-    """How a payload truncated to ``n`` bytes reads: (the unpack of the values it holds, the values of the zero
+    """How a payload truncated to ``n`` bytes reads: (the struct of the values it holds, the values of the zero
     bytes after them), when ``n`` ends a value; (None, None) when it ends inside one (padded then)."""
     formats = [f"{n}s" if k == "s" else k for n, k in _items(plan.cls) for _ in range(1 if k == "s" else n)]
     at = 0
     for i, f in enumerate(formats):
         if at == n:
-            return struct.Struct("<" + "".join(formats[:i])).unpack, plan.unpacker.unpack(bytes(plan.size))[i:]
+            return struct.Struct("<" + "".join(formats[:i])), plan.unpacker.unpack(bytes(plan.size))[i:]
         at += struct.calcsize("<" + f)
     return None, None
 
@@ -298,6 +298,42 @@ def scanned(data: bytes) -> list:
     return bounds[:_scan(np.frombuffer(data, np.uint8), _EXTRA, bounds)].tolist()
 
 
+def scanned_kept(data: bytes, skip: np.ndarray) -> tuple[list, int, int]:
+    """:func:`scanned` of a reader that logs nothing (no tlog): (the frames whose id ``skip``, a table over
+    message ids, does not mark, each [start, end, message id, its ordinal among all the frames], the number
+    of all, the byte they end at). The frames skipped cost one compiled pass only."""
+    bounds = np.empty((len(data) // 12, 4), np.int64)
+    kept, count, end = _scan_kept(np.frombuffer(data, np.uint8), _EXTRA, skip, bounds)
+    return bounds[:kept].tolist(), count, end
+
+
+def skip_table(ids) -> np.ndarray:
+    """The table :func:`scanned_kept` takes: True at each of message ids ``ids``."""
+    table = np.zeros(len(_EXTRA), np.bool_)
+    table[[i for i in ids if 0 <= i < len(table)]] = True
+    return table
+
+
+def read_at(data: bytes, start: int, end: int, msg_id: int, view: bool):
+    """:func:`read` of the frame at ``data[start:end]`` (one :func:`scanned_kept` found); a view is read in
+    place, without copying the frame out."""
+    plan = _plan_by_id(msg_id)
+    if view:
+        n = end - start - 12
+        if n == plan.size:
+            values = plan.unpacker.unpack_from(data, start + 10)
+        else:
+            read, zeros = plan.truncated.get(n, (None, None))
+            values = read.unpack_from(data, start + 10) + zeros if read is not None and n < plan.size else None
+        if values is not None:
+            v = _new(Lean)
+            v.plan, v.values, v.src_system, v.src_component = plan, values, data[start + 5], data[start + 6]
+            v.target_system = 0 if plan.target is None else values[plan.target]
+            return v
+    frame = data[start:end]
+    return _viewed(plan, frame) if view else _unpacked(plan, frame)
+
+
 def warm() -> None:
     """Compile :func:`scanned`'s pass now (or load it from numba's cache: some 0.4 s), once per process. A
     channel reads long datagrams with it only once it is warm (:func:`warmed`): a lockstep endpoint warms it
@@ -305,6 +341,7 @@ def warm() -> None:
     global _warm
     if not _warm:
         scanned(bytes(12))
+        scanned_kept(bytes(12), skip_table(()))
         _warm = True
 
 
@@ -457,6 +494,33 @@ def _extra_table() -> np.ndarray:
 
 
 _EXTRA = _extra_table()
+
+
+@numba.njit(cache=True, nogil=True)
+def _scan_kept(buf, extra, skip, bounds):  # pragma: no cover - compiled
+    """:func:`_scan`, writing only the frames ``skip`` does not mark, each with its ordinal: (how many were
+    written, how many frames in all, the byte the last ends at)."""
+    n, i, k, count = buf.shape[0], 0, 0, 0
+    while i + 12 <= n:
+        if buf[i] != 0xFD or buf[i + 2] != 0:
+            break
+        end = i + buf[i + 1] + 12
+        if end > n:
+            break
+        msg_id = buf[i + 7] | buf[i + 8] << 8 | buf[i + 9] << 16
+        if msg_id >= extra.shape[0] or extra[msg_id] < 0:
+            break
+        crc = 0xFFFF
+        for j in range(i + 1, end - 1):
+            crc = _crc_step(crc, buf[j] if j < end - 2 else extra[msg_id])
+        if crc != (buf[end - 2] | buf[end - 1] << 8):
+            break
+        if not skip[msg_id]:
+            bounds[k, 0], bounds[k, 1], bounds[k, 2], bounds[k, 3] = i, end, msg_id, count
+            k += 1
+        count += 1
+        i = end
+    return k, count, i
 
 
 @numba.njit(cache=True, nogil=True)

@@ -296,6 +296,47 @@ def test_scanned_finds_and_checks_the_frames_a_datagram_starts_with(seed):
     assert frames.scanned(packed[1] + bytes(unknown)) == frames.scanned(packed[1])
 
 
+@pytest.mark.parametrize("seed", range(2))
+def test_a_channel_that_skips_and_logs_nothing_reads_what_the_logging_one_reads(tmp_path, seed):
+    """Channel._kept (frames.scanned_kept, frames.read_at: a channel with skipped ids and no tlog, as a fleet's
+    stacks) against the path that logs every frame: over datagrams of every message class, whole and truncated
+    payloads, the same views and messages and the same counts; a bad frame inside a datagram stops the compiled
+    pass where the logging path stops, and what follows it is read frame by frame the same."""
+    from bridge.channel import Tlog
+
+    frames.warm()
+    rng = random.Random(seed)
+    mav = mavlink.MAVLink(None, 7, 42)
+    for i in range(0, len(PLANNED), 8):
+        classes = PLANNED[i:i + 8]
+        packed = [_random_message(cls, rng).pack(mav) for cls in classes]
+        skipped = {cls.id for cls in rng.sample(classes, 3)}
+        leaned = {cls.id for cls in classes if cls.id not in skipped and rng.random() < 0.7}
+        for cut in (None, rng.randrange(len(packed))):
+            data = bytearray(b"".join(packed))
+            if cut is not None:
+                data[sum(map(len, packed[:cut + 1])) - 1] ^= 0x40  # frame `cut`'s CRC
+            chans = [Channel(None, 255, 190), Channel(None, 255, 190, tlog=Tlog(tmp_path / "rx.tlog"))]
+            for ch in chans:
+                ch.skip(skipped)
+                ch.lean(leaned)
+            (quiet, logged) = [ch._parse(bytes(data)) for ch in chans]
+            assert [type(m) for m in quiet] == [type(m) for m in logged]
+            for a, b in zip(quiet, logged):
+                if type(a) is frames.Lean:
+                    assert all(_same(x, y) for x, y in zip(a.values, b.values, strict=True))
+                    assert (a.src_system, a.src_component, a.target_system) == (b.src_system, b.src_component,
+                                                                               b.target_system)
+                else:
+                    assert a.get_msgbuf() == b.get_msgbuf()
+            for kind in ("received", "bad_crc", "malformed"):
+                assert getattr(chans[0].stats, kind) == getattr(chans[1].stats, kind), kind
+            assert chans[0].mav.total_packets_received == chans[1].mav.total_packets_received
+            assert chans[0].mav.total_bytes_received == chans[1].mav.total_bytes_received
+            assert chans[0].stats.received == len(packed) if cut is None else chans[0].stats.received >= cut
+            chans[1].tlog.close()
+
+
 def test_a_long_datagram_with_a_bad_frame_in_it_delivers_the_others():
     """A datagram long enough for the compiled pass (channel.SCAN_BYTES, once warm): the frames before a bad one and,
     resynchronised, the ones after it arrive in order; the bad CRC is counted; skipped and leaned ids as always."""
