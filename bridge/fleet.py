@@ -41,6 +41,7 @@ from .fleet_frames import FleetFrames, batched
 from .fleet_spec import FleetSpec, expand
 from .links import ReadySet, coalesced, link_pair
 from .mapping import resolve_profile, vehicle_inputs
+from .position_loop import position_laws
 from .stack import Stack
 from .stack_spec import StackSpec
 from .vehicle import Vehicle
@@ -72,14 +73,18 @@ class Fleet:
         for v in self.vehicles:
             v.attach(self.session)
         self._frames = FleetFrames(self.vehicles) if batched(self.vehicles) else None
+        self._laws = FleetLaws(self.vehicles) if FleetLaws.fits(self.vehicles) else None
 
     def arrived(self, vehicle: Vehicle) -> None:
         """``vehicle`` has the command that answers this step: once every vehicle has, the master steps."""
-        vehicle.apply_inputs()  # now, from the outputs the step starts from (they hold till it): while the
+        if self._laws is None or not self._laws.take(vehicle):  # else set with the poll's others (FleetLaws)
+            vehicle.apply_inputs()  # now, from the outputs the step starts from (they hold till it): while the
         self._arrived.add(id(vehicle))  # stacks still answer the others
         if len(self._arrived) < len(self.vehicles):
             return
         self._arrived.clear()
+        if self._laws is not None:
+            self._laws.apply()
         now = self.vehicles[0].clock()
         for v in self.vehicles:
             v.stepping(now)
@@ -113,6 +118,8 @@ class Fleet:
             v.take(msgs)
             if self.done:
                 return False
+        if self._laws is not None:
+            self._laws.apply()
         return not self.done
 
     def close(self, complete: bool, error: FmulinkError | None = None):
@@ -122,6 +129,56 @@ class Fleet:
             v.close(complete, error, finish=False)
         self.session = None
         return result
+
+
+class FleetLaws:
+    """The inputs of the vehicles whose command of this step steers to a position target and nothing else
+    (uav, lockstep: ``Vehicle.position_target``, the usual flying step), set together: the commands of a
+    poll in one compiled pass of the position loop's law (:func:`bridge.position_loop.position_laws`), and
+    those still waiting as the step begins; from the outputs the step starts from, each vehicle's inputs
+    what its own ``apply_inputs`` sets. The others apply their own as their commands come."""
+
+    def __init__(self, vehicles: Sequence[Vehicle]):
+        first = vehicles[0]
+        self.index = {id(v): i for i, v in enumerate(vehicles)}
+        self.ys = [v.plant.y for v in vehicles]  # bound for the session, updated in place
+        self.us = [v.plant.u for v in vehicles]
+        self.pose = np.array(first._pose_idx)
+        self.v_in, self.wz_in = first._input_idx
+        self.limits = np.array([(a.v_max, a.wz_max, a.kp_pos, a.kp_yaw) for a in (v.autopilot for v in vehicles)],
+                               dtype=float)
+        self.targets: dict[int, tuple[float, float]] = {}
+
+    @staticmethod
+    def fits(vehicles: Sequence[Vehicle]) -> bool:
+        """uav vehicles in lockstep, their plants' poses and inputs at the same indices."""
+        first = vehicles[0] if vehicles else None
+        return first is not None and all(v.profile == "uav" and v.lockstep and v._pose_idx == first._pose_idx
+                                         and v._input_idx == first._input_idx for v in vehicles)
+
+    def take(self, vehicle: Vehicle) -> bool:
+        """True if ``vehicle``'s inputs are its position target's law, left to :meth:`apply`; else False (and
+        a target it had this step is forgotten: the command after it rules)."""
+        i = self.index[id(vehicle)]
+        target = vehicle.position_target
+        if target is None:
+            self.targets.pop(i, None)
+            return False
+        self.targets[i] = target
+        return True
+
+    def apply(self) -> None:
+        """Every taken vehicle's inputs, set."""
+        if not self.targets:
+            return
+        rows, ys, pose = list(self.targets), self.ys, self.pose
+        out = position_laws(list(self.targets.values()), [ys[i][pose] for i in rows], self.limits[rows])
+        us, a, b = self.us, self.v_in, self.wz_in
+        for i, (v, wz) in zip(rows, out):
+            u = us[i]
+            u[a] = v
+            u[b] = wz
+        self.targets = {}
 
 
 class LinkGroups:

@@ -2,7 +2,8 @@
 
 This is what PX4 offboard and ArduPilot GUIDED do for a setpoint, for fmulink's planar vehicle
 (which flies along its heading, within its speed and turn-rate limits). The law is one compiled function
-(:func:`_law`, numba: a third of the Python one's cost per call, which a fleet pays per vehicle-step).
+(:func:`_law`, numba: a third of the Python one's cost per call, which a fleet pays per vehicle-step), and
+:func:`position_laws` is it for many vehicles flying position targets at once (a fleet's commands of a poll).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numba
+import numpy as np
 
 from base.angles import wrap
 
@@ -118,3 +120,21 @@ def _law(px, py, vx_ff, vy_ff, yaw, yaw_rate, x, y, psi, v_max, wz_max, kp_pos, 
     if math.isfinite(yaw_rate):
         wz = yaw_rate
     return min(max(v, 0.0), v_max), min(max(wz, -wz_max), wz_max)
+
+
+def position_laws(targets, poses, limits) -> list:
+    """:meth:`PlanarAutopilot.command` of a position-only setpoint (x, y; no velocity, yaw or yaw rate) for
+    many vehicles at once: row i of ``targets`` (x, y), ``poses`` (x, y, psi) and ``limits`` (v_max, wz_max,
+    kp_pos, kp_yaw) into row i of the result (speed, turn rate), each as :func:`_law` computes it alone."""
+    out = np.empty((len(targets), 2))
+    _laws(np.asarray(targets, dtype=np.float64), np.ascontiguousarray(poses, dtype=np.float64),
+          np.ascontiguousarray(limits, dtype=np.float64), out)
+    return out.tolist()
+
+
+@numba.njit(cache=True, nogil=True)
+def _laws(targets, poses, limits, out):  # pragma: no cover - compiled
+    nan = math.nan
+    for i in range(targets.shape[0]):
+        out[i, 0], out[i, 1] = _law(targets[i, 0], targets[i, 1], nan, nan, nan, nan, poses[i, 0], poses[i, 1],
+                                    poses[i, 2], limits[i, 0], limits[i, 1], limits[i, 2], limits[i, 3])

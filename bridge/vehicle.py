@@ -147,6 +147,8 @@ class Vehicle:
         self._grounded = False  # a cancelled takeoff: the vehicle stays on the ground
         self._disarm_at: float | None = None  # s from boot when the idle grounded vehicle disarms
         self.setpoint: Setpoint | None = None
+        self.position_target: tuple[float, float] | None = None  # while a step's setpoint arrives: apply_inputs
+        # would steer to this position with nothing else (see _position_setpoint)
         self.command_values = [0.0] * len(self.inputs)
         self.last_command_wall: float | None = None
         self.failsafe = False
@@ -647,7 +649,10 @@ class Vehicle:
         self.setpoint = Setpoint(position=(px, py), z=pz)
         if self.mode == "offboard" and self.armed and not self._grounded:
             self.z_target = min(0.0, pz)
+            if not self.failsafe and not self.failsafes.motor_failed:  # apply_inputs' offboard case: the law
+                self.position_target = (px, py)  # of this target (a fleet computes many at once: FleetLaws)
         self.step()
+        self.position_target = None
         return True
 
     def _on_set_position_target_local_ned(self, m) -> None:
