@@ -419,13 +419,13 @@ class Channel:
         there), or -1 after a frame that could not be read (counted as malformed, the rest dropped)."""
         leaned = self.leaned
         kept, count, end = frames.scanned_kept(data, self._skip_table)
-        read = 0, 0  # the frames and bytes before the one being read
+        before = 0, 0  # the frames and bytes before the one being read
         try:
             for a, b, msg_id, k in kept:
-                read = k, a
+                before = k, a
                 out.append(frames.read_at(data, a, b, msg_id, msg_id in leaned))
         except Exception as e:  # hostile input must never escape: counted up to the frame it met
-            self._counted(*read)
+            self._counted(*before)
             self._count("malformed", f"{type(e).__name__}: {e}"[:80])
             return -1
         self._counted(count, end)

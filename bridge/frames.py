@@ -294,8 +294,8 @@ def scanned(data: bytes) -> list:
     """The whole unsigned MAVLink 2 frames of known messages with the right CRC that ``data`` (a datagram of
     coalesced frames) starts with, up to the first that is not one: [start, end, message id] each, found
     and checked by one compiled pass over the bytes (:func:`_scan`); read each with :func:`read`."""
-    bounds = np.empty((len(data) // 12, 3), np.int64)
-    return bounds[:_scan(np.frombuffer(data, np.uint8), _EXTRA, bounds)].tolist()
+    bounds = np.empty((len(data) // 12, 4), np.int64)
+    return bounds[:_scan(np.frombuffer(data, np.uint8), _EXTRA, _NO_SKIP, bounds)[0], :3].tolist()
 
 
 def scanned_kept(data: bytes, skip: np.ndarray) -> tuple[list, int, int]:
@@ -303,7 +303,7 @@ def scanned_kept(data: bytes, skip: np.ndarray) -> tuple[list, int, int]:
     message ids, does not mark, each [start, end, message id, its ordinal among all the frames], the number
     of all, the byte they end at). The frames skipped cost one compiled pass only."""
     bounds = np.empty((len(data) // 12, 4), np.int64)
-    kept, count, end = _scan_kept(np.frombuffer(data, np.uint8), _EXTRA, skip, bounds)
+    kept, count, end = _scan(np.frombuffer(data, np.uint8), _EXTRA, skip, bounds)
     return bounds[:kept].tolist(), count, end
 
 
@@ -340,8 +340,7 @@ def warm() -> None:
     as it starts, and a real-time one never waits for the compiler in the middle of a run."""
     global _warm
     if not _warm:
-        scanned(bytes(12))
-        scanned_kept(bytes(12), skip_table(()))
+        scanned(bytes(12))  # scanned_kept's pass too: one compiled function
         _warm = True
 
 
@@ -494,12 +493,15 @@ def _extra_table() -> np.ndarray:
 
 
 _EXTRA = _extra_table()
+_NO_SKIP = np.zeros(len(_EXTRA), np.bool_)  # scanned: every frame
 
 
 @numba.njit(cache=True, nogil=True)
-def _scan_kept(buf, extra, skip, bounds):  # pragma: no cover - compiled
-    """:func:`_scan`, writing only the frames ``skip`` does not mark, each with its ordinal: (how many were
-    written, how many frames in all, the byte the last ends at)."""
+def _scan(buf, extra, skip, bounds):  # pragma: no cover - compiled
+    """The whole unsigned MAVLink 2 frames of known ids with the right CRC (CRC-16/MCRF4XX over bytes 1 to the
+    end of the payload, then the id's CRC-extra byte) at the start of ``buf``, up to the first that is not
+    one: each that ``skip`` does not mark written into ``bounds`` (start, end, message id, its ordinal among
+    all); (how many were written, how many frames in all, the byte the last ends at)."""
     n, i, k, count = buf.shape[0], 0, 0, 0
     while i + 12 <= n:
         if buf[i] != 0xFD or buf[i + 2] != 0:
@@ -521,29 +523,3 @@ def _scan_kept(buf, extra, skip, bounds):  # pragma: no cover - compiled
         count += 1
         i = end
     return k, count, i
-
-
-@numba.njit(cache=True, nogil=True)
-def _scan(buf, extra, bounds):  # pragma: no cover - compiled
-    """The number of whole unsigned MAVLink 2 frames of known ids with the right CRC (CRC-16/MCRF4XX over bytes
-    1 to the end of the payload, then the id's CRC-extra byte) at the start of ``buf``, each one's (start,
-    end, message id) written into ``bounds``; stops at the first that is not one."""
-    n, i, k = buf.shape[0], 0, 0
-    while i + 12 <= n and k < bounds.shape[0]:
-        if buf[i] != 0xFD or buf[i + 2] != 0:  # not MAVLink 2, or signed: the caller's
-            break
-        end = i + buf[i + 1] + 12
-        if end > n:
-            break
-        msg_id = buf[i + 7] | buf[i + 8] << 8 | buf[i + 9] << 16
-        if msg_id >= extra.shape[0] or extra[msg_id] < 0:
-            break
-        crc = 0xFFFF
-        for j in range(i + 1, end - 1):
-            crc = _crc_step(crc, buf[j] if j < end - 2 else extra[msg_id])
-        if crc != (buf[end - 2] | buf[end - 1] << 8):
-            break
-        bounds[k, 0], bounds[k, 1], bounds[k, 2] = i, end, msg_id
-        k += 1
-        i = end
-    return k

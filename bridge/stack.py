@@ -54,8 +54,8 @@ _DFA_DATA = offset(MAV.MAVLink_debug_float_array_message, "data")
 _LPN_STAMP = offset(MAV.MAVLink_local_position_ned_message, "time_boot_ms")
 _LPN_X = offset(MAV.MAVLink_local_position_ned_message, "x")  # then y, z
 _ATT_STAMP = offset(MAV.MAVLink_attitude_message, "time_boot_ms")
-_ATTITUDE_ID, _LPN_ID = MAV.MAVLINK_MSG_ID_ATTITUDE, MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED
 _ATT_YAW = offset(MAV.MAVLink_attitude_message, "yaw")
+_ATTITUDE_ID, _LPN_ID = MAV.MAVLINK_MSG_ID_ATTITUDE, MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED
 _FRAME_MESSAGES = ("LOCAL_POSITION_NED", "ATTITUDE", "DEBUG_FLOAT_ARRAY", "NAMED_VALUE_FLOAT")  # a lockstep frame
 
 _UNREAD_IN_LOCKSTEP = (MAV.MAVLINK_MSG_ID_SYS_STATUS, MAV.MAVLINK_MSG_ID_SYSTEM_TIME, MAV.MAVLINK_MSG_ID_GPS_RAW_INT,
