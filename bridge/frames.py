@@ -272,16 +272,21 @@ def _viewed(plan: _Plan, frame: bytes) -> Lean:
         values = read.unpack(payload) + zeros if read is not None else plan.unpacker.unpack(payload + bytes(plan.size - n))
     else:
         values = plan.unpacker.unpack(payload[:plan.size] if n > plan.size else payload)
+    return _view(plan, values, frame[5], frame[6])
+
+
+def _view(plan: _Plan, values: tuple, system: int, component: int) -> Lean:
+    """The :class:`Lean` view of a frame's ``values`` (wire order), from ``system`` and ``component``."""
     v = _new(Lean)
-    v.plan, v.values, v.src_system, v.src_component = plan, values, frame[5], frame[6]
-    v.target_system = 0 if plan.target is None else v.values[plan.target]
+    v.plan, v.values, v.src_system, v.src_component = plan, values, system, component
+    v.target_system = 0 if plan.target is None else values[plan.target]
     return v
 
 
 def _truncated(plan: _Plan, n: int) -> tuple:
     """How a payload truncated to ``n`` bytes reads: (the struct of the values it holds, the values of the zero
     bytes after them), when ``n`` ends a value; (None, None) when it ends inside one (padded then)."""
-    formats = [f"{n}s" if k == "s" else k for n, k in _items(plan.cls) for _ in range(1 if k == "s" else n)]
+    formats = [f"{c}s" if k == "s" else k for c, k in _items(plan.cls) for _ in range(1 if k == "s" else c)]
     at = 0
     for i, f in enumerate(formats):
         if at == n:
@@ -326,10 +331,7 @@ def read_at(data: bytes, start: int, end: int, msg_id: int, view: bool):
             read, zeros = plan.truncated.get(n, (None, None))
             values = read.unpack_from(data, start + 10) + zeros if read is not None and n < plan.size else None
         if values is not None:
-            v = _new(Lean)
-            v.plan, v.values, v.src_system, v.src_component = plan, values, data[start + 5], data[start + 6]
-            v.target_system = 0 if plan.target is None else values[plan.target]
-            return v
+            return _view(plan, values, data[start + 5], data[start + 6])
     frame = data[start:end]
     return _viewed(plan, frame) if view else _unpacked(plan, frame)
 

@@ -646,13 +646,7 @@ class Vehicle:
         self.stats.commands += 1
         self._moving = True
         self.failsafes.link_back()
-        self.setpoint = Setpoint(position=(px, py), z=pz)
-        if self.mode == "offboard" and self.armed and not self._grounded:
-            self.z_target = min(0.0, pz)
-            if not self.failsafe and not self.failsafes.motor_failed:  # apply_inputs' offboard case: the law
-                self.position_target = (px, py)  # of this target (a fleet computes many at once: FleetLaws)
-        self.step()
-        self.position_target = None
+        self._fly(Setpoint(position=(px, py), z=pz))
         return True
 
     def _on_set_position_target_local_ned(self, m) -> None:
@@ -677,12 +671,23 @@ class Vehicle:
             self.z_target = 0.0
             self._disarm_at = self.boot_us() / 1e6 + self.spec.disarm_delay
             self.log("takeoff cancelled by a setpoint on the ground")
+        self._fly(sp)
+
+    def _fly(self, sp: Setpoint) -> None:
+        """A setpoint taken: flown from now on, its altitude the target; in lockstep it answers the step, taken
+        now (a position alone, flown in offboard, is ``position_target`` while it is: apply_inputs' law of it
+        alone, which a fleet computes for many at once, bridge.fleet.FleetLaws)."""
         self.setpoint = sp
-        if (sp.z is not None and math.isfinite(sp.z) and self.mode == "offboard" and self.armed
-                and not self._grounded):
+        offboard = self.mode == "offboard" and self.armed and not self._grounded
+        if offboard and sp.z is not None and math.isfinite(sp.z):
             self.z_target = min(0.0, sp.z)
-        if self.lockstep:
-            self.step()
+        if not self.lockstep:
+            return
+        if (offboard and sp.position is not None and sp.velocity is None and sp.yaw is None and sp.yaw_rate is None
+                and not self.failsafe and not self.failsafes.motor_failed):
+            self.position_target = sp.position
+        self.step()
+        self.position_target = None
 
     def _generic_command(self, stamp: int, controls) -> None:
         if self.profile == "uav":

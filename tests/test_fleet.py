@@ -77,9 +77,11 @@ def test_a_fleet_run_is_the_same_bit_for_bit_again_and_over_any_transport(tmp_pa
 @pytest.mark.parametrize("flavour, link", [("px4", "shared"), ("ardupilot", "per_vehicle")])
 def test_the_steady_steps_fast_lanes_fly_the_run_the_general_handling_flies(tmp_path, monkeypatch, flavour, link):
     """A flying vehicle's one setpoint a step (Vehicle._position_setpoint) and its stack's two telemetry
-    messages (Stack._frame_read) are taken by lanes of their own: with both lanes closed (everything through
-    ``handle``) the run is the same, bit for bit, and the same commands were counted; the lanes took most
+    messages (Stack._frame_read) are taken by lanes of their own, and a poll's position targets' inputs set
+    at once (FleetLaws): with the lanes closed (everything through ``handle``) and each vehicle applying its
+    own inputs, the run is the same, bit for bit, and the same commands were counted; the lanes took most
     steps (ArduCopter's takeoff and climb, and the frames a heartbeat joined, went the general way)."""
+    from bridge.fleet import FleetLaws
     from bridge.stack import Stack
     from bridge.vehicle import Vehicle
 
@@ -99,6 +101,7 @@ def test_the_steady_steps_fast_lanes_fly_the_run_the_general_handling_flies(tmp_
     fast = execute(_fleet(tmp_path, text), tmp_path / "fast").summary
     monkeypatch.setattr(Vehicle, "_position_setpoint", lambda self, m: False)
     monkeypatch.setattr(Stack, "_frame_read", lambda self, a, b: False)
+    monkeypatch.setattr(FleetLaws, "fits", staticmethod(lambda vehicles: False))  # each vehicle's own inputs
     general = execute(_fleet(tmp_path, text), tmp_path / "general").summary
     assert fast["status"] == general["status"] == "ok", (fast.get("error"), general.get("error"))
     assert (tmp_path / "fast" / "results.csv").read_bytes() == (tmp_path / "general" / "results.csv").read_bytes()
