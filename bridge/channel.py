@@ -22,6 +22,9 @@ import struct
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
+
+import numpy as np
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -130,6 +133,11 @@ class Channel:
         self.skipped: frozenset[int] = frozenset()  # message ids checked and counted but not decoded (skip())
         self._skip_table = None  # the same, as frames.scanned_kept takes it
         self.leaned: frozenset[int] = frozenset()  # message ids read as frames.Lean views (lean())
+        # a reader of whole datagrams: whole(data, frames) -> bool, given a datagram that is whole good frames
+        # and those of them not skipped (frames.scan's rows); True: it took them (counted and logged here as
+        # always, no message made); False: they are read as messages as always (a fleet's usual datagram
+        # read as columns: bridge.fleet_lanes)
+        self.whole: Callable[[bytes, np.ndarray], bool] | None = None
 
     def skip(self, ids) -> None:
         """Receive the messages with these ids without decoding them: each frame's CRC is checked and it is
@@ -286,11 +294,12 @@ class Channel:
         if not data:
             data = self.link.recv(timeout)
         if not getattr(self.link, "framed", False):
-            return self._parse(data) if data else []
+            return self._parse(data) if data else []  # a stream's bytes: no datagram to take whole
         out = []
         budget = datagrams
         while data:
-            out += self._parse(data)
+            out += self._parse(data, self.whole if not out else None)  # once one is messages, so are the rest:
+            # each datagram's frames taken in the order they came
             if self.mav.buf_len() > 0:
                 self._count("malformed", "truncated frame")
                 self.mav.buf = bytearray()
@@ -334,13 +343,13 @@ class Channel:
             mav.expected_length = mavlink.HEADER_LEN_V1 + 2
         return out
 
-    def _parse(self, data: bytes) -> list:
+    def _parse(self, data: bytes, whole: Callable[[bytes, np.ndarray], bool] | None = None) -> list:
         """What arrived (a datagram, or a stream's bytes): while it is whole MAVLink 2 frames (the usual
         case: one, or a sender's coalesced burst) each is decoded whole (:func:`bridge.frames.unpack`,
         else pymavlink's generated ``decode``; CRC and signature checked as always), skipping the
         byte-wise buffering of ``parse_char``; from the first thing that is not a whole good frame on (a
         stream's partial frame, a bad one), the rest goes through :meth:`feed` (which buffers, counts and
-        resynchronises)."""
+        resynchronises). Whole good frames may go to ``whole`` (:attr:`whole`) first."""
         mav = self.mav
         if mav.buf_len():
             return self.feed(data)
@@ -360,12 +369,18 @@ class Channel:
             if unpack is not None and n >= SCAN_BYTES and data[1] + 12 < n and frames.warmed():  # coalesced frames:
                 # found and checked in one compiled pass (one long frame alone is quicker frame by frame)
                 if skip and self.tlog is None:  # nothing to log: the frames skipped never leave the compiled pass
-                    i = self._kept(data, out)
+                    i = self._kept(data, out, whole)
                     if i < 0:
                         return out
                 else:
+                    found, _, end = frames.scan(data)
+                    if end == n and whole is not None:  # logged first: what the reader does comes after it
+                        logged = [data[a:b] for a, b in found[:, :2].tolist()]
+                        if whole(data, found if not skip else found[~self._skip_table[found[:, 2]]]):
+                            return out
+                        logged = []
                     try:
-                        for a, b, msg_id in frames.scanned(data):
+                        for a, b, msg_id in found[:, :3].tolist():
                             frame = data[a:b]
                             if not (skip and msg_id in skip):
                                 out.append(frames.read(frame, msg_id, msg_id in leaned))
@@ -412,16 +427,22 @@ class Channel:
                 self._received(logged, sum(map(len, logged)))
         return out + rest if rest else out
 
-    def _kept(self, data: bytes, out: list) -> int:
+    def _kept(self, data: bytes, out: list, whole=None) -> int:
         """:meth:`_parse`'s compiled pass for a channel that skips some messages and logs nothing: the frames
         not skipped read in place into ``out`` (:func:`bridge.frames.scanned_kept`, :func:`bridge.frames.read_at`),
         every good frame counted; where the whole good frames end (the frame-by-frame path goes on from
-        there), or -1 after a frame that could not be read (counted as malformed, the rest dropped)."""
+        there), or -1 after a frame that could not be read (counted as malformed, the rest dropped) and
+        when :attr:`whole` took the datagram."""
         leaned = self.leaned
-        kept, count, end = frames.scanned_kept(data, self._skip_table)
+        found, count, end = frames.scan(data, self._skip_table)
+        if end == len(data) and whole is not None:
+            self._counted(count, end)  # counted first: what the reader does comes after it
+            if whole(data, found):
+                return -1
+            self._counted(-count, -end)  # read as messages after all: counted as they are read
         before = 0, 0  # the frames and bytes before the one being read
         try:
-            for a, b, msg_id, k in kept:
+            for a, b, msg_id, k in found.tolist():
                 before = k, a
                 out.append(frames.read_at(data, a, b, msg_id, msg_id in leaned))
         except Exception as e:  # hostile input must never escape: counted up to the frame it met

@@ -38,6 +38,7 @@ from cosim.observers import separation
 from .channel import GCS_COMPONENT, GCS_SYSTEM, LOCKSTEP_SPIN, Channel, Tlog
 from .flight_log import log_of
 from .fleet_frames import FleetFrames, batched
+from .fleet_lanes import FrameLane, SetpointLane
 from .fleet_spec import FleetSpec, expand
 from .links import ReadySet, coalesced, link_pair
 from .mapping import resolve_profile, vehicle_inputs
@@ -74,6 +75,9 @@ class Fleet:
             v.attach(self.session)
         self._frames = FleetFrames(self.vehicles) if batched(self.vehicles) else None
         self._laws = FleetLaws(self.vehicles) if FleetLaws.fits(self.vehicles) else None
+        for ch, members in self._groups.groups:  # a shared link's usual datagram taken whole
+            if len(members) > 1 and SetpointLane.fits([self.vehicles[i] for i in members]):
+                ch.whole = SetpointLane(self, members, self._groups)
 
     def arrived(self, vehicle: Vehicle) -> None:
         """``vehicle`` has the command that answers this step: once every vehicle has, the master steps."""
@@ -151,10 +155,11 @@ class FleetLaws:
 
     @staticmethod
     def fits(vehicles: Sequence[Vehicle]) -> bool:
-        """uav vehicles in lockstep, their plants' poses and inputs at the same indices."""
+        """uav vehicles in lockstep, their plants' poses and inputs at the same indices of as many outputs."""
         first = vehicles[0] if vehicles else None
         return first is not None and all(v.profile == "uav" and v.lockstep and v._pose_idx == first._pose_idx
-                                         and v._input_idx == first._input_idx for v in vehicles)
+                                         and v._input_idx == first._input_idx and len(v.plant.y) == len(first.plant.y)
+                                         for v in vehicles)
 
     def take(self, vehicle: Vehicle) -> bool:
         """True if ``vehicle``'s inputs are its position target's law, left to :meth:`apply`; else False (and
@@ -172,7 +177,8 @@ class FleetLaws:
         if not self.targets:
             return
         rows, ys, pose = list(self.targets), self.ys, self.pose
-        out = position_laws(list(self.targets.values()), [ys[i][pose] for i in rows], self.limits[rows])
+        poses = np.concatenate([ys[i] for i in rows]).reshape(len(rows), -1)[:, pose]  # one copy, not one a row
+        out = position_laws(list(self.targets.values()), poses, self.limits[rows])
         us, a, b = self.us, self.v_in, self.wz_in
         for i, (v, wz) in zip(rows, out):
             u = us[i]
@@ -233,6 +239,11 @@ class LinkGroups:
                 if i not in served:
                     yield i, []
 
+    def took(self, members) -> None:
+        """These members heard something outside :meth:`heard` (a lane took their datagram whole:
+        bridge.fleet_lanes)."""
+        self._served.update(members)
+
     def _route(self, msgs: list, members: list[int], systems: dict[int, int]):
         boxes: dict[int, list] = {}
         if self.by_source:  # a stack hears its vehicle's messages
@@ -265,6 +276,9 @@ class FleetStack:
         self.stacks = list(stacks)
         self._groups = LinkGroups([s.channel for s in self.stacks], [s.target for s in self.stacks], by_source=True)
         self._links = [ch.link for ch, members in self._groups.groups if len(members) > 1]  # shared links
+        for ch, members in self._groups.groups:  # a shared link's usual datagram taken whole
+            if len(members) > 1 and FrameLane.fits([self.stacks[i] for i in members]):
+                ch.whole = FrameLane(self.stacks, members, self._groups)
 
     def poll(self, timeout: float = 0.0, spin: float = 0.0) -> bool:
         """False once every vehicle has ended the run (``timeout`` and ``spin`` as Channel.recv's, on the

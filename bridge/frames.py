@@ -299,17 +299,51 @@ def scanned(data: bytes) -> list:
     """The whole unsigned MAVLink 2 frames of known messages with the right CRC that ``data`` (a datagram of
     coalesced frames) starts with, up to the first that is not one: [start, end, message id] each, found
     and checked by one compiled pass over the bytes (:func:`_scan`); read each with :func:`read`."""
-    bounds = np.empty((len(data) // 12, 4), np.int64)
-    return bounds[:_scan(np.frombuffer(data, np.uint8), _EXTRA, _NO_SKIP, bounds)[0], :3].tolist()
+    return scan(data, _NO_SKIP)[0][:, :3].tolist()
 
 
 def scanned_kept(data: bytes, skip: np.ndarray) -> tuple[list, int, int]:
     """:func:`scanned` of a reader that logs nothing (no tlog): (the frames whose id ``skip``, a table over
     message ids, does not mark, each [start, end, message id, its ordinal among all the frames], the number
     of all, the byte they end at). The frames skipped cost one compiled pass only."""
+    kept, count, end = scan(data, skip)
+    return kept.tolist(), count, end
+
+
+def scan(data: bytes, skip: np.ndarray = None) -> tuple[np.ndarray, int, int]:
+    """:func:`scanned_kept` as an array: (the kept frames' rows [start, end, message id, ordinal], the number
+    of all the frames, the byte they end at); ``skip`` None: every frame kept."""
     bounds = np.empty((len(data) // 12, 4), np.int64)
-    kept, count, end = _scan(np.frombuffer(data, np.uint8), _EXTRA, skip, bounds)
-    return bounds[:kept].tolist(), count, end
+    kept, count, end = _scan(np.frombuffer(data, np.uint8), _EXTRA, _NO_SKIP if skip is None else skip, bounds)
+    return bounds[:kept], count, end
+
+
+def payloads(data: bytes, bounds: np.ndarray, cls) -> np.ndarray:
+    """The payloads of the frames of message class ``cls`` at ``bounds`` (rows [start, end, ...] of ``data``,
+    :func:`scan`'s) as one row each of its wire dtype (:func:`wire_dtype`), a truncated payload read with the
+    zeros MAVLink 2 dropped (as :class:`Lean` reads it): a batch of frames read as columns, no view each."""
+    dtype = _wire(cls)
+    cols = np.arange(dtype.itemsize)
+    buf = np.frombuffer(data, np.uint8)
+    at = np.minimum(bounds[:, :1] + 10 + cols, len(buf) - 1)
+    inside = cols < (bounds[:, 1:2] - bounds[:, :1] - 12)
+    return np.where(inside, buf[at], 0).astype(np.uint8).view(dtype).ravel()
+
+
+def senders(data: bytes, bounds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(system ids, component ids) of the frames at ``bounds`` (:func:`scan`'s rows) of ``data``."""
+    buf = np.frombuffer(data, np.uint8)
+    return buf[bounds[:, 0] + 5], buf[bounds[:, 0] + 6]
+
+
+_WIRE: dict = {}
+
+
+def _wire(cls) -> np.dtype:
+    dtype = _WIRE.get(cls)
+    if dtype is None:
+        dtype = _WIRE[cls] = wire_dtype(cls)
+    return dtype
 
 
 def skip_table(ids) -> np.ndarray:

@@ -471,20 +471,33 @@ class Stack:
         yet with nothing else pending, and usable: the frame answered as :meth:`_collect` answers it once
         whole. True; anything else is left to :meth:`handle`: False."""
         if att.__class__ is not Lean or lpn.__class__ is not Lean or att.plan.msg_id != _ATTITUDE_ID \
-                or lpn.plan.msg_id != _LPN_ID or self._pending:
+                or lpn.plan.msg_id != _LPN_ID:
             return False
         a, p = att.values, lpn.values
         stamp, yaw, x, y, z = a[_ATT_STAMP], a[_ATT_YAW], p[_LPN_X], p[_LPN_X + 1], p[_LPN_X + 2]
         target, component = self.target, self.vspec.component
         if (p[_LPN_STAMP] != stamp or att.src_system != target or lpn.src_system != target
-                or att.src_component != component or lpn.src_component != component or stamp in self.answered):
+                or att.src_component != component or lpn.src_component != component or not self.open_for(stamp)):
             return False
         if not (math.isfinite(yaw) and math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
             return False
+        self._take_frame(stamp, yaw, x, y, z)
+        return True
+
+    def open_for(self, stamp: int) -> bool:
+        """A lockstep uav frame of ``stamp`` is :meth:`_frame_read`'s to take: nothing pending, not answered."""
+        return not self._pending and stamp not in self.answered
+
+    def took_frame(self, stamp: int, yaw: float, x: float, y: float, z: float) -> None:
+        """:meth:`take` of the two messages :meth:`_frame_read` takes, its checks made (by a fleet's lane, over
+        many stacks at once: bridge.fleet_lanes): the frame of ``stamp``, yaw, position (x, y, z)."""
+        self._take_frame(stamp, yaw, x, y, z)
+        self._tick(self.clock())
+
+    def _take_frame(self, stamp: int, yaw: float, x: float, y: float, z: float) -> None:
         self.altitude = -z
         self.position = (x, y, yaw)
         self._answer(stamp, self.position)
-        return True
 
     def _usable(self, component: int, values) -> bool:
         """Telemetry from the vehicle's own component with finite values; anything else is counted and

@@ -295,6 +295,19 @@ class Vehicle:
             self.handle(m)
             if self.done:
                 return False
+        return self._timers(now)
+
+    def took_position(self, now: float, px: float, py: float, pz: float) -> None:
+        """:meth:`take` of the one message :meth:`_position_setpoint` takes, at ``now``, its checks made (by a
+        fleet's lane, over many vehicles at once: bridge.fleet_lanes): position (px, py, pz)."""
+        self._last_rx_wall = now
+        self._heard = True
+        self._take_position(px, py, pz)
+        self._timers(now)
+
+    def _timers(self, now: float) -> bool:
+        """:meth:`take`'s closing part: in lockstep the frame sent again when unanswered (and a silent stack
+        an error), in real time the step when due; False once done."""
         if self.lockstep:
             if now - self._frame_sent_wall > self.spec.resend_timeout:
                 if self._heard and now - self._last_step_wall > self.spec.peer_timeout and self._last_stale is not None:
@@ -638,16 +651,25 @@ class Vehicle:
             return False
         stamp, px, py, pz, _, _, _, _, _, _, _, _, mask, ts, tc, frame = m.values
         if (mask != _POSITION_ONLY or frame != 1 or ts != self._system or (tc != self._component and tc != 0)
-                or self._taking_off or self.failsafes.deaf or stamp != self._expected_stamp()):
+                or stamp != self._expected_stamp() or not self.steady):
             return False
         if not (abs(px) <= LIMIT and abs(py) <= LIMIT and abs(pz) <= LIMIT):  # NaN and inf too: refused there
             return False
+        self._take_position(px, py, pz)
+        return True
+
+    @property
+    def steady(self) -> bool:
+        """Nothing going on that a setpoint's handling must see (no takeoff, no lost link): the lane's."""
+        return not (self._taking_off or self.failsafes.deaf)
+
+    def _take_position(self, px: float, py: float, pz: float) -> None:
+        """The setpoint :meth:`_position_setpoint` checked, taken (its state part)."""
         self._last_stale = None
         self.stats.commands += 1
         self._moving = True
         self.failsafes.link_back()
         self._fly(Setpoint(position=(px, py), z=pz))
-        return True
 
     def _on_set_position_target_local_ned(self, m) -> None:
         values = fields(m)  # wire order (a lockstep vehicle reads its setpoints as frames.Lean views)

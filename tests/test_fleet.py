@@ -77,31 +77,37 @@ def test_a_fleet_run_is_the_same_bit_for_bit_again_and_over_any_transport(tmp_pa
 @pytest.mark.parametrize("flavour, link", [("px4", "shared"), ("ardupilot", "per_vehicle")])
 def test_the_steady_steps_fast_lanes_fly_the_run_the_general_handling_flies(tmp_path, monkeypatch, flavour, link):
     """A flying vehicle's one setpoint a step (Vehicle._position_setpoint) and its stack's two telemetry
-    messages (Stack._frame_read) are taken by lanes of their own, and a poll's position targets' inputs set
-    at once (FleetLaws): with the lanes closed (everything through ``handle``) and each vehicle applying its
-    own inputs, the run is the same, bit for bit, and the same commands were counted; the lanes took most
-    steps (ArduCopter's takeoff and climb, and the frames a heartbeat joined, went the general way)."""
+    messages (Stack._frame_read) are taken by lanes of their own; on a shared link a datagram of them is
+    taken whole (bridge.fleet_lanes: read as columns, checked at once); and a poll's position targets'
+    inputs are set at once (FleetLaws). With every lane closed (everything through ``handle``) and each
+    vehicle applying its own inputs, the run is the same, bit for bit, and the same commands were counted;
+    the lanes took most steps (ArduCopter's takeoff and climb, and the frames a heartbeat joined, went the
+    general way), on a shared link the datagram lanes."""
     from bridge.fleet import FleetLaws
+    from bridge.fleet_lanes import FrameLane, SetpointLane
     from bridge.stack import Stack
     from bridge.vehicle import Vehicle
 
     text = FLEET.replace('flavour = "px4"', f'flavour = "{flavour}"').replace("separation_radius = ", f'link = "{link}"\nseparation_radius = ')
-    taken = {"setpoint": 0, "frame": 0}
-    lanes = Vehicle._position_setpoint, Stack._frame_read
+    taken = {"setpoint": 0, "frame": 0, "setpoints whole": 0, "frames whole": 0}
 
-    def counted(lane, key):
+    def counted(cls, name, key):
+        method = getattr(cls, name)
+
         def wrapped(*a):
-            ok = lane(*a)
-            taken[key] += ok
-            return ok
-        return wrapped
+            taken[key] += 1
+            return method(*a)
+        monkeypatch.setattr(cls, name, wrapped)
 
-    monkeypatch.setattr(Vehicle, "_position_setpoint", counted(lanes[0], "setpoint"))
-    monkeypatch.setattr(Stack, "_frame_read", counted(lanes[1], "frame"))
+    counted(Vehicle, "_take_position", "setpoint")  # by either lane
+    counted(Stack, "_take_frame", "frame")
+    counted(Vehicle, "took_position", "setpoints whole")  # by the datagram lane
+    counted(Stack, "took_frame", "frames whole")
     fast = execute(_fleet(tmp_path, text), tmp_path / "fast").summary
     monkeypatch.setattr(Vehicle, "_position_setpoint", lambda self, m: False)
     monkeypatch.setattr(Stack, "_frame_read", lambda self, a, b: False)
-    monkeypatch.setattr(FleetLaws, "fits", staticmethod(lambda vehicles: False))  # each vehicle's own inputs
+    for closed in (FleetLaws, SetpointLane, FrameLane):  # each vehicle's own inputs, each datagram read as messages
+        monkeypatch.setattr(closed, "fits", staticmethod(lambda members: False))
     general = execute(_fleet(tmp_path, text), tmp_path / "general").summary
     assert fast["status"] == general["status"] == "ok", (fast.get("error"), general.get("error"))
     assert (tmp_path / "fast" / "results.csv").read_bytes() == (tmp_path / "general" / "results.csv").read_bytes()
@@ -119,6 +125,8 @@ def test_the_steady_steps_fast_lanes_fly_the_run_the_general_handling_flies(tmp_
     assert positions("fast") == positions("general")
     steps = 3 * fast["mavlink"]["vehicles"][0]["steps"]
     assert steps * 0.6 < taken["setpoint"] <= steps and steps * 0.6 < taken["frame"] <= steps, (taken, steps)
+    whole = (taken["setpoints whole"], taken["frames whole"])
+    assert all(steps * 0.6 < n for n in whole) if link == "shared" else whole == (0, 0), (taken, steps)
 
 
 def test_vehicles_that_cross_are_an_encounter_and_fail_the_separation(tmp_path):
