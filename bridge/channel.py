@@ -131,7 +131,7 @@ class Channel:
         self._sig_reason: str | None = None
         self._signing = signing_key is not None  # signed frames: pymavlink's own pack and decode
         self.skipped: frozenset[int] = frozenset()  # message ids checked and counted but not decoded (skip())
-        self._skip_table = None  # the same, as frames.scanned_kept takes it
+        self._skip_table = None  # the same, as frames.scan takes it
         self.leaned: frozenset[int] = frozenset()  # message ids read as frames.Lean views (lean())
         # a reader of whole datagrams: whole(data, frames) -> bool, given a datagram that is whole good frames
         # and those of them not skipped (frames.scan's rows); True: it took them (counted and logged here as
@@ -429,7 +429,7 @@ class Channel:
 
     def _kept(self, data: bytes, out: list, whole=None) -> int:
         """:meth:`_parse`'s compiled pass for a channel that skips some messages and logs nothing: the frames
-        not skipped read in place into ``out`` (:func:`bridge.frames.scanned_kept`, :func:`bridge.frames.read_at`),
+        not skipped read in place into ``out`` (:func:`bridge.frames.scan`, :func:`bridge.frames.read_at`),
         every good frame counted; where the whole good frames end (the frame-by-frame path goes on from
         there), or -1 after a frame that could not be read (counted as malformed, the rest dropped) and
         when :attr:`whole` took the datagram."""

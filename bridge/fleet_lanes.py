@@ -160,11 +160,11 @@ def _setpoint_rows(buf, found, by_system, component, stamp, limit, rows):  # pra
         return -1
     for r in range(k):
         a, length = found[r, 0], found[r, 1] - found[r, 0] - 12
-        if found[r, 2] != 84:
+        if found[r, 2] != _SETPOINT_ID:
             return -1
         ts, tc = _u(buf, a, length, 50, 1), _u(buf, a, length, 51, 1)
         who = by_system[ts]
-        if (who < 0 or seen[ts] or (tc != component and tc != 0) or _u(buf, a, length, 48, 2) != 0x0DF8
+        if (who < 0 or seen[ts] or (tc != component and tc != 0) or _u(buf, a, length, 48, 2) != _POSITION_ONLY
                 or _u(buf, a, length, 52, 1) != 1 or _u(buf, a, length, 0, 4) != stamp):
             return -1
         x, y, z = _f(buf, a, length, 4, word), _f(buf, a, length, 8, word), _f(buf, a, length, 12, word)
@@ -189,7 +189,7 @@ def _frame_rows(buf, found, by_system, component, rows):  # pragma: no cover - c
     for r in range(k // 2):
         a, p = found[2 * r, 0], found[2 * r + 1, 0]
         la, lp = found[2 * r, 1] - a - 12, found[2 * r + 1, 1] - p - 12
-        if found[2 * r, 2] != 30 or found[2 * r + 1, 2] != 32:
+        if found[2 * r, 2] != _ATTITUDE_ID or found[2 * r + 1, 2] != _LPN_ID:
             return -1
         system = buf[a + 5]
         who = by_system[system]

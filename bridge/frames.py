@@ -302,59 +302,24 @@ def scanned(data: bytes) -> list:
     return scan(data, _NO_SKIP)[0][:, :3].tolist()
 
 
-def scanned_kept(data: bytes, skip: np.ndarray) -> tuple[list, int, int]:
-    """:func:`scanned` of a reader that logs nothing (no tlog): (the frames whose id ``skip``, a table over
-    message ids, does not mark, each [start, end, message id, its ordinal among all the frames], the number
-    of all, the byte they end at). The frames skipped cost one compiled pass only."""
-    kept, count, end = scan(data, skip)
-    return kept.tolist(), count, end
-
-
 def scan(data: bytes, skip: np.ndarray = None) -> tuple[np.ndarray, int, int]:
-    """:func:`scanned_kept` as an array: (the kept frames' rows [start, end, message id, ordinal], the number
-    of all the frames, the byte they end at); ``skip`` None: every frame kept."""
+    """:func:`scanned` as an array, for a reader that skips some messages (``skip``, :func:`skip_table`; None:
+    none): (the rows [start, end, message id, its ordinal among all the frames] of the frames not skipped, the
+    number of all, the byte they end at). The frames skipped cost one compiled pass only."""
     bounds = np.empty((len(data) // 12, 4), np.int64)
     kept, count, end = _scan(np.frombuffer(data, np.uint8), _EXTRA, _NO_SKIP if skip is None else skip, bounds)
     return bounds[:kept], count, end
 
 
-def payloads(data: bytes, bounds: np.ndarray, cls) -> np.ndarray:
-    """The payloads of the frames of message class ``cls`` at ``bounds`` (rows [start, end, ...] of ``data``,
-    :func:`scan`'s) as one row each of its wire dtype (:func:`wire_dtype`), a truncated payload read with the
-    zeros MAVLink 2 dropped (as :class:`Lean` reads it): a batch of frames read as columns, no view each."""
-    dtype = _wire(cls)
-    cols = np.arange(dtype.itemsize)
-    buf = np.frombuffer(data, np.uint8)
-    at = np.minimum(bounds[:, :1] + 10 + cols, len(buf) - 1)
-    inside = cols < (bounds[:, 1:2] - bounds[:, :1] - 12)
-    return np.where(inside, buf[at], 0).astype(np.uint8).view(dtype).ravel()
-
-
-def senders(data: bytes, bounds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(system ids, component ids) of the frames at ``bounds`` (:func:`scan`'s rows) of ``data``."""
-    buf = np.frombuffer(data, np.uint8)
-    return buf[bounds[:, 0] + 5], buf[bounds[:, 0] + 6]
-
-
-_WIRE: dict = {}
-
-
-def _wire(cls) -> np.dtype:
-    dtype = _WIRE.get(cls)
-    if dtype is None:
-        dtype = _WIRE[cls] = wire_dtype(cls)
-    return dtype
-
-
 def skip_table(ids) -> np.ndarray:
-    """The table :func:`scanned_kept` takes: True at each of message ids ``ids``."""
+    """The table :func:`scan` takes: True at each of message ids ``ids``."""
     table = np.zeros(len(_EXTRA), np.bool_)
     table[[i for i in ids if 0 <= i < len(table)]] = True
     return table
 
 
 def read_at(data: bytes, start: int, end: int, msg_id: int, view: bool):
-    """:func:`read` of the frame at ``data[start:end]`` (one :func:`scanned_kept` found); a view is read in
+    """:func:`read` of the frame at ``data[start:end]`` (one :func:`scan` found); a view is read in
     place, without copying the frame out."""
     plan = _plan_by_id(msg_id)
     if view:
@@ -376,7 +341,7 @@ def warm() -> None:
     as it starts, and a real-time one never waits for the compiler in the middle of a run."""
     global _warm
     if not _warm:
-        scanned(bytes(12))  # scanned_kept's pass too: one compiled function
+        scanned(bytes(12))  # scan's pass: one compiled function
         _warm = True
 
 

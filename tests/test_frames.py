@@ -298,7 +298,7 @@ def test_scanned_finds_and_checks_the_frames_a_datagram_starts_with(seed):
 
 @pytest.mark.parametrize("seed", range(2))
 def test_a_channel_that_skips_and_logs_nothing_reads_what_the_logging_one_reads(tmp_path, seed):
-    """Channel._kept (frames.scanned_kept, frames.read_at: a channel with skipped ids and no tlog, as a fleet's
+    """Channel._kept (frames.scan, frames.read_at: a channel with skipped ids and no tlog, as a fleet's
     stacks) against the path that logs every frame: over datagrams of every message class, whole and truncated
     payloads, the same views and messages and the same counts; a bad frame inside a datagram stops the compiled
     pass where the logging path stops, and what follows it is read frame by frame the same."""
