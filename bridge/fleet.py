@@ -99,11 +99,11 @@ class Fleet:
                     v.after_step()
             else:  # a block of vehicles at a time (their stacks start on it while the next is made): each
                 logs: dict[int, tuple] = {}  # vehicle's state, its heartbeats, then the block's frames packed at once
-                n = len(self.vehicles)
+                n, t = len(self.vehicles), self.session.t_ns  # lockstep: each vehicle's heartbeat due on the session's time
                 for lo in range(0, n, BLOCK):
                     for v in self.vehicles[lo:lo + BLOCK]:
                         v.settle()
-                        if not v.done:
+                        if not v.done and t >= v._next_heartbeat_ns:
                             v.heartbeat()
                     for v, framed in self._frames.frames(lo, min(n, lo + BLOCK)):
                         v.publish_frame(framed, record=False)
