@@ -24,10 +24,10 @@ import numpy as np
 
 from .channel import MAV
 from .position_loop import LIMIT
+from .stack import POSITION_MASK
 
 _SETPOINT_ID = MAV.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED
 _ATTITUDE_ID, _LPN_ID = MAV.MAVLINK_MSG_ID_ATTITUDE, MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED
-_POSITION_ONLY = 0x0DF8  # type_mask: x, y, z used (bridge.vehicle's)
 # payload offsets (wire order; frames.wire_dtype): SET_POSITION_TARGET_LOCAL_NED's time_boot_ms 0, x y z 4 8 12,
 # type_mask 48, target_system 50, target_component 51, coordinate_frame 52; ATTITUDE's yaw 12; LOCAL_POSITION_NED's
 # x y z 4 8 12; both stamps 0
@@ -81,15 +81,15 @@ class SetpointLane:
         if n <= 0:
             return False
         rows = self.rows[:n].tolist()
+        who = [int(r[0]) for r in rows]
         arrived = fleet._arrived
-        taking = [vs[int(r[0])] for r in rows]
+        taking = [vs[i] for i in who]
         if not all(not v.done and v.steady and id(v) not in arrived for v in taking):
             return False
         now = taking[0].clock()
         for v, (_, px, py, pz) in zip(taking, rows):
             v.took_position(now, px, py, pz)
-        members = self.members
-        self.groups.took(members[int(r[0])] for r in rows)
+        self.groups.took(self.members[i] for i in who)
         return True
 
 
@@ -119,14 +119,13 @@ class FrameLane:
         if n <= 0:
             return False
         rows = self.rows[:n].tolist()
-        stacks = self.stacks
-        taking = [stacks[int(r[0])] for r in rows]
+        who = [int(r[0]) for r in rows]
+        taking = [self.stacks[i] for i in who]
         if not all(not s.done and s.open_for(int(r[1])) for s, r in zip(taking, rows)):
             return False
         for s, (_, stamp, yaw, x, y, z) in zip(taking, rows):
             s.took_frame(int(stamp), yaw, x, y, z)
-        members = self.members
-        self.groups.took(members[int(r[0])] for r in rows)
+        self.groups.took(self.members[i] for i in who)
         return True
 
 
@@ -164,7 +163,7 @@ def _setpoint_rows(buf, found, by_system, component, stamp, limit, rows):  # pra
             return -1
         ts, tc = _u(buf, a, length, 50, 1), _u(buf, a, length, 51, 1)
         who = by_system[ts]
-        if (who < 0 or seen[ts] or (tc != component and tc != 0) or _u(buf, a, length, 48, 2) != _POSITION_ONLY
+        if (who < 0 or seen[ts] or (tc != component and tc != 0) or _u(buf, a, length, 48, 2) != POSITION_MASK
                 or _u(buf, a, length, 52, 1) != 1 or _u(buf, a, length, 0, 4) != stamp):
             return -1
         x, y, z = _f(buf, a, length, 4, word), _f(buf, a, length, 8, word), _f(buf, a, length, 12, word)

@@ -299,7 +299,7 @@ def scanned(data: bytes) -> list:
     """The whole unsigned MAVLink 2 frames of known messages with the right CRC that ``data`` (a datagram of
     coalesced frames) starts with, up to the first that is not one: [start, end, message id] each, found
     and checked by one compiled pass over the bytes (:func:`_scan`); read each with :func:`read`."""
-    return scan(data, _NO_SKIP)[0][:, :3].tolist()
+    return scan(data)[0][:, :3].tolist()
 
 
 def scan(data: bytes, skip: np.ndarray = None) -> tuple[np.ndarray, int, int]:

@@ -17,7 +17,7 @@ from bridge.position_loop import LIMIT
 SYSTEMS = [3, 7, 12, 250]  # a link's vehicles, member i is system SYSTEMS[i]
 
 
-def _frame(msg, system: int, component: int = 1, seq: int = 0) -> bytes:
+def _frame(msg, system: int, component: int = 1) -> bytes:
     return msg.pack(mavlink.MAVLink(None, system, component))
 
 
