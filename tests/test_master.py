@@ -4,6 +4,8 @@ agreement with fmpy.simulate_fmu, model exchange, recording to CSV."""
 from __future__ import annotations
 
 import math
+import os
+import zipfile
 
 import fmpy
 import numpy as np
@@ -128,6 +130,58 @@ def test_plant_interface_choice(fmu):
     assert Plant(fmu("uav")).interface == "cs"
     assert Plant(fmu("uav"), interface="me").interface == "me"
     assert Plant(fmu("uav", ("me",))).interface == "me"
+
+
+def test_instances_of_one_fmu_share_its_unpacked_files_unless_it_forbids(fmu, tmp_path):
+    """Plants of one FMU load it from one unpacked directory (one loaded library), kept until the last of them
+    closes, and they step as each alone steps (its own state and seed); an FMU that can be instantiated only
+    once per process gets a directory of its own per instance."""
+    from tests.conftest import rezip
+
+    def plant(path, seed):
+        p = Plant(path)
+        p.bind(["v_cmd", "wz_cmd"], ["px_meas", "py", "psi_meas"])
+        p.reset(0.0, {"seed": seed})
+        return p
+
+    def stepped(p, n=20):
+        out = []
+        for k in range(n):
+            p.u[:] = (1.0, 0.3)
+            p.step(k * 0.05, 0.05)
+            out.append(p.y.copy())
+        return out
+
+    first = [plant(fmu("uav"), seed) for seed in (1, 2)]
+    alone = [stepped(p) for p in first]
+    a, b = plant(fmu("uav"), 1), plant(fmu("uav"), 2)
+    assert a._unzipdir == b._unzipdir == first[0]._unzipdir
+    together = ([], [])
+    for k in range(20):  # interleaved
+        for p, out in zip((a, b), together):
+            p.u[:] = (1.0, 0.3)
+            p.step(k * 0.05, 0.05)
+            out.append(p.y.copy())
+    assert np.array_equal(together[0], alone[0]) and np.array_equal(together[1], alone[1])
+    assert not np.array_equal(alone[0], alone[1])  # the seeds differ
+    shared = a._unzipdir
+    for p in first + [a]:
+        p.close()
+    assert os.path.isdir(shared)  # b still uses it
+    b.close()
+    assert not os.path.exists(shared)
+
+    xml = zipfile.ZipFile(fmu("uav")).read("modelDescription.xml").replace(
+        b'<CoSimulation modelIdentifier="uav"', b'<CoSimulation modelIdentifier="uav" canBeInstantiatedOnlyOncePerProcess="true"')
+    once = rezip(fmu("uav"), tmp_path / "once.fmu", replace={"modelDescription.xml": xml})
+    c, d = plant(once, 1), plant(once, 1)
+    assert c._unzipdir != d._unzipdir
+    assert np.array_equal(stepped(c), stepped(d))
+    dirs = [c._unzipdir, d._unzipdir]
+    c.close()
+    assert not os.path.exists(dirs[0]) and os.path.isdir(dirs[1])
+    d.close()
+    assert not os.path.exists(dirs[1])
 
 
 def test_master_rejects_bad_timing(fmu):
