@@ -80,6 +80,12 @@ class Tlog:
             stamp = struct.pack(">Q", int(time.time() * 1e6))
             self._f.write(stamp + stamp.join(frames))  # each frame after its stamp
 
+    def write_records(self, records: bytes) -> None:
+        """Records already laid out as the .tlog's (each frame after its stamp: bridge.frames.pack_many's), in
+        one write."""
+        if self._f is not None and records:
+            self._f.write(records)
+
     def flush(self) -> None:
         if self._f is not None:
             self._f.flush()
@@ -217,9 +223,12 @@ class Channel:
         self.send_frames(out)
         return out
 
-    def again(self, sent: list) -> None:
-        """Send again what was sent: frames as they were; messages (what a signed channel keeps, since a
-        signature's timestamp must be newer than the last one its receiver accepted) encoded anew."""
+    def again(self, sent: list | bytes) -> None:
+        """Send again what was sent: frames as they were (a list, or unsigned frames end to end in one bytes:
+        a fleet's, bridge.fleet_frames); messages (what a signed channel keeps, since a signature's timestamp
+        must be newer than the last one its receiver accepted) encoded anew."""
+        if isinstance(sent, bytes):
+            sent = [sent[a:b] for a, b, _ in frames.scanned(sent)]
         self.send_frames([f if isinstance(f, (bytes, bytearray)) else self._frame(f) for f in sent])
 
     def send_many(self, msgs) -> list[bytes]:
@@ -230,11 +239,9 @@ class Channel:
         self.send_frames(frames)
         return frames
 
-    def send_frames(self, frames: list[bytes], record: bool = True) -> None:
-        """Send frames already encoded for this channel (:meth:`send_many`'s, or a fleet's batch,
-        ``bridge.fleet_frames``) as :meth:`send_many` sends them: in one write (one datagram when they fit
-        in one, else as few as fit). ``record=False``: counted, and the tlog left to the caller (a fleet
-        writes every vehicle's at once: :meth:`Tlog.write_many`)."""
+    def send_frames(self, frames: list[bytes]) -> None:
+        """Send frames already encoded for this channel (:meth:`send_many`'s) as :meth:`send_many` sends
+        them: in one write (one datagram when they fit in one, else as few as fit)."""
         link = self.link
         if len(frames) == 1:
             link.send(frames[0])
@@ -250,10 +257,7 @@ class Channel:
             finally:
                 if held:
                     link.release()
-        if record:
-            self._sent(frames)
-        else:
-            self.stats.sent += len(frames)
+        self._sent(frames)
 
     def _frame(self, msg) -> bytes:
         mav = self.mav

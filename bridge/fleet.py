@@ -98,20 +98,14 @@ class Fleet:
                 for v in self.vehicles:
                     v.after_step()
             else:  # a block of vehicles at a time (their stacks start on it while the next is made): each
-                logs: dict[int, tuple] = {}  # vehicle's state, its heartbeats, then the block's frames packed at once
-                n, t = len(self.vehicles), self.session.t_ns  # lockstep: each vehicle's heartbeat due on the session's time
-                for lo in range(0, n, BLOCK):
-                    for v in self.vehicles[lo:lo + BLOCK]:
+                n, t = len(self.vehicles), self.session.t_ns  # vehicle's state, its heartbeats, then the block's
+                for lo in range(0, n, BLOCK):  # frames packed and sent at once (heartbeats due on the session's time)
+                    hi = min(n, lo + BLOCK)
+                    for v in self.vehicles[lo:hi]:
                         v.settle()
                         if not v.done and t >= v._next_heartbeat_ns:
                             v.heartbeat()
-                    for v, framed in self._frames.frames(lo, min(n, lo + BLOCK)):
-                        v.publish_frame(framed, record=False)
-                        tlog = v.channel.tlog
-                        if tlog is not None:  # the vehicles' tlogs (one, shared, as a rule): one write each
-                            logs.setdefault(id(tlog), (tlog, []))[1].extend(framed)
-                for tlog, framed in logs.values():
-                    tlog.write_many(framed)
+                    self._frames.publish(lo, hi, now)
         self.done = self.session.done
 
     def poll(self, timeout: float = 0.0, spin: float = 0.0) -> bool:

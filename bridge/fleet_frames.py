@@ -3,22 +3,25 @@
 The batched twin of :meth:`bridge.vehicle.Vehicle.frame` (uav profile, lockstep, unsigned): the same
 messages with the same fields (ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, GLOBAL_POSITION_INT,
 GPS_RAW_INT, and ArduPilot's EKF_STATUS_REPORT), each vehicle's values read from its plant's outputs and
-its own state (altitude, GPS fault, readiness), computed over the fleet as numpy columns and packed by
-:class:`bridge.frames.Packer`, one numpy pass and one compiled CRC loop per message class: no message
-object per vehicle (the outputs of a block of plants read in one copy). Each vehicle's frames carry its
-own system id and its channel's next sequence numbers, so what goes out is what the vehicle's own channel
-would have framed (the frames parse with pymavlink into the values ``frame`` computes;
-tests/test_fleet_frames.py). Used by :class:`bridge.fleet.Fleet` when every vehicle qualifies (:func:`batched`).
+its own state (altitude, GPS fault, readiness), computed over a block of vehicles as numpy columns and
+packed by :func:`bridge.frames.pack_many` in one compiled pass, end to end, vehicle by vehicle: no message
+object, no frame object per vehicle (the outputs of a block of plants read in one copy). Each vehicle's frames
+carry its own system id and its channel's next sequence numbers, so what goes out is what the vehicle's own
+channel would have framed (the frames parse with pymavlink into the values ``frame`` computes;
+tests/test_fleet_frames.py). :meth:`FleetFrames.publish` sends each vehicle's frames as one slice of that
+buffer (what it keeps to send again), and writes the tlog's records the same pass laid out, in one write.
+Used by :class:`bridge.fleet.Fleet` when every vehicle qualifies (:func:`batched`).
 """
 
 from __future__ import annotations
 
+import time
 from typing import Sequence
 
 import numpy as np
 
 from .channel import MAV
-from .frames import Packer
+from .frames import Packed, Packer, pack_many
 
 EARTH_RADIUS = 6378137.0  # m, WGS-84 equatorial: the flat-earth offset around home of Vehicle.frame
 _ROLES = ("x_meas", "y_meas", "psi_meas", "vx", "vy", "wz")
@@ -33,12 +36,13 @@ def _packer(cls) -> Packer:
 
 
 def batched(vehicles: Sequence) -> bool:
-    """Whether :class:`FleetFrames` frames these vehicles: uav profile, lockstep, unsigned channels, and
-    one plant layout (the same outputs at the same indices)."""
+    """Whether :class:`FleetFrames` frames these vehicles: uav profile, lockstep, unsigned channels, one tlog
+    (or none), and one plant layout (the same outputs at the same indices)."""
     if not vehicles:
         return False
     first = vehicles[0]
-    if not all(v.profile == "uav" and v.lockstep and not v.channel.signed for v in vehicles):
+    if not all(v.profile == "uav" and v.lockstep and not v.channel.signed and v.channel.tlog is first.channel.tlog
+               for v in vehicles):
         return False
     return all(v.plant.outputs == first.plant.outputs and v.roles == first.roles for v in vehicles)
 
@@ -54,6 +58,8 @@ class FleetFrames:
         self.lat0, self.lon0, self.alt0 = home[:, 0], home[:, 1], home[:, 2]
         self.lon_scale = EARTH_RADIUS * np.cos(np.radians(self.lat0))
         self.mavs = [v.channel.mav for v in self.vehicles]  # each vehicle's sequence numbers
+        self.links = [v.channel.link for v in self.vehicles]
+        self.tlog = first.channel.tlog  # the fleet's one tlog (batched)
         self.ys = [v.plant.y for v in self.vehicles]  # each plant's outputs (bound for the session, updated in place)
         self.failsafes = [v.failsafes for v in self.vehicles]
         self.system = np.array([v.mav.srcSystem for v in self.vehicles], dtype=np.uint8)
@@ -61,16 +67,16 @@ class FleetFrames:
         self.ardupilot = np.array([v.flavour == "ardupilot" for v in self.vehicles])
         self.ready_after = np.array([v.spec.ready_after for v in self.vehicles], dtype=float)
         warm = _packer(MAV.MAVLink_heartbeat_message)
-        warm.pack(warm.rows(1), 0, 1, 1)  # the CRC loop compiled (or loaded from numba's cache) now, not in a step
+        warm.pack(warm.rows(1), 0, 1, 1)  # the packing pass compiled (or loaded from numba's cache) now, not in a step
         self.classes = [MAV.MAVLink_attitude_message, MAV.MAVLink_attitude_quaternion_message,
                         MAV.MAVLink_local_position_ned_message, MAV.MAVLink_global_position_int_message,
                         MAV.MAVLink_gps_raw_int_message]
 
-    def frames(self, lo: int = 0, hi: int | None = None) -> list[tuple]:
-        """(vehicle, its frames) for each vehicle (of vehicles ``lo`` to ``hi``, exclusive), the frames in the
-        order :meth:`Vehicle.frame` lists them; each vehicle's channel's sequence number is moved past its
-        frames (the caller sends them: ``Vehicle.publish_frame(frames)``)."""
-        hi = len(self.vehicles) if hi is None else hi
+    def frames(self, lo: int, hi: int, stamp: int | None = None) -> tuple[Packed, list[int]]:
+        """The frames of vehicles ``lo`` to ``hi`` (exclusive) end to end (with ``stamp``, as .tlog records
+        too: :func:`bridge.frames.pack_many`), each vehicle's in the order :meth:`Vehicle.frame` lists them,
+        and how many each has; each vehicle's channel's sequence number is moved past its frames (the caller
+        sends them: :meth:`publish`)."""
         vs = self.vehicles[lo:hi]
         n = len(vs)
         lat0, lon0, alt0, lon_scale = self.lat0[lo:hi], self.lon0[lo:hi], self.alt0[lo:hi], self.lon_scale[lo:hi]
@@ -113,19 +119,31 @@ class FleetFrames:
             gps["satellites_visible"] = np.where(ok, 10, 0)
 
         rows = [att, attq, lpn, gpi, gps]
-        count = len(rows) + ardupilot
-        per_class = [p.pack(r, (seq0 + j) % 256, system, component) for j, (p, r) in enumerate(zip(packers, rows))]
         if ardupilot.any():
             ekf_p = _packer(MAV.MAVLink_ekf_status_report_message)
             ekf = ekf_p.rows(n)
             ekf["flags"] = np.where(us / 1e6 >= ready_after, 0x3FF, 0)
             for f in ("velocity_variance", "pos_horiz_variance", "pos_vert_variance", "compass_variance"):
                 ekf[f] = 0.01
-            ekf_frames = ekf_p.pack(ekf, (seq0 + len(rows)) % 256, system, component)
-            by_vehicle = [list(f) + [e] if a else list(f)
-                          for f, e, a in zip(zip(*per_class), ekf_frames, ardupilot.tolist())]
-        else:
-            by_vehicle = list(zip(*per_class))
+            packers.append(ekf_p)
+            rows.append(ekf)
+        count = len(self.classes) + ardupilot
+        packed = pack_many(packers, rows, count, seq0, system, component, stamp)
         for m, seq in zip(mavs, ((seq0 + count) % 256).tolist()):
             m.seq = seq
-        return list(zip(vs, by_vehicle))
+        return packed, count.tolist()
+
+    def publish(self, lo: int, hi: int, now: float) -> None:
+        """:meth:`Vehicle.publish_frame` of vehicles ``lo`` to ``hi`` (exclusive): their frames of this step
+        (:meth:`frames`) sent, each vehicle's in one write (in a fleet's step its links gather them into as
+        few datagrams as fit: ``links.coalesced``), and written to their tlog in one write."""
+        tlog = self.tlog
+        packed, counts = self.frames(lo, hi, None if tlog is None else int(time.time() * 1e6))
+        blob, start = packed.blob, 0
+        for v, link, end, count in zip(self.vehicles[lo:hi], self.links[lo:hi], packed.ends.tolist(), counts):
+            mine = blob[start:end]
+            link.send(mine)
+            v.framed(mine, count, now)
+            start = end
+        if tlog is not None:
+            tlog.write_records(packed.logged)

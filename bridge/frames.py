@@ -16,10 +16,11 @@ packs a message from the arguments of its ``*_encode`` without making the messag
 :func:`lean` reads a frame as a :class:`Lean` view (its values in wire order, fields by name on demand)
 without making one either; both over every message class, arrays and text included.
 
-:class:`Packer` packs one message class for many senders at once (a fleet's step): the payloads of every
-row in one numpy pass over a structured array laid out as the class's wire format, the trailing zeros
-and the headers found for all rows together, the CRCs in one compiled loop over them (each over its own
-frame's truncated length); its frames are :func:`pack`'s (and so pymavlink's) byte for byte.
+:func:`pack_many` packs several message classes for many senders at once (a fleet's step): each class's
+rows a numpy structured array laid out as its wire format, and one compiled pass over all of them that drops
+each payload's trailing zeros, writes the headers and CRCs, and lays the frames out end to end, sender by
+sender (and as .tlog records too); :class:`Packer` is one class's rows and frames. Their frames are
+:func:`pack`'s (and so pymavlink's) byte for byte.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from __future__ import annotations
 import operator
 import re
 import struct
+from typing import NamedTuple, Sequence
 
 import numba
 import numpy as np
@@ -426,7 +428,8 @@ def wire_dtype(cls) -> np.dtype:
 
 
 class Packer:
-    """Unsigned MAVLink 2 frames of message class ``cls`` for many rows at once (see the module doc)."""
+    """Unsigned MAVLink 2 frames of message class ``cls`` for many rows at once (see the module doc): its rows
+    for :func:`pack_many`, and :meth:`pack` of them alone."""
 
     def __init__(self, cls):
         self.cls, self.dtype = cls, wire_dtype(cls)
@@ -438,28 +441,94 @@ class Packer:
 
     def pack(self, rows: np.ndarray, seq, system, component) -> list[bytes]:
         """Row i as the frame ``pack`` writes for sequence number ``seq[i]``, system ``system[i]`` and
-        component ``component[i]`` (arrays, or one value for every row).
+        component ``component[i]`` (arrays, or one value for every row): :func:`pack_many` of this class
+        alone, each frame one slice of its bytes."""
+        packed = pack_many([self], [rows], 1, seq, system, component)
+        ends = packed.ends.tolist()
+        return [packed.blob[a:b] for a, b in zip([0] + ends[:-1], ends)]
 
-        Every row is laid out in one matrix, header, payload and room for the CRC; the CRCs of all rows are
-        computed into it by one compiled loop (numba), and each frame is one slice of its bytes."""
-        n, size = len(rows), self.size
-        payload = rows.view(np.uint8).reshape(n, size)
-        nonzero = payload != 0
-        length = size - np.argmax(nonzero[:, ::-1], axis=1)  # MAVLink 2 drops trailing zeros, keeps one
-        length[~nonzero.any(axis=1)] = 1
-        width = 12 + size  # header, payload, CRC
-        out = np.zeros((n, width), np.uint8)
-        out[:, 0] = 0xFD
-        out[:, 1] = length
-        out[:, 4] = seq
-        out[:, 5] = system
-        out[:, 6] = component
-        out[:, 7:10] = (self.msg_id & 0xFF, self.msg_id >> 8 & 0xFF, self.msg_id >> 16)
-        out[:, 10:10 + size] = payload
-        ends = length + 10  # each frame's length without its CRC; the bytes from there on are zeros
-        _crc_rows(out, ends, self.extra[0])
-        blob = out.tobytes()
-        return [blob[a:b] for a, b in zip(range(0, n * width, width), (ends + 2 + np.arange(n) * width).tolist())]
+
+class Packed(NamedTuple):
+    """Frames of many senders, end to end, sender by sender (:func:`pack_many`)."""
+
+    blob: bytes  # every sender's frames, the first sender's first
+    ends: np.ndarray  # where each sender's frames end in ``blob`` (the next one's start)
+    logged: bytes | None  # the same frames as .tlog records: each after the 8-byte stamp (``stamp`` given)
+
+
+def pack_many(packers: Sequence[Packer], rows: Sequence[np.ndarray], counts, seq, system, component,
+              stamp: int | None = None) -> Packed:
+    """Each sender's frames of several message classes at once: sender i sends ``rows[c][i]`` of class
+    ``packers[c]`` for each c below ``counts[i]`` (an array, or one count for all), in that order, numbered
+    from sequence number ``seq[i]`` on, as system ``system[i]``, component ``component[i]`` (arrays, or one
+    value for every sender). With ``stamp`` (microseconds), the frames are also laid out as .tlog records
+    under that stamp.
+
+    The payloads are the rows' bytes (each a structured array in the class's wire layout, :func:`wire_dtype`);
+    one compiled pass (:func:`_pack_frames`) drops each payload's trailing zeros (MAVLink 2 keeps one byte),
+    writes the headers and CRCs, and lays the frames out: :func:`pack`'s (and so pymavlink's) byte for byte."""
+    n = len(rows[0])
+    payload = np.concatenate([r.view(np.uint8).reshape(n, p.size) for p, r in zip(packers, rows)], axis=1)
+    offsets = np.cumsum([0] + [p.size for p in packers], dtype=np.int64)
+    ids = np.array([p.msg_id for p in packers], np.int64)
+    extras = np.array([p.extra[0] for p in packers], np.uint8)
+
+    def each(v, dtype):
+        return np.ascontiguousarray(np.broadcast_to(np.asarray(v).astype(dtype, copy=False), n))
+
+    counts = each(counts, np.int64)
+    frames_max = len(packers) * n
+    out = np.empty(frames_max * 12 + payload.size, np.uint8)
+    log = np.empty(frames_max * 20 + payload.size if stamp is not None else 0, np.uint8)
+    ends = np.empty(n, np.int64)
+    stamped = np.frombuffer(_STAMP.pack(stamp if stamp is not None else 0), np.uint8)
+    size, logged = _pack_frames(payload, offsets, ids, extras, counts, each(seq, np.int64), each(system, np.uint8),
+                                each(component, np.uint8), stamped, stamp is not None, out, log, ends)
+    return Packed(out[:size].tobytes(), ends, log[:logged].tobytes() if stamp is not None else None)
+
+
+_STAMP = struct.Struct(">Q")  # a .tlog record's timestamp (channel.Tlog's)
+
+
+@numba.njit(cache=True, nogil=True)
+def _pack_frames(payload, offsets, ids, extras, counts, seq, system, component, stamp, stamped, out, log,
+                 ends):  # pragma: no cover - compiled
+    """:func:`pack_many`'s pass: sender i's frames (classes 0 to counts[i] - 1, payload row i at offsets[c] to
+    offsets[c + 1]) written end to end into ``out``, where they end into ``ends[i]``; each frame also after
+    the 8 ``stamp`` bytes into ``log`` when ``stamped``. (Bytes written to out, to log.)"""
+    p, q = 0, 0
+    for i in range(payload.shape[0]):
+        for c in range(counts[i]):
+            a = offsets[c]
+            length = offsets[c + 1] - a
+            while length > 1 and payload[i, a + length - 1] == 0:
+                length -= 1
+            msg_id = ids[c]
+            out[p] = 0xFD
+            out[p + 1] = length
+            out[p + 2] = 0
+            out[p + 3] = 0
+            out[p + 4] = (seq[i] + c) & 0xFF
+            out[p + 5] = system[i]
+            out[p + 6] = component[i]
+            out[p + 7] = msg_id & 0xFF
+            out[p + 8] = (msg_id >> 8) & 0xFF
+            out[p + 9] = (msg_id >> 16) & 0xFF
+            out[p + 10:p + 10 + length] = payload[i, a:a + length]
+            crc = 0xFFFF
+            for j in range(p + 1, p + 10 + length):
+                crc = _crc_step(crc, out[j])
+            crc = _crc_step(crc, extras[c])
+            end = p + 10 + length
+            out[end] = crc & 0xFF
+            out[end + 1] = crc >> 8
+            if stamped:
+                log[q:q + 8] = stamp
+                log[q + 8:q + 10 + end - p] = out[p:end + 2]
+                q += 10 + end - p
+            p = end + 2
+        ends[i] = p
+    return p, q
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -468,19 +537,6 @@ def _crc_step(crc, b):  # pragma: no cover - compiled
     tmp = (b ^ crc) & 0xFF
     tmp = (tmp ^ (tmp << 4)) & 0xFF
     return ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
-
-
-@numba.njit(cache=True, nogil=True)
-def _crc_rows(out, ends, extra):  # pragma: no cover - compiled
-    """Each row's MAVLink CRC (CRC-16/MCRF4XX, pymavlink's x25crc: bytes 1 to ends[i] - 1, then the CRC-extra
-    byte) written little-endian at ends[i] and ends[i] + 1."""
-    for i in range(out.shape[0]):
-        e = ends[i]
-        crc = 0xFFFF
-        for j in range(1, e + 1):
-            crc = _crc_step(crc, out[i, j] if j < e else extra)
-        out[i, e] = crc & 0xFF
-        out[i, e + 1] = crc >> 8
 
 
 def _extra_table() -> np.ndarray:

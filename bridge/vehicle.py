@@ -156,7 +156,7 @@ class Vehicle:
         self.done = False
         self.intervals: dict[int, int] = {}  # msg id -> interval in us (real time streams)
         self.last_stream: dict[int, int] = {}
-        self._frame: list = []
+        self._frame: list | bytes = []  # what publish_frame sent last (resend_frame sends it again)
         self._frame_sent_wall = 0.0
         self._last_rx_wall = 0.0
         self._next_heartbeat_ns = 0
@@ -553,16 +553,11 @@ class Vehicle:
         flags = 0x3FF if self.boot_us() / 1e6 >= self.spec.ready_after else 0
         return MAV.MAVLink_ekf_status_report_message, (flags, 0.01, 0.01, 0.01, 0.01, 0.0)
 
-    def publish_frame(self, framed: list[bytes] | None = None, record: bool = True) -> None:
-        """This step's telemetry (:meth:`frame`), or in lockstep its ``framed`` frames (a fleet's batch,
-        whose tlog the fleet writes: ``record=False``)."""
+    def publish_frame(self) -> None:
+        """This step's telemetry (:meth:`frame`)."""
         now = self.clock()
         if self.lockstep:
-            if framed is None:
-                framed = self.channel.send_rows(self.frame_rows())  # signed: messages, signed again when sent again
-            else:
-                self.channel.send_frames(framed, record)
-            self._frame = framed
+            self._frame = self.channel.send_rows(self.frame_rows())  # signed: messages, signed again when sent again
         else:
             frame = self.frame()
             period_us = int(1e6 / self.spec.rate_hz)
@@ -575,6 +570,13 @@ class Vehicle:
                 if t_us - self.last_stream.get(mid, -(10**12)) >= interval:
                     self.last_stream[mid] = t_us
                     self.send(m)
+        self._frame_sent_wall = now
+
+    def framed(self, frames: bytes, count: int, now: float) -> None:
+        """:meth:`publish_frame` of a lockstep fleet's batch (bridge.fleet_frames): this step's ``count``
+        frames end to end, sent (and written to the tlog) with the fleet's at wall time ``now``."""
+        self.channel.stats.sent += count
+        self._frame = frames
         self._frame_sent_wall = now
 
     def resend_frame(self) -> None:

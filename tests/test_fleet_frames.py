@@ -3,6 +3,7 @@ reads it (every field, system id, sequence number and CRC), across flavours, alt
 
 from __future__ import annotations
 
+import struct
 from dataclasses import replace
 
 import numpy as np
@@ -11,11 +12,11 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from bridge import frames
 from bridge import scenario as sc
-from bridge.channel import Channel
+from bridge.channel import Channel, Tlog
 from bridge.fleet import Fleet
 from bridge.fleet_frames import FleetFrames, batched
 from bridge.fleet_spec import expand
-from bridge.links import LoopbackLink
+from bridge.links import MAX_DATAGRAM, LoopbackLink, link_pair
 from bridge.mapping import vehicle_inputs
 from cosim.run import build_master, checked_plants
 
@@ -50,8 +51,18 @@ def test_a_fleets_batched_frames_are_each_vehicles_own(tmp_path):
                 v.mav.seq = 250 + v.spec.system  # the sequence numbers wrap inside the frame
             before = [v.mav.seq for v in f.vehicles]
             ff = FleetFrames(f.vehicles)
-            batch = ff.frames(0, 2) + ff.frames(2)  # three vehicles in two blocks
-            assert [v for v, _ in batch] == f.vehicles
+            batch, stamp = [], struct.pack(">Q", 1_234_567)
+            for lo, hi in ((0, 2), (2, 3)):  # three vehicles in two blocks
+                packed, counts = ff.frames(lo, hi, 1_234_567)
+                ends = packed.ends.tolist()
+                assert ends[-1] == len(packed.blob)
+                for v, a, b, count in zip(f.vehicles[lo:hi], [0] + ends[:-1], ends, counts):
+                    mine = packed.blob[a:b]
+                    bounds = frames.scanned(mine)  # whole frames, end to end, their CRCs right
+                    assert len(bounds) == count and bounds[-1][1] == len(mine)
+                    batch.append((v, [mine[x:y] for x, y, _ in bounds]))
+                # the same frames as .tlog records, each after the stamp
+                assert packed.logged == b"".join(stamp + fr for _, framed in batch[lo:hi] for fr in framed)
             for v, seq0, (_, framed) in zip(f.vehicles, before, batch):
                 ref = mavlink.MAVLink(None, v.spec.system, v.spec.component)
                 ref.seq = seq0
@@ -74,6 +85,67 @@ def test_a_fleets_batched_frames_are_each_vehicles_own(tmp_path):
                         assert a.get_type() in ("ATTITUDE_QUATERNION", "ATTITUDE"), a.get_type()
         finally:
             f.close(True)
+
+
+def test_a_blocks_frames_go_out_as_few_datagrams_as_fit_each_vehicles_whole(tmp_path):
+    """FleetFrames.publish on a shared UDP link, held as a fleet's step holds it: every datagram at most
+    MAX_DATAGRAM bytes and whole vehicles' frames, the vehicles in order, each vehicle's frames what it keeps to send again (and does,
+    each frame its own tlog record), its channel counting them; the tlog's records the frames sent."""
+    text = sc.builtin_path("fleet_square").read_text().replace("count = 3\n", 'count = 12\nlink = "shared"\n')
+    (tmp_path / "twelve.toml").write_text(text)
+    s = expand(sc.load(tmp_path / "twelve.toml"))
+    fleet, base = s.section("fleet"), s.section("vehicle")
+    vehicle_link, ground = link_pair("udp")
+    tlog = Tlog(tmp_path / "fleet.tlog")
+    with checked_plants(s) as plants:
+        inputs = {v.name: vehicle_inputs(base, plants[v.name]) for v in fleet.vehicles}
+        master = build_master(s, plants, inputs)
+        specs = [replace(base, system=v.system, plant=v.name) for v in fleet.vehicles]
+        chans = [Channel(vehicle_link, sp.system, sp.component, tlog=tlog) for sp in specs]
+        f = Fleet(master, [(v.name, sp, c) for v, sp, c in zip(fleet.vehicles, specs, chans)], [], lockstep=True)
+        f.start()
+        try:
+            while ground.recv(0.2):  # what the vehicles sent as they started (heartbeats, first frames)
+                pass
+            tlog.flush()
+            started = (tmp_path / "fleet.tlog").stat().st_size
+            sent = [v.channel.stats.sent for v in f.vehicles]
+            f._step()
+            vehicle_link.hold()  # as Fleet.arrived's coalesced()
+            f._frames.publish(0, 12, 5.0)
+            vehicle_link.release()
+            datagrams = []
+            while (d := ground.recv(0.5)):
+                datagrams.append(d)
+            assert 1 < len(datagrams) and all(len(d) <= MAX_DATAGRAM for d in datagrams)
+            assert sum(map(len, datagrams)) > MAX_DATAGRAM * (len(datagrams) - 1) * 0.8  # filled, not one per vehicle
+            mine = [v._frame for v in f.vehicles]
+            assert b"".join(datagrams) == b"".join(mine)  # whole vehicles, in order
+            at = 0
+            for d in datagrams:  # each datagram ends where a vehicle's frames end
+                at += len(d)
+                assert at in np.cumsum([len(m) for m in mine])
+            for v, m, before in zip(f.vehicles, mine, sent):
+                framed = frames.scanned(m)
+                assert len(framed) == 5 and framed[-1][1] == len(m)
+                assert {frames.unpack(m[a:b]).get_srcSystem() for a, b, _ in framed} == {v.spec.system}
+                assert v.channel.stats.sent == before + 5 and v._frame_sent_wall == 5.0
+            f.vehicles[4]._heard = True  # it has heard its stack (else a heartbeat goes first)
+            f.vehicles[4].resend_frame()  # the same frames again, each its own tlog record
+            assert ground.recv(0.5) == mine[4] and f.vehicles[4].channel.stats.sent == sent[4] + 10
+            tlog.close()
+            data = (tmp_path / "fleet.tlog").read_bytes()[started:]
+            records = []
+            while data:
+                size = 12 + data[9]  # after the 8-byte stamp: magic, payload length, ...
+                records.append(data[8:8 + size])
+                data = data[8 + size:]
+            first = [m[a:b] for m in mine for a, b, _ in frames.scanned(m)]
+            assert records == first + first[20:25]
+        finally:
+            f.close(True)
+            vehicle_link.close()
+            ground.close()
 
 
 def test_the_packer_is_pymavlinks_byte_for_byte():
