@@ -105,7 +105,7 @@ class Fleet:
                         v.settle()
                         if not v.done and t >= v._next_heartbeat_ns:
                             v.heartbeat()
-                    self._frames.publish(lo, hi, now)
+                    self._frames.publish(lo, hi, self.vehicles[lo].clock())
         self.done = self.session.done
 
     def poll(self, timeout: float = 0.0, spin: float = 0.0) -> bool:
