@@ -35,6 +35,8 @@ from .links import MAX_DATAGRAM, Link
 
 MAV = mavlink
 GCS_SYSTEM, GCS_COMPONENT = 255, 190  # the stack's MAVLink identity (a companion / GCS)
+POSITION_MASK = 0x0DF8  # SET_POSITION_TARGET_LOCAL_NED's type_mask of a position alone: x, y, z used; velocity,
+# acceleration, yaw and yaw rate ignored (what the stack sends each step, and the vehicle's lanes take)
 MAX_DATAGRAMS = 256  # read per Channel.recv call on a datagram link
 BURST_BYTES = 1000  # a datagram this long may be one of a sender's coalesced burst (links.MAX_DATAGRAM): read on
 SCAN_BYTES = 120  # a datagram this long of more than one frame: checked in one compiled pass (frames.scanned)

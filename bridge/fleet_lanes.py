@@ -22,9 +22,8 @@ from typing import Sequence
 import numba
 import numpy as np
 
-from .channel import MAV
+from .channel import MAV, POSITION_MASK
 from .position_loop import LIMIT
-from .stack import POSITION_MASK
 
 _SETPOINT_ID = MAV.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED
 _ATTITUDE_ID, _LPN_ID = MAV.MAVLINK_MSG_ID_ATTITUDE, MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED

@@ -41,7 +41,7 @@ from base.errors import FmulinkError, ScenarioError
 from controllers import registry as controllers
 from estimators.registry import make_filter
 
-from .channel import MAV, Channel
+from .channel import MAV, POSITION_MASK, Channel
 from .frames import Lean, offset, warm
 from .modes import autopilot_name, decode_mode, encode_mode
 from .stack_spec import FAILURE_UNITS, StackSpec
@@ -64,7 +64,6 @@ _UNREAD_IN_LOCKSTEP = (MAV.MAVLINK_MSG_ID_SYS_STATUS, MAV.MAVLINK_MSG_ID_SYSTEM_
 # (GPS_RAW_INT and EKF_STATUS_REPORT tell a real-time stack the vehicle is ready; a lockstep one arms at once)
 
 _SETPOINT = MAV.MAVLink_set_position_target_local_ned_message
-POSITION_MASK = 0x0DF8  # x, y, z used; velocity, acceleration, yaw, yaw rate ignored
 VELOCITY_YAW_RATE_MASK = 0x05E3  # z, vx, vy and yaw rate used
 
 

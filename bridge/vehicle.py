@@ -62,7 +62,7 @@ from base.angles import wrap
 from base.errors import FmulinkError, LinkError, ScenarioError
 from cosim.master import Master, Session
 
-from .channel import MAV, Channel
+from .channel import MAV, POSITION_MASK, Channel
 from .frames import Lean, fields, offset, warm
 from .failsafe import Failsafes
 from .mapping import UAV_VARIABLES, resolve_profile, vehicle_inputs, vehicle_telemetry
@@ -89,7 +89,6 @@ class _VehicleParameter:
 _FAILURE_EN = _VehicleParameter("SYS_FAILURE_EN")
 _HAC_CONTROLS = offset(MAV.MAVLink_hil_actuator_controls_message, "controls")  # in a Lean view's values
 _SETPOINT_ID = MAV.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED
-_POSITION_ONLY = 0x0DF8  # type_mask: x, y, z used; velocity, acceleration, yaw and yaw rate ignored
 
 
 @dataclass
@@ -652,7 +651,7 @@ class Vehicle:
         if m.__class__ is not Lean or m.plan.msg_id != _SETPOINT_ID or not self._lockstep_uav:
             return False
         stamp, px, py, pz, _, _, _, _, _, _, _, _, mask, ts, tc, frame = m.values
-        if (mask != _POSITION_ONLY or frame != 1 or ts != self._system or (tc != self._component and tc != 0)
+        if (mask != POSITION_MASK or frame != 1 or ts != self._system or (tc != self._component and tc != 0)
                 or stamp != self._expected_stamp() or not self.steady):
             return False
         if not (abs(px) <= LIMIT and abs(py) <= LIMIT and abs(pz) <= LIMIT):  # NaN and inf too: refused there
