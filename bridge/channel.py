@@ -68,19 +68,23 @@ class Tlog:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._f = self.path.open("wb")
 
+    @staticmethod
+    def now_us() -> int:
+        """A record's timestamp now: wall-clock microseconds since the Unix epoch."""
+        return int(time.time() * 1e6)
+
     def write(self, frame: bytes, t_us: int | None = None) -> None:
         if self._f is None:
             return
-        t_us = int(time.time() * 1e6) if t_us is None else t_us
-        self._f.write(struct.pack(">Q", t_us) + frame)
+        self._f.write(frames.TLOG_STAMP.pack(self.now_us() if t_us is None else t_us) + frame)
 
-    def write_many(self, frames) -> None:
+    def write_many(self, framed) -> None:
         """Frames sent together, under one timestamp, in one write."""
         if self._f is None:
             return
-        if frames:
-            stamp = struct.pack(">Q", int(time.time() * 1e6))
-            self._f.write(stamp + stamp.join(frames))  # each frame after its stamp
+        if framed:
+            stamp = frames.TLOG_STAMP.pack(self.now_us())
+            self._f.write(stamp + stamp.join(framed))  # each frame after its stamp
 
     def write_records(self, records: bytes) -> None:
         """Records already laid out as the .tlog's (each frame after its stamp: bridge.frames.pack_many's), in

@@ -15,7 +15,6 @@ Used by :class:`bridge.fleet.Fleet` when every vehicle qualifies (:func:`batched
 
 from __future__ import annotations
 
-import time
 from typing import Sequence
 
 import numpy as np
@@ -138,7 +137,7 @@ class FleetFrames:
         (:meth:`frames`) sent, each vehicle's in one write (in a fleet's step its links gather them into as
         few datagrams as fit: ``links.coalesced``), and written to their tlog in one write."""
         tlog = self.tlog
-        packed, counts = self.frames(lo, hi, None if tlog is None else int(time.time() * 1e6))
+        packed, counts = self.frames(lo, hi, None if tlog is None else tlog.now_us())
         blob, start = packed.blob, 0
         for v, link, end, count in zip(self.vehicles[lo:hi], self.links[lo:hi], packed.ends.tolist(), counts):
             mine = blob[start:end]

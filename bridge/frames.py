@@ -481,13 +481,13 @@ def pack_many(packers: Sequence[Packer], rows: Sequence[np.ndarray], counts, seq
     out = np.empty(frames_max * 12 + payload.size, np.uint8)
     log = np.empty(frames_max * 20 + payload.size if stamp is not None else 0, np.uint8)
     ends = np.empty(n, np.int64)
-    stamped = np.frombuffer(_STAMP.pack(stamp if stamp is not None else 0), np.uint8)
+    stamped = np.frombuffer(TLOG_STAMP.pack(stamp if stamp is not None else 0), np.uint8)
     size, logged = _pack_frames(payload, offsets, ids, extras, counts, each(seq, np.int64), each(system, np.uint8),
                                 each(component, np.uint8), stamped, stamp is not None, out, log, ends)
     return Packed(out[:size].tobytes(), ends, log[:logged].tobytes() if stamp is not None else None)
 
 
-_STAMP = struct.Struct(">Q")  # a .tlog record's timestamp (channel.Tlog's)
+TLOG_STAMP = struct.Struct(">Q")  # a .tlog record's timestamp, before each frame (channel.Tlog's)
 
 
 @numba.njit(cache=True, nogil=True)
