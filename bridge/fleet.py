@@ -74,7 +74,8 @@ class Fleet:
         for v in self.vehicles:
             v.attach(self.session)
         self._frames = FleetFrames(self.vehicles) if batched(self.vehicles) else None
-        self._laws = FleetLaws(self.vehicles) if FleetLaws.fits(self.vehicles) else None
+        table = FleetLaws.table_of(self.vehicles, self.session)
+        self._laws = FleetLaws(self.vehicles, table) if table is not None else None
         for ch, members in self._groups.groups:  # a shared link's usual datagram taken whole
             if len(members) > 1 and SetpointLane.fits([self.vehicles[i] for i in members]):
                 ch.whole = SetpointLane(self, members, self._groups)
@@ -134,13 +135,13 @@ class FleetLaws:
     (uav, lockstep: ``Vehicle.position_target``, the usual flying step), set together: the commands of a
     poll in one compiled pass of the position loop's law (:func:`bridge.position_loop.position_laws`), and
     those still waiting as the step begins; from the outputs the step starts from, each vehicle's inputs
-    what its own ``apply_inputs`` sets. The others apply their own as their commands come."""
+    what its own ``apply_inputs`` sets, read and written as the rows of the plants' table
+    (:class:`cosim.master.Table`). The others apply their own as their commands come."""
 
-    def __init__(self, vehicles: Sequence[Vehicle]):
+    def __init__(self, vehicles: Sequence[Vehicle], table):
         first = vehicles[0]
         self.index = {id(v): i for i, v in enumerate(vehicles)}
-        self.ys = [v.plant.y for v in vehicles]  # bound for the session, updated in place
-        self.us = [v.plant.u for v in vehicles]
+        self.u, self.y = table.u, table.y  # vehicle i's plant is row i (fits)
         self.pose = np.array(first._pose_idx)
         self.v_in, self.wz_in = first._input_idx
         self.limits = np.array([(a.v_max, a.wz_max, a.kp_pos, a.kp_yaw) for a in (v.autopilot for v in vehicles)],
@@ -149,11 +150,22 @@ class FleetLaws:
 
     @staticmethod
     def fits(vehicles: Sequence[Vehicle]) -> bool:
-        """uav vehicles in lockstep, their plants' poses and inputs at the same indices of as many outputs."""
+        """uav vehicles in lockstep, their plants' poses and inputs at the same indices."""
         first = vehicles[0] if vehicles else None
         return first is not None and all(v.profile == "uav" and v.lockstep and v._pose_idx == first._pose_idx
-                                         and v._input_idx == first._input_idx and len(v.plant.y) == len(first.plant.y)
-                                         for v in vehicles)
+                                         and v._input_idx == first._input_idx for v in vehicles)
+
+    @staticmethod
+    def table_of(vehicles: Sequence[Vehicle], session):
+        """The session's table of plants (:attr:`cosim.master.Session.tables`) whose rows are these vehicles'
+        plants in order, when they fit; else None."""
+        if not FleetLaws.fits(vehicles):
+            return None
+        plants = [v.plant for v in vehicles]
+        for t in session.tables:
+            if len(t.plants) == len(plants) and all(a is b for a, b in zip(t.plants, plants)):
+                return t
+        return None
 
     def take(self, vehicle: Vehicle) -> bool:
         """True if ``vehicle``'s inputs are its position target's law, left to :meth:`apply`; else False (and
@@ -170,14 +182,10 @@ class FleetLaws:
         """Every taken vehicle's inputs, set."""
         if not self.targets:
             return
-        rows, ys, pose = list(self.targets), self.ys, self.pose
-        poses = np.concatenate([ys[i] for i in rows]).reshape(len(rows), -1)[:, pose]  # one copy, not one a row
-        out = position_laws(list(self.targets.values()), poses, self.limits[rows])
-        us, a, b = self.us, self.v_in, self.wz_in
-        for i, (v, wz) in zip(rows, out):
-            u = us[i]
-            u[a] = v
-            u[b] = wz
+        rows = np.fromiter(self.targets, np.intp, len(self.targets))
+        out = position_laws(list(self.targets.values()), self.y[rows][:, self.pose], self.limits[rows])
+        self.u[rows, self.v_in] = out[:, 0]
+        self.u[rows, self.wz_in] = out[:, 1]
         self.targets = {}
 
 

@@ -122,14 +122,14 @@ def _law(px, py, vx_ff, vy_ff, yaw, yaw_rate, x, y, psi, v_max, wz_max, kp_pos, 
     return min(max(v, 0.0), v_max), min(max(wz, -wz_max), wz_max)
 
 
-def position_laws(targets, poses, limits) -> list:
+def position_laws(targets, poses, limits) -> np.ndarray:
     """:meth:`PlanarAutopilot.command` of a position-only setpoint (x, y; no velocity, yaw or yaw rate) for
     many vehicles at once: row i of ``targets`` (x, y), ``poses`` (x, y, psi) and ``limits`` (v_max, wz_max,
     kp_pos, kp_yaw) into row i of the result (speed, turn rate), each as :func:`_law` computes it alone."""
     out = np.empty((len(targets), 2))
     _laws(np.asarray(targets, dtype=np.float64), np.ascontiguousarray(poses, dtype=np.float64),
           np.ascontiguousarray(limits, dtype=np.float64), out)
-    return out.tolist()
+    return out
 
 
 @numba.njit(cache=True, nogil=True)

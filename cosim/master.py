@@ -51,7 +51,7 @@ from __future__ import annotations
 import math
 import time as _time
 from dataclasses import dataclass, field
-from typing import Mapping, Protocol, Sequence
+from typing import Mapping, NamedTuple, Protocol, Sequence
 
 import numpy as np
 
@@ -298,6 +298,31 @@ def copy_links(links) -> None:
             u[ui] = y[yi] * f + o
 
 
+class Table(NamedTuple):
+    """Plants bound alike (one FMU's instances, the same inputs and outputs: a fleet's), their ``u`` and
+    ``y`` rows of one array each: what reads or writes all of them does it in one numpy operation."""
+
+    plants: list  # in the master's order; plant i's u is u[i], its y is y[i]
+    u: np.ndarray
+    y: np.ndarray
+
+
+def _tables(plants) -> list[Table]:
+    """The :class:`Table` of every group of two or more in-process plants bound alike (Plant.share)."""
+    groups: dict[tuple, list] = {}
+    for p in plants:
+        if type(p) is Plant and len(p.u) and len(p.y):
+            groups.setdefault((str(p.path), p.inputs, p.outputs), []).append(p)
+    out = []
+    for group in groups.values():
+        if len(group) > 1:
+            t = Table(group, np.zeros((len(group), len(group[0].u))), np.zeros((len(group), len(group[0].y))))
+            for i, p in enumerate(group):
+                p.share(t.u[i], t.y[i])
+            out.append(t)
+    return out
+
+
 class Session:
     """One run of a :class:`Master`, stepped by its owner: ``step()`` until ``done``, then ``finish``.
 
@@ -330,6 +355,7 @@ class Session:
                 outs[p].append(v)
         for n in names:
             m.plants[n].bind(ins[n], outs[n])
+        self.tables = _tables([m.plants[n] for n in names])
 
         # connections grouped by (source, destination) pair as index arrays
         # (a link: (u, ui, y, yi), or with a unit conversion (u, ui, y, yi, factor, offset); see copy_links)

@@ -329,6 +329,19 @@ class Plant:
         self._y_ptr = self._y_real.ctypes.data_as(POINTER(c_double))
         self._ny_real = len(real)
 
+    def share(self, u: np.ndarray, y: np.ndarray) -> None:
+        """Hold ``u`` and ``y`` in the arrays given (rows of a table of plants bound alike:
+        :attr:`cosim.master.Session.tables`), their values copied in; right after :meth:`bind`, before anything
+        takes them."""
+        u[:] = self.u
+        y[:] = self.y
+        real = self._y_real is self.y
+        self.u, self.y = u, y
+        self._u_ptr = u.ctypes.data_as(POINTER(c_double))
+        if real:
+            self._y_real = y
+            self._y_ptr = y.ctypes.data_as(POINTER(c_double))
+
     def _logger3(self, env, status, category, message):
         self._logger(env, None, status, category, message)
 

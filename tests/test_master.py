@@ -262,3 +262,42 @@ def test_a_shorter_last_step_ends_the_run_at_its_stop_time(fmu, stepping):
                last_step=True, every={"a": 2})
     with pytest.raises(ScenarioError, match="not a whole number of steps"):
         Master(plants={"a": Plant(path, name="a")}, start_ns=0, stop_ns=2_950_000_000, step_ns=S // 10)
+
+
+@pytest.mark.parametrize("stepping", ["python", "compiled"])
+def test_plants_bound_alike_hold_their_inputs_and_outputs_as_rows_of_one_table(fmu, stepping, monkeypatch):
+    """A session's plants of one FMU bound alike (a fleet's) share a table (cosim.master.Table): each plant's u
+    and y are its rows, written and read in place by both stepping paths; a plant bound otherwise keeps its
+    own. The run is the one the plants give with arrays of their own, bit for bit."""
+    import cosim.master as cm
+
+    def flown(tables: bool):
+        if not tables:
+            monkeypatch.setattr(cm, "_tables", lambda plants: [])
+        plants = {n: Plant(fmu("uav"), name=n) for n in ("a", "b", "c")}
+        driven = {"a": ["v_cmd", "wz_cmd"], "b": ["v_cmd", "wz_cmd"], "c": ["v_cmd"]}
+        m = Master(plants=plants, start_ns=0, stop_ns=S, step_ns=S // 20, driven=driven, stepping=stepping,
+                   start_values={"a": {"seed": 1}, "b": {"seed": 2}, "c": {"seed": 3}},
+                   record=[("a", "px_meas"), ("b", "px_meas"), ("c", "px_meas")])
+        rec = MemoryRecorder()
+        try:
+            s = m.start([rec])
+            step = s.stepper()
+            if tables:
+                (t,) = s.tables
+                assert t.plants == [plants["a"], plants["b"]] and t.u.shape == (2, 2)
+                assert np.shares_memory(plants["a"].u, t.u) and np.shares_memory(plants["b"].y, t.y)
+                assert not any(np.shares_memory(plants["c"].y, t.y) for t in s.tables)
+            while not s.done:
+                for i, p in enumerate(plants.values()):
+                    p.u[:] = (0.5 + 0.1 * i, 0.2)[: len(p.u)]
+                step()
+            s.finish(True, None)
+            r = rec.result()
+            return np.stack([r[c] for c in r.dtype.names[1:]], axis=1)
+        finally:
+            for p in plants.values():
+                p.close()
+
+    together, apart = flown(True), flown(False)
+    assert np.array_equal(together, apart) and not np.array_equal(together[:, 0], together[:, 1])
