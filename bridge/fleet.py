@@ -74,8 +74,8 @@ class Fleet:
         for v in self.vehicles:
             v.attach(self.session)
         self._frames = FleetFrames(self.vehicles) if batched(self.vehicles) else None
-        table = FleetLaws.table_of(self.vehicles, self.session)
-        self._laws = FleetLaws(self.vehicles, table) if table is not None else None
+        table = self.session.table_of([v.plant for v in self.vehicles])
+        self._laws = FleetLaws(self.vehicles, table) if table is not None and FleetLaws.fits(self.vehicles) else None
         for ch, members in self._groups.groups:  # a shared link's usual datagram taken whole
             if len(members) > 1 and SetpointLane.fits([self.vehicles[i] for i in members]):
                 ch.whole = SetpointLane(self, members, self._groups)
@@ -141,7 +141,7 @@ class FleetLaws:
     def __init__(self, vehicles: Sequence[Vehicle], table):
         first = vehicles[0]
         self.index = {id(v): i for i, v in enumerate(vehicles)}
-        self.u, self.y = table.u, table.y  # vehicle i's plant is row i (fits)
+        self.u, self.y = table.u, table.y  # vehicle i's plant is row i (Session.table_of)
         self.pose = np.array(first._pose_idx)
         self.v_in, self.wz_in = first._input_idx
         self.limits = np.array([(a.v_max, a.wz_max, a.kp_pos, a.kp_yaw) for a in (v.autopilot for v in vehicles)],
@@ -154,18 +154,6 @@ class FleetLaws:
         first = vehicles[0] if vehicles else None
         return first is not None and all(v.profile == "uav" and v.lockstep and v._pose_idx == first._pose_idx
                                          and v._input_idx == first._input_idx for v in vehicles)
-
-    @staticmethod
-    def table_of(vehicles: Sequence[Vehicle], session):
-        """The session's table of plants (:attr:`cosim.master.Session.tables`) whose rows are these vehicles'
-        plants in order, when they fit; else None."""
-        if not FleetLaws.fits(vehicles):
-            return None
-        plants = [v.plant for v in vehicles]
-        for t in session.tables:
-            if len(t.plants) == len(plants) and all(a is b for a, b in zip(t.plants, plants)):
-                return t
-        return None
 
     def take(self, vehicle: Vehicle) -> bool:
         """True if ``vehicle``'s inputs are its position target's law, left to :meth:`apply`; else False (and

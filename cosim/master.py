@@ -355,7 +355,7 @@ class Session:
                 outs[p].append(v)
         for n in names:
             m.plants[n].bind(ins[n], outs[n])
-        self.tables = _tables([m.plants[n] for n in names])
+        self.tables = _tables([m.plants[n] for n in names])  # plants bound alike: rows of one table (table_of)
 
         # connections grouped by (source, destination) pair as index arrays
         # (a link: (u, ui, y, yi), or with a unit conversion (u, ui, y, yi, factor, offset); see copy_links)
@@ -585,6 +585,13 @@ class Session:
         elif not self.tight_loop():
             while not self.done:
                 self.step()
+
+    def table_of(self, plants) -> Table | None:
+        """The table (:attr:`tables`) whose rows are ``plants``, in that order; None if there is none."""
+        for t in self.tables:
+            if len(t.plants) == len(plants) and all(a is b for a, b in zip(t.plants, plants)):
+                return t
+        return None
 
     def stepper(self):
         """What a driver calls for each base step (as :meth:`step`): on the compiled path, one C call over
