@@ -6,8 +6,10 @@ quoted names starting with ``"time"``, one row per sample, values as shortest ro
 file in chunks while the run goes, so a run that fails keeps everything recorded up to the failure,
 and a run killed outright (SIGKILL, a power-off of the process) loses at most the rows of the chunk
 in hand: a chunk is written when it holds ``chunk`` rows (at most 1000) or spans one second of
-simulated time, whichever comes first, as whole lines in one ``os.write`` so the file always ends
-at the end of a row. A write that fails (a full disk, a file size limit) raises
+simulated time, whichever comes first, as whole lines in one ``os.write``. Every row but the last is
+whole; a kill that lands during that write may cut the chunk short (Linux ends a write to a file at a
+fatal signal between pages), so the file's last line can be a partial row. Readers of a killed run
+read up to the last newline (``fmulink check`` does). A write that fails (a full disk, a file size limit) raises
 :class:`RecordingError` naming the file and the reason.
 """
 

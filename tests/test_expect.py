@@ -317,6 +317,23 @@ def test_thousands_of_expectations_read_each_column_once(tmp_path):
     assert reads == [["a", "b"]]
 
 
+def test_a_killed_runs_last_row_cut_short_is_left_out_of_the_verdicts(tmp_path):
+    """A kill during the recorder's write may leave a partial last line (see cosim.observers): the
+    expectations read the whole rows before it, and only those."""
+    from cosim.observers import CsvRecorder
+
+    rec = CsvRecorder(tmp_path / "results.csv")
+    rec.start(["a", "b"])
+    for i in range(50):
+        rec.sample(i * 10**7, np.array([float(i), 1.0]))
+    rec.finish(False)
+    with (tmp_path / "results.csv").open("a") as f:
+        f.write("0.5,99")  # the 51st row, cut short in its second column
+    csv = expect.CsvColumns(tmp_path / "results.csv")
+    t, cols = csv.read("results.csv", ["a", "b"])
+    assert len(t) == 50 and cols["a"][-1] == 49.0 and np.all(cols["b"] == 1.0)
+
+
 def _fleet_tlog(path: Path) -> Path:
     """A fleet's tlog in real MAVLink 2 bytes (pymavlink's codec): vehicle 1 flies GUIDED then LAND and
     disarms at 8 s; vehicle 2 stays GUIDED and armed; each on its own clock (ATTITUDE.time_boot_ms), the

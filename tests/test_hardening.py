@@ -196,6 +196,17 @@ Master({"arm": plant}, start_ns=0, stop_ns=10**12, step_ns=10**6).run([CsvRecord
 """
 
 
+def whole_rows(csv, tmp_path) -> str:
+    """A copy of a killed run's ``csv`` up to its last newline. A kill during a chunk's write(2) may cut
+    the chunk's last row short (the kernel stops a write at a fatal signal between pages): only the
+    file's last line may be partial, every row before it is whole."""
+    text = csv.read_bytes()
+    whole = text[: text.rindex(b"\n") + 1]
+    assert len(text) - len(whole) < 2 * len(text.split(b"\n", 2)[1])  # at most one row's part
+    (tmp_path / "whole.csv").write_bytes(whole)
+    return str(tmp_path / "whole.csv")
+
+
 @pytest.mark.parametrize("delay", [0.7, 1.3, 2.9])
 def test_sigkill_loses_at_most_one_second_or_1000_steps(tmp_path, delay):
     import subprocess
@@ -222,7 +233,7 @@ def test_sigkill_loses_at_most_one_second_or_1000_steps(tmp_path, delay):
         child.kill()
         child.wait(timeout=30)
     reached_ns = int.from_bytes(progress.read_bytes(), "little")
-    rows = read_csv(str(csv))  # readable: the file ends at the end of a row
+    rows = read_csv(whole_rows(csv, tmp_path))
     assert np.array_equal(np.round(rows["time"] * 1000), np.arange(len(rows)))  # every step, in order
     lost_ns = reached_ns - round(rows["time"][-1] * 1e9)
     assert reached_ns > 0 and 0 <= lost_ns <= min(10**9, 1000 * 10**6), (reached_ns, lost_ns)
@@ -252,12 +263,7 @@ def test_sigkill_of_fmulink_run_leaves_a_readable_run_marked_running(tmp_path):
         child.send_signal(signal.SIGKILL)
         child.wait(timeout=30)
     assert json.loads((out / "summary.json").read_text())["status"] == "running"  # not complete, visibly
-    text = (out / "results.csv").read_bytes()
-    # a kill during a block's write(2) may cut its last row short (the kernel stops a write at a fatal
-    # signal between pages): every row before it is whole
-    whole = text[: text.rindex(b"\n") + 1]
-    (tmp_path / "whole.csv").write_bytes(whole)
-    rows = read_csv(str(tmp_path / "whole.csv"))
+    rows = read_csv(whole_rows(out / "results.csv", tmp_path))
     assert len(rows) > 100 and np.all(np.diff(rows["time"]) > 0)
     again = subprocess.run([sys.executable, "-m", "fmulink", "run", "two_link", "--stop-time", "0.1", "--out",
                             str(out)], env=env, cwd=REPO, capture_output=True, text=True, timeout=120)
