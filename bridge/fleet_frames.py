@@ -9,18 +9,21 @@ object, no frame object per vehicle (the outputs of a block of plants read in on
 carry its own system id and its channel's next sequence numbers, so what goes out is what the vehicle's own
 channel would have framed (the frames parse with pymavlink into the values ``frame`` computes;
 tests/test_fleet_frames.py). :meth:`FleetFrames.publish` sends each vehicle's frames as one slice of that
-buffer (what it keeps to send again), and writes the tlog's records the same pass laid out, in one write.
+buffer (what it keeps to send again; a link's vehicles in one call: :func:`bridge.links.send_parts`),
+and writes the tlog's records the same pass laid out, in one write.
 Used by :class:`bridge.fleet.Fleet` when every vehicle qualifies (:func:`batched`).
 """
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from typing import Sequence
 
 import numpy as np
 
 from .channel import MAV
 from .frames import Packed, Packer, pack_many
+from .links import send_parts
 
 EARTH_RADIUS = 6378137.0  # m, WGS-84 equatorial: the flat-earth offset around home of Vehicle.frame
 _ROLES = ("x_meas", "y_meas", "psi_meas", "vx", "vy", "wz")
@@ -32,6 +35,17 @@ def _packer(cls) -> Packer:
     if p is None:
         p = _PACKERS[cls] = Packer(cls)
     return p
+
+
+def _runs(links: Sequence) -> list[tuple[object, int, int]]:
+    """(link, first, end) of each run of consecutive vehicles on one link."""
+    out: list[tuple[object, int, int]] = []
+    for i, link in enumerate(links):
+        if out and out[-1][0] is link:
+            out[-1] = (link, out[-1][1], i + 1)
+        else:
+            out.append((link, i, i + 1))
+    return out
 
 
 def batched(vehicles: Sequence) -> bool:
@@ -58,6 +72,8 @@ class FleetFrames:
         self.lon_scale = EARTH_RADIUS * np.cos(np.radians(self.lat0))
         self.mavs = [v.channel.mav for v in self.vehicles]  # each vehicle's sequence numbers
         self.links = [v.channel.link for v in self.vehicles]
+        self.runs = _runs(self.links)  # (link, first, end): consecutive vehicles on one link
+        self.run_starts = [r[1] for r in self.runs]
         self.tlog = first.channel.tlog  # the fleet's one tlog (batched)
         self.ys = [v.plant.y for v in self.vehicles]  # each plant's outputs (bound for the session, updated in place)
         self.failsafes = [v.failsafes for v in self.vehicles]
@@ -138,11 +154,16 @@ class FleetFrames:
         few datagrams as fit: ``links.coalesced``), and written to their tlog in one write."""
         tlog = self.tlog
         packed, counts = self.frames(lo, hi, None if tlog is None else tlog.now_us())
-        blob, start = packed.blob, 0
-        for v, link, end, count in zip(self.vehicles[lo:hi], self.links[lo:hi], packed.ends.tolist(), counts):
-            mine = blob[start:end]
-            link.send(mine)
-            v.framed(mine, count, now)
+        blob, ends = packed.blob, packed.ends.tolist()
+        runs, k = self.runs, bisect_right(self.run_starts, lo) - 1
+        while k < len(runs) and runs[k][1] < hi:  # a link's vehicles of the block in one call
+            link, a, b = runs[k]
+            a, b = max(a, lo), min(b, hi)
+            send_parts(link, blob, ends[a - lo:b - lo], ends[a - lo - 1] if a > lo else 0)
+            k += 1
+        start = 0
+        for v, end, count in zip(self.vehicles[lo:hi], ends, counts):
+            v.framed(blob[start:end], count, now)
             start = end
         if tlog is not None:
             tlog.write_records(packed.logged)

@@ -254,6 +254,28 @@ class UdpLink:
             return
         self._sendto(data)
 
+    def send_parts(self, data: bytes, ends: list[int], start: int = 0) -> None:
+        """:meth:`send` of each part of ``data`` (the parts end to end from ``start``, part i ending at
+        ``ends[i]``), in one call: the same datagrams, a fleet's frames sent link by link, not vehicle by
+        vehicle (:func:`send_parts`)."""
+        if not self._held:
+            for end in ends:
+                self._sendto(data[start:end])
+                start = end
+            return
+        gathered, total = start, self._pending_len  # data[gathered:start]: parts in hand, not yet in _pending
+        for end in ends:
+            if total and total + end - start > MAX_DATAGRAM:
+                if start > gathered:
+                    self._pending.append(data[gathered:start])
+                self._flush()
+                gathered, total = start, 0
+            total += end - start
+            start = end
+        if start > gathered:
+            self._pending.append(data[gathered:start])
+        self._pending_len = total
+
     def _sendto(self, data: bytes) -> None:
         if self.peer is None:
             return  # udpin before any peer spoke: nobody to send to (as pymavlink and MAVSDK do)
@@ -294,6 +316,18 @@ class UdpLink:
 
     def close(self) -> None:
         self.sock.close()
+
+
+def send_parts(link, data: bytes, ends: list[int], start: int = 0) -> None:
+    """``link.send`` of each part of ``data`` (end to end from ``start``, part i ending at ``ends[i]``): one
+    call on a link that gathers them (:meth:`UdpLink.send_parts`), else one send a part."""
+    many = getattr(link, "send_parts", None)
+    if many is not None:
+        many(data, ends, start)
+        return
+    for end in ends:
+        link.send(data[start:end])
+        start = end
 
 
 @contextmanager

@@ -87,7 +87,8 @@ def test_a_fleets_batched_frames_are_each_vehicles_own(tmp_path):
             f.close(True)
 
 
-def test_a_blocks_frames_go_out_as_few_datagrams_as_fit_each_vehicles_whole(tmp_path):
+@pytest.mark.parametrize("blocks", [[(0, 12)], [(0, 5), (5, 12)]])
+def test_a_blocks_frames_go_out_as_few_datagrams_as_fit_each_vehicles_whole(tmp_path, blocks):
     """FleetFrames.publish on a shared UDP link, held as a fleet's step holds it: every datagram at most
     MAX_DATAGRAM bytes and whole vehicles' frames, the vehicles in order, each vehicle's frames what it keeps to send again (and does,
     each frame its own tlog record), its channel counting them; the tlog's records the frames sent."""
@@ -112,7 +113,8 @@ def test_a_blocks_frames_go_out_as_few_datagrams_as_fit_each_vehicles_whole(tmp_
             sent = [v.channel.stats.sent for v in f.vehicles]
             f._step()
             vehicle_link.hold()  # as Fleet.arrived's coalesced()
-            f._frames.publish(0, 12, 5.0)
+            for lo, hi in blocks:  # a block may start inside the link's run of vehicles
+                f._frames.publish(lo, hi, 5.0)
             vehicle_link.release()
             datagrams = []
             while (d := ground.recv(0.5)):

@@ -22,7 +22,7 @@ from base.errors import LinkClosed, LinkError
 from bridge import scenario as sc
 from bridge.channel import MAV, Channel, load_signing_key
 from bridge.faults import Faults, FaultyLink
-from bridge.links import MAX_DATAGRAM, LoopbackLink, open_link, parse_url
+from bridge.links import MAX_DATAGRAM, LoopbackLink, coalesced, open_link, parse_url, send_parts
 from bridge.modes import decode_mode, encode_mode, px4_custom_mode
 from bridge.position_loop import PlanarAutopilot, Setpoint
 from bridge.sitl import LinkOptions, plan
@@ -201,6 +201,45 @@ def test_send_many_is_one_write_on_a_stream_and_whole_frames_in_few_datagrams_on
         assert all(s % frame == 0 and s <= MAX_DATAGRAM for s in sizes) and len(sizes) == -(-100 // (MAX_DATAGRAM // frame))
     finally:
         a.close(), b.close()
+
+
+@pytest.mark.parametrize("held", [True, False])
+def test_send_parts_sends_the_datagrams_of_a_send_a_part(held):
+    """A fleet's frames sent link by link (links.send_parts): on UDP, held (a fleet's step) or not, after
+    what the link held already, the datagrams of sending each part on its own, part for part; on a link
+    without it (loopback), one send a part."""
+    rng = random.Random(7)
+    sizes = [700, 700, 1360, 41] + [rng.choice((40, 180, 260, 700, 1400, 1600)) for _ in range(60)] + [700]  # 1400
+    # bytes fill a datagram, 1401 do not
+    data = bytes(rng.randrange(256) for _ in range(sum(sizes) + 90))
+    ends = (90 + np.cumsum(sizes)).tolist()
+    got = {}
+    for how in ("parts", "one by one"):
+        a = open_link("udpin://127.0.0.1:0")
+        b = open_link(f"udpout://127.0.0.1:{a.local_address[1]}")
+        try:
+            with coalesced([b]) if held else contextlib.nullcontext():
+                b.send(b"x" * 500)  # in hand before the parts
+                if how == "parts":
+                    send_parts(b, data, ends, 90)
+                else:
+                    for start, end in zip([90] + ends[:-1], ends):
+                        b.send(data[start:end])
+                b.send(b"y" * 1300)  # after them: not in the last parts' datagram
+            got[how] = []
+            while (d := a.recv(0.5)):
+                got[how].append(d)
+        finally:
+            a.close(), b.close()
+    assert got["parts"] == got["one by one"] and b"".join(got["parts"]) == b"x" * 500 + data[90:] + b"y" * 1300
+    if held:  # gathered: fewer datagrams than parts, none over the limit but a part that is alone
+        assert len(got["parts"]) < len(sizes) and all(len(d) <= MAX_DATAGRAM or len(d) == 1600
+                                                      for d in got["parts"])
+    else:
+        assert len(got["parts"]) == len(sizes) + 2
+    x, y = LoopbackLink.pair()
+    send_parts(x, data, ends[:3], 90)
+    assert y.recv(0.0) == data[90:ends[2]]
 
 
 def test_a_coalesced_datagram_with_a_bad_frame_keeps_the_good_ones_around_it():
