@@ -99,13 +99,12 @@ class Fleet:
                 for v in self.vehicles:
                     v.after_step()
             else:  # a block of vehicles at a time (their stacks start on it while the next is made): each
-                n, t = len(self.vehicles), self.session.t_ns  # vehicle's state, its heartbeats, then the block's
-                for lo in range(0, n, BLOCK):  # frames packed and sent at once (heartbeats due on the session's time)
+                n, t = len(self.vehicles), self.session.t_ns  # vehicle's state, then the block's heartbeats (due
+                for lo in range(0, n, BLOCK):  # on the session's time) and frames, each packed for the block at once
                     hi = min(n, lo + BLOCK)
                     for v in self.vehicles[lo:hi]:
                         v.settle()
-                        if not v.done and t >= v._next_heartbeat_ns:
-                            v.heartbeat()
+                    self._frames.heartbeats(lo, hi, t)
                     self._frames.publish(lo, hi, self.vehicles[lo].clock())
         self.done = self.session.done
 

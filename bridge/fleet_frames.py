@@ -28,6 +28,8 @@ from .links import send_parts
 EARTH_RADIUS = 6378137.0  # m, WGS-84 equatorial: the flat-earth offset around home of Vehicle.frame
 _ROLES = ("x_meas", "y_meas", "psi_meas", "vx", "vy", "wz")
 _PACKERS: dict[type, Packer] = {}
+_HEARTBEATS = [MAV.MAVLink_heartbeat_message, MAV.MAVLink_sys_status_message, MAV.MAVLink_system_time_message,
+               MAV.MAVLink_extended_sys_state_message]  # a uav vehicle's once a second (Vehicle.heartbeat_rows)
 
 
 def _packer(cls) -> Packer:
@@ -147,6 +149,52 @@ class FleetFrames:
         for m, seq in zip(mavs, ((seq0 + count) % 256).tolist()):
             m.seq = seq
         return packed, count.tolist()
+
+    def heartbeats(self, lo: int, hi: int, t_ns: int) -> None:
+        """:meth:`Vehicle.heartbeat` of vehicles ``lo`` to ``hi`` (exclusive), those not done and due at session
+        time ``t_ns`` (in a fleet that started together, every one of them once a second): their rows
+        (:meth:`Vehicle.heartbeat_rows`) packed at once (:meth:`pack_rows`), sent as each vehicle's own
+        channel sends them, in one write each, and written to the tlog in one write."""
+        due = [v for v in self.vehicles[lo:hi] if not v.done and t_ns >= v._next_heartbeat_ns]
+        if not due:
+            return
+        tlog = self.tlog
+        packed = self.pack_rows(due, [v.heartbeat_rows(t_ns) for v in due], None if tlog is None else tlog.now_us())
+        blob, ends = packed.blob, packed.ends.tolist()
+        start, k, n = 0, 0, len(due)
+        while k < n:  # consecutive vehicles on one link in one call
+            link, j = due[k].channel.link, k + 1
+            while j < n and due[j].channel.link is link:
+                j += 1
+            send_parts(link, blob, ends[k:j], start)
+            start, k = ends[j - 1], j
+        count = len(_HEARTBEATS)
+        for v in due:
+            v.channel.stats.sent += count
+        if tlog is not None:
+            tlog.write_records(packed.logged)
+
+    @staticmethod
+    def pack_rows(vehicles: Sequence, rows: Sequence[list[tuple]], stamp: int | None = None) -> Packed:
+        """Each uav vehicle's heartbeat rows (:meth:`Vehicle.heartbeat_rows`: the classes of ``_HEARTBEATS``, in
+        that order) as its channel frames them (:meth:`Channel.send_rows`: its system, component
+        and next sequence numbers, which it moves past them), every vehicle's at once (:func:`pack_many`)."""
+        n, classes = len(vehicles), _HEARTBEATS
+        packers = [_packer(c) for c in classes]
+        tables = []
+        for c, (cls, p) in enumerate(zip(classes, packers)):
+            table = p.rows(n)
+            for name, column in zip(cls.fieldnames, zip(*(r[c][1] for r in rows))):
+                table[name] = column
+            tables.append(table)
+        mavs = [v.channel.mav for v in vehicles]
+        seq0 = np.fromiter((m.seq for m in mavs), np.int64, n)
+        system = np.fromiter((m.srcSystem for m in mavs), np.uint8, n)
+        component = np.fromiter((m.srcComponent for m in mavs), np.uint8, n)
+        packed = pack_many(packers, tables, len(classes), seq0, system, component, stamp)
+        for m, seq in zip(mavs, ((seq0 + len(classes)) % 256).tolist()):
+            m.seq = seq
+        return packed
 
     def publish(self, lo: int, hi: int, now: float) -> None:
         """:meth:`Vehicle.publish_frame` of vehicles ``lo`` to ``hi`` (exclusive): their frames of this step

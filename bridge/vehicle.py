@@ -475,12 +475,18 @@ class Vehicle:
         t = self.session.t_ns if self.lockstep else int((self.clock() - self._boot_wall) * 1e9)
         if t < self._next_heartbeat_ns:
             return
-        self._next_heartbeat_ns = t + 1_000_000_000
+        self.channel.send_rows(self.heartbeat_rows(t))  # packed without message objects, in one write
+
+    def heartbeat_rows(self, t_ns: int) -> list[tuple]:
+        """:meth:`heartbeat`'s messages, due at ``t_ns``, as frame rows (message class, the arguments of its
+        ``*_encode``); the next are due a second later (a lockstep fleet packs many vehicles' at once:
+        bridge.fleet_frames)."""
+        self._next_heartbeat_ns = t_ns + 1_000_000_000
         rows = [(MAV.MAVLink_heartbeat_message, (*self._heartbeat_fields(), 3)), self._sys_status(),
                 (MAV.MAVLink_system_time_message, (int(time.time() * 1e6), self.boot_ms()))]
         if self.profile == "uav":
             rows.append(self._extended_sys_state())
-        self.channel.send_rows(rows)  # packed without message objects, in one write
+        return rows
 
     def _sys_status(self) -> tuple:
         """SYS_STATUS as a frame row (message class, arguments)."""

@@ -87,6 +87,73 @@ def test_a_fleets_batched_frames_are_each_vehicles_own(tmp_path):
             f.close(True)
 
 
+def test_a_fleets_batched_heartbeats_are_each_vehicles_own_and_only_the_due_ones(tmp_path):
+    """FleetFrames.pack_rows: each vehicle's heartbeat rows (armed or not, PX4 or ArduPilot, a GPS fault) as
+    its channel's send_rows frames them, byte for byte, its sequence numbers moved past them (wrapping).
+    FleetFrames.heartbeats on a shared UDP link held as a step holds it: the due vehicles' only (not one
+    done, not one due later), each one's four in one datagram's run, counted, tlogged."""
+    text = sc.builtin_path("fleet_square").read_text().replace("count = 3\n", 'count = 6\nlink = "shared"\n')
+    (tmp_path / "six.toml").write_text(text)
+    s = expand(sc.load(tmp_path / "six.toml"))
+    fleet, base = s.section("fleet"), s.section("vehicle")
+    vehicle_link, ground = link_pair("udp")
+    tlog = Tlog(tmp_path / "fleet.tlog")
+    with checked_plants(s) as plants:
+        inputs = {v.name: vehicle_inputs(base, plants[v.name]) for v in fleet.vehicles}
+        master = build_master(s, plants, inputs)
+        specs = [replace(base, system=v.system, plant=v.name, flavour="ardupilot" if i % 2 else "px4")
+                 for i, v in enumerate(fleet.vehicles)]
+        chans = [Channel(vehicle_link, sp.system, sp.component, tlog=tlog) for sp in specs]
+        f = Fleet(master, [(v.name, sp, c) for v, sp, c in zip(fleet.vehicles, specs, chans)], [], lockstep=True)
+        f.start()
+        try:
+            while ground.recv(0.2):  # what the vehicles sent as they started
+                pass
+            vs = f.vehicles
+            vs[1].armed, vs[1].mode, vs[4].mode, vs[2].z = True, "offboard", "land", -3.0
+            vs[3].failsafes.failed["gps"] = mavlink.FAILURE_TYPE_OFF
+            for v in vs:
+                v.mav.seq = 251 + v.spec.system
+            before = [v.mav.seq for v in vs]
+            rows = [v.heartbeat_rows(10**9) for v in vs]
+            packed = FleetFrames.pack_rows(vs, rows)
+            ends = packed.ends.tolist()
+            for v, seq, r, a, b in zip(vs, before, rows, [0] + ends[:-1], ends):
+                want = b"".join(frames.pack_args(cls, args, (seq + c) % 256, v.spec.system, v.spec.component)
+                                for c, (cls, args) in enumerate(r))
+                assert packed.blob[a:b] == want and v.mav.seq == (seq + 4) % 256
+            assert all(v._next_heartbeat_ns == 2 * 10**9 for v in vs)
+
+            vs[2].done, vs[5]._next_heartbeat_ns = True, 3 * 10**9  # neither is due at 2 s
+            sent = [v.channel.stats.sent for v in vs]
+            tlog.flush()
+            started = (tmp_path / "fleet.tlog").stat().st_size
+            vehicle_link.hold()  # as Fleet.arrived's coalesced()
+            f._frames.heartbeats(0, 6, 2 * 10**9)
+            vehicle_link.release()
+            data = b""
+            while (d := ground.recv(0.5)):
+                assert len(d) <= MAX_DATAGRAM
+                data += d
+            got = [frames.unpack(data[a:b]) for a, b, _ in frames.scanned(data)]
+            due = [v for i, v in enumerate(vs) if i not in (2, 5)]
+            assert [(m.get_srcSystem(), m.get_type()) for m in got] == [
+                (v.spec.system, t) for v in due for t in ("HEARTBEAT", "SYS_STATUS", "SYSTEM_TIME", "EXTENDED_SYS_STATE")]
+            for v, m in zip(due, got[::4]):
+                assert (m.type, m.autopilot, m.base_mode, m.custom_mode, m.system_status) == v._heartbeat_fields()
+            for v, m in zip(due, got[3::4]):
+                assert m.landed_state == v._extended_sys_state()[1][1]
+            assert [v.channel.stats.sent - n for v, n in zip(vs, sent)] == [4, 4, 0, 4, 4, 0]
+            assert vs[2]._next_heartbeat_ns == 2 * 10**9 and vs[0]._next_heartbeat_ns == 3 * 10**9
+            tlog.close()
+            logged = (tmp_path / "fleet.tlog").read_bytes()[started:]
+            assert len(logged) == len(data) + 8 * len(got)  # each frame after its stamp
+        finally:
+            f.close(True)
+            vehicle_link.close()
+            ground.close()
+
+
 @pytest.mark.parametrize("blocks", [[(0, 12)], [(0, 5), (5, 12)]])
 def test_a_blocks_frames_go_out_as_few_datagrams_as_fit_each_vehicles_whole(tmp_path, blocks):
     """FleetFrames.publish on a shared UDP link, held as a fleet's step holds it: every datagram at most
