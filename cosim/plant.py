@@ -29,6 +29,7 @@ instance is unusable.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import shutil
@@ -72,10 +73,29 @@ class Terminated(Exception):
 
 
 def read_description(path: str | Path):
-    """Open an FMU file and return FMPy's model description, or raise a one-line :class:`FmuError`."""
+    """Open an FMU file and return FMPy's model description, or raise a one-line :class:`FmuError`. The
+    instances of one unchanged file (its size and time the same) share one description, read once: it is
+    read-only here (a fleet's 1000 plants of one FMU parsed its XML 1000 times, 2 ms each)."""
+    path = Path(path)
+    try:
+        st = path.stat()
+    except OSError:
+        st = None
+    if st is None or path.is_dir():
+        return _read_description(path)
+    return _described(str(path.resolve()), st.st_size, st.st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=64)
+def _described(path: str, size: int, mtime_ns: int):
+    """:func:`_read_description` of the file ``path`` as it is at ``size`` and ``mtime_ns`` (an error is not
+    kept: a file that is mended is read again)."""
+    return _read_description(Path(path))
+
+
+def _read_description(path: Path):
     import fmpy
 
-    path = Path(path)
     if not path.exists():
         raise FmuError(f"{path}: no such file")
     if path.is_dir():
@@ -395,6 +415,7 @@ class Plant:
             cls = FMU3Slave if self.interface == "cs" else FMU3Model
         else:
             cls = FMU2Slave if self.interface == "cs" else FMU2Model
+        cls = _once_signed(cls)
         cwd = os.getcwd()
         try:
             self._fmu = cls(guid=self.md.guid, unzipDirectory=self._unzipdir, modelIdentifier=self.model_identifier,
@@ -894,6 +915,38 @@ class Plant:
 
     def __exit__(self, *exc):
         self.close()
+
+
+_SIGNED: dict[type, type] = {}
+
+
+def _once_signed(cls: type) -> type:
+    """FMPy's FMU class ``cls`` (FMU2Slave, FMU3Model, ...) loading its FMI functions as FMPy does, each C
+    function of the instance's library given the argument and result types of the class's method of that
+    name, those types read from the methods' signatures once per class, not once per instance (FMPy's
+    ``_loadFunctions`` calls ``inspect.signature`` for each of some 40 functions of every instance: about
+    4 ms a plant, seconds for a fleet)."""
+    signed = _SIGNED.get(cls)
+    if signed is None:
+        signed = _SIGNED[cls] = type(cls.__name__, (_OnceSigned, cls), {"__module__": __name__, "_types": None})
+    return signed
+
+
+class _OnceSigned:
+    """The mixin of :func:`_once_signed`."""
+
+    _types: list | None
+
+    def _loadFunctions(self) -> None:
+        kind = type(self)
+        if kind._types is None:
+            super()._loadFunctions()  # FMPy's own, the first time: what it set is what the others get
+            kind._types = [(name, f.__name__, f.argnames, f.argtypes, f.restype) for name, f in self._functions.items()]
+            return
+        for name, symbol, argnames, argtypes, restype in kind._types:
+            f = getattr(self.dll, symbol)
+            f.argnames, f.argtypes, f.restype = argnames, argtypes, restype
+            self._functions[name] = f
 
 
 class Unpacked:

@@ -81,9 +81,11 @@ def open_plants(scenario: Scenario) -> dict[str, Plant]:
     plants: dict[str, Plant] = {}
     sim = scenario.simulation
     deadline = time.monotonic() + sim.run_timeout_s if sim.run_timeout_s is not None else None
+    resolved: dict[tuple[str, Path], Path] = {}  # a fleet's plants name one FMU: found (built) once
     try:
         for spec in scenario.plants:
-            path = resolve_fmu(spec.fmu, spec.base_dir)
+            key = (spec.fmu, spec.base_dir)
+            path = resolved[key] = resolved.get(key) or resolve_fmu(spec.fmu, spec.base_dir)
             try:
                 kw = dict(name=spec.name, interface=spec.interface, solver=spec.solver, substeps=spec.substeps,
                           rtol=spec.rtol, atol=spec.atol, max_step=spec.max_step)

@@ -132,6 +132,55 @@ def test_plant_interface_choice(fmu):
     assert Plant(fmu("uav", ("me",))).interface == "me"
 
 
+@pytest.mark.parametrize("build", [("cs", "2.0"), ("me", "2.0"), ("cs", "3.0"), ("me", "3.0")])
+def test_instances_of_one_fmu_read_its_description_and_its_functions_types_once(build, tmp_path):
+    """The plants of one unchanged FMU file share one model description; a rewritten file is read again.
+    Each plant's FMI functions are its own library's, with the argument and result types FMPy's own loader
+    gives them (read once per FMPy class, not per instance: cosim.plant._once_signed)."""
+    import shutil
+    import time
+
+    import fmus
+
+    interface, version = build
+    path = fmus.path("uav", (interface,), version)
+    a, b = Plant(path, name="a"), Plant(path, name="b")
+    assert a.md is b.md
+    copy = tmp_path / "uav.fmu"
+    shutil.copy(path, copy)
+    c = Plant(copy, name="c")
+    assert c.md is not a.md
+    time.sleep(0.01)
+    copy.write_bytes(path.read_bytes())  # rewritten: another time stamp
+    assert Plant(copy, name="d").md is not c.md
+    outputs = ["px_meas", "py", "psi_meas"]
+    for p in (a, b):
+        p.bind(["v_cmd", "wz_cmd"], outputs)
+        p.reset(0.0, {"seed": 1})
+    try:
+        own = type(a._fmu).__mro__[2](guid=a.md.guid, unzipDirectory=a._unzipdir, modelIdentifier=a.model_identifier,
+                                      instanceName="fmpy")  # FMPy's own class, its own loader
+        assert type(own).__module__.startswith("fmpy.")
+        theirs = own._functions
+        for p in (a, b):
+            mine = p._fmu._functions
+            assert mine.keys() == theirs.keys() and len(mine) > 20
+            for name, f in mine.items():
+                g = theirs[name]
+                assert (f.__name__, f.argnames, f.argtypes, f.restype) == (g.__name__, g.argnames, g.argtypes,
+                                                                           g.restype), name
+        assert all(a._fmu._functions[n] is not b._fmu._functions[n] for n in theirs)  # each instance its own
+        for k in range(5):
+            for p in (a, b):
+                p.u[:] = (1.0, 0.3)
+                p.step(k * 0.05, 0.05)
+        assert np.array_equal(a.y, b.y) and np.isfinite(a.y).all()
+        own.freeLibrary()
+    finally:
+        for p in (a, b):
+            p.close()
+
+
 def test_instances_of_one_fmu_share_its_unpacked_files_unless_it_forbids(fmu, tmp_path):
     """Plants of one FMU load it from one unpacked directory (one loaded library), kept until the last of them
     closes, and they step as each alone steps (its own state and seed); an FMU that can be instantiated only
