@@ -9,8 +9,8 @@ in hand: a chunk is written when it holds ``chunk`` rows (at most 1000) or spans
 simulated time, whichever comes first, as whole lines in one ``os.write``. Every row but the last is
 whole; a kill that lands during that write may cut the chunk short (Linux ends a write to a file at a
 fatal signal between pages), so the file's last line can be a partial row. Readers of a killed run
-read up to the last newline (``fmulink check`` does). A write that fails (a full disk, a file size limit) raises
-:class:`RecordingError` naming the file and the reason.
+read up to the last newline (``fmulink check`` does). A write that fails (a full disk, a file size
+limit) raises :class:`RecordingError` naming the file and the reason.
 """
 
 from __future__ import annotations
