@@ -16,7 +16,6 @@ Used by :class:`bridge.fleet.Fleet` when every vehicle qualifies (:func:`batched
 
 from __future__ import annotations
 
-from bisect import bisect_right
 from typing import Sequence
 
 import numpy as np
@@ -39,15 +38,16 @@ def _packer(cls) -> Packer:
     return p
 
 
-def _runs(links: Sequence) -> list[tuple[object, int, int]]:
-    """(link, first, end) of each run of consecutive vehicles on one link."""
-    out: list[tuple[object, int, int]] = []
-    for i, link in enumerate(links):
-        if out and out[-1][0] is link:
-            out[-1] = (link, out[-1][1], i + 1)
-        else:
-            out.append((link, i, i + 1))
-    return out
+def _send(links: Sequence, blob: bytes, ends: list[int]) -> None:
+    """Vehicle i's part of ``blob`` (ending at ``ends[i]``, the next starting there) sent on ``links[i]``,
+    each run of consecutive vehicles on one link in one call (:func:`bridge.links.send_parts`)."""
+    start, k, n = 0, 0, len(links)
+    while k < n:
+        link, j = links[k], k + 1
+        while j < n and links[j] is link:
+            j += 1
+        send_parts(link, blob, ends[k:j], start)
+        start, k = ends[j - 1], j
 
 
 def batched(vehicles: Sequence) -> bool:
@@ -74,8 +74,6 @@ class FleetFrames:
         self.lon_scale = EARTH_RADIUS * np.cos(np.radians(self.lat0))
         self.mavs = [v.channel.mav for v in self.vehicles]  # each vehicle's sequence numbers
         self.links = [v.channel.link for v in self.vehicles]
-        self.runs = _runs(self.links)  # (link, first, end): consecutive vehicles on one link
-        self.run_starts = [r[1] for r in self.runs]
         self.tlog = first.channel.tlog  # the fleet's one tlog (batched)
         self.ys = [v.plant.y for v in self.vehicles]  # each plant's outputs (bound for the session, updated in place)
         self.failsafes = [v.failsafes for v in self.vehicles]
@@ -160,14 +158,7 @@ class FleetFrames:
             return
         tlog = self.tlog
         packed = self.pack_rows(due, [v.heartbeat_rows(t_ns) for v in due], None if tlog is None else tlog.now_us())
-        blob, ends = packed.blob, packed.ends.tolist()
-        start, k, n = 0, 0, len(due)
-        while k < n:  # consecutive vehicles on one link in one call
-            link, j = due[k].channel.link, k + 1
-            while j < n and due[j].channel.link is link:
-                j += 1
-            send_parts(link, blob, ends[k:j], start)
-            start, k = ends[j - 1], j
+        _send([v.channel.link for v in due], packed.blob, packed.ends.tolist())
         count = len(_HEARTBEATS)
         for v in due:
             v.channel.stats.sent += count
@@ -203,12 +194,7 @@ class FleetFrames:
         tlog = self.tlog
         packed, counts = self.frames(lo, hi, None if tlog is None else tlog.now_us())
         blob, ends = packed.blob, packed.ends.tolist()
-        runs, k = self.runs, bisect_right(self.run_starts, lo) - 1
-        while k < len(runs) and runs[k][1] < hi:  # a link's vehicles of the block in one call
-            link, a, b = runs[k]
-            a, b = max(a, lo), min(b, hi)
-            send_parts(link, blob, ends[a - lo:b - lo], ends[a - lo - 1] if a > lo else 0)
-            k += 1
+        _send(self.links[lo:hi], blob, ends)
         start = 0
         for v, end, count in zip(self.vehicles[lo:hi], ends, counts):
             v.framed(blob[start:end], count, now)
