@@ -4,6 +4,7 @@ reads it (every field, system id, sequence number and CRC), across flavours, alt
 from __future__ import annotations
 
 import struct
+from contextlib import contextmanager
 from dataclasses import replace
 
 import numpy as np
@@ -87,71 +88,80 @@ def test_a_fleets_batched_frames_are_each_vehicles_own(tmp_path):
             f.close(True)
 
 
-def test_a_fleets_batched_heartbeats_are_each_vehicles_own_and_only_the_due_ones(tmp_path):
-    """FleetFrames.pack_rows: each vehicle's heartbeat rows (armed or not, PX4 or ArduPilot, a GPS fault) as
-    its channel's send_rows frames them, byte for byte, its sequence numbers moved past them (wrapping).
-    FleetFrames.heartbeats on a shared UDP link held as a step holds it: the due vehicles' only (not one
-    done, not one due later), each one's four in one datagram's run, counted, tlogged."""
-    text = sc.builtin_path("fleet_square").read_text().replace("count = 3\n", 'count = 6\nlink = "shared"\n')
-    (tmp_path / "six.toml").write_text(text)
-    s = expand(sc.load(tmp_path / "six.toml"))
+@contextmanager
+def shared_fleet(tmp_path, count: int, flavour=lambda i: None):
+    """A lockstep fleet of ``count`` uav vehicles (fleet_square's) on one shared UDP link with one tlog,
+    started, what it sent as it started read off: (fleet, its link, the ground's end, the tlog); the
+    vehicle i flies ``flavour(i)`` (None: the scenario's)."""
+    text = sc.builtin_path("fleet_square").read_text().replace("count = 3\n", f'count = {count}\nlink = "shared"\n')
+    (tmp_path / "shared.toml").write_text(text)
+    s = expand(sc.load(tmp_path / "shared.toml"))
     fleet, base = s.section("fleet"), s.section("vehicle")
     vehicle_link, ground = link_pair("udp")
     tlog = Tlog(tmp_path / "fleet.tlog")
     with checked_plants(s) as plants:
         inputs = {v.name: vehicle_inputs(base, plants[v.name]) for v in fleet.vehicles}
         master = build_master(s, plants, inputs)
-        specs = [replace(base, system=v.system, plant=v.name, flavour="ardupilot" if i % 2 else "px4")
+        specs = [replace(base, system=v.system, plant=v.name, flavour=flavour(i) or base.flavour)
                  for i, v in enumerate(fleet.vehicles)]
         chans = [Channel(vehicle_link, sp.system, sp.component, tlog=tlog) for sp in specs]
         f = Fleet(master, [(v.name, sp, c) for v, sp, c in zip(fleet.vehicles, specs, chans)], [], lockstep=True)
         f.start()
         try:
-            while ground.recv(0.2):  # what the vehicles sent as they started
+            while ground.recv(0.2):  # what the vehicles sent as they started (heartbeats, first frames)
                 pass
-            vs = f.vehicles
-            vs[1].armed, vs[1].mode, vs[4].mode, vs[2].z = True, "offboard", "land", -3.0
-            vs[3].failsafes.failed["gps"] = mavlink.FAILURE_TYPE_OFF
-            for v in vs:
-                v.mav.seq = 251 + v.spec.system
-            before = [v.mav.seq for v in vs]
-            rows = [v.heartbeat_rows(10**9) for v in vs]
-            packed = FleetFrames.pack_rows(vs, rows)
-            ends = packed.ends.tolist()
-            for v, seq, r, a, b in zip(vs, before, rows, [0] + ends[:-1], ends):
-                want = b"".join(frames.pack_args(cls, args, (seq + c) % 256, v.spec.system, v.spec.component)
-                                for c, (cls, args) in enumerate(r))
-                assert packed.blob[a:b] == want and v.mav.seq == (seq + 4) % 256
-            assert all(v._next_heartbeat_ns == 2 * 10**9 for v in vs)
-
-            vs[2].done, vs[5]._next_heartbeat_ns = True, 3 * 10**9  # neither is due at 2 s
-            sent = [v.channel.stats.sent for v in vs]
-            tlog.flush()
-            started = (tmp_path / "fleet.tlog").stat().st_size
-            vehicle_link.hold()  # as Fleet.arrived's coalesced()
-            f._frames.heartbeats(0, 6, 2 * 10**9)
-            vehicle_link.release()
-            data = b""
-            while (d := ground.recv(0.5)):
-                assert len(d) <= MAX_DATAGRAM
-                data += d
-            got = [frames.unpack(data[a:b]) for a, b, _ in frames.scanned(data)]
-            due = [v for i, v in enumerate(vs) if i not in (2, 5)]
-            assert [(m.get_srcSystem(), m.get_type()) for m in got] == [
-                (v.spec.system, t) for v in due for t in ("HEARTBEAT", "SYS_STATUS", "SYSTEM_TIME", "EXTENDED_SYS_STATE")]
-            for v, m in zip(due, got[::4]):
-                assert (m.type, m.autopilot, m.base_mode, m.custom_mode, m.system_status) == v._heartbeat_fields()
-            for v, m in zip(due, got[3::4]):
-                assert m.landed_state == v._extended_sys_state()[1][1]
-            assert [v.channel.stats.sent - n for v, n in zip(vs, sent)] == [4, 4, 0, 4, 4, 0]
-            assert vs[2]._next_heartbeat_ns == 2 * 10**9 and vs[0]._next_heartbeat_ns == 3 * 10**9
-            tlog.close()
-            logged = (tmp_path / "fleet.tlog").read_bytes()[started:]
-            assert len(logged) == len(data) + 8 * len(got)  # each frame after its stamp
+            yield f, vehicle_link, ground, tlog
         finally:
             f.close(True)
             vehicle_link.close()
             ground.close()
+
+
+def test_a_fleets_batched_heartbeats_are_each_vehicles_own_and_only_the_due_ones(tmp_path):
+    """FleetFrames.pack_rows: each vehicle's heartbeat rows (armed or not, PX4 or ArduPilot, a GPS fault) as
+    its channel's send_rows frames them, byte for byte, its sequence numbers moved past them (wrapping).
+    FleetFrames.heartbeats on a shared UDP link held as a step holds it: the due vehicles' only (not one
+    done, not one due later), each one's four in one datagram's run, counted, tlogged."""
+    with shared_fleet(tmp_path, 6, lambda i: "ardupilot" if i % 2 else "px4") as (f, vehicle_link, ground, tlog):
+        vs = f.vehicles
+        vs[1].armed, vs[1].mode, vs[4].mode, vs[2].z = True, "offboard", "land", -3.0
+        vs[3].failsafes.failed["gps"] = mavlink.FAILURE_TYPE_OFF
+        for v in vs:
+            v.mav.seq = 251 + v.spec.system
+        before = [v.mav.seq for v in vs]
+        rows = [v.heartbeat_rows(10**9) for v in vs]
+        packed = FleetFrames.pack_rows(vs, rows)
+        ends = packed.ends.tolist()
+        for v, seq, r, a, b in zip(vs, before, rows, [0] + ends[:-1], ends):
+            want = b"".join(frames.pack_args(cls, args, (seq + c) % 256, v.spec.system, v.spec.component)
+                            for c, (cls, args) in enumerate(r))
+            assert packed.blob[a:b] == want and v.mav.seq == (seq + 4) % 256
+        assert all(v._next_heartbeat_ns == 2 * 10**9 for v in vs)
+
+        vs[2].done, vs[5]._next_heartbeat_ns = True, 3 * 10**9  # neither is due at 2 s
+        sent = [v.channel.stats.sent for v in vs]
+        tlog.flush()
+        started = (tmp_path / "fleet.tlog").stat().st_size
+        vehicle_link.hold()  # as Fleet.arrived's coalesced()
+        f._frames.heartbeats(0, 6, 2 * 10**9)
+        vehicle_link.release()
+        data = b""
+        while (d := ground.recv(0.5)):
+            assert len(d) <= MAX_DATAGRAM
+            data += d
+        got = [frames.unpack(data[a:b]) for a, b, _ in frames.scanned(data)]
+        due = [v for i, v in enumerate(vs) if i not in (2, 5)]
+        assert [(m.get_srcSystem(), m.get_type()) for m in got] == [
+            (v.spec.system, t) for v in due for t in ("HEARTBEAT", "SYS_STATUS", "SYSTEM_TIME", "EXTENDED_SYS_STATE")]
+        for v, m in zip(due, got[::4]):
+            assert (m.type, m.autopilot, m.base_mode, m.custom_mode, m.system_status) == v._heartbeat_fields()
+        for v, m in zip(due, got[3::4]):
+            assert m.landed_state == v._extended_sys_state()[1][1]
+        assert [v.channel.stats.sent - n for v, n in zip(vs, sent)] == [4, 4, 0, 4, 4, 0]
+        assert vs[2]._next_heartbeat_ns == 2 * 10**9 and vs[0]._next_heartbeat_ns == 3 * 10**9
+        tlog.close()
+        logged = (tmp_path / "fleet.tlog").read_bytes()[started:]
+        assert len(logged) == len(data) + 8 * len(got)  # each frame after its stamp
 
 
 @pytest.mark.parametrize("blocks", [[(0, 12)], [(0, 5), (5, 12)]])
@@ -159,62 +169,43 @@ def test_a_blocks_frames_go_out_as_few_datagrams_as_fit_each_vehicles_whole(tmp_
     """FleetFrames.publish on a shared UDP link, held as a fleet's step holds it: every datagram at most
     MAX_DATAGRAM bytes and whole vehicles' frames, the vehicles in order, each vehicle's frames what it keeps to send again (and does,
     each frame its own tlog record), its channel counting them; the tlog's records the frames sent."""
-    text = sc.builtin_path("fleet_square").read_text().replace("count = 3\n", 'count = 12\nlink = "shared"\n')
-    (tmp_path / "twelve.toml").write_text(text)
-    s = expand(sc.load(tmp_path / "twelve.toml"))
-    fleet, base = s.section("fleet"), s.section("vehicle")
-    vehicle_link, ground = link_pair("udp")
-    tlog = Tlog(tmp_path / "fleet.tlog")
-    with checked_plants(s) as plants:
-        inputs = {v.name: vehicle_inputs(base, plants[v.name]) for v in fleet.vehicles}
-        master = build_master(s, plants, inputs)
-        specs = [replace(base, system=v.system, plant=v.name) for v in fleet.vehicles]
-        chans = [Channel(vehicle_link, sp.system, sp.component, tlog=tlog) for sp in specs]
-        f = Fleet(master, [(v.name, sp, c) for v, sp, c in zip(fleet.vehicles, specs, chans)], [], lockstep=True)
-        f.start()
-        try:
-            while ground.recv(0.2):  # what the vehicles sent as they started (heartbeats, first frames)
-                pass
-            tlog.flush()
-            started = (tmp_path / "fleet.tlog").stat().st_size
-            sent = [v.channel.stats.sent for v in f.vehicles]
-            f._step()
-            vehicle_link.hold()  # as Fleet.arrived's coalesced()
-            for lo, hi in blocks:  # a block may start inside the link's run of vehicles
-                f._frames.publish(lo, hi, 5.0)
-            vehicle_link.release()
-            datagrams = []
-            while (d := ground.recv(0.5)):
-                datagrams.append(d)
-            assert 1 < len(datagrams) and all(len(d) <= MAX_DATAGRAM for d in datagrams)
-            assert sum(map(len, datagrams)) > MAX_DATAGRAM * (len(datagrams) - 1) * 0.8  # filled, not one per vehicle
-            mine = [v._frame for v in f.vehicles]
-            assert b"".join(datagrams) == b"".join(mine)  # whole vehicles, in order
-            at = 0
-            for d in datagrams:  # each datagram ends where a vehicle's frames end
-                at += len(d)
-                assert at in np.cumsum([len(m) for m in mine])
-            for v, m, before in zip(f.vehicles, mine, sent):
-                framed = frames.scanned(m)
-                assert len(framed) == 5 and framed[-1][1] == len(m)
-                assert {frames.unpack(m[a:b]).get_srcSystem() for a, b, _ in framed} == {v.spec.system}
-                assert v.channel.stats.sent == before + 5 and v._frame_sent_wall == 5.0
-            f.vehicles[4]._heard = True  # it has heard its stack (else a heartbeat goes first)
-            f.vehicles[4].resend_frame()  # the same frames again, each its own tlog record
-            assert ground.recv(0.5) == mine[4] and f.vehicles[4].channel.stats.sent == sent[4] + 10
-            tlog.close()
-            data = (tmp_path / "fleet.tlog").read_bytes()[started:]
-            records = []
-            while data:
-                size = 12 + data[9]  # after the 8-byte stamp: magic, payload length, ...
-                records.append(data[8:8 + size])
-                data = data[8 + size:]
-            first = [m[a:b] for m in mine for a, b, _ in frames.scanned(m)]
-            assert records == first + first[20:25]
-        finally:
-            f.close(True)
-            vehicle_link.close()
-            ground.close()
+    with shared_fleet(tmp_path, 12) as (f, vehicle_link, ground, tlog):
+        tlog.flush()
+        started = (tmp_path / "fleet.tlog").stat().st_size
+        sent = [v.channel.stats.sent for v in f.vehicles]
+        f._step()
+        vehicle_link.hold()  # as Fleet.arrived's coalesced()
+        for lo, hi in blocks:  # a block may start inside the link's run of vehicles
+            f._frames.publish(lo, hi, 5.0)
+        vehicle_link.release()
+        datagrams = []
+        while (d := ground.recv(0.5)):
+            datagrams.append(d)
+        assert 1 < len(datagrams) and all(len(d) <= MAX_DATAGRAM for d in datagrams)
+        assert sum(map(len, datagrams)) > MAX_DATAGRAM * (len(datagrams) - 1) * 0.8  # filled, not one per vehicle
+        mine = [v._frame for v in f.vehicles]
+        assert b"".join(datagrams) == b"".join(mine)  # whole vehicles, in order
+        at = 0
+        for d in datagrams:  # each datagram ends where a vehicle's frames end
+            at += len(d)
+            assert at in np.cumsum([len(m) for m in mine])
+        for v, m, before in zip(f.vehicles, mine, sent):
+            framed = frames.scanned(m)
+            assert len(framed) == 5 and framed[-1][1] == len(m)
+            assert {frames.unpack(m[a:b]).get_srcSystem() for a, b, _ in framed} == {v.spec.system}
+            assert v.channel.stats.sent == before + 5 and v._frame_sent_wall == 5.0
+        f.vehicles[4]._heard = True  # it has heard its stack (else a heartbeat goes first)
+        f.vehicles[4].resend_frame()  # the same frames again, each its own tlog record
+        assert ground.recv(0.5) == mine[4] and f.vehicles[4].channel.stats.sent == sent[4] + 10
+        tlog.close()
+        data = (tmp_path / "fleet.tlog").read_bytes()[started:]
+        records = []
+        while data:
+            size = 12 + data[9]  # after the 8-byte stamp: magic, payload length, ...
+            records.append(data[8:8 + size])
+            data = data[8 + size:]
+        first = [m[a:b] for m in mine for a, b, _ in frames.scanned(m)]
+        assert records == first + first[20:25]
 
 
 def test_the_packer_is_pymavlinks_byte_for_byte():
