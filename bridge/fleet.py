@@ -41,7 +41,7 @@ from .fleet_frames import FleetFrames, batched
 from .fleet_lanes import FrameLane, SetpointLane
 from .fleet_spec import FleetSpec, expand
 from .links import ReadySet, coalesced, link_pair
-from .mapping import resolve_profile, vehicle_inputs
+from .mapping import resolve_profile, vehicle_inputs, vehicle_signals
 from .position_loop import position_laws
 from .stack import Stack
 from .stack_spec import StackSpec
@@ -70,7 +70,8 @@ class Fleet:
 
     def start(self) -> None:
         self.session = self.master.start(self.observers)
-        self._step = self.session.stepper()  # every vehicle's plant in one compiled step when the run allows it
+        # every vehicle's plant in one compiled step when the run allows it, recorded once the vehicles' own state
+        self._advance, self._sample = self.session.split_stepper()  # (their altitudes) has followed it
         for v in self.vehicles:
             v.attach(self.session)
         self._frames = FleetFrames(self.vehicles) if batched(self.vehicles) else None
@@ -93,19 +94,22 @@ class Fleet:
         now = self.vehicles[0].clock()
         for v in self.vehicles:
             v.stepping(now)
-        self._step()
-        with coalesced(self.links):  # the fleet's frames in as few datagrams as fit
-            if self._frames is None:
-                for v in self.vehicles:
-                    v.after_step()
-            else:  # a block of vehicles at a time (their stacks start on it while the next is made): each
-                n, t = len(self.vehicles), self.session.t_ns  # vehicle's state, then the block's heartbeats (due
-                for lo in range(0, n, BLOCK):  # on the session's time) and frames, each packed for the block at once
-                    hi = min(n, lo + BLOCK)
-                    for v in self.vehicles[lo:hi]:
-                        v.settle()
-                    self._frames.heartbeats(lo, hi, t)
-                    self._frames.publish(lo, hi, self.vehicles[lo].clock())
+        self._advance()
+        try:
+            with coalesced(self.links):  # the fleet's frames in as few datagrams as fit
+                if self._frames is None:
+                    for v in self.vehicles:
+                        v.after_step()
+                else:  # a block of vehicles at a time (their stacks start on it while the next is made): each
+                    n, t = len(self.vehicles), self.session.t_ns  # vehicle's state, then the block's heartbeats
+                    for lo in range(0, n, BLOCK):  # (due on the session's time) and frames, each packed for the
+                        hi = min(n, lo + BLOCK)  # block at once
+                        for v in self.vehicles[lo:hi]:
+                            v.settle()
+                        self._frames.heartbeats(lo, hi, t)
+                        self._frames.publish(lo, hi, self.vehicles[lo].clock())
+        finally:
+            self._sample()  # the step recorded, the vehicles' own state (their signals) after it
         self.done = self.session.done
 
     def poll(self, timeout: float = 0.0, spin: float = 0.0) -> bool:
@@ -371,6 +375,11 @@ class _FleetDriver:
     def driven(self, scenario, plants) -> dict[str, list[str]]:
         spec = scenario.section("vehicle")
         return {v.name: vehicle_inputs(spec, plants[v.name]) for v in scenario.section("fleet").vehicles}
+
+    def signals(self, scenario, plants) -> dict[str, list[str]]:
+        """Each vehicle's own recorded values (a uav's altitude, ``v1.pz``: bridge.mapping.vehicle_signals)."""
+        spec = scenario.section("vehicle")
+        return {v.name: vehicle_signals(spec, plants[v.name]) for v in scenario.section("fleet").vehicles}
 
     def reads(self, scenario, plants) -> dict[str, list[str]]:
         from .mapping import UAV_VARIABLES

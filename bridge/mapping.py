@@ -15,6 +15,16 @@ UAV_VARIABLES = {  # role -> the uav FMU's variable (a [vehicle] `variables` tab
 }
 
 
+ALTITUDE = "pz"  # a uav vehicle's altitude as it reports it (NED down, LOCAL_POSITION_NED.z, m): its own state
+# (the uav plant moves in the plane), recorded beside the plant's columns as ``pz`` (Master.signals)
+
+
+def vehicle_signals(spec, plant) -> list[str]:
+    """What a vehicle records of its own beside ``plant``'s columns: a uav its altitude (:data:`ALTITUDE`),
+    unless the FMU has a variable of that name."""
+    return [ALTITUDE] if resolve_profile(spec, plant) == "uav" and ALTITUDE not in plant.variables else []
+
+
 def resolve_profile(spec, plant) -> str:
     if spec.profile != "auto":
         return spec.profile

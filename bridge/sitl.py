@@ -26,7 +26,7 @@ from .fleet import LockstepFleet
 from .flight import FirmwareFlight, check_flight
 from .flight_log import log_of
 from .links import link_pair, open_link
-from .mapping import UAV_VARIABLES, resolve_profile, vehicle_inputs, vehicle_telemetry
+from .mapping import UAV_VARIABLES, resolve_profile, vehicle_inputs, vehicle_signals, vehicle_telemetry
 from .stack import Stack
 from .vehicle import Vehicle
 from .vehicle_spec import VehicleSpec
@@ -191,6 +191,12 @@ class _VehicleDriver:
     def sources(self, scenario, folder: Path) -> list:
         """The run's MAVLink log, for expectations (events, MESSAGE.field columns, the planned path)."""
         return [log_of(scenario, folder)]
+
+    def signals(self, scenario, plants) -> dict[str, list[str]]:
+        """The vehicle's own recorded values (a uav's altitude, ``pz``: bridge.mapping.vehicle_signals)."""
+        spec = scenario.section("vehicle") or VehicleSpec()
+        name = spec.plant or scenario.main_plant.name
+        return {name: vehicle_signals(spec, plants[name])} if name in plants else {}
 
     def reads(self, scenario, plants) -> dict[str, list[str]]:
         spec = scenario.section("vehicle") or VehicleSpec()

@@ -65,7 +65,7 @@ from cosim.master import Master, Session
 from .channel import MAV, POSITION_MASK, Channel
 from .frames import Lean, fields, offset, warm
 from .failsafe import Failsafes
-from .mapping import UAV_VARIABLES, resolve_profile, vehicle_inputs, vehicle_telemetry
+from .mapping import ALTITUDE, UAV_VARIABLES, resolve_profile, vehicle_inputs, vehicle_telemetry
 from .modes import decode_mode, encode_mode, px4_custom_mode
 from .position_loop import LIMIT, PlanarAutopilot, Setpoint
 from .vehicle_spec import VehicleSpec
@@ -239,6 +239,7 @@ class Vehicle:
         self._input_bounds = [_range(self.plant.variables[n]) for n in self.inputs]
         if self.profile == "uav":
             self._pose_idx = [self.plant.outputs.index(self.roles[k]) for k in ("x", "y", "psi")]
+            self._z_slot = session.signal(self.plant_name, ALTITUDE)  # its altitude recorded (None: not declared)
         if self.profile != "uav":
             self._telemetry_idx = [self.plant.outputs.index(n) for n in self.telemetry_vars]
             # unused slots are NaN ("no value"), not 0.0: pymavlink strips a MAVLink 2 payload's trailing
@@ -393,6 +394,8 @@ class Vehicle:
         dt = self.master.step_ns / 1e9
         self._vertical(dt)
         self._failsafes(dt)
+        if self.profile == "uav" and self._z_slot is not None:
+            self.session.signals[self._z_slot] = self.z  # what its frame reports, recorded with the step
         if self.session.done:
             self.done = True
             self.stats.loop_s = self.clock() - self._loop_start

@@ -26,7 +26,10 @@ iteration, the plants rolled back between tries).
 ``driven`` inputs are bound like connection targets but written by the caller (``plant.u``, by
 position in ``plant.inputs``), e.g. a controller or the MAVLink vehicle endpoint; the value in
 ``u`` when a plant steps is held over that step. ``read`` outputs are bound (in ``plant.y``, by
-position in ``plant.outputs``) for a caller that reads them without recording them.
+position in ``plant.outputs``) for a caller that reads them without recording them. ``signals`` are
+values of the caller's own beside a plant's (the MAVLink vehicle's altitude, which it keeps itself):
+recorded as that plant's columns when ``record`` names them, written by the caller into
+``Session.signals`` (at :meth:`Session.signal`) before each sample.
 
 Events at or before the start time are start values (applied during initialisation); later ones
 change an input or a tunable parameter at the first communication point at or after their time.
@@ -131,6 +134,7 @@ class Master:
     record: Sequence[tuple[str, str]] | None = None  # (plant, variable); default: every output
     driven: Mapping[str, Sequence[str]] = field(default_factory=dict)  # inputs the caller writes in plant.u
     read: Mapping[str, Sequence[str]] = field(default_factory=dict)  # outputs the caller reads in plant.y
+    signals: Mapping[str, Sequence[str]] = field(default_factory=dict)  # the caller's own values, by plant
     stepping: str = "auto"  # Master.run's loop: "auto" (compiled when it can, cosim.stepper), "compiled", "python"
     algorithm: str = "jacobi"  # the step order (cosim.ordering): "jacobi" | "gauss-seidel"
     loops: str | None = None  # algebraic loops: "refuse" | "iterate" (None: refused under gauss-seidel,
@@ -208,9 +212,19 @@ class Master:
                 problems.append(f"event at {to_s(e.time_ns)} s sets {e.plant}.{e.variable}, which a connection drives")
             elif e.variable in self.driven.get(e.plant, ()):
                 problems.append(f"event at {to_s(e.time_ns)} s sets {e.plant}.{e.variable}, which the caller drives")
+        self.signal_slots: dict[tuple[str, str], int] = {}  # (plant, signal) -> its place in Session.signals
+        for plant, names in self.signals.items():
+            for name in names:
+                if plant not in self.plants:
+                    problems.append(f"signal {plant}.{name}: no plant {plant!r}")
+                elif name in self.plants[plant].variables:
+                    problems.append(f"signal {plant}.{name}: the FMU has a variable of that name")
+                self.signal_slots.setdefault((plant, name), len(self.signal_slots))
         for plant, var in self.record:
             if plant not in self.plants:
                 problems.append(f"record {plant}.{var}: no plant {plant!r}")
+            elif (plant, var) in self.signal_slots:
+                continue
             elif p := self.plants[plant].problem(var, "output"):
                 problems.append(f"record {plant}.{var}: {p}")
         for plant, vars_ in self.read.items():
@@ -247,7 +261,8 @@ class Master:
             if why:
                 raise ScenarioError("; ".join(why))
         # the recorded slots: an array variable records one column per element (Plant.columns_of)
-        self.record_columns = [(p, c) for p, v in self.record for c in self.plants[p].columns_of(v)]
+        self.record_columns = [(p, c) for p, v in self.record
+                               for c in ([v] if (p, v) in self.signal_slots else self.plants[p].columns_of(v))]
 
     def coupling(self) -> dict:
         """The step order for summary.json (:meth:`cosim.ordering.Plan.summary`); with iterated loops, the
@@ -351,7 +366,7 @@ class Session:
             if c.src_var not in outs[c.src]:
                 outs[c.src].append(c.src_var)
         for p, v in [*m.record, *((p, v) for p, vs in m.read.items() for v in vs)]:
-            if v not in outs[p]:
+            if v not in outs[p] and (p, v) not in m.signal_slots:
                 outs[p].append(v)
         for n in names:
             m.plants[n].bind(ins[n], outs[n])
@@ -375,11 +390,13 @@ class Session:
         self.into = {n: [link_of[sd] for sd in pairs if sd[1] == n] for n in names}  # each plant's links
 
         # the recorded vector: a view of one plant's y when possible, else gathered per step
+        self.signals = np.zeros(len(m.signal_slots))  # what the caller writes before each sample (Master.signals)
         self.gathers = []
         record = m.record_columns
+        signalled = [i for i, pv in enumerate(record) if pv in m.signal_slots]
         rec_plants = {p for p, _ in record}
         direct = False
-        if len(rec_plants) == 1:
+        if len(rec_plants) == 1 and not signalled:
             (p,) = rec_plants
             idx = [m.plants[p].outputs.index(v) for _, v in record]
             direct = idx == list(range(len(m.plants[p].outputs)))
@@ -388,10 +405,13 @@ class Session:
         else:
             self.rec = np.zeros(len(record))
             for n in names:
-                idx = [m.plants[n].outputs.index(v) for pn, v in record if pn == n]
-                cols = [i for i, (pn, _) in enumerate(record) if pn == n]
+                cols = [i for i, (pn, _) in enumerate(record) if pn == n and i not in signalled]
+                idx = [m.plants[n].outputs.index(record[i][1]) for i in cols]
                 if idx:
                     self.gathers.append((self.rec, np.array(cols), m.plants[n].y, np.array(idx)))
+            if signalled:
+                self.gathers.append((self.rec, np.array(signalled), self.signals,
+                                     np.array([m.signal_slots[record[i]] for i in signalled])))
 
         events = sorted(m.events, key=lambda e: e.time_ns)  # stable: declaration order within a time
         initial = [e for e in events if e.time_ns <= m.start_ns]
@@ -440,9 +460,9 @@ class Session:
         for c in m.clock_connections:
             self.clock_into.setdefault(c.dst, []).append((c.src, c.src_var, c.dst_var))
         self._due = False  # a step advanced but not yet sampled
-        # the fast path: one plant stepping every base step, nothing to exchange or gather
-        simple = len(self.schedule) == 1 and self.schedule[0][1] == 1 and not self.links and not self.gathers \
-            and not self.loops and not m.clock_connections
+        # the fast path: one plant stepping every base step, nothing to exchange
+        simple = len(self.schedule) == 1 and self.schedule[0][1] == 1 and not self.links \
+            and not self.loops and not m.clock_connections  # (what is recorded is gathered by sample())
         self._fast = self._fast_step(self.schedule[0][0]) if simple else None
 
     def _fast_step(self, plant):
@@ -593,11 +613,28 @@ class Session:
                 return t
         return None
 
+    def signal(self, plant: str, name: str) -> int | None:
+        """Where the caller writes its signal ``name`` of ``plant`` (:attr:`signals`), None if not declared
+        (Master.signals)."""
+        return self.master.signal_slots.get((plant, name))
+
     def stepper(self):
         """What a driver calls for each base step (as :meth:`step`): on the compiled path, one C call over
         every plant, when the run allows it and has more than one plant (one plant: :meth:`step`'s own
         fast path is one C call too, :func:`cosim.stepper.unit_step`); else :meth:`step`. ``stepping`` and
         ``stepping_reason`` say which."""
+        loop = self._driven_loop()
+        return self.step if loop is None else loop.step
+
+    def split_stepper(self):
+        """:meth:`stepper` in its two parts, (advance, sample), as :meth:`advance` and :meth:`sample` split
+        :meth:`step`: for a driver that updates its own state (and its :attr:`signals`) from a step's outputs
+        before the observers record the step (a fleet's vehicles)."""
+        loop = self._driven_loop()
+        return (self.advance, self.sample) if loop is None else (loop.advance, loop.sample)
+
+    def _driven_loop(self):
+        """:meth:`stepper`'s compiled loop, or None (then :meth:`step`), with ``stepping`` set to say which."""
         mode = self.master.stepping
         why = "stepping = 'python' was asked for" if mode == "python" else stepper.refusal(self)
         if why is None and len(self.master.plants) < 2 and mode != "compiled":
@@ -605,12 +642,12 @@ class Session:
         if why is not None and mode == "compiled":
             raise ScenarioError(f"the compiled stepping path cannot run this: {why}")
         self.stepping, self.stepping_reason = ("python", why) if why else ("compiled", None)
-        return self.step if why else stepper.CompiledLoop(self).step
+        return None if why else stepper.CompiledLoop(self)
 
     def tight_loop(self) -> bool:
         """Run to the end in a loop specialised for the fast path (one plant with nothing to exchange);
         False if the session does not qualify (then step() it). Same semantics as step()."""
-        if self._fast is None:
+        if self._fast is None or self.gathers:  # it hands the observers the plant's outputs as they are
             return False
         m = self.master
         step, h_ns = self._fast, m.step_ns

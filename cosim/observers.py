@@ -221,11 +221,12 @@ class PlotObserver:
         t = self._t[: self._n] / NS_PER_S
         v = self._v[: self._n]
         if self.tracks:
-            fig = plt.figure(figsize=(13, 1.6 + 1.4 * max(n, 4)))
-            grid = fig.add_gridspec(n, 2, width_ratios=(1, 1.4))
             dims = len(self.track)
             below = (dims == 3) + (len(self.tracks) > 1)  # altitude, separation panels under the path
-            top = n if not below else max(1, n - max(1, n // 3) * below)
+            n_rows = max(n, 2 * below + 1)  # room for them under the path however few the columns beside it
+            fig = plt.figure(figsize=(13, 1.6 + 1.4 * max(n_rows, 4)))
+            grid = fig.add_gridspec(n_rows, 2, width_ratios=(1, 1.4))
+            top = n_rows if not below else max(1, n_rows - max(1, n_rows // 3) * below)
             path = fig.add_subplot(grid[:top, 0])
             paths, col = [], n
             for tr in self.tracks:
@@ -253,7 +254,7 @@ class PlotObserver:
             path.grid(True, alpha=0.3)
             if 1 < len(self.tracks) <= MANY_TRACKS:
                 path.legend(fontsize=7)
-            rows = [top + i * ((n - top) // max(below, 1)) for i in range(below)] + [n]
+            rows = [top + i * ((n_rows - top) // max(below, 1)) for i in range(below)] + [n_rows]
             panel = 0
             if dims == 3:
                 alt = fig.add_subplot(grid[rows[panel]:rows[panel + 1], 0])

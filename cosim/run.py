@@ -47,7 +47,8 @@ class Driver(Protocol):
     entries to ``summary``, kept on failure too). It raises like ``Master.run``, with the partial result
     attached to the error as ``.result``. A driver that holds processes or sockets from ``prepare`` on
     may have ``close()``, called once on every exit path after ``run`` (or after the error that came
-    before it).
+    before it), ``sources(scenario, folder)`` (what it records for expectations beside results.csv) and
+    ``signals(scenario, plants)`` (values it keeps itself, recorded beside its plants: ``Master.signals``).
     """
 
     transport: str  # for the summary
@@ -59,6 +60,13 @@ class Driver(Protocol):
     def reads(self, scenario: Scenario, plants: dict[str, Plant]) -> dict[str, list[str]]: ...
 
     def run(self, master: Master, observers: Sequence[Observer], folder: Path, summary: dict) -> RunResult: ...
+
+
+def driver_signals(driver, scenario: Scenario, plants: dict[str, Plant]) -> dict[str, list[str]]:
+    """The values a driver keeps itself and records beside its plants (Master.signals: a MAVLink vehicle's
+    altitude), if any: its optional ``signals(scenario, plants)``."""
+    make = getattr(driver, "signals", None)
+    return dict(make(scenario, plants)) if make is not None else {}
 
 
 def recorded_sources(driver, scenario: Scenario, folder: Path) -> list:
@@ -135,15 +143,19 @@ def driven_session(scenario: Scenario, inputs: list[str], plant: str | None = No
         session.finish(True)
 
 
-def check(scenario: Scenario, plants: dict[str, Plant]) -> None:
-    """Every variable the scenario names must exist in its FMU with the right causality and type.
+def check(scenario: Scenario, plants: dict[str, Plant], signals: dict[str, list[str]] | None = None) -> None:
+    """Every variable the scenario names must exist in its FMU with the right causality and type (a
+    recorded column may also be one of the driver's ``signals``, Master.signals).
 
     All problems are gathered into one error, grouped by plant and variable (with every scenario key
     that names it), so a swapped plant shows at once everything it lacks.
     """
     problems: dict[str, dict[str, tuple[str, list[str]]]] = {}
+    signals = signals or {}
 
     def need(plant: str, var: str, role: str, key: str) -> None:
+        if role == "output" and var in signals.get(plant, ()):
+            return  # the driver's own, recorded beside the plant (Master.signals)
         p = plants[plant].problem(var, role)
         if p:
             problems.setdefault(plant, {}).setdefault(var, (p, []))[1].append(key)
@@ -199,22 +211,24 @@ def seeded_start_values(scenario: Scenario, plants: dict[str, Plant]) -> dict[st
 
 
 def build_master(scenario: Scenario, plants: dict[str, Plant], driven: dict[str, list[str]] | None = None,
-                 read: dict[str, list[str]] | None = None) -> Master:
+                 read: dict[str, list[str]] | None = None, signals: dict[str, list[str]] | None = None) -> Master:
     """The scenario's master; ``driven`` inputs are written by the caller (the MAVLink vehicle), ``read``
-    outputs read by it."""
+    outputs read by it, ``signals`` its own values recorded beside a plant's (Master.signals)."""
     sim = scenario.simulation
-    driven = driven or {}
+    driven, signals = driven or {}, signals or {}
     record = list(scenario.record) if scenario.record is not None else None
-    if record is None and driven:  # record what the vehicle applied, beside the outputs
+    if record is None and driven:  # record what the vehicle applied, beside the outputs, and its own signals
         record = [(p, v) for p, plant in plants.items() for v in plant.recordable()]
         record += [(p, v) for p, vs in driven.items() for v in vs]
+        record += [(p, v) for p, vs in signals.items() for v in vs]
     start_values = seeded_start_values(scenario, plants)
     try:
         return Master(
             plants=plants, start_ns=sim.start_ns, stop_ns=sim.stop_ns, step_ns=sim.step_ns,
             every={p.name: p.every for p in scenario.plants}, start_values=start_values,
             connections=scenario.connections, events=scenario.events,
-            record=record, driven=driven, read=read or {}, stepping=sim.stepping, algorithm=sim.algorithm,
+            record=record, driven=driven, read=read or {}, signals=signals, stepping=sim.stepping,
+            algorithm=sim.algorithm,
             loops=sim.loops, loop_tolerance=sim.loop_tolerance, loop_iterations=sim.loop_iterations,
             last_step=sim.last_step)
     except ScenarioError as e:
@@ -262,12 +276,14 @@ def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | No
             scenario = driver.prepare(scenario)
         plants = open_plants(scenario)
         summary["plant"] = str(plants[scenario.main_plant.name].path)
-        check(scenario, plants)
+        signals = driver_signals(driver, scenario, plants)
+        check(scenario, plants, signals)
         summary["transport"] = driver.transport if driver is not None else "direct"
         if driver is None:
             master = build_master(scenario, plants)
         else:
-            master = build_master(scenario, plants, driver.driven(scenario, plants), driver.reads(scenario, plants))
+            master = build_master(scenario, plants, driver.driven(scenario, plants), driver.reads(scenario, plants),
+                                  signals)
         summary["coupling"] = master.coupling()  # the step order and the connections still delayed
         if scenario.expect:  # before anything flies: every expectation can be evaluated on this run
             expect.recording(scenario, folder / "results.csv", master.columns,

@@ -205,7 +205,12 @@ class CompiledLoop:
         self.link_dst = addresses([d for d, _ in links])
         self.link_src = addresses([src for _, src in links])
         self.n_links = len(links)
-        rec = [(plants[p].y, plants[p].outputs.index(v)) for p, v in m.record_columns]
+        signalled = m.signal_slots  # the caller's values are read from Session.signals (set again by sample())
+        rec = [(s.signals, signalled[(p, v)]) if (p, v) in signalled else (plants[p].y, plants[p].outputs.index(v))
+               for p, v in m.record_columns]
+        self.signal_cols = np.array([i for i, pv in enumerate(m.record_columns) if pv in signalled], dtype=np.intp)
+        self.signal_idx = np.array([signalled[pv] for pv in m.record_columns if pv in signalled], dtype=np.intp)
+        self._held: int | None = None  # advance(): the rows of the step, waiting for sample()
         self.rec_src = addresses(rec)
         self.n_rec = len(rec)
         self.rows_max = min([MAX_LOST_ROWS, 512] + [o.chunk for o in s.observers if hasattr(o, "chunk")])
@@ -242,14 +247,38 @@ class CompiledLoop:
     def step(self) -> None:
         """One base step (:meth:`cosim.master.Session.step`'s contract): in C, or in Python when a timed
         event falls in it (the session applies it)."""
+        self.advance()
+        self.sample()
+
+    def advance(self) -> None:
+        """:meth:`step` up to the observers (:meth:`cosim.master.Session.advance`'s contract): the step's row
+        waits for :meth:`sample`."""
         s, m = self.s, self.s.master
         k_stop = min(s.k + 1, m.whole_steps)
         if s.ev_i < len(s.later):
             k_stop = min(k_stop, max(s.k, -((m.start_ns - s.later[s.ev_i].time_ns) // m.step_ns)))
         if s.k < k_stop:
-            self._stretch(k_stop)
+            self._held = 0
+            try:
+                self._stretch(k_stop)
+            except BaseException:
+                self._held = None
+                raise
         elif not s.done:
-            s.step()
+            s.advance()
+
+    def sample(self) -> None:
+        """The observers get the step :meth:`advance` made (the caller's signals as they are now)."""
+        n, self._held = self._held, None
+        if n is None:
+            self.s.sample()
+            return
+        if n:
+            rows = self.rows[:n]
+            if len(self.signal_cols):
+                rows[:, self.signal_cols] = self.s.signals[self.signal_idx]
+            for o in self.s.observers:
+                o.samples(self.times[:n], rows)
 
     def _stretch(self, k_stop: int) -> None:
         s, m = self.s, self.s.master
@@ -265,7 +294,9 @@ class CompiledLoop:
         in step k): the observers get the rows, the session and its plants their times, and a failure
         becomes what the Python loop makes of it (raised, or a termination that ends the run)."""
         s, m = self.s, self.s.master
-        if n:
+        if n and self._held is not None:  # advance(): sample() hands them out
+            self._held = n
+        elif n:
             times, rows = self.times[:n], self.rows[:n]
             for o in s.observers:
                 o.samples(times, rows)

@@ -69,7 +69,7 @@ def test_names_the_run_lacks_are_refused_before_anything_flies(tmp_path):
     """An unknown column, a vocabulary name without a position, an event on a run with no MAVLink log,
     a window outside the run, an unknown MAV_CMD: exit 2 with the file and key, and no run folder."""
     base = f'include = ["{SHIPPED / "default.toml"}"]\n'
-    cases = [('value = "pz"\nmax = 1', "expect[0].value: 'pz': no column 'pz' in this run"),
+    cases = [('value = "pq"\nmax = 1', "expect[0].value: 'pq': no column 'pq' in this run"),
              ('value = "LOCAL_POSITION_NED.q"\nmax = 1', "LOCAL_POSITION_NED has no field 'q'"),
              ('value = "DEBUG_FLOAT_ARRAY.data"\nmax = 1', "is an array of 58"),
              ('value = "px + ATTITUDE.roll"\nmax = 1', "mixes recordings"),

@@ -132,6 +132,32 @@ def test_the_steady_steps_fast_lanes_fly_the_run_the_general_handling_flies(tmp_
     assert all(steps * 0.6 < n for n in whole) if link == "shared" else whole == (0, 0), (taken, steps)
 
 
+@pytest.mark.parametrize("stepping", ["auto", "python"])
+def test_each_vehicles_altitude_is_recorded_as_it_reports_it_and_judged(tmp_path, stepping):
+    """A uav vehicle's altitude is its own (its plant moves in the plane): recorded beside its plant as ``pz``
+    (``v1.pz``, ...), each sample what that step's LOCAL_POSITION_NED reported (the tlog, as a ground station
+    sees it), through the takeoff's climb, on the fleet's compiled step and in Python; an expectation judges
+    it, and the shipped fleets plot it (their tracks name it: the altitude panel)."""
+    text = FLEET.replace("stop_time = 40.0", "stop_time = 5.0").replace(
+        '[[expect]]\nname = "the first vehicle reaches its last corner"\nvalue = "hypot(v1.px, v1.py)"\nmax = 0.5\n'
+        'when = "at_end"\n', '[[expect]]\nname = "v3 climbs to 2 m"\nvalue = "v3.pz"\nmax = -1.99\nwhen = "eventually"\n')
+    text = text.replace("seed = 1\n", f'seed = 1\nstepping = "{stepping}"\n', 1) if stepping == "python" else text
+    s = execute(_fleet(tmp_path, text), tmp_path / "run").summary
+    assert s["status"] == "ok" and s["expectations_failed"] == 0, (s.get("error"), s["expectations"])
+    assert s["stepping"] == ("python" if stepping == "python" else "compiled"), s["stepping_reason"]
+    r = read_csv(tmp_path / "run" / "results.csv")
+    reported = {}
+    log = mavutil.mavlink_connection(str(tmp_path / "run" / "mavlink.tlog"))
+    while (m := log.recv_match(type="LOCAL_POSITION_NED")) is not None:
+        reported[(m.get_srcSystem(), m.time_boot_ms)] = m.z
+    ms = np.rint(r["time"] * 1000).astype(int).tolist()
+    for system, v in enumerate(("v1", "v2", "v3"), start=1):
+        pz = r[f"{v}.pz"]
+        assert pz[0] == 0.0 and pz.min() == pytest.approx(-2.0) and len(set(pz.tolist())) > 20  # on the ground, up
+        assert [float(np.float32(z)) for z in pz[1:]] == [reported[(system, t)] for t in ms[1:]]  # the climb too
+    assert tuple(sc.load("fleet_square").track) == ("px", "py", "pz")
+
+
 def test_vehicles_that_cross_are_an_encounter_and_fail_the_separation(tmp_path):
     """Two vehicles sent through each other's start: the encounter is recorded with its pair, and the
     separation expectation fails with the closest distance."""

@@ -44,7 +44,8 @@ def test_a_fleets_batched_frames_are_each_vehicles_own(tmp_path):
             for k in range(12):  # move the plants: speed and turn rate commanded, the plants step
                 for v in f.vehicles:
                     v.plant.u[v._input_idx[0]], v.plant.u[v._input_idx[1]] = 1.0 + 0.3 * k, 0.4
-                f._step()
+                f._advance()
+                f._sample()
             f.vehicles[0].z, f.vehicles[2].z = -2.5, -0.75
             f.vehicles[2].failsafes.failed["gps"] = mavlink.FAILURE_TYPE_OFF  # as MAV_CMD_INJECT_FAILURE leaves it
             assert not f.vehicles[2].failsafes.gps_ok and f.vehicles[0].failsafes.gps_ok
@@ -173,7 +174,8 @@ def test_a_blocks_frames_go_out_as_few_datagrams_as_fit_each_vehicles_whole(tmp_
         tlog.flush()
         started = (tmp_path / "fleet.tlog").stat().st_size
         sent = [v.channel.stats.sent for v in f.vehicles]
-        f._step()
+        f._advance()
+        f._sample()
         vehicle_link.hold()  # as Fleet.arrived's coalesced()
         for lo, hi in blocks:  # a block may start inside the link's run of vehicles
             f._frames.publish(lo, hi, 5.0)

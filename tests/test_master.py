@@ -350,3 +350,42 @@ def test_plants_bound_alike_hold_their_inputs_and_outputs_as_rows_of_one_table(f
 
     together, apart = flown(True), flown(False)
     assert np.array_equal(together, apart) and not np.array_equal(together[:, 0], together[:, 1])
+
+
+@pytest.mark.parametrize("stepping", ["python", "compiled"])
+def test_a_callers_signals_are_recorded_beside_its_plants_as_it_wrote_them_after_each_step(fmu, stepping):
+    """Master.signals: values the caller keeps itself (a MAVLink vehicle's altitude) are recorded as columns of
+    their plant where ``record`` names them; each sample holds what the caller wrote into Session.signals after
+    the step's outputs and before the observers got them (Session.split_stepper), on either stepping path. A
+    signal named like an FMU variable is refused, and so is a recorded name that is neither."""
+    plants = {n: Plant(fmu("uav"), name=n) for n in ("a", "b")}
+    try:
+        m = Master(plants=plants, start_ns=0, stop_ns=S, step_ns=S // 20, driven={"a": ["v_cmd"], "b": ["v_cmd"]},
+                   stepping=stepping, signals={"a": ["alt"], "b": ["alt"]},
+                   record=[("a", "px"), ("a", "alt"), ("b", "alt"), ("b", "px")])
+        rec = MemoryRecorder()
+        s = m.start([rec])
+        advance, sample = s.split_stepper()
+        assert s.stepping == stepping and m.columns == ["a.px", "a.alt", "b.alt", "b.px"]
+        a, b = s.signal("a", "alt"), s.signal("b", "alt")
+        assert {a, b} == {0, 1} and s.signal("a", "px") is None
+        px = plants["a"].outputs.index("px")
+        k = 0
+        while not s.done:
+            plants["a"].u[0], plants["b"].u[0] = 1.0, 0.5
+            advance()
+            k += 1
+            s.signals[a], s.signals[b] = -k, 2.0 * plants["a"].y[px]  # from the step's own outputs
+            sample()
+        s.finish(True, None)
+        r = rec.result()
+        assert k == 20 and list(r.dtype.names) == ["time", "a.px", "a.alt", "b.alt", "b.px"]
+        assert r["a.alt"].tolist() == [0.0] + [-float(i) for i in range(1, 21)]
+        assert r["b.alt"].tolist() == (2.0 * r["a.px"]).tolist() and r["a.px"][-1] > 0.3
+        with pytest.raises(ScenarioError, match="signal a.px: the FMU has a variable of that name"):
+            Master(plants=plants, start_ns=0, stop_ns=S, step_ns=S // 20, signals={"a": ["px"]})
+        with pytest.raises(ScenarioError, match="record a.alt: "):
+            Master(plants=plants, start_ns=0, stop_ns=S, step_ns=S // 20, record=[("a", "alt")])
+    finally:
+        for p in plants.values():
+            p.close()

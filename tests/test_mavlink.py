@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
-from base.errors import LinkClosed, LinkError
+from base.errors import LinkClosed, LinkError, ScenarioError
 from bridge import scenario as sc
 from bridge.channel import MAV, Channel, load_signing_key
 from bridge.faults import Faults, FaultyLink
@@ -950,3 +950,27 @@ def test_stack_waits_in_real_time_for_the_vehicle_to_report_itself_ready():
         vehicle.close(False)
     assert arm_requested_at is not None and arm_requested_at >= 1.4  # not before the vehicle was ready
     assert stack.phase in ("climbing", "flying") and vehicle.armed
+
+
+def test_a_uav_vehicles_altitude_is_recorded_as_its_frames_report_it(tmp_path):
+    """The uav plant moves in the plane; the vehicle keeps its altitude itself (takeoff, climb, land). It is
+    recorded beside the plant's columns as ``pz`` (NED down), each sample what that step's LOCAL_POSITION_NED
+    said; a record list may name it over MAVLink, and a direct run (no vehicle) refuses it by its key."""
+    from bridge.sitl import execute
+
+    base = sc.builtin_path("default").read_text().replace("stop_time = 60.0", "stop_time = 4.0")
+    (tmp_path / "a.toml").write_text(base)
+    assert execute(sc.load(tmp_path / "a.toml"), tmp_path / "a").summary["status"] == "ok"
+    r = read_csv_run(tmp_path / "a")
+    reported = {}
+    log = mavutil.mavlink_connection(str(tmp_path / "a" / "mavlink.tlog"))
+    while (m := log.recv_match(type="LOCAL_POSITION_NED")) is not None:
+        reported[m.time_boot_ms] = m.z
+    assert r["pz"][0] == 0.0 and r["pz"].min() == pytest.approx(-2.0)
+    assert [float(np.float32(z)) for z in r["pz"][1:]] == [reported[t] for t in np.rint(r["time"][1:] * 1000).astype(int)]
+    (tmp_path / "b.toml").write_text(base.split("[output]")[0] + '[output]\nrecord = ["uav.px", "uav.py", "uav.pz"]\n'
+                                     'plot = ["pz"]\ntrack = ["px", "py", "pz"]\n')
+    assert execute(sc.load(tmp_path / "b.toml"), tmp_path / "b").summary["status"] == "ok"
+    assert read_csv_run(tmp_path / "b").dtype.names == ("time", "px", "py", "pz")
+    with pytest.raises(ScenarioError, match=r"pz.*output\.record\[2\]"):
+        execute(sc.load(tmp_path / "b.toml").with_simulation(transport="direct"), tmp_path / "c")

@@ -58,7 +58,8 @@ def test_errors_name_file_and_key(text, needle):
 
 def test_every_shipped_scenario_that_moves_plots_its_path():
     """A plant that moves in the plane or in space (the uav's px/py, the quadrotor's x/y/z) plots its path:
-    the first picture a new user sees is where the vehicle went."""
+    the first picture a new user sees is where the vehicle went; a uav fleet its vehicles' altitudes too (each
+    vehicle's own ``pz``, recorded beside its plant)."""
     root = sc.builtin_path("default").parent
     moving = 0
     for p in sorted(root.rglob("*.toml")):
@@ -68,7 +69,11 @@ def test_every_shipped_scenario_that_moves_plots_its_path():
         fmus = {plant.fmu for plant in s.plants}
         if fmus & {"uav", "quadrotor"}:
             moving += 1
-            assert s.track is not None and len(s.track) == (3 if "quadrotor" in fmus else 2), p
+            if "quadrotor" in fmus:
+                assert s.track is not None and len(s.track) == 3, p
+            else:
+                fleet = s.section("fleet") is not None
+                assert s.track is not None and tuple(s.track) == (("px", "py", "pz") if fleet else ("px", "py")), p
     assert moving >= 14
 
 
