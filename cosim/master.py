@@ -404,10 +404,15 @@ class Session:
             self.rec = m.plants[p].y
         else:
             self.rec = np.zeros(len(record))
+            by_plant: dict[str, tuple[list[int], list[int]]] = {}  # plant -> (columns, their places in its y),
+            for i, (pn, v) in enumerate(record):  # one pass over the record (a fleet's: many plants, many columns)
+                if (pn, v) not in m.signal_slots:
+                    cols, idx = by_plant.setdefault(pn, ([], []))
+                    cols.append(i)
+                    idx.append(m.plants[pn].outputs.index(v))
             for n in names:
-                cols = [i for i, (pn, _) in enumerate(record) if pn == n and i not in signalled]
-                idx = [m.plants[n].outputs.index(record[i][1]) for i in cols]
-                if idx:
+                if n in by_plant:
+                    cols, idx = by_plant[n]
                     self.gathers.append((self.rec, np.array(cols), m.plants[n].y, np.array(idx)))
             if signalled:
                 self.gathers.append((self.rec, np.array(signalled), self.signals,
