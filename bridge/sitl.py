@@ -53,9 +53,14 @@ def _wrap(link, options: "LinkOptions", salt: int):
 def plan(master_plants, scenario) -> tuple[str, VehicleSpec, list[str]]:
     """(vehicle plant name, vehicle spec, driven inputs) for a scenario (its [vehicle] table, or the
     defaults)."""
-    spec = scenario.section("vehicle") or VehicleSpec()
-    name = spec.plant or scenario.main_plant.name
+    name, spec = _vehicle_plant(scenario)
     return name, spec, vehicle_inputs(spec, master_plants[name])
+
+
+def _vehicle_plant(scenario) -> tuple[str, VehicleSpec]:
+    """(the vehicle's plant name, its spec): the [vehicle] table's ``plant``, else the scenario's main plant."""
+    spec = scenario.section("vehicle") or VehicleSpec()
+    return spec.plant or scenario.main_plant.name, spec
 
 
 @dataclass
@@ -194,8 +199,7 @@ class _VehicleDriver:
 
     def signals(self, scenario, plants) -> dict[str, list[str]]:
         """The vehicle's own recorded values (a uav's altitude, ``pz``: bridge.mapping.vehicle_signals)."""
-        spec = scenario.section("vehicle") or VehicleSpec()
-        name = spec.plant or scenario.main_plant.name
+        name, spec = _vehicle_plant(scenario)
         return {name: vehicle_signals(spec, plants[name])} if name in plants else {}
 
     def reads(self, scenario, plants) -> dict[str, list[str]]:

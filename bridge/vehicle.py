@@ -165,6 +165,7 @@ class Vehicle:
         self._first_step_wall: float | None = None
         self.failsafes = Failsafes.of(spec)
         self._moving = False  # the last setpoint taken moved something (not a lockstep keep-alive)
+        self._z_slot: int | None = None  # a uav's altitude recorded at Session.signals[_z_slot] (attach)
         self._params = [v for v in self.plant.md.modelVariables if v.causality == "parameter"]
         self._params.append(_FAILURE_EN)  # the vehicle's own (PX4's name): failure injection allowed
         self._param_ids = {v.name[:16]: v for v in self._params}
@@ -239,7 +240,7 @@ class Vehicle:
         self._input_bounds = [_range(self.plant.variables[n]) for n in self.inputs]
         if self.profile == "uav":
             self._pose_idx = [self.plant.outputs.index(self.roles[k]) for k in ("x", "y", "psi")]
-            self._z_slot = session.signal(self.plant_name, ALTITUDE)  # its altitude recorded (None: not declared)
+            self._z_slot = session.signal(self.plant_name, ALTITUDE)  # None: not declared (Master.signals)
         if self.profile != "uav":
             self._telemetry_idx = [self.plant.outputs.index(n) for n in self.telemetry_vars]
             # unused slots are NaN ("no value"), not 0.0: pymavlink strips a MAVLink 2 payload's trailing
@@ -394,7 +395,7 @@ class Vehicle:
         dt = self.master.step_ns / 1e9
         self._vertical(dt)
         self._failsafes(dt)
-        if self.profile == "uav" and self._z_slot is not None:
+        if self._z_slot is not None:
             self.session.signals[self._z_slot] = self.z  # what its frame reports, recorded with the step
         if self.session.done:
             self.done = True
