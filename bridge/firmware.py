@@ -224,7 +224,12 @@ SECTION = FirmwareSection()
 
 
 def _free(kind: str, port: int) -> bool:
+    """Whether ``port`` can be bound as its user binds it: a TCP port with SO_REUSEADDR, as ArduPilot's SERIAL0
+    listener and fmulink's own TCP servers are, so the TIME_WAIT an ended flight leaves on it (an autopilot
+    killed while its client was connected) is no reason to pass over the instance."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM if kind == "tcp" else socket.SOCK_DGRAM) as s:
+        if kind == "tcp":
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind(("127.0.0.1", port))
         except OSError:
@@ -343,7 +348,7 @@ class Autopilot:
     working directory ``folder/firmware``), ``stop`` it, read its ``tail``."""
 
     def __init__(self, spec: FirmwareSpec, firmware: Path, instance: Instance, folder: Path, name: str = ""):
-        self.spec, self.firmware, self.instance = spec, firmware, instance
+        self.spec, self.firmware, self.instance, self.name = spec, firmware, instance, name
         self.log_path = folder / (f"firmware-{name}.log" if name else LOG)  # a fleet's: one per vehicle
         self.work = folder / "firmware" / name if name else folder / "firmware"
         self.proc: subprocess.Popen | None = None
@@ -382,7 +387,8 @@ class Autopilot:
         """The error for a firmware that ended by itself ``when`` (with the tail of its log)."""
         code = self.proc.returncode if self.proc is not None else None
         how = f"signal {-code}" if code is not None and code < 0 else f"exit {code}"
-        return FmulinkError(f"firmware: {self.spec.autopilot} ended by itself ({how}) {when}; the tail of "
+        who = f"{self.name}'s {self.spec.autopilot} (instance {self.instance.number})" if self.name else self.spec.autopilot
+        return FmulinkError(f"firmware: {who} ended by itself ({how}) {when}; the tail of "
                             f"{self.log_path}: {self.tail()}")
 
     def stop(self, timeout: float = 10.0) -> None:

@@ -107,8 +107,6 @@ class FirmwareFlight:
             self.physics = (ArduPilotDriver if spec.autopilot == "ardupilot" else Px4Driver)(physics, log=self.log)
             self.physics.server = self.physics.server_class(physics, self.physics.host, self.log)
             servers = [self.physics.server]
-        for server in servers:
-            server.peer_ended = self._peer_ended
         numbers = ", ".join(str(i.number) for i in self.instances)
         self.transport = f"firmware {spec.autopilot} instance{'s' if len(self.instances) > 1 else ''} {numbers} " \
                          f"({self.physics.transport})"
@@ -117,6 +115,8 @@ class FirmwareFlight:
             self.autopilots.append(Autopilot(spec, binary, inst, self.folder, name))
             self.log(f"starting {spec.autopilot} instance {inst.number}{' (' + name + ')' if name else ''}: {binary}")
             self.autopilots[-1].start()
+        for server, autopilot in zip(servers, self.autopilots):  # each server asks after its own autopilot
+            server.peer_ended = lambda a=autopilot: self._peer_ended(a)
         if spec.autopilot == "ardupilot":  # each steps only once a client is on its SERIAL0
             for a in self.autopilots:
                 self._await(a, lambda a=a: a.said(READY_TEXT), f"listening on TCP {a.instance.ports.mavlink}")
@@ -173,7 +173,7 @@ class FirmwareFlight:
             e.result = replace(result, complete=False, ended_by=None)
             raise e
         if by == "autopilot" and self.ending is None:  # it ended before the mission did
-            dead = next((a for a in self.autopilots if not a.alive()), self.autopilot)
+            dead = self._first_dead(result.ended_by.get("reason", ""))
             e = dead.died(f"at t = {result.end_ns / 1e9:g} s, the stack "
                           + (f"{stack['phase']}" if stack.get("phase") else "stopped"))
             e.result = replace(result, complete=False, ended_by=None)
@@ -245,18 +245,25 @@ class FirmwareFlight:
                 for a in self.autopilots:
                     a.stop()
 
-    def _peer_ended(self) -> str | None:
-        """For the physics server: why its autopilot ended, once it has (or why the flight cannot begin: the
+    def _peer_ended(self, autopilot: Autopilot) -> str | None:
+        """For ``autopilot``'s physics server: why it ended, once it has (or why the flight cannot begin: the
         stack ended before it did)."""
         if self.ending is not None or self.failure is not None:
             return self.ending or str(self.failure)
         if self._watcher is None and self.stack is not None and self.stack.poll() is not None:
             tail = " | ".join(self._stack_log_tail())
             return f"the stack ended before the flight began (exit {self.stack.returncode}): {tail}"
-        for a in self.autopilots:
-            if a.proc is not None and not a.alive():
-                return f"{self.spec.autopilot} instance {a.instance.number} ended by itself (exit {a.proc.returncode})"
+        a = autopilot
+        if a.proc is not None and not a.alive():
+            return f"{self.spec.autopilot} instance {a.instance.number} ended by itself (exit {a.proc.returncode})"
         return None
+
+    def _first_dead(self, reason: str) -> Autopilot:
+        """The autopilot that ended the flight: in a fleet, the one the physics named (``"wing: PX4 closed the
+        simulator connection"``: once one stops, its lockstep peers stop too, and end by themselves after it),
+        else the first that is not running."""
+        named = [a for a in self.autopilots if a.name and reason.startswith(f"{a.name}: ")]
+        return next(iter(named), next((a for a in self.autopilots if not a.alive()), self.autopilot))
 
     def _stop_all(self) -> None:
         self._watching.set()

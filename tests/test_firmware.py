@@ -285,6 +285,67 @@ def test_two_px4_instances_fly_a_formation_on_one_master(tmp_path):
         assert np.max(-r[f"{name}.z"]) > 4.0 and -r[f"{name}.z"][-1] < 0.1  # each flew at about 5 m and landed
 
 
+def _process_in(work: Path) -> int | None:
+    """The pid of the process whose working directory is ``work`` (an Autopilot's: run/firmware/NAME)."""
+    for proc in Path("/proc").iterdir():
+        try:
+            if proc.name.isdigit() and Path(os.readlink(proc / "cwd")) == work:
+                return int(proc.name)
+        except OSError:
+            continue
+    return None
+
+
+def _flying(results: Path, column: str) -> bool:
+    """The recorded altitude in ``column`` (NED z) has passed 1 m: the fleet is up, in lockstep."""
+    try:
+        lines = results.read_text().splitlines()
+    except OSError:
+        return False
+    if len(lines) < 3:
+        return False
+    at = [c.strip('"') for c in lines[0].split(",")].index(column)
+    return any(-float(line.split(",")[at]) > 1.0 for line in lines[-20:-1] if line.count(",") == lines[0].count(","))
+
+
+@pytest.mark.parametrize("autopilot, victim", [pytest.param("ardupilot", "left", marks=needs_arducopter),
+                                               pytest.param("px4", "wing", marks=needs_px4)])
+def test_a_fleet_vehicle_whose_firmware_dies_ends_the_flight_naming_it(tmp_path, autopilot, victim):
+    """One instance of a flying formation killed (SIGKILL): the flight ends with one error naming that vehicle
+    and its signal (not a peer that stopped after it, its lockstep gone), every vehicle's recording kept up to
+    the end, marked incomplete, and every instance stopped and free again."""
+    name = "arducopter_formation" if autopilot == "ardupilot" else "px4_formation"
+    run = tmp_path / "run"
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.Popen([sys.executable, "-m", "fmulink", "run", f"flights/{name}", "--out", str(run), "--json"],
+                            cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 600
+        while not _flying(run / "results.csv", f"{victim}.z"):
+            assert proc.poll() is None and time.monotonic() < deadline, "the formation never flew"
+            time.sleep(0.1)
+        pid = _process_in((run / "firmware" / victim).resolve())
+        assert pid is not None, f"no process runs in {run / 'firmware' / victim}"
+        os.kill(pid, 9)
+        out, err = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 2 and "Traceback" not in err, err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith(f"fmulink: error: firmware: {victim}'s {autopilot} (instance "), err
+    assert "ended by itself (signal 9)" in lines[0] and f"firmware-{victim}.log" in lines[0], err
+    s = json.loads(out.strip().splitlines()[-1])
+    assert s["status"] == "incomplete" and s["complete"] is False, s
+    r = read_csv(run / "results.csv")
+    names = list(s["firmware"]["vehicles"])
+    assert all(f"{n}.z" in r.dtype.names for n in names) and np.max(-r[f"{victim}.z"]) > 1.0
+    assert r["time"][-1] >= s["sim_time_s"] - 1.0  # recorded to the end (a second of rows at most in a buffer)
+    for v in s["firmware"]["vehicles"].values():
+        _nothing_left(v["instance"], autopilot)
+
+
 @pytest.mark.parametrize("autopilot", [pytest.param("ardupilot", marks=needs_arducopter),
                                        pytest.param("px4", marks=needs_px4)])
 def test_hand_started_fleet_on_one_fmulink_physics(tmp_path, autopilot):

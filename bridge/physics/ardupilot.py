@@ -336,9 +336,12 @@ class JsonFleet:
                 while waiting:
                     ready, _, _ = select.select([servers[i].sock for i in waiting], [], [], 0.2)
                     now = self.clock()
-                    if not ready:
+                    if not ready:  # the longest silent: it says why it stopped
                         i = min(waiting, key=lambda j: heard[j])
-                        servers[i].silent(session, now - heard[i])
+                        try:
+                            servers[i].silent(session, now - heard[i])
+                        except AutopilotEnded as e:
+                            raise AutopilotEnded(f"{self.names[i]}: {e.reason}") from None
                         continue
                     for sock in ready:
                         i = socks[sock.fileno()]
