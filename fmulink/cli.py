@@ -796,6 +796,20 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("fmulink: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader of our output left (`fmulink run | head -1`): quiet, as a pipe's
+        _stdout_gone()  # writer is; what the command wrote on disk is as it left it
+        return 141  # 128 + SIGPIPE, what a shell reports for a writer its pipe stopped
+
+
+def _stdout_gone() -> None:
+    """Standard output sent to /dev/null, so the interpreter's last flush does not fail on the closed pipe."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
 
 
 if __name__ == "__main__":

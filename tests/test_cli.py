@@ -38,6 +38,24 @@ def test_default_run_writes_run_folder(cli, tmp_path):
     assert (out / "plot.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_a_reader_that_leaves_early_costs_no_traceback_and_no_run(tmp_path):
+    """`fmulink run two_link | head -1` with the reader gone before the first line: exit 141 (a writer its
+    pipe stopped), nothing on stderr, the run folder written whole."""
+    import os
+    import subprocess
+    import sys
+
+    from tests.conftest import REPO
+
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.Popen([sys.executable, "-m", "fmulink", "run", "two_link", "--out", str(tmp_path / "r")],
+                            cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()  # the reader gone before a line was written
+    err = proc.stderr.read().decode()
+    assert proc.wait(120) == 141 and err == "", err
+    assert json.loads((tmp_path / "r" / "summary.json").read_text())["complete"] is True
+
+
 def test_resolved_scenario_reruns_identically(cli, tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     assert cli("run", "stochastic", "--seed", "9", "--stop-time", "100", "--out", str(a)).returncode == 0
