@@ -485,7 +485,14 @@ def _close(chans: list[Channel], tlog: Tlog) -> None:
 def links_of(fleet: FleetSpec, url: str) -> list[str]:
     """The URLs of a fleet served on ``url``: one shared link (more past 250 vehicles: link k on the URL's
     port + k), or one per vehicle on the URL's port + i."""
-    return [url] if fleet.n_links == 1 else [url_for(url, k) for k in range(fleet.n_links)]
+    if fleet.n_links == 1:
+        return [url]
+    last = url_for(url, fleet.n_links - 1)
+    if int(last.rpartition(":")[2]) > 65535:
+        links = "a link each" if fleet.link == "per_vehicle" else f"on {fleet.n_links} shared links"
+        raise FmulinkError(f"{url}: a fleet of {len(fleet.vehicles)} vehicles, {links} from this port, needs ports "
+                           f"up to {last.rpartition(':')[2]} (the last is 65535): serve it from a lower port")
+    return [url_for(url, k) for k in range(fleet.n_links)]
 
 
 def url_for(url: str, i: int) -> str:

@@ -15,6 +15,7 @@ from base.errors import ScenarioError
 from bridge import scenario as sc
 from bridge.fleet import encounters, separation
 from bridge.sitl import execute
+from tests.conftest import assert_one_line_error
 
 FLEET = sc.builtin_path("fleet_square").read_text()
 
@@ -250,6 +251,14 @@ def test_the_fleet_cli_run_and_its_json(cli, tmp_path):
     s = json.loads(proc.stdout.strip().splitlines()[-1])
     assert proc.returncode == 1 and s["status"] == "ok"  # at 10 s the first vehicle is not back yet: a verdict
     assert s["fleet"]["vehicles"] == 3 and s["steps"] == 200 and (tmp_path / "run" / "plot.png").stat().st_size > 0
+
+
+def test_a_served_fleet_past_the_last_port_is_one_error_naming_it(cli, tmp_path):
+    """Three vehicles served a link each from port 65534 would need 65536: refused before any link opens."""
+    proc = cli("vehicle", "--scenario", "fleet_square", "--link", "udpin://127.0.0.1:65534", "--lockstep", "--out",
+               str(tmp_path / "run"))
+    assert_one_line_error(proc, "udpin://127.0.0.1:65534: a fleet of 3 vehicles, a link each from this port",
+                          "needs ports up to 65536")
 
 
 def test_a_ground_station_on_the_shared_link_sees_the_fleet_and_flies_one_vehicle(fmulink_vehicle, tmp_path):
