@@ -383,10 +383,14 @@ class Autopilot:
         except OSError:
             return False
 
+    def how(self) -> str:
+        """How the process ended: ``exit N`` or ``signal N``."""
+        code = self.proc.returncode if self.proc is not None else None
+        return f"signal {-code}" if code is not None and code < 0 else f"exit {code}"
+
     def died(self, when: str) -> FmulinkError:
         """The error for a firmware that ended by itself ``when`` (with the tail of its log)."""
-        code = self.proc.returncode if self.proc is not None else None
-        how = f"signal {-code}" if code is not None and code < 0 else f"exit {code}"
+        how = self.how()
         who = f"{self.name}'s {self.spec.autopilot} (instance {self.instance.number})" if self.name else self.spec.autopilot
         return FmulinkError(f"firmware: {who} ended by itself ({how}) {when}; the tail of "
                             f"{self.log_path}: {self.tail()}")

@@ -255,7 +255,7 @@ class FirmwareFlight:
             return f"the stack ended before the flight began (exit {self.stack.returncode}): {tail}"
         a = autopilot
         if a.proc is not None and not a.alive():
-            return f"{self.spec.autopilot} instance {a.instance.number} ended by itself (exit {a.proc.returncode})"
+            return f"{self.spec.autopilot} instance {a.instance.number} ended by itself ({a.how()})"
         return None
 
     def _first_dead(self, reason: str) -> Autopilot:
