@@ -125,10 +125,12 @@ class Fleet:
         return not self.done
 
     def close(self, complete: bool, error: FmulinkError | None = None):
+        """Every vehicle's goodbye (its stack ends on it), then the session's end (the recording, the plot)."""
         self._groups.close()
-        result = self.session.finish(complete, error) if self.session is not None else None
+        session = self.session
         for v in self.vehicles:
             v.close(complete, error, finish=False)
+        result = session.finish(complete, error) if session is not None else None
         self.session = None
         return result
 
@@ -438,7 +440,8 @@ class LockstepFleet(_FleetDriver):
         n_inputs = len(vehicles.vehicles[0].inputs)
         ground = [schans[fleet.link_of(i)] for i in range(len(specs))]  # shared: a ground channel for its vehicles
         board: dict = {}  # what the vehicles' laws share (a formation)
-        stacks = FleetStack([Stack(ch, st, sp, profile=profile, n_inputs=n_inputs, lockstep=True, slot=(i, board))
+        stacks = FleetStack([Stack(ch, st, sp, profile=profile, n_inputs=n_inputs, lockstep=True, slot=(i, board),
+                                   name=fleet.vehicles[i].name)
                              for i, (ch, st, sp) in enumerate(zip(ground, missions(fleet, scenario.section("stack")),
                                                                  specs))])
         try:
@@ -591,7 +594,7 @@ def client_fleet(scenario, *, realtime: bool, url: str | None = None, duration: 
     say = log or (lambda m: None)
     origins = [v.start if fw is not None else (0.0, 0.0) for v in fleet.vehicles]  # an autopilot's frame: its start
     stacks = FleetStack([Stack(ch, st, sp, profile="uav", n_inputs=2, lockstep=not realtime, slot=(i, board),
-                               log=lambda m, n=names[i]: say(f"{n}: {m}"), origin=origins[i])
+                               log=lambda m, n=names[i]: say(f"{n}: {m}"), origin=origins[i], name=names[i])
                          for i, (ch, st, sp) in enumerate(zip(ground, missions(fleet, scenario.section("stack")), specs))])
     t_end = None if duration is None else time.monotonic() + duration
     try:

@@ -73,9 +73,10 @@ class Stack:
     def __init__(self, channel: Channel, spec: StackSpec, vehicle: VehicleSpec, *, profile: str,
                  telemetry: list[str] | None = None, n_inputs: int = 0, lockstep: bool = True,
                  log: Callable[[str], None] | None = None, clock=time.monotonic, slot: tuple[int, dict] | None = None,
-                 origin: tuple[float, float] = (0.0, 0.0)):
+                 origin: tuple[float, float] = (0.0, 0.0), name: str = ""):
         self.channel, self.spec, self.vspec, self.profile, self.lockstep = channel, spec, vehicle, profile, lockstep
         self.target = vehicle.system
+        self.name = name  # a fleet's: the vehicle's name, in what the stack says of it
         self.telemetry = telemetry or []
         self.n_inputs = n_inputs
         self.log = log or (lambda s: None)
@@ -162,6 +163,7 @@ class Stack:
         self._event_ack: dict[int, dict] = {}  # command -> its event_log entry awaiting a COMMAND_ACK
         self._event_param: dict[str, dict] = {}  # parameter -> its entry awaiting a PARAM_VALUE
         self._link_until: float | None = None  # the link to the vehicle is down until this vehicle time
+        self._heard_wall: float | None = None  # wall clock of the vehicle's latest message (None: not heard yet)
 
     def _setup_filter(self, spec: StackSpec, law) -> None:
         """The [estimator]: a filter on the telemetry, predicting with the commands last sent."""
@@ -223,6 +225,8 @@ class Stack:
     def take(self, msgs: list) -> bool:
         """Handle ``msgs`` (what :meth:`poll` received, or what a shared channel received for every stack on
         it: each hears its own vehicle only), then the timers; False once the vehicle has ended the run."""
+        if msgs:
+            self._heard_wall = self._wall()
         if len(msgs) == 2 and self._lockstep_uav and self._frame_read(*msgs):  # a lockstep step's two, taken
             msgs = ()
         for m in msgs:
@@ -238,6 +242,13 @@ class Stack:
         self.channel.send(self.mav.command_long_encode(self.target, 1, cmd, 0, *params))
 
     def _tick(self, now: float) -> None:
+        if self._heard_wall is not None and not self.done:
+            silent = (self._wall() if self._track_boot else now) - self._heard_wall  # (lockstep: now is the wall's)
+            if silent > self.vspec.peer_timeout:
+                who = f"the vehicle {self.name} (system {self.target})" if self.name else f"the vehicle (system {self.target})"
+                raise FmulinkError(f"{self.channel.link.url}: nothing from {who} for {self.vspec.peer_timeout:g} s "
+                                   f"([vehicle] peer_timeout): it is gone (the stack was {self.phase}, at vehicle "
+                                   f"time {self._vehicle_s:g} s)")
         if self._link_down():
             return  # nothing goes out while the link is cut
         if not self.lockstep and now >= self._next_heartbeat:  # a ground station says it is there
@@ -490,8 +501,9 @@ class Stack:
     def took_frame(self, stamp: int, yaw: float, x: float, y: float, z: float) -> None:
         """:meth:`take` of the two messages :meth:`_frame_read` takes, its checks made (by a fleet's lane, over
         many stacks at once: bridge.fleet_lanes): the frame of ``stamp``, yaw, position (x, y, z)."""
+        now = self._heard_wall = self.clock()  # (a lane's stack is in lockstep: its clock is the wall's)
         self._take_frame(stamp, yaw, x, y, z)
-        self._tick(self.clock())
+        self._tick(now)
 
     def _take_frame(self, stamp: int, yaw: float, x: float, y: float, z: float) -> None:
         self.altitude = -z

@@ -263,14 +263,15 @@ class Vehicle:
         return None
 
     def close(self, complete: bool, error: FmulinkError | None = None, finish: bool = True):
-        """End the session (observers told ``complete``; a fleet's vehicle leaves that to the fleet,
-        ``finish=False``); say goodbye with a POWEROFF heartbeat."""
+        """Say goodbye with a POWEROFF heartbeat (the stack ends on it, not after the recording's end: a big
+        fleet's plot takes seconds), then end the session (observers told ``complete``; a fleet's vehicle leaves
+        that to the fleet, ``finish=False``)."""
         self.stats.pacing_ms = self._pacing()
-        result = self.session.finish(complete, error) if self.session is not None and finish else None
         try:
             self.send(self.mav.heartbeat_encode(*self._heartbeat_fields(MAV.MAV_STATE_POWEROFF)))
         except (LinkError, OSError):
             pass
+        result = self.session.finish(complete, error) if self.session is not None and finish else None
         self.session = None
         return result
 

@@ -15,7 +15,8 @@
     rate_hz = 50.0                         # real time: telemetry rate
     failsafe_timeout = 0.5                 # real time: s without a command before holding
     resend_timeout = 0.2                   # lockstep: s before a step's telemetry is sent again
-    peer_timeout = 10.0                    # lockstep: s of silence before the run stops with an error
+    peer_timeout = 10.0                    # s of silence before the run stops with an error (lockstep: the vehicle's
+                                           # for its stack; both modes: the stack's for its vehicle, once heard)
     takeoff_altitude = 2.0                 # uav: m, when NAV_TAKEOFF gives none
     kp_pos = 0.8                           # uav position loop: m/s per m
     kp_yaw = 2.0                           # uav heading loop: rad/s per rad
@@ -64,7 +65,7 @@ class VehicleSpec:
     rate_hz: float = 50.0  # real time: telemetry rate
     failsafe_timeout: float = 0.5  # real time: s without a command before holding
     resend_timeout: float = 0.2  # lockstep: s before a step's telemetry is sent again
-    peer_timeout: float = 10.0  # lockstep: s of silence before the run stops with an error
+    peer_timeout: float = 10.0  # s of silence before an error: the lockstep vehicle's, the stack's (once heard)
     takeoff_altitude: float = 2.0
     kp_pos: float = 0.8  # uav position loop: m/s per m
     kp_yaw: float = 2.0  # uav heading loop: rad/s per rad

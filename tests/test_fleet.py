@@ -261,6 +261,60 @@ def test_a_served_fleet_past_the_last_port_is_one_error_naming_it(cli, tmp_path)
                           "needs ports up to 65536")
 
 
+def test_a_stack_whose_fleet_is_killed_ends_by_itself_naming_a_vehicle(tmp_path):
+    """`fmulink stack` flying a fleet served by `fmulink vehicle`, in lockstep, two processes: the vehicles'
+    process killed (SIGKILL, no goodbye) while they fly; the stack ends by itself once it has heard nothing for
+    [vehicle] peer_timeout, with one error naming a vehicle and its link, exit 2, no traceback."""
+    import os
+    import signal
+    import socket
+    import subprocess
+    import sys
+
+    from tests.conftest import REPO
+
+    scenario = tmp_path / "fleet.toml"
+    scenario.write_text(FLEET.replace("[vehicle]\n", "[vehicle]\npeer_timeout = 1.0\n", 1)
+                        .replace("stop_time = 40.0", "stop_time = 100000.0"))
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    cli = [sys.executable, "-m", "fmulink"]
+    stack = subprocess.Popen(cli + ["stack", "--scenario", str(scenario), "--link", f"udpin://127.0.0.1:{port}",
+                                    "--lockstep"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    vehicle = None
+    try:
+        deadline = time.monotonic() + 60
+        while True:  # the stack listens
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+                try:
+                    probe.bind(("127.0.0.1", port))
+                except OSError:
+                    break
+            assert stack.poll() is None and time.monotonic() < deadline, stack.communicate()
+            time.sleep(0.05)
+        run = tmp_path / "run"
+        vehicle = subprocess.Popen(cli + ["vehicle", "--scenario", str(scenario), "--link", f"udpout://127.0.0.1:{port}",
+                                          "--lockstep", "--out", str(run)], env=env, stdout=subprocess.DEVNULL,
+                                   stderr=subprocess.DEVNULL, start_new_session=True)
+        while not ((run / "results.csv").exists() and (run / "results.csv").stat().st_size > 20_000):
+            assert vehicle.poll() is None and stack.poll() is None and time.monotonic() < deadline
+            time.sleep(0.05)  # flying: rows past the first second are on disk
+        os.killpg(vehicle.pid, signal.SIGKILL)
+        vehicle.wait(30)
+        out, err = stack.communicate(timeout=60)
+    finally:
+        for p in (stack, vehicle):
+            if p is not None and p.poll() is None:
+                p.kill()
+                p.wait(30)
+    assert stack.returncode == 2 and "Traceback" not in err, err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith(f"fmulink: error: udpin://127.0.0.1:{port}: nothing from the vehicle v"), err
+    assert "for 1 s ([vehicle] peer_timeout): it is gone (the stack was flying" in last, last
+
+
 def test_a_ground_station_on_the_shared_link_sees_the_fleet_and_flies_one_vehicle(fmulink_vehicle, tmp_path):
     """`fmulink vehicle` serving the fleet on one link (as QGroundControl and MAVProxy see a fleet): a
     pymavlink ground station hears three systems, arms system 2, puts it in offboard and sends it a
