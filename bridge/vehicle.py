@@ -312,17 +312,18 @@ class Vehicle:
         an error), in real time the step when due; False once done."""
         if self.lockstep:
             if now - self._frame_sent_wall > self.spec.resend_timeout:
+                where = self.channel.link.url if self.fleet is None else f"{self.plant_name} on {self.channel.link.url}"
                 if self._heard and now - self._last_step_wall > self.spec.peer_timeout and self._last_stale is not None:
-                    raise LinkError(f"{self.channel.link.url}: no command answers step {self.session.k} "
+                    raise LinkError(f"{where}: no command answers step {self.session.k} "
                                     f"(expected stamp {self._expected_stamp()}, the stack sends {self._last_stale}) "
                                     f"within {self.spec.peer_timeout:g} s")
                 silent = now - self._last_rx_wall
                 if self._heard and silent > self.spec.peer_timeout:
-                    raise LinkError(f"{self.channel.link.url}: no command for step {self.session.k} "
+                    raise LinkError(f"{where}: no command for step {self.session.k} "
                                     f"(t = {self.session.t_ns / 1e9:g} s) within {self.spec.peer_timeout:g} s: "
                                     "the stack is gone")
                 if not self._heard and self.connect_timeout is not None and silent > self.connect_timeout:
-                    raise LinkError(f"{self.channel.link.url}: no stack answered within {self.connect_timeout:g} s")
+                    raise LinkError(f"{where}: no stack answered within {self.connect_timeout:g} s")
                 self.stats.resends += 1
                 self.resend_frame()
         else:

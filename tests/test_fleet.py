@@ -261,11 +261,14 @@ def test_a_served_fleet_past_the_last_port_is_one_error_naming_it(cli, tmp_path)
                           "needs ports up to 65536")
 
 
-def test_a_stack_whose_fleet_is_killed_ends_by_itself_naming_a_vehicle(tmp_path):
-    """`fmulink stack` flying a fleet served by `fmulink vehicle`, in lockstep, two processes: the vehicles'
-    process killed (SIGKILL, no goodbye) while they fly; the stack ends by itself once it has heard nothing for
-    [vehicle] peer_timeout, with one error naming a vehicle and its link, exit 2, no traceback."""
+@pytest.mark.parametrize("killed", ["vehicle", "stack"])
+def test_a_fleets_side_whose_peer_is_killed_ends_by_itself_naming_a_vehicle(tmp_path, killed):
+    """`fmulink stack` flying a fleet served by `fmulink vehicle`, in lockstep, two processes, one of them killed
+    (SIGKILL, no goodbye) while they fly: the other ends by itself once it has heard nothing for [vehicle]
+    peer_timeout, with one error naming a vehicle and its link, exit 2, no traceback; the vehicles' recording is
+    kept, marked incomplete, when they are the ones left."""
     import os
+    import re
     import signal
     import socket
     import subprocess
@@ -281,8 +284,10 @@ def test_a_stack_whose_fleet_is_killed_ends_by_itself_naming_a_vehicle(tmp_path)
         port = probe.getsockname()[1]
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     cli = [sys.executable, "-m", "fmulink"]
+    run = tmp_path / "run"
     stack = subprocess.Popen(cli + ["stack", "--scenario", str(scenario), "--link", f"udpin://127.0.0.1:{port}",
-                                    "--lockstep"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                                    "--lockstep"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             start_new_session=True)
     vehicle = None
     try:
         deadline = time.monotonic() + 60
@@ -294,25 +299,32 @@ def test_a_stack_whose_fleet_is_killed_ends_by_itself_naming_a_vehicle(tmp_path)
                     break
             assert stack.poll() is None and time.monotonic() < deadline, stack.communicate()
             time.sleep(0.05)
-        run = tmp_path / "run"
         vehicle = subprocess.Popen(cli + ["vehicle", "--scenario", str(scenario), "--link", f"udpout://127.0.0.1:{port}",
-                                          "--lockstep", "--out", str(run)], env=env, stdout=subprocess.DEVNULL,
-                                   stderr=subprocess.DEVNULL, start_new_session=True)
+                                          "--lockstep", "--out", str(run), "--json"], env=env, stdout=subprocess.PIPE,
+                                   stderr=subprocess.PIPE, text=True, start_new_session=True)
         while not ((run / "results.csv").exists() and (run / "results.csv").stat().st_size > 20_000):
             assert vehicle.poll() is None and stack.poll() is None and time.monotonic() < deadline
             time.sleep(0.05)  # flying: rows past the first second are on disk
-        os.killpg(vehicle.pid, signal.SIGKILL)
-        vehicle.wait(30)
-        out, err = stack.communicate(timeout=60)
+        gone, left = (vehicle, stack) if killed == "vehicle" else (stack, vehicle)
+        os.killpg(gone.pid, signal.SIGKILL)
+        gone.communicate(timeout=30)
+        out, err = left.communicate(timeout=60)
     finally:
         for p in (stack, vehicle):
             if p is not None and p.poll() is None:
                 p.kill()
-                p.wait(30)
-    assert stack.returncode == 2 and "Traceback" not in err, err
+                p.communicate(timeout=30)
+    assert left.returncode == 2 and "Traceback" not in err, err
     last = err.strip().splitlines()[-1]
-    assert last.startswith(f"fmulink: error: udpin://127.0.0.1:{port}: nothing from the vehicle v"), err
-    assert "for 1 s ([vehicle] peer_timeout): it is gone (the stack was flying" in last, last
+    if killed == "vehicle":
+        assert last.startswith(f"fmulink: error: udpin://127.0.0.1:{port}: nothing from the vehicle v"), err
+        assert "for 1 s ([vehicle] peer_timeout): it is gone (the stack was flying" in last, last
+    else:
+        assert re.match(r"fmulink: error: v\d on udpout://127\.0\.0\.1:\d+: no command for step \d+ .* within 1 s: "
+                        r"the stack is gone$", last), last
+        s = json.loads(out.strip().splitlines()[-1])
+        assert s["status"] == "incomplete" and s["complete"] is False and s["steps"] > 20, s
+        assert json.loads((run / "summary.json").read_text())["complete"] is False
 
 
 def test_a_ground_station_on_the_shared_link_sees_the_fleet_and_flies_one_vehicle(fmulink_vehicle, tmp_path):
