@@ -31,8 +31,8 @@ from typing import Sequence
 
 import numpy as np
 
-from base.errors import FmulinkError
-from cosim.master import Master, RunResult
+from base.errors import FmulinkError, Interrupted
+from cosim.master import Master, RunResult, interrupted
 from cosim.observers import separation
 
 from .channel import GCS_COMPONENT, GCS_SYSTEM, LOCKSTEP_SPIN, Channel, Tlog
@@ -456,6 +456,10 @@ class LockstepFleet(_FleetDriver):
         except FmulinkError as e:
             e.result = vehicles.close(False, e)
             raise
+        except KeyboardInterrupt:  # the user stopped it: what was flown recorded, marked incomplete
+            e = interrupted(vehicles.session) if vehicles.session is not None else Interrupted("interrupted")
+            e.result = vehicles.close(False, e)
+            raise e from None
         finally:
             _close(vchans + schans, tlog)
             self._summary(summary, vehicles, folder)
@@ -517,8 +521,6 @@ class ServedFleet(_FleetDriver):
         self.url, self.realtime, self.log, self.transport = url, realtime, log, url
 
     def run(self, master: Master, observers, folder: Path, summary: dict) -> RunResult:
-        from base.errors import Interrupted
-
         from .links import open_link
 
         fleet: FleetSpec = self.scenario.section("fleet")
@@ -561,8 +563,6 @@ def client_fleet(scenario, *, realtime: bool, url: str | None = None, duration: 
     """``fmulink stack`` of a ``[fleet]`` scenario: one stack per vehicle in this process, until every vehicle
     has ended the run (or ``duration`` wall seconds). The links: a firmware fleet's instances' MAVLink ports
     (``[firmware] instances``), else ``url`` shared by system id or one per vehicle on its port + i."""
-
-    from base.errors import Interrupted
 
     from .firmware import ports, vehicle_of
     from .links import open_link

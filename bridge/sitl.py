@@ -17,7 +17,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from base.errors import FmulinkError, Interrupted
-from cosim.master import Master, RunResult
+from cosim.master import Master, RunResult, interrupted
 from cosim.run import default_out_dir, execute as execute_run
 
 from .channel import GCS_COMPONENT, GCS_SYSTEM, LOCKSTEP_SPIN, Channel, Tlog
@@ -101,6 +101,10 @@ def run(master: Master, plant_name: str, scenario, transport: str, observers, tl
     except FmulinkError as e:
         e.result = vehicle.close(False, e)
         raise
+    except KeyboardInterrupt:  # the user stopped it: what was flown recorded, marked incomplete
+        e = interrupted(vehicle.session) if vehicle.session is not None else Interrupted("interrupted")
+        e.result = vehicle.close(False, e)
+        raise e from None
     finally:
         for ch in (vchan, schan):
             try:

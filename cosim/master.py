@@ -59,7 +59,7 @@ from typing import Mapping, NamedTuple, Protocol, Sequence
 import numpy as np
 
 from base.clock import to_s
-from base.errors import FmulinkError, ScenarioError, SimulationError
+from base.errors import FmulinkError, Interrupted, ScenarioError, SimulationError
 
 from . import ordering, stepper
 from .loops import IteratedLoop
@@ -289,11 +289,20 @@ class Master:
         except FmulinkError as e:
             e.result = session.finish(False, e)
             raise
+        except KeyboardInterrupt:  # Ctrl-C (or the CLI's SIGTERM): what was stepped recorded, marked incomplete
+            e = interrupted(session)
+            e.result = session.finish(False, e)
+            raise e from None
         return session.finish(True)
 
     def start(self, observers: Sequence[Observer] = ()) -> "Session":
         """Initialise every plant and the observers; the returned session steps one base step at a time."""
         return Session(self, list(observers))
+
+
+def interrupted(session: "Session") -> Interrupted:
+    """The error of a run its user stopped (Ctrl-C, SIGTERM) at the session's time."""
+    return Interrupted(f"interrupted at t = {session.t_ns / 1e9:g} s")
 
 
 def _is_clock(plants, plant: str, var: str) -> bool:

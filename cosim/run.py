@@ -19,7 +19,7 @@ from typing import Iterable, Iterator, Protocol, Sequence, runtime_checkable
 
 import fmus
 from base.clock import to_s
-from base.errors import FmuError, FmulinkError, RecordingError, ScenarioError
+from base.errors import FmuError, FmulinkError, Interrupted, RecordingError, ScenarioError
 
 from . import expect
 from .master import Master, Observer, RunResult
@@ -308,6 +308,11 @@ def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | No
         if started:
             summary["status"] = "incomplete"
         raise_it = e
+    except KeyboardInterrupt:  # stopped outside the session's steps (its FMUs loading, ...): said, not "running"
+        raise_it = Interrupted("interrupted before the run had stepped" if not started else "interrupted")
+        summary["error"] = str(raise_it)
+        if started:
+            summary["status"] = "incomplete"
     else:
         raise_it = None
     finally:

@@ -56,6 +56,46 @@ def test_a_reader_that_leaves_early_costs_no_traceback_and_no_run(tmp_path):
     assert json.loads((tmp_path / "r" / "summary.json").read_text())["complete"] is True
 
 
+@pytest.mark.parametrize("scenario, sig", [("two_link", "SIGINT"), ("default", "SIGINT"), ("fleet_square", "SIGINT"),
+                                           ("default", "SIGTERM")])
+def test_a_run_its_user_stops_keeps_what_was_stepped_marked_incomplete(tmp_path, scenario, sig):
+    """`fmulink run` stopped by Ctrl-C (or `kill`) while it steps, directly, over MAVLink in process and as a
+    fleet: exit 130, one line saying when, the rows stepped so far on disk, the plot drawn, the summary
+    "incomplete" with the steps it made (not "running", what a run killed outright leaves)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from tests.conftest import REPO
+
+    out = tmp_path / "r"
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.Popen([sys.executable, "-m", "fmulink", "run", scenario, "--stop-time", "100000", "--out",
+                             str(out), "--json"], cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not ((out / "results.csv").exists() and (out / "results.csv").stat().st_size > 50_000):
+            assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+            time.sleep(0.05)
+        proc.send_signal(getattr(signal, sig))
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    lines = stderr.strip().splitlines()
+    assert proc.returncode == 130 and "Traceback" not in stderr, stderr
+    assert len(lines) == 1 and lines[0].startswith("fmulink: interrupted at t = "), stderr
+    s = last_json(stdout)
+    assert s["status"] == "incomplete" and s["complete"] is False and s["steps"] > 0, s
+    assert json.loads((out / "summary.json").read_text())["status"] == "incomplete"
+    rows = read_csv(out / "results.csv")
+    assert len(rows) > 10 and (out / "plot.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
 def test_resolved_scenario_reruns_identically(cli, tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     assert cli("run", "stochastic", "--seed", "9", "--stop-time", "100", "--out", str(a)).returncode == 0
