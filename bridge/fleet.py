@@ -457,7 +457,7 @@ class LockstepFleet(_FleetDriver):
             e.result = vehicles.close(False, e)
             raise
         except KeyboardInterrupt:  # the user stopped it: what was flown recorded, marked incomplete
-            e = interrupted(vehicles.session) if vehicles.session is not None else Interrupted("interrupted")
+            e = interrupted(vehicles.session)
             e.result = vehicles.close(False, e)
             raise e from None
         finally:
@@ -546,7 +546,7 @@ class ServedFleet(_FleetDriver):
                     pass
             result = vehicles.close(True)
         except KeyboardInterrupt:
-            e = Interrupted(f"interrupted at t = {vehicles.session.t_ns / 1e9 if vehicles.session else 0:g} s")
+            e = interrupted(vehicles.session)
             e.result = vehicles.close(False, e)
             raise e from None
         except FmulinkError as e:

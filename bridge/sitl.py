@@ -102,7 +102,7 @@ def run(master: Master, plant_name: str, scenario, transport: str, observers, tl
         e.result = vehicle.close(False, e)
         raise
     except KeyboardInterrupt:  # the user stopped it: what was flown recorded, marked incomplete
-        e = interrupted(vehicle.session) if vehicle.session is not None else Interrupted("interrupted")
+        e = interrupted(vehicle.session)
         e.result = vehicle.close(False, e)
         raise e from None
     finally:
@@ -130,7 +130,7 @@ def serve(master: Master, plant_name: str, spec: VehicleSpec, url: str, *, realt
             pass
         return vehicle, vehicle.close(True)
     except KeyboardInterrupt:
-        e = Interrupted(f"interrupted at t = {vehicle.session.t_ns / 1e9 if vehicle.session else 0:g} s")
+        e = interrupted(vehicle.session)
         e.result = vehicle.close(False, e)
         e.vehicle = vehicle
         raise e from None

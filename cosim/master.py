@@ -300,9 +300,9 @@ class Master:
         return Session(self, list(observers))
 
 
-def interrupted(session: "Session") -> Interrupted:
-    """The error of a run its user stopped (Ctrl-C, SIGTERM) at the session's time."""
-    return Interrupted(f"interrupted at t = {session.t_ns / 1e9:g} s")
+def interrupted(session: "Session | None") -> Interrupted:
+    """The error of a run its user stopped (Ctrl-C, SIGTERM) at the session's time (0 before it started)."""
+    return Interrupted(f"interrupted at t = {session.t_ns / 1e9 if session is not None else 0:g} s")
 
 
 def _is_clock(plants, plant: str, var: str) -> bool:
