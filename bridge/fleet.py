@@ -558,10 +558,10 @@ class ServedFleet(_FleetDriver):
         return result
 
 
-def client_fleet(scenario, *, realtime: bool, url: str | None = None, duration: float | None = None, log=None,
-                 tlog_path: Path | None = None) -> FleetStack:
+def client_fleet(scenario, *, realtime: bool, url: str | None = None, duration: float | None = None,
+                 until: float | None = None, log=None, tlog_path: Path | None = None) -> FleetStack:
     """``fmulink stack`` of a ``[fleet]`` scenario: one stack per vehicle in this process, until every vehicle
-    has ended the run (or ``duration`` wall seconds). The links: a firmware fleet's instances' MAVLink ports
+    has ended the run (or ``duration`` wall seconds, or every vehicle's time has reached ``until`` s). The links: a firmware fleet's instances' MAVLink ports
     (``[firmware] instances``), else ``url`` shared by system id or one per vehicle on its port + i."""
 
     from .firmware import ports, vehicle_of
@@ -601,6 +601,8 @@ def client_fleet(scenario, *, realtime: bool, url: str | None = None, duration: 
         with frozen():
             while stacks.poll(0.02, spin=0.0 if realtime else LOCKSTEP_SPIN):
                 if t_end is not None and time.monotonic() >= t_end:
+                    break
+                if until is not None and min(s.vehicle_time_s for s in stacks.stacks) >= until:
                     break
     except KeyboardInterrupt:
         raise Interrupted(f"interrupted after {stacks.frames} frames") from None

@@ -143,10 +143,10 @@ def serve(master: Master, plant_name: str, spec: VehicleSpec, url: str, *, realt
 
 
 def client(stack_spec, vehicle_spec: VehicleSpec, url: str, *, profile: str, telemetry, n_inputs: int,
-           realtime: bool, duration: float | None = None, log=None, options: LinkOptions = LinkOptions(),
-           tlog_path: Path | None = None) -> Stack:
+           realtime: bool, duration: float | None = None, until: float | None = None, log=None,
+           options: LinkOptions = LinkOptions(), tlog_path: Path | None = None) -> Stack:
     """``fmulink stack``: the controller stack on ``url`` until the vehicle ends the run, ``duration``
-    wall seconds pass, or the user stops it."""
+    wall seconds pass, the vehicle's time reaches ``until`` s, or the user stops it."""
     link = _wrap(open_link(url), options, 1)
     tlog = Tlog(tlog_path) if tlog_path is not None else None
     chan = Channel(link, GCS_SYSTEM, GCS_COMPONENT, signing_key=options.signing_key, link_id=1, tlog=tlog)
@@ -155,7 +155,7 @@ def client(stack_spec, vehicle_spec: VehicleSpec, url: str, *, profile: str, tel
     t_end = None if duration is None else time.monotonic() + duration
     try:
         while stack.poll(0.02, spin=0.0 if realtime else LOCKSTEP_SPIN):
-            if t_end is not None and time.monotonic() >= t_end:
+            if (t_end is not None and time.monotonic() >= t_end) or (until is not None and stack.vehicle_time_s >= until):
                 break
     except KeyboardInterrupt:
         raise Interrupted(f"interrupted after {stack.frames} frames") from None

@@ -208,6 +208,11 @@ class Stack:
         return self._est.mean[self._pd_idx] if self._needs == "state" else self._est.mean
 
     @property
+    def vehicle_time_s(self) -> float:
+        """The vehicle's time in its latest telemetry frame [s] (0 before the first)."""
+        return self._vehicle_s
+
+    @property
     def mav(self):
         return self.channel.mav
 

@@ -36,8 +36,6 @@ from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import numpy as np
-from scipy.optimize import minimize
-from scipy.stats import norm
 
 from estimators import CKF, Gaussian
 
@@ -70,6 +68,8 @@ def solve_qp(qp: QP, v0: np.ndarray) -> tuple[np.ndarray, bool, str]:
     """SLSQP on the QP; returns (v, converged, message)."""
     H, g, A, b = qp.H, qp.g, qp.A, qp.b
     cons = [] if A.shape[0] == 0 else [{"type": "ineq", "fun": lambda v: b - A @ v, "jac": lambda v: -A}]
+    from scipy.optimize import minimize  # here: scipy.optimize costs half a second to import, a plan needs it
+
     res = minimize(lambda v: 0.5 * v @ H @ v + g @ v, np.clip(v0, qp.lb, qp.ub), jac=lambda v: H @ v + g,
                    bounds=list(zip(qp.lb, qp.ub)), constraints=cons, method="SLSQP",
                    options={"maxiter": 200, "ftol": 1e-12})
@@ -116,6 +116,8 @@ class PredictiveController:
         if not 0 < p < 1:
             raise ValueError(f"the chance-constraint probability p must be in (0, 1), got {p}")
         self.p = float(p)
+        from scipy.stats import norm  # here, as minimize: only a chance-constrained plan needs it
+
         self.z = float(norm.ppf(1.0 - p / 2.0))  # each side of [y_min, y_max] gets p / 2
         n = self.model.n
         self.C = np.eye(n) if C is None else np.atleast_2d(np.asarray(C, dtype=float))

@@ -10,7 +10,7 @@
     fmulink campaign SCENARIO [--seeds N] [--seed S] [--workers N | --scheduler URL] [--run-timeout S] [--out DIR]
                      [--json] [--junit FILE] [--firmware PATH]
     fmulink vehicle --plant FMU|NAME [--scenario S] --link URL [--lockstep|--realtime] [--flavour px4|ardupilot]
-    fmulink stack [--link URL] [--scenario S] [--lockstep|--realtime] [--duration S]
+    fmulink stack [--link URL] [--scenario S] [--lockstep|--realtime] [--duration S] [--until S]
     fmulink physics [--autopilot ardupilot|px4] [--plant FMU] [--scenario S] [--port 9002] [--seed N] [--stop-time S]
                     [--speed X]
     fmulink reproduce ckf [--runs N] [--matched] [--workers N | --scheduler tcp://HOST:PORT] [--json]
@@ -117,6 +117,8 @@ def _parser() -> argparse.ArgumentParser:
     smode.add_argument("--lockstep", action="store_true", help="the vehicle runs in lockstep (answer every frame)")
     smode.add_argument("--realtime", action="store_true", help="the vehicle runs in real time (default)")
     st.add_argument("--duration", type=float, metavar="S", help="stop after S wall seconds")
+    st.add_argument("--until", type=float, metavar="S", help="stop once the vehicle's time reaches S s (its "
+                    "telemetry's stamps: in lockstep, the same step of the run on any machine)")
     st.add_argument("--tlog", metavar="FILE", help="log both directions of the stack's link (.tlog)")
     st.add_argument("--json", action="store_true", help="print the summary as one JSON line last")
     _link_args(st)
@@ -433,7 +435,7 @@ def _cmd_stack(args) -> int:
     if scenario.section("fleet") is not None:  # one stack per vehicle of the fleet, in this process
         from bridge.fleet import client_fleet
 
-        fleet = client_fleet(scenario, realtime=not args.lockstep, url=args.link, duration=args.duration,
+        fleet = client_fleet(scenario, realtime=not args.lockstep, url=args.link, duration=args.duration, until=args.until,
                              log=lambda m: print(f"stack: {m}", flush=True),
                              tlog_path=Path(args.tlog) if args.tlog else None)
         summary = {"status": "ok", "scenario": scenario.name, "frames": fleet.frames,
@@ -465,7 +467,7 @@ def _cmd_stack(args) -> int:
         raise ScenarioError("fmulink stack: --link URL is required (udpin://127.0.0.1:14540, tcpout://127.0.0.1:5760)")
     options = _link_options(args, scenario.simulation.seed)
     stack = client(stack_spec, vspec, args.link, profile=profile, telemetry=telemetry, n_inputs=n_inputs,
-                   realtime=not args.lockstep, duration=args.duration, options=options,
+                   realtime=not args.lockstep, duration=args.duration, until=args.until, options=options,
                    log=lambda m: print(f"stack: {m}", flush=True), tlog_path=Path(args.tlog) if args.tlog else None)
     summary = {"status": "ok", "scenario": scenario.name, "frames": stack.frames, "phase": stack.phase,
                "vehicle_ended": stack.done, "link": stack.channel.stats.as_dict()}

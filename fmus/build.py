@@ -13,11 +13,14 @@ into ``binaries/<platform>/NAME.so`` and zips everything, sources included, into
 Built FMUs are cached under ``$FMULINK_CACHE`` (default ``~/.cache/fmulink``) in a folder named by
 a hash of every input to the build (sources, this file, compiler identity, platform), so a change
 to any of them rebuilds and a stale binary is never used. The .fmu is written to a temporary file
-and renamed into place, so concurrent builds (test workers, campaign workers) are safe.
+and renamed into place, under an exclusive lock on its folder's ``.lock`` file: concurrent users (test
+workers, campaign workers) wait for one build and then take its result, never a half-written file.
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import hashlib
 import os
 import shutil
@@ -414,6 +417,19 @@ def cache_dir() -> Path:
     return (Path(xdg) if xdg else Path.home() / ".cache") / "fmulink"
 
 
+@contextlib.contextmanager
+def _building(out: Path):
+    """Hold the exclusive build lock of ``out`` (a ``.lock`` file beside it; the kernel drops it if the
+    process dies); the caller checks again whether ``out`` exists once it holds it."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(out.parent / f"{out.name}.lock", os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)
+
+
 def run_compiler(cmd: list[str], what: str) -> None:
     """Run one compiler command; a :class:`BuildError` ``"WHAT failed: <its first error line>"`` (or
     ``"WHAT: the compiler failed to run"``) if it does not succeed."""
@@ -438,8 +454,9 @@ def shared_library(src: Path, flags: tuple[str, ...] = ("-O2",), headers: tuple[
     out = cache_dir() / "native" / f"{src.stem}-{key}.so"
     if out.is_file():
         return out
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=out.parent) as tmp:
+    with _building(out), tempfile.TemporaryDirectory(dir=out.parent) as tmp:
+        if out.is_file():  # built by another process while this one waited
+            return out
         tmp_so = Path(tmp) / out.name
         run_compiler(cc + [*flags, "-std=c99", "-Wall", "-shared", "-fPIC", "-o", str(tmp_so), str(src), "-lm"],
                      f"compiling {src}")
@@ -498,6 +515,15 @@ def build(name: str, interfaces: tuple[str, ...] | None = None, fmi_version: str
     fmu_path = out_dir / f"{name}{suffix}.fmu"
     if fmu_path.is_file():
         return fmu_path
+    with _building(fmu_path):
+        if not fmu_path.is_file():  # else built by another process while this one waited
+            _compile_fmu(name, iface, interfaces, fmi_version, key, sources, cc, headers, platform, out_dir, fmu_path)
+    return fmu_path
+
+
+def _compile_fmu(name, iface, interfaces, fmi_version, key, sources, cc, headers, platform, out_dir, fmu_path):
+    """Generate, compile and zip plant ``name``'s FMU into ``fmu_path`` (see :func:`build`)."""
+    import fmpy
 
     guid = "{" + str(uuid.UUID(key[:32])) + "}"
     header = generate_header(iface, interfaces, guid)
@@ -528,4 +554,3 @@ def build(name: str, interfaces: tuple[str, ...] | None = None, fmi_version: str
             for f in sorted(src.iterdir()):
                 z.write(f, f"sources/{f.name}")
         os.replace(tmp_fmu, fmu_path)
-    return fmu_path

@@ -373,8 +373,9 @@ def test_run_over_udp_with_signing_equals_unsigned(cli, tmp_path):
 
 @pytest.mark.slow
 def test_dead_stack_leaves_an_incomplete_run(tmp_path):
-    """Two real processes; the stack quits mid-run. The vehicle stops with one line naming the link,
-    exit 2, and everything recorded up to then is on disk, marked incomplete."""
+    """Two real processes; the stack quits mid-run (at 2 s of the vehicle's 120: a point of the run, not a wall
+    time a fast vehicle outruns). The vehicle stops with one line naming the link, exit 2, and everything
+    recorded up to then is on disk, marked incomplete."""
     import os
     import subprocess
     import sys
@@ -390,7 +391,7 @@ def test_dead_stack_leaves_an_incomplete_run(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(REPO))
     cmd = [sys.executable, "-m", "fmulink"]
     stack = subprocess.Popen(cmd + ["stack", "--scenario", str(scenario), "--link", f"udpin://127.0.0.1:{port}",
-                                    "--lockstep", "--duration", "4", "--tlog", str(tmp_path / "stack.tlog")],
+                                    "--lockstep", "--until", "2", "--tlog", str(tmp_path / "stack.tlog")],
                              env=env, stdout=subprocess.PIPE, text=True)
     try:
         vehicle = subprocess.run(cmd + ["vehicle", "--scenario", str(scenario), "--link", f"udpout://127.0.0.1:{port}",
@@ -400,7 +401,7 @@ def test_dead_stack_leaves_an_incomplete_run(tmp_path):
         stack.wait(timeout=30)
     line = assert_one_line_error(vehicle, f"udpout://127.0.0.1:{port}", "the stack is gone")
     summary = last_json(vehicle.stdout)
-    assert summary["status"] == "incomplete" and 0 < summary["steps"] < 120000, line
+    assert summary["status"] == "incomplete" and 2000 <= summary["steps"] <= 2010, line  # the stack's last answer
     assert len(read_csv(summary["results"])) == summary["steps"] + 1
     assert json.loads((tmp_path / "run" / "summary.json").read_text())["status"] == "incomplete"
     from pymavlink import mavutil
