@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import time
 from decimal import Decimal, InvalidOperation
 
 from .errors import ScenarioError
@@ -36,3 +37,12 @@ def to_ns(seconds: numbers.Real, what: str) -> int:
 def to_s(t_ns: int) -> float:
     """Integer nanoseconds to seconds (correctly rounded)."""
     return t_ns / NS_PER_S
+
+
+def sped_up(speed: float):
+    """A monotonic clock [s] that runs ``speed`` times as fast as the wall clock, from now on (a real-time
+    vehicle's ``[vehicle] speed``, as PX4 SITL's PX4_SIM_SPEED_FACTOR)."""
+    if speed == 1.0:
+        return time.monotonic
+    t0 = time.monotonic()
+    return lambda: t0 + (time.monotonic() - t0) * speed

@@ -126,7 +126,7 @@ def serve(master: Master, plant_name: str, spec: VehicleSpec, url: str, *, realt
     try:
         vehicle.start()
         wait = min(0.05, vehicle.spec.resend_timeout)  # the re-request check runs when a wait ends
-        while vehicle.poll(0.002) if realtime else vehicle.poll(wait, spin=LOCKSTEP_SPIN):
+        while vehicle.poll(0.002 / spec.speed) if realtime else vehicle.poll(wait, spin=LOCKSTEP_SPIN):
             pass
         return vehicle, vehicle.close(True)
     except KeyboardInterrupt:

@@ -59,6 +59,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from base.angles import wrap
+from base.clock import sped_up
 from base.errors import FmulinkError, LinkError, ScenarioError
 from cosim.master import Master, Session
 
@@ -113,7 +114,7 @@ class Vehicle:
     """One plant of ``master`` behind a MAVLink ``channel`` (see the module docstring)."""
 
     def __init__(self, master: Master, plant_name: str, channel: Channel, spec: VehicleSpec, *, lockstep: bool = True,
-                 observers: Sequence = (), log: Callable[[str], None] | None = None, clock=time.monotonic,
+                 observers: Sequence = (), log: Callable[[str], None] | None = None, clock=None,
                  connect_timeout: float | None = None, fleet=None):
         self.master, self.channel, self.spec, self.lockstep = master, channel, spec, lockstep
         self.fleet = fleet  # a bridge.fleet.Fleet steps the shared session once every vehicle has its command
@@ -122,7 +123,8 @@ class Vehicle:
         self.plant_name = plant_name
         self.observers = list(observers)
         self.log = log or (lambda s: None)
-        self.clock = clock
+        # the wall clock (real time: sped up by [vehicle] speed, its steps, streams and timeouts with it)
+        self.clock = clock or (time.monotonic if lockstep else sped_up(spec.speed))
         self.connect_timeout = connect_timeout  # lockstep: s to wait for the first message (None: forever)
         self._heard = False
         self._last_refusal = -1e9  # wall time of the last refusal's STATUSTEXT
@@ -159,7 +161,7 @@ class Vehicle:
         self._frame_sent_wall = 0.0
         self._last_rx_wall = 0.0
         self._next_heartbeat_ns = 0
-        self._boot_wall = clock()
+        self._boot_wall = self.clock()
         self._handlers: dict[int, Callable | None] = {}
         self._out_idx: dict[str, int] = {}  # output name -> index in plant.y
         self._first_step_wall: float | None = None

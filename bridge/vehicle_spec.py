@@ -13,6 +13,8 @@
     commands = ["tau1", "tau2"]            # generic: inputs set (default: every Real input, at most 16)
     command_message = "hil_actuator_controls" # or set_actuator_control_target
     rate_hz = 50.0                         # real time: telemetry rate
+    speed = 1.0                            # real time: simulated seconds per wall-clock second (PX4 SITL's
+                                           # PX4_SIM_SPEED_FACTOR): its clock, streams and timeouts all run X times fast
     failsafe_timeout = 0.5                 # real time: s without a command before holding
     resend_timeout = 0.2                   # lockstep: s before a step's telemetry is sent again
     peer_timeout = 10.0                    # s of silence before the run stops with an error (lockstep: the vehicle's
@@ -63,6 +65,7 @@ class VehicleSpec:
     commands: tuple[str, ...] | None = None  # generic: inputs set from commands (default: every Real input)
     command_message: str = "hil_actuator_controls"
     rate_hz: float = 50.0  # real time: telemetry rate
+    speed: float = 1.0  # real time: simulated seconds per wall-clock second
     failsafe_timeout: float = 0.5  # real time: s without a command before holding
     resend_timeout: float = 0.2  # lockstep: s before a step's telemetry is sent again
     peer_timeout: float = 10.0  # s of silence before an error: the lockstep vehicle's, the stack's (once heard)
@@ -105,6 +108,7 @@ def parse_vehicle(raw: dict, source: str) -> VehicleSpec:
                            ("telemetry_message", (str,), "debug_float_array or named_value_float"),
                            ("command_message", (str,), "hil_actuator_controls or set_actuator_control_target"),
                            ("rate_hz", (int, float), "a rate in Hz"), ("failsafe_timeout", (int, float), "seconds"),
+                           ("speed", (int, float), "a speed-up factor"),
                            ("resend_timeout", (int, float), "seconds"), ("peer_timeout", (int, float), "seconds"),
                            ("takeoff_altitude", (int, float), "metres"), ("kp_pos", (int, float), "a gain"),
                            ("kp_yaw", (int, float), "a gain"), ("ready_after", (int, float), "seconds"),
@@ -127,7 +131,7 @@ def parse_vehicle(raw: dict, source: str) -> VehicleSpec:
             raise r.error(k, f"expected 1..255, got {kw[k]}")
     if "low_battery" in kw and not 0 <= kw["low_battery"] <= 100:
         raise r.error("low_battery", f"expected a percentage 0..100, got {kw['low_battery']}")
-    for k in ("rate_hz", "failsafe_timeout", "resend_timeout", "peer_timeout", "disarm_delay", "battery_s"):
+    for k in ("rate_hz", "speed", "failsafe_timeout", "resend_timeout", "peer_timeout", "disarm_delay", "battery_s"):
         if k in kw and not kw[k] > 0:
             raise r.error(k, f"must be positive, got {kw[k]}")
     if "ready_after" in kw and not kw["ready_after"] >= 0:

@@ -10,6 +10,7 @@
     fmulink campaign SCENARIO [--seeds N] [--seed S] [--workers N | --scheduler URL] [--run-timeout S] [--out DIR]
                      [--json] [--junit FILE] [--firmware PATH]
     fmulink vehicle --plant FMU|NAME [--scenario S] --link URL [--lockstep|--realtime] [--flavour px4|ardupilot]
+                    [--speed X]
     fmulink stack [--link URL] [--scenario S] [--lockstep|--realtime] [--duration S] [--until S]
     fmulink physics [--autopilot ardupilot|px4] [--plant FMU] [--scenario S] [--port 9002] [--seed N] [--stop-time S]
                     [--speed X]
@@ -98,6 +99,8 @@ def _parser() -> argparse.ArgumentParser:
     mode.add_argument("--lockstep", action="store_true", help="step once per command answering the step's stamp")
     mode.add_argument("--realtime", action="store_true", help="pace to the wall clock, latest command held (default)")
     veh.add_argument("--flavour", choices=("px4", "ardupilot"), help="autopilot the vehicle presents itself as")
+    veh.add_argument("--speed", type=float, metavar="X", help="real time: simulated seconds per wall-clock second "
+                     "(default: the [vehicle] table's, 1; as PX4_SIM_SPEED_FACTOR)")
     veh.add_argument("--stop-time", type=float, metavar="S", help="simulated seconds to run")
     veh.add_argument("--step", type=float, metavar="S", help="plant step [s]")
     veh.add_argument("--seed", type=int, metavar="N", help="plant seed")
@@ -355,6 +358,10 @@ def _cmd_vehicle(args) -> int:
     spec = scenario.section("vehicle") or VehicleSpec()
     if args.flavour:
         spec = replace(spec, flavour=args.flavour)
+    if args.speed is not None:
+        if not (args.speed > 0 and math.isfinite(args.speed)):
+            raise ScenarioError(f"--speed must be a factor > 0, got {args.speed}")
+        spec = replace(spec, speed=args.speed)
     scenario = _overrides(scenario, args).with_section("vehicle", spec)
     options = _link_options(args, scenario.simulation.seed)
     log = lambda m: print(f"vehicle: {m}", flush=True)  # noqa: E731

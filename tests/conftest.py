@@ -22,12 +22,23 @@ def fmu():
     return lambda name, interfaces=None: fmus.path(name, interfaces)
 
 
+_SERVER = None
+
+
 def run_cli(*args: str, cwd: Path | None = None, timeout: float = 120) -> subprocess.CompletedProcess:
-    """Run `fmulink ARGS` as a user would, in a subprocess, on this checkout's code."""
+    """Run `fmulink ARGS` as a user would, in a process of its own, on this checkout's code (forked from a
+    process that has imported fmulink already: tests/forked_cli.py)."""
+    global _SERVER
+    from tests.forked_cli import Server
+
     env = dict(os.environ)
     env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    return subprocess.run([sys.executable, "-m", "fmulink", *args], cwd=cwd or REPO, env=env,
-                          capture_output=True, text=True, timeout=timeout)
+    if _SERVER is None:
+        import atexit
+
+        _SERVER = Server(str(REPO))
+        atexit.register(_SERVER.close)
+    return _SERVER.run(args, cwd or REPO, env, timeout)
 
 
 @pytest.fixture
@@ -66,6 +77,18 @@ def write_scenario(tmp_path):
         return p
 
     return write
+
+
+def pytest_xdist_auto_num_workers(config):
+    """`-n auto`: one worker more than the cores. Part of many tests is waiting (real-time flights, other
+    processes starting, a peer's timeout), and a third worker keeps both cores of a 2-core machine busy
+    through it; every test is safe beside the others (ports from the OS, folders in tmp_path, the FMU
+    cache built under a lock)."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:
+        cores = os.cpu_count() or 1
+    return cores + 1
 
 
 def pytest_report_header(config):

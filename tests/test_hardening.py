@@ -383,15 +383,15 @@ def test_fuzz_10k_frames_crash_nothing_and_move_nothing(tmp_path):
 
 
 @pytest.mark.slow
-def test_soak_10k_steps_signed_on_a_faulty_link_is_identical_and_flat(tmp_path):
-    """`python -m bench soak` at 10^4 steps: two processes over UDP, signing, 10 % loss, 5 % duplication
-    and reordering, 1 % corruption; the results are the in-process run's, bit for bit, and the
-    processes do not grow (descriptors; memory is measured by the bench, too noisy at this length)."""
+def test_soak_signed_on_a_faulty_link_is_identical_and_flat(tmp_path):
+    """`python -m bench soak` at 2000 steps (the bench runs 10^6): two processes over UDP, signing, 10 % loss,
+    5 % duplication and reordering, 1 % corruption; the results are the in-process run's, bit for bit, and
+    the processes do not grow (descriptors; memory is measured by the bench, too noisy at this length)."""
     from bench import soak
 
-    r = soak.run(steps=10_000, folder=tmp_path)
+    r = soak.run(steps=2000, folder=tmp_path)
     assert r["identical"], r
-    assert r["steps"] == 10_000 and r["re_requests"] > 0
+    assert r["steps"] == 2000 and r["re_requests"] > 0
     injected = r["faults_injected"]["vehicle"]
     assert injected["lost"] > 0 and injected["duplicated"] > 0 and injected["reordered"] > 0 and injected["corrupted"] > 0
     assert r["fd_growth"] is not None and r["fd_growth"] <= 0

@@ -450,7 +450,7 @@ def test_ftp_is_nacked_so_ground_stations_fall_back():
 
 @pytest.mark.parametrize("flavour, mode_params, custom", [("px4", (1, 6, 0), 6 << 16), ("ardupilot", (1, 4), 4)])
 def test_arm_offboard_takeoff_and_fly_a_setpoint(flavour, mode_params, custom):
-    with served(uav_scenario(), flavour=flavour) as (vehicle, client, mem):
+    with served(uav_scenario(), flavour=flavour, speed=4.0) as (vehicle, client, mem):  # real time, 4x
         if flavour == "px4":  # arm, AUTO.TAKEOFF (all params NaN but the altitude), then OFFBOARD
             assert command(client, MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1) == MAV.MAV_RESULT_ACCEPTED
             assert command(client, MAV.MAV_CMD_NAV_TAKEOFF, *[float("nan")] * 6, 3.0) == MAV.MAV_RESULT_ACCEPTED
@@ -481,7 +481,8 @@ def test_arm_offboard_takeoff_and_fly_a_setpoint(flavour, mode_params, custom):
 
 
 def test_realtime_failsafe_engages_and_resumes():
-    with served(uav_scenario(), failsafe_timeout=0.3) as (vehicle, client, mem):
+    # a failsafe timeout far above a loaded machine's scheduling stalls: the 20 Hz stream never trips it
+    with served(uav_scenario(), failsafe_timeout=1.0) as (vehicle, client, mem):
         command(client, MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         command(client, MAV.MAV_CMD_DO_SET_MODE, 1, 6, 0)
 
@@ -710,8 +711,8 @@ def test_stack_in_real_time_as_against_a_real_autopilot(flavour):
     from bridge.stack import Stack
     from bridge.stack_spec import StackSpec
 
-    with served(uav_scenario(), flavour=flavour) as (vehicle, client, mem):
-        port = client.port.getsockname()[1]
+    with served(uav_scenario(), flavour=flavour, speed=4.0) as (vehicle, client, mem):  # real time, 4x: the
+        port = client.port.getsockname()[1]                                              # stack on its clock
         client.close()
         stack = Stack(Channel(open_link(f"udpin://127.0.0.1:{port}"), 255, 190),
                       StackSpec(params={"waypoints": ((3.0, 0.0),)}, prestream=0.3), vehicle.spec, profile="uav", lockstep=False)

@@ -44,7 +44,8 @@ def test_mavsdk_arms_takes_off_and_flies_offboard(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(REPO))
     out = tmp_path / "run"
     vehicle = subprocess.Popen([sys.executable, "-m", "fmulink", "vehicle", "--plant", "uav", "--link",
-                                f"udpout://127.0.0.1:{port}", "--step", "0.02", "--stop-time", "120", "--out", str(out),
+                                f"udpout://127.0.0.1:{port}", "--step", "0.02", "--speed", "4", "--stop-time", "480",
+                                "--out", str(out),
                                 "--json"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))

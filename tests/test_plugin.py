@@ -39,7 +39,7 @@ def take_off(vehicle):
 
 
 def test_my_client_takes_off(fmulink_vehicle, fmulink_expect):
-    vehicle = fmulink_vehicle("default")
+    vehicle = fmulink_vehicle("default", args=["--speed", "4"])  # real time, four times as fast
     take_off(vehicle)
     verdicts = fmulink_expect(vehicle, """
         [[expect]]
@@ -55,7 +55,7 @@ def test_my_client_takes_off(fmulink_vehicle, fmulink_expect):
 
 
 def test_my_client_claims_too_much(fmulink_vehicle, fmulink_expect):
-    vehicle = fmulink_vehicle("default")
+    vehicle = fmulink_vehicle("default", args=["--speed", "4"])  # real time, four times as fast
     take_off(vehicle)
     fmulink_expect(vehicle, """
         [[expect]]
@@ -106,7 +106,7 @@ from mavsdk.plugins.telemetry.telemetry import Telemetry
 
 
 def test_mavsdk_client_takes_off_and_lands(fmulink_vehicle, fmulink_expect):
-    vehicle = fmulink_vehicle("default", args=["--step", "0.02"])
+    vehicle = fmulink_vehicle("default", args=["--step", "0.02", "--speed", "4"])
     sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     sdk.add_any_connection(vehicle.mavsdk_url)
     system = sdk.first_autopilot(20.0)
