@@ -657,22 +657,28 @@ def test_realtime_failsafe_under_link_loss():
 
 
 def test_set_message_interval_changes_streams():
+    """Counted on the vehicle's own clock (its messages' time_boot_ms) over 2 s of it: what the rates are,
+    however busy the machine; everything after the second ACK was sent after the change (one socket, in
+    order), so nothing needs to drain first."""
     with served(uav_scenario()) as (vehicle, client, _):
         assert command(client, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_GPS_RAW_INT, -1) \
             == MAV.MAV_RESULT_ACCEPTED
         assert command(client, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, 500_000) \
             == MAV.MAV_RESULT_ACCEPTED
-        time.sleep(0.3)  # let frames sent before the change drain
-        while client.recv_match(blocking=False) is not None:
-            pass
         counts = {"GPS_RAW_INT": 0, "ATTITUDE": 0, "LOCAL_POSITION_NED": 0}
-        end = time.monotonic() + 1.2
-        while time.monotonic() < end:
+        t0 = None
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
             m = client.recv_match(blocking=True, timeout=0.1)
-            if m is not None and m.get_type() in counts:
-                counts[m.get_type()] += 1
-        assert counts["GPS_RAW_INT"] == 0 and 1 <= counts["ATTITUDE"] <= 4
-        assert counts["LOCAL_POSITION_NED"] > counts["ATTITUDE"]  # the others keep their default rate
+            if m is None or m.get_type() not in counts:
+                continue
+            t = m.time_usec / 1e6 if m.get_type() == "GPS_RAW_INT" else m.time_boot_ms / 1e3
+            t0 = t if t0 is None else t0
+            if t >= t0 + 2.0:
+                break
+            counts[m.get_type()] += 1
+        assert counts["GPS_RAW_INT"] == 0 and 3 <= counts["ATTITUDE"] <= 5, counts  # 2 Hz over 2 s
+        assert counts["LOCAL_POSITION_NED"] > 4 * counts["ATTITUDE"]  # the others keep their default rate
 
 
 def test_tlog_has_both_directions_and_pymavlink_reads_it(tmp_path):
@@ -947,9 +953,9 @@ def test_stack_waits_in_real_time_for_the_vehicle_to_report_itself_ready():
             vehicle.poll(0.005)
             stack.poll(0.0)
             if stack.phase in ("mode", "mode_confirm", "arming") and arm_requested_at is None:
-                arm_requested_at = time.monotonic() - t0
+                arm_requested_at = vehicle.boot_ms() / 1000  # on the vehicle's clock, however late it started
         vehicle.close(False)
-    assert arm_requested_at is not None and arm_requested_at >= 1.4  # not before the vehicle was ready
+    assert arm_requested_at is not None and arm_requested_at >= 1.5  # not before the vehicle was ready
     assert stack.phase in ("climbing", "flying") and vehicle.armed
 
 
