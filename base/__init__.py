@@ -4,4 +4,6 @@
 - ``clock``: simulation time as integer nanoseconds.
 - ``tables``: typed access to a scenario's TOML tables, errors naming the file and the key.
 - ``angles``: wrapping angles.
+
+May import: nothing of fmulink (the floor).
 """

@@ -2,7 +2,7 @@
 
 Each run is one closed-loop co-simulation of paper A's CKF3 (``experiments.ckf.run``: the
 ``stochastic`` FMU through the master, adaptive CKF + predictive controller, 650 steps), one seed
-each, through ``cosim.campaign.campaign``. The Dask time includes starting and closing the
+each, through ``cosim.campaigns.runner.campaign``. The Dask time includes starting and closing the
 cluster, as a user of ``--workers 2`` waits for it. Both give the same result per seed (checked:
 ``identical``). Ratio ``campaign_speedup_2workers`` = serial time / Dask time (target >= 1.6 on 2
 cores).
@@ -26,7 +26,7 @@ def rmse(seed: int) -> float:
 
 
 def run(rounds: int = 1, steps: int = RUNS) -> dict:
-    from cosim.campaign import campaign, values
+    from cosim.campaigns.runner import campaign, values
 
     seeds = list(range(1, steps + 1))
     serial, dask = [], []

@@ -2,7 +2,7 @@
 
 The file is what a long physics run writes (``cosim.observers.CsvRecorder``): 10^6 rows of 20
 columns (a quadrotor's truth and sensors, synthetic but of the same shape). The anchor is how a user
-reads it today, ``fmpy.util.read_csv`` (every column); ours is ``cosim.expect.evaluate`` with 20
+reads it today, ``fmpy.util.read_csv`` (every column); ours is ``cosim.verdicts.expect.evaluate`` with 20
 ``[[expect]]`` entries of every value kind (always, eventually ... for, at_end, windows, derived
 quantities through the expression language, the path distance) reading the 6 columns they name.
 Rounds alternate the two; medians.
@@ -89,7 +89,7 @@ def make_csv(path: Path, rows: int = ROWS) -> None:
 
 def ours(csv: Path, scenario) -> float:
     """Seconds of one check."""
-    from cosim import expect
+    from cosim.verdicts import expect
 
     t0 = time.perf_counter()
     verdicts = expect.evaluate(scenario.expect, expect.recording(scenario, csv))
@@ -101,7 +101,7 @@ def ours(csv: Path, scenario) -> float:
 def memory(csv: Path, scenario) -> tuple[int, int]:
     """(peak traced bytes, bytes of the columns read) of one check, in a pass of its own (tracing
     slows every allocation, so the timed rounds run without it)."""
-    from cosim import expect
+    from cosim.verdicts import expect
 
     tracemalloc.start()
     rec = expect.recording(scenario, csv)

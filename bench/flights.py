@@ -41,7 +41,8 @@ def _arducopter_rate(kind: str, work: Path) -> float:
     """ArduCopter's simulated s per wall s at --speedup SPEEDUP on ``kind`` physics (fmulink | own | bare)."""
     from pymavlink import mavutil
 
-    from bridge.firmware import Autopilot, FirmwareSpec, claim_instance
+    from bridge.firmware.autopilot import Autopilot, claim_instance
+    from bridge.firmware.spec import FirmwareSpec
 
     spec = FirmwareSpec(autopilot="ardupilot", speedup=SPEEDUP, model="quad" if kind == "own" else None)
     binary = spec.located()
@@ -82,7 +83,7 @@ def _arducopter_rate(kind: str, work: Path) -> float:
     finally:
         fw.stop()
         if physics is not None:
-            from bridge.firmware import stop_group
+            from bridge.firmware.autopilot import stop_group
 
             stop_group(physics, 10)
         inst.release()
@@ -100,7 +101,8 @@ def _px4_rate(kind: str, work: Path) -> float:
     """PX4's simulated s per wall s: on fmulink's physics at speed 0, or SIH at SIH_SPEED."""
     from pymavlink import mavutil
 
-    from bridge.firmware import Autopilot, FirmwareSpec, claim_instance, stop_group
+    from bridge.firmware.autopilot import Autopilot, claim_instance, stop_group
+    from bridge.firmware.spec import FirmwareSpec
 
     spec = FirmwareSpec(autopilot="px4", speedup=0.0 if kind == "fmulink" else SIH_SPEED,
                         model=None if kind == "fmulink" else "sihsim_quadx")

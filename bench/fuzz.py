@@ -372,11 +372,11 @@ class _Salted:
 
 def stack_phase(frames: int, seed: int) -> dict:
     from bridge import scenario as sc
-    from bridge.channel import Channel
+    from bridge.link.channel import Channel
     from bridge.sitl import link_pair, plan
-    from bridge.stack import Stack
-    from bridge.mapping import vehicle_inputs, vehicle_telemetry
-    from bridge.vehicle import Vehicle
+    from bridge.stack.client import Stack
+    from bridge.vehicle.mapping import vehicle_inputs, vehicle_telemetry
+    from bridge.vehicle.endpoint import Vehicle
     from cosim.observers import MemoryRecorder
     from cosim.run import build_master, checked_plants
 

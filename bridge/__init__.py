@@ -1,12 +1,17 @@
-"""The MAVLink bridge: a plant as a MAVLink vehicle, the estimator/controller stack as its client.
+"""The MAVLink bridge: a plant as a MAVLink vehicle, the estimator/controller stack as its client, and real
+autopilot firmware flown on a plant FMU.
 
-- ``links``: byte transports by URL (udpin/udpout/tcpin/tcpout/serial/loopback); ``faults``: seeded
-  fault injection on a link.
-- ``channel``: a MAVLink 2 channel over a link (pymavlink's codec, signing, .tlog recording).
-- ``modes``: PX4 / ArduCopter mode encoding.
-- ``vehicle_spec`` (the ``[vehicle]`` table), ``mapping`` (plant variables <-> MAVLink),
-  ``position_loop`` (the uav's own setpoint loop) and ``vehicle``: the vehicle endpoint.
-- ``stack_spec`` (the ``[stack]`` table) and ``stack``: the controller stack as a MAVLink client.
-- ``sitl``: vehicle and stack joined over a transport, and the drivers ``cosim.run.execute`` runs.
-- ``scenario``: the scenario loader with every section (core, estimator, vehicle, stack).
+Its rooms, from the floor up:
+
+- ``link``: MAVLink on the wire: transports by URL, the channel, frames, faults, modes, tlogs.
+- ``vehicle``: the vehicle endpoint (any plant FMU as a MAVLink vehicle) and its ``[vehicle]`` table.
+- ``stack``: the controller stack as a MAVLink client and its ``[stack]`` table.
+- ``fleet``: many vehicles on one master, and one stack process flying them.
+- ``physics``: a plant FMU as the physics of ArduPilot SITL and PX4 SITL.
+- ``firmware``: the autopilot process fmulink owns, and a firmware flight in one command.
+- here: ``sitl`` (the vehicle and the stack joined over a transport: ``fmulink run``'s drivers) and
+  ``scenario`` (the scenario loader with every section).
+
+May import: base, fmus, cosim, estimators, controllers (and pymavlink); a room imports its own room and
+those below it, never one above (tests/test_layers.py).
 """

@@ -1,7 +1,7 @@
 """Scenario files as fmulink runs them: the co-simulation core's tables (:mod:`cosim.scenario`) with
 the sections of the layers above: ``[estimator]`` (:mod:`estimators.registry`), ``[vehicle]``
-(:mod:`bridge.vehicle_spec`), ``[physics]`` (:mod:`bridge.physics.spec`), ``[firmware]``
-(:mod:`bridge.firmware`), ``[stack]`` (:mod:`bridge.stack_spec`) and ``[fleet]`` (:mod:`bridge.fleet_spec`),
+(:mod:`bridge.vehicle.spec`), ``[physics]`` (:mod:`bridge.physics.spec`), ``[firmware]``
+(:mod:`bridge.firmware.autopilot`), ``[stack]`` (:mod:`bridge.stack.spec`) and ``[fleet]`` (:mod:`bridge.fleet.spec`),
 parsed in that order.
 """
 
@@ -14,8 +14,11 @@ from cosim import scenario as core
 from cosim.scenario import Scenario, builtin_path
 from estimators import registry
 
-from . import firmware, fleet_spec, stack_spec, vehicle_spec
-from .physics import spec as physics_spec
+from bridge.firmware import spec as firmware
+from bridge.fleet import spec as fleet_spec
+from bridge.stack import spec as stack_spec
+from bridge.vehicle import spec as vehicle_spec
+from bridge.physics import spec as physics_spec
 
 __all__ = ["SECTIONS", "Scenario", "as_recorded", "builtin_path", "default", "load", "parse"]
 SECTIONS = (registry.SECTION, vehicle_spec.SECTION, physics_spec.SECTION, firmware.SECTION, stack_spec.SECTION,

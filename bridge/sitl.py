@@ -17,19 +17,19 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from base.errors import FmulinkError, Interrupted
-from cosim.master import Master, RunResult, interrupted
+from cosim.master import Master, RunResult
 from cosim.run import default_out_dir, execute as execute_run
 
-from .channel import GCS_COMPONENT, GCS_SYSTEM, LOCKSTEP_SPIN, Channel, Tlog
-from .faults import Faults, FaultyLink
-from .fleet import LockstepFleet
-from .flight import FirmwareFlight, check_flight
-from .flight_log import log_of
-from .links import link_pair, open_link
-from .mapping import UAV_VARIABLES, resolve_profile, vehicle_inputs, vehicle_signals, vehicle_telemetry
-from .stack import Stack
-from .vehicle import Vehicle
-from .vehicle_spec import VehicleSpec
+from bridge.link.channel import GCS_COMPONENT, GCS_SYSTEM, LOCKSTEP_SPIN, Channel, Tlog
+from bridge.link.faults import Faults, FaultyLink
+from bridge.fleet.runs import LockstepFleet
+from bridge.firmware.flight import FirmwareFlight, check_flight
+from bridge.link.flight_log import log_of
+from bridge.link.transports import link_pair, open_link
+from bridge.vehicle.mapping import UAV_VARIABLES, resolve_profile, vehicle_inputs, vehicle_signals, vehicle_telemetry
+from bridge.stack.client import Stack
+from bridge.vehicle.endpoint import Vehicle, fly, served
+from bridge.vehicle.spec import VehicleSpec
 
 
 @dataclass(frozen=True)
@@ -91,20 +91,7 @@ def run(master: Master, plant_name: str, scenario, transport: str, observers, tl
     stack = Stack(schan, scenario.section("stack"), spec, profile=profile, telemetry=telemetry, n_inputs=len(vehicle.inputs),
                   lockstep=True)
     try:
-        vehicle.start()
-        while vehicle.poll(0.0) and stack.poll(0.0):
-            pass
-        for _ in range(100):  # the goodbye heartbeat
-            if not stack.poll(0.001):
-                break
-        result = vehicle.close(True)
-    except FmulinkError as e:
-        e.result = vehicle.close(False, e)
-        raise
-    except KeyboardInterrupt:  # the user stopped it: what was flown recorded, marked incomplete
-        e = interrupted(vehicle.session)
-        e.result = vehicle.close(False, e)
-        raise e from None
+        result = fly(vehicle, stack)
     finally:
         for ch in (vchan, schan):
             try:
@@ -123,19 +110,16 @@ def serve(master: Master, plant_name: str, spec: VehicleSpec, url: str, *, realt
     chan = Channel(link, spec.system, spec.component, tlog=tlog, signing_key=options.signing_key)
     vehicle = Vehicle(master, plant_name, chan, _spec(spec, options), lockstep=not realtime, observers=observers,
                       log=log)
-    try:
+
+    def loop():
         vehicle.start()
         wait = min(0.05, vehicle.spec.resend_timeout)  # the re-request check runs when a wait ends
         while vehicle.poll(0.002 / spec.speed) if realtime else vehicle.poll(wait, spin=LOCKSTEP_SPIN):
             pass
-        return vehicle, vehicle.close(True)
-    except KeyboardInterrupt:
-        e = interrupted(vehicle.session)
-        e.result = vehicle.close(False, e)
-        e.vehicle = vehicle
-        raise e from None
-    except FmulinkError as e:
-        e.result = vehicle.close(False, e)
+
+    try:
+        return vehicle, served(vehicle, loop)
+    except FmulinkError as e:  # (a KeyboardInterrupt is one by now: served)
         e.vehicle = vehicle
         raise
     finally:
@@ -202,7 +186,7 @@ class _VehicleDriver:
         return [log_of(scenario, folder)]
 
     def signals(self, scenario, plants) -> dict[str, list[str]]:
-        """The vehicle's own recorded values (a uav's altitude, ``pz``: bridge.mapping.vehicle_signals)."""
+        """The vehicle's own recorded values (a uav's altitude, ``pz``: bridge.vehicle.mapping.vehicle_signals)."""
         name, spec = _vehicle_plant(scenario)
         return {name: vehicle_signals(spec, plants[name])} if name in plants else {}
 
@@ -259,7 +243,7 @@ def execute(scenario, out_dir: Path | None = None, options: LinkOptions | None =
             firmware: str | None = None):
     """:func:`cosim.run.execute` with the scenario's transport: over MAVLink (the vehicle and the stack
     in lockstep, :class:`LockstepPair`) unless it is ``direct``; a scenario with a ``[firmware]`` table
-    flies that firmware (:class:`bridge.flight.FirmwareFlight`; ``firmware``: ``--firmware PATH``)."""
+    flies that firmware (:class:`bridge.firmware.flight.FirmwareFlight`; ``firmware``: ``--firmware PATH``)."""
     if scenario.section("firmware") is not None:
         check_flight(scenario)
         folder = Path(out_dir) if out_dir is not None else default_out_dir(scenario)

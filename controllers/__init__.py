@@ -9,4 +9,6 @@
 - ``guidance``: UAV trajectory tracking (Kanayama's law, the air-velocity guidance, a map's reference);
   ``maps``: the indoor maps of A2-A4 and their reference trajectory.
 - ``registry``: the controllers the MAVLink stack can fly, by name: where a new one is registered.
+
+May import: base, fmus, cosim, estimators; never pymavlink or the bridge.
 """

@@ -36,7 +36,7 @@ import numpy as np
 from base import errors
 from base.errors import SimulationError
 
-from .plant import Plant, Terminated
+from cosim.plant import Plant, Terminated
 
 _LEN = struct.Struct("<Q")
 

@@ -61,9 +61,9 @@ import numpy as np
 from base.clock import to_s
 from base.errors import FmulinkError, Interrupted, ScenarioError, SimulationError
 
-from . import ordering, stepper
-from .loops import IteratedLoop
-from .plant import Plant, Terminated
+from cosim import ordering, stepper
+from cosim.loops import IteratedLoop
+from cosim.plant import Plant, Terminated
 
 
 STEPPINGS = ("auto", "compiled", "python")

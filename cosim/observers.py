@@ -26,7 +26,7 @@ import numpy as np
 from base.clock import NS_PER_S
 from base.errors import RecordingError
 
-from .floats import CsvText
+from cosim.floats import CsvText
 
 MANY_TRACKS = 12  # past this many paths, a plot draws them as collections, with no legend
 

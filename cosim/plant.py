@@ -45,7 +45,7 @@ import numpy as np
 
 from base.errors import FmuError, SimulationError
 
-from . import integrators
+from cosim import integrators
 
 STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 INTERFACES = ("auto", "cs", "me")

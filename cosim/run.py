@@ -21,11 +21,11 @@ import fmus
 from base.clock import to_s
 from base.errors import FmuError, FmulinkError, Interrupted, RecordingError, ScenarioError
 
-from . import expect
-from .master import Master, Observer, RunResult
-from .observers import CsvRecorder, MemoryRecorder, PlotObserver
-from .plant import Plant
-from .scenario import Scenario
+from cosim.verdicts import expect
+from cosim.master import Master, Observer, RunResult
+from cosim.observers import CsvRecorder, MemoryRecorder, PlotObserver
+from cosim.plant import Plant
+from cosim.scenario import Scenario
 
 Requirement = tuple[str, str, str, str]  # (plant, variable, role as in Plant.problem, the scenario key naming it)
 
@@ -98,7 +98,7 @@ def open_plants(scenario: Scenario) -> dict[str, Plant]:
                 kw = dict(name=spec.name, interface=spec.interface, solver=spec.solver, substeps=spec.substeps,
                           rtol=spec.rtol, atol=spec.atol, max_step=spec.max_step)
                 if sim.isolate or deadline is not None:
-                    from .isolated import IsolatedPlant
+                    from cosim.isolated import IsolatedPlant
 
                     plants[spec.name] = IsolatedPlant(path, deadline=deadline, limit_s=sim.run_timeout_s, **kw)
                 else:

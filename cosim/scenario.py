@@ -43,7 +43,7 @@ Layout (every table but ``[plants.*]`` is optional)::
     set = "uav.v_cmd"
     value = 1.0
 
-    [[expect]]                        # the run's own verdict (cosim.expect)
+    [[expect]]                        # the run's own verdict (cosim.verdicts.expect)
     value = "px"
     max = 10.0
 
@@ -57,8 +57,8 @@ Layout (every table but ``[plants.*]`` is optional)::
 
 Sections. The tables of the layers above the co-simulation core are parsed by those layers, each
 by a :class:`Section` handed to :func:`load` / :func:`parse`: ``[estimator]``
-(:mod:`estimators.registry`), ``[vehicle]`` and ``[stack]`` (:mod:`bridge.vehicle_spec`,
-:mod:`bridge.stack_spec`); :func:`bridge.scenario.load` reads a file with all of them. A scenario
+(:mod:`estimators.registry`), ``[vehicle]`` and ``[stack]`` (:mod:`bridge.vehicle.spec`,
+:mod:`bridge.stack.spec`); :func:`bridge.scenario.load` reads a file with all of them. A scenario
 keeps each parsed value (``scenario.section("vehicle")``) and the table as written, which
 :meth:`Scenario.to_toml_dict` writes back.
 """
@@ -75,12 +75,12 @@ from base.clock import to_ns
 from base.errors import ScenarioError
 from base.tables import TableReader, split_ref, type_name
 
-from . import expect as expectations
-from . import variation
-from .master import STEPPINGS, Connection, Event
-from .ordering import ALGORITHMS, LOOPS
-from .integrators import SOLVERS
-from .plant import INTERFACES
+from cosim.verdicts import expect as expectations
+from cosim import variation
+from cosim.master import STEPPINGS, Connection, Event
+from cosim.ordering import ALGORITHMS, LOOPS
+from cosim.integrators import SOLVERS
+from cosim.plant import INTERFACES
 
 Value = float | int | bool
 LINK_TRANSPORTS = ("inproc", "loopback", "udp", "tcp")  # the plant as a MAVLink vehicle (bridge.sitl)
@@ -141,7 +141,7 @@ class Scenario:
     record: tuple[tuple[str, str], ...] | None = None
     plot: tuple[str, ...] | None = None
     track: tuple[str, ...] | None = None  # plotted as a north-east path (and altitude): (north, east[, down])
-    expect: tuple[expectations.Expectation, ...] = ()  # [[expect]]: the run's own checks (cosim.expect)
+    expect: tuple[expectations.Expectation, ...] = ()  # [[expect]]: the run's own checks (cosim.verdicts.expect)
     expect_tables: tuple[Mapping[str, Any], ...] = ()  # the [[expect]] entries as written
     sections: Mapping[str, Any] = field(default_factory=dict)  # name -> the value its Section parsed
     tables: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)  # name -> the table as written

@@ -55,8 +55,8 @@ from xml.sax.saxutils import quoteattr
 from base.clock import to_ns, to_s
 from base.errors import FmuError, ScenarioError
 
-from .master import Connection
-from .scenario import PlantSpec, Scenario, Simulation
+from cosim.master import Connection
+from cosim.scenario import PlantSpec, Scenario, Simulation
 
 NS = {
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
@@ -476,8 +476,8 @@ def _literal(value, kind: str) -> str:
 
 def export(scenario: Scenario, out: str | Path) -> Path:
     """Write ``scenario`` as an SSP archive at ``out`` (see the module doc); returns the path."""
-    from .run import resolve_fmu, seeded_start_values
-    from .plant import Plant
+    from cosim.run import resolve_fmu, seeded_start_values
+    from cosim.plant import Plant
 
     out = Path(out)
     refused = []

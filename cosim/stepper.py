@@ -31,8 +31,8 @@ import numpy as np
 
 from base.errors import BuildError, FmulinkError
 
-from .observers import MAX_LOST_NS, MAX_LOST_ROWS
-from .plant import Terminated
+from cosim.observers import MAX_LOST_NS, MAX_LOST_ROWS
+from cosim.plant import Terminated
 
 SOURCE = Path(__file__).parent / "native" / "stepper.c"
 _CALLS = ("set", "step", "get")

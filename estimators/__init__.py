@@ -13,6 +13,8 @@
 - ``ekf_algebra``: the EKF's step algebra compiled by numba (prediction and Joseph-form update, one call each).
 - ``compiled``: C kernels built like the FMUs (a batched EKF for the arm over a recorded run).
 - ``tuning``: PSO and a GA (paper B §2.4, eq. 24-25) and the arm's noise-tuning fitness.
+
+May import: base, fmus, cosim; never pymavlink or the bridge.
 """
 
 from .filters import CKF, EKF, FILTERS, SRCKF, UKF, AdaptiveCKF, Estimator, Innovation

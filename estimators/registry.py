@@ -29,7 +29,7 @@ The ``[estimator]`` table (:data:`SECTION`)::
     r = [1e-5, 1e-5]                  # diagonal of R, one entry per measurement
 
 ``fmulink tune`` writes one. The stack checks it against the model it names when it takes it
-(:mod:`bridge.stack_spec`).
+(:mod:`bridge.stack.spec`).
 """
 
 from __future__ import annotations

@@ -6,4 +6,6 @@
 - ``uav``: paper A's A2-A4: the UAV on three indoor maps with a CKF and the air-velocity guidance.
 - ``pso``: paper B's noise tuning: Tables 1, 3 and 4 (``reproduce pso``) and ``fmulink tune``.
 - ``robustness``: 10^6-step covariance checks of every filter on FMU data.
+
+May import: every layer up to the bridge.
 """

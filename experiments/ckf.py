@@ -45,7 +45,7 @@ import numpy as np
 
 from controllers.predictive import PredictiveController
 from cosim import scenario as sc
-from cosim.campaign import campaign
+from cosim.campaigns.runner import campaign
 from cosim.observers import MemoryRecorder
 from cosim.run import build_master, checked_plants, driven_session, resolve_fmu
 from estimators import CKF, SRCKF, AdaptiveCKF, Gaussian

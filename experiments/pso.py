@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.campaign import Runner, values
+from cosim.campaigns.runner import Runner, values
 from estimators.tuning import METHODS, ArmNoise
 
 BOX = (-10.0, 0.0)  # log10 range of every entry of the diagonals
@@ -64,7 +64,7 @@ def seeds_for(seed: int, train: int, heldout: int) -> tuple[list[int], list[int]
 
 
 def _record(seed: int, scenario=None):
-    from .robot import record
+    from experiments.robot import record
 
     return record(seed, scenario=scenario, steps=None)
 
@@ -83,7 +83,7 @@ def closed_loop_mse(item, scenario=None, variant: str = "fl_smc_fuzzy", objectiv
     (Q = diag(10^theta[:n]), R = diag(10^theta[n:])) in it; ``objective="estimate"``: the run's
     position-estimate MSE (paper B's fitness), ``"tracking"``: the mean squared tracking error of the
     true joint angles after 1 s (rad^2), what the controller is for."""
-    from .robot import TARGET, closed_loop, scenario_for
+    from experiments.robot import TARGET, closed_loop, scenario_for
 
     theta, seed = item
     th = np.asarray(theta, dtype=float)

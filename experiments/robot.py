@@ -148,7 +148,7 @@ def _ratios(item) -> tuple[float, float]:
 
 def over_seeds(seeds, workers=None, scheduler=None) -> dict:
     """The fuzzy-vs-SMC ratios on each seed (the campaign runner), their mean and worst."""
-    from cosim.campaign import campaign
+    from cosim.campaigns.runner import campaign
 
     outcomes = campaign(_ratios, list(seeds), workers, scheduler)
     ok = [(o.item, *o.value) for o in outcomes if o.ok]

@@ -29,7 +29,7 @@ from base.clock import to_ns
 from controllers.guidance import AirVelocityGuidance
 from controllers.maps import DT, DURATION, MAPS, Map, clearance, load_map, reference
 from cosim import scenario as sc
-from cosim.campaign import campaign
+from cosim.campaigns.runner import campaign
 from cosim.run import driven_session
 from estimators import CKF
 from estimators.uav import WIND_Q, WIND_R, uav_model, wind_prior

@@ -37,7 +37,7 @@ SERIAL0, which it waits for before it steps) or is in lockstep (PX4), and hands 
 stack --link``), ``folder`` (the physics run folder: a client that writes its tlog to
 ``folder / "mavlink.tlog"`` gets its events checked beside the physics' truth) and ``system`` (the
 autopilot's MAVLink system id). Each firmware run takes a free instance and its ports
-(:mod:`bridge.firmware`), so tests may fly firmware in parallel.
+(:mod:`bridge.firmware.autopilot`), so tests may fly firmware in parallel.
 
 ``fmulink_expect(run, expectations)`` evaluates ``[[expect]]`` entries (TOML text, a scenario file,
 or None for the run's own scenario) on a run folder (a handle or a path) and fails the test, with
@@ -187,9 +187,9 @@ class FirmwareRun:
     stack_url: str
     folder: Path
     physics: subprocess.Popen
-    firmware: object  # bridge.firmware.Autopilot
+    firmware: object  # bridge.firmware.autopilot.Autopilot
     log: Path
-    instance: object  # bridge.firmware.Instance
+    instance: object  # bridge.firmware.autopilot.Instance
     system: int
 
     def stop(self, timeout: float = 10.0) -> dict:
@@ -203,7 +203,7 @@ class FirmwareRun:
 
 
 def _stop_group(p: subprocess.Popen, timeout: float) -> None:
-    from bridge.firmware import stop_group
+    from bridge.firmware.autopilot import stop_group
 
     stop_group(p, timeout)
 
@@ -212,7 +212,8 @@ def _stop_group(p: subprocess.Popen, timeout: float) -> None:
 def fmulink_firmware(fmulink_run_dir):
     """A factory: ``fmulink_firmware(autopilot, scenario=None, ready_timeout=120)``."""
     from base.errors import ScenarioError
-    from bridge.firmware import READY_TEXT, Autopilot, FirmwareSpec, claim_instance, system_id
+    from bridge.firmware.autopilot import Autopilot, claim_instance
+    from bridge.firmware.spec import READY_TEXT, FirmwareSpec, system_id
 
     started: list[FirmwareRun] = []
 
@@ -268,8 +269,8 @@ def check(run, expectations: str | Path | None = None):
     """The verdicts of ``expectations`` (``[[expect]]`` TOML text, a scenario file, or None: the run's own
     scenario) on ``run`` (a :class:`VehicleRun` or a run folder)."""
     from bridge import scenario as sc
-    from bridge.flight_log import run_sources
-    from cosim import expect
+    from bridge.link.flight_log import run_sources
+    from cosim.verdicts import expect
 
     folder = Path(run.folder if isinstance(run, (VehicleRun, FirmwareRun)) else run)
     own = folder / "scenario.toml"
@@ -290,7 +291,7 @@ def check(run, expectations: str | Path | None = None):
 @pytest.fixture
 def fmulink_expect():
     """``fmulink_expect(run, expectations=None)``: the verdicts; fails the test unless every one passed."""
-    from cosim.expect import table
+    from cosim.verdicts.expect import table
 
     def judge(run, expectations: str | Path | None = None):
         if isinstance(run, VehicleRun) and run.alive():

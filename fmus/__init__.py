@@ -3,6 +3,8 @@
 ``fmus.path("uav")`` returns the path of a built, cached ``uav.fmu`` (compiling it if needed);
 ``fmus.PLANTS`` names the plants: ``stochastic`` (paper A eq. 1-2), ``uav`` (paper A eq. 29) and
 ``two_link`` (paper B eq. 26-33). How the sources become an FMU is described in ``fmus.build``.
+
+May import: base (and FMPy's headers, the machine's C compiler).
 """
 
 from __future__ import annotations

@@ -1,1 +1,4 @@
-"""The scenarios that ship with fmulink (TOML files beside this module; see cosim.scenario and bridge.scenario)."""
+"""The scenarios that ship with fmulink (TOML files beside this module; see cosim.scenario and bridge.scenario).
+
+May import: nothing: data files (TOML) beside the floor.
+"""

@@ -24,7 +24,7 @@ import tempfile
 import threading
 from pathlib import Path
 
-_PRELOAD = ("fmulink.cli", "bridge.scenario", "bridge.sitl", "cosim.run", "cosim.campaign", "matplotlib.pyplot",
+_PRELOAD = ("fmulink.cli", "bridge.scenario", "bridge.sitl", "cosim.run", "cosim.campaigns.runner", "matplotlib.pyplot",
             "fmpy", "pymavlink.mavutil")
 
 

@@ -1,4 +1,4 @@
-"""Expectations (``[[expect]]``, cosim.expect): the run's own verdict, on real runs of real FMUs and
+"""Expectations (``[[expect]]``, cosim.verdicts.expect): the run's own verdict, on real runs of real FMUs and
 real MAVLink logs; the CLI's exit status, JUnit XML and ``fmulink check``."""
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ import pytest
 
 from base.errors import ScenarioError
 from bridge import scenario as sc
-from cosim import expect
-from cosim.expr import parse as parse_expr
+from cosim.verdicts import expect
+from cosim.verdicts.expr import parse as parse_expr
 from fmulink.cli import main
 
 SHIPPED = Path(sc.builtin_path("default")).parent
@@ -362,7 +362,7 @@ def _fleet_tlog(path: Path) -> Path:
 def test_a_fleets_events_are_per_vehicle(tmp_path):
     """One tlog with two vehicles: each system keeps its own mode and armed state (a mixed log read as one
     vehicle would see the mode flip at every heartbeat), and `system = N` judges one vehicle's."""
-    from bridge.flight_log import FlightLog
+    from bridge.link.flight_log import FlightLog
 
     log = FlightLog(_fleet_tlog(tmp_path / "mavlink.tlog"))
     assert log.systems() == [1, 2]

@@ -5,7 +5,7 @@ checkout; its stock parameters are read from that checkout's
 ``Tools/autotest/default_params/copter.parm``, or from ``FMULINK_ARDUCOPTER_DEFAULTS``);
 ``FMULINK_PX4`` names a PX4 SITL build folder (``build/px4_sitl_default``, with ``bin/px4`` and
 ``etc``). Each test takes a free instance of the autopilot and its ports on 127.0.0.1
-(:mod:`bridge.firmware`: ArduPilot 5760 + 10N TCP and 9002 + 10N UDP; PX4 4560 + N TCP, 14540 + N
+(:mod:`bridge.firmware.autopilot`: ArduPilot 5760 + 10N TCP and 9002 + 10N UDP; PX4 4560 + N TCP, 14540 + N
 UDP). Each hand-started flight is the README's sequence: ``fmulink physics``
 (or the firmware's own physics), the firmware, and ``fmulink stack`` flying a 10 m square at 5 m
 (``ardupilot_square`` in GUIDED, ``px4_square`` in offboard), landing and disarming.
@@ -24,7 +24,8 @@ import numpy as np
 import pytest
 from fmpy.util import read_csv
 
-from bridge.firmware import Autopilot, FirmwareSpec, claim_instance
+from bridge.firmware.autopilot import Autopilot, claim_instance
+from bridge.firmware.spec import FirmwareSpec
 from tests.conftest import REPO
 
 ARDUCOPTER = os.environ.get("FMULINK_ARDUCOPTER")
@@ -171,7 +172,7 @@ def test_firmware_flight_judged_by_expectations_through_the_plugin(fmulink_firmw
     assert len(verdicts) == 6
 
 
-# ---- one command: fmulink owns the physics, the firmware and the stack ([firmware], bridge.flight) -----
+# ---- one command: fmulink owns the physics, the firmware and the stack ([firmware], bridge.firmware.flight) -----
 
 
 def _run_flight(tmp_path: Path, scenario: str, *args: str) -> dict:

@@ -1,5 +1,5 @@
 """Fleets: many uav vehicles in one co-simulation, one stack flying them all over MAVLink in lockstep
-(bridge.fleet, bridge.fleet_spec; the shipped scenarios/fleet_square.toml)."""
+(bridge.fleet, its rooms and bridge.fleet.spec; the shipped scenarios/fleet_square.toml)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,8 @@ from pymavlink import mavutil
 
 from base.errors import ScenarioError
 from bridge import scenario as sc
-from bridge.fleet import encounters, separation
+from cosim.observers import separation
+from bridge.fleet.separation import encounters
 from bridge.sitl import execute
 from tests.conftest import assert_one_line_error
 
@@ -79,15 +80,15 @@ def test_a_fleet_run_is_the_same_bit_for_bit_again_and_over_any_transport(tmp_pa
 def test_the_steady_steps_fast_lanes_fly_the_run_the_general_handling_flies(tmp_path, monkeypatch, flavour, link):
     """A flying vehicle's one setpoint a step (Vehicle._position_setpoint) and its stack's two telemetry
     messages (Stack._frame_read) are taken by lanes of their own; on a shared link a datagram of them is
-    taken whole (bridge.fleet_lanes: read as columns, checked at once); and a poll's position targets'
+    taken whole (bridge.fleet.lanes: read as columns, checked at once); and a poll's position targets'
     inputs are set at once (FleetLaws). With every lane closed (everything through ``handle``) and each
     vehicle applying its own inputs, the run is the same, bit for bit, and the same commands were counted;
     the lanes took most steps (ArduCopter's takeoff and climb, and the frames a heartbeat joined, went the
     general way), on a shared link the datagram lanes."""
-    from bridge.fleet import FleetLaws
-    from bridge.fleet_lanes import FrameLane, SetpointLane
-    from bridge.stack import Stack
-    from bridge.vehicle import Vehicle
+    from bridge.fleet.vehicles import FleetLaws
+    from bridge.fleet.lanes import FrameLane, SetpointLane
+    from bridge.stack.client import Stack
+    from bridge.vehicle.endpoint import Vehicle
 
     text = FLEET.replace('flavour = "px4"', f'flavour = "{flavour}"').replace("separation_radius = ", f'link = "{link}"\nseparation_radius = ')
     taken = {"setpoint": 0, "frame": 0, "setpoints whole": 0, "frames whole": 0}
@@ -173,11 +174,11 @@ def test_vehicles_that_cross_are_an_encounter_and_fail_the_separation(tmp_path):
 
 
 def test_a_flying_fleet_is_kept_out_of_the_collectors_passes_and_given_back():
-    """bridge.fleet.frozen: what exists when the fleet starts is frozen out of the cyclic collector while it
+    """bridge.fleet.polling.frozen: what exists when the fleet starts is frozen out of the cyclic collector while it
     flies, and given back after (also when the run ends with an error)."""
     import gc
 
-    from bridge.fleet import frozen
+    from bridge.fleet.polling import frozen
 
     assert gc.get_freeze_count() == 0
     with frozen():
@@ -216,8 +217,8 @@ def test_fleet_table_errors_name_the_key(tmp_path, change, needle):
 
 def test_past_250_shared_vehicles_take_the_next_link():
     """MAVLink system ids are 1..250 to a link: vehicle 251 starts again at 1, on the second shared link."""
-    from bridge.fleet import links_of
-    from bridge.fleet_spec import parse_fleet
+    from bridge.fleet.spec import links_of
+    from bridge.fleet.spec import parse_fleet
 
     f = parse_fleet({"count": 501, "link": "shared"}, "t.toml")
     assert f.n_links == 3 and [f.link_of(i) for i in (0, 249, 250, 499, 500)] == [0, 0, 1, 1, 2]

@@ -1,4 +1,4 @@
-"""bridge.fleet_frames: a fleet's telemetry packed at once is what each vehicle's own frame() says, as pymavlink
+"""bridge.fleet.frames: a fleet's telemetry packed at once is what each vehicle's own frame() says, as pymavlink
 reads it (every field, system id, sequence number and CRC), across flavours, altitudes and a GPS fault."""
 
 from __future__ import annotations
@@ -11,14 +11,14 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from bridge import frames
+from bridge.link import frames
 from bridge import scenario as sc
-from bridge.channel import Channel, Tlog
-from bridge.fleet import Fleet
-from bridge.fleet_frames import FleetFrames, batched
-from bridge.fleet_spec import expand
-from bridge.links import MAX_DATAGRAM, LoopbackLink, link_pair
-from bridge.mapping import vehicle_inputs
+from bridge.link.channel import Channel, Tlog
+from bridge.fleet.vehicles import Fleet
+from bridge.fleet.frames import FleetFrames, batched
+from bridge.fleet.spec import expand
+from bridge.link.transports import MAX_DATAGRAM, LoopbackLink, link_pair
+from bridge.vehicle.mapping import vehicle_inputs
 from cosim.run import build_master, checked_plants
 
 

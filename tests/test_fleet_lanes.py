@@ -1,4 +1,4 @@
-"""bridge.fleet_lanes: a shared link's usual datagram read as columns gives each row the values the one-message
+"""bridge.fleet.lanes: a shared link's usual datagram read as columns gives each row the values the one-message
 lanes read from their views (frames.lean), truncated payloads included; anything a lane's checks refuse leaves
 the whole datagram to the general path."""
 
@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from bridge import frames
-from bridge.fleet_lanes import _frame_rows, _setpoint_rows, _table
-from bridge.position_loop import LIMIT
+from bridge.link import frames
+from bridge.fleet.lanes import _frame_rows, _setpoint_rows, _table
+from bridge.vehicle.position_loop import LIMIT
 
 SYSTEMS = [3, 7, 12, 250]  # a link's vehicles, member i is system SYSTEMS[i]
 

@@ -1,4 +1,4 @@
-"""Firmware flights in one command (``[firmware]``, bridge.firmware and bridge.flight), as far as they go
+"""Firmware flights in one command (``[firmware]``, bridge.firmware.autopilot and bridge.firmware.flight), as far as they go
 without a firmware build: the table, the instance and port rules, and an autopilot that dies or never
 becomes ready (a stand-in script as the firmware binary: one clear error with the tail of its log, the
 run folder kept, no process left, the instance free again). Flights of real ArduCopter and PX4 are in
@@ -17,7 +17,8 @@ import pytest
 
 from base.errors import FmulinkError, ScenarioError
 from bridge import scenario as sc
-from bridge.firmware import claim_instance, command, parse_firmware, ports, system_id
+from bridge.firmware.autopilot import claim_instance, command
+from bridge.firmware.spec import parse_firmware, ports, system_id
 from tests.conftest import assert_one_line_error
 
 FLIGHT = sc.builtin_path("flights/arducopter_square")

@@ -1,4 +1,4 @@
-"""bridge.frames against pymavlink itself: over every message class of the dialect it packs and
+"""bridge.link.frames against pymavlink itself: over every message class of the dialect it packs and
 unpacks, the same bytes and the same message objects as pymavlink's own pack and decode."""
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ import struct
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from bridge import frames
-from bridge.channel import Channel
+from bridge.link import frames
+from bridge.link.channel import Channel
 
 _RANGES = {"b": (-128, 127), "B": (0, 255), "h": (-2**15, 2**15 - 1), "H": (0, 2**16 - 1), "i": (-2**31, 2**31 - 1),
            "I": (0, 2**32 - 1), "q": (-2**63, 2**63 - 1), "Q": (0, 2**64 - 1)}
@@ -149,7 +149,7 @@ def test_a_lean_view_of_a_truncated_payload_reads_it_as_padded_with_zeros():
 def test_a_leaned_channel_hands_out_views_checked_counted_and_logged(tmp_path):
     """Channel.lean: those ids arrive as views (counted, logged in order, a bad CRC counted as such), the other
     messages as message objects; a signed channel decodes them whatever."""
-    from bridge.channel import Tlog
+    from bridge.link.channel import Tlog
 
     tx = Channel(None, 1, 1)
     rx = Channel(None, 255, 190, tlog=Tlog(tmp_path / "rx.tlog"))
@@ -200,7 +200,7 @@ def test_a_channel_decodes_a_coalesced_burst_in_order():
 def test_a_skipped_message_is_checked_counted_and_logged_not_decoded(tmp_path):
     """Channel.skip: the frame's CRC is checked (a bad one counted as such), a good one counted and logged in
     the tlog as received, and no message object is handed out; the other messages as always."""
-    from bridge.channel import Tlog
+    from bridge.link.channel import Tlog
 
     tx = Channel(None, 1, 1)
     rx = Channel(None, 255, 190, tlog=Tlog(tmp_path / "rx.tlog"))
@@ -227,7 +227,7 @@ def test_a_datagram_of_one_frame_is_read_as_the_frame_by_frame_path_reads_it(tmp
     """Channel._parse's one-frame path (a lockstep step's datagram) against its frame-by-frame path (the same
     frame followed by a STATUSTEXT): the same views, messages and counts, the same tlog; a skipped frame
     counted and logged, a bad CRC, a signed or a truncated frame met by the frame-by-frame path as before."""
-    from bridge.channel import Tlog
+    from bridge.link.channel import Tlog
 
     tx = Channel(None, 1, 1)
     hac = tx._frame(tx.mav.hil_actuator_controls_encode(7, [0.25] * 16, 129, 1))
@@ -302,7 +302,7 @@ def test_a_channel_that_skips_and_logs_nothing_reads_what_the_logging_one_reads(
     stacks) against the path that logs every frame: over datagrams of every message class, whole and truncated
     payloads, the same views and messages and the same counts; a bad frame inside a datagram stops the compiled
     pass where the logging path stops, and what follows it is read frame by frame the same."""
-    from bridge.channel import Tlog
+    from bridge.link.channel import Tlog
 
     frames.warm()
     rng = random.Random(seed)
@@ -340,7 +340,7 @@ def test_a_channel_that_skips_and_logs_nothing_reads_what_the_logging_one_reads(
 def test_a_long_datagram_with_a_bad_frame_in_it_delivers_the_others():
     """A datagram long enough for the compiled pass (channel.SCAN_BYTES, once warm): the frames before a bad one and,
     resynchronised, the ones after it arrive in order; the bad CRC is counted; skipped and leaned ids as always."""
-    from bridge.channel import SCAN_BYTES
+    from bridge.link.channel import SCAN_BYTES
 
     frames.warm()  # as a lockstep endpoint does
     assert frames.warmed()

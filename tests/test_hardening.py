@@ -19,11 +19,11 @@ import pytest
 from fmpy.util import read_csv
 
 from bridge import scenario as sc
-from bridge.channel import MAV, Channel
-from bridge.links import LoopbackLink
+from bridge.link.channel import MAV, Channel
+from bridge.link.transports import LoopbackLink
 from bridge.sitl import plan
-from bridge.vehicle import Vehicle
-from bridge.vehicle_spec import VehicleSpec
+from bridge.vehicle.endpoint import Vehicle
+from bridge.vehicle.spec import VehicleSpec
 from cosim.observers import MemoryRecorder
 from cosim.run import build_master, checked_plants
 from cosim.scenario import PlantSpec, Scenario, Simulation

@@ -1,9 +1,11 @@
 """The house's layering, checked on the installed packages' source: no import runs upward, no cycles.
 
 Imports are read with ``ast`` from every module, those inside functions included, and resolved to
-fmulink's own modules. Layers from the floor up (README, Layout): a module may import its own
+fmulink's own modules. Layers from the floor up (docs/layout.md): a module may import its own
 layer and those below, never one above; within a layer no two modules import each other, directly
-or round a cycle. Control laws and estimators import neither pymavlink nor the MAVLink bridge.
+or round a cycle. Inside the bridge and cosim the rooms (sub-packages) are layered the same way
+(``ROOMS``). Control laws and estimators import neither pymavlink nor the MAVLink bridge. Every
+package says in its ``__init__`` what it holds and what it may import.
 """
 
 from __future__ import annotations
@@ -17,6 +19,22 @@ import pytest
 LAYERS = [("base", "scenarios"), ("fmus",), ("cosim",), ("estimators",), ("controllers",), ("bridge",),
           ("experiments",), ("fmulink",)]
 LAYER = {pkg: i for i, pkgs in enumerate(LAYERS) for pkg in pkgs}
+# the rooms of a package from the floor up ("cosim": the modules of cosim itself, the core)
+ROOMS = {
+    "cosim": ["cosim.verdicts", "cosim", "cosim.campaigns"],
+    "bridge": ["bridge.link", "bridge.vehicle", "bridge.stack", "bridge.fleet", "bridge.physics", "bridge.firmware",
+               "bridge"],
+    "fmulink": ["fmulink.cli.common", "fmulink.cli", "fmulink"],
+}
+
+
+def room(module: str) -> tuple[str, int] | None:
+    """(the room of ``module``, its floor) in its package's ROOMS, or None (a package without rooms)."""
+    rooms = ROOMS.get(module.split(".")[0])
+    if rooms is None:
+        return None
+    best = max((r for r in rooms if module == r or module.startswith(r + ".")), key=len)
+    return best, rooms.index(best)
 
 
 def _modules() -> dict[str, Path]:
@@ -70,6 +88,27 @@ def test_no_import_runs_upward(graph):
     assert not upward, "imports that run upward: " + "; ".join(sorted(upward))
 
 
+def test_no_import_runs_up_from_room_to_room(graph):
+    """Inside a package with rooms, a module imports its own room and those below it, never one above."""
+    _, edges = graph
+    upward = [f"{a} -> {b}" for a, (ours, _) in edges.items() for b in ours
+              if a.split(".")[0] == b.split(".")[0] and room(a) and room(b)[1] > room(a)[1]]
+    assert not upward, "imports that run up a room: " + "; ".join(sorted(upward))
+
+
+def test_every_package_says_what_it_holds_and_what_it_may_import(graph):
+    mods, _ = graph
+    silent = [m for m, path in mods.items() if path.name == "__init__.py"
+              and "May import:" not in (ast.get_docstring(ast.parse(path.read_text())) or "")]
+    assert not silent, f"packages whose __init__ docstring lacks 'May import:': {sorted(silent)}"
+
+
+def test_the_room_check_sees_an_import_up_a_room():
+    assert room("bridge.link.channel") == ("bridge.link", 0) and room("bridge.sitl") == ("bridge", 6)
+    assert room("cosim.verdicts.expect")[1] < room("cosim.run")[1] < room("cosim.campaigns.runner")[1]
+    assert room("estimators.filters") is None and room("fmulink.__main__") == ("fmulink", 2)
+
+
 def _cycle(nodes, succ) -> list[str] | None:
     """A cycle of the directed graph, or None (depth-first search, colours white/grey/black)."""
     colour, stack = {n: 0 for n in nodes}, []
@@ -114,9 +153,9 @@ def test_control_laws_and_estimators_know_no_mavlink(graph):
 def test_the_check_sees_an_upward_import(tmp_path):
     """The graph reader is not blind: an import inside a function, relative or absolute, is an edge."""
     f = tmp_path / "m.py"
-    f.write_text("def f():\n    from bridge.stack import Stack\n    from . import pd\n")
-    mods = {"controllers.m": f, "bridge.stack": f, "controllers.pd": f}
-    assert _imports("controllers.m", f, mods)[0] == {"bridge.stack", "controllers.pd"}
+    f.write_text("def f():\n    from bridge.stack.client import Stack\n    from . import pd\n")
+    mods = {"controllers.m": f, "bridge.stack.client": f, "controllers.pd": f}
+    assert _imports("controllers.m", f, mods)[0] == {"bridge.stack.client", "controllers.pd"}
 
 
 def test_every_package_is_installed():

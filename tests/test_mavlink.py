@@ -20,15 +20,15 @@ from pymavlink import mavutil
 
 from base.errors import LinkClosed, LinkError, ScenarioError
 from bridge import scenario as sc
-from bridge.channel import MAV, Channel, load_signing_key
-from bridge.faults import Faults, FaultyLink
-from bridge.links import MAX_DATAGRAM, LoopbackLink, coalesced, open_link, parse_url, send_parts
-from bridge.modes import decode_mode, encode_mode, px4_custom_mode
-from bridge.position_loop import PlanarAutopilot, Setpoint
+from bridge.link.channel import MAV, Channel, load_signing_key
+from bridge.link.faults import Faults, FaultyLink
+from bridge.link.transports import MAX_DATAGRAM, LoopbackLink, coalesced, open_link, parse_url, send_parts
+from bridge.link.modes import decode_mode, encode_mode, px4_custom_mode
+from bridge.vehicle.position_loop import PlanarAutopilot, Setpoint
 from bridge.sitl import LinkOptions, plan
 from bridge.sitl import run as sitl_run
-from bridge.vehicle import Vehicle
-from bridge.vehicle_spec import VehicleSpec
+from bridge.vehicle.endpoint import Vehicle
+from bridge.vehicle.spec import VehicleSpec
 from cosim.observers import MemoryRecorder
 from cosim.run import build_master, checked_plants
 
@@ -628,8 +628,8 @@ def test_fault_matrix_each_fault_alone(spec):
 def test_realtime_failsafe_under_link_loss():
     """A real-time vehicle whose stack's link goes dead: it holds, says so, counts it, and resumes
     when the link comes back."""
-    from bridge.stack import Stack
-    from bridge.stack_spec import StackSpec
+    from bridge.stack.client import Stack
+    from bridge.stack.spec import StackSpec
 
     with served(uav_scenario(), failsafe_timeout=0.25) as (vehicle, client, mem):
         port = client.port.getsockname()[1]
@@ -714,8 +714,8 @@ def test_stack_flies_an_ardupilot_flavoured_vehicle_in_lockstep():
 @pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
 def test_stack_in_real_time_as_against_a_real_autopilot(flavour):
     """The stack's real-time path (prestream for PX4, latest-value telemetry, no lockstep stamps)."""
-    from bridge.stack import Stack
-    from bridge.stack_spec import StackSpec
+    from bridge.stack.client import Stack
+    from bridge.stack.spec import StackSpec
 
     with served(uav_scenario(), flavour=flavour, speed=4.0) as (vehicle, client, mem):  # real time, 4x: the
         port = client.port.getsockname()[1]                                              # stack on its clock
@@ -904,8 +904,8 @@ def test_an_early_setpoint_cancels_the_takeoff_and_the_stack_sees_the_disarm(tmp
     """What the shipped stack did against real ArduCopter: a setpoint right after the NAV_TAKEOFF ACK.
     fmulink's vehicle (takeoff_cancel) stays on the ground and disarms disarm_delay later; a stack
     watching the vehicle ends with an error, never ok."""
-    from bridge.stack import Stack
-    from bridge.stack_spec import StackSpec
+    from bridge.stack.client import Stack
+    from bridge.stack.spec import StackSpec
 
     s = short("ardupilot_square", 30.0)
     s = s.with_section("vehicle", replace(s.section("vehicle"), ready_after=0.0, disarm_delay=2.0))
@@ -938,7 +938,7 @@ def test_stack_waits_in_real_time_for_the_vehicle_to_report_itself_ready():
     fix and an EKF position (EKF_STATUS_REPORT), which fmulink's vehicle does after ready_after."""
     s = short("ardupilot_square", 300.0)
     s = s.with_section("vehicle", replace(s.section("vehicle"), ready_after=1.5))
-    from bridge.stack import Stack
+    from bridge.stack.client import Stack
 
     with checked_plants(s) as plants:
         name, spec, inputs = plan(plants, s)

@@ -15,8 +15,8 @@ from fmpy.util import read_csv
 
 from base.errors import LinkClosed
 from bridge import scenario as sc
-from bridge.channel import MAV, Channel
-from bridge.links import open_link
+from bridge.link.channel import MAV, Channel
+from bridge.link.transports import open_link
 from bridge.physics import hil_loop, json_loop
 from bridge.physics.ardupilot import ArduPilotDriver, servo_packet
 from cosim.run import execute

@@ -8,7 +8,7 @@ import tomllib
 import numpy as np
 import pytest
 
-from cosim.campaign import campaign, values
+from cosim.campaigns.runner import campaign, values
 from base.errors import EstimatorError, SimulationError
 from estimators.tuning import ga, pso
 
@@ -163,9 +163,9 @@ def test_campaign_is_identical_serial_and_on_a_local_dask_cluster_and_reports_fa
 
 
 def test_campaign_rejects_bad_options(monkeypatch):
-    import cosim.campaign
+    import cosim.campaigns.runner
 
-    monkeypatch.setattr(cosim.campaign, "CONNECT_TIMEOUT", "1s")
+    monkeypatch.setattr(cosim.campaigns.runner, "CONNECT_TIMEOUT", "1s")
     with pytest.raises(SimulationError, match="not both"):
         campaign(stochastic_run, [1], workers=2, scheduler="tcp://127.0.0.1:1")
     with pytest.raises(SimulationError, match="positive integer"):

@@ -56,7 +56,7 @@ def test_values_are_drawn_per_seed_and_key_and_recorded(tmp_path):
 
 
 def test_drawing_again_for_another_seed_keeps_the_edits_made_since_reading(tmp_path):
-    from bridge.vehicle_spec import VehicleSpec
+    from bridge.vehicle.spec import VehicleSpec
 
     s = sc.load(write(tmp_path, VARIED)).with_simulation(stop_ns=2_000_000_000).with_section("vehicle", VehicleSpec())
     again = s.with_simulation(seed=11)

@@ -13,4 +13,6 @@ ArduPilot or PX4:
   the fallback, and both give the same bytes on the wire and in results.csv.
 - ``spec``: the ``[physics]`` table (which autopilot, which plant variables are motors and sensors).
 - ``driver``: either server as ``cosim.run.execute``'s driver (``fmulink physics``, a run folder).
+
+May import: base, cosim, the link room and the fleet room's ``spec``.
 """

@@ -38,10 +38,10 @@ from base.errors import FmulinkError, Interrupted, LinkError, SimulationError
 from cosim.floats import Template
 from cosim.master import Master, RunResult
 
-from . import json_loop
-from .driver import AutopilotEnded, FleetDriver, PhysicsDriver, check_silence, serve_fleet, serving
-from .json_loop import JsonLoop
-from .spec import PhysicsSpec
+from bridge.physics import json_loop
+from bridge.physics.driver import AutopilotEnded, FleetDriver, PhysicsDriver, check_silence, serve_fleet, serving
+from bridge.physics.json_loop import JsonLoop
+from bridge.physics.spec import PhysicsSpec
 
 MAGIC_16, MAGIC_32 = 18458, 29569
 PACKET_16, PACKET_32 = struct.Struct("<HHI16H"), struct.Struct("<HHI32H")

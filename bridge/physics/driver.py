@@ -20,8 +20,8 @@ from pathlib import Path
 from base.errors import FmulinkError, Interrupted, LinkError
 from cosim.master import Master, RunResult, Session
 
-from ..fleet_spec import expand
-from .spec import PhysicsSpec
+from bridge.fleet.spec import expand
+from bridge.physics.spec import PhysicsSpec
 
 
 class AutopilotEnded(Exception):
@@ -146,7 +146,7 @@ class PhysicsDriver:
 
 class FleetDriver:
     """A ``[fleet]`` of autopilot instances on fmulink's physics: the scenario's plant once per vehicle
-    (:func:`bridge.fleet_spec.expand`), instance i's ``server_class`` on ``ports[i]``, one master, served
+    (:func:`bridge.fleet.spec.expand`), instance i's ``server_class`` on ``ports[i]``, one master, served
     by ``fleet_class(servers, names, log).serve``; the summary's ``"physics"`` has each vehicle's counters."""
 
     server_class: type

@@ -23,7 +23,7 @@ from pathlib import Path
 from base.errors import BuildError, LinkClosed, LinkError
 from cosim import stepper
 
-from .driver import Quiet
+from bridge.physics.driver import Quiet
 
 SOURCE = Path(__file__).parent / "native" / "hil_loop.c"
 DONE, BLOCK, FAILED, GPS, BYTES, TIMEOUT, CLOSED, IO_ERROR = range(8)

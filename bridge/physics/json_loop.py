@@ -26,7 +26,7 @@ import numpy as np
 from base.errors import BuildError, LinkError
 from cosim import floats, stepper
 
-from .driver import Quiet
+from bridge.physics.driver import Quiet
 
 SOURCE = Path(__file__).parent / "native" / "json_loop.c"
 DONE, BLOCK, FAILED, PACKET, TIMEOUT, NOT_FINITE, IO_ERROR = range(7)

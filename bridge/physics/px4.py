@@ -30,12 +30,12 @@ from dataclasses import dataclass
 from base.errors import FmulinkError, Interrupted, LinkClosed, LinkError
 from cosim.master import Master, RunResult
 
-from ..channel import MAV, Channel
-from ..links import open_link
-from . import hil_loop
-from .driver import AutopilotEnded, FleetDriver, PhysicsDriver, check_silence, finished, serve_fleet, serving
-from .hil_loop import HilLoop
-from .spec import PhysicsSpec
+from bridge.link.channel import MAV, Channel
+from bridge.link.transports import open_link
+from bridge.physics import hil_loop
+from bridge.physics.driver import AutopilotEnded, FleetDriver, PhysicsDriver, check_silence, finished, serve_fleet, serving
+from bridge.physics.hil_loop import HilLoop
+from bridge.physics.spec import PhysicsSpec
 
 ACCEL, GYRO, MAG, BARO = 0x7, 0x38, 0x1C0, 0x1A00
 SIM_SYSTEM, SIM_COMPONENT = 1, 51  # the simulator's MAVLink identity (what jMAVSim and Gazebo use)

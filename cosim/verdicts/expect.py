@@ -1,13 +1,13 @@
 """Expectations: a run's own verdict, checked on what it recorded (``[[expect]]`` in a scenario).
 
 Each entry is one check with a pass or fail, the measured value, the bound and the time of the worst
-violation. Value checks read columns through the expression language of :mod:`cosim.expr`; event
+violation. Value checks read columns through the expression language of :mod:`cosim.verdicts.expr`; event
 checks read the events a MAVLink log holds (mode changes, arming, STATUSTEXT, COMMAND_ACK), which a
-layer above supplies as a :class:`Source` (:mod:`bridge.flight_log`). A scenario file is data, so no
+layer above supplies as a :class:`Source` (:mod:`bridge.link.flight_log`). A scenario file is data, so no
 entry ever executes code.
 
     [[expect]]                             # a value within bounds over a window
-    value = "altitude"                     # an expression (cosim.expr) over recorded columns
+    value = "altitude"                     # an expression (cosim.verdicts.expr) over recorded columns
     min = 4.5                              # at least one of min, max
     max = 5.5
     when = "always"                        # always (default) | eventually | at_end
@@ -50,7 +50,7 @@ from base.clock import to_ns
 from base.errors import RecordingError, ScenarioError
 from base.tables import TableReader, type_name
 
-from . import expr as ex
+from cosim.verdicts import expr as ex
 
 WHEN = ("always", "eventually", "at_end")
 CRASH = ("never", "expected")

@@ -1,17 +1,17 @@
 """A lockstep uav fleet's telemetry, every vehicle's frame of a step packed at once.
 
-The batched twin of :meth:`bridge.vehicle.Vehicle.frame` (uav profile, lockstep, unsigned): the same
+The batched twin of :meth:`bridge.vehicle.endpoint.Vehicle.frame` (uav profile, lockstep, unsigned): the same
 messages with the same fields (ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, GLOBAL_POSITION_INT,
 GPS_RAW_INT, and ArduPilot's EKF_STATUS_REPORT), each vehicle's values read from its plant's outputs and
 its own state (altitude, GPS fault, readiness), computed over a block of vehicles as numpy columns and
-packed by :func:`bridge.frames.pack_many` in one compiled pass, end to end, vehicle by vehicle: no message
+packed by :func:`bridge.link.frames.pack_many` in one compiled pass, end to end, vehicle by vehicle: no message
 object, no frame object per vehicle (the outputs of a block of plants read in one copy). Each vehicle's frames
 carry its own system id and its channel's next sequence numbers, so what goes out is what the vehicle's own
 channel would have framed (the frames parse with pymavlink into the values ``frame`` computes;
 tests/test_fleet_frames.py). :meth:`FleetFrames.publish` sends each vehicle's frames as one slice of that
-buffer (what it keeps to send again; a link's vehicles in one call: :func:`bridge.links.send_parts`),
+buffer (what it keeps to send again; a link's vehicles in one call: :func:`bridge.link.transports.send_parts`),
 and writes the tlog's records the same pass laid out, in one write.
-Used by :class:`bridge.fleet.Fleet` when every vehicle qualifies (:func:`batched`).
+Used by :class:`bridge.fleet.vehicles.Fleet` when every vehicle qualifies (:func:`batched`).
 """
 
 from __future__ import annotations
@@ -20,9 +20,9 @@ from typing import Sequence
 
 import numpy as np
 
-from .channel import MAV
-from .frames import Packed, Packer, pack_many
-from .links import send_parts
+from bridge.link.channel import MAV
+from bridge.link.frames import Packed, Packer, pack_many
+from bridge.link.transports import send_parts
 
 EARTH_RADIUS = 6378137.0  # m, WGS-84 equatorial: the flat-earth offset around home of Vehicle.frame
 _ROLES = ("x_meas", "y_meas", "psi_meas", "vx", "vy", "wz")
@@ -40,7 +40,7 @@ def _packer(cls) -> Packer:
 
 def _send(links: Sequence, blob: bytes, ends: list[int]) -> None:
     """Vehicle i's part of ``blob`` (ending at ``ends[i]``, the next starting there) sent on ``links[i]``,
-    each run of consecutive vehicles on one link in one call (:func:`bridge.links.send_parts`)."""
+    each run of consecutive vehicles on one link in one call (:func:`bridge.link.transports.send_parts`)."""
     start, k, n = 0, 0, len(links)
     while k < n:
         link, j = links[k], k + 1
@@ -89,7 +89,7 @@ class FleetFrames:
 
     def frames(self, lo: int, hi: int, stamp: int | None = None) -> tuple[Packed, list[int]]:
         """The frames of vehicles ``lo`` to ``hi`` (exclusive) end to end (with ``stamp``, as .tlog records
-        too: :func:`bridge.frames.pack_many`), each vehicle's in the order :meth:`Vehicle.frame` lists them,
+        too: :func:`bridge.link.frames.pack_many`), each vehicle's in the order :meth:`Vehicle.frame` lists them,
         and how many each has; each vehicle's channel's sequence number is moved past its frames (the caller
         sends them: :meth:`publish`)."""
         vs = self.vehicles[lo:hi]

@@ -1,7 +1,7 @@
 """A real-firmware flight in one command: ``fmulink run`` of a scenario with a ``[firmware]`` table.
 
 fmulink's physics (the ``[physics]`` plant, served in this process on the compiled path), the
-autopilot (:class:`bridge.firmware.Autopilot`, on a free instance and its ports) and the stack
+autopilot (:class:`bridge.firmware.autopilot.Autopilot`, on a free instance and its ports) and the stack
 (``fmulink stack`` flying the ``[stack]`` mission in a process of its own, its tlog in the run folder)
 are started in the order the protocols need and stopped on every exit path:
 
@@ -38,11 +38,12 @@ import tomli_w
 from base.errors import FmulinkError, Interrupted, ScenarioError
 from cosim.master import Master, RunResult
 
-from .firmware import READY_TEXT, Autopilot, FirmwareSpec, child_options, claim_instance, stop_group
-from .fleet import fleet_summary
-from .flight_log import log_of
-from .physics.ardupilot import ArduPilotDriver, JsonFleetDriver
-from .physics.px4 import Px4Driver, Px4FleetDriver
+from bridge.firmware.autopilot import Autopilot, child_options, claim_instance, stop_group
+from bridge.firmware.spec import READY_TEXT, FirmwareSpec
+from bridge.fleet.separation import fleet_summary
+from bridge.link.flight_log import log_of
+from bridge.physics.ardupilot import ArduPilotDriver, JsonFleetDriver
+from bridge.physics.px4 import Px4Driver, Px4FleetDriver
 
 STACK_LOG, STACK_SCENARIO = "stack.log", "stack.toml"
 POLL = 0.1  # s between the watcher's looks at the processes
@@ -139,7 +140,7 @@ class FirmwareFlight:
 
     def sources(self, scenario, folder: Path) -> list:
         """The stack's tlog (the autopilot's messages on its own clock), for expectations (a fleet's: its
-        events per vehicle, bridge.flight_log)."""
+        events per vehicle, bridge.link.flight_log)."""
         return [log_of(scenario, folder)]
 
     def run(self, master: Master, observers, folder: Path, summary: dict) -> RunResult:

@@ -18,20 +18,20 @@ station or SDK expects of an autopilot (MAVSDK, MAVProxy, QGroundControl):
   numbers is answered MAV_RESULT_DENIED.
 - COMMAND_LONG / COMMAND_INT answered by COMMAND_ACK: ARM_DISARM, DO_SET_MODE (and SET_MODE),
   NAV_TAKEOFF / NAV_LAND / NAV_RETURN_TO_LAUNCH (uav profile), SET_MESSAGE_INTERVAL, REQUEST_MESSAGE,
-  REQUEST_AUTOPILOT_CAPABILITIES, INJECT_FAILURE (:mod:`bridge.failsafe`: GPS, battery, motor and
+  REQUEST_AUTOPILOT_CAPABILITIES, INJECT_FAILURE (:mod:`bridge.vehicle.failsafe`: GPS, battery, motor and
   link failures, and the failsafes they fire; a battery model); anything else gets
   MAV_RESULT_UNSUPPORTED, never silence.
 - MAVLink FTP: every request is NAKed (FileNotFound), so ground stations fall back to the parameter
   protocol at once. PING and TIMESYNC are answered.
 
 Profiles map the plant to messages (one mechanism: swapping the plant is swapping the FMU and its
-mapping, the ``[vehicle]`` table of a scenario, :mod:`bridge.vehicle_spec`, :mod:`bridge.mapping`):
+mapping, the ``[vehicle]`` table of a scenario, :mod:`bridge.vehicle.spec`, :mod:`bridge.vehicle.mapping`):
 
 - ``uav`` (a plant with the ``uav`` FMU's variables, or renamed by ``variables``): ATTITUDE,
   ATTITUDE_QUATERNION, LOCAL_POSITION_NED, GLOBAL_POSITION_INT (around ``home``), GPS_RAW_INT from the
   measured outputs; SET_POSITION_TARGET_LOCAL_NED with position, velocity, yaw and yaw-rate type
   masks (frames LOCAL_NED, LOCAL_OFFSET_NED, BODY_NED, BODY_OFFSET_NED) goes through the vehicle's own
-  position loop (:class:`bridge.position_loop.PlanarAutopilot`) to ``v_cmd``/``wz_cmd``, when armed and in offboard (PX4)
+  position loop (:class:`bridge.vehicle.position_loop.PlanarAutopilot`) to ``v_cmd``/``wz_cmd``, when armed and in offboard (PX4)
   or guided (ArduPilot) mode. The planar plant keeps a commanded altitude as a reported value.
 - ``generic`` (any other plant): the chosen outputs go out in DEBUG_FLOAT_ARRAY (``name`` "fmulink",
   ``data[i]`` the i-th mapped output, the unused slots NaN) or NAMED_VALUE_FLOAT; HIL_ACTUATOR_CONTROLS (or SET_ACTUATOR_CONTROL_TARGET) ``controls[i]`` sets
@@ -61,15 +61,15 @@ import numpy as np
 from base.angles import wrap
 from base.clock import sped_up
 from base.errors import FmulinkError, LinkError, ScenarioError
-from cosim.master import Master, Session
+from cosim.master import Master, RunResult, Session, interrupted
 
-from .channel import MAV, POSITION_MASK, Channel
-from .frames import Lean, fields, offset, warm
-from .failsafe import Failsafes
-from .mapping import ALTITUDE, UAV_VARIABLES, resolve_profile, vehicle_inputs, vehicle_telemetry
-from .modes import decode_mode, encode_mode, px4_custom_mode
-from .position_loop import LIMIT, PlanarAutopilot, Setpoint
-from .vehicle_spec import VehicleSpec
+from bridge.link.channel import MAV, POSITION_MASK, Channel
+from bridge.link.frames import Lean, fields, offset, warm
+from bridge.vehicle.failsafe import Failsafes
+from bridge.vehicle.mapping import ALTITUDE, UAV_VARIABLES, resolve_profile, vehicle_inputs, vehicle_telemetry
+from bridge.link.modes import decode_mode, encode_mode, px4_custom_mode
+from bridge.vehicle.position_loop import LIMIT, PlanarAutopilot, Setpoint
+from bridge.vehicle.spec import VehicleSpec
 
 NAN = float("nan")
 FALL_SPEED = 8.0  # m/s: a vehicle whose motor failed comes down this fast
@@ -117,7 +117,7 @@ class Vehicle:
                  observers: Sequence = (), log: Callable[[str], None] | None = None, clock=None,
                  connect_timeout: float | None = None, fleet=None):
         self.master, self.channel, self.spec, self.lockstep = master, channel, spec, lockstep
-        self.fleet = fleet  # a bridge.fleet.Fleet steps the shared session once every vehicle has its command
+        self.fleet = fleet  # a bridge.fleet.vehicles.Fleet steps the shared session once every vehicle has its command
         self._system, self._component = channel.mav.srcSystem, channel.mav.srcComponent  # whom commands address
         self.plant = master.plants[plant_name]
         self.plant_name = plant_name
@@ -303,7 +303,7 @@ class Vehicle:
 
     def took_position(self, now: float, px: float, py: float, pz: float) -> None:
         """:meth:`take` of the one message :meth:`_position_setpoint` takes, at ``now``, its checks made (by a
-        fleet's lane, over many vehicles at once: bridge.fleet_lanes): position (px, py, pz)."""
+        fleet's lane, over many vehicles at once: bridge.fleet.lanes): position (px, py, pz)."""
         self._last_rx_wall = now
         self._heard = True
         self._take_position(px, py, pz)
@@ -407,7 +407,7 @@ class Vehicle:
             self.stats.stepping_s = self.clock() - self._first_step_wall
 
     def _failsafes(self, dt: float) -> None:
-        """The failsafes that fire after this step (bridge.failsafe), each taken at once."""
+        """The failsafes that fire after this step (bridge.vehicle.failsafe), each taken at once."""
         if self.profile != "uav":
             return
         offboard = self.mode == "offboard" and not self._taking_off
@@ -488,7 +488,7 @@ class Vehicle:
     def heartbeat_rows(self, t_ns: int) -> list[tuple]:
         """:meth:`heartbeat`'s messages, due at ``t_ns``, as frame rows (message class, the arguments of its
         ``*_encode``); the next are due a second later (a lockstep fleet packs many vehicles' at once:
-        bridge.fleet_frames)."""
+        bridge.fleet.frames)."""
         self._next_heartbeat_ns = t_ns + 1_000_000_000
         rows = [(MAV.MAVLink_heartbeat_message, (*self._heartbeat_fields(), 3)), self._sys_status(),
                 (MAV.MAVLink_system_time_message, (int(time.time() * 1e6), self.boot_ms()))]
@@ -586,7 +586,7 @@ class Vehicle:
         self._frame_sent_wall = now
 
     def framed(self, frames: bytes, count: int, now: float) -> None:
-        """:meth:`publish_frame` of a lockstep fleet's batch (bridge.fleet_frames): this step's ``count``
+        """:meth:`publish_frame` of a lockstep fleet's batch (bridge.fleet.frames): this step's ``count``
         frames end to end, sent (and written to the tlog) with the fleet's at wall time ``now``."""
         self.channel.stats.sent += count
         self._frame = frames
@@ -713,7 +713,7 @@ class Vehicle:
     def _fly(self, sp: Setpoint) -> None:
         """A setpoint taken: flown from now on, its altitude the target; in lockstep it answers the step, taken
         now (a position alone, flown in offboard, is ``position_target`` while it is: apply_inputs' law of it
-        alone, which a fleet computes for many at once, bridge.fleet.FleetLaws)."""
+        alone, which a fleet computes for many at once, bridge.fleet.vehicles.FleetLaws)."""
         self.setpoint = sp
         offboard = self.mode == "offboard" and self.armed and not self._grounded
         if offboard and sp.z is not None and math.isfinite(sp.z):
@@ -996,3 +996,38 @@ def _param_id(raw) -> str:
     if isinstance(raw, bytes):
         raw = raw.decode("ascii", "replace")
     return raw.split("\x00")[0]
+
+
+def served(side, loop: Callable[[], None]) -> RunResult:
+    """``loop()`` serves the vehicle side ``side`` (a :class:`Vehicle`, or a fleet's vehicles: ``start``,
+    ``poll``, ``close``, ``session``) until its run ends; then the side is closed and its run's result
+    returned. An error, or the user's Ctrl-C (raised as :func:`cosim.master.interrupted`), closes it
+    incomplete and carries that result (``e.result``) to :func:`cosim.run.execute`."""
+    try:
+        loop()
+        return side.close(True)
+    except FmulinkError as e:
+        e.result = side.close(False, e)
+        raise
+    except KeyboardInterrupt:  # the user stopped it: what was flown recorded, marked incomplete
+        e = interrupted(side.session)
+        e.result = side.close(False, e)
+        raise e from None
+
+
+def fly(side, stacks, steady=None) -> RunResult:
+    """The vehicle side ``side`` and the stack side ``stacks`` (``poll``) in this process, in lockstep, polled
+    in turn until the run ends, then the stacks' goodbye heard (:func:`served`); ``steady``: a context the
+    polling runs in (a fleet's :func:`bridge.fleet.polling.frozen`)."""
+    from contextlib import nullcontext
+
+    def loop():
+        side.start()
+        with steady or nullcontext():
+            while side.poll(0.0) and stacks.poll(0.0):
+                pass
+        for _ in range(100):  # the goodbye heartbeat(s)
+            if not stacks.poll(0.001):
+                break
+
+    return served(side, loop)

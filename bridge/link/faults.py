@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 from base.errors import LinkError
 
-from .links import Link
+from bridge.link.transports import Link
 
 FAULT_KEYS = ("loss", "dup", "reorder", "corrupt", "delay_ms")
 

@@ -27,7 +27,7 @@ import math
 from dataclasses import dataclass, replace
 from typing import Any, Mapping
 
-from base.errors import ScenarioError
+from base.errors import FmulinkError, ScenarioError
 from base.tables import TableReader
 
 LINKS = ("per_vehicle", "shared")
@@ -185,3 +185,28 @@ def expand(scenario):
               if scenario.record is not None else None)  # each vehicle's columns, as the plant's were named
     return replace(scenario, plants=plants, simulation=replace(scenario.simulation, plant=first), plot=plot,
                    track=tracks[0], tracks=tracks, record=record, events=events, written=scenario)
+
+
+PEER_S_PER_VEHICLE = 0.05  # a fleet's peer timeout grows with it: a step answers every vehicle in turn
+RESEND_S_PER_VEHICLE = 0.001  # and its lockstep re-request delay (resends that outpace the answers are a flood)
+
+
+def links_of(fleet: FleetSpec, url: str) -> list[str]:
+    """The URLs of a fleet served on ``url``: one shared link (more past 250 vehicles: link k on the URL's
+    port + k), or one per vehicle on the URL's port + i."""
+    if fleet.n_links == 1:
+        return [url]
+    last = url_for(url, fleet.n_links - 1)
+    if int(last.rpartition(":")[2]) > 65535:
+        links = "a link each" if fleet.link == "per_vehicle" else f"on {fleet.n_links} shared links"
+        raise FmulinkError(f"{url}: a fleet of {len(fleet.vehicles)} vehicles, {links} from this port, needs ports "
+                           f"up to {last.rpartition(':')[2]} (the last is 65535): serve it from a lower port")
+    return [url_for(url, k) for k in range(fleet.n_links)]
+
+def url_for(url: str, i: int) -> str:
+    """Vehicle ``i``'s link of a fleet served one link each: the URL's port + i (PX4's ``-i`` rule)."""
+    head, sep, port = url.rpartition(":")
+    if not sep or not port.isdigit():
+        raise FmulinkError(f"{url}: a fleet served one link per vehicle needs a URL with a port (vehicle i on "
+                           "port + i); or set [fleet] link = \"shared\"")
+    return f"{head}:{int(port) + i}"

@@ -1,6 +1,6 @@
 """Links: byte transports addressed by URL, behind one small protocol (send, recv, close).
 
-A link carries bytes and knows nothing of MAVLink (``bridge.channel.Channel`` frames and parses).
+A link carries bytes and knows nothing of MAVLink (``bridge.link.channel.Channel`` frames and parses).
 URLs, as MAVSDK names them, all binding to 127.0.0.1 unless a host is given:
 
     loopback://NAME           in-process pair: the first open of NAME is one end, the second the other

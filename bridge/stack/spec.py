@@ -1,4 +1,4 @@
-"""The ``[stack]`` table: the controller stack's configuration (see :mod:`bridge.stack`).
+"""The ``[stack]`` table: the controller stack's configuration (see :mod:`bridge.stack.client`).
 
     [stack]
     controller = "waypoints"          # a controller of controllers.registry (its own keys below it)
@@ -44,7 +44,7 @@ from base.tables import TableReader
 from controllers.registry import CONTROLLERS, param_names, parse_params
 from estimators.registry import MODELS, EstimatorSpec, entry
 
-from .vehicle_spec import VehicleSpec
+from bridge.vehicle.spec import VehicleSpec
 
 
 FAILURE_UNITS = {e.name.removeprefix("FAILURE_UNIT_").removeprefix("SENSOR_").removeprefix("SYSTEM_").lower(): k

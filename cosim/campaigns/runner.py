@@ -137,7 +137,7 @@ def run_seed(scenario, out_root, seed: int, isolate: bool = True, execute=None) 
     raises, its recording kept)."""
     from pathlib import Path
 
-    from .run import execute as execute_direct
+    from cosim.run import execute as execute_direct
 
     sim = scenario.with_simulation(seed=seed, isolate=isolate or scenario.simulation.isolate)
     return (execute or execute_direct)(sim, Path(out_root) / f"seed-{seed}").summary

@@ -1,8 +1,8 @@
-"""The ``[vehicle]`` table: how a plant is served as a MAVLink vehicle (see :mod:`bridge.vehicle`).
+"""The ``[vehicle]`` table: how a plant is served as a MAVLink vehicle (see :mod:`bridge.vehicle.endpoint`).
 
     [vehicle]
     plant = "uav"                          # default: the scenario's main plant
-    profile = "auto"                       # auto | uav | generic (bridge.mapping)
+    profile = "auto"                       # auto | uav | generic (bridge.vehicle.mapping)
     flavour = "px4"                        # px4 | ardupilot: HEARTBEAT autopilot, mode encoding
     system = 1                             # MAVLink system and component id
     component = 1
@@ -32,7 +32,7 @@
     gps_loss_action = "land"               # a GPS failure's failsafe
     link_loss_action = "land"              # lockstep too: no moving setpoint for failsafe_timeout s (default:
                                            # real time only, holding until commands return)
-(bridge.failsafe has the failures and the failsafes.)
+(bridge.vehicle.failsafe has the failures and the failsafes.)
 """
 
 from __future__ import annotations
@@ -42,10 +42,10 @@ from typing import Any, Mapping
 
 from base.tables import TableReader
 
-from .mapping import UAV_VARIABLES, resolve_profile
+from bridge.vehicle.mapping import UAV_VARIABLES, resolve_profile
 
 TELEMETRY_MESSAGES = ("debug_float_array", "named_value_float")
-FAILSAFE_ACTIONS = ("none", "hold", "land", "rtl")  # what a failsafe does (bridge.failsafe)
+FAILSAFE_ACTIONS = ("none", "hold", "land", "rtl")  # what a failsafe does (bridge.vehicle.failsafe)
 COMMAND_MESSAGES = ("hil_actuator_controls", "set_actuator_control_target")
 
 
@@ -76,7 +76,7 @@ class VehicleSpec:
     ready_after: float = 0.0  # s from boot during which arming is refused (initialising), as the firmware says it
     takeoff_cancel: bool = False  # ardupilot: a setpoint while still on the ground cancels NAV_TAKEOFF
     disarm_delay: float = 10.0  # s on the ground, armed and idle after a cancelled takeoff, before auto-disarm
-    # failures and failsafes (bridge.failsafe)
+    # failures and failsafes (bridge.vehicle.failsafe)
     failure_injection: bool = False  # MAV_CMD_INJECT_FAILURE accepted without PARAM_SET SYS_FAILURE_EN = 1
     battery_s: float | None = None  # s of armed flight on a full battery (None: no battery model)
     low_battery: float = 20.0  # %

@@ -55,7 +55,7 @@ class PlanarAutopilot:
 
     @staticmethod
     def parse(values, pose: Callable[[], tuple[float, float, float]]) -> Setpoint | None:
-        """A Setpoint from a SET_POSITION_TARGET_LOCAL_NED's values in wire order (:func:`bridge.frames.fields`),
+        """A Setpoint from a SET_POSITION_TARGET_LOCAL_NED's values in wire order (:func:`bridge.link.frames.fields`),
         or None if its frame is not supported or a field it uses is not a finite number within ``LIMIT``
         (such a setpoint is refused, never flown). ``pose()``: the vehicle's x, y and heading, asked for
         only by an offset or body frame."""

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from .channel import MAV
+from bridge.link.channel import MAV
 UNITS = {MAV.FAILURE_UNIT_SENSOR_GPS: "gps", MAV.FAILURE_UNIT_SYSTEM_BATTERY: "battery",
          MAV.FAILURE_UNIT_SYSTEM_MOTOR: "motor", MAV.FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL: "mavlink_signal"}
 FULL_V, EMPTY_V, CELLS = 16.8, 13.2, 4

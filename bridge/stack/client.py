@@ -41,11 +41,11 @@ from base.errors import FmulinkError, ScenarioError
 from controllers import registry as controllers
 from estimators.registry import make_filter
 
-from .channel import MAV, POSITION_MASK, Channel
-from .frames import Lean, offset, warm
-from .modes import autopilot_name, decode_mode, encode_mode
-from .stack_spec import FAILURE_UNITS, StackSpec
-from .vehicle_spec import VehicleSpec
+from bridge.link.channel import MAV, POSITION_MASK, Channel
+from bridge.link.frames import Lean, offset, warm
+from bridge.link.modes import autopilot_name, decode_mode, encode_mode
+from bridge.stack.spec import FAILURE_UNITS, StackSpec
+from bridge.vehicle.spec import VehicleSpec
 
 _DEBUG_FLOAT_ARRAY = MAV.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY
 # where a Lean view's values hold each telemetry message's stamp and values
@@ -505,7 +505,7 @@ class Stack:
 
     def took_frame(self, stamp: int, yaw: float, x: float, y: float, z: float) -> None:
         """:meth:`take` of the two messages :meth:`_frame_read` takes, its checks made (by a fleet's lane, over
-        many stacks at once: bridge.fleet_lanes): the frame of ``stamp``, yaw, position (x, y, z)."""
+        many stacks at once: bridge.fleet.lanes): the frame of ``stamp``, yaw, position (x, y, z)."""
         now = self._heard_wall = self.clock()  # (a lane's stack is in lockstep: its clock is the wall's)
         self._take_frame(stamp, yaw, x, y, z)
         self._tick(now)

@@ -1,4 +1,4 @@
-"""A MAVLink log (``mavlink.tlog``) as the recording that expectations read (:class:`cosim.expect.Source`).
+"""A MAVLink log (``mavlink.tlog``) as the recording that expectations read (:class:`cosim.verdicts.expect.Source`).
 
 What the vehicle sent, on the vehicle's own clock: a tlog stamps frames with the wall clock, which in
 lockstep or at a speed-up is not the simulation's, so each message is timed by its own
@@ -73,7 +73,7 @@ class FlightLog:
         self._series: dict[str, tuple[list[float], list]] | None = None
         self._events: dict[str, list[tuple[float, Any]]] | None = None
 
-    # -- cosim.expect.Source ------------------------------------------------------------------------
+    # -- cosim.verdicts.expect.Source ------------------------------------------------------------------------
     def group(self, name: str) -> str | None:
         msg, dot, fld = name.partition(".")
         if self.fleet or not dot or msg not in _CLASSES or field_problem(name):

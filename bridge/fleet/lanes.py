@@ -3,12 +3,12 @@
 On a link shared by many vehicles (``[fleet] link = "shared"``), a step's traffic is coalesced datagrams
 of one kind each: the stacks' answers (a SET_POSITION_TARGET_LOCAL_NED position setpoint per vehicle) one
 way, the vehicles' frames (ATTITUDE and LOCAL_POSITION_NED per vehicle, the rest skipped by the stack)
-the other. A lane takes such a datagram whole (:attr:`bridge.channel.Channel.whole`): its frames found
+the other. A lane takes such a datagram whole (:attr:`bridge.link.channel.Channel.whole`): its frames found
 and CRC-checked by the channel's compiled pass, then read and checked in one more compiled pass over
 its bytes (:func:`_setpoint_rows`, :func:`_frame_rows`): every field check of the one-message lanes
-(:meth:`bridge.vehicle.Vehicle._position_setpoint`, :meth:`bridge.stack.Stack._frame_read`) made over all
+(:meth:`bridge.vehicle.endpoint.Vehicle._position_setpoint`, :meth:`bridge.stack.client.Stack._frame_read`) made over all
 rows at once, and each row handed to its vehicle or stack as the values that lane takes
-(:meth:`~bridge.vehicle.Vehicle.took_position`, :meth:`~bridge.stack.Stack.took_frame`): no message
+(:meth:`~bridge.vehicle.endpoint.Vehicle.took_position`, :meth:`~bridge.stack.client.Stack.took_frame`): no message
 object, no view, no routing per message. A datagram with anything else in it (a heartbeat step, a
 command, a stale or duplicate answer, a frame a check refuses) is left whole to the general path, which
 reads it as always: what a run does is the same either way (tests/test_fleet.py flies a fleet both ways
@@ -22,8 +22,8 @@ from typing import Sequence
 import numba
 import numpy as np
 
-from .channel import MAV, POSITION_MASK
-from .position_loop import LIMIT
+from bridge.link.channel import MAV, POSITION_MASK
+from bridge.vehicle.position_loop import LIMIT
 
 _SETPOINT_ID = MAV.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED
 _ATTITUDE_ID, _LPN_ID = MAV.MAVLINK_MSG_ID_ATTITUDE, MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED
@@ -56,7 +56,7 @@ def _table(systems: Sequence[int]) -> np.ndarray:
 
 class SetpointLane:
     """Vehicle side: a datagram of position setpoints, one each for vehicles of the link that have not answered
-    this step yet, every one of the lane's kind (:meth:`bridge.vehicle.Vehicle._position_setpoint`)."""
+    this step yet, every one of the lane's kind (:meth:`bridge.vehicle.endpoint.Vehicle._position_setpoint`)."""
 
     def __init__(self, fleet, members: Sequence[int], groups):
         self.fleet, self.members, self.groups = fleet, list(members), groups
@@ -95,7 +95,7 @@ class SetpointLane:
 class FrameLane:
     """Stack side: a datagram of lockstep uav frames (each vehicle's ATTITUDE then LOCAL_POSITION_NED, of one
     stamp; the rest of its frame skipped), one each for stacks of the link with that frame open
-    (:meth:`bridge.stack.Stack._frame_read`)."""
+    (:meth:`bridge.stack.client.Stack._frame_read`)."""
 
     def __init__(self, stacks: Sequence, members: Sequence[int], groups):
         self.members, self.groups = list(members), groups

@@ -30,8 +30,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from base.errors import FmulinkError
 
-from . import frames
-from .links import MAX_DATAGRAM, Link
+from bridge.link import frames
+from bridge.link.transports import MAX_DATAGRAM, Link
 
 MAV = mavlink
 GCS_SYSTEM, GCS_COMPONENT = 255, 190  # the stack's MAVLink identity (a companion / GCS)
@@ -87,7 +87,7 @@ class Tlog:
             self._f.write(stamp + stamp.join(framed))  # each frame after its stamp
 
     def write_records(self, records: bytes) -> None:
-        """Records already laid out as the .tlog's (each frame after its stamp: bridge.frames.pack_many's), in
+        """Records already laid out as the .tlog's (each frame after its stamp: bridge.link.frames.pack_many's), in
         one write."""
         if self._f is not None and records:
             self._f.write(records)
@@ -148,7 +148,7 @@ class Channel:
         # a reader of whole datagrams: whole(data, frames) -> bool, given a datagram that is whole good frames
         # and those of them not skipped (frames.scan's rows); True: it took them (counted and logged here as
         # always, no message made); False: they are read as messages as always (a fleet's usual datagram
-        # read as columns: bridge.fleet_lanes)
+        # read as columns: bridge.fleet.lanes)
         self.whole: Callable[[bytes, np.ndarray], bool] | None = None
 
     def skip(self, ids) -> None:
@@ -159,7 +159,7 @@ class Channel:
         self._skip_table = frames.skip_table(self.skipped)
 
     def lean(self, ids) -> None:
-        """Receive the flat messages with these ids as :class:`bridge.frames.Lean` views (their values in wire
+        """Receive the flat messages with these ids as :class:`bridge.link.frames.Lean` views (their values in wire
         order, fields by name, no message object): checked, counted and logged as always (a reader that
         takes many of them each step: a fleet's vehicles their setpoints, its stacks their telemetry).
         Signed frames, and any frame the view does not apply to, are decoded whatever."""
@@ -195,7 +195,7 @@ class Channel:
 
     def send_args(self, cls, *args):
         """Encode ``cls(*args)`` (the arguments of its ``*_encode``) and send it, packed without making the
-        message (:func:`bridge.frames.pack_args`) where it can be; returns what :meth:`again` sends again:
+        message (:func:`bridge.link.frames.pack_args`) where it can be; returns what :meth:`again` sends again:
         the frame, or on a signed channel the message."""
         mav = self.mav
         frame = None if self._signing else frames.pack_args(cls, args, mav.seq, mav.srcSystem, mav.srcComponent)
@@ -210,7 +210,7 @@ class Channel:
     def send_rows(self, rows) -> list:
         """Encode and send ``rows``, each (message class, the arguments of its ``*_encode``), in order and in
         one write as :meth:`send_many` sends messages, each packed without making its message where
-        :func:`bridge.frames.pack_args` can; returns what :meth:`again` sends again: the frames, or on a
+        :func:`bridge.link.frames.pack_args` can; returns what :meth:`again` sends again: the frames, or on a
         signed channel the messages."""
         if self._signing:
             msgs = [cls(*args) for cls, args in rows]
@@ -231,7 +231,7 @@ class Channel:
 
     def again(self, sent: list | bytes) -> None:
         """Send again what was sent: frames as they were (a list, or unsigned frames end to end in one bytes:
-        a fleet's, bridge.fleet_frames); messages (what a signed channel keeps, since a signature's timestamp
+        a fleet's, bridge.fleet.frames); messages (what a signed channel keeps, since a signature's timestamp
         must be newer than the last one its receiver accepted) encoded anew."""
         if isinstance(sent, bytes):
             sent = [sent[a:b] for a, b, _ in frames.scanned(sent)]
@@ -355,7 +355,7 @@ class Channel:
 
     def _parse(self, data: bytes, whole: Callable[[bytes, np.ndarray], bool] | None = None) -> list:
         """What arrived (a datagram, or a stream's bytes): while it is whole MAVLink 2 frames (the usual
-        case: one, or a sender's coalesced burst) each is decoded whole (:func:`bridge.frames.unpack`,
+        case: one, or a sender's coalesced burst) each is decoded whole (:func:`bridge.link.frames.unpack`,
         else pymavlink's generated ``decode``; CRC and signature checked as always), skipping the
         byte-wise buffering of ``parse_char``; from the first thing that is not a whole good frame on (a
         stream's partial frame, a bad one), the rest goes through :meth:`feed` (which buffers, counts and
@@ -439,7 +439,7 @@ class Channel:
 
     def _kept(self, data: bytes, out: list, whole=None) -> int:
         """:meth:`_parse`'s compiled pass for a channel that skips some messages and logs nothing: the frames
-        not skipped read in place into ``out`` (:func:`bridge.frames.scan`, :func:`bridge.frames.read_at`),
+        not skipped read in place into ``out`` (:func:`bridge.link.frames.scan`, :func:`bridge.link.frames.read_at`),
         every good frame counted; where the whole good frames end (the frame-by-frame path goes on from
         there), or -1 after a frame that could not be read (counted as malformed, the rest dropped) and
         when :attr:`whole` took the datagram."""

@@ -2,7 +2,7 @@
 
 Profiles: ``uav`` (a plant with the ``uav`` FMU's variables, :data:`UAV_VARIABLES`, renamed by the
 ``[vehicle] variables`` table) or ``generic`` (any other plant: the ``telemetry`` outputs and
-``commands`` inputs, by default every Real output and input). See :mod:`bridge.vehicle`.
+``commands`` inputs, by default every Real output and input). See :mod:`bridge.vehicle.endpoint`.
 """
 
 from __future__ import annotations

@@ -22,7 +22,7 @@ import numpy as np
 
 from base.errors import RecordingError
 
-from .expect import failure_message, write_junit
+from cosim.verdicts.expect import failure_message, write_junit
 
 TIMES = ("sim_time_s", "wall_s")  # the metrics every run has beside its expectations
 

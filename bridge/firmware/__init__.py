@@ -1,0 +1,8 @@
+"""Real autopilot firmware (ArduCopter or PX4 SITL) on fmulink's physics, owned by fmulink.
+
+- ``spec``: the ``[firmware]`` table, and each autopilot's instance and port rules.
+- ``autopilot``: the firmware process on a claimed instance: started, watched, stopped on every path.
+- ``flight``: a firmware flight in one command (``fmulink run`` of a ``[firmware]`` scenario).
+
+May import: base, cosim, every room of the bridge below it (link, vehicle, stack, fleet, physics).
+"""

@@ -1,0 +1,132 @@
+"""``fmulink reproduce`` and ``fmulink tune``: the papers' experiments and paper B's noise tuning."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from base.errors import ScenarioError
+
+from fmulink.cli.common import campaign_args, check_counts
+
+
+def add(sub) -> None:
+    """The commands of this family on ``sub`` (argparse subparsers)."""
+    rp = sub.add_parser("reproduce", help="reproduce a paper experiment")
+    rsub = rp.add_subparsers(dest="experiment", required=True)
+    ck = rsub.add_parser("ckf", help="paper A, experiment A1: CKF, SR-CKF, adaptive CKF and CKF3 (+ predictive control)")
+    ck.add_argument("--runs", type=int, default=100, help="Monte Carlo runs (seeds 1..N)")
+    ck.add_argument("--matched", action="store_true", help="give the filters the true Qw (no mismatch)")
+    ck.add_argument("--json", action="store_true", help="print the result as one JSON line last")
+    campaign_args(ck)
+
+    _seeded_args(rsub.add_parser("robot", help="paper B, experiment B: FL, FL+SMC, FL+SMC+fuzzy with an EKF on the arm"),
+                 "the plant's noise seed", "write a plot per variant into DIR",
+                 "also the fuzzy-vs-SMC ratios on seeds SEED..SEED+N-1")
+    _seeded_args(rsub.add_parser("uav", help="paper A, experiments A2-A4: the UAV on three indoor maps, CKF + guidance"),
+                 "the plant's noise and wind seed", "write a plot per map into DIR",
+                 "fly every map with seeds SEED..SEED+N-1")
+
+    rps = rsub.add_parser("pso", help="paper B, Tables 1, 3, 4: hand-picked, PSO- and GA-tuned EKF noise")
+    _tuning_args(rps, "write the convergence plot into DIR")
+
+    rp.set_defaults(func=_cmd_reproduce)
+
+    tu = sub.add_parser("tune", help="tune the diagonal of the EKF's Q and R by PSO or a GA (paper B)")
+    tu.add_argument("scenario", help="an arm scenario (two_link, or a file with the same variables)")
+    tu.add_argument("--method", choices=("pso", "ga"), default="pso")
+    tu.add_argument("--iterations", type=int, default=100, help="iterations (generations)")
+    tu.add_argument("--swarm", type=int, default=20, help="swarm (population) size")
+    tu.add_argument("--fitness", choices=("offline", "closed-loop"), default="offline",
+                    help="offline: re-filter recorded closed-loop runs (compiled, batched; default); closed-loop: "
+                    "fly experiment B with each candidate's EKF in the loop (a co-simulation per candidate and seed)")
+    tu.add_argument("--objective", choices=("estimate", "tracking"), default="estimate",
+                    help="what the fitness measures: the position-estimate MSE (paper B, default) or, with "
+                    "--fitness closed-loop, the arm's tracking MSE after 1 s")
+    _tuning_args(tu, "output folder (default: runs/tune-NAME-METHOD-TIMESTAMP)")
+
+    tu.set_defaults(func=_cmd_tune)
+
+
+def _cmd_reproduce(args) -> int:
+    """Each experiment module has ``reproduce(...) -> dict`` and ``table(dict) -> str``."""
+    import importlib
+
+    if args.experiment == "ckf":
+        check_counts(runs=(args.runs, 1), workers=(args.workers, 1))
+        kwargs = {"runs": args.runs, "matched": args.matched, "workers": args.workers, "scheduler": args.scheduler}
+    elif args.experiment == "pso":
+        check_counts(seeds=(args.seeds, 1), heldout=(args.heldout, 1), workers=(args.workers, 1))
+        kwargs = {"seeds": args.seeds, "heldout": args.heldout, "workers": args.workers, "scheduler": args.scheduler,
+                  "plot_dir": Path(args.out) if args.out else None}
+    else:  # robot, uav
+        check_counts(seeds=(args.seeds, 1), workers=(args.workers, 1))
+        kwargs = {"seed": args.seed, "plot_dir": Path(args.out) if args.out else None, "seeds": args.seeds,
+                  "workers": args.workers, "scheduler": args.scheduler}
+    module = importlib.import_module(f"experiments.{args.experiment}")
+    out = module.reproduce(**kwargs)
+    print(module.table(out))
+    if args.json:
+        print(json.dumps(out))
+    failed = out.get("failed") or []
+    if failed:
+        from base.errors import SimulationError
+
+        raise SimulationError(f"{len(failed)} run(s) failed (results above cover the others): "
+                              + "; ".join(f"seed {f['seed']}: {f['error']}" for f in failed[:3]))
+    return 0
+
+
+def _cmd_tune(args) -> int:
+    import time
+
+    from bridge import scenario as sc
+    from experiments import pso as ep
+
+    check_counts(iterations=(args.iterations, 1), swarm=(args.swarm, 2), seeds=(args.seeds, 1),
+                  heldout=(args.heldout, 0), workers=(args.workers, 1))
+    if args.seeds >= 1000:
+        raise ScenarioError(f"--seeds must be below 1000 (held-out seeds start 1000 above), got {args.seeds}")
+    scenario = sc.load(args.scenario)
+    _check_arm(scenario)
+    out = ep.tune(scenario, args.method, args.iterations, args.swarm, args.seeds, args.heldout, args.workers,
+                  args.scheduler, fitness=args.fitness, objective=args.objective)
+    folder = Path(args.out) if args.out else Path("runs") / f"tune-{scenario.name}-{args.method}-{time.strftime('%Y%m%d-%H%M%S')}"
+    command = (f"fmulink tune {args.scenario} --method {args.method} --fitness {args.fitness} --objective "
+               f"{args.objective} --iterations "
+               f"{args.iterations} --swarm {args.swarm} --seeds {args.seeds} --heldout {args.heldout}")
+    out["folder"] = str(folder)
+    ep.write_outputs(out, folder, command)
+    print(ep.tune_table(out))
+    if args.json:
+        print(json.dumps(out))
+    return 0
+
+
+def _check_arm(scenario) -> None:
+    """tune works on an arm plant: its FMU needs the two_link variables the recording and filter use."""
+    from cosim.run import checked_plants
+
+    with checked_plants(scenario) as plants:
+        plant = plants[scenario.main_plant.name]
+        roles = [("tau1", "input"), ("tau2", "input")] + [(v, "output") for v in ("q1", "q2", "q1_meas", "q2_meas")]
+        problems = [f"{v}: {p}" for v, role in roles if (p := plant.problem(v, role))]
+        if problems:
+            raise ScenarioError(f"{scenario.source}: fmulink tune tunes the arm's EKF (paper B); plant "
+                                f"{scenario.main_plant.name!r}: {'; '.join(problems)}")
+
+
+def _seeded_args(p, seed_help: str, out_help: str, seeds_help: str) -> None:
+    p.add_argument("--seed", type=int, default=1, help=seed_help)
+    p.add_argument("--out", metavar="DIR", help=out_help)
+    p.add_argument("--seeds", type=int, default=1, help=seeds_help)
+    p.add_argument("--json", action="store_true", help="print the result as one JSON line last")
+    campaign_args(p)
+
+
+def _tuning_args(p, out_help: str) -> None:
+    p.add_argument("--seeds", type=int, default=3, help="training noise seeds the fitness averages over")
+    p.add_argument("--heldout", type=int, default=5, help="held-out seeds the result is checked on")
+    p.add_argument("--out", metavar="DIR", help=out_help)
+    p.add_argument("--json", action="store_true", help="print the result as one JSON line last")
+    campaign_args(p)
