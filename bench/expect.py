@@ -108,8 +108,7 @@ def memory(csv: Path, scenario) -> tuple[int, int]:
     expect.evaluate(scenario.expect, rec)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
-    src = rec.sources[0]
-    return peak, (len(src._cache) + 1) * len(src._t) * 8
+    return peak, rec.sources[0].bytes_read
 
 
 def anchor(csv: Path) -> float:

@@ -69,24 +69,37 @@ def _arducopter_rate(kind: str, work: Path) -> float:
         mav = mavutil.mavlink_connection(f"tcp:127.0.0.1:{inst.ports.mavlink}", source_system=255)
         mav.wait_heartbeat(timeout=30)
         mav.mav.command_long_send(1, 1, 511, 0, 2, 100_000, 0, 0, 0, 0, 0)  # SYSTEM_TIME at 10 Hz (its clock)
-        samples = []
-        t_end = time.monotonic() + WARMUP + WINDOW
-        while time.monotonic() < t_end:
-            m = mav.recv_match(type="SYSTEM_TIME", blocking=True, timeout=1.0)
-            if m is not None and time.monotonic() > t_end - WINDOW:
-                samples.append((time.monotonic(), m.time_boot_ms / 1000.0))
-        mav.close()
-        if len(samples) < 2:
-            raise RuntimeError(f"no SYSTEM_TIME from ArduCopter ({kind})")
-        (w0, s0), (w1, s1) = samples[0], samples[-1]
-        return (s1 - s0) / (w1 - w0)
+        try:
+            return _sim_rate(mav, f"ArduCopter ({kind})", "SYSTEM_TIME")
+        finally:
+            mav.close()
     finally:
-        fw.stop()
-        if physics is not None:
-            from bridge.firmware.autopilot import stop_group
+        _stop(fw, physics, inst)
 
-            stop_group(physics, 10)
-        inst.release()
+
+def _stop(fw, physics, inst) -> None:
+    """The firmware, its physics (if any) and its instance, given back."""
+    from bridge.firmware.autopilot import stop_group
+
+    fw.stop()
+    if physics is not None:
+        stop_group(physics, 10)
+    inst.release()
+
+
+def _sim_rate(mav, who: str, kind: str | None = None) -> float:
+    """The autopilot's simulated s per wall s: its messages' ``time_boot_ms`` (of type ``kind``, else any)
+    against the wall clock over the last WINDOW s of WARMUP + WINDOW."""
+    samples = []
+    t_end = time.monotonic() + WARMUP + WINDOW
+    while time.monotonic() < t_end:
+        m = mav.recv_match(type=kind, blocking=True, timeout=1.0)
+        if m is not None and hasattr(m, "time_boot_ms") and time.monotonic() > t_end - WINDOW:
+            samples.append((time.monotonic(), m.time_boot_ms / 1000.0))
+    if len(samples) < 2:
+        raise RuntimeError(f"no {kind or 'timed message'} from {who}")
+    (w0, s0), (w1, s1) = samples[0], samples[-1]
+    return (s1 - s0) / (w1 - w0)
 
 
 def _bare() -> Path:
@@ -101,7 +114,7 @@ def _px4_rate(kind: str, work: Path) -> float:
     """PX4's simulated s per wall s: on fmulink's physics at speed 0, or SIH at SIH_SPEED."""
     from pymavlink import mavutil
 
-    from bridge.firmware.autopilot import Autopilot, claim_instance, stop_group
+    from bridge.firmware.autopilot import Autopilot, claim_instance
     from bridge.firmware.spec import FirmwareSpec
 
     spec = FirmwareSpec(autopilot="px4", speedup=0.0 if kind == "fmulink" else SIH_SPEED,
@@ -120,28 +133,14 @@ def _px4_rate(kind: str, work: Path) -> float:
                                        stderr=subprocess.DEVNULL, start_new_session=True)
             time.sleep(1.0)
         fw.start()
-        samples = []
-        t0 = time.monotonic()
-        while time.monotonic() < t0 + 60 and not samples:  # PX4's first messages: it is stepping
-            m = mav.recv_match(blocking=True, timeout=1.0)
-            if m is not None and hasattr(m, "time_boot_ms"):
-                samples.append((time.monotonic(), m.time_boot_ms / 1000.0))
-        if not samples:
+        if mav.wait_heartbeat(timeout=60) is None:  # PX4's first messages: it is stepping
             raise RuntimeError(f"PX4 ({kind}) sent nothing: {fw.tail()}")
-        t_end = time.monotonic() + WARMUP + WINDOW
-        samples = []
-        while time.monotonic() < t_end:
-            m = mav.recv_match(blocking=True, timeout=1.0)
-            if m is not None and hasattr(m, "time_boot_ms") and time.monotonic() > t_end - WINDOW:
-                samples.append((time.monotonic(), m.time_boot_ms / 1000.0))
-        mav.close()
-        (w0, s0), (w1, s1) = samples[0], samples[-1]
-        return (s1 - s0) / (w1 - w0)
+        try:
+            return _sim_rate(mav, f"PX4 ({kind})")
+        finally:
+            mav.close()
     finally:
-        fw.stop()
-        if physics is not None:
-            stop_group(physics, 10)
-        inst.release()
+        _stop(fw, physics, inst)
 
 
 def _campaign(work: Path, workers: int | None) -> float:

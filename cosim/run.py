@@ -25,7 +25,7 @@ from cosim.verdicts import expect
 from cosim.master import Master, Observer, RunResult
 from cosim.observers import CsvRecorder, MemoryRecorder, PlotObserver
 from cosim.plant import Plant
-from cosim.scenario import Scenario
+from cosim.scenario import Scenario, toml_text
 
 Requirement = tuple[str, str, str, str]  # (plant, variable, role as in Plant.problem, the scenario key naming it)
 
@@ -249,8 +249,6 @@ def default_out_dir(scenario: Scenario) -> Path:
 def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | None = None) -> RunOutcome:
     """Run ``scenario`` into ``out_dir`` (by ``driver``, default ``Master.run``); on failure write the
     incomplete run and re-raise the error (with ``.outcome`` attached)."""
-    import tomli_w
-
     if driver is not None and scenario.simulation.stepping == "compiled":
         raise ScenarioError(f"{scenario.source}: simulation.stepping = 'compiled': this run is stepped one step at a "
                             f"time by its driver ({type(driver).__name__}), in Python")
@@ -291,7 +289,7 @@ def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | No
         lock = claim_folder(folder)
         summary["status"] = "running"  # what a run killed outright leaves behind: not complete
         _write(folder / "summary.json", json.dumps(summary, indent=2) + "\n")
-        _write(folder / "scenario.toml", tomli_w.dumps(_toml_clean(scenario.to_toml_dict())))
+        _write(folder / "scenario.toml", toml_text(scenario.to_toml_dict()))
         csv = folder / "results.csv"
         png = folder / "plot.png"
         plot = PlotObserver(png, list(scenario.plot) if scenario.plot is not None else None,
@@ -302,17 +300,14 @@ def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | No
         observers = [CsvRecorder(csv), plot]
         result = master.run(observers) if driver is None else driver.run(master, observers, folder, summary)
         summary.update(status="ok", complete=True)
-    except FmulinkError as e:
+    except (FmulinkError, KeyboardInterrupt) as e:  # a Ctrl-C outside the session's steps (its FMUs loading,
+        if isinstance(e, KeyboardInterrupt):  # ...): said, not left "running"
+            e = Interrupted("interrupted before the run had stepped" if not started else "interrupted")
         result = getattr(e, "result", None)
         summary["error"] = str(e)
         if started:
             summary["status"] = "incomplete"
         raise_it = e
-    except KeyboardInterrupt:  # stopped outside the session's steps (its FMUs loading, ...): said, not "running"
-        raise_it = Interrupted("interrupted before the run had stepped" if not started else "interrupted")
-        summary["error"] = str(raise_it)
-        if started:
-            summary["status"] = "incomplete"
     else:
         raise_it = None
     finally:
@@ -409,11 +404,3 @@ def ended_by(result: RunResult) -> dict:
     if result.ended_by is not None:
         return {"by": "plant", **result.ended_by}
     return {"by": "stop_time" if result.complete else "error", "time_s": to_s(result.end_ns)}
-
-
-def _toml_clean(d):
-    if isinstance(d, dict):
-        return {k: _toml_clean(v) for k, v in d.items() if v is not None}
-    if isinstance(d, list):
-        return [_toml_clean(v) for v in d]
-    return d

@@ -52,7 +52,7 @@ Layout (every table but ``[plants.*]`` is optional)::
     plot = ["uav.px"]                 # default: the first 8 recorded columns
     track = ["x", "y", "z"]           # recorded north, east[, down]: a path (and altitude) panel beside them
 
-    include = ["tuned.toml"]          # top-level key: files (relative to this one) whose tables are
+    include = ["tuned.toml"]          # top-level key: files (relative to this one, or shipped names) whose tables are
                                       # read first; this file's own tables replace theirs
 
 Sections. The tables of the layers above the co-simulation core are parsed by those layers, each
@@ -474,7 +474,8 @@ def _read_toml(p: Path, what: str) -> dict:
 
 
 def _with_includes(raw: dict, p: Path) -> dict:
-    """``include = [...]``: each file's top-level tables first, then this file's (which win)."""
+    """``include = [...]``: each file's top-level tables first, then this file's (which win); a name without a
+    suffix that is no file beside this one is a shipped scenario (``include = ["default"]``)."""
     inc = raw.get("include")
     if inc is None:
         return raw
@@ -483,8 +484,11 @@ def _with_includes(raw: dict, p: Path) -> dict:
     merged: dict = {}
     for rel in inc:
         q = (p.resolve().parent / rel)
+        if not q.is_file() and Path(rel).suffix == "" and builtin_path(rel) is not None:
+            q = builtin_path(rel)
         if not q.is_file():
-            raise ScenarioError(f"{p}: include: no such file {rel!r} (looked for {q})")
+            raise ScenarioError(f"{p}: include: no such file {rel!r} (looked for {q}, and no shipped scenario "
+                                f"is named so)")
         part = _read_toml(q, "the included file")
         if "include" in part:
             raise ScenarioError(f"{q}: include: an included file cannot include others")
@@ -537,3 +541,18 @@ def single_fmu(plant: PlantSpec, experiment: tuple[float, float, float], name: s
         stop_ns = start_ns + (stop_ns - start_ns) // step_ns * step_ns
     sim = Simulation(start_ns, stop_ns, step_ns, None, "plant", last_step=variable_step)
     return Scenario(name, "<--plant without a scenario>", f"{plant.fmu} over its default experiment", sim, (plant,))
+
+
+def toml_text(raw: dict[str, Any]) -> str:
+    """A scenario's tables (``Scenario.to_toml_dict``, edited or not) as TOML text; keys whose value is None
+    (not set) left out, at any depth."""
+    import tomli_w
+
+    def clean(d):
+        if isinstance(d, dict):
+            return {k: clean(v) for k, v in d.items() if v is not None}
+        if isinstance(d, list):
+            return [clean(v) for v in d]
+        return d
+
+    return tomli_w.dumps(clean(raw))

@@ -33,10 +33,9 @@ folder ``FMULINK_PX4``); the test is skipped, saying which variable is missing, 
 ``fmulink physics`` and the firmware (its own process group, its output in ``firmware.log``, its
 working directory in the run folder), waits until the firmware takes clients (ArduCopter listening on
 SERIAL0, which it waits for before it steps) or is in lockstep (PX4), and hands the test ``url``
-(pymavlink: ``tcp:127.0.0.1:5760`` or ``udpin:127.0.0.1:14540``), ``stack_url`` (for ``fmulink
-stack --link``), ``folder`` (the physics run folder: a client that writes its tlog to
-``folder / "mavlink.tlog"`` gets its events checked beside the physics' truth) and ``system`` (the
-autopilot's MAVLink system id). Each firmware run takes a free instance and its ports
+(pymavlink: ``tcp:127.0.0.1:5760`` or ``udpin:127.0.0.1:14540``), ``stack_url`` and ``system`` (for
+``fmulink stack --link STACK_URL --system SYSTEM``: PX4's instance N is system N + 1), ``folder`` (the physics run folder: a client that writes its tlog to
+``folder / "mavlink.tlog"`` gets its events checked beside the physics' truth). Each firmware run takes a free instance and its ports
 (:mod:`bridge.firmware.autopilot`), so tests may fly firmware in parallel.
 
 ``fmulink_expect(run, expectations)`` evaluates ``[[expect]]`` entries (TOML text, a scenario file,
@@ -186,7 +185,7 @@ class FirmwareRun:
     url: str
     stack_url: str
     folder: Path
-    physics: subprocess.Popen
+    physics: subprocess.Popen | None  # None: the firmware's own physics
     firmware: object  # bridge.firmware.autopilot.Autopilot
     log: Path
     instance: object  # bridge.firmware.autopilot.Instance
@@ -196,7 +195,8 @@ class FirmwareRun:
         """SIGTERM to the firmware's and the physics' process groups (SIGKILL after ``timeout`` s); the
         physics run's summary."""
         self.firmware.stop(timeout)
-        _stop_group(self.physics, timeout)
+        if self.physics is not None:
+            _stop_group(self.physics, timeout)
         self.instance.release()
         summary = self.folder / "summary.json"
         return json.loads(summary.read_text()) if summary.is_file() else {"status": "error"}
@@ -208,56 +208,78 @@ def _stop_group(p: subprocess.Popen, timeout: float) -> None:
     stop_group(p, timeout)
 
 
-@pytest.fixture
-def fmulink_firmware(fmulink_run_dir):
-    """A factory: ``fmulink_firmware(autopilot, scenario=None, ready_timeout=120)``."""
+def start_firmware(autopilot: str, folder: Path, scenario: str | None = None, ready_timeout: float = 120.0,
+                   model: str | None = None) -> FirmwareRun:
+    """Firmware on a free instance, in ``folder``: ``fmulink physics`` serving it (its run folder
+    ``folder/physics``; ``model``: the firmware's own physics instead, PX4 "sihsim_quadx", ArduPilot "quad",
+    and no fmulink physics) and the firmware, returned once it takes clients (ArduCopter listening on
+    SERIAL0, which it waits for before it steps; PX4 in lockstep with the physics). Skips the test, saying
+    which variable is missing, without the firmware. Stop it with ``stop()``."""
     from base.errors import ScenarioError
     from bridge.firmware.autopilot import Autopilot, claim_instance
     from bridge.firmware.spec import READY_TEXT, FirmwareSpec, system_id
 
+    if autopilot not in ("ardupilot", "px4"):
+        raise ValueError(f"autopilot is ardupilot or px4, got {autopilot!r}")
+    spec = FirmwareSpec(autopilot=autopilot, ready_timeout=ready_timeout, model=model)
+    try:
+        binary = spec.located()
+        if autopilot == "ardupilot":
+            spec.parameter_files(binary)
+    except ScenarioError as e:
+        pytest.skip(f"no {autopilot} firmware for this test: {e}")
+    instance = claim_instance(autopilot)
+    physics_folder = folder / "physics"
+    physics = None
+    if model is None:
+        physics = subprocess.Popen([sys.executable, "-m", "fmulink", "physics", "--autopilot", autopilot, "--out",
+                                    str(physics_folder), "--stop-time", "3000", "--port", str(instance.ports.physics),
+                                    "--json"] + (["--scenario", scenario] if scenario else []),
+                                   stdout=(folder / "physics.log").open("w"), stderr=subprocess.STDOUT,
+                                   stdin=subprocess.DEVNULL, start_new_session=True)
+    firmware = Autopilot(spec, binary, instance, folder)
+    p = instance.ports
+    run = FirmwareRun(autopilot, f"tcp:127.0.0.1:{p.mavlink}" if autopilot == "ardupilot"
+                      else f"udpin:127.0.0.1:{p.mavlink}", p.stack_url(autopilot), physics_folder, physics, firmware,
+                      firmware.log_path, instance, system_id(autopilot, instance.number))
+    try:
+        deadline = time.monotonic() + ready_timeout
+        listening = f"waiting for {'ArduPilot' if autopilot == 'ardupilot' else 'PX4'} on"
+
+        def wait(ready, what: str) -> None:
+            while not ready():
+                if physics is not None and physics.poll() is not None:
+                    raise RuntimeError(f"fmulink physics ended (exit {physics.returncode}) before the flight: "
+                                       + (folder / "physics.log").read_text()[-1500:])
+                if firmware.proc is not None and not firmware.alive():
+                    raise RuntimeError(str(firmware.died("before the flight")))
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"{autopilot} was not {what} within {ready_timeout:g} s: " + firmware.tail())
+                time.sleep(0.1)
+
+        if physics is not None:  # the physics listens before the firmware looks for it
+            wait(lambda: listening in (folder / "physics.log").read_text(errors="replace"), "given its physics")
+        firmware.start()
+        if autopilot == "ardupilot":  # ArduCopter SITL waits for a client on SERIAL0 before it steps
+            wait(lambda: firmware.said(READY_TEXT), "ready for a client")
+        elif physics is not None:  # the physics writes its summary once in lockstep with PX4
+            wait(lambda: (physics_folder / "summary.json").is_file(), "in lockstep")
+    except BaseException:
+        run.stop()
+        raise
+    return run
+
+
+@pytest.fixture
+def fmulink_firmware(fmulink_run_dir):
+    """A factory: ``fmulink_firmware(autopilot, scenario=None, ready_timeout=120, model=None)``
+    (:func:`start_firmware` in the test's run folder); every firmware it started is stopped when the test ends."""
     started: list[FirmwareRun] = []
 
-    def start(autopilot: str, scenario: str | None = None, ready_timeout: float = 120.0) -> FirmwareRun:
-        if autopilot not in ("ardupilot", "px4"):
-            raise ValueError(f"autopilot is ardupilot or px4, got {autopilot!r}")
-        spec = FirmwareSpec(autopilot=autopilot, ready_timeout=ready_timeout)
-        try:
-            binary = spec.located()
-            if autopilot == "ardupilot":
-                spec.parameter_files(binary)
-        except ScenarioError as e:
-            pytest.skip(f"no {autopilot} firmware for this test: {e}")
-        instance = claim_instance(autopilot)
-        folder = fmulink_run_dir / "physics"
-        physics = subprocess.Popen([sys.executable, "-m", "fmulink", "physics", "--autopilot", autopilot, "--out",
-                                    str(folder), "--stop-time", "3000", "--port", str(instance.ports.physics), "--json"]
-                                   + (["--scenario", scenario] if scenario else []),
-                                   stdout=(fmulink_run_dir / "physics.log").open("w"), stderr=subprocess.STDOUT,
-                                   stdin=subprocess.DEVNULL, start_new_session=True)
-        firmware = Autopilot(spec, binary, instance, fmulink_run_dir)
-        firmware.start()
-        p = instance.ports
-        run = FirmwareRun(autopilot, f"tcp:127.0.0.1:{p.mavlink}" if autopilot == "ardupilot"
-                          else f"udpin:127.0.0.1:{p.mavlink}", p.stack_url(autopilot), folder, physics, firmware,
-                          firmware.log_path, instance, system_id(autopilot, instance.number))
+    def start(autopilot: str, scenario: str | None = None, ready_timeout: float = 120.0,
+              model: str | None = None) -> FirmwareRun:
+        run = start_firmware(autopilot, fmulink_run_dir, scenario, ready_timeout, model)
         started.append(run)
-        deadline = time.monotonic() + ready_timeout
-
-        def ready() -> bool:
-            if autopilot == "ardupilot":  # ArduCopter SITL waits for a client on SERIAL0 before it steps
-                return firmware.said(READY_TEXT)
-            return (folder / "summary.json").is_file()  # the physics writes it once in lockstep with PX4
-
-        while not ready():
-            if physics.poll() is not None:
-                raise RuntimeError(f"fmulink physics ended (exit {physics.returncode}) before the flight: "
-                                   + (fmulink_run_dir / "physics.log").read_text()[-1500:])
-            if not firmware.alive():
-                raise RuntimeError(str(firmware.died("before the flight")))
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"{autopilot} was not ready for a client within {ready_timeout:g} s: "
-                                   + firmware.tail())
-            time.sleep(0.1)
         return run
 
     yield start

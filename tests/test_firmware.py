@@ -25,7 +25,8 @@ import pytest
 from fmpy.util import read_csv
 
 from bridge.firmware.autopilot import Autopilot, claim_instance
-from bridge.firmware.spec import FirmwareSpec
+from bridge.firmware.spec import READY_TEXT, FirmwareSpec
+from fmulink.testing import start_firmware
 from tests.conftest import REPO
 
 ARDUCOPTER = os.environ.get("FMULINK_ARDUCOPTER")
@@ -43,6 +44,15 @@ def _fmulink(*args, cwd: Path, log: Path):
                             stderr=subprocess.STDOUT)
 
 
+def _until(ready, proc, what: str, timeout: float = 120.0) -> None:
+    """Wait for ``ready()`` (polled), while ``proc`` runs, ``timeout`` s at most."""
+    deadline = time.monotonic() + timeout
+    while not ready():
+        assert proc.poll() is None, f"{proc.args[:4]} ended (exit {proc.returncode}) before {what}"
+        assert time.monotonic() < deadline, f"not within {timeout:g} s: {what}"
+        time.sleep(0.1)
+
+
 def _stop(*procs) -> None:
     for p in procs:
         if p.poll() is None:
@@ -55,32 +65,22 @@ def _stop(*procs) -> None:
 
 
 def _fly(tmp_path: Path, autopilot: str, scenario: str, own_model: str | None = None) -> dict:
-    """``fmulink physics`` (unless ``own_model``: the firmware's own physics), the firmware (its command
-    line as fmulink builds it, on a free instance) and ``fmulink stack`` flying ``scenario``; returns the
-    stack's summary (the physics run folder is tmp/run)."""
-    spec = FirmwareSpec(autopilot=autopilot, model=own_model)
-    binary = spec.located()
-    instance = claim_instance(autopilot)
-    procs = []
-    firmware = Autopilot(spec, binary, instance, tmp_path)
+    """The plugin's firmware (fmulink.testing.start_firmware: ``fmulink physics`` unless ``own_model``, the
+    firmware's own physics; the firmware on a free instance) and ``fmulink stack`` flying ``scenario``;
+    returns the stack's summary (the physics run folder is tmp/physics)."""
+    fw = start_firmware(autopilot, tmp_path, model=own_model)
     try:
-        if own_model is None:
-            procs.append(_fmulink("physics", "--autopilot", autopilot, "--port", str(instance.ports.physics), "--out",
-                                  str(tmp_path / "run"), "--stop-time", "3000", "--json", cwd=tmp_path,
-                                  log=tmp_path / "physics.log"))
-            time.sleep(2.0)
-        firmware.start()
-        time.sleep(1.0)
-        stack = _fmulink("stack", "--scenario", scenario, "--link", instance.ports.stack_url(autopilot), "--realtime",
+        stack = _fmulink("stack", "--scenario", scenario, "--link", fw.stack_url, "--system", str(fw.system), "--realtime",
                          "--tlog", str(tmp_path / "stack.tlog"), "--json", cwd=tmp_path, log=tmp_path / "stack.log")
-        stack.wait(timeout=600)
+        try:
+            stack.wait(timeout=600)
+        finally:
+            _stop(stack)
         lines = (tmp_path / "stack.log").read_text().splitlines()
         print("\n".join(lines[-12:]))
         return json.loads(lines[-1])
     finally:
-        firmware.stop()
-        _stop(*procs)
-        instance.release()
+        fw.stop()
 
 
 def _check_square(folder: Path) -> None:
@@ -93,30 +93,18 @@ def _check_square(folder: Path) -> None:
     assert h[-1] < 0.05  # landed
 
 
-@needs_arducopter
-def test_arducopter_flies_the_square_on_fmulink_quadrotor_physics(tmp_path):
-    summary = _fly(tmp_path, "ardupilot", "ardupilot_square")
+@pytest.mark.parametrize("autopilot, scenario, own_model", [
+    pytest.param("ardupilot", "ardupilot_square", None, marks=needs_arducopter, id="arducopter-fmulink_physics"),
+    pytest.param("ardupilot", "ardupilot_square", "quad", marks=needs_arducopter, id="arducopter-own_physics"),
+    pytest.param("px4", "px4_square", None, marks=needs_px4, id="px4-fmulink_physics"),
+    pytest.param("px4", "px4_square", "sihsim_quadx", marks=needs_px4, id="px4-own_physics")])
+def test_the_firmware_flies_the_square(tmp_path, autopilot, scenario, own_model):
+    """The stack flies each firmware round the square, on fmulink's quadrotor physics (its recording: every
+    corner, 5 m held, landed) and on the firmware's own."""
+    summary = _fly(tmp_path, autopilot, scenario, own_model)
     assert summary["status"] == "ok" and summary["phase"] == "landed", summary
-    _check_square(tmp_path / "run")
-
-
-@needs_arducopter
-def test_arducopter_flies_the_square_on_its_own_physics(tmp_path):
-    summary = _fly(tmp_path, "ardupilot", "ardupilot_square", own_model="quad")
-    assert summary["status"] == "ok" and summary["phase"] == "landed", summary
-
-
-@needs_px4
-def test_px4_flies_the_square_on_fmulink_quadrotor_physics(tmp_path):
-    summary = _fly(tmp_path, "px4", "px4_square")
-    assert summary["status"] == "ok" and summary["phase"] == "landed", summary
-    _check_square(tmp_path / "run")
-
-
-@needs_px4
-def test_px4_flies_the_square_on_its_own_physics(tmp_path):
-    summary = _fly(tmp_path, "px4", "px4_square", own_model="sihsim_quadx")
-    assert summary["status"] == "ok" and summary["phase"] == "landed", summary
+    if own_model is None:
+        _check_square(tmp_path / "physics")
 
 
 SQUARE_EXPECT = """
@@ -158,7 +146,8 @@ def test_firmware_flight_judged_by_expectations_through_the_plugin(fmulink_firmw
     fw = fmulink_firmware(autopilot)
     log = fw.folder.parent / "stack.log"
     stack = subprocess.Popen([sys.executable, "-m", "fmulink", "stack", "--scenario", scenario, "--link", fw.stack_url,
-                              "--realtime", "--tlog", str(fw.folder / "mavlink.tlog"), "--json"],
+                              "--system", str(fw.system), "--realtime", "--tlog", str(fw.folder / "mavlink.tlog"),
+                              "--json"],
                              stdout=log.open("w"), stderr=subprocess.STDOUT)
     try:
         stack.wait(timeout=600)
@@ -374,10 +363,13 @@ def test_hand_started_fleet_on_one_fmulink_physics(tmp_path, autopilot):
                        str(claimed[0].ports.physics), "--out", str(tmp_path / "run"), "--json", cwd=tmp_path,
                        log=tmp_path / "physics.log")
     try:
-        time.sleep(2.0)
+        server = "ArduPilot" if autopilot == "ardupilot" else "PX4"
+        _until(lambda: f"waiting for {server} on" in (tmp_path / "physics.log").read_text(), physics, "the physics listens")
         for a in autopilots:
             a.start()
-        time.sleep(1.0)
+        if autopilot == "ardupilot":  # each steps once its stack is on its SERIAL0
+            for a in autopilots:
+                _until(lambda a=a: a.said(READY_TEXT), physics, f"{a.name} listens on SERIAL0")
         stack = _fmulink("stack", "--scenario", str(tmp_path / "fleet.toml"), "--realtime", "--json", cwd=tmp_path,
                          log=tmp_path / "stack.log")
         stack.wait(timeout=600)

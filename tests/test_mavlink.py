@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
-from base.errors import LinkClosed, LinkError, ScenarioError
+from base.errors import FmulinkError, LinkClosed, LinkError, ScenarioError
 from bridge import scenario as sc
 from bridge.link.channel import MAV, Channel, load_signing_key
 from bridge.link.faults import Faults, FaultyLink
@@ -957,6 +957,32 @@ def test_stack_waits_in_real_time_for_the_vehicle_to_report_itself_ready():
         vehicle.close(False)
     assert arm_requested_at is not None and arm_requested_at >= 1.5  # not before the vehicle was ready
     assert stack.phase in ("climbing", "flying") and vehicle.armed
+
+
+def test_a_stack_that_hears_only_another_systems_autopilot_says_so(monkeypatch):
+    """A stack flying system 1 on a link whose autopilot is system 2 (PX4 SITL -i 1, a stack started by hand):
+    one error naming both systems and how to choose, not a wait without end."""
+    from bridge.stack import client as stack_client
+    from bridge.stack.client import Stack
+
+    monkeypatch.setattr(stack_client, "WRONG_SYSTEM_S", 0.3)
+    s = short("px4_square", 300.0)
+    with checked_plants(s) as plants:
+        name, spec, inputs = plan(plants, s)
+        master = build_master(s, plants, {name: inputs})
+        vlink, slink = LoopbackLink.pair("other-system")
+        vehicle = Vehicle(master, name, Channel(vlink, 2, 1), replace(spec, system=2), lockstep=False)
+        stack = Stack(Channel(slink, 255, 190), s.section("stack"), replace(spec, system=1), profile="uav",
+                      lockstep=False)
+        vehicle.start()
+        deadline = time.monotonic() + 20
+        with pytest.raises(FmulinkError, match=r"autopilot heard here is system 2, not the stack's vehicle "
+                                               r"\(system 1: set \[vehicle\] system, or fmulink stack --system N\)"):
+            while time.monotonic() < deadline:
+                vehicle.poll(0.005)
+                stack.poll(0.0)
+        vehicle.close(False)
+    assert stack.phase == "discover"
 
 
 def test_a_uav_vehicles_altitude_is_recorded_as_its_frames_report_it(tmp_path):

@@ -33,10 +33,9 @@ from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 
-import tomli_w
-
 from base.errors import FmulinkError, Interrupted, ScenarioError
 from cosim.master import Master, RunResult
+from cosim.scenario import toml_text
 
 from bridge.firmware.autopilot import Autopilot, child_options, claim_instance, stop_group
 from bridge.firmware.spec import READY_TEXT, FirmwareSpec
@@ -174,7 +173,7 @@ class FirmwareFlight:
             e.result = replace(result, complete=False, ended_by=None)
             raise e
         if by == "autopilot" and self.ending is None:  # it ended before the mission did
-            dead = self._first_dead(result.ended_by.get("reason", ""))
+            dead = self._dead(result.ended_by.get("vehicle"))
             e = dead.died(f"at t = {result.end_ns / 1e9:g} s, the stack "
                           + (f"{stack['phase']}" if stack.get("phase") else "stopped"))
             e.result = replace(result, complete=False, ended_by=None)
@@ -205,7 +204,7 @@ class FirmwareFlight:
                            **({"instances": numbers} if self.fleet is not None else {"instance": numbers[0]})}
         raw.pop("expect", None)
         (self.folder / "firmware").mkdir(parents=True, exist_ok=True)
-        (self.folder / "firmware" / STACK_SCENARIO).write_text(tomli_w.dumps(_clean(raw)))
+        (self.folder / "firmware" / STACK_SCENARIO).write_text(toml_text(raw))
 
     def _start_stack(self) -> None:
         url = self.instance.ports.stack_url(self.spec.autopilot)
@@ -259,11 +258,10 @@ class FirmwareFlight:
             return f"{self.spec.autopilot} instance {a.instance.number} ended by itself ({a.how()})"
         return None
 
-    def _first_dead(self, reason: str) -> Autopilot:
-        """The autopilot that ended the flight: in a fleet, the one the physics named (``"wing: PX4 closed the
-        simulator connection"``: once one stops, its lockstep peers stop too, and end by themselves after it),
-        else the first that is not running."""
-        named = [a for a in self.autopilots if a.name and reason.startswith(f"{a.name}: ")]
+    def _dead(self, vehicle: str | None) -> Autopilot:
+        """The autopilot that ended the flight: in a fleet, the one of the vehicle the physics named (once one
+        stops, its lockstep peers stop too, and end by themselves after it), else the first not running."""
+        named = [a for a in self.autopilots if vehicle and a.name == vehicle]
         return next(iter(named), next((a for a in self.autopilots if not a.alive()), self.autopilot))
 
     def _stop_all(self) -> None:
@@ -300,14 +298,6 @@ def _shielded():
     finally:
         for sig, handler in held.items():
             signal.signal(sig, handler)
-
-
-def _clean(d):
-    if isinstance(d, dict):
-        return {k: _clean(v) for k, v in d.items() if v is not None}
-    if isinstance(d, list):
-        return [_clean(v) for v in d]
-    return d
 
 
 def check_flight(scenario) -> None:

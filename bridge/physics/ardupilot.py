@@ -39,7 +39,7 @@ from cosim.floats import Template
 from cosim.master import Master, RunResult
 
 from bridge.physics import json_loop
-from bridge.physics.driver import AutopilotEnded, FleetDriver, PhysicsDriver, check_silence, serve_fleet, serving
+from bridge.physics.driver import AutopilotEnded, Server, FleetDriver, PhysicsDriver, serve_fleet, serving
 from bridge.physics.json_loop import JsonLoop
 from bridge.physics.spec import PhysicsSpec
 
@@ -97,8 +97,10 @@ class PhysicsStats:
     reasons: dict = field(default_factory=dict)
 
 
-class ArduPilotJson:
+class ArduPilotJson(Server):
     """The server (see the module docstring); ``spec`` maps the plant, ``log`` gets one line per event."""
+
+    awaited, autopilot = "servo packet", "ArduPilot"  # (Server.silent)
 
     def __init__(self, spec: PhysicsSpec, host: str = "127.0.0.1", log=None, clock=time.monotonic):
         self.spec, self.log, self.clock = spec, log or (lambda s: None), clock
@@ -111,7 +113,6 @@ class ArduPilotJson:
             raise LinkError(f"{self.url}: cannot bind: {e.strerror or e}") from None
         self.port = self.sock.getsockname()[1]
         self.first: tuple[ServoPacket, tuple] | None = None
-        self.peer_ended = None  # () -> why the autopilot ended, or None: set by the autopilot's owner
 
     def close(self) -> None:
         self.sock.close()
@@ -280,11 +281,6 @@ class ArduPilotJson:
             return None
         return fields
 
-    def silent(self, session, seconds: float) -> None:
-        """ArduPilot has sent nothing for ``seconds``: raise :class:`AutopilotEnded` once its owner says it
-        ended (``peer_ended``) or after the peer timeout."""
-        check_silence(self, seconds, "servo packet", "ArduPilot")
-
     def _send(self, data: bytes, addr) -> None:
         try:
             self.sock.sendto(data, addr)
@@ -341,7 +337,7 @@ class JsonFleet:
                         try:
                             servers[i].silent(session, now - heard[i])
                         except AutopilotEnded as e:
-                            raise AutopilotEnded(f"{self.names[i]}: {e.reason}") from None
+                            raise e.of(self.names[i]) from None
                         continue
                     for sock in ready:
                         i = socks[sock.fileno()]

@@ -25,17 +25,25 @@ from bridge.physics.spec import PhysicsSpec
 
 
 class AutopilotEnded(Exception):
-    """Raised inside a serve loop when its autopilot has ended (a normal end, not a :class:`FmulinkError`)."""
+    """Raised inside a serve loop when its autopilot has ended (a normal end, not a :class:`FmulinkError`):
+    why, and in a fleet the vehicle whose autopilot it was."""
 
-    def __init__(self, reason: str):
-        super().__init__(reason)
-        self.reason = reason
+    def __init__(self, reason: str, vehicle: str | None = None):
+        super().__init__(f"{vehicle}: {reason}" if vehicle else reason)
+        self.reason, self.vehicle = reason, vehicle
+
+    def of(self, vehicle: str) -> "AutopilotEnded":
+        """This end, as the end of ``vehicle``'s autopilot."""
+        return AutopilotEnded(self.reason, vehicle)
 
 
-def finished(session: Session, by: str, reason: str) -> RunResult:
-    """The result of a serve loop that ended normally before its stop time (``by`` whom and why)."""
+def finished(session: Session, by: str, reason: str, vehicle: str | None = None) -> RunResult:
+    """The result of a serve loop that ended normally before its stop time (``by`` whom, why, and in a fleet
+    whose autopilot: ``ended_by``'s ``"vehicle"``)."""
     session.sample()  # a step the peer was answered for and not yet recorded
-    session.ended_by = {"by": by, "reason": reason, "time_s": session.t_ns / 1e9}
+    session.ended_by = {"by": by, "reason": f"{vehicle}: {reason}" if vehicle else reason, "time_s": session.t_ns / 1e9}
+    if vehicle:
+        session.ended_by["vehicle"] = vehicle
     return session.finish(True)
 
 
@@ -43,7 +51,7 @@ def serving(session: Session, error: BaseException) -> RunResult:
     """What a serve loop's ``except`` makes of ``error``: the result of a normal end (the autopilot
     ended, the user stopped the run), or raise the run's error with its partial result."""
     if isinstance(error, AutopilotEnded):
-        return finished(session, "autopilot", error.reason)
+        return finished(session, "autopilot", error.reason, error.vehicle)
     if isinstance(error, KeyboardInterrupt):
         return finished(session, "signal", "stopped by its user (Ctrl-C or SIGTERM)")
     raise ended(session, error)
@@ -80,14 +88,22 @@ def ended(session: Session, error: BaseException) -> FmulinkError:
     return error
 
 
-def check_silence(server, seconds: float, what: str, autopilot: str) -> None:
-    """``server``'s ``autopilot`` has sent no ``what`` for ``seconds``: raise :class:`AutopilotEnded` once its
-    owner says it ended (``server.peer_ended``) or past ``server.spec.peer_timeout``."""
-    why = server.peer_ended() if server.peer_ended is not None else None
-    if why is None and seconds > server.spec.peer_timeout:
-        why = f"no {what} for {server.spec.peer_timeout:g} s: {autopilot} stopped"
-    if why is not None:
-        raise AutopilotEnded(why)
+class Server:
+    """What the physics servers of both autopilots share: their owner's word on the autopilot (``peer_ended``:
+    () -> why it ended, or None) and the silence rule (:meth:`silent`)."""
+
+    awaited = "frame"  # what the autopilot sends every step
+    autopilot = "the autopilot"
+    peer_ended = None
+
+    def silent(self, session, seconds: float) -> None:
+        """The autopilot has sent no :attr:`awaited` for ``seconds``: raise :class:`AutopilotEnded` once its
+        owner says it ended (``peer_ended``) or past ``spec.peer_timeout``."""
+        why = self.peer_ended() if self.peer_ended is not None else None
+        if why is None and seconds > self.spec.peer_timeout:
+            why = f"no {self.awaited} for {self.spec.peer_timeout:g} s: {self.autopilot} stopped"
+        if why is not None:
+            raise AutopilotEnded(why)
 
 
 class Quiet:

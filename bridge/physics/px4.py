@@ -33,7 +33,7 @@ from cosim.master import Master, RunResult
 from bridge.link.channel import MAV, Channel
 from bridge.link.transports import open_link
 from bridge.physics import hil_loop
-from bridge.physics.driver import AutopilotEnded, FleetDriver, PhysicsDriver, check_silence, finished, serve_fleet, serving
+from bridge.physics.driver import AutopilotEnded, Server, FleetDriver, PhysicsDriver, finished, serve_fleet, serving
 from bridge.physics.hil_loop import HilLoop
 from bridge.physics.spec import PhysicsSpec
 
@@ -52,8 +52,10 @@ class HilStats:
     loop_s: float = 0.0
 
 
-class Px4Hil:
+class Px4Hil(Server):
     """The server (see the module docstring); ``spec.port`` is the TCP port PX4 connects to."""
+
+    awaited, autopilot = "HIL_ACTUATOR_CONTROLS", "PX4"  # (Server.silent)
 
     def __init__(self, spec: PhysicsSpec, host: str = "127.0.0.1", log=None, clock=time.monotonic):
         self.spec, self.log, self.clock = spec, log or (lambda s: None), clock
@@ -63,7 +65,6 @@ class Px4Hil:
         self.stats = HilStats()
         self.state_interval_us = 0  # HIL_STATE_QUATERNION: every step until PX4 asks otherwise
         self._controls = None
-        self.peer_ended = None  # () -> why the autopilot ended, or None: set by the autopilot's owner
 
     def close(self) -> None:
         self.channel.close()
@@ -225,11 +226,6 @@ class Px4Hil:
             for m in self.channel.recv(0.05):
                 self._handle(m)
 
-    def silent(self, session, seconds: float) -> None:
-        """PX4 has sent no controls for ``seconds``: raise :class:`AutopilotEnded` once its owner says it
-        ended (``peer_ended``) or after the peer timeout."""
-        check_silence(self, seconds, "HIL_ACTUATOR_CONTROLS", "PX4")
-
     def _step(self, session) -> None:
         """The controls in hand (none yet: motors off) as the motor inputs, then one step."""
         self._apply()
@@ -269,7 +265,7 @@ class Px4Fleet:
                 for m in self.servers[i].channel.recv(0.0):
                     self.servers[i]._handle(m)
             except LinkClosed:
-                raise AutopilotEnded(f"{self.names[i]}: PX4 closed the simulator connection") from None
+                raise AutopilotEnded("PX4 closed the simulator connection", self.names[i]) from None
 
     def serve(self, master: Master, plants: list[str], observers) -> RunResult:
         servers = self.servers
@@ -314,7 +310,7 @@ class Px4Fleet:
                             try:
                                 servers[i].silent(session, self.clock() - since)
                             except AutopilotEnded as e:
-                                raise AutopilotEnded(f"{self.names[i]}: {e.reason}") from None
+                                raise e.of(self.names[i]) from None
                 for s in servers:
                     s._apply()
                 session.advance()

@@ -64,6 +64,7 @@ _UNREAD_IN_LOCKSTEP = (MAV.MAVLINK_MSG_ID_SYS_STATUS, MAV.MAVLINK_MSG_ID_SYSTEM_
 # (GPS_RAW_INT and EKF_STATUS_REPORT tell a real-time stack the vehicle is ready; a lockstep one arms at once)
 
 _SETPOINT = MAV.MAVLink_set_position_target_local_ned_message
+WRONG_SYSTEM_S = 5.0  # wall s of hearing only other systems' autopilots before discovery says so and ends
 VELOCITY_YAW_RATE_MASK = 0x05E3  # z, vx, vy and yaw rate used
 
 
@@ -164,6 +165,7 @@ class Stack:
         self._event_param: dict[str, dict] = {}  # parameter -> its entry awaiting a PARAM_VALUE
         self._link_until: float | None = None  # the link to the vehicle is down until this vehicle time
         self._heard_wall: float | None = None  # wall clock of the vehicle's latest message (None: not heard yet)
+        self._others: dict[int, float] = {}  # discovering: the other autopilots heard on the link, since when
 
     def _setup_filter(self, spec: StackSpec, law) -> None:
         """The [estimator]: a filter on the telemetry, predicting with the commands last sent."""
@@ -254,6 +256,10 @@ class Stack:
                 raise FmulinkError(f"{self.channel.link.url}: nothing from {who} for {self.vspec.peer_timeout:g} s "
                                    f"([vehicle] peer_timeout): it is gone (the stack was {self.phase}, at vehicle "
                                    f"time {self._vehicle_s:g} s)")
+        if self._others and self.phase == "discover" and self._wall() - min(self._others.values()) > WRONG_SYSTEM_S:
+            raise FmulinkError(f"{self.channel.link.url}: the autopilot heard here is system "
+                               f"{', '.join(map(str, sorted(self._others)))}, not the stack's vehicle (system "
+                               f"{self.target}: set [vehicle] system, or fmulink stack --system N)")
         if self._link_down():
             return  # nothing goes out while the link is cut
         if not self.lockstep and now >= self._next_heartbeat:  # a ground station says it is there
@@ -375,6 +381,8 @@ class Stack:
                         self._collect(v[stamp_at], key, values)
                 return
         if m.get_srcSystem() != self.target:
+            if self.phase == "discover" and m.get_type() == "HEARTBEAT" and m.autopilot != MAV.MAV_AUTOPILOT_INVALID:
+                self._others.setdefault(m.get_srcSystem(), self._wall())  # another system's autopilot, heard
             return
         kind = m.get_type()
         if self._track_boot:

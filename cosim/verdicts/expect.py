@@ -361,6 +361,11 @@ class CsvColumns:
         for n, col in zip(names, data[1:]):
             self._cache[n] = col
 
+    @property
+    def bytes_read(self) -> int:
+        """The bytes of the columns read so far (the time column and each one asked for)."""
+        return 0 if self._t is None else (len(self._cache) + 1) * len(self._t) * 8
+
     def events(self, kind: str, system: int | None = None):
         return None
 

@@ -11,7 +11,7 @@
                      [--json] [--junit FILE] [--firmware PATH]
     fmulink vehicle --plant FMU|NAME [--scenario S] --link URL [--lockstep|--realtime] [--flavour px4|ardupilot]
                     [--speed X]
-    fmulink stack [--link URL] [--scenario S] [--lockstep|--realtime] [--duration S] [--until S]
+    fmulink stack [--link URL] [--scenario S] [--system N] [--lockstep|--realtime] [--duration S] [--until S]
     fmulink physics [--autopilot ardupilot|px4] [--plant FMU] [--scenario S] [--port 9002] [--seed N] [--stop-time S]
                     [--speed X]
     fmulink reproduce ckf [--runs N] [--matched] [--workers N | --scheduler tcp://HOST:PORT] [--json]

@@ -46,6 +46,8 @@ def add(sub) -> None:
     smode = st.add_mutually_exclusive_group()
     smode.add_argument("--lockstep", action="store_true", help="the vehicle runs in lockstep (answer every frame)")
     smode.add_argument("--realtime", action="store_true", help="the vehicle runs in real time (default)")
+    st.add_argument("--system", type=int, metavar="N", help="the MAVLink system id of the vehicle to fly (default: "
+                    "the [vehicle] table's, 1; PX4 SITL -i N runs as system N + 1)")
     st.add_argument("--duration", type=float, metavar="S", help="stop after S wall seconds")
     st.add_argument("--until", type=float, metavar="S", help="stop once the vehicle's time reaches S s (its "
                     "telemetry's stamps: in lockstep, the same step of the run on any machine)")
@@ -156,6 +158,10 @@ def _cmd_stack(args) -> int:
                 p.close()
     if args.link is None:
         raise ScenarioError("fmulink stack: --link URL is required (udpin://127.0.0.1:14540, tcpout://127.0.0.1:5760)")
+    if args.system is not None:
+        if not 1 <= args.system <= 255:
+            raise ScenarioError(f"--system must be 1..255, got {args.system}")
+        vspec = replace(vspec, system=args.system)
     options = link_options(args, scenario.simulation.seed)
     stack = client(stack_spec, vspec, args.link, profile=profile, telemetry=telemetry, n_inputs=n_inputs,
                    realtime=not args.lockstep, duration=args.duration, until=args.until, options=options,
