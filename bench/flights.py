@@ -79,11 +79,11 @@ def _arducopter_rate(kind: str, work: Path) -> float:
 
 def _stop(fw, physics, inst) -> None:
     """The firmware, its physics (if any) and its instance, given back."""
-    from bridge.firmware.autopilot import stop_group
+    from base import owned
 
     fw.stop()
     if physics is not None:
-        stop_group(physics, 10)
+        owned.stop(physics, 10)
     inst.release()
 
 

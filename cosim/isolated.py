@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from base import errors
+from base import errors, owned
 from base.errors import SimulationError
 
 from cosim.plant import Plant, Terminated
@@ -92,8 +92,8 @@ class IsolatedPlant(Plant):
         # child that dies of its FMU cannot clean up after itself
         self._tmp = tempfile.mkdtemp(prefix="fmulink-isolated-")
         env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""), TMPDIR=self._tmp)
-        self._child = subprocess.Popen([sys.executable, "-m", "cosim.isolated", str(down_r), str(up_w)],
-                                       pass_fds=(down_r, up_w), env=env, stdin=subprocess.DEVNULL)
+        self._child = owned.start([sys.executable, "-m", "cosim.isolated", str(down_r), str(up_w)],
+                                  pass_fds=(down_r, up_w), env=env, stdin=subprocess.DEVNULL)
         os.close(down_r), os.close(up_w)
         self._to, self._from = down_w, up_r
         _send(self._to, self._args)

@@ -163,8 +163,9 @@ def fmulink_vehicle(fmulink_run_dir):
         if stop_time is not None:
             cmd += ["--stop-time", str(stop_time)]
         cmd += [str(a) for a in args]
-        proc = subprocess.Popen(cmd, stdout=log.open("w"), stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                start_new_session=True)
+        from base import owned
+
+        proc = owned.start(cmd, stdout=log.open("w"), stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
         run = VehicleRun(f"udpin:127.0.0.1:{port}", f"udpin://127.0.0.1:{port}", port, folder, proc, log, str(scenario))
         started.append(run)
         if ready:
@@ -203,9 +204,9 @@ class FirmwareRun:
 
 
 def _stop_group(p: subprocess.Popen, timeout: float) -> None:
-    from bridge.firmware.autopilot import stop_group
+    from base import owned
 
-    stop_group(p, timeout)
+    owned.stop(p, timeout)
 
 
 def start_firmware(autopilot: str, folder: Path, scenario: str | None = None, ready_timeout: float = 120.0,
@@ -215,6 +216,7 @@ def start_firmware(autopilot: str, folder: Path, scenario: str | None = None, re
     and no fmulink physics) and the firmware, returned once it takes clients (ArduCopter listening on
     SERIAL0, which it waits for before it steps; PX4 in lockstep with the physics). Skips the test, saying
     which variable is missing, without the firmware. Stop it with ``stop()``."""
+    from base import owned
     from base.errors import ScenarioError
     from bridge.firmware.autopilot import Autopilot, claim_instance
     from bridge.firmware.spec import READY_TEXT, FirmwareSpec, system_id
@@ -232,11 +234,11 @@ def start_firmware(autopilot: str, folder: Path, scenario: str | None = None, re
     physics_folder = folder / "physics"
     physics = None
     if model is None:
-        physics = subprocess.Popen([sys.executable, "-m", "fmulink", "physics", "--autopilot", autopilot, "--out",
+        physics = owned.start([sys.executable, "-m", "fmulink", "physics", "--autopilot", autopilot, "--out",
                                     str(physics_folder), "--stop-time", "3000", "--port", str(instance.ports.physics),
                                     "--json"] + (["--scenario", scenario] if scenario else []),
                                    stdout=(folder / "physics.log").open("w"), stderr=subprocess.STDOUT,
-                                   stdin=subprocess.DEVNULL, start_new_session=True)
+                                   stdin=subprocess.DEVNULL)
     firmware = Autopilot(spec, binary, instance, folder)
     p = instance.ports
     run = FirmwareRun(autopilot, f"tcp:127.0.0.1:{p.mavlink}" if autopilot == "ardupilot"

@@ -177,3 +177,113 @@ def test_a_stack_that_ends_before_the_flight_ends_it_at_once(cli, tmp_path):
     assert time.monotonic() - t0 < 60
     assert_one_line_error(proc, "the stack ended before the flight began (exit 2)", "tcpout://127.0.0.1:")
     _no_process_left(tmp_path / "run")
+
+
+# ---- nothing left behind: kill -9 and SIGTERM of the commands that own firmware --------------------------
+
+
+STUBBORN = """\
+    trap '' TERM INT
+    echo $$ >> "$(dirname "$0")/pids"
+    echo "Waiting for connection ...."
+    exec sleep 600
+    """  # a firmware that ignores SIGTERM (as ArduCopter SITL does while it waits for its physics)
+
+
+def _descendants(pid: int) -> set[int]:
+    """Every process below ``pid`` now (from /proc's children lists)."""
+    out, todo = set(), [pid]
+    while todo:
+        p = todo.pop()
+        for task in Path(f"/proc/{p}/task").glob("*"):
+            try:
+                kids = [int(c) for c in (task / "children").read_text().split()]
+            except OSError:
+                continue
+            for k in kids:
+                if k not in out:
+                    out.add(k)
+                    todo.append(k)
+    return out
+
+
+def _alive(pids) -> list[int]:
+    left = []
+    for pid in pids:
+        try:
+            state = Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[0]
+        except OSError:
+            continue
+        if state != "Z":  # a zombie has ended (its parent reaps it)
+            left.append(pid)
+    return left
+
+
+def _gone(pids, seconds: float = 20.0) -> list[int]:
+    """The processes of ``pids`` still running after ``seconds`` (polled: [] as soon as all have ended)."""
+    deadline = time.monotonic() + seconds
+    while (left := _alive(pids)) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return left
+
+
+def _started(tmp_path: Path, args: list[str], n: int = 1):
+    """``fmulink ARGS`` in a process of its own, once ``n`` stand-in firmwares have started (their pids)."""
+    import subprocess
+    import sys
+
+    from tests.conftest import REPO
+
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.Popen([sys.executable, "-m", "fmulink", *args], cwd=tmp_path, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    pids = tmp_path / "pids"
+    deadline = time.monotonic() + 120
+    while not (pids.exists() and len(pids.read_text().split()) >= n):
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.05)
+    return proc
+
+
+@pytest.mark.parametrize("command", ["run", "campaign"])
+def test_kill_9_of_a_flight_leaves_no_firmware_no_worker_and_no_port(tmp_path, command):
+    """``kill -9`` of ``fmulink run`` and of ``fmulink campaign --workers 2`` while their firmware (a stand-in
+    that ignores SIGTERM) runs: the kernel ends every process they started (firmware, stack, Dask workers),
+    and the instances' ports are free again."""
+    import signal
+
+    fake = _script(tmp_path, STUBBORN)
+    flight = _flight(tmp_path, str(fake), 'defaults = ["copter.parm"]\nready_timeout = 100.0')
+    args = ["run", str(flight), "--out", str(tmp_path / "run")] if command == "run" else \
+        ["campaign", str(flight), "--seeds", "4", "--workers", "2", "--out", str(tmp_path / "c")]
+    proc = _started(tmp_path, args)
+    below = _descendants(proc.pid)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.communicate(timeout=30)
+    firmware = [int(p) for p in (tmp_path / "pids").read_text().split()]
+    assert not _gone(firmware + sorted(below)), (firmware, sorted(below))
+    for n in range(4):
+        claim_instance("ardupilot", n).release()  # every instance free again (its lock and its ports)
+
+
+@pytest.mark.parametrize("workers", [None, 2])
+def test_sigterm_of_a_campaign_stops_its_flights_and_reports_what_finished(tmp_path, workers):
+    """SIGTERM (as Ctrl-C) of a campaign while its flights run: they are stopped, nothing is left behind,
+    the report of what finished is written marked incomplete, and the campaign exits 130 saying so."""
+    import signal
+
+    fake = _script(tmp_path, STUBBORN)
+    flight = _flight(tmp_path, str(fake), 'defaults = ["copter.parm"]\nready_timeout = 100.0')
+    proc = _started(tmp_path, ["campaign", str(flight), "--seeds", "6", "--out", str(tmp_path / "c"), "--json",
+                               *(["--workers", str(workers)] if workers else [])], n=workers or 1)
+    below = _descendants(proc.pid)
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130 and "Traceback" not in err, err
+    lines = [line for line in err.splitlines() if line.startswith("fmulink: ")]
+    assert len(lines) == 1 and lines[0].startswith("fmulink: interrupted after "), err
+    report = json.loads((tmp_path / "c" / "report.json").read_text())
+    assert report["complete"] is False and len(report["not_run"]) + len(report["runs"]) == 6
+    assert json.loads(out.strip().splitlines()[-1])["status"] == "incomplete"
+    firmware = [int(p) for p in (tmp_path / "pids").read_text().split()]
+    assert not _gone(firmware + sorted(below)), (firmware, sorted(below))

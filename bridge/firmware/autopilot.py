@@ -15,15 +15,14 @@ from __future__ import annotations
 import errno
 import fcntl
 import os
-import signal
 import socket
 import subprocess
 import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
+from base import owned
 from base.errors import FmulinkError
 
 from bridge.firmware.spec import LOG, LOG_TAIL, MAX_INSTANCES, MODELS, FirmwareSpec, Ports, ports
@@ -111,47 +110,6 @@ def command(spec: FirmwareSpec, firmware: Path, instance: int, work: Path) -> tu
     return [str(firmware / "bin" / "px4"), "-i", str(instance), "-d", str(firmware / "etc"), *spec.args], env
 
 
-def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
-    """The child gets SIGTERM when the thread that started it dies (Linux PR_SET_PDEATHSIG): a run killed
-    outright (kill -9) leaves no firmware behind."""
-    import ctypes
-
-    try:
-        ctypes.CDLL(None).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
-
-
-def child_options() -> dict:
-    """``subprocess.Popen`` options of a process fmulink owns: its own process group (stopped as one) and,
-    started from the main thread on Linux, ended with its parent."""
-    import sys
-    import threading
-
-    options: dict[str, Any] = {"start_new_session": True}
-    if sys.platform.startswith("linux") and threading.current_thread() is threading.main_thread():
-        options["preexec_fn"] = _die_with_parent
-    return options
-
-
-def stop_group(proc: subprocess.Popen, timeout: float = 10.0) -> None:
-    """SIGTERM to ``proc``'s process group, SIGKILL after ``timeout`` s; reaped either way."""
-    if proc.poll() is None:
-        try:
-            os.killpg(proc.pid, signal.SIGTERM)
-        except ProcessLookupError:
-            pass
-        try:
-            proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            pass
-    try:  # what the group left behind (a firmware's own children) goes too
-        os.killpg(proc.pid, signal.SIGKILL)
-    except (ProcessLookupError, PermissionError):
-        pass
-    proc.wait()
-
-
 class Autopilot:
     """The firmware process of one run: ``start`` it in ``folder`` (its output in ``firmware.log``, its
     working directory ``folder/firmware``), ``stop`` it, read its ``tail``."""
@@ -170,8 +128,8 @@ class Autopilot:
         (self.work / "command").write_text(" ".join(cmd) + "\n" + "".join(f"{k}={v}\n" for k, v in env.items()))
         with self.log_path.open("wb") as log:
             try:
-                self.proc = subprocess.Popen(cmd, cwd=self.work, env=dict(os.environ, **env), stdout=log,
-                                             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, **child_options())
+                self.proc = owned.start(cmd, cwd=self.work, env=dict(os.environ, **env), stdout=log,
+                                        stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
             except OSError as e:
                 raise FmulinkError(f"firmware: cannot start {cmd[0]}: {e.strerror or e}") from None
         self.started_at = time.monotonic()
@@ -207,4 +165,4 @@ class Autopilot:
     def stop(self, timeout: float = 10.0) -> None:
         if self.proc is not None:
             self.stopped_by_us = self.stopped_by_us or self.proc.poll() is None
-            stop_group(self.proc, timeout)
+            owned.stop(self.proc, timeout)

@@ -33,11 +33,12 @@ from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 
+from base import owned
 from base.errors import FmulinkError, Interrupted, ScenarioError
 from cosim.master import Master, RunResult
 from cosim.scenario import toml_text
 
-from bridge.firmware.autopilot import Autopilot, child_options, claim_instance, stop_group
+from bridge.firmware.autopilot import Autopilot, claim_instance
 from bridge.firmware.spec import READY_TEXT, FirmwareSpec
 from bridge.fleet.separation import fleet_summary
 from bridge.link.flight_log import log_of
@@ -216,8 +217,8 @@ class FirmwareFlight:
                                                           if p))
         self.log(f"starting the stack on {url}" + (f" and {len(self.instances) - 1} more" if self.fleet else ""))
         with (self.folder / STACK_LOG).open("wb") as out:
-            self.stack = subprocess.Popen(cmd, cwd=self.folder, env=env, stdout=out, stderr=subprocess.STDOUT,
-                                          stdin=subprocess.DEVNULL, **child_options())
+            self.stack = owned.start(cmd, cwd=self.folder, env=env, stdout=out, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL)
 
     def _await(self, autopilot: Autopilot, ready, what: str) -> None:
         limit = time.monotonic() + self.spec.ready_timeout
@@ -267,7 +268,7 @@ class FirmwareFlight:
     def _stop_all(self) -> None:
         self._watching.set()
         if self.stack is not None:
-            stop_group(self.stack, 10.0)
+            owned.stop(self.stack, 10.0)
         for a in self.autopilots:
             a.stop()
 

@@ -19,7 +19,7 @@ import logging
 from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Sequence
 
-from base.errors import FmulinkError, SimulationError
+from base.errors import FmulinkError, Interrupted, SimulationError
 
 CONNECT_TIMEOUT = "10s"  # how long --scheduler waits for the cluster to answer
 
@@ -42,6 +42,8 @@ def _guarded(fn: Callable, item) -> Outcome:
     try:
         with np.errstate(all="ignore"):  # a diverging run raises its own error; no floating-point warnings
             return Outcome(item, fn(item))
+    except Interrupted:  # the user stopped the campaign: not this run's failure, and no next run
+        raise
     except FmulinkError as e:
         return Outcome(item, error=str(e))
     except Exception as e:  # noqa: BLE001 (a run's failure is data for the campaign, not a crash)
@@ -95,31 +97,38 @@ class Runner:
         self._client = self._cluster = None
 
     def map(self, fn: Callable, items: Iterable, progress: Callable[[int, int], None] | None = None) -> list[Outcome]:
-        """``fn(item)`` for every item, one :class:`Outcome` each, in order."""
+        """``fn(item)`` for every item, one :class:`Outcome` each, in order. Stopped by its user (Ctrl-C,
+        SIGTERM as the CLI raises it): an :class:`Interrupted` whose ``finished`` holds the outcomes of the
+        runs that finished, in order (the runs in progress are stopped: their processes end with them)."""
         items = list(items)
-        if self.local:
-            out = []
-            for i, item in enumerate(items):
-                out.append(_guarded(fn, item))
-                if progress is not None:
-                    progress(i + 1, len(items))
-            return out
-        if self._client is None:
-            raise SimulationError("campaign: a Dask runner is used inside `with Runner(...)`")
-        from dask.distributed import as_completed
-
-        futures = self._client.map(_guarded, [fn] * len(items), items, pure=False)
-        index = {f.key: i for i, f in enumerate(futures)}
         results: list[Outcome | None] = [None] * len(items)
-        for n, fut in enumerate(as_completed(futures), 1):
-            i = index[fut.key]
-            try:
-                results[i] = fut.result()
-            except Exception as e:  # noqa: BLE001 (a lost worker, an unpicklable result)
-                results[i] = Outcome(items[i], error=f"{type(e).__name__}: {e}")
-            if progress is not None:
-                progress(n, len(items))
-        return results  # type: ignore[return-value]
+        try:
+            if self.local:
+                for i, item in enumerate(items):
+                    results[i] = _guarded(fn, item)
+                    if progress is not None:
+                        progress(i + 1, len(items))
+                return results  # type: ignore[return-value]
+            if self._client is None:
+                raise SimulationError("campaign: a Dask runner is used inside `with Runner(...)`")
+            from dask.distributed import as_completed
+
+            futures = self._client.map(_guarded, [fn] * len(items), items, pure=False)
+            index = {f.key: i for i, f in enumerate(futures)}
+            for n, fut in enumerate(as_completed(futures), 1):
+                i = index[fut.key]
+                try:
+                    results[i] = fut.result()
+                except Exception as e:  # noqa: BLE001 (a lost worker, an unpicklable result)
+                    results[i] = Outcome(items[i], error=f"{type(e).__name__}: {e}")
+                if progress is not None:
+                    progress(n, len(items))
+            return results  # type: ignore[return-value]
+        except (KeyboardInterrupt, Interrupted):
+            finished = [o for o in results if o is not None]
+            e = Interrupted(f"interrupted after {len(finished)} of {len(items)} runs")
+            e.finished = finished
+            raise e from None
 
 
 def campaign(fn: Callable, items: Iterable, workers: int | None = None, scheduler: str | None = None,

@@ -65,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     import signal
 
     args = _parser().parse_args(argv)
-    if args.command in ("vehicle", "stack", "physics", "run"):
+    if args.command in ("vehicle", "stack", "physics", "run", "campaign"):
         try:
             signal.signal(signal.SIGTERM, _sigterm)  # `kill` stops a served run as Ctrl-C does: data kept
         except ValueError:

@@ -6,7 +6,7 @@ import json
 import sys
 from pathlib import Path
 
-from base.errors import ScenarioError
+from base.errors import Interrupted, ScenarioError
 
 from fmulink.cli.common import campaign_args, firmware_arg, junit_arg, overrides
 
@@ -57,8 +57,11 @@ def _cmd_campaign(args) -> int:
     # a firmware flight serves its plant in the compiled physics loop, in the run's own process (the firmware,
     # the part that may crash, is a process of its own): its FMU is not put in a child process
     isolate = not args.no_isolate and scenario.section("firmware") is None
-    outcomes = campaign(partial(run_seed, scenario, str(out.resolve()), isolate=isolate, execute=fly),
-                        seeds, args.workers, args.scheduler)
+    try:
+        outcomes, stopped = campaign(partial(run_seed, scenario, str(out.resolve()), isolate=isolate, execute=fly),
+                                     seeds, args.workers, args.scheduler), None
+    except Interrupted as e:  # Ctrl-C or SIGTERM: the flights in progress stopped, what finished reported
+        outcomes, stopped = getattr(e, "finished", []), e
 
     def rerun(seed: int) -> str:
         extra = [f"--firmware {shlex.quote(args.firmware)}"] if args.firmware else []
@@ -95,6 +98,9 @@ def _cmd_campaign(args) -> int:
                  f"max {v['max']:.4g}" if v.get("median") is not None else ""))
     unmet = sorted({s for v in verdicts for s in v["failed_seeds"]})
     rep = report.build(runs, rerun)
+    if stopped is not None:  # the report of what finished, marked incomplete: which seeds never ran
+        done = {r["seed"] for r in runs}
+        rep.update(complete=False, not_run=[s for s in seeds if s not in done])
     files = report.write(rep, out, scenario.name)
     for w in rep["worst"][:5]:
         why = w.get("error") or ", ".join(w["expectations_failed"])
@@ -104,10 +110,13 @@ def _cmd_campaign(args) -> int:
         report.junit(runs, scenario.name, args.junit, rerun)
     if args.json:
         table = [{k: v for k, v in r.items() if k != "summary"} | _run_row(r) for r in runs]
-        print(json.dumps({"status": "incomplete" if failed else "ok", "runs": len(runs), "failed": len(failed),
+        print(json.dumps({"status": "incomplete" if failed or stopped else "ok", "runs": len(runs), "failed": len(failed),
                           "folder": str(out.resolve()), "results": table, "expectations": verdicts,
                           "seeds_failing_expectations": unmet, "metrics": rep["metrics"], "worst": rep["worst"],
                           **files}))
+    if stopped is not None:
+        print(f"fmulink: {stopped}; the report of those: {files['report']}", file=sys.stderr)
+        return 130
     if failed:
         first = "; ".join(f"seed {r['seed']}: {r['error']}" for r in failed[:3])
         print(f"fmulink: error: {len(failed)} of {len(runs)} runs failed: " + " ".join(first.split())
