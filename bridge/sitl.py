@@ -92,6 +92,9 @@ def run(master: Master, plant_name: str, scenario, transport: str, observers, tl
                   lockstep=True)
     try:
         result = fly(vehicle, stack)
+    except FmulinkError as e:
+        e.stack = stack  # its events so far, for the summary
+        raise
     finally:
         for ch in (vchan, schan):
             try:
@@ -181,9 +184,12 @@ class _VehicleDriver:
         self.plant = name
         return {name: inputs}
 
+    events: list | None = None  # the stack's events as they fired (the moments that name them), once flown
+
     def sources(self, scenario, folder: Path) -> list:
-        """The run's MAVLink log, for expectations (events, MESSAGE.field columns, the planned path)."""
-        return [log_of(scenario, folder)]
+        """The run's MAVLink log, for expectations (events, MESSAGE.field columns, the planned path, the
+        stack's named events)."""
+        return [log_of(scenario, folder, self.events)]
 
     def signals(self, scenario, plants) -> dict[str, list[str]]:
         """The vehicle's own recorded values (a uav's altitude, ``pz``: bridge.vehicle.mapping.vehicle_signals)."""
@@ -210,10 +216,24 @@ class LockstepPair(_VehicleDriver):
     def run(self, master: Master, observers, folder: Path, summary: dict) -> RunResult:
         tlog = folder / "mavlink.tlog"
         summary["tlog"] = str(tlog)
-        out = run(master, self.plant, self.scenario, self.transport, observers, tlog, log=self.log,
-                  options=self.options)
+        try:
+            out = run(master, self.plant, self.scenario, self.transport, observers, tlog, log=self.log,
+                      options=self.options)
+        except FmulinkError as e:
+            stack = getattr(e, "stack", None)
+            if stack is not None:
+                self._events(summary, stack)
+            raise
         summary["mavlink"] = link_summary(out.vehicle, out.stack)
+        self._events(summary, out.stack)
         return out.result
+
+    def _events(self, summary: dict, stack: Stack) -> None:
+        """The summary's ``"events"`` (each fault as it fired: its moment and vehicle time) and
+        ``"events_not_reached"`` (those whose moment never came)."""
+        self.events = list(stack.event_log)
+        summary["events"] = self.events
+        summary["events_not_reached"] = stack.events_not_reached()
 
 
 class Served(_VehicleDriver):

@@ -329,9 +329,14 @@ def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | No
             _write(folder / "clocks.csv", '"time","clock"\n' + "".join(f"{t / 1e9!r},{c}\n" for t, c in ticks))
             summary["clocks"] = {c: sum(1 for _, k in ticks if k == c) for c in dict.fromkeys(c for _, c in ticks)}
         summary["wall_s"] = round(time.perf_counter() - wall0, 6)
+        sources = recorded_sources(driver, scenario, folder) if started else []
+        if sources:
+            flight = flight_events(scenario, folder, sources)
+            if flight is not None:
+                summary["flight_events"] = flight
         if started and scenario.expect:
             try:
-                judge(scenario, folder, recorded_sources(driver, scenario, folder), summary)
+                judge(scenario, folder, sources, summary)
             except FmulinkError as e:
                 summary["expectations_error"] = str(e)
                 raise_it = raise_it or e
@@ -357,6 +362,22 @@ def judge(scenario: Scenario, folder: Path, sources: Sequence, summary: dict) ->
     summary["expectations"] = [v.as_dict() for v in verdicts]
     summary["expectations_failed"] = sum(not v.passed for v in verdicts)
     return verdicts
+
+
+def flight_events(scenario: Scenario, folder: Path, sources: Sequence) -> dict | None:
+    """When the vehicle armed, took off, reached each waypoint, entered each mode, landed and disarmed, and
+    when each named event fired (cosim.verdicts.moments), from the run's MAVLink log: the vehicle's clock
+    (``vehicle_s``) and the simulation's (``sim_s``: the vehicle's clock counts from the run's start; an
+    autopilot's follows its physics' frames). None for a log of many vehicles (a fleet's) or none."""
+    if any(getattr(s, "fleet", False) for s in sources):
+        return None
+    try:
+        rec = expect.recording(scenario, folder / "results.csv", None, sources)
+        times = rec.flight().times
+    except FmulinkError:  # a recording cut short: the run's own error is the one reported
+        return None
+    start = scenario.simulation.start_ns / 1e9
+    return {k: {"vehicle_s": t, "sim_s": start + t} for k, t in sorted(times.items(), key=lambda kv: kv[1])}
 
 
 def claim_folder(folder: Path) -> int:

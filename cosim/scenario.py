@@ -128,6 +128,8 @@ class Section(Protocol):
 
     def parse(self, table: Mapping[str, Any], source: str, core: "Scenario", parsed: Mapping[str, Any]) -> Any: ...
 
+    # optional: moments(value) -> (the event names moments may name, the mission's waypoint count or None)
+
 
 @dataclass(frozen=True)
 class Scenario:
@@ -313,12 +315,27 @@ def parse(raw: Mapping[str, Any], source: str, base_dir: Path, name: str, sectio
         if table is not None:
             parsed[sec.name] = sec.parse(table, source, core, parsed)
             tables[sec.name] = table
+    _check_moments(core, sections, parsed, source)
     out = replace(core, sections=parsed, tables=tables, drawn=drawn)
     if drawn:
         out = replace(out, origin=(original, base_dir, tuple(sections), ()))
         if seed is not None:
             out = replace(out, simulation=replace(out.simulation, seed=seed))
     return out
+
+
+def _check_moments(core: Scenario, sections, parsed: Mapping[str, Any], source: str) -> None:
+    """Every expectation window timed by the flight names a flight event, or an event a section defines (its
+    ``moments(value) -> (names, waypoints)``: the [stack]'s named events and its mission's length)."""
+    from cosim.verdicts.moments import check_names
+
+    named, waypoints = [], None
+    for sec in sections:
+        if sec.name in parsed and hasattr(sec, "moments"):
+            names, n = sec.moments(parsed[sec.name])
+            named += names
+            waypoints = n if n is not None else waypoints
+    check_names([(m, f"{source}: {e.key}.{k}") for e in core.expect for k, m in e.moments()], named, waypoints)
 
 
 def _simulation(sr: TableReader) -> Simulation:

@@ -59,7 +59,7 @@ def test_failure_injection_is_refused_until_enabled_and_the_refusal_is_recorded(
     code, s, out = _run(tmp_path, "[vehicle]\nprofile = \"uav\"\nfailure_injection = false\n"
                         "[[expect]]\nmode = \"LAND\"\nnever = true\nby = 30.0\n", "denied.toml")
     events = s["mavlink"]["stack_events"]
-    assert events == [{"time_s": 15.0, "event": "inject_failure gps off", "result": "DENIED"}]
+    assert events == [{"time_s": 15.0, "event": "inject_failure gps off", "result": "DENIED", "moment": "15 s"}]
     acks, texts = _acks_and_texts(out / "mavlink.tlog")
     assert (MAV.MAV_CMD_INJECT_FAILURE, MAV.MAV_RESULT_DENIED) in acks
     assert any("SYS_FAILURE_EN" in t for t in texts) and not any("GPS lost" in t for t in texts)

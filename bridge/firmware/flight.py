@@ -73,6 +73,7 @@ class FirmwareFlight:
         self._watcher: threading.Thread | None = None
         self.transport = f"firmware {self.spec.autopilot}"
         self.deadline: float | None = None
+        self.events: list | None = None  # the stack's events as they fired
 
     @property
     def instance(self):
@@ -141,7 +142,7 @@ class FirmwareFlight:
     def sources(self, scenario, folder: Path) -> list:
         """The stack's tlog (the autopilot's messages on its own clock), for expectations (a fleet's: its
         events per vehicle, bridge.link.flight_log)."""
-        return [log_of(scenario, folder)]
+        return [log_of(scenario, folder, self.events)]
 
     def run(self, master: Master, observers, folder: Path, summary: dict) -> RunResult:
         each = [{"autopilot": self.spec.autopilot, "instance": i.number, "physics_port": i.ports.physics,
@@ -160,6 +161,8 @@ class FirmwareFlight:
         with _shielded():  # a second Ctrl-C or SIGTERM does not cut the stopping short
             self._stop_all()
         summary["stack"] = stack = self._stack_summary()
+        self.events = stack.get("events") or []  # the faults as they fired, for the summary and the moments
+        summary["events"], summary["events_not_reached"] = self.events, stack.get("events_not_reached") or []
         if self.fleet is not None:
             try:
                 summary["fleet"] = fleet_summary(folder, self.physics.expanded)

@@ -17,6 +17,7 @@ A fleet's log holds every vehicle: each system id keeps its own clock, mode and 
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -64,10 +65,13 @@ class FlightLog:
     event_kinds = ("mode", "armed", "statustext", "command_ack")
     position, velocity = POSITION, VELOCITY
 
-    def __init__(self, path: str | Path, planned=None, fleet: bool = False):
+    def __init__(self, path: str | Path, planned=None, fleet: bool = False, mission: tuple = ((), 1.0),
+                 named: dict[str, float] | None = None):
         self.path_file = Path(path)
         self.path = planned
         self.fleet = fleet  # a fleet's log: events per vehicle (system = N), no MESSAGE.field columns (mixed)
+        self.mission = mission  # the mission's waypoints and acceptance radius (moments' waypoint N)
+        self.named = named or {}  # the run's named events, when they fired (vehicle s): moments name them
         if fleet:
             self.position = self.velocity = None
         self._series: dict[str, tuple[list[float], list]] | None = None
@@ -172,13 +176,21 @@ class FlightLog:
         self._series, self._events, self._systems = series, events, set(mode) | set(armed) | set(now)
 
 
-def log_of(scenario, folder: Path) -> FlightLog:
-    """The run folder's MAVLink log (``mavlink.tlog``) as a recording, with the ``[stack]``'s planned path; a
-    fleet's log (every vehicle in it) offers events per vehicle and no columns."""
+def log_of(scenario, folder: Path, events: list[dict] | None = None) -> FlightLog:
+    """The run folder's MAVLink log (``mavlink.tlog``) as a recording, with the ``[stack]``'s planned path and
+    mission, and the times its named events fired (``events``: the stack's event log; default: the folder's
+    summary.json ``"events"``); a fleet's log (every vehicle in it) offers events per vehicle and no columns."""
     if scenario.section("fleet") is not None:
         return FlightLog(Path(folder) / "mavlink.tlog", None, fleet=True)
     stack = scenario.section("stack")
-    return FlightLog(Path(folder) / "mavlink.tlog", stack.planned_path() if stack is not None else None)
+    if events is None:
+        try:
+            events = json.loads((Path(folder) / "summary.json").read_text()).get("events") or []
+        except (OSError, ValueError, AttributeError):
+            events = []
+    named = {e["name"]: e["time_s"] for e in events if isinstance(e, dict) and e.get("name") and "time_s" in e}
+    return FlightLog(Path(folder) / "mavlink.tlog", stack.planned_path() if stack is not None else None,
+                     mission=stack.mission() if stack is not None else ((), 1.0), named=named)
 
 
 def run_sources(scenario, folder: Path) -> list[FlightLog]:

@@ -39,9 +39,11 @@ import numpy as np
 from base.angles import wrap
 from base.errors import FmulinkError, ScenarioError
 from controllers import registry as controllers
+from cosim.verdicts.moments import FlightWatch, altitudes_of
 from estimators.registry import make_filter
 
 from bridge.link.channel import MAV, POSITION_MASK, Channel
+from bridge.link.flight_log import BOOT_USEC_BELOW
 from bridge.link.frames import Lean, offset, warm
 from bridge.link.modes import autopilot_name, decode_mode, encode_mode
 from bridge.stack.spec import FAILURE_UNITS, StackSpec
@@ -154,12 +156,18 @@ class Stack:
         self._climb_t0: float | None = None
         self._offboard_seen = False
         self._progress: tuple | None = None  # (target, closest distance, vehicle time then)
+        self._settle_from: tuple | None = None  # (vehicle time, x, y) since when it has held the last waypoint
         self._next_heartbeat = 0.0
         self._vehicle_s = 0.0  # the latest frame's time (lockstep: the clock the waits run on)
         self._gps_fix = 0  # GPS_RAW_INT fix_type
         self._ekf_flags = 0  # ArduPilot's EKF_STATUS_REPORT flags
         self._ready_t0: float | None = None
-        self._next_event = 0  # the [stack] events not yet run, from this index
+        self._clocked = sorted((ev for ev in spec.events if not ev.time.relative), key=lambda ev: ev.time.offset)
+        self._next_event = 0  # those events timed by the vehicle's clock (in time order) not yet run, from this index
+        self._timed = [ev for ev in spec.events if ev.time.relative]  # those timed by the flight, not yet run
+        moments = [m for ev in spec.events for m in (ev.time, ev.until) if m is not None]
+        self.flight = FlightWatch(*spec.mission(), altitudes_of(moments)) if any(m.relative for m in moments) else None
+        self._flight_t = 0.0  # the vehicle's clock as its messages tell it (cosim.verdicts.moments: as a log reads it)
         self.event_log: list[dict] = []  # each event run: its time, what, and the autopilot's answer
         self._event_ack: dict[int, dict] = {}  # command -> its event_log entry awaiting a COMMAND_ACK
         self._event_param: dict[str, dict] = {}  # parameter -> its entry awaiting a PARAM_VALUE
@@ -364,6 +372,24 @@ class Stack:
                                f"{autopilot_name(m)})" + (f"; last STATUSTEXT: {self.status_text}" if self.status_text
                                                           else ""))
 
+    def _settled(self, t: float, target) -> bool:
+        """The vehicle has held the last waypoint ``target`` for ``settle_time`` s: within ``settle_distance`` m
+        of it all along, and moved less than ``settle_speed`` m/s on average over that time (from its position
+        then to its position now: a reported position's noise does not read as speed)."""
+        x, y = self.position[0], self.position[1]
+        if math.hypot(x - target[0], y - target[1]) > self.spec.settle_distance:
+            self._settle_from = None
+            return False
+        if self._settle_from is None:
+            self._settle_from = (t, x, y)
+        t0, x0, y0 = self._settle_from
+        if t - t0 < self.spec.settle_time - 1e-9:
+            return False
+        if self.spec.settle_time > 0 and math.hypot(x - x0, y - y0) / (t - t0) > self.spec.settle_speed:
+            self._settle_from = (t, x, y)  # still moving: a new window from here
+            return False
+        return True
+
     def _land(self) -> None:
         self.phase = "landing"
         self.log("mission complete: landing")
@@ -389,6 +415,8 @@ class Stack:
             boot = getattr(m, "time_boot_ms", None)
             if boot is not None:
                 self._boot_s = boot / 1000.0
+        if self.flight is not None:
+            self._watch_flight(m, kind)
         if self._link_down() and not (self.lockstep and kind in _FRAME_MESSAGES):
             return  # the link is cut: heard only what clocks a lockstep step
         if kind == "COMMAND_ACK" and m.command in self._event_ack:
@@ -488,6 +516,17 @@ class Stack:
             if self._usable(m.get_srcComponent(), (m.value,)):
                 self._collect(m.time_boot_ms, m.name, m.value)
 
+    def _watch_flight(self, m, kind: str) -> None:
+        """What the flight did, for the events timed by it: the vehicle's clock (the latest time field it sent,
+        as bridge.link.flight_log times a log), its arming and modes (HEARTBEAT), its position."""
+        if hasattr(m, "time_boot_ms"):
+            self._flight_t = m.time_boot_ms / 1e3
+        elif 0 < getattr(m, "time_usec", 0) < BOOT_USEC_BELOW:
+            self._flight_t = m.time_usec / 1e6
+        if kind == "HEARTBEAT" and m.autopilot != MAV.MAV_AUTOPILOT_INVALID:
+            self.flight.mode(self._flight_t, autopilot_name(m))
+            self.flight.armed(self._flight_t, bool(m.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED))
+
     def _frame_read(self, att, lpn) -> bool:
         """:meth:`handle` of the two messages of a uav's lockstep frame a stack reads (ATTITUDE, then
         LOCAL_POSITION_NED, as the vehicle sends them), when they are its vehicle's, of one step not answered
@@ -575,7 +614,13 @@ class Stack:
         ms_stamped = self.profile == "uav" or not self._debug_array  # time_boot_ms, else time_usec
         t = stamp / (1e3 if ms_stamped else 1e6)
         self._vehicle_s = t
-        if self._next_event < len(self.spec.events):
+        if self.flight is not None:
+            self._flight_t = t
+            if self.profile == "uav":
+                self.flight.position(t, self.position[0], self.position[1], self.altitude)
+            if self._timed:
+                self._run_timed(t)
+        if self._next_event < len(self._clocked):
             self._run_events(t)
         if self._link_down():  # lockstep: the frame still needs an answer to step; it carries nothing
             if self.lockstep:
@@ -623,31 +668,67 @@ class Stack:
             self.answered[stamp] = frame
             if len(self.answered) > 64:
                 self.answered.pop(next(iter(self.answered)))
-        if self.spec.land and self.profile == "uav" and getattr(self.controller, "finished", False):
+        if self.spec.land and self.profile == "uav" and getattr(self.controller, "finished", False) \
+                and self._settled(t, u):
             self._land()
 
     # -- [stack] events: failures, parameters and link cuts at a vehicle time -----------------------------
     def _link_down(self) -> bool:
-        return self._link_until is not None and self._vehicle_s < self._link_until
+        if self._link_until is None:
+            return False
+        until = self._link_until.offset if self._link_until.anchor is None else self.flight.when(self._link_until)
+        return until is None or self._vehicle_s < until  # (a moment not reached yet: still down)
 
     def _run_events(self, t: float) -> None:
-        events = self.spec.events
-        while self._next_event < len(events) and events[self._next_event].time <= t + 1e-9:
-            ev = events[self._next_event]
+        """The events timed by the vehicle's clock whose time has come (they are sorted by it)."""
+        events = self._clocked
+        while self._next_event < len(events) and events[self._next_event].time.offset <= t + 1e-9:
             self._next_event += 1
-            entry = {"time_s": t, "event": ev.describe(), "result": None}
-            self.event_log.append(entry)
-            self.log(f"event at {t:g} s: {ev.describe()}")
-            if ev.kind == "link":
-                self._link_until = ev.until
-                entry["result"] = "cut"
-            elif ev.kind == "inject_failure":
-                self._event_ack[MAV.MAV_CMD_INJECT_FAILURE] = entry
-                self.channel.send(self.mav.command_long_encode(self.target, 1, MAV.MAV_CMD_INJECT_FAILURE, 0,
-                                                               FAILURE_UNITS[ev.name], ev.value, ev.instance, 0, 0, 0, 0))
-            else:
-                self._event_param[ev.name] = entry
-                self.channel.send(self._param_set(ev.name, ev.value))
+            self._fire(events[self._next_event - 1], t)
+
+    def _run_timed(self, t: float) -> None:
+        """The events timed by the flight whose moment has come (its flight event has happened, plus the
+        offset); one that fires may be the moment of others (by its name)."""
+        fired = True
+        while fired:
+            fired = False
+            for ev in list(self._timed):
+                at = self.flight.when(ev.time)
+                if at is not None and at <= t + 1e-9:
+                    self._timed.remove(ev)
+                    self._fire(ev, t)
+                    fired = True
+
+    def _fire(self, ev, t: float) -> None:
+        entry = {"time_s": t, "event": ev.describe(), "result": None, "moment": ev.time.text()}
+        if ev.label:
+            entry["name"] = ev.label
+            if self.flight is not None:
+                self.flight.fired(ev.label, t)
+        self.event_log.append(entry)
+        self.log(f"event at {t:g} s ({ev.time.text()}): {ev.describe()}")
+        if ev.kind == "link":
+            self._link_until = ev.until
+            entry["result"] = "cut"
+        elif ev.kind == "mode":  # the autopilot's own RTL, LAND or LOITER / HOLD
+            self._event_ack[MAV.MAV_CMD_DO_SET_MODE] = entry
+            code = encode_mode(self.vspec.flavour, ev.name)
+            params = ([MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, code, 0] if self.vspec.flavour == "ardupilot" else
+                      [MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, (code >> 16) & 0xFF, (code >> 24) & 0xFF])
+            self.channel.send(self.mav.command_long_encode(self.target, 1, MAV.MAV_CMD_DO_SET_MODE, 0, *params,
+                                                           0, 0, 0, 0))
+        elif ev.kind == "inject_failure":
+            self._event_ack[MAV.MAV_CMD_INJECT_FAILURE] = entry
+            self.channel.send(self.mav.command_long_encode(self.target, 1, MAV.MAV_CMD_INJECT_FAILURE, 0,
+                                                           FAILURE_UNITS[ev.name], ev.value, ev.instance, 0, 0, 0, 0))
+        else:
+            self._event_param[ev.name] = entry
+            self.channel.send(self._param_set(ev.name, ev.value))
+
+    def events_not_reached(self) -> list[dict]:
+        """The events whose moment never came (their flight event did not happen): each with its moment."""
+        return [{"event": ev.describe(), "moment": ev.time.text(), **({"name": ev.label} if ev.label else {})}
+                for ev in self._timed]
 
     def _param_set(self, name: str, value):
         """PARAM_SET: an integer as INT32 (PX4 reads its bytes from the float field; ArduPilot the value)."""

@@ -51,13 +51,13 @@ from base.errors import RecordingError, ScenarioError
 from base.tables import TableReader, type_name
 
 from cosim.verdicts import expr as ex
+from cosim.verdicts.moments import GROUND_M, FlightWatch, Moment, altitudes_of, parse_moment
 
 WHEN = ("always", "eventually", "at_end")
 CRASH = ("never", "expected")
 EVENT_KINDS = ("mode", "armed", "statustext", "command_ack")
 KINDS = ("value",) + EVENT_KINDS + ("landed", "crash")
 VOCABULARY = ("north", "east", "down", "altitude", "speed", "climb", "path_error", "min_separation")
-GROUND_M = 0.2  # below this altitude a vehicle is on the ground (landed, crash)
 MAX_ENTRIES = 100_000
 
 
@@ -81,6 +81,12 @@ class Expectation:
     speed: float = 3.0  # crash
     path: tuple[tuple[float, float], ...] | None = None
     system: int | None = None  # an event expectation: one vehicle's (its MAVLink system id), else any vehicle's
+    window: tuple[Moment | None, Moment | None] = (None, None)  # a window timed by the flight, resolved when judged
+    window_key: str = ""  # the key that wrote the window (during, by, after)
+
+    def moments(self) -> list[tuple[str, Moment]]:
+        """The window's moments timed by the flight, with the key that wrote each."""
+        return [(self.window_key, m) for m in self.window if m is not None and m.relative]
 
 
 @dataclass(frozen=True)
@@ -105,8 +111,8 @@ class Verdict:
 
 
 # -- parsing ---------------------------------------------------------------------------------------------
-_KEYS = {"name", "system", "value", "min", "max", "when", "during", "by", "for", "path", "mode", "armed", "statustext",
-         "command_ack", "result", "never", "landed", "radius", "crash", "speed"}
+_KEYS = {"name", "system", "value", "min", "max", "when", "during", "by", "after", "within", "for", "path", "mode",
+         "armed", "statustext", "command_ack", "result", "never", "landed", "radius", "crash", "speed"}
 
 
 def parse(entries: Any, source: str) -> tuple[Expectation, ...]:
@@ -130,15 +136,15 @@ def _entry(r: TableReader, key: str) -> Expectation:
     if len(kinds) != 1:
         raise r.error("", f"expected exactly one of {', '.join(KINDS)} (got {', '.join(kinds) or 'none'})")
     kind = kinds[0]
-    allowed = {"name", kind, "during", "by"} | {
+    allowed = {"name", kind, "during", "by", "after", "within"} | {
         "value": {"min", "max", "when", "for", "path"}, "mode": {"never", "system"}, "armed": {"system"},
         "statustext": {"never", "system"}, "command_ack": {"result", "never", "system"}, "landed": {"radius", "path"},
         "crash": {"speed", "path"}}[kind]
     extra = sorted(set(r.table) - allowed)
     if extra:
         raise r.error(extra[0], f"not a key of a {kind} expectation (its keys: {', '.join(sorted(allowed))})")
-    window = _window(r)
-    kw: dict[str, Any] = {"window_ns": window}
+    window, moments, wkey = _window(r)
+    kw: dict[str, Any] = {"window_ns": window, "window": moments, "window_key": wkey}
     if "system" in r.table:
         system = r.get("system", (int,), "a MAVLink system id (1..254)")
         if not 1 <= system <= 254:
@@ -193,8 +199,8 @@ def _entry(r: TableReader, key: str) -> Expectation:
         kw["radius"] = number("radius", 1.0)
         if not kw["radius"] > 0:
             raise r.error("radius", f"must be > 0 m, got {kw['radius']!r}")
-        if window[0] is not None:
-            raise r.error("during", "a landing is checked at one time: give by = T (default: the end of the run)")
+        if window[0] is not None or moments[0] is not None:
+            raise r.error(wkey, "a landing is checked at one time: give by = T (default: the end of the run)")
     else:
         word = r.get("crash", (str,), "never or expected")
         if word not in CRASH:
@@ -217,19 +223,42 @@ def _number(r: TableReader, k: str, default=None) -> float | None:
     return float(v)
 
 
-def _window(r: TableReader) -> tuple[int | None, int | None]:
-    if "during" in r.table and "by" in r.table:
-        raise r.error("by", "give during = [t0, t1] or by = T, not both")
-    if "by" in r.table:
-        return None, r.time("by")
-    if "during" not in r.table:
-        return None, None
-    w = r.numbers("during", "a window [t0, t1] in s")
-    if w is None or len(w) != 2 or not all(math.isfinite(x) for x in w):
-        raise r.error("during", f"expected a window [t0, t1] in s, got {r.table['during']!r}")
-    if w[0] >= w[1]:
-        raise r.error("during", f"the window [{w[0]:g}, {w[1]:g}] s is empty: t0 must be before t1")
-    return to_ns(w[0], r.key("during")), to_ns(w[1], r.key("during"))
+def _window(r: TableReader) -> tuple[tuple[int | None, int | None], tuple[Moment | None, Moment | None], str]:
+    """(the window in ns of the clock, the window's moments if the flight times it, the key that wrote it):
+    ``during = [t0, t1]``, ``by = T`` or ``after = T`` (with ``within = D``: until D s after it); each time
+    seconds, or a moment (cosim.verdicts.moments: ``"takeoff + 10"``)."""
+    given = [k for k in ("during", "by", "after") if k in r.table]
+    if len(given) > 1:
+        raise r.error(given[1], f"give one of during = [t0, t1], by = T or after = T (within = D), not {given[0]} too")
+    if "within" in r.table and "after" not in r.table:
+        raise r.error("within", "goes with after = T: the window from T to D s after it")
+    if not given:
+        return (None, None), (None, None), ""
+    key = given[0]
+    where = f"{r.source}: {r.key(key)}"
+    if key == "by":
+        ends = (None, parse_moment(r.table["by"], where))
+    elif key == "after":
+        start = parse_moment(r.table["after"], where)
+        within = _number(r, "within")
+        if within is not None and not within > 0:
+            raise r.error("within", f"must be > 0 s, got {within!r}")
+        ends = (start, None if within is None else Moment(start.anchor, start.offset + within))
+    else:
+        w = r.table["during"]
+        if not isinstance(w, list) or len(w) != 2:
+            raise r.error("during", f"expected a window [t0, t1] (seconds, or moments), got {w!r}")
+        ends = (parse_moment(w[0], where), parse_moment(w[1], where))
+    if not any(m is not None and m.relative for m in ends):  # on the clock: nanoseconds, as before
+        t0, t1 = (None if m is None else m.offset for m in ends)
+        if t0 is not None and t1 is not None and t0 >= t1:
+            raise r.error(key, f"the window [{t0:g}, {t1:g}] s is empty: t0 must be before t1")
+        return ((None if t0 is None else to_ns(t0, r.key(key)), None if t1 is None else to_ns(t1, r.key(key))),
+                (None, None), key)
+    a, b = ends
+    if a is not None and b is not None and a.anchor == b.anchor and a.offset >= b.offset:
+        raise r.error(key, f"the window [{a.text()}, {b.text()}] is empty: its start must be before its end")
+    return (None, None), ends, key
 
 
 def _path(r: TableReader):
@@ -247,6 +276,13 @@ def _fmt(v: float) -> str:
 
 
 def _window_text(e: Expectation) -> str:
+    a, b = e.window
+    if (a is not None and a.relative) or (b is not None and b.relative):
+        if a is None:
+            return f" by {b.text()}"
+        if b is None:
+            return f" after {a.text()}"
+        return f" from {a.text()} to {b.text()}"
     t0, t1 = e.window_ns
     if t0 is None and t1 is None:
         return ""
@@ -424,9 +460,42 @@ class Recording:
     """The sources of one run and its vocabulary: resolves an expression's names to one group."""
 
     def __init__(self, sources: Sequence[Source], vocabulary: Vocabulary = Vocabulary(), start_ns: int = 0,
-                 stop_ns: int | None = None):
+                 stop_ns: int | None = None, named: Mapping[str, float] | None = None,
+                 mission: tuple[Sequence, float] = ((), 1.0)):
         self.sources, self.vocabulary = list(sources), vocabulary
         self.start_ns, self.stop_ns = start_ns, stop_ns
+        self.named = dict(named or {})  # the named events' times (the run's [stack] events, when they fired)
+        self.mission = mission  # the mission's waypoints and acceptance radius (waypoint N)
+
+    def flight(self, altitudes: Sequence[float] = ()) -> FlightWatch:
+        """The flight events this recording shows (cosim.verdicts.moments), found as the stack finds them:
+        the MAVLink log's arming, modes and LOCAL_POSITION_NED in time order (else the recorded track)."""
+        watch = FlightWatch(*self.mission, altitudes)
+        log = next((s for s in self.sources if getattr(s, "position", None) and s.group(s.position[0])), None)
+        samples: list[tuple[float, int, Any]] = []
+        if log is not None:
+            t, cols = log.read(log.group(log.position[0]), list(log.position))
+        elif self.vocabulary.position is not None and any(s.group(self.vocabulary.position[0]) for s in self.sources):
+            src = next(s for s in self.sources if s.group(self.vocabulary.position[0]))
+            t, cols = src.read(src.group(self.vocabulary.position[0]), list(self.vocabulary.position))
+            log = src
+        if log is not None:
+            n, e, d = (cols[c] for c in (log.position if getattr(log, "position", None) else self.vocabulary.position))
+            samples += [(float(t[i]), 2, (float(n[i]), float(e[i]), -float(d[i]))) for i in range(len(t))]
+        for kind, order in (("armed", 0), ("mode", 1)):
+            for tt, v in self.events(kind) or ():
+                samples.append((tt, order, v))
+        samples.sort(key=lambda x: (x[0], x[1]))
+        for tt, order, v in samples:
+            if order == 0:
+                watch.armed(tt, v)
+            elif order == 1:
+                watch.mode(tt, v)
+            else:
+                watch.position(tt, *v)
+        for name, tt in self.named.items():
+            watch.fired(name, tt)
+        return watch
 
     def resolve(self, e: Expectation) -> tuple[Source, str, tuple, list[str]]:
         """(source, group, tree with the vocabulary expanded, column names) for a value expectation."""
@@ -498,7 +567,7 @@ class Recording:
         stop = self.stop_ns
         for e in expectations:
             try:
-                which = "during" if e.window_ns[0] is not None else "by"
+                which = e.window_key or "during"
                 for t in e.window_ns:
                     if t is not None and (t < self.start_ns or (stop is not None and t > stop)):
                         raise ScenarioError(f"{e.key}.{which}: {t / 1e9:g} s is outside the run "
@@ -544,8 +613,15 @@ def evaluate(expectations: Sequence[Expectation], rec: Recording) -> list[Verdic
     data = {}
     for (sid, g), (s, names) in need.items():
         data[(sid, g)] = s.read(g, sorted(names))
+    timed = [e for e in expectations if e.moments()]
+    flight = rec.flight(altitudes_of(m for e in timed for _, m in e.moments())) if timed else None
     out = []
     for e in expectations:
+        if e.moments():  # a window timed by the flight: on the clock once its events have happened
+            e, unopened = _resolved(e, flight)
+            if unopened is not None:
+                out.append(unopened)
+                continue
         if e.kind in EVENT_KINDS:
             out.append(_event(e, rec.events(e.kind, e.key, e.system)))
             continue
@@ -575,7 +651,9 @@ def recording(scenario, csv: str | Path, columns: Sequence[str] | None = None,
         path = path or getattr(s, "path", None)
     sim = scenario.simulation
     fleet = tuple(tuple(tr[:2]) for tr in scenario.tracks) if getattr(scenario, "tracks", None) else None
-    return Recording(srcs, Vocabulary(position, velocity, path, fleet), sim.start_ns, sim.stop_ns)
+    named = next((s.named for s in sources if getattr(s, "named", None)), None)
+    mission = next((s.mission for s in sources if getattr(s, "mission", None)), ((), 1.0))
+    return Recording(srcs, Vocabulary(position, velocity, path, fleet), sim.start_ns, sim.stop_ns, named, mission)
 
 
 def check_folder(scenario, folder: str | Path, sources: Sequence[Source] = ()) -> list[Verdict]:
@@ -584,6 +662,25 @@ def check_folder(scenario, folder: str | Path, sources: Sequence[Source] = ()) -
     rec = recording(scenario, Path(folder) / "results.csv", None, sources)
     rec.check(scenario.expect, scenario.source)
     return evaluate(scenario.expect, rec)
+
+
+def _resolved(e: Expectation, flight: FlightWatch) -> tuple[Expectation, Verdict | None]:
+    """``e`` with its window on the clock, from the flight's events; or, when one never happened (the vehicle
+    never took off, waypoint 5 of 4, a fault that never fired), the failed verdict saying so: a window that
+    never opened passes nothing."""
+    ends = []
+    for m in e.window:
+        if m is None:
+            ends.append(None)
+            continue
+        t = flight.when(m)
+        if t is None:
+            return e, Verdict(e.key, e.name, e.kind, False, None, _bound(e), None,
+                              f"the window never opened: {m.anchor} never happened")
+        ends.append(round(t * 1e9))
+    from dataclasses import replace
+
+    return replace(e, window_ns=tuple(ends)), None
 
 
 def _position_probe(e: Expectation, rec: Recording) -> Expectation:

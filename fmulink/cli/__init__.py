@@ -6,6 +6,8 @@
                 [--transport direct|inproc|loopback|udp|tcp] [--signing-key FILE] [--link-faults SPEC]
                 [--junit FILE] [--firmware PATH]
     fmulink check RUN_DIR [SCENARIO] [--json] [--junit FILE]
+    fmulink test PATH... [--seeds N] [--repeat R] [--workers N | --scheduler URL] [--junit FILE] [--firmware PATH]
+                 [--out DIR] [--json]
     fmulink export-ssp SCENARIO OUT.ssp
     fmulink campaign SCENARIO [--seeds N] [--seed S] [--workers N | --scheduler URL] [--run-timeout S] [--out DIR]
                      [--json] [--junit FILE] [--firmware PATH]
@@ -30,7 +32,8 @@ A run whose scenario's expectations (``[[expect]]``, :mod:`cosim.verdicts.expect
 ``--junit FILE`` writes them as JUnit XML.
 
 One module per family of commands: ``runs`` (run, check, export-ssp), ``mavlink`` (vehicle, stack,
-physics), ``campaign``, ``papers`` (reproduce, tune), ``fmus``; ``common`` holds what they share.
+physics), ``campaign``, ``suite`` (test), ``papers`` (reproduce, tune), ``fmus``; ``common`` holds what they
+share.
 
 May import: every layer below; the families import ``common``, never each other.
 """
@@ -43,10 +46,10 @@ import sys
 
 from base.errors import FmulinkError
 
-from fmulink.cli import campaign, fmus, mavlink, papers, runs
+from fmulink.cli import campaign, fmus, mavlink, papers, runs, suite
 from fmulink.cli.common import public, verdicts
 
-FAMILIES = (runs, mavlink, papers, campaign, fmus)  # each adds its commands (``add``), each command its ``func``
+FAMILIES = (runs, mavlink, papers, campaign, suite, fmus)  # each adds its commands (``add``), each command its ``func``
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -65,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     import signal
 
     args = _parser().parse_args(argv)
-    if args.command in ("vehicle", "stack", "physics", "run", "campaign"):
+    if args.command in ("vehicle", "stack", "physics", "run", "campaign", "test"):
         try:
             signal.signal(signal.SIGTERM, _sigterm)  # `kill` stops a served run as Ctrl-C does: data kept
         except ValueError:

@@ -170,8 +170,8 @@ def _cmd_stack(args) -> int:
                "vehicle_ended": stack.done, "link": stack.channel.stats.as_dict()}
     if hasattr(stack.channel.link, "counts"):
         summary["faults"] = dict(stack.channel.link.counts)
-    if stack.event_log:
-        summary["events"] = stack.event_log
+    if stack.event_log or stack.events_not_reached():
+        summary["events"], summary["events_not_reached"] = stack.event_log, stack.events_not_reached()
     if args.json:
         print(json.dumps(summary))
     else:
