@@ -158,12 +158,12 @@ class FleetFrames:
             return
         tlog = self.tlog
         packed = self.pack_rows(due, [v.heartbeat_rows(t_ns) for v in due], None if tlog is None else tlog.now_us())
+        if tlog is not None:  # logged before sent, as Channel.send_frames
+            tlog.write_records(packed.logged)
         _send([v.channel.link for v in due], packed.blob, packed.ends.tolist())
         count = len(_HEARTBEATS)
         for v in due:
             v.channel.stats.sent += count
-        if tlog is not None:
-            tlog.write_records(packed.logged)
 
     @staticmethod
     def pack_rows(vehicles: Sequence, rows: Sequence[list[tuple]], stamp: int | None = None) -> Packed:
@@ -194,10 +194,10 @@ class FleetFrames:
         tlog = self.tlog
         packed, counts = self.frames(lo, hi, None if tlog is None else tlog.now_us())
         blob, ends = packed.blob, packed.ends.tolist()
+        if tlog is not None:  # logged before sent, as Channel.send_frames
+            tlog.write_records(packed.logged)
         _send(self.links[lo:hi], blob, ends)
         start = 0
         for v, end, count in zip(self.vehicles[lo:hi], ends, counts):
             v.framed(blob[start:end], count, now)
             start = end
-        if tlog is not None:
-            tlog.write_records(packed.logged)

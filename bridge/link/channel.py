@@ -189,8 +189,7 @@ class Channel:
     def send(self, msg) -> bytes:
         """Encode ``msg`` (a pymavlink message object) and send it; returns the frame."""
         frame = self._frame(msg)
-        self.link.send(frame)
-        self._sent([frame])
+        self.send_frames([frame])
         return frame
 
     def send_args(self, cls, *args):
@@ -247,8 +246,11 @@ class Channel:
 
     def send_frames(self, frames: list[bytes]) -> None:
         """Send frames already encoded for this channel (:meth:`send_many`'s) as :meth:`send_many` sends
-        them: in one write (one datagram when they fit in one, else as few as fit)."""
+        them: in one write (one datagram when they fit in one, else as few as fit). They go to the tlog before
+        they go out: a frame its peer has had is in the log even if a signal stops the process mid-send."""
         link = self.link
+        if self.tlog is not None:
+            self.tlog.write_many(frames)
         if len(frames) == 1:
             link.send(frames[0])
         elif not getattr(link, "framed", False) or sum(map(len, frames)) <= MAX_DATAGRAM:
@@ -263,7 +265,7 @@ class Channel:
             finally:
                 if held:
                     link.release()
-        self._sent(frames)
+        self.stats.sent += len(frames)
 
     def _frame(self, msg) -> bytes:
         mav = self.mav
@@ -272,11 +274,6 @@ class Channel:
             frame = msg.pack(mav)
         mav.seq = (mav.seq + 1) % 256
         return frame
-
-    def _sent(self, frames) -> None:
-        self.stats.sent += len(frames)
-        if self.tlog is not None:
-            self.tlog.write_many(frames)
 
     def recv(self, timeout: float | None = 0.0, spin: float = 0.0, datagrams: int = MAX_DATAGRAMS) -> list:
         """Messages decoded from what arrives within ``timeout`` seconds (bad frames dropped, counted).
