@@ -98,3 +98,15 @@ def test_a_window_that_never_opened_fails_saying_so_and_its_fault_never_fired(tm
     assert not v["passed"] and v["detail"] == "the window never opened: late never happened", v
     assert json.loads((tmp_path / "late" / "summary.json").read_text())["events_not_reached"] == s["events_not_reached"]
     assert len(read_csv(tmp_path / "late" / "results.csv")) > 10
+
+
+def test_a_fault_the_autopilot_refuses_fails_its_expectations_saying_so(tmp_path):
+    """An injection the vehicle DENIES (failure injection not enabled): recorded with the event, and the
+    expectation its window opens fails naming the refusal (not on whatever the flight did then)."""
+    events = '{ time = "takeoff + 3", inject_failure = "gps", failure = "off", name = "gps_off" },'
+    p = _flight(tmp_path, events, '[[expect]]\nmode = "LAND"\nafter = "gps_off"\nwithin = 5.0\n', "refused.toml")
+    p.write_text(p.read_text().replace("failure_injection = true", "failure_injection = false"))
+    s = execute(sc.load(p), tmp_path / "r").summary
+    assert [e["result"] for e in s["events"]] == ["DENIED"]
+    v = s["expectations"][0]
+    assert not v["passed"] and v["detail"] == "the fault gps_off was not taken: the autopilot answered DENIED", v

@@ -66,12 +66,13 @@ class FlightLog:
     position, velocity = POSITION, VELOCITY
 
     def __init__(self, path: str | Path, planned=None, fleet: bool = False, mission: tuple = ((), 1.0),
-                 named: dict[str, float] | None = None):
+                 named: dict[str, float] | None = None, refused: dict[str, str] | None = None):
         self.path_file = Path(path)
         self.path = planned
         self.fleet = fleet  # a fleet's log: events per vehicle (system = N), no MESSAGE.field columns (mixed)
         self.mission = mission  # the mission's waypoints and acceptance radius (moments' waypoint N)
         self.named = named or {}  # the run's named events, when they fired (vehicle s): moments name them
+        self.refused = refused or {}  # those the autopilot did not take, and why
         if fleet:
             self.position = self.velocity = None
         self._series: dict[str, tuple[list[float], list]] | None = None
@@ -188,9 +189,26 @@ def log_of(scenario, folder: Path, events: list[dict] | None = None) -> FlightLo
             events = json.loads((Path(folder) / "summary.json").read_text()).get("events") or []
         except (OSError, ValueError, AttributeError):
             events = []
-    named = {e["name"]: e["time_s"] for e in events if isinstance(e, dict) and e.get("name") and "time_s" in e}
+    events = [e for e in events if isinstance(e, dict) and e.get("name") and "time_s" in e]
+    named = {e["name"]: e["time_s"] for e in events}
+    refused = {e["name"]: refusal(e) for e in events if refusal(e)}
     return FlightLog(Path(folder) / "mavlink.tlog", stack.planned_path() if stack is not None else None,
-                     mission=stack.mission() if stack is not None else ((), 1.0), named=named)
+                     mission=stack.mission() if stack is not None else ((), 1.0), named=named, refused=refused)
+
+
+def refusal(event: dict) -> str | None:
+    """Why the autopilot did not take a fired ``[stack]`` event (its log entry), or None if it did: a command
+    not ACCEPTED, a parameter it never confirmed (no PARAM_VALUE: it has no parameter of that name)."""
+    result = event.get("result")
+    kind = event.get("event", "").split(" ", 1)[0]
+    if kind == "link" or result == "cut":
+        return None
+    if result is None:
+        return ("no PARAM_VALUE came back: the autopilot has no such parameter" if kind == "param"
+                else "no COMMAND_ACK came back")
+    if result == "ACCEPTED" or result.startswith("PARAM_VALUE"):
+        return None
+    return f"the autopilot answered {result}"
 
 
 def run_sources(scenario, folder: Path) -> list[FlightLog]:

@@ -461,11 +461,12 @@ class Recording:
 
     def __init__(self, sources: Sequence[Source], vocabulary: Vocabulary = Vocabulary(), start_ns: int = 0,
                  stop_ns: int | None = None, named: Mapping[str, float] | None = None,
-                 mission: tuple[Sequence, float] = ((), 1.0)):
+                 mission: tuple[Sequence, float] = ((), 1.0), refused: Mapping[str, str] | None = None):
         self.sources, self.vocabulary = list(sources), vocabulary
         self.start_ns, self.stop_ns = start_ns, stop_ns
         self.named = dict(named or {})  # the named events' times (the run's [stack] events, when they fired)
         self.mission = mission  # the mission's waypoints and acceptance radius (waypoint N)
+        self.refused = dict(refused or {})  # named events the autopilot did not take: why
 
     def flight(self, altitudes: Sequence[float] = ()) -> FlightWatch:
         """The flight events this recording shows (cosim.verdicts.moments), found as the stack finds them:
@@ -618,7 +619,7 @@ def evaluate(expectations: Sequence[Expectation], rec: Recording) -> list[Verdic
     out = []
     for e in expectations:
         if e.moments():  # a window timed by the flight: on the clock once its events have happened
-            e, unopened = _resolved(e, flight)
+            e, unopened = _resolved(e, flight, rec.refused)
             if unopened is not None:
                 out.append(unopened)
                 continue
@@ -653,7 +654,9 @@ def recording(scenario, csv: str | Path, columns: Sequence[str] | None = None,
     fleet = tuple(tuple(tr[:2]) for tr in scenario.tracks) if getattr(scenario, "tracks", None) else None
     named = next((s.named for s in sources if getattr(s, "named", None)), None)
     mission = next((s.mission for s in sources if getattr(s, "mission", None)), ((), 1.0))
-    return Recording(srcs, Vocabulary(position, velocity, path, fleet), sim.start_ns, sim.stop_ns, named, mission)
+    refused = next((s.refused for s in sources if getattr(s, "refused", None)), None)
+    return Recording(srcs, Vocabulary(position, velocity, path, fleet), sim.start_ns, sim.stop_ns, named, mission,
+                     refused)
 
 
 def check_folder(scenario, folder: str | Path, sources: Sequence[Source] = ()) -> list[Verdict]:
@@ -664,15 +667,18 @@ def check_folder(scenario, folder: str | Path, sources: Sequence[Source] = ()) -
     return evaluate(scenario.expect, rec)
 
 
-def _resolved(e: Expectation, flight: FlightWatch) -> tuple[Expectation, Verdict | None]:
+def _resolved(e: Expectation, flight: FlightWatch, refused: Mapping[str, str] = {}) -> tuple[Expectation, Verdict | None]:
     """``e`` with its window on the clock, from the flight's events; or, when one never happened (the vehicle
-    never took off, waypoint 5 of 4, a fault that never fired), the failed verdict saying so: a window that
-    never opened passes nothing."""
+    never took off, waypoint 5 of 4, a fault that never fired) or the autopilot refused the fault that opens
+    it, the failed verdict saying so: a window that never opened passes nothing."""
     ends = []
     for m in e.window:
         if m is None:
             ends.append(None)
             continue
+        if m.anchor in refused:
+            return e, Verdict(e.key, e.name, e.kind, False, None, _bound(e), None,
+                              f"the fault {m.anchor} was not taken: {refused[m.anchor]}")
         t = flight.when(m)
         if t is None:
             return e, Verdict(e.key, e.name, e.kind, False, None, _bound(e), None,
