@@ -30,20 +30,42 @@ if _LINUX:
 _PR_SET_PDEATHSIG = 1
 
 
-def _dies_with(parent: int):  # pragma: no cover - runs in the child between fork and exec
+_STOPS = {signal.SIGINT, signal.SIGTERM}  # held off while a child is started (see _popen)
+
+
+def _dies_with(parent: int, mask):  # pragma: no cover - runs in the child between fork and exec
     def arm() -> None:
         _prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
         if os.getppid() != parent:  # the parent ended before the death signal was armed: end now
             os._exit(137)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # the child takes its signals as its parent did
 
     return arm
 
 
 def _popen(args, kwargs) -> subprocess.Popen:
+    """Popen with Ctrl-C and SIGTERM held off until it has returned: a stop that came during the fork would
+    otherwise be raised inside the interpreter's fork hooks, which swallow it (the stop lost), or leave a
+    child its caller never got. A stop held off arrives once the child is started, and takes it down."""
     kwargs = dict(kwargs, start_new_session=True)
+    main = threading.current_thread() is threading.main_thread()
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, _STOPS) if _LINUX and main else None
     if _LINUX:
-        kwargs["preexec_fn"] = _dies_with(os.getpid())
-    return subprocess.Popen(args, **kwargs)
+        kwargs["preexec_fn"] = _dies_with(os.getpid(), mask if mask is not None else
+                                          signal.pthread_sigmask(signal.SIG_BLOCK, set()))
+    try:
+        proc = subprocess.Popen(args, **kwargs)
+    except BaseException:
+        if mask is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        raise
+    if mask is not None:
+        try:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # a stop held off is taken here
+        except BaseException:
+            stop(proc, 5.0)
+            raise
+    return proc
 
 
 class _Launcher:

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from base.errors import FmulinkError, Interrupted
 from cosim.master import Master, RunResult
-from cosim.run import default_out_dir, execute as execute_run
+from cosim.run import RunOutcome, default_out_dir, execute as execute_run
 
 from bridge.link.channel import GCS_COMPONENT, GCS_SYSTEM, LOCKSTEP_SPIN, Channel, Tlog
 from bridge.link.faults import Faults, FaultyLink
@@ -141,11 +141,16 @@ def client(stack_spec, vehicle_spec: VehicleSpec, url: str, *, profile: str, tel
                   lockstep=not realtime, log=log)
     t_end = None if duration is None else time.monotonic() + duration
     try:
-        while stack.poll(0.02, spin=0.0 if realtime else LOCKSTEP_SPIN):
-            if (t_end is not None and time.monotonic() >= t_end) or (until is not None and stack.vehicle_time_s >= until):
-                break
-    except KeyboardInterrupt:
-        raise Interrupted(f"interrupted after {stack.frames} frames") from None
+        try:
+            while stack.poll(0.02, spin=0.0 if realtime else LOCKSTEP_SPIN):
+                if (t_end is not None and time.monotonic() >= t_end) or (until is not None and stack.vehicle_time_s >= until):
+                    break
+        except KeyboardInterrupt:
+            raise Interrupted(f"interrupted after {stack.frames} frames") from None
+    except FmulinkError as e:  # what the stack did up to then (its events) goes with the error: fmulink stack --json
+        e.outcome = RunOutcome({"status": "incomplete" if isinstance(e, Interrupted) else "error",
+                                "scenario": None, **stack.summary()}, None, None)
+        raise
     finally:
         chan.close()
     return stack

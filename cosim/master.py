@@ -280,6 +280,16 @@ class Master:
         single = len(self.plants) == 1
         return [v if single else f"{p}.{v}" for p, v in self.record_columns]
 
+    def units(self) -> dict[str, str]:
+        """The unit of each recorded column whose plant declares one (a driver's own signals have none here)."""
+        single = len(self.plants) == 1
+        out = {}
+        for p, c in self.record_columns:
+            u = None if (p, c) in self.signal_slots else self.plants[p].unit(c.partition("[")[0])
+            if u:
+                out[c if single else f"{p}.{c}"] = u
+        return out
+
     def run(self, observers: Sequence[Observer] = ()) -> RunResult:
         """Initialise every plant, step to the stop time, tell the observers. Raises on failure
         (after the observers were told ``finish(False)``)."""

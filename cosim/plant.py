@@ -297,6 +297,13 @@ class Plant:
             return [name]
         return [name + "".join(f"[{k + 1}]" for k in idx) for idx in np.ndindex(*shape)]
 
+    def unit(self, name: str) -> str | None:
+        """The unit the model description declares for variable ``name`` (its own, else its type's), or None."""
+        v = self.variables.get(name)
+        if v is None:
+            return None
+        return getattr(v, "unit", None) or getattr(getattr(v, "declaredType", None), "unit", None) or None
+
     def recordable(self) -> list[str]:
         """The variables ``fmpy.simulate_fmu`` records by default: the outputs (of the types it records,
         not String, Binary or Clock), else up to five continuous states, else the locals."""

@@ -283,6 +283,12 @@ def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | No
             master = build_master(scenario, plants, driver.driven(scenario, plants), driver.reads(scenario, plants),
                                   signals)
         summary["coupling"] = master.coupling()  # the step order and the connections still delayed
+        summary["units"] = master.units()  # each recorded column's declared unit: the verdicts' and plots' units
+        for key in scenario.drawn:  # and each drawn start value's (plants.P.start_values.V)
+            parts = key.split(".")
+            if len(parts) == 4 and parts[0] == "plants" and parts[2] == "start_values" and parts[1] in plants:
+                if u := plants[parts[1]].unit(parts[3]):
+                    summary["units"][key] = u
         if scenario.expect:  # before anything flies: every expectation can be evaluated on this run
             expect.recording(scenario, folder / "results.csv", master.columns,
                              recorded_sources(driver, scenario, folder)).check(scenario.expect, scenario.source)
@@ -358,7 +364,8 @@ def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | No
 def judge(scenario: Scenario, folder: Path, sources: Sequence, summary: dict) -> list[expect.Verdict]:
     """Evaluate the scenario's expectations on the run in ``folder``; the summary gets ``"expectations"``
     (one entry each) and ``"expectations_failed"``."""
-    verdicts = expect.evaluate(scenario.expect, expect.recording(scenario, folder / "results.csv", None, sources))
+    verdicts = expect.evaluate(scenario.expect, expect.recording(scenario, folder / "results.csv", None, sources,
+                                                                 summary.get("units")))
     summary["expectations"] = [v.as_dict() for v in verdicts]
     summary["expectations_failed"] = sum(not v.passed for v in verdicts)
     return verdicts

@@ -379,3 +379,54 @@ def test_a_fleets_events_are_per_vehicle(tmp_path):
         expect.parse([{"mode": "LAND", "system": 300}], "s.toml")
     with pytest.raises(ScenarioError, match=r"expect\[0\]\.system: not a key of a value expectation"):
         expect.parse([{"value": "x", "max": 1.0, "system": 2}], "s.toml")
+
+
+def _tlog(path: Path, modes: list[tuple[float, int]], until: float) -> Path:
+    """One ArduCopter's tlog in MAVLink 2 bytes: ATTITUDE (its clock) and HEARTBEAT every 0.5 s up to ``until``,
+    in the custom mode of ``modes`` (time, mode) last begun."""
+    import struct
+
+    from pymavlink.dialects.v20 import ardupilotmega as m
+
+    mav = m.MAVLink(None, srcSystem=1, srcComponent=1)
+    armed = m.MAV_MODE_FLAG_SAFETY_ARMED | m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    with path.open("wb") as f:
+        for k in range(int(until / 0.5) + 1):
+            t = k * 0.5
+            mode = [mo for t0, mo in modes if t0 <= t][-1]
+            for msg in (mav.attitude_encode(int(t * 1000), 0, 0, 0, 0, 0, 0),
+                        mav.heartbeat_encode(m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_ARDUPILOTMEGA, armed, mode, 4)):
+                f.write(struct.pack(">Q", 1_700_000_000_000_000 + int(t * 1e6)) + msg.pack(mav))
+    return path
+
+
+def test_an_expectation_reads_the_source_it_names(tmp_path):
+    """A firmware flight's stack log goes quiet when the fault cuts its link (GUIDED to 3 s); the observer's
+    log hears the failsafe's LAND at 6 s, and the firmware's own lines say why: `source` picks the recording,
+    the default being the stack's log; a source the run lacks is refused before anything flies."""
+    from bridge.link.flight_log import FirmwareLines, FlightLog
+
+    stack = FlightLog(_tlog(tmp_path / "mavlink.tlog", [(0.0, 4)], 3.0))
+    observer = FlightLog(_tlog(tmp_path / "observer.tlog", [(0.0, 4), (6.0, 9)], 10.0), name="observer")
+    (tmp_path / "firmware.lines").write_text("0.000\tArduCopter V4.7\n6.100\tEKF Failsafe: changed to LAND Mode\n")
+    lines = FirmwareLines(tmp_path / "firmware.lines")
+    (tmp_path / "results.csv").write_text('"time","x"\n0.0,0.0\n10.0,0.0\n')
+    csv = expect.CsvColumns(tmp_path / "results.csv")
+    entries = [{"mode": "LAND"}, {"mode": "LAND", "source": "observer", "after": 5.0, "within": 2.0},
+               {"mode": "LAND", "source": "stack"}, {"statustext": "EKF Failsafe", "source": "firmware"},
+               {"statustext": "EKF Failsafe", "source": "observer"}, {"value": "x", "max": 1.0, "source": "results"},
+               {"value": "ATTITUDE.roll", "max": 0.1, "source": "observer"}]
+    rec = expect.Recording([csv, stack, observer, lines])
+    parsed = expect.parse(entries, "s.toml")
+    rec.check(parsed, "s.toml")
+    verdicts = expect.evaluate(parsed, rec)
+    assert [v.passed for v in verdicts] == [False, True, False, True, False, True, True]
+    assert verdicts[1].time_s == pytest.approx(6.0) and verdicts[3].time_s == pytest.approx(6.1)
+    with pytest.raises(ScenarioError, match=r"s\.toml: expect\[0\]\.source: this run records no observer log"):
+        expect.Recording([csv, stack]).check(expect.parse([{"mode": "LAND", "source": "observer"}], "s.toml"),
+                                             "s.toml")
+    with pytest.raises(ScenarioError, match=r"expect\[0\]\.source: the firmware recording has no mode events"):
+        rec.check(expect.parse([{"mode": "LAND", "source": "firmware"}], "s.toml"), "s.toml")
+    with pytest.raises(ScenarioError, match=r"expect\[0\]\.source: expected one of results, stack, observer, "
+                                            r"firmware, got 'tlog'"):
+        expect.parse([{"mode": "LAND", "source": "tlog"}], "s.toml")

@@ -197,6 +197,30 @@ def test_one_command_flies_the_firmware_and_stops_everything(tmp_path, autopilot
     assert np.max(-r["z"]) > 4.0 and -r["z"][-1] < 0.1  # flew at about 5 m and landed
 
 
+@pytest.mark.parametrize("autopilot", [pytest.param("ardupilot", marks=needs_arducopter),
+                                       pytest.param("px4", marks=needs_px4)])
+def test_the_shipped_failsafe_tests_pass_on_the_firmware(tmp_path, autopilot):
+    """`fmulink test` of two of the shipped firmware flight tests, on 2 workers: GPS loss and the loss of the
+    stack's link, each fault fired at its moment (the first corner), each failsafe that the firmware's
+    parameters promise asserted; the link loss's heard by the observer, whose link no fault cuts, while
+    the stack's own log went quiet."""
+    base, cut = ("arducopter", "gcs_link_loss") if autopilot == "ardupilot" else ("px4", "offboard_loss")
+    out = _run_flight(tmp_path, f"flight_tests/{base}/{cut}", "test", "--workers", "2", "--out", str(tmp_path / "s"),
+                      f"flight_tests/{base}/gps_loss")
+    assert out["exit"] == 0 and out["totals"] == {"passed": 2, "failed": 0, "error": 0, "skipped": 0}, out
+    suite = json.loads((tmp_path / "s" / "suite.json").read_text())
+    link = next(t for t in suite["tests"] if t["name"].endswith(cut))["flights"][0]
+    s = json.loads((Path(link["folder"]) / "summary.json").read_text())
+    assert s["events"][0]["name"] == "cut" and "waypoint 1" in s["flight_events"]
+    assert s["events"][0]["time_s"] == pytest.approx(s["flight_events"]["waypoint 1"]["vehicle_s"], abs=0.5)
+    from bridge.link.flight_log import FlightLog
+
+    failsafe = next(e for e in s["expectations"] if e["kind"] == "mode")
+    heard = FlightLog(Path(link["folder"]) / "mavlink.tlog").events("mode")  # the stack's: cut off
+    assert failsafe["passed"] and failsafe["measured"] not in {m for t, m in heard if t > s["events"][0]["time_s"]}
+    assert (tmp_path / "s" / "report.html").is_file()
+
+
 @needs_arducopter
 def test_a_firmware_campaign_on_two_workers(tmp_path):
     """Two seeds of ArduCopter's square on two Dask workers: each run on its own instance and ports, in

@@ -245,18 +245,19 @@ def _started(tmp_path: Path, args: list[str], n: int = 1):
     return proc
 
 
-@pytest.mark.parametrize("command", ["run", "campaign"])
+@pytest.mark.parametrize("command", ["run", "campaign", "test"])
 def test_kill_9_of_a_flight_leaves_no_firmware_no_worker_and_no_port(tmp_path, command):
-    """``kill -9`` of ``fmulink run`` and of ``fmulink campaign --workers 2`` while their firmware (a stand-in
-    that ignores SIGTERM) runs: the kernel ends every process they started (firmware, stack, Dask workers),
-    and the instances' ports are free again."""
+    """``kill -9`` of ``fmulink run``, of ``fmulink campaign --workers 2`` and of ``fmulink test --workers 2``
+    while their firmware (a stand-in that ignores SIGTERM) runs: the kernel ends every process they started
+    (firmware, stack, observer, Dask workers), and the instances' ports are free again."""
     import signal
 
     fake = _script(tmp_path, STUBBORN)
     flight = _flight(tmp_path, str(fake), 'defaults = ["copter.parm"]\nready_timeout = 100.0')
-    args = ["run", str(flight), "--out", str(tmp_path / "run")] if command == "run" else \
-        ["campaign", str(flight), "--seeds", "4", "--workers", "2", "--out", str(tmp_path / "c")]
-    proc = _started(tmp_path, args)
+    args = {"run": ["run", str(flight), "--out", str(tmp_path / "run")],
+            "campaign": ["campaign", str(flight), "--seeds", "4", "--workers", "2", "--out", str(tmp_path / "c")],
+            "test": ["test", str(flight), "--seeds", "4", "--workers", "2", "--out", str(tmp_path / "t")]}[command]
+    proc = _started(tmp_path, args, n=1 if command == "run" else 2)
     below = _descendants(proc.pid)
     os.kill(proc.pid, signal.SIGKILL)
     proc.communicate(timeout=30)
@@ -266,15 +267,15 @@ def test_kill_9_of_a_flight_leaves_no_firmware_no_worker_and_no_port(tmp_path, c
         claim_instance("ardupilot", n).release()  # every instance free again (its lock and its ports)
 
 
-@pytest.mark.parametrize("workers", [None, 2])
-def test_sigterm_of_a_campaign_stops_its_flights_and_reports_what_finished(tmp_path, workers):
-    """SIGTERM (as Ctrl-C) of a campaign while its flights run: they are stopped, nothing is left behind,
-    the report of what finished is written marked incomplete, and the campaign exits 130 saying so."""
+@pytest.mark.parametrize("command, workers", [("campaign", None), ("campaign", 2), ("test", 2)])
+def test_sigterm_of_a_campaign_or_suite_stops_its_flights_and_reports_what_finished(tmp_path, command, workers):
+    """SIGTERM (as Ctrl-C) of a campaign or a suite while its flights run: they are stopped, nothing is left
+    behind, the report of what finished is written marked incomplete, and the command exits 130 saying so."""
     import signal
 
     fake = _script(tmp_path, STUBBORN)
     flight = _flight(tmp_path, str(fake), 'defaults = ["copter.parm"]\nready_timeout = 100.0')
-    proc = _started(tmp_path, ["campaign", str(flight), "--seeds", "6", "--out", str(tmp_path / "c"), "--json",
+    proc = _started(tmp_path, [command, str(flight), "--seeds", "6", "--out", str(tmp_path / "c"), "--json",
                                *(["--workers", str(workers)] if workers else [])], n=workers or 1)
     below = _descendants(proc.pid)
     proc.send_signal(signal.SIGTERM)
@@ -282,8 +283,69 @@ def test_sigterm_of_a_campaign_stops_its_flights_and_reports_what_finished(tmp_p
     assert proc.returncode == 130 and "Traceback" not in err, err
     lines = [line for line in err.splitlines() if line.startswith("fmulink: ")]
     assert len(lines) == 1 and lines[0].startswith("fmulink: interrupted after "), err
-    report = json.loads((tmp_path / "c" / "report.json").read_text())
-    assert report["complete"] is False and len(report["not_run"]) + len(report["runs"]) == 6
+    report = json.loads((tmp_path / "c" / ("report.json" if command == "campaign" else "suite.json")).read_text())
+    flown = report["runs"] if command == "campaign" else [f for t in report["tests"] for f in t["flights"]]
+    assert report["complete"] is False and len(report["not_run"]) + len(flown) == 6
     assert json.loads(out.strip().splitlines()[-1])["status"] == "incomplete"
     firmware = [int(p) for p in (tmp_path / "pids").read_text().split()]
     assert not _gone(firmware + sorted(below)), (firmware, sorted(below))
+
+
+def test_the_observer_records_the_autopilot_and_stamps_its_output_lines(tmp_path):
+    """The flight's observer (bridge.firmware.observer) on a TCP port of a stand-in autopilot speaking real
+    MAVLink 2 bytes (pymavlink's codec): it asks for SYSTEM_TIME on its own link, not as a ground station
+    (its heartbeat: system 250, MAV_TYPE_GENERIC); it records what the autopilot says in its tlog, which
+    expectations read as the observer's log; it stamps the firmware's new output lines with the vehicle
+    time heard; and it ends when the autopilot closes the link."""
+    import socket
+    import threading
+
+    from pymavlink.dialects.v20 import ardupilotmega as m
+
+    from bridge.firmware.observer import Observer
+    from bridge.link.flight_log import FirmwareLines, FlightLog
+
+    server = socket.create_server(("127.0.0.1", 0))
+    port = server.getsockname()[1]
+    log = tmp_path / "firmware.log"
+    log.write_text("booting\n")
+    heard: list = []
+
+    def autopilot():
+        conn, _ = server.accept()
+        mav, rx = m.MAVLink(None, 1, 1), m.MAVLink(None, 255, 0)
+        conn.settimeout(2.0)
+        try:
+            end = time.monotonic() + 3.0
+            while time.monotonic() < end and not any(h.get_type() == "COMMAND_LONG" for h in heard):
+                heard.extend(rx.parse_buffer(conn.recv(4096)) or [])  # its heartbeat, then its request
+            for k in range(20):  # 2 s of the vehicle's clock, 0.1 s apart
+                t_ms = 10_000 + 100 * k
+                mode = 9 if k >= 10 else 4  # GUIDED, then LAND
+                if k == 10:
+                    with log.open("a") as f:
+                        f.write("EKF Failsafe: changed to LAND Mode\n")
+                    conn.sendall(mav.statustext_encode(m.MAV_SEVERITY_CRITICAL, b"EKF Failsafe").pack(mav))
+                conn.sendall(mav.system_time_encode(0, t_ms).pack(mav) + mav.heartbeat_encode(
+                    m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                    m.MAV_MODE_FLAG_SAFETY_ARMED | m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode, 4).pack(mav))
+                time.sleep(0.1)  # the observer reads the log between two frames
+        finally:
+            conn.close()
+
+    t = threading.Thread(target=autopilot, daemon=True)
+    t.start()
+    obs = Observer(f"tcpout://127.0.0.1:{port}", tmp_path / "observer.tlog", 1, log, tmp_path / "firmware.lines", 5.0)
+    obs.run()  # until the stand-in closes its end
+    t.join(5.0)
+    server.close()
+    asked = [h for h in heard if h.get_type() == "COMMAND_LONG"]
+    beat = next(h for h in heard if h.get_type() == "HEARTBEAT")
+    assert asked and asked[0].command == m.MAV_CMD_SET_MESSAGE_INTERVAL and asked[0].param1 == 2  # SYSTEM_TIME
+    assert beat.get_srcSystem() == 250 and beat.type == m.MAV_TYPE_GENERIC and beat.autopilot == m.MAV_AUTOPILOT_INVALID
+    flight = FlightLog(tmp_path / "observer.tlog", name="observer", stamp="next")
+    assert [v for _, v in flight.events("mode")] == ["GUIDED", "LAND"]
+    assert flight.events("mode")[1][0] == pytest.approx(11.1)  # on the vehicle's clock: the SYSTEM_TIME after it
+    lines = FirmwareLines(tmp_path / "firmware.lines").events("statustext")
+    assert [text for _, text in lines] == ["booting", "EKF Failsafe: changed to LAND Mode"]
+    assert 10.9 <= lines[1][0] <= 11.2  # stamped with the vehicle time heard when it came

@@ -39,13 +39,13 @@ from cosim.master import Master, RunResult
 from cosim.scenario import toml_text
 
 from bridge.firmware.autopilot import Autopilot, claim_instance
-from bridge.firmware.spec import READY_TEXT, FirmwareSpec
+from bridge.firmware.spec import READY_TEXT, FirmwareSpec, system_id
 from bridge.fleet.separation import fleet_summary
-from bridge.link.flight_log import log_of
+from bridge.link.flight_log import FIRMWARE_LINES, OBSERVER_TLOG, firmware_sources
 from bridge.physics.ardupilot import ArduPilotDriver, JsonFleetDriver
 from bridge.physics.px4 import Px4Driver, Px4FleetDriver
 
-STACK_LOG, STACK_SCENARIO = "stack.log", "stack.toml"
+STACK_LOG, STACK_SCENARIO, OBSERVER_LOG = "stack.log", "stack.toml", "observer.log"
 POLL = 0.1  # s between the watcher's looks at the processes
 
 
@@ -66,6 +66,7 @@ class FirmwareFlight:
         self.instances: list = []
         self.autopilots: list[Autopilot] = []
         self.stack = None
+        self.observer = None  # the observer's process (bridge.firmware.observer)
         self.physics = None
         self.ending: str | None = None  # why the watcher ended the flight
         self.failure: FmulinkError | None = None
@@ -117,6 +118,8 @@ class FirmwareFlight:
             self.autopilots.append(Autopilot(spec, binary, inst, self.folder, name))
             self.log(f"starting {spec.autopilot} instance {inst.number}{' (' + name + ')' if name else ''}: {binary}")
             self.autopilots[-1].start()
+        if self.fleet is None:
+            self._start_observer()
         for server, autopilot in zip(servers, self.autopilots):  # each server asks after its own autopilot
             server.peer_ended = lambda a=autopilot: self._peer_ended(a)
         if spec.autopilot == "ardupilot":  # each steps only once a client is on its SERIAL0
@@ -140,9 +143,10 @@ class FirmwareFlight:
         return self.physics.reads(scenario, plants)
 
     def sources(self, scenario, folder: Path) -> list:
-        """The stack's tlog (the autopilot's messages on its own clock), for expectations (a fleet's: its
-        events per vehicle, bridge.link.flight_log)."""
-        return [log_of(scenario, folder, self.events)]
+        """The stack's tlog (the autopilot's messages on its own clock), the observer's and the firmware's
+        stamped output lines, for expectations (a fleet's: the stack's, its events per vehicle,
+        bridge.link.flight_log)."""
+        return firmware_sources(scenario, folder, self.events)
 
     def run(self, master: Master, observers, folder: Path, summary: dict) -> RunResult:
         each = [{"autopilot": self.spec.autopilot, "instance": i.number, "physics_port": i.ports.physics,
@@ -223,6 +227,21 @@ class FirmwareFlight:
             self.stack = owned.start(cmd, cwd=self.folder, env=env, stdout=out, stderr=subprocess.STDOUT,
                                      stdin=subprocess.DEVNULL)
 
+    def _start_observer(self) -> None:
+        """The observer (bridge.firmware.observer) on the instance's second port: observer.tlog and the
+        firmware's output lines stamped with the vehicle's time (firmware.lines)."""
+        a = self.autopilot
+        cmd = [sys.executable, "-m", "bridge.firmware.observer", "--link",
+               self.instance.ports.observer_url(self.spec.autopilot), "--tlog", str(self.folder / OBSERVER_TLOG),
+               "--system", str(system_id(self.spec.autopilot, self.instance.number)), "--firmware-log",
+               str(a.log_path), "--lines", str(self.folder / FIRMWARE_LINES),
+               "--connect-timeout", str(self.spec.ready_timeout)]
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (_source_root(), os.environ.get("PYTHONPATH"))
+                                                          if p))
+        with (self.folder / OBSERVER_LOG).open("wb") as out:
+            self.observer = owned.start(cmd, cwd=self.folder, env=env, stdout=out, stderr=subprocess.STDOUT,
+                                        stdin=subprocess.DEVNULL)
+
     def _await(self, autopilot: Autopilot, ready, what: str) -> None:
         limit = time.monotonic() + self.spec.ready_timeout
         while not ready():
@@ -274,6 +293,8 @@ class FirmwareFlight:
             owned.stop(self.stack, 10.0)
         for a in self.autopilots:
             a.stop()
+        if self.observer is not None:  # after the autopilot: it hears the end
+            owned.stop(self.observer, 5.0)
 
     def _stack_log_tail(self, lines: int = 3) -> list[str]:
         try:

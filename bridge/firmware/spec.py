@@ -56,11 +56,16 @@ class Ports:
     physics: int  # where fmulink's physics listens (ArduPilot UDP, PX4 TCP)
     mavlink: int  # where the stack talks to the autopilot (ArduPilot TCP SERIAL0, PX4 UDP offboard)
     bound: tuple[tuple[str, int], ...]  # every (udp|tcp, port) the instance binds, checked free before use
+    observer: int  # the flight's observer's port (ArduPilot TCP SERIAL1, PX4 UDP GCS link): no fault cuts it
 
     def stack_url(self, autopilot: str) -> str:
         """The ``fmulink stack --link`` URL of this instance."""
         return (f"tcpout://127.0.0.1:{self.mavlink}" if autopilot == "ardupilot"
                 else f"udpin://127.0.0.1:{self.mavlink}")
+
+    def observer_url(self, autopilot: str) -> str:
+        """The observer's link (bridge.firmware.observer): a client of SERIAL1, or PX4's GCS link's partner."""
+        return f"{'tcpout' if autopilot == 'ardupilot' else 'udpout'}://127.0.0.1:{self.observer}"
 
 
 def ports(autopilot: str, instance: int) -> Ports:
@@ -69,10 +74,10 @@ def ports(autopilot: str, instance: int) -> Ports:
     if autopilot == "ardupilot":  # SERIAL0..2 on TCP 5760/5762/5763, RC in on UDP 5501, JSON on 9002, IRLock 9005
         bound = (("tcp", 5760 + 10 * n), ("tcp", 5762 + 10 * n), ("tcp", 5763 + 10 * n), ("udp", 5501 + 10 * n),
                  ("udp", 9002 + 10 * n), ("udp", 9003 + 10 * n), ("udp", 9005 + 10 * n))
-        return Ports(9002 + 10 * n, 5760 + 10 * n, bound)
+        return Ports(9002 + 10 * n, 5760 + 10 * n, bound, 5762 + 10 * n)
     # simulator TCP 4560, offboard 14540 / onboard 14580 / GCS 18570 (local ports of its MAVLink instances)
     bound = (("tcp", 4560 + n), ("udp", 14540 + n), ("udp", 14580 + n), ("udp", 18570 + n))
-    return Ports(4560 + n, 14540 + n, bound)
+    return Ports(4560 + n, 14540 + n, bound, 18570 + n)
 
 
 def vehicle_of(spec: "FirmwareSpec", instance: int) -> VehicleSpec:

@@ -66,7 +66,11 @@ class FlightLog:
     position, velocity = POSITION, VELOCITY
 
     def __init__(self, path: str | Path, planned=None, fleet: bool = False, mission: tuple = ((), 1.0),
-                 named: dict[str, float] | None = None, refused: dict[str, str] | None = None):
+                 named: dict[str, float] | None = None, refused: dict[str, str] | None = None, name: str = "stack",
+                 stamp: str = "previous"):
+        self.name = name  # what an expectation's ``source`` calls it: stack (mavlink.tlog), observer
+        self.stamp = stamp  # a message without a time of its own: the vehicle time heard before it (previous) or
+        # after it (next: a sparse clock, the observer's SYSTEM_TIME, would time it early by up to its interval)
         self.path_file = Path(path)
         self.path = planned
         self.fleet = fleet  # a fleet's log: events per vehicle (system = N), no MESSAGE.field columns (mixed)
@@ -84,6 +88,12 @@ class FlightLog:
         if self.fleet or not dot or msg not in _CLASSES or field_problem(name):
             return None
         return msg
+
+    def unit(self, name: str) -> str | None:
+        """A ``MESSAGE.field``'s unit, as the MAVLink dialect declares it (m, m/s, rad, ...)."""
+        msg, _, fld = name.partition(".")
+        cls = _CLASSES.get(msg)
+        return (getattr(cls, "fieldunits_by_name", None) or {}).get(fld) if cls is not None else None
 
     def missing(self, name: str) -> str | None:
         """Why ``name`` is no column of this log (a MESSAGE.field the dialect lacks), or None."""
@@ -139,17 +149,9 @@ class FlightLog:
         now: dict[int, float] = {}  # per system id: its clock, mode, armed state
         mode: dict[int, str] = {}
         armed: dict[int, bool] = {}
+        waiting: dict[int, list] = {}  # stamp "next": a system's messages not timed yet
         try:
-            while (m := log.recv_match()) is not None:
-                kind = m.get_type()
-                sysid = m.get_srcSystem()
-                if kind == "BAD_DATA" or sysid == GROUND_SYSTEM:
-                    continue
-                if hasattr(m, "time_boot_ms"):
-                    now[sysid] = m.time_boot_ms / 1e3
-                elif 0 < getattr(m, "time_usec", 0) < BOOT_USEC_BELOW:
-                    now[sysid] = m.time_usec / 1e6
-                t = now.get(sysid, 0.0)
+            for t, m, kind, sysid in self._timed(log, now, waiting):
                 s = series.setdefault(kind, ([], []))
                 s[0].append(t)
                 s[1].append(m)
@@ -176,13 +178,83 @@ class FlightLog:
             log.close()
         self._series, self._events, self._systems = series, events, set(mode) | set(armed) | set(now)
 
+    def _timed(self, log, now: dict, waiting: dict):
+        """(vehicle time, message, kind, system) in log order, each timed by its own field, or by the system's
+        time heard before it (stamp previous) or after it (stamp next); the ground's frames left out."""
+        while (m := log.recv_match()) is not None:
+            kind = m.get_type()
+            sysid = m.get_srcSystem()
+            if kind == "BAD_DATA" or sysid == GROUND_SYSTEM:
+                continue
+            timed = True
+            if hasattr(m, "time_boot_ms"):
+                now[sysid] = m.time_boot_ms / 1e3
+            elif 0 < getattr(m, "time_usec", 0) < BOOT_USEC_BELOW:
+                now[sysid] = m.time_usec / 1e6
+            else:
+                timed = False
+            if self.stamp == "next" and not timed:
+                waiting.setdefault(sysid, []).append((m, kind))
+                continue
+            t = now.get(sysid, 0.0)
+            for w, wkind in waiting.pop(sysid, ()):
+                yield t, w, wkind, sysid
+            yield t, m, kind, sysid
+        for sysid, left in waiting.items():  # after the last clock: its time
+            for w, wkind in left:
+                yield now.get(sysid, 0.0), w, wkind, sysid
 
-def log_of(scenario, folder: Path, events: list[dict] | None = None) -> FlightLog:
-    """The run folder's MAVLink log (``mavlink.tlog``) as a recording, with the ``[stack]``'s planned path and
-    mission, and the times its named events fired (``events``: the stack's event log; default: the folder's
-    summary.json ``"events"``); a fleet's log (every vehicle in it) offers events per vehicle and no columns."""
+
+class FirmwareLines:
+    """The firmware's own output (``firmware.lines``: each line after the vehicle time the flight's observer read
+    it at, bridge.firmware.observer) as a source of ``statustext`` events: ``source = "firmware"``."""
+
+    name = "firmware"
+    event_kinds = ("statustext",)
+    position = velocity = None
+
+    def __init__(self, path: str | Path):
+        self.path_file = Path(path)
+        self._lines: list[tuple[float, str]] | None = None
+
+    def group(self, name: str) -> str | None:
+        return None
+
+    def unit(self, name: str) -> str | None:
+        return None
+
+    def read(self, group: str, names: Sequence[str]):
+        raise RecordingError(f"{self.path_file}: the firmware's lines have no columns")
+
+    def events(self, kind: str, system: int | None = None):
+        if kind != "statustext":
+            return None
+        if self._lines is None:
+            try:
+                text = self.path_file.read_text(errors="replace")
+            except OSError as e:
+                raise RecordingError(f"{self.path_file}: cannot read the firmware's lines: {e.strerror}") from None
+            self._lines = []
+            for line in text.splitlines():
+                t, tab, rest = line.partition("\t")
+                try:
+                    self._lines.append((float(t), rest))
+                except ValueError:
+                    continue
+        return list(self._lines)
+
+    def problem(self, kind: str, value) -> str | None:
+        return None
+
+
+def log_of(scenario, folder: Path, events: list[dict] | None = None, file: str = "mavlink.tlog",
+           name: str = "stack") -> FlightLog:
+    """The run folder's MAVLink log ``file`` (the stack's ``mavlink.tlog``; the observer's, ``name`` observer) as a
+    recording, with the ``[stack]``'s planned path and mission, and the times its named events fired
+    (``events``: the stack's event log; default: the folder's summary.json ``"events"``); a fleet's log (every
+    vehicle in it) offers events per vehicle and no columns."""
     if scenario.section("fleet") is not None:
-        return FlightLog(Path(folder) / "mavlink.tlog", None, fleet=True)
+        return FlightLog(Path(folder) / file, None, fleet=True, name=name)
     stack = scenario.section("stack")
     if events is None:
         try:
@@ -192,8 +264,23 @@ def log_of(scenario, folder: Path, events: list[dict] | None = None) -> FlightLo
     events = [e for e in events if isinstance(e, dict) and e.get("name") and "time_s" in e]
     named = {e["name"]: e["time_s"] for e in events}
     refused = {e["name"]: refusal(e) for e in events if refusal(e)}
-    return FlightLog(Path(folder) / "mavlink.tlog", stack.planned_path() if stack is not None else None,
-                     mission=stack.mission() if stack is not None else ((), 1.0), named=named, refused=refused)
+    return FlightLog(Path(folder) / file, stack.planned_path() if stack is not None else None,
+                     mission=stack.mission() if stack is not None else ((), 1.0), named=named, refused=refused,
+                     name=name)
+
+
+OBSERVER_TLOG, FIRMWARE_LINES = "observer.tlog", "firmware.lines"  # bridge.firmware.observer writes them
+
+
+def firmware_sources(scenario, folder: Path, events: list[dict] | None = None) -> list:
+    """A firmware flight's sources beside results.csv: the stack's log, then (one vehicle) the observer's log
+    and the firmware's stamped lines."""
+    out: list = [log_of(scenario, folder, events)]
+    if scenario.section("fleet") is None:
+        observer = log_of(scenario, folder, events, OBSERVER_TLOG, "observer")
+        observer.stamp = "next"  # its clock is a SYSTEM_TIME stream (bridge.firmware.observer)
+        out += [observer, FirmwareLines(Path(folder) / FIRMWARE_LINES)]
+    return out
 
 
 def refusal(event: dict) -> str | None:
@@ -214,5 +301,7 @@ def refusal(event: dict) -> str | None:
 def run_sources(scenario, folder: Path) -> list[FlightLog]:
     """What a finished run folder recorded beside results.csv for expectations: its MAVLink log, if it
     has one."""
+    if scenario.section("firmware") is not None:
+        return [s for s in firmware_sources(scenario, folder) if s.path_file.is_file()]
     log = log_of(scenario, folder)
     return [log] if log.path_file.is_file() else []

@@ -172,6 +172,7 @@ class Stack:
         self._event_ack: dict[int, dict] = {}  # command -> its event_log entry awaiting a COMMAND_ACK
         self._event_param: dict[str, dict] = {}  # parameter -> its entry awaiting a PARAM_VALUE
         self._link_until: float | None = None  # the link to the vehicle is down until this vehicle time
+        self._cut_clock_s = 0.0  # the vehicle time of the frames a cut dropped (when the cut ends)
         self._heard_wall: float | None = None  # wall clock of the vehicle's latest message (None: not heard yet)
         self._others: dict[int, float] = {}  # discovering: the other autopilots heard on the link, since when
 
@@ -415,9 +416,14 @@ class Stack:
             boot = getattr(m, "time_boot_ms", None)
             if boot is not None:
                 self._boot_s = boot / 1000.0
+        if self._link_until is not None:  # a cut's end is timed by the clock of the frames it drops (the fault's
+            heard = getattr(m, "time_boot_ms", None)  # own clock, not the stack's, which hears nothing meanwhile)
+            if heard is not None:
+                self._cut_clock_s = max(self._cut_clock_s, heard / 1000.0)
         if self.flight is not None:
             self._watch_flight(m, kind)
         if self._link_down() and not (self.lockstep and kind in _FRAME_MESSAGES):
+            self._progress = None  # (the progress watch starts again once the link is back)
             return  # the link is cut: heard only what clocks a lockstep step
         if kind == "COMMAND_ACK" and m.command in self._event_ack:
             self._event_answer(self._event_ack.pop(m.command), m.result)
@@ -623,6 +629,7 @@ class Stack:
         if self._next_event < len(self._clocked):
             self._run_events(t)
         if self._link_down():  # lockstep: the frame still needs an answer to step; it carries nothing
+            self._progress = None  # (the progress watch starts again once the link is back)
             if self.lockstep:
                 self._keepalive(stamp)
             return
@@ -677,7 +684,7 @@ class Stack:
         if self._link_until is None:
             return False
         until = self._link_until.offset if self._link_until.anchor is None else self.flight.when(self._link_until)
-        return until is None or self._vehicle_s < until  # (a moment not reached yet: still down)
+        return until is None or max(self._vehicle_s, self._cut_clock_s) < until  # (a moment not reached yet: down)
 
     def _run_events(self, t: float) -> None:
         """The events timed by the vehicle's clock whose time has come (they are sorted by it)."""
@@ -724,6 +731,17 @@ class Stack:
         else:
             self._event_param[ev.name] = entry
             self.channel.send(self._param_set(ev.name, ev.value))
+
+    def summary(self) -> dict:
+        """What ``fmulink stack --json`` says of this stack, however it ended: its frames, phase, link counters,
+        the faults its link took, and its events as they fired (and those whose moment never came)."""
+        out = {"frames": self.frames, "phase": self.phase, "vehicle_ended": self.done,
+               "link": self.channel.stats.as_dict()}
+        if hasattr(self.channel.link, "counts"):
+            out["faults"] = dict(self.channel.link.counts)
+        if self.event_log or self.events_not_reached():
+            out["events"], out["events_not_reached"] = self.event_log, self.events_not_reached()
+        return out
 
     def events_not_reached(self) -> list[dict]:
         """The events whose moment never came (their flight event did not happen): each with its moment."""

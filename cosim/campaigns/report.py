@@ -7,7 +7,9 @@ simulated time and the wall-clock time of the run. Written into the campaign fol
 - ``report.json``: ``runs`` (seed, status, drawn values, failed expectations, metrics, folder),
   ``metrics`` (per metric: runs, mean, p50, p95, min, max and the seeds at min and max),
   ``worst`` (the failed seeds, most failures first, each with its ``command``);
-- ``report.png``: per metric its histogram and its empirical CDF.
+- ``report.png``: every flight's path on one map and each metric against each drawn value, with its
+  bounds and units (:mod:`cosim.campaigns.figures`);
+- ``report.html``: all of it on one self-contained page (:mod:`cosim.campaigns.page`).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import numpy as np
 
 from base.errors import RecordingError
 
+from cosim.campaigns import figures, page
 from cosim.verdicts.expect import failure_message, write_junit
 
 TIMES = ("sim_time_s", "wall_s")  # the metrics every run has beside its expectations
@@ -59,6 +62,8 @@ def build(runs: Sequence[Mapping], rerun: Callable[[int], str]) -> dict:
             row["error"] = r.get("error")
         failed = [e["name"] for e in s.get("expectations") or () if not e["passed"]]
         row["expectations_failed"] = failed
+        row["expectations"] = list(s.get("expectations") or ())
+        row["command"] = rerun(r["seed"])
         row["metrics"] = m = metrics_of(s) if s else {}
         for k, v in m.items():
             per_metric.setdefault(k, ([], []))
@@ -66,16 +71,30 @@ def build(runs: Sequence[Mapping], rerun: Callable[[int], str]) -> dict:
             per_metric[k][1].append(r["seed"])
         table.append(row)
     metrics = {k: distribution(v, seeds) for k, (v, seeds) in per_metric.items()}
+    units: dict[str, str] = {}
+    for r in runs:  # each metric's bounds and unit, from its expectation; each drawn value's unit
+        s = r.get("summary") or {}
+        units.update({k: u for k, u in (s.get("units") or {}).items() if k in (s.get("drawn") or {})})
+        for e in s.get("expectations") or ():
+            m = metrics.get(e["name"])
+            if m is not None and "unit" not in m and e.get("kind") in ("value", "landed", "crash"):
+                m.update(min_bound=e.get("min"), max_bound=e.get("max"), unit=e.get("unit"))
+    for k in TIMES:
+        if k in metrics:
+            metrics[k]["unit"] = "s"
     bad = [row for row in table if row["status"] != "ok" or row["expectations_failed"]]
     bad.sort(key=lambda row: (row["status"] == "ok", -len(row["expectations_failed"]), row["seed"]))
     worst = [{"seed": row["seed"], "status": row["status"], "expectations_failed": row["expectations_failed"],
               **({"error": row["error"]} if row.get("error") else {}), "command": rerun(row["seed"])}
              for row in bad[:10]]
-    return {"runs": table, "metrics": metrics, "worst": worst}
+    return {"runs": table, "metrics": metrics, "worst": worst, "units": units}
 
 
-def write(report: dict, folder: Path, title: str) -> dict[str, str]:
-    """``report.json`` and ``report.png`` into the campaign ``folder``; their paths."""
+def write(report: dict, folder: Path, title: str, track: Sequence[str] | None = None,
+          planned: Sequence | None = None) -> dict[str, str]:
+    """``report.json``, ``report.png`` (:mod:`cosim.campaigns.figures`: the map of ``track``'s paths beside
+    the ``planned`` one, each metric against each drawn value) and ``report.html`` (:mod:`cosim.campaigns.page`)
+    into the campaign ``folder``; their paths."""
     folder = Path(folder)
     out = {"report": str(folder / "report.json")}
     try:
@@ -83,38 +102,23 @@ def write(report: dict, folder: Path, title: str) -> dict[str, str]:
         (folder / "report.json").write_text(json.dumps(report, indent=2) + "\n")
     except OSError as e:
         raise RecordingError(f"{folder / 'report.json'}: cannot write: {e.strerror}") from None
-    values = {k: [row["metrics"][k] for row in report["runs"] if k in row["metrics"]] for k in report["metrics"]}
-    if values:
-        out["plot"] = str(_plot(values, folder / "report.png", title))
+    png = figures.draw(report, folder / "report.png", title, track, planned)
+    if png is not None:
+        out["plot"] = str(png)
+    out["html"] = str(page.write(f"{title}: campaign of {len(report['runs'])} flights", folder,
+                                 [as_test(report, title, png)]))
     return out
 
 
-def _plot(values: Mapping[str, Sequence[float]], path: Path, title: str) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    names = list(values)
-    fig, axes = plt.subplots(len(names), 2, figsize=(10, 2.4 * len(names)), squeeze=False)
-    for (hist, cdf), name in zip(axes, names):
-        x = np.sort(np.asarray(values[name], dtype=float))
-        hist.hist(x, bins=min(20, max(5, len(x) // 2)), color="tab:blue", alpha=0.8)
-        hist.set_title(name, fontsize=9, loc="left")
-        hist.set_ylabel("runs")
-        cdf.step(x, np.arange(1, len(x) + 1) / len(x), where="post", color="tab:orange")
-        cdf.set_ylim(0, 1.02)
-        cdf.set_ylabel("fraction of runs")
-        cdf.grid(alpha=0.3)
-    fig.suptitle(f"{title}: {max(len(v) for v in values.values())} runs", fontsize=11)
-    fig.tight_layout()
-    try:
-        fig.savefig(path, dpi=90)
-    except OSError as e:
-        raise RecordingError(f"{path}: cannot write: {e.strerror}") from None
-    finally:
-        plt.close(fig)
-    return path
+def as_test(report: Mapping, name: str, picture: Path | None) -> dict:
+    """A campaign's report as one test of the page (cosim.campaigns.page): each run a flight."""
+    flights = [{"seed": r["seed"], "status": "error" if r["status"] != "ok" else
+                "failed" if r["expectations_failed"] else "passed", "error": r.get("error"),
+                "expectations": r.get("expectations") or [], "folder": r.get("folder"), "command": r.get("command")}
+               for r in report["runs"]]
+    counts = {k: sum(f["status"] == k for f in flights) for k in ("passed", "failed", "error")}
+    wall = sum(r["metrics"].get("wall_s", 0.0) for r in report["runs"])
+    return {"name": name, "skipped": None, **counts, "wall_s": wall, "picture": picture, "flights": flights}
 
 
 def junit(runs: Sequence[Mapping], scenario: str, path: str | Path, rerun: Callable[[int], str]) -> Path:

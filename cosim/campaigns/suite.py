@@ -170,3 +170,40 @@ def junit(res: dict, path: str | Path, rerun: Callable[[str, int], str]) -> Path
                               time=f"{r['wall_s']:.3f}")
         suite.extend(cases)
     return write_junit(suites, path)
+
+
+def pictures(res: dict, tests: Sequence[Test], out: Path) -> Path:
+    """Each test's picture (``NAME/report.png``: its flights' paths on one map, each metric against each drawn
+    value, cosim.campaigns.figures) and the suite's ``report.html`` (cosim.campaigns.page); the page's path."""
+    import json
+
+    from cosim.campaigns import figures, page, report
+
+    by_name = {t.name: t for t in tests}
+    shown = []
+    for r in res["tests"]:
+        entry = {k: r[k] for k in ("name", "skipped", "passed", "failed", "error", "wall_s")}
+        entry["flights"] = r["flights"]
+        t = by_name.get(r["name"])
+        if not r["skipped"] and r["flights"] and t is not None and t.scenario is not None:
+            runs = []
+            for f in r["flights"]:
+                s = None
+                if f.get("folder"):
+                    try:
+                        s = json.loads((Path(f["folder"]) / "summary.json").read_text())
+                    except (OSError, ValueError):
+                        s = None
+                runs.append({"seed": f["seed"], "status": "failed" if f["status"] == "error" else "ok",
+                             "error": f.get("error"), "folder": f.get("folder"), "summary": s})
+            rep = report.build(runs, lambda seed: "")
+            stack = t.scenario.section("stack")
+            folder = out / r["name"].replace("/", "-")
+            folder.mkdir(parents=True, exist_ok=True)
+            entry["picture"] = figures.draw(rep, folder / "report.png", r["name"], t.scenario.track,
+                                            stack.planned_path() if stack is not None else None)
+        shown.append(entry)
+    t = res["totals"]
+    title = (f"fmulink test: {len(res['tests'])} tests, {t['passed']} passed, {t['failed']} failed, {t['error']} "
+             f"errors, {t['skipped']} skipped" + ("" if res["complete"] else " (INCOMPLETE: stopped)"))
+    return page.write(title, out, shown)

@@ -24,6 +24,12 @@ entry ever executes code.
     radius = 1.0                           #   or by = T, touched down within radius m of (north, east)
     crash = "never"                        # never | expected: ground contact faster than speed = 3.0 m/s
 
+    source = "observer"                    # any entry: the one recording it reads (SOURCES). Default: names
+                                           # from results.csv, then the stack's MAVLink log; events from
+                                           # the stack's log. A firmware flight also has "observer" (a second
+                                           # link to the autopilot that no fault cuts) and "firmware" (its
+                                           # output lines, as statustext events)
+
 Vocabulary (names an expression may use beside the recorded columns and the log's ``MESSAGE.field``):
 ``north``, ``east``, ``down`` (the scenario's ``[output] track``, else the vehicle's
 LOCAL_POSITION_NED), ``altitude`` (-down), ``speed`` (horizontal), ``climb`` (-d down/dt) and
@@ -37,10 +43,11 @@ entries, so a check costs about one read of those columns (``python -m bench exp
 
 from __future__ import annotations
 
+import json
 import math
 import re
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Mapping, Protocol, Sequence
 
@@ -83,6 +90,7 @@ class Expectation:
     system: int | None = None  # an event expectation: one vehicle's (its MAVLink system id), else any vehicle's
     window: tuple[Moment | None, Moment | None] = (None, None)  # a window timed by the flight, resolved when judged
     window_key: str = ""  # the key that wrote the window (during, by, after)
+    source: str | None = None  # the one recording it reads (SOURCES), else the first that answers
 
     def moments(self) -> list[tuple[str, Moment]]:
         """The window's moments timed by the flight, with the key that wrote each."""
@@ -101,18 +109,35 @@ class Verdict:
     bound: str
     time_s: float | None
     detail: str = ""
+    lo: float | None = None  # a measured number's bounds (a value's min and max, a landing's radius)
+    hi: float | None = None
+    unit: str | None = None  # the measured number's unit, where its columns declare one (expr.unit_of)
 
     def as_dict(self) -> dict:
         m = self.measured
         if isinstance(m, float) and not math.isfinite(m):
             m = str(m)
-        return {"name": self.name, "key": self.key, "kind": self.kind, "passed": self.passed, "measured": m,
-                "bound": self.bound, "time_s": self.time_s, "detail": self.detail}
+        out = {"name": self.name, "key": self.key, "kind": self.kind, "passed": self.passed, "measured": m,
+               "bound": self.bound, "time_s": self.time_s, "detail": self.detail}
+        if self.kind in ("value", "landed", "crash"):
+            out.update(min=self.lo, max=self.hi, unit=self.unit)
+        return out
+
+    @classmethod
+    def from_dict(cls, d: Mapping) -> "Verdict":
+        """The verdict :meth:`as_dict` wrote (summary.json's ``expectations``)."""
+        d = dict(d)
+        lo, hi = d.pop("min", None), d.pop("max", None)
+        return cls(**d, lo=lo, hi=hi)
 
 
 # -- parsing ---------------------------------------------------------------------------------------------
 _KEYS = {"name", "system", "value", "min", "max", "when", "during", "by", "after", "within", "for", "path", "mode",
-         "armed", "statustext", "command_ack", "result", "never", "landed", "radius", "crash", "speed"}
+         "armed", "statustext", "command_ack", "result", "never", "landed", "radius", "crash", "speed", "source"}
+SOURCES = ("results", "stack", "observer", "firmware")  # results.csv, the stack's MAVLink log, a firmware
+# flight's observer's log, the firmware's own output lines
+SOURCE_NAMES = {"results": "results.csv", "stack": "the stack's log", "observer": "the observer's log",
+                "firmware": "the firmware's output"}
 
 
 def parse(entries: Any, source: str) -> tuple[Expectation, ...]:
@@ -136,7 +161,7 @@ def _entry(r: TableReader, key: str) -> Expectation:
     if len(kinds) != 1:
         raise r.error("", f"expected exactly one of {', '.join(KINDS)} (got {', '.join(kinds) or 'none'})")
     kind = kinds[0]
-    allowed = {"name", kind, "during", "by", "after", "within"} | {
+    allowed = {"name", kind, "during", "by", "after", "within", "source"} | {
         "value": {"min", "max", "when", "for", "path"}, "mode": {"never", "system"}, "armed": {"system"},
         "statustext": {"never", "system"}, "command_ack": {"result", "never", "system"}, "landed": {"radius", "path"},
         "crash": {"speed", "path"}}[kind]
@@ -145,6 +170,10 @@ def _entry(r: TableReader, key: str) -> Expectation:
         raise r.error(extra[0], f"not a key of a {kind} expectation (its keys: {', '.join(sorted(allowed))})")
     window, moments, wkey = _window(r)
     kw: dict[str, Any] = {"window_ns": window, "window": moments, "window_key": wkey}
+    if "source" in r.table:
+        kw["source"] = r.get("source", (str,), f"one of {', '.join(SOURCES)}")
+        if kw["source"] not in SOURCES:
+            raise r.error("source", f"expected one of {', '.join(SOURCES)}, got {kw['source']!r}")
     if "system" in r.table:
         system = r.get("system", (int,), "a MAVLink system id (1..254)")
         if not 1 <= system <= 254:
@@ -315,15 +344,21 @@ def _describe(e: Expectation) -> str:
         if e.kind == "value" else ""
     hold = f" for {_fmt(e.hold_ns / 1e9)} s" if e.hold_ns else ""
     who = f" (system {e.system})" if e.system is not None else ""
-    return head + _bound(e) + who + hold + _window_text(e)
+    where = f" (in {SOURCE_NAMES[e.source]})" if e.source else ""
+    return head + _bound(e) + who + where + hold + _window_text(e)
 
 
 # -- what a run recorded -----------------------------------------------------------------------------------
 class Source(Protocol):
     """Recorded signals: columns grouped by the samples that give them their times, and events."""
 
+    name: str  # what an expectation's ``source`` calls it (SOURCES)
+
     def group(self, name: str) -> str | None:
         """The recording that holds column ``name`` (results.csv, a MAVLink message), or None."""
+
+    def unit(self, name: str) -> str | None:
+        """Column ``name``'s unit, where the recording declares one, or None."""
 
     def read(self, group: str, names: Sequence[str]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """The times (s) and the columns ``names`` of ``group``."""
@@ -342,9 +377,11 @@ class CsvColumns:
     Before the run (``columns`` given) it only answers which names exist."""
 
     GROUP = "results.csv"
+    name = "results"
 
-    def __init__(self, path: str | Path, columns: Sequence[str] | None = None):
+    def __init__(self, path: str | Path, columns: Sequence[str] | None = None, units: Mapping[str, str] | None = None):
         self.path = Path(path)
+        self.units = dict(units or {})  # column -> its declared unit (summary.json's "units")
         self._header = list(columns) if columns is not None else None
         self._cache: dict[str, np.ndarray] = {}
         self._t: np.ndarray | None = None
@@ -365,6 +402,9 @@ class CsvColumns:
 
     def group(self, name: str) -> str | None:
         return self.GROUP if name in self.header else None
+
+    def unit(self, name: str) -> str | None:
+        return self.units.get(name)
 
     def read(self, group: str, names: Sequence[str]):
         want = [n for n in dict.fromkeys(names) if n not in self._cache]
@@ -503,15 +543,17 @@ class Recording:
         tree = self._expand(e.expr.tree, e)
         names = sorted(ex.names_of(tree))
         homes = {}
+        sources = self.of(e)
         for name in names:
-            for s in self.sources:
+            for s in sources:
                 g = s.group(name)
                 if g is not None:
                     homes[name] = (s, g)
                     break
             else:
-                why = [w for s in self.sources if (w := getattr(s, "missing", lambda n: None)(name))]
+                why = [w for s in sources if (w := getattr(s, "missing", lambda n: None)(name))]
                 raise ScenarioError(f"{e.key}.value: {e.expr.text!r}: " + (why[0] if why else
+                                    f"no column {name!r} in this run's {e.source} recording" if e.source else
                                     f"no column {name!r} in this run (" + self._known() + ")"))
         groups = {(id(s), g) for s, g in homes.values()}
         if len(groups) > 1:
@@ -519,7 +561,7 @@ class Recording:
                                 + ", ".join(f"{n} from {g}" for n, (_, g) in homes.items())
                                 + "): write one expectation per recording")
         if not homes:  # a constant
-            s, g = self.sources[0], CsvColumns.GROUP
+            s, g = sources[0], CsvColumns.GROUP
             return s, g, tree, []
         s, g = next(iter(homes.values()))
         return s, g, tree, names
@@ -551,10 +593,25 @@ class Recording:
             return ("call", tree[1], tuple(self._expand(a, e) for a in tree[2]))
         return (tree[0],) + tuple(self._expand(a, e) for a in tree[1:])
 
-    def events(self, kind: str, key: str | None = None, system: int | None = None) -> list[tuple[float, Any]] | None:
-        """``kind``'s events (``system``: one vehicle's) from the first source that records them; none: None,
-        or with ``key`` (an expectation that needs them) an error naming it."""
+    def of(self, e: Expectation) -> list:
+        """The sources ``e`` reads: the one its ``source`` names, else all, in order (results.csv, the stack's
+        log, the observer's, the firmware's lines)."""
+        if e.source is None:
+            return self.sources
+        named = [s for s in self.sources if getattr(s, "name", None) == e.source]
+        if not named:
+            have = ", ".join(getattr(s, "name", "?") for s in self.sources)
+            raise ScenarioError(f"{e.key}.source: this run records no {e.source} log (it has: {have}; a firmware "
+                                "flight has an observer's log and the firmware's lines)")
+        return named
+
+    def events(self, kind: str, key: str | None = None, system: int | None = None,
+               source: str | None = None) -> list[tuple[float, Any]] | None:
+        """``kind``'s events (``system``: one vehicle's) from the first source that records them (``source``:
+        from that one); none: None, or with ``key`` (an expectation that needs them) an error naming it."""
         for s in self.sources:
+            if source is not None and getattr(s, "name", None) != source:
+                continue
             ev = s.events(kind, system)
             if ev is not None:
                 return ev
@@ -583,12 +640,14 @@ class Recording:
                 raise ScenarioError(f"{source}: {err}") from None
 
     def events_problem(self, e: Expectation) -> None:
-        for s in self.sources:
+        for s in self.of(e):
             if hasattr(s, "event_kinds") and e.kind in s.event_kinds:
                 why = s.problem(e.kind, e.target if e.kind != "command_ack" else (e.target, e.result))
                 if why:
                     raise ScenarioError(f"{e.key}.{e.kind}: {why}")
                 return
+        if e.source is not None:
+            raise ScenarioError(f"{e.key}.source: the {e.source} recording has no {e.kind} events")
         raise ScenarioError(f"{e.key}: a {e.kind} expectation reads the MAVLink log, which this run does not "
                             "record (run it over MAVLink: a transport other than direct)")
 
@@ -624,25 +683,34 @@ def evaluate(expectations: Sequence[Expectation], rec: Recording) -> list[Verdic
                 out.append(unopened)
                 continue
         if e.kind in EVENT_KINDS:
-            out.append(_event(e, rec.events(e.kind, e.key, e.system)))
+            out.append(_event(e, rec.events(e.kind, e.key, e.system, e.source)))
             continue
         s, g, tree, names = plans[e.key]
         t, cols = data[(id(s), g)]
+        unit = getattr(s, "unit", lambda n: None)
         if e.kind == "value":
-            out.append(_value(e, t, ex.Expr(e.expr.text, tree, frozenset(ex.names_of(tree))).evaluate(cols, t)))
+            v = _value(e, t, ex.Expr(e.expr.text, tree, frozenset(ex.names_of(tree))).evaluate(cols, t))
+            out.append(replace(v, lo=e.lo, hi=e.hi, unit=ex.unit_of(tree, {n: unit(n) for n in names})))
         else:
-            out.append(_landed(e, t, cols, rec.vocabulary, rec.events("armed")) if e.kind == "landed"
-                       else _crash(e, t, cols, rec.vocabulary))
+            along = ex.unit_of(tree, {n: unit(n) for n in names})  # the position's unit (m)
+            out.append(replace(_landed(e, t, cols, rec.vocabulary, rec.events("armed")), hi=e.radius, unit=along)
+                       if e.kind == "landed" else replace(_crash(e, t, cols, rec.vocabulary), hi=e.speed,
+                                                           unit=f"{along}/s" if along else None))
     return out
 
 
 def recording(scenario, csv: str | Path, columns: Sequence[str] | None = None,
-              sources: Sequence[Source] = ()) -> Recording:
+              sources: Sequence[Source] = (), units: Mapping[str, str] | None = None) -> Recording:
     """The recording of a run of ``scenario``: its results.csv (``columns`` before the run: only names
     are known then), then ``sources`` (a MAVLink log), with the vocabulary's position from the
     scenario's ``[output] track``, else from the first source that names one (``position``,
     ``velocity`` and ``path`` attributes)."""
-    srcs: list[Source] = [CsvColumns(csv, columns), *sources]
+    if units is None and columns is None:  # a finished run: its summary says its columns' units
+        try:
+            units = json.loads((Path(csv).parent / "summary.json").read_text()).get("units")
+        except (OSError, ValueError, AttributeError):
+            units = None
+    srcs: list[Source] = [CsvColumns(csv, columns, units), *sources]
     position = velocity = path = None
     if scenario.track is not None and len(scenario.track) == 3:  # a plane's track has no altitude: the log's has
         position = tuple(scenario.track)
@@ -690,7 +758,7 @@ def _resolved(e: Expectation, flight: FlightWatch, refused: Mapping[str, str] = 
 
 
 def _position_probe(e: Expectation, rec: Recording) -> Expectation:
-    return Expectation(e.key, "value", e.name, ex.parse(" + ".join(rec.vocabulary.position), e.key))
+    return Expectation(e.key, "value", e.name, ex.parse(" + ".join(rec.vocabulary.position), e.key), source=e.source)
 
 
 def _window_slice(e: Expectation, t: np.ndarray) -> slice:

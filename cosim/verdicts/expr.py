@@ -113,6 +113,42 @@ def names_of(tree: tuple) -> set[str]:
     return set().union(*(names_of(a) for a in tree[1:]))
 
 
+def unit_of(tree: tuple, units: Mapping[str, str | None]) -> str | None:
+    """The unit of ``tree``'s value from its columns' ``units`` (FMU-declared, MAVLink's), where the
+    expression keeps one: sums, differences, ``abs``, ``hypot``, ``min``, ``max`` of one unit keep it, ``rate``
+    divides it by s, ``deg`` and ``wrap`` give deg and rad; a product, a quotient, a constant mixed in, or
+    any name whose unit is not known: None (unknown), never a guess. A bare number has unit \"\"."""
+    kind = tree[0]
+    if kind == "num":
+        return ""
+    if kind == "name":
+        return units.get(tree[1])
+    if kind == "path":
+        u = {unit_of(tree[2], units), unit_of(tree[3], units)}
+        return u.pop() if len(u) == 1 else None
+    if kind == "neg":
+        return unit_of(tree[1], units)
+    if kind == "call":
+        f, args = tree[1], [unit_of(a, units) for a in tree[2]]
+        if f == "rate":
+            return None if args[0] is None else ("1/s" if args[0] == "" else f"{args[0]}/s")
+        if f == "deg":
+            return "deg"
+        if f in ("wrap", "rad"):
+            return "rad" if f == "rad" or args[0] == "rad" else None
+        if f in ("abs", "hypot", "min", "max"):
+            return args[0] if len(set(args)) == 1 else None
+        return None
+    if kind in ("+", "-"):
+        a, b = unit_of(tree[1], units), unit_of(tree[2], units)
+        if tree[1][0] == "num" or tree[2][0] == "num":  # an offset: the other side's unit
+            return b if tree[1][0] == "num" else a
+        return a if a == b else None
+    if kind in ("*", "/") and tree[2][0] == "num" or kind == "*" and tree[1][0] == "num":  # a scale: its unit
+        return unit_of(tree[1] if tree[2][0] == "num" else tree[2], units)
+    return None
+
+
 def _rate_depth(node: tuple) -> int:
     if node[0] in ("num", "name"):
         return 0

@@ -101,11 +101,13 @@ def _cmd_campaign(args) -> int:
     if stopped is not None:  # the report of what finished, marked incomplete: which seeds never ran
         done = {r["seed"] for r in runs}
         rep.update(complete=False, not_run=[s for s in seeds if s not in done])
-    files = report.write(rep, out, scenario.name)
+    stack = scenario.section("stack")
+    files = report.write(rep, out, scenario.name, scenario.track, stack.planned_path() if stack is not None else None)
     for w in rep["worst"][:5]:
         why = w.get("error") or ", ".join(w["expectations_failed"])
         print(f"worst: seed {w['seed']} ({why}): {w['command']}")
-    print(f"report:  {files['report']}" + (f"\nplot:    {files['plot']}" if "plot" in files else ""))
+    print(f"report:  {files['report']}" + (f"\nplot:    {files['plot']}" if "plot" in files else "")
+          + f"\npage:    {files['html']}")
     if args.junit:
         report.junit(runs, scenario.name, args.junit, rerun)
     if args.json:

@@ -92,7 +92,7 @@ def overrides(scenario, args, times: bool = True):
 def verdicts(s: dict):
     from cosim.verdicts.expect import Verdict
 
-    return [Verdict(**v) for v in s.get("expectations") or ()]
+    return [Verdict.from_dict(v) for v in s.get("expectations") or ()]
 
 
 def finish(args, s: dict) -> int:

@@ -166,12 +166,7 @@ def _cmd_stack(args) -> int:
     stack = client(stack_spec, vspec, args.link, profile=profile, telemetry=telemetry, n_inputs=n_inputs,
                    realtime=not args.lockstep, duration=args.duration, until=args.until, options=options,
                    log=lambda m: print(f"stack: {m}", flush=True), tlog_path=Path(args.tlog) if args.tlog else None)
-    summary = {"status": "ok", "scenario": scenario.name, "frames": stack.frames, "phase": stack.phase,
-               "vehicle_ended": stack.done, "link": stack.channel.stats.as_dict()}
-    if hasattr(stack.channel.link, "counts"):
-        summary["faults"] = dict(stack.channel.link.counts)
-    if stack.event_log or stack.events_not_reached():
-        summary["events"], summary["events_not_reached"] = stack.event_log, stack.events_not_reached()
+    summary = {"status": "ok", "scenario": scenario.name, **stack.summary()}
     if args.json:
         print(json.dumps(summary))
     else:

@@ -115,6 +115,7 @@ def _cmd_test(args) -> int:
     (out / "suite.json").write_text(json.dumps(res, indent=1) + "\n")
     if args.junit:
         suite.junit(res, args.junit, rerun)
+    html = suite.pictures(res, tests, out)
     print(suite.table(res))
     for fl in res["flaky"]:
         print(f"flaky: {fl['test']} seed {fl['seed']}: {fl['verdict']} was {' and '.join(fl['seen'])} over the repeats")
@@ -123,7 +124,7 @@ def _cmd_test(args) -> int:
             if f["status"] != "passed":
                 why = f["error"] or ", ".join(e["name"] for e in f["expectations"] if not e["passed"])
                 print(f"{f['status'].upper()}: {r['name']} seed {f['seed']} ({why}): {f['command']}")
-    print(f"suite:   {out / 'suite.json'}")
+    print(f"suite:   {out / 'suite.json'}\npage:    {html}")
     if args.json:
         print(json.dumps({"status": "ok" if res["complete"] else "incomplete", "folder": str(out.resolve()),
                           **{k: v for k, v in res.items() if k != "tests"},
