@@ -10,4 +10,4 @@ BENCHMARKS = {"fmu_step": "bench.fmu_step", "loop": "bench.loop", "filters": "be
               "tune": "bench.tune", "campaign": "bench.campaign", "physics": "bench.physics",
               "fuzz": "bench.fuzz", "soak": "bench.soak", "flood": "bench.flood",
               "system": "bench.system", "expect": "bench.expect", "flights": "bench.flights",
-              "fleet": "bench.fleet", "coupling": "bench.coupling", "suite": "bench.suite"}
+              "fleet": "bench.fleet", "coupling": "bench.coupling", "suite": "bench.suite", "autotune": "bench.autotune"}

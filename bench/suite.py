@@ -75,7 +75,7 @@ def table(r: dict) -> str:
              + ", ".join(f"{v} {k}" for k, v in t.items()) + f"; {r['sim_time_s']:.0f} s flown"]
     for test in r["tests"]:
         why = f"  ({'; '.join(test['failed'])})" if test["failed"] else ""
-        lines.append(f"  {test['name']:<36}{test['status']:<8}{test['sim_time_s']:>8.1f} s{why}")
+        lines.append(f"  {test['name']:<40} {test['status']:<8}{test['sim_time_s']:>8.1f} s flown{why}")
     for k, v in r["ratios"].items():
         lines.append(f"  {k:<28}{v:>10.3f}  target {r['targets'][k]}")
     return "\n".join(lines)

@@ -215,7 +215,8 @@ def fragment(out: dict, command: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def convergence_plot(path: Path, histories: dict[str, list[float]], title: str) -> None:
+def convergence_plot(path: Path, histories: dict[str, list[float]], title: str,
+                     ylabel: str = "best fitness: position MSE [rad^2]") -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -225,7 +226,7 @@ def convergence_plot(path: Path, histories: dict[str, list[float]], title: str) 
     for name, h in histories.items():
         ax.semilogy(np.arange(1, len(h) + 1), h, label=name)
     ax.set_xlabel("iteration")
-    ax.set_ylabel("best fitness: position MSE [rad^2]")
+    ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(alpha=0.3, which="both")
     ax.legend()

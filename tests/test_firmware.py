@@ -202,8 +202,7 @@ def test_one_command_flies_the_firmware_and_stops_everything(tmp_path, autopilot
 def test_the_shipped_failsafe_tests_pass_on_the_firmware(tmp_path, autopilot):
     """`fmulink test` of two of the shipped firmware flight tests, on 2 workers: GPS loss and the loss of the
     stack's link, each fault fired at its moment (the first corner), each failsafe that the firmware's
-    parameters promise asserted; the link loss's heard by the observer, whose link no fault cuts, while
-    the stack's own log went quiet."""
+    parameters promise asserted; the link loss's heard by the observer, whose link no fault cuts."""
     base, cut = ("arducopter", "gcs_link_loss") if autopilot == "ardupilot" else ("px4", "offboard_loss")
     out = _run_flight(tmp_path, f"flight_tests/{base}/{cut}", "test", "--workers", "2", "--out", str(tmp_path / "s"),
                       f"flight_tests/{base}/gps_loss")
@@ -215,9 +214,12 @@ def test_the_shipped_failsafe_tests_pass_on_the_firmware(tmp_path, autopilot):
     assert s["events"][0]["time_s"] == pytest.approx(s["flight_events"]["waypoint 1"]["vehicle_s"], abs=0.5)
     from bridge.link.flight_log import FlightLog
 
-    failsafe = next(e for e in s["expectations"] if e["kind"] == "mode")
-    heard = FlightLog(Path(link["folder"]) / "mavlink.tlog").events("mode")  # the stack's: cut off
-    assert failsafe["passed"] and failsafe["measured"] not in {m for t, m in heard if t > s["events"][0]["time_s"]}
+    failsafe = next(e for e in s["expectations"] if e["kind"] == "mode")  # (its source: the observer)
+    assert 'source = "observer"' in (REPO / "scenarios" / "flight_tests" / base / f"{cut}.toml").read_text()
+    heard = FlightLog(Path(link["folder"]) / "observer.tlog", stamp="next").events("mode")  # the observer's own
+    cut_at = s["events"][0]["time_s"]
+    assert failsafe["passed"] and cut_at < failsafe["time_s"]
+    assert (failsafe["time_s"], failsafe["measured"]) in heard
     assert (tmp_path / "s" / "report.html").is_file()
 
 
@@ -244,7 +246,7 @@ def test_arducopter_flies_the_same_flight_at_two_speedups(tmp_path):
     same flight after it, by its verdicts and within metres (the commands reach ArduCopter at a wall-clock
     moment, so the frame they land in differs with the machine's load: measured 0.58 m at most between 1x
     and 10x on a quiet machine, 2.5 m between 5x and 20x beside a test suite and two other flights)."""
-    flights = {}
+    flights, events = {}, {}
     for speedup in (5, 20):
         p = tmp_path / f"square-{speedup}.toml"
         text = (REPO / "scenarios" / "flights" / "arducopter_square.toml").read_text()
@@ -253,12 +255,16 @@ def test_arducopter_flies_the_same_flight_at_two_speedups(tmp_path):
         assert s["status"] == "ok" and s["stack"]["phase"] == "landed", s.get("error")
         assert s["expectations_failed"] == 0, s["expectations"]  # the same verdicts: every one passed
         flights[speedup] = read_csv(tmp_path / f"run-{speedup}" / "results.csv")
+        events[speedup] = {k: v["vehicle_s"] for k, v in s["flight_events"].items()}
     a, b = flights[5], flights[20]
     n = min(len(a), len(b))
     d = np.sqrt((a["x"][:n] - b["x"][:n]) ** 2 + (a["y"][:n] - b["y"][:n]) ** 2 + (a["z"][:n] - b["z"][:n]) ** 2)
     boot = np.searchsorted(a["time"], 30.0)  # its boot and EKF alignment (it arms at about 45 s)
     assert boot > 30_000 and np.all(d[:boot] == 0.0)  # the same bits until the stack's commands come
-    assert d.max() < 5.0 and abs(len(a) - len(b)) < 0.1 * n  # the same flight, within the firmware's determinism
+    assert d.max() < 5.0  # the same flight, within the firmware's determinism
+    assert events[5].keys() == events[20].keys()  # the same flight events, at about the same vehicle times (the
+    assert all(abs(events[5][k] - events[20][k]) < 2.0 for k in events[5]), events  # run's tail after its
+    # disarm is wall-clock: the stack's exit, a fraction of a second, is 4x more simulated time at 20x than at 5x
 
 
 @needs_arducopter

@@ -1,7 +1,8 @@
 """A firmware flight's observer: a second MAVLink connection to the autopilot, one that no fault cuts.
 
-The stack's link is what a flight test cuts (a ``link = "down"`` event), so the stack's tlog hears
-nothing of the failsafe that the cut sets off. The observer connects to another of the instance's
+The stack's link is what a flight test cuts, and the stack's tlog is that link's record: it holds what
+reached the stack's socket, nothing that a faulty link dropped, and nothing once the stack has ended.
+The observer's record depends on neither. It connects to another of the instance's
 ports (ArduPilot SERIAL1, TCP 5762 + 10N; PX4's GCS link, UDP 18570 + N) and records all it hears
 there in ``observer.tlog``, which expectations read with ``source = "observer"``
 (:func:`bridge.link.flight_log.log_of`). It does not look like a ground station to the autopilot:

@@ -66,6 +66,7 @@ _UNREAD_IN_LOCKSTEP = (MAV.MAVLINK_MSG_ID_SYS_STATUS, MAV.MAVLINK_MSG_ID_SYSTEM_
 # (GPS_RAW_INT and EKF_STATUS_REPORT tell a real-time stack the vehicle is ready; a lockstep one arms at once)
 
 _SETPOINT = MAV.MAVLink_set_position_target_local_ned_message
+READ_TRIES = 10  # PARAM_REQUEST_READs of a [stack] read_params name before it counts as missing
 WRONG_SYSTEM_S = 5.0  # wall s of hearing only other systems' autopilots before discovery says so and ends
 VELOCITY_YAW_RATE_MASK = 0x05E3  # z, vx, vy and yaw rate used
 
@@ -173,6 +174,9 @@ class Stack:
         self._event_param: dict[str, dict] = {}  # parameter -> its entry awaiting a PARAM_VALUE
         self._link_until: float | None = None  # the link to the vehicle is down until this vehicle time
         self._cut_clock_s = 0.0  # the vehicle time of the frames a cut dropped (when the cut ends)
+        self.params_read: dict[str, float] = {}  # [stack] read_params as the autopilot answered them
+        self._reads_left = {n: READ_TRIES for n in spec.read_params}  # names not answered yet: tries left
+        self._next_read = 0.0
         self._heard_wall: float | None = None  # wall clock of the vehicle's latest message (None: not heard yet)
         self._others: dict[int, float] = {}  # discovering: the other autopilots heard on the link, since when
 
@@ -277,6 +281,12 @@ class Stack:
                                                         MAV.MAV_STATE_ACTIVE))
         if self._want_ack is not None and now - self._ack_sent > self.spec.command_retry:
             self._command(*self._want_ack)
+        if self.phase != "discover" and now >= self._next_read and any(self._reads_left.values()):
+            self._next_read = now + self.spec.command_retry
+            for name, left in self._reads_left.items():
+                if left:
+                    self._reads_left[name] = left - 1
+                    self.channel.send(self.mav.param_request_read_encode(self.target, 1, name.encode(), -1))
         waits = self._wait_clock()
         if self.phase == "arming" and self._arm_retry_at is not None and waits >= self._arm_retry_at:
             self._arm_retry_at = None
@@ -427,13 +437,14 @@ class Stack:
             return  # the link is cut: heard only what clocks a lockstep step
         if kind == "COMMAND_ACK" and m.command in self._event_ack:
             self._event_answer(self._event_ack.pop(m.command), m.result)
+        elif kind == "PARAM_VALUE" and m.param_id.rstrip("\x00") in self._reads_left:
+            name = m.param_id.rstrip("\x00")
+            self.params_read[name] = float(self._param_value(m))
+            del self._reads_left[name]
         elif kind == "PARAM_VALUE" and self._event_param:
             entry = self._event_param.pop(m.param_id.rstrip("\x00"), None)
             if entry is not None:
-                value = m.param_value
-                if m.param_type == MAV.MAV_PARAM_TYPE_INT32 and self.vspec.flavour == "px4":  # the int's bytes
-                    value = struct.unpack("<i", struct.pack("<f", value))[0]
-                entry["result"] = f"PARAM_VALUE {value:g}"
+                entry["result"] = f"PARAM_VALUE {self._param_value(m):g}"
         if kind == "GPS_RAW_INT":
             self._gps_fix = m.fix_type
         elif kind == "EKF_STATUS_REPORT":
@@ -741,12 +752,21 @@ class Stack:
             out["faults"] = dict(self.channel.link.counts)
         if self.event_log or self.events_not_reached():
             out["events"], out["events_not_reached"] = self.event_log, self.events_not_reached()
+        if self.spec.read_params:
+            out["params"] = dict(self.params_read)
+            out["params_missing"] = [n for n in self.spec.read_params if n not in self.params_read]
         return out
 
     def events_not_reached(self) -> list[dict]:
         """The events whose moment never came (their flight event did not happen): each with its moment."""
         return [{"event": ev.describe(), "moment": ev.time.text(), **({"name": ev.label} if ev.label else {})}
                 for ev in self._timed]
+
+    def _param_value(self, m):
+        """A PARAM_VALUE's value: an INT32 of PX4 is the float field's bytes, ArduPilot's the value itself."""
+        if m.param_type == MAV.MAV_PARAM_TYPE_INT32 and self.vspec.flavour == "px4":
+            return struct.unpack("<i", struct.pack("<f", m.param_value))[0]
+        return m.param_value
 
     def _param_set(self, name: str, value):
         """PARAM_SET: an integer as INT32 (PX4 reads its bytes from the float field; ArduPilot the value)."""

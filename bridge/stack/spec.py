@@ -28,6 +28,8 @@
       { time = "waypoint 2", until = "waypoint 2 + 5", link = "down" },   # the link to the autopilot is cut
       { time = "waypoint 4", mode = "rtl" },                      # DO_SET_MODE: rtl, land or hold, each
     ]                                 # autopilot's own (with on_failsafe = "follow" the stack follows it)
+    read_params = ["ATC_RAT_RLL_P"]   # parameters read from the autopilot once it is heard (PARAM_REQUEST_READ):
+                                      # the summary's "params" (value by name) and "params_missing"
     waypoints = [[6.0, 0.0], ...]     # the controller's keys: waypoints, acceptance_radius, kp, kd,
                                       # limit, command, map, duration, horizon, u_min, ... (each
                                       # controller's entry in controllers.registry lists its own)
@@ -175,6 +177,7 @@ class StackSpec:
     on_failsafe: str = "error"  # the vehicle leaves offboard or disarms by itself: error | follow
     clock: str = "autopilot"  # real time: what the waits run on: the autopilot's time_boot_ms | the wall clock
     events: tuple[StackEvent, ...] = ()  # acts on the autopilot at a vehicle time
+    read_params: tuple[str, ...] = ()  # autopilot parameters read once it is heard (the summary's "params")
     params: Mapping[str, Any] = field(default_factory=dict)  # the controller's keys as given
     estimator: EstimatorSpec | None = None  # the scenario's [estimator], its model resolved
 
@@ -199,7 +202,7 @@ CLOCKS = ("autopilot", "wall")
 STACK_KEYS = ("controller", "altitude", "state", "reference", "prestream", "command_retry", "stream_interval_us",
               "ready_timeout", "arm_retry", "takeoff_timeout", "progress_timeout", "land", "settle_speed",
               "settle_distance", "settle_time", "on_failsafe", "events",
-              "clock")
+              "clock", "read_params")
 
 
 def parse_stack(raw: dict, source: str) -> StackSpec:
@@ -230,6 +233,12 @@ def parse_stack(raw: dict, source: str) -> StackSpec:
         if kw["clock"] not in CLOCKS:
             raise r.error("clock", f"expected one of {', '.join(CLOCKS)}, got {kw['clock']!r}")
     kw["events"] = parse_events(r)
+    if "read_params" in raw:
+        names = r.get("read_params", (list,), "an array of parameter names")
+        bad = [n for n in names if not (isinstance(n, str) and 0 < len(n) <= 16 and n.replace("_", "").isalnum())]
+        if bad:
+            raise r.error("read_params", f"expected parameter names (letters, digits, _; at most 16), got {bad[0]!r}")
+        kw["read_params"] = tuple(names)
     if "stream_interval_us" in raw:
         kw["stream_interval_us"] = r.get("stream_interval_us", (int,), "an integer number of microseconds")
     if "reference" in raw:

@@ -690,7 +690,10 @@ def evaluate(expectations: Sequence[Expectation], rec: Recording) -> list[Verdic
         unit = getattr(s, "unit", lambda n: None)
         if e.kind == "value":
             v = _value(e, t, ex.Expr(e.expr.text, tree, frozenset(ex.names_of(tree))).evaluate(cols, t))
-            out.append(replace(v, lo=e.lo, hi=e.hi, unit=ex.unit_of(tree, {n: unit(n) for n in names})))
+            if e.hold_ns and v.detail.startswith("inside for"):  # measured: the longest stretch inside, s
+                out.append(replace(v, lo=e.hold_ns / 1e9, hi=None, unit="s"))
+            else:
+                out.append(replace(v, lo=e.lo, hi=e.hi, unit=ex.unit_of(tree, {n: unit(n) for n in names})))
         else:
             along = ex.unit_of(tree, {n: unit(n) for n in names})  # the position's unit (m)
             out.append(replace(_landed(e, t, cols, rec.vocabulary, rec.events("armed")), hi=e.radius, unit=along)

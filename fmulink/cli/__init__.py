@@ -23,6 +23,8 @@
     fmulink tune SCENARIO --method pso|ga [--iterations N] [--swarm M] [--seeds K] [--heldout H] [--out DIR]
                  [--fitness offline|closed-loop] [--objective estimate|tracking] [--workers N | --scheduler URL]
                  [--json]
+    fmulink tune FLIGHT --param NAME=LO:HI[:log] ... --method pso|ga [--iterations N] [--swarm M] [--seeds K]
+                 [--heldout H] [--objective EXPR] [--workers W | --scheduler URL] [--out DIR] [--firmware PATH]
     fmulink fmus list [--json]
     fmulink fmus path NAME
 

@@ -32,17 +32,26 @@ def add(sub) -> None:
 
     rp.set_defaults(func=_cmd_reproduce)
 
-    tu = sub.add_parser("tune", help="tune the diagonal of the EKF's Q and R by PSO or a GA (paper B)")
-    tu.add_argument("scenario", help="an arm scenario (two_link, or a file with the same variables)")
+    tu = sub.add_parser("tune", help="paper B's PSO or GA: the arm EKF's Q and R, or (--param) a firmware "
+                        "flight's autopilot parameters judged by seeded flights")
+    tu.add_argument("scenario", help="an arm scenario (two_link, or a file with the same variables), or a flight "
+                    "with a [firmware] table (with --param)")
+    tu.add_argument("--param", action="append", default=[], metavar="NAME=LO:HI[:log]",
+                    help="a firmware parameter to tune and its range (log: searched on log10); repeat for more "
+                    "(ArduCopter ATC_RAT_*, ATC_ANG_*, PSC_*; PX4 MC_*, MPC_*)")
     tu.add_argument("--method", choices=("pso", "ga"), default="pso")
-    tu.add_argument("--iterations", type=int, default=100, help="iterations (generations)")
-    tu.add_argument("--swarm", type=int, default=20, help="swarm (population) size")
+    tu.add_argument("--iterations", type=int, default=None, help="iterations (generations; default 100, with "
+                    "--param 6)")
+    tu.add_argument("--swarm", type=int, default=None, help="swarm (population) size (default 20, with --param 8)")
     tu.add_argument("--fitness", choices=("offline", "closed-loop"), default="offline",
-                    help="offline: re-filter recorded closed-loop runs (compiled, batched; default); closed-loop: "
-                    "fly experiment B with each candidate's EKF in the loop (a co-simulation per candidate and seed)")
-    tu.add_argument("--objective", choices=("estimate", "tracking"), default="estimate",
-                    help="what the fitness measures: the position-estimate MSE (paper B, default) or, with "
-                    "--fitness closed-loop, the arm's tracking MSE after 1 s")
+                    help="the arm: offline: re-filter recorded closed-loop runs (compiled, batched; default); "
+                    "closed-loop: fly experiment B with each candidate's EKF in the loop")
+    tu.add_argument("--objective", default=None,
+                    help="the arm: estimate (the position-estimate MSE, paper B, default) or tracking (with --fitness "
+                    "closed-loop); with --param: an expression over the flight's metrics, its expectations' names "
+                    "(default path_error)")
+    tu.add_argument("--firmware", metavar="PATH", help="with --param: the firmware (else firmware.path or "
+                    "FMULINK_ARDUCOPTER / FMULINK_PX4)")
     _tuning_args(tu, "output folder (default: runs/tune-NAME-METHOD-TIMESTAMP)")
 
     tu.set_defaults(func=_cmd_tune)
@@ -83,6 +92,14 @@ def _cmd_tune(args) -> int:
     from bridge import scenario as sc
     from experiments import pso as ep
 
+    if args.param:
+        return _cmd_autotune(args)
+    args.iterations = 100 if args.iterations is None else args.iterations
+    args.swarm = 20 if args.swarm is None else args.swarm
+    args.objective = args.objective or "estimate"
+    if args.objective not in ep.OBJECTIVES:
+        raise ScenarioError(f"--objective: the arm's tune measures one of {', '.join(ep.OBJECTIVES)}, got "
+                            f"{args.objective!r} (an expression goes with --param, a firmware flight's tune)")
     check_counts(iterations=(args.iterations, 1), swarm=(args.swarm, 2), seeds=(args.seeds, 1),
                   heldout=(args.heldout, 0), workers=(args.workers, 1))
     if args.seeds >= 1000:
@@ -98,6 +115,36 @@ def _cmd_tune(args) -> int:
     out["folder"] = str(folder)
     ep.write_outputs(out, folder, command)
     print(ep.tune_table(out))
+    if args.json:
+        print(json.dumps(out))
+    return 0
+
+
+def _cmd_autotune(args) -> int:
+    """``fmulink tune FLIGHT --param NAME=LO:HI[:log] ...``: experiments.autotune."""
+    import shlex
+    import time
+
+    from experiments import autotune as at
+
+    iterations = 6 if args.iterations is None else args.iterations
+    swarm = 8 if args.swarm is None else args.swarm
+    check_counts(iterations=(iterations, 1), swarm=(swarm, 2), seeds=(args.seeds, 1), heldout=(args.heldout, 0),
+                 workers=(args.workers, 1))
+    if args.fitness != "offline":
+        raise ScenarioError("--fitness is the arm's: a firmware flight's candidates are always flown")
+    ranges = [at.parse_param(p) for p in args.param]
+    flight = at.Flight.load(args.scenario, args.firmware)
+    folder = Path(args.out) if args.out else Path("runs") / f"tune-{flight.name}-{args.method}-{time.strftime('%Y%m%d-%H%M%S')}"
+    out = at.tune(flight, ranges, args.method, iterations, swarm, args.seeds, args.heldout,
+                  args.objective or "path_error", args.workers, args.scheduler, folder)
+    command = " ".join(["fmulink tune", shlex.quote(args.scenario), *(f"--param {shlex.quote(p)}" for p in args.param),
+                        f"--method {args.method} --iterations {iterations} --swarm {swarm} --seeds {args.seeds}",
+                        f"--heldout {args.heldout} --objective {shlex.quote(out['objective'])}"])
+    out["folder"] = str(folder)
+    at.write_outputs(out, folder, command)
+    print(at.table(out))
+    print(f"wrote {folder}/result.json, convergence.png, {'tuned.parm' if out['autopilot'] == 'ardupilot' else 'tuned.params'}, tuned.toml")
     if args.json:
         print(json.dumps(out))
     return 0

@@ -1,0 +1,92 @@
+"""``fmulink tune FLIGHT --param ...`` (experiments.autotune): paper B's PSO / GA over an autopilot's
+parameters, each candidate judged by seeded flights of the real firmware. Without firmware: the ranges,
+the objective and the penalties as the tune reads them, and the errors before anything flies; with
+FMULINK_ARDUCOPTER set, a small tune flown end to end."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from base.errors import ScenarioError
+from cosim.campaigns.runner import Outcome
+from cosim.verdicts import expr as ex
+from experiments import autotune as at
+from tests.conftest import REPO, assert_one_line_error
+
+
+def test_a_range_is_read_as_written_and_refused_when_it_cannot_be_searched():
+    p = at.parse_param("ATC_RAT_RLL_P=0.05:0.3:log")
+    assert (p.name, p.lo, p.hi, p.log) == ("ATC_RAT_RLL_P", 0.05, 0.3, True)
+    assert p.bounds == pytest.approx((math.log10(0.05), math.log10(0.3))) and p.value(p.coordinate(0.1)) == pytest.approx(0.1)
+    assert at.parse_param("PSC_POSXY_P=0.5:2").bounds == (0.5, 2.0)
+    for text, says in [("PSC_POSXY_P=2:0.5", "the range 2:0.5 is empty"), ("PSC_POSXY_P", "expected NAME=LO:HI"),
+                       ("PSC_POSXY_P=a:b", "LO and HI must be numbers"), ("ATC_RAT_RLL_P=0:1:log", "must be positive")]:
+        with pytest.raises(ScenarioError, match=says):
+            at.parse_param(text)
+    with pytest.raises(ScenarioError, match="not a parameter fmulink tunes on px4"):
+        at.check_ranges([at.parse_param("ATC_RAT_RLL_P=0.1:0.2")], "px4")
+    with pytest.raises(ScenarioError, match="below the parameter's documented minimum"):
+        at.check_ranges([at.parse_param("MPC_XY_P=-1:2")], "px4")
+    with pytest.raises(ScenarioError, match="given twice"):
+        at.check_ranges([at.parse_param("MPC_XY_P=0.5:2"), at.parse_param("MPC_XY_P=1:2")], "px4")
+
+
+def test_penalties_dominate_the_objective_and_stop_nothing():
+    """A flight's fitness is its objective; each failed expectation adds FAILED, a flight that did not end
+    well (the firmware died, never armed) BROKEN, recorded with its seed and parameters."""
+    objective = ex.parse("path_error + altitude_error", "--objective")
+    good = {"expectations": [{"name": "path_error", "measured": 0.4, "passed": True},
+                             {"name": "altitude_error", "measured": 0.2, "passed": True}], "sim_time_s": 90.0}
+    bad = {"expectations": [{"name": "path_error", "measured": 2.5, "passed": False},
+                            {"name": "altitude_error", "measured": 0.3, "passed": True}], "sim_time_s": 90.0}
+    params = (("PSC_POSXY_P", 1.0),)
+    judged = at.judge([Outcome((0, 1, params), good), Outcome((1, 1, params), bad),
+                       Outcome((2, 1, params), error="firmware: arducopter instance 0 ended by itself (signal 11)")],
+                      objective)
+    assert [round(f, 6) for f, _ in judged] == [0.6, at.FAILED + 2.8, at.BROKEN]
+    assert judged[1][1]["failed"] == ["path_error"] and judged[2][1]["seed"] == 1
+    assert "signal 11" in judged[2][1]["error"] and judged[2][1]["params"] == {"PSC_POSXY_P": 1.0}
+    assert at.FAILED > 100 * 2.5 and at.BROKEN > 100 * at.FAILED
+
+
+def test_a_tune_says_what_is_wrong_before_anything_flies(cli, tmp_path):
+    assert_one_line_error(cli("tune", "flights/arducopter_steps", "--param", "ATC_RAT_RLL_P=0.3:0.05"),
+                          "--param ATC_RAT_RLL_P: the range 0.3:0.05 is empty")
+    assert_one_line_error(cli("tune", "flights/arducopter_steps", "--param", "MC_ROLL_P=1:2"),
+                          "not a parameter fmulink tunes on ardupilot")
+    assert_one_line_error(cli("tune", "flights/arducopter_steps", "--param", "PSC_POSXY_P=0.5:2", "--objective",
+                              "path_error + wobble"), "wobble is no metric of arducopter_steps")
+    assert_one_line_error(cli("tune", "flight_tests/hover_gusts", "--param", "PSC_POSXY_P=0.5:2"),
+                          "the scenario needs a [firmware] table")
+
+
+ARDUCOPTER = os.environ.get("FMULINK_ARDUCOPTER")
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not ARDUCOPTER, reason="FMULINK_ARDUCOPTER (an ArduCopter SITL binary) is not set: the tune flies "
+                    "real firmware")
+def test_a_small_tune_of_arducopter_flies_its_candidates_and_writes_the_autopilots_files(tmp_path):
+    """A first boot reads the stock gains; the stock gains are one member of the first swarm; every candidate
+    flies its seed; the best and the stock are flown on a held-out seed; the result in ArduPilot's format."""
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.run([sys.executable, "-m", "fmulink", "tune", "flights/arducopter_steps", "--param",
+                           "PSC_POSXY_P=0.5:2", "--param", "ATC_RAT_RLL_P=0.05:0.3:log", "--swarm", "2",
+                           "--iterations", "1", "--seeds", "1", "--heldout", "1", "--workers", "2",
+                           "--out", str(tmp_path / "t"), "--json"], cwd=tmp_path, env=env, capture_output=True,
+                          text=True, timeout=1800)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert out["stock"]["PSC_POSXY_P"] > 0 and out["stock"]["ATC_RAT_RLL_P"] > 0  # read on the first boot
+    assert out["flights"] == 2 * (1 + 1) and out["evaluations"] == 4 and len(out["history"]) == 1
+    assert out["best_fitness"] <= out["history"][0] and out["heldout"]["stock"]["flights"] == 1
+    parm = (tmp_path / "t" / "tuned.parm").read_text()
+    assert "PSC_POSXY_P " in parm and "ATC_RAT_RLL_P " in parm
+    assert (tmp_path / "t" / "convergence.png").is_file() and "[firmware]" in (tmp_path / "t" / "tuned.toml").read_text()
