@@ -256,9 +256,10 @@ def optimise(method: str, fitness, bounds, iterations: int, swarm: int, seed: in
 
         pbar = tqdm(total=iterations, desc=f"tune {method}", unit="it", file=sys.stderr, leave=False)
 
-        def progress(i, best):
+        def advanced(i, best):
             pbar.update(1)
             pbar.set_postfix(best=f"{best:.4g}")
+        progress = advanced
     size = {"pso": {"swarm": swarm}, "ga": {"population": swarm}}[method]
     try:
         return METHODS[method](fitness, bounds, iterations=iterations, rng=rng, progress=progress, start=start,
