@@ -105,6 +105,16 @@ def test_a_flight_without_its_firmware_says_how_to_name_it(cli, tmp_path, monkey
     assert_one_line_error(proc, "firmware.path", "FMULINK_ARDUCOPTER", "--firmware PATH")
 
 
+def _instances(*commands: Path) -> list[int]:
+    """The ArduPilot instances (-I N) of the firmware command lines in ``commands`` (another fmulink run on the
+    machine may hold others: only those the test's own run took are its to check)."""
+    out = []
+    for c in commands:
+        args = c.read_text().split()
+        out.append(int(args[args.index("-I") + 1]))
+    return out
+
+
 def _no_process_left(folder: Path) -> None:
     pid = int((folder / "firmware" / "pid").read_text())
     for _ in range(50):
@@ -130,7 +140,7 @@ def test_a_firmware_that_dies_is_one_error_with_its_log(cli, tmp_path):
     assert summary["status"] == "error", line
     assert (tmp_path / "run" / "firmware.log").is_file() and (tmp_path / "run" / "firmware" / "command").is_file()
     _no_process_left(tmp_path / "run")
-    claim_instance("ardupilot", 0).release()  # the instance it took is free again
+    claim_instance("ardupilot", _instances(tmp_path / "run" / "firmware" / "command")[0]).release()  # free again
 
 
 def test_a_firmware_that_never_becomes_ready_is_stopped(cli, tmp_path):
@@ -184,6 +194,7 @@ def test_a_stack_that_ends_before_the_flight_ends_it_at_once(cli, tmp_path):
 
 STUBBORN = """\
     trap '' TERM INT
+    echo "$@" >> "$(dirname "$0")/commands"
     echo $$ >> "$(dirname "$0")/pids"
     echo "Waiting for connection ...."
     exec sleep 600
@@ -263,8 +274,9 @@ def test_kill_9_of_a_flight_leaves_no_firmware_no_worker_and_no_port(tmp_path, c
     proc.communicate(timeout=30)
     firmware = [int(p) for p in (tmp_path / "pids").read_text().split()]
     assert not _gone(firmware + sorted(below)), (firmware, sorted(below))
-    for n in range(4):
-        claim_instance("ardupilot", n).release()  # every instance free again (its lock and its ports)
+    for line in (tmp_path / "commands").read_text().splitlines():  # every instance the run took is free again
+        args = line.split()
+        claim_instance("ardupilot", int(args[args.index("-I") + 1])).release()  # (its lock and its ports)
 
 
 @pytest.mark.parametrize("command, workers", [("campaign", None), ("campaign", 2), ("test", 2)])
