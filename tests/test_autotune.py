@@ -57,13 +57,16 @@ def test_penalties_dominate_the_objective_and_stop_nothing():
 
 def test_a_tune_says_what_is_wrong_before_anything_flies(cli, tmp_path):
     assert_one_line_error(cli("tune", "flights/arducopter_steps", "--param", "ATC_RAT_RLL_P=0.3:0.05"),
-                          "--param ATC_RAT_RLL_P: the range 0.3:0.05 is empty")
-    assert_one_line_error(cli("tune", "flights/arducopter_steps", "--param", "MC_ROLL_P=1:2"),
-                          "not a parameter fmulink tunes on ardupilot")
-    assert_one_line_error(cli("tune", "flights/arducopter_steps", "--param", "PSC_POSXY_P=0.5:2", "--objective",
-                              "path_error + wobble"), "wobble is no metric of arducopter_steps")
-    assert_one_line_error(cli("tune", "flight_tests/hover_gusts", "--param", "PSC_POSXY_P=0.5:2"),
-                          "the scenario needs a [firmware] table")
+                          "--param ATC_RAT_RLL_P: the range 0.3:0.05 is empty")  # one line, exit 2, as every error
+    steps = at.Flight.load("flights/arducopter_steps")
+    for flight, ranges, objective, says in [
+            (steps, ["MC_ROLL_P=1:2"], "path_error", "not a parameter fmulink tunes on ardupilot"),
+            (steps, ["PSC_POSXY_P=0.5:2"], "path_error + wobble", "wobble is no metric of arducopter_steps"),
+            (at.Flight.load("flight_tests/hover_gusts"), ["PSC_POSXY_P=0.5:2"], "path_error",
+             r"the scenario needs a \[firmware\] table")]:
+        with pytest.raises(ScenarioError, match=says):  # raised before anything flies (no firmware is set here)
+            at.tune(flight, [at.parse_param(r) for r in ranges], objective=objective, folder=tmp_path / "t")
+    assert not (tmp_path / "t").exists()
 
 
 ARDUCOPTER = os.environ.get("FMULINK_ARDUCOPTER")
