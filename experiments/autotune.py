@@ -26,7 +26,8 @@ Checked on unseen wind: the best candidate and the stock parameters flown on H h
 folder holds ``result.json``, ``convergence.png``, the result in the autopilot's own format
 (``tuned.parm``: ArduPilot's ``NAME VALUE`` lines, which ``--defaults`` and MAVProxy's ``param load``
 read; ``tuned.params``: PX4's ``param set NAME VALUE`` lines for its shell), and ``tuned.toml``, a
-``[firmware] params`` table the flight takes.
+``[firmware] params`` table the flight takes. ``journal.jsonl`` records the settings and every finished
+batch, from which a stopped tune resumes (:class:`Journal`).
 """
 
 from __future__ import annotations
@@ -186,32 +187,87 @@ def judge(outcomes, objective: ex.Expr) -> list[tuple[float, dict]]:
     return out
 
 
+class Journal:
+    """A tune's record of what it has flown (``journal.jsonl`` in its folder): its settings, then one line per
+    finished batch (its tag and index, the candidates' search coordinates, their fitness, their flights).
+    A tune resumed from it (``--resume DIR``) runs the same search with the same draws and takes each
+    batch the journal holds instead of flying it again (the candidates of a batch are the same bits: the
+    draws and every earlier fitness are), so it ends with the result of a tune that was never stopped;
+    only what the stopped tune had not finished is flown."""
+
+    NAME = "journal.jsonl"
+
+    def __init__(self, folder: Path, settings: dict, resume: bool = False):
+        self.path = Path(folder) / self.NAME
+        self.done: dict[tuple[str, int], dict] = {}
+        self.stock: dict | None = None
+        if resume:
+            if not self.path.is_file():
+                raise ScenarioError(f"--resume {folder}: no {self.NAME} there (not a tune's folder)")
+            lines = [json.loads(line) for line in self.path.read_text().splitlines() if line.strip()]
+            if not lines or lines[0].get("settings") != settings:
+                was = lines[0].get("settings") if lines else None
+                diff = sorted(k for k in settings if (was or {}).get(k) != settings[k])
+                raise ScenarioError(f"--resume {folder}: that tune was started with other settings ("
+                                    f"{', '.join(diff) or 'none recorded'}): resume it with the same command")
+            for e in lines[1:]:
+                if "stock" in e:
+                    self.stock = e["stock"]
+                elif "batch" in e:
+                    self.done[(e["tag"], e["batch"])] = e
+        else:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self.path.write_text(json.dumps({"settings": settings}) + "\n")
+
+    def add(self, entry: dict) -> None:
+        with self.path.open("a") as f:
+            f.write(json.dumps(entry) + "\n")
+
+    def batch(self, tag: str, index: int, X: np.ndarray) -> dict | None:
+        """The batch the journal holds at (tag, index), if its candidates are ``X`` exactly."""
+        e = self.done.get((tag, index))
+        if e is None or np.asarray(e["x"], dtype=float).shape != X.shape or not np.array_equal(np.asarray(e["x"]), X):
+            return None
+        return e
+
+
 class FlightFitness:
     """Fitness of a batch of candidates (P x D search coordinates): every candidate flown on every seed,
-    all at once on the runner; the mean over the seeds of objective + penalties."""
+    all at once on the runner; the mean over the seeds of objective + penalties. Each finished batch goes to
+    the ``journal``, and a batch it already holds is taken from it."""
 
     def __init__(self, flight: Flight, ranges: Sequence[ParamRange], seeds: Sequence[int], runner: Runner,
-                 objective: ex.Expr, folder: Path, tag: str = "train"):
+                 objective: ex.Expr, folder: Path, tag: str = "train", journal: Journal | None = None):
         self.flight, self.ranges, self.seeds, self.runner = flight, list(ranges), list(seeds), runner
-        self.objective, self.folder, self.tag = objective, folder, tag
+        self.objective, self.folder, self.tag, self.journal = objective, folder, tag, journal
         self.flights: list[dict] = []  # every flight's record
         self.calls = 0
+        self.replayed = self.replayed_flights = 0  # batches (and their flights) taken from the journal
 
     def params(self, x: np.ndarray) -> dict[str, float]:
         return {p.name: p.value(float(v)) for p, v in zip(self.ranges, x)}
 
     def __call__(self, X: np.ndarray) -> np.ndarray:
-        X = np.atleast_2d(X)
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        index = self.calls
+        self.calls += 1
+        kept = self.journal.batch(self.tag, index, X) if self.journal is not None else None
+        if kept is not None:
+            self.replayed += 1
+            self.replayed_flights += len(kept["flights"])
+            self.flights += kept["flights"]
+            return np.asarray(kept["f"], dtype=float)
         base = len(self.flights)
         items = [(base // max(1, len(self.seeds)) + i, seed, tuple(sorted(self.params(x).items())))
                  for i, x in enumerate(X) for seed in self.seeds]
-        fn = partial(fly, self.flight, str(self.folder / f"{self.tag}-{self.calls}"))
-        self.calls += 1
+        fn = partial(fly, self.flight, str(self.folder / f"{self.tag}-{index}"))
         judged = judge(self.runner.map(fn, items), self.objective)
-        for _, rec in judged:
-            self.flights.append(rec)
-        f = np.array([v for v, _ in judged], dtype=float).reshape(len(X), len(self.seeds))
-        return f.mean(axis=1)
+        records = [rec for _, rec in judged]
+        self.flights += records
+        f = np.array([v for v, _ in judged], dtype=float).reshape(len(X), len(self.seeds)).mean(axis=1)
+        if self.journal is not None:
+            self.journal.add({"tag": self.tag, "batch": index, "x": X.tolist(), "f": f.tolist(), "flights": records})
+        return f
 
 
 def first_boot(flight: Flight, scenario, ranges: Sequence[ParamRange], runner: Runner,
@@ -281,7 +337,7 @@ def summarise(flights: Sequence[dict], objective: str) -> dict:
 
 def tune(flight: Flight, ranges: Sequence[ParamRange], method: str = "pso", iterations: int = 6, swarm: int = 8,
          seeds: int = 2, heldout: int = 8, objective: str = "path_error", workers=None, scheduler=None,
-         folder: Path | None = None, bar: bool = True) -> dict:
+         folder: Path | None = None, bar: bool = True, resume: bool = False) -> dict:
     """``fmulink tune FLIGHT --param ...``: the JSON-ready result (see the module docstring)."""
     scenario = flight.scenario()
     fw = scenario.section("firmware")
@@ -305,22 +361,30 @@ def tune(flight: Flight, ranges: Sequence[ParamRange], method: str = "pso", iter
     train_seeds = [seed + k for k in range(seeds)]
     held_seeds = [seed + HELDOUT_OFFSET + k for k in range(heldout)]
     bounds = [p.bounds for p in ranges]
+    settings = {"scenario": flight.source, "params": [p.__dict__ for p in ranges], "method": method,
+                "iterations": iterations, "swarm": swarm, "seeds": seeds, "heldout": heldout, "objective": objective}
+    journal = Journal(folder, settings, resume)
     with Runner(workers, scheduler) as runner:
-        stock = first_boot(flight, scenario, ranges, runner, folder)
+        stock, booted = journal.stock, 0
+        if stock is None:
+            stock = first_boot(flight, scenario, ranges, runner, folder)
+            booted = int(any(p.name not in fw.params for p in ranges))
+            journal.add({"stock": stock})
         start = np.array([[p.coordinate(stock[p.name]) for p in ranges]])
         outside = [p.name for p, c in zip(ranges, start[0]) if not p.bounds[0] <= c <= p.bounds[1]]
-        train = FlightFitness(flight, ranges, train_seeds, runner, obj, folder)
+        train = FlightFitness(flight, ranges, train_seeds, runner, obj, folder, journal=journal)
         res = optimise(method, train, bounds, iterations, swarm, seed, start, bar)
         best = train.params(res.x)
         t1 = time.perf_counter()
-        held = {}
+        held, held_replayed = {}, 0
         if heldout:
-            check = FlightFitness(flight, ranges, held_seeds, runner, obj, folder, tag="heldout")
+            check = FlightFitness(flight, ranges, held_seeds, runner, obj, folder, tag="heldout", journal=journal)
             check(np.vstack([res.x, np.clip(start[0], [b[0] for b in bounds], [b[1] for b in bounds])]))
             by = {0: [], 1: []}
             for f in check.flights:
                 by[f["candidate"] % 2].append(f)
             held = {"tuned": summarise(by[0], objective), "stock": summarise(by[1], objective)}
+            held_replayed = check.replayed_flights
     flights = train.flights
     out = {"scenario": scenario.name, "autopilot": fw.autopilot, "method": method, "iterations": iterations,
            "swarm": swarm, "objective": objective, "params": [p.__dict__ for p in ranges],
@@ -328,10 +392,12 @@ def tune(flight: Flight, ranges: Sequence[ParamRange], method: str = "pso", iter
            "history": res.history, "evaluations": res.evaluations, "seeds": train_seeds,
            "heldout_seeds": held_seeds, "heldout": held, "flights": len(flights),
            "penalised": [f for f in flights if f.get("error") or f.get("failed")],
+           "resumed_batches": train.replayed,
            "tune_s": t1 - t0, "wall_s": time.perf_counter() - t0}
-    n_flights = len(flights) + sum(h["flights"] for h in held.values()) + (1 if len(stock) < len(ranges) or
-                                                                           any(p.name not in fw.params for p in ranges) else 0)
-    out["flights_per_min"] = 60.0 * n_flights / max(out["wall_s"], 1e-9)
+    flown = (len(flights) - train.replayed_flights + sum(h["flights"] for h in held.values()) - held_replayed
+             + booted)  # this run's own flights (not those taken from the journal)
+    out["flights_flown"] = flown
+    out["flights_per_min"] = 60.0 * flown / max(out["wall_s"], 1e-9)
     if held and held["tuned"]["mean"] is not None and held["stock"]["mean"]:
         out["heldout_vs_stock"] = held["tuned"]["mean"] / held["stock"]["mean"]
     return out

@@ -89,6 +89,59 @@ def test_a_small_tune_of_arducopter_flies_its_candidates_and_writes_the_autopilo
     assert out["stock"]["PSC_POSXY_P"] > 0 and out["stock"]["ATC_RAT_RLL_P"] > 0  # read on the first boot
     assert out["flights"] == 2 * (1 + 1) and out["evaluations"] == 4 and len(out["history"]) == 1
     assert out["best_fitness"] <= out["history"][0] and out["heldout"]["stock"]["flights"] == 1
+    again = subprocess.run([sys.executable, "-m", "fmulink", "tune", "flights/arducopter_steps", "--param",
+                            "PSC_POSXY_P=0.5:2", "--param", "ATC_RAT_RLL_P=0.05:0.3:log", "--swarm", "2",
+                            "--iterations", "1", "--seeds", "1", "--heldout", "1", "--workers", "2",
+                            "--resume", str(tmp_path / "t"), "--json"], cwd=tmp_path, env=env, capture_output=True,
+                           text=True, timeout=600)
+    resumed = json.loads(again.stdout.strip().splitlines()[-1])  # a finished tune resumed: nothing flown again
+    assert again.returncode == 0 and resumed["flights_flown"] == 0 and resumed["best"] == out["best"]
     parm = (tmp_path / "t" / "tuned.parm").read_text()
     assert "PSC_POSXY_P " in parm and "ATC_RAT_RLL_P " in parm
     assert (tmp_path / "t" / "convergence.png").is_file() and "[firmware]" in (tmp_path / "t" / "tuned.toml").read_text()
+
+
+def _stand_in_flight(limit, flight, out_root, item):
+    """A stand-in for a flight (no firmware here): a deterministic summary of the candidate's parameters; with
+    ``limit`` (a file holding a count), the flight that exceeds it is the tune being killed."""
+    from base.errors import Interrupted
+
+    if limit is not None:
+        left = int(limit.read_text())
+        if left <= 0:
+            raise Interrupted("stopped")
+        limit.write_text(str(left - 1))
+    cand, seed, params = item
+    p = dict(params)
+    err = (p["PSC_POSXY_P"] - 1.3) ** 2 + (math.log10(p["ATC_RAT_RLL_P"]) + 0.9) ** 2 + 0.01 * seed
+    return {"expectations": [{"name": "path_error", "measured": err, "passed": err < 0.5}], "sim_time_s": 60.0,
+            "folder": None}
+
+
+def test_a_stopped_tune_resumes_to_the_result_of_one_never_stopped(tmp_path, monkeypatch):
+    """The journal: a tune stopped after some batches and resumed with the same settings ends with the same
+    result, bit for bit, as one never stopped, and flies only what the stopped one had not finished; other
+    settings are refused."""
+    from functools import partial
+
+    from base.errors import Interrupted
+
+    monkeypatch.setattr(at, "first_boot", lambda *a, **k: {"PSC_POSXY_P": 1.0, "ATC_RAT_RLL_P": 0.135})
+    flight = at.Flight.load("flights/arducopter_steps")
+    ranges = [at.parse_param("PSC_POSXY_P=0.5:2"), at.parse_param("ATC_RAT_RLL_P=0.05:0.3:log")]
+    kw = dict(method="pso", iterations=4, swarm=4, seeds=2, heldout=2, objective="path_error", bar=False)
+    monkeypatch.setattr(at, "fly", partial(_stand_in_flight, None))
+    whole = at.tune(flight, ranges, folder=tmp_path / "whole", **kw)
+    budget = tmp_path / "budget"
+    budget.write_text("19")  # the initial swarm (8 flights) and one iteration (8), then 3 flights of the next
+    monkeypatch.setattr(at, "fly", partial(_stand_in_flight, budget))
+    with pytest.raises(Interrupted):
+        at.tune(flight, ranges, folder=tmp_path / "stopped", **kw)
+    monkeypatch.setattr(at, "fly", partial(_stand_in_flight, None))
+    again = at.tune(flight, ranges, folder=tmp_path / "stopped", resume=True, **kw)
+    for key in ("best", "best_fitness", "history", "stock", "heldout", "evaluations"):
+        assert again[key] == whole[key], key
+    assert again["resumed_batches"] == 2  # the two batches finished before the stop: taken from the journal,
+    assert again["flights_flown"] == whole["flights_flown"] - 16 - 1  # not flown again (nor the first boot)
+    with pytest.raises(ScenarioError, match="started with other settings \\(swarm\\)"):
+        at.tune(flight, ranges, folder=tmp_path / "stopped", resume=True, **(kw | {"swarm": 6}))

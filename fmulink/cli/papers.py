@@ -52,6 +52,8 @@ def add(sub) -> None:
                     "(default path_error)")
     tu.add_argument("--firmware", metavar="PATH", help="with --param: the firmware (else firmware.path or "
                     "FMULINK_ARDUCOPTER / FMULINK_PX4)")
+    tu.add_argument("--resume", metavar="DIR", help="with --param: go on with the stopped tune in DIR (the same "
+                    "command): what it finished is taken from its journal, the result is the unstopped tune's")
     _tuning_args(tu, "output folder (default: runs/tune-NAME-METHOD-TIMESTAMP)")
 
     tu.set_defaults(func=_cmd_tune)
@@ -135,9 +137,11 @@ def _cmd_autotune(args) -> int:
         raise ScenarioError("--fitness is the arm's: a firmware flight's candidates are always flown")
     ranges = [at.parse_param(p) for p in args.param]
     flight = at.Flight.load(args.scenario, args.firmware)
-    folder = Path(args.out) if args.out else Path("runs") / f"tune-{flight.name}-{args.method}-{time.strftime('%Y%m%d-%H%M%S')}"
+    if args.resume and args.out and Path(args.out) != Path(args.resume):
+        raise ScenarioError("--resume DIR goes on in DIR: give no other --out")
+    folder = Path(args.resume or args.out or Path("runs") / f"tune-{flight.name}-{args.method}-{time.strftime('%Y%m%d-%H%M%S')}")
     out = at.tune(flight, ranges, args.method, iterations, swarm, args.seeds, args.heldout,
-                  args.objective or "path_error", args.workers, args.scheduler, folder)
+                  args.objective or "path_error", args.workers, args.scheduler, folder, resume=bool(args.resume))
     command = " ".join(["fmulink tune", shlex.quote(args.scenario), *(f"--param {shlex.quote(p)}" for p in args.param),
                         f"--method {args.method} --iterations {iterations} --swarm {swarm} --seeds {args.seeds}",
                         f"--heldout {args.heldout} --objective {shlex.quote(out['objective'])}"])
