@@ -256,19 +256,22 @@ def _started(tmp_path: Path, args: list[str], n: int = 1):
     return proc
 
 
-@pytest.mark.parametrize("command", ["run", "campaign", "test"])
+@pytest.mark.parametrize("command", ["run", "campaign", "test", "tune"])
 def test_kill_9_of_a_flight_leaves_no_firmware_no_worker_and_no_port(tmp_path, command):
-    """``kill -9`` of ``fmulink run``, of ``fmulink campaign --workers 2`` and of ``fmulink test --workers 2``
-    while their firmware (a stand-in that ignores SIGTERM) runs: the kernel ends every process they started
-    (firmware, stack, observer, Dask workers), and the instances' ports are free again."""
+    """``kill -9`` of ``fmulink run``, of ``fmulink campaign --workers 2``, of ``fmulink test --workers 2`` and
+    of ``fmulink tune --param ... --workers 2`` (its first boot) while their firmware (a stand-in that ignores
+    SIGTERM) runs: the kernel ends every process they started (firmware, stack, observer, Dask workers),
+    and the instances' ports are free again."""
     import signal
 
     fake = _script(tmp_path, STUBBORN)
     flight = _flight(tmp_path, str(fake), 'defaults = ["copter.parm"]\nready_timeout = 100.0')
     args = {"run": ["run", str(flight), "--out", str(tmp_path / "run")],
             "campaign": ["campaign", str(flight), "--seeds", "4", "--workers", "2", "--out", str(tmp_path / "c")],
-            "test": ["test", str(flight), "--seeds", "4", "--workers", "2", "--out", str(tmp_path / "t")]}[command]
-    proc = _started(tmp_path, args, n=1 if command == "run" else 2)
+            "test": ["test", str(flight), "--seeds", "4", "--workers", "2", "--out", str(tmp_path / "t")],
+            "tune": ["tune", str(flight), "--param", "PSC_POSXY_P=0.5:2", "--objective", "sim_time_s", "--workers", "2", "--out",
+                     str(tmp_path / "u")]}[command]
+    proc = _started(tmp_path, args, n=2 if command in ("campaign", "test") else 1)
     below = _descendants(proc.pid)
     os.kill(proc.pid, signal.SIGKILL)
     proc.communicate(timeout=30)
