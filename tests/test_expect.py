@@ -4,6 +4,7 @@ real MAVLink logs; the CLI's exit status, JUnit XML and ``fmulink check``."""
 from __future__ import annotations
 
 import json
+import math
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -430,3 +431,39 @@ def test_an_expectation_reads_the_source_it_names(tmp_path):
     with pytest.raises(ScenarioError, match=r"expect\[0\]\.source: expected one of results, stack, observer, "
                                             r"firmware, got 'tlog'"):
         expect.parse([{"mode": "LAND", "source": "tlog"}], "s.toml")
+
+
+def test_a_step_responses_rise_time_overshoot_and_settling_time(tmp_path):
+    """A second-order step of 2 m from t = 1 s (damping 0.4, natural frequency 1 rad/s, in closed form): rise time
+    10 to 90 %, overshoot past the target in % of the step, settling time into the band to stay, each bounded by
+    min/max, in s and %; a response that never gets there is measured inf and fails; errors name the key."""
+    t = np.arange(0.0, 30.0, 0.01)
+    zeta, wn = 0.4, 1.0
+    wd = wn * math.sqrt(1 - zeta ** 2)
+    tau = np.clip(t - 1.0, 0.0, None)
+    y = 2.0 * (1 - np.exp(-zeta * wn * tau) * (np.cos(wd * tau) + zeta / math.sqrt(1 - zeta ** 2) * np.sin(wd * tau)))
+    rows = "".join(f"{a!r},{b!r}\n" for a, b in zip(t.tolist(), y.tolist()))
+    (tmp_path / "results.csv").write_text('"time","north"\n' + rows)
+    entries = [{"value": "north", "response": "overshoot", "target": 2.0, "max": 30.0, "during": [1.0, 30.0]},
+               {"value": "north", "response": "rise_time", "target": 2.0, "max": 2.0, "during": [1.0, 30.0]},
+               {"value": "north", "response": "settling_time", "target": 2.0, "max": 10.0, "during": [1.0, 30.0]},
+               {"value": "north", "response": "rise_time", "target": 3.0, "max": 5.0, "during": [1.0, 30.0],
+                "name": "never there"}]
+    parsed = expect.parse(entries, "s.toml")
+    v = expect.evaluate(parsed, expect.Recording([expect.CsvColumns(tmp_path / "results.csv")]))
+    overshoot = 100 * math.exp(-zeta * math.pi / math.sqrt(1 - zeta ** 2))  # 25.4 %: the closed form
+    assert v[0].passed and v[0].measured == pytest.approx(overshoot, abs=0.1) and v[0].unit == "%"
+    assert v[1].passed and 1.0 < v[1].measured < 2.0 and v[1].unit == "s"  # about 1.5 s for these
+    settle = 3.912 / (zeta * wn)  # about ln(1 / 0.05) / (zeta wn) for a 5 % band: the envelope bound
+    assert v[2].unit == "s" and 0.6 * settle < v[2].measured <= settle + 0.1 and v[2].passed == (v[2].measured <= 10)
+    assert not v[3].passed and v[3].measured == math.inf and "never 90 %" in v[3].detail
+    assert v[0].name == "overshoot of north to 2 <= 30 % during [1, 30] s"
+    for entry, says in [({"value": "north", "response": "peak", "target": 2.0, "max": 1.0, "during": [0, 1]},
+                         r"expect\[0\]\.response: expected one of rise_time, overshoot, settling_time"),
+                        ({"value": "north", "response": "overshoot", "max": 1.0, "during": [0, 1]},
+                         r"expect\[0\]\.response: needs target"),
+                        ({"value": "north", "response": "overshoot", "target": 2.0, "max": 1.0},
+                         r"expect\[0\]\.response: needs a window that begins at the step"),
+                        ({"value": "north", "target": 2.0, "max": 1.0}, r"expect\[0\]\.target: goes with response")]:
+        with pytest.raises(ScenarioError, match=says):
+            expect.parse([entry], "s.toml")

@@ -8,6 +8,9 @@ entry ever executes code.
 
     [[expect]]                             # a value within bounds over a window
     value = "altitude"                     # an expression (cosim.verdicts.expr) over recorded columns
+    response = "settling_time"             # or a step response's metric over the window: rise_time (10 to
+    target = 2.0                           # 90 %, s), overshoot (% of the step), settling_time (into
+    band = 0.05                            # target +- band x step to stay, s); min/max bound the metric
     min = 4.5                              # at least one of min, max
     max = 5.5
     when = "always"                        # always (default) | eventually | at_end
@@ -91,6 +94,8 @@ class Expectation:
     window: tuple[Moment | None, Moment | None] = (None, None)  # a window timed by the flight, resolved when judged
     window_key: str = ""  # the key that wrote the window (during, by, after)
     source: str | None = None  # the one recording it reads (SOURCES), else the first that answers
+    response: str | None = None  # value: a step response's metric (RESPONSES) instead of the values' bounds
+    band: float = 0.05  # settling_time: the band around the target, as a fraction of the step
 
     def moments(self) -> list[tuple[str, Moment]]:
         """The window's moments timed by the flight, with the key that wrote each."""
@@ -133,7 +138,9 @@ class Verdict:
 
 # -- parsing ---------------------------------------------------------------------------------------------
 _KEYS = {"name", "system", "value", "min", "max", "when", "during", "by", "after", "within", "for", "path", "mode",
-         "armed", "statustext", "command_ack", "result", "never", "landed", "radius", "crash", "speed", "source"}
+         "armed", "statustext", "command_ack", "result", "never", "landed", "radius", "crash", "speed", "source",
+         "response", "target", "band"}
+RESPONSES = {"rise_time": "s", "overshoot": "%", "settling_time": "s"}  # a step response's metrics and units
 SOURCES = ("results", "stack", "observer", "firmware")  # results.csv, the stack's MAVLink log, a firmware
 # flight's observer's log, the firmware's own output lines
 SOURCE_NAMES = {"results": "results.csv", "stack": "the stack's log", "observer": "the observer's log",
@@ -162,7 +169,8 @@ def _entry(r: TableReader, key: str) -> Expectation:
         raise r.error("", f"expected exactly one of {', '.join(KINDS)} (got {', '.join(kinds) or 'none'})")
     kind = kinds[0]
     allowed = {"name", kind, "during", "by", "after", "within", "source"} | {
-        "value": {"min", "max", "when", "for", "path"}, "mode": {"never", "system"}, "armed": {"system"},
+        "value": {"min", "max", "when", "for", "path", "response", "target", "band"}, "mode": {"never", "system"},
+        "armed": {"system"},
         "statustext": {"never", "system"}, "command_ack": {"result", "never", "system"}, "landed": {"radius", "path"},
         "crash": {"speed", "path"}}[kind]
     extra = sorted(set(r.table) - allowed)
@@ -200,6 +208,8 @@ def _entry(r: TableReader, key: str) -> Expectation:
                 raise r.error("for", f"must be >= 0 s, got {hold!r}")
             kw["hold_ns"] = to_ns(hold, r.key("for"))
         kw["path"] = _path(r)
+        if "response" in r.table or "target" in r.table or "band" in r.table:
+            _response(r, kw, window, moments)
     elif kind == "mode":
         kw["target"] = r.get("mode", (str,), "a mode name (GUIDED, LOITER, OFFBOARD, LAND, RTL, ...)")
         if not kw["target"].strip():
@@ -241,6 +251,53 @@ def _entry(r: TableReader, key: str) -> Expectation:
     partial = Expectation(key, kind, "", **kw)
     name = r.get("name", (str,), "a string", None) or _describe(partial)
     return Expectation(key, kind, name, **kw)
+
+
+def _response(r: TableReader, kw: dict, window, moments) -> None:
+    """``response = "rise_time" | "overshoot" | "settling_time"`` with ``target`` (the step's final value) and a
+    window that begins at the step (``during``, ``after``): the metric is measured, and min/max bound it."""
+    if "response" not in r.table:
+        raise r.error("target" if "target" in r.table else "band", "goes with response = rise_time, overshoot "
+                      "or settling_time")
+    kw["response"] = r.get("response", (str,), ", ".join(RESPONSES))
+    if kw["response"] not in RESPONSES:
+        raise r.error("response", f"expected one of {', '.join(RESPONSES)}, got {kw['response']!r}")
+    target = _number(r, "target")
+    if target is None:
+        raise r.error("response", "needs target = the step's final value")
+    kw["target"] = target
+    if "band" in r.table:
+        kw["band"] = _number(r, "band")
+        if not 0 < kw["band"] < 1:
+            raise r.error("band", f"a fraction of the step, between 0 and 1, got {kw['band']!r}")
+    if kw["when"] != "always" or kw.get("hold_ns"):
+        raise r.error("when", "a step response is measured over its window: no when or for")
+    if window[0] is None and moments[0] is None:
+        raise r.error("response", "needs a window that begins at the step (during = [t0, t1], after = T)")
+
+
+def _step_response(e: Expectation, tw: np.ndarray, vw: np.ndarray) -> tuple[float, str]:
+    """(the metric, a detail) of the step from the window's first value to ``e.target``: rise time 10 % to
+    90 % (s), overshoot past the target (% of the step), settling time into the band around the target and
+    staying there (s from the window's start); a response that never rises or settles: inf."""
+    y0 = float(vw[0])
+    step = e.target - y0
+    if abs(step) < 1e-9 or not np.all(np.isfinite(vw)):
+        return math.inf, f"no step: the window starts at the target ({_fmt(y0)})" if abs(step) < 1e-9 else \
+            "the signal is not finite in the window"
+    s = (vw - y0) / step
+    if e.response == "overshoot":
+        return max(0.0, float(s.max()) - 1.0) * 100.0, f"peak {_fmt(float(vw[int(np.argmax(s))]))}"
+    if e.response == "rise_time":
+        lo, hi = np.flatnonzero(s >= 0.1), np.flatnonzero(s >= 0.9)
+        if not len(hi):
+            return math.inf, f"never 90 % of the way to {_fmt(e.target)} (at most {_fmt(float(s.max()) * 100)} %)"
+        return float(tw[hi[0]] - tw[lo[0]]), f"10 % at {_fmt(float(tw[lo[0]]))} s, 90 % at {_fmt(float(tw[hi[0]]))} s"
+    out = np.flatnonzero(np.abs(s - 1.0) > e.band)
+    if len(out) and out[-1] == len(s) - 1:
+        return math.inf, f"not within {_fmt(e.band * 100)} % of {_fmt(e.target)} at the window's end"
+    settled = float(tw[out[-1] + 1]) if len(out) else float(tw[0])
+    return settled - float(tw[0]), f"within {_fmt(e.band * 100)} % of {_fmt(e.target)} from {_fmt(settled)} s"
 
 
 def _number(r: TableReader, k: str, default=None) -> float | None:
@@ -321,6 +378,10 @@ def _window_text(e: Expectation) -> str:
 
 
 def _bound(e: Expectation) -> str:
+    if e.kind == "value" and e.response is not None:
+        what, unit = f"{e.response.replace('_', ' ')} of {e.expr.text} to {_fmt(e.target)}", RESPONSES[e.response]
+        lo, hi = (f"{_fmt(b)} {unit}" if b is not None else None for b in (e.lo, e.hi))
+        return f"{lo} <= {what} <= {hi}" if lo and hi else f"{what} >= {lo}" if lo else f"{what} <= {hi}"
     if e.kind == "value":
         if e.lo is not None and e.hi is not None:
             return f"{_fmt(e.lo)} <= {e.expr.text} <= {_fmt(e.hi)}"
@@ -341,7 +402,7 @@ def _bound(e: Expectation) -> str:
 
 def _describe(e: Expectation) -> str:
     head = {"always": "always ", "eventually": "eventually ", "at_end": "at the end "}[e.when] \
-        if e.kind == "value" else ""
+        if e.kind == "value" and e.response is None else ""
     hold = f" for {_fmt(e.hold_ns / 1e9)} s" if e.hold_ns else ""
     who = f" (system {e.system})" if e.system is not None else ""
     where = f" (in {SOURCE_NAMES[e.source]})" if e.source else ""
@@ -690,7 +751,9 @@ def evaluate(expectations: Sequence[Expectation], rec: Recording) -> list[Verdic
         unit = getattr(s, "unit", lambda n: None)
         if e.kind == "value":
             v = _value(e, t, ex.Expr(e.expr.text, tree, frozenset(ex.names_of(tree))).evaluate(cols, t))
-            if e.hold_ns and v.detail.startswith("inside for"):  # measured: the longest stretch inside, s
+            if e.response is not None:
+                out.append(replace(v, lo=e.lo, hi=e.hi, unit=RESPONSES[e.response]))
+            elif e.hold_ns and v.detail.startswith("inside for"):  # measured: the longest stretch inside, s
                 out.append(replace(v, lo=e.hold_ns / 1e9, hi=None, unit="s"))
             else:
                 out.append(replace(v, lo=e.lo, hi=e.hi, unit=ex.unit_of(tree, {n: unit(n) for n in names})))
@@ -778,6 +841,9 @@ def _value(e: Expectation, t: np.ndarray, v: np.ndarray) -> Verdict:
     tw, vw = t[w], v[w]
     if not len(vw):
         return Verdict(e.key, e.name, e.kind, False, None, bound, None, "no sample in the window")
+    if e.response is not None:
+        x, detail = _step_response(e, tw, vw)
+        return Verdict(e.key, e.name, e.kind, math.isfinite(x) and _inside(x, e), x, bound, float(tw[0]), detail)
     if e.when == "at_end":
         x = float(vw[-1])
         return Verdict(e.key, e.name, e.kind, _inside(x, e), x, bound, float(tw[-1]))
