@@ -60,12 +60,22 @@ def save(name: str, result: dict, options: dict | None = None) -> Path:
 
 
 def latest() -> list[dict]:
-    """The latest saved record of each benchmark, by name."""
+    """The latest saved record of each benchmark, by name; a figure the latest record lacks (a part of the
+    benchmark that did not run there: no firmware of that kind) comes from the latest record that has it,
+    as a record of its own, so each row keeps its own machine, date and commit."""
     out = []
     for path in sorted(RESULTS.glob("*.json")):
         records = json.loads(path.read_text())
-        if records:
-            out.append(records[-1])
+        if not records:
+            continue
+        out.append(records[-1])
+        have = set(records[-1].get("ratios") or {})
+        for r in reversed(records[:-1]):
+            older = {k: v for k, v in (r.get("ratios") or {}).items() if k not in have}
+            if older:
+                out.insert(len(out) - 1, dict(r, ratios=older, targets={k: (r.get("targets") or {}).get(k, "")
+                                                                         for k in older}))
+                have |= set(older)
     return out
 
 

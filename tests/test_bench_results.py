@@ -27,3 +27,13 @@ def test_targets_are_read_as_the_benches_write_them():
     assert results.met(0.9, 1.1) and not results.met(1.2, "1.1")  # a bare number: an upper bound
     assert results.met(True, True) and not results.met(False, True) and results.met(0, "0")
     assert results.met("n/a", "<= 1") is None and results.met(1.0, "report (goal >= 1.0)") is None
+
+
+def test_a_figure_the_latest_run_lacks_comes_from_the_latest_that_has_it(tmp_path, monkeypatch):
+    """A benchmark whose parts run only where their firmware is (autotune's ArduCopter and PX4 rows): each
+    figure's row is its latest measurement."""
+    monkeypatch.setattr(results, "RESULTS", tmp_path)
+    results.save("y", {"ratios": {"a": 0.5, "px4_a": 0.7}, "targets": {"a": "<= 0.8", "px4_a": "<= 0.8"}})
+    results.save("y", {"ratios": {"px4_a": 0.6}, "targets": {"px4_a": "<= 0.8"}})
+    rows = results.report().splitlines()[2:]
+    assert len(rows) == 2 and rows[0].startswith("| y | `a` | 0.5 |") and rows[1].startswith("| y | `px4_a` | 0.6 |")
