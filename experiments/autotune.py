@@ -112,6 +112,39 @@ def check_ranges(ranges: Sequence[ParamRange], autopilot: str) -> None:
             raise ScenarioError(f"--param {p.name}: {p.lo:g} is below the parameter's documented minimum (0)")
 
 
+def documented_limits(fw, firmware: str | None) -> dict[str, tuple[float | None, float | None]]:
+    """Each parameter's documented (min, max) where the firmware build says them: PX4's build folder has its
+    parameters.xml; an ArduPilot SITL build has no such file (its ranges live in the source's comments), so
+    for ArduPilot: none."""
+    if fw.autopilot != "px4":
+        return {}
+    try:
+        xml = fw.located(firmware) / "parameters.xml"
+    except ScenarioError:
+        return {}
+    if not xml.is_file():
+        return {}
+    import xml.etree.ElementTree as ET
+
+    out = {}
+    for p in ET.parse(xml).getroot().iter("parameter"):
+        lo, hi = p.findtext("min"), p.findtext("max")
+        try:
+            out[p.get("name")] = (float(lo) if lo is not None else None, float(hi) if hi is not None else None)
+        except ValueError:
+            continue
+    return out
+
+
+def check_limits(ranges: Sequence[ParamRange], limits: dict, where: str) -> None:
+    """Each range inside its parameter's documented limits (``where`` names the file they come from)."""
+    for p in ranges:
+        lo, hi = limits.get(p.name, (None, None))
+        if (lo is not None and p.lo < lo) or (hi is not None and p.hi > hi):
+            raise ScenarioError(f"--param {p.name}: {p.lo:g}:{p.hi:g} is outside its documented range "
+                                f"{'' if lo is None else f'{lo:g}'}:{'' if hi is None else f'{hi:g}'} ({where})")
+
+
 def objective_of(metrics: dict[str, float], objective: ex.Expr) -> float:
     """The objective's value on one flight's metrics (NaN where one it needs is missing)."""
     if not all(n in metrics for n in objective.names):
@@ -349,6 +382,7 @@ def tune(flight: Flight, ranges: Sequence[ParamRange], method: str = "pso", iter
     if not ranges:
         raise ScenarioError("tune: give at least one --param NAME=LO:HI")
     check_ranges(ranges, fw.autopilot)
+    check_limits(ranges, documented_limits(fw, flight.firmware), "the firmware build's parameters.xml")
     obj = ex.parse(objective, "--objective")
     names = {e.name for e in scenario.expect} | {"sim_time_s"}
     unknown = sorted(n for n in obj.names if n not in names)

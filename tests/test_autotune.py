@@ -33,6 +33,9 @@ def test_a_range_is_read_as_written_and_refused_when_it_cannot_be_searched():
         at.check_ranges([at.parse_param("ATC_RAT_RLL_P=0.1:0.2")], "px4")
     with pytest.raises(ScenarioError, match="below the parameter's documented minimum"):
         at.check_ranges([at.parse_param("MPC_XY_P=-1:2")], "px4")
+    with pytest.raises(ScenarioError, match=r"--param MPC_XY_P: 0.3:3 is outside its documented range 0:2 \(x\)"):
+        at.check_limits([at.parse_param("MPC_XY_P=0.3:3")], {"MPC_XY_P": (0.0, 2.0)}, "x")  # (PX4's parameters.xml)
+    at.check_limits([at.parse_param("MPC_XY_P=0.3:2")], {"MPC_XY_P": (0.0, 2.0)}, "x")
     with pytest.raises(ScenarioError, match="given twice"):
         at.check_ranges([at.parse_param("MPC_XY_P=0.5:2"), at.parse_param("MPC_XY_P=1:2")], "px4")
 
