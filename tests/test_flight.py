@@ -181,7 +181,7 @@ def test_a_stack_that_ends_before_the_flight_ends_it_at_once(cli, tmp_path):
         echo "Waiting for connection ...."
         exec sleep 600
         """)
-    flight = _flight(tmp_path, str(fake), 'defaults = ["copter.parm"]\nready_timeout = 100.0')
+    flight = _flight(tmp_path, str(fake), 'defaults = ["copter.parm"]\nready_timeout = 100.0\nstop_timeout = 1.0')
     t0 = time.monotonic()
     proc = cli("run", str(flight), "--out", str(tmp_path / "run"))
     assert time.monotonic() - t0 < 60
@@ -265,7 +265,7 @@ def test_kill_9_of_a_flight_leaves_no_firmware_no_worker_and_no_port(tmp_path, c
     import signal
 
     fake = _script(tmp_path, STUBBORN)
-    flight = _flight(tmp_path, str(fake), 'defaults = ["copter.parm"]\nready_timeout = 100.0')
+    flight = _flight(tmp_path, str(fake), 'defaults = ["copter.parm"]\nready_timeout = 100.0\nstop_timeout = 1.0')
     args = {"run": ["run", str(flight), "--out", str(tmp_path / "run")],
             "campaign": ["campaign", str(flight), "--seeds", "4", "--workers", "2", "--out", str(tmp_path / "c")],
             "test": ["test", str(flight), "--seeds", "4", "--workers", "2", "--out", str(tmp_path / "t")],
@@ -289,7 +289,7 @@ def test_sigterm_of_a_campaign_or_suite_stops_its_flights_and_reports_what_finis
     import signal
 
     fake = _script(tmp_path, STUBBORN)
-    flight = _flight(tmp_path, str(fake), 'defaults = ["copter.parm"]\nready_timeout = 100.0')
+    flight = _flight(tmp_path, str(fake), 'defaults = ["copter.parm"]\nready_timeout = 100.0\nstop_timeout = 1.0')
     proc = _started(tmp_path, [command, str(flight), "--seeds", "6", "--out", str(tmp_path / "c"), "--json",
                                *(["--workers", str(workers)] if workers else [])], n=workers or 1)
     below = _descendants(proc.pid)

@@ -162,7 +162,8 @@ class Autopilot:
         return FmulinkError(f"firmware: {who} ended by itself ({how}) {when}; the tail of "
                             f"{self.log_path}: {self.tail()}")
 
-    def stop(self, timeout: float = 10.0) -> None:
+    def stop(self, timeout: float | None = None) -> None:
+        """SIGTERM, then SIGKILL after ``timeout`` s (default: the table's ``stop_timeout``)."""
         if self.proc is not None:
             self.stopped_by_us = self.stopped_by_us or self.proc.poll() is None
-            owned.stop(self.proc, timeout)
+            owned.stop(self.proc, self.spec.stop_timeout if timeout is None else timeout)

@@ -16,6 +16,7 @@ flies it).
     instance = "auto"                   # the first instance whose ports are free (or a number: -I N / -i N)
     instances = [0, 1, 2]               # a [fleet]'s, one per vehicle (default: the first free ones)
     ready_timeout = 120.0               # wall s for the firmware to take its physics and its stack
+    stop_timeout = 10.0                 # wall s for it to end on SIGTERM before SIGKILL
     model = "none_iris"                 # the firmware's physics: fmulink's by default (PX4: PX4_SIM_MODEL none_iris,
                                         # an airframe that runs simulator_mavlink; ArduPilot: --model JSON);
                                         # its own (PX4 "sihsim_quadx", ArduPilot "quad") for a comparison
@@ -110,6 +111,7 @@ class FirmwareSpec:
     instance: int | None = None  # None: the first free one
     instances: tuple[int, ...] = ()  # a fleet's, one per vehicle (); (): the first free ones
     ready_timeout: float = 120.0
+    stop_timeout: float = 10.0  # wall s a firmware has to end on SIGTERM before it is killed (SIGKILL)
     model: str | None = None  # None: fmulink's physics (MODELS)
     args: tuple[str, ...] = ()
     base_dir: str = "."
@@ -183,10 +185,11 @@ def parse_firmware(raw: Mapping[str, Any], source: str, base_dir: Path) -> Firmw
                 len(set(i)) != len(i):
             raise r.error("instances", f"expected distinct instance numbers 0..{MAX_INSTANCES - 1}, got {i!r}")
         kw["instances"] = tuple(i)
-    if "ready_timeout" in raw:
-        kw["ready_timeout"] = float(r.get("ready_timeout", (int, float), "seconds"))
-        if not kw["ready_timeout"] > 0:
-            raise r.error("ready_timeout", f"must be positive, got {kw['ready_timeout']}")
+    for key in ("ready_timeout", "stop_timeout"):
+        if key in raw:
+            kw[key] = float(r.get(key, (int, float), "seconds"))
+            if not kw[key] > 0:
+                raise r.error(key, f"must be positive, got {kw[key]}")
     if "args" in raw:
         a = r.get("args", (list,), "an array of strings")
         if not all(isinstance(x, str) for x in a):
