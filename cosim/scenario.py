@@ -514,9 +514,9 @@ def _with_includes(raw: dict, p: Path) -> dict:
     return merged
 
 
-def load(path: str | Path, sections: Sequence[Section] = ()) -> Scenario:
-    """Read a scenario file; a name without a path (``default``) is looked up in the shipped scenarios.
-    ``sections`` parse the tables of the layers above (see the module doc)."""
+def read(path: str | Path) -> tuple[dict, Path]:
+    """A scenario file's tables as written, its includes merged, and the file; a name without a path
+    (``default``) is looked up in the shipped scenarios."""
     p = Path(path)
     if not p.exists() and p.suffix == "" and not p.is_absolute():  # a shipped name: default, flight_tests/gps_loss
         shipped = builtin_path(str(path))
@@ -524,7 +524,13 @@ def load(path: str | Path, sections: Sequence[Section] = ()) -> Scenario:
             p = shipped
     if not p.is_file():
         raise ScenarioError(f"{path}: no such scenario file")
-    raw = _with_includes(_read_toml(p, "the scenario"), p)
+    return _with_includes(_read_toml(p, "the scenario"), p), p
+
+
+def load(path: str | Path, sections: Sequence[Section] = ()) -> Scenario:
+    """Read a scenario file (:func:`read`). ``sections`` parse the tables of the layers above (see the module
+    doc)."""
+    raw, p = read(path)
     return parse(raw, str(p), p.resolve().parent, p.stem, sections)
 
 

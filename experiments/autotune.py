@@ -46,6 +46,7 @@ from typing import Sequence
 import numpy as np
 
 from base.errors import ScenarioError
+from cosim.campaigns.report import metrics_of
 from cosim.campaigns.runner import Runner, run_seed
 from cosim.verdicts import expr as ex
 from estimators.tuning import METHODS
@@ -153,12 +154,6 @@ def objective_of(metrics: dict[str, float], objective: ex.Expr) -> float:
     return float(objective.evaluate({n: np.array([metrics[n]]) for n in objective.names}, t)[0])
 
 
-def metrics_of(summary: dict) -> dict[str, float]:
-    from cosim.campaigns.report import metrics_of as campaign_metrics
-
-    return campaign_metrics(summary)
-
-
 @dataclass(frozen=True)
 class Flight:
     """The tuned flight as its file says (its tables, includes merged): each candidate's scenario is parsed
@@ -173,14 +168,10 @@ class Flight:
 
     @classmethod
     def load(cls, path: str | Path, firmware: str | None = None) -> "Flight":
-        from cosim.scenario import _read_toml, _with_includes, builtin_path
+        from cosim.scenario import read
 
-        p = Path(path)
-        if not p.exists() and p.suffix == "" and builtin_path(str(path)) is not None:
-            p = builtin_path(str(path))
-        if not p.is_file():
-            raise ScenarioError(f"{path}: no such scenario file")
-        return cls(_with_includes(_read_toml(p, "the scenario"), p), str(p), p.resolve().parent, p.stem, firmware)
+        raw, p = read(path)
+        return cls(raw, str(p), p.resolve().parent, p.stem, firmware)
 
     def scenario(self, params: dict[str, float] | None = None, read: Sequence[str] = ()):
         from bridge import scenario as sc
