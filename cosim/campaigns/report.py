@@ -121,27 +121,40 @@ def as_test(report: Mapping, name: str, picture: Path | None) -> dict:
     return {"name": name, "skipped": None, **counts, "wall_s": wall, "picture": picture, "flights": flights}
 
 
+def flight_cases(classname: str, label: str, wall_s, error: str | None, expectations, command: str,
+                 verb: str = "re-run", detail: bool = False) -> tuple[list, int, int]:
+    """One flight's JUnit testcases: ``label`` (its error, if it failed) and ``label: NAME`` per expectation (a
+    failure with ``verb: command``; ``detail``: the verdict's detail in the message); with its failures and
+    errors counted."""
+    case = ET.Element("testcase", classname=classname, name=label, time=f"{float(wall_s or 0.0):.3f}")
+    cases, failures, errors = [case], 0, 0
+    if error is not None:
+        errors += 1
+        ET.SubElement(case, "error", message=error[:2000]).text = f"{error}\n{verb}: {command}"
+    for e in expectations or ():
+        c = ET.Element("testcase", classname=classname, name=f"{label}: {e['name']}", time="0")
+        if not e["passed"]:
+            failures += 1
+            msg = failure_message(e["bound"], e.get("measured"), e.get("time_s"))
+            if detail and e.get("detail"):
+                msg += f" ({e['detail']})"
+            ET.SubElement(c, "failure", message=msg, type="expectation").text = f"{msg}\n{verb}: {command}"
+        cases.append(c)
+    return cases, failures, errors
+
+
 def junit(runs: Sequence[Mapping], scenario: str, path: str | Path, rerun: Callable[[int], str]) -> Path:
     """JUnit XML: one testsuite per campaign, a testcase per run (``seed N``: its error, if it failed) and
     per run and expectation (``seed N: NAME``), classname ``fmulink.SCENARIO``."""
     cases, failures, errors = [], 0, 0
     for r in runs:
         s = r.get("summary") or {}
-        classname = f"fmulink.{scenario}"
-        case = ET.Element("testcase", classname=classname, name=f"seed {r['seed']}",
-                          time=f"{float(s.get('wall_s') or 0.0):.3f}")
-        if r["status"] != "ok":
-            errors += 1
-            msg = str(r.get("error") or "failed")
-            ET.SubElement(case, "error", message=msg[:2000]).text = f"{msg}\nre-run: {rerun(r['seed'])}"
-        cases.append(case)
-        for e in s.get("expectations") or ():
-            c = ET.Element("testcase", classname=classname, name=f"seed {r['seed']}: {e['name']}", time="0")
-            if not e["passed"]:
-                failures += 1
-                msg = failure_message(e["bound"], e.get("measured"), e.get("time_s"))
-                ET.SubElement(c, "failure", message=msg, type="expectation").text = f"{msg}\nre-run: {rerun(r['seed'])}"
-            cases.append(c)
+        error = None if r["status"] == "ok" else str(r.get("error") or "failed")
+        c, f, e = flight_cases(f"fmulink.{scenario}", f"seed {r['seed']}", s.get("wall_s"), error,
+                               s.get("expectations"), rerun(r["seed"]))
+        cases += c
+        failures += f
+        errors += e
     suites = ET.Element("testsuites")
     suite = ET.SubElement(suites, "testsuite", name=f"fmulink.{scenario}.campaign", tests=str(len(cases)),
                           failures=str(failures), errors=str(errors), skipped="0")

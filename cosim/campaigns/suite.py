@@ -20,7 +20,8 @@ from typing import Any, Callable, Sequence
 from base.errors import Interrupted
 
 from cosim.campaigns.runner import campaign, run_seed
-from cosim.verdicts.expect import failure_message, write_junit
+from cosim.campaigns.report import flight_cases
+from cosim.verdicts.expect import write_junit
 
 
 @dataclass
@@ -150,21 +151,12 @@ def junit(res: dict, path: str | Path, rerun: Callable[[str, int], str]) -> Path
             cases.append(case)
         for f in r["flights"]:
             label = f"seed {f['seed']}" + (f" repeat {f['repeat']}" if f["repeat"] else "")
-            case = ET.Element("testcase", classname=classname, name=label, time=f"{float(f.get('wall_s') or 0):.3f}")
-            command = rerun(r["name"], f["seed"])
-            if f["status"] == "error":
-                errors += 1
-                ET.SubElement(case, "error", message=str(f["error"])[:2000]).text = f"{f['error']}\nre-fly: {command}"
-            cases.append(case)
-            for e in f.get("expectations") or ():
-                c = ET.Element("testcase", classname=classname, name=f"{label}: {e['name']}", time="0")
-                if not e["passed"]:
-                    failures += 1
-                    msg = failure_message(e["bound"], e.get("measured"), e.get("time_s"))
-                    if e.get("detail"):
-                        msg += f" ({e['detail']})"
-                    ET.SubElement(c, "failure", message=msg, type="expectation").text = f"{msg}\nre-fly: {command}"
-                cases.append(c)
+            c, fails, errs = flight_cases(classname, label, f.get("wall_s"),
+                                          str(f["error"]) if f["status"] == "error" else None, f.get("expectations"),
+                                          rerun(r["name"], f["seed"]), verb="re-fly", detail=True)
+            cases += c
+            failures += fails
+            errors += errs
         suite = ET.SubElement(suites, "testsuite", name=classname, tests=str(len(cases)), failures=str(failures),
                               errors=str(errors), skipped=str(int(bool(r["skipped"]))),
                               time=f"{r['wall_s']:.3f}")
