@@ -202,7 +202,8 @@ def whole_rows(csv, tmp_path) -> str:
     file's last line may be partial, every row before it is whole."""
     text = csv.read_bytes()
     whole = text[: text.rindex(b"\n") + 1]
-    assert len(text) - len(whole) < 2 * len(text.split(b"\n", 2)[1])  # at most one row's part
+    last = whole[:-1].rsplit(b"\n", 1)[-1]  # the last whole row: rows grow as the values do (the first is zeros)
+    assert len(text) - len(whole) < 2 * len(last)  # at most one row's part
     (tmp_path / "whole.csv").write_bytes(whole)
     return str(tmp_path / "whole.csv")
 
