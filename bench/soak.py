@@ -69,7 +69,10 @@ def run(steps: int = 10**6, faults: str = FAULTS, folder: Path | None = None) ->
         v, s = _proc_sample(vehicle.pid), _proc_sample(stack.pid)
         if v and s:
             samples.append((csv.stat().st_size if csv.exists() else 0, v, s))
-        time.sleep(1.0)
+        try:
+            vehicle.wait(timeout=1.0)  # a sample a second, and no waiting once the vehicle has ended
+        except subprocess.TimeoutExpired:
+            pass
     wall = time.monotonic() - t0
     try:
         stack_out, stack_err = stack.communicate(timeout=30)

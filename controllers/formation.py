@@ -47,6 +47,9 @@ class Formation:
         if not speed > 0 or avoid_radius < 0:
             raise ValueError(f"formation_speed must be positive and avoid_radius >= 0, got {speed}, {avoid_radius}")
         self.kind, self.speed, self.avoid = kind, float(speed), float(avoid_radius)
+        if any(len(w) != 2 for w in waypoints):
+            raise ValueError(f"a formation's waypoints are [north, east] pairs (it flies at the stack's altitude), "
+                             f"got {[list(w) for w in waypoints]!r}")
         self.offsets = [(float(a), float(b)) for a, b in offsets]
         self.leader = WaypointMission(waypoints, acceptance_radius)
         self.path = [(0.0, 0.0)] + [tuple(map(float, w)) for w in waypoints]

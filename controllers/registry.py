@@ -24,6 +24,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
+from base import waypoints
 from base.tables import TableReader
 
 from .formation import Formation, FormationSlot
@@ -39,7 +40,8 @@ OUTPUTS = ("position", "velocity", "controls")
 
 @dataclass(frozen=True)
 class Param:
-    """One ``[stack]`` key: ``kind`` is number | integer | numbers | pairs | string."""
+    """One ``[stack]`` key: ``kind`` is number | integer | numbers | pairs | points | string (points: waypoints,
+    base.waypoints)."""
 
     kind: str
     default: Any = None
@@ -91,6 +93,13 @@ def parse_params(r: TableReader, names) -> dict[str, Any]:
             out[k] = r.get(k, (str,), "a string")
         elif kind == "numbers":
             out[k] = r.numbers(k)
+        elif kind == "points":
+            w = r.get(k, (list,), f"an array of waypoints: {waypoints.SHAPE}")
+            points = waypoints.parse(w)
+            if points is None:
+                raise r.error(k, f"expected an array of waypoints, each {waypoints.SHAPE} (finite numbers), "
+                                 f"got {w!r}")
+            out[k] = points
         else:  # pairs
             w = r.get(k, (list,), "an array of [north, east] pairs")
             if not w or not all(isinstance(p, list) and len(p) == 2 and all(isinstance(c, (int, float)) for c in p)
@@ -116,7 +125,7 @@ def build(name: str, params: Mapping[str, Any], context: Context) -> Callable:
 
 register("waypoints", ControllerEntry(
     lambda p, c: WaypointMission(p["waypoints"], p["acceptance_radius"]), needs="telemetry", output="position",
-    params={"waypoints": Param("pairs", ((0.0, 0.0),)), "acceptance_radius": Param("number", 0.3)}))
+    params={"waypoints": Param("points", ((0.0, 0.0),)), "acceptance_radius": Param("number", 0.3)}))
 
 register("pd", ControllerEntry(
     lambda p, c: JointPD(p["kp"], p["kd"], p["limit"] or math.inf), needs="state", output="controls",
@@ -181,4 +190,4 @@ register("formation", ControllerEntry(  # a fleet: leader-follower or a virtual 
     params={"formation": Param("string", "leader_follower"), "formation_offsets": Param("pairs", ()),
             "formation_speed": Param("number", 1.0), "avoid_radius": Param("number", 0.0),
             "formation_frame": Param("string", "north_east"),
-            "waypoints": Param("pairs", ((0.0, 0.0),)), "acceptance_radius": Param("number", 0.3)}))
+            "waypoints": Param("points", ((0.0, 0.0),)), "acceptance_radius": Param("number", 0.3)}))

@@ -1,4 +1,5 @@
-"""A waypoint mission: the position setpoint to send, switching waypoints within an acceptance radius.
+"""A waypoint mission: the position setpoint to send, switching waypoints within an acceptance radius
+(horizontally, and in altitude where a waypoint gives one; a waypoint may also give a yaw: base.waypoints).
 
 The vehicle's own position loop (PX4 offboard, ArduPilot GUIDED, or fmulink's uav vehicle) turns each
 position setpoint into motion within its limits; this only sequences them, as a companion computer
@@ -7,19 +8,21 @@ flying an offboard mission does.
 
 from __future__ import annotations
 
-import math
 from typing import Sequence
+
+from base import waypoints as wp
 
 
 class WaypointMission:
-    """``mission(t, (x, y, yaw), None) -> (x_target, y_target)``; holds the last waypoint when done."""
+    """``mission(t, (north, east, yaw[, altitude]), None) -> waypoint``: the current waypoint (base.waypoints:
+    north, east[, altitude[, yaw in degrees]]) as the position setpoint; holds the last one when done."""
 
     def __init__(self, waypoints: Sequence[Sequence[float]], acceptance_radius: float = 0.3):
         if not waypoints:
             raise ValueError("a mission needs at least one waypoint")
-        pts = [tuple(float(c) for c in w) for w in waypoints]
-        if any(len(p) != 2 or not all(math.isfinite(c) for c in p) for p in pts):
-            raise ValueError(f"waypoints are finite [north, east] pairs, got {waypoints!r}")
+        pts = wp.parse([list(w) for w in waypoints])
+        if pts is None:
+            raise ValueError(f"waypoints are finite {wp.SHAPE}, got {waypoints!r}")
         if not acceptance_radius > 0:
             raise ValueError(f"acceptance_radius must be positive, got {acceptance_radius!r}")
         self.waypoints = pts
@@ -34,12 +37,12 @@ class WaypointMission:
     def finished(self) -> bool:
         return self.index >= len(self.waypoints) - 1 and self._reached_last
 
-    def __call__(self, t: float, estimate: Sequence[float], reference=None) -> tuple[float, float]:
+    def __call__(self, t: float, estimate: Sequence[float], reference=None) -> tuple[float, ...]:
         x, y = estimate[0], estimate[1]
+        alt = estimate[3] if len(estimate) > 3 else 0.0  # a uav's telemetry: north, east, yaw, altitude
         self._reached_last = False
         while True:
-            wx, wy = self.waypoints[self.index]
-            if math.hypot(wx - x, wy - y) > self.acceptance_radius:
+            if not wp.reached(self.waypoints[self.index], x, y, alt, self.acceptance_radius):
                 break
             if self.index == len(self.waypoints) - 1:
                 self._reached_last = True

@@ -212,10 +212,7 @@ class PlotObserver:
         self._stride *= 2
 
     def finish(self, complete: bool) -> None:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        from matplotlib.figure import Figure  # no pyplot: no GUI backend, no global figure registry
 
         n = max(1, len(self._names))
         t = self._t[: self._n] / NS_PER_S
@@ -224,7 +221,7 @@ class PlotObserver:
             dims = len(self.track)
             below = (dims == 3) + (len(self.tracks) > 1)  # altitude, separation panels under the path
             n_rows = max(n, 2 * below + 1)  # room for them under the path however few the columns beside it
-            fig = plt.figure(figsize=(13, 1.6 + 1.4 * max(n_rows, 4)))
+            fig = Figure(figsize=(13, 1.6 + 1.4 * max(n_rows, 4)))
             grid = fig.add_gridspec(n_rows, 2, width_ratios=(1, 1.4))
             top = n_rows if not below else max(1, n_rows - max(1, n_rows // 3) * below)
             path = fig.add_subplot(grid[:top, 0])
@@ -276,7 +273,8 @@ class PlotObserver:
                 sep.grid(True, alpha=0.3)
             axes = [[fig.add_subplot(grid[i, 1])] for i in range(n)]
         else:
-            fig, axes = plt.subplots(n, 1, figsize=(8, 1.6 + 1.4 * n), sharex=True, squeeze=False)
+            fig = Figure(figsize=(8, 1.6 + 1.4 * n))
+            axes = fig.subplots(n, 1, sharex=True, squeeze=False)
         for i, name in enumerate(self._names):
             ax = axes[i][0]
             ax.plot(t, v[:, i], lw=1.0)
@@ -292,8 +290,6 @@ class PlotObserver:
         except OSError as e:
             if complete:
                 raise RecordingError(f"{self.path}: cannot write: {e.strerror}") from None
-        finally:
-            plt.close(fig)
 
 
 def separation(paths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -20,11 +20,29 @@ def test_waypoint_mission_sequences_and_holds_the_last():
     assert m.index == 0 and not m.finished
 
 
-@pytest.mark.parametrize("args, needle", [(([],), "at least one"), (([(1.0,)],), "pairs"),
+@pytest.mark.parametrize("args, needle", [(([],), "at least one"), (([(1.0,)],), r"\[north, east\]"),
+                                          (([(1.0, 2.0, 3.0, 4.0, 5.0)],), "yaw_deg"),
                                           (([(0.0, math.nan)],), "finite"), (([(0, 0)], 0.0), "positive")])
 def test_waypoint_mission_validation(args, needle):
     with pytest.raises(ValueError, match=needle):
         WaypointMission(*args)
+
+
+def test_a_waypoint_with_an_altitude_is_reached_there_and_a_yaw_is_held_not_waited_for():
+    """base.waypoints: [north, east, altitude] is reached within the radius of the altitude too; a yaw is sent
+    with its waypoint, and the mission goes on once the position is reached (the telemetry: north, east,
+    yaw, altitude)."""
+    m = WaypointMission([(2.0, 0.0, 5.0, 0.0), (2.0, 0.0, 7.0, 0.0), (2.0, 0.0, 7.0, 90.0)], acceptance_radius=0.3)
+    assert m(0.0, (0.0, 0.0, 0.0, 5.0)) == (2.0, 0.0, 5.0, 0.0)
+    assert m(1.0, (2.0, 0.1, 0.0, 5.1)) == (2.0, 0.0, 7.0, 0.0)  # there: the step up is next
+    assert m(2.0, (2.0, 0.0, 0.0, 6.0)) == (2.0, 0.0, 7.0, 0.0) and not m.finished  # 1 m low: not yet
+    assert m(3.0, (2.0, 0.0, 0.0, 6.8)) == (2.0, 0.0, 7.0, 90.0) and m.finished  # the yaw: sent, not waited for
+    from base import waypoints
+
+    assert waypoints.parse([[1, 2], [1, 2, 3], [1, 2, 3, 4]]) == ((1.0, 2.0), (1.0, 2.0, 3.0), (1.0, 2.0, 3.0, 4.0))
+    assert waypoints.parse([[1]]) is None and waypoints.parse([[1, 2, 3, 4, 5]]) is None
+    assert waypoints.parse([[True, 2]]) is None and waypoints.parse([]) is None
+    assert not waypoints.reached((0.0, 0.0, 5.0), 0.0, 0.0, 4.5, 0.3) and waypoints.reached((0.0, 0.0), 0.0, 0.0, 4.5, 0.3)
 
 
 def test_joint_pd_law_and_saturation():
@@ -125,6 +143,13 @@ def test_reproduce_robot_cli(cli, tmp_path):
     # the disturbance states are what makes the difference: the plain EKF's loop tracks far worse
     assert out["plain_ekf"]["fl_smc"]["rms_deg"] > 3 * v["fl_smc"]["rms_deg"]
     assert all((tmp_path / f"{name}.png").is_file() for name in v)
+    # over seeds, through the campaign runner: its seed 1 is this single-seed run's, to the bit
+    from experiments import robot as eb
+
+    o = eb.over_seeds([1, 2])
+    assert o["seeds"] == [1, 2] and o["failed"] == []
+    assert o["fuzzy_tv_vs_smc"][0] == out["fuzzy_tv_vs_smc"] and o["fuzzy_rms_vs_smc"][0] == out["fuzzy_rms_vs_smc"]
+    assert o["tv_worst"] == max(o["fuzzy_tv_vs_smc"]) and 0 <= o["seeds_meeting_both"] <= 2
 
 
 # ---- UAV guidance (paper A, A2-A4) ---------------------------------------------------------------
@@ -281,13 +306,3 @@ def test_predictive_control_flies_the_uav_fmu_to_a_point_beside_a_wall():
     assert 2.2 < py.max() < 2.5  # pressed against the wall, never beyond it (true position)
     assert np.mean(np.array(east) > 2.5) <= 0.05
     assert mpc.infeasible_steps < 0.05 * mpc.calls  # the few plans that cannot keep off the wall are counted
-
-
-def test_reproduce_robot_over_seeds_equals_its_single_seed_runs():
-    from experiments import robot as eb
-
-    o = eb.over_seeds([1, 2])
-    assert o["seeds"] == [1, 2] and o["failed"] == []
-    single = eb.reproduce(seed=1)
-    assert o["fuzzy_tv_vs_smc"][0] == single["fuzzy_tv_vs_smc"] and o["fuzzy_rms_vs_smc"][0] == single["fuzzy_rms_vs_smc"]
-    assert o["tv_worst"] == max(o["fuzzy_tv_vs_smc"]) and 0 <= o["seeds_meeting_both"] <= 2

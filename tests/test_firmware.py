@@ -233,7 +233,7 @@ def test_a_firmware_campaign_on_two_workers(tmp_path):
     assert out["failed"] == 0 and out["runs"] == 2, out
     summaries = [json.loads((Path(r["folder"]) / "summary.json").read_text()) for r in out["results"]]
     assert all(s["ended_by"]["by"] == "stack" for s in summaries)
-    assert out["metrics"]["flies the square within 3 m"]["runs"] == 2 and Path(out["plot"]).is_file()
+    assert out["metrics"]["path_error"]["runs"] == 2 and Path(out["plot"]).is_file()
     import xml.etree.ElementTree as ET
 
     assert ET.parse(tmp_path / "c.xml").getroot()[0].get("tests") == str(2 * (1 + 5))

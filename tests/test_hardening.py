@@ -192,7 +192,9 @@ class Progress:  # the last sampled time, in a shared page the test reads after 
     def finish(self, complete): pass
 
 plant = Plant(sys.argv[1], name="arm")
-Master({"arm": plant}, start_ns=0, stop_ns=10**12, step_ns=10**6).run([CsvRecorder(sys.argv[2]), Progress(sys.argv[4])])
+# the progress first: a step it has not recorded is never in the CSV (a kill between the two observers of a
+# step would otherwise leave the CSV one row ahead of it)
+Master({"arm": plant}, start_ns=0, stop_ns=10**12, step_ns=10**6).run([Progress(sys.argv[4]), CsvRecorder(sys.argv[2])])
 """
 
 

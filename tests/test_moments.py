@@ -110,3 +110,63 @@ def test_a_fault_the_autopilot_refuses_fails_its_expectations_saying_so(tmp_path
     assert [e["result"] for e in s["events"]] == ["DENIED"]
     v = s["expectations"][0]
     assert not v["passed"] and v["detail"] == "the fault gps_off was not taken: the autopilot answered DENIED", v
+
+
+def test_steps_up_and_in_yaw_are_flown_and_measured_as_step_responses(tmp_path):
+    """A mission of [north, east, altitude, yaw] waypoints (base.waypoints) on fmulink's vehicle in lockstep: the
+    step up is reached at its altitude ("waypoint 2" at 4 m, not before) and measured as a step response over a
+    window timed by the waypoints; the yaw goes out with its waypoint's setpoints. (fmulink's planar vehicle
+    flies along its heading, so it turns to hold its position rather than to a yaw: the yaw step's response is
+    measured on firmware, flights/arducopter_steps and flights/px4_steps.)"""
+    p = tmp_path / "steps.toml"
+    p.write_text('''
+[simulation]
+stop_time = 60.0
+step = 0.05
+seed = 1
+transport = "udp"
+
+[plants.uav]
+fmu = "uav"
+
+[vehicle]
+profile = "uav"
+flavour = "px4"
+
+[stack]
+controller = "waypoints"
+waypoints = [[3.0, 0.0, 2.0, 0.0], [3.0, 0.0, 4.0, 0.0], [3.0, 0.0, 4.0, 90.0]]
+acceptance_radius = 0.3
+altitude = 2.0
+land = true
+settle_time = 8.0
+
+[[expect]]
+name = "up_rise_time"
+value = "altitude"
+response = "rise_time"
+target = 4.0
+max = 3.0
+during = ["waypoint 1", "waypoint 2 + 2"]
+
+[[expect]]
+landed = [3.0, 0.0]
+radius = 0.5
+
+[[expect]]
+armed = false
+''')
+    s = execute(sc.load(p), tmp_path / "r").summary
+    assert s["status"] == "ok" and s["expectations_failed"] == 0, s["expectations"]
+    fe, m = s["flight_events"], {e["name"]: e["measured"] for e in s["expectations"]}
+    # the climb of 2 m at the vehicle's 1 m/s: the step up's waypoint is reached after it, not with the position
+    assert 1.6 < fe["waypoint 2"]["vehicle_s"] - fe["waypoint 1"]["vehicle_s"] < 2.5
+    assert 1.2 < m["up_rise_time"] < 2.0  # 10 % to 90 % of 2 m at 1 m/s: 1.6 s
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(tmp_path / "r" / "mavlink.tlog"))
+    yaws = set()
+    while (msg := log.recv_match(type="SET_POSITION_TARGET_LOCAL_NED")) is not None:
+        if not msg.type_mask & 0x0400:  # yaw used
+            yaws.add(round(msg.yaw, 4))
+    assert yaws == {0.0, 1.5708}

@@ -217,10 +217,12 @@ def test_reproduce_pso_short():
 
 
 def test_reproduce_pso_cli(cli):
-    proc = cli("reproduce", "pso", "--seeds", "1", "--heldout", "2", "--json", timeout=600)
+    # a swarm of 8 (paper B: 20): every budget of its tables, the held-out check, in a third of the filters
+    proc = cli("reproduce", "pso", "--swarm", "8", "--seeds", "1", "--heldout", "2", "--json", timeout=600)
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     assert set(out["pso"]) == {"5", "10", "50", "100"} and set(out["ga"]) == {"5", "10", "50", "100"}
+    assert out["swarm"] == 8 and "swarm 8" in proc.stdout
     # the tuned filter beats the best of the paper's hand-picked cases on seeds it never saw
     assert out["heldout"]["pso"] < out["heldout"]["hand_best"]
     assert "paper" in proc.stdout and "held-out" in proc.stdout

@@ -55,7 +55,7 @@ def missions(fleet: FleetSpec, stack: StackSpec) -> list[StackSpec]:
     for v in fleet.vehicles:
         wps = v.mission
         if wps is None and base:
-            wps = tuple((float(p[0]) + v.start[0], float(p[1]) + v.start[1]) for p in base)
+            wps = tuple((float(p[0]) + v.start[0], float(p[1]) + v.start[1], *map(float, p[2:])) for p in base)
         out.append(replace(stack, params={**dict(stack.params), "waypoints": [list(p) for p in wps]}) if wps else stack)
     return out
 

@@ -42,6 +42,8 @@ BURST_BYTES = 1000  # a datagram this long may be one of a sender's coalesced bu
 SCAN_BYTES = 120  # a datagram this long of more than one frame: checked in one compiled pass (frames.scanned)
 LOCKSTEP_SPIN = 0.002  # lockstep across processes: poll without blocking this long before sleeping in recv
 # (a peer that answers in microseconds is read at once; a sleeping receiver's wake-up costs ~1 ms on a VM)
+SPIN_MISSES = 4  # spins in a row that found nothing (the peer is slower than a spin: a busy machine) ...
+SPIN_REST = 32  # ... and the receives after them that block at once, leaving the CPU to the peer
 SIGNING_EPOCH = 1420070400  # 2015-01-01, MAVLink signing timestamps count 10 us from here
 
 
@@ -150,6 +152,8 @@ class Channel:
         # always, no message made); False: they are read as messages as always (a fleet's usual datagram
         # read as columns: bridge.fleet.lanes)
         self.whole: Callable[[bytes, np.ndarray], bool] | None = None
+        self._spin_misses = 0  # recv's spins in a row that found nothing
+        self._spin_rest = 0  # receives left that do not spin
 
     def skip(self, ids) -> None:
         """Receive the messages with these ids without decoding them: each frame's CRC is checked and it is
@@ -279,7 +283,9 @@ class Channel:
         """Messages decoded from what arrives within ``timeout`` seconds (bad frames dropped, counted).
 
         ``spin`` seconds are spent polling without blocking first: a peer that answers within
-        microseconds (lockstep) is then read without the wake-up latency of a blocking receive.
+        microseconds (lockstep) is then read without the wake-up latency of a blocking receive. Spinning
+        only pays while the peer answers within it: after ``SPIN_MISSES`` spins in a row that found nothing
+        (a peer that waits for a CPU this spin is taking), the next ``SPIN_REST`` receives block at once.
         On a framed link (UDP) every datagram is parsed on its own: a truncated frame at its end is
         dropped at once instead of waiting for bytes that belong to the next datagram. At most
         ``datagrams`` (``MAX_DATAGRAMS``) datagrams are read per call, so a flood cannot keep the caller
@@ -290,7 +296,9 @@ class Channel:
         one (``datagrams=1``).
         """
         data = b""
-        if spin > 0:
+        if spin > 0 and self._spin_rest > 0:
+            self._spin_rest -= 1
+        elif spin > 0:
             spinning = getattr(self.link, "spin", None)
             if spinning is not None:
                 data = spinning(spin)
@@ -298,6 +306,9 @@ class Channel:
                 end = time.monotonic() + spin
                 while not data and time.monotonic() < end:
                     data = self.link.recv(0.0)
+            self._spin_misses = 0 if data else self._spin_misses + 1
+            if self._spin_misses >= SPIN_MISSES:
+                self._spin_misses, self._spin_rest = 0, SPIN_REST
         if not data:
             data = self.link.recv(timeout)
         if not getattr(self.link, "framed", False):

@@ -66,6 +66,7 @@ _UNREAD_IN_LOCKSTEP = (MAV.MAVLINK_MSG_ID_SYS_STATUS, MAV.MAVLINK_MSG_ID_SYSTEM_
 # (GPS_RAW_INT and EKF_STATUS_REPORT tell a real-time stack the vehicle is ready; a lockstep one arms at once)
 
 _SETPOINT = MAV.MAVLink_set_position_target_local_ned_message
+_YAW_IGNORED = 0x0400  # SET_POSITION_TARGET_LOCAL_NED type_mask bit: yaw ignored (POSITION_MASK sets it)
 READ_TRIES = 10  # PARAM_REQUEST_READs of a [stack] read_params name before it counts as missing
 WRONG_SYSTEM_S = 5.0  # wall s of hearing only other systems' autopilots before discovery says so and ends
 VELOCITY_YAW_RATE_MASK = 0x05E3  # z, vx, vy and yaw rate used
@@ -657,13 +658,15 @@ class Stack:
             estimate = self._estimate(t, measured)
         elif self._needs == "state":
             estimate = [measured[i] for i in self._state_idx]
+        elif self.profile == "uav":
+            estimate = (*measured, self.altitude)  # a uav's telemetry: north, east, yaw, altitude
         else:
             estimate = measured
         if self.origin != (0.0, 0.0):
             estimate = (estimate[0] + self.origin[0], estimate[1] + self.origin[1], *estimate[2:])
         u = self.controller(t, estimate, self._reference)
         if self.origin != (0.0, 0.0) and self._output == "position":
-            u = (u[0] - self.origin[0], u[1] - self.origin[1])
+            u = (u[0] - self.origin[0], u[1] - self.origin[1], *u[2:])
         if self._filter is not None:
             self._last_u = np.asarray(u, dtype=float)[: self._entry.inputs]
         if self._output == "velocity":
@@ -800,10 +803,16 @@ class Stack:
                                f"for {self.spec.progress_timeout:g} s: still {dist:.1f} m away"
                                + (f" (last STATUSTEXT: {self.status_text})" if self.status_text else ""))
 
-    def _send_setpoint(self, stamp: int, x: float, y: float):
-        """A position setpoint at the altitude (LOCAL_NED, POSITION_MASK); returns it (Channel.send_args)."""
-        return self.channel.send_args(_SETPOINT, stamp, self.target, 1, MAV.MAV_FRAME_LOCAL_NED, POSITION_MASK, x, y,
-                                      -self.spec.altitude, 0, 0, 0, 0, 0, 0, 0, 0)
+    def _send_setpoint(self, stamp: int, x: float, y: float, altitude: float | None = None, yaw_deg: float | None = None):
+        """A position setpoint (LOCAL_NED, POSITION_MASK) at ``altitude`` (default: the stack's), with a yaw where
+        one is given (a waypoint's, base.waypoints); returns it (Channel.send_args)."""
+        z = -(self.spec.altitude if altitude is None else altitude)
+        if yaw_deg is None:
+            return self.channel.send_args(_SETPOINT, stamp, self.target, 1, MAV.MAV_FRAME_LOCAL_NED, POSITION_MASK, x, y,
+                                          z, 0, 0, 0, 0, 0, 0, 0, 0)
+        return self.channel.send_args(_SETPOINT, stamp, self.target, 1, MAV.MAV_FRAME_LOCAL_NED,
+                                      POSITION_MASK & ~_YAW_IGNORED, x, y, z, 0, 0, 0, 0, 0, 0,
+                                      wrap(math.radians(yaw_deg)), 0)
 
     def _send_velocity(self, stamp: int, v: float, wz: float):
         """Speed along the heading and a turn rate: a body-frame velocity (v, 0) and a yaw rate, at the

@@ -181,10 +181,11 @@ class StackSpec:
     params: Mapping[str, Any] = field(default_factory=dict)  # the controller's keys as given
     estimator: EstimatorSpec | None = None  # the scenario's [estimator], its model resolved
 
-    def mission(self) -> tuple[tuple[tuple[float, float], ...], float]:
-        """The mission's waypoints (north, east) and their acceptance radius (the controller's default where
-        the table gives none): what ``waypoint N`` moments count (cosim.verdicts.moments)."""
-        wps = tuple((float(p[0]), float(p[1])) for p in self.params.get("waypoints") or ())
+    def mission(self) -> tuple[tuple[tuple[float, ...], ...], float]:
+        """The mission's waypoints (base.waypoints: north, east[, altitude[, yaw]]) and their acceptance radius
+        (the controller's default where the table gives none): what ``waypoint N`` moments count
+        (cosim.verdicts.moments)."""
+        wps = tuple(tuple(float(c) for c in p) for p in self.params.get("waypoints") or ())
         entry_params = CONTROLLERS[self.controller].params if self.controller in CONTROLLERS else {}
         default = entry_params["acceptance_radius"].default if "acceptance_radius" in entry_params else 1.0
         return wps, float(self.params.get("acceptance_radius", default))

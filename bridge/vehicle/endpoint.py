@@ -212,14 +212,13 @@ class Vehicle:
         return self.channel.mav
 
     def boot_ms(self) -> int:
-        if self.lockstep:
-            return (self.session.t_ns - self.master.start_ns) // 1_000_000 if self.session else 0
-        return int((self.clock() - self._boot_wall) * 1000)
+        """The vehicle's clock (time_boot_ms): the simulated time its plant has reached, in real time too, so
+        that what it reports is consistent with itself (a real-time vehicle that fell behind the wall clock
+        and catches up steps faster than the wall for a while, and its stamps say so)."""
+        return self.boot_us() // 1000
 
     def boot_us(self) -> int:
-        if self.lockstep:
-            return (self.session.t_ns - self.master.start_ns) // 1_000 if self.session else 0
-        return int((self.clock() - self._boot_wall) * 1e6)
+        return (self.session.t_ns - self.master.start_ns) // 1_000 if self.session else 0
 
     def send(self, msg) -> None:
         self.channel.send(msg)
@@ -479,8 +478,8 @@ class Vehicle:
         return mav_type, autopilot, base, encode_mode(self.flavour, self.mode), state
 
     def heartbeat(self) -> None:
-        """HEARTBEAT, SYS_STATUS, SYSTEM_TIME, EXTENDED_SYS_STATE once per second (sim time in lockstep)."""
-        t = self.session.t_ns if self.lockstep else int((self.clock() - self._boot_wall) * 1e9)
+        """HEARTBEAT, SYS_STATUS, SYSTEM_TIME, EXTENDED_SYS_STATE once per second of the vehicle's (simulated) time."""
+        t = self.session.t_ns
         if t < self._next_heartbeat_ns:
             return
         self.channel.send_rows(self.heartbeat_rows(t))  # packed without message objects, in one write
@@ -574,7 +573,7 @@ class Vehicle:
         else:
             frame = self.frame()
             period_us = int(1e6 / self.spec.rate_hz)
-            t_us = int((now - self._boot_wall) * 1e6)
+            t_us = self.boot_us()
             for m in frame:
                 mid = m.get_msgId()
                 interval = self.intervals.get(mid, period_us)

@@ -62,10 +62,7 @@ def failed(row: Mapping) -> bool:
 def draw(report: Mapping, path: Path, title: str, track: Sequence[str] | None = None,
          planned: Sequence[Sequence[float]] | None = None) -> Path | None:
     """``report``'s picture into ``path`` (None if there is nothing to draw)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # no pyplot: no GUI backend, no global figure registry
 
     runs = report["runs"]
     flown = paths(runs, track) if track is not None and len(track) >= 2 else []
@@ -75,7 +72,7 @@ def draw(report: Mapping, path: Path, title: str, track: Sequence[str] | None = 
         return None
     ncols = max(1, len(drawn))
     rows = (1 if flown else 0) + len(metrics)
-    fig = plt.figure(figsize=(max(8.0, 3.6 * ncols), 3.2 * rows + (1.6 if flown else 0)))
+    fig = Figure(figsize=(max(8.0, 3.6 * ncols), 3.2 * rows + (1.6 if flown else 0)))
     grid = fig.add_gridspec(rows, ncols, height_ratios=([2.0] if flown else []) + [1.0] * len(metrics))
     r0 = 0
     if flown:
@@ -105,8 +102,6 @@ def draw(report: Mapping, path: Path, title: str, track: Sequence[str] | None = 
         fig.savefig(path, dpi=80)
     except OSError as e:
         raise RecordingError(f"{path}: cannot write: {e.strerror}") from None
-    finally:
-        plt.close(fig)
     return path
 
 

@@ -7,7 +7,8 @@ A moment is a number (seconds of the vehicle's clock, as before) or ``"EVENT"`` 
     armed                 first armed
     takeoff               first off the ground (altitude above 0.5 m)
     altitude 3            first at 3 m or higher
-    waypoint 2            the mission's second waypoint reached (within its acceptance radius, in order)
+    waypoint 2            the mission's second waypoint reached (within its acceptance radius, in altitude too where it
+                          gives one: base.waypoints; in order)
     mode LAND             the mode first entered, by the autopilot's own name (as expectations name modes)
     landed                first on the ground again after takeoff (altitude below 0.2 m)
     disarmed              first disarmed after arming
@@ -26,6 +27,7 @@ from dataclasses import dataclass
 from typing import Iterable, Sequence
 
 from base.errors import ScenarioError
+from base.waypoints import reached
 
 TAKEOFF_M = 0.5  # above this altitude a vehicle has left the ground
 GROUND_M = 0.2  # below it, it is on the ground (landed, a crash)
@@ -103,7 +105,7 @@ class FlightWatch:
     each event's first time; :meth:`when` a moment's time once its event has happened."""
 
     def __init__(self, waypoints: Sequence[Sequence[float]] = (), radius: float = 1.0, altitudes: Iterable[float] = ()):
-        self.waypoints = [tuple(map(float, w[:2])) for w in waypoints]
+        self.waypoints = [tuple(map(float, w)) for w in waypoints]
         self.radius = radius
         self.altitudes = sorted(set(float(a) for a in altitudes))  # the "altitude H" some moment asks for
         self.times: dict[str, float] = {}
@@ -134,7 +136,7 @@ class FlightWatch:
             if altitude >= h:
                 self._at(f"altitude {h:g}", t)
         k = self._next_waypoint
-        if k < len(self.waypoints) and math.hypot(north - self.waypoints[k][0], east - self.waypoints[k][1]) <= self.radius:
+        if k < len(self.waypoints) and reached(self.waypoints[k], north, east, altitude, self.radius):
             self._at(f"waypoint {k + 1}", t)
             self._next_waypoint = k + 1
 

@@ -19,7 +19,7 @@
     fmulink reproduce ckf [--runs N] [--matched] [--workers N | --scheduler tcp://HOST:PORT] [--json]
     fmulink reproduce robot [--seed N] [--seeds K] [--out DIR] [--workers N | --scheduler URL] [--json]
     fmulink reproduce uav [--seed N] [--seeds K] [--out DIR] [--workers N | --scheduler URL] [--json]
-    fmulink reproduce pso [--seeds K] [--heldout H] [--out DIR] [--workers N | --scheduler URL] [--json]
+    fmulink reproduce pso [--swarm M] [--seeds K] [--heldout H] [--out DIR] [--workers N | --scheduler URL] [--json]
     fmulink tune SCENARIO --method pso|ga [--iterations N] [--swarm M] [--seeds K] [--heldout H] [--out DIR]
                  [--fitness offline|closed-loop] [--objective estimate|tracking] [--workers N | --scheduler URL]
                  [--json]

@@ -28,6 +28,7 @@ def add(sub) -> None:
                  "fly every map with seeds SEED..SEED+N-1")
 
     rps = rsub.add_parser("pso", help="paper B, Tables 1, 3, 4: hand-picked, PSO- and GA-tuned EKF noise")
+    rps.add_argument("--swarm", type=int, default=20, help="swarm (population) size of both methods (paper B: 20)")
     _tuning_args(rps, "write the convergence plot into DIR")
 
     rp.set_defaults(func=_cmd_reproduce)
@@ -67,9 +68,10 @@ def _cmd_reproduce(args) -> int:
         check_counts(runs=(args.runs, 1), workers=(args.workers, 1))
         kwargs = {"runs": args.runs, "matched": args.matched, "workers": args.workers, "scheduler": args.scheduler}
     elif args.experiment == "pso":
-        check_counts(seeds=(args.seeds, 1), heldout=(args.heldout, 1), workers=(args.workers, 1))
-        kwargs = {"seeds": args.seeds, "heldout": args.heldout, "workers": args.workers, "scheduler": args.scheduler,
-                  "plot_dir": Path(args.out) if args.out else None}
+        check_counts(seeds=(args.seeds, 1), heldout=(args.heldout, 1), swarm=(args.swarm, 2),
+                     workers=(args.workers, 1))
+        kwargs = {"seeds": args.seeds, "heldout": args.heldout, "swarm": args.swarm, "workers": args.workers,
+                  "scheduler": args.scheduler, "plot_dir": Path(args.out) if args.out else None}
     else:  # robot, uav
         check_counts(seeds=(args.seeds, 1), workers=(args.workers, 1))
         kwargs = {"seed": args.seed, "plot_dir": Path(args.out) if args.out else None, "seeds": args.seeds,
