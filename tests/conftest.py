@@ -91,6 +91,13 @@ def pytest_xdist_auto_num_workers(config):
     return cores + 1
 
 
+def pytest_collection_modifyitems(config, items):
+    """The slow end-to-end tests first (in their order), the rest after: xdist's load scheduling then deals
+    the long ones out to the workers at the start and the short ones fill in behind them, instead of a long
+    one starting last and the run waiting for it alone."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+
+
 def pytest_report_header(config):
     return f"fmulink FMU cache: {fmus.build.cache_dir()}; C compiler: {shutil.which('cc') or shutil.which('gcc')}"
 

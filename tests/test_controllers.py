@@ -127,6 +127,7 @@ def test_controller_validation_and_saturation():
     assert np.all(np.abs(fl(0.0, np.zeros(4), (3.0, 3.0))) <= [5.0, 3.0])
 
 
+@pytest.mark.slow
 def test_reproduce_robot_cli(cli, tmp_path):
     import json
 
@@ -251,6 +252,7 @@ def test_predictive_validation(kw, needle):
         _scalar_mpc(**kw)
 
 
+@pytest.mark.slow
 def test_uav_experiment_over_seeds_on_a_local_dask_cluster(tmp_path):
     """Several seeds per map through the campaign runner on two Dask workers: the aggregate is built
     from the same flights as in this process (seed 2 alone equals its per-seed entry)."""

@@ -191,6 +191,7 @@ def test_non_positive_definite_p0_is_regularised():
         assert np.all(np.isfinite(s.cov)) and np.all(np.linalg.eigvalsh(s.cov) > 0)
 
 
+@pytest.mark.slow
 def test_reproduce_ckf_cli(cli):
     import json
 
@@ -325,6 +326,7 @@ def test_sliding_mode_observer_tracks_the_arm_fmu():
         assert np.sqrt(np.mean(e[:, [1, 3]] ** 2)) < 0.5, name  # velocities too, from angles alone
 
 
+@pytest.mark.slow
 def test_long_run_robustness_machinery():
     """Every filter on every plant's FMU data keeps an SPD covariance (a short run here; the
     10^6-step run is `python -m experiments.robustness`)."""

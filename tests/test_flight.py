@@ -155,6 +155,7 @@ def test_a_firmware_that_never_becomes_ready_is_stopped(cli, tmp_path):
     _no_process_left(tmp_path / "run")
 
 
+@pytest.mark.slow
 def test_a_campaign_whose_workers_lack_the_firmware_fails_each_run_clearly(tmp_path):
     """Two Dask workers without the firmware: every seed fails at once with the error naming the variable
     (not a hang), the campaign exits 2 and reports each."""
@@ -173,6 +174,7 @@ def test_a_campaign_whose_workers_lack_the_firmware_fails_each_run_clearly(tmp_p
     assert [w["seed"] for w in out["worst"]] == [1, 2] and all("fmulink run" in w["command"] for w in out["worst"])
 
 
+@pytest.mark.slow
 def test_a_stack_that_ends_before_the_flight_ends_it_at_once(cli, tmp_path):
     """A stand-in firmware that says it listens on SERIAL0 but does not: the stack cannot connect and ends;
     the flight ends at once with the stack's error (not after the firmware's ready timeout), nothing left."""
@@ -283,6 +285,7 @@ def test_kill_9_of_a_flight_leaves_no_firmware_no_worker_and_no_port(tmp_path, c
 
 
 @pytest.mark.parametrize("command, workers", [("campaign", None), ("campaign", 2), ("test", 2)])
+@pytest.mark.slow
 def test_sigterm_of_a_campaign_or_suite_stops_its_flights_and_reports_what_finished(tmp_path, command, workers):
     """SIGTERM (as Ctrl-C) of a campaign or a suite while its flights run: they are stopped, nothing is left
     behind, the report of what finished is written marked incomplete, and the command exits 130 saying so."""

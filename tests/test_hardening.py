@@ -211,6 +211,7 @@ def whole_rows(csv, tmp_path) -> str:
 
 
 @pytest.mark.parametrize("delay", [0.7, 1.3, 2.9])
+@pytest.mark.slow
 def test_sigkill_loses_at_most_one_second_or_1000_steps(tmp_path, delay):
     import subprocess
     import sys
@@ -327,7 +328,8 @@ def crash_scenario(tmp_path, c_fmu):
     return path
 
 
-@pytest.mark.parametrize("workers", [None, pytest.param(2, marks=pytest.mark.slow)])
+@pytest.mark.slow
+@pytest.mark.parametrize("workers", [None, 2])
 def test_a_campaign_survives_fmus_that_segfault_abort_and_hang(cli, tmp_path, c_fmu, workers):
     scenario = crash_scenario(tmp_path, c_fmu)
     args = ["campaign", str(scenario), "--seeds", "8", "--run-timeout", "5", "--out", str(tmp_path / "c"), "--json"]
@@ -363,6 +365,7 @@ def test_run_isolate_ends_a_crashing_fmu_with_one_error_and_records_the_same(cli
 # ---- fuzzing ---------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_fuzz_10k_frames_crash_nothing_and_move_nothing(tmp_path):
     """`python -m bench fuzz` at 10^4 frames: the vehicle (its own process, real time, UDP) and the
     stack (lockstep over UDP) take random, mutated, truncated, oversize, MAVLink 1 and semantically

@@ -34,6 +34,7 @@ def wait_until(predicate, timeout: float, what: str):
     raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
+@pytest.mark.slow
 def test_mavsdk_arms_takes_off_and_flies_offboard(tmp_path):
     from mavsdk import ComponentType, Configuration, Mavsdk
     from mavsdk.plugins.action.action import Action

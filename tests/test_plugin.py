@@ -80,6 +80,7 @@ def test_the_plugin_is_installed_as_a_pytest_entry_point():
     assert eps.get("fmulink") == "fmulink.testing"
 
 
+@pytest.mark.slow
 def test_a_pymavlink_client_under_test_passes_and_fails_by_expectations(pytester, monkeypatch):
     """Two user tests: the one whose expectations hold passes and its run folder is removed; the one
     that claims 50 m fails with the verdicts' table, and its run folder (results.csv, the tlog,

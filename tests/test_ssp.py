@@ -101,6 +101,7 @@ to = "probe.a"
     return path
 
 
+@pytest.mark.slow
 def test_export_then_run_is_the_scenario_bit_for_bit(cli, tmp_path, mixed_scenario):
     direct = cli("run", str(mixed_scenario), "--out", str(tmp_path / "direct"), "--json")
     assert direct.returncode == 0, direct.stderr

@@ -224,6 +224,7 @@ def test_isolated_and_driven_runs_say_why_in_the_summary(cli, tmp_path):
     assert s["stepping"] == "python" and "driver" in s["stepping_reason"]
 
 
+@pytest.mark.slow
 def test_bench_system_every_host_does_the_same_work():
     """`python -m bench system` in small: the Python loop, the bare FMPy loop and the plain C host record
     what the compiled path records, bit for bit (libcosim, when installed, to rounding: its step sizes)."""

@@ -7,9 +7,12 @@ from __future__ import annotations
 import json
 import xml.etree.ElementTree as ET
 
+import pytest
+
 from bridge import scenario as sc
 
 
+@pytest.mark.slow
 def test_a_suite_of_flight_tests_in_one_command(cli, tmp_path):
     failing = tmp_path / "too_low.toml"
     failing.write_text(sc.builtin_path("flight_tests/hover_gusts").read_text()
@@ -84,6 +87,7 @@ def _page(path) -> _Page:
     return page
 
 
+@pytest.mark.slow
 def test_a_suites_page_loads_in_a_headless_browser_with_no_network(cli, tmp_path):
     """report.html in a real browser (headless Chromium, every host unresolvable): its pictures decode, its
     anchors land. Skipped, saying so, where no Chromium is installed (FMULINK_CHROMIUM names one)."""

@@ -216,6 +216,7 @@ def test_reproduce_pso_short():
     assert out["heldout_seeds"] == [1001] and "Table 3" in ep.table(out)
 
 
+@pytest.mark.slow
 def test_reproduce_pso_cli(cli):
     # a swarm of 8 (paper B: 20): every budget of its tables, the held-out check, in a third of the filters
     proc = cli("reproduce", "pso", "--swarm", "8", "--seeds", "1", "--heldout", "2", "--json", timeout=600)
@@ -229,6 +230,7 @@ def test_reproduce_pso_cli(cli):
 
 
 @pytest.mark.parametrize("objective", ["estimate", "tracking"])
+@pytest.mark.slow
 def test_tune_with_the_filter_in_the_loop(cli, tmp_path, objective):
     """--fitness closed-loop: each candidate's EKF flies experiment B (one co-simulation per candidate
     and seed); its result on a seed equals that co-simulation run on its own."""

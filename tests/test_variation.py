@@ -101,6 +101,7 @@ def test_a_draw_needs_a_seed_that_is_not_drawn(tmp_path):
         sc.load(p)
 
 
+@pytest.mark.slow
 def test_a_campaign_draws_per_seed_keeps_the_overrides_and_reports_the_distribution(tmp_path, capsys):
     """Ten seeds of a varied wind with an expectation some seeds fail: each run drew its own values,
     the campaign names the seeds whose expectations failed, gives the measured values' distribution
