@@ -265,15 +265,17 @@ class Served(_VehicleDriver):
 
 
 def execute(scenario, out_dir: Path | None = None, options: LinkOptions | None = None, log=None,
-            firmware: str | None = None):
+            firmware: str | None = None, plot: bool = True):
     """:func:`cosim.run.execute` with the scenario's transport: over MAVLink (the vehicle and the stack
     in lockstep, :class:`LockstepPair`) unless it is ``direct``; a scenario with a ``[firmware]`` table
-    flies that firmware (:class:`bridge.firmware.flight.FirmwareFlight`; ``firmware``: ``--firmware PATH``)."""
+    flies that firmware (:class:`bridge.firmware.flight.FirmwareFlight`; ``firmware``: ``--firmware PATH``).
+    ``plot=False``: no plot.png."""
     if scenario.section("firmware") is not None:
         check_flight(scenario)
         folder = Path(out_dir) if out_dir is not None else default_out_dir(scenario)
-        return execute_run(scenario, folder, FirmwareFlight(scenario, folder, firmware, log))
+        return execute_run(scenario, folder, FirmwareFlight(scenario, folder, firmware, log), plot=plot)
     transport = scenario.simulation.transport
     if scenario.section("fleet") is not None:
-        return execute_run(scenario, out_dir, LockstepFleet(transport, log))
-    return execute_run(scenario, out_dir, LockstepPair(transport, options, log) if transport != "direct" else None)
+        return execute_run(scenario, out_dir, LockstepFleet(transport, log), plot=plot)
+    return execute_run(scenario, out_dir, LockstepPair(transport, options, log) if transport != "direct" else None,
+                       plot=plot)

@@ -246,9 +246,11 @@ def default_out_dir(scenario: Scenario) -> Path:
     return Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
 
 
-def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | None = None) -> RunOutcome:
+def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | None = None,
+            plot: bool = True) -> RunOutcome:
     """Run ``scenario`` into ``out_dir`` (by ``driver``, default ``Master.run``); on failure write the
-    incomplete run and re-raise the error (with ``.outcome`` attached)."""
+    incomplete run and re-raise the error (with ``.outcome`` attached). ``plot=False``: no plot.png (a
+    campaign's seeds: its report draws them all)."""
     if driver is not None and scenario.simulation.stepping == "compiled":
         raise ScenarioError(f"{scenario.source}: simulation.stepping = 'compiled': this run is stepped one step at a "
                             f"time by its driver ({type(driver).__name__}), in Python")
@@ -297,13 +299,15 @@ def execute(scenario: Scenario, out_dir: Path | None = None, driver: Driver | No
         _write(folder / "summary.json", json.dumps(summary, indent=2) + "\n")
         _write(folder / "scenario.toml", toml_text(scenario.to_toml_dict()))
         csv = folder / "results.csv"
-        png = folder / "plot.png"
-        plot = PlotObserver(png, list(scenario.plot) if scenario.plot is not None else None,
-                            title=f"{scenario.name}: {Path(summary['plant']).name}", track=scenario.track,
-                            tracks=scenario.tracks)
+        observers = [CsvRecorder(csv)]
+        if plot:
+            png = folder / "plot.png"
+            observers.append(PlotObserver(png, list(scenario.plot) if scenario.plot is not None else None,
+                                          title=f"{scenario.name}: {Path(summary['plant']).name}",
+                                          track=scenario.track, tracks=scenario.tracks))
+            summary["plot"] = str(png)
         started = True
-        summary.update(results=str(csv), plot=str(png))
-        observers = [CsvRecorder(csv), plot]
+        summary.update(results=str(csv))
         result = master.run(observers) if driver is None else driver.run(master, observers, folder, summary)
         summary.update(status="ok", complete=True)
     except (FmulinkError, KeyboardInterrupt) as e:  # a Ctrl-C outside the session's steps (its FMUs loading,

@@ -143,13 +143,15 @@ def run_seed(scenario, out_root, seed: int, isolate: bool = True, execute=None) 
     isolated (:mod:`cosim.isolated`) unless ``isolate`` is False (then in this process, on the compiled
     stepping path when the run allows it), into ``out_root/seed-N``, by ``execute`` (default
     :func:`cosim.run.execute`; a MAVLink run: ``bridge.sitl.execute``); the run's summary (a failed run
-    raises, its recording kept)."""
+    raises, its recording kept). A seed's run draws no plot.png: the campaign's report draws every seed, and
+    ``fmulink run SCENARIO --seed N`` (the command the report gives for each) flies one again with its plot;
+    drawing one took about as long as flying a short run."""
     from pathlib import Path
 
     from cosim.run import execute as execute_direct
 
     sim = scenario.with_simulation(seed=seed, isolate=isolate or scenario.simulation.isolate)
-    return (execute or execute_direct)(sim, Path(out_root) / f"seed-{seed}").summary
+    return (execute or execute_direct)(sim, Path(out_root) / f"seed-{seed}", plot=False).summary
 
 
 def values(outcomes: Sequence[Outcome], what: str = "run") -> list:
