@@ -91,68 +91,6 @@ def pytest_xdist_auto_num_workers(config):
     return cores + 1
 
 
-_WARMING = None  # the controller's thread that builds and compiles what every worker needs (pytest_sessionstart)
-
-
-def _warm(np, lanes, frames, PlanarAutopilot, position_laws, separation, EKF, Gaussian, two_link_model,
-          library) -> None:
-    """Build the plant FMUs and the estimator kernel (each under the build cache's lock) and compile numba's
-    passes into its cache, once: on a fresh clone each worker and each process it starts would otherwise
-    compile the same passes side by side until the first had written its cache (the fleet lanes alone
-    take some 8 s of CPU). A failure here is left for the tests that need the thing to report."""
-    try:
-        for name in fmus.PLANTS:
-            fmus.path(name)
-        library("ekf_arm")
-        frames.warm()
-        lanes.warm()
-        PlanarAutopilot(1.5, 0.5, 1.0, 1.0)
-        position_laws(np.zeros((1, 2)), np.zeros((1, 3)), np.ones((1, 4)))
-        separation(np.zeros((2, 2, 2)))
-        ekf = EKF(two_link_model(0.001, np.eye(4) * 1e-6, np.eye(2) * 1e-4))
-        ekf.update(ekf.predict(Gaussian(np.zeros(4), np.eye(4)), np.zeros(2)), np.zeros(2))
-    except Exception:  # noqa: BLE001 - a cache warmed or not: the tests say what is wrong
-        pass
-
-
-def pytest_sessionstart(session):
-    """xdist's controller, which runs no test itself, warms the caches (:func:`_warm`) in a thread while the
-    workers start and collect; a worker that needs a thing first waits on the build lock or compiles it
-    itself, as it would without this. (The modules are imported here, before the thread: two threads
-    importing numpy at once can see it half initialised.)"""
-    global _WARMING
-    if hasattr(session.config, "workerinput") or session.config.getvalue("dist") == "no":
-        return
-    import threading
-
-    import numpy as np
-
-    from bridge.fleet import lanes
-    from bridge.link import frames
-    from bridge.vehicle.position_loop import PlanarAutopilot, position_laws
-    from cosim.observers import separation
-    from estimators import EKF, Gaussian
-    from estimators.arm import two_link_model
-    from estimators.compiled import library
-
-    _WARMING = threading.Thread(target=_warm, name="fmulink-warm", daemon=True,
-                                args=(np, lanes, frames, PlanarAutopilot, position_laws, separation, EKF, Gaussian,
-                                      two_link_model, library))
-    _WARMING.start()
-
-
-def pytest_sessionfinish(session):
-    if _WARMING is not None:
-        _WARMING.join()
-
-
-def pytest_collection_modifyitems(config, items):
-    """The slow end-to-end tests first (in their order), the rest after: xdist's load scheduling then deals
-    the long ones out to the workers at the start and the short ones fill in behind them, instead of a long
-    one starting last and the run waiting for it alone."""
-    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
-
-
 def pytest_report_header(config):
     return f"fmulink FMU cache: {fmus.build.cache_dir()}; C compiler: {shutil.which('cc') or shutil.which('gcc')}"
 
