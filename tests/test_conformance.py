@@ -39,9 +39,11 @@ def run_both(cli, tmp_path, fmu, mode="cs", tag="r"):
     output times when FMPy also recorded events."""
     interface, _, solver = mode.partition("-")
     args = ["--solver", solver] if solver else []
-    proc = cli("run", "--plant", str(fmu), "--interface", interface, *args, "--out", str(tmp_path / tag), "--json")
+    proc = cli("run", "--plant", str(fmu), "--interface", interface, *args, "--out", str(tmp_path / tag), "--json",
+               "--no-plot")  # the results are compared; a plot is drawn by the tests of runs
     assert proc.returncode == 0, proc.stderr
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert summary["plot"] is None and not (tmp_path / tag / "plot.png").exists()
     ours = read_csv(summary["results"])
     if interface == "cs":
         return summary, ours, fmpy.simulate_fmu(str(fmu))

@@ -50,7 +50,8 @@ def assert_same(runs, compiled=True):
 def test_shipped_scenarios_step_compiled_bit_for_bit(cli, tmp_path, name):
     summaries = {}
     for stepping in ("python", "auto"):
-        proc = cli("run", name, "--stepping", stepping, "--stop-time", "3", "--out", str(tmp_path / stepping), "--json")
+        proc = cli("run", name, "--stepping", stepping, "--stop-time", "3", "--out", str(tmp_path / stepping), "--json",
+                   "--no-plot")
         assert proc.returncode == 0, proc.stderr
         summaries[stepping] = json.loads(proc.stdout.strip().splitlines()[-1])
     assert summaries["python"]["stepping"] == "python"

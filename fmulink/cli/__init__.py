@@ -1,7 +1,7 @@
 """The ``fmulink`` command.
 
     fmulink run [SCENARIO | SYSTEM.ssp] [--plant FMU [--interface auto|cs|me] [--solver cvode|euler|rk4]]
-                [--start-time S] [--stop-time S] [--step S] [--seed N] [--out DIR] [--json]
+                [--start-time S] [--stop-time S] [--step S] [--seed N] [--out DIR] [--json] [--no-plot]
                 [--algorithm jacobi|gauss-seidel] [--loops refuse|iterate]
                 [--transport direct|inproc|loopback|udp|tcp] [--signing-key FILE] [--link-faults SPEC]
                 [--junit FILE] [--firmware PATH]

@@ -44,6 +44,8 @@ def add(sub) -> None:
     run.add_argument("--seed", type=int, metavar="N", help="override the scenario seed")
     run.add_argument("--out", metavar="DIR", help="run folder (default: runs/NAME-TIMESTAMP)")
     run.add_argument("--json", action="store_true", help="print the summary as one JSON line last")
+    run.add_argument("--no-plot", action="store_true", help="write no plot.png (a script's many runs; drawing one "
+                     "takes about a second)")
     run.add_argument("--transport", choices=TRANSPORTS,
                      help="run the plant as a MAVLink vehicle and the scenario's stack over this transport (lockstep)")
     junit_arg(run)
@@ -87,7 +89,8 @@ def _cmd_run(args) -> int:
     scenario = overrides(scenario, args, times=not alone)
     options = link_options(args, scenario.simulation.seed)
     log = (lambda m: print(f"flight: {m}", flush=True)) if scenario.section("firmware") and not args.json else None
-    outcome = execute(scenario, Path(args.out) if args.out else None, options, log=log, firmware=args.firmware)
+    outcome = execute(scenario, Path(args.out) if args.out else None, options, log=log, firmware=args.firmware,
+                      plot=not args.no_plot)
     return finish(args, outcome.summary)
 
 
