@@ -172,9 +172,28 @@ def _run_flight(tmp_path: Path, scenario: str, *args: str) -> dict:
     return json.loads(proc.stdout.strip().splitlines()[-1]) | {"exit": proc.returncode}
 
 
-def _nothing_left(instance: int, autopilot: str) -> None:
-    """No firmware process of that instance, and its ports free again (the instance can be claimed)."""
-    claim_instance(autopilot, instance).release()
+def _nothing_left(run: Path) -> None:
+    """No process of the flight in ``run`` is left: none works in its folder (the firmware's working directory is
+    the run's firmware/) or names it on its command line (the observer, the stack). (Not by claiming the
+    flight's instance again: beside the other tests another flight may hold it by then.)"""
+    run = str(run.resolve())
+    deadline = time.monotonic() + 10  # the owned children are killed with their owner: gone within moments
+    while True:
+        left = []
+        for proc in Path("/proc").iterdir():
+            if not proc.name.isdigit() or int(proc.name) == os.getpid():
+                continue
+            try:
+                cwd = os.readlink(proc / "cwd")
+                cmd = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            except OSError:  # gone meanwhile, or not ours to read
+                continue
+            if cwd == run or cwd.startswith(run + "/") or run in cmd:
+                left.append(f"{proc.name}: {cmd[:120]}")
+        if not left or time.monotonic() > deadline:
+            break
+        time.sleep(0.2)
+    assert not left, left
 
 
 @pytest.mark.parametrize("autopilot", [pytest.param("ardupilot", marks=needs_arducopter),
@@ -192,7 +211,7 @@ def test_one_command_flies_the_firmware_and_stops_everything(tmp_path, autopilot
     run = tmp_path / "run"
     assert (run / "firmware.log").stat().st_size > 0 and (run / "mavlink.tlog").stat().st_size > 0
     assert any((run / "firmware").iterdir())  # its working directory (eeprom, parameters, logs) is the run's
-    _nothing_left(s["firmware"]["instance"], autopilot)
+    _nothing_left(run)
     r = read_csv(run / "results.csv")
     assert np.max(-r["z"]) > 4.0 and -r["z"][-1] < 0.1  # flew at about 5 m and landed
 
@@ -278,8 +297,7 @@ def test_three_arducopter_instances_fly_a_formation_on_one_master(tmp_path):
     assert s["expectations_failed"] == 0, s["expectations"]
     instances = [v["instance"] for v in s["firmware"]["vehicles"].values()]
     assert len(set(instances)) == 3 and s["fleet"]["min_separation"] > 2.0
-    for n in instances:
-        _nothing_left(n, "ardupilot")
+    _nothing_left(tmp_path / "run")
     r = read_csv(tmp_path / "run" / "results.csv")
     for name in ("lead", "left", "right"):
         assert np.max(-r[f"{name}.z"]) > 4.0 and -r[f"{name}.z"][-1] < 0.1  # each flew at about 5 m and landed
@@ -298,8 +316,7 @@ def test_two_px4_instances_fly_a_formation_on_one_master(tmp_path):
     assert len(set(instances)) == 2 and s["fleet"]["min_separation"] > 2.0
     vehicles = s["physics"]["vehicles"]
     assert all(v["controls"] > 1000 for v in vehicles.values())  # each answered its sensors, step after step
-    for n in instances:
-        _nothing_left(n, "px4")
+    _nothing_left(tmp_path / "run")
     r = read_csv(tmp_path / "run" / "results.csv")
     for name in ("lead", "wing"):
         assert np.max(-r[f"{name}.z"]) > 4.0 and -r[f"{name}.z"][-1] < 0.1  # each flew at about 5 m and landed
@@ -362,8 +379,7 @@ def test_a_fleet_vehicle_whose_firmware_dies_ends_the_flight_naming_it(tmp_path,
     names = list(s["firmware"]["vehicles"])
     assert all(f"{n}.z" in r.dtype.names for n in names) and np.max(-r[f"{victim}.z"]) > 1.0
     assert r["time"][-1] >= s["sim_time_s"] - 1.0  # recorded to the end (a second of rows at most in a buffer)
-    for v in s["firmware"]["vehicles"].values():
-        _nothing_left(v["instance"], autopilot)
+    _nothing_left(run)
 
 
 @pytest.mark.parametrize("autopilot", [pytest.param("ardupilot", marks=needs_arducopter),
