@@ -537,6 +537,27 @@ def lockstep(scenario, transport, options=LinkOptions()):
         return mem, out
 
 
+def test_a_stack_slow_on_a_frame_does_not_take_the_vehicle_for_gone(monkeypatch):
+    """The time the stack spends on what it heard (a filter compiled on the first frame, on a fresh clone) is
+    its own, not the vehicle's silence: a first frame that takes the stack longer than [vehicle]
+    peer_timeout to answer ends nothing."""
+    from controllers.waypoints import WaypointMission
+
+    s = short("default", 2.0)
+    s = s.with_section("vehicle", replace(s.section("vehicle"), peer_timeout=0.3))
+    fly, slow = WaypointMission.__call__, []
+
+    def first_frame_slow(self, t, estimate, reference=None):
+        if not slow:
+            slow.append(t)
+            time.sleep(0.6)  # twice the peer timeout, in the stack's own work on the frame
+        return fly(self, t, estimate, reference)
+
+    monkeypatch.setattr(WaypointMission, "__call__", first_frame_slow)
+    mem, out = lockstep(s, "inproc")
+    assert slow and len(mem.values) == 41  # every step of the 2 s flown
+
+
 @pytest.mark.parametrize("name, seconds", [("default", 20.0), ("two_link_mavlink", 0.5), ("two_link_robot", 0.5),
                                            ("uav_guidance", 5.0)])
 def test_results_bit_identical_across_transports(name, seconds):

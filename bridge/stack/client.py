@@ -246,7 +246,8 @@ class Stack:
     def take(self, msgs: list) -> bool:
         """Handle ``msgs`` (what :meth:`poll` received, or what a shared channel received for every stack on
         it: each hears its own vehicle only), then the timers; False once the vehicle has ended the run."""
-        if msgs:
+        heard = bool(msgs)
+        if heard:
             self._heard_wall = self._wall()
         if len(msgs) == 2 and self._lockstep_uav and self._frame_read(*msgs):  # a lockstep step's two, taken
             msgs = ()
@@ -254,6 +255,8 @@ class Stack:
             self.handle(m)
             if self.done:
                 return False
+        if heard:  # the time spent on them is the stack's own (a filter compiled on its first frame), not the
+            self._heard_wall = self._wall()  # vehicle's silence
         self._tick(self.clock())
         return not self.done
 
