@@ -98,6 +98,35 @@ def test_a_udpout_link_hears_its_peer_only_and_a_spin_returns_what_arrives():
         stranger.close(), client.close(), server.close()
 
 
+def test_a_channel_rests_its_spin_after_spins_that_find_nothing_and_still_reads_what_comes():
+    """Channel.recv's spin pays only while the peer answers within it: after SPIN_MISSES spins in a row that
+    found nothing, the next SPIN_REST receives do not spin (they block at once); a frame that arrives is read
+    all the same, and a spin that finds one keeps the channel spinning."""
+    from bridge.link import channel as ch
+
+    server = open_link("udpin://127.0.0.1:0")
+    client = open_link(f"udpout://127.0.0.1:{server.local_address[1]}")
+    spins = []
+    spin = server.spin
+    server.spin = lambda seconds: spins.append(seconds) or spin(seconds)
+    rx, tx = Channel(server, 1, 1), Channel(client, 255, 190)
+    try:
+        for _ in range(ch.SPIN_MISSES):
+            assert rx.recv(0.0, spin=0.001) == []
+        assert len(spins) == ch.SPIN_MISSES
+        tx.send(tx.mav.heartbeat_encode(6, 8, 0, 0, 4, 3))
+        got = rx.recv(2.0, spin=0.001)  # resting: no spin, the blocking receive reads it
+        assert [m.get_type() for m in got] == ["HEARTBEAT"] and len(spins) == ch.SPIN_MISSES
+        for _ in range(ch.SPIN_REST - 1):
+            rx.recv(0.0, spin=0.001)
+        assert len(spins) == ch.SPIN_MISSES  # the rest is over ...
+        tx.send(tx.mav.heartbeat_encode(6, 8, 0, 0, 4, 3))
+        assert [m.get_type() for m in rx.recv(0.0, spin=2.0)] == ["HEARTBEAT"]  # ... it spins, and finds it
+        assert len(spins) == ch.SPIN_MISSES + 1
+    finally:
+        client.close(), server.close()
+
+
 def test_tcp_links_and_dead_peer():
     server = open_link("tcpin://127.0.0.1:0")
     client = open_link(f"tcpout://127.0.0.1:{server.local_address[1]}")
