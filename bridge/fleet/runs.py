@@ -11,6 +11,7 @@ from pathlib import Path
 
 from cosim.master import Master, RunResult
 
+from bridge.fleet import lanes
 from bridge.fleet.polling import frozen
 from bridge.fleet.separation import fleet_summary
 from bridge.fleet.spec import PEER_S_PER_VEHICLE, RESEND_S_PER_VEHICLE, FleetSpec, expand, links_of
@@ -93,6 +94,8 @@ class LockstepFleet(_FleetDriver):
     def run(self, master: Master, observers, folder: Path, summary: dict) -> RunResult:
         scenario, self.observers = self.scenario, observers
         fleet: FleetSpec = scenario.section("fleet")
+        lanes.warm()  # compiled before any vehicle's clock starts (on a cold cache it takes seconds, which the
+        # vehicles' connect timeout would count as their stacks' silence)
         tlog = Tlog(folder / "mavlink.tlog")  # one tlog, every system id (as a ground station sees a fleet)
         summary.update(tlog=str(folder / "mavlink.tlog"), link=fleet.link)
         pairs = [link_pair(self.transport) for _ in range(fleet.n_links)]
