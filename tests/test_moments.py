@@ -118,21 +118,8 @@ def test_steps_up_and_in_yaw_are_flown_and_measured_as_step_responses(tmp_path):
     window timed by the waypoints; the yaw goes out with its waypoint's setpoints. (fmulink's planar vehicle
     flies along its heading, so it turns to hold its position rather than to a yaw: the yaw step's response is
     measured on firmware, flights/arducopter_steps and flights/px4_steps.)"""
-    p = tmp_path / "steps.toml"
-    p.write_text('''
-[simulation]
-stop_time = 60.0
-step = 0.05
-seed = 1
-transport = "udp"
-
-[plants.uav]
-fmu = "uav"
-
-[vehicle]
-profile = "uav"
-flavour = "px4"
-
+    p = tmp_path / "steps.toml"  # the default flight (fmulink's uav vehicle, lockstep over UDP), its own mission
+    p.write_text(sc.builtin_path("default").read_text().partition("[stack]")[0] + '''
 [stack]
 controller = "waypoints"
 waypoints = [[3.0, 0.0, 2.0, 0.0], [3.0, 0.0, 4.0, 0.0], [3.0, 0.0, 4.0, 90.0]]
