@@ -27,6 +27,7 @@ from base.clock import NS_PER_S
 from base.errors import RecordingError
 
 from cosim.floats import CsvText
+from cosim.plot_layout import fit_margins
 
 MANY_TRACKS = 12  # past this many paths, a plot draws them as collections, with no legend
 
@@ -283,7 +284,7 @@ class PlotObserver:
         axes[-1][0].set_xlabel("time [s]")
         title = self.title + ("" if complete else "  (INCOMPLETE: the run stopped early)")
         fig.suptitle(title)
-        fig.tight_layout()
+        fit_margins(fig)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             fig.savefig(self.path, dpi=90)

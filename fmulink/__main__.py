@@ -1,5 +1,3 @@
-import sys
+from fmulink.cli import entry
 
-from fmulink.cli import main
-
-sys.exit(main())
+entry()

@@ -3,8 +3,9 @@
 Each command the tests run is a real process (its own pid, stdio, cwd, environment, exit status and
 signals), as `python -m fmulink ARGS` is; only the interpreter's start and the imports (about a second
 of CPU per command, most of the suite's cost) are paid once per test worker, by a server process
-started on first use. The server imports and forks, nothing more: it never runs a command itself, so
-every child starts from the state a fresh `python -m fmulink` has just after its imports.
+started on first use. The server imports, sets numba's compiler up (a command's first compiled call
+does that, half a second) and forks, nothing more: it never runs a command itself, so every child starts
+from the state a fresh `python -m fmulink` has just after its imports and its first compiled call.
 
     run(["run", "two_link"], cwd=..., env=..., timeout=...) -> subprocess.CompletedProcess
 
@@ -57,6 +58,9 @@ def serve(requests: int, answers: int) -> None:  # pragma: no cover - runs in th
     matplotlib.use("Agg")
     for name in _PRELOAD:
         importlib.import_module(name)
+    from bridge.vehicle.position_loop import _wrap
+
+    _wrap(0.0)  # numba's compiler set up (half a second a process), as after a command's first compiled call
     while True:
         try:
             args, cwd, env, out, err = _recv(requests)

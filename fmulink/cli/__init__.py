@@ -106,6 +106,21 @@ def main(argv: list[str] | None = None) -> int:
         return 141  # 128 + SIGPIPE, what a shell reports for a writer its pipe stopped
 
 
+def entry() -> None:
+    """A command as its own process (``fmulink ...``, ``python -m fmulink ...``): :func:`main`, then the exit.
+    What the command imported is left out of the interpreter's last garbage collections (``gc.freeze``):
+    they walk every object of numpy, numba and the rest only to free memory the process gives back as it
+    ends, which took half a second of every command. The exit is otherwise the usual one: atexit handlers,
+    threads joined, buffers flushed, objects freed as their references go."""
+    import gc
+
+    try:
+        code = main()
+    finally:  # also past argparse's own exits (--help, a usage error)
+        gc.freeze()
+    sys.exit(code)
+
+
 def _stdout_gone() -> None:
     """Standard output sent to /dev/null, so the interpreter's last flush does not fail on the closed pipe."""
     import os
