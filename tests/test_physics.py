@@ -68,6 +68,9 @@ class Client:
         self.addr = ("127.0.0.1", port)
         self.answered = False  # once the server has answered, a frame waits for its reply (no resends)
         self.sent = 0  # frames sent, resends included
+        # the reply to the first frame, while the server may still be answering the copies of it that this
+        # client sent while the server opened its FMU (it answers each, in order, before any later frame)
+        self.stale: bytes | None = None
 
     def send(self, data: bytes, timeout: float = 0.3):
         self.sock.setblocking(False)
@@ -80,15 +83,19 @@ class Client:
         self.sock.sendto(data, self.addr)
         self.sent += 1
         try:
-            return self.sock.recv(65536)
+            while (reply := self.sock.recv(65536)) == self.stale:
+                pass  # a copy of the first frame answered late: not this frame's reply
         except TimeoutError:
             return None
+        self.stale = None  # the server is past the first frame's copies
+        return reply
 
     def frame(self, count: int, pwm, rate: int = 1000, tries: int = 30) -> bytes:
         for _ in range(tries):  # the first packets may come before the server listens (ArduPilot resends too)
             reply = self.send(servo_packet(rate, count, pwm), 10.0 if self.answered else 0.3)
             if reply is not None:
-                self.answered = True
+                if not self.answered:
+                    self.answered, self.stale = True, reply
                 return reply
         raise AssertionError(f"no reply to frame {count}")
 
