@@ -4,6 +4,7 @@
 - ``clock``: simulation time as integer nanoseconds.
 - ``tables``: typed access to a scenario's TOML tables, errors naming the file and the key.
 - ``angles``: wrapping angles.
+- ``exits``: a process's exit without the last garbage collections over what it imported.
 
 May import: nothing of fmulink (the floor).
 """

@@ -256,4 +256,7 @@ def serve(down: int, up: int) -> None:
 
 
 if __name__ == "__main__":
+    from base.exits import lean_exit
+
+    lean_exit()
     serve(int(sys.argv[1]), int(sys.argv[2]))

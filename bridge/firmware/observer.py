@@ -141,4 +141,7 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
+    from base.exits import lean_exit
+
+    lean_exit()
     sys.exit(main())

@@ -39,6 +39,10 @@ def _guarded(fn: Callable, item) -> Outcome:
     """Run one item; any exception becomes the outcome's error (a worker never dies of a bad run)."""
     import numpy as np
 
+    from base.exits import lean_exit
+
+    lean_exit()  # a Dask worker's exit: no last collections over the runs' imports
+
     try:
         with np.errstate(all="ignore"):  # a diverging run raises its own error; no floating-point warnings
             return Outcome(item, fn(item))

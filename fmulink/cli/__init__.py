@@ -107,18 +107,13 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def entry() -> None:
-    """A command as its own process (``fmulink ...``, ``python -m fmulink ...``): :func:`main`, then the exit.
-    What the command imported is left out of the interpreter's last garbage collections (``gc.freeze``):
-    they walk every object of numpy, numba and the rest only to free memory the process gives back as it
-    ends, which took half a second of every command. The exit is otherwise the usual one: atexit handlers,
-    threads joined, buffers flushed, objects freed as their references go."""
-    import gc
+    """A command as its own process (``fmulink ...``, ``python -m fmulink ...``): :func:`main`, then an exit
+    that skips the interpreter's last garbage collections over what the command imported
+    (:func:`base.exits.lean_exit`: half a second of every command)."""
+    from base.exits import lean_exit
 
-    try:
-        code = main()
-    finally:  # also past argparse's own exits (--help, a usage error)
-        gc.freeze()
-    sys.exit(code)
+    lean_exit()
+    sys.exit(main())
 
 
 def _stdout_gone() -> None:
