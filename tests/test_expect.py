@@ -433,6 +433,29 @@ def test_an_expectation_reads_the_source_it_names(tmp_path):
         expect.parse([{"mode": "LAND", "source": "tlog"}], "s.toml")
 
 
+def test_a_step_responses_oscillations_count_its_swings_through_the_band(tmp_path):
+    """Second-order steps of 2 m (natural frequency 1 rad/s, in closed form): each extreme past the target is
+    exp(-zeta pi / sqrt(1 - zeta^2)) of the one before, on the other side. Damping 0.4 swings once beyond a 5 %
+    band (25.4 % over, then 6.5 % under, then 1.6 %); damping 0.1 rings: 8 swings (its first 9 extremes, 72.9 %
+    down to 5.8 %, are beyond 5 %); a step that never reaches the target swings 0 times."""
+    t = np.arange(0.0, 30.0, 0.01)
+    tau = np.clip(t - 1.0, 0.0, None)
+    cols = {}
+    for name, zeta in (("damped", 0.4), ("ringing", 0.1)):
+        wd = math.sqrt(1 - zeta ** 2)
+        cols[name] = 2.0 * (1 - np.exp(-zeta * tau) * (np.cos(wd * tau) + zeta / wd * np.sin(wd * tau)))
+    cols["short"] = 1.5 * (1 - np.exp(-tau))
+    rows = "".join(",".join(repr(float(x)) for x in r) + "\n" for r in zip(t, *cols.values()))
+    (tmp_path / "results.csv").write_text('"time",' + ",".join(f'"{c}"' for c in cols) + "\n" + rows)
+    entries = [{"value": c, "response": "oscillations", "target": 2.0, "max": 2, "during": [1.0, 30.0]}
+               for c in cols]
+    v = expect.evaluate(expect.parse(entries, "s.toml"), expect.Recording([expect.CsvColumns(tmp_path / "results.csv")]))
+    assert [x.measured for x in v] == [1.0, 8.0, 0.0] and [x.passed for x in v] == [True, False, True]
+    assert v[1].unit == "swings" and "8 swings through 2 +- 5 %" in v[1].detail
+    wider = expect.parse([dict(entries[1], band=0.2)], "s.toml")  # 72.9, 53.1, 38.7, 28.2, 20.6 % beyond 20 %
+    assert expect.evaluate(wider, expect.Recording([expect.CsvColumns(tmp_path / "results.csv")]))[0].measured == 4.0
+
+
 def test_a_step_responses_rise_time_overshoot_and_settling_time(tmp_path):
     """A second-order step of 2 m from t = 1 s (damping 0.4, natural frequency 1 rad/s, in closed form): rise time
     10 to 90 %, overshoot past the target in % of the step, settling time into the band to stay, each bounded by

@@ -95,7 +95,7 @@ class Expectation:
     window_key: str = ""  # the key that wrote the window (during, by, after)
     source: str | None = None  # the one recording it reads (SOURCES), else the first that answers
     response: str | None = None  # value: a step response's metric (RESPONSES) instead of the values' bounds
-    band: float = 0.05  # settling_time: the band around the target, as a fraction of the step
+    band: float = 0.05  # settling_time, oscillations: the band around the target, as a fraction of the step
 
     def moments(self) -> list[tuple[str, Moment]]:
         """The window's moments timed by the flight, with the key that wrote each."""
@@ -140,7 +140,8 @@ class Verdict:
 _KEYS = {"name", "system", "value", "min", "max", "when", "during", "by", "after", "within", "for", "path", "mode",
          "armed", "statustext", "command_ack", "result", "never", "landed", "radius", "crash", "speed", "source",
          "response", "target", "band"}
-RESPONSES = {"rise_time": "s", "overshoot": "%", "settling_time": "s"}  # a step response's metrics and units
+RESPONSES = {"rise_time": "s", "overshoot": "%", "settling_time": "s", "oscillations": "swings"}  # a step response's
+# metrics and units
 SOURCES = ("results", "stack", "observer", "firmware")  # results.csv, the stack's MAVLink log, a firmware
 # flight's observer's log, the firmware's own output lines
 SOURCE_NAMES = {"results": "results.csv", "stack": "the stack's log", "observer": "the observer's log",
@@ -254,11 +255,11 @@ def _entry(r: TableReader, key: str) -> Expectation:
 
 
 def _response(r: TableReader, kw: dict, window, moments) -> None:
-    """``response = "rise_time" | "overshoot" | "settling_time"`` with ``target`` (the step's final value) and a
+    """``response = "rise_time" | "overshoot" | "settling_time" | "oscillations"`` with ``target`` (the step's final value) and a
     window that begins at the step (``during``, ``after``): the metric is measured, and min/max bound it."""
     if "response" not in r.table:
-        raise r.error("target" if "target" in r.table else "band", "goes with response = rise_time, overshoot "
-                      "or settling_time")
+        raise r.error("target" if "target" in r.table else "band", "goes with response = rise_time, overshoot, "
+                      "settling_time or oscillations")
     kw["response"] = r.get("response", (str,), ", ".join(RESPONSES))
     if kw["response"] not in RESPONSES:
         raise r.error("response", f"expected one of {', '.join(RESPONSES)}, got {kw['response']!r}")
@@ -279,7 +280,10 @@ def _response(r: TableReader, kw: dict, window, moments) -> None:
 def _step_response(e: Expectation, tw: np.ndarray, vw: np.ndarray) -> tuple[float, str]:
     """(the metric, a detail) of the step from the window's first value to ``e.target``: rise time 10 % to
     90 % (s), overshoot past the target (% of the step), settling time into the band around the target and
-    staying there (s from the window's start); a response that never rises or settles: inf."""
+    staying there (s from the window's start); a response that never rises or settles: inf. Oscillations:
+    how often the response swings through the target once it has got there, a swing counted when it
+    passes from beyond the band on one side to beyond it on the other (the band keeps noise out of the
+    count: a damped step swings 0 or 1 times, gains that make it ring, several)."""
     y0 = float(vw[0])
     step = e.target - y0
     if abs(step) < 1e-9 or not np.all(np.isfinite(vw)):
@@ -293,6 +297,16 @@ def _step_response(e: Expectation, tw: np.ndarray, vw: np.ndarray) -> tuple[floa
         if not len(hi):
             return math.inf, f"never 90 % of the way to {_fmt(e.target)} (at most {_fmt(float(s.max()) * 100)} %)"
         return float(tw[hi[0]] - tw[lo[0]]), f"10 % at {_fmt(float(tw[lo[0]]))} s, 90 % at {_fmt(float(tw[hi[0]]))} s"
+    if e.response == "oscillations":
+        side = np.where(s > 1.0 + e.band, 1, np.where(s < 1.0 - e.band, -1, 0))
+        beyond = side[side != 0]  # the sides it was on, in order, the band's inside left out
+        reached = np.flatnonzero(beyond > 0)  # it starts below the target (s = 0): the first time above
+        if not len(reached):
+            swings = 0
+        else:
+            after = beyond[reached[0]:]
+            swings = int(np.count_nonzero(after[1:] != after[:-1]))
+        return float(swings), f"{swings} swings through {_fmt(e.target)} +- {_fmt(e.band * 100)} %"
     out = np.flatnonzero(np.abs(s - 1.0) > e.band)
     if len(out) and out[-1] == len(s) - 1:
         return math.inf, f"not within {_fmt(e.band * 100)} % of {_fmt(e.target)} at the window's end"
