@@ -430,6 +430,13 @@ def _building(out: Path):
         os.close(fd)
 
 
+def compiling_once(name: str):
+    """A context under which one process at a time compiles the numba kernels called ``name`` (or loads them
+    from numba's cache): processes that start together on a cold cache (a campaign's workers, a test
+    suite's) wait for the first instead of each compiling the same kernels, seconds of work each."""
+    return _building(cache_dir() / "numba" / name)
+
+
 def run_compiler(cmd: list[str], what: str) -> None:
     """Run one compiler command; a :class:`BuildError` ``"WHAT failed: <its first error line>"`` (or
     ``"WHAT: the compiler failed to run"``) if it does not succeed."""

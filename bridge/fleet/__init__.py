@@ -8,5 +8,5 @@
 - ``frames``, ``lanes``: a step's telemetry packed, and its usual datagrams read, for every vehicle at once.
 - ``separation``: the separation of every pair, from the recorded paths.
 
-May import: base, cosim, estimators, controllers, the link, vehicle and stack rooms.
+May import: base, fmus (its build cache's locks), cosim, estimators, controllers, the link, vehicle and stack rooms.
 """

@@ -37,10 +37,13 @@ def warm() -> None:
     not in its first step (where the wait would be a stack's silence, and a frame sent again)."""
     global _warm
     if not _warm:
+        from fmus.build import compiling_once
+
         none = np.zeros((0, 4), np.int64)
         buf = np.frombuffer(bytes(12), np.uint8)  # read-only, as a datagram is
-        _setpoint_rows(buf, none, np.full(256, -1, np.int64), 1, 0, LIMIT, np.empty((0, 4)))
-        _frame_rows(buf, none, np.full(256, -1, np.int64), 1, np.empty((0, 6)))
+        with compiling_once("fleet-lanes"):
+            _setpoint_rows(buf, none, np.full(256, -1, np.int64), 1, 0, LIMIT, np.empty((0, 4)))
+            _frame_rows(buf, none, np.full(256, -1, np.int64), 1, np.empty((0, 6)))
         _warm = True
 
 

@@ -7,5 +7,5 @@
 - ``modes``: flight modes as PX4 and ArduCopter encode them in HEARTBEAT.custom_mode.
 - ``flight_log``: a MAVLink log (``mavlink.tlog``) as the recording that expectations read.
 
-May import: base, cosim (and pymavlink); nothing else of the bridge.
+May import: base, fmus (its build cache's locks), cosim (and pymavlink); nothing else of the bridge.
 """

@@ -343,7 +343,10 @@ def warm() -> None:
     as it starts, and a real-time one never waits for the compiler in the middle of a run."""
     global _warm
     if not _warm:
-        scanned(bytes(12))  # scan's pass: one compiled function
+        from fmus.build import compiling_once
+
+        with compiling_once("frames-scan"):
+            scanned(bytes(12))  # scan's pass: one compiled function
         _warm = True
 
 
