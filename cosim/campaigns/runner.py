@@ -35,13 +35,18 @@ class Outcome:
         return self.error is None
 
 
+def _on_worker(fn: Callable, item) -> Outcome:
+    """:func:`_guarded` in a Dask worker, whose exit then skips the last collections over the runs' imports
+    (:func:`base.exits.lean_exit`; not in the caller's own process, which a local campaign runs in)."""
+    from base.exits import lean_exit
+
+    lean_exit()
+    return _guarded(fn, item)
+
+
 def _guarded(fn: Callable, item) -> Outcome:
     """Run one item; any exception becomes the outcome's error (a worker never dies of a bad run)."""
     import numpy as np
-
-    from base.exits import lean_exit
-
-    lean_exit()  # a Dask worker's exit: no last collections over the runs' imports
 
     try:
         with np.errstate(all="ignore"):  # a diverging run raises its own error; no floating-point warnings
@@ -117,7 +122,7 @@ class Runner:
                 raise SimulationError("campaign: a Dask runner is used inside `with Runner(...)`")
             from dask.distributed import as_completed
 
-            futures = self._client.map(_guarded, [fn] * len(items), items, pure=False)
+            futures = self._client.map(_on_worker, [fn] * len(items), items, pure=False)
             index = {f.key: i for i, f in enumerate(futures)}
             for n, fut in enumerate(as_completed(futures), 1):
                 i = index[fut.key]
