@@ -61,18 +61,18 @@ def fit_margins(fig, pad: float = PAD_IN) -> None:
         ylabel = ylh if ax.yaxis.label.get_rotation() % 180 == 90 else ylw
         xlabel = size(ax.xaxis.label)[1] if ax.xaxis.label.get_text() else 0.0
         title = max(size(t)[1] for t in (ax.title, ax._left_title, ax._right_title))
-        offset = max(size(ax.yaxis.get_offset_text())[1], 0.0)
+        offset = size(ax.yaxis.get_offset_text())[1]
         left = (ytw + tick_pad if y_on else 0.0) + (ylabel + pad if ylabel else 0.0)
         bottom = (xth + tick_pad if x_on else 0.0) + (xlabel + pad if xlabel else 0.0)
         top = max(title + pad if title else 0.0, offset + pad if offset else 0.0)
-        need.append((spec.rowspan.start, spec.rowspan.stop, spec.colspan.start, spec.colspan.stop, left, bottom, top))
+        need.append((spec.rowspan.start, spec.rowspan.stop, spec.colspan.start, left, bottom, top))
     rows, cols = axes[0].get_subplotspec().get_gridspec().get_geometry()
-    first_col = max([n[4] for n in need if n[2] == 0], default=0.0)
-    last_row = max([n[5] for n in need if n[1] == rows], default=0.0)
-    first_row = max([n[6] for n in need if n[0] == 0], default=0.0)
-    gap_w = max([n[4] for n in need if n[2] > 0], default=0.0)  # a column's left labels sit in the gap
-    gap_h = max([n[5] + t[6] for n in need if n[1] < rows for t in need if t[0] == n[1]] +
-                [n[5] for n in need if n[1] < rows], default=0.0)
+    first_col = max([n[3] for n in need if n[2] == 0], default=0.0)
+    last_row = max([n[4] for n in need if n[1] == rows], default=0.0)
+    first_row = max([n[5] for n in need if n[0] == 0], default=0.0)
+    gap_w = max([n[3] for n in need if n[2] > 0], default=0.0)  # a column's left labels sit in the gap
+    gap_h = max([n[4] + t[5] for n in need if n[1] < rows for t in need if t[0] == n[1]] +
+                [n[4] for n in need if n[1] < rows], default=0.0)
     suptitle = size(fig._suptitle)[1] + pad if fig._suptitle is not None else 0.0
     left = (pad + first_col) / width_in
     right = 1.0 - pad / width_in

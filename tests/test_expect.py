@@ -449,11 +449,12 @@ def test_a_step_responses_oscillations_count_its_swings_through_the_band(tmp_pat
     (tmp_path / "results.csv").write_text('"time",' + ",".join(f'"{c}"' for c in cols) + "\n" + rows)
     entries = [{"value": c, "response": "oscillations", "target": 2.0, "max": 2, "during": [1.0, 30.0]}
                for c in cols]
-    v = expect.evaluate(expect.parse(entries, "s.toml"), expect.Recording([expect.CsvColumns(tmp_path / "results.csv")]))
+    recording = expect.Recording([expect.CsvColumns(tmp_path / "results.csv")])
+    v = expect.evaluate(expect.parse(entries, "s.toml"), recording)
     assert [x.measured for x in v] == [1.0, 8.0, 0.0] and [x.passed for x in v] == [True, False, True]
     assert v[1].unit == "swings" and "8 swings through 2 +- 5 %" in v[1].detail
     wider = expect.parse([dict(entries[1], band=0.2)], "s.toml")  # 72.9, 53.1, 38.7, 28.2, 20.6 % beyond 20 %
-    assert expect.evaluate(wider, expect.Recording([expect.CsvColumns(tmp_path / "results.csv")]))[0].measured == 4.0
+    assert expect.evaluate(wider, recording)[0].measured == 4.0
 
 
 def test_a_step_responses_rise_time_overshoot_and_settling_time(tmp_path):

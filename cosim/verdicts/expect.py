@@ -140,8 +140,8 @@ class Verdict:
 _KEYS = {"name", "system", "value", "min", "max", "when", "during", "by", "after", "within", "for", "path", "mode",
          "armed", "statustext", "command_ack", "result", "never", "landed", "radius", "crash", "speed", "source",
          "response", "target", "band"}
-RESPONSES = {"rise_time": "s", "overshoot": "%", "settling_time": "s", "oscillations": "swings"}  # a step response's
-# metrics and units
+# a step response's metrics and their units
+RESPONSES = {"rise_time": "s", "overshoot": "%", "settling_time": "s", "oscillations": "swings"}
 SOURCES = ("results", "stack", "observer", "firmware")  # results.csv, the stack's MAVLink log, a firmware
 # flight's observer's log, the firmware's own output lines
 SOURCE_NAMES = {"results": "results.csv", "stack": "the stack's log", "observer": "the observer's log",
@@ -255,8 +255,9 @@ def _entry(r: TableReader, key: str) -> Expectation:
 
 
 def _response(r: TableReader, kw: dict, window, moments) -> None:
-    """``response = "rise_time" | "overshoot" | "settling_time" | "oscillations"`` with ``target`` (the step's final value) and a
-    window that begins at the step (``during``, ``after``): the metric is measured, and min/max bound it."""
+    """``response = "rise_time" | "overshoot" | "settling_time" | "oscillations"`` with ``target`` (the step's
+    final value) and a window that begins at the step (``during``, ``after``): the metric is measured, and
+    min/max bound it."""
     if "response" not in r.table:
         raise r.error("target" if "target" in r.table else "band", "goes with response = rise_time, overshoot, "
                       "settling_time or oscillations")
