@@ -10,6 +10,10 @@ of the JSON line's ``ratios``; PX4's with a ``px4_`` prefix):
   (target <= 0.8), with ``heldout_failed`` the expectations the tuned gains failed there (target 0);
 - ``flights_per_min``: flights flown per wall-clock minute, the first boot and the held-out ones included;
 - ``wall_s``: the tune's wall time.
+
+ArduCopter's tune is flown both ways, side by side in one run: each flight booting its firmware, and with
+``--boot once`` (a worker's booted ArduCopter flies its next candidate, bridge.firmware.kept): its keys with a
+``_boot_once`` suffix, and ``boot_once_speedup``, its flights per minute over the fresh boots'.
 """
 
 from __future__ import annotations
@@ -34,13 +38,13 @@ VARIABLES = {"ardupilot": "FMULINK_ARDUCOPTER", "px4": "FMULINK_PX4"}
 OBJECTIVE = "path_error + altitude_error"
 
 
-def _tune(autopilot: str) -> dict:
+def _tune(autopilot: str, boot: str = "each") -> dict:
     work = Path(tempfile.mkdtemp(prefix="fmulink-bench-autotune-"))
     try:
         args = [sys.executable, "-m", "fmulink", "tune", FLIGHTS[autopilot],
                 *[a for p in PARAMS[autopilot] for a in ("--param", p)], "--method", "pso", "--swarm", "8",
                 "--iterations", "6", "--seeds", "2", "--heldout", "8", "--workers", "2", "--objective", OBJECTIVE,
-                "--out", str(work / "tune"), "--json"]
+                "--boot", boot, "--out", str(work / "tune"), "--json"]
         proc = subprocess.run(args, env=env(), cwd=REPO, capture_output=True, text=True, timeout=6 * 3600)
         try:
             return json.loads(proc.stdout.strip().splitlines()[-1])
@@ -57,16 +61,24 @@ def run(rounds: int = 1, steps: int | None = None) -> dict:
         result["skipped"] = "FMULINK_ARDUCOPTER and FMULINK_PX4 are not set: this benchmark tunes real firmware"
         return result
     for autopilot in have:
-        out = _tune(autopilot)
-        held = out["heldout"]
-        result["tunes"][autopilot] = {"stock": out["stock"], "best": out["best"], "history": out["history"],
-                                      "heldout": held, "flights": out["flights"], "penalised": len(out["penalised"])}
-        pre = "" if autopilot == "ardupilot" else "px4_"
-        result["ratios"].update({f"{pre}heldout_vs_stock": out.get("heldout_vs_stock"),
-                                 f"{pre}heldout_failed": float(len(held["tuned"]["failed"]) + len(held["tuned"]["errors"])),
-                                 f"{pre}flights_per_min": out["flights_per_min"], f"{pre}wall_s": out["wall_s"]})
-        result["targets"].update({f"{pre}heldout_vs_stock": "<= 0.8", f"{pre}heldout_failed": "0",
-                                  f"{pre}flights_per_min": "report", f"{pre}wall_s": "report"})
+        for boot in ("each", "once") if autopilot == "ardupilot" else ("each",):
+            out = _tune(autopilot, boot)
+            held = out["heldout"]
+            name = autopilot if boot == "each" else f"{autopilot} boot once"
+            result["tunes"][name] = {"stock": out["stock"], "best": out["best"], "history": out["history"],
+                                     "heldout": held, "flights": out["flights"], "penalised": len(out["penalised"])}
+            pre = "" if autopilot == "ardupilot" else "px4_"
+            post = "" if boot == "each" else "_boot_once"
+            result["ratios"].update({
+                f"{pre}heldout_vs_stock{post}": out.get("heldout_vs_stock"),
+                f"{pre}heldout_failed{post}": float(len(held["tuned"]["failed"]) + len(held["tuned"]["errors"])),
+                f"{pre}flights_per_min{post}": out["flights_per_min"], f"{pre}wall_s{post}": out["wall_s"]})
+            result["targets"].update({f"{pre}heldout_vs_stock{post}": "<= 0.8", f"{pre}heldout_failed{post}": "0",
+                                      f"{pre}flights_per_min{post}": "report", f"{pre}wall_s{post}": "report"})
+        if "flights_per_min_boot_once" in result["ratios"] and autopilot == "ardupilot":
+            result["ratios"]["boot_once_speedup"] = (result["ratios"]["flights_per_min_boot_once"]
+                                                     / result["ratios"]["flights_per_min"])
+            result["targets"]["boot_once_speedup"] = "report"
     return result
 
 
@@ -75,7 +87,7 @@ def table(r: dict) -> str:
         return f"autotune: skipped: {r['skipped']}"
     lines = []
     for autopilot, t in r["tunes"].items():
-        lines.append(f"autotune of {autopilot} on {FLIGHTS[autopilot]} on {r['cpu']}: {OBJECTIVE}, 8 particles x 6 "
+        lines.append(f"autotune of {autopilot} on {FLIGHTS[autopilot.split()[0]]} on {r['cpu']}: {OBJECTIVE}, 8 particles x 6 "
                      f"iterations x 2 seeds, 2 workers; {t['flights']} training flights ({t['penalised']} penalised)")
         for k, v in t["best"].items():
             lines.append(f"  {k:<18} stock {t['stock'][k]:<8.4g} tuned {v:.4g}")

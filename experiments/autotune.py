@@ -5,7 +5,9 @@ each candidate judged by seeded flights of the real firmware, the result checked
 table. The search runs over the ranges (log10 of the range for ``:log``), with the one PSO and the one GA
 of :mod:`estimators.tuning` (paper B's, with their settings). A candidate's parameters are in place from
 boot (``[firmware] params``); it flies the scenario on K seeds (its wind and turbulence drawn per seed,
-seeds SEED..SEED+K-1), every flight isolated, on the campaign runner (Dask with ``workers``/``scheduler``).
+seeds SEED..SEED+K-1), every flight isolated, on the campaign runner (Dask with ``workers``/``scheduler``);
+``--boot once``: each worker's booted firmware flies its next candidate, the candidate's parameters set over
+MAVLink before it arms (:mod:`bridge.firmware.kept`).
 
 Fitness = the objective averaged over the seeds, the objective being an expression
 (:mod:`cosim.verdicts.expr`) over the flight's metrics: each expectation's measured value by its
@@ -165,18 +167,21 @@ class Flight:
     base_dir: Path
     name: str
     firmware: str | None = None  # --firmware PATH
+    boot: str | None = None  # --boot each|once ([firmware] boot; None: the file's)
 
     @classmethod
-    def load(cls, path: str | Path, firmware: str | None = None) -> "Flight":
+    def load(cls, path: str | Path, firmware: str | None = None, boot: str | None = None) -> "Flight":
         from cosim.scenario import read
 
         raw, p = read(path)
-        return cls(raw, str(p), p.resolve().parent, p.stem, firmware)
+        return cls(raw, str(p), p.resolve().parent, p.stem, firmware, boot)
 
     def scenario(self, params: dict[str, float] | None = None, read: Sequence[str] = ()):
         from bridge import scenario as sc
 
         raw = copy.deepcopy(self.raw)
+        if self.boot is not None:
+            raw.setdefault("firmware", {})["boot"] = self.boot
         if params:
             raw.setdefault("firmware", {})["params"] = {**raw.get("firmware", {}).get("params", {}), **params}
         if read:
@@ -387,7 +392,8 @@ def tune(flight: Flight, ranges: Sequence[ParamRange], method: str = "pso", iter
     held_seeds = [seed + HELDOUT_OFFSET + k for k in range(heldout)]
     bounds = [p.bounds for p in ranges]
     settings = {"scenario": flight.source, "params": [p.__dict__ for p in ranges], "method": method,
-                "iterations": iterations, "swarm": swarm, "seeds": seeds, "heldout": heldout, "objective": objective}
+                "iterations": iterations, "swarm": swarm, "seeds": seeds, "heldout": heldout, "objective": objective,
+                "boot": fw.boot}
     journal = Journal(folder, settings, resume)
     with Runner(workers, scheduler) as runner:
         stock, booted = journal.stock, 0
@@ -411,7 +417,8 @@ def tune(flight: Flight, ranges: Sequence[ParamRange], method: str = "pso", iter
             held = {"tuned": summarise(by[0], objective), "stock": summarise(by[1], objective)}
             held_replayed = check.replayed_flights
     flights = train.flights
-    out = {"scenario": scenario.name, "autopilot": fw.autopilot, "method": method, "iterations": iterations,
+    out = {"scenario": scenario.name, "autopilot": fw.autopilot, "boot": fw.boot, "method": method,
+           "iterations": iterations,
            "swarm": swarm, "objective": objective, "params": [p.__dict__ for p in ranges],
            "stock": stock, "stock_outside_ranges": outside, "best": best, "best_fitness": res.f,
            "history": res.history, "evaluations": res.evaluations, "seeds": train_seeds,

@@ -10,6 +10,7 @@ import math
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -84,17 +85,27 @@ def test_a_small_tune_of_arducopter_flies_its_candidates_and_writes_the_autopilo
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     proc = subprocess.run([sys.executable, "-m", "fmulink", "tune", "flights/arducopter_steps", "--param",
                            "PSC_POSXY_P=0.5:2", "--param", "ATC_RAT_RLL_P=0.05:0.3:log", "--swarm", "2",
-                           "--iterations", "1", "--seeds", "1", "--heldout", "1", "--workers", "2",
+                           "--iterations", "1", "--seeds", "1", "--heldout", "1", "--workers", "2", "--boot", "once",
                            "--out", str(tmp_path / "t"), "--json"], cwd=tmp_path, env=env, capture_output=True,
                           text=True, timeout=1800)
     assert proc.returncode == 0, proc.stderr[-2000:]
     out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert out["boot"] == "once"
+    flown = [f for line in (tmp_path / "t" / "journal.jsonl").read_text().splitlines()
+             for f in json.loads(line).get("flights", ()) if f.get("folder")]
+    summaries = [(f, json.loads((Path(f["folder"]) / "summary.json").read_text())) for f in flown]
+    kept = [(f, s) for f, s in summaries if s["firmware"]["flight_since_boot"] > 1]
+    assert kept, [s["firmware"] for _, s in summaries]  # each worker's booted firmware flew its next candidates
+    sets = [(f, s["stack"].get("params_set") or {}) for f, s in kept]  # the candidate's gains set over MAVLink
+    assert any(got for _, got in sets), sets  # before it armed, each confirmed by the firmware's PARAM_VALUE
+    assert all(v == pytest.approx(f["params"][k], rel=1e-6) for f, got in sets for k, v in got.items())
+    assert all(s["firmware"]["since_s"] > 0 for _, s in kept)
     assert out["stock"]["PSC_POSXY_P"] > 0 and out["stock"]["ATC_RAT_RLL_P"] > 0  # read on the first boot
     assert out["flights"] == 2 * (1 + 1) and out["evaluations"] == 4 and len(out["history"]) == 1
     assert out["best_fitness"] <= out["history"][0] and out["heldout"]["stock"]["flights"] == 1
     again = subprocess.run([sys.executable, "-m", "fmulink", "tune", "flights/arducopter_steps", "--param",
                             "PSC_POSXY_P=0.5:2", "--param", "ATC_RAT_RLL_P=0.05:0.3:log", "--swarm", "2",
-                            "--iterations", "1", "--seeds", "1", "--heldout", "1", "--workers", "2",
+                            "--iterations", "1", "--seeds", "1", "--heldout", "1", "--workers", "2", "--boot", "once",
                             "--resume", str(tmp_path / "t"), "--json"], cwd=tmp_path, env=env, capture_output=True,
                            text=True, timeout=600)
     resumed = json.loads(again.stdout.strip().splitlines()[-1])  # a finished tune resumed: nothing flown again

@@ -259,6 +259,37 @@ def test_a_firmware_campaign_on_two_workers(tmp_path):
 
 
 @needs_arducopter
+def test_a_kept_arducopter_flies_a_campaign_to_the_verdicts_of_fresh_boots(tmp_path):
+    """``[firmware] boot = "once"``: a campaign's second and third seeds fly the ArduCopter that the first
+    booted (landed, disarmed, its vehicle carried back to the start), in fewer simulated seconds, each flight's
+    times counted from its own start; every expectation of each seed has the verdict the same seed has on a
+    firmware booted for it, its metrics within the firmware's determinism; nothing is left after the command."""
+    text = (REPO / "scenarios" / "flights" / "arducopter_steps.toml").read_text()
+    assert 'speedup = 10.0' in text
+    runs = {}
+    for boot in ("once", "each"):
+        p = tmp_path / f"steps-{boot}.toml"
+        p.write_text(text.replace('speedup = 10.0', f'speedup = 10.0\nboot = "{boot}"', 1))
+        out = _run_flight(tmp_path, str(p), "campaign", "--seeds", "3" if boot == "once" else "2", "--seed", "1"
+                          if boot == "once" else "2", "--out", str(tmp_path / boot))
+        assert out["exit"] in (0, 1) and not out.get("errors"), out
+        runs[boot] = {r["seed"]: json.loads((Path(r["folder"]) / "summary.json").read_text())
+                      for r in out["results"]}
+        _nothing_left(tmp_path / boot)
+    once, each = runs["once"], runs["each"]
+    assert [once[k]["firmware"]["flight_since_boot"] for k in (1, 2, 3)] == [1, 2, 3]
+    assert once[1]["firmware"]["since_s"] == 0 < once[2]["firmware"]["since_s"] < once[3]["firmware"]["since_s"]
+    assert all(once[k]["sim_time_s"] < once[1]["sim_time_s"] - 20 for k in (2, 3))  # no boot: 45 s of it
+    for seed in (2, 3):
+        kept, fresh = ({e["name"]: e for e in r[seed]["expectations"]} for r in (once, each))
+        assert {n: e["passed"] for n, e in kept.items()} == {n: e["passed"] for n, e in fresh.items()}
+        for n in ("path_error", "altitude_error", "landing_error"):
+            assert abs(kept[n]["measured"] - fresh[n]["measured"]) < 0.15, (seed, n, kept[n], fresh[n])
+        events = once[seed]["flight_events"]  # on the flight's own clock, as a fresh boot's
+        assert 0 < events["takeoff"]["vehicle_s"] < once[seed]["sim_time_s"], events
+
+
+@needs_arducopter
 def test_arducopter_flies_the_same_flight_at_two_speedups(tmp_path):
     """Lockstep on fmulink's physics with the stack on the autopilot's clock: the same seed at speed-up 5
     and 20 is the same flight bit for bit until the stack's commands come (arming, at about 45 s), and the

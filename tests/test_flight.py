@@ -65,7 +65,9 @@ def test_firmware_table_errors_name_the_key(tmp_path):
     for bad, needle in ((dict(autopilot="betaflight"), "firmware.autopilot"), (dict(autopilot="ardupilot", speedup=0.5),
                         "firmware.speedup"), (dict(autopilot="px4", instance=99), "firmware.instance"),
                         (dict(autopilot="px4", params={"SYS_X": "a"}), "firmware.params.SYS_X"),
-                        (dict(autopilot="px4", colour=1), "firmware.colour")):
+                        (dict(autopilot="px4", colour=1), "firmware.colour"),
+                        (dict(autopilot="ardupilot", boot="twice"), "firmware.boot"),
+                        (dict(autopilot="px4", boot="once"), "firmware.boot")):
         with pytest.raises(ScenarioError, match=needle.replace(".", r"\.")):
             parse_firmware(bad, "f.toml", tmp_path)
     text = FLIGHT.read_text()
@@ -76,6 +78,25 @@ def test_firmware_table_errors_name_the_key(tmp_path):
         p.write_text(change)
         with pytest.raises(ScenarioError, match=needle):
             sc.load(p)
+
+
+def test_a_kept_autopilot_flies_only_flights_that_differ_in_live_parameters(tmp_path):
+    """boot = "once": the flights a booted firmware may fly are those whose table is its own but for the
+    parameters the firmware reads while it runs (ArduPilot's ATC_*, PSC_*), which the stack then sets."""
+    base = {"autopilot": "ardupilot", "boot": "once", "params": {"SIM_WIND_SPD": 0, "PSC_POSXY_P": 1.0}}
+    key = parse_firmware(base, "f.toml", tmp_path).boot_key()
+    live = dict(base, params={"SIM_WIND_SPD": 0, "PSC_POSXY_P": 2.0, "ATC_RAT_RLL_P": 0.1})
+    assert parse_firmware(live, "f.toml", tmp_path).boot_key() == key
+    for other in (dict(base, params={"SIM_WIND_SPD": 3, "PSC_POSXY_P": 1.0}), dict(base, speedup=5.0),
+                  dict(base, args=["--wipe"])):
+        assert parse_firmware(other, "f.toml", tmp_path).boot_key() != key
+    from bridge.stack.spec import parse_stack
+
+    assert parse_stack({"set_params": {"PSC_POSXY_P": 1.5}}, "f.toml").set_params == {"PSC_POSXY_P": 1.5}
+    for bad, needle in (({"X": "a"}, "stack.set_params.X"), ({"A_NAME_LONGER_THAN_16": 1}, "set_params.A_NAME"),
+                        ({"PSC_POSXY_P": float("nan")}, "set_params.PSC_POSXY_P")):
+        with pytest.raises(ScenarioError, match=needle.replace(".", r"\.")):
+            parse_stack({"set_params": bad}, "f.toml")
 
 
 def test_the_command_lines_follow_the_table(tmp_path):

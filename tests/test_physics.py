@@ -167,6 +167,87 @@ def test_ardupilot_json_frame_loops_agree_bit_for_bit(tmp_path, monkeypatch):
     assert got["compiled"][1] == got["python"][1] and got["compiled"][1].count(b"\n") == 198  # header, t = 0, 196 steps
 
 
+def test_a_kept_vehicle_is_carried_back_as_a_motion_its_sensors_agree_with():
+    """bridge.firmware.kept: between two flights of one ArduCopter, the physics moves the vehicle from where it
+    landed (2 m north, 2 m east, heading 90 degrees) back to where it starts: the path its replies state is one
+    motion (the velocity is the position's rate, the gyro the heading's, the specific force the velocity's
+    rate less gravity, in the body frame), ending at the start, still."""
+    from bridge.physics.ardupilot import CARRY_HOLD_S, CARRY_S, GRAVITY, ArduPilotJson
+
+    landed, start = np.zeros(16), np.zeros(16)
+    landed[6:9], landed[12], landed[15] = (2.0, 2.0, 0.02), np.cos(np.pi / 4), np.sin(np.pi / 4)
+    start[12] = 1.0
+    dt = 1 / 1200
+    t = np.arange(1, int((CARRY_S + CARRY_HOLD_S) / dt) + 1) * dt
+    r = ArduPilotJson.carry_path(landed, start, t)
+    pos, vel, yaw = r[:, 6:9], r[:, 9:12], 2 * np.arctan2(r[:, 15], r[:, 12])
+    assert np.allclose(np.gradient(pos, dt, axis=0)[1:-1], vel[1:-1], atol=1e-3)  # velocity: the position's rate
+    assert np.allclose(np.gradient(yaw, dt)[1:-1], r[1:-1, 2], atol=1e-3)  # yaw rate: the heading's
+    acc = np.gradient(vel, dt, axis=0)
+    c, s = np.cos(yaw), np.sin(yaw)
+    f = acc - [0.0, 0.0, GRAVITY]
+    body = np.column_stack([c * f[:, 0] + s * f[:, 1], -s * f[:, 0] + c * f[:, 1], f[:, 2]])
+    assert np.allclose(body[1:-1], r[1:-1, 3:6], atol=1e-2)  # specific force, body frame
+    assert np.all(r[:, [0, 1]] == 0) and np.allclose(r[:, [13, 14]], 0)  # level all along
+    still = t >= CARRY_S
+    assert np.allclose(r[still, 6:9], 0) and np.allclose(r[still, 9:12], 0) and np.allclose(yaw[still], 0)
+    assert np.allclose(r[still, 3:6], [0.0, 0.0, -GRAVITY])  # at rest on the ground: -g
+    assert np.abs(np.diff(pos, axis=0)).max() < 2e-3 and np.abs(np.diff(yaw)).max() < 2e-3  # no jump
+
+
+def test_a_kept_arducopter_is_answered_on_one_clock_then_its_physics_starts_again(tmp_path, frames):
+    """The JSON server of a kept ArduPilot (bridge.firmware.kept): its second run first answers frames with the
+    vehicle carried back, the timestamps going on from the first run's last, then the run's first frame with
+    the plant's start at timestamp 0 (ArduPilot's physics reset); its clock (since) is the sum of both."""
+    from bridge.physics.ardupilot import CARRY_HOLD_S, CARRY_S, ArduPilotJson
+
+    scenario = sc.load("ardupilot_quadrotor").with_simulation(stop_ns=int(0.5e9))
+    spec = replace(scenario.section("physics"), port=0, wait=10.0)
+    server = ArduPilotJson(spec)
+
+    class Kept(ArduPilotDriver):  # as bridge.firmware.flight drives a kept autopilot's server
+        def prepare(self, scenario):
+            scenario = self.server.wait(scenario)
+            self.server.carry_back()  # (nothing to carry on the first run)
+            return scenario
+
+    driver = Kept(spec)
+    driver.server, driver.kept = server, True
+    c = Client(server.port)
+    out = {}
+
+    def run(name):
+        try:
+            out[name] = execute(scenario.with_section("physics", spec), tmp_path / name, driver)
+        except Exception as e:  # handed to the test thread
+            out[name] = e
+
+    t = threading.Thread(target=run, args=("a",), daemon=True)
+    t.start()
+    for k in range(1, 600):
+        last = state(c.frame(k, [1600] * 4))
+        if last["timestamp"] >= 0.5:
+            break
+    t.join(10)
+    assert out["a"].summary["status"] == "ok" and last["timestamp"] == 0.5 and last["position"][2] < 0
+    server.next_flight(spec)
+    t = threading.Thread(target=run, args=("b",), daemon=True)
+    t.start()
+    n = int(round((CARRY_S + CARRY_HOLD_S) * 1000))
+    replies = [state(c.frame(k, [1000] * 4)) for k in range(1000, 1000 + n + 501)]
+    t.join(10)
+    stamps = [r["timestamp"] for r in replies[:n]]
+    assert stamps[0] == pytest.approx(0.501) and np.allclose(np.diff(stamps), 0.001)  # one clock, going on
+    assert replies[0]["position"][2] == pytest.approx(last["position"][2], abs=0.01)  # from where it was left
+    assert replies[n - 1]["position"] == pytest.approx([0.0, 0.0, 0.0], abs=1e-9)  # carried to the start
+    assert replies[n]["timestamp"] == 0.0 and replies[n + 1]["timestamp"] == 0.001  # the run starts again
+    assert server.carried_s == pytest.approx(n / 1000)
+    b = out["b"].summary
+    assert b["status"] == "ok" and b["steps"] == 500 and b["stepping"] == frames
+    server.end_requested = "done"
+    server.close()
+
+
 def test_ardupilot_json_sigterm_keeps_every_frame_served(tmp_path):
     """`kill` of a served physics run (the frames in C): a normal end (the run it served is over), every
     step taken in results.csv and the summary."""

@@ -38,8 +38,9 @@ from base.errors import FmulinkError, Interrupted, ScenarioError
 from cosim.master import Master, RunResult
 from cosim.scenario import toml_text
 
+from bridge.firmware import kept as kept_autopilots
 from bridge.firmware.autopilot import Autopilot, claim_instance
-from bridge.firmware.spec import READY_TEXT, FirmwareSpec, system_id
+from bridge.firmware.spec import LIVE, READY_TEXT, FirmwareSpec, system_id
 from bridge.fleet.separation import fleet_summary
 from bridge.link.flight_log import FIRMWARE_LINES, OBSERVER_TLOG, firmware_sources
 from bridge.physics.ardupilot import ArduPilotDriver, JsonFleetDriver
@@ -75,6 +76,12 @@ class FirmwareFlight:
         self.transport = f"firmware {self.spec.autopilot}"
         self.deadline: float | None = None
         self.events: list | None = None  # the stack's events as they fired
+        self.boot_key: tuple | None = None  # boot = "once": what a kept autopilot must be to fly this flight
+        self.kept: kept_autopilots.Kept | None = None  # the kept autopilot this flight took (None: booted for it)
+        self.live: dict[str, float] = {}  # the live parameters this flight flies with
+        self.since_s = 0.0  # the autopilot's clock at this flight's start (0: booted for it)
+        self.log_from = 0  # where this flight's part of the autopilot's output starts
+        self.hand_on = False  # the flight ended as its mission did: its autopilot goes on to the next flight
 
     @property
     def instance(self):
@@ -94,14 +101,24 @@ class FirmwareFlight:
         sim = scenario.simulation
         if sim.run_timeout_s is not None:
             self.deadline = time.monotonic() + sim.run_timeout_s
-        wanted = list(spec.instances) or [spec.instance if self.fleet is None else None] * len(self.names)
-        for n in wanted:
-            self.instances.append(claim_instance(spec.autopilot, n))
+        self._take_kept(scenario, binary)
+        if self.kept is not None:
+            self.instances.append(self.kept.instance)
+        else:
+            wanted = list(spec.instances) or [spec.instance if self.fleet is None else None] * len(self.names)
+            for n in wanted:
+                self.instances.append(claim_instance(spec.autopilot, n))
         physics = scenario.section("physics")
         physics = replace(physics, port=self.instance.ports.physics, wait=spec.ready_timeout,
                           **({"speed": spec.speedup} if spec.autopilot == "px4" else {}))
         self.folder.mkdir(parents=True, exist_ok=True)
-        if self.fleet is not None:
+        if self.kept is not None:
+            self.physics = ArduPilotDriver(physics, log=self.log)
+            self.physics.server = self.kept.server
+            self.physics.server.next_flight(physics, self.log)
+            self.physics.kept = True
+            servers = [self.physics.server]
+        elif self.fleet is not None:
             fleet_driver = JsonFleetDriver if spec.autopilot == "ardupilot" else Px4FleetDriver
             self.physics = fleet_driver(physics, [i.ports.physics for i in self.instances], log=self.log)
             self.physics.bind()
@@ -109,12 +126,17 @@ class FirmwareFlight:
         else:
             self.physics = (ArduPilotDriver if spec.autopilot == "ardupilot" else Px4Driver)(physics, log=self.log)
             self.physics.server = self.physics.server_class(physics, self.physics.host, self.log)
+            self.physics.kept = self.boot_key is not None  # (the socket goes on with the autopilot)
             servers = [self.physics.server]
         numbers = ", ".join(str(i.number) for i in self.instances)
         self.transport = f"firmware {spec.autopilot} instance{'s' if len(self.instances) > 1 else ''} {numbers} " \
                          f"({self.physics.transport})"
         self._write_stack_scenario(scenario)
-        for inst, name in zip(self.instances, self.names):
+        if self.kept is not None:
+            self.autopilots.append(self.kept.autopilot)
+            self.log(f"flying the kept {spec.autopilot} instance {self.instance.number} (flight {self.kept.flights + 1} "
+                     f"since its boot, its clock at {self.since_s:g} s)")
+        for inst, name in zip(self.instances if self.kept is None else (), self.names):
             self.autopilots.append(Autopilot(spec, binary, inst, self.folder, name))
             self.log(f"starting {spec.autopilot} instance {inst.number}{' (' + name + ')' if name else ''}: {binary}")
             self.autopilots[-1].start()
@@ -122,11 +144,16 @@ class FirmwareFlight:
             self._start_observer()
         for server, autopilot in zip(servers, self.autopilots):  # each server asks after its own autopilot
             server.peer_ended = lambda a=autopilot: self._peer_ended(a)
-        if spec.autopilot == "ardupilot":  # each steps only once a client is on its SERIAL0
-            for a in self.autopilots:
-                self._await(a, lambda a=a: a.said(READY_TEXT), f"listening on TCP {a.instance.ports.mavlink}")
+        if self.kept is not None:  # it steps on: its vehicle carried back to the start before its stack comes
+            scenario = self.physics.server.wait(scenario)
+            self.physics.server.carry_back()
             self._start_stack()
-        scenario = self.physics.prepare(scenario) if self.fleet is not None else self.physics.server.wait(scenario)
+        else:
+            if spec.autopilot == "ardupilot":  # each steps only once a client is on its SERIAL0
+                for a in self.autopilots:
+                    self._await(a, lambda a=a: a.said(READY_TEXT), f"listening on TCP {a.instance.ports.mavlink}")
+                self._start_stack()
+            scenario = self.physics.prepare(scenario) if self.fleet is not None else self.physics.server.wait(scenario)
         if spec.autopilot == "px4":
             self._start_stack()
         self._watcher = threading.Thread(target=self._watch, name="fmulink-flight-watch", daemon=True)
@@ -146,26 +173,34 @@ class FirmwareFlight:
         """The stack's tlog (the autopilot's messages on its own clock), the observer's and the firmware's
         stamped output lines, for expectations (a fleet's: the stack's, its events per vehicle,
         bridge.link.flight_log)."""
-        return firmware_sources(scenario, folder, self.events)
+        return firmware_sources(scenario, folder, self.events, self.since_s)
 
     def run(self, master: Master, observers, folder: Path, summary: dict) -> RunResult:
         each = [{"autopilot": self.spec.autopilot, "instance": i.number, "physics_port": i.ports.physics,
                  "mavlink_port": i.ports.mavlink, "command": (a.work / "command").read_text().splitlines()[0],
                  "log": str(a.log_path), "speedup": self.spec.speedup} for i, a in zip(self.instances, self.autopilots)]
+        if self.fleet is None:
+            each[0].update(boot=self.spec.boot, since_s=self.since_s,
+                           flight_since_boot=1 + (self.kept.flights if self.kept is not None else 0))
+            if self.kept is not None:
+                each[0]["log"] = str(self.folder / "firmware.log")  # (this flight's part of its output, after it)
         summary["firmware"] = each[0] if self.fleet is None else {"autopilot": self.spec.autopilot,
                                                                   "vehicles": dict(zip(self.names, each))}
         summary["tlog"] = str(self.folder / "mavlink.tlog")
         try:
             result = self.physics.run(master, observers, folder, summary)
         except FmulinkError as e:
+            self._clocked(summary)
             with _shielded():
                 self._stop_all()
             summary["stack"] = self._stack_summary()
             raise self.failure or e
+        self._clocked(summary)
         with _shielded():  # a second Ctrl-C or SIGTERM does not cut the stopping short
             self._stop_all()
         summary["stack"] = stack = self._stack_summary()
-        self.events = stack.get("events") or []  # the faults as they fired, for the summary and the moments
+        self.events = [dict(e, time_s=e["time_s"] - self.since_s) if isinstance(e.get("time_s"), (int, float)) else e
+                       for e in stack.get("events") or []]  # the faults as they fired (on the flight's clock)
         summary["events"], summary["events_not_reached"] = self.events, stack.get("events_not_reached") or []
         if self.fleet is not None:
             try:
@@ -192,16 +227,75 @@ class FirmwareFlight:
             e = FmulinkError(f"the stack: {stack.get('error')} (its log: {self.folder / STACK_LOG})")
             e.result = result
             raise e
+        self.hand_on = (self.boot_key is not None and self.ending is not None and stack.get("phase") == "landed"
+                        and self.autopilot.alive())
+        self.ended_s = (result.end_ns - master.start_ns) / 1e9
         return result
 
     def close(self) -> None:
         self._watching.set()
         with _shielded():
             self._stop_all()
+            if self.kept is not None or self.boot_key is not None:
+                self._own_log()
+            if self.hand_on:  # landed and disarmed: kept, booted, for this process's next flight of its kind
+                kept_autopilots.keep(kept_autopilots.Kept(
+                    self.boot_key, self.autopilot, self.instance, self.physics.server, dict(self.live),
+                    self.since_s + self.ended_s, 1 + (self.kept.flights if self.kept is not None else 0)))
+                return
+            for a in self.autopilots:
+                a.stop()
         if self.physics is not None:
+            self.physics.kept = False
             self.physics.close()
         for i in self.instances:
             i.release()
+
+    def _clocked(self, summary: dict) -> None:
+        """A kept autopilot's clock at this flight's start: where its last flight left it, plus the time the
+        physics spent carrying the vehicle back to the start."""
+        if self.kept is not None:
+            self.since_s = self.kept.since_s + self.physics.server.carried_s
+            summary["firmware"]["since_s"] = self.since_s
+
+    def _take_kept(self, scenario, binary: Path) -> None:
+        """``boot = "once"``: this flight's key, and the kept autopilot it flies if there is one (its live
+        parameters to set: those that differ; one that had a live parameter this flight does not set is not
+        taken, as its stock value is not known here)."""
+        spec = self.spec
+        if spec.boot != "once" or self.fleet is not None:
+            return
+        stack = scenario.section("stack")
+        if stack is not None and any(not ev.time.relative for ev in stack.events):
+            self.log("boot = once: the stack has events at vehicle times, which a kept autopilot's clock would move: "
+                     "booting for this flight")
+            return
+        self.boot_key = (spec.boot_key(), str(binary))
+        self.live = {k: float(v) for k, v in spec.params.items() if k.startswith(LIVE[spec.autopilot])}
+        k = kept_autopilots.take(self.boot_key)
+        if k is None:
+            return
+        if any(n not in self.live for n in k.params):
+            kept_autopilots.discard(k)
+            return
+        self.kept, self.since_s = k, k.since_s
+        self.set_params = {n: v for n, v in self.live.items() if k.params.get(n) != v}
+        try:
+            self.log_from = k.autopilot.log_path.stat().st_size
+        except OSError:
+            self.log_from = 0
+
+    def _own_log(self) -> None:
+        """A kept autopilot's output during this flight, into this flight's firmware.log."""
+        a = self.autopilot if self.autopilots else None
+        if a is None or self.kept is None:
+            return
+        try:
+            with a.log_path.open("rb") as f:
+                f.seek(self.log_from)
+                (self.folder / "firmware.log").write_bytes(f.read())
+        except OSError:
+            pass
 
     # -- the processes --------------------------------------------------------------------------
 
@@ -211,6 +305,8 @@ class FirmwareFlight:
         raw["firmware"] = {**raw.get("firmware", {}),
                            **({"instances": numbers} if self.fleet is not None else {"instance": numbers[0]})}
         raw.pop("expect", None)
+        if self.kept is not None and getattr(self, "set_params", None):
+            raw["stack"] = {**raw.get("stack", {}), "set_params": dict(self.set_params)}
         (self.folder / "firmware").mkdir(parents=True, exist_ok=True)
         (self.folder / "firmware" / STACK_SCENARIO).write_text(toml_text(raw))
 
@@ -235,7 +331,7 @@ class FirmwareFlight:
                self.instance.ports.observer_url(self.spec.autopilot), "--tlog", str(self.folder / OBSERVER_TLOG),
                "--system", str(system_id(self.spec.autopilot, self.instance.number)), "--firmware-log",
                str(a.log_path), "--lines", str(self.folder / FIRMWARE_LINES),
-               "--connect-timeout", str(self.spec.ready_timeout)]
+               "--connect-timeout", str(self.spec.ready_timeout), "--firmware-log-from", str(self.log_from)]
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (_source_root(), os.environ.get("PYTHONPATH"))
                                                           if p))
         with (self.folder / OBSERVER_LOG).open("wb") as out:
@@ -259,6 +355,10 @@ class FirmwareFlight:
         while not self._watching.wait(POLL):
             if (self.stack is not None and self.stack.poll() is not None and self.ending is None
                     and all(a.alive() for a in self.autopilots)):  # (not a stack that ended as an autopilot died)
+                if self.boot_key is not None and self.stack.returncode == 0:  # boot once: the physics ends the run
+                    self.ending = f"the stack ended (exit 0): {self.spec.autopilot} left waiting for its next flight"
+                    self.physics.server.end_requested = self.ending
+                    continue
                 self.ending = f"the stack ended (exit {self.stack.returncode}): {self.spec.autopilot} stopped"
                 for a in self.autopilots:
                     a.stop()
@@ -288,10 +388,12 @@ class FirmwareFlight:
         return next(iter(named), next((a for a in self.autopilots if not a.alive()), self.autopilot))
 
     def _stop_all(self) -> None:
+        """Stop the stack, the autopilots (not one that goes on to the next flight) and the observer."""
         self._watching.set()
         if self.stack is not None:
             owned.stop(self.stack, 10.0)
-        for a in self.autopilots:
+        going_on = self.boot_key is not None and self.ending is not None and self.failure is None
+        for a in self.autopilots if not going_on else ():
             a.stop()
         if self.observer is not None:  # after the autopilot: it hears the end
             owned.stop(self.observer, 5.0)

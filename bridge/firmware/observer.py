@@ -43,12 +43,12 @@ class Observer:
     of ``firmware_log`` into ``lines`` with the vehicle's time."""
 
     def __init__(self, url: str, tlog: Path, system: int = 1, firmware_log: Path | None = None,
-                 lines: Path | None = None, connect_timeout: float = 120.0):
+                 lines: Path | None = None, connect_timeout: float = 120.0, log_from: int = 0):
         self.system = system
         self.channel = Channel(open_link(url, connect_timeout), OBSERVER_SYSTEM, OBSERVER_COMPONENT, tlog=Tlog(tlog))
         self.mav = self.channel.mav
         self.firmware_log, self.lines = firmware_log, lines
-        self._read = 0  # bytes of firmware_log stamped so far
+        self._read = log_from  # bytes of firmware_log stamped so far (or those of the flights before: a kept firmware's)
         self._lines = lines.open("w") if lines is not None else None
         self.clock_s = 0.0  # the vehicle's latest time heard (time_boot_ms)
         self.asked = False  # the autopilot acknowledged the SYSTEM_TIME interval
@@ -123,10 +123,12 @@ def main(argv=None) -> int:
     ap.add_argument("--system", type=int, default=1, help="the autopilot's MAVLink system id")
     ap.add_argument("--firmware-log", type=Path, help="the firmware's output, stamped into --lines")
     ap.add_argument("--lines", type=Path)
+    ap.add_argument("--firmware-log-from", type=int, default=0, help="the byte of --firmware-log to start at")
     ap.add_argument("--connect-timeout", type=float, default=120.0)
     a = ap.parse_args(argv)
     try:
-        observer = Observer(a.link, a.tlog, a.system, a.firmware_log, a.lines, a.connect_timeout)
+        observer = Observer(a.link, a.tlog, a.system, a.firmware_log, a.lines, a.connect_timeout,
+                            a.firmware_log_from)
     except FmulinkError as e:
         print(f"observer: {e}", file=sys.stderr)
         return 1

@@ -21,6 +21,9 @@ flies it).
                                         # an airframe that runs simulator_mavlink; ArduPilot: --model JSON);
                                         # its own (PX4 "sihsim_quadx", ArduPilot "quad") for a comparison
     args = []                           # more command-line arguments for the firmware
+    boot = "each"                       # each: every flight boots the firmware; once: a flight that ends
+                                        # landed and disarmed leaves it booted for this process's next flight
+                                        # of the same table (ArduPilot; see bridge.firmware.kept)
 
 Ports follow each autopilot's own instance rules (:func:`ports`): ArduPilot ``-I N``: MAVLink TCP
 5760 + 10N (SERIAL0, where the stack connects), JSON physics UDP 9002 + 10N; PX4 ``-i N``: simulator
@@ -48,6 +51,8 @@ MAX_INSTANCES = 32
 LOG = "firmware.log"
 READY_TEXT = "Waiting for connection"  # what ArduCopter SITL prints once it listens on SERIAL0 (it steps once a client is there)
 LOG_TAIL = 1500  # characters of firmware.log an error quotes
+BOOTS = ("each", "once")
+LIVE = {"ardupilot": ("ATC_", "PSC_"), "px4": ("MC_", "MPC_")}  # parameter families the firmware reads while it runs
 
 
 @dataclass(frozen=True)
@@ -114,7 +119,16 @@ class FirmwareSpec:
     stop_timeout: float = 10.0  # wall s a firmware has to end on SIGTERM before it is killed (SIGKILL)
     model: str | None = None  # None: fmulink's physics (MODELS)
     args: tuple[str, ...] = ()
+    boot: str = "each"
     base_dir: str = "."
+
+    def boot_key(self) -> tuple:
+        """What a booted firmware is, but for the parameters the firmware reads while it runs (:data:`LIVE`): a
+        kept autopilot flies a flight whose table has the same key (bridge.firmware.kept)."""
+        live = LIVE[self.autopilot]
+        fixed = tuple(sorted((k, v) for k, v in self.params.items() if not k.startswith(live)))
+        return (self.autopilot, self.path, self.defaults, fixed, self.speedup, self.instance, self.model, self.args,
+                self.base_dir)
 
     def located(self, override: str | None = None) -> Path:
         """The firmware (``override``: ``--firmware PATH``), or a :class:`ScenarioError` saying how to name it."""
@@ -195,6 +209,13 @@ def parse_firmware(raw: Mapping[str, Any], source: str, base_dir: Path) -> Firmw
         if not all(isinstance(x, str) for x in a):
             raise r.error("args", f"expected strings, got {a!r}")
         kw["args"] = tuple(a)
+    if "boot" in raw:
+        kw["boot"] = r.get("boot", (str,), "each or once")
+        if kw["boot"] not in BOOTS:
+            raise r.error("boot", f"expected one of {', '.join(BOOTS)}, got {kw['boot']!r}")
+        if kw["boot"] == "once" and autopilot != "ardupilot":
+            raise r.error("boot", "once: only ArduPilot keeps a booted firmware for the next flight (PX4's simulator "
+                          "link is not handed on yet); use each")
     return FirmwareSpec(**kw)
 
 

@@ -67,10 +67,11 @@ class FlightLog:
 
     def __init__(self, path: str | Path, planned=None, fleet: bool = False, mission: tuple = ((), 1.0),
                  named: dict[str, float] | None = None, refused: dict[str, str] | None = None, name: str = "stack",
-                 stamp: str = "previous"):
+                 stamp: str = "previous", since: float = 0.0):
         self.name = name  # what an expectation's ``source`` calls it: stack (mavlink.tlog), observer
         self.stamp = stamp  # a message without a time of its own: the vehicle time heard before it (previous) or
         # after it (next: a sparse clock, the observer's SYSTEM_TIME, would time it early by up to its interval)
+        self.since = since  # the vehicle's clock at the run's start (a kept autopilot's): times count from it
         self.path_file = Path(path)
         self.path = planned
         self.fleet = fleet  # a fleet's log: events per vehicle (system = N), no MESSAGE.field columns (mixed)
@@ -188,9 +189,9 @@ class FlightLog:
                 continue
             timed = True
             if hasattr(m, "time_boot_ms"):
-                now[sysid] = m.time_boot_ms / 1e3
+                now[sysid] = m.time_boot_ms / 1e3 - self.since
             elif 0 < getattr(m, "time_usec", 0) < BOOT_USEC_BELOW:
-                now[sysid] = m.time_usec / 1e6
+                now[sysid] = m.time_usec / 1e6 - self.since
             else:
                 timed = False
             if self.stamp == "next" and not timed:
@@ -213,8 +214,9 @@ class FirmwareLines:
     event_kinds = ("statustext",)
     position = velocity = None
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, since: float = 0.0):
         self.path_file = Path(path)
+        self.since = since  # as FlightLog's
         self._lines: list[tuple[float, str]] | None = None
 
     def group(self, name: str) -> str | None:
@@ -238,7 +240,7 @@ class FirmwareLines:
             for line in text.splitlines():
                 t, tab, rest = line.partition("\t")
                 try:
-                    self._lines.append((float(t), rest))
+                    self._lines.append((float(t) - self.since, rest))
                 except ValueError:
                     continue
         return list(self._lines)
@@ -248,7 +250,7 @@ class FirmwareLines:
 
 
 def log_of(scenario, folder: Path, events: list[dict] | None = None, file: str = "mavlink.tlog",
-           name: str = "stack") -> FlightLog:
+           name: str = "stack", since: float = 0.0) -> FlightLog:
     """The run folder's MAVLink log ``file`` (the stack's ``mavlink.tlog``; the observer's, ``name`` observer) as a
     recording, with the ``[stack]``'s planned path and mission, and the times its named events fired
     (``events``: the stack's event log; default: the folder's summary.json ``"events"``); a fleet's log (every
@@ -266,20 +268,27 @@ def log_of(scenario, folder: Path, events: list[dict] | None = None, file: str =
     refused = {e["name"]: refusal(e) for e in events if refusal(e)}
     return FlightLog(Path(folder) / file, stack.planned_path() if stack is not None else None,
                      mission=stack.mission() if stack is not None else ((), 1.0), named=named, refused=refused,
-                     name=name)
+                     name=name, since=since)
 
 
 OBSERVER_TLOG, FIRMWARE_LINES = "observer.tlog", "firmware.lines"  # bridge.firmware.observer writes them
 
 
-def firmware_sources(scenario, folder: Path, events: list[dict] | None = None) -> list:
+def firmware_sources(scenario, folder: Path, events: list[dict] | None = None, since: float | None = None) -> list:
     """A firmware flight's sources beside results.csv: the stack's log, then (one vehicle) the observer's log
-    and the firmware's stamped lines."""
-    out: list = [log_of(scenario, folder, events)]
+    and the firmware's stamped lines; their times count from ``since``, the autopilot's clock at the flight's
+    start (default: the folder's summary.json ``firmware.since_s``, 0 for a firmware booted for the flight)."""
+    if since is None:
+        try:
+            since = float((json.loads((Path(folder) / "summary.json").read_text()).get("firmware") or {})
+                          .get("since_s", 0.0))
+        except (OSError, ValueError, AttributeError, TypeError):
+            since = 0.0
+    out: list = [log_of(scenario, folder, events, since=since)]
     if scenario.section("fleet") is None:
-        observer = log_of(scenario, folder, events, OBSERVER_TLOG, "observer")
+        observer = log_of(scenario, folder, events, OBSERVER_TLOG, "observer", since=since)
         observer.stamp = "next"  # its clock is a SYSTEM_TIME stream (bridge.firmware.observer)
-        out += [observer, FirmwareLines(Path(folder) / FIRMWARE_LINES)]
+        out += [observer, FirmwareLines(Path(folder) / FIRMWARE_LINES, since)]
     return out
 
 

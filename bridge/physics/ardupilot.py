@@ -44,6 +44,8 @@ from bridge.physics.json_loop import JsonLoop
 from bridge.physics.spec import PhysicsSpec
 
 MAGIC_16, MAGIC_32 = 18458, 29569
+CARRY_S, CARRY_HOLD_S = 5.0, 10.0  # a kept ArduPilot's vehicle carried back to its start: s moving, s still after
+GRAVITY = 9.80665
 PACKET_16, PACKET_32 = struct.Struct("<HHI16H"), struct.Struct("<HHI32H")
 
 
@@ -113,6 +115,20 @@ class ArduPilotJson(Server):
             raise LinkError(f"{self.url}: cannot bind: {e.strerror or e}") from None
         self.port = self.sock.getsockname()[1]
         self.first: tuple[ServoPacket, tuple] | None = None
+        self.end_requested: str | None = None  # set (from any thread): end the run now, why (a kept autopilot's
+        # flight ends with its mission, the firmware left waiting on its next servo packet's reply)
+        self.last: tuple[float, np.ndarray] | None = None  # (timestamp, REPLY_ROLES values) of the last reply
+        self.start_state: np.ndarray | None = None  # the REPLY_ROLES values the last run started from
+        self.carried_s = 0.0  # the autopilot's time spent carrying the vehicle back before this run (next_flight)
+
+    def next_flight(self, spec: PhysicsSpec, log=None) -> None:
+        """Serve a kept ArduPilot's next flight (bridge.firmware.kept): its next servo packet is the first, its
+        plant starts again from the start time (timestamps from 0: ArduPilot's physics reset, its clock going
+        on), new counters."""
+        self.spec, self.log = spec, log or (lambda s: None)
+        self.first, self.end_requested = None, None
+        self.stats = PhysicsStats()
+        self.carried_s = 0.0
 
     def close(self) -> None:
         self.sock.close()
@@ -212,8 +228,10 @@ class ArduPilotJson(Server):
         pkt, addr = self.first
         count = pkt.frame_count
         t0 = self.clock()
+        self.start_state = self.plant.y[self._state].copy()
         try:
             while True:
+                self.ending(session)
                 why = json_loop.refusal(session)
                 if why is None:
                     frames = JsonLoop(self, session, self.plant, self._motor_idx, self._state, self._text).serve
@@ -231,7 +249,97 @@ class ArduPilotJson(Server):
             return serving(session, e)
         finally:
             self.stats.loop_s = self.clock() - t0
+            self.last = ((session.t_ns - master.start_ns) / 1e9, self.plant.y[self._state].copy())
         return session.finish(True)
+
+    @staticmethod
+    def carry_path(start: np.ndarray, end: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """The REPLY_ROLES values at times ``t`` (s, an array) of carrying the vehicle level from ``start`` (where
+        the last flight left it) to ``end`` (where the run starts): position and heading on a minimum-jerk path
+        over :data:`CARRY_S`, then still; velocity, rates and specific force those of that motion, so the autopilot's
+        estimator follows a move (no jump in position or heading for it to reject). One row per time."""
+        T = CARRY_S
+        u = np.clip(np.asarray(t, dtype=float) / T, 0.0, 1.0)
+        s = u ** 3 * (10.0 - 15.0 * u + 6.0 * u ** 2)  # minimum jerk: at rest, unaccelerated at both ends
+        ds = 30.0 * u ** 2 * (1.0 - u) ** 2 / T
+        dds = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u) / T ** 2
+        p0, p1 = start[6:9], end[6:9]
+        yaw0 = 2.0 * np.arctan2(start[15], start[12])  # the heading of (qw, qz): level, about down
+        dyaw = (2.0 * np.arctan2(end[15], end[12]) - yaw0 + np.pi) % (2.0 * np.pi) - np.pi
+        yaw = yaw0 + s * dyaw
+        a = np.outer(dds, p1 - p0)
+        a[:, 2] -= GRAVITY  # specific force, NED
+        c, sn = np.cos(yaw), np.sin(yaw)
+        out = np.zeros((len(t), 16))
+        out[:, 2] = dyaw * ds
+        out[:, 3], out[:, 4], out[:, 5] = c * a[:, 0] + sn * a[:, 1], -sn * a[:, 0] + c * a[:, 1], a[:, 2]
+        out[:, 6:9] = p0 + np.outer(s, p1 - p0)
+        out[:, 9:12] = np.outer(ds, p1 - p0)
+        out[:, 12], out[:, 15] = np.cos(yaw / 2.0), np.sin(yaw / 2.0)
+        return out
+
+    def carry_back(self) -> None:
+        """Before a kept ArduPilot's next flight (after :meth:`wait`): answer its frames with the vehicle carried
+        back to where the last run started (:meth:`carry_path`, timestamps going on from the last run's), then
+        still on the ground; the next frame is the run's first (answered with the plant's start, timestamp 0:
+        ArduPilot's physics reset, its clock going on)."""
+        if self.last is None or self.start_state is None:
+            return
+        t_last, start = self.last
+        end = self.start_state
+        pkt, addr = self.first
+        count = pkt.frame_count
+        try:
+            count, addr = self._carry(count, addr, t_last, start, end, 1.0 / pkt.frame_rate)
+        except KeyboardInterrupt:
+            raise Interrupted("interrupted while carrying the vehicle back to its start") from None
+        except AutopilotEnded as e:
+            raise LinkError(f"{self.url}: {e.reason}, while the vehicle was carried back to its start") from None
+        self.first = (ServoPacket(pkt.frame_rate, count, pkt.pwm), addr)
+
+    def _carry(self, count: int, addr, t_last: float, start: np.ndarray, end: np.ndarray,
+               step: float) -> tuple[int, tuple]:
+        frames = int(round((CARRY_S + CARRY_HOLD_S) / step))
+        k = np.arange(1, frames + 1)
+        rows = np.empty((frames, 17))
+        rows[:, 0] = t_last + k * step
+        rows[:, 1:] = self.carry_path(start, end, k * step)
+        text = Template(_REPLY_PIECES)
+        for row in rows:
+            text.values[:] = row
+            reply = text.fill()
+            self._send(reply, addr)
+            count, addr = self._next_frame(count, reply)
+        self.carried_s = frames * step
+        return count, addr
+
+    def _next_frame(self, count: int, reply: bytes) -> tuple[int, tuple]:
+        """(count, sender) of the next servo packet after frame ``count`` (a repeat of it is answered with
+        ``reply``)."""
+        self.sock.settimeout(0.2)
+        last_rx = self.clock()
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(65536)
+            except socket.timeout:
+                self.silent(None, self.clock() - last_rx)
+                continue
+            except OSError as e:
+                raise LinkError(f"{self.url}: receive failed: {e.strerror or e}") from None
+            fields = self.take(data, len(data), addr)
+            if fields is None:
+                continue
+            last_rx = self.clock()
+            if fields[2] == count:
+                self.stats.resent += 1
+                self._send(reply, addr)
+                continue
+            return fields[2], addr
+
+    def ending(self, session) -> None:
+        """Raise :class:`AutopilotEnded` once :attr:`end_requested` says the run ends (checked between blocks)."""
+        if self.end_requested is not None:
+            raise AutopilotEnded(self.end_requested)
 
     def _frames(self, session, last_count: int, addr) -> tuple[int, tuple] | None:
         """The Python frame loop, as :meth:`JsonLoop.serve`: from frame ``last_count`` (just taken from
@@ -270,6 +378,8 @@ class ArduPilotJson(Server):
             reply = self._reply(session)
             self._send(reply, addr)
             session.sample()
+            if self.end_requested is not None:
+                self.ending(session)
         return None
 
     def take(self, data: bytes, size: int, addr) -> tuple | None:

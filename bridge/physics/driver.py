@@ -130,6 +130,7 @@ class PhysicsDriver:
     def __init__(self, spec: PhysicsSpec, host: str = "127.0.0.1", log=None):
         self.spec, self.host, self.log = spec, host, log
         self.server = None
+        self.kept = False  # the server outlives the run (bridge.firmware.kept): its owner closes it
         self.transport = self.label.format(host=host, port=spec.port)
 
     def prepare(self, scenario):
@@ -153,10 +154,11 @@ class PhysicsDriver:
             return self.server.serve(master, self.plant, observers)
         finally:
             summary["physics"] = {"autopilot": self.spec.autopilot, **self.server.stats.__dict__}
-            self.server.close()
+            if not self.kept:
+                self.server.close()
 
     def close(self) -> None:
-        if self.server is not None:
+        if self.server is not None and not self.kept:
             self.server.close()
 
 

@@ -90,6 +90,7 @@ class Stack:
         # each autopilot's origin is where it started); positions in are moved by it, setpoints out back
         self.origin = (float(origin[0]), float(origin[1]))
         self._boot_s: float | None = None  # the autopilot's latest time_boot_ms, s
+        self._boot_origin = 0.0  # its time_boot_ms where the stack's clock was then (the first heard: no jump)
         self._track_boot = not lockstep and spec.clock == "autopilot"
         if self._track_boot:
             self._wall0 = clock()
@@ -177,7 +178,9 @@ class Stack:
         self._cut_clock_s = 0.0  # the vehicle time of the frames a cut dropped (when the cut ends)
         self.params_read: dict[str, float] = {}  # [stack] read_params as the autopilot answered them
         self._reads_left = {n: READ_TRIES for n in spec.read_params}  # names not answered yet: tries left
-        self._next_read = 0.0
+        self._sets_left = {n: READ_TRIES for n in spec.set_params}  # [stack] set_params not confirmed yet: tries left
+        self.params_set: dict[str, float] = {}  # set_params as the autopilot confirmed them
+        self._next_read = self._next_set = 0.0
         self._heard_wall: float | None = None  # wall clock of the vehicle's latest message (None: not heard yet)
         self._others: dict[int, float] = {}  # discovering: the other autopilots heard on the link, since when
 
@@ -235,8 +238,10 @@ class Stack:
     def _autopilot_clock(self) -> float:
         """Real time, ``clock = "autopilot"``: the autopilot's own time (the latest time_boot_ms it sent), so
         the waits, retries and heartbeats follow its speed-up; the wall clock since the stack started until
-        it has sent one."""
-        return self._boot_s if self._boot_s is not None else self._wall() - self._wall0
+        it has sent one, and the autopilot's time on from there (one booted long before: bridge.firmware.kept)."""
+        if self._boot_s is None:
+            return self._wall() - self._wall0
+        return self._boot_s - self._boot_origin
 
     def poll(self, timeout: float = 0.0, spin: float = 0.0) -> bool:
         """Handle what arrives within ``timeout`` s (polling ``spin`` s first); False once the vehicle
@@ -291,6 +296,14 @@ class Stack:
                 if left:
                     self._reads_left[name] = left - 1
                     self.channel.send(self.mav.param_request_read_encode(self.target, 1, name.encode(), -1))
+        if self.phase != "discover" and now >= self._next_set and self._sets_left:
+            self._next_set = now + self.spec.command_retry
+            for name, left in list(self._sets_left.items()):
+                if not left:
+                    raise FmulinkError(f"stack.set_params: the autopilot did not confirm {name} = "
+                                       f"{self.spec.set_params[name]:g} (no PARAM_VALUE after {READ_TRIES} PARAM_SETs)")
+                self._sets_left[name] = left - 1
+                self.channel.send(self._param_set(name, self.spec.set_params[name]))
         waits = self._wait_clock()
         if self.phase == "arming" and self._arm_retry_at is not None and waits >= self._arm_retry_at:
             self._arm_retry_at = None
@@ -319,7 +332,7 @@ class Stack:
         """What MAVSDK and DroneKit wait for before arming: a 3D GPS fix and, from ArduPilot, an EKF that
         uses it (EKF_STATUS_REPORT with a good absolute horizontal position)."""
         ekf_ok = self.vspec.flavour != "ardupilot" or self._ekf_flags & MAV.EKF_POS_HORIZ_ABS
-        return self._gps_fix >= 3 and bool(ekf_ok)
+        return self._gps_fix >= 3 and bool(ekf_ok) and not self._sets_left  # (and [stack] set_params confirmed)
 
     def _await_ready(self) -> None:
         """Real time: wait for the vehicle to report itself ready (:meth:`_reports_ready`), then arm."""
@@ -429,6 +442,8 @@ class Stack:
         if self._track_boot:
             boot = getattr(m, "time_boot_ms", None)
             if boot is not None:
+                if self._boot_s is None:
+                    self._boot_origin = boot / 1000.0 - (self._wall() - self._wall0)
                 self._boot_s = boot / 1000.0
         if self._link_until is not None:  # a cut's end is timed by the clock of the frames it drops (the fault's
             heard = getattr(m, "time_boot_ms", None)  # own clock, not the stack's, which hears nothing meanwhile)
@@ -441,6 +456,12 @@ class Stack:
             return  # the link is cut: heard only what clocks a lockstep step
         if kind == "COMMAND_ACK" and m.command in self._event_ack:
             self._event_answer(self._event_ack.pop(m.command), m.result)
+        elif kind == "PARAM_VALUE" and m.param_id.rstrip("\x00") in self._sets_left:
+            name = m.param_id.rstrip("\x00")
+            value = float(self._param_value(m))
+            if np.float32(value) == np.float32(self.spec.set_params[name]):  # (an echo of another value: ask again)
+                self.params_set[name] = value
+                del self._sets_left[name]
         elif kind == "PARAM_VALUE" and m.param_id.rstrip("\x00") in self._reads_left:
             name = m.param_id.rstrip("\x00")
             self.params_read[name] = float(self._param_value(m))
@@ -761,6 +782,8 @@ class Stack:
         if self.spec.read_params:
             out["params"] = dict(self.params_read)
             out["params_missing"] = [n for n in self.spec.read_params if n not in self.params_read]
+        if self.spec.set_params:
+            out["params_set"] = dict(self.params_set)
         return out
 
     def events_not_reached(self) -> list[dict]:

@@ -30,6 +30,8 @@
     ]                                 # autopilot's own (with on_failsafe = "follow" the stack follows it)
     read_params = ["ATC_RAT_RLL_P"]   # parameters read from the autopilot once it is heard (PARAM_REQUEST_READ):
                                       # the summary's "params" (value by name) and "params_missing"
+    set_params = { PSC_POSXY_P = 1.5 }   # set once the autopilot is heard (PARAM_SET, resent until its PARAM_VALUE
+                                      # says the value): the stack arms only after (the summary's "params_set")
     waypoints = [[6.0, 0.0], ...]     # the controller's keys: waypoints, acceptance_radius, kp, kd,
                                       # limit, command, map, duration, horizon, u_min, ... (each
                                       # controller's entry in controllers.registry lists its own)
@@ -178,6 +180,7 @@ class StackSpec:
     clock: str = "autopilot"  # real time: what the waits run on: the autopilot's time_boot_ms | the wall clock
     events: tuple[StackEvent, ...] = ()  # acts on the autopilot at a vehicle time
     read_params: tuple[str, ...] = ()  # autopilot parameters read once it is heard (the summary's "params")
+    set_params: Mapping[str, float] = field(default_factory=dict)  # set (PARAM_SET, each confirmed) before arming
     params: Mapping[str, Any] = field(default_factory=dict)  # the controller's keys as given
     estimator: EstimatorSpec | None = None  # the scenario's [estimator], its model resolved
 
@@ -203,7 +206,7 @@ CLOCKS = ("autopilot", "wall")
 STACK_KEYS = ("controller", "altitude", "state", "reference", "prestream", "command_retry", "stream_interval_us",
               "ready_timeout", "arm_retry", "takeoff_timeout", "progress_timeout", "land", "settle_speed",
               "settle_distance", "settle_time", "on_failsafe", "events",
-              "clock", "read_params")
+              "clock", "read_params", "set_params")
 
 
 def parse_stack(raw: dict, source: str) -> StackSpec:
@@ -240,6 +243,14 @@ def parse_stack(raw: dict, source: str) -> StackSpec:
         if bad:
             raise r.error("read_params", f"expected parameter names (letters, digits, _; at most 16), got {bad[0]!r}")
         kw["read_params"] = tuple(names)
+    if "set_params" in raw:
+        sets = r.get("set_params", (dict,), "a table NAME = number")
+        for name, v in sets.items():
+            if not (0 < len(name) <= 16 and name.replace("_", "").isalnum()):
+                raise r.error(f"set_params.{name}", "expected a parameter name (letters, digits, _; at most 16)")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise r.error(f"set_params.{name}", f"expected a finite number, got {v!r}")
+        kw["set_params"] = {k: float(v) for k, v in sets.items()}
     if "stream_interval_us" in raw:
         kw["stream_interval_us"] = r.get("stream_interval_us", (int,), "an integer number of microseconds")
     if "reference" in raw:

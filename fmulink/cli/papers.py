@@ -53,6 +53,9 @@ def add(sub) -> None:
                     "(default path_error)")
     tu.add_argument("--firmware", metavar="PATH", help="with --param: the firmware (else firmware.path or "
                     "FMULINK_ARDUCOPTER / FMULINK_PX4)")
+    tu.add_argument("--boot", choices=("each", "once"), default=None, help="with --param: each: every flight boots "
+                    "the firmware; once: a firmware that landed and disarmed flies the next candidate, its parameters "
+                    "set over MAVLink (ArduPilot); default: the flight's [firmware] boot")
     tu.add_argument("--resume", metavar="DIR", help="with --param: go on with the stopped tune in DIR (the same "
                     "command): what it finished is taken from its journal, the result is the unstopped tune's")
     _tuning_args(tu, "output folder (default: runs/tune-NAME-METHOD-TIMESTAMP)")
@@ -138,7 +141,7 @@ def _cmd_autotune(args) -> int:
     if args.fitness != "offline":
         raise ScenarioError("--fitness is the arm's: a firmware flight's candidates are always flown")
     ranges = [at.parse_param(p) for p in args.param]
-    flight = at.Flight.load(args.scenario, args.firmware)
+    flight = at.Flight.load(args.scenario, args.firmware, args.boot)
     if args.resume and args.out and Path(args.out) != Path(args.resume):
         raise ScenarioError("--resume DIR goes on in DIR: give no other --out")
     folder = Path(args.resume or args.out or Path("runs") / f"tune-{flight.name}-{args.method}-{time.strftime('%Y%m%d-%H%M%S')}")
@@ -146,7 +149,8 @@ def _cmd_autotune(args) -> int:
                   args.objective or "path_error", args.workers, args.scheduler, folder, resume=bool(args.resume))
     command = " ".join(["fmulink tune", shlex.quote(args.scenario), *(f"--param {shlex.quote(p)}" for p in args.param),
                         f"--method {args.method} --iterations {iterations} --swarm {swarm} --seeds {args.seeds}",
-                        f"--heldout {args.heldout} --objective {shlex.quote(out['objective'])}"])
+                        f"--heldout {args.heldout} --objective {shlex.quote(out['objective'])}",
+                        *([f"--boot {args.boot}"] if args.boot else [])])
     out["folder"] = str(folder)
     at.write_outputs(out, folder, command)
     print(at.table(out))
