@@ -29,10 +29,10 @@ from pathlib import Path
 from bench._proc import REPO, env
 from bench.flights import _cpu
 
-PARAMS = {"ardupilot": ("PSC_POSXY_P=0.3:3:log", "PSC_VELXY_P=0.5:6:log", "ATC_RAT_RLL_P=0.05:0.4:log",
+PARAMS = {"ardupilot": ("PSC_POSXY_P=0.5:2:log", "PSC_VELXY_P=0.5:6:log", "ATC_RAT_RLL_P=0.05:0.4:log",
                          "ATC_RAT_PIT_P=0.05:0.4:log"),
           "px4": ("MPC_XY_P=0.3:2:log", "MPC_XY_VEL_P_ACC=1.2:5:log", "MC_ROLLRATE_P=0.05:0.4:log",
-                  "MC_PITCHRATE_P=0.05:0.4:log")}  # (inside PX4's documented limits: its parameters.xml)
+                  "MC_PITCHRATE_P=0.05:0.4:log")}  # (inside the documented limits: parameters.xml, @Range)
 FLIGHTS = {"ardupilot": "flights/arducopter_steps", "px4": "flights/px4_steps"}
 VARIABLES = {"ardupilot": "FMULINK_ARDUCOPTER", "px4": "FMULINK_PX4"}
 OBJECTIVE = "path_error + altitude_error"

@@ -115,28 +115,58 @@ def check_ranges(ranges: Sequence[ParamRange], autopilot: str) -> None:
             raise ScenarioError(f"--param {p.name}: {p.lo:g} is below the parameter's documented minimum (0)")
 
 
-def documented_limits(fw, firmware: str | None) -> dict[str, tuple[float | None, float | None]]:
-    """Each parameter's documented (min, max) where the firmware build says them: PX4's build folder has its
-    parameters.xml; an ArduPilot SITL build has no such file (its ranges live in the source's comments), so
-    for ArduPilot: none."""
-    if fw.autopilot != "px4":
-        return {}
-    try:
-        xml = fw.located(firmware) / "parameters.xml"
-    except ScenarioError:
-        return {}
-    if not xml.is_file():
-        return {}
-    import xml.etree.ElementTree as ET
+# where ArduCopter documents its tuned families' ranges (@Range in the source's comments), under the checkout
+ARDUPILOT_DOCS = (("ATC_", "libraries/AC_AttitudeControl/AC_AttitudeControl.cpp"),
+                  ("ATC_", "libraries/AC_AttitudeControl/AC_AttitudeControl_Multi.cpp"),
+                  ("PSC", "libraries/AC_AttitudeControl/AC_PosControl.cpp"))
+_DOC_PARAM = re.compile(r"^\s*//\s*@Param(?:\{[^}]*\})?:\s*(\w+)\s*$")
+_DOC_RANGE = re.compile(r"^\s*//\s*@Range(?:\{[^}]*\})?:\s*(\S+)\s+(\S+)")
 
-    out = {}
-    for p in ET.parse(xml).getroot().iter("parameter"):
-        lo, hi = p.findtext("min"), p.findtext("max")
+
+def documented_limits(fw, firmware: str | None) -> tuple[dict[str, tuple[float | None, float | None]], str]:
+    """Each parameter's documented (min, max) where the firmware says them, and where: PX4's build folder
+    has its parameters.xml; ArduPilot documents them in its source (``// @Range: LO HI`` under each
+    ``// @Param:``), read from the checkout the SITL binary was built in (build/sitl/bin/arducopter);
+    ({}, why) when neither is there."""
+    try:
+        where = fw.located(firmware)
+    except ScenarioError:
+        return {}, "no firmware"
+    out: dict[str, tuple[float | None, float | None]] = {}
+    if fw.autopilot == "px4":
+        xml = where / "parameters.xml"
+        if not xml.is_file():
+            return {}, f"no {xml}"
+        import xml.etree.ElementTree as ET
+
+        for p in ET.parse(xml).getroot().iter("parameter"):
+            lo, hi = p.findtext("min"), p.findtext("max")
+            try:
+                out[p.get("name")] = (float(lo) if lo is not None else None, float(hi) if hi is not None else None)
+            except ValueError:
+                continue
+        return out, str(xml)
+    checkout = where.resolve().parents[3] if len(where.resolve().parents) > 3 else where.parent
+    files = [(prefix, checkout / rel) for prefix, rel in ARDUPILOT_DOCS]
+    for prefix, path in files:
         try:
-            out[p.get("name")] = (float(lo) if lo is not None else None, float(hi) if hi is not None else None)
-        except ValueError:
+            lines = path.read_text(errors="replace").splitlines()
+        except OSError:
             continue
-    return out
+        name = None
+        for line in lines:
+            m = _DOC_PARAM.match(line)
+            if m:
+                name = prefix + m.group(1)
+                continue
+            r = _DOC_RANGE.match(line)
+            if r and name is not None:
+                try:
+                    out.setdefault(name, (float(r.group(1)), float(r.group(2))))
+                except ValueError:
+                    pass
+                name = None
+    return out, f"the @Range of ArduPilot's source in {checkout}" if out else f"no ArduPilot source in {checkout}"
 
 
 def check_limits(ranges: Sequence[ParamRange], limits: dict, where: str) -> None:
@@ -378,7 +408,7 @@ def tune(flight: Flight, ranges: Sequence[ParamRange], method: str = "pso", iter
     if not ranges:
         raise ScenarioError("tune: give at least one --param NAME=LO:HI")
     check_ranges(ranges, fw.autopilot)
-    check_limits(ranges, documented_limits(fw, flight.firmware), "the firmware build's parameters.xml")
+    check_limits(ranges, *documented_limits(fw, flight.firmware))
     obj = ex.parse(objective, "--objective")
     names = {e.name for e in scenario.expect} | {"sim_time_s"}
     unknown = sorted(n for n in obj.names if n not in names)

@@ -41,6 +41,32 @@ def test_a_range_is_read_as_written_and_refused_when_it_cannot_be_searched():
         at.check_ranges([at.parse_param("MPC_XY_P=0.5:2"), at.parse_param("MPC_XY_P=1:2")], "px4")
 
 
+def test_arducopters_documented_ranges_are_read_from_the_source_it_was_built_from(tmp_path):
+    """ArduPilot documents each parameter's range in its source (``// @Range: LO HI`` under ``// @Param:``), not
+    in the SITL binary: the tune reads them from the checkout above build/sitl/bin/arducopter."""
+    from bridge.firmware.spec import FirmwareSpec
+
+    binary = tmp_path / "ardupilot" / "build" / "sitl" / "bin" / "arducopter"
+    binary.parent.mkdir(parents=True)
+    binary.write_text("")
+    binary.chmod(0o755)
+    src = tmp_path / "ardupilot" / "libraries" / "AC_AttitudeControl"
+    src.mkdir(parents=True)
+    (src / "AC_PosControl.cpp").write_text("    // @Param: _POSXY_P\n    // @DisplayName: P\n    // @Range: 0.500 2.000\n"
+                                           "    AP_SUBGROUPINFO(_p_pos_ne_m, \"_POSXY_\", 5, AC_PosControl, AC_P_2D),\n"
+                                           "    // @Param{Copter}: _JERK_XY\n    // @Range: 1 20\n")
+    (src / "AC_AttitudeControl_Multi.cpp").write_text("    // @Param: RAT_RLL_P\n    // @Range: 0.01 0.5\n")
+    limits, where = at.documented_limits(FirmwareSpec(autopilot="ardupilot"), str(binary))
+    assert limits == {"PSC_POSXY_P": (0.5, 2.0), "PSC_JERK_XY": (1.0, 20.0), "ATC_RAT_RLL_P": (0.01, 0.5)}
+    with pytest.raises(ScenarioError, match=r"--param PSC_POSXY_P: 0.3:3 is outside its documented range 0.5:2 "
+                                            r"\(the @Range of ArduPilot's source in "):
+        at.check_limits([at.parse_param("PSC_POSXY_P=0.3:3:log")], limits, where)
+    at.check_limits([at.parse_param("PSC_POSXY_P=0.5:2"), at.parse_param("ATC_RAT_RLL_P=0.05:0.4:log")], limits, where)
+    (src / "AC_PosControl.cpp").unlink()
+    (src / "AC_AttitudeControl_Multi.cpp").unlink()
+    assert at.documented_limits(FirmwareSpec(autopilot="ardupilot"), str(binary))[0] == {}  # (no source: unchecked)
+
+
 def test_penalties_dominate_the_objective_and_stop_nothing():
     """A flight's fitness is its objective; each failed expectation adds FAILED, a flight that did not end
     well (the firmware died, never armed) BROKEN, recorded with its seed and parameters."""

@@ -134,8 +134,8 @@ class FirmwareFlight:
         self._write_stack_scenario(scenario)
         if self.kept is not None:
             self.autopilots.append(self.kept.autopilot)
-            self.log(f"flying the kept {spec.autopilot} instance {self.instance.number} (flight {self.kept.flights + 1} "
-                     f"since its boot, its clock at {self.since_s:g} s)")
+            self.log(f"flying the kept {spec.autopilot} instance {self.instance.number} (flight "
+                     f"{self.kept.flights + 1} since its boot, its clock at {self.since_s:g} s)")
         for inst, name in zip(self.instances if self.kept is None else (), self.names):
             self.autopilots.append(Autopilot(spec, binary, inst, self.folder, name))
             self.log(f"starting {spec.autopilot} instance {inst.number}{' (' + name + ')' if name else ''}: {binary}")

@@ -48,7 +48,7 @@ class Observer:
         self.channel = Channel(open_link(url, connect_timeout), OBSERVER_SYSTEM, OBSERVER_COMPONENT, tlog=Tlog(tlog))
         self.mav = self.channel.mav
         self.firmware_log, self.lines = firmware_log, lines
-        self._read = log_from  # bytes of firmware_log stamped so far (or those of the flights before: a kept firmware's)
+        self._read = log_from  # bytes of firmware_log stamped so far (or the earlier flights': a kept firmware's)
         self._lines = lines.open("w") if lines is not None else None
         self.clock_s = 0.0  # the vehicle's latest time heard (time_boot_ms)
         self.asked = False  # the autopilot acknowledged the SYSTEM_TIME interval
