@@ -199,8 +199,9 @@ def test_a_kept_arducopter_is_answered_on_one_clock_then_its_physics_starts_agai
     """The JSON server of a kept ArduPilot (bridge.firmware.kept): its second run first answers frames with the
     vehicle carried back, the timestamps going on from the first run's last, then the run's first frame with
     the plant's start at timestamp 0 (ArduPilot's physics reset); its clock (since) is the sum of both."""
-    from bridge.physics.ardupilot import CARRY_HOLD_S, CARRY_S, ArduPilotJson
+    from bridge.physics.ardupilot import CARRY_S, ArduPilotJson
 
+    HOLD = 1.0  # s still after the carry ([firmware] settle)
     scenario = sc.load("ardupilot_quadrotor").with_simulation(stop_ns=int(0.5e9))
     spec = replace(scenario.section("physics"), port=0, wait=10.0)
     server = ArduPilotJson(spec)
@@ -208,7 +209,7 @@ def test_a_kept_arducopter_is_answered_on_one_clock_then_its_physics_starts_agai
     class Kept(ArduPilotDriver):  # as bridge.firmware.flight drives a kept autopilot's server
         def prepare(self, scenario):
             scenario = self.server.wait(scenario)
-            self.server.carry_back()  # (nothing to carry on the first run)
+            self.server.carry_back(HOLD)  # (nothing to carry on the first run)
             return scenario
 
     driver = Kept(spec)
@@ -233,7 +234,7 @@ def test_a_kept_arducopter_is_answered_on_one_clock_then_its_physics_starts_agai
     server.next_flight(spec)
     t = threading.Thread(target=run, args=("b",), daemon=True)
     t.start()
-    n = int(round((CARRY_S + CARRY_HOLD_S) * 1000))
+    n = int(round((CARRY_S + HOLD) * 1000))
     replies = [state(c.frame(k, [1000] * 4)) for k in range(1000, 1000 + n + 501)]
     t.join(10)
     stamps = [r["timestamp"] for r in replies[:n]]

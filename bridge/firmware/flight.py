@@ -79,9 +79,11 @@ class FirmwareFlight:
         self.boot_key: tuple | None = None  # boot = "once": what a kept autopilot must be to fly this flight
         self.kept: kept_autopilots.Kept | None = None  # the kept autopilot this flight took (None: booted for it)
         self.live: dict[str, float] = {}  # the live parameters this flight flies with
+        self.set_params: dict[str, float] = {}  # those its stack sets on a kept autopilot (where they differ)
         self.since_s = 0.0  # the autopilot's clock at this flight's start (0: booted for it)
         self.log_from = 0  # where this flight's part of the autopilot's output starts
         self.hand_on = False  # the flight ended as its mission did: its autopilot goes on to the next flight
+        self.ended_s = 0.0  # where the physics ended, from its start (s)
 
     @property
     def instance(self):
@@ -146,7 +148,7 @@ class FirmwareFlight:
             server.peer_ended = lambda a=autopilot: self._peer_ended(a)
         if self.kept is not None:  # it steps on: its vehicle carried back to the start before its stack comes
             scenario = self.physics.server.wait(scenario)
-            self.physics.server.carry_back()
+            self.physics.server.carry_back(self.spec.settle)
             self._start_stack()
         else:
             if spec.autopilot == "ardupilot":  # each steps only once a client is on its SERIAL0
@@ -236,8 +238,7 @@ class FirmwareFlight:
         self._watching.set()
         with _shielded():
             self._stop_all()
-            if self.kept is not None or self.boot_key is not None:
-                self._own_log()
+            self._own_log()
             if self.hand_on:  # landed and disarmed: kept, booted, for this process's next flight of its kind
                 kept_autopilots.keep(kept_autopilots.Kept(
                     self.boot_key, self.autopilot, self.instance, self.physics.server, dict(self.live),
@@ -287,9 +288,9 @@ class FirmwareFlight:
 
     def _own_log(self) -> None:
         """A kept autopilot's output during this flight, into this flight's firmware.log."""
-        a = self.autopilot if self.autopilots else None
-        if a is None or self.kept is None:
+        if self.kept is None:
             return
+        a = self.kept.autopilot
         try:
             with a.log_path.open("rb") as f:
                 f.seek(self.log_from)
@@ -305,7 +306,7 @@ class FirmwareFlight:
         raw["firmware"] = {**raw.get("firmware", {}),
                            **({"instances": numbers} if self.fleet is not None else {"instance": numbers[0]})}
         raw.pop("expect", None)
-        if self.kept is not None and getattr(self, "set_params", None):
+        if self.set_params:
             raw["stack"] = {**raw.get("stack", {}), "set_params": dict(self.set_params)}
         (self.folder / "firmware").mkdir(parents=True, exist_ok=True)
         (self.folder / "firmware" / STACK_SCENARIO).write_text(toml_text(raw))

@@ -24,6 +24,9 @@ flies it).
     boot = "each"                       # each: every flight boots the firmware; once: a flight that ends
                                         # landed and disarmed leaves it booted for this process's next flight
                                         # of the same table (ArduPilot; see bridge.firmware.kept)
+    settle = 30.0                       # boot once: s the kept vehicle stands still on the ground, carried back to
+                                        # its start, before the next flight (ArduCopter's height estimate takes
+                                        # about 30 s to recover from a landing)
 
 Ports follow each autopilot's own instance rules (:func:`ports`): ArduPilot ``-I N``: MAVLink TCP
 5760 + 10N (SERIAL0, where the stack connects), JSON physics UDP 9002 + 10N; PX4 ``-i N``: simulator
@@ -120,6 +123,7 @@ class FirmwareSpec:
     model: str | None = None  # None: fmulink's physics (MODELS)
     args: tuple[str, ...] = ()
     boot: str = "each"
+    settle: float = 30.0
     base_dir: str = "."
 
     def boot_key(self) -> tuple:
@@ -204,6 +208,10 @@ def parse_firmware(raw: Mapping[str, Any], source: str, base_dir: Path) -> Firmw
             kw[key] = float(r.get(key, (int, float), "seconds"))
             if not kw[key] > 0:
                 raise r.error(key, f"must be positive, got {kw[key]}")
+    if "settle" in raw:
+        kw["settle"] = float(r.get("settle", (int, float), "seconds"))
+        if not (0 <= kw["settle"] <= 600):
+            raise r.error("settle", f"expected 0 to 600 s, got {kw['settle']}")
     if "args" in raw:
         a = r.get("args", (list,), "an array of strings")
         if not all(isinstance(x, str) for x in a):

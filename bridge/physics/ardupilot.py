@@ -21,7 +21,10 @@ What this server does with each packet:
 - a packet of another size or magic: counted (``bad_size``, ``bad_magic``) and logged, not answered.
 The first packet is answered with the initial state. The run ends at the scenario's stop time, or
 when ArduPilot stops (no packet for ``peer_timeout`` s): a normal end, ``ended_by`` the autopilot
-(:mod:`.driver`).
+(:mod:`.driver`); or when its owner sets ``end_requested`` (a flight whose stack has landed, its ArduPilot
+kept running for the next flight: :mod:`bridge.firmware.kept`). The socket then serves that ArduPilot's
+next run (:meth:`ArduPilotJson.next_flight`), which first carries the vehicle back to its start
+(:meth:`ArduPilotJson.carry_back`: one clock, a motion its sensors agree with), then starts the plant again.
 """
 
 from __future__ import annotations
@@ -44,7 +47,7 @@ from bridge.physics.json_loop import JsonLoop
 from bridge.physics.spec import PhysicsSpec
 
 MAGIC_16, MAGIC_32 = 18458, 29569
-CARRY_S, CARRY_HOLD_S = 5.0, 10.0  # a kept ArduPilot's vehicle carried back to its start: s moving, s still after
+CARRY_S, CARRY_HOLD_S = 5.0, 30.0  # a kept ArduPilot's vehicle carried back to its start: s moving, s still after
 GRAVITY = 9.80665
 PACKET_16, PACKET_32 = struct.Struct("<HHI16H"), struct.Struct("<HHI32H")
 
@@ -278,10 +281,10 @@ class ArduPilotJson(Server):
         out[:, 12], out[:, 15] = np.cos(yaw / 2.0), np.sin(yaw / 2.0)
         return out
 
-    def carry_back(self) -> None:
+    def carry_back(self, hold_s: float = CARRY_HOLD_S) -> None:
         """Before a kept ArduPilot's next flight (after :meth:`wait`): answer its frames with the vehicle carried
         back to where the last run started (:meth:`carry_path`, timestamps going on from the last run's), then
-        still on the ground; the next frame is the run's first (answered with the plant's start, timestamp 0:
+        ``hold_s`` still on the ground; the next frame is the run's first (answered with the plant's start, timestamp 0:
         ArduPilot's physics reset, its clock going on)."""
         if self.last is None or self.start_state is None:
             return
@@ -290,16 +293,16 @@ class ArduPilotJson(Server):
         pkt, addr = self.first
         count = pkt.frame_count
         try:
-            count, addr = self._carry(count, addr, t_last, start, end, 1.0 / pkt.frame_rate)
+            count, addr = self._carry(count, addr, t_last, start, end, 1.0 / pkt.frame_rate, hold_s)
         except KeyboardInterrupt:
             raise Interrupted("interrupted while carrying the vehicle back to its start") from None
         except AutopilotEnded as e:
             raise LinkError(f"{self.url}: {e.reason}, while the vehicle was carried back to its start") from None
         self.first = (ServoPacket(pkt.frame_rate, count, pkt.pwm), addr)
 
-    def _carry(self, count: int, addr, t_last: float, start: np.ndarray, end: np.ndarray,
-               step: float) -> tuple[int, tuple]:
-        frames = int(round((CARRY_S + CARRY_HOLD_S) / step))
+    def _carry(self, count: int, addr, t_last: float, start: np.ndarray, end: np.ndarray, step: float,
+               hold_s: float) -> tuple[int, tuple]:
+        frames = int(round((CARRY_S + hold_s) / step))
         k = np.arange(1, frames + 1)
         rows = np.empty((frames, 17))
         rows[:, 0] = t_last + k * step
