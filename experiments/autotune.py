@@ -146,11 +146,12 @@ def documented_limits(fw, firmware: str | None) -> tuple[dict[str, tuple[float |
             except ValueError:
                 continue
         return out, str(xml)
-    checkout = where.resolve().parents[3] if len(where.resolve().parents) > 3 else where.parent
-    files = [(prefix, checkout / rel) for prefix, rel in ARDUPILOT_DOCS]
-    for prefix, path in files:
+    from bridge.firmware.spec import ardupilot_checkout
+
+    checkout = ardupilot_checkout(where)
+    for prefix, rel in ARDUPILOT_DOCS:
         try:
-            lines = path.read_text(errors="replace").splitlines()
+            lines = (checkout / rel).read_text(errors="replace").splitlines()
         except OSError:
             continue
         name = None

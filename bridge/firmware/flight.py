@@ -93,6 +93,11 @@ class FirmwareFlight:
     def autopilot(self) -> Autopilot:
         return self.autopilots[0]
 
+    @property
+    def flights_since_boot(self) -> int:
+        """This flight's number among its autopilot's flights (1: booted for it)."""
+        return 1 + (self.kept.flights if self.kept is not None else 0)
+
     # -- the Driver protocol --------------------------------------------------------------------
 
     def prepare(self, scenario):
@@ -114,20 +119,18 @@ class FirmwareFlight:
         physics = replace(physics, port=self.instance.ports.physics, wait=spec.ready_timeout,
                           **({"speed": spec.speedup} if spec.autopilot == "px4" else {}))
         self.folder.mkdir(parents=True, exist_ok=True)
-        if self.kept is not None:
-            self.physics = ArduPilotDriver(physics, log=self.log)
-            self.physics.server = self.kept.server
-            self.physics.server.next_flight(physics, self.log)
-            self.physics.kept = True
-            servers = [self.physics.server]
-        elif self.fleet is not None:
+        if self.fleet is not None:
             fleet_driver = JsonFleetDriver if spec.autopilot == "ardupilot" else Px4FleetDriver
             self.physics = fleet_driver(physics, [i.ports.physics for i in self.instances], log=self.log)
             self.physics.bind()
             servers = self.physics.servers
         else:
             self.physics = (ArduPilotDriver if spec.autopilot == "ardupilot" else Px4Driver)(physics, log=self.log)
-            self.physics.server = self.physics.server_class(physics, self.physics.host, self.log)
+            if self.kept is not None:  # the socket its ArduPilot waits on
+                self.physics.server = self.kept.server
+                self.physics.server.next_flight(physics, self.log)
+            else:
+                self.physics.server = self.physics.server_class(physics, self.physics.host, self.log)
             self.physics.kept = self.boot_key is not None  # (the socket goes on with the autopilot)
             servers = [self.physics.server]
         numbers = ", ".join(str(i.number) for i in self.instances)
@@ -137,7 +140,7 @@ class FirmwareFlight:
         if self.kept is not None:
             self.autopilots.append(self.kept.autopilot)
             self.log(f"flying the kept {spec.autopilot} instance {self.instance.number} (flight "
-                     f"{self.kept.flights + 1} since its boot, its clock at {self.since_s:g} s)")
+                     f"{self.flights_since_boot} since its boot, its clock at {self.since_s:g} s)")
         for inst, name in zip(self.instances if self.kept is None else (), self.names):
             self.autopilots.append(Autopilot(spec, binary, inst, self.folder, name))
             self.log(f"starting {spec.autopilot} instance {inst.number}{' (' + name + ')' if name else ''}: {binary}")
@@ -182,8 +185,7 @@ class FirmwareFlight:
                  "mavlink_port": i.ports.mavlink, "command": (a.work / "command").read_text().splitlines()[0],
                  "log": str(a.log_path), "speedup": self.spec.speedup} for i, a in zip(self.instances, self.autopilots)]
         if self.fleet is None:
-            each[0].update(boot=self.spec.boot, since_s=self.since_s,
-                           flight_since_boot=1 + (self.kept.flights if self.kept is not None else 0))
+            each[0].update(boot=self.spec.boot, since_s=self.since_s, flight_since_boot=self.flights_since_boot)
             if self.kept is not None:
                 each[0]["log"] = str(self.folder / "firmware.log")  # (this flight's part of its output, after it)
         summary["firmware"] = each[0] if self.fleet is None else {"autopilot": self.spec.autopilot,
@@ -242,7 +244,7 @@ class FirmwareFlight:
             if self.hand_on:  # landed and disarmed: kept, booted, for this process's next flight of its kind
                 kept_autopilots.keep(kept_autopilots.Kept(
                     self.boot_key, self.autopilot, self.instance, self.physics.server, dict(self.live),
-                    self.since_s + self.ended_s, 1 + (self.kept.flights if self.kept is not None else 0)))
+                    self.since_s + self.ended_s, self.flights_since_boot))
                 return
             for a in self.autopilots:
                 a.stop()

@@ -155,11 +155,17 @@ class FirmwareSpec:
         elif os.environ.get(DEFAULTS_ENV):
             files = [Path(os.environ[DEFAULTS_ENV])]
         else:
-            files = [binary.resolve().parents[3] / "Tools" / "autotest" / "default_params" / "copter.parm"]
+            files = [ardupilot_checkout(binary) / "Tools" / "autotest" / "default_params" / "copter.parm"]
         for f in files:
             if not f.is_file():
                 raise ScenarioError(f"firmware.defaults: no parameter file {f} (set firmware.defaults or {DEFAULTS_ENV})")
         return files
+
+
+def ardupilot_checkout(binary: Path) -> Path:
+    """The ArduPilot checkout a SITL binary was built in (``CHECKOUT/build/sitl/bin/arducopter``)."""
+    parents = binary.resolve().parents
+    return parents[3] if len(parents) > 3 else parents[-1]
 
 
 def parse_firmware(raw: Mapping[str, Any], source: str, base_dir: Path) -> FirmwareSpec:

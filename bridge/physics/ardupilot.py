@@ -234,7 +234,7 @@ class ArduPilotJson(Server):
         self.start_state = self.plant.y[self._state].copy()
         try:
             while True:
-                self.ending(session)
+                self.ending()
                 why = json_loop.refusal(session)
                 if why is None:
                     frames = JsonLoop(self, session, self.plant, self._motor_idx, self._state, self._text).serve
@@ -308,38 +308,40 @@ class ArduPilotJson(Server):
         rows[:, 0] = t_last + k * step
         rows[:, 1:] = self.carry_path(start, end, k * step)
         text = Template(_REPLY_PIECES)
+        self.sock.settimeout(0.2)
         for row in rows:
             text.values[:] = row
             reply = text.fill()
             self._send(reply, addr)
-            count, addr = self._next_frame(count, reply)
+            fields, addr = self._next_frame(count, reply)
+            count = fields[2]
         self.carried_s = frames * step
         return count, addr
 
-    def _next_frame(self, count: int, reply: bytes) -> tuple[int, tuple]:
-        """(count, sender) of the next servo packet after frame ``count`` (a repeat of it is answered with
-        ``reply``)."""
-        self.sock.settimeout(0.2)
+    def _next_frame(self, count: int, reply: bytes, session=None) -> tuple[tuple, tuple]:
+        """(fields, sender) of the next servo packet that is not frame ``count`` again (a repeat is answered with
+        ``reply``, the frame's own); the socket's timeout set by the caller, ``session`` the run it serves."""
         last_rx = self.clock()
+        recv = self.sock.recvfrom
         while True:
             try:
-                data, addr = self.sock.recvfrom(65536)
+                data, addr = recv(65536)
             except socket.timeout:
-                self.silent(None, self.clock() - last_rx)
+                self.silent(session, self.clock() - last_rx)
                 continue
             except OSError as e:
                 raise LinkError(f"{self.url}: receive failed: {e.strerror or e}") from None
             fields = self.take(data, len(data), addr)
             if fields is None:
                 continue
-            last_rx = self.clock()
             if fields[2] == count:
+                last_rx = self.clock()
                 self.stats.resent += 1
                 self._send(reply, addr)
                 continue
-            return fields[2], addr
+            return fields, addr
 
-    def ending(self, session) -> None:
+    def ending(self) -> None:
         """Raise :class:`AutopilotEnded` once :attr:`end_requested` says the run ends (checked between blocks)."""
         if self.end_requested is not None:
             raise AutopilotEnded(self.end_requested)
@@ -351,26 +353,10 @@ class ArduPilotJson(Server):
         reply = self._reply(session)
         self._send(reply, addr)
         stats = self.stats
-        last_rx = self.clock()
         self.sock.settimeout(0.2)
-        recv = self.sock.recvfrom
         while not session.done:
-            try:
-                data, addr = recv(65536)
-            except socket.timeout:
-                self.silent(session, self.clock() - last_rx)
-                continue
-            except OSError as e:
-                raise LinkError(f"{self.url}: receive failed: {e.strerror or e}") from None
-            fields = self.take(data, len(data), addr)
-            if fields is None:
-                continue
-            last_rx = self.clock()
+            fields, addr = self._next_frame(last_count, reply, session)
             count = fields[2]
-            if count == last_count:
-                stats.resent += 1
-                self._send(reply, addr)
-                continue
             if count < last_count:
                 return count, addr
             stats.lost += count - last_count - 1
@@ -382,7 +368,7 @@ class ArduPilotJson(Server):
             self._send(reply, addr)
             session.sample()
             if self.end_requested is not None:
-                self.ending(session)
+                self.ending()
         return None
 
     def take(self, data: bytes, size: int, addr) -> tuple | None:

@@ -133,7 +133,7 @@ class JsonLoop:
                     server.silent(self.s, quiet.seconds(lp.frames + lp.resent))
                     continue
                 self._check(rc)
-                server.ending(self.s)  # (a block's end: the run may end here)
+                server.ending()  # (a block's end: the run may end here)
         finally:
             if lp.st.n_rows:  # interrupted (Ctrl-C, SIGTERM) on the way out of the C loop: its rows are kept
                 self.c.returned_from(lp.st, failed=False, quiet=True)
